@@ -1,0 +1,552 @@
+//! Configuration: the TOML network description (frame, master, radars, registration
+//! tuning, server), layered with `GRIDLOCK_SECTION__KEY` environment overrides, parsed
+//! once into validated domain types. A bad file is refused with the key and the reason.
+//!
+//! A scenario file for the simulator is a config plus a `[simulation]` table; the loader
+//! accepts it so that the same file drives `simulate` and `estimate`.
+
+use std::collections::HashSet;
+use std::path::Path;
+
+use serde::Deserialize;
+
+use crate::geometry::{Frame, SiteGeometry};
+use crate::registration::params::ParamMask;
+
+/// A configuration problem: which key, and why.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read {path}: {source}")]
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Syntax { path: String, message: String },
+    #[error("{key}: {reason}")]
+    Invalid { key: String, reason: String },
+}
+
+fn invalid(key: impl Into<String>, reason: impl Into<String>) -> ConfigError {
+    ConfigError::Invalid {
+        key: key.into(),
+        reason: reason.into(),
+    }
+}
+
+/// How the network is adjusted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// The seed's method: master first, then each slave against a registered neighbour.
+    Sequential,
+    /// Every radar from every overlapping pair in one weighted adjustment.
+    Joint,
+}
+
+impl std::str::FromStr for Mode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "sequential" => Ok(Mode::Sequential),
+            "joint" => Ok(Mode::Joint),
+            other => Err(format!(
+                "unknown mode {other:?} (expected sequential or joint)"
+            )),
+        }
+    }
+}
+
+/// How pairs are weighted in the least squares objective.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Weighting {
+    /// Each pair by the inverse of the sum of both position covariances (the default).
+    Covariance,
+    /// The seed's plain sum of squares, kept for comparison.
+    Unweighted,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFile {
+    network: RawNetwork,
+    #[serde(default)]
+    radar: Vec<RawRadar>,
+    #[serde(default)]
+    registration: RawRegistration,
+    #[serde(default)]
+    server: RawServer,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawNetwork {
+    #[serde(default = "default_frame")]
+    frame: String,
+    master: String,
+    #[serde(default = "default_mode")]
+    mode: Mode,
+}
+
+fn default_frame() -> String {
+    "flat".into()
+}
+fn default_mode() -> Mode {
+    Mode::Sequential
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRadar {
+    id: String,
+    x_m: Option<f64>,
+    y_m: Option<f64>,
+    lat_deg: Option<f64>,
+    lon_deg: Option<f64>,
+    alt_m: Option<f64>,
+    range_sigma_m: f64,
+    azimuth_sigma_deg: f64,
+    estimate: Option<Vec<String>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct RawRegistration {
+    window_s: f64,
+    max_gap_s: f64,
+    min_pairs: usize,
+    gate_chi2: f64,
+    max_condition: f64,
+    max_chi2_per_dof: f64,
+    weighting: Weighting,
+    interval_s: f64,
+    buffer_max_plots: usize,
+}
+
+impl Default for RawRegistration {
+    fn default() -> Self {
+        let d = RegistrationConfig::default();
+        RawRegistration {
+            window_s: d.window_s,
+            max_gap_s: d.max_gap_s,
+            min_pairs: d.min_pairs,
+            gate_chi2: d.gate_chi2,
+            max_condition: d.max_condition,
+            max_chi2_per_dof: d.max_chi2_per_dof,
+            weighting: d.weighting,
+            interval_s: d.interval_s,
+            buffer_max_plots: d.buffer_max_plots,
+        }
+    }
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct RawServer {
+    http: String,
+    tcp: String,
+    database: String,
+    body_limit_bytes: usize,
+    ingest_queue: usize,
+    track_timeout_s: f64,
+    shutdown_timeout_s: f64,
+}
+
+impl Default for RawServer {
+    fn default() -> Self {
+        let d = ServerConfig::default();
+        RawServer {
+            http: d.http,
+            tcp: d.tcp,
+            database: d.database,
+            body_limit_bytes: d.body_limit_bytes,
+            ingest_queue: d.ingest_queue,
+            track_timeout_s: d.track_timeout_s,
+            shutdown_timeout_s: d.shutdown_timeout_s,
+        }
+    }
+}
+
+/// One radar of the network, validated.
+#[derive(Debug, Clone)]
+pub struct RadarConfig {
+    pub id: String,
+    /// Configured (surveyed) site, in the network's frame.
+    pub site: SiteGeometry,
+    pub range_sigma_m: f64,
+    pub azimuth_sigma_rad: f64,
+    /// Which bias parameters are estimated; the others are held at 0.
+    pub estimate: ParamMask,
+}
+
+/// Registration tuning.
+#[derive(Debug, Clone)]
+pub struct RegistrationConfig {
+    /// Plots older than this, relative to the newest, are not used.
+    pub window_s: f64,
+    /// Longest gap the time alignment may interpolate across.
+    pub max_gap_s: f64,
+    /// Fewest inlier pairs for an estimate.
+    pub min_pairs: usize,
+    /// Outlier gate on a pair's squared Mahalanobis distance (2 degrees of freedom).
+    pub gate_chi2: f64,
+    /// Largest condition number of the scaled information matrix for acceptance.
+    pub max_condition: f64,
+    /// Largest chi²/dof for acceptance: beyond it the noise model does not hold.
+    pub max_chi2_per_dof: f64,
+    pub weighting: Weighting,
+    /// Background re-registration period of the service.
+    pub interval_s: f64,
+    /// Memory bound of the service's time-alignment buffer, in plots.
+    pub buffer_max_plots: usize,
+}
+
+impl Default for RegistrationConfig {
+    fn default() -> Self {
+        RegistrationConfig {
+            window_s: 900.0,
+            max_gap_s: 12.0,
+            min_pairs: 20,
+            gate_chi2: 16.0,
+            max_condition: 1.0e5,
+            max_chi2_per_dof: 4.0,
+            weighting: Weighting::Covariance,
+            interval_s: 10.0,
+            buffer_max_plots: 2_000_000,
+        }
+    }
+}
+
+/// The service's listeners and storage.
+#[derive(Debug, Clone)]
+pub struct ServerConfig {
+    pub http: String,
+    pub tcp: String,
+    pub database: String,
+    pub body_limit_bytes: usize,
+    /// Batches waiting for the buffer before ingest answers 503 / stops reading.
+    pub ingest_queue: usize,
+    /// A track with no plot for this long (data time) is dropped.
+    pub track_timeout_s: f64,
+    /// Deadline for graceful shutdown.
+    pub shutdown_timeout_s: f64,
+}
+
+impl Default for ServerConfig {
+    fn default() -> Self {
+        ServerConfig {
+            http: "127.0.0.1:8080".into(),
+            tcp: "127.0.0.1:7001".into(),
+            database: "sqlite://gridlock.db".into(),
+            body_limit_bytes: 16 * 1024 * 1024,
+            ingest_queue: 256,
+            track_timeout_s: 60.0,
+            shutdown_timeout_s: 10.0,
+        }
+    }
+}
+
+/// The whole validated configuration.
+#[derive(Debug, Clone)]
+pub struct Config {
+    pub frame: Frame,
+    pub master: usize,
+    pub mode: Mode,
+    pub radars: Vec<RadarConfig>,
+    pub registration: RegistrationConfig,
+    pub server: ServerConfig,
+}
+
+impl Config {
+    /// Reads a file, applies `GRIDLOCK_*` environment overrides, validates.
+    pub fn load(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_toml_with_env(&text, &path.display().to_string(), std::env::vars())
+    }
+
+    /// Parses TOML text without environment overrides.
+    pub fn from_toml(text: &str) -> Result<Config, ConfigError> {
+        Self::from_toml_with_env(text, "config", std::iter::empty())
+    }
+
+    /// Parses TOML text, then overlays `GRIDLOCK_SECTION__KEY=value` variables.
+    pub fn from_toml_with_env(
+        text: &str,
+        origin: &str,
+        env: impl Iterator<Item = (String, String)>,
+    ) -> Result<Config, ConfigError> {
+        let mut table: toml::Table =
+            text.parse()
+                .map_err(|e: toml::de::Error| ConfigError::Syntax {
+                    path: origin.to_string(),
+                    message: e.to_string(),
+                })?;
+        // A scenario is a config plus the simulator's table.
+        table.remove("simulation");
+        for (name, value) in env {
+            if let Some(path) = name.strip_prefix("GRIDLOCK_") {
+                apply_override(&mut table, path, &value)?;
+            }
+        }
+        let raw: RawFile = toml::Value::Table(table)
+            .try_into()
+            .map_err(|e: toml::de::Error| ConfigError::Syntax {
+                path: origin.to_string(),
+                message: e.to_string(),
+            })?;
+        Self::validate(raw)
+    }
+
+    fn validate(raw: RawFile) -> Result<Config, ConfigError> {
+        let frame = match raw.network.frame.as_str() {
+            "flat" => Frame::Flat,
+            "wgs84" => Frame::Wgs84,
+            other => {
+                return Err(invalid(
+                    "network.frame",
+                    format!("unknown frame {other:?} (expected \"flat\" or \"wgs84\")"),
+                ));
+            }
+        };
+        if raw.radar.is_empty() {
+            return Err(invalid("radar", "at least one [[radar]] is required"));
+        }
+        let mut seen = HashSet::new();
+        let mut radars = Vec::with_capacity(raw.radar.len());
+        for (i, r) in raw.radar.into_iter().enumerate() {
+            let key = |k: &str| format!("radar[{i}].{k}");
+            if r.id.is_empty() {
+                return Err(invalid(key("id"), "must not be empty"));
+            }
+            if !seen.insert(r.id.clone()) {
+                return Err(invalid(key("id"), format!("duplicate radar id {:?}", r.id)));
+            }
+            let site = match frame {
+                Frame::Flat => {
+                    let x = r.x_m.ok_or_else(|| invalid(key("x_m"), "missing site"))?;
+                    let y = r.y_m.ok_or_else(|| invalid(key("y_m"), "missing site"))?;
+                    finite(&key("x_m"), x)?;
+                    finite(&key("y_m"), y)?;
+                    SiteGeometry::flat(x, y)
+                }
+                Frame::Wgs84 => {
+                    let lat = r
+                        .lat_deg
+                        .ok_or_else(|| invalid(key("lat_deg"), "missing site"))?;
+                    let lon = r
+                        .lon_deg
+                        .ok_or_else(|| invalid(key("lon_deg"), "missing site"))?;
+                    let alt = r.alt_m.unwrap_or(0.0);
+                    if !(-90.0..=90.0).contains(&lat) {
+                        return Err(invalid(key("lat_deg"), "must be within [-90, 90]"));
+                    }
+                    if !(-180.0..=360.0).contains(&lon) {
+                        return Err(invalid(key("lon_deg"), "must be within [-180, 360]"));
+                    }
+                    finite(&key("alt_m"), alt)?;
+                    SiteGeometry::geodetic(lat.to_radians(), lon.to_radians(), alt)
+                }
+            };
+            positive(&key("range_sigma_m"), r.range_sigma_m)?;
+            positive(&key("azimuth_sigma_deg"), r.azimuth_sigma_deg)?;
+            let estimate = match r.estimate {
+                None => ParamMask::default(),
+                Some(names) => ParamMask::from_names(&names)
+                    .map_err(|reason| invalid(key("estimate"), reason))?,
+            };
+            radars.push(RadarConfig {
+                id: r.id,
+                site,
+                range_sigma_m: r.range_sigma_m,
+                azimuth_sigma_rad: r.azimuth_sigma_deg.to_radians(),
+                estimate,
+            });
+        }
+        let master = radars
+            .iter()
+            .position(|r| r.id == raw.network.master)
+            .ok_or_else(|| {
+                invalid(
+                    "network.master",
+                    format!(
+                        "unknown master {:?}: no [[radar]] has this id",
+                        raw.network.master
+                    ),
+                )
+            })?;
+
+        let g = raw.registration;
+        positive("registration.window_s", g.window_s)?;
+        positive("registration.max_gap_s", g.max_gap_s)?;
+        positive("registration.gate_chi2", g.gate_chi2)?;
+        positive("registration.max_condition", g.max_condition)?;
+        positive("registration.max_chi2_per_dof", g.max_chi2_per_dof)?;
+        positive("registration.interval_s", g.interval_s)?;
+        if g.min_pairs == 0 {
+            return Err(invalid("registration.min_pairs", "must be at least 1"));
+        }
+        if g.buffer_max_plots == 0 {
+            return Err(invalid(
+                "registration.buffer_max_plots",
+                "must be at least 1",
+            ));
+        }
+        let s = raw.server;
+        positive("server.track_timeout_s", s.track_timeout_s)?;
+        positive("server.shutdown_timeout_s", s.shutdown_timeout_s)?;
+        if s.body_limit_bytes == 0 {
+            return Err(invalid("server.body_limit_bytes", "must be at least 1"));
+        }
+        if s.ingest_queue == 0 {
+            return Err(invalid("server.ingest_queue", "must be at least 1"));
+        }
+        Ok(Config {
+            frame,
+            master,
+            mode: raw.network.mode,
+            radars,
+            registration: RegistrationConfig {
+                window_s: g.window_s,
+                max_gap_s: g.max_gap_s,
+                min_pairs: g.min_pairs,
+                gate_chi2: g.gate_chi2,
+                max_condition: g.max_condition,
+                max_chi2_per_dof: g.max_chi2_per_dof,
+                weighting: g.weighting,
+                interval_s: g.interval_s,
+                buffer_max_plots: g.buffer_max_plots,
+            },
+            server: ServerConfig {
+                http: s.http,
+                tcp: s.tcp,
+                database: s.database,
+                body_limit_bytes: s.body_limit_bytes,
+                ingest_queue: s.ingest_queue,
+                track_timeout_s: s.track_timeout_s,
+                shutdown_timeout_s: s.shutdown_timeout_s,
+            },
+        })
+    }
+
+    /// Index of a radar by id.
+    pub fn radar_index(&self, id: &str) -> Option<usize> {
+        self.radars.iter().position(|r| r.id == id)
+    }
+}
+
+fn finite(key: &str, v: f64) -> Result<(), ConfigError> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(invalid(key, "must be a finite number"))
+    }
+}
+
+fn positive(key: &str, v: f64) -> Result<(), ConfigError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(key, format!("must be a positive number, got {v}")))
+    }
+}
+
+/// `SERVER__HTTP=127.0.0.1:0` sets `server.http`. The value is read as TOML when it
+/// parses as one (numbers, booleans), as a string otherwise.
+fn apply_override(table: &mut toml::Table, path: &str, value: &str) -> Result<(), ConfigError> {
+    let keys: Vec<String> = path.split("__").map(|k| k.to_ascii_lowercase()).collect();
+    let (last, sections) = keys
+        .split_last()
+        .ok_or_else(|| invalid(path, "empty override"))?;
+    let mut node = table;
+    for section in sections {
+        node = node
+            .entry(section.clone())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+            .as_table_mut()
+            .ok_or_else(|| invalid(format!("GRIDLOCK_{path}"), "not a table"))?;
+    }
+    let parsed = format!("v = {value}")
+        .parse::<toml::Table>()
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(value.to_string()));
+    node.insert(last.clone(), parsed);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+[network]
+master = "A"
+[[radar]]
+id = "A"
+x_m = 0.0
+y_m = 0.0
+range_sigma_m = 60.0
+azimuth_sigma_deg = 0.1
+[[radar]]
+id = "B"
+x_m = 100000.0
+y_m = 0.0
+range_sigma_m = 60.0
+azimuth_sigma_deg = 0.1
+estimate = ["range_offset", "azimuth_offset", "site", "range_gain"]
+"#;
+
+    #[test]
+    fn parses_a_good_file() {
+        let c = Config::from_toml(GOOD).unwrap();
+        assert_eq!(c.radars.len(), 2);
+        assert_eq!(c.master, 0);
+        assert_eq!(c.mode, Mode::Sequential);
+        assert_eq!(c.registration.min_pairs, 20);
+        assert_eq!(c.radars[1].estimate.count(), 5);
+    }
+
+    fn err(text: &str) -> String {
+        Config::from_toml(text).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn refuses_bad_files_naming_key_and_reason() {
+        assert!(err(&GOOD.replace("master = \"A\"", "master = \"Z\"")).contains("network.master"));
+        assert!(err(&GOOD.replace("id = \"B\"", "id = \"A\"")).contains("duplicate"));
+        assert!(err(&GOOD.replacen("x_m = 0.0\n", "", 1)).contains("radar[0].x_m: missing site"));
+        let e = err(&GOOD.replacen("range_sigma_m = 60.0", "range_sigma_m = -1.0", 1));
+        assert!(
+            e.contains("radar[0].range_sigma_m") && e.contains("positive"),
+            "{e}"
+        );
+        let e = err(&GOOD.replace("\"range_gain\"", "\"range_gian\""));
+        assert!(
+            e.contains("radar[1].estimate") && e.contains("range_gian"),
+            "{e}"
+        );
+        assert!(err(&GOOD.replace("[network]", "[network]\nfoo = 1")).contains("foo"));
+    }
+
+    #[test]
+    fn environment_overrides_any_key() {
+        let env = vec![
+            (
+                "GRIDLOCK_SERVER__HTTP".to_string(),
+                "127.0.0.1:0".to_string(),
+            ),
+            (
+                "GRIDLOCK_REGISTRATION__MIN_PAIRS".to_string(),
+                "7".to_string(),
+            ),
+            ("OTHER".to_string(), "x".to_string()),
+        ];
+        let c = Config::from_toml_with_env(GOOD, "t", env.into_iter()).unwrap();
+        assert_eq!(c.server.http, "127.0.0.1:0");
+        assert_eq!(c.registration.min_pairs, 7);
+    }
+}

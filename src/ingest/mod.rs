@@ -1,0 +1,7 @@
+//! Ingest: the boundary where plot and reference JSON becomes domain types. Everything
+//! past this module holds validated plots (known radar, finite values, range > 0,
+//! azimuth in [0, 360), radians inside).
+
+pub mod parse;
+
+pub use parse::{InputError, Parser, Plot, ReferencePoint};

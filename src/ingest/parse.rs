@@ -1,0 +1,485 @@
+//! Plot and reference parsing. The fast path deserialises into a borrowed struct; only
+//! when it fails is the line re-read as a generic value to name the offending field.
+
+use std::borrow::Cow;
+use std::collections::HashMap;
+use std::io::BufRead;
+use std::path::Path;
+
+use nalgebra::Vector3;
+use serde::Deserialize;
+
+use crate::config::Config;
+use crate::geometry::{Frame, Geodetic, geodetic_to_ecef};
+
+/// A validated radar plot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plot {
+    /// Index into the configured radars.
+    pub radar: usize,
+    /// Reported time, seconds since the UNIX epoch.
+    pub time_s: f64,
+    /// Measured slant range.
+    pub range_m: f64,
+    /// Measured azimuth, clockwise from north.
+    pub azimuth_rad: f64,
+    /// Identity shared by all radars (Mode S address or simulator id).
+    pub target: Option<Box<str>>,
+    /// Target height above the WGS84 ellipsoid.
+    pub altitude_m: Option<f64>,
+    /// The station's own track number.
+    pub track: Option<u32>,
+}
+
+/// A validated GPS / ADS-B reference position.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReferencePoint {
+    pub time_s: f64,
+    pub target: Box<str>,
+    /// Common-frame position.
+    pub position: Vector3<f64>,
+    pub sigma_m: f64,
+}
+
+/// Why one input object was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{message}")]
+pub struct InputError {
+    /// The field at fault, when one is.
+    pub field: Option<String>,
+    pub message: String,
+    /// Malformed JSON (as opposed to a well-formed but invalid object).
+    pub syntax: bool,
+}
+
+impl InputError {
+    fn field(field: &str, message: impl Into<String>) -> InputError {
+        InputError {
+            field: Some(field.to_string()),
+            message: message.into(),
+            syntax: false,
+        }
+    }
+}
+
+#[derive(Deserialize)]
+struct RawPlot<'a> {
+    #[serde(borrow)]
+    radar: Cow<'a, str>,
+    time: f64,
+    range_m: f64,
+    azimuth_deg: f64,
+    #[serde(borrow, default)]
+    target: Option<Cow<'a, str>>,
+    #[serde(default)]
+    altitude_m: Option<f64>,
+    #[serde(default)]
+    track: Option<u32>,
+}
+
+#[derive(Deserialize)]
+struct RawReference<'a> {
+    time: f64,
+    #[serde(borrow)]
+    target: Cow<'a, str>,
+    x_m: Option<f64>,
+    y_m: Option<f64>,
+    lat_deg: Option<f64>,
+    lon_deg: Option<f64>,
+    alt_m: Option<f64>,
+    sigma_m: f64,
+}
+
+/// Parses plots and references against one configuration (radar ids, frame).
+#[derive(Debug, Clone)]
+pub struct Parser {
+    radars: HashMap<String, usize>,
+    frame: Frame,
+}
+
+impl Parser {
+    pub fn new(config: &Config) -> Parser {
+        Parser {
+            radars: config
+                .radars
+                .iter()
+                .enumerate()
+                .map(|(i, r)| (r.id.clone(), i))
+                .collect(),
+            frame: config.frame,
+        }
+    }
+
+    /// One plot from one JSON object.
+    pub fn plot(&self, text: &str) -> Result<Plot, InputError> {
+        match serde_json::from_str::<RawPlot>(text) {
+            Ok(raw) => self.validate_plot(raw),
+            Err(e) => Err(diagnose(text, e, PLOT_FIELDS)),
+        }
+    }
+
+    /// One plot from an already-parsed JSON value (array bodies).
+    pub fn plot_value(&self, v: &serde_json::Value) -> Result<Plot, InputError> {
+        match RawPlot::deserialize(v) {
+            Ok(raw) => self.validate_plot(raw),
+            Err(e) => Err(diagnose_value(v, e.to_string(), PLOT_FIELDS)),
+        }
+    }
+
+    fn validate_plot(&self, raw: RawPlot) -> Result<Plot, InputError> {
+        let radar = *self
+            .radars
+            .get(raw.radar.as_ref())
+            .ok_or_else(|| InputError::field("radar", format!("unknown radar {:?}", raw.radar)))?;
+        finite("time", raw.time)?;
+        finite("range_m", raw.range_m)?;
+        if raw.range_m <= 0.0 {
+            return Err(InputError::field("range_m", "range_m must be > 0"));
+        }
+        finite("azimuth_deg", raw.azimuth_deg)?;
+        if !(0.0..360.0).contains(&raw.azimuth_deg) {
+            return Err(InputError::field(
+                "azimuth_deg",
+                "azimuth_deg must be in [0, 360)",
+            ));
+        }
+        if let Some(a) = raw.altitude_m {
+            finite("altitude_m", a)?;
+        } else if self.frame == Frame::Wgs84 {
+            return Err(InputError::field(
+                "altitude_m",
+                "altitude_m is required in the wgs84 frame",
+            ));
+        }
+        if raw.target.as_deref() == Some("") {
+            return Err(InputError::field("target", "target must not be empty"));
+        }
+        Ok(Plot {
+            radar,
+            time_s: raw.time,
+            range_m: raw.range_m,
+            azimuth_rad: raw.azimuth_deg.to_radians(),
+            target: raw.target.map(|t| t.into()),
+            altitude_m: raw.altitude_m,
+            track: raw.track,
+        })
+    }
+
+    /// One reference position from one JSON object.
+    pub fn reference(&self, text: &str) -> Result<ReferencePoint, InputError> {
+        match serde_json::from_str::<RawReference>(text) {
+            Ok(raw) => self.validate_reference(raw),
+            Err(e) => Err(diagnose(text, e, REFERENCE_FIELDS)),
+        }
+    }
+
+    pub fn reference_value(&self, v: &serde_json::Value) -> Result<ReferencePoint, InputError> {
+        match RawReference::deserialize(v) {
+            Ok(raw) => self.validate_reference(raw),
+            Err(e) => Err(diagnose_value(v, e.to_string(), REFERENCE_FIELDS)),
+        }
+    }
+
+    fn validate_reference(&self, raw: RawReference) -> Result<ReferencePoint, InputError> {
+        finite("time", raw.time)?;
+        finite("sigma_m", raw.sigma_m)?;
+        if raw.sigma_m <= 0.0 {
+            return Err(InputError::field("sigma_m", "sigma_m must be > 0"));
+        }
+        if raw.target.is_empty() {
+            return Err(InputError::field("target", "target must not be empty"));
+        }
+        let need = |name: &str, v: Option<f64>| {
+            let v = v.ok_or_else(|| {
+                InputError::field(name, format!("{name} is required in this frame"))
+            })?;
+            finite(name, v).map(|_| v)
+        };
+        let position = match self.frame {
+            Frame::Flat => Vector3::new(need("x_m", raw.x_m)?, need("y_m", raw.y_m)?, 0.0),
+            Frame::Wgs84 => {
+                let lat = need("lat_deg", raw.lat_deg)?;
+                let lon = need("lon_deg", raw.lon_deg)?;
+                let alt = need("alt_m", raw.alt_m)?;
+                if !(-90.0..=90.0).contains(&lat) {
+                    return Err(InputError::field("lat_deg", "lat_deg must be in [-90, 90]"));
+                }
+                geodetic_to_ecef(Geodetic {
+                    lat_rad: lat.to_radians(),
+                    lon_rad: lon.to_radians(),
+                    height_m: alt,
+                })
+            }
+        };
+        Ok(ReferencePoint {
+            time_s: raw.time,
+            target: raw.target.into(),
+            position,
+            sigma_m: raw.sigma_m,
+        })
+    }
+}
+
+const PLOT_FIELDS: &[(&str, FieldKind)] = &[
+    ("radar", FieldKind::String),
+    ("time", FieldKind::Number),
+    ("range_m", FieldKind::Number),
+    ("azimuth_deg", FieldKind::Number),
+    ("target", FieldKind::OptString),
+    ("altitude_m", FieldKind::OptNumber),
+    ("track", FieldKind::OptInteger),
+];
+
+const REFERENCE_FIELDS: &[(&str, FieldKind)] = &[
+    ("time", FieldKind::Number),
+    ("target", FieldKind::String),
+    ("sigma_m", FieldKind::Number),
+    ("x_m", FieldKind::OptNumber),
+    ("y_m", FieldKind::OptNumber),
+    ("lat_deg", FieldKind::OptNumber),
+    ("lon_deg", FieldKind::OptNumber),
+    ("alt_m", FieldKind::OptNumber),
+];
+
+#[derive(Clone, Copy)]
+enum FieldKind {
+    String,
+    Number,
+    OptString,
+    OptNumber,
+    OptInteger,
+}
+
+fn finite(field: &str, v: f64) -> Result<(), InputError> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(InputError::field(
+            field,
+            format!("{field} must be a finite number"),
+        ))
+    }
+}
+
+/// Slow path: the fast parse failed; find out why, naming the field when there is one.
+fn diagnose(text: &str, err: serde_json::Error, fields: &[(&str, FieldKind)]) -> InputError {
+    match serde_json::from_str::<serde_json::Value>(text) {
+        Ok(v) => diagnose_value(&v, err.to_string(), fields),
+        Err(syntax) => InputError {
+            field: None,
+            message: format!(
+                "malformed JSON at line {} column {}: {syntax}",
+                syntax.line(),
+                syntax.column()
+            ),
+            syntax: true,
+        },
+    }
+}
+
+fn diagnose_value(
+    v: &serde_json::Value,
+    fallback: String,
+    fields: &[(&str, FieldKind)],
+) -> InputError {
+    let Some(obj) = v.as_object() else {
+        return InputError {
+            field: None,
+            message: "expected a JSON object".into(),
+            syntax: false,
+        };
+    };
+    for (name, kind) in fields {
+        let value = obj.get(*name);
+        let ok = match (kind, value) {
+            (FieldKind::String, Some(x)) => x.is_string(),
+            (FieldKind::Number, Some(x)) => x.is_number(),
+            (FieldKind::String | FieldKind::Number, None) => {
+                return InputError::field(name, format!("missing field {name}"));
+            }
+            (_, None | Some(serde_json::Value::Null)) => true,
+            (FieldKind::OptString, Some(x)) => x.is_string(),
+            (FieldKind::OptNumber, Some(x)) => x.is_number(),
+            (FieldKind::OptInteger, Some(x)) => x.as_u64().is_some_and(|n| n <= u32::MAX as u64),
+        };
+        if !ok {
+            return InputError::field(name, format!("field {name} has the wrong type"));
+        }
+    }
+    InputError {
+        field: None,
+        message: fallback,
+        syntax: false,
+    }
+}
+
+impl Plot {
+    /// The plot as one line of the input format.
+    pub fn to_json(&self, config: &Config) -> String {
+        let mut v = serde_json::json!({
+            "radar": config.radars[self.radar].id,
+            "time": self.time_s,
+            "range_m": self.range_m,
+            "azimuth_deg": self.azimuth_rad.to_degrees().rem_euclid(360.0),
+        });
+        if let Some(t) = &self.target {
+            v["target"] = serde_json::json!(t);
+        }
+        if let Some(a) = self.altitude_m {
+            v["altitude_m"] = serde_json::json!(a);
+        }
+        if let Some(t) = self.track {
+            v["track"] = serde_json::json!(t);
+        }
+        v.to_string()
+    }
+}
+
+impl ReferencePoint {
+    /// The reference position as one line of the input format, in the config's frame.
+    pub fn to_json(&self, frame: Frame) -> String {
+        match frame {
+            Frame::Flat => serde_json::json!({
+                "time": self.time_s, "target": self.target,
+                "x_m": self.position.x, "y_m": self.position.y, "sigma_m": self.sigma_m,
+            }),
+            Frame::Wgs84 => {
+                let g = crate::geometry::ecef_to_geodetic(&self.position);
+                serde_json::json!({
+                    "time": self.time_s, "target": self.target,
+                    "lat_deg": g.lat_rad.to_degrees(), "lon_deg": g.lon_rad.to_degrees(),
+                    "alt_m": g.height_m, "sigma_m": self.sigma_m,
+                })
+            }
+        }
+        .to_string()
+    }
+}
+
+/// A refused line of an input file.
+#[derive(Debug, thiserror::Error)]
+pub enum FileError {
+    #[error("cannot read {path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}:{line}: {error}")]
+    Line {
+        path: String,
+        line: usize,
+        error: InputError,
+    },
+}
+
+/// Reads an NDJSON file (blank lines allowed), refusing it at the first bad line.
+pub fn read_ndjson<T>(
+    path: &Path,
+    mut parse: impl FnMut(&str) -> Result<T, InputError>,
+) -> Result<Vec<T>, FileError> {
+    let io = |source| FileError::Io {
+        path: path.display().to_string(),
+        source,
+    };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let mut out = Vec::new();
+    for (i, line) in std::io::BufReader::new(file).lines().enumerate() {
+        let line = line.map_err(io)?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        out.push(parse(&line).map_err(|error| FileError::Line {
+            path: path.display().to_string(),
+            line: i + 1,
+            error,
+        })?);
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn parser() -> Parser {
+        let c = Config::from_toml(
+            r#"
+[network]
+master = "A"
+[[radar]]
+id = "A"
+x_m = 0.0
+y_m = 0.0
+range_sigma_m = 60.0
+azimuth_sigma_deg = 0.1
+"#,
+        )
+        .unwrap();
+        Parser::new(&c)
+    }
+
+    #[test]
+    fn parses_the_documented_plot() {
+        let p = parser()
+            .plot(r#"{"radar":"A","time":1700000012.5,"range_m":123456.7,"azimuth_deg":45.123,"target":"a0001f","altitude_m":10500.0,"track":17,"extra":[1]}"#)
+            .unwrap();
+        assert_eq!(p.radar, 0);
+        assert_eq!(p.track, Some(17));
+        assert_eq!(p.target.as_deref(), Some("a0001f"));
+        assert!((p.azimuth_rad - 45.123f64.to_radians()).abs() < 1e-15);
+    }
+
+    #[test]
+    fn names_the_field_at_fault() {
+        let p = parser();
+        let field = |s: &str| p.plot(s).unwrap_err().field;
+        let f = |s: &str| Some(s.to_string());
+        assert_eq!(
+            field(r#"{"radar":"A","time":1,"range_m":5}"#),
+            f("azimuth_deg")
+        );
+        assert_eq!(
+            field(r#"{"radar":"A","time":1,"range_m":5,"azimuth_deg":360}"#),
+            f("azimuth_deg")
+        );
+        assert_eq!(
+            field(r#"{"radar":"A","time":1,"range_m":0,"azimuth_deg":3}"#),
+            f("range_m")
+        );
+        assert_eq!(
+            field(r#"{"radar":"A","time":"x","range_m":5,"azimuth_deg":3}"#),
+            f("time")
+        );
+        assert_eq!(
+            field(r#"{"radar":"Q","time":1,"range_m":5,"azimuth_deg":3}"#),
+            f("radar")
+        );
+        assert_eq!(
+            field(r#"{"radar":"A","time":1,"range_m":1e999,"azimuth_deg":3}"#).is_some()
+                || p.plot(r#"{"radar":"A","time":1,"range_m":1e999,"azimuth_deg":3}"#)
+                    .unwrap_err()
+                    .syntax,
+            true
+        );
+        let e = p.plot(r#"{"radar":"A", "time"#).unwrap_err();
+        assert!(e.syntax && e.message.contains("line 1"), "{e}");
+        assert_eq!(p.plot("[1,2]").unwrap_err().field, None);
+    }
+
+    proptest! {
+        #[test]
+        fn never_panics_on_arbitrary_text(s in ".{0,200}") {
+            let _ = parser().plot(&s);
+            let _ = parser().reference(&s);
+        }
+
+        #[test]
+        fn valid_plots_round_trip(t in 0.0f64..2e9, r in 1.0f64..5e5, a in 0.0f64..360.0) {
+            let line = format!(r#"{{"radar":"A","time":{t},"range_m":{r},"azimuth_deg":{a}}}"#);
+            let p = parser().plot(&line).unwrap();
+            prop_assert_eq!(p.time_s, t);
+            prop_assert_eq!(p.range_m, r);
+        }
+    }
+}

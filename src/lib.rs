@@ -1,0 +1,23 @@
+//! gridlock: keeps a network of radars registered.
+//!
+//! Every radar's plots carry systematic errors (range offset and gain, azimuth
+//! north-alignment, surveyed site, time stamp). gridlock estimates them with the
+//! sequential least squares registration method over the master→slave graph and
+//! removes them.
+//!
+//! # Layout
+//! - [`config`]: the TOML network description, validated, with environment overrides.
+//! - [`geometry`]: flat and WGS84 frames, sites, the measurement model and its derivatives.
+//! - [`ingest`]: plot and reference JSON parsed once into domain types.
+//! - [`alignment`]: per-radar, per-target series and the time-alignment rule.
+//! - [`registration`]: the weighted LSRM adjustment and the network modes.
+//! - [`simulate`]: scenarios, rotating-antenna plots, real trajectory replay.
+//! - [`cli`]: the command-line tools (`estimate`, `simulate`).
+
+pub mod alignment;
+pub mod cli;
+pub mod config;
+pub mod geometry;
+pub mod ingest;
+pub mod registration;
+pub mod simulate;

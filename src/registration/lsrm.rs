@@ -1,0 +1,707 @@
+//! The least squares registration method: a weighted Gauss-Newton adjustment of the
+//! seed's objective f = Σ (P_i² + Q_i²), generalised to any set of links (subject radar
+//! against a reference radar or against GPS/ADS-B reference data) and any set of free
+//! radars. Sequential registration is one free radar against a fixed neighbour; joint
+//! registration is every radar at once.
+//!
+//! Each pair's residual is taken in the local east/north plane and weighted by the
+//! inverse of the sum of both position covariances (the subject plot's, and the
+//! interpolated reference's). A Cauchy-weighted first pass finds the outliers, a χ² gate
+//! removes them, and a plain weighted solve on the inliers gives the estimate and its
+//! covariance.
+
+use nalgebra::{DMatrix, DVector, Matrix2, Matrix2x3, Matrix3, SMatrix, Vector2, Vector3};
+
+use crate::alignment::{Observations, Segment, align};
+use crate::config::{Config, RegistrationConfig, Weighting};
+use crate::geometry::{Frame, Located, east_north_projection};
+use crate::registration::params::{BiasCovariance, BiasVector, N_PARAMS, Param, ParamMask};
+
+type Matrix2x12 = SMatrix<f64, 2, 12>;
+type Matrix12 = SMatrix<f64, 12, 12>;
+type Vector12 = SMatrix<f64, 12, 1>;
+
+/// Cauchy loss scale, in units of the pair's Mahalanobis distance.
+const CAUCHY_C2: f64 = 9.0;
+/// Damping on the scaled normal matrix: keeps singular problems solvable without
+/// moving well-posed solutions.
+const DAMPING: f64 = 1e-12;
+const MAX_ITERATIONS: usize = 40;
+
+/// What a subject radar's plots are compared with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Source {
+    Radar(usize),
+    Reference,
+}
+
+/// A (subject, reference) pairing whose plots enter the objective.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Link {
+    pub subject: usize,
+    pub reference: Source,
+}
+
+/// Inlier counts and fit figures of one link.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct LinkStats {
+    pub pairs: usize,
+    pub rejected: usize,
+    /// Σ |residual|², m².
+    pub sum_sq_m2: f64,
+    /// Σ residualᵀ S⁻¹ residual.
+    pub chi2: f64,
+}
+
+/// The result of one adjustment.
+#[derive(Debug, Clone)]
+pub struct Outcome {
+    /// Every radar's bias; free radars at their estimate.
+    pub params: Vec<BiasVector>,
+    /// Covariance of the free unknowns from this adjustment's data alone, scaled by
+    /// max(1, χ²/dof).
+    pub covariance: DMatrix<f64>,
+    /// For each fixed reference radar: ∂(unknowns)/∂(its six slots), to carry its own
+    /// uncertainty into the estimate.
+    pub sensitivity: Vec<(usize, DMatrix<f64>)>,
+    /// Condition number of the scaled information matrix.
+    pub condition: f64,
+    pub links: Vec<LinkStats>,
+    pub chi2_per_dof: f64,
+    pub converged: bool,
+}
+
+#[derive(Debug, Clone)]
+struct Block {
+    offset: usize,
+    slots: Vec<usize>,
+}
+
+/// Subject plot `s` paired with reference samples of `segment` (absolute indices).
+#[derive(Debug, Clone, Copy)]
+struct PairRef {
+    s: usize,
+    seg: Segment,
+}
+
+#[derive(Debug, Clone, Default)]
+struct LinkPairs {
+    pairs: Vec<PairRef>,
+    /// East/north projection per pair (wgs84 only).
+    proj: Vec<Matrix2x3<f64>>,
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum Stage {
+    Robust,
+    Plain,
+}
+
+struct PairEval {
+    r: Vector2<f64>,
+    d2: f64,
+    s_cov: Matrix2<f64>,
+    s_inv: Matrix2<f64>,
+    /// ∂r/∂(subject slots, reference slots).
+    j: Matrix2x12,
+}
+
+struct LinkContext<'l> {
+    link: &'l Link,
+    ref_times: Vec<f64>,
+    /// Reference reported time minus subject reported time of the same instant.
+    shift: f64,
+}
+
+struct Normal {
+    n: DMatrix<f64>,
+    b: DVector<f64>,
+    /// Σ Jᵀ W S W J, for the sandwich covariance of the unweighted estimator.
+    meat: DMatrix<f64>,
+    cross: Vec<(usize, DMatrix<f64>)>,
+    objective: f64,
+    links: Vec<LinkStats>,
+}
+
+/// One adjustment problem over a fixed set of links and free radars.
+pub struct Problem<'a> {
+    config: &'a Config,
+    obs: &'a Observations,
+    links: Vec<Link>,
+    blocks: Vec<Option<Block>>,
+    n_unknowns: usize,
+    weighting: Weighting,
+    estimates_time: bool,
+}
+
+impl<'a> Problem<'a> {
+    pub fn new(
+        config: &'a Config,
+        obs: &'a Observations,
+        links: Vec<Link>,
+        free: &[usize],
+        weighting: Weighting,
+    ) -> Problem<'a> {
+        let mut blocks = vec![None; config.radars.len()];
+        let mut offset = 0;
+        for &r in free {
+            let slots: Vec<usize> = config.radars[r]
+                .estimate
+                .params()
+                .map(Param::slot)
+                .collect();
+            let n = slots.len();
+            blocks[r] = Some(Block { offset, slots });
+            offset += n;
+        }
+        let estimates_time = free
+            .iter()
+            .any(|&r| config.radars[r].estimate.estimates_time());
+        Problem {
+            config,
+            obs,
+            links,
+            blocks,
+            n_unknowns: offset,
+            weighting,
+            estimates_time,
+        }
+    }
+
+    fn reg(&self) -> &RegistrationConfig {
+        &self.config.registration
+    }
+
+    /// Locates every plot of the radars the links touch.
+    fn locate(&self, params: &[BiasVector]) -> Vec<Vec<Option<Located>>> {
+        let mut needed = vec![false; self.config.radars.len()];
+        for l in &self.links {
+            needed[l.subject] = true;
+            if let Source::Radar(r) = l.reference {
+                needed[r] = true;
+            }
+        }
+        (0..self.config.radars.len())
+            .map(|r| {
+                if !needed[r] {
+                    return Vec::new();
+                }
+                let site = &self.config.radars[r].site;
+                self.obs.radars[r]
+                    .samples
+                    .iter()
+                    .map(|p| site.locate(&params[r], p.range_m, p.azimuth_rad, p.altitude_m))
+                    .collect()
+            })
+            .collect()
+    }
+
+    fn time_offset(params: &[BiasVector], source: Source) -> f64 {
+        match source {
+            Source::Radar(r) => params[r][Param::TimeOffset.slot()],
+            Source::Reference => 0.0,
+        }
+    }
+
+    fn reference_times(
+        &self,
+        source: Source,
+    ) -> (
+        Vec<f64>,
+        &std::collections::HashMap<u32, std::ops::Range<usize>>,
+    ) {
+        match source {
+            Source::Radar(r) => {
+                let s = &self.obs.radars[r];
+                (s.samples.iter().map(|p| p.time_s).collect(), &s.by_target)
+            }
+            Source::Reference => {
+                let s = &self.obs.reference;
+                (s.samples.iter().map(|p| p.time_s).collect(), &s.by_target)
+            }
+        }
+    }
+
+    fn reference_position(
+        &self,
+        source: Source,
+        located: &[Vec<Option<Located>>],
+        k: usize,
+    ) -> Option<Vector3<f64>> {
+        match source {
+            Source::Radar(r) => located[r][k].map(|l| l.position),
+            Source::Reference => Some(self.obs.reference.samples[k].position),
+        }
+    }
+
+    /// Time-aligns every link's subject plots with the reference track.
+    fn build_pairs(
+        &self,
+        params: &[BiasVector],
+        located: &[Vec<Option<Located>>],
+    ) -> Vec<LinkPairs> {
+        let max_gap = self.reg().max_gap_s;
+        self.links
+            .iter()
+            .map(|link| {
+                let subject = &self.obs.radars[link.subject];
+                let (ref_times, ref_index) = self.reference_times(link.reference);
+                let shift = Self::time_offset(params, link.reference)
+                    - params[link.subject][Param::TimeOffset.slot()];
+                let mut out = LinkPairs::default();
+                for (target, srange) in &subject.by_target {
+                    let Some(rrange) = ref_index.get(target) else {
+                        continue;
+                    };
+                    let times = &ref_times[rrange.clone()];
+                    for s in srange.clone() {
+                        let tau = subject.samples[s].time_s + shift;
+                        if let Some(seg) = align(times, tau, max_gap) {
+                            let seg = Segment {
+                                k0: seg.k0 + rrange.start,
+                                k1: seg.k1 + rrange.start,
+                                alpha: seg.alpha,
+                            };
+                            out.pairs.push(PairRef { s, seg });
+                        }
+                    }
+                }
+                if self.config.frame == Frame::Wgs84 {
+                    out.proj = out
+                        .pairs
+                        .iter()
+                        .map(|p| {
+                            let at = self
+                                .reference_position(link.reference, located, p.seg.k0)
+                                .unwrap_or(self.config.radars[link.subject].site.origin);
+                            east_north_projection(Frame::Wgs84, &at)
+                        })
+                        .collect();
+                }
+                out
+            })
+            .collect()
+    }
+
+    /// Number of pairs each link would have with zero biases (the graph's edge weight).
+    pub fn count_pairs(&self) -> Vec<usize> {
+        let params = vec![BiasVector::zeros(); self.config.radars.len()];
+        let max_gap = self.reg().max_gap_s;
+        self.links
+            .iter()
+            .map(|link| {
+                let subject = &self.obs.radars[link.subject];
+                let (ref_times, ref_index) = self.reference_times(link.reference);
+                let _ = &params;
+                subject
+                    .by_target
+                    .iter()
+                    .filter_map(|(t, srange)| ref_index.get(t).map(|r| (srange, r)))
+                    .map(|(srange, rrange)| {
+                        let times = &ref_times[rrange.clone()];
+                        subject.samples[srange.clone()]
+                            .iter()
+                            .filter(|p| align(times, p.time_s, max_gap).is_some())
+                            .count()
+                    })
+                    .sum()
+            })
+            .collect()
+    }
+
+    /// Scatter map of one radar's six slots into the unknown vector.
+    fn slot_map(&self, radar: usize) -> [Option<usize>; N_PARAMS] {
+        let mut m = [None; N_PARAMS];
+        if let Some(b) = &self.blocks[radar] {
+            for (k, &slot) in b.slots.iter().enumerate() {
+                m[slot] = Some(b.offset + k);
+            }
+        }
+        m
+    }
+
+    /// Residual, covariance and Jacobian of one pair; `None` when a plot of it cannot be
+    /// located or its covariance is singular.
+    fn eval_pair(
+        &self,
+        ctx: &LinkContext,
+        params: &[BiasVector],
+        located: &[Vec<Option<Located>>],
+        pair: &PairRef,
+        proj: Option<&Matrix2x3<f64>>,
+    ) -> Option<PairEval> {
+        let link = ctx.link;
+        let subject_cfg = &self.config.radars[link.subject];
+        let ls = located[link.subject][pair.s]?;
+        let seg = pair.seg;
+        let (t0, t1) = (ctx.ref_times[seg.k0], ctx.ref_times[seg.k1]);
+        let tau = self.obs.radars[link.subject].samples[pair.s].time_s + ctx.shift;
+        let (alpha, dt) = if seg.k1 == seg.k0 {
+            (0.0, f64::INFINITY)
+        } else {
+            ((tau - t0) / (t1 - t0), t1 - t0)
+        };
+        let e = proj
+            .copied()
+            .unwrap_or_else(|| Matrix2x3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0));
+        // Reference side: position, covariance and Jacobian at the subject's instant.
+        let (p_ref, cov_ref, j_ref, v_ref) = match link.reference {
+            Source::Radar(r) => {
+                let rc = &self.config.radars[r];
+                let (l0, l1) = (located[r][seg.k0]?, located[r][seg.k1]?);
+                let c0 = l0.covariance(rc.range_sigma_m, rc.azimuth_sigma_rad);
+                let c1 = l1.covariance(rc.range_sigma_m, rc.azimuth_sigma_rad);
+                (
+                    l0.position * (1.0 - alpha) + l1.position * alpha,
+                    c0 * (1.0 - alpha).powi(2) + c1 * alpha.powi(2),
+                    l0.jacobian(&rc.site, &params[r]) * (1.0 - alpha)
+                        + l1.jacobian(&rc.site, &params[r]) * alpha,
+                    (l1.position - l0.position) / dt,
+                )
+            }
+            Source::Reference => {
+                let s0 = &self.obs.reference.samples[seg.k0];
+                let s1 = &self.obs.reference.samples[seg.k1];
+                let var = (s0.sigma_m * (1.0 - alpha)).powi(2) + (s1.sigma_m * alpha).powi(2);
+                (
+                    s0.position * (1.0 - alpha) + s1.position * alpha,
+                    Matrix3::identity() * var,
+                    nalgebra::Matrix3x6::zeros(),
+                    (s1.position - s0.position) / dt,
+                )
+            }
+        };
+        let r: Vector2<f64> = e * (ls.position - p_ref);
+        let cov_s = ls.covariance(subject_cfg.range_sigma_m, subject_cfg.azimuth_sigma_rad);
+        let s_cov: Matrix2<f64> = e * (cov_s + cov_ref) * e.transpose();
+        let s_inv = s_cov.try_inverse()?;
+        let mut j = Matrix2x12::zeros();
+        j.fixed_view_mut::<2, 6>(0, 0)
+            .copy_from(&(e * ls.jacobian(&subject_cfg.site, &params[link.subject])));
+        j.fixed_view_mut::<2, 6>(0, 6).copy_from(&(-(e * j_ref)));
+        // Reported = true time + offset: a late subject clock meets the reference track
+        // at an earlier instant.
+        let v: Vector2<f64> = e * v_ref;
+        if v.iter().all(|x| x.is_finite()) {
+            j.set_column(Param::TimeOffset.slot(), &v);
+            j.set_column(6 + Param::TimeOffset.slot(), &(-v));
+        }
+        Some(PairEval {
+            d2: r.dot(&(s_inv * r)),
+            r,
+            s_cov,
+            s_inv,
+            j,
+        })
+    }
+
+    fn link_context(&self, li: usize, params: &[BiasVector]) -> LinkContext<'_> {
+        let link = &self.links[li];
+        LinkContext {
+            link,
+            ref_times: self.reference_times(link.reference).0,
+            shift: Self::time_offset(params, link.reference)
+                - params[link.subject][Param::TimeOffset.slot()],
+        }
+    }
+
+    fn accumulate(
+        &self,
+        params: &[BiasVector],
+        pairs: &[LinkPairs],
+        located: &[Vec<Option<Located>>],
+        stage: Stage,
+        gate: Option<&[Vec<bool>]>,
+        with_cross: bool,
+    ) -> Normal {
+        let n = self.n_unknowns;
+        let mut normal = Normal {
+            n: DMatrix::zeros(n, n),
+            b: DVector::zeros(n),
+            meat: DMatrix::zeros(n, n),
+            cross: Vec::new(),
+            objective: 0.0,
+            links: Vec::with_capacity(self.links.len()),
+        };
+        for (li, link) in self.links.iter().enumerate() {
+            let ctx = self.link_context(li, params);
+            let mut a = Matrix12::zeros();
+            let mut meat = Matrix12::zeros();
+            let mut g = Vector12::zeros();
+            let mut stats = LinkStats::default();
+            let lp = &pairs[li];
+            for (pi, pair) in lp.pairs.iter().enumerate() {
+                if gate.is_some_and(|g| !g[li][pair.s]) {
+                    stats.rejected += 1;
+                    continue;
+                }
+                let Some(pe) = self.eval_pair(&ctx, params, located, pair, lp.proj.get(pi)) else {
+                    continue;
+                };
+                stats.pairs += 1;
+                stats.sum_sq_m2 += pe.r.norm_squared();
+                stats.chi2 += pe.d2;
+                let (w, robust) = match (stage, self.weighting) {
+                    (Stage::Robust, _) => {
+                        normal.objective += CAUCHY_C2 * (1.0 + pe.d2 / CAUCHY_C2).ln();
+                        (pe.s_inv, 1.0 / (1.0 + pe.d2 / CAUCHY_C2))
+                    }
+                    (Stage::Plain, Weighting::Covariance) => {
+                        normal.objective += pe.d2;
+                        (pe.s_inv, 1.0)
+                    }
+                    (Stage::Plain, Weighting::Unweighted) => {
+                        normal.objective += pe.r.norm_squared();
+                        (Matrix2::identity(), 1.0)
+                    }
+                };
+                let wj = w * pe.j * robust;
+                a += pe.j.transpose() * wj;
+                g += wj.transpose() * pe.r;
+                if stage == Stage::Plain && self.weighting == Weighting::Unweighted {
+                    meat += wj.transpose() * pe.s_cov * wj;
+                }
+            }
+            if self.weighting == Weighting::Covariance {
+                meat = a;
+            }
+            // Scatter the 12×12 link block into the unknowns.
+            let maps = [
+                self.slot_map(link.subject),
+                match link.reference {
+                    Source::Radar(r) => self.slot_map(r),
+                    Source::Reference => [None; N_PARAMS],
+                },
+            ];
+            let global: Vec<(usize, usize)> = (0..12)
+                .filter_map(|k| maps[k / 6][k % 6].map(|gi| (k, gi)))
+                .collect();
+            for &(k, gi) in &global {
+                normal.b[gi] += g[k];
+                for &(l, gj) in &global {
+                    normal.n[(gi, gj)] += a[(k, l)];
+                    normal.meat[(gi, gj)] += meat[(k, l)];
+                }
+            }
+            if let (true, Source::Radar(r)) = (with_cross, link.reference) {
+                if self.blocks[r].is_none() {
+                    let mut x = DMatrix::zeros(n, N_PARAMS);
+                    for &(k, gi) in &global {
+                        for slot in 0..N_PARAMS {
+                            x[(gi, slot)] += a[(k, 6 + slot)];
+                        }
+                    }
+                    normal.cross.push((r, x));
+                }
+            }
+            normal.links.push(stats);
+        }
+        normal
+    }
+
+    fn apply(&self, params: &[BiasVector], delta: &DVector<f64>, scale: f64) -> Vec<BiasVector> {
+        let mut out = params.to_vec();
+        for (r, b) in self.blocks.iter().enumerate() {
+            if let Some(b) = b {
+                for (k, &slot) in b.slots.iter().enumerate() {
+                    out[r][slot] += scale * delta[b.offset + k];
+                }
+            }
+        }
+        out
+    }
+
+    /// Inlier flags per link, indexed by subject plot: the pair's squared Mahalanobis
+    /// distance within the gate.
+    fn gate_flags(
+        &self,
+        params: &[BiasVector],
+        pairs: &[LinkPairs],
+        located: &[Vec<Option<Located>>],
+    ) -> Vec<Vec<bool>> {
+        let gate = self.reg().gate_chi2;
+        pairs
+            .iter()
+            .enumerate()
+            .map(|(li, lp)| {
+                let ctx = self.link_context(li, params);
+                let mut flags = vec![false; self.obs.radars[ctx.link.subject].len()];
+                for (pi, p) in lp.pairs.iter().enumerate() {
+                    flags[p.s] = self
+                        .eval_pair(&ctx, params, located, p, lp.proj.get(pi))
+                        .is_some_and(|pe| pe.d2 <= gate);
+                }
+                flags
+            })
+            .collect()
+    }
+
+    /// Iterates Gauss-Newton with a backtracking line search to convergence.
+    fn iterate(
+        &self,
+        params: &mut Vec<BiasVector>,
+        pairs: &mut Vec<LinkPairs>,
+        stage: Stage,
+        gate: Option<&[Vec<bool>]>,
+    ) -> bool {
+        let mut located = self.locate(params);
+        for _ in 0..MAX_ITERATIONS {
+            let normal = self.accumulate(params, pairs, &located, stage, gate, false);
+            let Some(delta) = scaled_solve(&normal.n, &normal.b) else {
+                return false;
+            };
+            let step_size = scaled_norm(&normal.n, &delta);
+            let mut scale = 1.0;
+            let mut accepted = false;
+            for _ in 0..12 {
+                let trial = self.apply(params, &delta, -scale);
+                let trial_located = self.locate(&trial);
+                let trial_pairs = if self.estimates_time {
+                    self.build_pairs(&trial, &trial_located)
+                } else {
+                    pairs.clone()
+                };
+                let t = self.accumulate(&trial, &trial_pairs, &trial_located, stage, gate, false);
+                if t.objective <= normal.objective || step_size * scale < 1e-12 {
+                    *params = trial;
+                    located = trial_located;
+                    *pairs = trial_pairs;
+                    accepted = true;
+                    break;
+                }
+                scale *= 0.5;
+            }
+            if !accepted || step_size * scale < 1e-10 {
+                return true;
+            }
+        }
+        false
+    }
+
+    /// Robust pass, χ² gate, plain re-solve on the inliers, covariance.
+    pub fn solve(&self, initial: &[BiasVector]) -> Outcome {
+        let mut params = initial.to_vec();
+        let located = self.locate(&params);
+        let mut pairs = self.build_pairs(&params, &located);
+        self.iterate(&mut params, &mut pairs, Stage::Robust, None);
+        let mut converged = false;
+        let mut flags = self.gate_flags(&params, &pairs, &self.locate(&params));
+        for _ in 0..4 {
+            converged = self.iterate(&mut params, &mut pairs, Stage::Plain, Some(&flags));
+            let next = self.gate_flags(&params, &pairs, &self.locate(&params));
+            if next == flags {
+                break;
+            }
+            flags = next;
+        }
+        let located = self.locate(&params);
+        let normal = self.accumulate(&params, &pairs, &located, Stage::Plain, Some(&flags), true);
+        let n_pairs: usize = normal.links.iter().map(|l| l.pairs).sum();
+        let chi2: f64 = normal.links.iter().map(|l| l.chi2).sum();
+        let dof = (2 * n_pairs).saturating_sub(self.n_unknowns).max(1);
+        let chi2_per_dof = chi2 / dof as f64;
+        let (info_inv, condition) = scaled_inverse(&normal.n);
+        let mut covariance = &info_inv * &normal.meat * &info_inv;
+        if self.weighting == Weighting::Covariance {
+            covariance = info_inv.clone();
+        }
+        covariance *= chi2_per_dof.max(1.0);
+        let sensitivity = normal
+            .cross
+            .iter()
+            .map(|(r, x)| (*r, -(&info_inv * x)))
+            .collect();
+        Outcome {
+            params,
+            covariance,
+            sensitivity,
+            condition,
+            links: normal.links,
+            chi2_per_dof,
+            converged,
+        }
+    }
+
+    /// The free unknowns' covariance block of one radar, expanded to its six slots.
+    pub fn radar_covariance(&self, radar: usize, cov: &DMatrix<f64>) -> BiasCovariance {
+        let map = self.slot_map(radar);
+        BiasCovariance::from_fn(|i, j| match (map[i], map[j]) {
+            (Some(a), Some(b)) => cov[(a, b)],
+            _ => 0.0,
+        })
+    }
+
+    /// One radar's rows of a sensitivity matrix, expanded to its six slots.
+    pub fn radar_rows(&self, radar: usize, m: &DMatrix<f64>) -> BiasCovariance {
+        let map = self.slot_map(radar);
+        BiasCovariance::from_fn(|i, j| map[i].map_or(0.0, |a| m[(a, j)]))
+    }
+
+    /// Condition number of one radar's marginal correlation block.
+    pub fn radar_condition(&self, radar: usize, cov: &DMatrix<f64>) -> f64 {
+        let Some(b) = &self.blocks[radar] else {
+            return 1.0;
+        };
+        let n = b.slots.len();
+        let block = cov.view((b.offset, b.offset), (n, n)).into_owned();
+        let (_, c) = scaled_inverse(&block);
+        c
+    }
+
+    pub fn mask(&self, radar: usize) -> ParamMask {
+        self.config.radars[radar].estimate
+    }
+}
+
+/// Jacobi scaling of a symmetric positive semi-definite matrix.
+fn scaling(n: &DMatrix<f64>) -> DVector<f64> {
+    DVector::from_iterator(
+        n.nrows(),
+        (0..n.nrows()).map(|i| {
+            let d = n[(i, i)];
+            if d > 0.0 && d.is_finite() {
+                1.0 / d.sqrt()
+            } else {
+                1.0
+            }
+        }),
+    )
+}
+
+/// Solves N δ = b on the Jacobi-scaled, lightly damped system.
+fn scaled_solve(n: &DMatrix<f64>, b: &DVector<f64>) -> Option<DVector<f64>> {
+    let d = scaling(n);
+    let mut ns = DMatrix::from_fn(n.nrows(), n.ncols(), |i, j| n[(i, j)] * d[i] * d[j]);
+    for i in 0..ns.nrows() {
+        ns[(i, i)] += DAMPING;
+    }
+    let bs = b.component_mul(&d);
+    let x = ns.cholesky()?.solve(&bs);
+    let out = x.component_mul(&d);
+    out.iter().all(|v| v.is_finite()).then_some(out)
+}
+
+fn scaled_norm(n: &DMatrix<f64>, delta: &DVector<f64>) -> f64 {
+    let d = scaling(n);
+    delta.component_div(&d).norm()
+}
+
+/// Inverse and condition number of the scaled matrix (∞ when singular).
+fn scaled_inverse(n: &DMatrix<f64>) -> (DMatrix<f64>, f64) {
+    let k = n.nrows();
+    if k == 0 {
+        return (DMatrix::zeros(0, 0), 1.0);
+    }
+    let d = scaling(n);
+    let ns = DMatrix::from_fn(k, k, |i, j| n[(i, j)] * d[i] * d[j]);
+    let eig = ns.clone().symmetric_eigenvalues();
+    let (lo, hi) = eig.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &e| {
+        (lo.min(e), hi.max(e))
+    });
+    let condition = if lo > 0.0 { hi / lo } else { f64::INFINITY };
+    let inv = ns
+        .try_inverse()
+        .map(|i| DMatrix::from_fn(k, k, |a, b| i[(a, b)] * d[a] * d[b]))
+        .unwrap_or_else(|| DMatrix::from_element(k, k, f64::NAN));
+    (inv, condition)
+}

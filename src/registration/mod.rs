@@ -1,0 +1,451 @@
+//! Registration: estimating every radar's systematic errors over the network.
+//!
+//! - [`params`]: the six bias parameters, their names and units.
+//! - [`lsrm`]: the weighted least squares adjustment of one problem.
+//! - this module: the registration graph and the two network modes. Sequential (the
+//!   seed): the master is calibrated against the reference data when there is any, then
+//!   each slave against its best registered neighbour, so a radar out of the master's
+//!   coverage is reached through a chain; covariances are carried down the chain so the
+//!   reported sigmas are absolute. Joint: one adjustment of every connected radar.
+
+pub mod lsrm;
+pub mod params;
+
+use serde::Serialize;
+
+use crate::alignment::Observations;
+use crate::config::{Config, Mode};
+use lsrm::{Link, Outcome, Problem, Source};
+use params::{BiasCovariance, BiasVector, NamedParams, Param};
+
+/// What became of one radar's estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Status {
+    /// Trustworthy: well conditioned, consistent with the noise model, converged.
+    Accepted,
+    /// The data cannot separate the parameters (e.g. one short straight route).
+    IllConditioned,
+    /// Too few pairs, or no registered neighbour.
+    InsufficientData,
+    /// Residuals far larger than the noise model allows (χ²/dof over the limit, or no
+    /// convergence): the model does not fit, the covariance cannot be trusted.
+    Inconsistent,
+}
+
+impl Status {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Status::Accepted => "accepted",
+            Status::IllConditioned => "ill_conditioned",
+            Status::InsufficientData => "insufficient_data",
+            Status::Inconsistent => "inconsistent",
+        }
+    }
+}
+
+/// The name used for GPS/ADS-B reference data as a registration reference.
+pub const REFERENCE: &str = "reference";
+
+/// One radar's result, as served in JSON.
+#[derive(Debug, Clone, Serialize)]
+pub struct RadarEstimate {
+    pub radar: String,
+    /// The radar (or `"reference"`) it was registered against; `null` for a fixed master.
+    pub reference: Option<String>,
+    pub status: Status,
+    pub params: NamedParams,
+    /// Absolute standard deviations (0 for parameters held fixed).
+    pub sigma: NamedParams,
+    /// Names of the estimated parameters: the order of `correlation` and `covariance`.
+    pub parameters: Vec<&'static str>,
+    pub correlation: Vec<Vec<f64>>,
+    /// Absolute covariance of the estimated parameters, edge units (degrees).
+    pub covariance: Vec<Vec<f64>>,
+    pub pairs: usize,
+    pub rejected_pairs: usize,
+    pub residual_rms_m: Option<f64>,
+    pub chi2_per_dof: Option<f64>,
+    pub condition: Option<f64>,
+    #[serde(skip)]
+    pub bias: BiasVector,
+    #[serde(skip)]
+    pub bias_covariance: BiasCovariance,
+}
+
+/// The estimates of one registration run, one per configured radar, in config order.
+#[derive(Debug, Clone, Serialize)]
+pub struct NetworkSolution {
+    pub mode: Mode,
+    pub estimates: Vec<RadarEstimate>,
+}
+
+impl NetworkSolution {
+    /// The corrections to apply: accepted estimates, zero elsewhere.
+    pub fn accepted_biases(&self) -> Vec<BiasVector> {
+        self.estimates
+            .iter()
+            .map(|e| {
+                if e.status == Status::Accepted {
+                    e.bias
+                } else {
+                    BiasVector::zeros()
+                }
+            })
+            .collect()
+    }
+}
+
+impl RadarEstimate {
+    fn new(config: &Config, radar: usize, reference: Option<String>, status: Status) -> Self {
+        let mask = config.radars[radar].estimate;
+        RadarEstimate {
+            radar: config.radars[radar].id.clone(),
+            reference,
+            status,
+            params: NamedParams::default(),
+            sigma: NamedParams::default(),
+            parameters: mask.params().map(Param::name).collect(),
+            correlation: Vec::new(),
+            covariance: Vec::new(),
+            pairs: 0,
+            rejected_pairs: 0,
+            residual_rms_m: None,
+            chi2_per_dof: None,
+            condition: None,
+            bias: BiasVector::zeros(),
+            bias_covariance: BiasCovariance::zeros(),
+        }
+    }
+
+    /// Fills the figures from a bias and its absolute covariance.
+    fn set_estimate(
+        &mut self,
+        config: &Config,
+        radar: usize,
+        bias: BiasVector,
+        cov: BiasCovariance,
+    ) {
+        let mask = config.radars[radar].estimate;
+        let sigma = BiasVector::from_fn(|i, _| cov[(i, i)].max(0.0).sqrt());
+        self.bias = bias;
+        self.bias_covariance = cov;
+        self.params = NamedParams::from_internal(&bias);
+        self.sigma = NamedParams::from_internal(&sigma);
+        let est: Vec<Param> = mask.params().collect();
+        self.covariance = est
+            .iter()
+            .map(|a| {
+                est.iter()
+                    .map(|b| finite_or_zero(cov[(a.slot(), b.slot())] * a.to_edge() * b.to_edge()))
+                    .collect()
+            })
+            .collect();
+        self.correlation = est
+            .iter()
+            .map(|a| {
+                est.iter()
+                    .map(|b| {
+                        let d = sigma[a.slot()] * sigma[b.slot()];
+                        if d > 0.0 {
+                            finite_or_zero(cov[(a.slot(), b.slot())] / d)
+                        } else {
+                            0.0
+                        }
+                    })
+                    .collect()
+            })
+            .collect();
+    }
+}
+
+fn finite_or_zero(v: f64) -> f64 {
+    if v.is_finite() { v } else { 0.0 }
+}
+
+/// Runs registration over the network in the given mode.
+pub fn register(config: &Config, obs: &Observations, mode: Mode) -> NetworkSolution {
+    let estimates = match mode {
+        Mode::Sequential => sequential(config, obs),
+        Mode::Joint => joint(config, obs),
+    };
+    NetworkSolution { mode, estimates }
+}
+
+/// Pair counts: `counts[s][r]` pairs of subject `s` against radar `r`; `reference[s]`
+/// against the reference data.
+struct Graph {
+    counts: Vec<Vec<usize>>,
+    reference: Vec<usize>,
+}
+
+fn graph(config: &Config, obs: &Observations) -> Graph {
+    let n = config.radars.len();
+    let mut links = Vec::new();
+    for s in 0..n {
+        links.push(Link {
+            subject: s,
+            reference: Source::Reference,
+        });
+        for r in 0..n {
+            if r != s && shares_targets(obs, s, r) {
+                links.push(Link {
+                    subject: s,
+                    reference: Source::Radar(r),
+                });
+            }
+        }
+    }
+    let counted = Problem::new(
+        config,
+        obs,
+        links.clone(),
+        &[],
+        config.registration.weighting,
+    )
+    .count_pairs();
+    let mut g = Graph {
+        counts: vec![vec![0; n]; n],
+        reference: vec![0; n],
+    };
+    for (l, c) in links.iter().zip(counted) {
+        match l.reference {
+            Source::Radar(r) => g.counts[l.subject][r] = c,
+            Source::Reference => g.reference[l.subject] = c,
+        }
+    }
+    g
+}
+
+fn shares_targets(obs: &Observations, a: usize, b: usize) -> bool {
+    let (a, b) = (&obs.radars[a].by_target, &obs.radars[b].by_target);
+    let (small, large) = if a.len() < b.len() { (a, b) } else { (b, a) };
+    small.keys().any(|k| large.contains_key(k))
+}
+
+/// Status from the figures of one adjustment.
+fn judge(config: &Config, outcome: &Outcome, condition: f64, pairs: usize) -> Status {
+    let reg = &config.registration;
+    if pairs < reg.min_pairs {
+        Status::InsufficientData
+    } else if !condition.is_finite() || condition > reg.max_condition {
+        Status::IllConditioned
+    } else if !outcome.converged || outcome.chi2_per_dof > reg.max_chi2_per_dof {
+        Status::Inconsistent
+    } else {
+        Status::Accepted
+    }
+}
+
+fn fill_figures(est: &mut RadarEstimate, outcome: &Outcome, link_ids: &[usize], condition: f64) {
+    let pairs: usize = link_ids.iter().map(|&l| outcome.links[l].pairs).sum();
+    let sum_sq: f64 = link_ids.iter().map(|&l| outcome.links[l].sum_sq_m2).sum();
+    let chi2: f64 = link_ids.iter().map(|&l| outcome.links[l].chi2).sum();
+    est.pairs = pairs;
+    est.rejected_pairs = link_ids.iter().map(|&l| outcome.links[l].rejected).sum();
+    if pairs > 0 {
+        est.residual_rms_m = Some((sum_sq / pairs as f64).sqrt());
+        let dof = (2 * pairs).saturating_sub(est.parameters.len()).max(1);
+        est.chi2_per_dof = Some(chi2 / dof as f64);
+    }
+    est.condition = condition.is_finite().then_some(condition);
+}
+
+/// One subject radar adjusted against one source, every other radar fixed at `fixed`.
+/// Returns the estimate with its absolute covariance.
+fn register_one(
+    config: &Config,
+    obs: &Observations,
+    subject: usize,
+    source: Source,
+    fixed: &[(BiasVector, BiasCovariance)],
+) -> RadarEstimate {
+    let reference_name = match source {
+        Source::Radar(r) => config.radars[r].id.clone(),
+        Source::Reference => REFERENCE.to_string(),
+    };
+    let link = Link {
+        subject,
+        reference: source,
+    };
+    let problem = Problem::new(
+        config,
+        obs,
+        vec![link],
+        &[subject],
+        config.registration.weighting,
+    );
+    let initial: Vec<BiasVector> = fixed.iter().map(|f| f.0).collect();
+    let outcome = problem.solve(&initial);
+    let mut est = RadarEstimate::new(config, subject, Some(reference_name), Status::Accepted);
+    let mut cov = problem.radar_covariance(subject, &outcome.covariance);
+    for (r, h) in &outcome.sensitivity {
+        let h6 = problem.radar_rows(subject, h);
+        cov += h6 * fixed[*r].1 * h6.transpose();
+    }
+    est.set_estimate(config, subject, outcome.params[subject], cov);
+    let condition = outcome.condition;
+    fill_figures(&mut est, &outcome, &[0], condition);
+    est.status = judge(config, &outcome, condition, est.pairs);
+    est
+}
+
+fn sequential(config: &Config, obs: &Observations) -> Vec<RadarEstimate> {
+    let n = config.radars.len();
+    let g = graph(config, obs);
+    let min = config.registration.min_pairs;
+    let mut fixed = vec![(BiasVector::zeros(), BiasCovariance::zeros()); n];
+    let mut registered = vec![false; n];
+    let mut estimates: Vec<Option<RadarEstimate>> = vec![None; n];
+    let master = config.master;
+
+    // The seed's step 2: calibrate the master against GPS/ADS-B when there is enough.
+    if g.reference[master] >= min {
+        let est = register_one(config, obs, master, Source::Reference, &fixed);
+        if est.status == Status::Accepted {
+            fixed[master] = (est.bias, est.bias_covariance);
+        }
+        estimates[master] = Some(est);
+    } else {
+        estimates[master] = Some(RadarEstimate::new(config, master, None, Status::Accepted));
+    }
+    registered[master] = true;
+
+    // Each slave against its best registered neighbour, largest pair count first.
+    let mut tried = vec![vec![false; n]; n];
+    loop {
+        let best = (0..n)
+            .filter(|&s| !registered[s])
+            .flat_map(|s| (0..n).filter(|&r| registered[r]).map(move |r| (s, r)))
+            .filter(|&(s, r)| !tried[s][r] && g.counts[s][r] >= min)
+            .max_by_key(|&(s, r)| (g.counts[s][r], std::cmp::Reverse((s, r))));
+        let Some((s, r)) = best else { break };
+        tried[s][r] = true;
+        let est = register_one(config, obs, s, Source::Radar(r), &fixed);
+        if est.status == Status::Accepted {
+            fixed[s] = (est.bias, est.bias_covariance);
+            registered[s] = true;
+            estimates[s] = Some(est);
+        } else if estimates[s].is_none() {
+            estimates[s] = Some(est);
+        }
+    }
+
+    estimates
+        .into_iter()
+        .enumerate()
+        .map(|(s, e)| {
+            e.unwrap_or_else(|| {
+                let neighbour = (0..n)
+                    .filter(|&r| r != s && g.counts[s][r] > 0)
+                    .max_by_key(|&r| g.counts[s][r])
+                    .map(|r| config.radars[r].id.clone());
+                let mut est = RadarEstimate::new(config, s, neighbour, Status::InsufficientData);
+                est.pairs = (0..n).map(|r| g.counts[s][r]).max().unwrap_or(0);
+                est
+            })
+        })
+        .collect()
+}
+
+fn joint(config: &Config, obs: &Observations) -> Vec<RadarEstimate> {
+    let n = config.radars.len();
+    let g = graph(config, obs);
+    let min = config.registration.min_pairs;
+    let master = config.master;
+    let mut links = Vec::new();
+    for s in 0..n {
+        for r in 0..s {
+            // One direction per pair: the radar with more plots is the subject.
+            let (a, b) = if obs.radars[s].len() >= obs.radars[r].len() {
+                (s, r)
+            } else {
+                (r, s)
+            };
+            if g.counts[a][b] >= min {
+                links.push(Link {
+                    subject: a,
+                    reference: Source::Radar(b),
+                });
+            }
+        }
+    }
+    let calibrated = g.reference[master] >= min;
+    if calibrated {
+        links.push(Link {
+            subject: master,
+            reference: Source::Reference,
+        });
+    }
+    // The radars connected to the master through links with enough pairs.
+    let mut connected = vec![false; n];
+    connected[master] = true;
+    let mut changed = true;
+    while changed {
+        changed = false;
+        for l in &links {
+            if let Source::Radar(r) = l.reference {
+                if connected[l.subject] != connected[r] {
+                    connected[l.subject] = true;
+                    connected[r] = true;
+                    changed = true;
+                }
+            }
+        }
+    }
+    links.retain(|l| connected[l.subject]);
+    let free: Vec<usize> = (0..n)
+        .filter(|&r| connected[r] && (r != master || calibrated))
+        .collect();
+    let problem = Problem::new(
+        config,
+        obs,
+        links.clone(),
+        &free,
+        config.registration.weighting,
+    );
+    let outcome = problem.solve(&vec![BiasVector::zeros(); n]);
+
+    (0..n)
+        .map(|r| {
+            let mine: Vec<usize> = links
+                .iter()
+                .enumerate()
+                .filter(|(_, l)| l.subject == r || l.reference == Source::Radar(r))
+                .map(|(i, _)| i)
+                .collect();
+            // Report the partner it shares the most pairs with.
+            let partner = mine
+                .iter()
+                .max_by_key(|&&i| outcome.links[i].pairs)
+                .map(|&i| match (links[i].subject == r, links[i].reference) {
+                    (true, Source::Radar(o)) => config.radars[o].id.clone(),
+                    (true, Source::Reference) => REFERENCE.to_string(),
+                    (false, _) => config.radars[links[i].subject].id.clone(),
+                });
+            if !connected[r] {
+                let mut est = RadarEstimate::new(config, r, partner, Status::InsufficientData);
+                est.pairs = (0..n)
+                    .map(|o| g.counts[r][o].max(g.counts[o][r]))
+                    .max()
+                    .unwrap_or(0);
+                return est;
+            }
+            if r == master && !calibrated {
+                return RadarEstimate::new(config, r, None, Status::Accepted);
+            }
+            let reference = if r == master {
+                Some(REFERENCE.to_string())
+            } else {
+                partner
+            };
+            let mut est = RadarEstimate::new(config, r, reference, Status::Accepted);
+            let cov = problem.radar_covariance(r, &outcome.covariance);
+            est.set_estimate(config, r, outcome.params[r], cov);
+            let condition = problem.radar_condition(r, &outcome.covariance);
+            fill_figures(&mut est, &outcome, &mine, condition);
+            est.status = judge(config, &outcome, condition, est.pairs);
+            est
+        })
+        .collect()
+}

@@ -1,0 +1,197 @@
+//! The six bias parameters of a radar, their names at the edges (degrees for azimuth)
+//! and radians inside, and which of them a radar estimates.
+
+use nalgebra::{SMatrix, SVector};
+use serde::{Deserialize, Serialize};
+
+/// Number of parameter slots per radar.
+pub const N_PARAMS: usize = 6;
+
+/// A radar's bias vector in internal units (azimuth in radians), slot order of [`Param`].
+pub type BiasVector = SVector<f64, N_PARAMS>;
+/// A covariance over the six slots, internal units.
+pub type BiasCovariance = SMatrix<f64, N_PARAMS, N_PARAMS>;
+
+/// One bias parameter; the discriminant is its slot.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Param {
+    RangeOffset = 0,
+    AzimuthOffset = 1,
+    SiteEast = 2,
+    SiteNorth = 3,
+    RangeGain = 4,
+    TimeOffset = 5,
+}
+
+impl Param {
+    pub const ALL: [Param; N_PARAMS] = [
+        Param::RangeOffset,
+        Param::AzimuthOffset,
+        Param::SiteEast,
+        Param::SiteNorth,
+        Param::RangeGain,
+        Param::TimeOffset,
+    ];
+
+    /// The contract name with its unit, as in JSON.
+    pub fn name(self) -> &'static str {
+        match self {
+            Param::RangeOffset => "range_offset_m",
+            Param::AzimuthOffset => "azimuth_offset_deg",
+            Param::SiteEast => "site_east_m",
+            Param::SiteNorth => "site_north_m",
+            Param::RangeGain => "range_gain",
+            Param::TimeOffset => "time_offset_s",
+        }
+    }
+
+    /// Factor from internal units to edge units.
+    pub fn to_edge(self) -> f64 {
+        match self {
+            Param::AzimuthOffset => 180.0 / std::f64::consts::PI,
+            _ => 1.0,
+        }
+    }
+
+    pub fn slot(self) -> usize {
+        self as usize
+    }
+}
+
+/// Which slots a radar estimates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ParamMask([bool; N_PARAMS]);
+
+impl Default for ParamMask {
+    /// The seed's four: range offset, azimuth offset, site east/north.
+    fn default() -> Self {
+        ParamMask([true, true, true, true, false, false])
+    }
+}
+
+impl ParamMask {
+    pub const NONE: ParamMask = ParamMask([false; N_PARAMS]);
+
+    /// From the config names `range_offset`, `azimuth_offset`, `site`, `range_gain`,
+    /// `time_offset`.
+    pub fn from_names(names: &[String]) -> Result<ParamMask, String> {
+        let mut m = [false; N_PARAMS];
+        for n in names {
+            match n.as_str() {
+                "range_offset" => m[0] = true,
+                "azimuth_offset" => m[1] = true,
+                "site" => {
+                    m[2] = true;
+                    m[3] = true;
+                }
+                "range_gain" => m[4] = true,
+                "time_offset" => m[5] = true,
+                other => {
+                    return Err(format!(
+                        "unknown parameter name {other:?} (expected range_offset, azimuth_offset, site, range_gain or time_offset)"
+                    ));
+                }
+            }
+        }
+        Ok(ParamMask(m))
+    }
+
+    pub fn contains(&self, p: Param) -> bool {
+        self.0[p.slot()]
+    }
+
+    pub fn count(&self) -> usize {
+        self.0.iter().filter(|b| **b).count()
+    }
+
+    /// The estimated parameters, in slot order.
+    pub fn params(&self) -> impl Iterator<Item = Param> + '_ {
+        Param::ALL.into_iter().filter(|p| self.contains(*p))
+    }
+
+    pub fn estimates_time(&self) -> bool {
+        self.contains(Param::TimeOffset)
+    }
+}
+
+/// A bias vector in edge units, keyed by the contract names.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct NamedParams {
+    pub range_offset_m: f64,
+    pub azimuth_offset_deg: f64,
+    pub site_east_m: f64,
+    pub site_north_m: f64,
+    pub range_gain: f64,
+    pub time_offset_s: f64,
+}
+
+impl NamedParams {
+    pub fn from_internal(v: &BiasVector) -> NamedParams {
+        let e = |p: Param| v[p.slot()] * p.to_edge();
+        NamedParams {
+            range_offset_m: e(Param::RangeOffset),
+            azimuth_offset_deg: e(Param::AzimuthOffset),
+            site_east_m: e(Param::SiteEast),
+            site_north_m: e(Param::SiteNorth),
+            range_gain: e(Param::RangeGain),
+            time_offset_s: e(Param::TimeOffset),
+        }
+    }
+
+    pub fn to_internal(&self) -> BiasVector {
+        let edge = [
+            self.range_offset_m,
+            self.azimuth_offset_deg,
+            self.site_east_m,
+            self.site_north_m,
+            self.range_gain,
+            self.time_offset_s,
+        ];
+        BiasVector::from_fn(|i, _| edge[i] / Param::ALL[i].to_edge())
+    }
+
+    pub fn get(&self, p: Param) -> f64 {
+        match p {
+            Param::RangeOffset => self.range_offset_m,
+            Param::AzimuthOffset => self.azimuth_offset_deg,
+            Param::SiteEast => self.site_east_m,
+            Param::SiteNorth => self.site_north_m,
+            Param::RangeGain => self.range_gain,
+            Param::TimeOffset => self.time_offset_s,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip_through_internal_units() {
+        let n = NamedParams {
+            range_offset_m: 120.0,
+            azimuth_offset_deg: 0.25,
+            site_east_m: -30.0,
+            site_north_m: 45.0,
+            range_gain: 1e-4,
+            time_offset_s: 0.5,
+        };
+        let v = n.to_internal();
+        assert!((v[1] - 0.25f64.to_radians()).abs() < 1e-15);
+        let back = NamedParams::from_internal(&v);
+        for p in Param::ALL {
+            assert!((back.get(p) - n.get(p)).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn mask_from_names() {
+        let m = ParamMask::from_names(&["site".into(), "time_offset".into()]).unwrap();
+        assert_eq!(
+            m.params().collect::<Vec<_>>(),
+            vec![Param::SiteEast, Param::SiteNorth, Param::TimeOffset]
+        );
+        assert!(ParamMask::from_names(&["gain".into()]).is_err());
+    }
+}

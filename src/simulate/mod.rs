@@ -1,0 +1,483 @@
+//! Simulator: turns a scenario (a network config plus a `[simulation]` table with each
+//! radar's true biases, scan period and coverage, and the targets) into the plots a real
+//! network would report, the GPS/ADS-B reference positions, and the truth.
+//!
+//! Plot times come from a rotating antenna: each scan, the beam passes the target's
+//! true azimuth once. "measured = true + bias" everywhere, with Gaussian noise of the
+//! radar's configured sigmas. Targets fly straight, turn at a constant rate, or replay
+//! real ADS-B trajectories (see [`trajectory`]).
+
+pub mod trajectory;
+
+use std::f64::consts::TAU;
+use std::path::Path;
+
+use nalgebra::Vector3;
+use rand::{Rng, SeedableRng};
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+
+use crate::config::{Config, ConfigError};
+use crate::geometry::{Frame, Geodetic, geodetic_to_ecef};
+use crate::ingest::{Plot, ReferencePoint};
+use crate::registration::params::{NamedParams, Param};
+use trajectory::Trajectory;
+
+/// A scenario: the network config and how to simulate it.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    pub config: Config,
+    pub simulation: Simulation,
+    /// Real trajectories, loaded when the scenario names a file.
+    pub trajectories: Vec<Trajectory>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Simulation {
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    #[serde(default = "default_start")]
+    pub start_time: f64,
+    pub duration_s: f64,
+    #[serde(default = "one")]
+    pub detection_probability: f64,
+    /// Noise on (false gives exact measurements: the estimator's noise-free test).
+    #[serde(default = "yes")]
+    pub noise: bool,
+    /// Origin of the target plane in the wgs84 frame.
+    pub origin_lat_deg: Option<f64>,
+    pub origin_lon_deg: Option<f64>,
+    #[serde(default)]
+    pub radar: Vec<SimRadar>,
+    #[serde(default)]
+    pub target: Vec<TargetSpec>,
+    pub trajectories: Option<TrajectorySpec>,
+    pub reference: Option<ReferenceSpec>,
+}
+
+fn default_seed() -> u64 {
+    1
+}
+fn default_start() -> f64 {
+    1_700_000_000.0
+}
+fn one() -> f64 {
+    1.0
+}
+fn yes() -> bool {
+    true
+}
+
+/// A radar's simulated behaviour and true biases.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimRadar {
+    pub id: String,
+    #[serde(default = "default_scan")]
+    pub scan_period_s: f64,
+    pub coverage_m: f64,
+    #[serde(default)]
+    pub min_range_m: f64,
+    #[serde(flatten)]
+    pub truth: NamedParams,
+}
+
+fn default_scan() -> f64 {
+    4.0
+}
+
+/// A synthetic target in the scenario plane (flat frame: x/y; wgs84: east/north of the
+/// origin).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TargetSpec {
+    pub id: String,
+    #[serde(default = "straight")]
+    pub kind: String,
+    pub x_m: f64,
+    pub y_m: f64,
+    pub heading_deg: f64,
+    pub speed_mps: f64,
+    #[serde(default = "default_alt")]
+    pub altitude_m: f64,
+    #[serde(default)]
+    pub turn_rate_deg_s: f64,
+    /// Offsets from the scenario start during which the target flies.
+    #[serde(default)]
+    pub start_s: f64,
+    pub end_s: Option<f64>,
+}
+
+fn straight() -> String {
+    "straight".into()
+}
+fn default_alt() -> f64 {
+    9000.0
+}
+
+/// Replay of real ADS-B flights.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrajectorySpec {
+    pub file: String,
+    #[serde(default = "default_max_aircraft")]
+    pub max_aircraft: usize,
+    /// Skip this long after the first sample of the file.
+    #[serde(default)]
+    pub skip_s: f64,
+}
+
+fn default_max_aircraft() -> usize {
+    80
+}
+
+/// Which targets report GPS/ADS-B positions.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReferenceSpec {
+    /// Target ids; empty means every target.
+    #[serde(default)]
+    pub targets: Vec<String>,
+    /// Or the first `count` targets.
+    pub count: Option<usize>,
+    #[serde(default = "one")]
+    pub period_s: f64,
+    #[serde(default = "default_ref_sigma")]
+    pub sigma_m: f64,
+}
+
+fn default_ref_sigma() -> f64 {
+    10.0
+}
+
+/// What the simulator produced.
+#[derive(Debug, Clone)]
+pub struct SimOutput {
+    /// Sorted by reported time, as a live network would deliver them.
+    pub plots: Vec<Plot>,
+    pub references: Vec<ReferencePoint>,
+    pub truth: Truth,
+}
+
+/// The true biases, keyed by radar id.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Truth {
+    pub frame: Frame,
+    pub master: String,
+    pub radars: std::collections::BTreeMap<String, NamedParams>,
+    pub targets: usize,
+    pub plots: usize,
+    pub references: usize,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error("{path}: {message}")]
+    Scenario { path: String, message: String },
+    #[error("trajectory file {path}: {message}")]
+    Trajectory { path: String, message: String },
+}
+
+impl Scenario {
+    /// Loads a scenario file; a relative trajectory path is taken from the current
+    /// directory first, then from the scenario's own directory.
+    pub fn load(path: &Path) -> Result<Scenario, SimError> {
+        let text = std::fs::read_to_string(path).map_err(|e| SimError::Scenario {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Self::parse(&text, &path.display().to_string(), path.parent())
+    }
+
+    pub fn parse(text: &str, origin: &str, base: Option<&Path>) -> Result<Scenario, SimError> {
+        let bad = |message: String| SimError::Scenario {
+            path: origin.to_string(),
+            message,
+        };
+        let config = Config::from_toml_with_env(text, origin, std::iter::empty())?;
+        let mut table: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| bad(e.to_string()))?;
+        let sim = table
+            .remove("simulation")
+            .ok_or_else(|| bad("missing [simulation] table".into()))?;
+        let simulation: Simulation = sim
+            .try_into()
+            .map_err(|e: toml::de::Error| bad(format!("simulation: {e}")))?;
+        for r in &simulation.radar {
+            if config.radar_index(&r.id).is_none() {
+                return Err(bad(format!(
+                    "simulation.radar {:?} is not a configured radar",
+                    r.id
+                )));
+            }
+            if !(r.scan_period_s > 0.0 && r.coverage_m > 0.0) {
+                return Err(bad(format!(
+                    "simulation.radar {:?}: scan_period_s and coverage_m must be positive",
+                    r.id
+                )));
+            }
+        }
+        for c in &config.radars {
+            if !simulation.radar.iter().any(|r| r.id == c.id) {
+                return Err(bad(format!(
+                    "radar {:?} has no [[simulation.radar]] entry",
+                    c.id
+                )));
+            }
+        }
+        if !(simulation.duration_s > 0.0) {
+            return Err(bad("simulation.duration_s must be positive".into()));
+        }
+        let trajectories = match &simulation.trajectories {
+            None => Vec::new(),
+            Some(spec) => {
+                let direct = Path::new(&spec.file).to_path_buf();
+                let file = if direct.exists() {
+                    direct
+                } else {
+                    base.map(|b| b.join(&spec.file)).unwrap_or(direct)
+                };
+                trajectory::load(&file, spec.max_aircraft).map_err(|message| {
+                    SimError::Trajectory {
+                        path: file.display().to_string(),
+                        message,
+                    }
+                })?
+            }
+        };
+        Ok(Scenario {
+            config,
+            simulation,
+            trajectories,
+        })
+    }
+
+    /// Simulation time span.
+    pub fn span(&self) -> (f64, f64) {
+        let start = match (&self.simulation.trajectories, self.trajectories.first()) {
+            (Some(spec), Some(_)) => {
+                self.trajectories
+                    .iter()
+                    .map(|t| t.start_s())
+                    .fold(f64::INFINITY, f64::min)
+                    + spec.skip_s
+            }
+            _ => self.simulation.start_time,
+        };
+        (start, start + self.simulation.duration_s)
+    }
+
+    /// Simulates with the scenario's seed.
+    pub fn run(&self) -> SimOutput {
+        self.run_seeded(self.simulation.seed)
+    }
+
+    /// Simulates with another seed (Monte Carlo).
+    pub fn run_seeded(&self, seed: u64) -> SimOutput {
+        simulate(self, seed)
+    }
+}
+
+/// A moving target, true position in the common frame at a time.
+enum Mover<'a> {
+    Kinematic(&'a TargetSpec),
+    Replay(&'a Trajectory),
+}
+
+struct Target<'a> {
+    id: String,
+    mover: Mover<'a>,
+    span: (f64, f64),
+}
+
+impl Target<'_> {
+    /// Common-frame position and ellipsoidal height at `t`, if the target flies then.
+    fn at(&self, scenario: &Scenario, t: f64) -> Option<(Vector3<f64>, f64)> {
+        if t < self.span.0 || t > self.span.1 {
+            return None;
+        }
+        match &self.mover {
+            Mover::Kinematic(spec) => {
+                let dt = t - scenario.span().0 - spec.start_s;
+                let h0 = spec.heading_deg.to_radians();
+                let w = spec.turn_rate_deg_s.to_radians();
+                let v = spec.speed_mps;
+                let (e, n) = if spec.kind == "turning" && w.abs() > 1e-12 {
+                    let h = h0 + w * dt;
+                    (
+                        spec.x_m + v / w * (h0.cos() - h.cos()),
+                        spec.y_m + v / w * (h.sin() - h0.sin()),
+                    )
+                } else {
+                    (spec.x_m + v * dt * h0.sin(), spec.y_m + v * dt * h0.cos())
+                };
+                Some((
+                    plane_to_common(scenario, e, n, spec.altitude_m),
+                    spec.altitude_m,
+                ))
+            }
+            Mover::Replay(traj) => traj.at(t).map(|g| (geodetic_to_ecef(g), g.height_m)),
+        }
+    }
+}
+
+/// Scenario plane (east/north metres, height) to the common frame.
+fn plane_to_common(s: &Scenario, east_m: f64, north_m: f64, height_m: f64) -> Vector3<f64> {
+    match s.config.frame {
+        Frame::Flat => Vector3::new(east_m, north_m, 0.0),
+        Frame::Wgs84 => {
+            let lat0 = s.simulation.origin_lat_deg.unwrap_or(0.0).to_radians();
+            let lon0 = s.simulation.origin_lon_deg.unwrap_or(0.0).to_radians();
+            let (m, n) = crate::geometry::radii_of_curvature(lat0);
+            geodetic_to_ecef(Geodetic {
+                lat_rad: lat0 + north_m / m,
+                lon_rad: lon0 + east_m / (n * lat0.cos()),
+                height_m,
+            })
+        }
+    }
+}
+
+fn simulate(s: &Scenario, seed: u64) -> SimOutput {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let (t_start, t_end) = s.span();
+    let sim = &s.simulation;
+    let mut targets: Vec<Target> = sim
+        .target
+        .iter()
+        .map(|spec| Target {
+            id: spec.id.clone(),
+            mover: Mover::Kinematic(spec),
+            span: (
+                t_start + spec.start_s,
+                spec.end_s.map_or(t_end, |e| t_start + e).min(t_end),
+            ),
+        })
+        .collect();
+    targets.extend(s.trajectories.iter().map(|tr| Target {
+        id: tr.icao24.clone(),
+        mover: Mover::Replay(tr),
+        span: (tr.start_s().max(t_start), tr.end_s().min(t_end)),
+    }));
+
+    let unit = Normal::new(0.0, 1.0).expect("unit normal");
+    let noise = if sim.noise { 1.0 } else { 0.0 };
+    let mut plots = Vec::new();
+    let mut truth = std::collections::BTreeMap::new();
+    for sr in &sim.radar {
+        let radar = s.config.radar_index(&sr.id).expect("validated at load");
+        let rc = &s.config.radars[radar];
+        let b = sr.truth.to_internal();
+        truth.insert(sr.id.clone(), sr.truth);
+        let phase = rng.gen_range(0.0..TAU);
+        let period = sr.scan_period_s;
+        let (east, north) = (b[Param::SiteEast.slot()], b[Param::SiteNorth.slot()]);
+        for (ti, target) in targets.iter().enumerate() {
+            let first = ((target.span.0 - t_start) / period).floor() as i64 - 1;
+            let last = ((target.span.1 - t_start) / period).ceil() as i64 + 1;
+            for k in first.max(0)..=last {
+                // Beam at azimuth 0 at this time; it passes azimuth `az` az/2π·T later.
+                let scan0 = t_start + k as f64 * period - phase / TAU * period;
+                let mut t = scan0 + period / 2.0;
+                let mut seen = None;
+                for _ in 0..4 {
+                    let Some((p, h)) = target.at(s, t) else { break };
+                    let (_, az) = rc.site.observe(east, north, &p);
+                    t = scan0 + az / TAU * period;
+                    seen = Some((p, h));
+                }
+                let Some((p, h)) = seen.and(target.at(s, t)) else {
+                    continue;
+                };
+                if t < t_start || t > t_end {
+                    continue;
+                }
+                let (range, az) = rc.site.observe(east, north, &p);
+                if range > sr.coverage_m || range < sr.min_range_m.max(1.0) {
+                    continue;
+                }
+                if s.config.frame == Frame::Wgs84 && rc.site.elevation(&p) < 0.0 {
+                    continue;
+                }
+                if sim.detection_probability < 1.0 && rng.r#gen::<f64>() > sim.detection_probability
+                {
+                    continue;
+                }
+                let range_m = (1.0 + b[Param::RangeGain.slot()]) * range
+                    + b[Param::RangeOffset.slot()]
+                    + noise * rc.range_sigma_m * unit.sample(&mut rng);
+                let azimuth = (az
+                    + b[Param::AzimuthOffset.slot()]
+                    + noise * rc.azimuth_sigma_rad * unit.sample(&mut rng))
+                .rem_euclid(TAU);
+                plots.push(Plot {
+                    radar,
+                    time_s: t + b[Param::TimeOffset.slot()],
+                    range_m,
+                    azimuth_rad: if azimuth >= TAU { 0.0 } else { azimuth },
+                    target: Some(target.id.as_str().into()),
+                    altitude_m: Some(h),
+                    track: Some(ti as u32 + 1),
+                });
+            }
+        }
+    }
+    plots.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
+
+    let mut references = Vec::new();
+    if let Some(spec) = &sim.reference {
+        let chosen = |i: usize, id: &str| match spec.count {
+            Some(n) => i < n,
+            None => spec.targets.is_empty() || spec.targets.iter().any(|t| t == id),
+        };
+        for (_, target) in targets
+            .iter()
+            .enumerate()
+            .filter(|(i, t)| chosen(*i, &t.id))
+        {
+            let mut t = target.span.0;
+            while t <= target.span.1 {
+                if let Some((p, h)) = target.at(s, t) {
+                    let de = noise * spec.sigma_m * unit.sample(&mut rng);
+                    let dn = noise * spec.sigma_m * unit.sample(&mut rng);
+                    let position = match s.config.frame {
+                        Frame::Flat => p + Vector3::new(de, dn, 0.0),
+                        Frame::Wgs84 => {
+                            let g = crate::geometry::ecef_to_geodetic(&p);
+                            let basis = crate::geometry::enu_basis(g.lat_rad, g.lon_rad);
+                            let moved = p + basis.column(0) * de + basis.column(1) * dn;
+                            let mg = crate::geometry::ecef_to_geodetic(&moved);
+                            geodetic_to_ecef(Geodetic { height_m: h, ..mg })
+                        }
+                    };
+                    references.push(ReferencePoint {
+                        time_s: t,
+                        target: target.id.as_str().into(),
+                        position,
+                        sigma_m: spec.sigma_m,
+                    });
+                }
+                t += spec.period_s;
+            }
+        }
+        references.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
+    }
+
+    let truth = Truth {
+        frame: s.config.frame,
+        master: s.config.radars[s.config.master].id.clone(),
+        radars: truth,
+        targets: targets.len(),
+        plots: plots.len(),
+        references: references.len(),
+    };
+    SimOutput {
+        plots,
+        references,
+        truth,
+    }
+}
