@@ -209,7 +209,7 @@ impl Default for RegistrationConfig {
             max_gap_s: 12.0,
             min_pairs: 20,
             gate_chi2: 16.0,
-            max_condition: 1.0e5,
+            max_condition: 1.0e4,
             max_chi2_per_dof: 4.0,
             weighting: Weighting::Covariance,
             interval_s: 10.0,

@@ -194,7 +194,7 @@ impl SiteGeometry {
         let rho =
             (range_m - bias[Param::RangeOffset.slot()]) / (1.0 + bias[Param::RangeGain.slot()]);
         let theta = azimuth_rad - bias[Param::AzimuthOffset.slot()];
-        if !(rho > 0.0) {
+        if rho.is_nan() || rho <= 0.0 {
             return None;
         }
         let site = self.shifted(bias[Param::SiteEast.slot()], bias[Param::SiteNorth.slot()]);

@@ -455,12 +455,9 @@ azimuth_sigma_deg = 0.1
             field(r#"{"radar":"Q","time":1,"range_m":5,"azimuth_deg":3}"#),
             f("radar")
         );
-        assert_eq!(
-            field(r#"{"radar":"A","time":1,"range_m":1e999,"azimuth_deg":3}"#).is_some()
-                || p.plot(r#"{"radar":"A","time":1,"range_m":1e999,"azimuth_deg":3}"#)
-                    .unwrap_err()
-                    .syntax,
-            true
+        assert!(
+            p.plot(r#"{"radar":"A","time":1,"range_m":1e999,"azimuth_deg":3}"#)
+                .is_err()
         );
         let e = p.plot(r#"{"radar":"A", "time"#).unwrap_err();
         assert!(e.syntax && e.message.contains("line 1"), "{e}");

@@ -10,7 +10,9 @@
 //! removes them, and a plain weighted solve on the inliers gives the estimate and its
 //! covariance.
 
-use nalgebra::{DMatrix, DVector, Matrix2, Matrix2x3, Matrix3, SMatrix, Vector2, Vector3};
+use nalgebra::{
+    DMatrix, DVector, Matrix2, Matrix2x3, Matrix3, Matrix6, Matrix6x2, SMatrix, Vector2, Vector3,
+};
 
 use crate::alignment::{Observations, Segment, align};
 use crate::config::{Config, RegistrationConfig, Weighting};
@@ -53,6 +55,29 @@ pub struct LinkStats {
     pub chi2: f64,
 }
 
+/// ∂(a radar's six bias slots)/∂(range noise m, azimuth noise rad) of each of its plots:
+/// what a chained estimate needs to account for plots used twice.
+pub type PlotSensitivity = Vec<Matrix6x2<f64>>;
+
+/// The registered reference radar of a chained (sequential) estimate.
+#[derive(Debug, Clone, Copy)]
+pub struct Upstream<'u> {
+    pub radar: usize,
+    /// Its absolute covariance.
+    pub covariance: &'u BiasCovariance,
+    /// Its estimate's sensitivity to its own plots (absent for a fixed master).
+    pub sensitivity: Option<&'u PlotSensitivity>,
+}
+
+/// The absolute covariance of a single-radar estimate, to first order in every plot's
+/// noise: this link's own plots, the reference's uncertainty carried down the chain, and
+/// the correlation between the two where the reference's plots were used for both.
+#[derive(Debug, Clone)]
+pub struct ChainCovariance {
+    pub covariance: BiasCovariance,
+    pub sensitivity: PlotSensitivity,
+}
+
 /// The result of one adjustment.
 #[derive(Debug, Clone)]
 pub struct Outcome {
@@ -69,6 +94,8 @@ pub struct Outcome {
     pub links: Vec<LinkStats>,
     pub chi2_per_dof: f64,
     pub converged: bool,
+    /// Present for single-link, single-radar problems (sequential registration).
+    pub chain: Option<ChainCovariance>,
 }
 
 #[derive(Debug, Clone)]
@@ -98,12 +125,26 @@ enum Stage {
 }
 
 struct PairEval {
+    /// ∂r/∂(range, azimuth noise) of the subject plot and of the two reference samples
+    /// (for reference data: ∂r/∂(east, north) position noise).
+    a_s: Matrix2<f64>,
+    a_r0: Matrix2<f64>,
+    a_r1: Matrix2<f64>,
     r: Vector2<f64>,
     d2: f64,
     s_cov: Matrix2<f64>,
     s_inv: Matrix2<f64>,
     /// ∂r/∂(subject slots, reference slots).
     j: Matrix2x12,
+}
+
+/// The converged state a covariance is computed at.
+struct ChainInputs<'c> {
+    params: &'c [BiasVector],
+    pairs: &'c [LinkPairs],
+    located: &'c [Vec<Option<Located>>],
+    flags: &'c [Vec<bool>],
+    info_inv: &'c DMatrix<f64>,
 }
 
 struct LinkContext<'l> {
@@ -124,6 +165,7 @@ struct Normal {
 }
 
 /// One adjustment problem over a fixed set of links and free radars.
+#[derive(Clone)]
 pub struct Problem<'a> {
     config: &'a Config,
     obs: &'a Observations,
@@ -345,10 +387,17 @@ impl<'a> Problem<'a> {
             .copied()
             .unwrap_or_else(|| Matrix2x3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0));
         // Reference side: position, covariance and Jacobian at the subject's instant.
-        let (p_ref, cov_ref, j_ref, v_ref) = match link.reference {
+        let noise_partials = |l: &Located, gain: f64| {
+            let mut d = nalgebra::Matrix3x2::zeros();
+            d.set_column(0, &(l.d_range / gain));
+            d.set_column(1, &l.d_azimuth);
+            e * d
+        };
+        let (p_ref, cov_ref, j_ref, v_ref, a_r0, a_r1) = match link.reference {
             Source::Radar(r) => {
                 let rc = &self.config.radars[r];
                 let (l0, l1) = (located[r][seg.k0]?, located[r][seg.k1]?);
+                let gain = 1.0 + params[r][Param::RangeGain.slot()];
                 let c0 = l0.covariance(rc.range_sigma_m, rc.azimuth_sigma_rad);
                 let c1 = l1.covariance(rc.range_sigma_m, rc.azimuth_sigma_rad);
                 (
@@ -357,6 +406,8 @@ impl<'a> Problem<'a> {
                     l0.jacobian(&rc.site, &params[r]) * (1.0 - alpha)
                         + l1.jacobian(&rc.site, &params[r]) * alpha,
                     (l1.position - l0.position) / dt,
+                    -noise_partials(&l0, gain) * (1.0 - alpha),
+                    -noise_partials(&l1, gain) * alpha,
                 )
             }
             Source::Reference => {
@@ -368,6 +419,8 @@ impl<'a> Problem<'a> {
                     Matrix3::identity() * var,
                     nalgebra::Matrix3x6::zeros(),
                     (s1.position - s0.position) / dt,
+                    -Matrix2::identity() * (1.0 - alpha),
+                    -Matrix2::identity() * alpha,
                 )
             }
         };
@@ -387,6 +440,9 @@ impl<'a> Problem<'a> {
             j.set_column(6 + Param::TimeOffset.slot(), &(-v));
         }
         Some(PairEval {
+            a_s: noise_partials(&ls, 1.0 + params[link.subject][Param::RangeGain.slot()]),
+            a_r0,
+            a_r1,
             d2: r.dot(&(s_inv * r)),
             r,
             s_cov,
@@ -483,16 +539,16 @@ impl<'a> Problem<'a> {
                     normal.meat[(gi, gj)] += meat[(k, l)];
                 }
             }
-            if let (true, Source::Radar(r)) = (with_cross, link.reference) {
-                if self.blocks[r].is_none() {
-                    let mut x = DMatrix::zeros(n, N_PARAMS);
-                    for &(k, gi) in &global {
-                        for slot in 0..N_PARAMS {
-                            x[(gi, slot)] += a[(k, 6 + slot)];
-                        }
+            if let (true, Source::Radar(r)) = (with_cross, link.reference)
+                && self.blocks[r].is_none()
+            {
+                let mut x = DMatrix::zeros(n, N_PARAMS);
+                for &(k, gi) in &global {
+                    for slot in 0..N_PARAMS {
+                        x[(gi, slot)] += a[(k, 6 + slot)];
                     }
-                    normal.cross.push((r, x));
                 }
+                normal.cross.push((r, x));
             }
             normal.links.push(stats);
         }
@@ -579,7 +635,7 @@ impl<'a> Problem<'a> {
     }
 
     /// Robust pass, χ² gate, plain re-solve on the inliers, covariance.
-    pub fn solve(&self, initial: &[BiasVector]) -> Outcome {
+    pub fn solve(&self, initial: &[BiasVector], upstream: Option<Upstream>) -> Outcome {
         let mut params = initial.to_vec();
         let located = self.locate(&params);
         let mut pairs = self.build_pairs(&params, &located);
@@ -606,11 +662,31 @@ impl<'a> Problem<'a> {
             covariance = info_inv.clone();
         }
         covariance *= chi2_per_dof.max(1.0);
-        let sensitivity = normal
+        let sensitivity: Vec<(usize, DMatrix<f64>)> = normal
             .cross
             .iter()
             .map(|(r, x)| (*r, -(&info_inv * x)))
             .collect();
+        let chain = self.single_subject().map(|subject| {
+            let h = upstream.and_then(|u| {
+                sensitivity
+                    .iter()
+                    .find(|(r, _)| *r == u.radar)
+                    .map(|(_, h)| (u, self.radar_rows(subject, h)))
+            });
+            self.chain_covariance(
+                subject,
+                &ChainInputs {
+                    params: &params,
+                    pairs: &pairs,
+                    located: &located,
+                    flags: &flags,
+                    info_inv: &info_inv,
+                },
+                chi2_per_dof.max(1.0),
+                h,
+            )
+        });
         Outcome {
             params,
             covariance,
@@ -619,7 +695,133 @@ impl<'a> Problem<'a> {
             links: normal.links,
             chi2_per_dof,
             converged,
+            chain,
         }
+    }
+
+    /// The subject, when this is one radar against one source.
+    fn single_subject(&self) -> Option<usize> {
+        match self.links.as_slice() {
+            [link]
+                if self.blocks[link.subject].is_some()
+                    && self.blocks.iter().filter(|b| b.is_some()).count() == 1 =>
+            {
+                Some(link.subject)
+            }
+            _ => None,
+        }
+    }
+
+    /// First-order propagation of every plot's noise into the estimate (see
+    /// [`ChainCovariance`]). `upstream` carries the reference radar with ∂estimate/∂its bias.
+    fn chain_covariance(
+        &self,
+        subject: usize,
+        at: &ChainInputs,
+        inflation: f64,
+        upstream: Option<(Upstream, Matrix6<f64>)>,
+    ) -> ChainCovariance {
+        let link = self.links[0];
+        let map = self.slot_map(subject);
+        let n = self.n_unknowns;
+        let ctx = self.link_context(0, at.params);
+        let ref_len = match link.reference {
+            Source::Radar(r) => self.obs.radars[r].len(),
+            Source::Reference => self.obs.reference.len(),
+        };
+        let mut own = vec![Matrix6x2::zeros(); self.obs.radars[subject].len()];
+        let mut other = vec![Matrix6x2::zeros(); ref_len];
+        let lp = &at.pairs[0];
+        for (pi, pair) in lp.pairs.iter().enumerate() {
+            if !at.flags[0][pair.s] {
+                continue;
+            }
+            let Some(pe) = self.eval_pair(&ctx, at.params, at.located, pair, lp.proj.get(pi))
+            else {
+                continue;
+            };
+            let w = match self.weighting {
+                Weighting::Covariance => pe.s_inv,
+                Weighting::Unweighted => Matrix2::identity(),
+            };
+            // K = N⁻¹ Jₛᵀ W, rows expanded to the six slots.
+            let mut js = DMatrix::zeros(2, n);
+            for (slot, gi) in map.iter().enumerate() {
+                if let Some(gi) = *gi {
+                    js.set_column(gi, &pe.j.column(slot));
+                }
+            }
+            let k = at.info_inv * js.transpose() * DMatrix::from_column_slice(2, 2, w.as_slice());
+            let mut k6 = Matrix6x2::zeros();
+            for (slot, gi) in map.iter().enumerate() {
+                if let Some(gi) = *gi {
+                    k6.set_row(slot, &nalgebra::RowVector2::new(k[(gi, 0)], k[(gi, 1)]));
+                }
+            }
+            own[pair.s] -= k6 * pe.a_s;
+            other[pair.seg.k0] -= k6 * pe.a_r0;
+            other[pair.seg.k1] -= k6 * pe.a_r1;
+        }
+        let radar_noise = |r: usize| {
+            let c = &self.config.radars[r];
+            Matrix2::new(
+                c.range_sigma_m.powi(2),
+                0.0,
+                0.0,
+                c.azimuth_sigma_rad.powi(2),
+            )
+        };
+        let own_noise = radar_noise(subject);
+        let mut local: Matrix6<f64> = own.iter().map(|g| g * own_noise * g.transpose()).sum();
+        let mut cross = Matrix6::zeros();
+        match link.reference {
+            Source::Radar(r) => {
+                let noise = radar_noise(r);
+                local += other
+                    .iter()
+                    .map(|g| g * noise * g.transpose())
+                    .sum::<Matrix6<f64>>();
+                if let Some((up, h)) = &upstream
+                    && let Some(sens) = up.sensitivity
+                {
+                    cross = other
+                        .iter()
+                        .zip(sens)
+                        .map(|(g, gr)| g * noise * gr.transpose())
+                        .sum::<Matrix6<f64>>()
+                        * h.transpose();
+                }
+            }
+            Source::Reference => {
+                local += other
+                    .iter()
+                    .zip(&self.obs.reference.samples)
+                    .map(|(g, s)| g * g.transpose() * s.sigma_m.powi(2))
+                    .sum::<Matrix6<f64>>();
+            }
+        }
+        let mut covariance = local * inflation + cross + cross.transpose();
+        if let Some((up, h)) = &upstream {
+            covariance += h * up.covariance * h.transpose();
+        }
+        ChainCovariance {
+            covariance,
+            sensitivity: own,
+        }
+    }
+
+    /// The information matrix Σ Jᵀ S⁻¹ J of every pair at `params`: with noise-free data
+    /// at the true biases, its inverse is the Cramér-Rao bound.
+    pub fn information(&self, params: &[BiasVector]) -> DMatrix<f64> {
+        let located = self.locate(params);
+        let pairs = self.build_pairs(params, &located);
+        let weighted = Problem {
+            weighting: Weighting::Covariance,
+            ..self.clone()
+        };
+        weighted
+            .accumulate(params, &pairs, &located, Stage::Plain, None, false)
+            .n
     }
 
     /// The free unknowns' covariance block of one radar, expanded to its six slots.

@@ -15,7 +15,7 @@ use serde::Serialize;
 
 use crate::alignment::Observations;
 use crate::config::{Config, Mode};
-use lsrm::{Link, Outcome, Problem, Source};
+use lsrm::{Link, Outcome, PlotSensitivity, Problem, Source, Upstream};
 use params::{BiasCovariance, BiasVector, NamedParams, Param};
 
 /// What became of one radar's estimate.
@@ -251,15 +251,24 @@ fn fill_figures(est: &mut RadarEstimate, outcome: &Outcome, link_ids: &[usize], 
     est.condition = condition.is_finite().then_some(condition);
 }
 
-/// One subject radar adjusted against one source, every other radar fixed at `fixed`.
-/// Returns the estimate with its absolute covariance.
+/// A registered radar as a reference for the next: bias, absolute covariance, and the
+/// sensitivity of its estimate to its own plots.
+#[derive(Clone)]
+struct Registered {
+    bias: BiasVector,
+    covariance: BiasCovariance,
+    sensitivity: Option<PlotSensitivity>,
+}
+
+/// One subject radar adjusted against one source, every other radar fixed.
+/// Returns the estimate with its absolute covariance and its plot sensitivity.
 fn register_one(
     config: &Config,
     obs: &Observations,
     subject: usize,
     source: Source,
-    fixed: &[(BiasVector, BiasCovariance)],
-) -> RadarEstimate {
+    fixed: &[Registered],
+) -> (RadarEstimate, Option<PlotSensitivity>) {
     let reference_name = match source {
         Source::Radar(r) => config.radars[r].id.clone(),
         Source::Reference => REFERENCE.to_string(),
@@ -275,35 +284,53 @@ fn register_one(
         &[subject],
         config.registration.weighting,
     );
-    let initial: Vec<BiasVector> = fixed.iter().map(|f| f.0).collect();
-    let outcome = problem.solve(&initial);
+    let initial: Vec<BiasVector> = fixed.iter().map(|f| f.bias).collect();
+    let upstream = match source {
+        Source::Radar(r) => Some(Upstream {
+            radar: r,
+            covariance: &fixed[r].covariance,
+            sensitivity: fixed[r].sensitivity.as_ref(),
+        }),
+        Source::Reference => None,
+    };
+    let outcome = problem.solve(&initial, upstream);
     let mut est = RadarEstimate::new(config, subject, Some(reference_name), Status::Accepted);
-    let mut cov = problem.radar_covariance(subject, &outcome.covariance);
-    for (r, h) in &outcome.sensitivity {
-        let h6 = problem.radar_rows(subject, h);
-        cov += h6 * fixed[*r].1 * h6.transpose();
-    }
+    let chain = outcome.chain.clone();
+    let cov = chain.as_ref().map_or_else(
+        || problem.radar_covariance(subject, &outcome.covariance),
+        |c| c.covariance,
+    );
     est.set_estimate(config, subject, outcome.params[subject], cov);
-    let condition = outcome.condition;
-    fill_figures(&mut est, &outcome, &[0], condition);
-    est.status = judge(config, &outcome, condition, est.pairs);
-    est
+    fill_figures(&mut est, &outcome, &[0], outcome.condition);
+    est.status = judge(config, &outcome, outcome.condition, est.pairs);
+    (est, chain.map(|c| c.sensitivity))
 }
 
 fn sequential(config: &Config, obs: &Observations) -> Vec<RadarEstimate> {
     let n = config.radars.len();
     let g = graph(config, obs);
     let min = config.registration.min_pairs;
-    let mut fixed = vec![(BiasVector::zeros(), BiasCovariance::zeros()); n];
+    let mut fixed = vec![
+        Registered {
+            bias: BiasVector::zeros(),
+            covariance: BiasCovariance::zeros(),
+            sensitivity: None,
+        };
+        n
+    ];
     let mut registered = vec![false; n];
     let mut estimates: Vec<Option<RadarEstimate>> = vec![None; n];
     let master = config.master;
 
     // The seed's step 2: calibrate the master against GPS/ADS-B when there is enough.
     if g.reference[master] >= min {
-        let est = register_one(config, obs, master, Source::Reference, &fixed);
+        let (est, sensitivity) = register_one(config, obs, master, Source::Reference, &fixed);
         if est.status == Status::Accepted {
-            fixed[master] = (est.bias, est.bias_covariance);
+            fixed[master] = Registered {
+                bias: est.bias,
+                covariance: est.bias_covariance,
+                sensitivity,
+            };
         }
         estimates[master] = Some(est);
     } else {
@@ -321,9 +348,13 @@ fn sequential(config: &Config, obs: &Observations) -> Vec<RadarEstimate> {
             .max_by_key(|&(s, r)| (g.counts[s][r], std::cmp::Reverse((s, r))));
         let Some((s, r)) = best else { break };
         tried[s][r] = true;
-        let est = register_one(config, obs, s, Source::Radar(r), &fixed);
+        let (est, sensitivity) = register_one(config, obs, s, Source::Radar(r), &fixed);
         if est.status == Status::Accepted {
-            fixed[s] = (est.bias, est.bias_covariance);
+            fixed[s] = Registered {
+                bias: est.bias,
+                covariance: est.bias_covariance,
+                sensitivity,
+            };
             registered[s] = true;
             estimates[s] = Some(est);
         } else if estimates[s].is_none() {
@@ -384,12 +415,12 @@ fn joint(config: &Config, obs: &Observations) -> Vec<RadarEstimate> {
     while changed {
         changed = false;
         for l in &links {
-            if let Source::Radar(r) = l.reference {
-                if connected[l.subject] != connected[r] {
-                    connected[l.subject] = true;
-                    connected[r] = true;
-                    changed = true;
-                }
+            if let Source::Radar(r) = l.reference
+                && connected[l.subject] != connected[r]
+            {
+                connected[l.subject] = true;
+                connected[r] = true;
+                changed = true;
             }
         }
     }
@@ -404,7 +435,7 @@ fn joint(config: &Config, obs: &Observations) -> Vec<RadarEstimate> {
         &free,
         config.registration.weighting,
     );
-    let outcome = problem.solve(&vec![BiasVector::zeros(); n]);
+    let outcome = problem.solve(&vec![BiasVector::zeros(); n], None);
 
     (0..n)
         .map(|r| {

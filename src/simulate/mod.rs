@@ -20,6 +20,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::{Config, ConfigError};
 use crate::geometry::{Frame, Geodetic, geodetic_to_ecef};
 use crate::ingest::{Plot, ReferencePoint};
+use crate::registration::RadarEstimate;
 use crate::registration::params::{NamedParams, Param};
 use trajectory::Trajectory;
 
@@ -45,6 +46,9 @@ pub struct Simulation {
     /// Noise on (false gives exact measurements: the estimator's noise-free test).
     #[serde(default = "yes")]
     pub noise: bool,
+    /// When set, every radar measures every target at the same instants, every this many
+    /// seconds (the seed's idealised case), instead of when its antenna passes.
+    pub synchronous_period_s: Option<f64>,
     /// Origin of the target plane in the wgs84 frame.
     pub origin_lat_deg: Option<f64>,
     pub origin_lon_deg: Option<f64>,
@@ -171,6 +175,46 @@ pub struct Truth {
     pub references: usize,
 }
 
+/// One estimated parameter against the truth, edge units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ParamError {
+    pub param: Param,
+    pub truth: f64,
+    pub estimate: f64,
+    pub sigma: f64,
+}
+
+impl ParamError {
+    pub fn error(&self) -> f64 {
+        self.estimate - self.truth
+    }
+
+    /// Error in units of the reported sigma.
+    pub fn normalized(&self) -> f64 {
+        self.error() / self.sigma
+    }
+}
+
+impl Truth {
+    /// The estimated parameters of one radar against the truth. With a fixed master (no
+    /// reference data) the frame is the master's, so truths are relative to it.
+    pub fn compare(&self, estimate: &RadarEstimate) -> Vec<ParamError> {
+        let Some(truth) = self.radars.get(&estimate.radar) else {
+            return Vec::new();
+        };
+        Param::ALL
+            .into_iter()
+            .filter(|p| estimate.parameters.contains(&p.name()))
+            .map(|p| ParamError {
+                param: p,
+                truth: truth.get(p),
+                estimate: estimate.params.get(p),
+                sigma: estimate.sigma.get(p),
+            })
+            .collect()
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
     #[error(transparent)]
@@ -229,7 +273,7 @@ impl Scenario {
                 )));
             }
         }
-        if !(simulation.duration_s > 0.0) {
+        if simulation.duration_s.is_nan() || simulation.duration_s <= 0.0 {
             return Err(bad("simulation.duration_s must be positive".into()));
         }
         let trajectories = match &simulation.trajectories {
@@ -342,6 +386,34 @@ fn plane_to_common(s: &Scenario, east_m: f64, north_m: f64, height_m: f64) -> Ve
     }
 }
 
+/// When scan `k` sees the target: the beam (at azimuth 0 at `scan0`) passes the target's
+/// true azimuth once per scan; a few fixed-point steps follow the target's motion. In
+/// synchronous mode the instant is the scan start itself.
+#[allow(clippy::too_many_arguments)]
+fn hit_time(
+    s: &Scenario,
+    target: &Target,
+    site: &crate::geometry::SiteGeometry,
+    site_offset: (f64, f64),
+    period: f64,
+    phase: f64,
+    t_start: f64,
+    k: i64,
+) -> Option<(f64, Vector3<f64>, f64)> {
+    if s.simulation.synchronous_period_s.is_some() {
+        let t = t_start + k as f64 * period;
+        return target.at(s, t).map(|(p, h)| (t, p, h));
+    }
+    let scan0 = t_start + k as f64 * period - phase / TAU * period;
+    let mut t = scan0 + period / 2.0;
+    for _ in 0..4 {
+        let (p, _) = target.at(s, t)?;
+        let (_, az) = site.observe(site_offset.0, site_offset.1, &p);
+        t = scan0 + az / TAU * period;
+    }
+    target.at(s, t).map(|(p, h)| (t, p, h))
+}
+
 fn simulate(s: &Scenario, seed: u64) -> SimOutput {
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     let (t_start, t_end) = s.span();
@@ -374,23 +446,22 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
         let b = sr.truth.to_internal();
         truth.insert(sr.id.clone(), sr.truth);
         let phase = rng.gen_range(0.0..TAU);
-        let period = sr.scan_period_s;
+        let period = sim.synchronous_period_s.unwrap_or(sr.scan_period_s);
         let (east, north) = (b[Param::SiteEast.slot()], b[Param::SiteNorth.slot()]);
         for (ti, target) in targets.iter().enumerate() {
             let first = ((target.span.0 - t_start) / period).floor() as i64 - 1;
             let last = ((target.span.1 - t_start) / period).ceil() as i64 + 1;
             for k in first.max(0)..=last {
-                // Beam at azimuth 0 at this time; it passes azimuth `az` az/2π·T later.
-                let scan0 = t_start + k as f64 * period - phase / TAU * period;
-                let mut t = scan0 + period / 2.0;
-                let mut seen = None;
-                for _ in 0..4 {
-                    let Some((p, h)) = target.at(s, t) else { break };
-                    let (_, az) = rc.site.observe(east, north, &p);
-                    t = scan0 + az / TAU * period;
-                    seen = Some((p, h));
-                }
-                let Some((p, h)) = seen.and(target.at(s, t)) else {
+                let Some((t, p, h)) = hit_time(
+                    s,
+                    target,
+                    &rc.site,
+                    (east, north),
+                    period,
+                    phase,
+                    t_start,
+                    k,
+                ) else {
                     continue;
                 };
                 if t < t_start || t > t_end {
@@ -480,4 +551,34 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
         references,
         truth,
     }
+}
+
+/// The seed's flat plane for a wgs84 network: sites and reference positions projected
+/// onto the tangent plane at the sites' centroid, plots unchanged (slant range taken as
+/// plane range). Shows what the flat approximation costs at long baselines.
+pub fn flat_equivalent(config: &Config, output: &SimOutput) -> (Config, SimOutput) {
+    let centroid = config
+        .radars
+        .iter()
+        .map(|r| r.site.origin)
+        .sum::<Vector3<f64>>()
+        / config.radars.len() as f64;
+    let g = crate::geometry::ecef_to_geodetic(&centroid);
+    let basis = crate::geometry::enu_basis(g.lat_rad, g.lon_rad);
+    let origin = geodetic_to_ecef(Geodetic { height_m: 0.0, ..g });
+    let project = |p: &Vector3<f64>| {
+        let local = basis.transpose() * (p - origin);
+        Vector3::new(local.x, local.y, 0.0)
+    };
+    let mut flat = config.clone();
+    flat.frame = Frame::Flat;
+    for r in &mut flat.radars {
+        let p = project(&r.site.origin);
+        r.site = crate::geometry::SiteGeometry::flat(p.x, p.y);
+    }
+    let mut out = output.clone();
+    for r in &mut out.references {
+        r.position = project(&r.position);
+    }
+    (flat, out)
 }

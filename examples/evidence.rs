@@ -1,0 +1,251 @@
+//! The measured evidence behind docs/ESTIMATOR.md: Monte Carlo efficiency against the
+//! Cramér-Rao bound, the seed's Table 1 behaviour, five-radar consistency, and the
+//! wgs84-versus-flat comparison. Run with
+//! `cargo run --release --example evidence -- <efficiency|table1|consistency|frames> [--runs N]`.
+
+use std::path::Path;
+
+use gridlock::alignment::{Observations, ObservationsBuilder};
+use gridlock::config::{Config, Mode, Weighting};
+use gridlock::registration::lsrm::{Link, Problem, Source};
+use gridlock::registration::params::{BiasVector, Param};
+use gridlock::registration::{Status, register};
+use gridlock::simulate::{Scenario, SimOutput};
+
+fn observations(config: &Config, out: &SimOutput) -> Observations {
+    let mut b = ObservationsBuilder::new(config.radars.len());
+    out.plots.iter().for_each(|p| b.plot(p));
+    out.references.iter().for_each(|r| b.reference(r));
+    b.finish(config.registration.window_s)
+}
+
+fn scenario(name: &str) -> Scenario {
+    Scenario::load(Path::new(&format!("config/scenarios/{name}.toml"))).expect("scenario")
+}
+
+fn runs_arg(default: u64) -> u64 {
+    let args: Vec<String> = std::env::args().collect();
+    args.iter()
+        .position(|a| a == "--runs")
+        .and_then(|i| args.get(i + 1))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
+}
+
+/// RMSE of each parameter of B over Monte Carlo runs, against the CRB, weighted and
+/// unweighted, on the two-radar scenario sampled at common instants (the seed's T_i).
+fn efficiency(runs: u64) {
+    let mut s = scenario("two-radar");
+    s.simulation.synchronous_period_s = Some(4.0);
+    let b = s.config.radar_index("B").unwrap();
+    let truth = s.run().truth;
+    let true_bias = truth.radars["B"].to_internal();
+    // The bound: information at the truth from noise-free plots.
+    let crb = {
+        let mut exact = s.clone();
+        exact.simulation.noise = false;
+        let out = exact.run();
+        let obs = observations(&s.config, &out);
+        let problem = Problem::new(
+            &s.config,
+            &obs,
+            vec![Link {
+                subject: b,
+                reference: Source::Radar(0),
+            }],
+            &[b],
+            Weighting::Covariance,
+        );
+        let mut params = vec![BiasVector::zeros(); 2];
+        params[b] = true_bias;
+        problem
+            .information(&params)
+            .try_inverse()
+            .expect("invertible")
+    };
+    let mut unweighted_cfg = s.config.clone();
+    unweighted_cfg.registration.weighting = Weighting::Unweighted;
+    let params: Vec<Param> = s.config.radars[b].estimate.params().collect();
+    let mut sq = [vec![0.0; params.len()], vec![0.0; params.len()]];
+    let mut sigma_sum = vec![0.0; params.len()];
+    let mut accepted = 0;
+    for run in 0..runs {
+        let out = s.run_seeded(1000 + run);
+        let obs = observations(&s.config, &out);
+        for (k, cfg) in [&s.config, &unweighted_cfg].into_iter().enumerate() {
+            let est = &register(cfg, &obs, Mode::Sequential).estimates[b];
+            if k == 0 && est.status == Status::Accepted {
+                accepted += 1;
+            }
+            for (i, e) in out.truth.compare(est).iter().enumerate() {
+                sq[k][i] += e.error().powi(2);
+                if k == 0 {
+                    sigma_sum[i] += e.sigma;
+                }
+            }
+        }
+    }
+    println!("two-radar, synchronous sampling, {runs} runs, {accepted} accepted (weighted)\n");
+    println!(
+        "| parameter | truth | CRB σ | weighted RMSE | RMSE/CRB | mean reported σ | unweighted RMSE | RMSE/CRB |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
+    for (i, p) in params.iter().enumerate() {
+        let bound = crb[(i, i)].sqrt() * p.to_edge();
+        let w = (sq[0][i] / runs as f64).sqrt();
+        let u = (sq[1][i] / runs as f64).sqrt();
+        println!(
+            "| {} | {} | {:.4} | {:.4} | {:.3} | {:.4} | {:.4} | {:.3} |",
+            p.name(),
+            truth.radars["B"].get(*p),
+            bound,
+            w,
+            w / bound,
+            sigma_sum[i] / runs as f64,
+            u,
+            u / bound
+        );
+    }
+}
+
+/// The seed's Table 1: one straight route, 7 to 31 plots per radar.
+fn table1() {
+    let mut s = scenario("two-radar");
+    s.simulation.synchronous_period_s = Some(10.0);
+    s.simulation.target.retain(|t| t.id == "r1");
+    s.config.registration.min_pairs = 5;
+    let b = s.config.radar_index("B").unwrap();
+    let out = s.run();
+    println!("one straight route (r1), B against A, plots sampled every 10 s\n");
+    println!(
+        "| plots | status | range_offset_m | azimuth_offset_deg | site_east_m | site_north_m | condition |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    for n in [7usize, 11, 15, 21, 31, 61, 101] {
+        let mut cut = out.clone();
+        let mut seen = [0usize; 2];
+        cut.plots.retain(|p| {
+            seen[p.radar] += 1;
+            seen[p.radar] <= n
+        });
+        let obs = observations(&s.config, &cut);
+        let e = &register(&s.config, &obs, Mode::Sequential).estimates[b];
+        let cell = |p: Param| format!("{:.3} ± {:.3}", e.params.get(p), e.sigma.get(p));
+        println!(
+            "| {n} | {} | {} | {} | {} | {} | {:.0} |",
+            e.status.as_str(),
+            cell(Param::RangeOffset),
+            cell(Param::AzimuthOffset),
+            cell(Param::SiteEast),
+            cell(Param::SiteNorth),
+            e.condition.unwrap_or(f64::INFINITY)
+        );
+    }
+    println!(
+        "\ntruth: range_offset_m 800, azimuth_offset_deg 0.25, site_east_m 150, site_north_m -120"
+    );
+}
+
+/// Normalised errors (error / reported σ) on the five-radar scenario.
+fn consistency(runs: u64) {
+    let s = scenario("five-radar");
+    let n = s.config.radars.len();
+    let mut sum_sq = vec![[0.0; 6]; n];
+    let mut count = vec![[0usize; 6]; n];
+    let (mut total, mut beyond, mut accepted_runs) = (0usize, 0usize, vec![0usize; n]);
+    for run in 0..runs {
+        let out = s.run_seeded(5000 + run);
+        let obs = observations(&s.config, &out);
+        for (r, est) in register(&s.config, &obs, Mode::Sequential)
+            .estimates
+            .iter()
+            .enumerate()
+        {
+            if est.status != Status::Accepted {
+                continue;
+            }
+            accepted_runs[r] += 1;
+            for e in out.truth.compare(est) {
+                let z = e.normalized();
+                sum_sq[r][e.param.slot()] += z * z;
+                count[r][e.param.slot()] += 1;
+                total += 1;
+                beyond += usize::from(z.abs() > 3.5);
+            }
+        }
+    }
+    println!("five-radar, sequential, {runs} runs\n");
+    println!(
+        "| radar | accepted | RMS z range_offset | RMS z azimuth_offset | RMS z site_east | RMS z site_north |"
+    );
+    println!("|---|---|---|---|---|---|");
+    for r in 0..n {
+        let z = |p: Param| {
+            let c = count[r][p.slot()];
+            if c == 0 {
+                "-".to_string()
+            } else {
+                format!("{:.3}", (sum_sq[r][p.slot()] / c as f64).sqrt())
+            }
+        };
+        println!(
+            "| {} | {}/{runs} | {} | {} | {} | {} |",
+            s.config.radars[r].id,
+            accepted_runs[r],
+            z(Param::RangeOffset),
+            z(Param::AzimuthOffset),
+            z(Param::SiteEast),
+            z(Param::SiteNorth)
+        );
+    }
+    println!(
+        "\n{beyond} of {total} accepted parameter estimates beyond 3.5 σ ({:.3} %)",
+        100.0 * beyond as f64 / total.max(1) as f64
+    );
+}
+
+/// The wgs84 scenario estimated in its own frame and in a flat plane.
+fn frames() {
+    let s = scenario("wgs84-paris");
+    let out = s.run();
+    let (flat, flat_out) = gridlock::simulate::flat_equivalent(&s.config, &out);
+    println!("wgs84-paris: the same plots, estimated in the wgs84 frame and in the flat plane\n");
+    println!(
+        "| frame | radar | status | chi2/dof | max abs(error)/σ | range_offset error m | azimuth_offset error deg |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    for (name, cfg, out) in [("wgs84", &s.config, &out), ("flat", &flat, &flat_out)] {
+        let obs = observations(cfg, out);
+        for est in register(cfg, &obs, Mode::Sequential).estimates {
+            let errs = out.truth.compare(&est);
+            let worst = errs
+                .iter()
+                .map(|e| e.normalized().abs())
+                .fold(0.0, f64::max);
+            let err = |p: Param| {
+                errs.iter()
+                    .find(|e| e.param == p)
+                    .map_or(0.0, |e| e.error())
+            };
+            println!(
+                "| {name} | {} | {} | {:.2} | {:.1} | {:.1} | {:.4} |",
+                est.radar,
+                est.status.as_str(),
+                est.chi2_per_dof.unwrap_or(f64::NAN),
+                worst,
+                err(Param::RangeOffset),
+                err(Param::AzimuthOffset)
+            );
+        }
+    }
+}
+
+fn main() {
+    match std::env::args().nth(1).as_deref() {
+        Some("efficiency") => efficiency(runs_arg(1000)),
+        Some("table1") => table1(),
+        Some("consistency") => consistency(runs_arg(300)),
+        Some("frames") => frames(),
+        _ => eprintln!("usage: evidence <efficiency|table1|consistency|frames> [--runs N]"),
+    }
+}
