@@ -5,19 +5,11 @@
 
 use std::path::Path;
 
-use gridlock::alignment::{Observations, ObservationsBuilder};
-use gridlock::config::{Config, Mode, Weighting};
+use gridlock::config::{Mode, Weighting};
 use gridlock::registration::lsrm::{Link, Problem, Source};
 use gridlock::registration::params::{BiasVector, Param};
 use gridlock::registration::{Status, register};
-use gridlock::simulate::{Scenario, SimOutput};
-
-fn observations(config: &Config, out: &SimOutput) -> Observations {
-    let mut b = ObservationsBuilder::new(config.radars.len());
-    out.plots.iter().for_each(|p| b.plot(p));
-    out.references.iter().for_each(|r| b.reference(r));
-    b.finish(config.registration.window_s)
-}
+use gridlock::simulate::Scenario;
 
 fn scenario(name: &str) -> Scenario {
     Scenario::load(Path::new(&format!("config/scenarios/{name}.toml"))).expect("scenario")
@@ -45,7 +37,7 @@ fn efficiency(runs: u64) {
         let mut exact = s.clone();
         exact.simulation.noise = false;
         let out = exact.run();
-        let obs = observations(&s.config, &out);
+        let obs = out.observations(&s.config);
         let problem = Problem::new(
             &s.config,
             &obs,
@@ -71,7 +63,7 @@ fn efficiency(runs: u64) {
     let mut accepted = 0;
     for run in 0..runs {
         let out = s.run_seeded(1000 + run);
-        let obs = observations(&s.config, &out);
+        let obs = out.observations(&s.config);
         for (k, cfg) in [&s.config, &unweighted_cfg].into_iter().enumerate() {
             let est = &register(cfg, &obs, Mode::Sequential).estimates[b];
             if k == 0 && est.status == Status::Accepted {
@@ -128,7 +120,7 @@ fn table1() {
             seen[p.radar] += 1;
             seen[p.radar] <= n
         });
-        let obs = observations(&s.config, &cut);
+        let obs = cut.observations(&s.config);
         let e = &register(&s.config, &obs, Mode::Sequential).estimates[b];
         let cell = |p: Param| format!("{:.3} ± {:.3}", e.params.get(p), e.sigma.get(p));
         println!(
@@ -147,7 +139,7 @@ fn table1() {
 }
 
 /// Normalised errors (error / reported σ) on the five-radar scenario.
-fn consistency(runs: u64) {
+fn consistency(runs: u64, mode: Mode) {
     let s = scenario("five-radar");
     let n = s.config.radars.len();
     let mut sum_sq = vec![[0.0; 6]; n];
@@ -155,12 +147,8 @@ fn consistency(runs: u64) {
     let (mut total, mut beyond, mut accepted_runs) = (0usize, 0usize, vec![0usize; n]);
     for run in 0..runs {
         let out = s.run_seeded(5000 + run);
-        let obs = observations(&s.config, &out);
-        for (r, est) in register(&s.config, &obs, Mode::Sequential)
-            .estimates
-            .iter()
-            .enumerate()
-        {
+        let obs = out.observations(&s.config);
+        for (r, est) in register(&s.config, &obs, mode).estimates.iter().enumerate() {
             if est.status != Status::Accepted {
                 continue;
             }
@@ -174,7 +162,7 @@ fn consistency(runs: u64) {
             }
         }
     }
-    println!("five-radar, sequential, {runs} runs\n");
+    println!("five-radar, {mode:?}, {runs} runs\n");
     println!(
         "| radar | accepted | RMS z range_offset | RMS z azimuth_offset | RMS z site_east | RMS z site_north |"
     );
@@ -215,7 +203,7 @@ fn frames() {
     );
     println!("|---|---|---|---|---|---|---|");
     for (name, cfg, out) in [("wgs84", &s.config, &out), ("flat", &flat, &flat_out)] {
-        let obs = observations(cfg, out);
+        let obs = out.observations(cfg);
         for est in register(cfg, &obs, Mode::Sequential).estimates {
             let errs = out.truth.compare(&est);
             let worst = errs
@@ -244,7 +232,14 @@ fn main() {
     match std::env::args().nth(1).as_deref() {
         Some("efficiency") => efficiency(runs_arg(1000)),
         Some("table1") => table1(),
-        Some("consistency") => consistency(runs_arg(300)),
+        Some("consistency") => consistency(
+            runs_arg(300),
+            if std::env::args().any(|a| a == "--joint") {
+                Mode::Joint
+            } else {
+                Mode::Sequential
+            },
+        ),
         Some("frames") => frames(),
         _ => eprintln!("usage: evidence <efficiency|table1|consistency|frames> [--runs N]"),
     }

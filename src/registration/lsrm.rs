@@ -29,6 +29,9 @@ const CAUCHY_C2: f64 = 9.0;
 /// moving well-posed solutions.
 const DAMPING: f64 = 1e-12;
 const MAX_ITERATIONS: usize = 40;
+/// Convergence: the Gauss-Newton step is below this fraction of every unknown's sigma.
+const CONVERGED_STEP: f64 = 1e-9;
+const ROBUST_STEP: f64 = 0.05;
 
 /// What a subject radar's plots are compared with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -104,6 +107,10 @@ struct Block {
     slots: Vec<usize>,
 }
 
+/// One radar's located plots (empty for radars no link touches), shared between
+/// iterations while the radar's bias is fixed.
+type RadarLocated = std::sync::Arc<Vec<Option<Located>>>;
+
 /// Subject plot `s` paired with reference samples of `segment` (absolute indices).
 #[derive(Debug, Clone, Copy)]
 struct PairRef {
@@ -132,17 +139,80 @@ struct PairEval {
     a_r1: Matrix2<f64>,
     r: Vector2<f64>,
     d2: f64,
-    s_cov: Matrix2<f64>,
     s_inv: Matrix2<f64>,
     /// ∂r/∂(subject slots, reference slots).
     j: Matrix2x12,
+}
+
+/// One noise source's influence on the free radars' normal equations.
+#[derive(Debug, Clone)]
+struct Influence {
+    blocks: Vec<(usize, Matrix6x2<f64>)>,
+}
+
+impl Influence {
+    fn new() -> Self {
+        Influence { blocks: Vec::new() }
+    }
+
+    fn add(&mut self, radar: usize, m: Matrix6x2<f64>) {
+        match self.blocks.iter_mut().find(|(r, _)| *r == radar) {
+            Some((_, b)) => *b += m,
+            None => self.blocks.push((radar, m)),
+        }
+    }
+}
+
+/// Every noise source's influence, by source (radars, then the reference data last),
+/// with each source's noise covariance (reference: per unit σ², scaled per sample).
+struct NoiseInfluence {
+    u: Vec<Vec<Influence>>,
+    noise: Vec<Matrix2<f64>>,
+}
+
+impl NoiseInfluence {
+    /// M = Σₚ uₚ Σₚ uₚᵀ over the unknowns.
+    fn meat(&self, problem: &Problem) -> DMatrix<f64> {
+        let n = problem.n_unknowns;
+        let n_radars = problem.config.radars.len();
+        let mut blocks: std::collections::HashMap<(usize, usize), Matrix6<f64>> =
+            std::collections::HashMap::new();
+        for (src, list) in self.u.iter().enumerate() {
+            for (idx, g) in list.iter().enumerate() {
+                let sigma = if src == n_radars {
+                    self.noise[src] * problem.obs.reference.samples[idx].sigma_m.powi(2)
+                } else {
+                    self.noise[src]
+                };
+                for (a, ua) in &g.blocks {
+                    let left = ua * sigma;
+                    for (b, ub) in &g.blocks {
+                        *blocks.entry((*a, *b)).or_insert_with(Matrix6::zeros) +=
+                            left * ub.transpose();
+                    }
+                }
+            }
+        }
+        let mut m = DMatrix::zeros(n, n);
+        for ((a, b), block) in blocks {
+            let (ma, mb) = (problem.slot_map(a), problem.slot_map(b));
+            for (i, gi) in ma.iter().enumerate() {
+                for (j, gj) in mb.iter().enumerate() {
+                    if let (Some(gi), Some(gj)) = (gi, gj) {
+                        m[(*gi, *gj)] += block[(i, j)];
+                    }
+                }
+            }
+        }
+        m
+    }
 }
 
 /// The converged state a covariance is computed at.
 struct ChainInputs<'c> {
     params: &'c [BiasVector],
     pairs: &'c [LinkPairs],
-    located: &'c [Vec<Option<Located>>],
+    located: &'c [RadarLocated],
     flags: &'c [Vec<bool>],
     info_inv: &'c DMatrix<f64>,
 }
@@ -157,8 +227,6 @@ struct LinkContext<'l> {
 struct Normal {
     n: DMatrix<f64>,
     b: DVector<f64>,
-    /// Σ Jᵀ W S W J, for the sandwich covariance of the unweighted estimator.
-    meat: DMatrix<f64>,
     cross: Vec<(usize, DMatrix<f64>)>,
     objective: f64,
     links: Vec<LinkStats>,
@@ -214,8 +282,13 @@ impl<'a> Problem<'a> {
         &self.config.registration
     }
 
-    /// Locates every plot of the radars the links touch.
-    fn locate(&self, params: &[BiasVector]) -> Vec<Vec<Option<Located>>> {
+    /// Locates every plot of the radars the links touch; fixed radars are taken from
+    /// `previous` when given (their biases do not change during a solve).
+    fn locate(
+        &self,
+        params: &[BiasVector],
+        previous: Option<&[RadarLocated]>,
+    ) -> Vec<RadarLocated> {
         let mut needed = vec![false; self.config.radars.len()];
         for l in &self.links {
             needed[l.subject] = true;
@@ -226,14 +299,19 @@ impl<'a> Problem<'a> {
         (0..self.config.radars.len())
             .map(|r| {
                 if !needed[r] {
-                    return Vec::new();
+                    return RadarLocated::default();
+                }
+                if let (Some(prev), None) = (previous, &self.blocks[r]) {
+                    return prev[r].clone();
                 }
                 let site = &self.config.radars[r].site;
-                self.obs.radars[r]
-                    .samples
-                    .iter()
-                    .map(|p| site.locate(&params[r], p.range_m, p.azimuth_rad, p.altitude_m))
-                    .collect()
+                std::sync::Arc::new(
+                    self.obs.radars[r]
+                        .samples
+                        .iter()
+                        .map(|p| site.locate(&params[r], p.range_m, p.azimuth_rad, p.altitude_m))
+                        .collect(),
+                )
             })
             .collect()
     }
@@ -267,7 +345,7 @@ impl<'a> Problem<'a> {
     fn reference_position(
         &self,
         source: Source,
-        located: &[Vec<Option<Located>>],
+        located: &[RadarLocated],
         k: usize,
     ) -> Option<Vector3<f64>> {
         match source {
@@ -277,11 +355,7 @@ impl<'a> Problem<'a> {
     }
 
     /// Time-aligns every link's subject plots with the reference track.
-    fn build_pairs(
-        &self,
-        params: &[BiasVector],
-        located: &[Vec<Option<Located>>],
-    ) -> Vec<LinkPairs> {
+    fn build_pairs(&self, params: &[BiasVector], located: &[RadarLocated]) -> Vec<LinkPairs> {
         let max_gap = self.reg().max_gap_s;
         self.links
             .iter()
@@ -368,7 +442,7 @@ impl<'a> Problem<'a> {
         &self,
         ctx: &LinkContext,
         params: &[BiasVector],
-        located: &[Vec<Option<Located>>],
+        located: &[RadarLocated],
         pair: &PairRef,
         proj: Option<&Matrix2x3<f64>>,
     ) -> Option<PairEval> {
@@ -445,7 +519,6 @@ impl<'a> Problem<'a> {
             a_r1,
             d2: r.dot(&(s_inv * r)),
             r,
-            s_cov,
             s_inv,
             j,
         })
@@ -465,7 +538,7 @@ impl<'a> Problem<'a> {
         &self,
         params: &[BiasVector],
         pairs: &[LinkPairs],
-        located: &[Vec<Option<Located>>],
+        located: &[RadarLocated],
         stage: Stage,
         gate: Option<&[Vec<bool>]>,
         with_cross: bool,
@@ -474,7 +547,6 @@ impl<'a> Problem<'a> {
         let mut normal = Normal {
             n: DMatrix::zeros(n, n),
             b: DVector::zeros(n),
-            meat: DMatrix::zeros(n, n),
             cross: Vec::new(),
             objective: 0.0,
             links: Vec::with_capacity(self.links.len()),
@@ -482,10 +554,11 @@ impl<'a> Problem<'a> {
         for (li, link) in self.links.iter().enumerate() {
             let ctx = self.link_context(li, params);
             let mut a = Matrix12::zeros();
-            let mut meat = Matrix12::zeros();
             let mut g = Vector12::zeros();
             let mut stats = LinkStats::default();
             let lp = &pairs[li];
+            let full = with_cross
+                || matches!(link.reference, Source::Radar(r) if self.blocks[r].is_some());
             for (pi, pair) in lp.pairs.iter().enumerate() {
                 if gate.is_some_and(|g| !g[li][pair.s]) {
                     stats.rejected += 1;
@@ -512,14 +585,15 @@ impl<'a> Problem<'a> {
                     }
                 };
                 let wj = w * pe.j * robust;
-                a += pe.j.transpose() * wj;
-                g += wj.transpose() * pe.r;
-                if stage == Stage::Plain && self.weighting == Weighting::Unweighted {
-                    meat += wj.transpose() * pe.s_cov * wj;
+                if full {
+                    a += pe.j.transpose() * wj;
+                } else {
+                    // A fixed reference needs only the subject's block.
+                    let js = pe.j.fixed_columns::<6>(0);
+                    let mut block = a.fixed_view_mut::<6, 6>(0, 0);
+                    block += js.transpose() * wj.fixed_columns::<6>(0);
                 }
-            }
-            if self.weighting == Weighting::Covariance {
-                meat = a;
+                g += wj.transpose() * pe.r;
             }
             // Scatter the 12×12 link block into the unknowns.
             let maps = [
@@ -536,7 +610,6 @@ impl<'a> Problem<'a> {
                 normal.b[gi] += g[k];
                 for &(l, gj) in &global {
                     normal.n[(gi, gj)] += a[(k, l)];
-                    normal.meat[(gi, gj)] += meat[(k, l)];
                 }
             }
             if let (true, Source::Radar(r)) = (with_cross, link.reference)
@@ -573,7 +646,7 @@ impl<'a> Problem<'a> {
         &self,
         params: &[BiasVector],
         pairs: &[LinkPairs],
-        located: &[Vec<Option<Located>>],
+        located: &[RadarLocated],
     ) -> Vec<Vec<bool>> {
         let gate = self.reg().gate_chi2;
         pairs
@@ -600,25 +673,33 @@ impl<'a> Problem<'a> {
         stage: Stage,
         gate: Option<&[Vec<bool>]>,
     ) -> bool {
-        let mut located = self.locate(params);
+        let mut located = self.locate(params, None);
         for _ in 0..MAX_ITERATIONS {
             let normal = self.accumulate(params, pairs, &located, stage, gate, false);
             let Some(delta) = scaled_solve(&normal.n, &normal.b) else {
                 return false;
             };
-            let step_size = scaled_norm(&normal.n, &delta);
+            // Step in units of each unknown's own uncertainty.
+            let tolerance = match stage {
+                // The robust pass only has to start the gate from the right place.
+                Stage::Robust => ROBUST_STEP,
+                Stage::Plain => CONVERGED_STEP,
+            };
+            if scaled_norm(&normal.n, &delta) < tolerance {
+                return true;
+            }
             let mut scale = 1.0;
             let mut accepted = false;
-            for _ in 0..12 {
+            for _ in 0..6 {
                 let trial = self.apply(params, &delta, -scale);
-                let trial_located = self.locate(&trial);
+                let trial_located = self.locate(&trial, Some(&located));
                 let trial_pairs = if self.estimates_time {
                     self.build_pairs(&trial, &trial_located)
                 } else {
                     pairs.clone()
                 };
                 let t = self.accumulate(&trial, &trial_pairs, &trial_located, stage, gate, false);
-                if t.objective <= normal.objective || step_size * scale < 1e-12 {
+                if t.objective <= normal.objective {
                     *params = trial;
                     located = trial_located;
                     *pairs = trial_pairs;
@@ -627,7 +708,8 @@ impl<'a> Problem<'a> {
                 }
                 scale *= 0.5;
             }
-            if !accepted || step_size * scale < 1e-10 {
+            if !accepted {
+                // No descent left within floating-point precision: at the minimum.
                 return true;
             }
         }
@@ -637,55 +719,49 @@ impl<'a> Problem<'a> {
     /// Robust pass, χ² gate, plain re-solve on the inliers, covariance.
     pub fn solve(&self, initial: &[BiasVector], upstream: Option<Upstream>) -> Outcome {
         let mut params = initial.to_vec();
-        let located = self.locate(&params);
+        let located = self.locate(&params, None);
         let mut pairs = self.build_pairs(&params, &located);
         self.iterate(&mut params, &mut pairs, Stage::Robust, None);
         let mut converged = false;
-        let mut flags = self.gate_flags(&params, &pairs, &self.locate(&params));
+        let mut flags = self.gate_flags(&params, &pairs, &self.locate(&params, Some(&located)));
         for _ in 0..4 {
             converged = self.iterate(&mut params, &mut pairs, Stage::Plain, Some(&flags));
-            let next = self.gate_flags(&params, &pairs, &self.locate(&params));
+            let next = self.gate_flags(&params, &pairs, &self.locate(&params, Some(&located)));
             if next == flags {
                 break;
             }
             flags = next;
         }
-        let located = self.locate(&params);
+        let located = self.locate(&params, Some(&located));
         let normal = self.accumulate(&params, &pairs, &located, Stage::Plain, Some(&flags), true);
         let n_pairs: usize = normal.links.iter().map(|l| l.pairs).sum();
         let chi2: f64 = normal.links.iter().map(|l| l.chi2).sum();
         let dof = (2 * n_pairs).saturating_sub(self.n_unknowns).max(1);
         let chi2_per_dof = chi2 / dof as f64;
         let (info_inv, condition) = scaled_inverse(&normal.n);
-        let mut covariance = &info_inv * &normal.meat * &info_inv;
-        if self.weighting == Weighting::Covariance {
-            covariance = info_inv.clone();
-        }
-        covariance *= chi2_per_dof.max(1.0);
         let sensitivity: Vec<(usize, DMatrix<f64>)> = normal
             .cross
             .iter()
             .map(|(r, x)| (*r, -(&info_inv * x)))
             .collect();
+        let at = ChainInputs {
+            params: &params,
+            pairs: &pairs,
+            located: &located,
+            flags: &flags,
+            info_inv: &info_inv,
+        };
+        let noise = self.noise_influence(&at);
+        let mut covariance = &info_inv * noise.meat(self) * &info_inv;
+        covariance *= chi2_per_dof.max(1.0);
         let chain = self.single_subject().map(|subject| {
-            let h = upstream.and_then(|u| {
+            let upstream = upstream.and_then(|u| {
                 sensitivity
                     .iter()
                     .find(|(r, _)| *r == u.radar)
                     .map(|(_, h)| (u, self.radar_rows(subject, h)))
             });
-            self.chain_covariance(
-                subject,
-                &ChainInputs {
-                    params: &params,
-                    pairs: &pairs,
-                    located: &located,
-                    flags: &flags,
-                    info_inv: &info_inv,
-                },
-                chi2_per_dof.max(1.0),
-                h,
-            )
+            self.chain_covariance(subject, &at, &noise, &covariance, upstream)
         });
         Outcome {
             params,
@@ -712,108 +788,142 @@ impl<'a> Problem<'a> {
         }
     }
 
-    /// First-order propagation of every plot's noise into the estimate (see
-    /// [`ChainCovariance`]). `upstream` carries the reference radar with ∂estimate/∂its bias.
+    /// uₚ = Σ over the inlier pairs using noise source p of Jᵢᵀ Wᵢ ∂rᵢ/∂εₚ, per free
+    /// radar block: the estimate moves by −N⁻¹ uₚ εₚ. A plot used by several pairs (or
+    /// links) is one source, so shared use is counted once.
+    fn noise_influence(&self, at: &ChainInputs) -> NoiseInfluence {
+        let n_radars = self.config.radars.len();
+        let mut u: Vec<Vec<Influence>> = vec![Vec::new(); n_radars + 1];
+        for (li, link) in self.links.iter().enumerate() {
+            let ctx = self.link_context(li, at.params);
+            let lp = &at.pairs[li];
+            let ref_source = match link.reference {
+                Source::Radar(r) => r,
+                Source::Reference => n_radars,
+            };
+            for source in [link.subject, ref_source] {
+                let len = if source == n_radars {
+                    self.obs.reference.len()
+                } else {
+                    self.obs.radars[source].len()
+                };
+                if u[source].is_empty() {
+                    u[source] = vec![Influence::new(); len];
+                }
+            }
+            let free = [
+                self.blocks[link.subject].is_some().then_some(link.subject),
+                match link.reference {
+                    Source::Radar(r) => self.blocks[r].is_some().then_some(r),
+                    Source::Reference => None,
+                },
+            ];
+            for (pi, pair) in lp.pairs.iter().enumerate() {
+                if !at.flags[li][pair.s] {
+                    continue;
+                }
+                let Some(pe) = self.eval_pair(&ctx, at.params, at.located, pair, lp.proj.get(pi))
+                else {
+                    continue;
+                };
+                let w = match self.weighting {
+                    Weighting::Covariance => pe.s_inv,
+                    Weighting::Unweighted => Matrix2::identity(),
+                };
+                let jw = pe.j.transpose() * w;
+                for (source, idx, a) in [
+                    (link.subject, pair.s, pe.a_s),
+                    (ref_source, pair.seg.k0, pe.a_r0),
+                    (ref_source, pair.seg.k1, pe.a_r1),
+                ] {
+                    let contrib = jw * a;
+                    for (side, radar) in free.iter().enumerate() {
+                        if let Some(radar) = radar {
+                            let block: Matrix6x2<f64> =
+                                contrib.fixed_view::<6, 2>(6 * side, 0).into_owned();
+                            u[source][idx].add(*radar, block);
+                        }
+                    }
+                }
+            }
+        }
+        let noise = (0..=n_radars)
+            .map(|src| {
+                if src == n_radars {
+                    Matrix2::identity()
+                } else {
+                    let c = &self.config.radars[src];
+                    Matrix2::new(
+                        c.range_sigma_m.powi(2),
+                        0.0,
+                        0.0,
+                        c.azimuth_sigma_rad.powi(2),
+                    )
+                }
+            })
+            .collect();
+        NoiseInfluence { u, noise }
+    }
+
+    /// The chained estimate's absolute covariance: this link's noise, the reference's
+    /// uncertainty carried through ∂estimate/∂reference bias, and their correlation where
+    /// the reference's plots served both its own estimate and this one.
     fn chain_covariance(
         &self,
         subject: usize,
         at: &ChainInputs,
-        inflation: f64,
+        noise: &NoiseInfluence,
+        local: &DMatrix<f64>,
         upstream: Option<(Upstream, Matrix6<f64>)>,
     ) -> ChainCovariance {
-        let link = self.links[0];
-        let map = self.slot_map(subject);
-        let n = self.n_unknowns;
-        let ctx = self.link_context(0, at.params);
-        let ref_len = match link.reference {
-            Source::Radar(r) => self.obs.radars[r].len(),
-            Source::Reference => self.obs.reference.len(),
-        };
-        let mut own = vec![Matrix6x2::zeros(); self.obs.radars[subject].len()];
-        let mut other = vec![Matrix6x2::zeros(); ref_len];
-        let lp = &at.pairs[0];
-        for (pi, pair) in lp.pairs.iter().enumerate() {
-            if !at.flags[0][pair.s] {
-                continue;
+        let to_slots = |g: &Influence| -> Matrix6x2<f64> {
+            // −N⁻¹ uₚ, expanded to the subject's six slots.
+            let map = self.slot_map(subject);
+            let mut dense = DMatrix::zeros(self.n_unknowns, 2);
+            for (radar, block) in &g.blocks {
+                for (slot, gi) in self.slot_map(*radar).iter().enumerate() {
+                    if let Some(gi) = gi {
+                        dense[(*gi, 0)] += block[(slot, 0)];
+                        dense[(*gi, 1)] += block[(slot, 1)];
+                    }
+                }
             }
-            let Some(pe) = self.eval_pair(&ctx, at.params, at.located, pair, lp.proj.get(pi))
-            else {
-                continue;
-            };
-            let w = match self.weighting {
-                Weighting::Covariance => pe.s_inv,
-                Weighting::Unweighted => Matrix2::identity(),
-            };
-            // K = N⁻¹ Jₛᵀ W, rows expanded to the six slots.
-            let mut js = DMatrix::zeros(2, n);
+            let g = -(at.info_inv * dense);
+            let mut out = Matrix6x2::zeros();
             for (slot, gi) in map.iter().enumerate() {
-                if let Some(gi) = *gi {
-                    js.set_column(gi, &pe.j.column(slot));
+                if let Some(gi) = gi {
+                    out[(slot, 0)] = g[(*gi, 0)];
+                    out[(slot, 1)] = g[(*gi, 1)];
                 }
             }
-            let k = at.info_inv * js.transpose() * DMatrix::from_column_slice(2, 2, w.as_slice());
-            let mut k6 = Matrix6x2::zeros();
-            for (slot, gi) in map.iter().enumerate() {
-                if let Some(gi) = *gi {
-                    k6.set_row(slot, &nalgebra::RowVector2::new(k[(gi, 0)], k[(gi, 1)]));
-                }
-            }
-            own[pair.s] -= k6 * pe.a_s;
-            other[pair.seg.k0] -= k6 * pe.a_r0;
-            other[pair.seg.k1] -= k6 * pe.a_r1;
-        }
-        let radar_noise = |r: usize| {
-            let c = &self.config.radars[r];
-            Matrix2::new(
-                c.range_sigma_m.powi(2),
-                0.0,
-                0.0,
-                c.azimuth_sigma_rad.powi(2),
-            )
+            out
         };
-        let own_noise = radar_noise(subject);
-        let mut local: Matrix6<f64> = own.iter().map(|g| g * own_noise * g.transpose()).sum();
-        let mut cross = Matrix6::zeros();
-        match link.reference {
-            Source::Radar(r) => {
-                let noise = radar_noise(r);
-                local += other
-                    .iter()
-                    .map(|g| g * noise * g.transpose())
-                    .sum::<Matrix6<f64>>();
-                if let Some((up, h)) = &upstream
-                    && let Some(sens) = up.sensitivity
-                {
-                    cross = other
-                        .iter()
-                        .zip(sens)
-                        .map(|(g, gr)| g * noise * gr.transpose())
-                        .sum::<Matrix6<f64>>()
-                        * h.transpose();
-                }
-            }
-            Source::Reference => {
-                local += other
-                    .iter()
-                    .zip(&self.obs.reference.samples)
-                    .map(|(g, s)| g * g.transpose() * s.sigma_m.powi(2))
-                    .sum::<Matrix6<f64>>();
-            }
-        }
-        let mut covariance = local * inflation + cross + cross.transpose();
+        let sensitivity: PlotSensitivity = noise.u[subject].iter().map(to_slots).collect();
+        let mut covariance = self.radar_covariance(subject, local);
         if let Some((up, h)) = &upstream {
             covariance += h * up.covariance * h.transpose();
+            if let Some(up_sens) = up.sensitivity {
+                let r_noise = noise.noise[up.radar];
+                let cross: Matrix6<f64> = noise.u[up.radar]
+                    .iter()
+                    .zip(up_sens)
+                    .filter(|(g, _)| !g.blocks.is_empty())
+                    .map(|(g, gr)| to_slots(g) * r_noise * gr.transpose())
+                    .sum::<Matrix6<f64>>()
+                    * h.transpose();
+                covariance += cross + cross.transpose();
+            }
         }
         ChainCovariance {
             covariance,
-            sensitivity: own,
+            sensitivity,
         }
     }
 
     /// The information matrix Σ Jᵀ S⁻¹ J of every pair at `params`: with noise-free data
     /// at the true biases, its inverse is the Cramér-Rao bound.
     pub fn information(&self, params: &[BiasVector]) -> DMatrix<f64> {
-        let located = self.locate(params);
+        let located = self.locate(params, None);
         let pairs = self.build_pairs(params, &located);
         let weighted = Problem {
             weighting: Weighting::Covariance,

@@ -164,6 +164,16 @@ pub struct SimOutput {
     pub truth: Truth,
 }
 
+impl SimOutput {
+    /// The engine's input for these plots and references.
+    pub fn observations(&self, config: &Config) -> crate::alignment::Observations {
+        let mut b = crate::alignment::ObservationsBuilder::new(config.radars.len());
+        self.plots.iter().for_each(|p| b.plot(p));
+        self.references.iter().for_each(|r| b.reference(r));
+        b.finish(config.registration.window_s)
+    }
+}
+
 /// The true biases, keyed by radar id.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Truth {
@@ -204,7 +214,7 @@ impl Truth {
         };
         Param::ALL
             .into_iter()
-            .filter(|p| estimate.parameters.contains(&p.name()))
+            .filter(|p| estimate.parameters.contains(&p.name()) && estimate.sigma.get(*p) > 0.0)
             .map(|p| ParamError {
                 param: p,
                 truth: truth.get(p),

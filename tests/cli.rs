@@ -1,0 +1,213 @@
+//! The command-line tools on the shipped scenarios, as a user runs them.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn gridlock(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_gridlock"))
+        .args(args)
+        .output()
+        .expect("run gridlock")
+}
+
+fn simulate(scenario: &str, dir: &Path) {
+    let out = gridlock(&[
+        "simulate",
+        "--scenario",
+        &format!("config/scenarios/{scenario}.toml"),
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for f in ["plots.ndjson", "reference.ndjson", "truth.json"] {
+        assert!(dir.join(f).exists(), "{f} missing");
+    }
+}
+
+fn estimate(scenario: &str, dir: &Path, extra: &[&str]) -> serde_json::Value {
+    let config = format!("config/scenarios/{scenario}.toml");
+    let plots = dir.join("plots.ndjson");
+    let reference = dir.join("reference.ndjson");
+    let mut args = vec![
+        "estimate",
+        "--config",
+        &config,
+        "--plots",
+        plots.to_str().unwrap(),
+        "--reference",
+        reference.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    let out = gridlock(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("JSON on stdout")
+}
+
+fn check_against_truth(result: &serde_json::Value, dir: &Path, k: f64) {
+    let truth: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("truth.json")).unwrap()).unwrap();
+    for e in result["estimates"].as_array().unwrap() {
+        let radar = e["radar"].as_str().unwrap();
+        assert_eq!(e["status"], "accepted", "{e}");
+        for name in e["parameters"].as_array().unwrap() {
+            let name = name.as_str().unwrap();
+            let sigma = e["sigma"][name].as_f64().unwrap();
+            if sigma == 0.0 {
+                continue;
+            }
+            let err = e["params"][name].as_f64().unwrap()
+                - truth["radars"][radar][name].as_f64().unwrap();
+            assert!(
+                err.abs() <= k * sigma,
+                "{radar} {name}: error {err}, sigma {sigma}"
+            );
+        }
+    }
+}
+
+#[test]
+fn two_radar_scenario_round_trip_with_the_documented_json() {
+    let dir = tempfile::tempdir().unwrap();
+    simulate("two-radar", dir.path());
+    let result = estimate("two-radar", dir.path(), &[]);
+    let estimates = result["estimates"].as_array().unwrap();
+    assert_eq!(estimates.len(), 2);
+    let master = &estimates[0];
+    assert_eq!(master["radar"], "A");
+    assert!(master["reference"].is_null());
+    let b = &estimates[1];
+    assert_eq!(b["reference"], "A");
+    for key in [
+        "radar",
+        "reference",
+        "status",
+        "params",
+        "sigma",
+        "correlation",
+        "pairs",
+        "rejected_pairs",
+        "residual_rms_m",
+        "chi2_per_dof",
+        "condition",
+    ] {
+        assert!(b.get(key).is_some(), "missing {key}");
+    }
+    for name in [
+        "range_offset_m",
+        "azimuth_offset_deg",
+        "site_east_m",
+        "site_north_m",
+        "range_gain",
+        "time_offset_s",
+    ] {
+        assert!(
+            b["params"][name].is_number() && b["sigma"][name].is_number(),
+            "{name}"
+        );
+    }
+    let corr = b["correlation"].as_array().unwrap();
+    assert_eq!(corr.len(), 4);
+    assert!((corr[0][0].as_f64().unwrap() - 1.0).abs() < 1e-9);
+    check_against_truth(&result, dir.path(), 3.0);
+}
+
+#[test]
+fn five_radar_scenario_calibrates_the_master_and_chains_e() {
+    let dir = tempfile::tempdir().unwrap();
+    simulate("five-radar", dir.path());
+    for mode in ["sequential", "joint"] {
+        let result = estimate("five-radar", dir.path(), &["--mode", mode]);
+        let estimates = result["estimates"].as_array().unwrap();
+        assert_eq!(estimates[0]["reference"], "reference");
+        assert_ne!(estimates[4]["reference"], "A");
+        check_against_truth(&result, dir.path(), 4.0);
+    }
+}
+
+#[test]
+fn wgs84_scenario_on_real_trajectories() {
+    let dir = tempfile::tempdir().unwrap();
+    simulate("wgs84-paris", dir.path());
+    let result = estimate("wgs84-paris", dir.path(), &[]);
+    check_against_truth(&result, dir.path(), 3.0);
+}
+
+#[test]
+fn table_format_is_for_people() {
+    let dir = tempfile::tempdir().unwrap();
+    simulate("two-radar", dir.path());
+    let plots = dir.path().join("plots.ndjson");
+    let out = gridlock(&[
+        "estimate",
+        "--config",
+        "config/scenarios/two-radar.toml",
+        "--plots",
+        plots.to_str().unwrap(),
+        "--format",
+        "table",
+    ]);
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.starts_with("radar"), "{text}");
+    assert!(
+        text.lines()
+            .any(|l| l.starts_with("B ") && l.contains("accepted") && l.contains('±'))
+    );
+}
+
+#[test]
+fn bad_input_files_are_refused_with_file_line_and_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    let plots = dir.path().join("plots.ndjson");
+    std::fs::write(
+        &plots,
+        concat!(
+            r#"{"radar":"A","time":1.0,"range_m":1000.0,"azimuth_deg":10.0,"target":"x"}"#,
+            "\n",
+            "\n",
+            r#"{"radar":"A","time":2.0,"range_m":1000.0,"azimuth_deg":400.0,"target":"x"}"#,
+            "\n",
+        ),
+    )
+    .unwrap();
+    let out = gridlock(&[
+        "estimate",
+        "--config",
+        "config/scenarios/two-radar.toml",
+        "--plots",
+        plots.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("plots.ndjson:3:") && err.contains("azimuth_deg"),
+        "{err}"
+    );
+
+    let config = dir.path().join("bad.toml");
+    std::fs::write(
+        &config,
+        "[network]\nmaster = \"Z\"\n[[radar]]\nid = \"A\"\nx_m = 0.0\ny_m = 0.0\nrange_sigma_m = 1.0\nazimuth_sigma_deg = 0.1\n",
+    )
+    .unwrap();
+    let out = gridlock(&[
+        "estimate",
+        "--config",
+        config.to_str().unwrap(),
+        "--plots",
+        plots.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("network.master") && err.contains("unknown master"),
+        "{err}"
+    );
+}

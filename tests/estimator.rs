@@ -1,0 +1,245 @@
+//! The estimator on simulated networks: exact recovery from noise-free data, honest
+//! uncertainty, the outlier gate, chains, joint mode, and the wgs84 frame.
+
+use std::path::Path;
+
+use gridlock::config::Mode;
+use gridlock::registration::params::{NamedParams, Param, ParamMask};
+use gridlock::registration::{Status, register};
+use gridlock::simulate::{Scenario, SimOutput, flat_equivalent};
+use proptest::prelude::*;
+
+fn scenario(name: &str) -> Scenario {
+    Scenario::load(Path::new(&format!("config/scenarios/{name}.toml"))).unwrap()
+}
+
+fn set_truth(s: &mut Scenario, id: &str, truth: NamedParams) {
+    s.simulation
+        .radar
+        .iter_mut()
+        .find(|r| r.id == id)
+        .unwrap()
+        .truth = truth;
+}
+
+fn all_six() -> ParamMask {
+    ParamMask::from_names(&[
+        "range_offset".into(),
+        "azimuth_offset".into(),
+        "site".into(),
+        "range_gain".into(),
+        "time_offset".into(),
+    ])
+    .unwrap()
+}
+
+/// Every estimated parameter within `k` reported sigmas of the truth.
+fn assert_within(out: &SimOutput, s: &Scenario, mode: Mode, k: f64) {
+    let solution = register(&s.config, &out.observations(&s.config), mode);
+    for est in &solution.estimates {
+        assert_eq!(est.status, Status::Accepted, "{est:?}");
+        for e in out.truth.compare(est) {
+            assert!(
+                e.normalized().abs() <= k,
+                "{} {}: error {} vs sigma {}",
+                est.radar,
+                e.param.name(),
+                e.error(),
+                e.sigma
+            );
+        }
+    }
+}
+
+fn magnitude(lo: f64, hi: f64) -> impl Strategy<Value = f64> {
+    (lo..hi, any::<bool>()).prop_map(|(m, neg)| if neg { -m } else { m })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    /// Noise-free plots with random biases (all six parameters) are recovered to 1e-6.
+    #[test]
+    fn noise_free_random_biases_are_recovered(
+        range in magnitude(50.0, 3000.0),
+        azimuth in magnitude(0.02, 1.5),
+        east in magnitude(20.0, 800.0),
+        north in magnitude(20.0, 800.0),
+        gain in magnitude(1e-5, 2e-3),
+        time in magnitude(0.05, 3.0),
+    ) {
+        let mut s = scenario("two-radar");
+        s.simulation.noise = false;
+        s.config.radars[1].estimate = all_six();
+        let truth = NamedParams {
+            range_offset_m: range,
+            azimuth_offset_deg: azimuth,
+            site_east_m: east,
+            site_north_m: north,
+            range_gain: gain,
+            time_offset_s: time,
+        };
+        set_truth(&mut s, "B", truth);
+        let out = s.run();
+        let solution = register(&s.config, &out.observations(&s.config), Mode::Sequential);
+        let b = &solution.estimates[1];
+        prop_assert_eq!(b.status, Status::Accepted);
+        for p in Param::ALL {
+            let (t, e) = (truth.get(p), b.params.get(p));
+            // Epoch seconds near 1.7e9 resolve 2.4e-7 s: the time offset cannot do better.
+            let floor = if p == Param::TimeOffset { 1e-6 } else { 0.0 };
+            prop_assert!((e - t).abs() <= (1e-6 * t.abs()).max(floor), "{}: {} vs {}", p.name(), e, t);
+        }
+    }
+}
+
+#[test]
+fn two_radar_estimate_is_within_three_sigma_in_both_modes() {
+    let s = scenario("two-radar");
+    let out = s.run();
+    assert_within(&out, &s, Mode::Sequential, 3.0);
+    assert_within(&out, &s, Mode::Joint, 3.0);
+}
+
+#[test]
+fn five_radar_chain_reaches_e_through_a_neighbour() {
+    let s = scenario("five-radar");
+    let out = s.run();
+    let solution = register(&s.config, &out.observations(&s.config), Mode::Sequential);
+    let by_id = |id: &str| solution.estimates.iter().find(|e| e.radar == id).unwrap();
+    assert_eq!(by_id("A").reference.as_deref(), Some("reference"));
+    let e = by_id("E");
+    assert!(
+        e.reference.as_deref().is_some_and(|r| r != "A"),
+        "{:?}",
+        e.reference
+    );
+    // 40 parameter estimates in the two modes: 4 sigma keeps the false alarm rate small.
+    assert_within(&out, &s, Mode::Sequential, 4.0);
+    assert_within(&out, &s, Mode::Joint, 4.0);
+    // Absolute sigmas grow down the chain: E is no better known than its reference.
+    let r = by_id(e.reference.as_deref().unwrap());
+    assert!(e.sigma.range_offset_m >= r.sigma.range_offset_m * 0.5);
+}
+
+#[test]
+fn reported_sigmas_are_consistent_over_monte_carlo_runs() {
+    let s = scenario("five-radar");
+    let (mut sum_sq, mut n, mut beyond) = (0.0, 0usize, 0usize);
+    for seed in 0..12 {
+        let out = s.run_seeded(100 + seed);
+        let solution = register(&s.config, &out.observations(&s.config), Mode::Sequential);
+        for est in &solution.estimates {
+            assert_eq!(est.status, Status::Accepted);
+            for e in out.truth.compare(est) {
+                sum_sq += e.normalized().powi(2);
+                n += 1;
+                beyond += usize::from(e.normalized().abs() > 3.5);
+            }
+        }
+    }
+    let rms = (sum_sq / n as f64).sqrt();
+    assert!((0.8..1.25).contains(&rms), "RMS normalised error {rms}");
+    assert!(beyond <= 2, "{beyond} of {n} beyond 3.5 sigma");
+}
+
+#[test]
+fn range_gain_and_time_offset_are_estimated_with_noise() {
+    let mut s = scenario("two-radar");
+    s.config.radars[1].estimate = all_six();
+    set_truth(
+        &mut s,
+        "B",
+        NamedParams {
+            range_offset_m: 500.0,
+            azimuth_offset_deg: -0.2,
+            site_east_m: 100.0,
+            site_north_m: 80.0,
+            range_gain: 4e-4,
+            time_offset_s: 1.5,
+        },
+    );
+    s.simulation.duration_s = 1800.0;
+    assert_within(&s.run(), &s, Mode::Sequential, 3.0);
+}
+
+#[test]
+fn mis_associations_are_gated_out() {
+    let s = scenario("two-radar");
+    let mut out = s.run();
+    // One B plot in 25 carries another target's identity.
+    let mut k = 0;
+    for p in out.plots.iter_mut().filter(|p| p.radar == 1) {
+        k += 1;
+        if k % 25 == 0 {
+            p.target = Some(
+                if p.target.as_deref() == Some("r1") {
+                    "r2"
+                } else {
+                    "r1"
+                }
+                .into(),
+            );
+        }
+    }
+    let solution = register(&s.config, &out.observations(&s.config), Mode::Sequential);
+    let b = &solution.estimates[1];
+    assert!(b.rejected_pairs >= 20, "rejected {}", b.rejected_pairs);
+    assert_within(&out, &s, Mode::Sequential, 3.0);
+}
+
+#[test]
+fn one_short_straight_route_is_not_accepted() {
+    let mut s = scenario("two-radar");
+    s.simulation.synchronous_period_s = Some(10.0);
+    s.simulation.target.retain(|t| t.id == "r1");
+    s.config.registration.min_pairs = 5;
+    let mut out = s.run();
+    let mut seen = [0usize; 2];
+    out.plots.retain(|p| {
+        seen[p.radar] += 1;
+        seen[p.radar] <= 11
+    });
+    let solution = register(&s.config, &out.observations(&s.config), Mode::Sequential);
+    assert_eq!(solution.estimates[1].status, Status::IllConditioned);
+    s.config.registration.min_pairs = 20;
+    let solution = register(&s.config, &out.observations(&s.config), Mode::Sequential);
+    assert_eq!(solution.estimates[1].status, Status::InsufficientData);
+}
+
+#[test]
+fn wgs84_long_baselines_need_the_wgs84_frame() {
+    let s = scenario("wgs84-paris");
+    let out = s.run();
+    assert_within(&out, &s, Mode::Sequential, 3.0);
+    let (flat, flat_out) = flat_equivalent(&s.config, &out);
+    let solution = register(&flat, &flat_out.observations(&flat), Mode::Sequential);
+    let worst = solution
+        .estimates
+        .iter()
+        .flat_map(|e| flat_out.truth.compare(e))
+        .map(|e| e.normalized().abs())
+        .fold(0.0, f64::max);
+    assert!(worst > 10.0, "flat frame worst error only {worst} sigma");
+}
+
+/// Real trajectories turn, so linear time alignment leaves a small model error even
+/// without noise; it stays well inside the reported uncertainty.
+#[test]
+fn wgs84_noise_free_error_is_small_against_sigma() {
+    let mut s = scenario("wgs84-paris");
+    s.simulation.noise = false;
+    let out = s.run();
+    let solution = register(&s.config, &out.observations(&s.config), Mode::Sequential);
+    for est in &solution.estimates {
+        for e in out.truth.compare(est) {
+            assert!(
+                e.normalized().abs() < 0.5,
+                "{} {}: {}",
+                est.radar,
+                e.param.name(),
+                e.error()
+            );
+        }
+    }
+}
