@@ -213,3 +213,195 @@ pub fn write_output(scenario: &Scenario, output: &SimOutput, dir: &Path) -> Resu
         serde_json::to_string_pretty(&output.truth).map_err(|e| CliError::Io(e.to_string()))?;
     std::fs::write(dir.join("truth.json"), truth + "\n").map_err(io)
 }
+
+#[derive(Debug, Args)]
+pub struct ServeArgs {
+    /// Config file; every key can be overridden by GRIDLOCK_SECTION__KEY.
+    #[arg(long, default_value = "config/default.toml")]
+    pub config: PathBuf,
+}
+
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Data seconds per wall-clock second.
+    #[arg(long, default_value_t = 30.0)]
+    pub speed: f64,
+    /// Data seconds to stream (at most the scenario's length).
+    #[arg(long, default_value_t = 1500.0)]
+    pub duration: f64,
+}
+
+/// Waits for SIGINT or SIGTERM.
+pub async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {},
+        _ = term => {},
+    }
+}
+
+pub async fn serve(args: &ServeArgs) -> Result<(), CliError> {
+    let config = Config::load(&args.config)?;
+    let listeners = crate::service::Listeners::bind(&config)
+        .await
+        .map_err(|e| CliError::Io(format!("cannot bind: {e}")))?;
+    let running = crate::service::start(config, listeners)
+        .await
+        .map_err(|e| CliError::Io(e.to_string()))?;
+    shutdown_signal().await;
+    tracing::info!("shutting down");
+    running.stop().await;
+    Ok(())
+}
+
+/// The five-radar scenario, embedded so the demo needs no files.
+const DEMO_SCENARIO: &str = include_str!("../config/scenarios/five-radar.toml");
+
+pub async fn demo(args: &DemoArgs) -> Result<(), CliError> {
+    use tokio::io::AsyncWriteExt;
+    let mut scenario = Scenario::parse(DEMO_SCENARIO, "five-radar (embedded)", None)?;
+    let dir = std::env::temp_dir().join(format!("gridlock-demo-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(|e| CliError::Io(e.to_string()))?;
+    let db = dir.join("gridlock.db");
+    let mut config = scenario.config.clone();
+    config.server.http = "127.0.0.1:0".into();
+    config.server.tcp = "127.0.0.1:0".into();
+    config.server.database = format!("sqlite://{}", db.display());
+    config.registration.interval_s = 2.0;
+    scenario.config = config.clone();
+    let output = scenario.run();
+    let listeners = crate::service::Listeners::bind(&config)
+        .await
+        .map_err(|e| CliError::Io(e.to_string()))?;
+    let running = crate::service::start(config.clone(), listeners)
+        .await
+        .map_err(|e| CliError::Io(e.to_string()))?;
+    println!(
+        "gridlock demo: five radars (A master, GPS-calibrated; E chained), {} plots",
+        output.plots.len()
+    );
+    println!(
+        "  API:      http://{}/api/v1/biases   (also /radars /tracks /quality /runs)",
+        running.http_addr
+    );
+    println!("  plots:    NDJSON over tcp://{}", running.tcp_addr);
+    println!("  database: {}", db.display());
+    println!(
+        "  streaming {:.0} s of data at {}x; Ctrl-C to stop\n",
+        args.duration, args.speed
+    );
+
+    let state = running.state.clone();
+    let mut stream = tokio::net::TcpStream::connect(running.tcp_addr)
+        .await
+        .map_err(|e| CliError::Io(e.to_string()))?;
+    let t0 = output.plots.first().map_or(0.0, |p| p.time_s);
+    let wall0 = tokio::time::Instant::now();
+    let mut refs = output.references.iter().peekable();
+    let mut next_table = 10.0;
+    let stop = shutdown_signal();
+    tokio::pin!(stop);
+    for chunk in output
+        .plots
+        .iter()
+        .take_while(|p| p.time_s - t0 <= args.duration)
+        .collect::<Vec<_>>()
+        .chunks(64)
+    {
+        let data_t = chunk[0].time_s - t0;
+        let due = wall0 + std::time::Duration::from_secs_f64(data_t / args.speed.max(0.01));
+        tokio::select! {
+            _ = tokio::time::sleep_until(due) => {},
+            _ = &mut stop => break,
+        }
+        let mut text = String::new();
+        for p in chunk {
+            text += &p.to_json(&config);
+            text.push('\n');
+        }
+        stream
+            .write_all(text.as_bytes())
+            .await
+            .map_err(|e| CliError::Io(e.to_string()))?;
+        // GPS/ADS-B references go straight to the ingest queue (in-process).
+        let mut batch = Vec::new();
+        while let Some(r) = refs.next_if(|r| r.time_s <= chunk[chunk.len() - 1].time_s) {
+            batch.push(r.clone());
+        }
+        if !batch.is_empty() {
+            let _ = state
+                .ingest
+                .send(crate::service::Batch::References(batch))
+                .await;
+        }
+        if wall0.elapsed().as_secs_f64() >= next_table {
+            next_table += 10.0;
+            println!("{}", demo_table(&state, &output.truth, data_t));
+        }
+    }
+    drop(stream);
+    if let Err(e) = state
+        .run_registration(crate::storage::Trigger::Manual)
+        .await
+    {
+        eprintln!("final run failed: {e}");
+    }
+    println!(
+        "{}",
+        demo_table(
+            &state,
+            &output.truth,
+            output.plots.last().map_or(0.0, |p| p.time_s - t0)
+        )
+    );
+    running.stop().await;
+    println!("done; the database stays at {}", db.display());
+    Ok(())
+}
+
+fn demo_table(
+    state: &crate::service::AppState,
+    truth: &crate::simulate::Truth,
+    data_t: f64,
+) -> String {
+    let latest = state.latest.read().map(|g| g.clone()).unwrap_or_default();
+    let mut s = format!(
+        "data time +{data_t:>5.0} s | {:<6} {:<10} {:<17} {:>22} {:>8} {:>22} {:>8}\n",
+        "radar", "against", "status", "range_offset_m", "truth", "azimuth_offset_deg", "truth"
+    );
+    for (i, r) in state.config.radars.iter().enumerate() {
+        let t = truth.radars.get(&r.id).copied().unwrap_or_default();
+        let Some(e) = &latest[i] else {
+            s += &format!("                  | {:<6} (no run yet)\n", r.id);
+            continue;
+        };
+        let b = &e.body;
+        let f = |k: &str, p: &str| b[k][p].as_f64().unwrap_or(0.0);
+        s += &format!(
+            "                  | {:<6} {:<10} {:<17} {:>12.1} ± {:>7.1} {:>8.1} {:>12.4} ± {:>7.4} {:>8.3}\n",
+            r.id,
+            b["reference"].as_str().unwrap_or("(frame)"),
+            e.status,
+            f("params", "range_offset_m"),
+            f("sigma", "range_offset_m"),
+            t.range_offset_m,
+            f("params", "azimuth_offset_deg"),
+            f("sigma", "azimuth_offset_deg"),
+            t.azimuth_offset_deg,
+        );
+    }
+    s
+}

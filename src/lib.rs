@@ -12,12 +12,20 @@
 //! - [`alignment`]: per-radar, per-target series and the time-alignment rule.
 //! - [`registration`]: the weighted LSRM adjustment and the network modes.
 //! - [`simulate`]: scenarios, rotating-antenna plots, real trajectory replay.
-//! - [`cli`]: the command-line tools (`estimate`, `simulate`).
+//! - [`storage`]: SQLite runs and estimates (sqlx, WAL, embedded migrations).
+//! - [`tracks`]: corrected live tracks (Kalman) and the split-distance quality figure.
+//! - [`service`]: shared state, ingest consumer, periodic registration, start/stop.
+//! - [`api`]: the REST API and track stream (axum).
+//! - [`cli`]: the command-line tools (`estimate`, `simulate`, `serve`, `demo`).
 
 pub mod alignment;
+pub mod api;
 pub mod cli;
 pub mod config;
 pub mod geometry;
 pub mod ingest;
 pub mod registration;
+pub mod service;
 pub mod simulate;
+pub mod storage;
+pub mod tracks;

@@ -12,6 +12,9 @@ use gridlock::cli;
     about = "Keeps a network of radars registered"
 )]
 struct Cli {
+    /// Log as JSON lines instead of human-readable text.
+    #[arg(long, global = true)]
+    log_json: bool,
     #[command(subcommand)]
     command: Command,
 }
@@ -22,12 +25,34 @@ enum Command {
     Estimate(cli::EstimateArgs),
     /// Simulate a scenario into plots, reference positions and truth.
     Simulate(cli::SimulateArgs),
+    /// Run the fusion service.
+    Serve(cli::ServeArgs),
+    /// Show the whole product on a simulated five-radar network.
+    Demo(cli::DemoArgs),
 }
 
 fn main() -> ExitCode {
-    let result = match Cli::parse().command {
-        Command::Estimate(args) => cli::estimate(&args, &mut std::io::stdout().lock()),
-        Command::Simulate(args) => cli::simulate(&args).map(|_| ()),
+    let args = Cli::parse();
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,sqlx=warn"));
+    let quiet_demo = matches!(args.command, Command::Demo(_));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(if quiet_demo {
+            tracing_subscriber::EnvFilter::new("warn")
+        } else {
+            filter
+        })
+        .with_writer(std::io::stderr);
+    if args.log_json {
+        builder.json().init();
+    } else {
+        builder.init();
+    }
+    let result = match args.command {
+        Command::Estimate(a) => cli::estimate(&a, &mut std::io::stdout().lock()),
+        Command::Simulate(a) => cli::simulate(&a).map(|_| ()),
+        Command::Serve(a) => runtime().and_then(|rt| rt.block_on(cli::serve(&a))),
+        Command::Demo(a) => runtime().and_then(|rt| rt.block_on(cli::demo(&a))),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -36,4 +61,11 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+fn runtime() -> Result<tokio::runtime::Runtime, cli::CliError> {
+    tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| cli::CliError::Io(e.to_string()))
 }

@@ -3,5 +3,6 @@
 //! azimuth in [0, 360), radians inside).
 
 pub mod parse;
+pub mod tcp;
 
 pub use parse::{InputError, Parser, Plot, ReferencePoint};

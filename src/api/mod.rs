@@ -1,0 +1,408 @@
+//! The REST API: ingest endpoints, radars, bias estimates and their history, runs,
+//! live corrected tracks (also as Server-Sent Events), quality, health. Errors are JSON
+//! `{"error": "..."}` with the right status; internals are logged, never returned.
+
+use std::convert::Infallible;
+use std::sync::Arc;
+
+use axum::Json;
+use axum::Router;
+use axum::body::Bytes;
+use axum::extract::rejection::BytesRejection;
+use axum::extract::{DefaultBodyLimit, Path, Query, State};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::response::sse::{Event, KeepAlive, Sse};
+use axum::response::{IntoResponse, Response};
+use axum::routing::{get, post};
+use futures_util::Stream;
+use futures_util::StreamExt;
+use serde::Deserialize;
+use serde_json::{Value, json};
+
+use crate::ingest::InputError;
+use crate::registration::params::Param;
+use crate::service::{AppState, Batch, ServiceError};
+use crate::storage::{StorageError, Trigger};
+
+type AppStateRef = Arc<AppState>;
+
+/// Everything a handler can answer with besides success.
+#[derive(Debug, thiserror::Error)]
+pub enum AppError {
+    #[error("{message}")]
+    Invalid {
+        message: String,
+        index: usize,
+        field: Option<String>,
+    },
+    #[error("{0}")]
+    Malformed(String),
+    #[error("{0}")]
+    NotFound(String),
+    #[error("request body too large")]
+    TooLarge,
+    #[error("ingest queue full")]
+    Overloaded,
+    #[error("{0}")]
+    BadRequest(String),
+    #[error("internal error")]
+    Internal(String),
+}
+
+impl From<StorageError> for AppError {
+    fn from(e: StorageError) -> Self {
+        AppError::Internal(e.to_string())
+    }
+}
+
+impl From<ServiceError> for AppError {
+    fn from(e: ServiceError) -> Self {
+        AppError::Internal(e.to_string())
+    }
+}
+
+impl IntoResponse for AppError {
+    fn into_response(self) -> Response {
+        let status = match &self {
+            AppError::Invalid { .. } => StatusCode::UNPROCESSABLE_ENTITY,
+            AppError::Malformed(_) | AppError::BadRequest(_) => StatusCode::BAD_REQUEST,
+            AppError::NotFound(_) => StatusCode::NOT_FOUND,
+            AppError::TooLarge => StatusCode::PAYLOAD_TOO_LARGE,
+            AppError::Overloaded => StatusCode::SERVICE_UNAVAILABLE,
+            AppError::Internal(detail) => {
+                tracing::error!(%detail, "internal error");
+                StatusCode::INTERNAL_SERVER_ERROR
+            }
+        };
+        let body = match &self {
+            AppError::Invalid {
+                message,
+                index,
+                field,
+            } => {
+                json!({ "error": message, "index": index, "field": field })
+            }
+            other => json!({ "error": other.to_string() }),
+        };
+        let mut response = (status, Json(body)).into_response();
+        if matches!(self, AppError::Overloaded) {
+            response
+                .headers_mut()
+                .insert(header::RETRY_AFTER, HeaderValue::from_static("1"));
+        }
+        response
+    }
+}
+
+pub fn router(state: AppStateRef) -> Router {
+    let limit = state.config.server.body_limit_bytes;
+    Router::new()
+        .route("/healthz", get(healthz))
+        .route("/readyz", get(readyz))
+        .route("/api/v1/plots", post(post_plots))
+        .route("/api/v1/reference", post(post_reference))
+        .route("/api/v1/radars", get(radars))
+        .route("/api/v1/biases", get(biases))
+        .route("/api/v1/biases/{radar}/history", get(history))
+        .route("/api/v1/registration/run", post(run_now))
+        .route("/api/v1/runs", get(runs))
+        .route("/api/v1/tracks", get(tracks))
+        .route("/api/v1/tracks/stream", get(track_stream))
+        .route("/api/v1/tracks/{target}", get(track))
+        .route("/api/v1/quality", get(quality))
+        .fallback(|| async { AppError::NotFound("no such endpoint".into()) })
+        .layer(DefaultBodyLimit::max(limit))
+        .with_state(state)
+}
+
+async fn healthz() -> Json<Value> {
+    Json(json!({ "status": "ok" }))
+}
+
+async fn readyz(State(state): State<AppStateRef>) -> Result<Json<Value>, AppError> {
+    state.store.ping().await?;
+    Ok(Json(json!({ "status": "ready" })))
+}
+
+fn body_bytes(body: Result<Bytes, BytesRejection>) -> Result<Bytes, AppError> {
+    body.map_err(|e| {
+        if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+            AppError::TooLarge
+        } else {
+            AppError::BadRequest(e.body_text())
+        }
+    })
+}
+
+fn is_ndjson(headers: &HeaderMap) -> bool {
+    headers
+        .get(header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .is_some_and(|v| v.starts_with("application/x-ndjson"))
+}
+
+/// Parses a whole batch (a JSON array, or NDJSON): all of it or none of it.
+fn parse_batch<T>(
+    headers: &HeaderMap,
+    body: &[u8],
+    parse: impl Fn(&str) -> Result<T, InputError>,
+) -> Result<Vec<T>, AppError> {
+    let text = std::str::from_utf8(body)
+        .map_err(|e| AppError::Malformed(format!("body is not UTF-8: {e}")))?;
+    let invalid = |index: usize, e: InputError| {
+        if e.syntax {
+            AppError::Malformed(format!("item {index}: {}", e.message))
+        } else {
+            AppError::Invalid {
+                message: e.message,
+                index,
+                field: e.field,
+            }
+        }
+    };
+    if is_ndjson(headers) {
+        text.lines()
+            .filter(|l| !l.trim().is_empty())
+            .enumerate()
+            .map(|(i, l)| parse(l).map_err(|e| invalid(i, e)))
+            .collect()
+    } else {
+        let items: Vec<&serde_json::value::RawValue> = serde_json::from_str(text).map_err(|e| {
+            AppError::Malformed(format!(
+                "malformed JSON at line {} column {}: {e}",
+                e.line(),
+                e.column()
+            ))
+        })?;
+        items
+            .iter()
+            .enumerate()
+            .map(|(i, raw)| parse(raw.get()).map_err(|e| invalid(i, e)))
+            .collect()
+    }
+}
+
+fn enqueue(state: &AppState, batch: Batch) -> Result<(), AppError> {
+    state
+        .ingest
+        .try_send(batch)
+        .map_err(|_| AppError::Overloaded)
+}
+
+async fn post_plots(
+    State(state): State<AppStateRef>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Result<(StatusCode, Json<Value>), AppError> {
+    let body = body_bytes(body)?;
+    let plots = parse_batch(&headers, &body, |s| state.parser.plot(s))?;
+    let n = plots.len();
+    enqueue(&state, Batch::Plots(plots))?;
+    Ok((StatusCode::ACCEPTED, Json(json!({ "accepted": n }))))
+}
+
+async fn post_reference(
+    State(state): State<AppStateRef>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Result<(StatusCode, Json<Value>), AppError> {
+    let body = body_bytes(body)?;
+    let refs = parse_batch(&headers, &body, |s| state.parser.reference(s))?;
+    let n = refs.len();
+    enqueue(&state, Batch::References(refs))?;
+    Ok((StatusCode::ACCEPTED, Json(json!({ "accepted": n }))))
+}
+
+async fn radars(State(state): State<AppStateRef>) -> Json<Value> {
+    let in_force = state.in_force.read().map(|g| g.clone()).ok();
+    let list: Vec<Value> = state
+        .config
+        .radars
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let (plots, last) = state.radar_stats(i);
+            let against = in_force
+                .as_ref()
+                .and_then(|f| f.estimates[i].as_ref())
+                .and_then(|e| e.body.get("reference").cloned())
+                .unwrap_or(Value::Null);
+            let mut site = json!({});
+            match r.site.geodetic {
+                Some(g) => {
+                    site["lat_deg"] = json!(g.lat_rad.to_degrees());
+                    site["lon_deg"] = json!(g.lon_rad.to_degrees());
+                    site["alt_m"] = json!(g.height_m);
+                }
+                None => {
+                    site["x_m"] = json!(r.site.origin.x);
+                    site["y_m"] = json!(r.site.origin.y);
+                }
+            }
+            json!({
+                "id": r.id,
+                "role": if i == state.config.master { "master" } else { "slave" },
+                "registered_against": against,
+                "site": site,
+                "range_sigma_m": r.range_sigma_m,
+                "azimuth_sigma_deg": r.azimuth_sigma_rad.to_degrees(),
+                "estimate": r.estimate.params().map(Param::name).collect::<Vec<_>>(),
+                "plots_received": plots,
+                "last_plot_time": last,
+            })
+        })
+        .collect();
+    Json(json!({ "radars": list }))
+}
+
+async fn biases(State(state): State<AppStateRef>) -> Result<Json<Value>, AppError> {
+    let in_force = state
+        .in_force
+        .read()
+        .map(|g| g.clone())
+        .map_err(|_| AppError::Internal("lock".into()))?;
+    let latest = state
+        .latest
+        .read()
+        .map(|g| g.clone())
+        .map_err(|_| AppError::Internal("lock".into()))?;
+    let list: Vec<Value> = state
+        .config
+        .radars
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let mut entry = match &in_force.estimates[i] {
+                Some(e) => {
+                    let mut v = e.body.clone();
+                    v["in_force"] = json!(true);
+                    v
+                }
+                None => json!({ "radar": r.id, "in_force": false }),
+            };
+            let same = match (&in_force.estimates[i], &latest[i]) {
+                (Some(a), Some(b)) => a.run_id == b.run_id,
+                (_, None) => true,
+                _ => false,
+            };
+            if !same {
+                entry["latest"] = latest[i].as_ref().map_or(Value::Null, |l| l.body.clone());
+            }
+            entry
+        })
+        .collect();
+    Ok(Json(json!({ "biases": list })))
+}
+
+#[derive(Deserialize)]
+struct Limit {
+    limit: Option<i64>,
+}
+
+fn limit(q: &Limit) -> Result<i64, AppError> {
+    match q.limit {
+        None => Ok(50),
+        Some(n) if (1..=10_000).contains(&n) => Ok(n),
+        Some(_) => Err(AppError::BadRequest(
+            "limit must be within 1..=10000".into(),
+        )),
+    }
+}
+
+async fn history(
+    State(state): State<AppStateRef>,
+    Path(radar): Path<String>,
+    Query(q): Query<Limit>,
+) -> Result<Json<Value>, AppError> {
+    if state.config.radar_index(&radar).is_none() {
+        return Err(AppError::NotFound(format!("unknown radar {radar:?}")));
+    }
+    let rows = state.store.history(&radar, limit(&q)?).await?;
+    let list: Vec<Value> = rows.into_iter().map(|r| r.body).collect();
+    Ok(Json(json!({ "radar": radar, "history": list })))
+}
+
+async fn run_now(State(state): State<AppStateRef>) -> Result<Json<Value>, AppError> {
+    let (run, results) = state.run_registration(Trigger::Manual).await?;
+    let results: Vec<Value> = results.into_iter().map(|r| r.body).collect();
+    Ok(Json(json!({ "run": run, "results": results })))
+}
+
+async fn runs(
+    State(state): State<AppStateRef>,
+    Query(q): Query<Limit>,
+) -> Result<Json<Value>, AppError> {
+    let runs = state.store.runs(limit(&q)?).await?;
+    Ok(Json(json!({ "runs": runs })))
+}
+
+#[derive(Deserialize)]
+struct Detail {
+    #[serde(default)]
+    detail: bool,
+}
+
+async fn tracks(
+    State(state): State<AppStateRef>,
+    Query(d): Query<Detail>,
+) -> Result<Json<Value>, AppError> {
+    let views = state
+        .tracks
+        .lock()
+        .map_err(|_| AppError::Internal("lock".into()))?
+        .views(d.detail);
+    Ok(Json(json!({ "tracks": views })))
+}
+
+async fn track(
+    State(state): State<AppStateRef>,
+    Path(target): Path<String>,
+) -> Result<Json<Value>, AppError> {
+    let view = state
+        .tracks
+        .lock()
+        .map_err(|_| AppError::Internal("lock".into()))?
+        .view(&target, true);
+    view.map(|v| Json(json!(v)))
+        .ok_or_else(|| AppError::NotFound(format!("no live track for {target:?}")))
+}
+
+async fn track_stream(
+    State(state): State<AppStateRef>,
+) -> Sse<impl Stream<Item = Result<Event, Infallible>>> {
+    let rx = state.track_updates.subscribe();
+    let stream = tokio_stream::wrappers::BroadcastStream::new(rx).filter_map(|msg| async move {
+        // A slow reader skips updates it missed rather than stalling ingest.
+        let view = msg.ok()?;
+        Event::default()
+            .event("track")
+            .json_data(&view)
+            .ok()
+            .map(Ok)
+    });
+    Sse::new(stream).keep_alive(KeepAlive::default())
+}
+
+/// Time span of recent data the quality figure looks at.
+const QUALITY_SPAN_S: f64 = 120.0;
+
+async fn quality(State(state): State<AppStateRef>) -> Result<Json<Value>, AppError> {
+    let snapshot = state
+        .buffer
+        .lock()
+        .map_err(|_| AppError::Internal("lock".into()))?
+        .recent_snapshot(QUALITY_SPAN_S);
+    let biases = state
+        .in_force
+        .read()
+        .map(|g| g.biases.clone())
+        .map_err(|_| AppError::Internal("lock".into()))?;
+    let st = state.clone();
+    let q = tokio::task::spawn_blocking(move || {
+        let obs = snapshot.observations(&st.config);
+        crate::tracks::quality(&st.config, &obs, &biases)
+    })
+    .await
+    .map_err(|e| AppError::Internal(e.to_string()))?;
+    Ok(Json(json!({ "window_s": QUALITY_SPAN_S, "quality": q })))
+}

@@ -1,0 +1,126 @@
+//! The time-alignment buffer: the last `window_s` (data time) of plots and reference
+//! positions, bounded by a plot cap with the oldest evicted first, counted.
+
+use std::collections::VecDeque;
+
+use crate::alignment::{Observations, ObservationsBuilder};
+use crate::config::Config;
+use crate::ingest::{Plot, ReferencePoint};
+
+pub struct Buffer {
+    window_s: f64,
+    max_plots: usize,
+    plots: VecDeque<Plot>,
+    references: VecDeque<ReferencePoint>,
+    newest_s: f64,
+    /// Plots dropped because the cap was reached.
+    pub evicted_cap: u64,
+    /// Plots dropped because they left the window.
+    pub evicted_window: u64,
+}
+
+/// A frozen copy to register on, outside any lock.
+pub struct Snapshot {
+    plots: Vec<Plot>,
+    references: Vec<ReferencePoint>,
+    newest_s: f64,
+    window_s: f64,
+}
+
+impl Snapshot {
+    pub fn observations(&self, config: &Config) -> Observations {
+        let mut b = ObservationsBuilder::new(config.radars.len());
+        self.plots.iter().for_each(|p| b.plot(p));
+        self.references.iter().for_each(|r| b.reference(r));
+        b.finish(self.window_s)
+    }
+
+    pub fn newest_time(&self) -> Option<f64> {
+        self.newest_s.is_finite().then_some(self.newest_s)
+    }
+}
+
+impl Buffer {
+    pub fn new(config: &Config) -> Buffer {
+        Buffer {
+            window_s: config.registration.window_s,
+            max_plots: config.registration.buffer_max_plots,
+            plots: VecDeque::new(),
+            references: VecDeque::new(),
+            newest_s: f64::NEG_INFINITY,
+            evicted_cap: 0,
+            evicted_window: 0,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.plots.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.plots.is_empty()
+    }
+
+    pub fn reference_len(&self) -> usize {
+        self.references.len()
+    }
+
+    pub fn push_plots(&mut self, plots: Vec<Plot>) {
+        for p in plots {
+            self.newest_s = self.newest_s.max(p.time_s);
+            self.plots.push_back(p);
+        }
+        self.evict();
+    }
+
+    pub fn push_references(&mut self, refs: Vec<ReferencePoint>) {
+        self.references.extend(refs);
+        self.evict();
+    }
+
+    /// Arrival order is close to time order, so the front holds the oldest.
+    fn evict(&mut self) {
+        let oldest = self.newest_s - self.window_s;
+        while self.plots.len() > self.max_plots {
+            self.plots.pop_front();
+            self.evicted_cap += 1;
+        }
+        while self.plots.front().is_some_and(|p| p.time_s < oldest) {
+            self.plots.pop_front();
+            self.evicted_window += 1;
+        }
+        while self.references.len() > self.max_plots
+            || self.references.front().is_some_and(|r| r.time_s < oldest)
+        {
+            self.references.pop_front();
+        }
+    }
+
+    /// Only the plots within `span_s` of the newest (for live quality figures).
+    pub fn recent_snapshot(&self, span_s: f64) -> Snapshot {
+        let from = self.newest_s - span_s;
+        let mut plots: Vec<Plot> = self
+            .plots
+            .iter()
+            .rev()
+            .take_while(|p| p.time_s >= from)
+            .cloned()
+            .collect();
+        plots.reverse();
+        Snapshot {
+            plots,
+            references: Vec::new(),
+            newest_s: self.newest_s,
+            window_s: span_s,
+        }
+    }
+
+    pub fn snapshot(&self) -> Snapshot {
+        Snapshot {
+            plots: self.plots.iter().cloned().collect(),
+            references: self.references.iter().cloned().collect(),
+            newest_s: self.newest_s,
+            window_s: self.window_s,
+        }
+    }
+}

@@ -1,0 +1,354 @@
+//! The long-running service: shared state, the ingest consumer that turns accepted
+//! batches into buffered plots and corrected tracks, the periodic registration task, and
+//! start-up / graceful shutdown. Every background task is owned by [`Running`] and stops
+//! on its cancellation token.
+
+pub mod buffer;
+
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, RwLock};
+use std::time::{Duration, SystemTime};
+
+use tokio::net::TcpListener;
+use tokio::sync::{Mutex, broadcast, mpsc};
+use tokio::task::JoinHandle;
+use tokio_util::sync::CancellationToken;
+
+use crate::config::Config;
+use crate::ingest::{Parser, Plot, ReferencePoint};
+use crate::registration::params::BiasVector;
+use crate::registration::{Status, register};
+use crate::storage::{RunInput, RunRecord, StorageError, Store, StoredEstimate, Trigger};
+use crate::tracks::{TrackTable, TrackView};
+use buffer::Buffer;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ServiceError {
+    #[error(transparent)]
+    Storage(#[from] StorageError),
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+    #[error("registration task failed: {0}")]
+    Task(String),
+}
+
+/// One accepted unit of ingest work.
+pub enum Batch {
+    Plots(Vec<Plot>),
+    References(Vec<ReferencePoint>),
+}
+
+/// Per-radar ingest counters.
+#[derive(Debug, Default)]
+pub struct RadarStats {
+    pub plots_received: AtomicU64,
+    /// Newest plot time, f64 bits.
+    pub last_plot_time: AtomicU64,
+}
+
+/// The corrections in force, per radar, with where they came from.
+#[derive(Debug, Clone)]
+pub struct InForce {
+    pub biases: Vec<BiasVector>,
+    pub estimates: Vec<Option<StoredEstimate>>,
+}
+
+/// What every handler and task shares.
+pub struct AppState {
+    pub config: Config,
+    pub parser: Parser,
+    pub store: Store,
+    pub ingest: mpsc::Sender<Batch>,
+    pub buffer: std::sync::Mutex<Buffer>,
+    pub tracks: std::sync::Mutex<TrackTable>,
+    pub in_force: RwLock<Arc<InForce>>,
+    /// Latest attempt per radar (accepted or not).
+    pub latest: RwLock<Vec<Option<StoredEstimate>>>,
+    pub stats: Vec<RadarStats>,
+    pub track_updates: broadcast::Sender<TrackView>,
+    /// Serialises registration runs.
+    pub run_lock: Mutex<()>,
+    pub connections: AtomicU64,
+}
+
+impl AppState {
+    pub fn radar_stats(&self, radar: usize) -> (u64, Option<f64>) {
+        let s = &self.stats[radar];
+        let n = s.plots_received.load(Ordering::Relaxed);
+        let t = f64::from_bits(s.last_plot_time.load(Ordering::Relaxed));
+        (n, (n > 0).then_some(t))
+    }
+
+    /// Only the ingest consumer writes the counters, so a load and a store suffice.
+    fn count_plot(&self, p: &Plot) {
+        let s = &self.stats[p.radar];
+        let first = s.plots_received.fetch_add(1, Ordering::Relaxed) == 0;
+        let last = f64::from_bits(s.last_plot_time.load(Ordering::Relaxed));
+        if first || p.time_s > last {
+            s.last_plot_time
+                .store(p.time_s.to_bits(), Ordering::Relaxed);
+        }
+    }
+
+    /// Applies the corrections in force and feeds buffer and tracks.
+    fn consume(&self, batch: Batch) {
+        match batch {
+            Batch::Plots(plots) => {
+                let in_force = self.in_force.read().map(|g| g.clone()).ok();
+                let mut touched = Vec::new();
+                if let (Ok(mut tracks), Some(f)) = (self.tracks.lock(), in_force) {
+                    for p in &plots {
+                        if let Some(key) = tracks.feed(&self.config, p, &f.biases[p.radar]) {
+                            touched.push(key);
+                        }
+                    }
+                    tracks.age_out();
+                    if self.track_updates.receiver_count() > 0 {
+                        touched.sort();
+                        touched.dedup();
+                        for key in touched {
+                            if let Some(v) = tracks.view(&key, false) {
+                                let _ = self.track_updates.send(v);
+                            }
+                        }
+                    }
+                }
+                for p in &plots {
+                    self.count_plot(p);
+                }
+                if let Ok(mut b) = self.buffer.lock() {
+                    b.push_plots(plots);
+                }
+            }
+            Batch::References(refs) => {
+                if let Ok(mut b) = self.buffer.lock() {
+                    b.push_references(refs);
+                }
+            }
+        }
+    }
+
+    /// Runs registration on everything buffered, stores the run, updates corrections.
+    pub async fn run_registration(
+        self: &Arc<Self>,
+        trigger: Trigger,
+    ) -> Result<(RunRecord, Vec<StoredEstimate>), ServiceError> {
+        let _guard = self.run_lock.lock().await;
+        let started = SystemTime::now();
+        let snapshot = self
+            .buffer
+            .lock()
+            .map_err(|_| ServiceError::Task("buffer lock poisoned".into()))?
+            .snapshot();
+        let state = self.clone();
+        let (solution, obs_counts, data_time) = tokio::task::spawn_blocking(move || {
+            let obs = snapshot.observations(&state.config);
+            let counts = (
+                obs.radars.iter().map(|r| r.len()).sum::<usize>(),
+                obs.reference.len(),
+            );
+            let solution = register(&state.config, &obs, state.config.mode);
+            (solution, counts, snapshot.newest_time())
+        })
+        .await
+        .map_err(|e| ServiceError::Task(e.to_string()))?;
+        let (record, stored) = self
+            .store
+            .insert_run(RunInput {
+                started,
+                finished: SystemTime::now(),
+                trigger,
+                plots: obs_counts.0,
+                reference_points: obs_counts.1,
+                data_time,
+                solution: &solution,
+            })
+            .await?;
+        // A correction changes only when a new estimate is accepted.
+        if let Ok(mut guard) = self.in_force.write() {
+            let mut next = (**guard).clone();
+            for (i, (est, st)) in solution.estimates.iter().zip(&stored).enumerate() {
+                if est.status == Status::Accepted {
+                    next.biases[i] = est.bias;
+                    next.estimates[i] = Some(st.clone());
+                }
+            }
+            *guard = Arc::new(next);
+        }
+        if let Ok(mut latest) = self.latest.write() {
+            for (i, st) in stored.iter().enumerate() {
+                latest[i] = Some(st.clone());
+            }
+        }
+        tracing::info!(
+            run_id = record.run_id,
+            accepted = record.accepted,
+            radars = solution.estimates.len(),
+            plots = record.plots,
+            duration_ms = record.duration_ms,
+            "registration run"
+        );
+        Ok((record, stored))
+    }
+}
+
+/// The bound listeners of a service.
+pub struct Listeners {
+    pub http: TcpListener,
+    pub tcp: TcpListener,
+}
+
+impl Listeners {
+    pub async fn bind(config: &Config) -> std::io::Result<Listeners> {
+        Ok(Listeners {
+            http: TcpListener::bind(&config.server.http).await?,
+            tcp: TcpListener::bind(&config.server.tcp).await?,
+        })
+    }
+}
+
+/// A started service: its addresses, state, and the tasks it owns.
+pub struct Running {
+    pub http_addr: SocketAddr,
+    pub tcp_addr: SocketAddr,
+    pub state: Arc<AppState>,
+    pub shutdown: CancellationToken,
+    tasks: Vec<JoinHandle<()>>,
+    consumer: JoinHandle<()>,
+}
+
+impl Running {
+    /// Stops accepting, drains accepted batches, abandons a running registration (its
+    /// transaction never commits), closes the database; bounded by the configured deadline.
+    pub async fn stop(self) {
+        self.shutdown.cancel();
+        let deadline = Duration::from_secs_f64(self.state.config.server.shutdown_timeout_s);
+        let state = self.state.clone();
+        let drain = async move {
+            for t in self.tasks {
+                let _ = t.await;
+            }
+            let _ = self.consumer.await;
+        };
+        if tokio::time::timeout(deadline, drain).await.is_err() {
+            tracing::warn!("shutdown deadline passed; abandoning the remaining work");
+        }
+        state.store.close().await;
+    }
+}
+
+/// Starts the service on bound listeners: database, restored corrections, ingest
+/// consumer, periodic registration, HTTP and TCP servers.
+pub async fn start(config: Config, listeners: Listeners) -> Result<Running, ServiceError> {
+    let store = Store::open(&config.server.database).await?;
+    let n = config.radars.len();
+    let mut in_force = InForce {
+        biases: vec![BiasVector::zeros(); n],
+        estimates: vec![None; n],
+    };
+    let mut latest = vec![None; n];
+    for (i, r) in config.radars.iter().enumerate() {
+        if let Some(e) = store.latest_accepted(&r.id).await? {
+            in_force.biases[i] = e.bias();
+            in_force.estimates[i] = Some(e);
+        }
+        latest[i] = store.history(&r.id, 1).await?.into_iter().next();
+    }
+    let (tx, mut rx) = mpsc::channel(config.server.ingest_queue);
+    let (track_updates, _) = broadcast::channel(4096);
+    let state = Arc::new(AppState {
+        parser: Parser::new(&config),
+        buffer: std::sync::Mutex::new(Buffer::new(&config)),
+        tracks: std::sync::Mutex::new(TrackTable::new(&config)),
+        in_force: RwLock::new(Arc::new(in_force)),
+        latest: RwLock::new(latest),
+        stats: (0..n).map(|_| RadarStats::default()).collect(),
+        store,
+        ingest: tx,
+        track_updates,
+        run_lock: Mutex::new(()),
+        connections: AtomicU64::new(0),
+        config,
+    });
+    let shutdown = CancellationToken::new();
+    let http_addr = listeners.http.local_addr()?;
+    let tcp_addr = listeners.tcp.local_addr()?;
+
+    let consumer = {
+        let state = state.clone();
+        let token = shutdown.clone();
+        tokio::spawn(async move {
+            loop {
+                tokio::select! {
+                    biased;
+                    batch = rx.recv() => match batch {
+                        Some(b) => state.consume(b),
+                        None => break,
+                    },
+                    _ = token.cancelled() => {
+                        // Drain what was accepted before the stop.
+                        while let Ok(b) = rx.try_recv() {
+                            state.consume(b);
+                        }
+                        break;
+                    }
+                }
+            }
+        })
+    };
+
+    let registration = {
+        let state = state.clone();
+        let token = shutdown.clone();
+        tokio::spawn(async move {
+            let period = Duration::from_secs_f64(state.config.registration.interval_s);
+            let mut ticker = tokio::time::interval_at(tokio::time::Instant::now() + period, period);
+            ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            loop {
+                tokio::select! {
+                    _ = token.cancelled() => break,
+                    _ = ticker.tick() => {
+                        tokio::select! {
+                            _ = token.cancelled() => break,
+                            r = state.run_registration(Trigger::Periodic) => {
+                                if let Err(e) = r {
+                                    tracing::error!(error = %e, "registration run failed");
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        })
+    };
+
+    let http = {
+        let app = crate::api::router(state.clone());
+        let token = shutdown.clone();
+        tokio::spawn(async move {
+            let served = axum::serve(listeners.http, app)
+                .with_graceful_shutdown(async move { token.cancelled().await })
+                .await;
+            if let Err(e) = served {
+                tracing::error!(error = %e, "http server");
+            }
+        })
+    };
+
+    let tcp = {
+        let state = state.clone();
+        let token = shutdown.clone();
+        tokio::spawn(crate::ingest::tcp::serve(listeners.tcp, state, token))
+    };
+
+    tracing::info!(%http_addr, %tcp_addr, "gridlock listening");
+    Ok(Running {
+        http_addr,
+        tcp_addr,
+        state,
+        shutdown,
+        tasks: vec![http, tcp, registration],
+        consumer,
+    })
+}

@@ -1,0 +1,354 @@
+//! Tracks: live bias-corrected tracks, one per target, each a constant-velocity Kalman
+//! filter in a local east/north plane fed by every radar's corrected plots with that
+//! radar's noise; tracks age out on data time. Also the quality figure: how far apart the
+//! radars' time-aligned pictures of the same target are, raw and corrected.
+
+use std::collections::HashMap;
+
+use nalgebra::{Matrix2, Matrix2x4, Matrix4, Vector2, Vector3, Vector4};
+use serde::Serialize;
+
+use crate::alignment::{Observations, align};
+use crate::config::Config;
+use crate::geometry::{Frame, east_north_projection, ecef_to_geodetic, enu_basis};
+use crate::ingest::Plot;
+use crate::registration::params::BiasVector;
+
+/// White-acceleration process noise, (m/s²)².
+const ACCEL_VARIANCE: f64 = 4.0;
+/// A plot older than the track by more than this is not used for it.
+const MAX_LATENESS_S: f64 = 2.0;
+
+/// One radar's latest view of a target.
+#[derive(Debug, Clone, Serialize)]
+pub struct RadarView {
+    pub radar: String,
+    pub time: f64,
+    pub raw: Position,
+    pub corrected: Position,
+}
+
+/// A position at the edge: x/y in the flat frame, lat/lon/alt in wgs84.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Position {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub x_m: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub y_m: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lat_deg: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lon_deg: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub alt_m: Option<f64>,
+}
+
+impl Position {
+    fn from_common(frame: Frame, p: &Vector3<f64>) -> Position {
+        match frame {
+            Frame::Flat => Position {
+                x_m: Some(p.x),
+                y_m: Some(p.y),
+                lat_deg: None,
+                lon_deg: None,
+                alt_m: None,
+            },
+            Frame::Wgs84 => {
+                let g = ecef_to_geodetic(p);
+                Position {
+                    x_m: None,
+                    y_m: None,
+                    lat_deg: Some(g.lat_rad.to_degrees()),
+                    lon_deg: Some(g.lon_rad.to_degrees()),
+                    alt_m: Some(g.height_m),
+                }
+            }
+        }
+    }
+}
+
+/// A track as served.
+#[derive(Debug, Clone, Serialize)]
+pub struct TrackView {
+    pub target: String,
+    pub time: f64,
+    #[serde(flatten)]
+    pub position: Position,
+    pub vx_mps: f64,
+    pub vy_mps: f64,
+    /// √(trace of the position covariance)/√2: the RMS of one horizontal axis.
+    pub position_sigma_m: f64,
+    pub radars: Vec<String>,
+    pub updates: u64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub detail: Option<Vec<RadarView>>,
+}
+
+struct Track {
+    /// Tangent-plane origin (common frame) and its east/north projection.
+    origin: Vector3<f64>,
+    projection: nalgebra::Matrix2x3<f64>,
+    time: f64,
+    x: Vector4<f64>,
+    p: Matrix4<f64>,
+    altitude_m: f64,
+    updates: u64,
+    views: Vec<(usize, RadarView)>,
+}
+
+impl Track {
+    fn new(frame: Frame, at: &Vector3<f64>, time: f64, r: &Matrix2<f64>) -> Track {
+        let projection = east_north_projection(frame, at);
+        let mut p = Matrix4::zeros();
+        p.fixed_view_mut::<2, 2>(0, 0).copy_from(r);
+        p[(2, 2)] = 300.0f64.powi(2);
+        p[(3, 3)] = 300.0f64.powi(2);
+        Track {
+            origin: *at,
+            projection,
+            time,
+            x: Vector4::zeros(),
+            p,
+            altitude_m: 0.0,
+            updates: 1,
+            views: Vec::new(),
+        }
+    }
+
+    fn predict(&mut self, dt: f64) {
+        let f = Matrix4::new(
+            1.0, 0.0, dt, 0.0, //
+            0.0, 1.0, 0.0, dt, //
+            0.0, 0.0, 1.0, 0.0, //
+            0.0, 0.0, 0.0, 1.0,
+        );
+        let (dt2, dt3, dt4) = (dt * dt, dt * dt * dt / 2.0, dt.powi(4) / 4.0);
+        let q = Matrix4::new(
+            dt4, 0.0, dt3, 0.0, //
+            0.0, dt4, 0.0, dt3, //
+            dt3, 0.0, dt2, 0.0, //
+            0.0, dt3, 0.0, dt2,
+        ) * ACCEL_VARIANCE;
+        self.x = f * self.x;
+        self.p = f * self.p * f.transpose() + q;
+    }
+
+    fn update(&mut self, z: Vector2<f64>, r: &Matrix2<f64>) {
+        let h = Matrix2x4::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0);
+        let s = h * self.p * h.transpose() + r;
+        let Some(s_inv) = s.try_inverse() else { return };
+        let k = self.p * h.transpose() * s_inv;
+        self.x += k * (z - h * self.x);
+        self.p = (Matrix4::identity() - k * h) * self.p;
+        self.updates += 1;
+    }
+}
+
+/// Every live track, keyed by target.
+pub struct TrackTable {
+    frame: Frame,
+    timeout_s: f64,
+    tracks: HashMap<Box<str>, Track>,
+    newest_s: f64,
+}
+
+impl TrackTable {
+    pub fn new(config: &Config) -> TrackTable {
+        TrackTable {
+            frame: config.frame,
+            timeout_s: config.server.track_timeout_s,
+            tracks: HashMap::new(),
+            newest_s: f64::NEG_INFINITY,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.tracks.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.tracks.is_empty()
+    }
+
+    /// Feeds one plot corrected with `bias` (and the raw view with zero bias); returns the
+    /// key of the track it updated.
+    pub fn feed(&mut self, config: &Config, plot: &Plot, bias: &BiasVector) -> Option<Box<str>> {
+        let radar = &config.radars[plot.radar];
+        let alt = plot.altitude_m.unwrap_or(0.0);
+        let corrected = radar
+            .site
+            .locate(bias, plot.range_m, plot.azimuth_rad, alt)?;
+        let raw = radar
+            .site
+            .locate(&BiasVector::zeros(), plot.range_m, plot.azimuth_rad, alt)?;
+        let key: Box<str> = match (&plot.target, plot.track) {
+            (Some(t), _) => t.clone(),
+            (None, Some(n)) => format!("{}/{n}", radar.id).into(),
+            (None, None) => return None,
+        };
+        self.newest_s = self.newest_s.max(plot.time_s);
+        let frame = self.frame;
+        let cov3 = corrected.covariance(radar.range_sigma_m, radar.azimuth_sigma_rad);
+        let mut created = false;
+        let track = self.tracks.entry(key.clone()).or_insert_with(|| {
+            created = true;
+            let e = east_north_projection(frame, &corrected.position);
+            Track::new(
+                frame,
+                &corrected.position,
+                plot.time_s,
+                &(e * cov3 * e.transpose()),
+            )
+        });
+        let r = track.projection * cov3 * track.projection.transpose();
+        let z = track.projection * (corrected.position - track.origin);
+        let dt = plot.time_s - track.time;
+        if dt < -MAX_LATENESS_S {
+            return None;
+        }
+        if !created {
+            if dt > 0.0 {
+                track.predict(dt);
+                track.time = plot.time_s;
+            }
+            track.update(z, &r);
+        }
+        track.altitude_m = alt;
+        let view = RadarView {
+            radar: radar.id.clone(),
+            time: plot.time_s,
+            raw: Position::from_common(frame, &raw.position),
+            corrected: Position::from_common(frame, &corrected.position),
+        };
+        match track.views.iter_mut().find(|(r, _)| *r == plot.radar) {
+            Some((_, v)) => *v = view,
+            None => track.views.push((plot.radar, view)),
+        }
+        Some(key)
+    }
+
+    /// Drops tracks with no plot for the timeout (data time).
+    pub fn age_out(&mut self) -> usize {
+        let limit = self.newest_s - self.timeout_s;
+        let before = self.tracks.len();
+        self.tracks.retain(|_, t| t.time >= limit);
+        before - self.tracks.len()
+    }
+
+    pub fn view(&self, key: &str, detail: bool) -> Option<TrackView> {
+        let t = self.tracks.get(key)?;
+        let p = t.origin + t.projection.transpose() * Vector2::new(t.x[0], t.x[1]);
+        let position = match self.frame {
+            Frame::Flat => Position::from_common(self.frame, &p),
+            Frame::Wgs84 => {
+                let g = ecef_to_geodetic(&p);
+                let mut pos = Position::from_common(self.frame, &p);
+                // The plane is tangent at the origin: keep the plots' height.
+                pos.alt_m = Some(t.altitude_m);
+                pos.lat_deg = Some(g.lat_rad.to_degrees());
+                pos
+            }
+        };
+        // Velocity east/north at the track's own position.
+        let (ve, vn) = match self.frame {
+            Frame::Flat => (t.x[2], t.x[3]),
+            Frame::Wgs84 => {
+                let v = t.projection.transpose() * Vector2::new(t.x[2], t.x[3]);
+                let g = ecef_to_geodetic(&p);
+                let b = enu_basis(g.lat_rad, g.lon_rad);
+                (b.column(0).dot(&v), b.column(1).dot(&v))
+            }
+        };
+        Some(TrackView {
+            target: key.to_string(),
+            time: t.time,
+            position,
+            vx_mps: ve,
+            vy_mps: vn,
+            position_sigma_m: ((t.p[(0, 0)] + t.p[(1, 1)]) / 2.0).sqrt(),
+            radars: t.views.iter().map(|(_, v)| v.radar.clone()).collect(),
+            updates: t.updates,
+            detail: detail.then(|| t.views.iter().map(|(_, v)| v.clone()).collect()),
+        })
+    }
+
+    pub fn views(&self, detail: bool) -> Vec<TrackView> {
+        let mut keys: Vec<&Box<str>> = self.tracks.keys().collect();
+        keys.sort();
+        keys.into_iter()
+            .filter_map(|k| self.view(k, detail))
+            .collect()
+    }
+}
+
+/// Distances between radars' time-aligned pictures of the same targets.
+#[derive(Debug, Clone, Serialize)]
+pub struct Quality {
+    /// Aligned pairs measured.
+    pub pairs: usize,
+    pub targets: usize,
+    pub raw_median_m: Option<f64>,
+    pub raw_p95_m: Option<f64>,
+    pub corrected_median_m: Option<f64>,
+    pub corrected_p95_m: Option<f64>,
+}
+
+/// Quality over the observations (typically the last minutes of the buffer).
+pub fn quality(config: &Config, obs: &Observations, biases: &[BiasVector]) -> Quality {
+    let zero = vec![BiasVector::zeros(); config.radars.len()];
+    let mut raw = Vec::new();
+    let mut corrected = Vec::new();
+    let mut targets = std::collections::HashSet::new();
+    let max_gap = config.registration.max_gap_s;
+    for s in 0..config.radars.len() {
+        for r in 0..s {
+            let (subject, reference) = (&obs.radars[s], &obs.radars[r]);
+            for (target, srange) in &subject.by_target {
+                let Some(rrange) = reference.by_target.get(target) else {
+                    continue;
+                };
+                let ref_samples = &reference.samples[rrange.clone()];
+                let times: Vec<f64> = ref_samples.iter().map(|p| p.time_s).collect();
+                for p in &subject.samples[srange.clone()] {
+                    let Some(seg) = align(&times, p.time_s, max_gap) else {
+                        continue;
+                    };
+                    targets.insert(*target);
+                    for (biases, out) in [(&zero[..], &mut raw), (biases, &mut corrected)] {
+                        let loc = |radar: usize, q: &crate::alignment::PlotSample| {
+                            config.radars[radar]
+                                .site
+                                .locate(&biases[radar], q.range_m, q.azimuth_rad, q.altitude_m)
+                                .map(|l| l.position)
+                        };
+                        let (Some(ps), Some(p0), Some(p1)) = (
+                            loc(s, p),
+                            loc(r, &ref_samples[seg.k0]),
+                            loc(r, &ref_samples[seg.k1]),
+                        ) else {
+                            continue;
+                        };
+                        let pr = p0 * (1.0 - seg.alpha) + p1 * seg.alpha;
+                        let e = east_north_projection(config.frame, &pr);
+                        out.push((e * (ps - pr)).norm());
+                    }
+                }
+            }
+        }
+    }
+    let stat = |v: &mut Vec<f64>, q: f64| {
+        if v.is_empty() {
+            return None;
+        }
+        v.sort_by(f64::total_cmp);
+        Some(v[((v.len() - 1) as f64 * q).round() as usize])
+    };
+    Quality {
+        pairs: raw.len(),
+        targets: targets.len(),
+        raw_median_m: stat(&mut raw, 0.5),
+        raw_p95_m: stat(&mut raw, 0.95),
+        corrected_median_m: stat(&mut corrected, 0.5),
+        corrected_p95_m: stat(&mut corrected, 0.95),
+    }
+}
