@@ -6,10 +6,9 @@
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
-use futures_util::StreamExt;
-use tokio::io::AsyncWriteExt;
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::net::tcp::OwnedReadHalf;
 use tokio::net::{TcpListener, TcpStream};
-use tokio_util::codec::{FramedRead, LinesCodec, LinesCodecError};
 use tokio_util::sync::CancellationToken;
 
 use crate::service::{AppState, Batch};
@@ -50,49 +49,84 @@ async fn connection(
     shutdown: CancellationToken,
 ) -> std::io::Result<()> {
     let (read, mut write) = stream.into_split();
-    let mut lines = FramedRead::new(read, LinesCodec::new_with_max_length(MAX_LINE_BYTES));
+    let mut reader = BufReader::with_capacity(256 * 1024, read);
+    let mut line = Vec::new();
     let mut batch = Vec::new();
     let mut line_no = 0u64;
     loop {
         let next = tokio::select! {
             _ = shutdown.cancelled() => None,
-            n = lines.next() => n,
+            n = read_line(&mut reader, &mut line) => n?,
         };
-        let Some(item) = next else { break };
+        let Some(too_long) = next else { break };
         line_no += 1;
-        let error = match item {
-            Ok(line) if line.trim().is_empty() => None,
-            Ok(line) => match state.parser.plot(&line) {
-                Ok(p) => {
-                    batch.push(p);
-                    None
-                }
-                Err(e) => Some(e.message),
-            },
-            Err(LinesCodecError::MaxLineLengthExceeded) => {
-                Some(format!("line longer than {MAX_LINE_BYTES} bytes"))
+        let error = if too_long {
+            Some(format!("line longer than {MAX_LINE_BYTES} bytes"))
+        } else {
+            match std::str::from_utf8(&line) {
+                Ok(text) if text.trim().is_empty() => None,
+                Ok(text) => match state.parser.plot(text) {
+                    Ok(p) => {
+                        batch.push(p);
+                        None
+                    }
+                    Err(e) => Some(e.message),
+                },
+                Err(_) => Some("line is not UTF-8".to_string()),
             }
-            Err(LinesCodecError::Io(e)) => return Err(e),
         };
         if let Some(message) = error {
             let reply = serde_json::json!({ "error": message, "line": line_no });
             write.write_all(format!("{reply}\n").as_bytes()).await?;
         }
         // Hand over when no further complete line is already buffered, or when large.
-        let more_buffered = lines.read_buffer().contains(&b'\n');
-        if !batch.is_empty() && (!more_buffered || batch.len() >= MAX_BATCH) {
-            if state
+        let more_buffered = reader.buffer().contains(&b'\n');
+        if !batch.is_empty()
+            && (!more_buffered || batch.len() >= MAX_BATCH)
+            && state
                 .ingest
                 .send(Batch::Plots(std::mem::take(&mut batch)))
                 .await
                 .is_err()
-            {
-                break;
-            }
+        {
+            break;
         }
     }
     if !batch.is_empty() {
         let _ = state.ingest.send(Batch::Plots(batch)).await;
     }
     Ok(())
+}
+
+/// Reads one line without its newline into `line`. `None` at end of stream; `Some(true)`
+/// when the line was longer than the limit (its bytes are skipped, not kept).
+async fn read_line(
+    reader: &mut BufReader<OwnedReadHalf>,
+    line: &mut Vec<u8>,
+) -> std::io::Result<Option<bool>> {
+    line.clear();
+    let (mut too_long, mut any) = (false, false);
+    loop {
+        let chunk = reader.fill_buf().await?;
+        if chunk.is_empty() {
+            return Ok(any.then_some(too_long));
+        }
+        any = true;
+        let (take, done) = match chunk.iter().position(|b| *b == b'\n') {
+            Some(i) => (i, true),
+            None => (chunk.len(), false),
+        };
+        if !too_long {
+            if line.len() + take > MAX_LINE_BYTES {
+                too_long = true;
+                line.clear();
+            } else {
+                line.extend_from_slice(&chunk[..take]);
+            }
+        }
+        reader.consume(take + usize::from(done));
+        if done {
+            return Ok(Some(too_long));
+        }
+    }
 }

@@ -1,0 +1,394 @@
+//! The real service on 127.0.0.1 port 0 with a real SQLite file in a temporary folder:
+//! streamed scenario over TCP and HTTP, biases against truth, history and runs,
+//! restart on the same database, bad input answers, quality.
+
+use std::path::Path;
+use std::time::Duration;
+
+use gridlock::config::Config;
+use gridlock::service::{Listeners, Running, start};
+use gridlock::simulate::{Scenario, SimOutput};
+use serde_json::Value;
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::net::{TcpListener, TcpStream};
+
+fn scenario() -> Scenario {
+    Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap()
+}
+
+fn config(db: &Path, base: &Config) -> Config {
+    let mut c = base.clone();
+    c.server.database = format!("sqlite://{}", db.display());
+    // Runs are triggered by the tests.
+    c.registration.interval_s = 3600.0;
+    c
+}
+
+async fn spawn(config: Config) -> Running {
+    let listeners = Listeners {
+        http: TcpListener::bind("127.0.0.1:0").await.unwrap(),
+        tcp: TcpListener::bind("127.0.0.1:0").await.unwrap(),
+    };
+    start(config, listeners).await.unwrap()
+}
+
+fn url(r: &Running, path: &str) -> String {
+    format!("http://{}{path}", r.http_addr)
+}
+
+/// Waits until the service has taken in `n` plots (ingest is asynchronous).
+async fn wait_for_plots(r: &Running, n: u64) {
+    let client = reqwest::Client::new();
+    for _ in 0..2000 {
+        let v: Value = client
+            .get(url(r, "/api/v1/radars"))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        let total: u64 = v["radars"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x["plots_received"].as_u64().unwrap())
+            .sum();
+        if total >= n {
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    panic!("plots never arrived");
+}
+
+fn lines(out: &SimOutput, config: &Config, from: usize, to: usize) -> String {
+    out.plots[from..to]
+        .iter()
+        .map(|p| p.to_json(config) + "\n")
+        .collect()
+}
+
+async fn post_references(r: &Running, out: &SimOutput, config: &Config) {
+    let body: String = out
+        .references
+        .iter()
+        .map(|x| x.to_json(config.frame) + "\n")
+        .collect();
+    let resp = reqwest::Client::new()
+        .post(url(r, "/api/v1/reference"))
+        .header("content-type", "application/x-ndjson")
+        .body(body)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resp.status(), 202);
+}
+
+fn check_biases(biases: &Value, out: &SimOutput) {
+    for b in biases["biases"].as_array().unwrap() {
+        assert_eq!(b["in_force"], true, "{b}");
+        assert!(b["run_id"].is_i64() && b["estimated_at"].is_string());
+        let radar = b["radar"].as_str().unwrap();
+        let truth = &out.truth.radars[radar];
+        for p in gridlock::registration::params::Param::ALL {
+            let sigma = b["sigma"][p.name()].as_f64().unwrap();
+            if sigma > 0.0 {
+                let err = b["params"][p.name()].as_f64().unwrap() - truth.get(p);
+                assert!(
+                    err.abs() <= 4.0 * sigma,
+                    "{radar} {}: {err} vs {sigma}",
+                    p.name()
+                );
+            }
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn streams_registers_stores_restarts_and_corrects() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("gridlock.db");
+    let s = scenario();
+    let out = s.run();
+    let cfg = config(&db, &s.config);
+    let r = spawn(cfg.clone()).await;
+    let client = reqwest::Client::new();
+
+    // Half the plots over TCP, half over HTTP (JSON array), references over HTTP.
+    let half = out.plots.len() / 2;
+    let mut tcp = TcpStream::connect(r.tcp_addr).await.unwrap();
+    tcp.write_all(lines(&out, &cfg, 0, half).as_bytes())
+        .await
+        .unwrap();
+    tcp.shutdown().await.unwrap();
+    let array: Vec<Value> = out.plots[half..]
+        .iter()
+        .map(|p| serde_json::from_str(&p.to_json(&cfg)).unwrap())
+        .collect();
+    let resp = client
+        .post(url(&r, "/api/v1/plots"))
+        .json(&array)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resp.status(), 202);
+    let body: Value = resp.json().await.unwrap();
+    assert_eq!(
+        body["accepted"].as_u64().unwrap() as usize,
+        out.plots.len() - half
+    );
+    post_references(&r, &out, &cfg).await;
+    wait_for_plots(&r, out.plots.len() as u64).await;
+
+    let run: Value = client
+        .post(url(&r, "/api/v1/registration/run"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(run["run"]["accepted"], 5, "{run}");
+    let biases: Value = client
+        .get(url(&r, "/api/v1/biases"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    check_biases(&biases, &out);
+
+    let history: Value = client
+        .get(url(&r, "/api/v1/biases/E/history?limit=5"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(history["history"].as_array().unwrap().len(), 1);
+    let runs: Value = client
+        .get(url(&r, "/api/v1/runs?limit=10"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(runs["runs"].as_array().unwrap().len(), 1);
+
+    // The registration removes the target splitting.
+    let q: Value = client
+        .get(url(&r, "/api/v1/quality"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let raw = q["quality"]["raw_median_m"].as_f64().unwrap();
+    let corrected = q["quality"]["corrected_median_m"].as_f64().unwrap();
+    assert!(corrected * 3.0 < raw, "raw {raw} corrected {corrected}");
+
+    let tracks: Value = client
+        .get(url(&r, "/api/v1/tracks?detail=true"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let list = tracks["tracks"].as_array().unwrap();
+    assert!(!list.is_empty());
+    assert!(
+        list[0]["x_m"].is_number() && list[0]["vx_mps"].is_number() && list[0]["detail"].is_array()
+    );
+    let radars: Value = client
+        .get(url(&r, "/api/v1/radars"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(radars["radars"][0]["role"], "master");
+    assert_eq!(
+        radars["radars"][4]["registered_against"],
+        biases["biases"][4]["reference"]
+    );
+    let in_force_b = biases["biases"][1]["params"].clone();
+    r.stop().await;
+
+    // Restart on the same database: the same estimates at once, applied to the next plot.
+    let r = spawn(cfg.clone()).await;
+    let again: Value = client
+        .get(url(&r, "/api/v1/biases"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(again["biases"][1]["params"], in_force_b);
+    let plot = out
+        .plots
+        .iter()
+        .find(|p| p.radar == 1 && p.target.is_some())
+        .unwrap();
+    let resp = client
+        .post(url(&r, "/api/v1/plots"))
+        .header("content-type", "application/x-ndjson")
+        .body(plot.to_json(&cfg))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resp.status(), 202);
+    wait_for_plots(&r, 1).await;
+    let target = plot.target.as_deref().unwrap();
+    let t: Value = client
+        .get(url(&r, &format!("/api/v1/tracks/{target}")))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let view = &t["detail"][0];
+    let bias = gridlock::registration::params::NamedParams {
+        range_offset_m: in_force_b["range_offset_m"].as_f64().unwrap(),
+        azimuth_offset_deg: in_force_b["azimuth_offset_deg"].as_f64().unwrap(),
+        site_east_m: in_force_b["site_east_m"].as_f64().unwrap(),
+        site_north_m: in_force_b["site_north_m"].as_f64().unwrap(),
+        range_gain: 0.0,
+        time_offset_s: 0.0,
+    }
+    .to_internal();
+    let expected = cfg.radars[1]
+        .site
+        .locate(&bias, plot.range_m, plot.azimuth_rad, 0.0)
+        .unwrap()
+        .position;
+    assert!(
+        (view["corrected"]["x_m"].as_f64().unwrap() - expected.x).abs() < 1e-6,
+        "{t}"
+    );
+    assert!((view["corrected"]["y_m"].as_f64().unwrap() - expected.y).abs() < 1e-6);
+    r.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_input_gets_its_documented_answer_and_good_data_is_kept() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = scenario();
+    let mut cfg = config(&dir.path().join("g.db"), &s.config);
+    cfg.server.body_limit_bytes = 4096;
+    let r = spawn(cfg).await;
+    let client = reqwest::Client::new();
+    let good =
+        r#"{"radar":"A","time":1700000000.0,"range_m":50000.0,"azimuth_deg":10.0,"target":"x"}"#;
+
+    // A batch with one invalid plot: 422 naming index and field, nothing stored.
+    let batch = format!(
+        r#"[{good},{{"radar":"A","time":1700000001.0,"range_m":-5.0,"azimuth_deg":10.0}}]"#
+    );
+    let resp = client
+        .post(url(&r, "/api/v1/plots"))
+        .body(batch)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resp.status(), 422);
+    let v: Value = resp.json().await.unwrap();
+    assert_eq!(
+        (v["index"].as_u64(), v["field"].as_str()),
+        (Some(1), Some("range_m"))
+    );
+    let cases = [
+        (
+            r#"[{"radar":"Q","time":1,"range_m":5,"azimuth_deg":1}]"#.to_string(),
+            422,
+        ),
+        (
+            r#"[{"radar":"A","time":1,"range_m":5,"azimuth_deg":360}]"#.to_string(),
+            422,
+        ),
+        (r#"[{"radar":"A","time":1,"range_m":5}]"#.to_string(), 422),
+        (r#"[1]"#.to_string(), 422),
+        (r#"[{"radar":"A", "#.to_string(), 400),
+        (format!("[{}]", vec![good; 100].join(",")), 413),
+    ];
+    for (body, status) in cases {
+        let resp = client
+            .post(url(&r, "/api/v1/plots"))
+            .body(body.clone())
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(resp.status(), status, "{body:.80}");
+        let v: Value = resp.json().await.unwrap();
+        assert!(v["error"].is_string());
+        if status == 400 {
+            assert!(v["error"].as_str().unwrap().contains("line 1"), "{v}");
+        }
+    }
+
+    // TCP: an invalid line gets one error line, the rest is used.
+    let long = format!(r#"{{"radar":"A","pad":"{}"}}"#, "x".repeat(70_000));
+    let text = format!(
+        "{good}\nnot json\n{long}\n{}\n",
+        good.replace("1700000000.0", "1700000004.0")
+    );
+    let stream = TcpStream::connect(r.tcp_addr).await.unwrap();
+    let (read, mut write) = stream.into_split();
+    write.write_all(text.as_bytes()).await.unwrap();
+    let mut reader = BufReader::new(read).lines();
+    let e1: Value = serde_json::from_str(&reader.next_line().await.unwrap().unwrap()).unwrap();
+    let e2: Value = serde_json::from_str(&reader.next_line().await.unwrap().unwrap()).unwrap();
+    assert_eq!(
+        (e1["line"].as_u64(), e2["line"].as_u64()),
+        (Some(2), Some(3))
+    );
+    assert!(e2["error"].as_str().unwrap().contains("longer"));
+    write.shutdown().await.unwrap();
+    wait_for_plots(&r, 2).await;
+    let radars: Value = client
+        .get(url(&r, "/api/v1/radars"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(
+        radars["radars"][0]["plots_received"], 2,
+        "only the two good TCP plots"
+    );
+
+    let resp = client
+        .get(url(&r, "/api/v1/biases/Z/history"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resp.status(), 404);
+    assert_eq!(
+        client
+            .get(url(&r, "/healthz"))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        200
+    );
+    assert_eq!(
+        client
+            .get(url(&r, "/readyz"))
+            .send()
+            .await
+            .unwrap()
+            .status(),
+        200
+    );
+    r.stop().await;
+}
