@@ -59,11 +59,20 @@ pub struct SimulateArgs {
     #[arg(long)]
     pub scenario: PathBuf,
     /// Folder for plots.ndjson, reference.ndjson and truth.json.
-    #[arg(long)]
-    pub out: PathBuf,
+    #[arg(long, required_unless_present = "to")]
+    pub out: Option<PathBuf>,
     /// Overrides simulation.seed.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Stream the plots as NDJSON to a running service instead: `tcp://HOST:PORT`.
+    #[arg(long)]
+    pub to: Option<String>,
+    /// Plots per second when streaming (0: as fast as the service takes them).
+    #[arg(long, default_value_t = 0.0)]
+    pub rate: f64,
+    /// Stream the scenario this many times, each copy shifted by its duration.
+    #[arg(long, default_value_t = 1)]
+    pub repeat: u32,
 }
 
 /// Progress lines on stderr, only when a person is watching.
@@ -188,9 +197,80 @@ pub fn simulate(args: &SimulateArgs) -> Result<SimOutput, CliError> {
         Some(seed) => scenario.run_seeded(seed),
         None => scenario.run(),
     };
-    progress.say(&format!("writing {} plots", output.plots.len()));
-    write_output(&scenario, &output, &args.out)?;
+    if let Some(dir) = &args.out {
+        progress.say(&format!("writing {} plots", output.plots.len()));
+        write_output(&scenario, &output, dir)?;
+    }
+    if let Some(to) = &args.to {
+        stream_plots(&scenario, &output, to, args.rate, args.repeat)?;
+    }
     Ok(output)
+}
+
+/// The load generator: sends pre-rendered NDJSON at a rate (or as fast as accepted) and
+/// reports what it sent; the service's error lines are counted.
+fn stream_plots(
+    scenario: &Scenario,
+    output: &SimOutput,
+    to: &str,
+    rate: f64,
+    repeat: u32,
+) -> Result<(), CliError> {
+    use std::io::BufRead;
+    let addr = to
+        .strip_prefix("tcp://")
+        .ok_or_else(|| CliError::Io(format!("--to {to:?}: expected tcp://HOST:PORT")))?;
+    let (t_start, t_end) = scenario.span();
+    let mut text = Vec::new();
+    for k in 0..repeat {
+        let shift = k as f64 * (t_end - t_start);
+        for p in &output.plots {
+            let mut q = p.clone();
+            q.time_s += shift;
+            text.extend_from_slice(q.to_json(&scenario.config).as_bytes());
+            text.push(b'\n');
+        }
+    }
+    let total = output.plots.len() as u64 * repeat as u64;
+    let io = |e: std::io::Error| CliError::Io(format!("{addr}: {e}"));
+    let stream = std::net::TcpStream::connect(addr).map_err(io)?;
+    let reader = stream.try_clone().map_err(io)?;
+    let errors = std::thread::spawn(move || {
+        std::io::BufReader::new(reader)
+            .lines()
+            .map_while(Result::ok)
+            .count()
+    });
+    let mut writer = std::io::BufWriter::with_capacity(1 << 20, &stream);
+    let start = Instant::now();
+    let lines_per_chunk = 2000;
+    let mut sent = 0u64;
+    for chunk in text
+        .split_inclusive(|b| *b == b'\n')
+        .collect::<Vec<_>>()
+        .chunks(lines_per_chunk)
+    {
+        if rate > 0.0 {
+            let due = start + std::time::Duration::from_secs_f64(sent as f64 / rate);
+            if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
+            }
+        }
+        for line in chunk {
+            writer.write_all(line).map_err(io)?;
+        }
+        sent += chunk.len() as u64;
+    }
+    writer.flush().map_err(io)?;
+    drop(writer);
+    let elapsed = start.elapsed().as_secs_f64();
+    stream.shutdown(std::net::Shutdown::Write).map_err(io)?;
+    let refused = errors.join().unwrap_or(0);
+    eprintln!(
+        "sent {total} plots in {elapsed:.3} s: {:.0} plots/s; {refused} refused",
+        total as f64 / elapsed
+    );
+    Ok(())
 }
 
 /// Writes plots.ndjson, reference.ndjson and truth.json into `dir`.
@@ -342,10 +422,7 @@ pub async fn demo(args: &DemoArgs) -> Result<(), CliError> {
             batch.push(r.clone());
         }
         if !batch.is_empty() {
-            let _ = state
-                .ingest
-                .send(crate::service::Batch::References(batch))
-                .await;
+            state.submit(crate::service::Batch::References(batch)).await;
         }
         if wall0.elapsed().as_secs_f64() >= next_table {
             next_table += 10.0;

@@ -110,6 +110,7 @@ pub fn router(state: AppStateRef) -> Router {
         .route("/api/v1/tracks/stream", get(track_stream))
         .route("/api/v1/tracks/{target}", get(track))
         .route("/api/v1/quality", get(quality))
+        .route("/api/v1/stats", get(stats))
         .fallback(|| async { AppError::NotFound("no such endpoint".into()) })
         .layer(DefaultBodyLimit::max(limit))
         .with_state(state)
@@ -183,10 +184,11 @@ fn parse_batch<T>(
 }
 
 fn enqueue(state: &AppState, batch: Batch) -> Result<(), AppError> {
-    state
-        .ingest
-        .try_send(batch)
-        .map_err(|_| AppError::Overloaded)
+    if state.try_submit(batch) {
+        Ok(())
+    } else {
+        Err(AppError::Overloaded)
+    }
 }
 
 async fn post_plots(
@@ -405,4 +407,33 @@ async fn quality(State(state): State<AppStateRef>) -> Result<Json<Value>, AppErr
     .await
     .map_err(|e| AppError::Internal(e.to_string()))?;
     Ok(Json(json!({ "window_s": QUALITY_SPAN_S, "quality": q })))
+}
+
+async fn stats(State(state): State<AppStateRef>) -> Result<Json<Value>, AppError> {
+    let (buffer_plots, buffer_references, evicted_cap, evicted_window) = {
+        let b = state
+            .buffer
+            .lock()
+            .map_err(|_| AppError::Internal("lock".into()))?;
+        (b.len(), b.reference_len(), b.evicted_cap, b.evicted_window)
+    };
+    let tracks = state
+        .tracks
+        .lock()
+        .map_err(|_| AppError::Internal("lock".into()))?
+        .len();
+    let plots: u64 = (0..state.config.radars.len())
+        .map(|i| state.radar_stats(i).0)
+        .sum();
+    Ok(Json(json!({
+        "plots_accepted": plots,
+        "ingest_queue_depth": state.ingest.max_capacity() - state.ingest.capacity(),
+        "buffer_plots": buffer_plots,
+        "buffer_reference_points": buffer_references,
+        "evicted_cap": evicted_cap,
+        "evicted_window": evicted_window,
+        "tracks": tracks,
+        "tcp_connections": state.connections.load(std::sync::atomic::Ordering::Relaxed),
+        "latency_ms": { "p50": state.latency_ms(0.5), "p99": state.latency_ms(0.99) },
+    })))
 }

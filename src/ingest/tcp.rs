@@ -83,17 +83,13 @@ async fn connection(
         let more_buffered = reader.buffer().contains(&b'\n');
         if !batch.is_empty()
             && (!more_buffered || batch.len() >= MAX_BATCH)
-            && state
-                .ingest
-                .send(Batch::Plots(std::mem::take(&mut batch)))
-                .await
-                .is_err()
+            && !state.submit(Batch::Plots(std::mem::take(&mut batch))).await
         {
             break;
         }
     }
     if !batch.is_empty() {
-        let _ = state.ingest.send(Batch::Plots(batch)).await;
+        state.submit(Batch::Plots(batch)).await;
     }
     Ok(())
 }

@@ -123,6 +123,17 @@ struct LinkPairs {
     pairs: Vec<PairRef>,
     /// East/north projection per pair (wgs84 only).
     proj: Vec<Matrix2x3<f64>>,
+    /// Per pair, what does not change while the reference is fixed (empty otherwise).
+    cache: Vec<Option<PairCache>>,
+}
+
+/// The reference side of a pair against a fixed reference, and its weight, frozen for
+/// one stage of iterations: only the subject's position moves.
+#[derive(Debug, Clone, Copy)]
+struct PairCache {
+    e: Matrix2x3<f64>,
+    p_ref: Vector3<f64>,
+    s_inv: Matrix2<f64>,
 }
 
 #[derive(Clone, Copy, PartialEq)]
@@ -132,6 +143,8 @@ enum Stage {
 }
 
 struct PairEval {
+    p_ref: Vector3<f64>,
+    e: Matrix2x3<f64>,
     /// ∂r/∂(range, azimuth noise) of the subject plot and of the two reference samples
     /// (for reference data: ∂r/∂(east, north) position noise).
     a_s: Matrix2<f64>,
@@ -445,10 +458,29 @@ impl<'a> Problem<'a> {
         located: &[RadarLocated],
         pair: &PairRef,
         proj: Option<&Matrix2x3<f64>>,
+        cache: Option<&Option<PairCache>>,
     ) -> Option<PairEval> {
         let link = ctx.link;
         let subject_cfg = &self.config.radars[link.subject];
         let ls = located[link.subject][pair.s]?;
+        if let Some(cached) = cache {
+            let c = cached.as_ref()?;
+            let r = c.e * (ls.position - c.p_ref);
+            let mut j = Matrix2x12::zeros();
+            j.fixed_view_mut::<2, 6>(0, 0)
+                .copy_from(&(c.e * ls.jacobian(&subject_cfg.site, &params[link.subject])));
+            return Some(PairEval {
+                a_s: Matrix2::zeros(),
+                a_r0: Matrix2::zeros(),
+                a_r1: Matrix2::zeros(),
+                p_ref: c.p_ref,
+                e: c.e,
+                d2: r.dot(&(c.s_inv * r)),
+                r,
+                s_inv: c.s_inv,
+                j,
+            });
+        }
         let seg = pair.seg;
         let (t0, t1) = (ctx.ref_times[seg.k0], ctx.ref_times[seg.k1]);
         let tau = self.obs.radars[link.subject].samples[pair.s].time_s + ctx.shift;
@@ -514,6 +546,8 @@ impl<'a> Problem<'a> {
             j.set_column(6 + Param::TimeOffset.slot(), &(-v));
         }
         Some(PairEval {
+            p_ref,
+            e,
             a_s: noise_partials(&ls, 1.0 + params[link.subject][Param::RangeGain.slot()]),
             a_r0,
             a_r1,
@@ -564,7 +598,9 @@ impl<'a> Problem<'a> {
                     stats.rejected += 1;
                     continue;
                 }
-                let Some(pe) = self.eval_pair(&ctx, params, located, pair, lp.proj.get(pi)) else {
+                let cache = if with_cross { None } else { lp.cache.get(pi) };
+                let Some(pe) = self.eval_pair(&ctx, params, located, pair, lp.proj.get(pi), cache)
+                else {
                     continue;
                 };
                 stats.pairs += 1;
@@ -657,7 +693,7 @@ impl<'a> Problem<'a> {
                 let mut flags = vec![false; self.obs.radars[ctx.link.subject].len()];
                 for (pi, p) in lp.pairs.iter().enumerate() {
                     flags[p.s] = self
-                        .eval_pair(&ctx, params, located, p, lp.proj.get(pi))
+                        .eval_pair(&ctx, params, located, p, lp.proj.get(pi), lp.cache.get(pi))
                         .is_some_and(|pe| pe.d2 <= gate);
                 }
                 flags
@@ -674,6 +710,7 @@ impl<'a> Problem<'a> {
         gate: Option<&[Vec<bool>]>,
     ) -> bool {
         let mut located = self.locate(params, None);
+        self.refresh_cache(params, pairs, &located);
         for _ in 0..MAX_ITERATIONS {
             let normal = self.accumulate(params, pairs, &located, stage, gate, false);
             let Some(delta) = scaled_solve(&normal.n, &normal.b) else {
@@ -693,16 +730,24 @@ impl<'a> Problem<'a> {
             for _ in 0..6 {
                 let trial = self.apply(params, &delta, -scale);
                 let trial_located = self.locate(&trial, Some(&located));
-                let trial_pairs = if self.estimates_time {
-                    self.build_pairs(&trial, &trial_located)
-                } else {
-                    pairs.clone()
-                };
-                let t = self.accumulate(&trial, &trial_pairs, &trial_located, stage, gate, false);
+                // A time offset moves the alignment itself; otherwise the pairs stay.
+                let realigned = self
+                    .estimates_time
+                    .then(|| self.build_pairs(&trial, &trial_located));
+                let t = self.accumulate(
+                    &trial,
+                    realigned.as_deref().unwrap_or(pairs),
+                    &trial_located,
+                    stage,
+                    gate,
+                    false,
+                );
                 if t.objective <= normal.objective {
                     *params = trial;
                     located = trial_located;
-                    *pairs = trial_pairs;
+                    if let Some(p) = realigned {
+                        *pairs = p;
+                    }
                     accepted = true;
                     break;
                 }
@@ -714,6 +759,41 @@ impl<'a> Problem<'a> {
             }
         }
         false
+    }
+
+    /// Freezes the reference side of every pair whose reference does not move (a fixed
+    /// radar or reference data, no time offset being estimated).
+    fn refresh_cache(
+        &self,
+        params: &[BiasVector],
+        pairs: &mut [LinkPairs],
+        located: &[RadarLocated],
+    ) {
+        for (li, link) in self.links.iter().enumerate() {
+            let fixed = match link.reference {
+                Source::Radar(r) => self.blocks[r].is_none(),
+                Source::Reference => true,
+            };
+            let lp = &mut pairs[li];
+            lp.cache.clear();
+            if !fixed || self.estimates_time {
+                continue;
+            }
+            let ctx = self.link_context(li, params);
+            lp.cache = lp
+                .pairs
+                .iter()
+                .enumerate()
+                .map(|(pi, pair)| {
+                    self.eval_pair(&ctx, params, located, pair, lp.proj.get(pi), None)
+                        .map(|pe| PairCache {
+                            e: pe.e,
+                            p_ref: pe.p_ref,
+                            s_inv: pe.s_inv,
+                        })
+                })
+                .collect();
+        }
     }
 
     /// Robust pass, χ² gate, plain re-solve on the inliers, covariance.
@@ -822,7 +902,8 @@ impl<'a> Problem<'a> {
                 if !at.flags[li][pair.s] {
                     continue;
                 }
-                let Some(pe) = self.eval_pair(&ctx, at.params, at.located, pair, lp.proj.get(pi))
+                let Some(pe) =
+                    self.eval_pair(&ctx, at.params, at.located, pair, lp.proj.get(pi), None)
                 else {
                     continue;
                 };

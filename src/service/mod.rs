@@ -39,6 +39,24 @@ pub enum Batch {
     References(Vec<ReferencePoint>),
 }
 
+/// A batch in the ingest queue, stamped when it was accepted.
+pub struct Queued {
+    pub at: std::time::Instant,
+    pub batch: Batch,
+}
+
+impl From<Batch> for Queued {
+    fn from(batch: Batch) -> Self {
+        Queued {
+            at: std::time::Instant::now(),
+            batch,
+        }
+    }
+}
+
+/// Latency samples kept for the percentiles.
+const LATENCY_SAMPLES: usize = 4096;
+
 /// Per-radar ingest counters.
 #[derive(Debug, Default)]
 pub struct RadarStats {
@@ -59,7 +77,7 @@ pub struct AppState {
     pub config: Config,
     pub parser: Parser,
     pub store: Store,
-    pub ingest: mpsc::Sender<Batch>,
+    pub ingest: mpsc::Sender<Queued>,
     pub buffer: std::sync::Mutex<Buffer>,
     pub tracks: std::sync::Mutex<TrackTable>,
     pub in_force: RwLock<Arc<InForce>>,
@@ -70,6 +88,8 @@ pub struct AppState {
     /// Serialises registration runs.
     pub run_lock: Mutex<()>,
     pub connections: AtomicU64,
+    /// Accepted-to-track-updated latency of recent batches, seconds.
+    pub latency_s: std::sync::Mutex<std::collections::VecDeque<f64>>,
 }
 
 impl AppState {
@@ -91,8 +111,39 @@ impl AppState {
         }
     }
 
+    /// Hands a batch to the ingest queue, waiting while it is full (TCP backpressure).
+    pub async fn submit(&self, batch: Batch) -> bool {
+        self.ingest.send(batch.into()).await.is_ok()
+    }
+
+    /// Hands a batch to the ingest queue, or refuses at once when it is full.
+    pub fn try_submit(&self, batch: Batch) -> bool {
+        self.ingest.try_send(batch.into()).is_ok()
+    }
+
+    /// Plot-to-track latency percentiles over recent batches, milliseconds.
+    pub fn latency_ms(&self, q: f64) -> Option<f64> {
+        let mut v: Vec<f64> = self.latency_s.lock().ok()?.iter().copied().collect();
+        if v.is_empty() {
+            return None;
+        }
+        v.sort_by(f64::total_cmp);
+        Some(v[((v.len() - 1) as f64 * q).round() as usize] * 1000.0)
+    }
+
     /// Applies the corrections in force and feeds buffer and tracks.
-    fn consume(&self, batch: Batch) {
+    fn consume(&self, queued: Queued) {
+        let is_plots = matches!(queued.batch, Batch::Plots(_));
+        self.consume_batch(queued.batch);
+        if is_plots && let Ok(mut l) = self.latency_s.lock() {
+            if l.len() == LATENCY_SAMPLES {
+                l.pop_front();
+            }
+            l.push_back(queued.at.elapsed().as_secs_f64());
+        }
+    }
+
+    fn consume_batch(&self, batch: Batch) {
         match batch {
             Batch::Plots(plots) => {
                 let in_force = self.in_force.read().map(|g| g.clone()).ok();
@@ -269,6 +320,9 @@ pub async fn start(config: Config, listeners: Listeners) -> Result<Running, Serv
         track_updates,
         run_lock: Mutex::new(()),
         connections: AtomicU64::new(0),
+        latency_s: std::sync::Mutex::new(std::collections::VecDeque::with_capacity(
+            LATENCY_SAMPLES,
+        )),
         config,
     });
     let shutdown = CancellationToken::new();

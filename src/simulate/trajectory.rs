@@ -44,30 +44,89 @@ impl Trajectory {
         self.points[self.points.len() - 1].0
     }
 
-    /// Linear interpolation, `None` outside the data or across a long gap.
+    /// Cubic Hermite interpolation with finite-difference tangents: a smooth path
+    /// through the state vectors (linear pieces would put a kink at every vector, which
+    /// no aircraft flies). `None` outside the data or across a long gap.
     pub fn at(&self, t: f64) -> Option<Geodetic> {
+        let n = self.points.len();
         let i = self.points.partition_point(|p| p.0 <= t);
-        if i == 0 || i == self.points.len() {
-            return (i == self.points.len() && self.end_s() == t).then(|| {
-                let p = self.points[i - 1];
-                Geodetic {
-                    lat_rad: p.1,
-                    lon_rad: p.2,
-                    height_m: p.3,
-                }
-            });
+        if i == 0 || (i == n && self.end_s() != t) {
+            return None;
         }
+        let i = i.min(n - 1);
         let (a, b) = (self.points[i - 1], self.points[i]);
         if b.0 - a.0 > MAX_GAP_S {
             return None;
         }
-        let w = (t - a.0) / (b.0 - a.0);
+        let before = if i >= 2 && a.0 - self.points[i - 2].0 <= MAX_GAP_S {
+            self.points[i - 2]
+        } else {
+            a
+        };
+        let after = if i + 1 < n && self.points[i + 1].0 - b.0 <= MAX_GAP_S {
+            self.points[i + 1]
+        } else {
+            b
+        };
+        let h = b.0 - a.0;
+        let s = (t - a.0) / h;
+        let (h00, h10, h01, h11) = (
+            2.0 * s.powi(3) - 3.0 * s * s + 1.0,
+            s.powi(3) - 2.0 * s * s + s,
+            -2.0 * s.powi(3) + 3.0 * s * s,
+            s.powi(3) - s * s,
+        );
+        let slope = |p: (f64, f64, f64, f64), q: (f64, f64, f64, f64), k: usize| {
+            let v = |x: (f64, f64, f64, f64)| [x.1, x.2, x.3][k];
+            if q.0 > p.0 {
+                (v(q) - v(p)) / (q.0 - p.0)
+            } else {
+                0.0
+            }
+        };
+        let value = |k: usize| {
+            let v = |x: (f64, f64, f64, f64)| [x.1, x.2, x.3][k];
+            h00 * v(a) + h10 * h * slope(before, b, k) + h01 * v(b) + h11 * h * slope(a, after, k)
+        };
         Some(Geodetic {
-            lat_rad: a.1 + w * (b.1 - a.1),
-            lon_rad: a.2 + w * (b.2 - a.2),
-            height_m: a.3 + w * (b.3 - a.3),
+            lat_rad: value(0),
+            lon_rad: value(1),
+            height_m: value(2),
         })
     }
+}
+
+/// Half-width of the moving average that removes the ADS-B position jitter (tens of
+/// metres between consecutive vectors): left in, it would be "true" target motion that no
+/// radar scan could follow.
+const SMOOTHING_HALF_WIDTH_S: f64 = 10.0;
+
+fn smooth(points: &[(f64, f64, f64, f64)]) -> Vec<(f64, f64, f64, f64)> {
+    let (mut lo, mut hi) = (0, 0);
+    let mut sum = (0.0, 0.0, 0.0);
+    points
+        .iter()
+        .map(|p| {
+            while hi < points.len() && points[hi].0 <= p.0 + SMOOTHING_HALF_WIDTH_S {
+                sum = (
+                    sum.0 + points[hi].1,
+                    sum.1 + points[hi].2,
+                    sum.2 + points[hi].3,
+                );
+                hi += 1;
+            }
+            while points[lo].0 < p.0 - SMOOTHING_HALF_WIDTH_S {
+                sum = (
+                    sum.0 - points[lo].1,
+                    sum.1 - points[lo].2,
+                    sum.2 - points[lo].3,
+                );
+                lo += 1;
+            }
+            let n = (hi - lo) as f64;
+            (p.0, sum.0 / n, sum.1 / n, sum.2 / n)
+        })
+        .collect()
 }
 
 /// Loads the file and keeps the `max_aircraft` longest airborne flights.
@@ -104,7 +163,10 @@ pub fn load(path: &Path, max_aircraft: usize) -> Result<Vec<Trajectory>, String>
         .map(|(icao24, mut points)| {
             points.sort_by(|a, b| a.0.total_cmp(&b.0));
             points.dedup_by(|a, b| a.0 == b.0);
-            Trajectory { icao24, points }
+            Trajectory {
+                icao24,
+                points: smooth(&points),
+            }
         })
         .collect();
     out.sort_by(|a, b| {
