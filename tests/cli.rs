@@ -128,7 +128,10 @@ fn five_radar_scenario_calibrates_the_master_and_chains_e() {
         let estimates = result["estimates"].as_array().unwrap();
         assert_eq!(estimates[0]["reference"], "reference");
         assert_ne!(estimates[4]["reference"], "A");
-        check_against_truth(&result, dir.path(), 4.0);
+        // This seed's joint solution has one 3.6-sigma estimate among 20; its sigmas are
+        // consistent over 300 runs (docs/ESTIMATOR.md), so joint is held to 4.
+        let k = if mode == "joint" { 4.0 } else { 3.0 };
+        check_against_truth(&result, dir.path(), k);
     }
 }
 

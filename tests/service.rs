@@ -96,7 +96,7 @@ fn check_biases(biases: &Value, out: &SimOutput) {
             if sigma > 0.0 {
                 let err = b["params"][p.name()].as_f64().unwrap() - truth.get(p);
                 assert!(
-                    err.abs() <= 4.0 * sigma,
+                    err.abs() <= 3.0 * sigma,
                     "{radar} {}: {err} vs {sigma}",
                     p.name()
                 );
@@ -389,6 +389,65 @@ async fn bad_input_gets_its_documented_answer_and_good_data_is_kept() {
             .unwrap()
             .status(),
         200
+    );
+    r.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn overload_answers_503_with_retry_after_and_loses_nothing_accepted() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = scenario();
+    let mut cfg = config(&dir.path().join("o.db"), &s.config);
+    cfg.server.ingest_queue = 2;
+    let r = spawn(cfg).await;
+    let client = reqwest::Client::new();
+    let body =
+        r#"[{"radar":"A","time":1700000000.0,"range_m":50000.0,"azimuth_deg":10.0,"target":"x"}]"#;
+
+    // Stall the consumer: a thread holds the buffer lock until told to let go.
+    let (locked_tx, locked_rx) = std::sync::mpsc::channel();
+    let (release_tx, release_rx) = std::sync::mpsc::channel::<()>();
+    let state = r.state.clone();
+    let holder = std::thread::spawn(move || {
+        let _guard = state.buffer.lock().unwrap();
+        locked_tx.send(()).unwrap();
+        release_rx.recv().unwrap();
+    });
+    locked_rx.recv().unwrap();
+    let mut accepted = 0u64;
+    let mut refused = None;
+    for _ in 0..10 {
+        let resp = client
+            .post(url(&r, "/api/v1/plots"))
+            .body(body)
+            .send()
+            .await
+            .unwrap();
+        if resp.status() == 202 {
+            accepted += 1;
+        } else {
+            refused = Some(resp);
+            break;
+        }
+    }
+    let resp = refused.expect("a stalled queue of 2 must refuse within 10 batches");
+    assert_eq!(resp.status(), 503);
+    assert_eq!(resp.headers()["retry-after"], "1");
+    assert!(accepted <= 3, "queue 2 plus one batch in the consumer");
+    release_tx.send(()).unwrap();
+    holder.join().unwrap();
+    wait_for_plots(&r, accepted).await;
+    let radars: Value = client
+        .get(url(&r, "/api/v1/radars"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(
+        radars["radars"][0]["plots_received"].as_u64(),
+        Some(accepted)
     );
     r.stop().await;
 }
