@@ -352,7 +352,7 @@ async fn tracks(
         .tracks
         .lock()
         .map_err(|_| AppError::Internal("lock".into()))?
-        .views(d.detail);
+        .views(&state.config, d.detail);
     Ok(Json(json!({ "tracks": views })))
 }
 
@@ -364,7 +364,7 @@ async fn track(
         .tracks
         .lock()
         .map_err(|_| AppError::Internal("lock".into()))?
-        .view(&target, true);
+        .view(&state.config, &target, true);
     view.map(|v| Json(json!(v)))
         .ok_or_else(|| AppError::NotFound(format!("no live track for {target:?}")))
 }

@@ -54,11 +54,9 @@ async fn connection(
     let mut batch = Vec::new();
     let mut line_no = 0u64;
     loop {
-        let next = tokio::select! {
-            _ = shutdown.cancelled() => None,
-            n = read_line(&mut reader, &mut line) => n?,
+        let Some(too_long) = read_line(&mut reader, &mut line, &shutdown).await? else {
+            break;
         };
-        let Some(too_long) = next else { break };
         line_no += 1;
         let error = if too_long {
             Some(format!("line longer than {MAX_LINE_BYTES} bytes"))
@@ -96,14 +94,23 @@ async fn connection(
 
 /// Reads one line without its newline into `line`. `None` at end of stream; `Some(true)`
 /// when the line was longer than the limit (its bytes are skipped, not kept).
+/// Only a refill waits, and only a refill watches for shutdown: lines already buffered
+/// are taken without touching the cancellation token.
 async fn read_line(
     reader: &mut BufReader<OwnedReadHalf>,
     line: &mut Vec<u8>,
+    shutdown: &CancellationToken,
 ) -> std::io::Result<Option<bool>> {
     line.clear();
     let (mut too_long, mut any) = (false, false);
     loop {
-        let chunk = reader.fill_buf().await?;
+        if reader.buffer().is_empty() {
+            tokio::select! {
+                _ = shutdown.cancelled() => return Ok(None),
+                filled = reader.fill_buf() => { filled?; }
+            }
+        }
+        let chunk = reader.buffer();
         if chunk.is_empty() {
             return Ok(any.then_some(too_long));
         }

@@ -147,21 +147,20 @@ impl AppState {
         match batch {
             Batch::Plots(plots) => {
                 let in_force = self.in_force.read().map(|g| g.clone()).ok();
+                let streaming = self.track_updates.receiver_count() > 0;
                 let mut touched = Vec::new();
                 if let (Ok(mut tracks), Some(f)) = (self.tracks.lock(), in_force) {
                     for p in &plots {
-                        if let Some(key) = tracks.feed(&self.config, p, &f.biases[p.radar]) {
-                            touched.push(key);
+                        if tracks.feed(&self.config, p, &f.biases[p.radar]) && streaming {
+                            touched.extend(TrackTable::key(&self.config, p));
                         }
                     }
                     tracks.age_out();
-                    if self.track_updates.receiver_count() > 0 {
-                        touched.sort();
-                        touched.dedup();
-                        for key in touched {
-                            if let Some(v) = tracks.view(&key, false) {
-                                let _ = self.track_updates.send(v);
-                            }
+                    touched.sort();
+                    touched.dedup();
+                    for key in touched {
+                        if let Some(v) = tracks.view(&self.config, &key, false) {
+                            let _ = self.track_updates.send(v);
                         }
                     }
                 }

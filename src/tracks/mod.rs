@@ -93,7 +93,18 @@ struct Track {
     p: Matrix4<f64>,
     altitude_m: f64,
     updates: u64,
-    views: Vec<(usize, RadarView)>,
+    /// Each contributing radar's latest plot.
+    views: Vec<(usize, LastPlot)>,
+}
+
+/// A radar's latest plot of a track and the correction it was given.
+#[derive(Debug, Clone, Copy)]
+struct LastPlot {
+    time_s: f64,
+    range_m: f64,
+    azimuth_rad: f64,
+    altitude_m: f64,
+    bias: BiasVector,
 }
 
 impl Track {
@@ -170,61 +181,64 @@ impl TrackTable {
         self.tracks.is_empty()
     }
 
-    /// Feeds one plot corrected with `bias` (and the raw view with zero bias); returns the
-    /// key of the track it updated.
-    pub fn feed(&mut self, config: &Config, plot: &Plot, bias: &BiasVector) -> Option<Box<str>> {
+    /// The track a plot belongs to: its target, else the station's own track number.
+    pub fn key<'p>(config: &Config, plot: &'p Plot) -> Option<std::borrow::Cow<'p, str>> {
+        match (&plot.target, plot.track) {
+            (Some(t), _) => Some(std::borrow::Cow::Borrowed(t)),
+            (None, Some(n)) => Some(format!("{}/{n}", config.radars[plot.radar].id).into()),
+            (None, None) => None,
+        }
+    }
+
+    /// Feeds one plot corrected with `bias`; false when it updated no track.
+    pub fn feed(&mut self, config: &Config, plot: &Plot, bias: &BiasVector) -> bool {
         let radar = &config.radars[plot.radar];
         let alt = plot.altitude_m.unwrap_or(0.0);
-        let corrected = radar
-            .site
-            .locate(bias, plot.range_m, plot.azimuth_rad, alt)?;
-        let raw = radar
-            .site
-            .locate(&BiasVector::zeros(), plot.range_m, plot.azimuth_rad, alt)?;
-        let key: Box<str> = match (&plot.target, plot.track) {
-            (Some(t), _) => t.clone(),
-            (None, Some(n)) => format!("{}/{n}", radar.id).into(),
-            (None, None) => return None,
+        let Some(corrected) = radar.site.locate(bias, plot.range_m, plot.azimuth_rad, alt) else {
+            return false;
+        };
+        let Some(key) = Self::key(config, plot) else {
+            return false;
         };
         self.newest_s = self.newest_s.max(plot.time_s);
-        let frame = self.frame;
         let cov3 = corrected.covariance(radar.range_sigma_m, radar.azimuth_sigma_rad);
-        let mut created = false;
-        let track = self.tracks.entry(key.clone()).or_insert_with(|| {
-            created = true;
-            let e = east_north_projection(frame, &corrected.position);
-            Track::new(
-                frame,
+        let last = LastPlot {
+            time_s: plot.time_s,
+            range_m: plot.range_m,
+            azimuth_rad: plot.azimuth_rad,
+            altitude_m: alt,
+            bias: *bias,
+        };
+        let Some(track) = self.tracks.get_mut(key.as_ref()) else {
+            let e = east_north_projection(self.frame, &corrected.position);
+            let mut track = Track::new(
+                self.frame,
                 &corrected.position,
                 plot.time_s,
                 &(e * cov3 * e.transpose()),
-            )
-        });
-        let r = track.projection * cov3 * track.projection.transpose();
-        let z = track.projection * (corrected.position - track.origin);
+            );
+            track.altitude_m = alt;
+            track.views.push((plot.radar, last));
+            self.tracks.insert(key.into_owned().into_boxed_str(), track);
+            return true;
+        };
         let dt = plot.time_s - track.time;
         if dt < -MAX_LATENESS_S {
-            return None;
+            return false;
         }
-        if !created {
-            if dt > 0.0 {
-                track.predict(dt);
-                track.time = plot.time_s;
-            }
-            track.update(z, &r);
+        let r = track.projection * cov3 * track.projection.transpose();
+        let z = track.projection * (corrected.position - track.origin);
+        if dt > 0.0 {
+            track.predict(dt);
+            track.time = plot.time_s;
         }
+        track.update(z, &r);
         track.altitude_m = alt;
-        let view = RadarView {
-            radar: radar.id.clone(),
-            time: plot.time_s,
-            raw: Position::from_common(frame, &raw.position),
-            corrected: Position::from_common(frame, &corrected.position),
-        };
         match track.views.iter_mut().find(|(r, _)| *r == plot.radar) {
-            Some((_, v)) => *v = view,
-            None => track.views.push((plot.radar, view)),
+            Some((_, v)) => *v = last,
+            None => track.views.push((plot.radar, last)),
         }
-        Some(key)
+        true
     }
 
     /// Drops tracks with no plot for the timeout (data time).
@@ -235,7 +249,7 @@ impl TrackTable {
         before - self.tracks.len()
     }
 
-    pub fn view(&self, key: &str, detail: bool) -> Option<TrackView> {
+    pub fn view(&self, config: &Config, key: &str, detail: bool) -> Option<TrackView> {
         let t = self.tracks.get(key)?;
         let p = t.origin + t.projection.transpose() * Vector2::new(t.x[0], t.x[1]);
         let position = match self.frame {
@@ -266,17 +280,38 @@ impl TrackTable {
             vx_mps: ve,
             vy_mps: vn,
             position_sigma_m: ((t.p[(0, 0)] + t.p[(1, 1)]) / 2.0).sqrt(),
-            radars: t.views.iter().map(|(_, v)| v.radar.clone()).collect(),
+            radars: t
+                .views
+                .iter()
+                .map(|(r, _)| config.radars[*r].id.clone())
+                .collect(),
             updates: t.updates,
-            detail: detail.then(|| t.views.iter().map(|(_, v)| v.clone()).collect()),
+            detail: detail.then(|| {
+                t.views
+                    .iter()
+                    .filter_map(|(r, v)| {
+                        let site = &config.radars[*r].site;
+                        let at = |b: &BiasVector| {
+                            site.locate(b, v.range_m, v.azimuth_rad, v.altitude_m)
+                                .map(|l| Position::from_common(self.frame, &l.position))
+                        };
+                        Some(RadarView {
+                            radar: config.radars[*r].id.clone(),
+                            time: v.time_s,
+                            raw: at(&BiasVector::zeros())?,
+                            corrected: at(&v.bias)?,
+                        })
+                    })
+                    .collect()
+            }),
         })
     }
 
-    pub fn views(&self, detail: bool) -> Vec<TrackView> {
+    pub fn views(&self, config: &Config, detail: bool) -> Vec<TrackView> {
         let mut keys: Vec<&Box<str>> = self.tracks.keys().collect();
         keys.sort();
         keys.into_iter()
-            .filter_map(|k| self.view(k, detail))
+            .filter_map(|k| self.view(config, k, detail))
             .collect()
     }
 }
