@@ -219,6 +219,36 @@ async fn streams_registers_stores_restarts_and_corrects() {
         biases["biases"][4]["reference"]
     );
     let in_force_b = biases["biases"][1]["params"].clone();
+
+    // Prometheus scrape: per-radar counters, biases in force, quality.
+    let metrics = client
+        .get(url(&r, "/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let value = |prefix: &str| -> f64 {
+        let line = metrics
+            .lines()
+            .find(|l| l.starts_with(prefix))
+            .unwrap_or_else(|| panic!("{prefix} missing"));
+        line.rsplit(' ').next().unwrap().parse().unwrap()
+    };
+    assert!(value("gridlock_plots_accepted_total{radar=\"E\"}") > 0.0);
+    let b_range = value("gridlock_bias{radar=\"B\",parameter=\"range_offset_m\"}");
+    assert_eq!(b_range, in_force_b["range_offset_m"].as_f64().unwrap());
+    assert!(value("gridlock_bias_sigma{radar=\"B\",parameter=\"range_offset_m\"}") > 0.0);
+    assert!(
+        value("gridlock_split_distance_meters{kind=\"corrected\",statistic=\"median\"}")
+            < value("gridlock_split_distance_meters{kind=\"raw\",statistic=\"median\"}")
+    );
+    assert_eq!(
+        value("gridlock_registration_runs_total{outcome=\"completed\"}"),
+        1.0
+    );
+    assert!(metrics.contains("# TYPE gridlock_buffer_plots gauge"));
     r.stop().await;
 
     // Restart on the same database: the same estimates at once, applied to the next plot.
@@ -366,6 +396,29 @@ async fn bad_input_gets_its_documented_answer_and_good_data_is_kept() {
         "only the two good TCP plots"
     );
 
+    let metrics = client
+        .get(url(&r, "/metrics"))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    for reason in [
+        "range_m",
+        "azimuth_deg",
+        "radar",
+        "syntax",
+        "body_too_large",
+        "line_too_long",
+    ] {
+        assert!(
+            metrics.contains(&format!(
+                "gridlock_ingest_rejected_total{{reason=\"{reason}\"}}"
+            )),
+            "{reason} not counted:\n{metrics}"
+        );
+    }
     let resp = client
         .get(url(&r, "/api/v1/biases/Z/history"))
         .send()

@@ -24,6 +24,8 @@ use crate::registration::params::Param;
 use crate::service::{AppState, Batch, ServiceError};
 use crate::storage::{StorageError, Trigger};
 
+mod metrics;
+
 type AppStateRef = Arc<AppState>;
 
 /// Everything a handler can answer with besides success.
@@ -47,6 +49,25 @@ pub enum AppError {
     BadRequest(String),
     #[error("internal error")]
     Internal(String),
+}
+
+/// A lock whose holder panicked: answered as an internal error.
+fn poisoned<E>(_: E) -> AppError {
+    AppError::Internal("lock poisoned".into())
+}
+
+impl AppError {
+    /// A short label for the refusal counters.
+    fn reason(&self) -> &str {
+        match self {
+            AppError::Invalid { field, .. } => field.as_deref().unwrap_or("not_an_object"),
+            AppError::Malformed(_) => "syntax",
+            AppError::TooLarge => "body_too_large",
+            AppError::Overloaded => "overloaded",
+            AppError::NotFound(_) | AppError::BadRequest(_) => "bad_request",
+            AppError::Internal(_) => "internal",
+        }
+    }
 }
 
 impl From<StorageError> for AppError {
@@ -98,6 +119,7 @@ pub fn router(state: AppStateRef) -> Router {
     let limit = state.config.server.body_limit_bytes;
     Router::new()
         .route("/healthz", get(healthz))
+        .route("/metrics", get(metrics::metrics))
         .route("/readyz", get(readyz))
         .route("/api/v1/plots", post(post_plots))
         .route("/api/v1/reference", post(post_reference))
@@ -196,10 +218,12 @@ async fn post_plots(
     headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<(StatusCode, Json<Value>), AppError> {
-    let body = body_bytes(body)?;
-    let plots = parse_batch(&headers, &body, |s| state.parser.plot(s))?;
-    let n = plots.len();
-    enqueue(&state, Batch::Plots(plots))?;
+    let result = body_bytes(body).and_then(|body| {
+        let plots = parse_batch(&headers, &body, |s| state.parser.plot(s))?;
+        let n = plots.len();
+        enqueue(&state, Batch::Plots(plots)).map(|_| n)
+    });
+    let n = result.inspect_err(|e| state.count_rejected(e.reason()))?;
     Ok((StatusCode::ACCEPTED, Json(json!({ "accepted": n }))))
 }
 
@@ -208,10 +232,12 @@ async fn post_reference(
     headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<(StatusCode, Json<Value>), AppError> {
-    let body = body_bytes(body)?;
-    let refs = parse_batch(&headers, &body, |s| state.parser.reference(s))?;
-    let n = refs.len();
-    enqueue(&state, Batch::References(refs))?;
+    let result = body_bytes(body).and_then(|body| {
+        let refs = parse_batch(&headers, &body, |s| state.parser.reference(s))?;
+        let n = refs.len();
+        enqueue(&state, Batch::References(refs)).map(|_| n)
+    });
+    let n = result.inspect_err(|e| state.count_rejected(e.reason()))?;
     Ok((StatusCode::ACCEPTED, Json(json!({ "accepted": n }))))
 }
 
@@ -258,16 +284,8 @@ async fn radars(State(state): State<AppStateRef>) -> Json<Value> {
 }
 
 async fn biases(State(state): State<AppStateRef>) -> Result<Json<Value>, AppError> {
-    let in_force = state
-        .in_force
-        .read()
-        .map(|g| g.clone())
-        .map_err(|_| AppError::Internal("lock".into()))?;
-    let latest = state
-        .latest
-        .read()
-        .map(|g| g.clone())
-        .map_err(|_| AppError::Internal("lock".into()))?;
+    let in_force = state.in_force.read().map(|g| g.clone()).map_err(poisoned)?;
+    let latest = state.latest.read().map(|g| g.clone()).map_err(poisoned)?;
     let list: Vec<Value> = state
         .config
         .radars
@@ -351,7 +369,7 @@ async fn tracks(
     let views = state
         .tracks
         .lock()
-        .map_err(|_| AppError::Internal("lock".into()))?
+        .map_err(poisoned)?
         .views(&state.config, d.detail);
     Ok(Json(json!({ "tracks": views })))
 }
@@ -363,7 +381,7 @@ async fn track(
     let view = state
         .tracks
         .lock()
-        .map_err(|_| AppError::Internal("lock".into()))?
+        .map_err(poisoned)?
         .view(&state.config, &target, true);
     view.map(|v| Json(json!(v)))
         .ok_or_else(|| AppError::NotFound(format!("no live track for {target:?}")))
@@ -386,19 +404,19 @@ async fn track_stream(
 }
 
 /// Time span of recent data the quality figure looks at.
-const QUALITY_SPAN_S: f64 = 120.0;
+pub const QUALITY_SPAN_S: f64 = 120.0;
 
 async fn quality(State(state): State<AppStateRef>) -> Result<Json<Value>, AppError> {
     let snapshot = state
         .buffer
         .lock()
-        .map_err(|_| AppError::Internal("lock".into()))?
+        .map_err(poisoned)?
         .recent_snapshot(QUALITY_SPAN_S);
     let biases = state
         .in_force
         .read()
         .map(|g| g.biases.clone())
-        .map_err(|_| AppError::Internal("lock".into()))?;
+        .map_err(poisoned)?;
     let st = state.clone();
     let q = tokio::task::spawn_blocking(move || {
         let obs = snapshot.observations(&st.config);
@@ -411,17 +429,10 @@ async fn quality(State(state): State<AppStateRef>) -> Result<Json<Value>, AppErr
 
 async fn stats(State(state): State<AppStateRef>) -> Result<Json<Value>, AppError> {
     let (buffer_plots, buffer_references, evicted_cap, evicted_window) = {
-        let b = state
-            .buffer
-            .lock()
-            .map_err(|_| AppError::Internal("lock".into()))?;
+        let b = state.buffer.lock().map_err(poisoned)?;
         (b.len(), b.reference_len(), b.evicted_cap, b.evicted_window)
     };
-    let tracks = state
-        .tracks
-        .lock()
-        .map_err(|_| AppError::Internal("lock".into()))?
-        .len();
+    let tracks = state.tracks.lock().map_err(poisoned)?.len();
     let plots: u64 = (0..state.config.radars.len())
         .map(|i| state.radar_stats(i).0)
         .sum();

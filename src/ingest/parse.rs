@@ -53,6 +53,15 @@ pub struct InputError {
 }
 
 impl InputError {
+    /// A short label for counting refusals.
+    pub fn reason(&self) -> &str {
+        match (&self.field, self.syntax) {
+            (Some(f), _) => f,
+            (None, true) => "syntax",
+            (None, false) => "not_an_object",
+        }
+    }
+
     fn field(field: &str, message: impl Into<String>) -> InputError {
         InputError {
             field: Some(field.to_string()),

@@ -59,6 +59,7 @@ async fn connection(
         };
         line_no += 1;
         let error = if too_long {
+            state.count_rejected("line_too_long");
             Some(format!("line longer than {MAX_LINE_BYTES} bytes"))
         } else {
             match std::str::from_utf8(&line) {
@@ -68,9 +69,15 @@ async fn connection(
                         batch.push(p);
                         None
                     }
-                    Err(e) => Some(e.message),
+                    Err(e) => {
+                        state.count_rejected(e.reason());
+                        Some(e.message)
+                    }
                 },
-                Err(_) => Some("line is not UTF-8".to_string()),
+                Err(_) => {
+                    state.count_rejected("not_utf8");
+                    Some("line is not UTF-8".to_string())
+                }
             }
         };
         if let Some(message) = error {

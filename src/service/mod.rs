@@ -54,6 +54,15 @@ impl From<Batch> for Queued {
     }
 }
 
+/// Registration run counters for monitoring.
+#[derive(Debug, Default, Clone)]
+pub struct RunCounters {
+    pub completed: u64,
+    pub failed: u64,
+    pub last_duration_s: f64,
+    pub last_accepted: u64,
+}
+
 /// Latency samples kept for the percentiles.
 const LATENCY_SAMPLES: usize = 4096;
 
@@ -88,6 +97,10 @@ pub struct AppState {
     /// Serialises registration runs.
     pub run_lock: Mutex<()>,
     pub connections: AtomicU64,
+    /// Refused input by reason (the field at fault, `syntax`, `line_too_long`, …).
+    pub rejected: std::sync::Mutex<std::collections::BTreeMap<String, u64>>,
+    /// Registration runs by outcome, and the last run's duration.
+    pub runs: std::sync::Mutex<RunCounters>,
     /// Accepted-to-track-updated latency of recent batches, seconds.
     pub latency_s: std::sync::Mutex<std::collections::VecDeque<f64>>,
 }
@@ -108,6 +121,12 @@ impl AppState {
         if first || p.time_s > last {
             s.last_plot_time
                 .store(p.time_s.to_bits(), Ordering::Relaxed);
+        }
+    }
+
+    pub fn count_rejected(&self, reason: &str) {
+        if let Ok(mut m) = self.rejected.lock() {
+            *m.entry(reason.to_string()).or_insert(0) += 1;
         }
     }
 
@@ -231,6 +250,11 @@ impl AppState {
                 latest[i] = Some(st.clone());
             }
         }
+        if let Ok(mut c) = self.runs.lock() {
+            c.completed += 1;
+            c.last_duration_s = record.duration_ms / 1000.0;
+            c.last_accepted = record.accepted as u64;
+        }
         tracing::info!(
             run_id = record.run_id,
             accepted = record.accepted,
@@ -319,6 +343,8 @@ pub async fn start(config: Config, listeners: Listeners) -> Result<Running, Serv
         track_updates,
         run_lock: Mutex::new(()),
         connections: AtomicU64::new(0),
+        rejected: std::sync::Mutex::new(Default::default()),
+        runs: std::sync::Mutex::new(RunCounters::default()),
         latency_s: std::sync::Mutex::new(std::collections::VecDeque::with_capacity(
             LATENCY_SAMPLES,
         )),
@@ -366,6 +392,9 @@ pub async fn start(config: Config, listeners: Listeners) -> Result<Running, Serv
                             _ = token.cancelled() => break,
                             r = state.run_registration(Trigger::Periodic) => {
                                 if let Err(e) = r {
+                                    if let Ok(mut c) = state.runs.lock() {
+                                        c.failed += 1;
+                                    }
                                     tracing::error!(error = %e, "registration run failed");
                                 }
                             }
