@@ -309,6 +309,12 @@ pub struct DemoArgs {
     /// Data seconds to stream (at most the scenario's length).
     #[arg(long, default_value_t = 1500.0)]
     pub duration: f64,
+    /// HTTP address of the demo service (dashboard and API).
+    #[arg(long, default_value = "127.0.0.1:0")]
+    pub http: String,
+    /// Keep serving after the stream ends, until Ctrl-C.
+    #[arg(long)]
+    pub linger: bool,
 }
 
 /// Waits for SIGINT or SIGTERM.
@@ -347,6 +353,13 @@ pub async fn serve(args: &ServeArgs) -> Result<(), CliError> {
     Ok(())
 }
 
+/// Prints a line, ignoring a closed stdout (a demo piped into `head` must not panic).
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        let _ = writeln!(std::io::stdout(), $($arg)*);
+    }};
+}
+
 /// The five-radar scenario, embedded so the demo needs no files.
 const DEMO_SCENARIO: &str = include_str!("../config/scenarios/five-radar.toml");
 
@@ -357,7 +370,7 @@ pub async fn demo(args: &DemoArgs) -> Result<(), CliError> {
     std::fs::create_dir_all(&dir).map_err(|e| CliError::Io(e.to_string()))?;
     let db = dir.join("gridlock.db");
     let mut config = scenario.config.clone();
-    config.server.http = "127.0.0.1:0".into();
+    config.server.http = args.http.clone();
     config.server.tcp = "127.0.0.1:0".into();
     config.server.database = format!("sqlite://{}", db.display());
     config.registration.interval_s = 2.0;
@@ -369,19 +382,21 @@ pub async fn demo(args: &DemoArgs) -> Result<(), CliError> {
     let running = crate::service::start(config.clone(), listeners)
         .await
         .map_err(|e| CliError::Io(e.to_string()))?;
-    println!(
+    say!(
         "gridlock demo: five radars (A master, GPS-calibrated; E chained), {} plots",
         output.plots.len()
     );
-    println!(
-        "  API:      http://{}/api/v1/biases   (also /radars /tracks /quality /runs)",
+    say!("  dashboard: http://{}/", running.http_addr);
+    say!(
+        "  API:      http://{}/api/v1/biases   (also /radars /tracks /quality /runs /metrics)",
         running.http_addr
     );
-    println!("  plots:    NDJSON over tcp://{}", running.tcp_addr);
-    println!("  database: {}", db.display());
-    println!(
+    say!("  plots:    NDJSON over tcp://{}", running.tcp_addr);
+    say!("  database: {}", db.display());
+    say!(
         "  streaming {:.0} s of data at {}x; Ctrl-C to stop\n",
-        args.duration, args.speed
+        args.duration,
+        args.speed
     );
 
     let state = running.state.clone();
@@ -394,6 +409,7 @@ pub async fn demo(args: &DemoArgs) -> Result<(), CliError> {
     let mut next_table = 10.0;
     let stop = shutdown_signal();
     tokio::pin!(stop);
+    let mut interrupted = false;
     for chunk in output
         .plots
         .iter()
@@ -405,7 +421,10 @@ pub async fn demo(args: &DemoArgs) -> Result<(), CliError> {
         let due = wall0 + std::time::Duration::from_secs_f64(data_t / args.speed.max(0.01));
         tokio::select! {
             _ = tokio::time::sleep_until(due) => {},
-            _ = &mut stop => break,
+            _ = &mut stop => {
+                interrupted = true;
+                break;
+            }
         }
         let mut text = String::new();
         for p in chunk {
@@ -426,7 +445,7 @@ pub async fn demo(args: &DemoArgs) -> Result<(), CliError> {
         }
         if wall0.elapsed().as_secs_f64() >= next_table {
             next_table += 10.0;
-            println!("{}", demo_table(&state, &output.truth, data_t));
+            say!("{}", demo_table(&state, &output.truth, data_t));
         }
     }
     drop(stream);
@@ -436,7 +455,7 @@ pub async fn demo(args: &DemoArgs) -> Result<(), CliError> {
     {
         eprintln!("final run failed: {e}");
     }
-    println!(
+    say!(
         "{}",
         demo_table(
             &state,
@@ -444,8 +463,15 @@ pub async fn demo(args: &DemoArgs) -> Result<(), CliError> {
             output.plots.last().map_or(0.0, |p| p.time_s - t0)
         )
     );
+    if args.linger && !interrupted {
+        say!(
+            "stream finished; still serving http://{}/ until Ctrl-C",
+            running.http_addr
+        );
+        stop.await;
+    }
     running.stop().await;
-    println!("done; the database stays at {}", db.display());
+    say!("done; the database stays at {}", db.display());
     Ok(())
 }
 

@@ -108,6 +108,7 @@ struct RawRadar {
     range_sigma_m: f64,
     azimuth_sigma_deg: f64,
     estimate: Option<Vec<String>>,
+    coverage_m: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -178,6 +179,8 @@ pub struct RadarConfig {
     pub azimuth_sigma_rad: f64,
     /// Which bias parameters are estimated; the others are held at 0.
     pub estimate: ParamMask,
+    /// Instrumented range, for display only.
+    pub coverage_m: Option<f64>,
 }
 
 /// Registration tuning.
@@ -358,7 +361,11 @@ impl Config {
                 Some(names) => ParamMask::from_names(&names)
                     .map_err(|reason| invalid(key("estimate"), reason))?,
             };
+            if let Some(c) = r.coverage_m {
+                positive(&key("coverage_m"), c)?;
+            }
             radars.push(RadarConfig {
+                coverage_m: r.coverage_m,
                 id: r.id,
                 site,
                 range_sigma_m: r.range_sigma_m,

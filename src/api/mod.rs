@@ -21,7 +21,7 @@ use serde_json::{Value, json};
 
 use crate::ingest::InputError;
 use crate::registration::params::Param;
-use crate::service::{AppState, Batch, ServiceError};
+use crate::service::{AppState, Batch, ServiceError, StreamEvent};
 use crate::storage::{StorageError, Trigger};
 
 mod metrics;
@@ -118,6 +118,7 @@ impl IntoResponse for AppError {
 pub fn router(state: AppStateRef) -> Router {
     let limit = state.config.server.body_limit_bytes;
     Router::new()
+        .route("/", get(dashboard))
         .route("/healthz", get(healthz))
         .route("/metrics", get(metrics::metrics))
         .route("/readyz", get(readyz))
@@ -136,6 +137,11 @@ pub fn router(state: AppStateRef) -> Router {
         .fallback(|| async { AppError::NotFound("no such endpoint".into()) })
         .layer(DefaultBodyLimit::max(limit))
         .with_state(state)
+}
+
+/// The operator's dashboard: one self-contained page (no external assets).
+async fn dashboard() -> axum::response::Html<&'static str> {
+    axum::response::Html(include_str!("dashboard.html"))
 }
 
 async fn healthz() -> Json<Value> {
@@ -273,6 +279,7 @@ async fn radars(State(state): State<AppStateRef>) -> Json<Value> {
                 "registered_against": against,
                 "site": site,
                 "range_sigma_m": r.range_sigma_m,
+                "coverage_m": r.coverage_m,
                 "azimuth_sigma_deg": r.azimuth_sigma_rad.to_degrees(),
                 "estimate": r.estimate.params().map(Param::name).collect::<Vec<_>>(),
                 "plots_received": plots,
@@ -390,15 +397,14 @@ async fn track(
 async fn track_stream(
     State(state): State<AppStateRef>,
 ) -> Sse<impl Stream<Item = Result<Event, Infallible>>> {
-    let rx = state.track_updates.subscribe();
+    let rx = state.events.subscribe();
     let stream = tokio_stream::wrappers::BroadcastStream::new(rx).filter_map(|msg| async move {
         // A slow reader skips updates it missed rather than stalling ingest.
-        let view = msg.ok()?;
-        Event::default()
-            .event("track")
-            .json_data(&view)
-            .ok()
-            .map(Ok)
+        let event = match msg.ok()? {
+            StreamEvent::Track(view) => Event::default().event("track").json_data(&view),
+            StreamEvent::Run(run) => Event::default().event("run").json_data(&run),
+        };
+        event.ok().map(Ok)
     });
     Sse::new(stream).keep_alive(KeepAlive::default())
 }

@@ -54,6 +54,13 @@ impl From<Batch> for Queued {
     }
 }
 
+/// One server-sent event.
+#[derive(Debug, Clone)]
+pub enum StreamEvent {
+    Track(TrackView),
+    Run(RunRecord),
+}
+
 /// Registration run counters for monitoring.
 #[derive(Debug, Default, Clone)]
 pub struct RunCounters {
@@ -93,7 +100,8 @@ pub struct AppState {
     /// Latest attempt per radar (accepted or not).
     pub latest: RwLock<Vec<Option<StoredEstimate>>>,
     pub stats: Vec<RadarStats>,
-    pub track_updates: broadcast::Sender<TrackView>,
+    /// Live events for `/api/v1/tracks/stream`: track updates and finished runs.
+    pub events: broadcast::Sender<StreamEvent>,
     /// Serialises registration runs.
     pub run_lock: Mutex<()>,
     pub connections: AtomicU64,
@@ -166,7 +174,7 @@ impl AppState {
         match batch {
             Batch::Plots(plots) => {
                 let in_force = self.in_force.read().map(|g| g.clone()).ok();
-                let streaming = self.track_updates.receiver_count() > 0;
+                let streaming = self.events.receiver_count() > 0;
                 let mut touched = Vec::new();
                 if let (Ok(mut tracks), Some(f)) = (self.tracks.lock(), in_force) {
                     for p in &plots {
@@ -179,7 +187,7 @@ impl AppState {
                     touched.dedup();
                     for key in touched {
                         if let Some(v) = tracks.view(&self.config, &key, false) {
-                            let _ = self.track_updates.send(v);
+                            let _ = self.events.send(StreamEvent::Track(v));
                         }
                     }
                 }
@@ -250,6 +258,7 @@ impl AppState {
                 latest[i] = Some(st.clone());
             }
         }
+        let _ = self.events.send(StreamEvent::Run(record.clone()));
         if let Ok(mut c) = self.runs.lock() {
             c.completed += 1;
             c.last_duration_s = record.duration_ms / 1000.0;
@@ -330,7 +339,7 @@ pub async fn start(config: Config, listeners: Listeners) -> Result<Running, Serv
         latest[i] = store.history(&r.id, 1).await?.into_iter().next();
     }
     let (tx, mut rx) = mpsc::channel(config.server.ingest_queue);
-    let (track_updates, _) = broadcast::channel(4096);
+    let (events, _) = broadcast::channel(4096);
     let state = Arc::new(AppState {
         parser: Parser::new(&config),
         buffer: std::sync::Mutex::new(Buffer::new(&config)),
@@ -340,7 +349,7 @@ pub async fn start(config: Config, listeners: Listeners) -> Result<Running, Serv
         stats: (0..n).map(|_| RadarStats::default()).collect(),
         store,
         ingest: tx,
-        track_updates,
+        events,
         run_lock: Mutex::new(()),
         connections: AtomicU64::new(0),
         rejected: std::sync::Mutex::new(Default::default()),

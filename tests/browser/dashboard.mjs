@@ -1,0 +1,67 @@
+// The dashboard in a real browser: starts `gridlock demo`, loads the page in Debian's
+// headless Chromium, checks that radars, registration graph, tracks and estimates render
+// and that the run button works, and saves a screenshot.
+// Usage: node tests/browser/dashboard.mjs [screenshot.png]
+import { spawn } from "node:child_process";
+import { mkdtempSync } from "node:fs";
+import { tmpdir } from "node:os";
+import { join } from "node:path";
+import { chromium } from "playwright-core";
+
+const shot = process.argv[2] || join(tmpdir(), "gridlock-dashboard.png");
+const demo = spawn("target/release/gridlock", ["demo", "--speed", "60", "--linger"], { stdio: ["ignore", "pipe", "inherit"] });
+const fail = (msg) => { console.error("FAIL: " + msg); demo.kill("SIGINT"); process.exit(1); };
+setTimeout(() => fail("timed out"), 180_000).unref();
+
+const url = await new Promise((resolve) => {
+  let out = "";
+  demo.stdout.on("data", (d) => {
+    out += d;
+    const m = out.match(/dashboard: (http:\/\/\S+)/);
+    if (m) resolve(m[1]);
+  });
+  demo.on("exit", (code) => fail(`demo exited early (${code}): ${out}`));
+});
+console.log("dashboard at", url);
+
+const browser = await chromium.launchPersistentContext(mkdtempSync(join(tmpdir(), "chromium-")), {
+  executablePath: "/usr/bin/chromium",
+  headless: true,
+  viewport: { width: 1500, height: 900 },
+  args: ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+    "--disable-component-update", "--disable-sync"],
+});
+const page = await browser.newPage();
+const errors = [];
+page.on("pageerror", (e) => errors.push(e.message));
+await page.goto(url);
+
+const waitCount = async (selector, atLeast, what) => {
+  try {
+    await page.waitForFunction(([s, n]) => document.querySelectorAll(s).length >= n, [selector, atLeast], { timeout: 60_000 });
+  } catch { fail(`${what}: fewer than ${atLeast} of ${selector}`); }
+};
+await waitCount("#map .radar", 5, "radar sites");
+await waitCount("#map .track", 3, "live tracks");
+await waitCount("#biases tbody td.accepted", 5, "accepted estimates");
+await waitCount("#map .edge", 4, "registration graph edges");
+await waitCount("#zoom .raw", 2, "raw plots of the selected target");
+await waitCount("#zoom .corrected", 2, "corrected plots of the selected target");
+await waitCount("#history polyline", 4, "parameter history charts");
+await waitCount("#quality polyline", 2, "quality chart");
+
+const before = await page.textContent("#status");
+await page.click("#run");
+try {
+  await page.waitForFunction((b) => /run #\d+: \d+ of 5 accepted/.test(document.querySelector("#status").textContent) && document.querySelector("#status").textContent !== b, before, { timeout: 30_000 });
+} catch { fail("run button gave no result"); }
+console.log("after click:", await page.textContent("#status"));
+// Let the demo converge a little more for a representative picture.
+await page.waitForTimeout(4000);
+await page.screenshot({ path: shot, fullPage: true });
+console.log("screenshot", shot);
+if (errors.length) fail("page errors: " + errors.join("; "));
+await browser.close();
+demo.kill("SIGINT");
+console.log("PASS");
+process.exit(0);
