@@ -508,3 +508,9 @@ fn demo_table(
     }
     s
 }
+
+pub fn print_openapi() -> Result<(), CliError> {
+    let doc = serde_json::to_string_pretty(crate::api::openapi())
+        .map_err(|e| CliError::Io(e.to_string()))?;
+    writeln!(std::io::stdout(), "{doc}").map_err(|e| CliError::Io(e.to_string()))
+}

@@ -29,6 +29,8 @@ enum Command {
     Serve(cli::ServeArgs),
     /// Show the whole product on a simulated five-radar network.
     Demo(cli::DemoArgs),
+    /// Print the service's OpenAPI 3.1 document.
+    Openapi,
 }
 
 fn main() -> ExitCode {
@@ -53,6 +55,7 @@ fn main() -> ExitCode {
         Command::Simulate(a) => cli::simulate(&a).map(|_| ()),
         Command::Serve(a) => runtime().and_then(|rt| rt.block_on(cli::serve(&a))),
         Command::Demo(a) => runtime().and_then(|rt| rt.block_on(cli::demo(&a))),
+        Command::Openapi => cli::print_openapi(),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

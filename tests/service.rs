@@ -504,3 +504,84 @@ async fn overload_answers_503_with_retry_after_and_loses_nothing_accepted() {
     );
     r.stop().await;
 }
+
+/// Every documented operation is routed (not the fallback), every route of the API is
+/// documented, and every schema reference resolves.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn openapi_document_covers_every_route() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = scenario();
+    let r = spawn(config(&dir.path().join("d.db"), &s.config)).await;
+    let client = reqwest::Client::new();
+    let doc: Value = client
+        .get(url(&r, "/api/v1/openapi.json"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert!(doc["openapi"].as_str().unwrap().starts_with("3.1"));
+    let paths = doc["paths"].as_object().unwrap();
+    for expected in [
+        "/",
+        "/healthz",
+        "/readyz",
+        "/metrics",
+        "/api/v1/openapi.json",
+        "/api/v1/plots",
+        "/api/v1/reference",
+        "/api/v1/radars",
+        "/api/v1/biases",
+        "/api/v1/biases/{radar}/history",
+        "/api/v1/registration/run",
+        "/api/v1/runs",
+        "/api/v1/tracks",
+        "/api/v1/tracks/{target}",
+        "/api/v1/tracks/stream",
+        "/api/v1/quality",
+        "/api/v1/stats",
+    ] {
+        assert!(paths.contains_key(expected), "{expected} undocumented");
+    }
+    for (path, ops) in paths {
+        let concrete = path.replace("{radar}", "A").replace("{target}", "nobody");
+        for (method, op) in ops.as_object().unwrap() {
+            assert!(
+                op["responses"].as_object().is_some_and(|m| !m.is_empty()),
+                "{method} {path}"
+            );
+            let req = match method.as_str() {
+                "get" => client.get(url(&r, &concrete)),
+                "post" => client.post(url(&r, &concrete)).body("[]"),
+                other => panic!("unexpected method {other}"),
+            };
+            let resp = req.send().await.unwrap();
+            let status = resp.status();
+            if path.ends_with("/stream") {
+                assert_eq!(status, 200);
+                continue;
+            }
+            let body = resp.text().await.unwrap();
+            assert!(
+                !body.contains("no such endpoint"),
+                "{method} {path} is not routed"
+            );
+            let documented = op["responses"].as_object().unwrap();
+            assert!(
+                documented.contains_key(status.as_str()),
+                "{method} {path}: {status} undocumented"
+            );
+        }
+    }
+    let text = doc.to_string();
+    let schemas = doc["components"]["schemas"].as_object().unwrap();
+    for reference in text.split("\"$ref\":\"#/components/schemas/").skip(1) {
+        let name = &reference[..reference.find('"').unwrap()];
+        assert!(schemas.contains_key(name), "unresolved schema {name}");
+    }
+    // And an undocumented path is the JSON fallback.
+    let resp = client.get(url(&r, "/api/v2/nothing")).send().await.unwrap();
+    assert_eq!(resp.status(), 404);
+    r.stop().await;
+}

@@ -36,6 +36,8 @@ impl Exposition {
     }
 }
 
+#[utoipa::path(get, path = "/metrics", tag = "meta",
+    responses((status = 200, description = "Prometheus text exposition", content_type = "text/plain")))]
 pub async fn metrics(State(state): State<AppStateRef>) -> Result<impl IntoResponse, AppError> {
     let mut m = Exposition(String::new());
 

@@ -13,18 +13,22 @@ use axum::extract::{DefaultBodyLimit, Path, Query, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
-use axum::routing::{get, post};
 use futures_util::Stream;
 use futures_util::StreamExt;
 use serde::Deserialize;
 use serde_json::{Value, json};
+use utoipa::OpenApi;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
 
 use crate::ingest::InputError;
 use crate::registration::params::Param;
 use crate::service::{AppState, Batch, ServiceError, StreamEvent};
 use crate::storage::{StorageError, Trigger};
+use crate::tracks::TrackView;
 
 mod metrics;
+pub mod openapi;
 
 type AppStateRef = Arc<AppState>;
 
@@ -115,39 +119,64 @@ impl IntoResponse for AppError {
     }
 }
 
+/// The routes and their documentation, collected together.
+fn documented_routes() -> OpenApiRouter<AppStateRef> {
+    OpenApiRouter::with_openapi(openapi::ApiDoc::openapi())
+        .routes(routes!(dashboard))
+        .routes(routes!(healthz))
+        .routes(routes!(readyz))
+        .routes(routes!(metrics::metrics))
+        .routes(routes!(openapi_json))
+        .routes(routes!(post_plots))
+        .routes(routes!(post_reference))
+        .routes(routes!(radars))
+        .routes(routes!(biases))
+        .routes(routes!(history))
+        .routes(routes!(run_now))
+        .routes(routes!(runs))
+        .routes(routes!(tracks))
+        .routes(routes!(track_stream))
+        .routes(routes!(track))
+        .routes(routes!(quality))
+        .routes(routes!(stats))
+}
+
+/// The OpenAPI document of every route the router serves.
+pub fn openapi() -> &'static utoipa::openapi::OpenApi {
+    static DOC: std::sync::OnceLock<utoipa::openapi::OpenApi> = std::sync::OnceLock::new();
+    DOC.get_or_init(|| documented_routes().split_for_parts().1)
+}
+
 pub fn router(state: AppStateRef) -> Router {
     let limit = state.config.server.body_limit_bytes;
-    Router::new()
-        .route("/", get(dashboard))
-        .route("/healthz", get(healthz))
-        .route("/metrics", get(metrics::metrics))
-        .route("/readyz", get(readyz))
-        .route("/api/v1/plots", post(post_plots))
-        .route("/api/v1/reference", post(post_reference))
-        .route("/api/v1/radars", get(radars))
-        .route("/api/v1/biases", get(biases))
-        .route("/api/v1/biases/{radar}/history", get(history))
-        .route("/api/v1/registration/run", post(run_now))
-        .route("/api/v1/runs", get(runs))
-        .route("/api/v1/tracks", get(tracks))
-        .route("/api/v1/tracks/stream", get(track_stream))
-        .route("/api/v1/tracks/{target}", get(track))
-        .route("/api/v1/quality", get(quality))
-        .route("/api/v1/stats", get(stats))
+    let (router, _) = documented_routes().split_for_parts();
+    router
         .fallback(|| async { AppError::NotFound("no such endpoint".into()) })
         .layer(DefaultBodyLimit::max(limit))
         .with_state(state)
 }
 
+#[utoipa::path(get, path = "/api/v1/openapi.json", tag = "meta",
+    responses((status = 200, description = "This document", content_type = "application/json")))]
+async fn openapi_json() -> Json<&'static utoipa::openapi::OpenApi> {
+    Json(openapi())
+}
+
 /// The operator's dashboard: one self-contained page (no external assets).
+#[utoipa::path(get, path = "/", tag = "dashboard",
+    responses((status = 200, description = "The dashboard page", content_type = "text/html")))]
 async fn dashboard() -> axum::response::Html<&'static str> {
     axum::response::Html(include_str!("dashboard.html"))
 }
 
+#[utoipa::path(get, path = "/healthz", tag = "meta",
+    responses((status = 200, description = "Alive", body = openapi::Health)))]
 async fn healthz() -> Json<Value> {
     Json(json!({ "status": "ok" }))
 }
 
+#[utoipa::path(get, path = "/readyz", tag = "meta",
+    responses((status = 200, description = "Ready: the database answers", body = openapi::Health), (status = 500, description = "Internal error", body = openapi::ErrorBody)))]
 async fn readyz(State(state): State<AppStateRef>) -> Result<Json<Value>, AppError> {
     state.store.ping().await?;
     Ok(Json(json!({ "status": "ready" })))
@@ -219,6 +248,16 @@ fn enqueue(state: &AppState, batch: Batch) -> Result<(), AppError> {
     }
 }
 
+#[utoipa::path(post, path = "/api/v1/plots", tag = "ingest",
+    request_body(content(
+        (Vec<openapi::PlotInput> = "application/json"),
+        (openapi::PlotInput = "application/x-ndjson")
+    ), description = "A JSON array of plots, or NDJSON (one plot per line)"),
+    responses((status = 202, description = "The whole batch was accepted", body = openapi::Accepted),
+        (status = 400, description = "Malformed JSON, with line and column", body = openapi::ErrorBody),
+        (status = 413, description = "Body over the configured limit", body = openapi::ErrorBody),
+        (status = 422, description = "An invalid item: nothing of the batch is stored", body = openapi::ErrorBody),
+        (status = 503, description = "Ingest queue full; retry after the Retry-After header", body = openapi::ErrorBody)))]
 async fn post_plots(
     State(state): State<AppStateRef>,
     headers: HeaderMap,
@@ -233,6 +272,16 @@ async fn post_plots(
     Ok((StatusCode::ACCEPTED, Json(json!({ "accepted": n }))))
 }
 
+#[utoipa::path(post, path = "/api/v1/reference", tag = "ingest",
+    request_body(content(
+        (Vec<openapi::ReferenceInput> = "application/json"),
+        (openapi::ReferenceInput = "application/x-ndjson")
+    ), description = "GPS/ADS-B reference positions, as an array or NDJSON"),
+    responses((status = 202, description = "The whole batch was accepted", body = openapi::Accepted),
+        (status = 400, description = "Malformed JSON, with line and column", body = openapi::ErrorBody),
+        (status = 413, description = "Body over the configured limit", body = openapi::ErrorBody),
+        (status = 422, description = "An invalid item: nothing of the batch is stored", body = openapi::ErrorBody),
+        (status = 503, description = "Ingest queue full; retry after the Retry-After header", body = openapi::ErrorBody)))]
 async fn post_reference(
     State(state): State<AppStateRef>,
     headers: HeaderMap,
@@ -247,6 +296,8 @@ async fn post_reference(
     Ok((StatusCode::ACCEPTED, Json(json!({ "accepted": n }))))
 }
 
+#[utoipa::path(get, path = "/api/v1/radars", tag = "network",
+    responses((status = 200, description = "Each radar's config, role and ingest counters", body = openapi::RadarsResponse)))]
 async fn radars(State(state): State<AppStateRef>) -> Json<Value> {
     let in_force = state.in_force.read().map(|g| g.clone()).ok();
     let list: Vec<Value> = state
@@ -290,6 +341,8 @@ async fn radars(State(state): State<AppStateRef>) -> Json<Value> {
     Json(json!({ "radars": list }))
 }
 
+#[utoipa::path(get, path = "/api/v1/biases", tag = "estimates",
+    responses((status = 200, description = "Per radar the estimate in force, and the latest attempt when different", body = openapi::BiasesResponse), (status = 500, description = "Internal error", body = openapi::ErrorBody)))]
 async fn biases(State(state): State<AppStateRef>) -> Result<Json<Value>, AppError> {
     let in_force = state.in_force.read().map(|g| g.clone()).map_err(poisoned)?;
     let latest = state.latest.read().map(|g| g.clone()).map_err(poisoned)?;
@@ -336,6 +389,11 @@ fn limit(q: &Limit) -> Result<i64, AppError> {
     }
 }
 
+#[utoipa::path(get, path = "/api/v1/biases/{radar}/history", tag = "estimates",
+    params(("radar" = String, Path, description = "Radar id"), ("limit" = Option<i64>, Query, description = "1..=10000, default 50")),
+    responses((status = 200, description = "Results, newest first", body = openapi::HistoryResponse),
+        (status = 400, description = "Bad limit", body = openapi::ErrorBody),
+        (status = 404, description = "Unknown radar", body = openapi::ErrorBody), (status = 500, description = "Internal error", body = openapi::ErrorBody)))]
 async fn history(
     State(state): State<AppStateRef>,
     Path(radar): Path<String>,
@@ -349,12 +407,18 @@ async fn history(
     Ok(Json(json!({ "radar": radar, "history": list })))
 }
 
+#[utoipa::path(post, path = "/api/v1/registration/run", tag = "estimates",
+    responses((status = 200, description = "The run, once done, with every radar's result", body = openapi::RunResponse), (status = 500, description = "Internal error", body = openapi::ErrorBody)))]
 async fn run_now(State(state): State<AppStateRef>) -> Result<Json<Value>, AppError> {
     let (run, results) = state.run_registration(Trigger::Manual).await?;
     let results: Vec<Value> = results.into_iter().map(|r| r.body).collect();
     Ok(Json(json!({ "run": run, "results": results })))
 }
 
+#[utoipa::path(get, path = "/api/v1/runs", tag = "estimates",
+    params(("limit" = Option<i64>, Query, description = "1..=10000, default 50")),
+    responses((status = 200, description = "Runs, newest first", body = openapi::RunsResponse),
+        (status = 400, description = "Bad limit", body = openapi::ErrorBody), (status = 500, description = "Internal error", body = openapi::ErrorBody)))]
 async fn runs(
     State(state): State<AppStateRef>,
     Query(q): Query<Limit>,
@@ -369,6 +433,9 @@ struct Detail {
     detail: bool,
 }
 
+#[utoipa::path(get, path = "/api/v1/tracks", tag = "tracks",
+    params(("detail" = Option<bool>, Query, description = "Include each radar's raw and corrected position")),
+    responses((status = 200, description = "Live corrected tracks", body = openapi::TracksResponse), (status = 500, description = "Internal error", body = openapi::ErrorBody)))]
 async fn tracks(
     State(state): State<AppStateRef>,
     Query(d): Query<Detail>,
@@ -381,6 +448,10 @@ async fn tracks(
     Ok(Json(json!({ "tracks": views })))
 }
 
+#[utoipa::path(get, path = "/api/v1/tracks/{target}", tag = "tracks",
+    params(("target" = String, Path, description = "Target identity")),
+    responses((status = 200, description = "One track, with detail", body = TrackView),
+        (status = 404, description = "No live track", body = openapi::ErrorBody), (status = 500, description = "Internal error", body = openapi::ErrorBody)))]
 async fn track(
     State(state): State<AppStateRef>,
     Path(target): Path<String>,
@@ -394,6 +465,8 @@ async fn track(
         .ok_or_else(|| AppError::NotFound(format!("no live track for {target:?}")))
 }
 
+#[utoipa::path(get, path = "/api/v1/tracks/stream", tag = "tracks",
+    responses((status = 200, description = "Server-Sent Events: `track` (a TrackView) on every update, `run` (a RunRecord) when a registration run finishes", content_type = "text/event-stream")))]
 async fn track_stream(
     State(state): State<AppStateRef>,
 ) -> Sse<impl Stream<Item = Result<Event, Infallible>>> {
@@ -412,6 +485,8 @@ async fn track_stream(
 /// Time span of recent data the quality figure looks at.
 pub const QUALITY_SPAN_S: f64 = 120.0;
 
+#[utoipa::path(get, path = "/api/v1/quality", tag = "tracks",
+    responses((status = 200, description = "Split distance between radars' pictures of the same targets, raw and corrected", body = openapi::QualityResponse), (status = 500, description = "Internal error", body = openapi::ErrorBody)))]
 async fn quality(State(state): State<AppStateRef>) -> Result<Json<Value>, AppError> {
     let snapshot = state
         .buffer
@@ -433,6 +508,8 @@ async fn quality(State(state): State<AppStateRef>) -> Result<Json<Value>, AppErr
     Ok(Json(json!({ "window_s": QUALITY_SPAN_S, "quality": q })))
 }
 
+#[utoipa::path(get, path = "/api/v1/stats", tag = "meta",
+    responses((status = 200, description = "Ingest, buffer and latency counters", body = openapi::StatsResponse), (status = 500, description = "Internal error", body = openapi::ErrorBody)))]
 async fn stats(State(state): State<AppStateRef>) -> Result<Json<Value>, AppError> {
     let (buffer_plots, buffer_references, evicted_cap, evicted_window) = {
         let b = state.buffer.lock().map_err(poisoned)?;

@@ -19,7 +19,7 @@ use lsrm::{Link, Outcome, PlotSensitivity, Problem, Source, Upstream};
 use params::{BiasCovariance, BiasVector, NamedParams, Param};
 
 /// What became of one radar's estimate.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Status {
     /// Trustworthy: well conditioned, consistent with the noise model, converged.

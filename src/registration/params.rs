@@ -115,7 +115,7 @@ impl ParamMask {
 }
 
 /// A bias vector in edge units, keyed by the contract names.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(default)]
 pub struct NamedParams {
     pub range_offset_m: f64,

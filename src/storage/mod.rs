@@ -43,7 +43,7 @@ impl Trigger {
 }
 
 /// A run's summary row.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct RunRecord {
     pub run_id: i64,
     pub started_at: String,

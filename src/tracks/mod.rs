@@ -20,7 +20,7 @@ const ACCEL_VARIANCE: f64 = 4.0;
 const MAX_LATENESS_S: f64 = 2.0;
 
 /// One radar's latest view of a target.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct RadarView {
     pub radar: String,
     pub time: f64,
@@ -29,7 +29,7 @@ pub struct RadarView {
 }
 
 /// A position at the edge: x/y in the flat frame, lat/lon/alt in wgs84.
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Copy, Serialize, utoipa::ToSchema)]
 pub struct Position {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub x_m: Option<f64>,
@@ -68,7 +68,7 @@ impl Position {
 }
 
 /// A track as served.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct TrackView {
     pub target: String,
     pub time: f64,
@@ -317,7 +317,7 @@ impl TrackTable {
 }
 
 /// Distances between radars' time-aligned pictures of the same targets.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct Quality {
     /// Aligned pairs measured.
     pub pairs: usize,
