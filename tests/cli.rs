@@ -214,3 +214,16 @@ fn bad_input_files_are_refused_with_file_line_and_reason() {
         "{err}"
     );
 }
+
+#[test]
+fn every_shipped_config_loads() {
+    for path in [
+        "config/default.toml",
+        "deploy/gridlock.toml",
+        "config/scenarios/two-radar.toml",
+        "config/scenarios/five-radar.toml",
+        "config/scenarios/wgs84-paris.toml",
+    ] {
+        gridlock::config::Config::load(Path::new(path)).unwrap_or_else(|e| panic!("{path}: {e}"));
+    }
+}

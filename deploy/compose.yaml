@@ -1,0 +1,30 @@
+# The service plus a simulated five-radar network streaming into it.
+#   docker compose -f deploy/compose.yaml up --build
+# Dashboard: http://localhost:8080/
+services:
+  gridlock:
+    build:
+      context: ..
+      dockerfile: deploy/Dockerfile
+    ports:
+      - "127.0.0.1:8080:8080"
+      - "127.0.0.1:7001:7001"
+    volumes:
+      - gridlock-data:/var/lib/gridlock
+    environment:
+      GRIDLOCK_REGISTRATION__INTERVAL_S: "10"
+    restart: unless-stopped
+
+  simulator:
+    build:
+      context: ..
+      dockerfile: deploy/Dockerfile
+    depends_on:
+      - gridlock
+    # Replays the five-radar scenario 1000 times at 20 plots/s (about real time).
+    command: ["simulate", "--scenario", "/etc/gridlock/scenarios/five-radar.toml",
+              "--to", "tcp://gridlock:7001", "--rate", "20", "--repeat", "1000"]
+    restart: on-failure
+
+volumes:
+  gridlock-data:
