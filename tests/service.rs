@@ -404,20 +404,17 @@ async fn bad_input_gets_its_documented_answer_and_good_data_is_kept() {
         .text()
         .await
         .unwrap();
-    for reason in [
-        "range_m",
-        "azimuth_deg",
-        "radar",
-        "syntax",
-        "body_too_large",
-        "line_too_long",
+    for (radar, reason) in [
+        ("A", "range_m"),
+        ("A", "azimuth_deg"),
+        ("unknown", "radar"),
+        ("unknown", "syntax"),
+        ("unknown", "body_too_large"),
+        ("unknown", "line_too_long"),
     ] {
-        assert!(
-            metrics.contains(&format!(
-                "gridlock_ingest_rejected_total{{reason=\"{reason}\"}}"
-            )),
-            "{reason} not counted:\n{metrics}"
-        );
+        let key =
+            format!("gridlock_ingest_rejected_total{{radar=\"{radar}\",reason=\"{reason}\"}}");
+        assert!(metrics.contains(&key), "{key} not counted:\n{metrics}");
     }
     let resp = client
         .get(url(&r, "/api/v1/biases/Z/history"))

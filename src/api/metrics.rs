@@ -56,12 +56,12 @@ pub async fn metrics(State(state): State<AppStateRef>) -> Result<impl IntoRespon
     m.family(
         "gridlock_ingest_rejected_total",
         "counter",
-        "Refused plots, lines or batches, per reason.",
+        "Refused plots, lines or batches, per radar (unknown when unreadable) and reason.",
     );
-    for (reason, n) in state.rejected.lock().map_err(poisoned)?.iter() {
+    for ((radar, reason), n) in state.rejected.lock().map_err(poisoned)?.iter() {
         m.sample(
             "gridlock_ingest_rejected_total",
-            &[("reason", reason)],
+            &[("radar", radar), ("reason", reason)],
             *n as f64,
         );
     }

@@ -40,6 +40,7 @@ pub enum AppError {
         message: String,
         index: usize,
         field: Option<String>,
+        radar: Option<usize>,
     },
     #[error("{0}")]
     Malformed(String),
@@ -61,6 +62,14 @@ fn poisoned<E>(_: E) -> AppError {
 }
 
 impl AppError {
+    /// The radar an invalid plot named, when known.
+    fn radar(&self) -> Option<usize> {
+        match self {
+            AppError::Invalid { radar, .. } => *radar,
+            _ => None,
+        }
+    }
+
     /// A short label for the refusal counters.
     fn reason(&self) -> &str {
         match self {
@@ -104,6 +113,7 @@ impl IntoResponse for AppError {
                 message,
                 index,
                 field,
+                ..
             } => {
                 json!({ "error": message, "index": index, "field": field })
             }
@@ -215,6 +225,7 @@ fn parse_batch<T>(
                 message: e.message,
                 index,
                 field: e.field,
+                radar: e.radar,
             }
         }
     };
@@ -268,7 +279,7 @@ async fn post_plots(
         let n = plots.len();
         enqueue(&state, Batch::Plots(plots)).map(|_| n)
     });
-    let n = result.inspect_err(|e| state.count_rejected(e.reason()))?;
+    let n = result.inspect_err(|e| state.count_rejected(e.radar(), e.reason()))?;
     Ok((StatusCode::ACCEPTED, Json(json!({ "accepted": n }))))
 }
 
@@ -292,7 +303,7 @@ async fn post_reference(
         let n = refs.len();
         enqueue(&state, Batch::References(refs)).map(|_| n)
     });
-    let n = result.inspect_err(|e| state.count_rejected(e.reason()))?;
+    let n = result.inspect_err(|e| state.count_rejected(e.radar(), e.reason()))?;
     Ok((StatusCode::ACCEPTED, Json(json!({ "accepted": n }))))
 }
 

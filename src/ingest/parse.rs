@@ -50,6 +50,8 @@ pub struct InputError {
     pub message: String,
     /// Malformed JSON (as opposed to a well-formed but invalid object).
     pub syntax: bool,
+    /// The plot's radar, when it was known.
+    pub radar: Option<usize>,
 }
 
 impl InputError {
@@ -67,6 +69,7 @@ impl InputError {
             field: Some(field.to_string()),
             message: message.into(),
             syntax: false,
+            radar: None,
         }
     }
 }
@@ -140,6 +143,13 @@ impl Parser {
             .radars
             .get(raw.radar.as_ref())
             .ok_or_else(|| InputError::field("radar", format!("unknown radar {:?}", raw.radar)))?;
+        Self::check_plot(radar, raw, self.frame).map_err(|e| InputError {
+            radar: Some(radar),
+            ..e
+        })
+    }
+
+    fn check_plot(radar: usize, raw: RawPlot, frame: Frame) -> Result<Plot, InputError> {
         finite("time", raw.time)?;
         finite("range_m", raw.range_m)?;
         if raw.range_m <= 0.0 {
@@ -154,7 +164,7 @@ impl Parser {
         }
         if let Some(a) = raw.altitude_m {
             finite("altitude_m", a)?;
-        } else if self.frame == Frame::Wgs84 {
+        } else if frame == Frame::Wgs84 {
             return Err(InputError::field(
                 "altitude_m",
                 "altitude_m is required in the wgs84 frame",
@@ -282,6 +292,7 @@ fn diagnose(text: &str, err: serde_json::Error, fields: &[(&str, FieldKind)]) ->
                 syntax.column()
             ),
             syntax: true,
+            radar: None,
         },
     }
 }
@@ -296,6 +307,7 @@ fn diagnose_value(
             field: None,
             message: "expected a JSON object".into(),
             syntax: false,
+            radar: None,
         };
     };
     for (name, kind) in fields {
@@ -319,6 +331,7 @@ fn diagnose_value(
         field: None,
         message: fallback,
         syntax: false,
+        radar: None,
     }
 }
 

@@ -59,7 +59,7 @@ async fn connection(
         };
         line_no += 1;
         let error = if too_long {
-            state.count_rejected("line_too_long");
+            state.count_rejected(None, "line_too_long");
             Some(format!("line longer than {MAX_LINE_BYTES} bytes"))
         } else {
             match std::str::from_utf8(&line) {
@@ -70,12 +70,12 @@ async fn connection(
                         None
                     }
                     Err(e) => {
-                        state.count_rejected(e.reason());
+                        state.count_rejected(e.radar, e.reason());
                         Some(e.message)
                     }
                 },
                 Err(_) => {
-                    state.count_rejected("not_utf8");
+                    state.count_rejected(None, "not_utf8");
                     Some("line is not UTF-8".to_string())
                 }
             }

@@ -105,8 +105,8 @@ pub struct AppState {
     /// Serialises registration runs.
     pub run_lock: Mutex<()>,
     pub connections: AtomicU64,
-    /// Refused input by reason (the field at fault, `syntax`, `line_too_long`, …).
-    pub rejected: std::sync::Mutex<std::collections::BTreeMap<String, u64>>,
+    /// Refused input by (radar or `unknown`, reason: the field at fault, `syntax`, …).
+    pub rejected: std::sync::Mutex<std::collections::BTreeMap<(String, String), u64>>,
     /// Registration runs by outcome, and the last run's duration.
     pub runs: std::sync::Mutex<RunCounters>,
     /// Accepted-to-track-updated latency of recent batches, seconds.
@@ -132,9 +132,12 @@ impl AppState {
         }
     }
 
-    pub fn count_rejected(&self, reason: &str) {
+    /// Counts a refusal by radar (when known) and reason.
+    pub fn count_rejected(&self, radar: Option<usize>, reason: &str) {
+        let radar = radar.map_or("unknown", |r| self.config.radars[r].id.as_str());
         if let Ok(mut m) = self.rejected.lock() {
-            *m.entry(reason.to_string()).or_insert(0) += 1;
+            *m.entry((radar.to_string(), reason.to_string()))
+                .or_insert(0) += 1;
         }
     }
 
