@@ -1098,3 +1098,128 @@ fn scaled_inverse(n: &DMatrix<f64>) -> (DMatrix<f64>, f64) {
         .unwrap_or_else(|| DMatrix::from_element(k, k, f64::NAN));
     (inv, condition)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::alignment::ObservationsBuilder;
+    use crate::ingest::Plot;
+
+    fn config() -> Config {
+        Config::from_toml(
+            r#"
+[network]
+master = "A"
+[[radar]]
+id = "A"
+x_m = 0.0
+y_m = 0.0
+range_sigma_m = 50.0
+azimuth_sigma_deg = 0.1
+[[radar]]
+id = "B"
+x_m = 80000.0
+y_m = 0.0
+range_sigma_m = 50.0
+azimuth_sigma_deg = 0.1
+"#,
+        )
+        .unwrap()
+    }
+
+    /// Exact plots of targets on a grid, seen by both radars at the same instants.
+    fn observations(config: &Config, bias_b: &BiasVector) -> Observations {
+        let mut b = ObservationsBuilder::new(2);
+        for (k, (x, y)) in [
+            (20e3, 40e3),
+            (60e3, -30e3),
+            (40e3, 70e3),
+            (-10e3, 20e3),
+            (100e3, 50e3),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            for i in 0..30 {
+                let t = 1000.0 + 4.0 * i as f64;
+                let p = Vector3::new(x + 200.0 * (t - 1000.0), y - 100.0 * (t - 1000.0), 0.0);
+                for (radar, bias) in [(0, BiasVector::zeros()), (1, *bias_b)] {
+                    let site = &config.radars[radar].site;
+                    let (range, az) = site.observe(bias[2], bias[3], &p);
+                    b.plot(&Plot {
+                        radar,
+                        time_s: t,
+                        range_m: range + bias[0],
+                        azimuth_rad: az + bias[1],
+                        target: Some(format!("t{k}").into()),
+                        altitude_m: None,
+                        track: None,
+                    });
+                }
+            }
+        }
+        b.finish(1e6)
+    }
+
+    #[test]
+    fn recovers_the_seed_parameters_from_exact_plots() {
+        let config = config();
+        let truth = BiasVector::from_column_slice(&[400.0, 0.004, -120.0, 75.0, 0.0, 0.0]);
+        let obs = observations(&config, &truth);
+        let link = Link {
+            subject: 1,
+            reference: Source::Radar(0),
+        };
+        let problem = Problem::new(&config, &obs, vec![link], &[1], Weighting::Covariance);
+        let out = problem.solve(&[BiasVector::zeros(); 2], None);
+        assert!(out.converged);
+        assert_eq!(out.links[0].pairs, 150);
+        assert_eq!(out.links[0].rejected, 0);
+        for i in 0..4 {
+            assert!(
+                (out.params[1][i] - truth[i]).abs() <= 1e-7 * truth[i].abs(),
+                "{i}"
+            );
+        }
+        assert!(out.chi2_per_dof < 1e-12);
+        // The covariance is the inverse information (no noise inflation below χ²/dof = 1).
+        let info = problem.information(&out.params);
+        let inv = info.try_inverse().unwrap();
+        assert!((&out.covariance - &inv).norm() <= 1e-6 * inv.norm());
+    }
+
+    #[test]
+    fn an_outlier_is_gated_and_does_not_move_the_estimate() {
+        let config = config();
+        let truth = BiasVector::from_column_slice(&[400.0, 0.004, -120.0, 75.0, 0.0, 0.0]);
+        let mut obs = observations(&config, &truth);
+        // One B plot 5 km off in range: a mis-association.
+        obs.radars[1].samples[7].range_m += 5000.0;
+        let link = Link {
+            subject: 1,
+            reference: Source::Radar(0),
+        };
+        let problem = Problem::new(&config, &obs, vec![link], &[1], Weighting::Covariance);
+        let out = problem.solve(&[BiasVector::zeros(); 2], None);
+        assert_eq!(out.links[0].rejected, 1);
+        assert!((out.params[1][0] - truth[0]).abs() < 1e-6);
+    }
+
+    #[test]
+    fn condition_number_is_scale_free_and_flags_singularity() {
+        let n = DMatrix::from_row_slice(2, 2, &[1e8, 0.0, 0.0, 1e-4]);
+        let (_, c) = scaled_inverse(&n);
+        assert!(
+            (c - 1.0).abs() < 1e-12,
+            "diagonal scaling removes units: {c}"
+        );
+        let singular = DMatrix::from_row_slice(2, 2, &[1.0, 1.0, 1.0, 1.0]);
+        assert!(scaled_inverse(&singular).1 > 1e12);
+        let x = scaled_solve(
+            &DMatrix::from_row_slice(2, 2, &[4.0, 1.0, 1.0, 3.0]),
+            &DVector::from_column_slice(&[1.0, 2.0]),
+        )
+        .unwrap();
+        assert!((x[0] - 1.0 / 11.0).abs() < 1e-9 && (x[1] - 7.0 / 11.0).abs() < 1e-9);
+    }
+}
