@@ -274,10 +274,27 @@ async fn post_plots(
     headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<(StatusCode, Json<Value>), AppError> {
+    ingest(
+        &state,
+        &headers,
+        body,
+        |s| state.parser.plot(s),
+        Batch::Plots,
+    )
+}
+
+/// Parses a whole batch, queues it, and counts a refusal by radar and reason.
+fn ingest<T>(
+    state: &AppState,
+    headers: &HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+    parse: impl Fn(&str) -> Result<T, InputError>,
+    wrap: fn(Vec<T>) -> Batch,
+) -> Result<(StatusCode, Json<Value>), AppError> {
     let result = body_bytes(body).and_then(|body| {
-        let plots = parse_batch(&headers, &body, |s| state.parser.plot(s))?;
-        let n = plots.len();
-        enqueue(&state, Batch::Plots(plots)).map(|_| n)
+        let items = parse_batch(headers, &body, parse)?;
+        let n = items.len();
+        enqueue(state, wrap(items)).map(|_| n)
     });
     let n = result.inspect_err(|e| state.count_rejected(e.radar(), e.reason()))?;
     Ok((StatusCode::ACCEPTED, Json(json!({ "accepted": n }))))
@@ -298,13 +315,13 @@ async fn post_reference(
     headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<(StatusCode, Json<Value>), AppError> {
-    let result = body_bytes(body).and_then(|body| {
-        let refs = parse_batch(&headers, &body, |s| state.parser.reference(s))?;
-        let n = refs.len();
-        enqueue(&state, Batch::References(refs)).map(|_| n)
-    });
-    let n = result.inspect_err(|e| state.count_rejected(e.radar(), e.reason()))?;
-    Ok((StatusCode::ACCEPTED, Json(json!({ "accepted": n }))))
+    ingest(
+        &state,
+        &headers,
+        body,
+        |s| state.parser.reference(s),
+        Batch::References,
+    )
 }
 
 #[utoipa::path(get, path = "/api/v1/radars", tag = "network",

@@ -414,14 +414,12 @@ impl<'a> Problem<'a> {
 
     /// Number of pairs each link would have with zero biases (the graph's edge weight).
     pub fn count_pairs(&self) -> Vec<usize> {
-        let params = vec![BiasVector::zeros(); self.config.radars.len()];
         let max_gap = self.reg().max_gap_s;
         self.links
             .iter()
             .map(|link| {
                 let subject = &self.obs.radars[link.subject];
                 let (ref_times, ref_index) = self.reference_times(link.reference);
-                let _ = &params;
                 subject
                     .by_target
                     .iter()
