@@ -31,6 +31,8 @@ pub struct ReferenceSample {
 #[derive(Debug, Clone)]
 pub struct Series<S> {
     pub samples: Vec<S>,
+    /// The samples' times, in the same order (what alignment searches).
+    pub times: Vec<f64>,
     pub by_target: HashMap<u32, Range<usize>>,
 }
 
@@ -38,6 +40,7 @@ impl<S> Default for Series<S> {
     fn default() -> Self {
         Series {
             samples: Vec::new(),
+            times: Vec::new(),
             by_target: HashMap::new(),
         }
     }
@@ -70,6 +73,7 @@ impl<S: Timed + Copy> Series<S> {
             }
         }
         Series {
+            times: tagged.iter().map(|(_, s)| s.time_s()).collect(),
             samples: tagged.into_iter().map(|(_, s)| s).collect(),
             by_target,
         }

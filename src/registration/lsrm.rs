@@ -10,6 +10,9 @@
 //! removes them, and a plain weighted solve on the inliers gives the estimate and its
 //! covariance.
 
+use std::collections::HashMap;
+use std::ops::Range;
+
 use nalgebra::{
     DMatrix, DVector, Matrix2, Matrix2x3, Matrix3, Matrix6, Matrix6x2, SMatrix, Vector2, Vector3,
 };
@@ -30,8 +33,10 @@ const CAUCHY_C2: f64 = 9.0;
 const DAMPING: f64 = 1e-12;
 const MAX_ITERATIONS: usize = 40;
 /// Convergence: the Gauss-Newton step is below this fraction of every unknown's sigma.
-const CONVERGED_STEP: f64 = 1e-9;
-const ROBUST_STEP: f64 = 0.05;
+const CONVERGED_STEP: f64 = 1e-8;
+/// Below this step (in sigmas) the line search tries the full step only.
+const NEAR_STEP: f64 = 1e-3;
+const ROBUST_STEP: f64 = 0.2;
 
 /// What a subject radar's plots are compared with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -232,7 +237,7 @@ struct ChainInputs<'c> {
 
 struct LinkContext<'l> {
     link: &'l Link,
-    ref_times: Vec<f64>,
+    ref_times: &'l [f64],
     /// Reference reported time minus subject reported time of the same instant.
     shift: f64,
 }
@@ -336,22 +341,10 @@ impl<'a> Problem<'a> {
         }
     }
 
-    fn reference_times(
-        &self,
-        source: Source,
-    ) -> (
-        Vec<f64>,
-        &std::collections::HashMap<u32, std::ops::Range<usize>>,
-    ) {
+    fn reference_times(&self, source: Source) -> (&[f64], &HashMap<u32, Range<usize>>) {
         match source {
-            Source::Radar(r) => {
-                let s = &self.obs.radars[r];
-                (s.samples.iter().map(|p| p.time_s).collect(), &s.by_target)
-            }
-            Source::Reference => {
-                let s = &self.obs.reference;
-                (s.samples.iter().map(|p| p.time_s).collect(), &s.by_target)
-            }
+            Source::Radar(r) => (&self.obs.radars[r].times, &self.obs.radars[r].by_target),
+            Source::Reference => (&self.obs.reference.times, &self.obs.reference.by_target),
         }
     }
 
@@ -618,16 +611,20 @@ impl<'a> Problem<'a> {
                         (Matrix2::identity(), 1.0)
                     }
                 };
-                let wj = w * pe.j * robust;
+                let w = w * robust;
                 if full {
+                    let wj = w * pe.j;
                     a += pe.j.transpose() * wj;
+                    g += wj.transpose() * pe.r;
                 } else {
                     // A fixed reference needs only the subject's block.
                     let js = pe.j.fixed_columns::<6>(0);
+                    let wjs = w * js;
                     let mut block = a.fixed_view_mut::<6, 6>(0, 0);
-                    block += js.transpose() * wj.fixed_columns::<6>(0);
+                    block += js.transpose() * wjs;
+                    let mut gs = g.fixed_rows_mut::<6>(0);
+                    gs += wjs.transpose() * pe.r;
                 }
-                g += wj.transpose() * pe.r;
             }
             // Scatter the 12×12 link block into the unknowns.
             let maps = [
@@ -708,9 +705,9 @@ impl<'a> Problem<'a> {
         gate: Option<&[Vec<bool>]>,
     ) -> bool {
         let mut located = self.locate(params, None);
-        self.refresh_cache(params, pairs, &located);
+        // The accepted trial's normal equations are the next iteration's.
+        let mut normal = self.accumulate(params, pairs, &located, stage, gate, false);
         for _ in 0..MAX_ITERATIONS {
-            let normal = self.accumulate(params, pairs, &located, stage, gate, false);
             let Some(delta) = scaled_solve(&normal.n, &normal.b) else {
                 return false;
             };
@@ -720,12 +717,16 @@ impl<'a> Problem<'a> {
                 Stage::Robust => ROBUST_STEP,
                 Stage::Plain => CONVERGED_STEP,
             };
-            if scaled_norm(&normal.n, &delta) < tolerance {
+            let step = scaled_norm(&normal.n, &delta);
+            if step < tolerance {
                 return true;
             }
+            // Close to the minimum the full Gauss-Newton step is right, and a step that
+            // does not lower the objective only meets rounding: no point in halving.
+            let tries = if step < NEAR_STEP { 1 } else { 6 };
             let mut scale = 1.0;
             let mut accepted = false;
-            for _ in 0..6 {
+            for _ in 0..tries {
                 let trial = self.apply(params, &delta, -scale);
                 let trial_located = self.locate(&trial, Some(&located));
                 // A time offset moves the alignment itself; otherwise the pairs stay.
@@ -746,6 +747,7 @@ impl<'a> Problem<'a> {
                     if let Some(p) = realigned {
                         *pairs = p;
                     }
+                    normal = t;
                     accepted = true;
                     break;
                 }
@@ -799,6 +801,9 @@ impl<'a> Problem<'a> {
         let mut params = initial.to_vec();
         let located = self.locate(&params, None);
         let mut pairs = self.build_pairs(&params, &located);
+        // Weights and the fixed reference side, frozen for the whole adjustment; the final
+        // covariance is computed afresh at the solution.
+        self.refresh_cache(&params, &mut pairs, &located);
         self.iterate(&mut params, &mut pairs, Stage::Robust, None);
         let mut converged = false;
         let mut flags = self.gate_flags(&params, &pairs, &self.locate(&params, Some(&located)));
@@ -955,27 +960,14 @@ impl<'a> Problem<'a> {
         local: &DMatrix<f64>,
         upstream: Option<(Upstream, Matrix6<f64>)>,
     ) -> ChainCovariance {
+        // Only the subject is free: −N⁻¹ uₚ in its six slots.
+        let n_inv = self.radar_covariance(subject, at.info_inv);
         let to_slots = |g: &Influence| -> Matrix6x2<f64> {
-            // −N⁻¹ uₚ, expanded to the subject's six slots.
-            let map = self.slot_map(subject);
-            let mut dense = DMatrix::zeros(self.n_unknowns, 2);
-            for (radar, block) in &g.blocks {
-                for (slot, gi) in self.slot_map(*radar).iter().enumerate() {
-                    if let Some(gi) = gi {
-                        dense[(*gi, 0)] += block[(slot, 0)];
-                        dense[(*gi, 1)] += block[(slot, 1)];
-                    }
-                }
-            }
-            let g = -(at.info_inv * dense);
-            let mut out = Matrix6x2::zeros();
-            for (slot, gi) in map.iter().enumerate() {
-                if let Some(gi) = gi {
-                    out[(slot, 0)] = g[(*gi, 0)];
-                    out[(slot, 1)] = g[(*gi, 1)];
-                }
-            }
-            out
+            g.blocks
+                .iter()
+                .filter(|(radar, _)| *radar == subject)
+                .map(|(_, block)| -(n_inv * block))
+                .sum()
         };
         let sensitivity: PlotSensitivity = noise.u[subject].iter().map(to_slots).collect();
         let mut covariance = self.radar_covariance(subject, local);
