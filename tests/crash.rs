@@ -1,0 +1,178 @@
+//! Crash safety: the real binary is killed with SIGKILL during ingest and during a
+//! registration run, then restarted on the same database. Whenever the kill lands, the
+//! database opens, the last committed estimates are served at once, and every stored run
+//! is whole (one result per radar): a half-written run never appears.
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+
+use gridlock::simulate::Scenario;
+use serde_json::Value;
+use tokio::io::AsyncWriteExt;
+
+struct Service {
+    child: Child,
+    http: String,
+    tcp: String,
+}
+
+/// Starts `gridlock serve` on ports chosen by the OS; the addresses are read from its log.
+fn start(db: &Path) -> Service {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_gridlock"))
+        .args(["serve", "--config", "config/scenarios/five-radar.toml"])
+        .env("GRIDLOCK_SERVER__HTTP", "127.0.0.1:0")
+        .env("GRIDLOCK_SERVER__TCP", "127.0.0.1:0")
+        .env(
+            "GRIDLOCK_SERVER__DATABASE",
+            format!("sqlite://{}", db.display()),
+        )
+        .env("GRIDLOCK_REGISTRATION__INTERVAL_S", "100000")
+        .env("RUST_LOG", "info")
+        .env("NO_COLOR", "1")
+        .stderr(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let field = |line: &str, key: &str| {
+        line.split_whitespace()
+            .find_map(|w| w.strip_prefix(key))
+            .map(|v| v.trim_matches('"').to_string())
+    };
+    loop {
+        let line = lines.next().expect("service log").unwrap();
+        if let (Some(http), Some(tcp)) = (field(&line, "http_addr="), field(&line, "tcp_addr=")) {
+            // Keep draining the log so the service never blocks on a full pipe.
+            std::thread::spawn(move || lines.for_each(drop));
+            return Service { child, http, tcp };
+        }
+    }
+}
+
+async fn get(s: &Service, path: &str) -> Value {
+    reqwest::get(format!("http://{}{path}", s.http))
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap()
+}
+
+/// Every stored run has exactly one result per radar.
+async fn assert_runs_whole(s: &Service) -> usize {
+    let runs = get(s, "/api/v1/runs?limit=1000").await;
+    let runs = runs["runs"].as_array().unwrap().clone();
+    for radar in ["A", "B", "C", "D", "E"] {
+        let h = get(s, &format!("/api/v1/biases/{radar}/history?limit=1000")).await;
+        let ids: Vec<i64> = h["history"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|e| e["run_id"].as_i64().unwrap())
+            .collect();
+        for run in &runs {
+            let id = run["run_id"].as_i64().unwrap();
+            assert_eq!(
+                ids.iter().filter(|x| **x == id).count(),
+                1,
+                "run {id} lacks radar {radar}"
+            );
+        }
+    }
+    runs.len()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigkill_during_ingest_and_registration_leaves_a_consistent_database() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("crash.db");
+    let scenario = Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap();
+    let out = scenario.run();
+    let config = &scenario.config;
+    let text: String = out.plots.iter().map(|p| p.to_json(config) + "\n").collect();
+    let refs: String = out
+        .references
+        .iter()
+        .map(|r| r.to_json(config.frame) + "\n")
+        .collect();
+    let client = reqwest::Client::new();
+
+    // A first committed run.
+    let mut s = start(&db);
+    let mut tcp = tokio::net::TcpStream::connect(&s.tcp).await.unwrap();
+    tcp.write_all(text.as_bytes()).await.unwrap();
+    tcp.shutdown().await.unwrap();
+    let resp = client
+        .post(format!("http://{}/api/v1/reference", s.http))
+        .header("content-type", "application/x-ndjson")
+        .body(refs.clone())
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resp.status(), 202);
+    loop {
+        let st = get(&s, "/api/v1/stats").await;
+        if st["plots_accepted"].as_u64().unwrap() as usize == out.plots.len()
+            && st["ingest_queue_depth"] == 0
+        {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+    }
+    let run: Value = client
+        .post(format!("http://{}/api/v1/registration/run", s.http))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(run["run"]["accepted"], 5);
+    let committed = get(&s, "/api/v1/biases").await;
+
+    // Kill during ingest: plots are streaming in when SIGKILL lands.
+    let mut tcp = tokio::net::TcpStream::connect(&s.tcp).await.unwrap();
+    tcp.write_all(text.as_bytes()).await.unwrap();
+    s.child.kill().unwrap();
+    s.child.wait().unwrap();
+    drop(tcp);
+
+    let mut s = start(&db);
+    assert_eq!(
+        get(&s, "/api/v1/biases").await["biases"],
+        committed["biases"],
+        "served at once after restart"
+    );
+    assert_eq!(assert_runs_whole(&s).await, 1);
+
+    // Kill during a registration run: the run may or may not have committed, but it is
+    // never half there, and what is served is a whole accepted run.
+    let mut tcp = tokio::net::TcpStream::connect(&s.tcp).await.unwrap();
+    tcp.write_all(text.as_bytes()).await.unwrap();
+    tcp.shutdown().await.unwrap();
+    client
+        .post(format!("http://{}/api/v1/reference", s.http))
+        .header("content-type", "application/x-ndjson")
+        .body(refs)
+        .send()
+        .await
+        .unwrap();
+    let url = format!("http://{}/api/v1/registration/run", s.http);
+    let pending = tokio::spawn(async move { reqwest::Client::new().post(url).send().await });
+    tokio::time::sleep(std::time::Duration::from_millis(5)).await;
+    s.child.kill().unwrap();
+    s.child.wait().unwrap();
+    let _ = pending.await;
+
+    let mut s = start(&db);
+    let runs = assert_runs_whole(&s).await;
+    assert!((1..=2).contains(&runs), "{runs} runs");
+    let biases = get(&s, "/api/v1/biases").await;
+    for b in biases["biases"].as_array().unwrap() {
+        assert_eq!(b["in_force"], true);
+        assert_eq!(b["status"], "accepted");
+    }
+    s.child.kill().unwrap();
+    s.child.wait().unwrap();
+}
