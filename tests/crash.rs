@@ -17,9 +17,17 @@ struct Service {
     tcp: String,
 }
 
+/// A failed assertion must not leave a server behind.
+impl Drop for Service {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
 /// Starts `gridlock serve` on ports chosen by the OS; the addresses are read from its log.
 fn start(db: &Path) -> Service {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_gridlock"))
+    let child = Command::new(env!("CARGO_BIN_EXE_gridlock"))
         .args(["serve", "--config", "config/scenarios/five-radar.toml"])
         .env("GRIDLOCK_SERVER__HTTP", "127.0.0.1:0")
         .env("GRIDLOCK_SERVER__TCP", "127.0.0.1:0")
@@ -34,7 +42,12 @@ fn start(db: &Path) -> Service {
         .stdout(Stdio::null())
         .spawn()
         .unwrap();
-    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let mut service = Service {
+        child,
+        http: String::new(),
+        tcp: String::new(),
+    };
+    let mut lines = BufReader::new(service.child.stderr.take().unwrap()).lines();
     let field = |line: &str, key: &str| {
         line.split_whitespace()
             .find_map(|w| w.strip_prefix(key))
@@ -45,7 +58,9 @@ fn start(db: &Path) -> Service {
         if let (Some(http), Some(tcp)) = (field(&line, "http_addr="), field(&line, "tcp_addr=")) {
             // Keep draining the log so the service never blocks on a full pipe.
             std::thread::spawn(move || lines.for_each(drop));
-            return Service { child, http, tcp };
+            service.http = http;
+            service.tcp = tcp;
+            return service;
         }
     }
 }
