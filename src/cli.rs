@@ -449,6 +449,22 @@ pub async fn demo(args: &DemoArgs) -> Result<(), CliError> {
         }
     }
     drop(stream);
+    // The final run sees everything that was streamed (bounded wait: the consumer is fast).
+    let streamed = output
+        .plots
+        .iter()
+        .take_while(|p| p.time_s - t0 <= args.duration)
+        .count() as u64;
+    for _ in 0..500 {
+        let received: u64 = (0..config.radars.len())
+            .map(|i| state.radar_stats(i).0)
+            .sum();
+        let queued = state.ingest.max_capacity() - state.ingest.capacity();
+        if interrupted || (received >= streamed && queued == 0) {
+            break;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+    }
     if let Err(e) = state
         .run_registration(crate::storage::Trigger::Manual)
         .await
@@ -482,29 +498,53 @@ fn demo_table(
 ) -> String {
     let latest = state.latest.read().map(|g| g.clone()).unwrap_or_default();
     let mut s = format!(
-        "data time +{data_t:>5.0} s | {:<6} {:<10} {:<17} {:>22} {:>8} {:>22} {:>8}\n",
-        "radar", "against", "status", "range_offset_m", "truth", "azimuth_offset_deg", "truth"
+        "data time +{data_t:.0} s\n  {:<6} {:<10} {:<17} {:>22} {:>7} {:>22} {:>7} {:>12}\n",
+        "radar",
+        "against",
+        "status",
+        "range_offset_m",
+        "truth",
+        "azimuth_offset_deg",
+        "truth",
+        "worst err/σ"
     );
     for (i, r) in state.config.radars.iter().enumerate() {
         let t = truth.radars.get(&r.id).copied().unwrap_or_default();
         let Some(e) = &latest[i] else {
-            s += &format!("                  | {:<6} (no run yet)\n", r.id);
+            s += &format!("  {:<6} (no run yet)\n", r.id);
             continue;
         };
         let b = &e.body;
-        let f = |k: &str, p: &str| b[k][p].as_f64().unwrap_or(0.0);
+        let f = |k: &str, p: Param| b[k][p.name()].as_f64().unwrap_or(0.0);
+        let worst = Param::ALL
+            .into_iter()
+            .filter(|p| f("sigma", *p) > 0.0)
+            .map(|p| ((f("params", p) - t.get(p)) / f("sigma", p)).abs())
+            .fold(0.0, f64::max);
         s += &format!(
-            "                  | {:<6} {:<10} {:<17} {:>12.1} ± {:>7.1} {:>8.1} {:>12.4} ± {:>7.4} {:>8.3}\n",
+            "  {:<6} {:<10} {:<17} {:>12.1} ± {:>7.1} {:>7.1} {:>12.4} ± {:>7.4} {:>7.3} {:>12.1}\n",
             r.id,
             b["reference"].as_str().unwrap_or("(frame)"),
             e.status,
-            f("params", "range_offset_m"),
-            f("sigma", "range_offset_m"),
+            f("params", Param::RangeOffset),
+            f("sigma", Param::RangeOffset),
             t.range_offset_m,
-            f("params", "azimuth_offset_deg"),
-            f("sigma", "azimuth_offset_deg"),
+            f("params", Param::AzimuthOffset),
+            f("sigma", Param::AzimuthOffset),
             t.azimuth_offset_deg,
+            worst,
         );
+    }
+    if let (Ok(buffer), Ok(in_force)) = (state.buffer.lock(), state.in_force.read()) {
+        let obs = buffer
+            .recent_snapshot(crate::api::QUALITY_SPAN_S)
+            .observations(&state.config);
+        let q = crate::tracks::quality(&state.config, &obs, &in_force.biases);
+        if let (Some(raw), Some(corrected)) = (q.raw_median_m, q.corrected_median_m) {
+            s += &format!(
+                "  target splitting (median distance between radars' pictures of one target): raw {raw:.0} m, corrected {corrected:.0} m\n"
+            );
+        }
     }
     s
 }
