@@ -86,11 +86,6 @@ impl<S: Timed + Copy> Series<S> {
     pub fn is_empty(&self) -> bool {
         self.samples.is_empty()
     }
-
-    /// Times of one target's samples.
-    pub fn times(&self, range: Range<usize>) -> impl Iterator<Item = f64> + '_ {
-        self.samples[range].iter().map(|s| s.time_s())
-    }
 }
 
 /// The engine's input: every radar's plots and the reference positions inside the window.
@@ -298,7 +293,7 @@ mod tests {
         }
         let o = b.finish(975.0);
         let r = &o.radars[0];
-        let times: Vec<f64> = r.times(r.by_target[&0].clone()).collect();
-        assert_eq!(times, vec![30.0, 50.0, 1000.0]);
+        let times = &r.times[r.by_target[&0].clone()];
+        assert_eq!(times, [30.0, 50.0, 1000.0]);
     }
 }

@@ -20,7 +20,7 @@ use nalgebra::{
 use crate::alignment::{Observations, Segment, align};
 use crate::config::{Config, RegistrationConfig, Weighting};
 use crate::geometry::{Frame, Located, east_north_projection};
-use crate::registration::params::{BiasCovariance, BiasVector, N_PARAMS, Param, ParamMask};
+use crate::registration::params::{BiasCovariance, BiasVector, N_PARAMS, Param};
 
 type Matrix2x12 = SMatrix<f64, 2, 12>;
 type Matrix12 = SMatrix<f64, 12, 12>;
@@ -1029,10 +1029,6 @@ impl<'a> Problem<'a> {
         let block = cov.view((b.offset, b.offset), (n, n)).into_owned();
         let (_, c) = scaled_inverse(&block);
         c
-    }
-
-    pub fn mask(&self, radar: usize) -> ParamMask {
-        self.config.radars[radar].estimate
     }
 }
 
