@@ -456,9 +456,7 @@ pub async fn demo(args: &DemoArgs) -> Result<(), CliError> {
         .take_while(|p| p.time_s - t0 <= args.duration)
         .count() as u64;
     for _ in 0..500 {
-        let received: u64 = (0..config.radars.len())
-            .map(|i| state.radar_stats(i).0)
-            .sum();
+        let received: u64 = state.plots_received_total();
         let queued = state.ingest.max_capacity() - state.ingest.capacity();
         if interrupted || (received >= streamed && queued == 0) {
             break;

@@ -544,9 +544,7 @@ async fn stats(State(state): State<AppStateRef>) -> Result<Json<Value>, AppError
         (b.len(), b.reference_len(), b.evicted_cap, b.evicted_window)
     };
     let tracks = state.tracks.lock().map_err(poisoned)?.len();
-    let plots: u64 = (0..state.config.radars.len())
-        .map(|i| state.radar_stats(i).0)
-        .sum();
+    let plots: u64 = state.plots_received_total();
     Ok(Json(json!({
         "plots_accepted": plots,
         "ingest_queue_depth": state.ingest.max_capacity() - state.ingest.capacity(),

@@ -121,6 +121,14 @@ impl AppState {
         (n, (n > 0).then_some(t))
     }
 
+    /// Plots accepted so far over all radars.
+    pub fn plots_received_total(&self) -> u64 {
+        self.stats
+            .iter()
+            .map(|s| s.plots_received.load(Ordering::Relaxed))
+            .sum()
+    }
+
     /// Only the ingest consumer writes the counters, so a load and a store suffice.
     fn count_plot(&self, p: &Plot) {
         let s = &self.stats[p.radar];
@@ -396,10 +404,17 @@ pub async fn start(config: Config, listeners: Listeners) -> Result<Running, Serv
             let period = Duration::from_secs_f64(state.config.registration.interval_s);
             let mut ticker = tokio::time::interval_at(tokio::time::Instant::now() + period, period);
             ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            let mut seen = 0;
             loop {
                 tokio::select! {
                     _ = token.cancelled() => break,
                     _ = ticker.tick() => {
+                        // Nothing new since the last periodic run: the result would be the same.
+                        let received = state.plots_received_total();
+                        if received == seen {
+                            continue;
+                        }
+                        seen = received;
                         tokio::select! {
                             _ = token.cancelled() => break,
                             r = state.run_registration(Trigger::Periodic) => {
