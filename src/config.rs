@@ -152,6 +152,8 @@ struct RawServer {
     ingest_queue: usize,
     track_timeout_s: f64,
     shutdown_timeout_s: f64,
+    tcp_max_connections: usize,
+    tcp_idle_timeout_s: f64,
 }
 
 impl Default for RawServer {
@@ -165,6 +167,8 @@ impl Default for RawServer {
             ingest_queue: d.ingest_queue,
             track_timeout_s: d.track_timeout_s,
             shutdown_timeout_s: d.shutdown_timeout_s,
+            tcp_max_connections: d.tcp_max_connections,
+            tcp_idle_timeout_s: d.tcp_idle_timeout_s,
         }
     }
 }
@@ -234,6 +238,10 @@ pub struct ServerConfig {
     pub track_timeout_s: f64,
     /// Deadline for graceful shutdown.
     pub shutdown_timeout_s: f64,
+    /// Concurrent TCP stations; one more is told so and closed.
+    pub tcp_max_connections: usize,
+    /// A TCP connection silent for this long is closed.
+    pub tcp_idle_timeout_s: f64,
 }
 
 impl Default for ServerConfig {
@@ -246,6 +254,8 @@ impl Default for ServerConfig {
             ingest_queue: 256,
             track_timeout_s: 60.0,
             shutdown_timeout_s: 10.0,
+            tcp_max_connections: 1024,
+            tcp_idle_timeout_s: 300.0,
         }
     }
 }
@@ -405,6 +415,10 @@ impl Config {
         let s = raw.server;
         positive("server.track_timeout_s", s.track_timeout_s)?;
         positive("server.shutdown_timeout_s", s.shutdown_timeout_s)?;
+        positive("server.tcp_idle_timeout_s", s.tcp_idle_timeout_s)?;
+        if s.tcp_max_connections == 0 {
+            return Err(invalid("server.tcp_max_connections", "must be at least 1"));
+        }
         if s.body_limit_bytes == 0 {
             return Err(invalid("server.body_limit_bytes", "must be at least 1"));
         }
@@ -435,6 +449,8 @@ impl Config {
                 ingest_queue: s.ingest_queue,
                 track_timeout_s: s.track_timeout_s,
                 shutdown_timeout_s: s.shutdown_timeout_s,
+                tcp_max_connections: s.tcp_max_connections,
+                tcp_idle_timeout_s: s.tcp_idle_timeout_s,
             },
         })
     }

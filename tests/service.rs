@@ -582,3 +582,40 @@ async fn openapi_document_covers_every_route() {
     assert_eq!(resp.status(), 404);
     r.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn silent_and_surplus_tcp_clients_are_closed() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = scenario();
+    let mut cfg = config(&dir.path().join("t.db"), &s.config);
+    cfg.server.tcp_idle_timeout_s = 0.2;
+    cfg.server.tcp_max_connections = 1;
+    let r = spawn(cfg).await;
+    let first = TcpStream::connect(r.tcp_addr).await.unwrap();
+    // Wait until the service counts the first station.
+    for _ in 0..500 {
+        let st: Value = reqwest::get(url(&r, "/api/v1/stats"))
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        if st["tcp_connections"] == 1 {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    // A second station is told and closed.
+    let second = TcpStream::connect(r.tcp_addr).await.unwrap();
+    let mut lines = BufReader::new(second).lines();
+    let reply: Value = serde_json::from_str(&lines.next_line().await.unwrap().unwrap()).unwrap();
+    assert_eq!(reply["error"], "too many connections");
+    assert!(lines.next_line().await.unwrap().is_none());
+    // The first, silent, is closed by the idle timeout (read returns end of stream).
+    let mut first = BufReader::new(first).lines();
+    let end = tokio::time::timeout(Duration::from_secs(30), first.next_line())
+        .await
+        .unwrap();
+    assert!(end.map(|l| l.is_none()).unwrap_or(true));
+    r.stop().await;
+}

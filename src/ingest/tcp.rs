@@ -24,7 +24,12 @@ pub async fn serve(listener: TcpListener, state: Arc<AppState>, shutdown: Cancel
         tokio::select! {
             _ = shutdown.cancelled() => break,
             accepted = listener.accept() => match accepted {
-                Ok((stream, peer)) => {
+                Ok((mut stream, peer)) => {
+                    if state.connections.load(Ordering::Relaxed) >= state.config.server.tcp_max_connections as u64 {
+                        tracing::warn!(%peer, "tcp connection refused: too many connections");
+                        let _ = stream.write_all(b"{\"error\":\"too many connections\",\"line\":0}\n").await;
+                        continue;
+                    }
                     let state = state.clone();
                     let token = shutdown.clone();
                     tracker.spawn(async move {
@@ -53,9 +58,16 @@ async fn connection(
     let mut line = Vec::new();
     let mut batch = Vec::new();
     let mut line_no = 0u64;
+    let idle = std::time::Duration::from_secs_f64(state.config.server.tcp_idle_timeout_s);
+    let mut ended = Ok(());
     loop {
-        let Some(too_long) = read_line(&mut reader, &mut line, &shutdown).await? else {
-            break;
+        let too_long = match read_line(&mut reader, &mut line, &shutdown, idle).await {
+            Ok(Some(too_long)) => too_long,
+            Ok(None) => break,
+            Err(e) => {
+                ended = Err(e);
+                break;
+            }
         };
         line_no += 1;
         let error = if too_long {
@@ -82,7 +94,10 @@ async fn connection(
         };
         if let Some(message) = error {
             let reply = serde_json::json!({ "error": message, "line": line_no });
-            write.write_all(format!("{reply}\n").as_bytes()).await?;
+            if let Err(e) = write.write_all(format!("{reply}\n").as_bytes()).await {
+                ended = Err(e);
+                break;
+            }
         }
         // Hand over when no further complete line is already buffered, or when large.
         let more_buffered = reader.buffer().contains(&b'\n');
@@ -93,10 +108,11 @@ async fn connection(
             break;
         }
     }
+    // Whatever was accepted is handed over, however the connection ended.
     if !batch.is_empty() {
         state.submit(Batch::Plots(batch)).await;
     }
-    Ok(())
+    ended
 }
 
 /// Reads one line without its newline into `line`. `None` at end of stream; `Some(true)`
@@ -107,6 +123,7 @@ async fn read_line(
     reader: &mut BufReader<OwnedReadHalf>,
     line: &mut Vec<u8>,
     shutdown: &CancellationToken,
+    idle: std::time::Duration,
 ) -> std::io::Result<Option<bool>> {
     line.clear();
     let (mut too_long, mut any) = (false, false);
@@ -114,6 +131,9 @@ async fn read_line(
         if reader.buffer().is_empty() {
             tokio::select! {
                 _ = shutdown.cancelled() => return Ok(None),
+                _ = tokio::time::sleep(idle) => {
+                    return Err(std::io::Error::new(std::io::ErrorKind::TimedOut, "idle connection"));
+                }
                 filled = reader.fill_buf() => { filled?; }
             }
         }
