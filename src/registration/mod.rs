@@ -172,21 +172,22 @@ pub fn register(config: &Config, obs: &Observations, mode: Mode) -> NetworkSolut
     NetworkSolution { mode, estimates }
 }
 
-/// Pair counts: `counts[s][r]` pairs of subject `s` against radar `r`; `reference[s]`
-/// against the reference data.
+/// Pair counts: `counts[s][r]` pairs of subject `s` against radar `r`;
+/// `master_reference`, the master's against the reference data.
 struct Graph {
     counts: Vec<Vec<usize>>,
-    reference: Vec<usize>,
+    master_reference: usize,
 }
 
 fn graph(config: &Config, obs: &Observations) -> Graph {
     let n = config.radars.len();
     let mut links = Vec::new();
+    // Only the master is ever calibrated against the reference data.
+    links.push(Link {
+        subject: config.master,
+        reference: Source::Reference,
+    });
     for s in 0..n {
-        links.push(Link {
-            subject: s,
-            reference: Source::Reference,
-        });
         for r in 0..n {
             if r != s && shares_targets(obs, s, r) {
                 links.push(Link {
@@ -206,12 +207,12 @@ fn graph(config: &Config, obs: &Observations) -> Graph {
     .count_pairs();
     let mut g = Graph {
         counts: vec![vec![0; n]; n],
-        reference: vec![0; n],
+        master_reference: 0,
     };
     for (l, c) in links.iter().zip(counted) {
         match l.reference {
             Source::Radar(r) => g.counts[l.subject][r] = c,
-            Source::Reference => g.reference[l.subject] = c,
+            Source::Reference => g.master_reference = c,
         }
     }
     g
@@ -323,7 +324,7 @@ fn sequential(config: &Config, obs: &Observations) -> Vec<RadarEstimate> {
     let master = config.master;
 
     // The seed's step 2: calibrate the master against GPS/ADS-B when there is enough.
-    if g.reference[master] >= min {
+    if g.master_reference >= min {
         let (est, sensitivity) = register_one(config, obs, master, Source::Reference, &fixed);
         if est.status == Status::Accepted {
             fixed[master] = Registered {
@@ -401,7 +402,7 @@ fn joint(config: &Config, obs: &Observations) -> Vec<RadarEstimate> {
             }
         }
     }
-    let calibrated = g.reference[master] >= min;
+    let calibrated = g.master_reference >= min;
     if calibrated {
         links.push(Link {
             subject: master,
