@@ -36,6 +36,15 @@ fn url(r: &Running, path: &str) -> String {
     format!("http://{}{path}", r.http_addr)
 }
 
+async fn get_json(r: &Running, path: &str) -> Value {
+    reqwest::get(url(r, path))
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap()
+}
+
 /// Waits until the service has taken in `n` plots (ingest is asynchronous).
 async fn wait_for_plots(r: &Running, n: u64) {
     let client = reqwest::Client::new();
@@ -150,69 +159,27 @@ async fn streams_registers_stores_restarts_and_corrects() {
         .await
         .unwrap();
     assert_eq!(run["run"]["accepted"], 5, "{run}");
-    let biases: Value = client
-        .get(url(&r, "/api/v1/biases"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let biases: Value = get_json(&r, "/api/v1/biases").await;
     check_biases(&biases, &out);
 
-    let history: Value = client
-        .get(url(&r, "/api/v1/biases/E/history?limit=5"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let history: Value = get_json(&r, "/api/v1/biases/E/history?limit=5").await;
     assert_eq!(history["history"].as_array().unwrap().len(), 1);
-    let runs: Value = client
-        .get(url(&r, "/api/v1/runs?limit=10"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let runs: Value = get_json(&r, "/api/v1/runs?limit=10").await;
     assert_eq!(runs["runs"].as_array().unwrap().len(), 1);
 
     // The registration removes the target splitting.
-    let q: Value = client
-        .get(url(&r, "/api/v1/quality"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let q: Value = get_json(&r, "/api/v1/quality").await;
     let raw = q["quality"]["raw_median_m"].as_f64().unwrap();
     let corrected = q["quality"]["corrected_median_m"].as_f64().unwrap();
     assert!(corrected * 3.0 < raw, "raw {raw} corrected {corrected}");
 
-    let tracks: Value = client
-        .get(url(&r, "/api/v1/tracks?detail=true"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let tracks: Value = get_json(&r, "/api/v1/tracks?detail=true").await;
     let list = tracks["tracks"].as_array().unwrap();
     assert!(!list.is_empty());
     assert!(
         list[0]["x_m"].is_number() && list[0]["vx_mps"].is_number() && list[0]["detail"].is_array()
     );
-    let radars: Value = client
-        .get(url(&r, "/api/v1/radars"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let radars: Value = get_json(&r, "/api/v1/radars").await;
     assert_eq!(radars["radars"][0]["role"], "master");
     assert_eq!(
         radars["radars"][4]["registered_against"],
@@ -253,14 +220,7 @@ async fn streams_registers_stores_restarts_and_corrects() {
 
     // Restart on the same database: the same estimates at once, applied to the next plot.
     let r = spawn(cfg.clone()).await;
-    let again: Value = client
-        .get(url(&r, "/api/v1/biases"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let again: Value = get_json(&r, "/api/v1/biases").await;
     assert_eq!(again["biases"][1]["params"], in_force_b);
     let plot = out
         .plots
@@ -277,14 +237,7 @@ async fn streams_registers_stores_restarts_and_corrects() {
     assert_eq!(resp.status(), 202);
     wait_for_plots(&r, 1).await;
     let target = plot.target.as_deref().unwrap();
-    let t: Value = client
-        .get(url(&r, &format!("/api/v1/tracks/{target}")))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let t: Value = get_json(&r, &format!("/api/v1/tracks/{target}")).await;
     let view = &t["detail"][0];
     let bias = gridlock::registration::params::NamedParams {
         range_offset_m: in_force_b["range_offset_m"].as_f64().unwrap(),
@@ -383,14 +336,7 @@ async fn bad_input_gets_its_documented_answer_and_good_data_is_kept() {
     assert!(e2["error"].as_str().unwrap().contains("longer"));
     write.shutdown().await.unwrap();
     wait_for_plots(&r, 2).await;
-    let radars: Value = client
-        .get(url(&r, "/api/v1/radars"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let radars: Value = get_json(&r, "/api/v1/radars").await;
     assert_eq!(
         radars["radars"][0]["plots_received"], 2,
         "only the two good TCP plots"
@@ -487,14 +433,7 @@ async fn overload_answers_503_with_retry_after_and_loses_nothing_accepted() {
     release_tx.send(()).unwrap();
     holder.join().unwrap();
     wait_for_plots(&r, accepted).await;
-    let radars: Value = client
-        .get(url(&r, "/api/v1/radars"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let radars: Value = get_json(&r, "/api/v1/radars").await;
     assert_eq!(
         radars["radars"][0]["plots_received"].as_u64(),
         Some(accepted)
@@ -510,14 +449,7 @@ async fn openapi_document_covers_every_route() {
     let s = scenario();
     let r = spawn(config(&dir.path().join("d.db"), &s.config)).await;
     let client = reqwest::Client::new();
-    let doc: Value = client
-        .get(url(&r, "/api/v1/openapi.json"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let doc: Value = get_json(&r, "/api/v1/openapi.json").await;
     assert!(doc["openapi"].as_str().unwrap().starts_with("3.1"));
     let paths = doc["paths"].as_object().unwrap();
     for expected in [
