@@ -99,6 +99,21 @@ pub struct Observations {
     pub untargeted: usize,
 }
 
+impl Observations {
+    /// Everything within `window_s` of the newest plot, grouped for the engine.
+    pub fn collect<'a>(
+        n_radars: usize,
+        plots: impl IntoIterator<Item = &'a Plot>,
+        references: impl IntoIterator<Item = &'a ReferencePoint>,
+        window_s: f64,
+    ) -> Observations {
+        let mut b = ObservationsBuilder::new(n_radars);
+        plots.into_iter().for_each(|p| b.plot(p));
+        references.into_iter().for_each(|r| b.reference(r));
+        b.finish(window_s)
+    }
+}
+
 /// Collects plots and references, then freezes them into [`Observations`].
 #[derive(Debug, Default)]
 pub struct ObservationsBuilder {

@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use clap::{Args, ValueEnum};
 
-use crate::alignment::ObservationsBuilder;
+use crate::alignment::Observations;
 use crate::config::{Config, Mode};
 use crate::ingest::Parser;
 use crate::ingest::parse::{FileError, read_ndjson};
@@ -113,10 +113,12 @@ pub fn estimate(args: &EstimateArgs, out: &mut impl Write) -> Result<(), CliErro
         }
         None => Vec::new(),
     };
-    let mut builder = ObservationsBuilder::new(config.radars.len());
-    plots.iter().for_each(|p| builder.plot(p));
-    references.iter().for_each(|r| builder.reference(r));
-    let obs = builder.finish(config.registration.window_s);
+    let obs = Observations::collect(
+        config.radars.len(),
+        &plots,
+        &references,
+        config.registration.window_s,
+    );
     progress.say(&format!(
         "registering {} plots, {} reference positions ({mode:?})",
         plots.len(),

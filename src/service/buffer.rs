@@ -3,7 +3,7 @@
 
 use std::collections::VecDeque;
 
-use crate::alignment::{Observations, ObservationsBuilder};
+use crate::alignment::Observations;
 use crate::config::Config;
 use crate::ingest::{Plot, ReferencePoint};
 
@@ -29,10 +29,12 @@ pub struct Snapshot {
 
 impl Snapshot {
     pub fn observations(&self, config: &Config) -> Observations {
-        let mut b = ObservationsBuilder::new(config.radars.len());
-        self.plots.iter().for_each(|p| b.plot(p));
-        self.references.iter().for_each(|r| b.reference(r));
-        b.finish(self.window_s)
+        Observations::collect(
+            config.radars.len(),
+            &self.plots,
+            &self.references,
+            self.window_s,
+        )
     }
 
     pub fn newest_time(&self) -> Option<f64> {

@@ -167,10 +167,12 @@ pub struct SimOutput {
 impl SimOutput {
     /// The engine's input for these plots and references.
     pub fn observations(&self, config: &Config) -> crate::alignment::Observations {
-        let mut b = crate::alignment::ObservationsBuilder::new(config.radars.len());
-        self.plots.iter().for_each(|p| b.plot(p));
-        self.references.iter().for_each(|r| b.reference(r));
-        b.finish(config.registration.window_s)
+        crate::alignment::Observations::collect(
+            config.radars.len(),
+            &self.plots,
+            &self.references,
+            config.registration.window_s,
+        )
     }
 }
 

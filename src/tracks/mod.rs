@@ -343,9 +343,9 @@ pub fn quality(config: &Config, obs: &Observations, biases: &[BiasVector]) -> Qu
                     continue;
                 };
                 let ref_samples = &reference.samples[rrange.clone()];
-                let times: Vec<f64> = ref_samples.iter().map(|p| p.time_s).collect();
+                let times = &reference.times[rrange.clone()];
                 for p in &subject.samples[srange.clone()] {
-                    let Some(seg) = align(&times, p.time_s, max_gap) else {
+                    let Some(seg) = align(times, p.time_s, max_gap) else {
                         continue;
                     };
                     targets.insert(*target);
