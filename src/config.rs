@@ -6,6 +6,7 @@
 //! accepts it so that the same file drives `simulate` and `estimate`.
 
 use std::collections::HashSet;
+use std::net::SocketAddr;
 use std::path::Path;
 
 use serde::Deserialize;
@@ -77,6 +78,8 @@ struct RawFile {
     registration: RawRegistration,
     #[serde(default)]
     server: RawServer,
+    #[serde(default)]
+    asterix: RawAsterix,
 }
 
 #[derive(Debug, Deserialize)]
@@ -87,6 +90,8 @@ struct RawNetwork {
     master: String,
     #[serde(default = "default_mode")]
     mode: Mode,
+    origin_lat_deg: Option<f64>,
+    origin_lon_deg: Option<f64>,
 }
 
 fn default_frame() -> String {
@@ -109,6 +114,8 @@ struct RawRadar {
     azimuth_sigma_deg: f64,
     estimate: Option<Vec<String>>,
     coverage_m: Option<f64>,
+    sac: Option<u8>,
+    sic: Option<u8>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -173,6 +180,54 @@ impl Default for RawServer {
     }
 }
 
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMulticast {
+    group: String,
+    port: u16,
+    #[serde(default = "default_interface")]
+    interface: String,
+}
+
+fn default_interface() -> String {
+    "0.0.0.0".into()
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct RawAsterix {
+    udp: Vec<String>,
+    multicast: Vec<RawMulticast>,
+    tcp: Option<String>,
+    min_nacp: u8,
+    min_nucp: u8,
+    cat048_destinations: Vec<String>,
+    cat062_destinations: Vec<String>,
+    cat062_period_s: f64,
+    system_sac: u8,
+    system_sic: u8,
+    service_id: u8,
+}
+
+impl Default for RawAsterix {
+    fn default() -> Self {
+        let d = AsterixConfig::default();
+        RawAsterix {
+            udp: Vec::new(),
+            multicast: Vec::new(),
+            tcp: None,
+            min_nacp: d.min_nacp,
+            min_nucp: d.min_nucp,
+            cat048_destinations: Vec::new(),
+            cat062_destinations: Vec::new(),
+            cat062_period_s: d.cat062_period_s,
+            system_sac: d.system_sac,
+            system_sic: d.system_sic,
+            service_id: d.service_id,
+        }
+    }
+}
+
 /// One radar of the network, validated.
 #[derive(Debug, Clone)]
 pub struct RadarConfig {
@@ -185,6 +240,8 @@ pub struct RadarConfig {
     pub estimate: ParamMask,
     /// Instrumented range, for display only.
     pub coverage_m: Option<f64>,
+    /// ASTERIX data source identifier (I048/010, I034/010).
+    pub sac_sic: Option<(u8, u8)>,
 }
 
 /// Registration tuning.
@@ -260,6 +317,54 @@ impl Default for ServerConfig {
     }
 }
 
+/// A UDP multicast group to join.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Multicast {
+    pub group: std::net::Ipv4Addr,
+    pub port: u16,
+    /// Address of the interface to join on (`0.0.0.0`: the kernel's choice).
+    pub interface: std::net::Ipv4Addr,
+}
+
+/// ASTERIX listeners, reference quality filter and outputs.
+#[derive(Debug, Clone)]
+pub struct AsterixConfig {
+    pub udp: Vec<SocketAddr>,
+    pub multicast: Vec<Multicast>,
+    pub tcp: Option<String>,
+    /// CAT021 reports below this NACp (MOPS version 1 and later) are not references.
+    pub min_nacp: u8,
+    /// The same for NUCp (MOPS version 0).
+    pub min_nucp: u8,
+    /// Where corrected CAT048 plots are re-emitted.
+    pub cat048_destinations: Vec<SocketAddr>,
+    /// Where fused tracks are sent as CAT062, every `cat062_period_s`.
+    pub cat062_destinations: Vec<SocketAddr>,
+    pub cat062_period_s: f64,
+    /// This system's I062/010 and I062/015.
+    pub system_sac: u8,
+    pub system_sic: u8,
+    pub service_id: u8,
+}
+
+impl Default for AsterixConfig {
+    fn default() -> Self {
+        AsterixConfig {
+            udp: Vec::new(),
+            multicast: Vec::new(),
+            tcp: None,
+            min_nacp: 8,
+            min_nucp: 5,
+            cat048_destinations: Vec::new(),
+            cat062_destinations: Vec::new(),
+            cat062_period_s: 1.0,
+            system_sac: 0,
+            system_sic: 1,
+            service_id: 1,
+        }
+    }
+}
+
 /// The whole validated configuration.
 #[derive(Debug, Clone)]
 pub struct Config {
@@ -269,6 +374,10 @@ pub struct Config {
     pub radars: Vec<RadarConfig>,
     pub registration: RegistrationConfig,
     pub server: ServerConfig,
+    pub asterix: AsterixConfig,
+    /// The flat frame's origin on the ellipsoid (its x/y are east/north of it in the
+    /// tangent plane): needed for ADS-B references and CAT062 positions in that frame.
+    pub origin: Option<SiteGeometry>,
 }
 
 impl Config {
@@ -374,7 +483,21 @@ impl Config {
             if let Some(c) = r.coverage_m {
                 positive(&key("coverage_m"), c)?;
             }
+            let sac_sic = match (r.sac, r.sic) {
+                (Some(a), Some(b)) => Some((a, b)),
+                (None, None) => None,
+                _ => return Err(invalid(key("sac"), "sac and sic go together")),
+            };
+            if let Some(id) = sac_sic
+                && radars.iter().any(|o: &RadarConfig| o.sac_sic == Some(id))
+            {
+                return Err(invalid(
+                    key("sic"),
+                    format!("sac {} sic {} is already another radar's", id.0, id.1),
+                ));
+            }
             radars.push(RadarConfig {
+                sac_sic,
                 coverage_m: r.coverage_m,
                 id: r.id,
                 site,
@@ -425,7 +548,31 @@ impl Config {
         if s.ingest_queue == 0 {
             return Err(invalid("server.ingest_queue", "must be at least 1"));
         }
+        let origin = match (raw.network.origin_lat_deg, raw.network.origin_lon_deg) {
+            (Some(lat), Some(lon)) if frame == Frame::Flat => {
+                if !(-90.0..=90.0).contains(&lat) || !(-180.0..=360.0).contains(&lon) {
+                    return Err(invalid("network.origin_lat_deg", "not a position"));
+                }
+                Some(SiteGeometry::geodetic(lat.to_radians(), lon.to_radians(), 0.0))
+            }
+            (None, None) => None,
+            (Some(_), Some(_)) => {
+                return Err(invalid(
+                    "network.origin_lat_deg",
+                    "only the flat frame has an origin",
+                ));
+            }
+            _ => {
+                return Err(invalid(
+                    "network.origin_lat_deg",
+                    "origin_lat_deg and origin_lon_deg go together",
+                ));
+            }
+        };
+        let asterix = validate_asterix(raw.asterix)?;
         Ok(Config {
+            asterix,
+            origin,
             frame,
             master,
             mode: raw.network.mode,
@@ -455,10 +602,66 @@ impl Config {
         })
     }
 
+    /// Index of a radar by its ASTERIX data source identifier.
+    pub fn radar_by_sac_sic(&self, sac: u8, sic: u8) -> Option<usize> {
+        self.radars.iter().position(|r| r.sac_sic == Some((sac, sic)))
+    }
+
     /// Index of a radar by id.
     pub fn radar_index(&self, id: &str) -> Option<usize> {
         self.radars.iter().position(|r| r.id == id)
     }
+}
+
+fn validate_asterix(a: RawAsterix) -> Result<AsterixConfig, ConfigError> {
+    let addrs = |key: &str, list: Vec<String>| {
+        list.iter()
+            .map(|s| {
+                s.parse::<SocketAddr>()
+                    .map_err(|e| invalid(format!("asterix.{key}"), format!("{s:?}: {e}")))
+            })
+            .collect::<Result<Vec<_>, _>>()
+    };
+    let mut multicast = Vec::new();
+    for (i, m) in a.multicast.into_iter().enumerate() {
+        let key = |k: &str| format!("asterix.multicast[{i}].{k}");
+        let group: std::net::Ipv4Addr = m
+            .group
+            .parse()
+            .map_err(|e| invalid(key("group"), format!("{e}")))?;
+        if !group.is_multicast() {
+            return Err(invalid(key("group"), format!("{group} is not a multicast group")));
+        }
+        let interface = m
+            .interface
+            .parse()
+            .map_err(|e| invalid(key("interface"), format!("{e}")))?;
+        multicast.push(Multicast {
+            group,
+            port: m.port,
+            interface,
+        });
+    }
+    if a.min_nacp > 11 {
+        return Err(invalid("asterix.min_nacp", "NACp runs from 0 to 11"));
+    }
+    if a.min_nucp > 9 {
+        return Err(invalid("asterix.min_nucp", "NUCp runs from 0 to 9"));
+    }
+    positive("asterix.cat062_period_s", a.cat062_period_s)?;
+    Ok(AsterixConfig {
+        udp: addrs("udp", a.udp)?,
+        multicast,
+        tcp: a.tcp,
+        min_nacp: a.min_nacp,
+        min_nucp: a.min_nucp,
+        cat048_destinations: addrs("cat048_destinations", a.cat048_destinations)?,
+        cat062_destinations: addrs("cat062_destinations", a.cat062_destinations)?,
+        cat062_period_s: a.cat062_period_s,
+        system_sac: a.system_sac,
+        system_sic: a.system_sic,
+        service_id: a.service_id,
+    })
 }
 
 fn finite(key: &str, v: f64) -> Result<(), ConfigError> {

@@ -20,6 +20,7 @@
 
 pub mod alignment;
 pub mod api;
+pub mod asterix;
 pub mod cli;
 pub mod config;
 pub mod geometry;
