@@ -273,6 +273,45 @@ impl SiteGeometry {
         }
     }
 
+    /// The bias-corrected slant range and azimuth of a plot as seen from the configured
+    /// site: what the radar would have measured without its errors.
+    pub fn correct(
+        &self,
+        bias: &BiasVector,
+        range_m: f64,
+        azimuth_rad: f64,
+        altitude_m: f64,
+    ) -> Option<(f64, f64)> {
+        let located = self.locate(bias, range_m, azimuth_rad, altitude_m)?;
+        Some(self.observe(0.0, 0.0, &located.position))
+    }
+
+    /// East and north of an ECEF point in this point's tangent plane: the projection
+    /// that relates the flat frame to the ellipsoid.
+    pub fn to_tangent_plane(&self, p: &Vector3<f64>) -> (f64, f64) {
+        let local = self.basis.transpose() * (p - self.origin);
+        (local.x, local.y)
+    }
+
+    /// The inverse: the point at ellipsoidal height `height_m` whose tangent-plane east
+    /// and north are the given ones.
+    pub fn from_tangent_plane(&self, east_m: f64, north_m: f64, height_m: f64) -> Geodetic {
+        let up = self.basis.column(2).into_owned();
+        let base = self.shifted(east_m, north_m);
+        let mut u = height_m;
+        let mut g = ecef_to_geodetic(&(base + up * u));
+        // dh/du is the cosine of the angle between the two verticals: close to one.
+        for _ in 0..5 {
+            let dh = g.height_m - height_m;
+            if dh.abs() < 1e-6 {
+                break;
+            }
+            u -= dh;
+            g = ecef_to_geodetic(&(base + up * u));
+        }
+        g
+    }
+
     /// Local elevation of a point as seen from the configured site, radians.
     pub fn elevation(&self, p: &Vector3<f64>) -> f64 {
         let local = self.basis.transpose() * (p - self.origin);
@@ -382,5 +421,28 @@ mod tests {
             - site.locate(&b, rho, az - 1e-6, h).unwrap().position)
             / 2e-6;
         assert!((da - l.d_azimuth).norm() < 1e-3 * da.norm());
+    }
+
+    #[test]
+    fn tangent_plane_round_trips() {
+        let plane = SiteGeometry::geodetic(48.0f64.to_radians(), 2.0f64.to_radians(), 0.0);
+        for (e, n, h) in [(0.0, 0.0, 0.0), (250_000.0, -120_000.0, 11_000.0), (-3.0e5, 3.0e5, 50.0)] {
+            let g = plane.from_tangent_plane(e, n, h);
+            assert!((g.height_m - h).abs() < 1e-5, "{g:?}");
+            let (x, y) = plane.to_tangent_plane(&geodetic_to_ecef(g));
+            assert!((x - e).abs() < 1e-6 && (y - n).abs() < 1e-6, "{x} {y}");
+        }
+    }
+
+    #[test]
+    fn correction_undoes_the_bias() {
+        let mut b = BiasVector::zeros();
+        b[Param::RangeOffset.slot()] = 300.0;
+        b[Param::AzimuthOffset.slot()] = 0.002;
+        let site = SiteGeometry::flat(1000.0, -2000.0);
+        let (r, a) = site.correct(&b, 50_300.0, 1.002, 0.0).unwrap();
+        assert!((r - 50_000.0).abs() < 1e-6 && (a - 1.0).abs() < 1e-12, "{r} {a}");
+        let (r0, a0) = site.correct(&BiasVector::zeros(), 50_300.0, 1.002, 0.0).unwrap();
+        assert!((r0 - 50_300.0).abs() < 1e-6 && (a0 - 1.002).abs() < 1e-12);
     }
 }

@@ -112,6 +112,82 @@ pub fn block_len(data: &[u8]) -> Result<usize, DecodeError> {
     Ok(declared)
 }
 
+/// A decoded record of a category gridlock reads.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Message {
+    TargetReport(cat048::TargetReport),
+    Service(cat034::ServiceMessage),
+    Adsb(cat021::AdsbReport),
+}
+
+impl Message {
+    pub fn to_json(&self) -> serde_json::Value {
+        match self {
+            Message::TargetReport(r) => r.to_json(),
+            Message::Service(m) => m.to_json(),
+            Message::Adsb(r) => r.to_json(),
+        }
+    }
+}
+
+/// What one step through a datagram found.
+#[derive(Debug)]
+pub enum Event<'a> {
+    /// A record, with the index of its block in the datagram.
+    Record {
+        block: usize,
+        record: Record<'a>,
+        message: Message,
+    },
+    /// A whole block of a category gridlock does not read, skipped by its length.
+    OtherCategory(u8),
+    /// A broken block or record; what followed it in the same block is lost.
+    Error(DecodeError),
+}
+
+/// Walks every record of every block of `data`, in order.
+pub fn decode(data: &[u8], mut on: impl FnMut(Event<'_>)) {
+    for (index, block) in blocks(data).enumerate() {
+        let block = match block {
+            Ok(b) => b,
+            Err(e) => return on(Event::Error(e)),
+        };
+        let uap = match block.category {
+            cat048::CATEGORY => cat048::UAP,
+            cat034::CATEGORY => cat034::UAP,
+            cat021::CATEGORY => cat021::UAP,
+            other => {
+                on(Event::OtherCategory(other));
+                continue;
+            }
+        };
+        for record in records(uap, block.records) {
+            // A record that cannot be sized ends the block; one that lacks a mandatory
+            // item is refused alone, its length being known.
+            let record = match record {
+                Ok(r) => r,
+                Err(e) => {
+                    on(Event::Error(e));
+                    break;
+                }
+            };
+            let message = match block.category {
+                cat048::CATEGORY => cat048::decode(&record).map(Message::TargetReport),
+                cat034::CATEGORY => cat034::decode(&record).map(Message::Service),
+                _ => cat021::decode(&record).map(Message::Adsb),
+            };
+            match message {
+                Ok(message) => on(Event::Record {
+                    block: index,
+                    record,
+                    message,
+                }),
+                Err(e) => on(Event::Error(e)),
+            }
+        }
+    }
+}
+
 /// How an item's length is found, as the category specifications define it.
 #[derive(Debug, Clone, Copy)]
 pub enum Format {

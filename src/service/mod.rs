@@ -4,18 +4,20 @@
 //! on its cancellation token.
 
 pub mod buffer;
+pub mod publish;
 
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, RwLock};
 use std::time::{Duration, SystemTime};
 
-use tokio::net::TcpListener;
+use tokio::net::{TcpListener, UdpSocket};
 use tokio::sync::{Mutex, broadcast, mpsc};
 use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
 
 use crate::config::Config;
+use crate::ingest::asterix::{AsterixStats, RadarService, Translator};
 use crate::ingest::{Parser, Plot, ReferencePoint};
 use crate::registration::params::BiasVector;
 use crate::registration::{Status, register};
@@ -111,6 +113,12 @@ pub struct AppState {
     pub runs: std::sync::Mutex<RunCounters>,
     /// Accepted-to-track-updated latency of recent batches, seconds.
     pub latency_s: std::sync::Mutex<std::collections::VecDeque<f64>>,
+    /// ASTERIX: SAC/SIC mapping and reference quality filter, counters, each radar's
+    /// CAT034 status, and the CAT048/CAT062 sender when outputs are configured.
+    pub asterix: Translator,
+    pub asterix_stats: AsterixStats,
+    pub radar_service: RwLock<Vec<RadarService>>,
+    pub publisher: Option<publish::Publisher>,
 }
 
 impl AppState {
@@ -291,13 +299,29 @@ impl AppState {
 pub struct Listeners {
     pub http: TcpListener,
     pub tcp: TcpListener,
+    /// ASTERIX over UDP: the unicast sockets, then the multicast ones.
+    pub asterix_udp: Vec<UdpSocket>,
+    pub asterix_tcp: Option<TcpListener>,
 }
 
 impl Listeners {
     pub async fn bind(config: &Config) -> std::io::Result<Listeners> {
+        let mut asterix_udp = Vec::new();
+        for addr in &config.asterix.udp {
+            asterix_udp.push(UdpSocket::bind(addr).await?);
+        }
+        for m in &config.asterix.multicast {
+            asterix_udp.push(crate::ingest::asterix::bind_multicast(m)?);
+        }
+        let asterix_tcp = match &config.asterix.tcp {
+            Some(a) => Some(TcpListener::bind(a).await?),
+            None => None,
+        };
         Ok(Listeners {
             http: TcpListener::bind(&config.server.http).await?,
             tcp: TcpListener::bind(&config.server.tcp).await?,
+            asterix_udp,
+            asterix_tcp,
         })
     }
 }
@@ -306,6 +330,8 @@ impl Listeners {
 pub struct Running {
     pub http_addr: SocketAddr,
     pub tcp_addr: SocketAddr,
+    pub asterix_udp_addrs: Vec<SocketAddr>,
+    pub asterix_tcp_addr: Option<SocketAddr>,
     pub state: Arc<AppState>,
     pub shutdown: CancellationToken,
     tasks: Vec<JoinHandle<()>>,
@@ -349,6 +375,7 @@ pub async fn start(config: Config, listeners: Listeners) -> Result<Running, Serv
         }
         latest[i] = store.history(&r.id, 1).await?.into_iter().next();
     }
+    let publisher = publish::Publisher::bind(&config).await?;
     let (tx, mut rx) = mpsc::channel(config.server.ingest_queue);
     let (events, _) = broadcast::channel(4096);
     let state = Arc::new(AppState {
@@ -368,11 +395,25 @@ pub async fn start(config: Config, listeners: Listeners) -> Result<Running, Serv
         latency_s: std::sync::Mutex::new(std::collections::VecDeque::with_capacity(
             LATENCY_SAMPLES,
         )),
+        asterix: Translator::new(&config),
+        asterix_stats: AsterixStats::default(),
+        radar_service: RwLock::new(vec![RadarService::default(); n]),
+        publisher,
         config,
     });
     let shutdown = CancellationToken::new();
     let http_addr = listeners.http.local_addr()?;
     let tcp_addr = listeners.tcp.local_addr()?;
+    let asterix_udp_addrs = listeners
+        .asterix_udp
+        .iter()
+        .map(UdpSocket::local_addr)
+        .collect::<std::io::Result<Vec<_>>>()?;
+    let asterix_tcp_addr = listeners
+        .asterix_tcp
+        .as_ref()
+        .map(TcpListener::local_addr)
+        .transpose()?;
 
     let consumer = {
         let state = state.clone();
@@ -451,13 +492,35 @@ pub async fn start(config: Config, listeners: Listeners) -> Result<Running, Serv
         tokio::spawn(crate::ingest::tcp::serve(listeners.tcp, state, token))
     };
 
-    tracing::info!(%http_addr, %tcp_addr, "gridlock listening");
+    let mut tasks = vec![http, tcp, registration];
+    for socket in listeners.asterix_udp {
+        tasks.push(tokio::spawn(crate::ingest::asterix::serve_udp(
+            socket,
+            state.clone(),
+            shutdown.clone(),
+        )));
+    }
+    if let Some(listener) = listeners.asterix_tcp {
+        tasks.push(tokio::spawn(crate::ingest::asterix::serve_tcp(
+            listener,
+            state.clone(),
+            shutdown.clone(),
+        )));
+    }
+    tasks.push(tokio::spawn(publish::run_cat062(
+        state.clone(),
+        shutdown.clone(),
+    )));
+
+    tracing::info!(%http_addr, %tcp_addr, asterix_udp = ?asterix_udp_addrs, asterix_tcp = ?asterix_tcp_addr, "gridlock listening");
     Ok(Running {
         http_addr,
         tcp_addr,
+        asterix_udp_addrs,
+        asterix_tcp_addr,
         state,
         shutdown,
-        tasks: vec![http, tcp, registration],
+        tasks,
         consumer,
     })
 }

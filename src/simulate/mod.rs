@@ -576,11 +576,10 @@ pub fn flat_equivalent(config: &Config, output: &SimOutput) -> (Config, SimOutpu
         .sum::<Vector3<f64>>()
         / config.radars.len() as f64;
     let g = crate::geometry::ecef_to_geodetic(&centroid);
-    let basis = crate::geometry::enu_basis(g.lat_rad, g.lon_rad);
-    let origin = geodetic_to_ecef(Geodetic { height_m: 0.0, ..g });
+    let plane = crate::geometry::SiteGeometry::geodetic(g.lat_rad, g.lon_rad, 0.0);
     let project = |p: &Vector3<f64>| {
-        let local = basis.transpose() * (p - origin);
-        Vector3::new(local.x, local.y, 0.0)
+        let (x, y) = plane.to_tangent_plane(p);
+        Vector3::new(x, y, 0.0)
     };
     let mut flat = config.clone();
     flat.frame = Frame::Flat;

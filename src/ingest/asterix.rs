@@ -1,0 +1,611 @@
+//! ASTERIX ingest: decoded CAT048 reports become plots, CAT021 reports reference
+//! positions, CAT034 messages each radar's service status; and the listeners (UDP
+//! unicast, UDP multicast, TCP) that feed them to the service.
+//!
+//! Radars are found by SAC/SIC (`sac`, `sic` on `[[radar]]`). A plot's identity is its
+//! Mode S address (six hex digits), else its Mode 3/A code (`A` + four octal digits).
+//! Flight level becomes `altitude_m` through the standard atmosphere
+//! ([`crate::asterix::flight_level_to_m`]). Times of day become absolute times by
+//! [`crate::asterix::resolve_time_of_day`] against the receive clock.
+//!
+//! Over UDP nothing can push back: when the ingest queue is full the datagram's plots
+//! are dropped and counted per radar (`udp_queue_full`). Over TCP the connection is
+//! simply not read while the queue is full, as for NDJSON.
+
+use std::collections::HashMap;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use tokio::io::AsyncReadExt;
+use tokio::net::{TcpListener, TcpStream, UdpSocket};
+use tokio_util::sync::CancellationToken;
+
+use crate::asterix::cat021::{self, AdsbReport};
+use crate::asterix::cat034::{MessageType, ServiceMessage};
+use crate::asterix::cat048::{self, TargetReport};
+use crate::asterix::{self, DecodeError, Event, Message, address_id, mode3a_id};
+use crate::config::Config;
+use crate::geometry::{Frame, Geodetic, geodetic_to_ecef};
+use crate::ingest::{Plot, ReferencePoint};
+use crate::registration::params::BiasVector;
+use crate::service::{AppState, Batch};
+
+/// Largest datagram read.
+const MAX_DATAGRAM: usize = 65_536;
+
+/// Why a decoded record was not used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Refusal {
+    pub radar: Option<usize>,
+    pub reason: &'static str,
+}
+
+fn refuse(radar: Option<usize>, reason: &'static str) -> Refusal {
+    Refusal { radar, reason }
+}
+
+/// A radar's latest CAT034 status: what it says about itself.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RadarService {
+    /// Time of the latest service message, UNIX seconds.
+    pub last_message_s: Option<f64>,
+    pub north_markers: u64,
+    pub rotation_period_s: Option<f64>,
+    pub site: Option<asterix::cat034::SitePosition>,
+    /// I034/090: the station's own range and azimuth error estimate.
+    pub collimation_range_m: Option<f64>,
+    pub collimation_azimuth_deg: Option<f64>,
+}
+
+impl RadarService {
+    fn apply(&mut self, m: &ServiceMessage, time_s: Option<f64>) {
+        if time_s.is_some() {
+            self.last_message_s = time_s;
+        }
+        if m.message_type == MessageType::NorthMarker {
+            self.north_markers += 1;
+        }
+        if m.rotation_period_s.is_some() {
+            self.rotation_period_s = m.rotation_period_s;
+        }
+        if m.site.is_some() {
+            self.site = m.site;
+        }
+        if let Some(c) = m.collimation {
+            self.collimation_range_m = Some(c.range_error_nm * asterix::NM_M);
+            self.collimation_azimuth_deg = Some(c.azimuth_error_deg);
+        }
+    }
+}
+
+/// What one datagram (or TCP chunk) gave.
+#[derive(Debug, Default)]
+pub struct Decoded {
+    pub plots: Vec<Plot>,
+    pub references: Vec<ReferencePoint>,
+    pub service: Vec<(usize, ServiceMessage, Option<f64>)>,
+    /// The CAT048 blocks to re-emit: records of known radars, position corrected.
+    pub corrected: Vec<u8>,
+    pub refused: Vec<Refusal>,
+    pub errors: Vec<DecodeError>,
+    /// Records read, by category 48, 34, 21.
+    pub records: [u64; 3],
+    pub other_blocks: u64,
+}
+
+/// Turns decoded ASTERIX into plots and references for one configuration.
+#[derive(Debug, Clone)]
+pub struct Translator {
+    by_source: HashMap<(u8, u8), usize>,
+    frame: Frame,
+    origin: Option<crate::geometry::SiteGeometry>,
+    min_nacp: u8,
+    min_nucp: u8,
+}
+
+impl Translator {
+    pub fn new(config: &Config) -> Translator {
+        Translator {
+            by_source: config
+                .radars
+                .iter()
+                .enumerate()
+                .filter_map(|(i, r)| r.sac_sic.map(|s| (s, i)))
+                .collect(),
+            frame: config.frame,
+            origin: config.origin.clone(),
+            min_nacp: config.asterix.min_nacp,
+            min_nucp: config.asterix.min_nucp,
+        }
+    }
+
+    pub fn radar(&self, sac: u8, sic: u8) -> Option<usize> {
+        self.by_source.get(&(sac, sic)).copied()
+    }
+
+    /// A CAT048 report as a plot; `reference_s` resolves its time of day.
+    pub fn plot(&self, r: &TargetReport, reference_s: f64) -> Result<Plot, Refusal> {
+        let radar = self
+            .radar(r.sac, r.sic)
+            .ok_or(refuse(None, "asterix_unknown_source"))?;
+        let no = |reason| refuse(Some(radar), reason);
+        if r.descriptor.is_some_and(|d| d.simulated || d.test_target) {
+            return Err(no("asterix_test_target"));
+        }
+        let tod = r.time_of_day_s.ok_or(no("asterix_no_time"))?;
+        let (rho, theta) = r.rho_nm.zip(r.theta_deg).ok_or(no("asterix_no_position"))?;
+        if rho <= 0.0 {
+            return Err(no("asterix_zero_range"));
+        }
+        let altitude_m = r
+            .flight_level
+            .filter(|f| !f.garbled)
+            .map(|f| asterix::flight_level_to_m(f.fl));
+        if altitude_m.is_none() && self.frame == Frame::Wgs84 {
+            return Err(no("asterix_no_altitude"));
+        }
+        let target = match (r.address, r.mode3a) {
+            (Some(a), _) => Some(address_id(a).into()),
+            (None, Some(m)) if !m.garbled && !m.not_validated => Some(mode3a_id(m.code).into()),
+            _ => None,
+        };
+        Ok(Plot {
+            radar,
+            time_s: asterix::resolve_time_of_day(tod, reference_s),
+            range_m: rho * asterix::NM_M,
+            azimuth_rad: theta.to_radians(),
+            target,
+            altitude_m,
+            track: r.track_number.map(u32::from),
+        })
+    }
+
+    /// A CAT021 report as a reference position, when its quality allows.
+    pub fn reference(&self, r: &AdsbReport, reference_s: f64) -> Result<ReferencePoint, Refusal> {
+        if r.simulated || r.test_target {
+            return Err(refuse(None, "asterix_test_target"));
+        }
+        let address = r.address.ok_or(refuse(None, "asterix_no_address"))?;
+        let tod = r.time_of_day_s.ok_or(refuse(None, "asterix_no_time"))?;
+        let (lat, lon) = r.lat_deg.zip(r.lon_deg).ok_or(refuse(None, "asterix_no_position"))?;
+        let bound_m = cat021::position_bound_m(r)
+            .filter(|_| cat021::meets_quality(r, self.min_nacp, self.min_nucp))
+            .ok_or(refuse(None, "asterix_low_quality"))?;
+        let height_m = r
+            .geometric_height_ft
+            .or(r.flight_level.map(|fl| fl * 100.0))
+            .map(|ft| ft * asterix::FT_M)
+            .ok_or(refuse(None, "asterix_no_height"))?;
+        let g = Geodetic {
+            lat_rad: lat.to_radians(),
+            lon_rad: lon.to_radians(),
+            height_m,
+        };
+        let position = match self.frame {
+            Frame::Wgs84 => geodetic_to_ecef(g),
+            Frame::Flat => {
+                let origin = self.origin.as_ref().ok_or(refuse(None, "asterix_no_origin"))?;
+                let (x, y) = origin.to_tangent_plane(&geodetic_to_ecef(g));
+                nalgebra::Vector3::new(x, y, 0.0)
+            }
+        };
+        Ok(ReferencePoint {
+            time_s: asterix::resolve_time_of_day(tod, reference_s),
+            target: address_id(address).into(),
+            position,
+            // A 95% horizontal bound is 2.45 sigma of a circular normal.
+            sigma_m: bound_m / 2.4477,
+        })
+    }
+
+    /// Decodes a datagram; with `corrections`, also builds the corrected CAT048 blocks.
+    pub fn decode(
+        &self,
+        config: &Config,
+        data: &[u8],
+        reference_s: f64,
+        corrections: Option<&[BiasVector]>,
+    ) -> Decoded {
+        let mut out = Decoded::default();
+        let mut pending: Option<(usize, Vec<u8>)> = None;
+        let flush = |pending: &mut Option<(usize, Vec<u8>)>, corrected: &mut Vec<u8>| {
+            if let Some((_, records)) = pending.take()
+                && !records.is_empty()
+            {
+                asterix::write_block(cat048::CATEGORY, &records, corrected);
+            }
+        };
+        asterix::decode(data, |event| match event {
+            Event::Record {
+                block,
+                record,
+                message,
+            } => match message {
+                Message::TargetReport(r) => {
+                    out.records[0] += 1;
+                    match self.plot(&r, reference_s) {
+                        Ok(plot) => {
+                            if let Some(biases) = corrections {
+                                if pending.as_ref().is_some_and(|(b, _)| *b != block) {
+                                    flush(&mut pending, &mut out.corrected);
+                                }
+                                let records = &mut pending.get_or_insert((block, Vec::new())).1;
+                                corrected_record(config, &plot, &biases[plot.radar], &record, records);
+                            }
+                            out.plots.push(plot);
+                        }
+                        Err(refusal) => out.refused.push(refusal),
+                    }
+                }
+                Message::Service(m) => {
+                    out.records[1] += 1;
+                    match self.radar(m.sac, m.sic) {
+                        Some(radar) => {
+                            let t = m
+                                .time_of_day_s
+                                .map(|tod| asterix::resolve_time_of_day(tod, reference_s));
+                            out.service.push((radar, m, t));
+                        }
+                        None => out.refused.push(refuse(None, "asterix_unknown_source")),
+                    }
+                }
+                Message::Adsb(r) => {
+                    out.records[2] += 1;
+                    match self.reference(&r, reference_s) {
+                        Ok(p) => out.references.push(p),
+                        Err(refusal) => out.refused.push(refusal),
+                    }
+                }
+            },
+            Event::OtherCategory(_) => out.other_blocks += 1,
+            Event::Error(e) => out.errors.push(e),
+        });
+        flush(&mut pending, &mut out.corrected);
+        out
+    }
+}
+
+/// Appends the record with its position replaced by the bias-corrected one. A plot
+/// whose correction has no solution is re-emitted as received.
+fn corrected_record(
+    config: &Config,
+    plot: &Plot,
+    bias: &BiasVector,
+    record: &asterix::Record,
+    out: &mut Vec<u8>,
+) {
+    let start = out.len();
+    out.extend_from_slice(record.bytes());
+    if bias.iter().all(|b| *b == 0.0) {
+        return;
+    }
+    let site = &config.radars[plot.radar].site;
+    if let Some((range_m, azimuth_rad)) = site.correct(
+        bias,
+        plot.range_m,
+        plot.azimuth_rad,
+        plot.altitude_m.unwrap_or(0.0),
+    ) {
+        cat048::rewrite_position(
+            &mut out[start..],
+            record,
+            range_m / asterix::NM_M,
+            azimuth_rad.to_degrees(),
+        );
+    }
+}
+
+/// ASTERIX ingest counters.
+#[derive(Debug, Default)]
+pub struct AsterixStats {
+    pub datagrams: AtomicU64,
+    pub cat048_records: AtomicU64,
+    pub cat034_records: AtomicU64,
+    pub cat021_records: AtomicU64,
+    pub other_blocks: AtomicU64,
+    pub decode_errors: AtomicU64,
+    pub cat048_forwarded_octets: AtomicU64,
+}
+
+impl AppState {
+    /// Counts and hands over what a datagram gave; `wait` blocks on a full queue (TCP),
+    /// otherwise its plots are dropped and counted (UDP).
+    async fn accept_asterix(&self, d: Decoded, peer: SocketAddr, wait: bool) {
+        let s = &self.asterix_stats;
+        s.datagrams.fetch_add(1, Ordering::Relaxed);
+        s.cat048_records.fetch_add(d.records[0], Ordering::Relaxed);
+        s.cat034_records.fetch_add(d.records[1], Ordering::Relaxed);
+        s.cat021_records.fetch_add(d.records[2], Ordering::Relaxed);
+        s.other_blocks.fetch_add(d.other_blocks, Ordering::Relaxed);
+        for e in &d.errors {
+            let n = s.decode_errors.fetch_add(1, Ordering::Relaxed) + 1;
+            self.count_rejected(None, e.reason());
+            // Logged at 1, 2, 4, 8, … errors: a broken feed cannot flood the log.
+            if n.is_power_of_two() {
+                tracing::warn!(%peer, error = %e, total = n, "ASTERIX block skipped");
+            }
+        }
+        for r in &d.refused {
+            self.count_rejected(r.radar, r.reason);
+        }
+        if !d.service.is_empty()
+            && let Ok(mut status) = self.radar_service.write()
+        {
+            for (radar, m, t) in &d.service {
+                status[*radar].apply(m, *t);
+            }
+        }
+        if !d.corrected.is_empty()
+            && let Some(out) = &self.publisher
+        {
+            s.cat048_forwarded_octets
+                .fetch_add(d.corrected.len() as u64, Ordering::Relaxed);
+            out.send_cat048(&d.corrected);
+        }
+        if !d.references.is_empty() {
+            let refs = Batch::References(d.references);
+            // References are few and precious: wait for them even on UDP.
+            self.submit(refs).await;
+        }
+        if d.plots.is_empty() {
+            return;
+        }
+        if wait {
+            self.submit(Batch::Plots(d.plots)).await;
+            return;
+        }
+        let radars: Vec<usize> = d.plots.iter().map(|p| p.radar).collect();
+        if !self.try_submit(Batch::Plots(d.plots)) {
+            for r in radars {
+                self.count_rejected(Some(r), "udp_queue_full");
+            }
+        }
+    }
+
+    fn decode_asterix(&self, data: &[u8]) -> Decoded {
+        let now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0.0, |d| d.as_secs_f64());
+        let in_force = self
+            .publisher
+            .as_ref()
+            .filter(|p| p.forwards_cat048())
+            .and_then(|_| self.in_force.read().ok().map(|g| g.clone()));
+        self.asterix.decode(
+            &self.config,
+            data,
+            now,
+            in_force.as_ref().map(|f| f.biases.as_slice()),
+        )
+    }
+}
+
+/// Reads datagrams until shutdown.
+pub async fn serve_udp(socket: UdpSocket, state: Arc<AppState>, shutdown: CancellationToken) {
+    let mut buf = vec![0u8; MAX_DATAGRAM];
+    loop {
+        tokio::select! {
+            _ = shutdown.cancelled() => break,
+            received = socket.recv_from(&mut buf) => match received {
+                Ok((n, peer)) => {
+                    let decoded = state.decode_asterix(&buf[..n]);
+                    state.accept_asterix(decoded, peer, false).await;
+                }
+                Err(e) => tracing::warn!(error = %e, "ASTERIX udp receive"),
+            }
+        }
+    }
+}
+
+/// Binds a UDP socket joined to a multicast group on an interface.
+pub fn bind_multicast(m: &crate::config::Multicast) -> std::io::Result<UdpSocket> {
+    let socket = socket2::Socket::new(
+        socket2::Domain::IPV4,
+        socket2::Type::DGRAM,
+        Some(socket2::Protocol::UDP),
+    )?;
+    // Several receivers on one host may listen to the same group.
+    socket.set_reuse_address(true)?;
+    socket.set_nonblocking(true)?;
+    socket.bind(&SocketAddr::from((m.group, m.port)).into())?;
+    socket.join_multicast_v4(&m.group, &m.interface)?;
+    UdpSocket::from_std(socket.into())
+}
+
+/// Accepts ASTERIX TCP streams (back-to-back data blocks) until shutdown.
+pub async fn serve_tcp(listener: TcpListener, state: Arc<AppState>, shutdown: CancellationToken) {
+    let tracker = tokio_util::task::TaskTracker::new();
+    let limit = Arc::new(tokio::sync::Semaphore::new(
+        state.config.server.tcp_max_connections,
+    ));
+    loop {
+        tokio::select! {
+            _ = shutdown.cancelled() => break,
+            accepted = listener.accept() => match accepted {
+                Ok((stream, peer)) => {
+                    let Ok(permit) = limit.clone().try_acquire_owned() else {
+                        tracing::warn!(%peer, "ASTERIX tcp connection refused: too many connections");
+                        continue;
+                    };
+                    let state = state.clone();
+                    let token = shutdown.clone();
+                    tracker.spawn(async move {
+                        if let Err(e) = tcp_connection(stream, peer, &state, token).await {
+                            tracing::info!(%peer, error = %e, "ASTERIX tcp connection closed");
+                        }
+                        drop(permit);
+                    });
+                }
+                Err(e) => tracing::warn!(error = %e, "ASTERIX tcp accept"),
+            }
+        }
+    }
+    tracker.close();
+    tracker.wait().await;
+}
+
+async fn tcp_connection(
+    mut stream: TcpStream,
+    peer: SocketAddr,
+    state: &AppState,
+    shutdown: CancellationToken,
+) -> std::io::Result<()> {
+    let idle = std::time::Duration::from_secs_f64(state.config.server.tcp_idle_timeout_s);
+    let mut buf: Vec<u8> = Vec::with_capacity(2 * MAX_DATAGRAM);
+    loop {
+        let whole = complete_blocks(&buf).map_err(|e| {
+            // A stream cannot be resynchronised after a bad block length.
+            state.count_rejected(None, e.reason());
+            std::io::Error::new(std::io::ErrorKind::InvalidData, e)
+        })?;
+        if whole > 0 {
+            let decoded = state.decode_asterix(&buf[..whole]);
+            state.accept_asterix(decoded, peer, true).await;
+            buf.drain(..whole);
+        }
+        let start = buf.len();
+        buf.resize(start + MAX_DATAGRAM, 0);
+        let read = tokio::select! {
+            _ = shutdown.cancelled() => return Ok(()),
+            r = tokio::time::timeout(idle, stream.read(&mut buf[start..])) => r,
+        };
+        let n = match read {
+            Ok(r) => r?,
+            Err(_) => {
+                return Err(std::io::Error::new(
+                    std::io::ErrorKind::TimedOut,
+                    "idle timeout",
+                ));
+            }
+        };
+        buf.truncate(start + n);
+        if n == 0 {
+            return Ok(());
+        }
+    }
+}
+
+/// How many leading octets of `buf` are whole data blocks.
+fn complete_blocks(buf: &[u8]) -> Result<usize, DecodeError> {
+    let mut at = 0;
+    while buf.len() - at >= 3 {
+        let declared = u16::from_be_bytes([buf[at + 1], buf[at + 2]]) as usize;
+        if declared < 3 {
+            return Err(DecodeError::BadLength {
+                declared,
+                available: buf.len() - at,
+            });
+        }
+        if at + declared > buf.len() {
+            break;
+        }
+        at += declared;
+    }
+    Ok(at)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const CONFIG: &str = r#"
+[network]
+master = "A"
+origin_lat_deg = 48.0
+origin_lon_deg = 2.0
+[[radar]]
+id = "A"
+x_m = 0.0
+y_m = 0.0
+range_sigma_m = 50.0
+azimuth_sigma_deg = 0.08
+sac = 25
+sic = 201
+"#;
+
+    fn sample_block() -> Vec<u8> {
+        include_bytes!("../../tests/data/asterix/cat048.raw").to_vec()
+    }
+
+    #[test]
+    fn the_real_record_becomes_a_plot() {
+        let config = Config::from_toml(CONFIG).unwrap();
+        let t = Translator::new(&config);
+        let reference = 1_700_006_400.0 + 27_000.0;
+        let d = t.decode(&config, &sample_block(), reference, None);
+        assert_eq!(d.records, [1, 0, 0]);
+        let p = &d.plots[0];
+        assert_eq!(p.radar, 0);
+        assert_eq!(p.time_s, 1_700_006_400.0 + 27354.6015625);
+        assert_eq!(p.range_m, 197.68359375 * 1852.0);
+        assert_eq!(p.target.as_deref(), Some("3C660C"));
+        assert_eq!(p.altitude_m, Some(330.0 * 30.48));
+        assert_eq!(p.track, Some(3563));
+    }
+
+    #[test]
+    fn unknown_sources_and_broken_blocks_are_counted_not_fatal() {
+        let config = Config::from_toml(&CONFIG.replace("sic = 201", "sic = 7")).unwrap();
+        let t = Translator::new(&config);
+        let mut data = sample_block();
+        // A broken block after a good one: the good one is still read.
+        data.extend_from_slice(&[48, 0, 5, 0xFF, 0xFF]);
+        let d = t.decode(&config, &data, 0.0, None);
+        assert!(d.plots.is_empty());
+        assert_eq!(d.refused, vec![refuse(None, "asterix_unknown_source")]);
+        assert_eq!(d.errors.len(), 1);
+    }
+
+    #[test]
+    fn corrections_rewrite_the_re_emitted_record() {
+        let config = Config::from_toml(CONFIG).unwrap();
+        let t = Translator::new(&config);
+        let mut bias = BiasVector::zeros();
+        bias[crate::registration::params::Param::RangeOffset.slot()] = 926.0;
+        let d = t.decode(&config, &sample_block(), 0.0, Some(&[bias]));
+        let again = t.decode(&config, &d.corrected, 0.0, None);
+        assert_eq!(again.plots.len(), 1);
+        let (raw, fixed) = (&d.plots[0], &again.plots[0]);
+        assert!((raw.range_m - fixed.range_m - 926.0).abs() < 1852.0 / 256.0);
+        assert_eq!(raw.target, fixed.target);
+        let zero = t.decode(&config, &sample_block(), 0.0, Some(&[BiasVector::zeros()]));
+        assert_eq!(zero.corrected, sample_block());
+    }
+
+    #[test]
+    fn adsb_references_respect_quality_and_project_to_the_plane() {
+        let config = Config::from_toml(CONFIG).unwrap();
+        let t = Translator::new(&config);
+        let good = AdsbReport {
+            sac: 25,
+            sic: 50,
+            time_of_day_s: Some(100.0),
+            lat_deg: Some(48.1),
+            lon_deg: Some(2.0),
+            address: Some(0xABCDEF),
+            nucp_or_nic: Some(8),
+            nacp: Some(9),
+            mops_version: Some(2),
+            geometric_height_ft: Some(30_000.0),
+            ..AdsbReport::default()
+        };
+        let r = t.reference(&good, 86_400.0).unwrap();
+        assert_eq!(r.target.as_ref(), "ABCDEF");
+        assert_eq!(r.time_s, 86_500.0);
+        assert!(r.position.x.abs() < 1.0, "{}", r.position);
+        assert!((r.position.y - 11_120.0).abs() < 20.0, "{}", r.position);
+        assert!((r.sigma_m - 30.0 / 2.4477).abs() < 1e-9);
+        let poor = AdsbReport { nacp: Some(6), ..good.clone() };
+        assert_eq!(t.reference(&poor, 0.0).unwrap_err().reason, "asterix_low_quality");
+    }
+
+    #[test]
+    fn stream_framing_waits_for_whole_blocks() {
+        let b = sample_block();
+        let mut two = b.clone();
+        two.extend_from_slice(&b[..10]);
+        assert_eq!(complete_blocks(&two), Ok(b.len()));
+        assert!(complete_blocks(&[48, 0, 1]).is_err());
+    }
+}
