@@ -31,6 +31,10 @@ enum Command {
     Demo(cli::DemoArgs),
     /// Print the service's OpenAPI 3.1 document.
     Openapi,
+    /// Print every ASTERIX record of a capture or raw file as one JSON line.
+    Decode(cli::asterix::DecodeArgs),
+    /// Send an ASTERIX capture or raw file to a running service.
+    Replay(cli::asterix::ReplayArgs),
 }
 
 fn main() -> ExitCode {
@@ -56,6 +60,8 @@ fn main() -> ExitCode {
         Command::Serve(a) => runtime().and_then(|rt| rt.block_on(cli::serve(&a))),
         Command::Demo(a) => runtime().and_then(|rt| rt.block_on(cli::demo(&a))),
         Command::Openapi => cli::print_openapi(),
+        Command::Decode(a) => cli::asterix::decode(&a, &mut std::io::BufWriter::new(std::io::stdout().lock())),
+        Command::Replay(a) => cli::asterix::replay(&a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

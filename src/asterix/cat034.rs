@@ -11,14 +11,15 @@ use super::{DecodeError, Format, Record, Uap, be_int, be_uint};
 pub const CATEGORY: u8 = 34;
 
 const F1: Format = Format::Fixed(1);
+const SPARE: Format = Format::Spare;
 pub const UAP: Uap = &[
     Some(("I034/010", Format::Fixed(2))),
     Some(("I034/000", Format::Fixed(1))),
     Some(("I034/030", Format::Fixed(3))),
     Some(("I034/020", Format::Fixed(1))),
     Some(("I034/041", Format::Fixed(2))),
-    Some(("I034/050", Format::Compound(&[F1, F1, F1, F1, Format::Fixed(2)]))),
-    Some(("I034/060", Format::Compound(&[F1, F1, F1, F1, F1]))),
+    Some(("I034/050", Format::Compound(&[F1, SPARE, SPARE, F1, F1, Format::Fixed(2)]))),
+    Some(("I034/060", Format::Compound(&[F1, SPARE, SPARE, F1, F1, F1]))),
     Some(("I034/070", Format::Repetitive(2))),
     Some(("I034/100", Format::Fixed(8))),
     Some(("I034/110", Format::Fixed(1))),

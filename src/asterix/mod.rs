@@ -39,6 +39,8 @@ pub enum DecodeError {
     Truncated { item: &'static str },
     #[error("FSPEC names FRN {frn}, which the UAP does not define")]
     UndefinedItem { frn: usize },
+    #[error("{item} names subfield {index}, which it does not define")]
+    UndefinedSubfield { item: &'static str, index: usize },
     #[error("explicit item {item} has length {len}")]
     BadExplicit { item: &'static str, len: usize },
     #[error("record has no mandatory item {item}")]
@@ -52,7 +54,9 @@ impl DecodeError {
             DecodeError::ShortHeader => "asterix_short_header",
             DecodeError::BadLength { .. } => "asterix_block_length",
             DecodeError::Truncated { .. } => "asterix_truncated",
-            DecodeError::UndefinedItem { .. } => "asterix_undefined_item",
+            DecodeError::UndefinedItem { .. } | DecodeError::UndefinedSubfield { .. } => {
+                "asterix_undefined_item"
+            }
             DecodeError::BadExplicit { .. } => "asterix_explicit_length",
             DecodeError::Missing { .. } => "asterix_missing_item",
         }
@@ -200,6 +204,8 @@ pub enum Format {
     Explicit,
     /// An FX-chained primary subfield naming which of these subfields follow.
     Compound(&'static [Format]),
+    /// A spare position of a compound item's primary subfield.
+    Spare,
 }
 
 /// A category's user application profile: the item at each FRN (index FRN − 1),
@@ -341,14 +347,19 @@ fn item_len(format: Format, data: &[u8], item: &'static str) -> Result<usize, De
                     if octet & (0x80 >> bit) == 0 {
                         continue;
                     }
-                    let sub = *subfields
-                        .get(i * 7 + bit)
-                        .ok_or(DecodeError::UndefinedItem { frn: i * 7 + bit + 1 })?;
-                    pos += item_len(sub, &data[pos..], item)?;
+                    let undefined = DecodeError::UndefinedSubfield {
+                        item,
+                        index: i * 7 + bit + 1,
+                    };
+                    match subfields.get(i * 7 + bit) {
+                        None | Some(Format::Spare) => return Err(undefined),
+                        Some(sub) => pos += item_len(*sub, &data[pos..], item)?,
+                    }
                 }
             }
             Ok(pos)
         }
+        Format::Spare => Err(DecodeError::UndefinedSubfield { item, index: 0 }),
     }
 }
 

@@ -1,6 +1,9 @@
 //! The command-line tools: `estimate` (offline registration of recorded plots) and
-//! `simulate` (scenario → plots, references, truth). Output goes to stdout, progress to
-//! stderr when it is a terminal.
+//! `simulate` (scenario → plots, references, truth), `serve` and `demo`, and the
+//! ASTERIX tools in [`asterix`]. Output goes to stdout, progress to stderr when it is a
+//! terminal.
+
+pub mod asterix;
 
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
@@ -41,8 +44,15 @@ pub struct EstimateArgs {
     #[arg(long)]
     pub config: PathBuf,
     /// Plots, NDJSON.
+    #[arg(long, required_unless_present = "asterix")]
+    pub plots: Option<PathBuf>,
+    /// A pcap/pcapng capture or raw file of ASTERIX (CAT048 plots, CAT021 references),
+    /// radars found by their `sac`/`sic`.
     #[arg(long)]
-    pub plots: PathBuf,
+    pub asterix: Option<PathBuf>,
+    /// UTC date (YYYY-MM-DD) of a raw ASTERIX file's first record; captures carry their own.
+    #[arg(long)]
+    pub date: Option<String>,
     /// GPS/ADS-B reference positions, NDJSON.
     #[arg(long)]
     pub reference: Option<PathBuf>,
@@ -64,7 +74,9 @@ pub struct SimulateArgs {
     /// Overrides simulation.seed.
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Stream the plots as NDJSON to a running service instead: `tcp://HOST:PORT`.
+    /// Stream to a running service instead: `tcp://HOST:PORT` sends the plots as NDJSON,
+    /// `udp://HOST:PORT` sends plots and references as ASTERIX CAT048 / CAT021 (radars
+    /// need `sac`/`sic`; the flat frame needs `network.origin_*` for references).
     #[arg(long)]
     pub to: Option<String>,
     /// Plots per second when streaming (0: as fast as the service takes them).
@@ -104,15 +116,32 @@ pub fn estimate(args: &EstimateArgs, out: &mut impl Write) -> Result<(), CliErro
         None => config.mode,
     };
     let parser = Parser::new(&config);
-    progress.say(&format!("reading {}", args.plots.display()));
-    let plots = read_ndjson(&args.plots, |l| parser.plot(l))?;
-    let references = match &args.reference {
-        Some(p) => {
-            progress.say(&format!("reading {}", p.display()));
-            read_ndjson(p, |l| parser.reference(l))?
-        }
-        None => Vec::new(),
-    };
+    let mut plots = Vec::new();
+    let mut references = Vec::new();
+    if let Some(path) = &args.plots {
+        progress.say(&format!("reading {}", path.display()));
+        plots = read_ndjson(path, |l| parser.plot(l))?;
+    }
+    if let Some(path) = &args.asterix {
+        progress.say(&format!("decoding {}", path.display()));
+        let capture = asterix::read_capture(path)?;
+        let start = match &args.date {
+            Some(d) => parse_date(d)?,
+            None => 0.0,
+        };
+        let (p, r, refused) = asterix::plots_from_capture(&config, &capture, start);
+        progress.say(&format!(
+            "{} plots, {} references, {refused} records refused",
+            p.len(),
+            r.len()
+        ));
+        plots.extend(p);
+        references.extend(r);
+    }
+    if let Some(path) = &args.reference {
+        progress.say(&format!("reading {}", path.display()));
+        references.extend(read_ndjson(path, |l| parser.reference(l))?);
+    }
     let obs = Observations::collect(
         config.radars.len(),
         &plots,
@@ -133,6 +162,27 @@ pub fn estimate(args: &EstimateArgs, out: &mut impl Write) -> Result<(), CliErro
         Format::Table => table(&solution),
     };
     writeln!(out, "{text}").map_err(|e| CliError::Io(e.to_string()))
+}
+
+/// UNIX seconds of a UTC midnight given as YYYY-MM-DD.
+fn parse_date(text: &str) -> Result<f64, CliError> {
+    let bad = || CliError::Io(format!("--date {text:?}: expected YYYY-MM-DD"));
+    let mut parts = text.split('-').map(|p| p.parse::<i64>().map_err(|_| bad()));
+    let (y, m, d) = match (parts.next(), parts.next(), parts.next(), parts.next()) {
+        (Some(y), Some(m), Some(d), None) => (y?, m?, d?),
+        _ => return Err(bad()),
+    };
+    if !(1..=12).contains(&m) || !(1..=31).contains(&d) {
+        return Err(bad());
+    }
+    // Days from the civil date (Howard Hinnant's algorithm).
+    let y = if m <= 2 { y - 1 } else { y };
+    let era = y.div_euclid(400);
+    let yoe = y - era * 400;
+    let mp = (m + 9) % 12;
+    let doy = (153 * mp + 2) / 5 + d - 1;
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    Ok((era * 146_097 + doe - 719_468) as f64 * 86_400.0)
 }
 
 /// A person's view of a solution.
@@ -203,8 +253,10 @@ pub fn simulate(args: &SimulateArgs) -> Result<SimOutput, CliError> {
         progress.say(&format!("writing {} plots", output.plots.len()));
         write_output(&scenario, &output, dir)?;
     }
-    if let Some(to) = &args.to {
-        stream_plots(&scenario, &output, to, args.rate, args.repeat)?;
+    match &args.to {
+        Some(to) if to.starts_with("udp://") => stream_asterix(&scenario, &output, to, args.rate)?,
+        Some(to) => stream_plots(&scenario, &output, to, args.rate, args.repeat)?,
+        None => {}
     }
     Ok(output)
 }
@@ -271,6 +323,48 @@ fn stream_plots(
     eprintln!(
         "sent {total} plots in {elapsed:.3} s: {:.0} plots/s; {refused} refused",
         total as f64 / elapsed
+    );
+    Ok(())
+}
+
+/// Sends the scenario as ASTERIX over UDP (CAT048 plots of radars with a `sac`/`sic`,
+/// CAT021 references), stamped as if it were happening now, paced at `rate` plots/s.
+fn stream_asterix(
+    scenario: &Scenario,
+    output: &SimOutput,
+    to: &str,
+    rate: f64,
+) -> Result<(), CliError> {
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64());
+    let shift = now - scenario.span().0;
+    let datagrams = asterix::render(
+        &scenario.config,
+        &output.plots,
+        &output.references,
+        shift,
+        1400,
+    );
+    let mut sink = asterix::Sink::connect(to)?;
+    let start = Instant::now();
+    let mut sent = 0usize;
+    for (d, plots) in &datagrams {
+        if rate > 0.0 {
+            let due = start + std::time::Duration::from_secs_f64(sent as f64 / rate);
+            if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(wait);
+            }
+        }
+        sink.send(d)?;
+        sent += plots;
+    }
+    sink.finish()?;
+    eprintln!(
+        "sent {sent} plots and {} references as ASTERIX in {} datagrams, {:.3} s",
+        output.references.len(),
+        datagrams.len(),
+        start.elapsed().as_secs_f64()
     );
     Ok(())
 }
@@ -363,7 +457,7 @@ macro_rules! say {
 }
 
 /// The five-radar scenario, embedded so the demo needs no files.
-const DEMO_SCENARIO: &str = include_str!("../config/scenarios/five-radar.toml");
+const DEMO_SCENARIO: &str = include_str!("../../config/scenarios/five-radar.toml");
 
 pub async fn demo(args: &DemoArgs) -> Result<(), CliError> {
     use tokio::io::AsyncWriteExt;
