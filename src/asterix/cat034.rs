@@ -126,18 +126,18 @@ impl ServiceMessage {
             m.insert("I020".into(), json!({"Azi": a}));
         }
         if let Some(p) = self.rotation_period_s {
-            m.insert("I041".into(), json!({"ARS": p}));
+            m.insert("I041".into(), json!({"RotS": p}));
         }
         if let Some(s) = self.site {
             m.insert(
                 "I120".into(),
-                json!({"H": s.height_m, "LAT": s.lat_deg, "LON": s.lon_deg}),
+                json!({"Height": s.height_m, "LAT": s.lat_deg, "Lon": s.lon_deg}),
             );
         }
         if let Some(c) = self.collimation {
             m.insert(
                 "I090".into(),
-                json!({"RE": c.range_error_nm, "AE": c.azimuth_error_deg}),
+                json!({"RngErr": c.range_error_nm, "AziErr": c.azimuth_error_deg}),
             );
         }
         Value::Object(m)

@@ -52,9 +52,14 @@ pub fn decode(args: &DecodeArgs, out: &mut impl Write) -> Result<(), CliError> {
         let mut lines = Vec::new();
         asterix::decode(&d.payload, |event| {
             let mut v = match event {
-                Event::Record { block, message, .. } => {
+                Event::Record {
+                    block,
+                    message,
+                    record,
+                } => {
                     let mut v = message.to_json();
                     v["block"] = serde_json::json!(block);
+                    v["len"] = serde_json::json!(record.len);
                     v
                 }
                 Event::OtherCategory(c) => serde_json::json!({"skipped_category": c}),
