@@ -328,6 +328,7 @@ async fn post_reference(
     responses((status = 200, description = "Each radar's config, role and ingest counters", body = openapi::RadarsResponse)))]
 async fn radars(State(state): State<AppStateRef>) -> Json<Value> {
     let in_force = state.in_force.read().map(|g| g.clone()).ok();
+    let service = state.radar_service.read().map(|g| g.clone()).ok();
     let list: Vec<Value> = state
         .config
         .radars
@@ -363,6 +364,16 @@ async fn radars(State(state): State<AppStateRef>) -> Json<Value> {
                 "estimate": r.estimate.params().map(Param::name).collect::<Vec<_>>(),
                 "plots_received": plots,
                 "last_plot_time": last,
+                "sac": r.sac_sic.map(|s| s.0),
+                "sic": r.sac_sic.map(|s| s.1),
+                "asterix_service": service.as_ref().map(|s| &s[i]).filter(|s| s.last_message_s.is_some() || s.north_markers > 0).map(|s| json!({
+                    "last_message_time": s.last_message_s,
+                    "north_markers": s.north_markers,
+                    "rotation_period_s": s.rotation_period_s,
+                    "reported_site": s.site.map(|p| json!({"lat_deg": p.lat_deg, "lon_deg": p.lon_deg, "alt_m": p.height_m})),
+                    "collimation_range_m": s.collimation_range_m,
+                    "collimation_azimuth_deg": s.collimation_azimuth_deg,
+                })),
             })
         })
         .collect();
@@ -555,5 +566,25 @@ async fn stats(State(state): State<AppStateRef>) -> Result<Json<Value>, AppError
         "tracks": tracks,
         "tcp_connections": state.connections.load(std::sync::atomic::Ordering::Relaxed),
         "latency_ms": { "p50": state.latency_ms(0.5), "p99": state.latency_ms(0.99) },
+        "asterix": asterix_counters(&state),
     })))
+}
+
+fn asterix_counters(state: &AppState) -> Value {
+    use std::sync::atomic::Ordering::Relaxed;
+    let a = &state.asterix_stats;
+    let (sent, dropped) = state.publisher.as_ref().map_or((0, 0), |p| {
+        (p.cat062_records.load(Relaxed), p.dropped_datagrams.load(Relaxed))
+    });
+    json!({
+        "datagrams": a.datagrams.load(Relaxed),
+        "cat048_records": a.cat048_records.load(Relaxed),
+        "cat034_records": a.cat034_records.load(Relaxed),
+        "cat021_records": a.cat021_records.load(Relaxed),
+        "other_blocks": a.other_blocks.load(Relaxed),
+        "decode_errors": a.decode_errors.load(Relaxed),
+        "cat048_forwarded_octets": a.cat048_forwarded_octets.load(Relaxed),
+        "cat062_records_sent": sent,
+        "output_dropped_datagrams": dropped,
+    })
 }

@@ -26,6 +26,8 @@ use crate::tracks::{Position, Quality, RadarView, TrackView};
         NamedParams,
         RadarsResponse,
         RadarInfo,
+        RadarServiceStatus,
+        AsterixCounters,
         BiasesResponse,
         HistoryResponse,
         RunResponse,
@@ -128,6 +130,11 @@ pub struct RadarInfo {
     pub estimate: Vec<String>,
     pub plots_received: u64,
     pub last_plot_time: Option<f64>,
+    /// ASTERIX data source identifier, when configured.
+    pub sac: Option<u8>,
+    pub sic: Option<u8>,
+    /// What the radar's CAT034 service messages say, beside gridlock's estimate.
+    pub asterix_service: Option<RadarServiceStatus>,
 }
 
 #[derive(ToSchema)]
@@ -186,6 +193,38 @@ pub struct StatsResponse {
     pub tcp_connections: u64,
     /// Milliseconds.
     pub latency_ms: Latency,
+    pub asterix: AsterixCounters,
+}
+
+/// ASTERIX ingest and output counters since start.
+#[derive(ToSchema)]
+pub struct AsterixCounters {
+    pub datagrams: u64,
+    pub cat048_records: u64,
+    pub cat034_records: u64,
+    pub cat021_records: u64,
+    /// Blocks of other categories, skipped whole.
+    pub other_blocks: u64,
+    /// Broken blocks or records (reasons under `rejected` in /metrics).
+    pub decode_errors: u64,
+    pub cat048_forwarded_octets: u64,
+    pub cat062_records_sent: u64,
+    /// Output datagrams the socket could not take at once.
+    pub output_dropped_datagrams: u64,
+}
+
+/// A radar's own CAT034 report of itself.
+#[derive(ToSchema)]
+pub struct RadarServiceStatus {
+    pub last_message_time: Option<f64>,
+    pub north_markers: u64,
+    pub rotation_period_s: Option<f64>,
+    /// I034/120, as reported.
+    pub reported_site: Option<Position>,
+    /// I034/090: the station's own range error estimate, metres.
+    pub collimation_range_m: Option<f64>,
+    /// I034/090: the station's own azimuth error estimate, degrees.
+    pub collimation_azimuth_deg: Option<f64>,
 }
 
 #[derive(ToSchema)]

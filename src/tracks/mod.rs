@@ -92,6 +92,8 @@ struct Track {
     x: Vector4<f64>,
     p: Matrix4<f64>,
     altitude_m: f64,
+    /// The latest height a plot reported (flat-frame plots may carry none).
+    reported_altitude_m: Option<f64>,
     updates: u64,
     /// Each contributing radar's latest plot.
     views: Vec<(usize, LastPlot)>,
@@ -121,6 +123,7 @@ impl Track {
             x: Vector4::zeros(),
             p,
             altitude_m: 0.0,
+            reported_altitude_m: None,
             updates: 1,
             views: Vec::new(),
         }
@@ -218,6 +221,7 @@ impl TrackTable {
                 &(e * cov3 * e.transpose()),
             );
             track.altitude_m = alt;
+            track.reported_altitude_m = plot.altitude_m;
             track.views.push((plot.radar, last));
             self.tracks.insert(key.into_owned().into_boxed_str(), track);
             return true;
@@ -234,6 +238,7 @@ impl TrackTable {
         }
         track.update(z, &r);
         track.altitude_m = alt;
+        track.reported_altitude_m = plot.altitude_m.or(track.reported_altitude_m);
         match track.views.iter_mut().find(|(r, _)| *r == plot.radar) {
             Some((_, v)) => *v = last,
             None => track.views.push((plot.radar, last)),
@@ -253,7 +258,10 @@ impl TrackTable {
         let t = self.tracks.get(key)?;
         let p = t.origin + t.projection.transpose() * Vector2::new(t.x[0], t.x[1]);
         let position = match self.frame {
-            Frame::Flat => Position::from_common(self.frame, &p),
+            Frame::Flat => Position {
+                alt_m: t.reported_altitude_m,
+                ..Position::from_common(self.frame, &p)
+            },
             Frame::Wgs84 => {
                 let g = ecef_to_geodetic(&p);
                 let mut pos = Position::from_common(self.frame, &p);
