@@ -1,0 +1,168 @@
+//! ASTERIX end to end against the real service on loopback: the five-radar scenario as
+//! CAT048 plots and CAT021 references over UDP registers within 3 sigma of the truth, as
+//! with JSON; the real capture over TCP is read completely with its CAT034 status; a
+//! broken block is counted and ends only its own stream.
+
+use std::path::Path;
+use std::time::Duration;
+
+use gridlock::cli::asterix::render;
+use gridlock::service::Running;
+use gridlock::simulate::Scenario;
+use serde_json::Value;
+use tokio::io::AsyncWriteExt;
+use tokio::net::{TcpListener, TcpStream, UdpSocket};
+
+mod common;
+use common::{check_biases, config, get_json, spawn_with, url, wait_for_plots};
+
+/// The five-radar scenario with SAC/SIC on every radar and the flat frame's origin.
+fn scenario() -> Scenario {
+    let mut text = std::fs::read_to_string("config/scenarios/five-radar.toml").unwrap();
+    text = text.replacen(
+        "mode = \"sequential\"\n",
+        "mode = \"sequential\"\norigin_lat_deg = 48.0\norigin_lon_deg = 2.0\n",
+        1,
+    );
+    for (i, id) in ["A", "B", "C", "D", "E"].iter().enumerate() {
+        text = text.replacen(
+            &format!("[[radar]]\nid = \"{id}\"\n"),
+            &format!("[[radar]]\nid = \"{id}\"\nsac = 25\nsic = {}\n", 201 + i),
+            1,
+        );
+    }
+    Scenario::parse(&text, "five-radar with SAC/SIC", Some(Path::new("config/scenarios"))).unwrap()
+}
+
+async fn stats(r: &Running) -> Value {
+    get_json(r, "/api/v1/stats").await
+}
+
+/// Waits until the service has read `n` datagrams.
+async fn wait_for_datagrams(r: &Running, n: u64) {
+    for _ in 0..5000 {
+        if stats(r).await["asterix"]["datagrams"].as_u64().unwrap() >= n {
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
+    panic!("datagrams never arrived");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn five_radars_over_udp_register_within_three_sigma() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = scenario();
+    let out = s.run();
+    let cfg = config(&dir.path().join("gridlock.db"), &s.config);
+    let udp = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let r = spawn_with(cfg.clone(), vec![udp], None).await;
+    let to = r.asterix_udp_addrs[0];
+
+    // Stamped as if it happened now: the service resolves times of day on its clock.
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64();
+    let datagrams = render(&cfg, &out.plots, &out.references, now - s.span().0, 1400);
+    let plots: usize = datagrams.iter().map(|(_, n)| n).sum();
+    assert_eq!(plots, out.plots.len());
+    let sender = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    // UDP has no flow control: a few datagrams in flight at a time, so none is lost.
+    for (i, chunk) in datagrams.chunks(16).enumerate() {
+        for (d, _) in chunk {
+            sender.send_to(d, to).await.unwrap();
+        }
+        wait_for_datagrams(&r, (i * 16 + chunk.len()) as u64).await;
+    }
+    wait_for_plots(&r, out.plots.len() as u64).await;
+    let st = stats(&r).await;
+    assert_eq!(st["asterix"]["decode_errors"], 0, "{st}");
+    assert_eq!(
+        st["asterix"]["cat021_records"].as_u64().unwrap() as usize,
+        out.references.len()
+    );
+    assert_eq!(st["buffer_reference_points"].as_u64().unwrap() as usize, out.references.len());
+
+    let run: Value = reqwest::Client::new()
+        .post(url(&r, "/api/v1/registration/run"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(run["run"]["accepted"], 5, "{run}");
+    check_biases(&get_json(&r, "/api/v1/biases").await, &out);
+    r.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_real_capture_over_tcp_and_a_broken_stream() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut base = gridlock::config::Config::from_toml(
+        r#"
+[network]
+master = "A"
+[[radar]]
+id = "A"
+sac = 25
+sic = 201
+x_m = 0.0
+y_m = 0.0
+range_sigma_m = 50.0
+azimuth_sigma_deg = 0.08
+[[radar]]
+id = "B"
+sac = 25
+sic = 12
+x_m = 90000.0
+y_m = 0.0
+range_sigma_m = 50.0
+azimuth_sigma_deg = 0.08
+"#,
+    )
+    .unwrap();
+    base.server.tcp_idle_timeout_s = 30.0;
+    let cfg = config(&dir.path().join("gridlock.db"), &base);
+    let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let r = spawn_with(cfg, Vec::new(), Some(listener)).await;
+    let capture = gridlock::asterix::pcap::read(include_bytes!("data/asterix/cat_034_048.pcap"))
+        .unwrap();
+    let mut stream = TcpStream::connect(r.asterix_tcp_addr.unwrap()).await.unwrap();
+    // Back to back, split at awkward places: framing must not depend on segments.
+    let all: Vec<u8> = capture.datagrams.iter().flat_map(|d| d.payload.clone()).collect();
+    for piece in all.chunks(37) {
+        stream.write_all(piece).await.unwrap();
+    }
+    stream.shutdown().await.unwrap();
+    // SIC 201 has 28 CAT048 records, SIC 12 has 38.
+    wait_for_plots(&r, 28 + 38).await;
+    let st = stats(&r).await;
+    assert_eq!(st["asterix"]["cat048_records"], 128, "{st}");
+    assert_eq!(st["asterix"]["cat034_records"], 34, "{st}");
+    assert_eq!(st["asterix"]["decode_errors"], 0, "{st}");
+    let radars = get_json(&r, "/api/v1/radars").await;
+    let b = &radars["radars"][1];
+    assert_eq!((b["sac"].as_u64(), b["sic"].as_u64()), (Some(25), Some(12)));
+    assert!(b["asterix_service"]["last_message_time"].is_f64(), "{b}");
+    let metrics = reqwest::get(url(&r, "/metrics")).await.unwrap().text().await.unwrap();
+    assert!(metrics.contains("asterix_unknown_source"), "{metrics}");
+
+    // A block that declares a length below its header: counted, that stream ends, the
+    // service goes on.
+    let mut bad = TcpStream::connect(r.asterix_tcp_addr.unwrap()).await.unwrap();
+    bad.write_all(&[48, 0, 1, 0xFF]).await.unwrap();
+    let mut buf = [0u8; 1];
+    let closed = tokio::time::timeout(Duration::from_secs(20), async {
+        use tokio::io::AsyncReadExt;
+        bad.read(&mut buf).await
+    })
+    .await
+    .expect("the broken stream is closed");
+    assert!(matches!(closed, Ok(0) | Err(_)));
+    let metrics = reqwest::get(url(&r, "/metrics")).await.unwrap().text().await.unwrap();
+    assert!(metrics.contains("asterix_block_length"), "{metrics}");
+    assert!(get_json(&r, "/healthz").await["status"] == "ok");
+    r.stop().await;
+}
