@@ -166,3 +166,41 @@ azimuth_sigma_deg = 0.08
     assert!(get_json(&r, "/healthz").await["status"] == "ok");
     r.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn multicast_group_on_loopback() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = gridlock::config::Config::from_toml(
+        "[network]\nmaster = \"A\"\n[[radar]]\nid = \"A\"\nsac = 25\nsic = 201\nx_m = 0.0\n\
+         y_m = 0.0\nrange_sigma_m = 50.0\nazimuth_sigma_deg = 0.08\n",
+    )
+    .unwrap();
+    let group = gridlock::config::Multicast {
+        group: "239.255.77.1".parse().unwrap(),
+        port: 0,
+        interface: "127.0.0.1".parse().unwrap(),
+    };
+    let socket = gridlock::ingest::asterix::bind_multicast(&group).unwrap();
+    let r = spawn_with(config(&dir.path().join("gridlock.db"), &base), vec![socket], None).await;
+    let port = r.asterix_udp_addrs[0].port();
+    let sender = socket2::Socket::new(
+        socket2::Domain::IPV4,
+        socket2::Type::DGRAM,
+        Some(socket2::Protocol::UDP),
+    )
+    .unwrap();
+    sender
+        .set_multicast_if_v4(&"127.0.0.1".parse().unwrap())
+        .unwrap();
+    sender.set_multicast_loop_v4(true).unwrap();
+    let to: std::net::SocketAddr = (group.group, port).into();
+    let capture = gridlock::asterix::pcap::read(include_bytes!("data/asterix/cat_034_048.pcap"))
+        .unwrap();
+    for (i, d) in capture.datagrams.iter().enumerate() {
+        sender.send_to(&d.payload, &to.into()).unwrap();
+        wait_for_datagrams(&r, i as u64 + 1).await;
+    }
+    wait_for_plots(&r, 28).await;
+    assert_eq!(stats(&r).await["asterix"]["cat048_records"], 128);
+    r.stop().await;
+}

@@ -493,4 +493,137 @@ mod tests {
         let got: Vec<_> = blocks(&two).map(|b| b.unwrap().category).collect();
         assert_eq!(got, vec![34, 48]);
     }
+
+    mod properties {
+        use super::super::*;
+        use proptest::prelude::*;
+
+        const PCAP: &[u8] = include_bytes!("../../tests/data/asterix/cat_034_048.pcap");
+        const CAT048: &[u8] = include_bytes!("../../tests/data/asterix/cat048.raw");
+
+        fn count_records(data: &[u8]) -> (usize, usize) {
+            let (mut records, mut errors) = (0, 0);
+            decode(data, |e| match e {
+                Event::Record { .. } => records += 1,
+                Event::Error(_) => errors += 1,
+                Event::OtherCategory(_) => {}
+            });
+            (records, errors)
+        }
+
+        fn real_datagrams() -> Vec<Vec<u8>> {
+            pcap::read(PCAP)
+                .unwrap()
+                .datagrams
+                .into_iter()
+                .map(|d| d.payload)
+                .collect()
+        }
+
+        proptest! {
+            #![proptest_config(ProptestConfig::with_cases(2000))]
+
+            #[test]
+            fn random_bytes_never_panic(data in proptest::collection::vec(any::<u8>(), 0..600)) {
+                count_records(&data);
+                let _ = pcap::read(&data);
+            }
+
+            #[test]
+            fn random_records_in_valid_blocks_never_panic(
+                cat in prop::sample::select(vec![21u8, 34, 48, 62]),
+                body in proptest::collection::vec(any::<u8>(), 0..300),
+            ) {
+                let mut data = Vec::new();
+                write_block(cat, &body, &mut data);
+                count_records(&data);
+            }
+
+            #[test]
+            fn mutated_real_traffic_never_panics_and_later_blocks_survive(
+                index in 0usize..200,
+                flips in proptest::collection::vec((any::<usize>(), any::<u8>()), 1..8),
+                cut in any::<usize>(),
+            ) {
+                let datagrams = real_datagrams();
+                let mut d = datagrams[index % datagrams.len()].clone();
+                for (at, v) in &flips {
+                    let i = at % d.len();
+                    d[i] ^= v | 1;
+                }
+                d.truncate(1 + cut % d.len());
+                count_records(&d);
+                // A corrupted block whose length octets survived does not take the next
+                // block down with it.
+                if let Ok(len) = block_len(&d) {
+                    let mut two = d[..len].to_vec();
+                    two.extend_from_slice(CAT048);
+                    let mut last = None;
+                    decode(&two, |e| if let Event::Record { block, .. } = e { last = Some(block) });
+                    prop_assert_eq!(last, Some(1));
+                }
+            }
+
+            #[test]
+            fn cat048_encode_decode_round_trips(
+                sac: u8, sic: u8,
+                tod in 0u32..(128 * 86_400),
+                rho in 1u16..,
+                theta: u16,
+                fl in -1500i32..6000,
+                address in 0u32..(1 << 24),
+                track in 0u16..4096,
+                x: i16, y: i16,
+                typ in 0u8..8,
+                test_target: bool,
+            ) {
+                let r = cat048::TargetReport {
+                    sac, sic,
+                    time_of_day_s: Some(tod as f64 / 128.0),
+                    descriptor: Some(cat048::Descriptor { typ, test_target, ..Default::default() }),
+                    rho_nm: Some(rho as f64 / 256.0),
+                    theta_deg: Some(theta as f64 * 360.0 / 65_536.0),
+                    flight_level: Some(cat048::FlightLevel { fl: fl as f64 / 4.0, not_validated: false, garbled: false }),
+                    address: Some(address),
+                    track_number: Some(track),
+                    x_nm: Some(x as f64 / 128.0),
+                    y_nm: Some(y as f64 / 128.0),
+                    ..Default::default()
+                };
+                let mut out = Vec::new();
+                cat048::encode(&r, &mut out);
+                let rec = Record::parse(cat048::UAP, &out).unwrap();
+                prop_assert_eq!(rec.len, out.len());
+                prop_assert_eq!(cat048::decode(&rec).unwrap(), r);
+            }
+
+            #[test]
+            fn cat021_encode_decode_round_trips(
+                sac: u8, sic: u8,
+                tod in 0u32..(128 * 86_400),
+                lat in -(1i32 << 29)..(1 << 29),
+                lon: i32,
+                address in 0u32..(1 << 24),
+                nic in 0u8..16, nacp in 0u8..16, version in 0u8..8,
+                height in -1000i32..10_000,
+            ) {
+                let r = cat021::AdsbReport {
+                    sac, sic,
+                    time_of_day_s: Some(tod as f64 / 128.0),
+                    lat_deg: Some(lat as f64 * 180.0 / 1_073_741_824.0),
+                    lon_deg: Some(lon as f64 * 180.0 / 1_073_741_824.0),
+                    address: Some(address),
+                    nucp_or_nic: Some(nic),
+                    nacp: Some(nacp),
+                    mops_version: Some(version),
+                    geometric_height_ft: Some(height as f64 * 6.25),
+                    ..Default::default()
+                };
+                let mut out = Vec::new();
+                cat021::encode(&r, &mut out);
+                let rec = Record::parse(cat021::UAP, &out).unwrap();
+                prop_assert_eq!(cat021::decode(&rec).unwrap(), r);
+            }
+        }
+    }
 }

@@ -608,4 +608,31 @@ sic = 201
         assert_eq!(complete_blocks(&two), Ok(b.len()));
         assert!(complete_blocks(&[48, 0, 1]).is_err());
     }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(1000))]
+
+        /// Mutated real traffic through the whole ingest path, with a correction to
+        /// apply: no panic, and whatever is re-emitted decodes again.
+        #[test]
+        fn mutated_traffic_through_ingest_never_panics(
+            index in 0usize..200,
+            flips in proptest::collection::vec((proptest::prelude::any::<usize>(), proptest::prelude::any::<u8>()), 0..6),
+        ) {
+            let config = Config::from_toml(&CONFIG.replace("sic = 201", "sic = 12")).unwrap();
+            let t = Translator::new(&config);
+            let capture = crate::asterix::pcap::read(include_bytes!("../../tests/data/asterix/cat_034_048.pcap")).unwrap();
+            let mut d = capture.datagrams[index % capture.datagrams.len()].payload.clone();
+            for (at, v) in &flips {
+                let i = at % d.len();
+                d[i] ^= v;
+            }
+            let mut bias = BiasVector::zeros();
+            bias[crate::registration::params::Param::AzimuthOffset.slot()] = 0.01;
+            let out = t.decode(&config, &d, 1.7e9, Some(&[bias]));
+            let again = t.decode(&config, &out.corrected, 1.7e9, None);
+            proptest::prop_assert_eq!(again.plots.len(), out.plots.len());
+            proptest::prop_assert!(again.errors.is_empty());
+        }
+    }
 }
