@@ -553,7 +553,11 @@ impl Config {
                 if !(-90.0..=90.0).contains(&lat) || !(-180.0..=360.0).contains(&lon) {
                     return Err(invalid("network.origin_lat_deg", "not a position"));
                 }
-                Some(SiteGeometry::geodetic(lat.to_radians(), lon.to_radians(), 0.0))
+                Some(SiteGeometry::geodetic(
+                    lat.to_radians(),
+                    lon.to_radians(),
+                    0.0,
+                ))
             }
             (None, None) => None,
             (Some(_), Some(_)) => {
@@ -604,7 +608,9 @@ impl Config {
 
     /// Index of a radar by its ASTERIX data source identifier.
     pub fn radar_by_sac_sic(&self, sac: u8, sic: u8) -> Option<usize> {
-        self.radars.iter().position(|r| r.sac_sic == Some((sac, sic)))
+        self.radars
+            .iter()
+            .position(|r| r.sac_sic == Some((sac, sic)))
     }
 
     /// Index of a radar by id.
@@ -630,7 +636,10 @@ fn validate_asterix(a: RawAsterix) -> Result<AsterixConfig, ConfigError> {
             .parse()
             .map_err(|e| invalid(key("group"), format!("{e}")))?;
         if !group.is_multicast() {
-            return Err(invalid(key("group"), format!("{group} is not a multicast group")));
+            return Err(invalid(
+                key("group"),
+                format!("{group} is not a multicast group"),
+            ));
         }
         let interface = m
             .interface

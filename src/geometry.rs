@@ -426,7 +426,11 @@ mod tests {
     #[test]
     fn tangent_plane_round_trips() {
         let plane = SiteGeometry::geodetic(48.0f64.to_radians(), 2.0f64.to_radians(), 0.0);
-        for (e, n, h) in [(0.0, 0.0, 0.0), (250_000.0, -120_000.0, 11_000.0), (-3.0e5, 3.0e5, 50.0)] {
+        for (e, n, h) in [
+            (0.0, 0.0, 0.0),
+            (250_000.0, -120_000.0, 11_000.0),
+            (-3.0e5, 3.0e5, 50.0),
+        ] {
             let g = plane.from_tangent_plane(e, n, h);
             assert!((g.height_m - h).abs() < 1e-5, "{g:?}");
             let (x, y) = plane.to_tangent_plane(&geodetic_to_ecef(g));
@@ -441,8 +445,13 @@ mod tests {
         b[Param::AzimuthOffset.slot()] = 0.002;
         let site = SiteGeometry::flat(1000.0, -2000.0);
         let (r, a) = site.correct(&b, 50_300.0, 1.002, 0.0).unwrap();
-        assert!((r - 50_000.0).abs() < 1e-6 && (a - 1.0).abs() < 1e-12, "{r} {a}");
-        let (r0, a0) = site.correct(&BiasVector::zeros(), 50_300.0, 1.002, 0.0).unwrap();
+        assert!(
+            (r - 50_000.0).abs() < 1e-6 && (a - 1.0).abs() < 1e-12,
+            "{r} {a}"
+        );
+        let (r0, a0) = site
+            .correct(&BiasVector::zeros(), 50_300.0, 1.002, 0.0)
+            .unwrap();
         assert!((r0 - 50_300.0).abs() < 1e-6 && (a0 - 1.002).abs() < 1e-12);
     }
 }

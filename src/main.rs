@@ -60,7 +60,9 @@ fn main() -> ExitCode {
         Command::Serve(a) => runtime().and_then(|rt| rt.block_on(cli::serve(&a))),
         Command::Demo(a) => runtime().and_then(|rt| rt.block_on(cli::demo(&a))),
         Command::Openapi => cli::print_openapi(),
-        Command::Decode(a) => cli::asterix::decode(&a, &mut std::io::BufWriter::new(std::io::stdout().lock())),
+        Command::Decode(a) => {
+            cli::asterix::decode(&a, &mut std::io::BufWriter::new(std::io::stdout().lock()))
+        }
         Command::Replay(a) => cli::asterix::replay(&a),
     };
     match result {

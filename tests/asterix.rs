@@ -31,7 +31,12 @@ fn scenario() -> Scenario {
             1,
         );
     }
-    Scenario::parse(&text, "five-radar with SAC/SIC", Some(Path::new("config/scenarios"))).unwrap()
+    Scenario::parse(
+        &text,
+        "five-radar with SAC/SIC",
+        Some(Path::new("config/scenarios")),
+    )
+    .unwrap()
 }
 
 async fn stats(r: &Running) -> Value {
@@ -82,7 +87,10 @@ async fn five_radars_over_udp_register_within_three_sigma() {
         st["asterix"]["cat021_records"].as_u64().unwrap() as usize,
         out.references.len()
     );
-    assert_eq!(st["buffer_reference_points"].as_u64().unwrap() as usize, out.references.len());
+    assert_eq!(
+        st["buffer_reference_points"].as_u64().unwrap() as usize,
+        out.references.len()
+    );
 
     let run: Value = reqwest::Client::new()
         .post(url(&r, "/api/v1/registration/run"))
@@ -127,11 +135,17 @@ azimuth_sigma_deg = 0.08
     let cfg = config(&dir.path().join("gridlock.db"), &base);
     let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
     let r = spawn_with(cfg, Vec::new(), Some(listener)).await;
-    let capture = gridlock::asterix::pcap::read(include_bytes!("data/asterix/cat_034_048.pcap"))
+    let capture =
+        gridlock::asterix::pcap::read(include_bytes!("data/asterix/cat_034_048.pcap")).unwrap();
+    let mut stream = TcpStream::connect(r.asterix_tcp_addr.unwrap())
+        .await
         .unwrap();
-    let mut stream = TcpStream::connect(r.asterix_tcp_addr.unwrap()).await.unwrap();
     // Back to back, split at awkward places: framing must not depend on segments.
-    let all: Vec<u8> = capture.datagrams.iter().flat_map(|d| d.payload.clone()).collect();
+    let all: Vec<u8> = capture
+        .datagrams
+        .iter()
+        .flat_map(|d| d.payload.clone())
+        .collect();
     for piece in all.chunks(37) {
         stream.write_all(piece).await.unwrap();
     }
@@ -146,12 +160,19 @@ azimuth_sigma_deg = 0.08
     let b = &radars["radars"][1];
     assert_eq!((b["sac"].as_u64(), b["sic"].as_u64()), (Some(25), Some(12)));
     assert!(b["asterix_service"]["last_message_time"].is_f64(), "{b}");
-    let metrics = reqwest::get(url(&r, "/metrics")).await.unwrap().text().await.unwrap();
+    let metrics = reqwest::get(url(&r, "/metrics"))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
     assert!(metrics.contains("asterix_unknown_source"), "{metrics}");
 
     // A block that declares a length below its header: counted, that stream ends, the
     // service goes on.
-    let mut bad = TcpStream::connect(r.asterix_tcp_addr.unwrap()).await.unwrap();
+    let mut bad = TcpStream::connect(r.asterix_tcp_addr.unwrap())
+        .await
+        .unwrap();
     bad.write_all(&[48, 0, 1, 0xFF]).await.unwrap();
     let mut buf = [0u8; 1];
     let closed = tokio::time::timeout(Duration::from_secs(20), async {
@@ -161,7 +182,12 @@ azimuth_sigma_deg = 0.08
     .await
     .expect("the broken stream is closed");
     assert!(matches!(closed, Ok(0) | Err(_)));
-    let metrics = reqwest::get(url(&r, "/metrics")).await.unwrap().text().await.unwrap();
+    let metrics = reqwest::get(url(&r, "/metrics"))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
     assert!(metrics.contains("asterix_block_length"), "{metrics}");
     assert!(get_json(&r, "/healthz").await["status"] == "ok");
     r.stop().await;
@@ -181,7 +207,12 @@ async fn multicast_group_on_loopback() {
         interface: "127.0.0.1".parse().unwrap(),
     };
     let socket = gridlock::ingest::asterix::bind_multicast(&group).unwrap();
-    let r = spawn_with(config(&dir.path().join("gridlock.db"), &base), vec![socket], None).await;
+    let r = spawn_with(
+        config(&dir.path().join("gridlock.db"), &base),
+        vec![socket],
+        None,
+    )
+    .await;
     let port = r.asterix_udp_addrs[0].port();
     let sender = socket2::Socket::new(
         socket2::Domain::IPV4,
@@ -194,8 +225,8 @@ async fn multicast_group_on_loopback() {
         .unwrap();
     sender.set_multicast_loop_v4(true).unwrap();
     let to: std::net::SocketAddr = (group.group, port).into();
-    let capture = gridlock::asterix::pcap::read(include_bytes!("data/asterix/cat_034_048.pcap"))
-        .unwrap();
+    let capture =
+        gridlock::asterix::pcap::read(include_bytes!("data/asterix/cat_034_048.pcap")).unwrap();
     for (i, d) in capture.datagrams.iter().enumerate() {
         sender.send_to(&d.payload, &to.into()).unwrap();
         wait_for_datagrams(&r, i as u64 + 1).await;

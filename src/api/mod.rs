@@ -574,7 +574,10 @@ fn asterix_counters(state: &AppState) -> Value {
     use std::sync::atomic::Ordering::Relaxed;
     let a = &state.asterix_stats;
     let (sent, dropped) = state.publisher.as_ref().map_or((0, 0), |p| {
-        (p.cat062_records.load(Relaxed), p.dropped_datagrams.load(Relaxed))
+        (
+            p.cat062_records.load(Relaxed),
+            p.dropped_datagrams.load(Relaxed),
+        )
     });
     json!({
         "datagrams": a.datagrams.load(Relaxed),

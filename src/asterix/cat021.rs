@@ -157,7 +157,11 @@ pub fn encode(r: &AdsbReport, out: &mut Vec<u8>) {
     body.push((r.simulated as u8) << 5 | (r.test_target as u8) << 4);
     if let Some(t) = r.time_of_day_s {
         frns.push(FRN_071);
-        put_int(&mut body, ((t * 128.0).round() as i64).rem_euclid(128 * 86_400), 3);
+        put_int(
+            &mut body,
+            ((t * 128.0).round() as i64).rem_euclid(128 * 86_400),
+            3,
+        );
     }
     if let (Some(lat), Some(lon)) = (r.lat_deg, r.lon_deg) {
         frns.push(FRN_131);

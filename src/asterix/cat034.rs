@@ -18,8 +18,14 @@ pub const UAP: Uap = &[
     Some(("I034/030", Format::Fixed(3))),
     Some(("I034/020", Format::Fixed(1))),
     Some(("I034/041", Format::Fixed(2))),
-    Some(("I034/050", Format::Compound(&[F1, SPARE, SPARE, F1, F1, Format::Fixed(2)]))),
-    Some(("I034/060", Format::Compound(&[F1, SPARE, SPARE, F1, F1, F1]))),
+    Some((
+        "I034/050",
+        Format::Compound(&[F1, SPARE, SPARE, F1, F1, Format::Fixed(2)]),
+    )),
+    Some((
+        "I034/060",
+        Format::Compound(&[F1, SPARE, SPARE, F1, F1, F1]),
+    )),
     Some(("I034/070", Format::Repetitive(2))),
     Some(("I034/100", Format::Fixed(8))),
     Some(("I034/110", Format::Fixed(1))),
@@ -91,8 +97,12 @@ pub struct ServiceMessage {
 const WGS84_LSB_23_DEG: f64 = 180.0 / 8_388_608.0;
 
 pub fn decode(rec: &Record) -> Result<ServiceMessage, DecodeError> {
-    let i010 = rec.item(1).ok_or(DecodeError::Missing { item: "I034/010" })?;
-    let i000 = rec.item(2).ok_or(DecodeError::Missing { item: "I034/000" })?;
+    let i010 = rec
+        .item(1)
+        .ok_or(DecodeError::Missing { item: "I034/010" })?;
+    let i000 = rec
+        .item(2)
+        .ok_or(DecodeError::Missing { item: "I034/000" })?;
     Ok(ServiceMessage {
         sac: i010[0],
         sic: i010[1],

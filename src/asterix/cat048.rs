@@ -130,9 +130,7 @@ pub fn decode(rec: &Record) -> Result<TargetReport, DecodeError> {
     let mut r = TargetReport {
         sac: i010[0],
         sic: i010[1],
-        time_of_day_s: rec
-            .item(FRN_140)
-            .map(|b| be_uint(b) as f64 * TOD_LSB_S),
+        time_of_day_s: rec.item(FRN_140).map(|b| be_uint(b) as f64 * TOD_LSB_S),
         ..TargetReport::default()
     };
     if let Some(b) = rec.item(FRN_020) {
@@ -208,7 +206,8 @@ pub fn encode(r: &TargetReport, out: &mut Vec<u8>) {
     }
     if let Some(m) = r.mode3a {
         frns.push(FRN_070);
-        let flags = (m.not_validated as u16) << 15 | (m.garbled as u16) << 14 | (m.smoothed as u16) << 13;
+        let flags =
+            (m.not_validated as u16) << 15 | (m.garbled as u16) << 14 | (m.smoothed as u16) << 13;
         body.extend_from_slice(&(flags | (m.code & 0x0FFF)).to_be_bytes());
     }
     if let Some(f) = r.flight_level {
@@ -232,7 +231,11 @@ pub fn encode(r: &TargetReport, out: &mut Vec<u8>) {
     }
     if let (Some(v), Some(h)) = (r.ground_speed_kt, r.heading_deg) {
         frns.push(FRN_200);
-        put_int(&mut body, (v / SPEED_LSB_KT).round().clamp(0.0, 65_535.0) as i64, 2);
+        put_int(
+            &mut body,
+            (v / SPEED_LSB_KT).round().clamp(0.0, 65_535.0) as i64,
+            2,
+        );
         put_int(&mut body, angle16(h), 2);
     }
     if let (Some(cnf), Some(rad)) = (r.track_tentative, r.track_sensor) {
@@ -382,8 +385,17 @@ mod tests {
         let (a, b) = (decode(&rec).unwrap(), decode(&after).unwrap());
         assert_eq!(b.rho_nm, Some(100.5));
         assert!((b.theta_deg.unwrap() - 10.0).abs() < ANGLE16_LSB_DEG);
-        assert_eq!(TargetReport { rho_nm: a.rho_nm, theta_deg: a.theta_deg, ..b }, a);
-        let changed: Vec<usize> = (0..bytes.len()).filter(|&i| bytes[i] != rec.bytes()[i]).collect();
+        assert_eq!(
+            TargetReport {
+                rho_nm: a.rho_nm,
+                theta_deg: a.theta_deg,
+                ..b
+            },
+            a
+        );
+        let changed: Vec<usize> = (0..bytes.len())
+            .filter(|&i| bytes[i] != rec.bytes()[i])
+            .collect();
         let span = rec.span(FRN_040).unwrap();
         assert!(changed.iter().all(|i| span.contains(i)), "{changed:?}");
     }

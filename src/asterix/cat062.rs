@@ -64,7 +64,11 @@ pub fn encode(t: &SystemTrack, sac: u8, sic: u8, service: u8, out: &mut Vec<u8>)
     body.push(0);
     if let Some(fl) = t.flight_level {
         frns.push(17);
-        put_int(&mut body, (fl * 4.0).round().clamp(-1_500.0 * 4.0, 1_500.0 * 4.0) as i64, 2);
+        put_int(
+            &mut body,
+            (fl * 4.0).round().clamp(-1_500.0 * 4.0, 1_500.0 * 4.0) as i64,
+            2,
+        );
     }
     write_fspec(out, &frns);
     out.extend_from_slice(&body);

@@ -136,6 +136,8 @@ impl Message {
 
 /// What one step through a datagram found.
 #[derive(Debug)]
+// Handed by value to a callback and never stored: boxing would allocate per record.
+#[allow(clippy::large_enum_variant)]
 pub enum Event<'a> {
     /// A record, with the index of its block in the datagram.
     Record {
@@ -234,7 +236,9 @@ impl<'a> Record<'a> {
         let mut present = [false; MAX_FRN];
         let mut frn_base = 0;
         loop {
-            let octet = *data.get(pos).ok_or(DecodeError::Truncated { item: "FSPEC" })?;
+            let octet = *data
+                .get(pos)
+                .ok_or(DecodeError::Truncated { item: "FSPEC" })?;
             pos += 1;
             for bit in 0..7 {
                 if octet & (0x80 >> bit) != 0 {
@@ -290,7 +294,10 @@ impl<'a> Record<'a> {
 }
 
 /// The records of one block, sized with `uap`. After a broken record the iterator ends.
-pub fn records<'a>(uap: Uap, block: &'a [u8]) -> impl Iterator<Item = Result<Record<'a>, DecodeError>> {
+pub fn records<'a>(
+    uap: Uap,
+    block: &'a [u8],
+) -> impl Iterator<Item = Result<Record<'a>, DecodeError>> {
     let mut rest = block;
     std::iter::from_fn(move || {
         if rest.is_empty() {

@@ -99,7 +99,10 @@ impl Cursor<'_> {
 
 fn read_pcap(data: &[u8]) -> Result<Capture, CaptureError> {
     let little = data[0] == 0xD4 || data[0] == 0x4D;
-    let nano = matches!(data[..4], [0x4D, 0x3C, 0xB2, 0xA1] | [0xA1, 0xB2, 0x3C, 0x4D]);
+    let nano = matches!(
+        data[..4],
+        [0x4D, 0x3C, 0xB2, 0xA1] | [0xA1, 0xB2, 0x3C, 0x4D]
+    );
     let c = Cursor { data, little };
     let link = c.u32(20)?;
     let mut capture = Capture::default();
@@ -130,7 +133,7 @@ fn read_pcapng(data: &[u8]) -> Result<Capture, CaptureError> {
             interfaces.clear();
         }
         let len = c.u32(at + 4)? as usize;
-        if len < 12 || len % 4 != 0 {
+        if len < 12 || !len.is_multiple_of(4) {
             return Err(CaptureError::Truncated(at));
         }
         let body = c.slice(at + 8, len - 12)?;
@@ -179,7 +182,12 @@ fn if_tsresol(b: &Cursor) -> Result<f64, CaptureError> {
     Ok(1e-6)
 }
 
-fn push_frame(capture: &mut Capture, link: u32, frame: &[u8], time_s: f64) -> Result<(), CaptureError> {
+fn push_frame(
+    capture: &mut Capture,
+    link: u32,
+    frame: &[u8],
+    time_s: f64,
+) -> Result<(), CaptureError> {
     let ip = match link {
         1 => ethernet_payload(frame),
         // Linux cooked capture v1 and v2 headers, BSD loopback's address family.

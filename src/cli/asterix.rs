@@ -63,7 +63,9 @@ pub fn decode(args: &DecodeArgs, out: &mut impl Write) -> Result<(), CliError> {
                     v
                 }
                 Event::OtherCategory(c) => serde_json::json!({"skipped_category": c}),
-                Event::Error(e) => serde_json::json!({"error": e.to_string(), "reason": e.reason()}),
+                Event::Error(e) => {
+                    serde_json::json!({"error": e.to_string(), "reason": e.reason()})
+                }
             };
             v["datagram"] = serde_json::json!(i);
             if let Some(t) = d.time_s {
@@ -144,8 +146,12 @@ impl Sink {
     pub fn connect(to: &str) -> Result<Sink, CliError> {
         let io = |e: std::io::Error| CliError::Io(format!("{to}: {e}"));
         if let Some(addr) = to.strip_prefix("udp://") {
-            let socket = UdpSocket::bind(if addr.starts_with('[') { "[::]:0" } else { "0.0.0.0:0" })
-                .map_err(io)?;
+            let socket = UdpSocket::bind(if addr.starts_with('[') {
+                "[::]:0"
+            } else {
+                "0.0.0.0:0"
+            })
+            .map_err(io)?;
             socket.connect(addr).map_err(io)?;
             Ok(Sink::Udp(socket))
         } else if let Some(addr) = to.strip_prefix("tcp://") {
@@ -206,9 +212,9 @@ pub fn address_of(target: &str) -> u32 {
     {
         return a;
     }
-    let h = target
-        .bytes()
-        .fold(0x811C_9DC5u32, |h, b| (h ^ b as u32).wrapping_mul(0x0100_0193));
+    let h = target.bytes().fold(0x811C_9DC5u32, |h, b| {
+        (h ^ b as u32).wrapping_mul(0x0100_0193)
+    });
     0x80_0000 | (h & 0x7F_FFFF)
 }
 
@@ -239,10 +245,18 @@ pub fn plot_report(config: &Config, p: &Plot, shift_s: f64) -> Option<TargetRepo
 /// The NACp whose 95% bound covers a position sigma.
 fn nacp_for(sigma_m: f64) -> u8 {
     let bound = sigma_m * 2.4477;
-    [(3.0, 11), (10.0, 10), (30.0, 9), (92.6, 8), (185.2, 7), (555.6, 6), (926.0, 5)]
-        .iter()
-        .find(|(epu, _)| bound <= *epu)
-        .map_or(4, |(_, n)| *n)
+    [
+        (3.0, 11),
+        (10.0, 10),
+        (30.0, 9),
+        (92.6, 8),
+        (185.2, 7),
+        (555.6, 6),
+        (926.0, 5),
+    ]
+    .iter()
+    .find(|(epu, _)| bound <= *epu)
+    .map_or(4, |(_, n)| *n)
 }
 
 /// A reference position as the CAT021 report of a DO-260B transponder; `None` in the

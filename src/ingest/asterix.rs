@@ -168,7 +168,10 @@ impl Translator {
         }
         let address = r.address.ok_or(refuse(None, "asterix_no_address"))?;
         let tod = r.time_of_day_s.ok_or(refuse(None, "asterix_no_time"))?;
-        let (lat, lon) = r.lat_deg.zip(r.lon_deg).ok_or(refuse(None, "asterix_no_position"))?;
+        let (lat, lon) = r
+            .lat_deg
+            .zip(r.lon_deg)
+            .ok_or(refuse(None, "asterix_no_position"))?;
         let bound_m = cat021::position_bound_m(r)
             .filter(|_| cat021::meets_quality(r, self.min_nacp, self.min_nucp))
             .ok_or(refuse(None, "asterix_low_quality"))?;
@@ -185,7 +188,10 @@ impl Translator {
         let position = match self.frame {
             Frame::Wgs84 => geodetic_to_ecef(g),
             Frame::Flat => {
-                let origin = self.origin.as_ref().ok_or(refuse(None, "asterix_no_origin"))?;
+                let origin = self
+                    .origin
+                    .as_ref()
+                    .ok_or(refuse(None, "asterix_no_origin"))?;
                 let (x, y) = origin.to_tangent_plane(&geodetic_to_ecef(g));
                 nalgebra::Vector3::new(x, y, 0.0)
             }
@@ -231,7 +237,13 @@ impl Translator {
                                     flush(&mut pending, &mut out.corrected);
                                 }
                                 let records = &mut pending.get_or_insert((block, Vec::new())).1;
-                                corrected_record(config, &plot, &biases[plot.radar], &record, records);
+                                corrected_record(
+                                    config,
+                                    &plot,
+                                    &biases[plot.radar],
+                                    &record,
+                                    records,
+                                );
                             }
                             out.plots.push(plot);
                         }
@@ -596,8 +608,14 @@ sic = 201
         assert!(r.position.x.abs() < 1.0, "{}", r.position);
         assert!((r.position.y - 11_120.0).abs() < 20.0, "{}", r.position);
         assert!((r.sigma_m - 30.0 / 2.4477).abs() < 1e-9);
-        let poor = AdsbReport { nacp: Some(6), ..good.clone() };
-        assert_eq!(t.reference(&poor, 0.0).unwrap_err().reason, "asterix_low_quality");
+        let poor = AdsbReport {
+            nacp: Some(6),
+            ..good.clone()
+        };
+        assert_eq!(
+            t.reference(&poor, 0.0).unwrap_err().reason,
+            "asterix_low_quality"
+        );
     }
 
     #[test]

@@ -93,7 +93,8 @@ impl TrackNumbers {
                     return *n;
                 }
                 // Next number not in use; at most 65 536 tracks are numbered at once.
-                let in_use: std::collections::HashSet<u16> = self.by_key.values().copied().collect();
+                let in_use: std::collections::HashSet<u16> =
+                    self.by_key.values().copied().collect();
                 let mut n = self.next;
                 for _ in 0..=u16::MAX {
                     if !in_use.contains(&n) {
@@ -243,7 +244,10 @@ mod tests {
         assert_eq!(t.address, Some(0x3C660C));
         assert_eq!(t.xy_m, Some((1000.0, -2000.0)));
         let (lat, lon) = t.lat_lon_deg.unwrap();
-        assert!((lat - 47.982).abs() < 1e-3 && (lon - 2.0134).abs() < 1e-3, "{lat} {lon}");
+        assert!(
+            (lat - 47.982).abs() < 1e-3 && (lon - 2.0134).abs() < 1e-3,
+            "{lat} {lon}"
+        );
         assert_eq!(system_track(&config, &view("g1"), 7).address, None);
         let tracks = vec![t; 100];
         let d = cat062_datagrams(&config, &tracks);

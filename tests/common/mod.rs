@@ -96,4 +96,3 @@ pub fn check_biases(biases: &Value, out: &SimOutput) {
         }
     }
 }
-
