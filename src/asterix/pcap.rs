@@ -230,7 +230,7 @@ fn udp_payload(ip: &[u8]) -> Option<&[u8]> {
             if frag & 0x3FFF != 0 {
                 return None;
             }
-            (ip[9], ip.get(ihl..total.min(ip.len()))?)
+            (*ip.get(9)?, ip.get(ihl.max(20)..total.min(ip.len()))?)
         }
         6 => (*ip.get(6)?, ip.get(40..)?),
         _ => return None,
@@ -297,6 +297,19 @@ mod tests {
             assert_eq!(a.payload, b.payload);
             assert!((a.time_s.unwrap() - b.time_s.unwrap()).abs() < 1e-6);
         }
+    }
+
+    #[test]
+    fn a_short_ip_header_is_skipped_not_a_panic() {
+        // Found by the fuzzer: an IPv4 frame of 9 octets.
+        let mut pcap = PCAP[..24].to_vec();
+        let frame = [&[0u8; 12][..], &[0x08, 0x00], &[0x45, 0, 0, 9, 0, 0, 0, 0, 0]].concat();
+        pcap.extend_from_slice(&[0; 8]);
+        pcap.extend_from_slice(&(frame.len() as u32).to_le_bytes());
+        pcap.extend_from_slice(&(frame.len() as u32).to_le_bytes());
+        pcap.extend_from_slice(&frame);
+        let c = read(&pcap).unwrap();
+        assert_eq!((c.datagrams.len(), c.skipped_packets), (0, 1));
     }
 
     #[test]
