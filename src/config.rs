@@ -80,6 +80,38 @@ struct RawFile {
     server: RawServer,
     #[serde(default)]
     asterix: RawAsterix,
+    #[serde(default)]
+    auth: RawAuth,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawAuth {
+    #[serde(default)]
+    operator_reads: bool,
+    #[serde(default)]
+    station: Vec<RawToken>,
+    #[serde(default)]
+    operator: Vec<RawToken>,
+}
+
+/// A token as configured: one of `token`, `token_sha256`, `token_env`.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawToken {
+    name: String,
+    token: Option<String>,
+    token_sha256: Option<String>,
+    token_env: Option<String>,
+    /// Stations only.
+    radars: Option<Vec<String>>,
+    references: Option<bool>,
+}
+
+impl std::fmt::Debug for RawToken {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RawToken").field("name", &self.name).finish_non_exhaustive()
+    }
 }
 
 #[derive(Debug, Deserialize)]
@@ -116,6 +148,7 @@ struct RawRadar {
     coverage_m: Option<f64>,
     sac: Option<u8>,
     sic: Option<u8>,
+    sources: Option<Vec<String>>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -207,6 +240,7 @@ struct RawAsterix {
     system_sac: u8,
     system_sic: u8,
     service_id: u8,
+    reference_sources: Vec<String>,
 }
 
 impl Default for RawAsterix {
@@ -224,6 +258,7 @@ impl Default for RawAsterix {
             system_sac: d.system_sac,
             system_sic: d.system_sic,
             service_id: d.service_id,
+            reference_sources: Vec::new(),
         }
     }
 }
@@ -242,6 +277,8 @@ pub struct RadarConfig {
     pub coverage_m: Option<f64>,
     /// ASTERIX data source identifier (I048/010, I034/010).
     pub sac_sic: Option<(u8, u8)>,
+    /// Addresses ASTERIX for this radar may come from (empty: any).
+    pub sources: Vec<std::net::IpAddr>,
 }
 
 /// Registration tuning.
@@ -345,6 +382,8 @@ pub struct AsterixConfig {
     pub system_sac: u8,
     pub system_sic: u8,
     pub service_id: u8,
+    /// Addresses CAT021 references may come from (empty: any).
+    pub reference_sources: Vec<std::net::IpAddr>,
 }
 
 impl Default for AsterixConfig {
@@ -361,6 +400,7 @@ impl Default for AsterixConfig {
             system_sac: 0,
             system_sic: 1,
             service_id: 1,
+            reference_sources: Vec::new(),
         }
     }
 }
@@ -375,6 +415,7 @@ pub struct Config {
     pub registration: RegistrationConfig,
     pub server: ServerConfig,
     pub asterix: AsterixConfig,
+    pub auth: crate::auth::AuthConfig,
     /// The flat frame's origin on the ellipsoid (its x/y are east/north of it in the
     /// tangent plane): needed for ADS-B references and CAT062 positions in that frame.
     pub origin: Option<SiteGeometry>,
@@ -409,9 +450,13 @@ impl Config {
                 })?;
         // A scenario is a config plus the simulator's table.
         table.remove("simulation");
-        for (name, value) in env {
-            if let Some(path) = name.strip_prefix("GRIDLOCK_") {
-                apply_override(&mut table, path, &value)?;
+        let env: std::collections::HashMap<String, String> = env.collect();
+        for (name, value) in &env {
+            // Only SECTION__KEY names are overrides; others (a token_env) are left alone.
+            if let Some(path) = name.strip_prefix("GRIDLOCK_")
+                && path.contains("__")
+            {
+                apply_override(&mut table, path, value)?;
             }
         }
         let raw: RawFile = toml::Value::Table(table)
@@ -420,10 +465,13 @@ impl Config {
                 path: origin.to_string(),
                 message: e.to_string(),
             })?;
-        Self::validate(raw)
+        Self::validate(raw, &env)
     }
 
-    fn validate(raw: RawFile) -> Result<Config, ConfigError> {
+    fn validate(
+        raw: RawFile,
+        env: &std::collections::HashMap<String, String>,
+    ) -> Result<Config, ConfigError> {
         let frame = match raw.network.frame.as_str() {
             "flat" => Frame::Flat,
             "wgs84" => Frame::Wgs84,
@@ -496,7 +544,9 @@ impl Config {
                     format!("sac {} sic {} is already another radar's", id.0, id.1),
                 ));
             }
+            let sources = ips(&key("sources"), r.sources.unwrap_or_default())?;
             radars.push(RadarConfig {
+                sources,
                 sac_sic,
                 coverage_m: r.coverage_m,
                 id: r.id,
@@ -574,7 +624,9 @@ impl Config {
             }
         };
         let asterix = validate_asterix(raw.asterix)?;
+        let auth = validate_auth(raw.auth, &radars, env)?;
         Ok(Config {
+            auth,
             asterix,
             origin,
             frame,
@@ -670,6 +722,75 @@ fn validate_asterix(a: RawAsterix) -> Result<AsterixConfig, ConfigError> {
         system_sac: a.system_sac,
         system_sic: a.system_sic,
         service_id: a.service_id,
+        reference_sources: ips("asterix.reference_sources", a.reference_sources)?,
+    })
+}
+
+fn ips(key: &str, list: Vec<String>) -> Result<Vec<std::net::IpAddr>, ConfigError> {
+    list.iter()
+        .map(|s| s.parse().map_err(|e| invalid(key, format!("{s:?}: {e}"))))
+        .collect()
+}
+
+fn validate_auth(
+    a: RawAuth,
+    radars: &[RadarConfig],
+    env: &std::collections::HashMap<String, String>,
+) -> Result<crate::auth::AuthConfig, ConfigError> {
+    use crate::auth::{AuthConfig, Operator, Station, TokenHash};
+    let hash = |key: &str, t: &RawToken| -> Result<TokenHash, ConfigError> {
+        match (&t.token, &t.token_sha256, &t.token_env) {
+            (Some(token), None, None) if token.len() >= 16 => Ok(TokenHash::of(token)),
+            (Some(_), None, None) => Err(invalid(key, "a token needs at least 16 characters")),
+            (None, Some(h), None) => TokenHash::from_hex(h)
+                .ok_or_else(|| invalid(key, "token_sha256 must be 64 hex digits")),
+            (None, None, Some(var)) => match env.get(var) {
+                Some(token) if token.len() >= 16 => Ok(TokenHash::of(token)),
+                Some(_) => Err(invalid(key, format!("${var} needs at least 16 characters"))),
+                None => Err(invalid(key, format!("environment variable {var} is not set"))),
+            },
+            _ => Err(invalid(key, "give exactly one of token, token_sha256, token_env")),
+        }
+    };
+    let mut stations = Vec::new();
+    for (i, t) in a.station.iter().enumerate() {
+        let key = format!("auth.station[{i}]");
+        let mut allowed = Vec::new();
+        for id in t.radars.iter().flatten() {
+            let r = radars
+                .iter()
+                .position(|r| &r.id == id)
+                .ok_or_else(|| invalid(format!("{key}.radars"), format!("unknown radar {id:?}")))?;
+            allowed.push(r);
+        }
+        stations.push(Station {
+            name: t.name.clone(),
+            hash: hash(&key, t)?,
+            radars: allowed,
+            references: t.references.unwrap_or(false),
+        });
+    }
+    let mut operators = Vec::new();
+    for (i, t) in a.operator.iter().enumerate() {
+        let key = format!("auth.operator[{i}]");
+        if t.radars.is_some() || t.references.is_some() {
+            return Err(invalid(key, "radars and references are for stations"));
+        }
+        operators.push(Operator {
+            name: t.name.clone(),
+            hash: hash(&key, t)?,
+        });
+    }
+    let all: Vec<&TokenHash> = stations.iter().map(|s| &s.hash).chain(operators.iter().map(|o| &o.hash)).collect();
+    for (i, h) in all.iter().enumerate() {
+        if all[..i].contains(h) {
+            return Err(invalid("auth", "two principals share a token"));
+        }
+    }
+    Ok(AuthConfig {
+        stations,
+        operators,
+        operator_reads: a.operator_reads,
     })
 }
 

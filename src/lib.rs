@@ -21,6 +21,7 @@
 pub mod alignment;
 pub mod api;
 pub mod asterix;
+pub mod auth;
 pub mod cli;
 pub mod config;
 pub mod geometry;

@@ -266,8 +266,9 @@ fn angle16(deg: f64) -> i64 {
     ((deg / ANGLE16_LSB_DEG).round() as i64).rem_euclid(65_536)
 }
 
+/// RHO is kept at one LSB at least: a plot at the antenna is not a plot.
 fn polar_octets(rho_nm: f64, theta_deg: f64) -> [u8; 4] {
-    let rho = (rho_nm / RHO_LSB_NM).round().clamp(0.0, 65_535.0) as u16;
+    let rho = (rho_nm / RHO_LSB_NM).round().clamp(1.0, 65_535.0) as u16;
     let theta = angle16(theta_deg) as u16;
     let [a, b] = rho.to_be_bytes();
     let [c, d] = theta.to_be_bytes();

@@ -581,6 +581,15 @@ sic = 201
         let (raw, fixed) = (&d.plots[0], &again.plots[0]);
         assert!((raw.range_m - fixed.range_m - 926.0).abs() < 1852.0 / 256.0);
         assert_eq!(raw.target, fixed.target);
+        // Found by the fuzzer: a correction that brings a plot to the antenna still
+        // re-emits a plot (one RHO LSB out).
+        let mut near = sample_block();
+        near[12..14].copy_from_slice(&[0, 1]);
+        let mut to_zero = BiasVector::zeros();
+        to_zero[crate::registration::params::Param::RangeOffset.slot()] = 7.0;
+        let d = t.decode(&config, &near, 0.0, Some(&[to_zero]));
+        assert_eq!(d.plots.len(), 1);
+        assert_eq!(t.decode(&config, &d.corrected, 0.0, None).plots.len(), 1);
         let zero = t.decode(&config, &sample_block(), 0.0, Some(&[BiasVector::zeros()]));
         assert_eq!(zero.corrected, sample_block());
     }
