@@ -110,7 +110,9 @@ struct RawToken {
 
 impl std::fmt::Debug for RawToken {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("RawToken").field("name", &self.name).finish_non_exhaustive()
+        f.debug_struct("RawToken")
+            .field("name", &self.name)
+            .finish_non_exhaustive()
     }
 }
 
@@ -747,9 +749,15 @@ fn validate_auth(
             (None, None, Some(var)) => match env.get(var) {
                 Some(token) if token.len() >= 16 => Ok(TokenHash::of(token)),
                 Some(_) => Err(invalid(key, format!("${var} needs at least 16 characters"))),
-                None => Err(invalid(key, format!("environment variable {var} is not set"))),
+                None => Err(invalid(
+                    key,
+                    format!("environment variable {var} is not set"),
+                )),
             },
-            _ => Err(invalid(key, "give exactly one of token, token_sha256, token_env")),
+            _ => Err(invalid(
+                key,
+                "give exactly one of token, token_sha256, token_env",
+            )),
         }
     };
     let mut stations = Vec::new();
@@ -781,7 +789,11 @@ fn validate_auth(
             hash: hash(&key, t)?,
         });
     }
-    let all: Vec<&TokenHash> = stations.iter().map(|s| &s.hash).chain(operators.iter().map(|o| &o.hash)).collect();
+    let all: Vec<&TokenHash> = stations
+        .iter()
+        .map(|s| &s.hash)
+        .chain(operators.iter().map(|o| &o.hash))
+        .collect();
     for (i, h) in all.iter().enumerate() {
         if all[..i].contains(h) {
             return Err(invalid("auth", "two principals share a token"));

@@ -197,7 +197,7 @@ azimuth_sigma_deg = 0.08
 async fn multicast_group_on_loopback() {
     let dir = tempfile::tempdir().unwrap();
     let base = gridlock::config::Config::from_toml(
-        "[network]\nmaster = \"A\"\n[[radar]]\nid = \"A\"\nsac = 25\nsic = 201\nx_m = 0.0\n\
+        "[network]\nmaster = \"A\"\n[[radar]]\nid = \"A\"\nsac = 25\nsic = 201\nsources = [\"127.0.0.1\"]\nx_m = 0.0\n\
          y_m = 0.0\nrange_sigma_m = 50.0\nazimuth_sigma_deg = 0.08\n",
     )
     .unwrap();

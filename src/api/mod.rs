@@ -52,6 +52,14 @@ pub enum AppError {
     Overloaded,
     #[error("{0}")]
     BadRequest(String),
+    #[error("a valid bearer token is required")]
+    Unauthorized,
+    #[error("{message}")]
+    Forbidden {
+        message: String,
+        index: Option<usize>,
+        radar: Option<usize>,
+    },
     #[error("internal error")]
     Internal(String),
 }
@@ -65,7 +73,7 @@ impl AppError {
     /// The radar an invalid plot named, when known.
     fn radar(&self) -> Option<usize> {
         match self {
-            AppError::Invalid { radar, .. } => *radar,
+            AppError::Invalid { radar, .. } | AppError::Forbidden { radar, .. } => *radar,
             _ => None,
         }
     }
@@ -78,6 +86,8 @@ impl AppError {
             AppError::TooLarge => "body_too_large",
             AppError::Overloaded => "overloaded",
             AppError::NotFound(_) | AppError::BadRequest(_) => "bad_request",
+            AppError::Unauthorized => "unauthenticated",
+            AppError::Forbidden { .. } => "forbidden",
             AppError::Internal(_) => "internal",
         }
     }
@@ -103,6 +113,8 @@ impl IntoResponse for AppError {
             AppError::NotFound(_) => StatusCode::NOT_FOUND,
             AppError::TooLarge => StatusCode::PAYLOAD_TOO_LARGE,
             AppError::Overloaded => StatusCode::SERVICE_UNAVAILABLE,
+            AppError::Unauthorized => StatusCode::UNAUTHORIZED,
+            AppError::Forbidden { .. } => StatusCode::FORBIDDEN,
             AppError::Internal(detail) => {
                 tracing::error!(%detail, "internal error");
                 StatusCode::INTERNAL_SERVER_ERROR
@@ -117,6 +129,11 @@ impl IntoResponse for AppError {
             } => {
                 json!({ "error": message, "index": index, "field": field })
             }
+            AppError::Forbidden {
+                message,
+                index: Some(index),
+                ..
+            } => json!({ "error": message, "index": index }),
             other => json!({ "error": other.to_string() }),
         };
         let mut response = (status, Json(body)).into_response();
@@ -124,6 +141,11 @@ impl IntoResponse for AppError {
             response
                 .headers_mut()
                 .insert(header::RETRY_AFTER, HeaderValue::from_static("1"));
+        }
+        if matches!(self, AppError::Unauthorized) {
+            response
+                .headers_mut()
+                .insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
         }
         response
     }
@@ -162,8 +184,59 @@ pub fn router(state: AppStateRef) -> Router {
     let (router, _) = documented_routes().split_for_parts();
     router
         .fallback(|| async { AppError::NotFound("no such endpoint".into()) })
+        .layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            authorize,
+        ))
         .layer(DefaultBodyLimit::max(limit))
         .with_state(state)
+}
+
+/// Who may call what, when tokens are configured: the dashboard page, health and the
+/// API document are open; ingest needs a token (the handler checks which radars);
+/// every other POST needs an operator token; reads need one with `auth.operator_reads`.
+async fn authorize(
+    State(state): State<AppStateRef>,
+    mut request: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> Response {
+    let auth = &state.config.auth;
+    if !auth.enabled() {
+        return next.run(request).await;
+    }
+    let path = request.uri().path();
+    if matches!(path, "/" | "/healthz" | "/readyz" | "/api/v1/openapi.json") {
+        return next.run(request).await;
+    }
+    let principal = request
+        .headers()
+        .get(header::AUTHORIZATION)
+        .and_then(|v| v.to_str().ok())
+        .and_then(crate::auth::bearer)
+        .and_then(|t| auth.identify(t));
+    let ingest = matches!(path, "/api/v1/plots" | "/api/v1/reference");
+    let needs_operator = if request.method() == axum::http::Method::GET {
+        auth.operator_reads
+    } else {
+        !ingest
+    };
+    let refusal = match &principal {
+        None if needs_operator || ingest => Some(AppError::Unauthorized),
+        Some(p) if needs_operator && !p.is_operator() => Some(AppError::Forbidden {
+            message: "this action needs an operator token".into(),
+            index: None,
+            radar: None,
+        }),
+        _ => None,
+    };
+    if let Some(e) = refusal {
+        state.count_rejected(None, e.reason());
+        return e.into_response();
+    }
+    if let Some(p) = principal {
+        request.extensions_mut().insert(p);
+    }
+    next.run(request).await
 }
 
 #[utoipa::path(get, path = "/api/v1/openapi.json", tag = "meta",
@@ -271,14 +344,32 @@ fn enqueue(state: &AppState, batch: Batch) -> Result<(), AppError> {
         (status = 503, description = "Ingest queue full; retry after the Retry-After header", body = openapi::ErrorBody)))]
 async fn post_plots(
     State(state): State<AppStateRef>,
+    principal: Option<axum::Extension<crate::auth::Principal>>,
     headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<(StatusCode, Json<Value>), AppError> {
+    let allowed = |plots: &[crate::ingest::Plot]| {
+        let Some(axum::Extension(p)) = &principal else {
+            return Ok(());
+        };
+        match plots.iter().position(|x| !p.may_send_for(x.radar)) {
+            None => Ok(()),
+            Some(index) => Err(AppError::Forbidden {
+                message: format!(
+                    "this token may not send for radar {}",
+                    state.config.radars[plots[index].radar].id
+                ),
+                index: Some(index),
+                radar: Some(plots[index].radar),
+            }),
+        }
+    };
     ingest(
         &state,
         &headers,
         body,
         |s| state.parser.plot(s),
+        allowed,
         Batch::Plots,
     )
 }
@@ -289,10 +380,12 @@ fn ingest<T>(
     headers: &HeaderMap,
     body: Result<Bytes, BytesRejection>,
     parse: impl Fn(&str) -> Result<T, InputError>,
+    allowed: impl Fn(&[T]) -> Result<(), AppError>,
     wrap: fn(Vec<T>) -> Batch,
 ) -> Result<(StatusCode, Json<Value>), AppError> {
     let result = body_bytes(body).and_then(|body| {
         let items = parse_batch(headers, &body, parse)?;
+        allowed(&items)?;
         let n = items.len();
         enqueue(state, wrap(items)).map(|_| n)
     });
@@ -312,14 +405,24 @@ fn ingest<T>(
         (status = 503, description = "Ingest queue full; retry after the Retry-After header", body = openapi::ErrorBody)))]
 async fn post_reference(
     State(state): State<AppStateRef>,
+    principal: Option<axum::Extension<crate::auth::Principal>>,
     headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
 ) -> Result<(StatusCode, Json<Value>), AppError> {
+    let allowed = |_: &[crate::ingest::ReferencePoint]| match &principal {
+        Some(axum::Extension(p)) if !p.may_send_references() => Err(AppError::Forbidden {
+            message: "this token may not send reference positions".into(),
+            index: None,
+            radar: None,
+        }),
+        _ => Ok(()),
+    };
     ingest(
         &state,
         &headers,
         body,
         |s| state.parser.reference(s),
+        allowed,
         Batch::References,
     )
 }

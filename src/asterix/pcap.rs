@@ -303,7 +303,12 @@ mod tests {
     fn a_short_ip_header_is_skipped_not_a_panic() {
         // Found by the fuzzer: an IPv4 frame of 9 octets.
         let mut pcap = PCAP[..24].to_vec();
-        let frame = [&[0u8; 12][..], &[0x08, 0x00], &[0x45, 0, 0, 9, 0, 0, 0, 0, 0]].concat();
+        let frame = [
+            &[0u8; 12][..],
+            &[0x08, 0x00],
+            &[0x45, 0, 0, 9, 0, 0, 0, 0, 0],
+        ]
+        .concat();
         pcap.extend_from_slice(&[0; 8]);
         pcap.extend_from_slice(&(frame.len() as u32).to_le_bytes());
         pcap.extend_from_slice(&(frame.len() as u32).to_le_bytes());

@@ -13,7 +13,7 @@
 //! simply not read while the queue is full, as for NDJSON.
 
 use std::collections::HashMap;
-use std::net::SocketAddr;
+use std::net::{IpAddr, SocketAddr};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -102,6 +102,14 @@ pub struct Translator {
     origin: Option<crate::geometry::SiteGeometry>,
     min_nacp: u8,
     min_nucp: u8,
+    /// Per radar, the addresses its ASTERIX may come from (empty: any).
+    sources: Vec<Vec<IpAddr>>,
+    reference_sources: Vec<IpAddr>,
+}
+
+/// Whether `source` may speak for something restricted to `allowed` (files have no source).
+fn admitted(allowed: &[IpAddr], source: Option<IpAddr>) -> bool {
+    allowed.is_empty() || source.is_none_or(|s| allowed.contains(&s.to_canonical()))
 }
 
 impl Translator {
@@ -117,6 +125,8 @@ impl Translator {
             origin: config.origin.clone(),
             min_nacp: config.asterix.min_nacp,
             min_nucp: config.asterix.min_nucp,
+            sources: config.radars.iter().map(|r| r.sources.clone()).collect(),
+            reference_sources: config.asterix.reference_sources.clone(),
         }
     }
 
@@ -205,13 +215,27 @@ impl Translator {
         })
     }
 
-    /// Decodes a datagram; with `corrections`, also builds the corrected CAT048 blocks.
+    /// Decodes a datagram from a trusted source (a file); with `corrections`, also builds
+    /// the corrected CAT048 blocks.
     pub fn decode(
         &self,
         config: &Config,
         data: &[u8],
         reference_s: f64,
         corrections: Option<&[BiasVector]>,
+    ) -> Decoded {
+        self.decode_from(config, data, reference_s, corrections, None)
+    }
+
+    /// The same for a datagram from `source`: records for a radar (or references) whose
+    /// configured sources do not include it are refused (`asterix_source_not_allowed`).
+    pub fn decode_from(
+        &self,
+        config: &Config,
+        data: &[u8],
+        reference_s: f64,
+        corrections: Option<&[BiasVector]>,
+        source: Option<IpAddr>,
     ) -> Decoded {
         let mut out = Decoded::default();
         let mut pending: Option<(usize, Vec<u8>)> = None;
@@ -230,7 +254,14 @@ impl Translator {
             } => match message {
                 Message::TargetReport(r) => {
                     out.records[0] += 1;
-                    match self.plot(&r, reference_s) {
+                    let plot = self.plot(&r, reference_s).and_then(|p| {
+                        if admitted(&self.sources[p.radar], source) {
+                            Ok(p)
+                        } else {
+                            Err(refuse(Some(p.radar), "asterix_source_not_allowed"))
+                        }
+                    });
+                    match plot {
                         Ok(plot) => {
                             if let Some(biases) = corrections {
                                 if pending.as_ref().is_some_and(|(b, _)| *b != block) {
@@ -253,6 +284,9 @@ impl Translator {
                 Message::Service(m) => {
                     out.records[1] += 1;
                     match self.radar(m.sac, m.sic) {
+                        Some(radar) if !admitted(&self.sources[radar], source) => out
+                            .refused
+                            .push(refuse(Some(radar), "asterix_source_not_allowed")),
                         Some(radar) => {
                             let t = m
                                 .time_of_day_s
@@ -264,7 +298,12 @@ impl Translator {
                 }
                 Message::Adsb(r) => {
                     out.records[2] += 1;
-                    match self.reference(&r, reference_s) {
+                    let reference = if admitted(&self.reference_sources, source) {
+                        self.reference(&r, reference_s)
+                    } else {
+                        Err(refuse(None, "asterix_source_not_allowed"))
+                    };
+                    match reference {
                         Ok(p) => out.references.push(p),
                         Err(refusal) => out.refused.push(refusal),
                     }
@@ -375,7 +414,7 @@ impl AppState {
         }
     }
 
-    fn decode_asterix(&self, data: &[u8]) -> Decoded {
+    fn decode_asterix(&self, data: &[u8], peer: SocketAddr) -> Decoded {
         let now = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0.0, |d| d.as_secs_f64());
@@ -384,11 +423,12 @@ impl AppState {
             .as_ref()
             .filter(|p| p.forwards_cat048())
             .and_then(|_| self.in_force.read().ok().map(|g| g.clone()));
-        self.asterix.decode(
+        self.asterix.decode_from(
             &self.config,
             data,
             now,
             in_force.as_ref().map(|f| f.biases.as_slice()),
+            Some(peer.ip()),
         )
     }
 }
@@ -401,7 +441,7 @@ pub async fn serve_udp(socket: UdpSocket, state: Arc<AppState>, shutdown: Cancel
             _ = shutdown.cancelled() => break,
             received = socket.recv_from(&mut buf) => match received {
                 Ok((n, peer)) => {
-                    let decoded = state.decode_asterix(&buf[..n]);
+                    let decoded = state.decode_asterix(&buf[..n], peer);
                     state.accept_asterix(decoded, peer, false).await;
                 }
                 Err(e) => tracing::warn!(error = %e, "ASTERIX udp receive"),
@@ -472,7 +512,7 @@ async fn tcp_connection(
             std::io::Error::new(std::io::ErrorKind::InvalidData, e)
         })?;
         if whole > 0 {
-            let decoded = state.decode_asterix(&buf[..whole]);
+            let decoded = state.decode_asterix(&buf[..whole], peer);
             state.accept_asterix(decoded, peer, true).await;
             buf.drain(..whole);
         }
@@ -625,6 +665,32 @@ sic = 201
             t.reference(&poor, 0.0).unwrap_err().reason,
             "asterix_low_quality"
         );
+    }
+
+    #[test]
+    fn sources_restrict_who_speaks_for_a_radar() {
+        let config =
+            Config::from_toml(&CONFIG.replace("sic = 201", "sic = 201\nsources = [\"10.0.0.7\"]"))
+                .unwrap();
+        let t = Translator::new(&config);
+        let from = |ip: &str| {
+            t.decode_from(
+                &config,
+                &sample_block(),
+                0.0,
+                None,
+                Some(ip.parse().unwrap()),
+            )
+        };
+        assert_eq!(from("10.0.0.7").plots.len(), 1);
+        assert_eq!(from("::ffff:10.0.0.7").plots.len(), 1);
+        let other = from("10.0.0.8");
+        assert!(other.plots.is_empty());
+        assert_eq!(
+            other.refused,
+            vec![refuse(Some(0), "asterix_source_not_allowed")]
+        );
+        assert_eq!(t.decode(&config, &sample_block(), 0.0, None).plots.len(), 1);
     }
 
     #[test]

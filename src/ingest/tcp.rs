@@ -1,5 +1,8 @@
 //! The TCP plot stream: NDJSON, one plot per line. A bad line (or one over 64 KiB) gets
 //! one error line back, `{"error": "...", "line": n}`, and the connection stays open.
+//! When tokens are configured the first line is the handshake `{"token": "…"}`: a
+//! missing or unknown token gets an error line and the connection is closed; after it,
+//! a plot for a radar the token is not bound to gets an error line.
 //! Valid lines are handed to the ingest queue in batches; when the queue is full the
 //! connection simply stops being read (TCP backpressure), so nothing accepted is dropped.
 
@@ -60,6 +63,8 @@ async fn connection(
     let mut line_no = 0u64;
     let idle = std::time::Duration::from_secs_f64(state.config.server.tcp_idle_timeout_s);
     let mut ended = Ok(());
+    let mut principal: Option<crate::auth::Principal> = None;
+    let auth = state.config.auth.enabled();
     loop {
         let too_long = match read_line(&mut reader, &mut line, &shutdown, idle).await {
             Ok(Some(too_long)) => too_long,
@@ -76,7 +81,29 @@ async fn connection(
         } else {
             match std::str::from_utf8(&line) {
                 Ok(text) if text.trim().is_empty() => None,
+                Ok(text) if auth && principal.is_none() => {
+                    principal = handshake(state, text);
+                    if principal.is_none() {
+                        state.count_rejected(None, "unauthenticated");
+                        let reply = serde_json::json!({
+                            "error": "authentication required: the first line must be {\"token\": \"...\"} with a station token",
+                            "line": line_no,
+                        });
+                        let _ = write.write_all(format!("{reply}\n").as_bytes()).await;
+                        break;
+                    }
+                    None
+                }
                 Ok(text) => match state.parser.plot(text) {
+                    Ok(p)
+                        if auth && !principal.as_ref().is_some_and(|a| a.may_send_for(p.radar)) =>
+                    {
+                        state.count_rejected(Some(p.radar), "forbidden");
+                        Some(format!(
+                            "this token may not send for radar {}",
+                            state.config.radars[p.radar].id
+                        ))
+                    }
                     Ok(p) => {
                         batch.push(p);
                         None
@@ -113,6 +140,17 @@ async fn connection(
         state.submit(Batch::Plots(batch)).await;
     }
     ended
+}
+
+/// The principal of a `{"token": "…"}` line.
+fn handshake(state: &AppState, text: &str) -> Option<crate::auth::Principal> {
+    #[derive(serde::Deserialize)]
+    struct Hello<'a> {
+        #[serde(borrow)]
+        token: std::borrow::Cow<'a, str>,
+    }
+    let hello: Hello = serde_json::from_str(text).ok()?;
+    state.config.auth.identify(&hello.token)
 }
 
 /// Reads one line without its newline into `line`. `None` at end of stream; `Some(true)`

@@ -33,6 +33,8 @@ pub enum ServiceError {
     Io(#[from] std::io::Error),
     #[error("registration task failed: {0}")]
     Task(String),
+    #[error("{0}")]
+    Exposed(String),
 }
 
 /// One accepted unit of ingest work.
@@ -358,9 +360,51 @@ impl Running {
     }
 }
 
+/// Refuses what would expose the service without authentication: an HTTP or NDJSON
+/// listener off loopback without tokens, an ASTERIX listener off loopback (or a
+/// multicast group) while some radar accepts ASTERIX from any address.
+fn check_exposure(config: &Config, listeners: &Listeners) -> Result<(), ServiceError> {
+    for l in [&listeners.http, &listeners.tcp] {
+        let addr = l.local_addr()?;
+        if !addr.ip().is_loopback() && !config.auth.enabled() {
+            return Err(ServiceError::Exposed(format!(
+                "refusing to listen on {addr} without authentication: configure \
+                 [[auth.station]] and [[auth.operator]] tokens, or bind to a loopback \
+                 address (docs/SECURITY.md)"
+            )));
+        }
+    }
+    let mut asterix: Vec<SocketAddr> = listeners
+        .asterix_udp
+        .iter()
+        .map(UdpSocket::local_addr)
+        .collect::<std::io::Result<_>>()?;
+    if let Some(t) = &listeners.asterix_tcp {
+        asterix.push(t.local_addr()?);
+    }
+    let open = config
+        .radars
+        .iter()
+        .find(|r| r.sac_sic.is_some() && r.sources.is_empty());
+    if let (Some(addr), Some(radar)) = (asterix.iter().find(|a| !a.ip().is_loopback()), open) {
+        return Err(ServiceError::Exposed(format!(
+            "refusing to accept ASTERIX on {addr}: ASTERIX carries no authentication and \
+             radar {} has no `sources` (the addresses its data may come from)",
+            radar.id
+        )));
+    }
+    if config.auth.enabled() && config.auth.operators.is_empty() {
+        tracing::warn!(
+            "tokens are configured but no operator: registration runs and reloads are refused to everyone"
+        );
+    }
+    Ok(())
+}
+
 /// Starts the service on bound listeners: database, restored corrections, ingest
 /// consumer, periodic registration, HTTP and TCP servers.
 pub async fn start(config: Config, listeners: Listeners) -> Result<Running, ServiceError> {
+    check_exposure(&config, &listeners)?;
     let store = Store::open(&config.server.database).await?;
     let n = config.radars.len();
     let mut in_force = InForce {

@@ -1,0 +1,301 @@
+//! Authentication and exposure against the real service on loopback: station tokens
+//! bound to radars over HTTP and the TCP handshake, operator tokens for state changes and
+//! (when configured) reads, tokens never printed, refusal to listen off loopback without
+//! tokens, ASTERIX accepted only from a radar's configured sources.
+
+use std::time::Duration;
+
+use gridlock::config::Config;
+use gridlock::service::{Listeners, start};
+use serde_json::Value;
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::net::{TcpListener, TcpStream, UdpSocket};
+
+mod common;
+use common::{config, get_json, spawn, spawn_with, url, wait_for_plots};
+
+const STATION_B: &str = "station-b-0123456789";
+const OPERATOR: &str = "operator-0123456789";
+
+fn secured(operator_reads: bool) -> String {
+    format!(
+        r#"
+[network]
+master = "A"
+[[radar]]
+id = "A"
+x_m = 0.0
+y_m = 0.0
+range_sigma_m = 50.0
+azimuth_sigma_deg = 0.08
+[[radar]]
+id = "B"
+sac = 25
+sic = 201
+sources = ["127.0.0.2"]
+x_m = 90000.0
+y_m = 0.0
+range_sigma_m = 50.0
+azimuth_sigma_deg = 0.08
+[auth]
+operator_reads = {operator_reads}
+[[auth.station]]
+name = "b-site"
+token = "{STATION_B}"
+radars = ["B"]
+[[auth.operator]]
+name = "ops"
+token_env = "TEST_GRIDLOCK_OPERATOR"
+"#
+    )
+}
+
+fn load(text: &str, dir: &tempfile::TempDir) -> Config {
+    let env = vec![("TEST_GRIDLOCK_OPERATOR".to_string(), OPERATOR.to_string())];
+    let c = Config::from_toml_with_env(text, "test", env.into_iter()).unwrap();
+    config(&dir.path().join("gridlock.db"), &c)
+}
+
+fn plot(radar: &str) -> String {
+    format!(r#"{{"radar":"{radar}","time":1700000000.0,"range_m":50000.0,"azimuth_deg":10.0}}"#)
+}
+
+async fn post(
+    r: &gridlock::service::Running,
+    path: &str,
+    token: Option<&str>,
+    body: String,
+) -> (u16, Value, Option<String>) {
+    let mut req = reqwest::Client::new()
+        .post(url(r, path))
+        .header("content-type", "application/x-ndjson")
+        .body(body);
+    if let Some(t) = token {
+        req = req.bearer_auth(t);
+    }
+    let resp = req.send().await.unwrap();
+    let status = resp.status().as_u16();
+    let challenge = resp
+        .headers()
+        .get("www-authenticate")
+        .map(|v| v.to_str().unwrap().to_string());
+    (status, resp.json().await.unwrap_or(Value::Null), challenge)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn station_and_operator_tokens_over_http() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = load(&secured(false), &dir);
+    assert!(
+        !format!("{cfg:?}").contains(STATION_B),
+        "a token in the config's Debug"
+    );
+    assert!(!format!("{cfg:?}").contains(OPERATOR));
+    let r = spawn(cfg).await;
+
+    let (s, _, challenge) = post(&r, "/api/v1/plots", None, plot("B")).await;
+    assert_eq!((s, challenge.as_deref()), (401, Some("Bearer")));
+    let (s, _, _) = post(
+        &r,
+        "/api/v1/plots",
+        Some("wrong-token-0123456789"),
+        plot("B"),
+    )
+    .await;
+    assert_eq!(s, 401);
+    let (s, body, _) = post(
+        &r,
+        "/api/v1/plots",
+        Some(STATION_B),
+        format!("{}\n{}", plot("B"), plot("A")),
+    )
+    .await;
+    assert_eq!(s, 403, "{body}");
+    assert_eq!(body["index"], 1, "{body}");
+    let (s, body, _) = post(&r, "/api/v1/plots", Some(STATION_B), plot("B")).await;
+    assert_eq!((s, body["accepted"].as_u64()), (202, Some(1)));
+    let (s, _, _) = post(&r, "/api/v1/plots", Some(OPERATOR), plot("B")).await;
+    assert_eq!(s, 403, "operators are not stations");
+    let (s, _, _) = post(&r, "/api/v1/reference", Some(STATION_B), String::new()).await;
+    assert_eq!(s, 403, "B may not send references");
+    wait_for_plots(&r, 1).await;
+
+    let (s, _, _) = post(&r, "/api/v1/registration/run", None, String::new()).await;
+    assert_eq!(s, 401);
+    let (s, _, _) = post(
+        &r,
+        "/api/v1/registration/run",
+        Some(STATION_B),
+        String::new(),
+    )
+    .await;
+    assert_eq!(s, 403);
+    let (s, body, _) = post(
+        &r,
+        "/api/v1/registration/run",
+        Some(OPERATOR),
+        String::new(),
+    )
+    .await;
+    assert_eq!(s, 200, "{body}");
+    // Reads are open unless operator_reads.
+    assert!(get_json(&r, "/api/v1/biases").await["biases"].is_array());
+    let metrics = reqwest::get(url(&r, "/metrics"))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(
+        metrics.contains(r#"reason="forbidden""#)
+            && metrics.contains(r#"reason="unauthenticated""#)
+    );
+    assert!(!metrics.contains(STATION_B) && !metrics.contains(OPERATOR));
+    r.stop().await;
+
+    let dir = tempfile::tempdir().unwrap();
+    let r = spawn(load(&secured(true), &dir)).await;
+    let resp = reqwest::get(url(&r, "/api/v1/biases")).await.unwrap();
+    assert_eq!(resp.status(), 401);
+    let resp = reqwest::Client::new()
+        .get(url(&r, "/api/v1/biases"))
+        .bearer_auth(OPERATOR)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resp.status(), 200);
+    assert_eq!(
+        reqwest::get(url(&r, "/healthz")).await.unwrap().status(),
+        200
+    );
+    r.stop().await;
+}
+
+async fn read_line(reader: &mut BufReader<tokio::net::tcp::OwnedReadHalf>) -> Option<Value> {
+    let mut line = String::new();
+    let n = tokio::time::timeout(Duration::from_secs(20), reader.read_line(&mut line))
+        .await
+        .expect("an answer")
+        .unwrap();
+    (n > 0).then(|| serde_json::from_str(&line).unwrap())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tcp_handshake_binds_the_stream_to_the_station() {
+    let dir = tempfile::tempdir().unwrap();
+    let r = spawn(load(&secured(false), &dir)).await;
+
+    // No handshake: one error line and the connection closes.
+    let (read, mut write) = TcpStream::connect(r.tcp_addr).await.unwrap().into_split();
+    let mut reader = BufReader::new(read);
+    write
+        .write_all(format!("{}\n", plot("B")).as_bytes())
+        .await
+        .unwrap();
+    let answer = read_line(&mut reader).await.unwrap();
+    assert!(
+        answer["error"].as_str().unwrap().contains("token"),
+        "{answer}"
+    );
+    assert_eq!(read_line(&mut reader).await, None);
+
+    // With B's token: B's plots are kept, A's get an error line, the stream goes on.
+    let (read, mut write) = TcpStream::connect(r.tcp_addr).await.unwrap().into_split();
+    let mut reader = BufReader::new(read);
+    let text = format!(
+        "{{\"token\":\"{STATION_B}\"}}\n{}\n{}\n{}\n",
+        plot("B"),
+        plot("A"),
+        plot("B")
+    );
+    write.write_all(text.as_bytes()).await.unwrap();
+    let answer = read_line(&mut reader).await.unwrap();
+    assert_eq!(answer["line"], 3, "{answer}");
+    assert!(
+        answer["error"].as_str().unwrap().contains("radar A"),
+        "{answer}"
+    );
+    write.shutdown().await.unwrap();
+    wait_for_plots(&r, 2).await;
+    let radars = get_json(&r, "/api/v1/radars").await;
+    assert_eq!(radars["radars"][0]["plots_received"], 0);
+    assert_eq!(radars["radars"][1]["plots_received"], 2);
+    r.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn refuses_to_listen_off_loopback_without_tokens() {
+    let dir = tempfile::tempdir().unwrap();
+    let open = Config::from_toml(
+        "[network]\nmaster = \"A\"\n[[radar]]\nid = \"A\"\nsac = 25\nsic = 201\nx_m = 0.0\ny_m = 0.0\n\
+         range_sigma_m = 50.0\nazimuth_sigma_deg = 0.08\n",
+    )
+    .unwrap();
+    let cfg = config(&dir.path().join("gridlock.db"), &open);
+    let listeners = Listeners {
+        http: TcpListener::bind("0.0.0.0:0").await.unwrap(),
+        tcp: TcpListener::bind("127.0.0.1:0").await.unwrap(),
+        asterix_udp: Vec::new(),
+        asterix_tcp: None,
+    };
+    let err = start(cfg.clone(), listeners).await.err().expect("refused");
+    assert!(err.to_string().contains("without authentication"), "{err}");
+    // ASTERIX off loopback needs each radar's sources, tokens or not.
+    let listeners = Listeners {
+        http: TcpListener::bind("127.0.0.1:0").await.unwrap(),
+        tcp: TcpListener::bind("127.0.0.1:0").await.unwrap(),
+        asterix_udp: vec![UdpSocket::bind("0.0.0.0:0").await.unwrap()],
+        asterix_tcp: None,
+    };
+    let err = start(cfg, listeners).await.err().expect("refused");
+    assert!(
+        err.to_string().contains("radar A has no `sources`"),
+        "{err}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn asterix_only_from_the_radars_sources() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = load(&secured(false), &dir);
+    let r = spawn_with(
+        cfg,
+        vec![UdpSocket::bind("127.0.0.1:0").await.unwrap()],
+        None,
+    )
+    .await;
+    let sample = include_bytes!("data/asterix/cat048.raw");
+    // B's SAC/SIC from 127.0.0.1, while B's only source is 127.0.0.2.
+    let sender = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    sender
+        .send_to(sample, r.asterix_udp_addrs[0])
+        .await
+        .unwrap();
+    let from_2 = UdpSocket::bind("127.0.0.2:0").await.unwrap();
+    from_2
+        .send_to(sample, r.asterix_udp_addrs[0])
+        .await
+        .unwrap();
+    wait_for_plots(&r, 1).await;
+    for _ in 0..1000 {
+        if get_json(&r, "/api/v1/stats").await["asterix"]["datagrams"] == 2 {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    let metrics = reqwest::get(url(&r, "/metrics"))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    assert!(
+        metrics.contains(r#"radar="B",reason="asterix_source_not_allowed"} 1"#),
+        "{metrics}"
+    );
+    assert_eq!(
+        get_json(&r, "/api/v1/radars").await["radars"][1]["plots_received"],
+        1
+    );
+    r.stop().await;
+}
