@@ -85,6 +85,9 @@ pub struct SimulateArgs {
     /// Stream the scenario this many times, each copy shifted by its duration.
     #[arg(long, default_value_t = 1)]
     pub repeat: u32,
+    /// Station token, sent as the TCP handshake `{"token": …}` when the service has tokens.
+    #[arg(long)]
+    pub token: Option<String>,
 }
 
 /// Progress lines on stderr, only when a person is watching.
@@ -255,37 +258,37 @@ pub fn simulate(args: &SimulateArgs) -> Result<SimOutput, CliError> {
     }
     match &args.to {
         Some(to) if to.starts_with("udp://") => stream_asterix(&scenario, &output, to, args.rate)?,
-        Some(to) => stream_plots(&scenario, &output, to, args.rate, args.repeat)?,
+        Some(to) => stream_plots(&scenario, &output, args, to)?,
         None => {}
     }
     Ok(output)
 }
 
-/// The load generator: sends pre-rendered NDJSON at a rate (or as fast as accepted) and
-/// reports what it sent; the service's error lines are counted.
+/// The load generator: one copy of the plots rendered once, each repeat rewriting only
+/// the time field; sent at a rate (or as fast as accepted), reporting what it sent. The
+/// service's error lines are counted.
 fn stream_plots(
     scenario: &Scenario,
     output: &SimOutput,
+    args: &SimulateArgs,
     to: &str,
-    rate: f64,
-    repeat: u32,
 ) -> Result<(), CliError> {
     use std::io::BufRead;
     let addr = to
         .strip_prefix("tcp://")
         .ok_or_else(|| CliError::Io(format!("--to {to:?}: expected tcp://HOST:PORT")))?;
     let (t_start, t_end) = scenario.span();
-    let mut text = Vec::new();
-    for k in 0..repeat {
-        let shift = k as f64 * (t_end - t_start);
-        for p in &output.plots {
-            let mut q = p.clone();
-            q.time_s += shift;
-            text.extend_from_slice(q.to_json(&scenario.config).as_bytes());
-            text.push(b'\n');
-        }
-    }
-    let total = output.plots.len() as u64 * repeat as u64;
+    let lines: Vec<(String, f64, String)> = output
+        .plots
+        .iter()
+        .filter_map(|p| {
+            let s = p.to_json(&scenario.config);
+            let i = s.find("\"time\":")? + 7;
+            let j = i + s[i..].find([',', '}'])?;
+            Some((s[..i].to_string(), p.time_s, s[j..].to_string()))
+        })
+        .collect();
+    let total = lines.len() as u64 * args.repeat as u64;
     let io = |e: std::io::Error| CliError::Io(format!("{addr}: {e}"));
     let stream = std::net::TcpStream::connect(addr).map_err(io)?;
     let reader = stream.try_clone().map_err(io)?;
@@ -296,24 +299,26 @@ fn stream_plots(
             .count()
     });
     let mut writer = std::io::BufWriter::with_capacity(1 << 20, &stream);
+    if let Some(token) = &args.token {
+        let hello = serde_json::json!({ "token": token });
+        writeln!(writer, "{hello}").map_err(io)?;
+    }
     let start = Instant::now();
-    let lines_per_chunk = 2000;
     let mut sent = 0u64;
-    for chunk in text
-        .split_inclusive(|b| *b == b'\n')
-        .collect::<Vec<_>>()
-        .chunks(lines_per_chunk)
-    {
-        if rate > 0.0 {
-            let due = start + std::time::Duration::from_secs_f64(sent as f64 / rate);
-            if let Some(wait) = due.checked_duration_since(Instant::now()) {
-                std::thread::sleep(wait);
+    for k in 0..args.repeat {
+        let shift = k as f64 * (t_end - t_start);
+        for chunk in lines.chunks(2000) {
+            if args.rate > 0.0 {
+                let due = start + std::time::Duration::from_secs_f64(sent as f64 / args.rate);
+                if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                    std::thread::sleep(wait);
+                }
             }
+            for (before, t, after) in chunk {
+                writeln!(writer, "{before}{}{after}", t + shift).map_err(io)?;
+            }
+            sent += chunk.len() as u64;
         }
-        for line in chunk {
-            writer.write_all(line).map_err(io)?;
-        }
-        sent += chunk.len() as u64;
     }
     writer.flush().map_err(io)?;
     drop(writer);
