@@ -3,66 +3,17 @@
 //! database opens, the last committed estimates are served at once, and every stored run
 //! is whole (one result per radar): a half-written run never appears.
 
-use std::io::{BufRead, BufReader};
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
 
 use gridlock::simulate::Scenario;
 use serde_json::Value;
 use tokio::io::AsyncWriteExt;
 
-struct Service {
-    child: Child,
-    http: String,
-    tcp: String,
-}
+mod common;
+use common::{Service, start_binary};
 
-/// A failed assertion must not leave a server behind.
-impl Drop for Service {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-/// Starts `gridlock serve` on ports chosen by the OS; the addresses are read from its log.
 fn start(db: &Path) -> Service {
-    let child = Command::new(env!("CARGO_BIN_EXE_gridlock"))
-        .args(["serve", "--config", "config/scenarios/five-radar.toml"])
-        .env("GRIDLOCK_SERVER__HTTP", "127.0.0.1:0")
-        .env("GRIDLOCK_SERVER__TCP", "127.0.0.1:0")
-        .env(
-            "GRIDLOCK_SERVER__DATABASE",
-            format!("sqlite://{}", db.display()),
-        )
-        .env("GRIDLOCK_REGISTRATION__INTERVAL_S", "100000")
-        .env("RUST_LOG", "info")
-        .env("NO_COLOR", "1")
-        .stderr(Stdio::piped())
-        .stdout(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut service = Service {
-        child,
-        http: String::new(),
-        tcp: String::new(),
-    };
-    let mut lines = BufReader::new(service.child.stderr.take().unwrap()).lines();
-    let field = |line: &str, key: &str| {
-        line.split_whitespace()
-            .find_map(|w| w.strip_prefix(key))
-            .map(|v| v.trim_matches('"').to_string())
-    };
-    loop {
-        let line = lines.next().expect("service log").unwrap();
-        if let (Some(http), Some(tcp)) = (field(&line, "http_addr="), field(&line, "tcp_addr=")) {
-            // Keep draining the log so the service never blocks on a full pipe.
-            std::thread::spawn(move || lines.for_each(drop));
-            service.http = http;
-            service.tcp = tcp;
-            return service;
-        }
-    }
+    start_binary(Path::new("config/scenarios/five-radar.toml"), db)
 }
 
 async fn get(s: &Service, path: &str) -> Value {

@@ -46,7 +46,7 @@ pub async fn metrics(State(state): State<AppStateRef>) -> Result<impl IntoRespon
         "counter",
         "Plots accepted, per radar.",
     );
-    for (i, r) in state.config.radars.iter().enumerate() {
+    for (i, r) in state.config().radars.iter().enumerate() {
         m.sample(
             "gridlock_plots_accepted_total",
             &[("radar", &r.id)],
@@ -175,7 +175,7 @@ pub async fn metrics(State(state): State<AppStateRef>) -> Result<impl IntoRespon
         "Bias in force, per radar and parameter (edge units).",
     );
     let mut sigmas = Vec::new();
-    for (i, r) in state.config.radars.iter().enumerate() {
+    for (i, r) in state.config().radars.iter().enumerate() {
         let params = NamedParams::from_internal(&in_force.biases[i]);
         let sigma: Option<NamedParams> = in_force.estimates[i]
             .as_ref()
@@ -212,7 +212,7 @@ pub async fn metrics(State(state): State<AppStateRef>) -> Result<impl IntoRespon
     let st = state.clone();
     let biases = in_force.biases.clone();
     let q = tokio::task::spawn_blocking(move || {
-        crate::tracks::quality(&st.config, &snapshot.observations(&st.config), &biases)
+        crate::tracks::quality(&st.config(), &snapshot.observations(&st.config()), &biases)
     })
     .await
     .map_err(|e| AppError::Internal(e.to_string()))?;

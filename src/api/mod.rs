@@ -165,6 +165,7 @@ fn documented_routes() -> OpenApiRouter<AppStateRef> {
         .routes(routes!(biases))
         .routes(routes!(history))
         .routes(routes!(run_now))
+        .routes(routes!(reload_config))
         .routes(routes!(runs))
         .routes(routes!(tracks))
         .routes(routes!(track_stream))
@@ -180,7 +181,7 @@ pub fn openapi() -> &'static utoipa::openapi::OpenApi {
 }
 
 pub fn router(state: AppStateRef) -> Router {
-    let limit = state.config.server.body_limit_bytes;
+    let limit = state.config().server.body_limit_bytes;
     let (router, _) = documented_routes().split_for_parts();
     router
         .fallback(|| async { AppError::NotFound("no such endpoint".into()) })
@@ -200,7 +201,7 @@ async fn authorize(
     mut request: axum::extract::Request,
     next: axum::middleware::Next,
 ) -> Response {
-    let auth = &state.config.auth;
+    let auth = &state.config().auth;
     if !auth.enabled() {
         return next.run(request).await;
     }
@@ -357,7 +358,7 @@ async fn post_plots(
             Some(index) => Err(AppError::Forbidden {
                 message: format!(
                     "this token may not send for radar {}",
-                    state.config.radars[plots[index].radar].id
+                    state.config().radars[plots[index].radar].id
                 ),
                 index: Some(index),
                 radar: Some(plots[index].radar),
@@ -368,7 +369,7 @@ async fn post_plots(
         &state,
         &headers,
         body,
-        |s| state.parser.plot(s),
+        |s| state.live().parser.plot(s),
         allowed,
         Batch::Plots,
     )
@@ -421,7 +422,7 @@ async fn post_reference(
         &state,
         &headers,
         body,
-        |s| state.parser.reference(s),
+        |s| state.live().parser.reference(s),
         allowed,
         Batch::References,
     )
@@ -432,8 +433,8 @@ async fn post_reference(
 async fn radars(State(state): State<AppStateRef>) -> Json<Value> {
     let in_force = state.in_force.read().map(|g| g.clone()).ok();
     let service = state.radar_service.read().map(|g| g.clone()).ok();
-    let list: Vec<Value> = state
-        .config
+    let config = state.config();
+    let list: Vec<Value> = config
         .radars
         .iter()
         .enumerate()
@@ -458,7 +459,7 @@ async fn radars(State(state): State<AppStateRef>) -> Json<Value> {
             }
             json!({
                 "id": r.id,
-                "role": if i == state.config.master { "master" } else { "slave" },
+                "role": if i == config.master { "master" } else { "slave" },
                 "registered_against": against,
                 "site": site,
                 "range_sigma_m": r.range_sigma_m,
@@ -488,8 +489,8 @@ async fn radars(State(state): State<AppStateRef>) -> Json<Value> {
 async fn biases(State(state): State<AppStateRef>) -> Result<Json<Value>, AppError> {
     let in_force = state.in_force.read().map(|g| g.clone()).map_err(poisoned)?;
     let latest = state.latest.read().map(|g| g.clone()).map_err(poisoned)?;
-    let list: Vec<Value> = state
-        .config
+    let config = state.config();
+    let list: Vec<Value> = config
         .radars
         .iter()
         .enumerate()
@@ -541,7 +542,7 @@ async fn history(
     Path(radar): Path<String>,
     Query(q): Query<Limit>,
 ) -> Result<Json<Value>, AppError> {
-    if state.config.radar_index(&radar).is_none() {
+    if state.config().radar_index(&radar).is_none() {
         return Err(AppError::NotFound(format!("unknown radar {radar:?}")));
     }
     let rows = state.store.history(&radar, limit(&q)?).await?;
@@ -550,11 +551,32 @@ async fn history(
 }
 
 #[utoipa::path(post, path = "/api/v1/registration/run", tag = "estimates",
-    responses((status = 200, description = "The run, once done, with every radar's result", body = openapi::RunResponse), (status = 500, description = "Internal error", body = openapi::ErrorBody)))]
+    responses((status = 200, description = "The run, once done, with every radar's result", body = openapi::RunResponse),
+        (status = 401, description = "Tokens are configured and none was given", body = openapi::ErrorBody),
+        (status = 403, description = "The token is not an operator's", body = openapi::ErrorBody),
+        (status = 500, description = "Internal error", body = openapi::ErrorBody)))]
 async fn run_now(State(state): State<AppStateRef>) -> Result<Json<Value>, AppError> {
     let (run, results) = state.run_registration(Trigger::Manual).await?;
     let results: Vec<Value> = results.into_iter().map(|r| r.body).collect();
     Ok(Json(json!({ "run": run, "results": results })))
+}
+
+/// Re-reads the config file (as SIGHUP does): radars added, settings changed, the
+/// buffer, tracks and corrections kept.
+#[utoipa::path(post, path = "/api/v1/config/reload", tag = "network",
+    responses((status = 200, description = "Reloaded", body = openapi::ReloadResponse),
+        (status = 400, description = "Refused: the file is invalid, or the change needs a restart", body = openapi::ErrorBody),
+        (status = 401, description = "Tokens are configured and none was given", body = openapi::ErrorBody),
+        (status = 403, description = "The token is not an operator's", body = openapi::ErrorBody),
+        (status = 500, description = "Internal error", body = openapi::ErrorBody)))]
+async fn reload_config(State(state): State<AppStateRef>) -> Result<Json<Value>, AppError> {
+    match state.reload_from_source() {
+        Ok(summary) => Ok(Json(json!({ "reloaded": summary }))),
+        Err(ServiceError::Reload(why)) => {
+            Err(AppError::BadRequest(format!("reload refused: {why}")))
+        }
+        Err(e) => Err(e.into()),
+    }
 }
 
 #[utoipa::path(get, path = "/api/v1/runs", tag = "estimates",
@@ -586,7 +608,7 @@ async fn tracks(
         .tracks
         .lock()
         .map_err(poisoned)?
-        .views(&state.config, d.detail);
+        .views(&state.config(), d.detail);
     Ok(Json(json!({ "tracks": views })))
 }
 
@@ -602,7 +624,7 @@ async fn track(
         .tracks
         .lock()
         .map_err(poisoned)?
-        .view(&state.config, &target, true);
+        .view(&state.config(), &target, true);
     view.map(|v| Json(json!(v)))
         .ok_or_else(|| AppError::NotFound(format!("no live track for {target:?}")))
 }
@@ -642,8 +664,8 @@ async fn quality(State(state): State<AppStateRef>) -> Result<Json<Value>, AppErr
         .map_err(poisoned)?;
     let st = state.clone();
     let q = tokio::task::spawn_blocking(move || {
-        let obs = snapshot.observations(&st.config);
-        crate::tracks::quality(&st.config, &obs, &biases)
+        let obs = snapshot.observations(&st.config());
+        crate::tracks::quality(&st.config(), &obs, &biases)
     })
     .await
     .map_err(|e| AppError::Internal(e.to_string()))?;

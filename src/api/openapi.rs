@@ -27,6 +27,8 @@ use crate::tracks::{Position, Quality, RadarView, TrackView};
         RadarsResponse,
         RadarInfo,
         RadarServiceStatus,
+        ReloadSummary,
+        ReloadResponse,
         AsterixCounters,
         BiasesResponse,
         HistoryResponse,
@@ -57,6 +59,19 @@ pub struct ErrorBody {
 #[derive(ToSchema)]
 pub struct Accepted {
     pub accepted: usize,
+}
+
+#[derive(ToSchema)]
+pub struct ReloadSummary {
+    pub radars: usize,
+    pub added: usize,
+    /// Listener, output or database changes wait for the next start.
+    pub restart_needed: bool,
+}
+
+#[derive(ToSchema)]
+pub struct ReloadResponse {
+    pub reloaded: ReloadSummary,
 }
 
 /// A radar plot (NDJSON line or array item). Unknown fields are ignored.

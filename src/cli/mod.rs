@@ -448,7 +448,27 @@ pub async fn serve(args: &ServeArgs) -> Result<(), CliError> {
     let running = crate::service::start(config, listeners)
         .await
         .map_err(|e| CliError::Io(e.to_string()))?;
-    shutdown_signal().await;
+    let _ = running.state.config_source.set(args.config.clone());
+    let stop = shutdown_signal();
+    tokio::pin!(stop);
+    #[cfg(unix)]
+    let mut hangup = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::hangup())
+        .map_err(|e| CliError::Io(e.to_string()))?;
+    loop {
+        #[cfg(unix)]
+        let reload = hangup.recv();
+        #[cfg(not(unix))]
+        let reload = std::future::pending::<Option<()>>();
+        tokio::select! {
+            _ = &mut stop => break,
+            _ = reload => {
+                // A bad file leaves the running configuration in force.
+                if let Err(e) = running.state.reload_from_source() {
+                    tracing::error!(error = %e, "SIGHUP: configuration not reloaded");
+                }
+            }
+        }
+    }
     tracing::info!("shutting down");
     running.stop().await;
     Ok(())
@@ -607,7 +627,7 @@ fn demo_table(
         "truth",
         "worst err/σ"
     );
-    for (i, r) in state.config.radars.iter().enumerate() {
+    for (i, r) in state.config().radars.iter().enumerate() {
         let t = truth.radars.get(&r.id).copied().unwrap_or_default();
         let Some(e) = &latest[i] else {
             s += &format!("  {:<6} (no run yet)\n", r.id);
@@ -637,8 +657,8 @@ fn demo_table(
     if let (Ok(buffer), Ok(in_force)) = (state.buffer.lock(), state.in_force.read()) {
         let obs = buffer
             .recent_snapshot(crate::api::QUALITY_SPAN_S)
-            .observations(&state.config);
-        let q = crate::tracks::quality(&state.config, &obs, &in_force.biases);
+            .observations(&state.config());
+        let q = crate::tracks::quality(&state.config(), &obs, &in_force.biases);
         if let (Some(raw), Some(corrected)) = (q.raw_median_m, q.corrected_median_m) {
             s += &format!(
                 "  target splitting (median distance between radars' pictures of one target): raw {raw:.0} m, corrected {corrected:.0} m\n"

@@ -423,8 +423,9 @@ impl AppState {
             .as_ref()
             .filter(|p| p.forwards_cat048())
             .and_then(|_| self.in_force.read().ok().map(|g| g.clone()));
-        self.asterix.decode_from(
-            &self.config,
+        let live = self.live();
+        live.asterix.decode_from(
+            &live.config,
             data,
             now,
             in_force.as_ref().map(|f| f.biases.as_slice()),
@@ -469,7 +470,7 @@ pub fn bind_multicast(m: &crate::config::Multicast) -> std::io::Result<UdpSocket
 pub async fn serve_tcp(listener: TcpListener, state: Arc<AppState>, shutdown: CancellationToken) {
     let tracker = tokio_util::task::TaskTracker::new();
     let limit = Arc::new(tokio::sync::Semaphore::new(
-        state.config.server.tcp_max_connections,
+        state.config().server.tcp_max_connections,
     ));
     loop {
         tokio::select! {
@@ -503,7 +504,7 @@ async fn tcp_connection(
     state: &AppState,
     shutdown: CancellationToken,
 ) -> std::io::Result<()> {
-    let idle = std::time::Duration::from_secs_f64(state.config.server.tcp_idle_timeout_s);
+    let idle = std::time::Duration::from_secs_f64(state.config().server.tcp_idle_timeout_s);
     let mut buf: Vec<u8> = Vec::with_capacity(2 * MAX_DATAGRAM);
     loop {
         let whole = complete_blocks(&buf).map_err(|e| {

@@ -28,7 +28,7 @@ pub async fn serve(listener: TcpListener, state: Arc<AppState>, shutdown: Cancel
             _ = shutdown.cancelled() => break,
             accepted = listener.accept() => match accepted {
                 Ok((mut stream, peer)) => {
-                    if state.connections.load(Ordering::Relaxed) >= state.config.server.tcp_max_connections as u64 {
+                    if state.connections.load(Ordering::Relaxed) >= state.config().server.tcp_max_connections as u64 {
                         tracing::warn!(%peer, "tcp connection refused: too many connections");
                         let _ = stream.write_all(b"{\"error\":\"too many connections\",\"line\":0}\n").await;
                         continue;
@@ -61,10 +61,12 @@ async fn connection(
     let mut line = Vec::new();
     let mut batch = Vec::new();
     let mut line_no = 0u64;
-    let idle = std::time::Duration::from_secs_f64(state.config.server.tcp_idle_timeout_s);
+    let idle = std::time::Duration::from_secs_f64(state.config().server.tcp_idle_timeout_s);
     let mut ended = Ok(());
     let mut principal: Option<crate::auth::Principal> = None;
-    let auth = state.config.auth.enabled();
+    let auth = state.config().auth.enabled();
+    // Refreshed at every hand-over, so a reload reaches open connections.
+    let mut live = state.live();
     loop {
         let too_long = match read_line(&mut reader, &mut line, &shutdown, idle).await {
             Ok(Some(too_long)) => too_long,
@@ -94,14 +96,14 @@ async fn connection(
                     }
                     None
                 }
-                Ok(text) => match state.parser.plot(text) {
+                Ok(text) => match live.parser.plot(text) {
                     Ok(p)
                         if auth && !principal.as_ref().is_some_and(|a| a.may_send_for(p.radar)) =>
                     {
                         state.count_rejected(Some(p.radar), "forbidden");
                         Some(format!(
                             "this token may not send for radar {}",
-                            state.config.radars[p.radar].id
+                            live.config.radars[p.radar].id
                         ))
                     }
                     Ok(p) => {
@@ -128,11 +130,11 @@ async fn connection(
         }
         // Hand over when no further complete line is already buffered, or when large.
         let more_buffered = reader.buffer().contains(&b'\n');
-        if !batch.is_empty()
-            && (!more_buffered || batch.len() >= MAX_BATCH)
-            && !state.submit(Batch::Plots(std::mem::take(&mut batch))).await
-        {
-            break;
+        if !batch.is_empty() && (!more_buffered || batch.len() >= MAX_BATCH) {
+            if !state.submit(Batch::Plots(std::mem::take(&mut batch))).await {
+                break;
+            }
+            live = state.live();
         }
     }
     // Whatever was accepted is handed over, however the connection ended.
@@ -150,7 +152,7 @@ fn handshake(state: &AppState, text: &str) -> Option<crate::auth::Principal> {
         token: std::borrow::Cow<'a, str>,
     }
     let hello: Hello = serde_json::from_str(text).ok()?;
-    state.config.auth.identify(&hello.token)
+    state.config().auth.identify(&hello.token)
 }
 
 /// Reads one line without its newline into `line`. `None` at end of stream; `Some(true)`

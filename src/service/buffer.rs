@@ -55,6 +55,12 @@ impl Buffer {
         }
     }
 
+    /// Takes a reloaded configuration's window and cap (applied from the next push on).
+    pub fn retune(&mut self, config: &Config) {
+        self.window_s = config.registration.window_s;
+        self.max_plots = config.registration.buffer_max_plots;
+    }
+
     pub fn len(&self) -> usize {
         self.plots.len()
     }

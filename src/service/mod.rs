@@ -35,6 +35,17 @@ pub enum ServiceError {
     Task(String),
     #[error("{0}")]
     Exposed(String),
+    #[error("reload refused: {0}")]
+    Reload(String),
+}
+
+/// What a reload did.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ReloadSummary {
+    pub radars: usize,
+    pub added: usize,
+    /// Some changes (listeners, outputs, database) wait for a restart.
+    pub restart_needed: bool,
 }
 
 /// One accepted unit of ingest work.
@@ -93,9 +104,29 @@ pub struct InForce {
 }
 
 /// What every handler and task shares.
-pub struct AppState {
-    pub config: Config,
+/// What a configuration reload replaces at once.
+pub struct Live {
+    pub config: Arc<Config>,
     pub parser: Parser,
+    /// ASTERIX SAC/SIC mapping, sources and reference quality filter.
+    pub asterix: Translator,
+}
+
+impl Live {
+    fn new(config: Config) -> Live {
+        Live {
+            parser: Parser::new(&config),
+            asterix: Translator::new(&config),
+            config: Arc::new(config),
+        }
+    }
+}
+
+pub struct AppState {
+    /// The configuration in force, replaced whole by a reload.
+    live: RwLock<Arc<Live>>,
+    /// The file a reload reads (set by `serve`).
+    pub config_source: std::sync::OnceLock<std::path::PathBuf>,
     pub store: Store,
     pub ingest: mpsc::Sender<Queued>,
     pub buffer: std::sync::Mutex<Buffer>,
@@ -103,7 +134,8 @@ pub struct AppState {
     pub in_force: RwLock<Arc<InForce>>,
     /// Latest attempt per radar (accepted or not).
     pub latest: RwLock<Vec<Option<StoredEstimate>>>,
-    pub stats: Vec<RadarStats>,
+    /// Per radar; grows when a reload adds radars.
+    pub stats: RwLock<Vec<Arc<RadarStats>>>,
     /// Live events for `/api/v1/tracks/stream`: track updates and finished runs.
     pub events: broadcast::Sender<StreamEvent>,
     /// Serialises registration runs.
@@ -115,17 +147,37 @@ pub struct AppState {
     pub runs: std::sync::Mutex<RunCounters>,
     /// Accepted-to-track-updated latency of recent batches, seconds.
     pub latency_s: std::sync::Mutex<std::collections::VecDeque<f64>>,
-    /// ASTERIX: SAC/SIC mapping and reference quality filter, counters, each radar's
-    /// CAT034 status, and the CAT048/CAT062 sender when outputs are configured.
-    pub asterix: Translator,
+    /// ASTERIX counters, each radar's CAT034 status, and the CAT048/CAT062 sender when
+    /// outputs are configured.
     pub asterix_stats: AsterixStats,
     pub radar_service: RwLock<Vec<RadarService>>,
     pub publisher: Option<publish::Publisher>,
 }
 
 impl AppState {
+    /// The configuration, parser and translator in force.
+    pub fn live(&self) -> Arc<Live> {
+        match self.live.read() {
+            Ok(g) => g.clone(),
+            Err(poisoned) => poisoned.into_inner().clone(),
+        }
+    }
+
+    pub fn config(&self) -> Arc<Config> {
+        self.live().config.clone()
+    }
+
+    fn radar_counters(&self) -> Vec<Arc<RadarStats>> {
+        match self.stats.read() {
+            Ok(g) => g.clone(),
+            Err(poisoned) => poisoned.into_inner().clone(),
+        }
+    }
+
     pub fn radar_stats(&self, radar: usize) -> (u64, Option<f64>) {
-        let s = &self.stats[radar];
+        let Some(s) = self.radar_counters().get(radar).cloned() else {
+            return (0, None);
+        };
         let n = s.plots_received.load(Ordering::Relaxed);
         let t = f64::from_bits(s.last_plot_time.load(Ordering::Relaxed));
         (n, (n > 0).then_some(t))
@@ -133,15 +185,15 @@ impl AppState {
 
     /// Plots accepted so far over all radars.
     pub fn plots_received_total(&self) -> u64 {
-        self.stats
+        self.radar_counters()
             .iter()
             .map(|s| s.plots_received.load(Ordering::Relaxed))
             .sum()
     }
 
     /// Only the ingest consumer writes the counters, so a load and a store suffice.
-    fn count_plot(&self, p: &Plot) {
-        let s = &self.stats[p.radar];
+    fn count_plot(counters: &[Arc<RadarStats>], p: &Plot) {
+        let s = &counters[p.radar];
         let first = s.plots_received.fetch_add(1, Ordering::Relaxed) == 0;
         let last = f64::from_bits(s.last_plot_time.load(Ordering::Relaxed));
         if first || p.time_s > last {
@@ -152,11 +204,97 @@ impl AppState {
 
     /// Counts a refusal by radar (when known) and reason.
     pub fn count_rejected(&self, radar: Option<usize>, reason: &str) {
-        let radar = radar.map_or("unknown", |r| self.config.radars[r].id.as_str());
+        let config = self.config();
+        let radar = radar
+            .and_then(|r| config.radars.get(r))
+            .map_or("unknown", |r| r.id.as_str());
         if let Ok(mut m) = self.rejected.lock() {
             *m.entry((radar.to_string(), reason.to_string()))
                 .or_insert(0) += 1;
         }
+    }
+
+    /// Replaces the configuration without losing the buffer, the tracks or the
+    /// corrections in force. Radars may be added (at the end) and any radar's settings
+    /// changed, as may registration tuning, ASTERIX mapping and filters, and tokens;
+    /// removing, renaming or reordering radars, or changing the frame, needs a restart,
+    /// and so do listener addresses and the database (kept as they are, with a warning).
+    pub fn reload(&self, mut next: Config) -> Result<ReloadSummary, ServiceError> {
+        let current = self.config();
+        let keeps_radars = next.radars.len() >= current.radars.len()
+            && current
+                .radars
+                .iter()
+                .zip(&next.radars)
+                .all(|(a, b)| a.id == b.id);
+        if !keeps_radars || next.frame != current.frame {
+            return Err(ServiceError::Reload(
+                "a reload may add radars at the end and change settings; removing, renaming \
+                 or reordering radars, or changing the frame, needs a restart"
+                    .into(),
+            ));
+        }
+        let restart_only = next.server.http != current.server.http
+            || next.server.tcp != current.server.tcp
+            || next.server.database != current.server.database
+            || next.asterix.udp != current.asterix.udp
+            || next.asterix.multicast != current.asterix.multicast
+            || next.asterix.tcp != current.asterix.tcp
+            || next.asterix.cat048_destinations != current.asterix.cat048_destinations
+            || next.asterix.cat062_destinations != current.asterix.cat062_destinations;
+        if restart_only {
+            tracing::warn!("listener, output and database changes take effect at the next start");
+        }
+        next.server = current.server.clone();
+        next.asterix.udp = current.asterix.udp.clone();
+        next.asterix.multicast = current.asterix.multicast.clone();
+        next.asterix.tcp = current.asterix.tcp.clone();
+        next.asterix.cat048_destinations = current.asterix.cat048_destinations.clone();
+        next.asterix.cat062_destinations = current.asterix.cat062_destinations.clone();
+        let n = next.radars.len();
+        let added = n - current.radars.len();
+        // Everything indexed by radar grows first, so that no plot of a new radar can
+        // arrive before its counters exist.
+        let grow = |e: String| ServiceError::Task(e);
+        self.stats
+            .write()
+            .map_err(|e| grow(e.to_string()))?
+            .resize_with(n, Default::default);
+        self.latest
+            .write()
+            .map_err(|e| grow(e.to_string()))?
+            .resize(n, None);
+        self.radar_service
+            .write()
+            .map_err(|e| grow(e.to_string()))?
+            .resize(n, RadarService::default());
+        {
+            let mut f = self.in_force.write().map_err(|e| grow(e.to_string()))?;
+            let mut next_force = (**f).clone();
+            next_force.biases.resize(n, BiasVector::zeros());
+            next_force.estimates.resize(n, None);
+            *f = Arc::new(next_force);
+        }
+        if let Ok(mut b) = self.buffer.lock() {
+            b.retune(&next);
+        }
+        let summary = ReloadSummary {
+            radars: n,
+            added,
+            restart_needed: restart_only,
+        };
+        *self.live.write().map_err(|e| grow(e.to_string()))? = Arc::new(Live::new(next));
+        tracing::info!(radars = n, added, "configuration reloaded");
+        Ok(summary)
+    }
+
+    /// Reloads from the file the service was started with.
+    pub fn reload_from_source(&self) -> Result<ReloadSummary, ServiceError> {
+        let path = self.config_source.get().ok_or_else(|| {
+            ServiceError::Reload("the service was not started from a file".into())
+        })?;
+        let next = Config::load(path).map_err(|e| ServiceError::Reload(e.to_string()))?;
+        self.reload(next)
     }
 
     /// Hands a batch to the ingest queue, waiting while it is full (TCP backpressure).
@@ -194,26 +332,28 @@ impl AppState {
     fn consume_batch(&self, batch: Batch) {
         match batch {
             Batch::Plots(plots) => {
+                let config = self.config();
                 let in_force = self.in_force.read().map(|g| g.clone()).ok();
                 let streaming = self.events.receiver_count() > 0;
                 let mut touched = Vec::new();
                 if let (Ok(mut tracks), Some(f)) = (self.tracks.lock(), in_force) {
                     for p in &plots {
-                        if tracks.feed(&self.config, p, &f.biases[p.radar]) && streaming {
-                            touched.extend(TrackTable::key(&self.config, p));
+                        if tracks.feed(&config, p, &f.biases[p.radar]) && streaming {
+                            touched.extend(TrackTable::key(&config, p));
                         }
                     }
                     tracks.age_out();
                     touched.sort();
                     touched.dedup();
                     for key in touched {
-                        if let Some(v) = tracks.view(&self.config, &key, false) {
+                        if let Some(v) = tracks.view(&config, &key, false) {
                             let _ = self.events.send(StreamEvent::Track(v));
                         }
                     }
                 }
+                let counters = self.radar_counters();
                 for p in &plots {
-                    self.count_plot(p);
+                    Self::count_plot(&counters, p);
                 }
                 if let Ok(mut b) = self.buffer.lock() {
                     b.push_plots(plots);
@@ -239,14 +379,14 @@ impl AppState {
             .lock()
             .map_err(|_| ServiceError::Task("buffer lock poisoned".into()))?
             .snapshot();
-        let state = self.clone();
+        let config = self.config();
         let (solution, obs_counts, data_time) = tokio::task::spawn_blocking(move || {
-            let obs = snapshot.observations(&state.config);
+            let obs = snapshot.observations(&config);
             let counts = (
                 obs.radars.iter().map(|r| r.len()).sum::<usize>(),
                 obs.reference.len(),
             );
-            let solution = register(&state.config, &obs, state.config.mode);
+            let solution = register(&config, &obs, config.mode);
             (solution, counts, snapshot.newest_time())
         })
         .await
@@ -345,7 +485,7 @@ impl Running {
     /// transaction never commits), closes the database; bounded by the configured deadline.
     pub async fn stop(self) {
         self.shutdown.cancel();
-        let deadline = Duration::from_secs_f64(self.state.config.server.shutdown_timeout_s);
+        let deadline = Duration::from_secs_f64(self.state.config().server.shutdown_timeout_s);
         let state = self.state.clone();
         let drain = async move {
             for t in self.tasks {
@@ -423,12 +563,12 @@ pub async fn start(config: Config, listeners: Listeners) -> Result<Running, Serv
     let (tx, mut rx) = mpsc::channel(config.server.ingest_queue);
     let (events, _) = broadcast::channel(4096);
     let state = Arc::new(AppState {
-        parser: Parser::new(&config),
+        config_source: std::sync::OnceLock::new(),
         buffer: std::sync::Mutex::new(Buffer::new(&config)),
         tracks: std::sync::Mutex::new(TrackTable::new(&config)),
         in_force: RwLock::new(Arc::new(in_force)),
         latest: RwLock::new(latest),
-        stats: (0..n).map(|_| RadarStats::default()).collect(),
+        stats: RwLock::new((0..n).map(|_| Arc::default()).collect()),
         store,
         ingest: tx,
         events,
@@ -439,11 +579,10 @@ pub async fn start(config: Config, listeners: Listeners) -> Result<Running, Serv
         latency_s: std::sync::Mutex::new(std::collections::VecDeque::with_capacity(
             LATENCY_SAMPLES,
         )),
-        asterix: Translator::new(&config),
         asterix_stats: AsterixStats::default(),
         radar_service: RwLock::new(vec![RadarService::default(); n]),
         publisher,
-        config,
+        live: RwLock::new(Arc::new(Live::new(config))),
     });
     let shutdown = CancellationToken::new();
     let http_addr = listeners.http.local_addr()?;
@@ -486,7 +625,7 @@ pub async fn start(config: Config, listeners: Listeners) -> Result<Running, Serv
         let state = state.clone();
         let token = shutdown.clone();
         tokio::spawn(async move {
-            let period = Duration::from_secs_f64(state.config.registration.interval_s);
+            let period = Duration::from_secs_f64(state.config().registration.interval_s);
             let mut ticker = tokio::time::interval_at(tokio::time::Instant::now() + period, period);
             ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
             let mut seen = 0;

@@ -171,7 +171,7 @@ pub async fn run_cat062(state: Arc<AppState>, shutdown: CancellationToken) {
     let Some(publisher) = state.publisher.as_ref().filter(|p| !p.cat062.is_empty()) else {
         return;
     };
-    let period = Duration::from_secs_f64(state.config.asterix.cat062_period_s);
+    let period = Duration::from_secs_f64(state.config().asterix.cat062_period_s);
     let mut ticker = tokio::time::interval(period);
     ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut numbers = TrackNumbers::default();
@@ -180,7 +180,7 @@ pub async fn run_cat062(state: Arc<AppState>, shutdown: CancellationToken) {
             _ = shutdown.cancelled() => break,
             _ = ticker.tick() => {
                 let views = match state.tracks.lock() {
-                    Ok(t) => t.views(&state.config, false),
+                    Ok(t) => t.views(&state.config(), false),
                     Err(_) => break,
                 };
                 if views.is_empty() {
@@ -190,10 +190,10 @@ pub async fn run_cat062(state: Arc<AppState>, shutdown: CancellationToken) {
                     .assign(&views)
                     .into_iter()
                     .zip(&views)
-                    .map(|(n, v)| system_track(&state.config, v, n))
+                    .map(|(n, v)| system_track(&state.config(), v, n))
                     .collect();
                 publisher.cat062_records.fetch_add(tracks.len() as u64, Ordering::Relaxed);
-                publisher.send_cat062(&cat062_datagrams(&state.config, &tracks));
+                publisher.send_cat062(&cat062_datagrams(&state.config(), &tracks));
             }
         }
     }

@@ -2,7 +2,9 @@
 //! a fresh SQLite file, JSON GETs, waiting for ingest, checking biases against truth.
 #![allow(dead_code)]
 
+use std::io::{BufRead, BufReader};
 use std::path::Path;
+use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 use gridlock::config::Config;
@@ -93,6 +95,63 @@ pub fn check_biases(biases: &Value, out: &SimOutput) {
                     p.name()
                 );
             }
+        }
+    }
+}
+
+/// The real binary, killed when dropped so a failed assertion leaves no server behind.
+pub struct Service {
+    pub child: Child,
+    pub http: String,
+    pub tcp: String,
+}
+
+impl Drop for Service {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Starts `gridlock serve --config CONFIG` on ports chosen by the OS with a database at
+/// `db`; the addresses are read from its log.
+pub fn start_binary(config: &Path, db: &Path) -> Service {
+    let child = Command::new(env!("CARGO_BIN_EXE_gridlock"))
+        .arg("serve")
+        .arg("--config")
+        .arg(config)
+        .env("GRIDLOCK_SERVER__HTTP", "127.0.0.1:0")
+        .env("GRIDLOCK_SERVER__TCP", "127.0.0.1:0")
+        .env(
+            "GRIDLOCK_SERVER__DATABASE",
+            format!("sqlite://{}", db.display()),
+        )
+        .env("GRIDLOCK_REGISTRATION__INTERVAL_S", "100000")
+        .env("RUST_LOG", "info")
+        .env("NO_COLOR", "1")
+        .stderr(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut service = Service {
+        child,
+        http: String::new(),
+        tcp: String::new(),
+    };
+    let mut lines = BufReader::new(service.child.stderr.take().unwrap()).lines();
+    let field = |line: &str, key: &str| {
+        line.split_whitespace()
+            .find_map(|w| w.strip_prefix(key))
+            .map(|v| v.trim_matches('"').to_string())
+    };
+    loop {
+        let line = lines.next().expect("service log").unwrap();
+        if let (Some(http), Some(tcp)) = (field(&line, "http_addr="), field(&line, "tcp_addr=")) {
+            // Keep draining the log so the service never blocks on a full pipe.
+            std::thread::spawn(move || lines.for_each(drop));
+            service.http = http;
+            service.tcp = tcp;
+            return service;
         }
     }
 }
