@@ -196,6 +196,11 @@ struct RawServer {
     shutdown_timeout_s: f64,
     tcp_max_connections: usize,
     tcp_idle_timeout_s: f64,
+    tcp_max_line_bytes: usize,
+    http_max_connections: usize,
+    max_connections_per_address: usize,
+    request_timeout_s: f64,
+    header_timeout_s: f64,
 }
 
 impl Default for RawServer {
@@ -211,6 +216,11 @@ impl Default for RawServer {
             shutdown_timeout_s: d.shutdown_timeout_s,
             tcp_max_connections: d.tcp_max_connections,
             tcp_idle_timeout_s: d.tcp_idle_timeout_s,
+            tcp_max_line_bytes: d.tcp_max_line_bytes,
+            http_max_connections: d.http_max_connections,
+            max_connections_per_address: d.max_connections_per_address,
+            request_timeout_s: d.request_timeout_s,
+            header_timeout_s: d.header_timeout_s,
         }
     }
 }
@@ -338,6 +348,16 @@ pub struct ServerConfig {
     pub tcp_max_connections: usize,
     /// A TCP connection silent for this long is closed.
     pub tcp_idle_timeout_s: f64,
+    /// Longest NDJSON line over TCP.
+    pub tcp_max_line_bytes: usize,
+    /// Concurrent HTTP connections; more are closed at once.
+    pub http_max_connections: usize,
+    /// Concurrent connections from one address, on each listener.
+    pub max_connections_per_address: usize,
+    /// A request not answered within this (a slow upload included) gets 408.
+    pub request_timeout_s: f64,
+    /// A connection that has not sent a request's headers within this is closed.
+    pub header_timeout_s: f64,
 }
 
 impl Default for ServerConfig {
@@ -352,6 +372,11 @@ impl Default for ServerConfig {
             shutdown_timeout_s: 10.0,
             tcp_max_connections: 1024,
             tcp_idle_timeout_s: 300.0,
+            tcp_max_line_bytes: 64 * 1024,
+            http_max_connections: 1024,
+            max_connections_per_address: 64,
+            request_timeout_s: 30.0,
+            header_timeout_s: 10.0,
         }
     }
 }
@@ -591,8 +616,22 @@ impl Config {
         positive("server.track_timeout_s", s.track_timeout_s)?;
         positive("server.shutdown_timeout_s", s.shutdown_timeout_s)?;
         positive("server.tcp_idle_timeout_s", s.tcp_idle_timeout_s)?;
-        if s.tcp_max_connections == 0 {
-            return Err(invalid("server.tcp_max_connections", "must be at least 1"));
+        positive("server.request_timeout_s", s.request_timeout_s)?;
+        positive("server.header_timeout_s", s.header_timeout_s)?;
+        for (key, v) in [
+            ("server.tcp_max_connections", s.tcp_max_connections),
+            ("server.http_max_connections", s.http_max_connections),
+            (
+                "server.max_connections_per_address",
+                s.max_connections_per_address,
+            ),
+        ] {
+            if v == 0 {
+                return Err(invalid(key, "must be at least 1"));
+            }
+        }
+        if s.tcp_max_line_bytes < 256 {
+            return Err(invalid("server.tcp_max_line_bytes", "must be at least 256"));
         }
         if s.body_limit_bytes == 0 {
             return Err(invalid("server.body_limit_bytes", "must be at least 1"));
@@ -656,6 +695,11 @@ impl Config {
                 shutdown_timeout_s: s.shutdown_timeout_s,
                 tcp_max_connections: s.tcp_max_connections,
                 tcp_idle_timeout_s: s.tcp_idle_timeout_s,
+                tcp_max_line_bytes: s.tcp_max_line_bytes,
+                http_max_connections: s.http_max_connections,
+                max_connections_per_address: s.max_connections_per_address,
+                request_timeout_s: s.request_timeout_s,
+                header_timeout_s: s.header_timeout_s,
             },
         })
     }

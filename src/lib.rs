@@ -26,6 +26,7 @@ pub mod cli;
 pub mod config;
 pub mod geometry;
 pub mod ingest;
+pub mod limits;
 pub mod registration;
 pub mod service;
 pub mod simulate;

@@ -4,6 +4,7 @@
 
 use std::convert::Infallible;
 use std::sync::Arc;
+use std::time::Duration;
 
 use axum::Json;
 use axum::Router;
@@ -29,6 +30,7 @@ use crate::tracks::TrackView;
 
 mod metrics;
 pub mod openapi;
+pub mod serve;
 
 type AppStateRef = Arc<AppState>;
 
@@ -182,6 +184,7 @@ pub fn openapi() -> &'static utoipa::openapi::OpenApi {
 
 pub fn router(state: AppStateRef) -> Router {
     let limit = state.config().server.body_limit_bytes;
+    let timeout = Duration::from_secs_f64(state.config().server.request_timeout_s);
     let (router, _) = documented_routes().split_for_parts();
     router
         .fallback(|| async { AppError::NotFound("no such endpoint".into()) })
@@ -190,6 +193,11 @@ pub fn router(state: AppStateRef) -> Router {
             authorize,
         ))
         .layer(DefaultBodyLimit::max(limit))
+        // Until the response starts: a slow upload gets 408, a stream runs on.
+        .layer(tower_http::timeout::TimeoutLayer::with_status_code(
+            StatusCode::REQUEST_TIMEOUT,
+            timeout,
+        ))
         .with_state(state)
 }
 

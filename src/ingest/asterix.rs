@@ -469,17 +469,22 @@ pub fn bind_multicast(m: &crate::config::Multicast) -> std::io::Result<UdpSocket
 /// Accepts ASTERIX TCP streams (back-to-back data blocks) until shutdown.
 pub async fn serve_tcp(listener: TcpListener, state: Arc<AppState>, shutdown: CancellationToken) {
     let tracker = tokio_util::task::TaskTracker::new();
-    let limit = Arc::new(tokio::sync::Semaphore::new(
-        state.config().server.tcp_max_connections,
-    ));
+    let server = state.config().server.clone();
+    let limit = crate::limits::ConnectionLimit::new(
+        server.tcp_max_connections,
+        server.max_connections_per_address,
+    );
     loop {
         tokio::select! {
             _ = shutdown.cancelled() => break,
             accepted = listener.accept() => match accepted {
                 Ok((stream, peer)) => {
-                    let Ok(permit) = limit.clone().try_acquire_owned() else {
-                        tracing::warn!(%peer, "ASTERIX tcp connection refused: too many connections");
-                        continue;
+                    let permit = match limit.admit(peer.ip()) {
+                        Ok(slot) => slot,
+                        Err(refused) => {
+                            tracing::warn!(%peer, reason = refused.reason(), "ASTERIX tcp connection refused");
+                            continue;
+                        }
                     };
                     let state = state.clone();
                     let token = shutdown.clone();

@@ -1,4 +1,5 @@
-//! The TCP plot stream: NDJSON, one plot per line. A bad line (or one over 64 KiB) gets
+//! The TCP plot stream: NDJSON, one plot per line. A bad line (or one over
+//! `server.tcp_max_line_bytes`, 64 KiB by default) gets
 //! one error line back, `{"error": "...", "line": n}`, and the connection stays open.
 //! When tokens are configured the first line is the handshake `{"token": "…"}`: a
 //! missing or unknown token gets an error line and the connection is closed; after it,
@@ -14,25 +15,33 @@ use tokio::net::tcp::OwnedReadHalf;
 use tokio::net::{TcpListener, TcpStream};
 use tokio_util::sync::CancellationToken;
 
+use crate::limits::ConnectionLimit;
 use crate::service::{AppState, Batch};
 
-/// Longest accepted line.
-pub const MAX_LINE_BYTES: usize = 64 * 1024;
 /// Largest batch handed over at once.
 const MAX_BATCH: usize = 4096;
 
 pub async fn serve(listener: TcpListener, state: Arc<AppState>, shutdown: CancellationToken) {
     let tracker = tokio_util::task::TaskTracker::new();
+    let server = state.config().server.clone();
+    let limit = ConnectionLimit::new(
+        server.tcp_max_connections,
+        server.max_connections_per_address,
+    );
     loop {
         tokio::select! {
             _ = shutdown.cancelled() => break,
             accepted = listener.accept() => match accepted {
                 Ok((mut stream, peer)) => {
-                    if state.connections.load(Ordering::Relaxed) >= state.config().server.tcp_max_connections as u64 {
-                        tracing::warn!(%peer, "tcp connection refused: too many connections");
-                        let _ = stream.write_all(b"{\"error\":\"too many connections\",\"line\":0}\n").await;
-                        continue;
-                    }
+                    let slot = match limit.admit(peer.ip()) {
+                        Ok(slot) => slot,
+                        Err(refused) => {
+                            tracing::warn!(%peer, reason = refused.reason(), "tcp connection refused");
+                            let reply = serde_json::json!({ "error": refused.reason(), "line": 0 });
+                            let _ = stream.write_all(format!("{reply}\n").as_bytes()).await;
+                            continue;
+                        }
+                    };
                     let state = state.clone();
                     let token = shutdown.clone();
                     tracker.spawn(async move {
@@ -41,6 +50,7 @@ pub async fn serve(listener: TcpListener, state: Arc<AppState>, shutdown: Cancel
                             tracing::debug!(%peer, error = %e, "tcp connection ended");
                         }
                         state.connections.fetch_sub(1, Ordering::Relaxed);
+                        drop(slot);
                     });
                 }
                 Err(e) => tracing::warn!(error = %e, "tcp accept"),
@@ -62,13 +72,14 @@ async fn connection(
     let mut batch = Vec::new();
     let mut line_no = 0u64;
     let idle = std::time::Duration::from_secs_f64(state.config().server.tcp_idle_timeout_s);
+    let max_line = state.config().server.tcp_max_line_bytes;
     let mut ended = Ok(());
     let mut principal: Option<crate::auth::Principal> = None;
     let auth = state.config().auth.enabled();
     // Refreshed at every hand-over, so a reload reaches open connections.
     let mut live = state.live();
     loop {
-        let too_long = match read_line(&mut reader, &mut line, &shutdown, idle).await {
+        let too_long = match read_line(&mut reader, &mut line, max_line, &shutdown, idle).await {
             Ok(Some(too_long)) => too_long,
             Ok(None) => break,
             Err(e) => {
@@ -79,7 +90,7 @@ async fn connection(
         line_no += 1;
         let error = if too_long {
             state.count_rejected(None, "line_too_long");
-            Some(format!("line longer than {MAX_LINE_BYTES} bytes"))
+            Some(format!("line longer than {max_line} bytes"))
         } else {
             match std::str::from_utf8(&line) {
                 Ok(text) if text.trim().is_empty() => None,
@@ -162,6 +173,7 @@ fn handshake(state: &AppState, text: &str) -> Option<crate::auth::Principal> {
 async fn read_line(
     reader: &mut BufReader<OwnedReadHalf>,
     line: &mut Vec<u8>,
+    max_line: usize,
     shutdown: &CancellationToken,
     idle: std::time::Duration,
 ) -> std::io::Result<Option<bool>> {
@@ -187,7 +199,7 @@ async fn read_line(
             None => (chunk.len(), false),
         };
         if !too_long {
-            if line.len() + take > MAX_LINE_BYTES {
+            if line.len() + take > max_line {
                 too_long = true;
                 line.clear();
             } else {

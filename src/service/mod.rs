@@ -658,15 +658,17 @@ pub async fn start(config: Config, listeners: Listeners) -> Result<Running, Serv
 
     let http = {
         let app = crate::api::router(state.clone());
-        let token = shutdown.clone();
-        tokio::spawn(async move {
-            let served = axum::serve(listeners.http, app)
-                .with_graceful_shutdown(async move { token.cancelled().await })
-                .await;
-            if let Err(e) = served {
-                tracing::error!(error = %e, "http server");
-            }
-        })
+        let server = state.config().server.clone();
+        tokio::spawn(crate::api::serve::serve(
+            listeners.http,
+            app,
+            crate::limits::ConnectionLimit::new(
+                server.http_max_connections,
+                server.max_connections_per_address,
+            ),
+            Duration::from_secs_f64(server.header_timeout_s),
+            shutdown.clone(),
+        ))
     };
 
     let tcp = {

@@ -1,0 +1,107 @@
+//! Connection caps: how many connections a listener holds at once, in all and per client
+//! address, so that one station (or one misbehaving host) cannot take every slot.
+
+use std::collections::HashMap;
+use std::net::IpAddr;
+use std::sync::{Arc, Mutex};
+
+/// Counts a listener's open connections; a [`Slot`] is held while one is open.
+#[derive(Debug, Clone)]
+pub struct ConnectionLimit {
+    inner: Arc<Mutex<Counts>>,
+    max_total: usize,
+    max_per_address: usize,
+}
+
+#[derive(Debug, Default)]
+struct Counts {
+    total: usize,
+    by_address: HashMap<IpAddr, usize>,
+}
+
+/// Why a connection was not admitted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Refused {
+    Total,
+    PerAddress,
+}
+
+impl Refused {
+    pub fn reason(self) -> &'static str {
+        match self {
+            Refused::Total => "too many connections",
+            Refused::PerAddress => "too many connections from this address",
+        }
+    }
+}
+
+/// An admitted connection; dropping it frees the slot.
+#[derive(Debug)]
+pub struct Slot {
+    limit: ConnectionLimit,
+    address: IpAddr,
+}
+
+impl ConnectionLimit {
+    pub fn new(max_total: usize, max_per_address: usize) -> ConnectionLimit {
+        ConnectionLimit {
+            inner: Arc::default(),
+            max_total,
+            max_per_address,
+        }
+    }
+
+    pub fn admit(&self, address: IpAddr) -> Result<Slot, Refused> {
+        let mut c = self.inner.lock().unwrap_or_else(|p| p.into_inner());
+        if c.total >= self.max_total {
+            return Err(Refused::Total);
+        }
+        let n = c.by_address.entry(address).or_insert(0);
+        if *n >= self.max_per_address {
+            return Err(Refused::PerAddress);
+        }
+        *n += 1;
+        c.total += 1;
+        Ok(Slot {
+            limit: self.clone(),
+            address,
+        })
+    }
+
+    pub fn open(&self) -> usize {
+        self.inner.lock().unwrap_or_else(|p| p.into_inner()).total
+    }
+}
+
+impl Drop for Slot {
+    fn drop(&mut self) {
+        let mut c = self.limit.inner.lock().unwrap_or_else(|p| p.into_inner());
+        c.total -= 1;
+        if let Some(n) = c.by_address.get_mut(&self.address) {
+            *n -= 1;
+            if *n == 0 {
+                c.by_address.remove(&self.address);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn caps_in_all_and_per_address() {
+        let l = ConnectionLimit::new(3, 2);
+        let a: IpAddr = "10.0.0.1".parse().unwrap();
+        let b: IpAddr = "10.0.0.2".parse().unwrap();
+        let a1 = l.admit(a).unwrap();
+        let _a2 = l.admit(a).unwrap();
+        assert_eq!(l.admit(a).unwrap_err(), Refused::PerAddress);
+        let _b1 = l.admit(b).unwrap();
+        assert_eq!(l.admit(b).unwrap_err(), Refused::Total);
+        drop(a1);
+        assert_eq!(l.open(), 2);
+        assert!(l.admit(a).is_ok());
+    }
+}

@@ -1,0 +1,176 @@
+//! Limits against the real service on loopback: a silent HTTP client is closed after
+//! the header timeout, a slow upload gets 408, connections beyond the per-address cap
+//! are turned away (HTTP and TCP), the TCP line limit is configurable, and every ASTERIX
+//! plot read over UDP is either accepted or counted as dropped.
+
+use std::time::Duration;
+
+use gridlock::config::Config;
+use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
+use tokio::net::{TcpStream, UdpSocket};
+
+mod common;
+use common::{config, get_json, spawn, spawn_with, url};
+
+fn base(dir: &tempfile::TempDir) -> Config {
+    let mut c = Config::from_toml(
+        "[network]\nmaster = \"A\"\n[[radar]]\nid = \"A\"\nsac = 25\nsic = 201\nx_m = 0.0\ny_m = 0.0\n\
+         range_sigma_m = 50.0\nazimuth_sigma_deg = 0.08\n",
+    )
+    .unwrap();
+    c.server.header_timeout_s = 0.3;
+    c.server.request_timeout_s = 0.5;
+    c.server.max_connections_per_address = 2;
+    c.server.tcp_max_line_bytes = 300;
+    config(&dir.path().join("gridlock.db"), &c)
+}
+
+/// Reads until the peer closes (or resets); what it sent before.
+async fn until_closed(s: &mut TcpStream) -> String {
+    let mut out = Vec::new();
+    let r = tokio::time::timeout(Duration::from_secs(20), s.read_to_end(&mut out)).await;
+    assert!(r.is_ok(), "the server kept the connection open");
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn slow_and_silent_http_clients_hold_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let r = spawn(base(&dir)).await;
+    // Silent, then half a request line: both closed.
+    let mut silent = TcpStream::connect(r.http_addr).await.unwrap();
+    assert_eq!(until_closed(&mut silent).await, "");
+    let mut half = TcpStream::connect(r.http_addr).await.unwrap();
+    half.write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n")
+        .await
+        .unwrap();
+    until_closed(&mut half).await;
+    // A body that never arrives: 408.
+    let mut slow = TcpStream::connect(r.http_addr).await.unwrap();
+    slow.write_all(
+        b"POST /api/v1/plots HTTP/1.1\r\nHost: x\r\nContent-Type: application/x-ndjson\r\nContent-Length: 1000\r\n\r\n{\"radar\"",
+    )
+    .await
+    .unwrap();
+    let answer = until_closed(&mut slow).await;
+    assert!(answer.starts_with("HTTP/1.1 408"), "{answer}");
+    assert_eq!(get_json(&r, "/healthz").await["status"], "ok");
+    r.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn connections_beyond_the_per_address_cap_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = base(&dir);
+    cfg.server.header_timeout_s = 30.0;
+    let r = spawn(cfg).await;
+    // Two kept-alive HTTP connections, each answered once so the server holds them.
+    let mut held = Vec::new();
+    for _ in 0..2 {
+        let mut s = TcpStream::connect(r.http_addr).await.unwrap();
+        s.write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+            .await
+            .unwrap();
+        let mut buf = [0u8; 256];
+        let n = s.read(&mut buf).await.unwrap();
+        assert!(String::from_utf8_lossy(&buf[..n]).starts_with("HTTP/1.1 200"));
+        held.push(s);
+    }
+    let mut third = TcpStream::connect(r.http_addr).await.unwrap();
+    let _ = third
+        .write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+        .await;
+    assert_eq!(
+        until_closed(&mut third).await,
+        "",
+        "no answer beyond the cap"
+    );
+    drop(held);
+
+    // The NDJSON listener says why. Two streams, each admitted once a line from it has
+    // been answered.
+    let mut open = Vec::new();
+    for _ in 0..2 {
+        let (read, mut write) = TcpStream::connect(r.tcp_addr).await.unwrap().into_split();
+        write.write_all(b"not json\n").await.unwrap();
+        let mut reader = BufReader::new(read);
+        let mut line = String::new();
+        reader.read_line(&mut line).await.unwrap();
+        assert!(line.contains("\"line\":1"), "{line}");
+        open.push((reader, write));
+    }
+    let c = TcpStream::connect(r.tcp_addr).await.unwrap();
+    let mut line = String::new();
+    BufReader::new(c).read_line(&mut line).await.unwrap();
+    assert!(
+        line.contains("too many connections from this address"),
+        "{line}"
+    );
+    drop(open);
+    r.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_line_limit_is_the_configured_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let r = spawn(base(&dir)).await;
+    let (read, mut write) = TcpStream::connect(r.tcp_addr).await.unwrap().into_split();
+    let long = format!("{{\"radar\":\"A\",\"pad\":\"{}\"}}\n", "x".repeat(400));
+    write.write_all(long.as_bytes()).await.unwrap();
+    let mut line = String::new();
+    BufReader::new(read).read_line(&mut line).await.unwrap();
+    assert!(line.contains("line longer than 300 bytes"), "{line}");
+    r.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn udp_plots_are_accepted_or_counted_as_dropped() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = base(&dir);
+    cfg.server.ingest_queue = 1;
+    let r = spawn_with(
+        cfg,
+        vec![UdpSocket::bind("127.0.0.1:0").await.unwrap()],
+        None,
+    )
+    .await;
+    let sample = include_bytes!("data/asterix/cat048.raw");
+    let sender = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    for _ in 0..3000 {
+        sender
+            .send_to(sample, r.asterix_udp_addrs[0])
+            .await
+            .unwrap();
+    }
+    // Wait until what was read has settled, then account for every record read.
+    let mut last = u64::MAX;
+    loop {
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let n = get_json(&r, "/api/v1/stats").await["asterix"]["cat048_records"]
+            .as_u64()
+            .unwrap();
+        if n == last {
+            break;
+        }
+        last = n;
+    }
+    let accepted = get_json(&r, "/api/v1/radars").await["radars"][0]["plots_received"]
+        .as_u64()
+        .unwrap();
+    let metrics = reqwest::get(url(&r, "/metrics"))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let dropped: u64 = metrics
+        .lines()
+        .find(|l| l.contains(r#"reason="udp_queue_full""#))
+        .map_or(0, |l| l.rsplit(' ').next().unwrap().parse().unwrap());
+    assert_eq!(
+        accepted + dropped,
+        last,
+        "accepted {accepted} dropped {dropped}"
+    );
+    r.stop().await;
+}
