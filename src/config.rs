@@ -201,6 +201,8 @@ struct RawServer {
     max_connections_per_address: usize,
     request_timeout_s: f64,
     header_timeout_s: f64,
+    tls_cert: Option<String>,
+    tls_key: Option<String>,
 }
 
 impl Default for RawServer {
@@ -221,6 +223,8 @@ impl Default for RawServer {
             max_connections_per_address: d.max_connections_per_address,
             request_timeout_s: d.request_timeout_s,
             header_timeout_s: d.header_timeout_s,
+            tls_cert: None,
+            tls_key: None,
         }
     }
 }
@@ -358,6 +362,15 @@ pub struct ServerConfig {
     pub request_timeout_s: f64,
     /// A connection that has not sent a request's headers within this is closed.
     pub header_timeout_s: f64,
+    /// PEM certificate chain and private key: HTTP and the NDJSON TCP listener then
+    /// speak TLS only.
+    pub tls: Option<TlsFiles>,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TlsFiles {
+    pub cert: std::path::PathBuf,
+    pub key: std::path::PathBuf,
 }
 
 impl Default for ServerConfig {
@@ -377,6 +390,7 @@ impl Default for ServerConfig {
             max_connections_per_address: 64,
             request_timeout_s: 30.0,
             header_timeout_s: 10.0,
+            tls: None,
         }
     }
 }
@@ -630,6 +644,19 @@ impl Config {
                 return Err(invalid(key, "must be at least 1"));
             }
         }
+        let tls = match (s.tls_cert, s.tls_key) {
+            (Some(cert), Some(key)) => Some(TlsFiles {
+                cert: cert.into(),
+                key: key.into(),
+            }),
+            (None, None) => None,
+            _ => {
+                return Err(invalid(
+                    "server.tls_cert",
+                    "tls_cert and tls_key go together",
+                ));
+            }
+        };
         if s.tcp_max_line_bytes < 256 {
             return Err(invalid("server.tcp_max_line_bytes", "must be at least 256"));
         }
@@ -700,6 +727,7 @@ impl Config {
                 max_connections_per_address: s.max_connections_per_address,
                 request_timeout_s: s.request_timeout_s,
                 header_timeout_s: s.header_timeout_s,
+                tls,
             },
         })
     }

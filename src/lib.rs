@@ -31,4 +31,5 @@ pub mod registration;
 pub mod service;
 pub mod simulate;
 pub mod storage;
+pub mod tls;
 pub mod tracks;

@@ -11,8 +11,8 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
-use tokio::net::tcp::OwnedReadHalf;
-use tokio::net::{TcpListener, TcpStream};
+use tokio::net::TcpListener;
+use tokio_rustls::TlsAcceptor;
 use tokio_util::sync::CancellationToken;
 
 use crate::limits::ConnectionLimit;
@@ -21,7 +21,14 @@ use crate::service::{AppState, Batch};
 /// Largest batch handed over at once.
 const MAX_BATCH: usize = 4096;
 
-pub async fn serve(listener: TcpListener, state: Arc<AppState>, shutdown: CancellationToken) {
+/// Serves NDJSON streams until shutdown; with `tls`, each connection starts with a TLS
+/// handshake (bounded by the idle timeout).
+pub async fn serve(
+    listener: TcpListener,
+    state: Arc<AppState>,
+    tls: Option<TlsAcceptor>,
+    shutdown: CancellationToken,
+) {
     let tracker = tokio_util::task::TaskTracker::new();
     let server = state.config().server.clone();
     let limit = ConnectionLimit::new(
@@ -44,9 +51,19 @@ pub async fn serve(listener: TcpListener, state: Arc<AppState>, shutdown: Cancel
                     };
                     let state = state.clone();
                     let token = shutdown.clone();
+                    let tls = tls.clone();
                     tracker.spawn(async move {
                         state.connections.fetch_add(1, Ordering::Relaxed);
-                        if let Err(e) = connection(stream, &state, token).await {
+                        let idle = std::time::Duration::from_secs_f64(state.config().server.tcp_idle_timeout_s);
+                        let ended = match tls {
+                            None => connection(stream, &state, token).await,
+                            Some(acceptor) => match tokio::time::timeout(idle, acceptor.accept(stream)).await {
+                                Ok(Ok(tls)) => connection(tls, &state, token).await,
+                                Ok(Err(e)) => Err(e),
+                                Err(_) => Err(std::io::Error::new(std::io::ErrorKind::TimedOut, "TLS handshake")),
+                            },
+                        };
+                        if let Err(e) = ended {
                             tracing::debug!(%peer, error = %e, "tcp connection ended");
                         }
                         state.connections.fetch_sub(1, Ordering::Relaxed);
@@ -61,12 +78,15 @@ pub async fn serve(listener: TcpListener, state: Arc<AppState>, shutdown: Cancel
     tracker.wait().await;
 }
 
-async fn connection(
-    stream: TcpStream,
+async fn connection<S>(
+    stream: S,
     state: &AppState,
     shutdown: CancellationToken,
-) -> std::io::Result<()> {
-    let (read, mut write) = stream.into_split();
+) -> std::io::Result<()>
+where
+    S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin,
+{
+    let (read, mut write) = tokio::io::split(stream);
     let mut reader = BufReader::with_capacity(256 * 1024, read);
     let mut line = Vec::new();
     let mut batch = Vec::new();
@@ -170,8 +190,8 @@ fn handshake(state: &AppState, text: &str) -> Option<crate::auth::Principal> {
 /// when the line was longer than the limit (its bytes are skipped, not kept).
 /// Only a refill waits, and only a refill watches for shutdown: lines already buffered
 /// are taken without touching the cancellation token.
-async fn read_line(
-    reader: &mut BufReader<OwnedReadHalf>,
+async fn read_line<R: tokio::io::AsyncRead + Unpin>(
+    reader: &mut BufReader<R>,
     line: &mut Vec<u8>,
     max_line: usize,
     shutdown: &CancellationToken,

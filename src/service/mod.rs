@@ -35,6 +35,8 @@ pub enum ServiceError {
     Task(String),
     #[error("{0}")]
     Exposed(String),
+    #[error(transparent)]
+    Tls(#[from] crate::tls::TlsError),
     #[error("reload refused: {0}")]
     Reload(String),
 }
@@ -506,6 +508,9 @@ impl Running {
 fn check_exposure(config: &Config, listeners: &Listeners) -> Result<(), ServiceError> {
     for l in [&listeners.http, &listeners.tcp] {
         let addr = l.local_addr()?;
+        if !addr.ip().is_loopback() && config.auth.enabled() && config.server.tls.is_none() {
+            tracing::warn!(%addr, "tokens travel in clear text: set server.tls_cert and server.tls_key");
+        }
         if !addr.ip().is_loopback() && !config.auth.enabled() {
             return Err(ServiceError::Exposed(format!(
                 "refusing to listen on {addr} without authentication: configure \
@@ -656,6 +661,10 @@ pub async fn start(config: Config, listeners: Listeners) -> Result<Running, Serv
         })
     };
 
+    let tls = match &state.config().server.tls {
+        Some(files) => Some(crate::tls::acceptor(files)?),
+        None => None,
+    };
     let http = {
         let app = crate::api::router(state.clone());
         let server = state.config().server.clone();
@@ -667,6 +676,7 @@ pub async fn start(config: Config, listeners: Listeners) -> Result<Running, Serv
                 server.max_connections_per_address,
             ),
             Duration::from_secs_f64(server.header_timeout_s),
+            tls.clone(),
             shutdown.clone(),
         ))
     };
@@ -674,7 +684,7 @@ pub async fn start(config: Config, listeners: Listeners) -> Result<Running, Serv
     let tcp = {
         let state = state.clone();
         let token = shutdown.clone();
-        tokio::spawn(crate::ingest::tcp::serve(listeners.tcp, state, token))
+        tokio::spawn(crate::ingest::tcp::serve(listeners.tcp, state, tls, token))
     };
 
     let mut tasks = vec![http, tcp, registration];
