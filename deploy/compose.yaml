@@ -13,6 +13,9 @@ services:
       - gridlock-data:/var/lib/gridlock
     environment:
       GRIDLOCK_REGISTRATION__INTERVAL_S: "10"
+      # Example tokens only: set your own (docs/SECURITY.md).
+      GRIDLOCK_TOKEN_FEED: "compose-feed-token-change-me"
+      GRIDLOCK_TOKEN_OPERATOR: "compose-operator-token-change-me"
     restart: unless-stopped
 
   simulator:
@@ -23,7 +26,8 @@ services:
       - gridlock
     # Replays the five-radar scenario 1000 times at 20 plots/s (about real time).
     command: ["simulate", "--scenario", "/etc/gridlock/scenarios/five-radar.toml",
-              "--to", "tcp://gridlock:7001", "--rate", "20", "--repeat", "1000"]
+              "--to", "tcp://gridlock:7001", "--rate", "20", "--repeat", "1000",
+              "--token", "compose-feed-token-change-me"]
     restart: on-failure
 
 volumes:

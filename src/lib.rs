@@ -8,15 +8,23 @@
 //! # Layout
 //! - [`config`]: the TOML network description, validated, with environment overrides.
 //! - [`geometry`]: flat and WGS84 frames, sites, the measurement model and its derivatives.
-//! - [`ingest`]: plot and reference JSON parsed once into domain types.
+//! - [`ingest`]: plot and reference JSON, and ASTERIX, parsed once into domain types;
+//!   the NDJSON TCP and the ASTERIX UDP/multicast/TCP listeners.
+//! - [`asterix`]: the ASTERIX codec (CAT048, CAT034, CAT021 in; CAT048, CAT062 out) and
+//!   the pcap/pcapng/raw capture reader.
+//! - [`auth`]: station and operator tokens, hashed, compared in constant time.
+//! - [`limits`]: connection caps per listener and per client address.
+//! - [`tls`]: the rustls acceptor for HTTP and NDJSON TCP.
 //! - [`alignment`]: per-radar, per-target series and the time-alignment rule.
 //! - [`registration`]: the weighted LSRM adjustment and the network modes.
 //! - [`simulate`]: scenarios, rotating-antenna plots, real trajectory replay.
 //! - [`storage`]: SQLite runs and estimates (sqlx, WAL, embedded migrations).
 //! - [`tracks`]: corrected live tracks (Kalman) and the split-distance quality figure.
-//! - [`service`]: shared state, ingest consumer, periodic registration, start/stop.
-//! - [`api`]: the REST API and track stream (axum).
-//! - [`cli`]: the command-line tools (`estimate`, `simulate`, `serve`, `demo`).
+//! - [`service`]: shared state, ingest consumer, periodic registration, configuration
+//!   reload, ASTERIX output, start/stop and the refusal to start exposed.
+//! - [`api`]: the REST API and track stream (axum), authorization, the HTTP accept loop.
+//! - [`cli`]: the command-line tools (`estimate`, `simulate`, `serve`, `demo`, `decode`,
+//!   `replay`).
 
 pub mod alignment;
 pub mod api;

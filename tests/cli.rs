@@ -224,6 +224,55 @@ fn every_shipped_config_loads() {
         "config/scenarios/five-radar.toml",
         "config/scenarios/wgs84-paris.toml",
     ] {
-        gridlock::config::Config::load(Path::new(path)).unwrap_or_else(|e| panic!("{path}: {e}"));
+        // The production sample takes its tokens from the environment.
+        let env = [
+            ("GRIDLOCK_TOKEN_FEED", "feed-token-for-the-test"),
+            ("GRIDLOCK_TOKEN_OPERATOR", "operator-token-for-the-test"),
+        ]
+        .map(|(k, v)| (k.to_string(), v.to_string()));
+        let text = std::fs::read_to_string(path).unwrap();
+        let c = gridlock::config::Config::from_toml_with_env(&text, path, env.into_iter())
+            .unwrap_or_else(|e| panic!("{path}: {e}"));
+        if path.starts_with("deploy") {
+            assert!(c.auth.enabled() && c.radars.iter().all(|r| !r.sources.is_empty()));
+        }
     }
+}
+
+#[test]
+fn asterix_tools_on_the_real_capture() {
+    let capture = "tests/data/asterix/cat_034_048.pcap";
+    let out = gridlock(&["decode", capture]);
+    assert!(out.status.success());
+    let records: Vec<serde_json::Value> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(records.len(), 128 + 34);
+    assert!(records.iter().all(|r| r["category"] == 48 || r["category"] == 34));
+
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("capture.toml");
+    std::fs::write(
+        &config,
+        "[network]\nmaster = \"R12\"\n\
+         [[radar]]\nid = \"R12\"\nsac = 25\nsic = 12\nx_m = 0.0\ny_m = 0.0\nrange_sigma_m = 50.0\nazimuth_sigma_deg = 0.08\n\
+         [[radar]]\nid = \"R13\"\nsac = 25\nsic = 13\nx_m = 50000.0\ny_m = 0.0\nrange_sigma_m = 50.0\nazimuth_sigma_deg = 0.08\n",
+    )
+    .unwrap();
+    let config = config.to_str().unwrap();
+    for (file, extra) in [
+        (capture, vec![]),
+        ("tests/data/asterix/cat048.raw", vec!["--date", "2016-05-05"]),
+    ] {
+        let mut args = vec!["estimate", "--config", config, "--asterix", file];
+        args.extend(extra);
+        let out = gridlock(&args);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(v["estimates"].as_array().unwrap().len(), 2, "{v}");
+    }
+    let out = gridlock(&["estimate", "--config", config, "--asterix", capture, "--date", "2016-13-01"]);
+    assert!(!out.status.success());
 }
