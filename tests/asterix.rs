@@ -14,7 +14,7 @@ use tokio::io::AsyncWriteExt;
 use tokio::net::{TcpListener, TcpStream, UdpSocket};
 
 mod common;
-use common::{check_biases, config, get_json, spawn_with, url, wait_for_plots};
+use common::{check_biases, config, get_json, metrics, run_now, spawn_with, wait_for_plots};
 
 /// The five-radar scenario with SAC/SIC on every radar and the flat frame's origin.
 fn scenario() -> Scenario {
@@ -92,14 +92,7 @@ async fn five_radars_over_udp_register_within_three_sigma() {
         out.references.len()
     );
 
-    let run: Value = reqwest::Client::new()
-        .post(url(&r, "/api/v1/registration/run"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let run = run_now(&r).await;
     assert_eq!(run["run"]["accepted"], 5, "{run}");
     check_biases(&get_json(&r, "/api/v1/biases").await, &out);
     r.stop().await;
@@ -160,13 +153,8 @@ azimuth_sigma_deg = 0.08
     let b = &radars["radars"][1];
     assert_eq!((b["sac"].as_u64(), b["sic"].as_u64()), (Some(25), Some(12)));
     assert!(b["asterix_service"]["last_message_time"].is_f64(), "{b}");
-    let metrics = reqwest::get(url(&r, "/metrics"))
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
-    assert!(metrics.contains("asterix_unknown_source"), "{metrics}");
+    let prom = metrics(&r).await;
+    assert!(prom.contains("asterix_unknown_source"), "{prom}");
 
     // A block that declares a length below its header: counted, that stream ends, the
     // service goes on.
@@ -182,13 +170,8 @@ azimuth_sigma_deg = 0.08
     .await
     .expect("the broken stream is closed");
     assert!(matches!(closed, Ok(0) | Err(_)));
-    let metrics = reqwest::get(url(&r, "/metrics"))
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
-    assert!(metrics.contains("asterix_block_length"), "{metrics}");
+    let prom = metrics(&r).await;
+    assert!(prom.contains("asterix_block_length"), "{prom}");
     assert!(get_json(&r, "/healthz").await["status"] == "ok");
     r.stop().await;
 }

@@ -250,7 +250,11 @@ fn asterix_tools_on_the_real_capture() {
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
     assert_eq!(records.len(), 128 + 34);
-    assert!(records.iter().all(|r| r["category"] == 48 || r["category"] == 34));
+    assert!(
+        records
+            .iter()
+            .all(|r| r["category"] == 48 || r["category"] == 34)
+    );
 
     let dir = tempfile::tempdir().unwrap();
     let config = dir.path().join("capture.toml");
@@ -264,15 +268,30 @@ fn asterix_tools_on_the_real_capture() {
     let config = config.to_str().unwrap();
     for (file, extra) in [
         (capture, vec![]),
-        ("tests/data/asterix/cat048.raw", vec!["--date", "2016-05-05"]),
+        (
+            "tests/data/asterix/cat048.raw",
+            vec!["--date", "2016-05-05"],
+        ),
     ] {
         let mut args = vec!["estimate", "--config", config, "--asterix", file];
         args.extend(extra);
         let out = gridlock(&args);
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         assert_eq!(v["estimates"].as_array().unwrap().len(), 2, "{v}");
     }
-    let out = gridlock(&["estimate", "--config", config, "--asterix", capture, "--date", "2016-13-01"]);
+    let out = gridlock(&[
+        "estimate",
+        "--config",
+        config,
+        "--asterix",
+        capture,
+        "--date",
+        "2016-13-01",
+    ]);
     assert!(!out.status.success());
 }

@@ -10,7 +10,7 @@ use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
 use tokio::net::{TcpStream, UdpSocket};
 
 mod common;
-use common::{config, get_json, spawn, spawn_with, url};
+use common::{config, get_json, metrics, spawn, spawn_with};
 
 fn base(dir: &tempfile::TempDir) -> Config {
     let mut c = Config::from_toml(
@@ -157,13 +157,8 @@ async fn udp_plots_are_accepted_or_counted_as_dropped() {
     let accepted = get_json(&r, "/api/v1/radars").await["radars"][0]["plots_received"]
         .as_u64()
         .unwrap();
-    let metrics = reqwest::get(url(&r, "/metrics"))
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
-    let dropped: u64 = metrics
+    let prom = metrics(&r).await;
+    let dropped: u64 = prom
         .lines()
         .find(|l| l.contains(r#"reason="udp_queue_full""#))
         .map_or(0, |l| l.rsplit(' ').next().unwrap().parse().unwrap());

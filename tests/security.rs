@@ -12,7 +12,7 @@ use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::{TcpListener, TcpStream, UdpSocket};
 
 mod common;
-use common::{config, get_json, spawn, spawn_with, url, wait_for_plots};
+use common::{config, get_json, metrics, spawn, spawn_with, url, wait_for_plots};
 
 const STATION_B: &str = "station-b-0123456789";
 const OPERATOR: &str = "operator-0123456789";
@@ -140,17 +140,9 @@ async fn station_and_operator_tokens_over_http() {
     assert_eq!(s, 200, "{body}");
     // Reads are open unless operator_reads.
     assert!(get_json(&r, "/api/v1/biases").await["biases"].is_array());
-    let metrics = reqwest::get(url(&r, "/metrics"))
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
-    assert!(
-        metrics.contains(r#"reason="forbidden""#)
-            && metrics.contains(r#"reason="unauthenticated""#)
-    );
-    assert!(!metrics.contains(STATION_B) && !metrics.contains(OPERATOR));
+    let prom = metrics(&r).await;
+    assert!(prom.contains(r#"reason="forbidden""#) && prom.contains(r#"reason="unauthenticated""#));
+    assert!(!prom.contains(STATION_B) && !prom.contains(OPERATOR));
     r.stop().await;
 
     let dir = tempfile::tempdir().unwrap();
@@ -283,15 +275,10 @@ async fn asterix_only_from_the_radars_sources() {
         }
         tokio::time::sleep(Duration::from_millis(5)).await;
     }
-    let metrics = reqwest::get(url(&r, "/metrics"))
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let prom = metrics(&r).await;
     assert!(
-        metrics.contains(r#"radar="B",reason="asterix_source_not_allowed"} 1"#),
-        "{metrics}"
+        prom.contains(r#"radar="B",reason="asterix_source_not_allowed"} 1"#),
+        "{prom}"
     );
     assert_eq!(
         get_json(&r, "/api/v1/radars").await["radars"][1]["plots_received"],

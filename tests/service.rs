@@ -13,7 +13,7 @@ use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::TcpStream;
 
 mod common;
-use common::{check_biases, config, get_json, spawn, url, wait_for_plots};
+use common::{check_biases, config, get_json, run_now, spawn, url, wait_for_plots};
 
 fn scenario() -> Scenario {
     Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap()
@@ -78,14 +78,7 @@ async fn streams_registers_stores_restarts_and_corrects() {
     post_references(&r, &out, &cfg).await;
     wait_for_plots(&r, out.plots.len() as u64).await;
 
-    let run: Value = client
-        .post(url(&r, "/api/v1/registration/run"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let run = run_now(&r).await;
     assert_eq!(run["run"]["accepted"], 5, "{run}");
     let biases: Value = get_json(&r, "/api/v1/biases").await;
     check_biases(&biases, &out);

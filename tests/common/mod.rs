@@ -44,6 +44,28 @@ pub fn url(r: &Running, path: &str) -> String {
     format!("http://{}{path}", r.http_addr)
 }
 
+/// Runs a registration now; the answer.
+pub async fn run_now(r: &Running) -> Value {
+    reqwest::Client::new()
+        .post(url(r, "/api/v1/registration/run"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap()
+}
+
+/// The Prometheus text.
+pub async fn metrics(r: &Running) -> String {
+    reqwest::get(url(r, "/metrics"))
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap()
+}
+
 pub async fn get_json(r: &Running, path: &str) -> Value {
     reqwest::get(url(r, path))
         .await
