@@ -362,6 +362,42 @@ async fn overload_answers_503_with_retry_after_and_loses_nothing_accepted() {
     r.stop().await;
 }
 
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_stalled_service_stops_reading_tcp_and_loses_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = scenario();
+    let mut cfg = config(&dir.path().join("b.db"), &s.config);
+    cfg.server.ingest_queue = 2;
+    let r = spawn(cfg).await;
+    let (locked_tx, locked_rx) = std::sync::mpsc::channel();
+    let (release_tx, release_rx) = std::sync::mpsc::channel::<()>();
+    let state = r.state.clone();
+    let holder = std::thread::spawn(move || {
+        let _guard = state.buffer.lock().unwrap();
+        locked_tx.send(()).unwrap();
+        release_rx.recv().unwrap();
+    });
+    locked_rx.recv().unwrap();
+    // 30 MB of plots: far more than the queue and every socket buffer can hold.
+    let n = 300_000u64;
+    let line = r#"{"radar":"A","time":1700000000.0,"range_m":50000.0,"azimuth_deg":10.0,"target":"x","altitude_m":10000.0,"track":12345}"#;
+    let text: String = (0..n).map(|_| format!("{line}\n")).collect();
+    let mut tcp = TcpStream::connect(r.tcp_addr).await.unwrap();
+    let writer = tokio::spawn(async move {
+        tcp.write_all(text.as_bytes()).await.unwrap();
+        tcp.shutdown().await.unwrap();
+    });
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    assert!(!writer.is_finished(), "the stalled service kept reading");
+    release_tx.send(()).unwrap();
+    holder.join().unwrap();
+    writer.await.unwrap();
+    wait_for_plots(&r, n).await;
+    let radars: Value = get_json(&r, "/api/v1/radars").await;
+    assert_eq!(radars["radars"][0]["plots_received"].as_u64(), Some(n));
+    r.stop().await;
+}
+
 /// Every documented operation is routed (not the fallback), every route of the API is
 /// documented, and every schema reference resolves.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
