@@ -348,6 +348,8 @@ fn enqueue(state: &AppState, batch: Batch) -> Result<(), AppError> {
     ), description = "A JSON array of plots, or NDJSON (one plot per line)"),
     responses((status = 202, description = "The whole batch was accepted", body = openapi::Accepted),
         (status = 400, description = "Malformed JSON, with line and column", body = openapi::ErrorBody),
+        (status = 401, description = "Tokens are configured and none (or an unknown one) was given", body = openapi::ErrorBody),
+        (status = 403, description = "The token may not send this (a plot for another radar: `index` names it)", body = openapi::ErrorBody),
         (status = 413, description = "Body over the configured limit", body = openapi::ErrorBody),
         (status = 422, description = "An invalid item: nothing of the batch is stored", body = openapi::ErrorBody),
         (status = 503, description = "Ingest queue full; retry after the Retry-After header", body = openapi::ErrorBody)))]
@@ -409,6 +411,8 @@ fn ingest<T>(
     ), description = "GPS/ADS-B reference positions, as an array or NDJSON"),
     responses((status = 202, description = "The whole batch was accepted", body = openapi::Accepted),
         (status = 400, description = "Malformed JSON, with line and column", body = openapi::ErrorBody),
+        (status = 401, description = "Tokens are configured and none (or an unknown one) was given", body = openapi::ErrorBody),
+        (status = 403, description = "The token may not send this (a plot for another radar: `index` names it)", body = openapi::ErrorBody),
         (status = 413, description = "Body over the configured limit", body = openapi::ErrorBody),
         (status = 422, description = "An invalid item: nothing of the batch is stored", body = openapi::ErrorBody),
         (status = 503, description = "Ingest queue full; retry after the Retry-After header", body = openapi::ErrorBody)))]
