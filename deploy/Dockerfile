@@ -23,7 +23,7 @@ ENV GRIDLOCK_SERVER__DATABASE=sqlite:///var/lib/gridlock/gridlock.db \
     GRIDLOCK_SERVER__HTTP=0.0.0.0:8080 \
     GRIDLOCK_SERVER__TCP=0.0.0.0:7001
 VOLUME ["/var/lib/gridlock"]
-EXPOSE 8080 7001
+EXPOSE 8080 7001 8600/udp
 STOPSIGNAL SIGTERM
 HEALTHCHECK --interval=10s --timeout=3s CMD ["/usr/local/bin/gridlock", "--version"]
 ENTRYPOINT ["/usr/local/bin/gridlock"]

@@ -9,6 +9,7 @@ services:
     ports:
       - "127.0.0.1:8080:8080"
       - "127.0.0.1:7001:7001"
+      - "127.0.0.1:8600:8600/udp"
     volumes:
       - gridlock-data:/var/lib/gridlock
     environment:
