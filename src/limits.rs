@@ -1,9 +1,15 @@
 //! Connection caps: how many connections a listener holds at once, in all and per client
-//! address, so that one station (or one misbehaving host) cannot take every slot.
+//! address, so that one station (or one misbehaving host) cannot take every slot; and the
+//! accept loop every TCP listener runs with them.
 
 use std::collections::HashMap;
-use std::net::IpAddr;
+use std::future::Future;
+use std::net::{IpAddr, SocketAddr};
 use std::sync::{Arc, Mutex};
+
+use tokio::io::AsyncWriteExt;
+use tokio::net::{TcpListener, TcpStream};
+use tokio_util::sync::CancellationToken;
 
 /// Counts a listener's open connections; a [`Slot`] is held while one is open.
 #[derive(Debug, Clone)]
@@ -84,6 +90,52 @@ impl Drop for Slot {
             }
         }
     }
+}
+
+/// Accepts on `listener` until shutdown. An admitted connection runs `handle` on its own
+/// task, holding its slot until it ends; a refused one gets `refusal` (when given) and is
+/// closed. On shutdown the loop waits for every connection task to end.
+pub async fn accept_loop<H, F>(
+    listener: TcpListener,
+    limit: ConnectionLimit,
+    what: &'static str,
+    refusal: Option<fn(Refused) -> String>,
+    shutdown: CancellationToken,
+    handle: H,
+) where
+    H: Fn(TcpStream, SocketAddr) -> F,
+    F: Future<Output = ()> + Send + 'static,
+{
+    let tracker = tokio_util::task::TaskTracker::new();
+    loop {
+        let (mut stream, peer) = tokio::select! {
+            _ = shutdown.cancelled() => break,
+            accepted = listener.accept() => match accepted {
+                Ok(a) => a,
+                Err(e) => {
+                    tracing::warn!(error = %e, listener = what, "accept");
+                    continue;
+                }
+            },
+        };
+        match limit.admit(peer.ip()) {
+            Ok(slot) => {
+                let connection = handle(stream, peer);
+                tracker.spawn(async move {
+                    connection.await;
+                    drop(slot);
+                });
+            }
+            Err(refused) => {
+                tracing::warn!(%peer, listener = what, reason = refused.reason(), "connection refused");
+                if let Some(reply) = refusal {
+                    let _ = stream.write_all(reply(refused).as_bytes()).await;
+                }
+            }
+        }
+    }
+    tracker.close();
+    tracker.wait().await;
 }
 
 #[cfg(test)]

@@ -41,3 +41,14 @@ pub fn acceptor(files: &TlsFiles) -> Result<TlsAcceptor, TlsError> {
         .with_single_cert(certs, key)?;
     Ok(TlsAcceptor::from(Arc::new(config)))
 }
+
+/// The TLS handshake on an accepted stream, bounded by `within`.
+pub async fn accept(
+    acceptor: &TlsAcceptor,
+    stream: tokio::net::TcpStream,
+    within: std::time::Duration,
+) -> std::io::Result<tokio_rustls::server::TlsStream<tokio::net::TcpStream>> {
+    tokio::time::timeout(within, acceptor.accept(stream))
+        .await
+        .map_err(|_| std::io::Error::new(std::io::ErrorKind::TimedOut, "TLS handshake"))?
+}

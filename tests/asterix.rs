@@ -14,7 +14,7 @@ use tokio::io::AsyncWriteExt;
 use tokio::net::{TcpListener, TcpStream, UdpSocket};
 
 mod common;
-use common::{check_biases, config, get_json, metrics, run_now, spawn_with, wait_for_plots};
+use common::{check_biases, config, get_json, metrics, run_now, spawn_with, until, wait_for_plots};
 
 /// The five-radar scenario with SAC/SIC on every radar and the flat frame's origin.
 fn scenario() -> Scenario {
@@ -45,13 +45,10 @@ async fn stats(r: &Running) -> Value {
 
 /// Waits until the service has read `n` datagrams.
 async fn wait_for_datagrams(r: &Running, n: u64) {
-    for _ in 0..5000 {
-        if stats(r).await["asterix"]["datagrams"].as_u64().unwrap() >= n {
-            return;
-        }
-        tokio::time::sleep(Duration::from_millis(2)).await;
-    }
-    panic!("datagrams never arrived");
+    until("datagrams", async || {
+        stats(r).await["asterix"]["datagrams"].as_u64().unwrap() >= n
+    })
+    .await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -2,13 +2,11 @@
 //! a sigma changed take effect at once, and nothing buffered is lost; a reload that
 //! removes a radar, or a broken file, is refused and changes nothing.
 
-use std::time::Duration;
-
 use gridlock::config::Config;
 use serde_json::Value;
 
 mod common;
-use common::{config, get_json, spawn, start_binary, url};
+use common::{config, get_json, spawn, start_binary, until, url};
 
 const TWO: &str = r#"
 [network]
@@ -66,16 +64,6 @@ async fn get(base: &str, path: &str) -> Value {
         .json()
         .await
         .unwrap()
-}
-
-async fn until(what: &str, mut ok: impl AsyncFnMut() -> bool) {
-    for _ in 0..2000 {
-        if ok().await {
-            return;
-        }
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
-    panic!("never: {what}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -310,6 +310,32 @@ async fn bad_input_gets_its_documented_answer_and_good_data_is_kept() {
     r.stop().await;
 }
 
+/// Stalls the ingest consumer: a thread holds the buffer lock until released.
+struct Stall {
+    release: std::sync::mpsc::Sender<()>,
+    holder: std::thread::JoinHandle<()>,
+}
+
+impl Stall {
+    fn new(r: &Running) -> Stall {
+        let (locked_tx, locked_rx) = std::sync::mpsc::channel();
+        let (release, release_rx) = std::sync::mpsc::channel::<()>();
+        let state = r.state.clone();
+        let holder = std::thread::spawn(move || {
+            let _guard = state.buffer.lock().unwrap();
+            locked_tx.send(()).unwrap();
+            release_rx.recv().unwrap();
+        });
+        locked_rx.recv().unwrap();
+        Stall { release, holder }
+    }
+
+    fn release(self) {
+        self.release.send(()).unwrap();
+        self.holder.join().unwrap();
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn overload_answers_503_with_retry_after_and_loses_nothing_accepted() {
     let dir = tempfile::tempdir().unwrap();
@@ -321,16 +347,7 @@ async fn overload_answers_503_with_retry_after_and_loses_nothing_accepted() {
     let body =
         r#"[{"radar":"A","time":1700000000.0,"range_m":50000.0,"azimuth_deg":10.0,"target":"x"}]"#;
 
-    // Stall the consumer: a thread holds the buffer lock until told to let go.
-    let (locked_tx, locked_rx) = std::sync::mpsc::channel();
-    let (release_tx, release_rx) = std::sync::mpsc::channel::<()>();
-    let state = r.state.clone();
-    let holder = std::thread::spawn(move || {
-        let _guard = state.buffer.lock().unwrap();
-        locked_tx.send(()).unwrap();
-        release_rx.recv().unwrap();
-    });
-    locked_rx.recv().unwrap();
+    let stall = Stall::new(&r);
     let mut accepted = 0u64;
     let mut refused = None;
     for _ in 0..10 {
@@ -351,8 +368,7 @@ async fn overload_answers_503_with_retry_after_and_loses_nothing_accepted() {
     assert_eq!(resp.status(), 503);
     assert_eq!(resp.headers()["retry-after"], "1");
     assert!(accepted <= 3, "queue 2 plus one batch in the consumer");
-    release_tx.send(()).unwrap();
-    holder.join().unwrap();
+    stall.release();
     wait_for_plots(&r, accepted).await;
     let radars: Value = get_json(&r, "/api/v1/radars").await;
     assert_eq!(
@@ -369,15 +385,7 @@ async fn a_stalled_service_stops_reading_tcp_and_loses_nothing() {
     let mut cfg = config(&dir.path().join("b.db"), &s.config);
     cfg.server.ingest_queue = 2;
     let r = spawn(cfg).await;
-    let (locked_tx, locked_rx) = std::sync::mpsc::channel();
-    let (release_tx, release_rx) = std::sync::mpsc::channel::<()>();
-    let state = r.state.clone();
-    let holder = std::thread::spawn(move || {
-        let _guard = state.buffer.lock().unwrap();
-        locked_tx.send(()).unwrap();
-        release_rx.recv().unwrap();
-    });
-    locked_rx.recv().unwrap();
+    let stall = Stall::new(&r);
     // 30 MB of plots: far more than the queue and every socket buffer can hold.
     let n = 300_000u64;
     let line = r#"{"radar":"A","time":1700000000.0,"range_m":50000.0,"azimuth_deg":10.0,"target":"x","altitude_m":10000.0,"track":12345}"#;
@@ -389,8 +397,7 @@ async fn a_stalled_service_stops_reading_tcp_and_loses_nothing() {
     });
     tokio::time::sleep(Duration::from_millis(500)).await;
     assert!(!writer.is_finished(), "the stalled service kept reading");
-    release_tx.send(()).unwrap();
-    holder.join().unwrap();
+    stall.release();
     writer.await.unwrap();
     wait_for_plots(&r, n).await;
     let radars: Value = get_json(&r, "/api/v1/radars").await;

@@ -2,7 +2,6 @@
 //! estimates and quality.
 
 use std::fmt::Write;
-use std::sync::atomic::Ordering;
 
 use axum::extract::State;
 use axum::http::header;
@@ -83,7 +82,7 @@ pub async fn metrics(State(state): State<AppStateRef>) -> Result<impl IntoRespon
     m.sample(
         "gridlock_tcp_connections",
         &[],
-        state.connections.load(Ordering::Relaxed) as f64,
+        state.tcp_limit.open() as f64,
     );
     let (buffered, evicted_cap, evicted_window) = {
         let b = state.buffer.lock().map_err(poisoned)?;

@@ -346,13 +346,7 @@ fn enqueue(state: &AppState, batch: Batch) -> Result<(), AppError> {
         (Vec<openapi::PlotInput> = "application/json"),
         (openapi::PlotInput = "application/x-ndjson")
     ), description = "A JSON array of plots, or NDJSON (one plot per line)"),
-    responses((status = 202, description = "The whole batch was accepted", body = openapi::Accepted),
-        (status = 400, description = "Malformed JSON, with line and column", body = openapi::ErrorBody),
-        (status = 401, description = "Tokens are configured and none (or an unknown one) was given", body = openapi::ErrorBody),
-        (status = 403, description = "The token may not send this (a plot for another radar: `index` names it)", body = openapi::ErrorBody),
-        (status = 413, description = "Body over the configured limit", body = openapi::ErrorBody),
-        (status = 422, description = "An invalid item: nothing of the batch is stored", body = openapi::ErrorBody),
-        (status = 503, description = "Ingest queue full; retry after the Retry-After header", body = openapi::ErrorBody)))]
+    responses(openapi::IngestResponses))]
 async fn post_plots(
     State(state): State<AppStateRef>,
     principal: Option<axum::Extension<crate::auth::Principal>>,
@@ -409,13 +403,7 @@ fn ingest<T>(
         (Vec<openapi::ReferenceInput> = "application/json"),
         (openapi::ReferenceInput = "application/x-ndjson")
     ), description = "GPS/ADS-B reference positions, as an array or NDJSON"),
-    responses((status = 202, description = "The whole batch was accepted", body = openapi::Accepted),
-        (status = 400, description = "Malformed JSON, with line and column", body = openapi::ErrorBody),
-        (status = 401, description = "Tokens are configured and none (or an unknown one) was given", body = openapi::ErrorBody),
-        (status = 403, description = "The token may not send this (a plot for another radar: `index` names it)", body = openapi::ErrorBody),
-        (status = 413, description = "Body over the configured limit", body = openapi::ErrorBody),
-        (status = 422, description = "An invalid item: nothing of the batch is stored", body = openapi::ErrorBody),
-        (status = 503, description = "Ingest queue full; retry after the Retry-After header", body = openapi::ErrorBody)))]
+    responses(openapi::IngestResponses))]
 async fn post_reference(
     State(state): State<AppStateRef>,
     principal: Option<axum::Extension<crate::auth::Principal>>,
@@ -701,7 +689,7 @@ async fn stats(State(state): State<AppStateRef>) -> Result<Json<Value>, AppError
         "evicted_cap": evicted_cap,
         "evicted_window": evicted_window,
         "tracks": tracks,
-        "tcp_connections": state.connections.load(std::sync::atomic::Ordering::Relaxed),
+        "tcp_connections": state.tcp_limit.open(),
         "latency_ms": { "p50": state.latency_ms(0.5), "p99": state.latency_ms(0.99) },
         "asterix": asterix_counters(&state),
     })))

@@ -48,6 +48,37 @@ use crate::tracks::{Position, Quality, RadarView, TrackView};
 )]
 pub struct ApiDoc;
 
+/// The answers of both ingest routes.
+#[derive(utoipa::IntoResponses)]
+pub enum IngestResponses {
+    #[response(status = 202, description = "The whole batch was accepted")]
+    Accepted(Accepted),
+    #[response(status = 400, description = "Malformed JSON, with line and column")]
+    Malformed(ErrorBody),
+    #[response(
+        status = 401,
+        description = "Tokens are configured and none (or an unknown one) was given"
+    )]
+    Unauthorized(ErrorBody),
+    #[response(
+        status = 403,
+        description = "The token may not send this (a plot for another radar: `index` names it)"
+    )]
+    Forbidden(ErrorBody),
+    #[response(status = 413, description = "Body over the configured limit")]
+    TooLarge(ErrorBody),
+    #[response(
+        status = 422,
+        description = "An invalid item: nothing of the batch is stored"
+    )]
+    Invalid(ErrorBody),
+    #[response(
+        status = 503,
+        description = "Ingest queue full; retry after the Retry-After header"
+    )]
+    Overloaded(ErrorBody),
+}
+
 /// Every error: `index` and `field` are set for an invalid item of a batch.
 #[derive(ToSchema)]
 pub struct ErrorBody {

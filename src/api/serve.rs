@@ -15,7 +15,7 @@ use tokio_rustls::TlsAcceptor;
 use tokio_util::sync::CancellationToken;
 use tower::ServiceExt;
 
-use crate::limits::ConnectionLimit;
+use crate::limits::{ConnectionLimit, accept_loop};
 
 pub async fn serve(
     listener: TcpListener,
@@ -25,50 +25,35 @@ pub async fn serve(
     tls: Option<TlsAcceptor>,
     shutdown: CancellationToken,
 ) {
-    let tracker = tokio_util::task::TaskTracker::new();
-    loop {
-        let (stream, peer) = tokio::select! {
-            _ = shutdown.cancelled() => break,
-            accepted = listener.accept() => match accepted {
-                Ok(a) => a,
-                Err(e) => {
-                    tracing::warn!(error = %e, "http accept");
-                    continue;
-                }
-            },
-        };
-        let slot = match limit.admit(peer.ip()) {
-            Ok(slot) => slot,
-            Err(refused) => {
-                tracing::warn!(%peer, reason = refused.reason(), "http connection refused");
-                continue;
-            }
-        };
-        let app = app.clone();
-        let token = shutdown.clone();
-        let tls = tls.clone();
-        tracker.spawn(async move {
-            let result = match tls {
-                None => connection(stream, app, header_timeout, token).await,
-                Some(acceptor) => {
-                    match tokio::time::timeout(header_timeout, acceptor.accept(stream)).await {
-                        Ok(Ok(tls)) => connection(tls, app, header_timeout, token).await,
-                        Ok(Err(e)) => {
-                            tracing::debug!(%peer, error = %e, "TLS handshake failed");
-                            Ok(())
+    let token = shutdown.clone();
+    accept_loop(
+        listener,
+        limit,
+        "http",
+        None,
+        shutdown,
+        move |stream, peer| {
+            let (app, token, tls) = (app.clone(), token.clone(), tls.clone());
+            async move {
+                let result = match tls {
+                    None => connection(stream, app, header_timeout, token).await,
+                    Some(acceptor) => {
+                        match crate::tls::accept(&acceptor, stream, header_timeout).await {
+                            Ok(tls) => connection(tls, app, header_timeout, token).await,
+                            Err(e) => {
+                                tracing::debug!(%peer, error = %e, "TLS handshake failed");
+                                Ok(())
+                            }
                         }
-                        Err(_) => Ok(()),
                     }
+                };
+                if let Err(e) = result {
+                    tracing::debug!(%peer, error = %e, "http connection ended");
                 }
-            };
-            if let Err(e) = result {
-                tracing::debug!(%peer, error = %e, "http connection ended");
             }
-            drop(slot);
-        });
-    }
-    tracker.close();
-    tracker.wait().await;
+        },
+    )
+    .await;
 }
 
 async fn connection<S>(

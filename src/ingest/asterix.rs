@@ -468,39 +468,28 @@ pub fn bind_multicast(m: &crate::config::Multicast) -> std::io::Result<UdpSocket
 
 /// Accepts ASTERIX TCP streams (back-to-back data blocks) until shutdown.
 pub async fn serve_tcp(listener: TcpListener, state: Arc<AppState>, shutdown: CancellationToken) {
-    let tracker = tokio_util::task::TaskTracker::new();
     let server = state.config().server.clone();
     let limit = crate::limits::ConnectionLimit::new(
         server.tcp_max_connections,
         server.max_connections_per_address,
     );
-    loop {
-        tokio::select! {
-            _ = shutdown.cancelled() => break,
-            accepted = listener.accept() => match accepted {
-                Ok((stream, peer)) => {
-                    let permit = match limit.admit(peer.ip()) {
-                        Ok(slot) => slot,
-                        Err(refused) => {
-                            tracing::warn!(%peer, reason = refused.reason(), "ASTERIX tcp connection refused");
-                            continue;
-                        }
-                    };
-                    let state = state.clone();
-                    let token = shutdown.clone();
-                    tracker.spawn(async move {
-                        if let Err(e) = tcp_connection(stream, peer, &state, token).await {
-                            tracing::info!(%peer, error = %e, "ASTERIX tcp connection closed");
-                        }
-                        drop(permit);
-                    });
+    let token = shutdown.clone();
+    crate::limits::accept_loop(
+        listener,
+        limit,
+        "asterix tcp",
+        None,
+        shutdown,
+        move |stream, peer| {
+            let (state, token) = (state.clone(), token.clone());
+            async move {
+                if let Err(e) = tcp_connection(stream, peer, &state, token).await {
+                    tracing::info!(%peer, error = %e, "ASTERIX tcp connection closed");
                 }
-                Err(e) => tracing::warn!(error = %e, "ASTERIX tcp accept"),
             }
-        }
-    }
-    tracker.close();
-    tracker.wait().await;
+        },
+    )
+    .await;
 }
 
 async fn tcp_connection(

@@ -8,74 +8,59 @@
 //! connection simply stops being read (TCP backpressure), so nothing accepted is dropped.
 
 use std::sync::Arc;
-use std::sync::atomic::Ordering;
 
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::TcpListener;
 use tokio_rustls::TlsAcceptor;
 use tokio_util::sync::CancellationToken;
 
-use crate::limits::ConnectionLimit;
+use crate::limits::{Refused, accept_loop};
 use crate::service::{AppState, Batch};
 
 /// Largest batch handed over at once.
 const MAX_BATCH: usize = 4096;
 
-/// Serves NDJSON streams until shutdown; with `tls`, each connection starts with a TLS
-/// handshake (bounded by the idle timeout).
+/// Serves NDJSON streams until shutdown, within the state's connection limit; with
+/// `tls`, each connection starts with a TLS handshake (bounded by the idle timeout).
 pub async fn serve(
     listener: TcpListener,
     state: Arc<AppState>,
     tls: Option<TlsAcceptor>,
     shutdown: CancellationToken,
 ) {
-    let tracker = tokio_util::task::TaskTracker::new();
-    let server = state.config().server.clone();
-    let limit = ConnectionLimit::new(
-        server.tcp_max_connections,
-        server.max_connections_per_address,
-    );
-    loop {
-        tokio::select! {
-            _ = shutdown.cancelled() => break,
-            accepted = listener.accept() => match accepted {
-                Ok((mut stream, peer)) => {
-                    let slot = match limit.admit(peer.ip()) {
-                        Ok(slot) => slot,
-                        Err(refused) => {
-                            tracing::warn!(%peer, reason = refused.reason(), "tcp connection refused");
-                            let reply = serde_json::json!({ "error": refused.reason(), "line": 0 });
-                            let _ = stream.write_all(format!("{reply}\n").as_bytes()).await;
-                            continue;
-                        }
-                    };
-                    let state = state.clone();
-                    let token = shutdown.clone();
-                    let tls = tls.clone();
-                    tracker.spawn(async move {
-                        state.connections.fetch_add(1, Ordering::Relaxed);
-                        let idle = std::time::Duration::from_secs_f64(state.config().server.tcp_idle_timeout_s);
-                        let ended = match tls {
-                            None => connection(stream, &state, token).await,
-                            Some(acceptor) => match tokio::time::timeout(idle, acceptor.accept(stream)).await {
-                                Ok(Ok(tls)) => connection(tls, &state, token).await,
-                                Ok(Err(e)) => Err(e),
-                                Err(_) => Err(std::io::Error::new(std::io::ErrorKind::TimedOut, "TLS handshake")),
-                            },
-                        };
-                        if let Err(e) = ended {
-                            tracing::debug!(%peer, error = %e, "tcp connection ended");
-                        }
-                        state.connections.fetch_sub(1, Ordering::Relaxed);
-                        drop(slot);
-                    });
+    let refusal: fn(Refused) -> String = |r| {
+        format!(
+            "{}\n",
+            serde_json::json!({ "error": r.reason(), "line": 0 })
+        )
+    };
+    let token = shutdown.clone();
+    let limit = state.tcp_limit.clone();
+    accept_loop(
+        listener,
+        limit,
+        "tcp",
+        Some(refusal),
+        shutdown,
+        move |stream, peer| {
+            let (state, token, tls) = (state.clone(), token.clone(), tls.clone());
+            async move {
+                let idle =
+                    std::time::Duration::from_secs_f64(state.config().server.tcp_idle_timeout_s);
+                let ended = match tls {
+                    None => connection(stream, &state, token).await,
+                    Some(acceptor) => match crate::tls::accept(&acceptor, stream, idle).await {
+                        Ok(tls) => connection(tls, &state, token).await,
+                        Err(e) => Err(e),
+                    },
+                };
+                if let Err(e) = ended {
+                    tracing::debug!(%peer, error = %e, "tcp connection ended");
                 }
-                Err(e) => tracing::warn!(error = %e, "tcp accept"),
             }
-        }
-    }
-    tracker.close();
-    tracker.wait().await;
+        },
+    )
+    .await;
 }
 
 async fn connection<S>(

@@ -142,7 +142,8 @@ pub struct AppState {
     pub events: broadcast::Sender<StreamEvent>,
     /// Serialises registration runs.
     pub run_lock: Mutex<()>,
-    pub connections: AtomicU64,
+    /// The NDJSON TCP listener's connections (their count is served in the stats).
+    pub tcp_limit: crate::limits::ConnectionLimit,
     /// Refused input by (radar or `unknown`, reason: the field at fault, `syntax`, …).
     pub rejected: std::sync::Mutex<std::collections::BTreeMap<(String, String), u64>>,
     /// Registration runs by outcome, and the last run's duration.
@@ -578,7 +579,10 @@ pub async fn start(config: Config, listeners: Listeners) -> Result<Running, Serv
         ingest: tx,
         events,
         run_lock: Mutex::new(()),
-        connections: AtomicU64::new(0),
+        tcp_limit: crate::limits::ConnectionLimit::new(
+            config.server.tcp_max_connections,
+            config.server.max_connections_per_address,
+        ),
         rejected: std::sync::Mutex::new(Default::default()),
         runs: std::sync::Mutex::new(RunCounters::default()),
         latency_s: std::sync::Mutex::new(std::collections::VecDeque::with_capacity(

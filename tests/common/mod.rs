@@ -75,6 +75,17 @@ pub async fn get_json(r: &Running, path: &str) -> Value {
         .unwrap()
 }
 
+/// Polls `ok` until it holds (10 ms apart, 20 s at most).
+pub async fn until(what: &str, mut ok: impl AsyncFnMut() -> bool) {
+    for _ in 0..2000 {
+        if ok().await {
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    panic!("never: {what}");
+}
+
 /// Waits until the service has taken in `n` plots (ingest is asynchronous).
 pub async fn wait_for_plots(r: &Running, n: u64) {
     let client = reqwest::Client::new();
