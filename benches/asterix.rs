@@ -55,7 +55,7 @@ fn bench(c: &mut Criterion) {
     g.bench_function("to plots", |b| {
         b.iter(|| {
             let d = translator.decode(&config, &data, 1.7e9, None);
-            assert_eq!(d.plots.len() + d.refused.len(), records);
+            assert_eq!(d.plots.len() + d.unused.len(), records);
         })
     });
     g.finish();

@@ -6,8 +6,8 @@
 use std::path::Path;
 
 use gridlock::config::{Mode, Weighting};
+use gridlock::domain::params::{BiasVector, Param};
 use gridlock::registration::lsrm::{Link, Problem, Source};
-use gridlock::registration::params::{BiasVector, Param};
 use gridlock::registration::{Status, register};
 use gridlock::simulate::Scenario;
 

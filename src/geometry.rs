@@ -7,7 +7,7 @@
 
 use nalgebra::{Matrix2x3, Matrix3, Vector3};
 
-use crate::registration::params::{BiasVector, Param};
+use crate::domain::params::{BiasVector, Param};
 
 /// WGS84 semi-major axis, metres.
 pub const WGS84_A: f64 = 6_378_137.0;

@@ -5,39 +5,49 @@
 //! sequential least squares registration method over the master→slave graph and
 //! removes them.
 //!
-//! # Layout
-//! - [`config`]: the TOML network description, validated, with environment overrides.
-//! - [`geometry`]: flat and WGS84 frames, sites, the measurement model and its derivatives.
-//! - [`ingest`]: plot and reference JSON, and ASTERIX, parsed once into domain types;
-//!   the NDJSON TCP and the ASTERIX UDP/multicast/TCP listeners.
-//! - [`asterix`]: the ASTERIX codec (CAT048, CAT034, CAT021 in; CAT048, CAT062 out) and
-//!   the pcap/pcapng/raw capture reader.
-//! - [`auth`]: station and operator tokens, hashed, compared in constant time.
-//! - [`limits`]: connection caps per listener and per client address.
-//! - [`tls`]: the rustls acceptor for HTTP and NDJSON TCP.
-//! - [`alignment`]: per-radar, per-target series and the time-alignment rule.
-//! - [`registration`]: the weighted LSRM adjustment and the network modes.
-//! - [`simulate`]: scenarios, rotating-antenna plots, real trajectory replay.
-//! - [`storage`]: SQLite runs and estimates (sqlx, WAL, embedded migrations).
-//! - [`tracks`]: corrected live tracks (Kalman) and the split-distance quality figure.
-//! - [`service`]: shared state, ingest consumer, periodic registration, configuration
-//!   reload, ASTERIX output, start/stop and the refusal to start exposed.
-//! - [`api`]: the REST API and track stream (axum), authorization, the HTTP accept loop.
-//! - [`cli`]: the command-line tools (`estimate`, `simulate`, `serve`, `demo`, `decode`,
-//!   `replay`).
+//! # Layers
+//! A module imports only from the layers below it (docs/ARCHITECTURE.md has the picture).
+//!
+//! 1. Foundations, importing nothing of the crate but each other downward:
+//!    - [`domain`]: validated plots and reference positions, the six bias parameters,
+//!      the corrections in force.
+//!    - [`asterix`]: the ASTERIX codec (CAT048, CAT034, CAT021 in; CAT048, CAT062 out)
+//!      and the pcap/pcapng/raw capture reader.
+//!    - [`infra`]: tokens ([`infra::auth`]), connection caps ([`infra::limits`]), TLS,
+//!      the service's counters ([`infra::telemetry`]).
+//! 2. [`geometry`]: flat and WGS84 frames, sites, the measurement model.
+//! 3. [`config`]: the TOML network description, validated, with environment overrides.
+//! 4. The flow of data, in order:
+//!    - [`output`]: the UDP sender for ASTERIX destinations.
+//!    - [`ingest`]: plot/reference JSON and ASTERIX parsed once into domain types; the
+//!      NDJSON TCP and ASTERIX listeners, which hold only an [`ingest::Sink`].
+//!    - [`alignment`]: the time-alignment buffer, per-radar target series, the
+//!      alignment rule.
+//!    - [`registration`]: the weighted LSRM adjustment and the network modes.
+//!    - [`storage`]: runs and estimates as typed SQLite rows.
+//!    - [`tracks`]: corrected live tracks (Kalman), the split-distance figure.
+//!    - [`simulate`]: scenarios, rotating-antenna plots, real trajectory replay.
+//! 5. [`pipeline`]: the tasks that own mutable state: the consumer (buffer and tracks),
+//!    the registration runner (estimates in force), the CAT062 sender.
+//! 6. [`api`]: the REST API and track stream (axum), on narrow handles.
+//! 7. [`runtime`]: the wiring: binds listeners, starts and owns every task, reloads the
+//!    configuration, stops within a bounded drain.
+//! 8. [`cli`]: the command-line tools (`serve`, `demo`, `estimate`, `simulate`, `decode`,
+//!    `replay`, `openapi`).
 
 pub mod alignment;
 pub mod api;
 pub mod asterix;
-pub mod auth;
 pub mod cli;
 pub mod config;
+pub mod domain;
 pub mod geometry;
+pub mod infra;
 pub mod ingest;
-pub mod limits;
+pub mod output;
+pub mod pipeline;
 pub mod registration;
-pub mod service;
+pub mod runtime;
 pub mod simulate;
 pub mod storage;
-pub mod tls;
 pub mod tracks;

@@ -6,8 +6,8 @@
 use std::path::Path;
 use std::time::Duration;
 
-use gridlock::cli::asterix::render;
-use gridlock::service::Running;
+use gridlock::ingest::asterix::render::render;
+use gridlock::runtime::Running;
 use gridlock::simulate::Scenario;
 use serde_json::Value;
 use tokio::io::AsyncWriteExt;
@@ -67,13 +67,13 @@ async fn five_radars_over_udp_register_within_three_sigma() {
         .unwrap()
         .as_secs_f64();
     let datagrams = render(&cfg, &out.plots, &out.references, now - s.span().0, 1400);
-    let plots: usize = datagrams.iter().map(|(_, n)| n).sum();
+    let plots: usize = datagrams.iter().map(|d| d.plots).sum();
     assert_eq!(plots, out.plots.len());
     let sender = UdpSocket::bind("127.0.0.1:0").await.unwrap();
     // UDP has no flow control: a few datagrams in flight at a time, so none is lost.
     for (i, chunk) in datagrams.chunks(16).enumerate() {
-        for (d, _) in chunk {
-            sender.send_to(d, to).await.unwrap();
+        for d in chunk {
+            sender.send_to(&d.datagram, to).await.unwrap();
         }
         wait_for_datagrams(&r, (i * 16 + chunk.len()) as u64).await;
     }
@@ -176,17 +176,21 @@ azimuth_sigma_deg = 0.08
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn multicast_group_on_loopback() {
     let dir = tempfile::tempdir().unwrap();
-    let base = gridlock::config::Config::from_toml(
-        "[network]\nmaster = \"A\"\n[[radar]]\nid = \"A\"\nsac = 25\nsic = 201\nsources = [\"127.0.0.1\"]\nx_m = 0.0\n\
-         y_m = 0.0\nrange_sigma_m = 50.0\nazimuth_sigma_deg = 0.08\n",
-    )
+    let base = gridlock::config::Config::from_toml(&gridlock::config::fixture::network_toml(
+        &[gridlock::config::fixture::TestRadar {
+            id: "A",
+            extra: "sac = 25\nsic = 201\nsources = [\"127.0.0.1\"]",
+        }],
+        "",
+        "",
+    ))
     .unwrap();
     let group = gridlock::config::Multicast {
         group: "239.255.77.1".parse().unwrap(),
         port: 0,
         interface: "127.0.0.1".parse().unwrap(),
     };
-    let socket = gridlock::ingest::asterix::bind_multicast(&group).unwrap();
+    let socket = gridlock::ingest::asterix::listen::bind_multicast(&group).unwrap();
     let r = spawn_with(
         config(&dir.path().join("gridlock.db"), &base),
         vec![socket],

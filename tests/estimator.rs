@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use gridlock::config::Mode;
-use gridlock::registration::params::{NamedParams, Param, ParamMask};
+use gridlock::domain::params::{NamedParams, Param, ParamMask};
 use gridlock::registration::{Status, register};
 use gridlock::simulate::{Scenario, SimOutput, flat_equivalent};
 use proptest::prelude::*;

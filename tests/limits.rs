@@ -13,10 +13,14 @@ mod common;
 use common::{config, get_json, metrics, spawn, spawn_with};
 
 fn base(dir: &tempfile::TempDir) -> Config {
-    let mut c = Config::from_toml(
-        "[network]\nmaster = \"A\"\n[[radar]]\nid = \"A\"\nsac = 25\nsic = 201\nx_m = 0.0\ny_m = 0.0\n\
-         range_sigma_m = 50.0\nazimuth_sigma_deg = 0.08\n",
-    )
+    let mut c = Config::from_toml(&gridlock::config::fixture::network_toml(
+        &[gridlock::config::fixture::TestRadar {
+            id: "A",
+            extra: "sac = 25\nsic = 201",
+        }],
+        "",
+        "",
+    ))
     .unwrap();
     c.server.header_timeout_s = 0.3;
     c.server.request_timeout_s = 0.5;

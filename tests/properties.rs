@@ -5,7 +5,7 @@
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use gridlock::config::Config;
+use gridlock::config::{Config, fixture};
 use gridlock::ingest::Parser;
 use proptest::prelude::*;
 use proptest::test_runner::{Config as RunnerConfig, TestRunner};
@@ -16,9 +16,9 @@ use tokio::net::TcpStream;
 mod common;
 use common::{config, spawn, url, wait_for_plots};
 
-const NETWORK: &str = "[network]\nmaster = \"A\"\n[[radar]]\nid = \"A\"\nx_m = 0.0\ny_m = 0.0\n\
-    range_sigma_m = 50.0\nazimuth_sigma_deg = 0.08\n[[radar]]\nid = \"B\"\nx_m = 90000.0\n\
-    y_m = 0.0\nrange_sigma_m = 50.0\nazimuth_sigma_deg = 0.08\n";
+fn network() -> String {
+    fixture::network_toml(&fixture::plain(&["A", "B"]), "", "")
+}
 
 fn valid_plot() -> impl Strategy<Value = Vec<u8>> {
     (
@@ -83,7 +83,7 @@ fn http_and_tcp_answer_every_input_and_keep_every_valid_plot() {
         .build()
         .unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let base = Config::from_toml(NETWORK).unwrap();
+    let base = Config::from_toml(&network()).unwrap();
     let parser = Parser::new(&base);
     let r = rt.block_on(spawn(config(&dir.path().join("gridlock.db"), &base)));
     let client = reqwest::Client::new();

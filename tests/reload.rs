@@ -8,25 +8,12 @@ use serde_json::Value;
 mod common;
 use common::{config, get_json, spawn, start_binary, until, url};
 
-const TWO: &str = r#"
-[network]
-master = "A"
-[[radar]]
-id = "A"
-x_m = 0.0
-y_m = 0.0
-range_sigma_m = 50.0
-azimuth_sigma_deg = 0.08
-[[radar]]
-id = "B"
-x_m = 90000.0
-y_m = 0.0
-range_sigma_m = 50.0
-azimuth_sigma_deg = 0.08
-"#;
+fn two() -> String {
+    gridlock::config::fixture::network_toml(&gridlock::config::fixture::plain(&["A", "B"]), "", "")
+}
 
 fn three() -> String {
-    TWO.replace(
+    two().replace(
         "x_m = 90000.0\ny_m = 0.0\nrange_sigma_m = 50.0",
         "x_m = 90000.0\ny_m = 0.0\nrange_sigma_m = 75.0",
     ) + "[[radar]]\nid = \"C\"\nx_m = 0.0\ny_m = 90000.0\nrange_sigma_m = 40.0\nazimuth_sigma_deg = 0.05\n"
@@ -70,13 +57,13 @@ async fn get(base: &str, path: &str) -> Value {
 async fn reload_over_the_api_keeps_the_buffer() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("gridlock.toml");
-    std::fs::write(&file, TWO).unwrap();
+    std::fs::write(&file, two()).unwrap();
     let r = spawn(config(
         &dir.path().join("gridlock.db"),
         &Config::load(&file).unwrap(),
     ))
     .await;
-    r.state.config_source.set(file.clone()).unwrap();
+    r.reloader.set_source(file.clone()).unwrap();
     let base = url(&r, "");
     assert_eq!(
         post(&base, "/api/v1/plots", plots("A", 30) + &plots("B", 20))
@@ -130,7 +117,7 @@ async fn reload_over_the_api_keeps_the_buffer() {
     );
 
     // Removing a radar, or a broken file: refused, nothing changes.
-    std::fs::write(&file, TWO).unwrap();
+    std::fs::write(&file, two()).unwrap();
     let (status, body) = post(&base, "/api/v1/config/reload", String::new()).await;
     assert_eq!(status, 400, "{body}");
     assert!(
@@ -157,7 +144,7 @@ async fn reload_over_the_api_keeps_the_buffer() {
 async fn sighup_reloads_the_running_binary() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("gridlock.toml");
-    std::fs::write(&file, TWO).unwrap();
+    std::fs::write(&file, two()).unwrap();
     let s = start_binary(&file, &dir.path().join("gridlock.db"));
     let base = format!("http://{}", s.http);
     assert_eq!(post(&base, "/api/v1/plots", plots("B", 12)).await.0, 202);

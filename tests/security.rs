@@ -6,7 +6,7 @@
 use std::time::Duration;
 
 use gridlock::config::Config;
-use gridlock::service::{Listeners, start};
+use gridlock::runtime::{Listeners, start};
 use serde_json::Value;
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::{TcpListener, TcpStream, UdpSocket};
@@ -61,7 +61,7 @@ fn plot(radar: &str) -> String {
 }
 
 async fn post(
-    r: &gridlock::service::Running,
+    r: &gridlock::runtime::Running,
     path: &str,
     token: Option<&str>,
     body: String,
@@ -218,10 +218,14 @@ async fn tcp_handshake_binds_the_stream_to_the_station() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn refuses_to_listen_off_loopback_without_tokens() {
     let dir = tempfile::tempdir().unwrap();
-    let open = Config::from_toml(
-        "[network]\nmaster = \"A\"\n[[radar]]\nid = \"A\"\nsac = 25\nsic = 201\nx_m = 0.0\ny_m = 0.0\n\
-         range_sigma_m = 50.0\nazimuth_sigma_deg = 0.08\n",
-    )
+    let open = Config::from_toml(&gridlock::config::fixture::network_toml(
+        &[gridlock::config::fixture::TestRadar {
+            id: "A",
+            extra: "sac = 25\nsic = 201",
+        }],
+        "",
+        "",
+    ))
     .unwrap();
     let cfg = config(&dir.path().join("gridlock.db"), &open);
     let listeners = Listeners {
@@ -230,7 +234,10 @@ async fn refuses_to_listen_off_loopback_without_tokens() {
         asterix_udp: Vec::new(),
         asterix_tcp: None,
     };
-    let err = start(cfg.clone(), listeners).await.err().expect("refused");
+    let err = start(cfg.clone(), listeners, None)
+        .await
+        .err()
+        .expect("refused");
     assert!(err.to_string().contains("without authentication"), "{err}");
     // ASTERIX off loopback needs each radar's sources, tokens or not.
     let listeners = Listeners {
@@ -239,7 +246,7 @@ async fn refuses_to_listen_off_loopback_without_tokens() {
         asterix_udp: vec![UdpSocket::bind("0.0.0.0:0").await.unwrap()],
         asterix_tcp: None,
     };
-    let err = start(cfg, listeners).await.err().expect("refused");
+    let err = start(cfg, listeners, None).await.err().expect("refused");
     assert!(
         err.to_string().contains("radar A has no `sources`"),
         "{err}"

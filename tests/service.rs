@@ -6,7 +6,7 @@ use std::path::Path;
 use std::time::Duration;
 
 use gridlock::config::Config;
-use gridlock::service::Running;
+use gridlock::runtime::Running;
 use gridlock::simulate::{Scenario, SimOutput};
 use serde_json::Value;
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
@@ -160,7 +160,7 @@ async fn streams_registers_stores_restarts_and_corrects() {
     let target = plot.target.as_deref().unwrap();
     let t: Value = get_json(&r, &format!("/api/v1/tracks/{target}")).await;
     let view = &t["detail"][0];
-    let bias = gridlock::registration::params::NamedParams {
+    let bias = gridlock::domain::params::NamedParams {
         range_offset_m: in_force_b["range_offset_m"].as_f64().unwrap(),
         azimuth_offset_deg: in_force_b["azimuth_offset_deg"].as_f64().unwrap(),
         site_east_m: in_force_b["site_east_m"].as_f64().unwrap(),
@@ -310,29 +310,16 @@ async fn bad_input_gets_its_documented_answer_and_good_data_is_kept() {
     r.stop().await;
 }
 
-/// Stalls the ingest consumer: a thread holds the buffer lock until released.
-struct Stall {
-    release: std::sync::mpsc::Sender<()>,
-    holder: std::thread::JoinHandle<()>,
-}
+/// Stalls the ingest consumer until released.
+struct Stall(gridlock::pipeline::consumer::Hold);
 
 impl Stall {
-    fn new(r: &Running) -> Stall {
-        let (locked_tx, locked_rx) = std::sync::mpsc::channel();
-        let (release, release_rx) = std::sync::mpsc::channel::<()>();
-        let state = r.state.clone();
-        let holder = std::thread::spawn(move || {
-            let _guard = state.buffer.lock().unwrap();
-            locked_tx.send(()).unwrap();
-            release_rx.recv().unwrap();
-        });
-        locked_rx.recv().unwrap();
-        Stall { release, holder }
+    async fn new(r: &Running) -> Stall {
+        Stall(r.pipeline.hold().await.unwrap())
     }
 
     fn release(self) {
-        self.release.send(()).unwrap();
-        self.holder.join().unwrap();
+        drop(self.0);
     }
 }
 
@@ -347,7 +334,7 @@ async fn overload_answers_503_with_retry_after_and_loses_nothing_accepted() {
     let body =
         r#"[{"radar":"A","time":1700000000.0,"range_m":50000.0,"azimuth_deg":10.0,"target":"x"}]"#;
 
-    let stall = Stall::new(&r);
+    let stall = Stall::new(&r).await;
     let mut accepted = 0u64;
     let mut refused = None;
     for _ in 0..10 {
@@ -385,7 +372,7 @@ async fn a_stalled_service_stops_reading_tcp_and_loses_nothing() {
     let mut cfg = config(&dir.path().join("b.db"), &s.config);
     cfg.server.ingest_queue = 2;
     let r = spawn(cfg).await;
-    let stall = Stall::new(&r);
+    let stall = Stall::new(&r).await;
     // 30 MB of plots: far more than the queue and every socket buffer can hold.
     let n = 300_000u64;
     let line = r#"{"radar":"A","time":1700000000.0,"range_m":50000.0,"azimuth_deg":10.0,"target":"x","altitude_m":10000.0,"track":12345}"#;

@@ -4,7 +4,8 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use gridlock::config::{Config, TlsFiles};
+use gridlock::config::Config;
+use gridlock::infra::tls::TlsFiles;
 use rustls_pki_types::ServerName;
 use serde_json::Value;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
@@ -50,10 +51,11 @@ async fn http_and_tcp_over_tls() {
     let (cert_path, key_path) = (dir.path().join("cert.pem"), dir.path().join("key.pem"));
     std::fs::write(&cert_path, cert.cert.pem()).unwrap();
     std::fs::write(&key_path, cert.key_pair.serialize_pem()).unwrap();
-    let mut c = Config::from_toml(
-        "[network]\nmaster = \"A\"\n[[radar]]\nid = \"A\"\nx_m = 0.0\ny_m = 0.0\n\
-         range_sigma_m = 50.0\nazimuth_sigma_deg = 0.08\n",
-    )
+    let mut c = Config::from_toml(&gridlock::config::fixture::network_toml(
+        &gridlock::config::fixture::plain(&["A"]),
+        "",
+        "",
+    ))
     .unwrap();
     c.server.tls = Some(TlsFiles {
         cert: cert_path,

@@ -7,7 +7,7 @@ use std::sync::OnceLock;
 
 use gridlock::config::Config;
 use gridlock::ingest::asterix::Translator;
-use gridlock::registration::params::{BiasVector, Param};
+use gridlock::domain::params::{BiasVector, Param};
 use libfuzzer_sys::fuzz_target;
 
 fn setup() -> &'static (Config, Translator, BiasVector) {

@@ -10,29 +10,63 @@ use axum::Json;
 use axum::Router;
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
-use axum::extract::{DefaultBodyLimit, Path, Query, State};
+use axum::extract::{DefaultBodyLimit, FromRef, Path, Query, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use futures_util::Stream;
 use futures_util::StreamExt;
 use serde::Deserialize;
-use serde_json::{Value, json};
+use tokio::sync::broadcast;
 use utoipa::OpenApi;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
-use crate::ingest::InputError;
-use crate::registration::params::Param;
-use crate::service::{AppState, Batch, ServiceError, StreamEvent};
-use crate::storage::{StorageError, Trigger};
-use crate::tracks::TrackView;
+use crate::domain::params::Param;
+use crate::infra::auth::Principal;
+use crate::infra::limits::ConnectionLimit;
+use crate::ingest::{Batch, InputError, Sink};
+use crate::pipeline::consumer::Reader;
+use crate::pipeline::runner::Runs;
+use crate::pipeline::{PipelineError, StreamEvent};
+use crate::storage::{self, StorageError, Trigger};
+use crate::tracks::{Position, QUALITY_SPAN_S, TrackView};
+use body::*;
 
+pub mod body;
 mod metrics;
 pub mod openapi;
 pub mod serve;
 
-type AppStateRef = Arc<AppState>;
+/// A configuration reload, as the wiring layer carries it out.
+pub trait Reload: Send + Sync {
+    /// Re-reads the file the service was started from; `by` names who asked.
+    fn reload_from_source(&self, by: Option<&str>) -> Result<ReloadSummary, ReloadError>;
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReloadError {
+    #[error("reload refused: {0}")]
+    Refused(String),
+}
+
+/// What the API is given: narrow handles, each handler takes only the ones it needs.
+#[derive(Clone, FromRef)]
+pub struct ApiState {
+    /// Ingest: the queue, refusal counters, configuration and corrections in force.
+    pub sink: Sink,
+    /// Buffer snapshots and track views.
+    pub pipeline: Reader,
+    /// Registration runs and the estimates.
+    pub runs: Runs,
+    /// Stored runs and history, read-only.
+    pub store: storage::Reader,
+    /// Live events for `/api/v1/tracks/stream`.
+    pub events: broadcast::Sender<StreamEvent>,
+    pub reload: Arc<dyn Reload>,
+    /// The NDJSON TCP listener's connections.
+    pub tcp_limit: ConnectionLimit,
+}
 
 /// Everything a handler can answer with besides success.
 #[derive(Debug, thiserror::Error)]
@@ -66,11 +100,6 @@ pub enum AppError {
     Internal(String),
 }
 
-/// A lock whose holder panicked: answered as an internal error.
-fn poisoned<E>(_: E) -> AppError {
-    AppError::Internal("lock poisoned".into())
-}
-
 impl AppError {
     /// The radar an invalid plot named, when known.
     fn radar(&self) -> Option<usize> {
@@ -101,8 +130,8 @@ impl From<StorageError> for AppError {
     }
 }
 
-impl From<ServiceError> for AppError {
-    fn from(e: ServiceError) -> Self {
+impl From<PipelineError> for AppError {
+    fn from(e: PipelineError) -> Self {
         AppError::Internal(e.to_string())
     }
 }
@@ -128,15 +157,21 @@ impl IntoResponse for AppError {
                 index,
                 field,
                 ..
-            } => {
-                json!({ "error": message, "index": index, "field": field })
-            }
-            AppError::Forbidden {
-                message,
-                index: Some(index),
-                ..
-            } => json!({ "error": message, "index": index }),
-            other => json!({ "error": other.to_string() }),
+            } => ErrorBody {
+                error: message.clone(),
+                index: Some(*index),
+                field: field.clone(),
+            },
+            AppError::Forbidden { message, index, .. } => ErrorBody {
+                error: message.clone(),
+                index: *index,
+                field: None,
+            },
+            other => ErrorBody {
+                error: other.to_string(),
+                index: None,
+                field: None,
+            },
         };
         let mut response = (status, Json(body)).into_response();
         if matches!(self, AppError::Overloaded) {
@@ -154,7 +189,7 @@ impl IntoResponse for AppError {
 }
 
 /// The routes and their documentation, collected together.
-fn documented_routes() -> OpenApiRouter<AppStateRef> {
+fn documented_routes() -> OpenApiRouter<ApiState> {
     OpenApiRouter::with_openapi(openapi::ApiDoc::openapi())
         .routes(routes!(dashboard))
         .routes(routes!(healthz))
@@ -182,14 +217,15 @@ pub fn openapi() -> &'static utoipa::openapi::OpenApi {
     DOC.get_or_init(|| documented_routes().split_for_parts().1)
 }
 
-pub fn router(state: AppStateRef) -> Router {
-    let limit = state.config().server.body_limit_bytes;
-    let timeout = Duration::from_secs_f64(state.config().server.request_timeout_s);
+pub fn router(state: ApiState) -> Router {
+    let server = state.sink.config().server.clone();
+    let limit = server.body_limit_bytes;
+    let timeout = Duration::from_secs_f64(server.request_timeout_s);
     let (router, _) = documented_routes().split_for_parts();
     router
         .fallback(|| async { AppError::NotFound("no such endpoint".into()) })
         .layer(axum::middleware::from_fn_with_state(
-            state.clone(),
+            state.sink.clone(),
             authorize,
         ))
         .layer(DefaultBodyLimit::max(limit))
@@ -205,11 +241,12 @@ pub fn router(state: AppStateRef) -> Router {
 /// API document are open; ingest needs a token (the handler checks which radars);
 /// every other POST needs an operator token; reads need one with `auth.operator_reads`.
 async fn authorize(
-    State(state): State<AppStateRef>,
+    State(sink): State<Sink>,
     mut request: axum::extract::Request,
     next: axum::middleware::Next,
 ) -> Response {
-    let auth = &state.config().auth;
+    let config = sink.config();
+    let auth = &config.auth;
     if !auth.enabled() {
         return next.run(request).await;
     }
@@ -221,7 +258,7 @@ async fn authorize(
         .headers()
         .get(header::AUTHORIZATION)
         .and_then(|v| v.to_str().ok())
-        .and_then(crate::auth::bearer)
+        .and_then(crate::infra::auth::bearer)
         .and_then(|t| auth.identify(t));
     let ingest = matches!(path, "/api/v1/plots" | "/api/v1/reference");
     let needs_operator = if request.method() == axum::http::Method::GET {
@@ -239,7 +276,7 @@ async fn authorize(
         _ => None,
     };
     if let Some(e) = refusal {
-        state.count_rejected(None, e.reason());
+        sink.refuse(None, e.reason());
         return e.into_response();
     }
     if let Some(p) = principal {
@@ -262,16 +299,16 @@ async fn dashboard() -> axum::response::Html<&'static str> {
 }
 
 #[utoipa::path(get, path = "/healthz", tag = "meta",
-    responses((status = 200, description = "Alive", body = openapi::Health)))]
-async fn healthz() -> Json<Value> {
-    Json(json!({ "status": "ok" }))
+    responses((status = 200, description = "Alive", body = Health)))]
+async fn healthz() -> Json<Health> {
+    Json(Health { status: "ok" })
 }
 
 #[utoipa::path(get, path = "/readyz", tag = "meta",
-    responses((status = 200, description = "Ready: the database answers", body = openapi::Health), (status = 500, description = "Internal error", body = openapi::ErrorBody)))]
-async fn readyz(State(state): State<AppStateRef>) -> Result<Json<Value>, AppError> {
-    state.store.ping().await?;
-    Ok(Json(json!({ "status": "ready" })))
+    responses((status = 200, description = "Ready: the database answers", body = Health), (status = 500, description = "Internal error", body = ErrorBody)))]
+async fn readyz(State(store): State<storage::Reader>) -> Result<Json<Health>, AppError> {
+    store.ping().await?;
+    Ok(Json(Health { status: "ready" }))
 }
 
 fn body_bytes(body: Result<Bytes, BytesRejection>) -> Result<Bytes, AppError> {
@@ -333,14 +370,6 @@ fn parse_batch<T>(
     }
 }
 
-fn enqueue(state: &AppState, batch: Batch) -> Result<(), AppError> {
-    if state.try_submit(batch) {
-        Ok(())
-    } else {
-        Err(AppError::Overloaded)
-    }
-}
-
 #[utoipa::path(post, path = "/api/v1/plots", tag = "ingest",
     request_body(content(
         (Vec<openapi::PlotInput> = "application/json"),
@@ -348,12 +377,13 @@ fn enqueue(state: &AppState, batch: Batch) -> Result<(), AppError> {
     ), description = "A JSON array of plots, or NDJSON (one plot per line)"),
     responses(openapi::IngestResponses))]
 async fn post_plots(
-    State(state): State<AppStateRef>,
-    principal: Option<axum::Extension<crate::auth::Principal>>,
+    State(sink): State<Sink>,
+    principal: Option<axum::Extension<Principal>>,
     headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
-) -> Result<(StatusCode, Json<Value>), AppError> {
-    let allowed = |plots: &[crate::ingest::Plot]| {
+) -> Result<(StatusCode, Json<Accepted>), AppError> {
+    let live = sink.live();
+    let allowed = |plots: &[crate::domain::Plot]| {
         let Some(axum::Extension(p)) = &principal else {
             return Ok(());
         };
@@ -362,7 +392,7 @@ async fn post_plots(
             Some(index) => Err(AppError::Forbidden {
                 message: format!(
                     "this token may not send for radar {}",
-                    state.config().radars[plots[index].radar].id
+                    live.config.radars[plots[index].radar].id
                 ),
                 index: Some(index),
                 radar: Some(plots[index].radar),
@@ -370,10 +400,10 @@ async fn post_plots(
         }
     };
     ingest(
-        &state,
+        &sink,
         &headers,
         body,
-        |s| state.live().parser.plot(s),
+        |s| live.parser.plot(s),
         allowed,
         Batch::Plots,
     )
@@ -381,21 +411,25 @@ async fn post_plots(
 
 /// Parses a whole batch, queues it, and counts a refusal by radar and reason.
 fn ingest<T>(
-    state: &AppState,
+    sink: &Sink,
     headers: &HeaderMap,
     body: Result<Bytes, BytesRejection>,
     parse: impl Fn(&str) -> Result<T, InputError>,
     allowed: impl Fn(&[T]) -> Result<(), AppError>,
     wrap: fn(Vec<T>) -> Batch,
-) -> Result<(StatusCode, Json<Value>), AppError> {
+) -> Result<(StatusCode, Json<Accepted>), AppError> {
     let result = body_bytes(body).and_then(|body| {
         let items = parse_batch(headers, &body, parse)?;
         allowed(&items)?;
         let n = items.len();
-        enqueue(state, wrap(items)).map(|_| n)
+        if sink.try_submit(wrap(items)) {
+            Ok(n)
+        } else {
+            Err(AppError::Overloaded)
+        }
     });
-    let n = result.inspect_err(|e| state.count_rejected(e.radar(), e.reason()))?;
-    Ok((StatusCode::ACCEPTED, Json(json!({ "accepted": n }))))
+    let accepted = result.inspect_err(|e| sink.refuse(e.radar(), e.reason()))?;
+    Ok((StatusCode::ACCEPTED, Json(Accepted { accepted })))
 }
 
 #[utoipa::path(post, path = "/api/v1/reference", tag = "ingest",
@@ -405,12 +439,12 @@ fn ingest<T>(
     ), description = "GPS/ADS-B reference positions, as an array or NDJSON"),
     responses(openapi::IngestResponses))]
 async fn post_reference(
-    State(state): State<AppStateRef>,
-    principal: Option<axum::Extension<crate::auth::Principal>>,
+    State(sink): State<Sink>,
+    principal: Option<axum::Extension<Principal>>,
     headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
-) -> Result<(StatusCode, Json<Value>), AppError> {
-    let allowed = |_: &[crate::ingest::ReferencePoint]| match &principal {
+) -> Result<(StatusCode, Json<Accepted>), AppError> {
+    let allowed = |_: &[crate::domain::ReferencePoint]| match &principal {
         Some(axum::Extension(p)) if !p.may_send_references() => Err(AppError::Forbidden {
             message: "this token may not send reference positions".into(),
             index: None,
@@ -418,103 +452,101 @@ async fn post_reference(
         }),
         _ => Ok(()),
     };
+    let live = sink.live();
     ingest(
-        &state,
+        &sink,
         &headers,
         body,
-        |s| state.live().parser.reference(s),
+        |s| live.parser.reference(s),
         allowed,
         Batch::References,
     )
 }
 
 #[utoipa::path(get, path = "/api/v1/radars", tag = "network",
-    responses((status = 200, description = "Each radar's config, role and ingest counters", body = openapi::RadarsResponse)))]
-async fn radars(State(state): State<AppStateRef>) -> Json<Value> {
-    let in_force = state.in_force.read().map(|g| g.clone()).ok();
-    let service = state.radar_service.read().map(|g| g.clone()).ok();
-    let config = state.config();
-    let list: Vec<Value> = config
+    responses((status = 200, description = "Each radar's config, role and ingest counters", body = RadarsResponse)))]
+async fn radars(State(sink): State<Sink>, State(runs): State<Runs>) -> Json<RadarsResponse> {
+    let estimates = runs.estimates();
+    let stations = sink.stations().snapshot();
+    let config = sink.config();
+    let telemetry = sink.telemetry();
+    let radars = config
         .radars
         .iter()
         .enumerate()
         .map(|(i, r)| {
-            let (plots, last) = state.radar_stats(i);
-            let against = in_force
-                .as_ref()
-                .and_then(|f| f.estimates[i].as_ref())
-                .and_then(|e| e.body.get("reference").cloned())
-                .unwrap_or(Value::Null);
-            let mut site = json!({});
-            match r.site.geodetic {
+            let site = match r.site.geodetic {
                 Some(g) => {
-                    site["lat_deg"] = json!(g.lat_rad.to_degrees());
-                    site["lon_deg"] = json!(g.lon_rad.to_degrees());
-                    site["alt_m"] = json!(g.height_m);
+                    Position::geodetic(g.lat_rad.to_degrees(), g.lon_rad.to_degrees(), g.height_m)
                 }
-                None => {
-                    site["x_m"] = json!(r.site.origin.x);
-                    site["y_m"] = json!(r.site.origin.y);
-                }
+                None => Position::flat(r.site.origin.x, r.site.origin.y),
+            };
+            RadarInfo {
+                id: r.id.clone(),
+                role: if i == config.master {
+                    "master"
+                } else {
+                    "slave"
+                },
+                registered_against: estimates.in_force(i).and_then(|e| e.reference.clone()),
+                site,
+                range_sigma_m: r.range_sigma_m,
+                coverage_m: r.coverage_m,
+                azimuth_sigma_deg: r.azimuth_sigma_rad.to_degrees(),
+                estimate: r.estimate.params().map(Param::name).collect(),
+                plots_received: telemetry.plots_of(&r.id),
+                last_plot_time: telemetry.last_plot_time_of(&r.id),
+                sac: r.sac_sic.map(|s| s.0),
+                sic: r.sac_sic.map(|s| s.1),
+                asterix_service: stations
+                    .get(i)
+                    .filter(|s| s.last_message_s.is_some() || s.north_markers > 0)
+                    .map(|s| StationReport {
+                        last_message_time: s.last_message_s,
+                        north_markers: s.north_markers,
+                        rotation_period_s: s.rotation_period_s,
+                        reported_site: s
+                            .site
+                            .map(|p| Position::geodetic(p.lat_deg, p.lon_deg, p.height_m)),
+                        collimation_range_m: s.collimation_range_m,
+                        collimation_azimuth_deg: s.collimation_azimuth_deg,
+                    }),
             }
-            json!({
-                "id": r.id,
-                "role": if i == config.master { "master" } else { "slave" },
-                "registered_against": against,
-                "site": site,
-                "range_sigma_m": r.range_sigma_m,
-                "coverage_m": r.coverage_m,
-                "azimuth_sigma_deg": r.azimuth_sigma_rad.to_degrees(),
-                "estimate": r.estimate.params().map(Param::name).collect::<Vec<_>>(),
-                "plots_received": plots,
-                "last_plot_time": last,
-                "sac": r.sac_sic.map(|s| s.0),
-                "sic": r.sac_sic.map(|s| s.1),
-                "asterix_service": service.as_ref().map(|s| &s[i]).filter(|s| s.last_message_s.is_some() || s.north_markers > 0).map(|s| json!({
-                    "last_message_time": s.last_message_s,
-                    "north_markers": s.north_markers,
-                    "rotation_period_s": s.rotation_period_s,
-                    "reported_site": s.site.map(|p| json!({"lat_deg": p.lat_deg, "lon_deg": p.lon_deg, "alt_m": p.height_m})),
-                    "collimation_range_m": s.collimation_range_m,
-                    "collimation_azimuth_deg": s.collimation_azimuth_deg,
-                })),
-            })
         })
         .collect();
-    Json(json!({ "radars": list }))
+    Json(RadarsResponse { radars })
 }
 
 #[utoipa::path(get, path = "/api/v1/biases", tag = "estimates",
-    responses((status = 200, description = "Per radar the estimate in force, and the latest attempt when different", body = openapi::BiasesResponse), (status = 500, description = "Internal error", body = openapi::ErrorBody)))]
-async fn biases(State(state): State<AppStateRef>) -> Result<Json<Value>, AppError> {
-    let in_force = state.in_force.read().map(|g| g.clone()).map_err(poisoned)?;
-    let latest = state.latest.read().map(|g| g.clone()).map_err(poisoned)?;
-    let config = state.config();
-    let list: Vec<Value> = config
+    responses((status = 200, description = "Per radar the estimate in force, and the latest attempt when different", body = BiasesResponse)))]
+async fn biases(State(sink): State<Sink>, State(runs): State<Runs>) -> Json<BiasesResponse> {
+    let estimates = runs.estimates();
+    let config = sink.config();
+    let biases = config
         .radars
         .iter()
         .enumerate()
         .map(|(i, r)| {
-            let mut entry = match &in_force.estimates[i] {
-                Some(e) => {
-                    let mut v = e.body.clone();
-                    v["in_force"] = json!(true);
-                    v
-                }
-                None => json!({ "radar": r.id, "in_force": false }),
-            };
-            let same = match (&in_force.estimates[i], &latest[i]) {
-                (Some(a), Some(b)) => a.run_id == b.run_id,
-                (_, None) => true,
-                _ => false,
-            };
-            if !same {
-                entry["latest"] = latest[i].as_ref().map_or(Value::Null, |l| l.body.clone());
+            let in_force = estimates.in_force(i);
+            let latest = estimates
+                .latest(i)
+                .filter(|l| in_force.is_none_or(|f| f.run_id != l.run_id))
+                .map(|l| Box::new(l.clone()));
+            match in_force {
+                Some(e) => BiasEntry::InForce {
+                    estimate: Box::new(e.clone()),
+                    in_force: true,
+                    latest,
+                },
+                None => BiasEntry::NoneInForce {
+                    radar: r.id.clone(),
+                    in_force: false,
+                    latest,
+                },
             }
-            entry
         })
         .collect();
-    Ok(Json(json!({ "biases": list })))
+    Json(BiasesResponse { biases })
 }
 
 #[derive(Deserialize)]
@@ -534,61 +566,73 @@ fn limit(q: &Limit) -> Result<i64, AppError> {
 
 #[utoipa::path(get, path = "/api/v1/biases/{radar}/history", tag = "estimates",
     params(("radar" = String, Path, description = "Radar id"), ("limit" = Option<i64>, Query, description = "1..=10000, default 50")),
-    responses((status = 200, description = "Results, newest first", body = openapi::HistoryResponse),
-        (status = 400, description = "Bad limit", body = openapi::ErrorBody),
-        (status = 404, description = "Unknown radar", body = openapi::ErrorBody), (status = 500, description = "Internal error", body = openapi::ErrorBody)))]
+    responses((status = 200, description = "Results, newest first", body = HistoryResponse),
+        (status = 400, description = "Bad limit", body = ErrorBody),
+        (status = 404, description = "Unknown radar", body = ErrorBody), (status = 500, description = "Internal error", body = ErrorBody)))]
 async fn history(
-    State(state): State<AppStateRef>,
+    State(sink): State<Sink>,
+    State(store): State<storage::Reader>,
     Path(radar): Path<String>,
     Query(q): Query<Limit>,
-) -> Result<Json<Value>, AppError> {
-    if state.config().radar_index(&radar).is_none() {
+) -> Result<Json<HistoryResponse>, AppError> {
+    if sink.config().radar_index(&radar).is_none() {
         return Err(AppError::NotFound(format!("unknown radar {radar:?}")));
     }
-    let rows = state.store.history(&radar, limit(&q)?).await?;
-    let list: Vec<Value> = rows.into_iter().map(|r| r.body).collect();
-    Ok(Json(json!({ "radar": radar, "history": list })))
+    let history = store.history(&radar, limit(&q)?).await?;
+    Ok(Json(HistoryResponse { radar, history }))
+}
+
+/// The name of who called, for the log.
+fn caller(principal: &Option<axum::Extension<Principal>>) -> Option<String> {
+    principal
+        .as_ref()
+        .map(|axum::Extension(p)| p.name().to_string())
 }
 
 #[utoipa::path(post, path = "/api/v1/registration/run", tag = "estimates",
-    responses((status = 200, description = "The run, once done, with every radar's result", body = openapi::RunResponse),
-        (status = 401, description = "Tokens are configured and none was given", body = openapi::ErrorBody),
-        (status = 403, description = "The token is not an operator's", body = openapi::ErrorBody),
-        (status = 500, description = "Internal error", body = openapi::ErrorBody)))]
-async fn run_now(State(state): State<AppStateRef>) -> Result<Json<Value>, AppError> {
-    let (run, results) = state.run_registration(Trigger::Manual).await?;
-    let results: Vec<Value> = results.into_iter().map(|r| r.body).collect();
-    Ok(Json(json!({ "run": run, "results": results })))
+    responses((status = 200, description = "The run, once done, with every radar's result", body = RunResponse),
+        (status = 401, description = "Tokens are configured and none was given", body = ErrorBody),
+        (status = 403, description = "The token is not an operator's", body = ErrorBody),
+        (status = 500, description = "Internal error", body = ErrorBody)))]
+async fn run_now(
+    State(runs): State<Runs>,
+    principal: Option<axum::Extension<Principal>>,
+) -> Result<Json<RunResponse>, AppError> {
+    let done = runs.run(Trigger::Manual, caller(&principal)).await?;
+    Ok(Json(RunResponse {
+        run: done.run,
+        results: done.results,
+    }))
 }
 
 /// Re-reads the config file (as SIGHUP does): radars added, settings changed, the
 /// buffer, tracks and corrections kept.
 #[utoipa::path(post, path = "/api/v1/config/reload", tag = "network",
-    responses((status = 200, description = "Reloaded", body = openapi::ReloadResponse),
-        (status = 400, description = "Refused: the file is invalid, or the change needs a restart", body = openapi::ErrorBody),
-        (status = 401, description = "Tokens are configured and none was given", body = openapi::ErrorBody),
-        (status = 403, description = "The token is not an operator's", body = openapi::ErrorBody),
-        (status = 500, description = "Internal error", body = openapi::ErrorBody)))]
-async fn reload_config(State(state): State<AppStateRef>) -> Result<Json<Value>, AppError> {
-    match state.reload_from_source() {
-        Ok(summary) => Ok(Json(json!({ "reloaded": summary }))),
-        Err(ServiceError::Reload(why)) => {
-            Err(AppError::BadRequest(format!("reload refused: {why}")))
-        }
-        Err(e) => Err(e.into()),
+    responses((status = 200, description = "Reloaded", body = ReloadResponse),
+        (status = 400, description = "Refused: the file is invalid, or the change needs a restart", body = ErrorBody),
+        (status = 401, description = "Tokens are configured and none was given", body = ErrorBody),
+        (status = 403, description = "The token is not an operator's", body = ErrorBody)))]
+async fn reload_config(
+    State(reload): State<Arc<dyn Reload>>,
+    principal: Option<axum::Extension<Principal>>,
+) -> Result<Json<ReloadResponse>, AppError> {
+    let by = caller(&principal);
+    match reload.reload_from_source(by.as_deref()) {
+        Ok(reloaded) => Ok(Json(ReloadResponse { reloaded })),
+        Err(e) => Err(AppError::BadRequest(e.to_string())),
     }
 }
 
 #[utoipa::path(get, path = "/api/v1/runs", tag = "estimates",
     params(("limit" = Option<i64>, Query, description = "1..=10000, default 50")),
-    responses((status = 200, description = "Runs, newest first", body = openapi::RunsResponse),
-        (status = 400, description = "Bad limit", body = openapi::ErrorBody), (status = 500, description = "Internal error", body = openapi::ErrorBody)))]
+    responses((status = 200, description = "Runs, newest first", body = RunsResponse),
+        (status = 400, description = "Bad limit", body = ErrorBody), (status = 500, description = "Internal error", body = ErrorBody)))]
 async fn runs(
-    State(state): State<AppStateRef>,
+    State(store): State<storage::Reader>,
     Query(q): Query<Limit>,
-) -> Result<Json<Value>, AppError> {
-    let runs = state.store.runs(limit(&q)?).await?;
-    Ok(Json(json!({ "runs": runs })))
+) -> Result<Json<RunsResponse>, AppError> {
+    let runs = store.runs(limit(&q)?).await?;
+    Ok(Json(RunsResponse { runs }))
 }
 
 #[derive(Deserialize)]
@@ -599,42 +643,36 @@ struct Detail {
 
 #[utoipa::path(get, path = "/api/v1/tracks", tag = "tracks",
     params(("detail" = Option<bool>, Query, description = "Include each radar's raw and corrected position")),
-    responses((status = 200, description = "Live corrected tracks", body = openapi::TracksResponse), (status = 500, description = "Internal error", body = openapi::ErrorBody)))]
+    responses((status = 200, description = "Live corrected tracks", body = TracksResponse), (status = 500, description = "Internal error", body = ErrorBody)))]
 async fn tracks(
-    State(state): State<AppStateRef>,
+    State(pipeline): State<Reader>,
     Query(d): Query<Detail>,
-) -> Result<Json<Value>, AppError> {
-    let views = state
-        .tracks
-        .lock()
-        .map_err(poisoned)?
-        .views(&state.config(), d.detail);
-    Ok(Json(json!({ "tracks": views })))
+) -> Result<Json<TracksResponse>, AppError> {
+    let tracks = pipeline.tracks(d.detail).await?;
+    Ok(Json(TracksResponse { tracks }))
 }
 
 #[utoipa::path(get, path = "/api/v1/tracks/{target}", tag = "tracks",
     params(("target" = String, Path, description = "Target identity")),
     responses((status = 200, description = "One track, with detail", body = TrackView),
-        (status = 404, description = "No live track", body = openapi::ErrorBody), (status = 500, description = "Internal error", body = openapi::ErrorBody)))]
+        (status = 404, description = "No live track", body = ErrorBody), (status = 500, description = "Internal error", body = ErrorBody)))]
 async fn track(
-    State(state): State<AppStateRef>,
+    State(pipeline): State<Reader>,
     Path(target): Path<String>,
-) -> Result<Json<Value>, AppError> {
-    let view = state
-        .tracks
-        .lock()
-        .map_err(poisoned)?
-        .view(&state.config(), &target, true);
-    view.map(|v| Json(json!(v)))
+) -> Result<Json<TrackView>, AppError> {
+    pipeline
+        .track(&target)
+        .await?
+        .map(Json)
         .ok_or_else(|| AppError::NotFound(format!("no live track for {target:?}")))
 }
 
 #[utoipa::path(get, path = "/api/v1/tracks/stream", tag = "tracks",
     responses((status = 200, description = "Server-Sent Events: `track` (a TrackView) on every update, `run` (a RunRecord) when a registration run finishes", content_type = "text/event-stream")))]
 async fn track_stream(
-    State(state): State<AppStateRef>,
+    State(events): State<broadcast::Sender<StreamEvent>>,
 ) -> Sse<impl Stream<Item = Result<Event, Infallible>>> {
-    let rx = state.events.subscribe();
+    let rx = events.subscribe();
     let stream = tokio_stream::wrappers::BroadcastStream::new(rx).filter_map(|msg| async move {
         // A slow reader skips updates it missed rather than stalling ingest.
         let event = match msg.ok()? {
@@ -646,73 +684,53 @@ async fn track_stream(
     Sse::new(stream).keep_alive(KeepAlive::default())
 }
 
-/// Time span of recent data the quality figure looks at.
-pub const QUALITY_SPAN_S: f64 = 120.0;
-
 #[utoipa::path(get, path = "/api/v1/quality", tag = "tracks",
-    responses((status = 200, description = "Split distance between radars' pictures of the same targets, raw and corrected", body = openapi::QualityResponse), (status = 500, description = "Internal error", body = openapi::ErrorBody)))]
-async fn quality(State(state): State<AppStateRef>) -> Result<Json<Value>, AppError> {
-    let snapshot = state
-        .buffer
-        .lock()
-        .map_err(poisoned)?
-        .recent_snapshot(QUALITY_SPAN_S);
-    let biases = state
-        .in_force
-        .read()
-        .map(|g| g.biases.clone())
-        .map_err(poisoned)?;
-    let st = state.clone();
-    let q = tokio::task::spawn_blocking(move || {
-        let obs = snapshot.observations(&st.config());
-        crate::tracks::quality(&st.config(), &obs, &biases)
-    })
-    .await
-    .map_err(|e| AppError::Internal(e.to_string()))?;
-    Ok(Json(json!({ "window_s": QUALITY_SPAN_S, "quality": q })))
+    responses((status = 200, description = "Split distance between radars' pictures of the same targets, raw and corrected", body = QualityResponse), (status = 500, description = "Internal error", body = ErrorBody)))]
+async fn quality(
+    State(sink): State<Sink>,
+    State(pipeline): State<Reader>,
+) -> Result<Json<QualityResponse>, AppError> {
+    let quality = pipeline.quality(sink.config(), sink.corrections()).await?;
+    Ok(Json(QualityResponse {
+        window_s: QUALITY_SPAN_S,
+        quality,
+    }))
 }
 
 #[utoipa::path(get, path = "/api/v1/stats", tag = "meta",
-    responses((status = 200, description = "Ingest, buffer and latency counters", body = openapi::StatsResponse), (status = 500, description = "Internal error", body = openapi::ErrorBody)))]
-async fn stats(State(state): State<AppStateRef>) -> Result<Json<Value>, AppError> {
-    let (buffer_plots, buffer_references, evicted_cap, evicted_window) = {
-        let b = state.buffer.lock().map_err(poisoned)?;
-        (b.len(), b.reference_len(), b.evicted_cap, b.evicted_window)
-    };
-    let tracks = state.tracks.lock().map_err(poisoned)?.len();
-    let plots: u64 = state.plots_received_total();
-    Ok(Json(json!({
-        "plots_accepted": plots,
-        "ingest_queue_depth": state.ingest.max_capacity() - state.ingest.capacity(),
-        "buffer_plots": buffer_plots,
-        "buffer_reference_points": buffer_references,
-        "evicted_cap": evicted_cap,
-        "evicted_window": evicted_window,
-        "tracks": tracks,
-        "tcp_connections": state.tcp_limit.open(),
-        "latency_ms": { "p50": state.latency_ms(0.5), "p99": state.latency_ms(0.99) },
-        "asterix": asterix_counters(&state),
-    })))
-}
-
-fn asterix_counters(state: &AppState) -> Value {
-    use std::sync::atomic::Ordering::Relaxed;
-    let a = &state.asterix_stats;
-    let (sent, dropped) = state.publisher.as_ref().map_or((0, 0), |p| {
-        (
-            p.cat062_records.load(Relaxed),
-            p.dropped_datagrams.load(Relaxed),
-        )
-    });
-    json!({
-        "datagrams": a.datagrams.load(Relaxed),
-        "cat048_records": a.cat048_records.load(Relaxed),
-        "cat034_records": a.cat034_records.load(Relaxed),
-        "cat021_records": a.cat021_records.load(Relaxed),
-        "other_blocks": a.other_blocks.load(Relaxed),
-        "decode_errors": a.decode_errors.load(Relaxed),
-        "cat048_forwarded_octets": a.cat048_forwarded_octets.load(Relaxed),
-        "cat062_records_sent": sent,
-        "output_dropped_datagrams": dropped,
-    })
+    responses((status = 200, description = "Ingest, buffer and latency counters", body = StatsResponse), (status = 500, description = "Internal error", body = ErrorBody)))]
+async fn stats(
+    State(sink): State<Sink>,
+    State(pipeline): State<Reader>,
+    State(tcp): State<ConnectionLimit>,
+) -> Result<Json<StatsResponse>, AppError> {
+    let f = pipeline.figures().await?;
+    let config = sink.config();
+    let t = sink.telemetry();
+    let counter = |what| t.asterix(what).get();
+    Ok(Json(StatsResponse {
+        plots_accepted: config.radars.iter().map(|r| t.plots_of(&r.id)).sum(),
+        ingest_queue_depth: sink.queue_depth(),
+        buffer_plots: f.buffer_plots,
+        buffer_reference_points: f.buffer_references,
+        evicted_cap: f.evicted_cap,
+        evicted_window: f.evicted_window,
+        tracks: f.tracks,
+        tcp_connections: tcp.open(),
+        latency_ms: Latency {
+            p50: f.latency_p50_ms,
+            p99: f.latency_p99_ms,
+        },
+        asterix: AsterixCounters {
+            datagrams: counter("datagrams"),
+            cat048_records: counter("cat048_records"),
+            cat034_records: counter("cat034_records"),
+            cat021_records: counter("cat021_records"),
+            other_blocks: counter("other_blocks"),
+            decode_errors: counter("decode_errors"),
+            cat048_forwarded_octets: counter("cat048_forwarded_octets"),
+            cat062_records_sent: counter("cat062_records_sent"),
+            output_dropped_datagrams: counter("output_dropped_datagrams"),
+        },
+    }))
 }

@@ -15,7 +15,7 @@ use tokio_rustls::TlsAcceptor;
 use tokio_util::sync::CancellationToken;
 use tower::ServiceExt;
 
-use crate::limits::{ConnectionLimit, accept_loop};
+use crate::infra::limits::{ConnectionLimit, accept_loop};
 
 pub async fn serve(
     listener: TcpListener,
@@ -38,7 +38,7 @@ pub async fn serve(
                 let result = match tls {
                     None => connection(stream, app, header_timeout, token).await,
                     Some(acceptor) => {
-                        match crate::tls::accept(&acceptor, stream, header_timeout).await {
+                        match crate::infra::tls::accept(&acceptor, stream, header_timeout).await {
                             Ok(tls) => connection(tls, app, header_timeout, token).await,
                             Err(e) => {
                                 tracing::debug!(%peer, error = %e, "TLS handshake failed");

@@ -13,9 +13,9 @@ use clap::{Args, ValueEnum};
 
 use crate::alignment::Observations;
 use crate::config::{Config, Mode};
+use crate::domain::params::Param;
 use crate::ingest::Parser;
 use crate::ingest::parse::{FileError, read_ndjson};
-use crate::registration::params::Param;
 use crate::registration::{NetworkSolution, RadarEstimate, register};
 use crate::simulate::{Scenario, SimOutput};
 
@@ -344,27 +344,27 @@ fn stream_asterix(
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0.0, |d| d.as_secs_f64());
     let shift = now - scenario.span().0;
-    let datagrams = asterix::render(
+    let datagrams = crate::ingest::asterix::render::render(
         &scenario.config,
         &output.plots,
         &output.references,
         shift,
         1400,
     );
-    let mut sink = asterix::Sink::connect(to)?;
+    let mut destination = asterix::Destination::connect(to)?;
     let start = Instant::now();
     let mut sent = 0usize;
-    for (d, plots) in &datagrams {
+    for d in &datagrams {
         if rate > 0.0 {
             let due = start + std::time::Duration::from_secs_f64(sent as f64 / rate);
             if let Some(wait) = due.checked_duration_since(Instant::now()) {
                 std::thread::sleep(wait);
             }
         }
-        sink.send(d)?;
-        sent += plots;
+        destination.send(&d.datagram)?;
+        sent += d.plots;
     }
-    sink.finish()?;
+    destination.finish()?;
     eprintln!(
         "sent {sent} plots and {} references as ASTERIX in {} datagrams, {:.3} s",
         output.references.len(),
@@ -442,13 +442,12 @@ pub async fn shutdown_signal() {
 
 pub async fn serve(args: &ServeArgs) -> Result<(), CliError> {
     let config = Config::load(&args.config)?;
-    let listeners = crate::service::Listeners::bind(&config)
+    let listeners = crate::runtime::Listeners::bind(&config)
         .await
         .map_err(|e| CliError::Io(format!("cannot bind: {e}")))?;
-    let running = crate::service::start(config, listeners)
+    let running = crate::runtime::start(config, listeners, Some(args.config.clone()))
         .await
         .map_err(|e| CliError::Io(e.to_string()))?;
-    let _ = running.state.config_source.set(args.config.clone());
     let stop = shutdown_signal();
     tokio::pin!(stop);
     #[cfg(unix)]
@@ -463,7 +462,7 @@ pub async fn serve(args: &ServeArgs) -> Result<(), CliError> {
             _ = &mut stop => break,
             _ = reload => {
                 // A bad file leaves the running configuration in force.
-                if let Err(e) = running.state.reload_from_source() {
+                if let Err(e) = crate::api::Reload::reload_from_source(&*running.reloader, Some("SIGHUP")) {
                     tracing::error!(error = %e, "SIGHUP: configuration not reloaded");
                 }
             }
@@ -497,10 +496,10 @@ pub async fn demo(args: &DemoArgs) -> Result<(), CliError> {
     config.registration.interval_s = 2.0;
     scenario.config = config.clone();
     let output = scenario.run();
-    let listeners = crate::service::Listeners::bind(&config)
+    let listeners = crate::runtime::Listeners::bind(&config)
         .await
         .map_err(|e| CliError::Io(e.to_string()))?;
-    let running = crate::service::start(config.clone(), listeners)
+    let running = crate::runtime::start(config.clone(), listeners, None)
         .await
         .map_err(|e| CliError::Io(e.to_string()))?;
     say!(
@@ -520,7 +519,6 @@ pub async fn demo(args: &DemoArgs) -> Result<(), CliError> {
         args.speed
     );
 
-    let state = running.state.clone();
     let mut stream = tokio::net::TcpStream::connect(running.tcp_addr)
         .await
         .map_err(|e| CliError::Io(e.to_string()))?;
@@ -562,11 +560,14 @@ pub async fn demo(args: &DemoArgs) -> Result<(), CliError> {
             batch.push(r.clone());
         }
         if !batch.is_empty() {
-            state.submit(crate::service::Batch::References(batch)).await;
+            running
+                .sink
+                .submit(crate::ingest::Batch::References(batch))
+                .await;
         }
         if wall0.elapsed().as_secs_f64() >= next_table {
             next_table += 10.0;
-            say!("{}", demo_table(&state, &output.truth, data_t));
+            say!("{}", demo_table(&running, &output.truth, data_t).await);
         }
     }
     drop(stream);
@@ -577,15 +578,16 @@ pub async fn demo(args: &DemoArgs) -> Result<(), CliError> {
         .take_while(|p| p.time_s - t0 <= args.duration)
         .count() as u64;
     for _ in 0..500 {
-        let received: u64 = state.plots_received_total();
-        let queued = state.ingest.max_capacity() - state.ingest.capacity();
+        let received = running.plots_accepted();
+        let queued = running.sink.queue_depth();
         if interrupted || (received >= streamed && queued == 0) {
             break;
         }
         tokio::time::sleep(std::time::Duration::from_millis(20)).await;
     }
-    if let Err(e) = state
-        .run_registration(crate::storage::Trigger::Manual)
+    if let Err(e) = running
+        .runs
+        .run(crate::storage::Trigger::Manual, Some("demo".into()))
         .await
     {
         eprintln!("final run failed: {e}");
@@ -593,10 +595,11 @@ pub async fn demo(args: &DemoArgs) -> Result<(), CliError> {
     say!(
         "{}",
         demo_table(
-            &state,
+            &running,
             &output.truth,
             output.plots.last().map_or(0.0, |p| p.time_s - t0)
         )
+        .await
     );
     if args.linger && !interrupted {
         say!(
@@ -610,12 +613,13 @@ pub async fn demo(args: &DemoArgs) -> Result<(), CliError> {
     Ok(())
 }
 
-fn demo_table(
-    state: &crate::service::AppState,
+async fn demo_table(
+    running: &crate::runtime::Running,
     truth: &crate::simulate::Truth,
     data_t: f64,
 ) -> String {
-    let latest = state.latest.read().map(|g| g.clone()).unwrap_or_default();
+    let estimates = running.runs.estimates();
+    let config = running.sink.config();
     let mut s = format!(
         "data time +{data_t:.0} s\n  {:<6} {:<10} {:<17} {:>22} {:>7} {:>22} {:>7} {:>12}\n",
         "radar",
@@ -627,43 +631,40 @@ fn demo_table(
         "truth",
         "worst err/σ"
     );
-    for (i, r) in state.config().radars.iter().enumerate() {
+    for (i, r) in config.radars.iter().enumerate() {
         let t = truth.radars.get(&r.id).copied().unwrap_or_default();
-        let Some(e) = &latest[i] else {
+        let Some(e) = estimates.latest(i) else {
             s += &format!("  {:<6} (no run yet)\n", r.id);
             continue;
         };
-        let b = &e.body;
-        let f = |k: &str, p: Param| b[k][p.name()].as_f64().unwrap_or(0.0);
         let worst = Param::ALL
             .into_iter()
-            .filter(|p| f("sigma", *p) > 0.0)
-            .map(|p| ((f("params", p) - t.get(p)) / f("sigma", p)).abs())
+            .filter(|p| e.sigma.get(*p) > 0.0)
+            .map(|p| ((e.params.get(p) - t.get(p)) / e.sigma.get(p)).abs())
             .fold(0.0, f64::max);
         s += &format!(
             "  {:<6} {:<10} {:<17} {:>12.1} ± {:>7.1} {:>7.1} {:>12.4} ± {:>7.4} {:>7.3} {:>12.1}\n",
             r.id,
-            b["reference"].as_str().unwrap_or("(frame)"),
-            e.status,
-            f("params", Param::RangeOffset),
-            f("sigma", Param::RangeOffset),
+            e.reference.as_deref().unwrap_or("(frame)"),
+            e.status.as_str(),
+            e.params.range_offset_m,
+            e.sigma.range_offset_m,
             t.range_offset_m,
-            f("params", Param::AzimuthOffset),
-            f("sigma", Param::AzimuthOffset),
+            e.params.azimuth_offset_deg,
+            e.sigma.azimuth_offset_deg,
             t.azimuth_offset_deg,
             worst,
         );
     }
-    if let (Ok(buffer), Ok(in_force)) = (state.buffer.lock(), state.in_force.read()) {
-        let obs = buffer
-            .recent_snapshot(crate::api::QUALITY_SPAN_S)
-            .observations(&state.config());
-        let q = crate::tracks::quality(&state.config(), &obs, &in_force.biases);
-        if let (Some(raw), Some(corrected)) = (q.raw_median_m, q.corrected_median_m) {
-            s += &format!(
-                "  target splitting (median distance between radars' pictures of one target): raw {raw:.0} m, corrected {corrected:.0} m\n"
-            );
-        }
+    if let Ok(q) = running
+        .pipeline
+        .quality(config, running.sink.corrections())
+        .await
+        && let (Some(raw), Some(corrected)) = (q.raw_median_m, q.corrected_median_m)
+    {
+        s += &format!(
+            "  target splitting (median distance between radars' pictures of one target): raw {raw:.0} m, corrected {corrected:.0} m\n"
+        );
     }
     s
 }

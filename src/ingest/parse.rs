@@ -10,36 +10,8 @@ use nalgebra::Vector3;
 use serde::Deserialize;
 
 use crate::config::Config;
+use crate::domain::{Plot, ReferencePoint};
 use crate::geometry::{Frame, Geodetic, geodetic_to_ecef};
-
-/// A validated radar plot.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Plot {
-    /// Index into the configured radars.
-    pub radar: usize,
-    /// Reported time, seconds since the UNIX epoch.
-    pub time_s: f64,
-    /// Measured slant range.
-    pub range_m: f64,
-    /// Measured azimuth, clockwise from north.
-    pub azimuth_rad: f64,
-    /// Identity shared by all radars (Mode S address or simulator id).
-    pub target: Option<Box<str>>,
-    /// Target height above the WGS84 ellipsoid.
-    pub altitude_m: Option<f64>,
-    /// The station's own track number.
-    pub track: Option<u32>,
-}
-
-/// A validated GPS / ADS-B reference position.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ReferencePoint {
-    pub time_s: f64,
-    pub target: Box<str>,
-    /// Common-frame position.
-    pub position: Vector3<f64>,
-    pub sigma_m: f64,
-}
 
 /// Why one input object was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -7,35 +7,33 @@
 //! Valid lines are handed to the ingest queue in batches; when the queue is full the
 //! connection simply stops being read (TCP backpressure), so nothing accepted is dropped.
 
-use std::sync::Arc;
-
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::TcpListener;
 use tokio_rustls::TlsAcceptor;
 use tokio_util::sync::CancellationToken;
 
-use crate::limits::{Refused, accept_loop};
-use crate::service::{AppState, Batch};
+use super::sink::{Batch, Sink};
+use crate::infra::limits::{CapReached, ConnectionLimit, accept_loop};
 
 /// Largest batch handed over at once.
 const MAX_BATCH: usize = 4096;
 
-/// Serves NDJSON streams until shutdown, within the state's connection limit; with
-/// `tls`, each connection starts with a TLS handshake (bounded by the idle timeout).
+/// Serves NDJSON streams until shutdown, within `limit`; with `tls`, each connection
+/// starts with a TLS handshake (bounded by the idle timeout).
 pub async fn serve(
     listener: TcpListener,
-    state: Arc<AppState>,
+    sink: Sink,
+    limit: ConnectionLimit,
     tls: Option<TlsAcceptor>,
     shutdown: CancellationToken,
 ) {
-    let refusal: fn(Refused) -> String = |r| {
+    let refusal: fn(CapReached) -> String = |r| {
         format!(
             "{}\n",
             serde_json::json!({ "error": r.reason(), "line": 0 })
         )
     };
     let token = shutdown.clone();
-    let limit = state.tcp_limit.clone();
     accept_loop(
         listener,
         limit,
@@ -43,16 +41,18 @@ pub async fn serve(
         Some(refusal),
         shutdown,
         move |stream, peer| {
-            let (state, token, tls) = (state.clone(), token.clone(), tls.clone());
+            let (sink, token, tls) = (sink.clone(), token.clone(), tls.clone());
             async move {
                 let idle =
-                    std::time::Duration::from_secs_f64(state.config().server.tcp_idle_timeout_s);
+                    std::time::Duration::from_secs_f64(sink.config().server.tcp_idle_timeout_s);
                 let ended = match tls {
-                    None => connection(stream, &state, token).await,
-                    Some(acceptor) => match crate::tls::accept(&acceptor, stream, idle).await {
-                        Ok(tls) => connection(tls, &state, token).await,
-                        Err(e) => Err(e),
-                    },
+                    None => connection(stream, &sink, token).await,
+                    Some(acceptor) => {
+                        match crate::infra::tls::accept(&acceptor, stream, idle).await {
+                            Ok(tls) => connection(tls, &sink, token).await,
+                            Err(e) => Err(e),
+                        }
+                    }
                 };
                 if let Err(e) = ended {
                     tracing::debug!(%peer, error = %e, "tcp connection ended");
@@ -63,11 +63,7 @@ pub async fn serve(
     .await;
 }
 
-async fn connection<S>(
-    stream: S,
-    state: &AppState,
-    shutdown: CancellationToken,
-) -> std::io::Result<()>
+async fn connection<S>(stream: S, sink: &Sink, shutdown: CancellationToken) -> std::io::Result<()>
 where
     S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin,
 {
@@ -76,13 +72,13 @@ where
     let mut line = Vec::new();
     let mut batch = Vec::new();
     let mut line_no = 0u64;
-    let idle = std::time::Duration::from_secs_f64(state.config().server.tcp_idle_timeout_s);
-    let max_line = state.config().server.tcp_max_line_bytes;
+    let idle = std::time::Duration::from_secs_f64(sink.config().server.tcp_idle_timeout_s);
+    let max_line = sink.config().server.tcp_max_line_bytes;
     let mut ended = Ok(());
-    let mut principal: Option<crate::auth::Principal> = None;
-    let auth = state.config().auth.enabled();
+    let mut principal: Option<crate::infra::auth::Principal> = None;
+    let auth = sink.config().auth.enabled();
     // Refreshed at every hand-over, so a reload reaches open connections.
-    let mut live = state.live();
+    let mut live = sink.live();
     loop {
         let too_long = match read_line(&mut reader, &mut line, max_line, &shutdown, idle).await {
             Ok(Some(too_long)) => too_long,
@@ -94,15 +90,15 @@ where
         };
         line_no += 1;
         let error = if too_long {
-            state.count_rejected(None, "line_too_long");
+            sink.refuse(None, "line_too_long");
             Some(format!("line longer than {max_line} bytes"))
         } else {
             match std::str::from_utf8(&line) {
                 Ok(text) if text.trim().is_empty() => None,
                 Ok(text) if auth && principal.is_none() => {
-                    principal = handshake(state, text);
+                    principal = handshake(sink, text);
                     if principal.is_none() {
-                        state.count_rejected(None, "unauthenticated");
+                        sink.refuse(None, "unauthenticated");
                         let reply = serde_json::json!({
                             "error": "authentication required: the first line must be {\"token\": \"...\"} with a station token",
                             "line": line_no,
@@ -116,7 +112,7 @@ where
                     Ok(p)
                         if auth && !principal.as_ref().is_some_and(|a| a.may_send_for(p.radar)) =>
                     {
-                        state.count_rejected(Some(p.radar), "forbidden");
+                        sink.refuse(Some(p.radar), "forbidden");
                         Some(format!(
                             "this token may not send for radar {}",
                             live.config.radars[p.radar].id
@@ -127,12 +123,12 @@ where
                         None
                     }
                     Err(e) => {
-                        state.count_rejected(e.radar, e.reason());
+                        sink.refuse(e.radar, e.reason());
                         Some(e.message)
                     }
                 },
                 Err(_) => {
-                    state.count_rejected(None, "not_utf8");
+                    sink.refuse(None, "not_utf8");
                     Some("line is not UTF-8".to_string())
                 }
             }
@@ -147,28 +143,28 @@ where
         // Hand over when no further complete line is already buffered, or when large.
         let more_buffered = reader.buffer().contains(&b'\n');
         if !batch.is_empty() && (!more_buffered || batch.len() >= MAX_BATCH) {
-            if !state.submit(Batch::Plots(std::mem::take(&mut batch))).await {
+            if !sink.submit(Batch::Plots(std::mem::take(&mut batch))).await {
                 break;
             }
-            live = state.live();
+            live = sink.live();
         }
     }
     // Whatever was accepted is handed over, however the connection ended.
     if !batch.is_empty() {
-        state.submit(Batch::Plots(batch)).await;
+        sink.submit(Batch::Plots(batch)).await;
     }
     ended
 }
 
 /// The principal of a `{"token": "…"}` line.
-fn handshake(state: &AppState, text: &str) -> Option<crate::auth::Principal> {
+fn handshake(sink: &Sink, text: &str) -> Option<crate::infra::auth::Principal> {
     #[derive(serde::Deserialize)]
     struct Hello<'a> {
         #[serde(borrow)]
         token: std::borrow::Cow<'a, str>,
     }
     let hello: Hello = serde_json::from_str(text).ok()?;
-    state.config().auth.identify(&hello.token)
+    sink.config().auth.identify(&hello.token)
 }
 
 /// Reads one line without its newline into `line`. `None` at end of stream; `Some(true)`

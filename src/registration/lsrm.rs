@@ -19,8 +19,8 @@ use nalgebra::{
 
 use crate::alignment::{Observations, Segment, align};
 use crate::config::{Config, RegistrationConfig, Weighting};
+use crate::domain::params::{BiasCovariance, BiasVector, N_PARAMS, Param};
 use crate::geometry::{Frame, Located, east_north_projection};
-use crate::registration::params::{BiasCovariance, BiasVector, N_PARAMS, Param};
 
 type Matrix2x12 = SMatrix<f64, 2, 12>;
 type Matrix12 = SMatrix<f64, 12, 12>;
@@ -1089,7 +1089,7 @@ fn scaled_inverse(n: &DMatrix<f64>) -> (DMatrix<f64>, f64) {
 mod tests {
     use super::*;
     use crate::alignment::ObservationsBuilder;
-    use crate::ingest::Plot;
+    use crate::domain::Plot;
 
     fn config() -> Config {
         Config::from_toml(

@@ -1,6 +1,5 @@
 //! Registration: estimating every radar's systematic errors over the network.
 //!
-//! - [`params`]: the six bias parameters, their names and units.
 //! - [`lsrm`]: the weighted least squares adjustment of one problem.
 //! - this module: the registration graph and the two network modes. Sequential (the
 //!   seed): the master is calibrated against the reference data when there is any, then
@@ -9,14 +8,13 @@
 //!   reported sigmas are absolute. Joint: one adjustment of every connected radar.
 
 pub mod lsrm;
-pub mod params;
 
 use serde::Serialize;
 
 use crate::alignment::Observations;
 use crate::config::{Config, Mode};
+use crate::domain::params::{BiasCovariance, BiasVector, NamedParams, Param, correlation};
 use lsrm::{Link, Outcome, PlotSensitivity, Problem, Source, Upstream};
-use params::{BiasCovariance, BiasVector, NamedParams, Param};
 
 /// What became of one radar's estimate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize, utoipa::ToSchema)]
@@ -31,6 +29,21 @@ pub enum Status {
     /// Residuals far larger than the noise model allows (χ²/dof over the limit, or no
     /// convergence): the model does not fit, the covariance cannot be trusted.
     Inconsistent,
+}
+
+impl std::str::FromStr for Status {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        [
+            Status::Accepted,
+            Status::IllConditioned,
+            Status::InsufficientData,
+            Status::Inconsistent,
+        ]
+        .into_iter()
+        .find(|st| st.as_str() == s)
+        .ok_or_else(|| format!("unknown status {s:?}"))
+    }
 }
 
 impl Status {
@@ -80,22 +93,6 @@ pub struct NetworkSolution {
     pub estimates: Vec<RadarEstimate>,
 }
 
-impl NetworkSolution {
-    /// The corrections to apply: accepted estimates, zero elsewhere.
-    pub fn accepted_biases(&self) -> Vec<BiasVector> {
-        self.estimates
-            .iter()
-            .map(|e| {
-                if e.status == Status::Accepted {
-                    e.bias
-                } else {
-                    BiasVector::zeros()
-                }
-            })
-            .collect()
-    }
-}
-
 impl RadarEstimate {
     fn new(config: &Config, radar: usize, reference: Option<String>, status: Status) -> Self {
         let mask = config.radars[radar].estimate;
@@ -141,21 +138,7 @@ impl RadarEstimate {
                     .collect()
             })
             .collect();
-        self.correlation = est
-            .iter()
-            .map(|a| {
-                est.iter()
-                    .map(|b| {
-                        let d = sigma[a.slot()] * sigma[b.slot()];
-                        if d > 0.0 {
-                            finite_or_zero(cov[(a.slot(), b.slot())] / d)
-                        } else {
-                            0.0
-                        }
-                    })
-                    .collect()
-            })
-            .collect();
+        self.correlation = correlation(&self.covariance);
     }
 }
 

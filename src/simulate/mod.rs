@@ -18,10 +18,10 @@ use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 
 use crate::config::{Config, ConfigError};
+use crate::domain::params::{NamedParams, Param};
+use crate::domain::{Plot, ReferencePoint};
 use crate::geometry::{Frame, Geodetic, geodetic_to_ecef};
-use crate::ingest::{Plot, ReferencePoint};
 use crate::registration::RadarEstimate;
-use crate::registration::params::{NamedParams, Param};
 use trajectory::Trajectory;
 
 /// A scenario: the network config and how to simulate it.

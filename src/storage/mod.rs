@@ -1,18 +1,23 @@
 //! Storage: the SQLite database of registration runs and per-radar estimates (sqlx,
-//! WAL journal, migrations embedded from `migrations/`). A run and all its results are
-//! written in one transaction, so a crash leaves either the whole run or none of it.
+//! WAL journal, migrations embedded from `migrations/`), as typed rows: a status is a
+//! [`Status`], every parameter and sigma a number, the covariance rows of its own. A run
+//! and all its results are written in one transaction, so a crash leaves either the whole
+//! run or none of it. [`Store`] writes (the registration runner owns it); [`Reader`] is
+//! the read-only handle the API gets.
 
+use std::collections::BTreeMap;
 use std::str::FromStr;
 use std::time::SystemTime;
 
 use serde::Serialize;
-use serde_json::Value;
 use sqlx::Row;
 use sqlx::sqlite::{
-    SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous,
+    SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteRow,
+    SqliteSynchronous,
 };
 
-use crate::registration::params::{BiasVector, NamedParams};
+use crate::config::Mode;
+use crate::domain::params::{BiasVector, NamedParams, correlation};
 use crate::registration::{NetworkSolution, RadarEstimate, Status};
 
 #[derive(Debug, thiserror::Error)]
@@ -21,12 +26,12 @@ pub enum StorageError {
     Sqlx(#[from] sqlx::Error),
     #[error("migrations: {0}")]
     Migrate(#[from] sqlx::migrate::MigrateError),
-    #[error("stored JSON: {0}")]
-    Json(#[from] serde_json::Error),
+    #[error("stored value: {0}")]
+    Corrupt(String),
 }
 
 /// How a run was started.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Trigger {
     Periodic,
@@ -40,6 +45,14 @@ impl Trigger {
             Trigger::Manual => "manual",
         }
     }
+
+    fn parse(s: &str) -> Result<Trigger, StorageError> {
+        match s {
+            "periodic" => Ok(Trigger::Periodic),
+            "manual" => Ok(Trigger::Manual),
+            other => Err(StorageError::Corrupt(format!("trigger {other:?}"))),
+        }
+    }
 }
 
 /// A run's summary row.
@@ -48,8 +61,8 @@ pub struct RunRecord {
     pub run_id: i64,
     pub started_at: String,
     pub finished_at: String,
-    pub mode: String,
-    pub trigger: String,
+    pub mode: Mode,
+    pub trigger: Trigger,
     pub plots: i64,
     pub reference_points: i64,
     /// Newest plot time (data time) the run saw.
@@ -59,21 +72,55 @@ pub struct RunRecord {
     pub accepted: i64,
 }
 
-/// One stored estimate: the engine's JSON plus where it came from.
-#[derive(Debug, Clone)]
+/// One stored estimate of one radar, as served.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct StoredEstimate {
     pub run_id: i64,
-    pub radar: String,
-    pub status: String,
+    /// RFC 3339.
     pub estimated_at: String,
+    pub radar: String,
+    /// The radar (or `"reference"`) it was registered against; null for a fixed master.
+    pub reference: Option<String>,
+    pub status: Status,
     pub params: NamedParams,
-    /// The served JSON: the engine's fields, `run_id` and `estimated_at`.
-    pub body: Value,
+    /// Absolute standard deviations (0 for parameters held fixed).
+    pub sigma: NamedParams,
+    /// Names of the estimated parameters: the order of `correlation` and `covariance`.
+    pub parameters: Vec<String>,
+    pub correlation: Vec<Vec<f64>>,
+    /// Absolute covariance of the estimated parameters, edge units (degrees).
+    pub covariance: Vec<Vec<f64>>,
+    pub pairs: i64,
+    pub rejected_pairs: i64,
+    pub residual_rms_m: Option<f64>,
+    pub chi2_per_dof: Option<f64>,
+    pub condition: Option<f64>,
 }
 
 impl StoredEstimate {
+    /// The bias in internal units.
     pub fn bias(&self) -> BiasVector {
         self.params.to_internal()
+    }
+
+    fn from_engine(e: &RadarEstimate, run_id: i64, estimated_at: &str) -> StoredEstimate {
+        StoredEstimate {
+            run_id,
+            estimated_at: estimated_at.to_string(),
+            radar: e.radar.clone(),
+            reference: e.reference.clone(),
+            status: e.status,
+            params: e.params,
+            sigma: e.sigma,
+            parameters: e.parameters.iter().map(|p| p.to_string()).collect(),
+            correlation: e.correlation.clone(),
+            covariance: e.covariance.clone(),
+            pairs: e.pairs as i64,
+            rejected_pairs: e.rejected_pairs as i64,
+            residual_rms_m: e.residual_rms_m,
+            chi2_per_dof: e.chi2_per_dof,
+            condition: e.condition,
+        }
     }
 }
 
@@ -92,8 +139,22 @@ pub fn rfc3339(t: SystemTime) -> String {
     humantime::format_rfc3339_millis(t).to_string()
 }
 
+/// The columns of an estimate row, in the order [`estimate_from_row`] reads them.
+const ESTIMATE_COLUMNS: &str = "id, run_id, estimated_at, radar, reference_radar, status, \
+    range_offset_m, azimuth_offset_deg, site_east_m, site_north_m, range_gain, time_offset_s, \
+    range_offset_sigma_m, azimuth_offset_sigma_deg, site_east_sigma_m, site_north_sigma_m, \
+    range_gain_sigma, time_offset_sigma_s, pairs, rejected_pairs, residual_rms_m, chi2_per_dof, \
+    condition_number";
+
+/// The writing handle: registration runs go in here.
 #[derive(Clone)]
 pub struct Store {
+    pool: SqlitePool,
+}
+
+/// The read-only handle.
+#[derive(Clone)]
+pub struct Reader {
     pool: SqlitePool,
 }
 
@@ -114,17 +175,18 @@ impl Store {
         Ok(Store { pool })
     }
 
+    pub fn reader(&self) -> Reader {
+        Reader {
+            pool: self.pool.clone(),
+        }
+    }
+
     pub async fn close(&self) {
         self.pool.close().await;
     }
 
-    pub async fn ping(&self) -> Result<(), StorageError> {
-        sqlx::query("SELECT 1").execute(&self.pool).await?;
-        Ok(())
-    }
-
-    /// Stores a run and all its results atomically; returns the run id and each
-    /// radar's stored estimate.
+    /// Stores a run and all its results atomically; returns the run and each radar's
+    /// stored estimate.
     pub async fn insert_run(
         &self,
         run: RunInput<'_>,
@@ -143,10 +205,7 @@ impl Store {
             .iter()
             .filter(|e| e.status == Status::Accepted)
             .count() as i64;
-        let mode = serde_json::to_value(run.solution.mode)?
-            .as_str()
-            .unwrap_or("sequential")
-            .to_string();
+        let mode = run.solution.mode;
         let mut tx = self.pool.begin().await?;
         let run_id: i64 = sqlx::query(
             "INSERT INTO runs (started_at, finished_at, mode, trigger_kind, plots, reference_points, data_time, duration_ms, accepted)
@@ -154,7 +213,7 @@ impl Store {
         )
         .bind(&started_at)
         .bind(&finished_at)
-        .bind(&mode)
+        .bind(mode.as_str())
         .bind(run.trigger.as_str())
         .bind(run.plots as i64)
         .bind(run.reference_points as i64)
@@ -164,37 +223,66 @@ impl Store {
         .fetch_one(&mut *tx)
         .await?
         .get(0);
-        let mut stored = Vec::new();
+        let mut stored = Vec::with_capacity(run.solution.estimates.len());
         for e in &run.solution.estimates {
-            let body = served_json(e, run_id, &finished_at)?;
-            sqlx::query(
-                "INSERT INTO estimates (run_id, radar, reference_radar, status, params, sigma, covariance, pairs, rejected_pairs, residual_rms_m, chi2_per_dof, condition_number, estimated_at, body)
-                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            let s = StoredEstimate::from_engine(e, run_id, &finished_at);
+            let estimate_id: i64 = sqlx::query(
+                "INSERT INTO estimates (run_id, radar, reference_radar, status, pairs, rejected_pairs,
+                    residual_rms_m, chi2_per_dof, condition_number, estimated_at,
+                    range_offset_m, azimuth_offset_deg, site_east_m, site_north_m, range_gain, time_offset_s,
+                    range_offset_sigma_m, azimuth_offset_sigma_deg, site_east_sigma_m, site_north_sigma_m,
+                    range_gain_sigma, time_offset_sigma_s)
+                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
             )
             .bind(run_id)
-            .bind(&e.radar)
-            .bind(&e.reference)
-            .bind(e.status.as_str())
-            .bind(serde_json::to_string(&e.params)?)
-            .bind(serde_json::to_string(&e.sigma)?)
-            .bind(serde_json::to_string(&e.covariance)?)
-            .bind(e.pairs as i64)
-            .bind(e.rejected_pairs as i64)
-            .bind(e.residual_rms_m)
-            .bind(e.chi2_per_dof)
-            .bind(e.condition)
+            .bind(&s.radar)
+            .bind(&s.reference)
+            .bind(s.status.as_str())
+            .bind(s.pairs)
+            .bind(s.rejected_pairs)
+            .bind(s.residual_rms_m)
+            .bind(s.chi2_per_dof)
+            .bind(s.condition)
             .bind(&finished_at)
-            .bind(body.to_string())
-            .execute(&mut *tx)
-            .await?;
-            stored.push(StoredEstimate {
-                run_id,
-                radar: e.radar.clone(),
-                status: e.status.as_str().to_string(),
-                estimated_at: finished_at.clone(),
-                params: e.params,
-                body,
-            });
+            .bind(s.params.range_offset_m)
+            .bind(s.params.azimuth_offset_deg)
+            .bind(s.params.site_east_m)
+            .bind(s.params.site_north_m)
+            .bind(s.params.range_gain)
+            .bind(s.params.time_offset_s)
+            .bind(s.sigma.range_offset_m)
+            .bind(s.sigma.azimuth_offset_deg)
+            .bind(s.sigma.site_east_m)
+            .bind(s.sigma.site_north_m)
+            .bind(s.sigma.range_gain)
+            .bind(s.sigma.time_offset_s)
+            .fetch_one(&mut *tx)
+            .await?
+            .get(0);
+            for (position, name) in s.parameters.iter().enumerate() {
+                sqlx::query(
+                    "INSERT INTO estimate_parameters (estimate_id, position, name) VALUES (?, ?, ?)",
+                )
+                .bind(estimate_id)
+                .bind(position as i64)
+                .bind(name)
+                .execute(&mut *tx)
+                .await?;
+            }
+            for (row, values) in s.covariance.iter().enumerate() {
+                for (col, value) in values.iter().enumerate() {
+                    sqlx::query(
+                        "INSERT INTO estimate_covariance (estimate_id, row_index, col_index, value) VALUES (?, ?, ?, ?)",
+                    )
+                    .bind(estimate_id)
+                    .bind(row as i64)
+                    .bind(col as i64)
+                    .bind(value)
+                    .execute(&mut *tx)
+                    .await?;
+                }
+            }
+            stored.push(s);
         }
         tx.commit().await?;
         let record = RunRecord {
@@ -202,7 +290,7 @@ impl Store {
             started_at,
             finished_at,
             mode,
-            trigger: run.trigger.as_str().to_string(),
+            trigger: run.trigger,
             plots: run.plots as i64,
             reference_points: run.reference_points as i64,
             data_time: run.data_time,
@@ -217,14 +305,22 @@ impl Store {
         &self,
         radar: &str,
     ) -> Result<Option<StoredEstimate>, StorageError> {
-        let row = sqlx::query(
-            "SELECT run_id, radar, status, estimated_at, params, body FROM estimates
-             WHERE radar = ? AND status = 'accepted' ORDER BY id DESC LIMIT 1",
-        )
-        .bind(radar)
-        .fetch_optional(&self.pool)
-        .await?;
-        row.map(stored_from_row).transpose()
+        let mut found = self
+            .reader()
+            .estimates(
+                "WHERE radar = ? AND status = 'accepted' ORDER BY id DESC LIMIT 1",
+                radar,
+                1,
+            )
+            .await?;
+        Ok(found.pop())
+    }
+}
+
+impl Reader {
+    pub async fn ping(&self) -> Result<(), StorageError> {
+        sqlx::query("SELECT 1").execute(&self.pool).await?;
+        Ok(())
     }
 
     /// A radar's results, newest first.
@@ -233,15 +329,86 @@ impl Store {
         radar: &str,
         limit: i64,
     ) -> Result<Vec<StoredEstimate>, StorageError> {
-        let rows = sqlx::query(
-            "SELECT run_id, radar, status, estimated_at, params, body FROM estimates
-             WHERE radar = ? ORDER BY id DESC LIMIT ?",
-        )
+        self.estimates("WHERE radar = ? ORDER BY id DESC LIMIT ?", radar, limit)
+            .await
+    }
+
+    /// Estimates of one radar selected by `filter` (binding the radar, then the limit),
+    /// with their parameters and covariance.
+    async fn estimates(
+        &self,
+        filter: &str,
+        radar: &str,
+        limit: i64,
+    ) -> Result<Vec<StoredEstimate>, StorageError> {
+        let rows = sqlx::query(&format!(
+            "SELECT {ESTIMATE_COLUMNS} FROM estimates {filter}"
+        ))
         .bind(radar)
         .bind(limit)
         .fetch_all(&self.pool)
         .await?;
-        rows.into_iter().map(stored_from_row).collect()
+        let mut estimates = rows
+            .iter()
+            .map(|r| Ok((r.get::<i64, _>(0), estimate_from_row(r)?)))
+            .collect::<Result<Vec<_>, StorageError>>()?;
+        let (Some(lo), Some(hi)) = (
+            estimates.iter().map(|e| e.0).min(),
+            estimates.iter().map(|e| e.0).max(),
+        ) else {
+            return Ok(Vec::new());
+        };
+        let mut names: BTreeMap<i64, Vec<String>> = BTreeMap::new();
+        for r in sqlx::query(
+            "SELECT p.estimate_id, p.name FROM estimate_parameters p JOIN estimates e ON e.id = p.estimate_id
+             WHERE e.radar = ? AND p.estimate_id BETWEEN ? AND ? ORDER BY p.estimate_id, p.position",
+        )
+        .bind(radar)
+        .bind(lo)
+        .bind(hi)
+        .fetch_all(&self.pool)
+        .await?
+        {
+            names.entry(r.get(0)).or_default().push(r.get(1));
+        }
+        let mut cells: BTreeMap<i64, Vec<(usize, usize, f64)>> = BTreeMap::new();
+        for r in sqlx::query(
+            "SELECT c.estimate_id, c.row_index, c.col_index, c.value FROM estimate_covariance c
+             JOIN estimates e ON e.id = c.estimate_id
+             WHERE e.radar = ? AND c.estimate_id BETWEEN ? AND ?",
+        )
+        .bind(radar)
+        .bind(lo)
+        .bind(hi)
+        .fetch_all(&self.pool)
+        .await?
+        {
+            let (row, col): (i64, i64) = (r.get(1), r.get(2));
+            cells
+                .entry(r.get(0))
+                .or_default()
+                .push((row as usize, col as usize, r.get(3)));
+        }
+        for (id, e) in &mut estimates {
+            e.parameters = names.remove(id).unwrap_or_default();
+            // An estimate that estimated nothing has no covariance cells.
+            let Some(cells) = cells.remove(id) else {
+                continue;
+            };
+            let n = e.parameters.len();
+            let mut covariance = vec![vec![0.0; n]; n];
+            for (row, col, value) in cells {
+                if row >= n || col >= n {
+                    return Err(StorageError::Corrupt(format!(
+                        "covariance cell ({row}, {col}) of estimate {id} with {n} parameters"
+                    )));
+                }
+                covariance[row][col] = value;
+            }
+            e.correlation = correlation(&covariance);
+            e.covariance = covariance;
+        }
+        Ok(estimates.into_iter().map(|(_, e)| e).collect())
     }
 
     /// Runs, newest first.
@@ -253,41 +420,129 @@ impl Store {
         .bind(limit)
         .fetch_all(&self.pool)
         .await?;
-        Ok(rows
-            .into_iter()
-            .map(|r| RunRecord {
-                run_id: r.get(0),
-                started_at: r.get(1),
-                finished_at: r.get(2),
-                mode: r.get(3),
-                trigger: r.get(4),
-                plots: r.get(5),
-                reference_points: r.get(6),
-                data_time: r.get(7),
-                duration_ms: r.get(8),
-                accepted: r.get(9),
+        rows.into_iter()
+            .map(|r| {
+                Ok(RunRecord {
+                    run_id: r.get(0),
+                    started_at: r.get(1),
+                    finished_at: r.get(2),
+                    mode: r
+                        .get::<String, _>(3)
+                        .parse()
+                        .map_err(StorageError::Corrupt)?,
+                    trigger: Trigger::parse(&r.get::<String, _>(4))?,
+                    plots: r.get(5),
+                    reference_points: r.get(6),
+                    data_time: r.get(7),
+                    duration_ms: r.get(8),
+                    accepted: r.get(9),
+                })
             })
-            .collect())
+            .collect()
     }
 }
 
-fn stored_from_row(r: sqlx::sqlite::SqliteRow) -> Result<StoredEstimate, StorageError> {
-    let params: String = r.get(4);
-    let body: String = r.get(5);
+/// An estimate row (parameters and covariance are filled in afterwards).
+fn estimate_from_row(r: &SqliteRow) -> Result<StoredEstimate, StorageError> {
+    let named = |from: usize| NamedParams {
+        range_offset_m: r.get(from),
+        azimuth_offset_deg: r.get(from + 1),
+        site_east_m: r.get(from + 2),
+        site_north_m: r.get(from + 3),
+        range_gain: r.get(from + 4),
+        time_offset_s: r.get(from + 5),
+    };
+    let status: String = r.get(5);
     Ok(StoredEstimate {
-        run_id: r.get(0),
-        radar: r.get(1),
-        status: r.get(2),
-        estimated_at: r.get(3),
-        params: serde_json::from_str(&params)?,
-        body: serde_json::from_str(&body)?,
+        run_id: r.get(1),
+        estimated_at: r.get(2),
+        radar: r.get(3),
+        reference: r.get(4),
+        status: status.parse().map_err(StorageError::Corrupt)?,
+        params: named(6),
+        sigma: named(12),
+        parameters: Vec::new(),
+        correlation: Vec::new(),
+        covariance: Vec::new(),
+        pairs: r.get(18),
+        rejected_pairs: r.get(19),
+        residual_rms_m: r.get(20),
+        chi2_per_dof: r.get(21),
+        condition: r.get(22),
     })
 }
 
-/// The engine's JSON for one radar plus `run_id` and `estimated_at`.
-fn served_json(e: &RadarEstimate, run_id: i64, estimated_at: &str) -> Result<Value, StorageError> {
-    let mut v = serde_json::to_value(e)?;
-    v["run_id"] = Value::from(run_id);
-    v["estimated_at"] = Value::from(estimated_at);
-    Ok(v)
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::domain::params::Param;
+
+    /// An estimate written and read back is the same, typed, with its covariance.
+    #[tokio::test]
+    async fn estimates_round_trip_as_typed_rows() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&format!("sqlite://{}", dir.path().join("t.db").display()))
+            .await
+            .unwrap();
+        let mut e = RadarEstimate {
+            radar: "B".into(),
+            reference: Some("A".into()),
+            status: Status::Accepted,
+            params: NamedParams {
+                range_offset_m: 120.5,
+                azimuth_offset_deg: -0.25,
+                ..NamedParams::default()
+            },
+            sigma: NamedParams {
+                range_offset_m: 3.0,
+                azimuth_offset_deg: 0.01,
+                ..NamedParams::default()
+            },
+            parameters: vec![Param::RangeOffset.name(), Param::AzimuthOffset.name()],
+            correlation: Vec::new(),
+            covariance: vec![vec![9.0, 0.015], vec![0.015, 1e-4]],
+            pairs: 1000,
+            rejected_pairs: 3,
+            residual_rms_m: Some(50.0),
+            chi2_per_dof: Some(1.02),
+            condition: Some(12.0),
+            bias: BiasVector::zeros(),
+            bias_covariance: Default::default(),
+        };
+        e.correlation = correlation(&e.covariance);
+        let insufficient = RadarEstimate {
+            radar: "B".into(),
+            status: Status::InsufficientData,
+            covariance: Vec::new(),
+            correlation: Vec::new(),
+            ..e.clone()
+        };
+        for est in [e, insufficient] {
+            let solution = NetworkSolution {
+                mode: Mode::Sequential,
+                estimates: vec![est],
+            };
+            let now = SystemTime::now();
+            let (record, stored) = store
+                .insert_run(RunInput {
+                    started: now,
+                    finished: now,
+                    trigger: Trigger::Manual,
+                    plots: 10,
+                    reference_points: 0,
+                    data_time: Some(1.0),
+                    solution: &solution,
+                })
+                .await
+                .unwrap();
+            let read = store.reader().history("B", 1).await.unwrap();
+            assert_eq!(read, stored, "{record:?}");
+        }
+        let accepted = store.latest_accepted("B").await.unwrap().unwrap();
+        assert_eq!(accepted.status, Status::Accepted);
+        assert!((accepted.correlation[0][1] - 0.5).abs() < 1e-12);
+        let runs = store.reader().runs(10).await.unwrap();
+        assert_eq!(runs.len(), 2);
+        assert_eq!(runs[0].trigger, Trigger::Manual);
+    }
 }

@@ -10,9 +10,10 @@ use serde::Serialize;
 
 use crate::alignment::{Observations, align};
 use crate::config::Config;
+use crate::domain::Plot;
+use crate::domain::params::BiasVector;
+use crate::domain::percentile;
 use crate::geometry::{Frame, east_north_projection, ecef_to_geodetic, enu_basis};
-use crate::ingest::Plot;
-use crate::registration::params::BiasVector;
 
 /// White-acceleration process noise, (m/s²)².
 const ACCEL_VARIANCE: f64 = 4.0;
@@ -44,24 +45,32 @@ pub struct Position {
 }
 
 impl Position {
+    pub fn flat(x_m: f64, y_m: f64) -> Position {
+        Position {
+            x_m: Some(x_m),
+            y_m: Some(y_m),
+            lat_deg: None,
+            lon_deg: None,
+            alt_m: None,
+        }
+    }
+
+    pub fn geodetic(lat_deg: f64, lon_deg: f64, alt_m: f64) -> Position {
+        Position {
+            x_m: None,
+            y_m: None,
+            lat_deg: Some(lat_deg),
+            lon_deg: Some(lon_deg),
+            alt_m: Some(alt_m),
+        }
+    }
+
     fn from_common(frame: Frame, p: &Vector3<f64>) -> Position {
         match frame {
-            Frame::Flat => Position {
-                x_m: Some(p.x),
-                y_m: Some(p.y),
-                lat_deg: None,
-                lon_deg: None,
-                alt_m: None,
-            },
+            Frame::Flat => Position::flat(p.x, p.y),
             Frame::Wgs84 => {
                 let g = ecef_to_geodetic(p);
-                Position {
-                    x_m: None,
-                    y_m: None,
-                    lat_deg: Some(g.lat_rad.to_degrees()),
-                    lon_deg: Some(g.lon_rad.to_degrees()),
-                    alt_m: Some(g.height_m),
-                }
+                Position::geodetic(g.lat_rad.to_degrees(), g.lon_rad.to_degrees(), g.height_m)
             }
         }
     }
@@ -324,6 +333,9 @@ impl TrackTable {
     }
 }
 
+/// Time span of recent data the quality figure looks at.
+pub const QUALITY_SPAN_S: f64 = 120.0;
+
 /// Distances between radars' time-aligned pictures of the same targets.
 #[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct Quality {
@@ -379,19 +391,14 @@ pub fn quality(config: &Config, obs: &Observations, biases: &[BiasVector]) -> Qu
             }
         }
     }
-    let stat = |v: &mut Vec<f64>, q: f64| {
-        if v.is_empty() {
-            return None;
-        }
-        v.sort_by(f64::total_cmp);
-        Some(v[((v.len() - 1) as f64 * q).round() as usize])
-    };
+    raw.sort_by(f64::total_cmp);
+    corrected.sort_by(f64::total_cmp);
     Quality {
         pairs: raw.len(),
         targets: targets.len(),
-        raw_median_m: stat(&mut raw, 0.5),
-        raw_p95_m: stat(&mut raw, 0.95),
-        corrected_median_m: stat(&mut corrected, 0.5),
-        corrected_p95_m: stat(&mut corrected, 0.95),
+        raw_median_m: percentile(&raw, 0.5),
+        raw_p95_m: percentile(&raw, 0.95),
+        corrected_median_m: percentile(&corrected, 0.5),
+        corrected_p95_m: percentile(&corrected, 0.95),
     }
 }

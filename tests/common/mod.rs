@@ -8,7 +8,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 use gridlock::config::Config;
-use gridlock::service::{Listeners, Running, start};
+use gridlock::runtime::{Listeners, Running, start};
 use gridlock::simulate::SimOutput;
 use serde_json::Value;
 use tokio::net::TcpListener;
@@ -37,7 +37,7 @@ pub async fn spawn_with(
         asterix_udp,
         asterix_tcp,
     };
-    start(config, listeners).await.unwrap()
+    start(config, listeners, None).await.unwrap()
 }
 
 pub fn url(r: &Running, path: &str) -> String {
@@ -118,7 +118,7 @@ pub fn check_biases(biases: &Value, out: &SimOutput) {
         assert!(b["run_id"].is_i64() && b["estimated_at"].is_string());
         let radar = b["radar"].as_str().unwrap();
         let truth = &out.truth.radars[radar];
-        for p in gridlock::registration::params::Param::ALL {
+        for p in gridlock::domain::params::Param::ALL {
             let sigma = b["sigma"][p.name()].as_f64().unwrap();
             if sigma > 0.0 {
                 let err = b["params"][p.name()].as_f64().unwrap() - truth.get(p);

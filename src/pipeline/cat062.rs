@@ -1,80 +1,21 @@
-//! ASTERIX output for downstream trackers: corrected CAT048 re-emitted as it arrives,
-//! and the fused corrected tracks as CAT062 every `asterix.cat062_period_s`. Sending
-//! never waits: a datagram the socket cannot take at once is counted as dropped.
+//! CAT062 for downstream trackers: every live corrected track, each
+//! `asterix.cat062_period_s`, with stable track numbers.
 
 use std::collections::HashMap;
-use std::net::SocketAddr;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
-use tokio::net::UdpSocket;
 use tokio_util::sync::CancellationToken;
 
+use super::consumer::Reader;
 use crate::asterix::cat062::{self, SystemTrack};
 use crate::asterix::{m_to_flight_level, time_of_day, write_block};
 use crate::config::Config;
 use crate::geometry::Frame;
-use crate::service::AppState;
+use crate::ingest::Live;
+use crate::output::{MAX_DATAGRAM, Publisher};
 use crate::tracks::TrackView;
-
-/// Records are packed into datagrams of at most this size (one Ethernet frame).
-const MAX_DATAGRAM: usize = 1400;
-
-pub struct Publisher {
-    socket: UdpSocket,
-    cat048: Vec<SocketAddr>,
-    cat062: Vec<SocketAddr>,
-    pub dropped_datagrams: AtomicU64,
-    pub cat062_records: AtomicU64,
-}
-
-impl Publisher {
-    /// A sender for the configured destinations; `None` when there are none.
-    pub async fn bind(config: &Config) -> std::io::Result<Option<Publisher>> {
-        let a = &config.asterix;
-        if a.cat048_destinations.is_empty() && a.cat062_destinations.is_empty() {
-            return Ok(None);
-        }
-        let any_v6 = a
-            .cat048_destinations
-            .iter()
-            .chain(&a.cat062_destinations)
-            .any(SocketAddr::is_ipv6);
-        let socket = UdpSocket::bind(if any_v6 { "[::]:0" } else { "0.0.0.0:0" }).await?;
-        Ok(Some(Publisher {
-            socket,
-            cat048: a.cat048_destinations.clone(),
-            cat062: a.cat062_destinations.clone(),
-            dropped_datagrams: AtomicU64::new(0),
-            cat062_records: AtomicU64::new(0),
-        }))
-    }
-
-    pub fn forwards_cat048(&self) -> bool {
-        !self.cat048.is_empty()
-    }
-
-    pub fn send_cat048(&self, datagram: &[u8]) {
-        for to in &self.cat048 {
-            self.send(datagram, *to);
-        }
-    }
-
-    fn send(&self, datagram: &[u8], to: SocketAddr) {
-        if self.socket.try_send_to(datagram, to).is_err() {
-            self.dropped_datagrams.fetch_add(1, Ordering::Relaxed);
-        }
-    }
-
-    fn send_cat062(&self, datagrams: &[Vec<u8>]) {
-        for d in datagrams {
-            for to in &self.cat062 {
-                self.send(d, *to);
-            }
-        }
-    }
-}
+use std::sync::Arc;
+use tokio::sync::watch;
 
 /// Stable CAT062 track numbers (I062/040) per track key, reused once a track is gone.
 #[derive(Default)]
@@ -167,11 +108,16 @@ pub fn cat062_datagrams(config: &Config, tracks: &[SystemTrack]) -> Vec<Vec<u8>>
 }
 
 /// Sends every live track as CAT062 each period until shutdown.
-pub async fn run_cat062(state: Arc<AppState>, shutdown: CancellationToken) {
-    let Some(publisher) = state.publisher.as_ref().filter(|p| !p.cat062.is_empty()) else {
+pub async fn run(
+    publisher: Arc<Publisher>,
+    reader: Reader,
+    live: watch::Receiver<Arc<Live>>,
+    shutdown: CancellationToken,
+) {
+    if !publisher.sends_cat062() {
         return;
-    };
-    let period = Duration::from_secs_f64(state.config().asterix.cat062_period_s);
+    }
+    let period = Duration::from_secs_f64(live.borrow().config.asterix.cat062_period_s);
     let mut ticker = tokio::time::interval(period);
     ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut numbers = TrackNumbers::default();
@@ -179,21 +125,20 @@ pub async fn run_cat062(state: Arc<AppState>, shutdown: CancellationToken) {
         tokio::select! {
             _ = shutdown.cancelled() => break,
             _ = ticker.tick() => {
-                let views = match state.tracks.lock() {
-                    Ok(t) => t.views(&state.config(), false),
-                    Err(_) => break,
+                let Ok(views) = reader.tracks(false).await else {
+                    break;
                 };
                 if views.is_empty() {
                     continue;
                 }
+                let config = live.borrow().config.clone();
                 let tracks: Vec<SystemTrack> = numbers
                     .assign(&views)
                     .into_iter()
                     .zip(&views)
-                    .map(|(n, v)| system_track(&state.config(), v, n))
+                    .map(|(n, v)| system_track(&config, v, n))
                     .collect();
-                publisher.cat062_records.fetch_add(tracks.len() as u64, Ordering::Relaxed);
-                publisher.send_cat062(&cat062_datagrams(&state.config(), &tracks));
+                publisher.send_cat062(&cat062_datagrams(&config, &tracks), tracks.len());
             }
         }
     }

@@ -163,6 +163,28 @@ impl NamedParams {
     }
 }
 
+/// The correlation matrix of a covariance matrix (0 where a variance is not positive or
+/// the ratio is not finite).
+pub fn correlation(covariance: &[Vec<f64>]) -> Vec<Vec<f64>> {
+    let sigma: Vec<f64> = (0..covariance.len())
+        .map(|i| covariance[i].get(i).copied().unwrap_or(0.0).max(0.0).sqrt())
+        .collect();
+    covariance
+        .iter()
+        .enumerate()
+        .map(|(i, row)| {
+            row.iter()
+                .enumerate()
+                .map(|(j, c)| {
+                    let d = sigma[i] * sigma.get(j).copied().unwrap_or(0.0);
+                    let r = c / d;
+                    if d > 0.0 && r.is_finite() { r } else { 0.0 }
+                })
+                .collect()
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,6 +1,7 @@
 //! ASTERIX ingest: decoded CAT048 reports become plots, CAT021 reports reference
-//! positions, CAT034 messages each radar's service status; and the listeners (UDP
-//! unicast, UDP multicast, TCP) that feed them to the service.
+//! positions, CAT034 messages each radar's station status; [`render`] is the way back
+//! (plots and references as CAT048 and CAT021), and [`listen`] holds the listeners (UDP
+//! unicast, UDP multicast, TCP) that feed the service.
 //!
 //! Radars are found by SAC/SIC (`sac`, `sic` on `[[radar]]`). A plot's identity is its
 //! Mode S address (six hex digits), else its Mode 3/A code (`A` + four octal digits).
@@ -12,42 +13,35 @@
 //! are dropped and counted per radar (`udp_queue_full`). Over TCP the connection is
 //! simply not read while the queue is full, as for NDJSON.
 
-use std::collections::HashMap;
-use std::net::{IpAddr, SocketAddr};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+pub mod listen;
+pub mod render;
 
-use tokio::io::AsyncReadExt;
-use tokio::net::{TcpListener, TcpStream, UdpSocket};
-use tokio_util::sync::CancellationToken;
+use std::collections::HashMap;
+use std::net::IpAddr;
 
 use crate::asterix::cat021::{self, AdsbReport};
 use crate::asterix::cat034::{MessageType, ServiceMessage};
 use crate::asterix::cat048::{self, TargetReport};
 use crate::asterix::{self, DecodeError, Event, Message, address_id, mode3a_id};
 use crate::config::Config;
+use crate::domain::params::BiasVector;
+use crate::domain::{Plot, ReferencePoint};
 use crate::geometry::{Frame, Geodetic, geodetic_to_ecef};
-use crate::ingest::{Plot, ReferencePoint};
-use crate::registration::params::BiasVector;
-use crate::service::{AppState, Batch};
 
-/// Largest datagram read.
-const MAX_DATAGRAM: usize = 65_536;
-
-/// Why a decoded record was not used.
+/// A decoded record that was not used: for which radar (when known) and why.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Refusal {
+pub struct Unused {
     pub radar: Option<usize>,
     pub reason: &'static str,
 }
 
-fn refuse(radar: Option<usize>, reason: &'static str) -> Refusal {
-    Refusal { radar, reason }
+fn unused(radar: Option<usize>, reason: &'static str) -> Unused {
+    Unused { radar, reason }
 }
 
-/// A radar's latest CAT034 status: what it says about itself.
+/// A radar's latest CAT034 status: what the station says about itself.
 #[derive(Debug, Clone, Default, PartialEq)]
-pub struct RadarService {
+pub struct StationStatus {
     /// Time of the latest service message, UNIX seconds.
     pub last_message_s: Option<f64>,
     pub north_markers: u64,
@@ -58,8 +52,8 @@ pub struct RadarService {
     pub collimation_azimuth_deg: Option<f64>,
 }
 
-impl RadarService {
-    fn apply(&mut self, m: &ServiceMessage, time_s: Option<f64>) {
+impl StationStatus {
+    pub fn apply(&mut self, m: &ServiceMessage, time_s: Option<f64>) {
         if time_s.is_some() {
             self.last_message_s = time_s;
         }
@@ -84,14 +78,29 @@ impl RadarService {
 pub struct Decoded {
     pub plots: Vec<Plot>,
     pub references: Vec<ReferencePoint>,
-    pub service: Vec<(usize, ServiceMessage, Option<f64>)>,
+    pub service: Vec<ServiceReport>,
     /// The CAT048 blocks to re-emit: records of known radars, position corrected.
     pub corrected: Vec<u8>,
-    pub refused: Vec<Refusal>,
+    pub unused: Vec<Unused>,
     pub errors: Vec<DecodeError>,
-    /// Records read, by category 48, 34, 21.
-    pub records: [u64; 3],
+    pub records: RecordCounts,
     pub other_blocks: u64,
+}
+
+/// One CAT034 message of a known radar, with its resolved time.
+#[derive(Debug)]
+pub struct ServiceReport {
+    pub radar: usize,
+    pub message: ServiceMessage,
+    pub time_s: Option<f64>,
+}
+
+/// Records read, by category.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct RecordCounts {
+    pub cat048: u64,
+    pub cat034: u64,
+    pub cat021: u64,
 }
 
 /// Turns decoded ASTERIX into plots and references for one configuration.
@@ -135,11 +144,11 @@ impl Translator {
     }
 
     /// A CAT048 report as a plot; `reference_s` resolves its time of day.
-    pub fn plot(&self, r: &TargetReport, reference_s: f64) -> Result<Plot, Refusal> {
+    pub fn plot(&self, r: &TargetReport, reference_s: f64) -> Result<Plot, Unused> {
         let radar = self
             .radar(r.sac, r.sic)
-            .ok_or(refuse(None, "asterix_unknown_source"))?;
-        let no = |reason| refuse(Some(radar), reason);
+            .ok_or(unused(None, "asterix_unknown_source"))?;
+        let no = |reason| unused(Some(radar), reason);
         if r.descriptor.is_some_and(|d| d.simulated || d.test_target) {
             return Err(no("asterix_test_target"));
         }
@@ -172,24 +181,24 @@ impl Translator {
     }
 
     /// A CAT021 report as a reference position, when its quality allows.
-    pub fn reference(&self, r: &AdsbReport, reference_s: f64) -> Result<ReferencePoint, Refusal> {
+    pub fn reference(&self, r: &AdsbReport, reference_s: f64) -> Result<ReferencePoint, Unused> {
         if r.simulated || r.test_target {
-            return Err(refuse(None, "asterix_test_target"));
+            return Err(unused(None, "asterix_test_target"));
         }
-        let address = r.address.ok_or(refuse(None, "asterix_no_address"))?;
-        let tod = r.time_of_day_s.ok_or(refuse(None, "asterix_no_time"))?;
+        let address = r.address.ok_or(unused(None, "asterix_no_address"))?;
+        let tod = r.time_of_day_s.ok_or(unused(None, "asterix_no_time"))?;
         let (lat, lon) = r
             .lat_deg
             .zip(r.lon_deg)
-            .ok_or(refuse(None, "asterix_no_position"))?;
+            .ok_or(unused(None, "asterix_no_position"))?;
         let bound_m = cat021::position_bound_m(r)
             .filter(|_| cat021::meets_quality(r, self.min_nacp, self.min_nucp))
-            .ok_or(refuse(None, "asterix_low_quality"))?;
+            .ok_or(unused(None, "asterix_low_quality"))?;
         let height_m = r
             .geometric_height_ft
             .or(r.flight_level.map(|fl| fl * 100.0))
             .map(|ft| ft * asterix::FT_M)
-            .ok_or(refuse(None, "asterix_no_height"))?;
+            .ok_or(unused(None, "asterix_no_height"))?;
         let g = Geodetic {
             lat_rad: lat.to_radians(),
             lon_rad: lon.to_radians(),
@@ -201,7 +210,7 @@ impl Translator {
                 let origin = self
                     .origin
                     .as_ref()
-                    .ok_or(refuse(None, "asterix_no_origin"))?;
+                    .ok_or(unused(None, "asterix_no_origin"))?;
                 let (x, y) = origin.to_tangent_plane(&geodetic_to_ecef(g));
                 nalgebra::Vector3::new(x, y, 0.0)
             }
@@ -253,12 +262,12 @@ impl Translator {
                 message,
             } => match message {
                 Message::TargetReport(r) => {
-                    out.records[0] += 1;
+                    out.records.cat048 += 1;
                     let plot = self.plot(&r, reference_s).and_then(|p| {
                         if admitted(&self.sources[p.radar], source) {
                             Ok(p)
                         } else {
-                            Err(refuse(Some(p.radar), "asterix_source_not_allowed"))
+                            Err(unused(Some(p.radar), "asterix_source_not_allowed"))
                         }
                     });
                     match plot {
@@ -278,34 +287,38 @@ impl Translator {
                             }
                             out.plots.push(plot);
                         }
-                        Err(refusal) => out.refused.push(refusal),
+                        Err(u) => out.unused.push(u),
                     }
                 }
                 Message::Service(m) => {
-                    out.records[1] += 1;
+                    out.records.cat034 += 1;
                     match self.radar(m.sac, m.sic) {
                         Some(radar) if !admitted(&self.sources[radar], source) => out
-                            .refused
-                            .push(refuse(Some(radar), "asterix_source_not_allowed")),
+                            .unused
+                            .push(unused(Some(radar), "asterix_source_not_allowed")),
                         Some(radar) => {
                             let t = m
                                 .time_of_day_s
                                 .map(|tod| asterix::resolve_time_of_day(tod, reference_s));
-                            out.service.push((radar, m, t));
+                            out.service.push(ServiceReport {
+                                radar,
+                                message: m,
+                                time_s: t,
+                            });
                         }
-                        None => out.refused.push(refuse(None, "asterix_unknown_source")),
+                        None => out.unused.push(unused(None, "asterix_unknown_source")),
                     }
                 }
                 Message::Adsb(r) => {
-                    out.records[2] += 1;
+                    out.records.cat021 += 1;
                     let reference = if admitted(&self.reference_sources, source) {
                         self.reference(&r, reference_s)
                     } else {
-                        Err(refuse(None, "asterix_source_not_allowed"))
+                        Err(unused(None, "asterix_source_not_allowed"))
                     };
                     match reference {
                         Ok(p) => out.references.push(p),
-                        Err(refusal) => out.refused.push(refusal),
+                        Err(u) => out.unused.push(u),
                     }
                 }
             },
@@ -347,211 +360,6 @@ fn corrected_record(
     }
 }
 
-/// ASTERIX ingest counters.
-#[derive(Debug, Default)]
-pub struct AsterixStats {
-    pub datagrams: AtomicU64,
-    pub cat048_records: AtomicU64,
-    pub cat034_records: AtomicU64,
-    pub cat021_records: AtomicU64,
-    pub other_blocks: AtomicU64,
-    pub decode_errors: AtomicU64,
-    pub cat048_forwarded_octets: AtomicU64,
-}
-
-impl AppState {
-    /// Counts and hands over what a datagram gave; `wait` blocks on a full queue (TCP),
-    /// otherwise its plots are dropped and counted (UDP).
-    async fn accept_asterix(&self, d: Decoded, peer: SocketAddr, wait: bool) {
-        let s = &self.asterix_stats;
-        s.datagrams.fetch_add(1, Ordering::Relaxed);
-        s.cat048_records.fetch_add(d.records[0], Ordering::Relaxed);
-        s.cat034_records.fetch_add(d.records[1], Ordering::Relaxed);
-        s.cat021_records.fetch_add(d.records[2], Ordering::Relaxed);
-        s.other_blocks.fetch_add(d.other_blocks, Ordering::Relaxed);
-        for e in &d.errors {
-            let n = s.decode_errors.fetch_add(1, Ordering::Relaxed) + 1;
-            self.count_rejected(None, e.reason());
-            // Logged at 1, 2, 4, 8, … errors: a broken feed cannot flood the log.
-            if n.is_power_of_two() {
-                tracing::warn!(%peer, error = %e, total = n, "ASTERIX block skipped");
-            }
-        }
-        for r in &d.refused {
-            self.count_rejected(r.radar, r.reason);
-        }
-        if !d.service.is_empty()
-            && let Ok(mut status) = self.radar_service.write()
-        {
-            for (radar, m, t) in &d.service {
-                status[*radar].apply(m, *t);
-            }
-        }
-        if !d.corrected.is_empty()
-            && let Some(out) = &self.publisher
-        {
-            s.cat048_forwarded_octets
-                .fetch_add(d.corrected.len() as u64, Ordering::Relaxed);
-            out.send_cat048(&d.corrected);
-        }
-        if !d.references.is_empty() {
-            let refs = Batch::References(d.references);
-            // References are few and precious: wait for them even on UDP.
-            self.submit(refs).await;
-        }
-        if d.plots.is_empty() {
-            return;
-        }
-        if wait {
-            self.submit(Batch::Plots(d.plots)).await;
-            return;
-        }
-        let radars: Vec<usize> = d.plots.iter().map(|p| p.radar).collect();
-        if !self.try_submit(Batch::Plots(d.plots)) {
-            for r in radars {
-                self.count_rejected(Some(r), "udp_queue_full");
-            }
-        }
-    }
-
-    fn decode_asterix(&self, data: &[u8], peer: SocketAddr) -> Decoded {
-        let now = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0.0, |d| d.as_secs_f64());
-        let in_force = self
-            .publisher
-            .as_ref()
-            .filter(|p| p.forwards_cat048())
-            .and_then(|_| self.in_force.read().ok().map(|g| g.clone()));
-        let live = self.live();
-        live.asterix.decode_from(
-            &live.config,
-            data,
-            now,
-            in_force.as_ref().map(|f| f.biases.as_slice()),
-            Some(peer.ip()),
-        )
-    }
-}
-
-/// Reads datagrams until shutdown.
-pub async fn serve_udp(socket: UdpSocket, state: Arc<AppState>, shutdown: CancellationToken) {
-    let mut buf = vec![0u8; MAX_DATAGRAM];
-    loop {
-        tokio::select! {
-            _ = shutdown.cancelled() => break,
-            received = socket.recv_from(&mut buf) => match received {
-                Ok((n, peer)) => {
-                    let decoded = state.decode_asterix(&buf[..n], peer);
-                    state.accept_asterix(decoded, peer, false).await;
-                }
-                Err(e) => tracing::warn!(error = %e, "ASTERIX udp receive"),
-            }
-        }
-    }
-}
-
-/// Binds a UDP socket joined to a multicast group on an interface.
-pub fn bind_multicast(m: &crate::config::Multicast) -> std::io::Result<UdpSocket> {
-    let socket = socket2::Socket::new(
-        socket2::Domain::IPV4,
-        socket2::Type::DGRAM,
-        Some(socket2::Protocol::UDP),
-    )?;
-    // Several receivers on one host may listen to the same group.
-    socket.set_reuse_address(true)?;
-    socket.set_nonblocking(true)?;
-    socket.bind(&SocketAddr::from((m.group, m.port)).into())?;
-    socket.join_multicast_v4(&m.group, &m.interface)?;
-    UdpSocket::from_std(socket.into())
-}
-
-/// Accepts ASTERIX TCP streams (back-to-back data blocks) until shutdown.
-pub async fn serve_tcp(listener: TcpListener, state: Arc<AppState>, shutdown: CancellationToken) {
-    let server = state.config().server.clone();
-    let limit = crate::limits::ConnectionLimit::new(
-        server.tcp_max_connections,
-        server.max_connections_per_address,
-    );
-    let token = shutdown.clone();
-    crate::limits::accept_loop(
-        listener,
-        limit,
-        "asterix tcp",
-        None,
-        shutdown,
-        move |stream, peer| {
-            let (state, token) = (state.clone(), token.clone());
-            async move {
-                if let Err(e) = tcp_connection(stream, peer, &state, token).await {
-                    tracing::info!(%peer, error = %e, "ASTERIX tcp connection closed");
-                }
-            }
-        },
-    )
-    .await;
-}
-
-async fn tcp_connection(
-    mut stream: TcpStream,
-    peer: SocketAddr,
-    state: &AppState,
-    shutdown: CancellationToken,
-) -> std::io::Result<()> {
-    let idle = std::time::Duration::from_secs_f64(state.config().server.tcp_idle_timeout_s);
-    let mut buf: Vec<u8> = Vec::with_capacity(2 * MAX_DATAGRAM);
-    loop {
-        let whole = complete_blocks(&buf).map_err(|e| {
-            // A stream cannot be resynchronised after a bad block length.
-            state.count_rejected(None, e.reason());
-            std::io::Error::new(std::io::ErrorKind::InvalidData, e)
-        })?;
-        if whole > 0 {
-            let decoded = state.decode_asterix(&buf[..whole], peer);
-            state.accept_asterix(decoded, peer, true).await;
-            buf.drain(..whole);
-        }
-        let start = buf.len();
-        buf.resize(start + MAX_DATAGRAM, 0);
-        let read = tokio::select! {
-            _ = shutdown.cancelled() => return Ok(()),
-            r = tokio::time::timeout(idle, stream.read(&mut buf[start..])) => r,
-        };
-        let n = match read {
-            Ok(r) => r?,
-            Err(_) => {
-                return Err(std::io::Error::new(
-                    std::io::ErrorKind::TimedOut,
-                    "idle timeout",
-                ));
-            }
-        };
-        buf.truncate(start + n);
-        if n == 0 {
-            return Ok(());
-        }
-    }
-}
-
-/// How many leading octets of `buf` are whole data blocks.
-fn complete_blocks(buf: &[u8]) -> Result<usize, DecodeError> {
-    let mut at = 0;
-    while buf.len() - at >= 3 {
-        let declared = u16::from_be_bytes([buf[at + 1], buf[at + 2]]) as usize;
-        if declared < 3 {
-            return Err(DecodeError::BadLength {
-                declared,
-                available: buf.len() - at,
-            });
-        }
-        if at + declared > buf.len() {
-            break;
-        }
-        at += declared;
-    }
-    Ok(at)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -572,7 +380,7 @@ sic = 201
 "#;
 
     fn sample_block() -> Vec<u8> {
-        include_bytes!("../../tests/data/asterix/cat048.raw").to_vec()
+        include_bytes!("../../../tests/data/asterix/cat048.raw").to_vec()
     }
 
     #[test]
@@ -581,7 +389,14 @@ sic = 201
         let t = Translator::new(&config);
         let reference = 1_700_006_400.0 + 27_000.0;
         let d = t.decode(&config, &sample_block(), reference, None);
-        assert_eq!(d.records, [1, 0, 0]);
+        assert_eq!(
+            d.records,
+            RecordCounts {
+                cat048: 1,
+                cat034: 0,
+                cat021: 0
+            }
+        );
         let p = &d.plots[0];
         assert_eq!(p.radar, 0);
         assert_eq!(p.time_s, 1_700_006_400.0 + 27354.6015625);
@@ -600,7 +415,7 @@ sic = 201
         data.extend_from_slice(&[48, 0, 5, 0xFF, 0xFF]);
         let d = t.decode(&config, &data, 0.0, None);
         assert!(d.plots.is_empty());
-        assert_eq!(d.refused, vec![refuse(None, "asterix_unknown_source")]);
+        assert_eq!(d.unused, vec![unused(None, "asterix_unknown_source")]);
         assert_eq!(d.errors.len(), 1);
     }
 
@@ -609,7 +424,7 @@ sic = 201
         let config = Config::from_toml(CONFIG).unwrap();
         let t = Translator::new(&config);
         let mut bias = BiasVector::zeros();
-        bias[crate::registration::params::Param::RangeOffset.slot()] = 926.0;
+        bias[crate::domain::params::Param::RangeOffset.slot()] = 926.0;
         let d = t.decode(&config, &sample_block(), 0.0, Some(&[bias]));
         let again = t.decode(&config, &d.corrected, 0.0, None);
         assert_eq!(again.plots.len(), 1);
@@ -621,7 +436,7 @@ sic = 201
         let mut near = sample_block();
         near[12..14].copy_from_slice(&[0, 1]);
         let mut to_zero = BiasVector::zeros();
-        to_zero[crate::registration::params::Param::RangeOffset.slot()] = 7.0;
+        to_zero[crate::domain::params::Param::RangeOffset.slot()] = 7.0;
         let d = t.decode(&config, &near, 0.0, Some(&[to_zero]));
         assert_eq!(d.plots.len(), 1);
         assert_eq!(t.decode(&config, &d.corrected, 0.0, None).plots.len(), 1);
@@ -682,8 +497,8 @@ sic = 201
         let other = from("10.0.0.8");
         assert!(other.plots.is_empty());
         assert_eq!(
-            other.refused,
-            vec![refuse(Some(0), "asterix_source_not_allowed")]
+            other.unused,
+            vec![unused(Some(0), "asterix_source_not_allowed")]
         );
         assert_eq!(t.decode(&config, &sample_block(), 0.0, None).plots.len(), 1);
     }
@@ -693,8 +508,8 @@ sic = 201
         let b = sample_block();
         let mut two = b.clone();
         two.extend_from_slice(&b[..10]);
-        assert_eq!(complete_blocks(&two), Ok(b.len()));
-        assert!(complete_blocks(&[48, 0, 1]).is_err());
+        assert_eq!(listen::complete_blocks(&two), Ok(b.len()));
+        assert!(listen::complete_blocks(&[48, 0, 1]).is_err());
     }
 
     proptest::proptest! {
@@ -709,14 +524,14 @@ sic = 201
         ) {
             let config = Config::from_toml(&CONFIG.replace("sic = 201", "sic = 12")).unwrap();
             let t = Translator::new(&config);
-            let capture = crate::asterix::pcap::read(include_bytes!("../../tests/data/asterix/cat_034_048.pcap")).unwrap();
+            let capture = crate::asterix::pcap::read(include_bytes!("../../../tests/data/asterix/cat_034_048.pcap")).unwrap();
             let mut d = capture.datagrams[index % capture.datagrams.len()].payload.clone();
             for (at, v) in &flips {
                 let i = at % d.len();
                 d[i] ^= v;
             }
             let mut bias = BiasVector::zeros();
-            bias[crate::registration::params::Param::AzimuthOffset.slot()] = 0.01;
+            bias[crate::domain::params::Param::AzimuthOffset.slot()] = 0.01;
             let out = t.decode(&config, &d, 1.7e9, Some(&[bias]));
             let again = t.decode(&config, &out.corrected, 1.7e9, None);
             proptest::prop_assert_eq!(again.plots.len(), out.plots.len());

@@ -3,9 +3,9 @@
 
 use std::collections::VecDeque;
 
-use crate::alignment::Observations;
+use super::Observations;
 use crate::config::Config;
-use crate::ingest::{Plot, ReferencePoint};
+use crate::domain::{Plot, ReferencePoint};
 
 pub struct Buffer {
     window_s: f64,

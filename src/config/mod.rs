@@ -11,8 +11,9 @@ use std::path::Path;
 
 use serde::Deserialize;
 
+use crate::domain::params::ParamMask;
 use crate::geometry::{Frame, SiteGeometry};
-use crate::registration::params::ParamMask;
+use crate::infra::tls::TlsFiles;
 
 /// A configuration problem: which key, and why.
 #[derive(Debug, thiserror::Error)]
@@ -36,13 +37,22 @@ fn invalid(key: impl Into<String>, reason: impl Into<String>) -> ConfigError {
 }
 
 /// How the network is adjusted.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Mode {
     /// The seed's method: master first, then each slave against a registered neighbour.
     Sequential,
     /// Every radar from every overlapping pair in one weighted adjustment.
     Joint,
+}
+
+impl Mode {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Mode::Sequential => "sequential",
+            Mode::Joint => "joint",
+        }
+    }
 }
 
 impl std::str::FromStr for Mode {
@@ -367,12 +377,6 @@ pub struct ServerConfig {
     pub tls: Option<TlsFiles>,
 }
 
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct TlsFiles {
-    pub cert: std::path::PathBuf,
-    pub key: std::path::PathBuf,
-}
-
 impl Default for ServerConfig {
     fn default() -> Self {
         ServerConfig {
@@ -456,7 +460,7 @@ pub struct Config {
     pub registration: RegistrationConfig,
     pub server: ServerConfig,
     pub asterix: AsterixConfig,
-    pub auth: crate::auth::AuthConfig,
+    pub auth: crate::infra::auth::AuthConfig,
     /// The flat frame's origin on the ellipsoid (its x/y are east/north of it in the
     /// tangent plane): needed for ADS-B references and CAT062 positions in that frame.
     pub origin: Option<SiteGeometry>,
@@ -810,8 +814,8 @@ fn validate_auth(
     a: RawAuth,
     radars: &[RadarConfig],
     env: &std::collections::HashMap<String, String>,
-) -> Result<crate::auth::AuthConfig, ConfigError> {
-    use crate::auth::{AuthConfig, Operator, Station, TokenHash};
+) -> Result<crate::infra::auth::AuthConfig, ConfigError> {
+    use crate::infra::auth::{AuthConfig, Operator, Station, TokenHash};
     let hash = |key: &str, t: &RawToken| -> Result<TokenHash, ConfigError> {
         match (&t.token, &t.token_sha256, &t.token_env) {
             (Some(token), None, None) if token.len() >= 16 => Ok(TokenHash::of(token)),
@@ -917,6 +921,8 @@ fn apply_override(table: &mut toml::Table, path: &str, value: &str) -> Result<()
     node.insert(last.clone(), parsed);
     Ok(())
 }
+
+pub mod fixture;
 
 #[cfg(test)]
 mod tests {

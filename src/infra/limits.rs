@@ -27,16 +27,16 @@ struct Counts {
 
 /// Why a connection was not admitted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Refused {
+pub enum CapReached {
     Total,
     PerAddress,
 }
 
-impl Refused {
+impl CapReached {
     pub fn reason(self) -> &'static str {
         match self {
-            Refused::Total => "too many connections",
-            Refused::PerAddress => "too many connections from this address",
+            CapReached::Total => "too many connections",
+            CapReached::PerAddress => "too many connections from this address",
         }
     }
 }
@@ -57,14 +57,14 @@ impl ConnectionLimit {
         }
     }
 
-    pub fn admit(&self, address: IpAddr) -> Result<Slot, Refused> {
+    pub fn admit(&self, address: IpAddr) -> Result<Slot, CapReached> {
         let mut c = self.inner.lock().unwrap_or_else(|p| p.into_inner());
         if c.total >= self.max_total {
-            return Err(Refused::Total);
+            return Err(CapReached::Total);
         }
         let n = c.by_address.entry(address).or_insert(0);
         if *n >= self.max_per_address {
-            return Err(Refused::PerAddress);
+            return Err(CapReached::PerAddress);
         }
         *n += 1;
         c.total += 1;
@@ -99,7 +99,7 @@ pub async fn accept_loop<H, F>(
     listener: TcpListener,
     limit: ConnectionLimit,
     what: &'static str,
-    refusal: Option<fn(Refused) -> String>,
+    refusal: Option<fn(CapReached) -> String>,
     shutdown: CancellationToken,
     handle: H,
 ) where
@@ -149,9 +149,9 @@ mod tests {
         let b: IpAddr = "10.0.0.2".parse().unwrap();
         let a1 = l.admit(a).unwrap();
         let _a2 = l.admit(a).unwrap();
-        assert_eq!(l.admit(a).unwrap_err(), Refused::PerAddress);
+        assert_eq!(l.admit(a).unwrap_err(), CapReached::PerAddress);
         let _b1 = l.admit(b).unwrap();
-        assert_eq!(l.admit(b).unwrap_err(), Refused::Total);
+        assert_eq!(l.admit(b).unwrap_err(), CapReached::Total);
         drop(a1);
         assert_eq!(l.open(), 2);
         assert!(l.admit(a).is_ok());

@@ -1,14 +1,17 @@
 //! Time alignment: plots and reference positions grouped per radar and target, sorted
 //! by time, and the rule that pairs a subject plot with the reference track at the same
 //! instant (linear interpolation between the two bracketing samples, never across a gap
-//! longer than `max_gap_s`; a sample at exactly the same time pairs directly).
+//! longer than `max_gap_s`; a sample at exactly the same time pairs directly), and the
+//! [`buffer`] that holds the last window of data to align.
+
+pub mod buffer;
 
 use std::collections::HashMap;
 use std::ops::Range;
 
 use nalgebra::Vector3;
 
-use crate::ingest::{Plot, ReferencePoint};
+use crate::domain::{Plot, ReferencePoint};
 
 /// One radar measurement as the estimator sees it.
 #[derive(Debug, Clone, Copy, PartialEq)]

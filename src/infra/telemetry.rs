@@ -1,0 +1,255 @@
+//! The service's counters and gauges, one registry per running service (several services
+//! in one process, as in the tests, never share counts), exposed as OpenMetrics text by
+//! `prometheus-client`. Counters are atomics: every task increments its own without a
+//! lock; gauges that describe state owned elsewhere (buffer, tracks, estimates) are set
+//! by `/metrics` from a fresh snapshot just before encoding.
+
+use std::sync::atomic::AtomicU64;
+
+use prometheus_client::encoding::EncodeLabelSet;
+use prometheus_client::metrics::counter::Counter;
+use prometheus_client::metrics::family::Family;
+use prometheus_client::metrics::gauge::Gauge;
+use prometheus_client::metrics::histogram::{Histogram, exponential_buckets};
+use prometheus_client::registry::Registry;
+
+/// A gauge holding an `f64`.
+pub type FloatGauge = Gauge<f64, AtomicU64>;
+
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct RadarLabel {
+    pub radar: String,
+}
+
+/// A refusal: the radar it was for (`unknown` when unreadable) and why.
+#[derive(Debug, Clone, Hash, PartialEq, Eq, PartialOrd, Ord, EncodeLabelSet)]
+pub struct RefusalLabels {
+    pub radar: String,
+    pub reason: String,
+}
+
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct CauseLabel {
+    pub cause: &'static str,
+}
+
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct OutcomeLabel {
+    pub outcome: &'static str,
+}
+
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct ParameterLabels {
+    pub radar: String,
+    pub parameter: &'static str,
+}
+
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct SplitLabels {
+    pub kind: &'static str,
+    pub statistic: &'static str,
+}
+
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct AsterixLabel {
+    pub what: &'static str,
+}
+
+/// Every metric of one service.
+#[derive(Debug)]
+pub struct Telemetry {
+    registry: Registry,
+    pub plots_accepted: Family<RadarLabel, Counter>,
+    /// Newest plot time per radar, UNIX seconds.
+    pub last_plot_time: Family<RadarLabel, FloatGauge>,
+    pub rejected: Family<RefusalLabels, Counter>,
+    pub ingest_queue_depth: Gauge,
+    pub tcp_connections: Gauge,
+    pub buffer_plots: Gauge,
+    pub buffer_evicted: Family<CauseLabel, Counter>,
+    pub tracks: Gauge,
+    pub plot_to_track_latency_s: Histogram,
+    pub registration_runs: Family<OutcomeLabel, Counter>,
+    pub last_run_duration_s: FloatGauge,
+    pub last_run_accepted_radars: Gauge,
+    pub bias: Family<ParameterLabels, FloatGauge>,
+    pub bias_sigma: Family<ParameterLabels, FloatGauge>,
+    pub split_distance_m: Family<SplitLabels, FloatGauge>,
+    /// ASTERIX ingest and output, by what was counted.
+    pub asterix: Family<AsterixLabel, Counter>,
+}
+
+impl Default for Telemetry {
+    fn default() -> Self {
+        Telemetry::new()
+    }
+}
+
+impl Telemetry {
+    pub fn new() -> Telemetry {
+        let mut registry = Registry::with_prefix("gridlock");
+        let t = Telemetry {
+            plots_accepted: Family::default(),
+            last_plot_time: Family::default(),
+            rejected: Family::default(),
+            ingest_queue_depth: Gauge::default(),
+            tcp_connections: Gauge::default(),
+            buffer_plots: Gauge::default(),
+            buffer_evicted: Family::default(),
+            tracks: Gauge::default(),
+            // 100 µs .. ~6.5 s.
+            plot_to_track_latency_s: Histogram::new(exponential_buckets(1e-4, 2.0, 17)),
+            registration_runs: Family::default(),
+            last_run_duration_s: FloatGauge::default(),
+            last_run_accepted_radars: Gauge::default(),
+            bias: Family::default(),
+            bias_sigma: Family::default(),
+            split_distance_m: Family::default(),
+            asterix: Family::default(),
+            registry: Registry::default(),
+        };
+        let r = &mut registry;
+        r.register(
+            "plots_accepted",
+            "Plots accepted, per radar",
+            t.plots_accepted.clone(),
+        );
+        r.register(
+            "last_plot_time_seconds",
+            "Time stamp of the newest plot accepted, per radar (UNIX seconds)",
+            t.last_plot_time.clone(),
+        );
+        r.register(
+            "ingest_rejected",
+            "Refused plots, lines or batches, per radar (unknown when unreadable) and reason",
+            t.rejected.clone(),
+        );
+        r.register(
+            "ingest_queue_depth",
+            "Batches waiting for the consumer",
+            t.ingest_queue_depth.clone(),
+        );
+        r.register(
+            "tcp_connections",
+            "Connected TCP stations",
+            t.tcp_connections.clone(),
+        );
+        r.register(
+            "buffer_plots",
+            "Plots in the time-alignment buffer",
+            t.buffer_plots.clone(),
+        );
+        r.register(
+            "buffer_evicted",
+            "Plots evicted from the buffer, per cause",
+            t.buffer_evicted.clone(),
+        );
+        r.register("tracks", "Live tracks", t.tracks.clone());
+        r.register(
+            "plot_to_track_latency_seconds",
+            "Accepted-to-track-updated latency of plot batches",
+            t.plot_to_track_latency_s.clone(),
+        );
+        r.register(
+            "registration_runs",
+            "Registration runs, per outcome",
+            t.registration_runs.clone(),
+        );
+        r.register(
+            "registration_last_duration_seconds",
+            "Duration of the last run",
+            t.last_run_duration_s.clone(),
+        );
+        r.register(
+            "registration_last_accepted_radars",
+            "Radars accepted by the last run",
+            t.last_run_accepted_radars.clone(),
+        );
+        r.register(
+            "bias",
+            "Bias in force, per radar and parameter (edge units)",
+            t.bias.clone(),
+        );
+        r.register(
+            "bias_sigma",
+            "Standard deviation of the bias in force",
+            t.bias_sigma.clone(),
+        );
+        r.register(
+            "split_distance_meters",
+            "Distance between radars' time-aligned positions of the same target, recent data",
+            t.split_distance_m.clone(),
+        );
+        r.register(
+            "asterix",
+            "ASTERIX datagrams, records, decode errors and output, by what was counted",
+            t.asterix.clone(),
+        );
+        Telemetry { registry, ..t }
+    }
+
+    /// Counts one refusal.
+    pub fn refuse(&self, radar: &str, reason: &str) {
+        self.rejected
+            .get_or_create(&RefusalLabels {
+                radar: radar.to_string(),
+                reason: reason.to_string(),
+            })
+            .inc();
+    }
+
+    /// One ASTERIX counter by name (`datagrams`, `cat048_records`, …).
+    pub fn asterix(&self, what: &'static str) -> Counter {
+        self.asterix.get_or_create(&AsterixLabel { what }).clone()
+    }
+
+    /// Plots accepted for one radar so far.
+    pub fn plots_of(&self, radar: &str) -> u64 {
+        self.plots_accepted
+            .get_or_create(&RadarLabel {
+                radar: radar.to_string(),
+            })
+            .get()
+    }
+
+    /// The newest plot time of a radar, once it has sent any.
+    pub fn last_plot_time_of(&self, radar: &str) -> Option<f64> {
+        let label = RadarLabel {
+            radar: radar.to_string(),
+        };
+        (self.plots_accepted.get_or_create(&label).get() > 0)
+            .then(|| self.last_plot_time.get_or_create(&label).get())
+    }
+
+    /// The OpenMetrics text of every metric.
+    pub fn encode(&self) -> String {
+        let mut out = String::new();
+        // Writing into a String cannot fail.
+        let _ = prometheus_client::encoding::text::encode(&mut out, &self.registry);
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn counters_are_exposed_with_their_labels() {
+        let t = Telemetry::new();
+        t.refuse("B", "time");
+        t.refuse("B", "time");
+        t.plots_accepted
+            .get_or_create(&RadarLabel { radar: "A".into() })
+            .inc_by(5);
+        t.plot_to_track_latency_s.observe(0.002);
+        let text = t.encode();
+        assert!(
+            text.contains("gridlock_ingest_rejected_total{radar=\"B\",reason=\"time\"} 2"),
+            "{text}"
+        );
+        assert!(text.contains("gridlock_plots_accepted_total{radar=\"A\"} 5"));
+        assert!(text.contains("gridlock_plot_to_track_latency_seconds_count 1"));
+        assert_eq!(t.plots_of("A"), 5);
+    }
+}

@@ -1,0 +1,204 @@
+//! The ASTERIX listeners: UDP unicast, UDP multicast and TCP (back-to-back data blocks).
+//! Over UDP nothing can push back: when the ingest queue is full the datagram's plots
+//! are dropped and counted per radar (`udp_queue_full`). Over TCP the connection is
+//! simply not read while the queue is full, as for NDJSON.
+
+use std::net::SocketAddr;
+
+use tokio::io::AsyncReadExt;
+use tokio::net::{TcpListener, TcpStream, UdpSocket};
+use tokio_util::sync::CancellationToken;
+
+use super::Decoded;
+use crate::asterix::DecodeError;
+use crate::infra::limits::{ConnectionLimit, accept_loop};
+use crate::ingest::sink::{Batch, Sink};
+
+/// Largest datagram read.
+const MAX_DATAGRAM: usize = 65_536;
+
+/// Decodes what a peer sent against the configuration and corrections in force.
+fn decode(sink: &Sink, data: &[u8], peer: SocketAddr) -> Decoded {
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64());
+    let corrections = sink
+        .output()
+        .filter(|p| p.forwards_cat048())
+        .map(|_| sink.corrections());
+    let live = sink.live();
+    live.asterix.decode_from(
+        &live.config,
+        data,
+        now,
+        corrections.as_ref().map(|c| c.biases.as_slice()),
+        Some(peer.ip()),
+    )
+}
+
+/// Counts and hands over what a datagram gave; `wait` blocks on a full queue (TCP),
+/// otherwise its plots are dropped and counted (UDP).
+async fn accept(sink: &Sink, d: Decoded, peer: SocketAddr, wait: bool) {
+    let t = sink.telemetry();
+    t.asterix("datagrams").inc();
+    t.asterix("cat048_records").inc_by(d.records.cat048);
+    t.asterix("cat034_records").inc_by(d.records.cat034);
+    t.asterix("cat021_records").inc_by(d.records.cat021);
+    t.asterix("other_blocks").inc_by(d.other_blocks);
+    let errors = t.asterix("decode_errors");
+    for e in &d.errors {
+        let n = errors.inc() + 1;
+        sink.refuse(None, e.reason());
+        // Logged at 1, 2, 4, 8, … errors: a broken feed cannot flood the log.
+        if n.is_power_of_two() {
+            tracing::warn!(%peer, error = %e, total = n, "ASTERIX block skipped");
+        }
+    }
+    for u in &d.unused {
+        sink.refuse(u.radar, u.reason);
+    }
+    for s in &d.service {
+        sink.stations()
+            .update(s.radar, |status| status.apply(&s.message, s.time_s));
+    }
+    if !d.corrected.is_empty()
+        && let Some(out) = sink.output()
+    {
+        out.send_cat048(&d.corrected);
+    }
+    if !d.references.is_empty() {
+        // References are few and precious: wait for them even on UDP.
+        sink.submit(Batch::References(d.references)).await;
+    }
+    if d.plots.is_empty() {
+        return;
+    }
+    if wait {
+        sink.submit(Batch::Plots(d.plots)).await;
+        return;
+    }
+    let radars: Vec<usize> = d.plots.iter().map(|p| p.radar).collect();
+    if !sink.try_submit(Batch::Plots(d.plots)) {
+        for r in radars {
+            sink.refuse(Some(r), "udp_queue_full");
+        }
+    }
+}
+
+/// Reads datagrams until shutdown.
+pub async fn serve_udp(socket: UdpSocket, sink: Sink, shutdown: CancellationToken) {
+    let mut buf = vec![0u8; MAX_DATAGRAM];
+    loop {
+        tokio::select! {
+            _ = shutdown.cancelled() => break,
+            received = socket.recv_from(&mut buf) => match received {
+                Ok((n, peer)) => {
+                    let decoded = decode(&sink, &buf[..n], peer);
+                    accept(&sink, decoded, peer, false).await;
+                }
+                Err(e) => tracing::warn!(error = %e, "ASTERIX udp receive"),
+            }
+        }
+    }
+}
+
+/// Binds a UDP socket joined to a multicast group on an interface.
+pub fn bind_multicast(m: &crate::config::Multicast) -> std::io::Result<UdpSocket> {
+    let socket = socket2::Socket::new(
+        socket2::Domain::IPV4,
+        socket2::Type::DGRAM,
+        Some(socket2::Protocol::UDP),
+    )?;
+    // Several receivers on one host may listen to the same group.
+    socket.set_reuse_address(true)?;
+    socket.set_nonblocking(true)?;
+    socket.bind(&SocketAddr::from((m.group, m.port)).into())?;
+    socket.join_multicast_v4(&m.group, &m.interface)?;
+    UdpSocket::from_std(socket.into())
+}
+
+/// Accepts ASTERIX TCP streams (back-to-back data blocks) until shutdown.
+pub async fn serve_tcp(
+    listener: TcpListener,
+    sink: Sink,
+    limit: ConnectionLimit,
+    shutdown: CancellationToken,
+) {
+    let token = shutdown.clone();
+    accept_loop(
+        listener,
+        limit,
+        "asterix tcp",
+        None,
+        shutdown,
+        move |stream, peer| {
+            let (sink, token) = (sink.clone(), token.clone());
+            async move {
+                if let Err(e) = tcp_connection(stream, peer, &sink, token).await {
+                    tracing::info!(%peer, error = %e, "ASTERIX tcp connection closed");
+                }
+            }
+        },
+    )
+    .await;
+}
+
+async fn tcp_connection(
+    mut stream: TcpStream,
+    peer: SocketAddr,
+    sink: &Sink,
+    shutdown: CancellationToken,
+) -> std::io::Result<()> {
+    let idle = std::time::Duration::from_secs_f64(sink.config().server.tcp_idle_timeout_s);
+    let mut buf: Vec<u8> = Vec::with_capacity(2 * MAX_DATAGRAM);
+    loop {
+        let whole = complete_blocks(&buf).map_err(|e| {
+            // A stream cannot be resynchronised after a bad block length.
+            sink.refuse(None, e.reason());
+            std::io::Error::new(std::io::ErrorKind::InvalidData, e)
+        })?;
+        if whole > 0 {
+            let decoded = decode(sink, &buf[..whole], peer);
+            accept(sink, decoded, peer, true).await;
+            buf.drain(..whole);
+        }
+        let start = buf.len();
+        buf.resize(start + MAX_DATAGRAM, 0);
+        let read = tokio::select! {
+            _ = shutdown.cancelled() => return Ok(()),
+            r = tokio::time::timeout(idle, stream.read(&mut buf[start..])) => r,
+        };
+        let n = match read {
+            Ok(r) => r?,
+            Err(_) => {
+                return Err(std::io::Error::new(
+                    std::io::ErrorKind::TimedOut,
+                    "idle timeout",
+                ));
+            }
+        };
+        buf.truncate(start + n);
+        if n == 0 {
+            return Ok(());
+        }
+    }
+}
+
+/// How many leading octets of `buf` are whole data blocks.
+pub(super) fn complete_blocks(buf: &[u8]) -> Result<usize, DecodeError> {
+    let mut at = 0;
+    while buf.len() - at >= 3 {
+        let declared = u16::from_be_bytes([buf[at + 1], buf[at + 2]]) as usize;
+        if declared < 3 {
+            return Err(DecodeError::BadLength {
+                declared,
+                available: buf.len() - at,
+            });
+        }
+        if at + declared > buf.len() {
+            break;
+        }
+        at += declared;
+    }
+    Ok(at)
+}

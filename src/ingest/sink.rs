@@ -1,0 +1,161 @@
+//! The one handle every listener holds: the ingest queue, the refusal counters, the
+//! configuration in force (with the parsers built for it) and a read-only view of the
+//! corrections in force. Listeners never see the buffer, the tracks or the database.
+
+use std::sync::{Arc, Mutex, PoisonError};
+use std::time::Instant;
+
+use tokio::sync::{mpsc, watch};
+
+use super::Parser;
+use super::asterix::{StationStatus, Translator};
+use crate::config::Config;
+use crate::domain::{Corrections, Plot, ReferencePoint};
+use crate::infra::telemetry::Telemetry;
+use crate::output::Publisher;
+
+/// One accepted unit of ingest work.
+pub enum Batch {
+    Plots(Vec<Plot>),
+    References(Vec<ReferencePoint>),
+}
+
+/// A batch in the ingest queue, stamped when it was accepted.
+pub struct Queued {
+    pub at: Instant,
+    pub batch: Batch,
+}
+
+/// What a configuration reload replaces at once: the configuration and what parses
+/// against it.
+pub struct Live {
+    pub config: Arc<Config>,
+    pub parser: Parser,
+    /// ASTERIX SAC/SIC mapping, sources and reference quality filter.
+    pub asterix: Translator,
+}
+
+impl Live {
+    pub fn new(config: Config) -> Live {
+        Live {
+            parser: Parser::new(&config),
+            asterix: Translator::new(&config),
+            config: Arc::new(config),
+        }
+    }
+}
+
+/// Each radar's latest CAT034 status, written by the ASTERIX listeners. The lock is
+/// private and held only to copy a value in or out.
+#[derive(Default)]
+pub struct StationBoard(Mutex<Vec<StationStatus>>);
+
+impl StationBoard {
+    pub fn update(&self, radar: usize, apply: impl FnOnce(&mut StationStatus)) {
+        let mut all = self.0.lock().unwrap_or_else(PoisonError::into_inner);
+        if all.len() <= radar {
+            all.resize(radar + 1, StationStatus::default());
+        }
+        apply(&mut all[radar]);
+    }
+
+    /// The status of every radar heard from so far, by radar index.
+    pub fn snapshot(&self) -> Vec<StationStatus> {
+        self.0
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .clone()
+    }
+}
+
+/// The ingest side's handle: cheap to clone, one per connection.
+#[derive(Clone)]
+pub struct Sink {
+    queue: mpsc::Sender<Queued>,
+    live: watch::Receiver<Arc<Live>>,
+    corrections: watch::Receiver<Arc<Corrections>>,
+    telemetry: Arc<Telemetry>,
+    stations: Arc<StationBoard>,
+    output: Option<Arc<Publisher>>,
+}
+
+impl Sink {
+    pub fn new(
+        queue: mpsc::Sender<Queued>,
+        live: watch::Receiver<Arc<Live>>,
+        corrections: watch::Receiver<Arc<Corrections>>,
+        telemetry: Arc<Telemetry>,
+        output: Option<Arc<Publisher>>,
+    ) -> Sink {
+        Sink {
+            queue,
+            live,
+            corrections,
+            telemetry,
+            stations: Arc::default(),
+            output,
+        }
+    }
+
+    /// The configuration and parsers in force.
+    pub fn live(&self) -> Arc<Live> {
+        self.live.borrow().clone()
+    }
+
+    pub fn config(&self) -> Arc<Config> {
+        self.live.borrow().config.clone()
+    }
+
+    /// The corrections in force (for re-emitted CAT048).
+    pub fn corrections(&self) -> Arc<Corrections> {
+        self.corrections.borrow().clone()
+    }
+
+    pub fn telemetry(&self) -> &Telemetry {
+        &self.telemetry
+    }
+
+    pub fn stations(&self) -> &StationBoard {
+        &self.stations
+    }
+
+    pub fn output(&self) -> Option<&Publisher> {
+        self.output.as_deref()
+    }
+
+    /// Queues a batch, waiting while the queue is full (TCP backpressure); false once
+    /// the consumer has stopped.
+    pub async fn submit(&self, batch: Batch) -> bool {
+        self.queue
+            .send(Queued {
+                at: Instant::now(),
+                batch,
+            })
+            .await
+            .is_ok()
+    }
+
+    /// Queues a batch if there is room now.
+    pub fn try_submit(&self, batch: Batch) -> bool {
+        self.queue
+            .try_send(Queued {
+                at: Instant::now(),
+                batch,
+            })
+            .is_ok()
+    }
+
+    /// Batches waiting for the consumer.
+    pub fn queue_depth(&self) -> usize {
+        self.queue.max_capacity() - self.queue.capacity()
+    }
+
+    /// Counts a refusal by radar (when known) and reason.
+    pub fn refuse(&self, radar: Option<usize>, reason: &str) {
+        let config = self.config();
+        let radar = radar
+            .and_then(|r| config.radars.get(r))
+            .map_or("unknown", |r| r.id.as_str());
+        self.telemetry.refuse(radar, reason);
+    }
+}

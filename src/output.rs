@@ -1,0 +1,81 @@
+//! ASTERIX output sockets: one UDP sender to the configured CAT048 and CAT062
+//! destinations. Sending never waits: a datagram the socket cannot take at once is
+//! counted as dropped.
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+
+use tokio::net::UdpSocket;
+
+use crate::config::Config;
+use crate::infra::telemetry::Telemetry;
+
+/// Records are packed into datagrams of at most this size (one Ethernet frame).
+pub const MAX_DATAGRAM: usize = 1400;
+
+pub struct Publisher {
+    socket: UdpSocket,
+    cat048: Vec<SocketAddr>,
+    cat062: Vec<SocketAddr>,
+    telemetry: Arc<Telemetry>,
+}
+
+impl Publisher {
+    /// A sender for the configured destinations; `None` when there are none.
+    pub async fn bind(
+        config: &Config,
+        telemetry: Arc<Telemetry>,
+    ) -> std::io::Result<Option<Publisher>> {
+        let a = &config.asterix;
+        if a.cat048_destinations.is_empty() && a.cat062_destinations.is_empty() {
+            return Ok(None);
+        }
+        let any_v6 = a
+            .cat048_destinations
+            .iter()
+            .chain(&a.cat062_destinations)
+            .any(SocketAddr::is_ipv6);
+        let socket = UdpSocket::bind(if any_v6 { "[::]:0" } else { "0.0.0.0:0" }).await?;
+        Ok(Some(Publisher {
+            socket,
+            cat048: a.cat048_destinations.clone(),
+            cat062: a.cat062_destinations.clone(),
+            telemetry,
+        }))
+    }
+
+    pub fn forwards_cat048(&self) -> bool {
+        !self.cat048.is_empty()
+    }
+
+    pub fn sends_cat062(&self) -> bool {
+        !self.cat062.is_empty()
+    }
+
+    pub fn send_cat048(&self, datagram: &[u8]) {
+        self.telemetry
+            .asterix("cat048_forwarded_octets")
+            .inc_by(datagram.len() as u64);
+        for to in &self.cat048 {
+            self.send(datagram, *to);
+        }
+    }
+
+    /// Sends CAT062 datagrams holding `records` track records in all.
+    pub fn send_cat062(&self, datagrams: &[Vec<u8>], records: usize) {
+        self.telemetry
+            .asterix("cat062_records_sent")
+            .inc_by(records as u64);
+        for d in datagrams {
+            for to in &self.cat062 {
+                self.send(d, *to);
+            }
+        }
+    }
+
+    fn send(&self, datagram: &[u8], to: SocketAddr) {
+        if self.socket.try_send_to(datagram, to).is_err() {
+            self.telemetry.asterix("output_dropped_datagrams").inc();
+        }
+    }
+}

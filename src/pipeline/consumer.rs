@@ -1,0 +1,333 @@
+//! The ingest consumer: the one owner of the time-alignment buffer and the live track
+//! table. It takes accepted batches off the queue, corrects and tracks their plots with
+//! the corrections in force, buffers them, and answers [`Reader`] queries (buffer
+//! snapshots for runs and quality, track views, figures) between batches. Nobody else
+//! touches the buffer or the tracks, so neither needs a lock.
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+
+use tokio::sync::{broadcast, mpsc, oneshot, watch};
+use tokio_util::sync::CancellationToken;
+
+use super::{PipelineError, StreamEvent};
+use crate::alignment::buffer::{Buffer, Snapshot};
+use crate::config::Config;
+use crate::domain::{Corrections, Plot, percentile};
+use crate::infra::telemetry::{CauseLabel, RadarLabel, Telemetry};
+use crate::ingest::{Batch, Live, Queued};
+use crate::tracks::{QUALITY_SPAN_S, Quality, TrackTable, TrackView, quality};
+
+/// Latency samples kept for the percentiles.
+const LATENCY_SAMPLES: usize = 4096;
+
+/// The consumer's figures at one moment.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Figures {
+    pub buffer_plots: usize,
+    pub buffer_references: usize,
+    pub evicted_cap: u64,
+    pub evicted_window: u64,
+    pub tracks: usize,
+    /// Accepted-to-track-updated latency of recent batches.
+    pub latency_p50_ms: Option<f64>,
+    pub latency_p99_ms: Option<f64>,
+}
+
+/// What a reader may ask of the consumer.
+enum Query {
+    /// Everything buffered, or only the last `span_s` of plots.
+    Snapshot {
+        span_s: Option<f64>,
+        reply: oneshot::Sender<Snapshot>,
+    },
+    Tracks {
+        detail: bool,
+        reply: oneshot::Sender<Vec<TrackView>>,
+    },
+    Track {
+        target: String,
+        reply: oneshot::Sender<Option<TrackView>>,
+    },
+    Figures {
+        reply: oneshot::Sender<Figures>,
+    },
+    /// Stop consuming until `release` resolves (or its sender is dropped).
+    Hold {
+        held: oneshot::Sender<()>,
+        release: oneshot::Receiver<()>,
+    },
+}
+
+/// The read handle on the buffer and the tracks: every call is answered by the
+/// consumer between two batches.
+#[derive(Clone)]
+pub struct Reader {
+    queries: mpsc::Sender<Query>,
+}
+
+/// A held consumer: ingest stops being consumed until this is dropped.
+pub struct Hold {
+    _release: oneshot::Sender<()>,
+}
+
+impl Reader {
+    async fn ask<T>(
+        &self,
+        query: impl FnOnce(oneshot::Sender<T>) -> Query,
+    ) -> Result<T, PipelineError> {
+        let (tx, rx) = oneshot::channel();
+        self.queries
+            .send(query(tx))
+            .await
+            .map_err(|_| PipelineError::Stopped)?;
+        rx.await.map_err(|_| PipelineError::Stopped)
+    }
+
+    /// A copy of everything buffered.
+    pub async fn snapshot(&self) -> Result<Snapshot, PipelineError> {
+        self.ask(|reply| Query::Snapshot {
+            span_s: None,
+            reply,
+        })
+        .await
+    }
+
+    /// A copy of the plots within `span_s` of the newest.
+    pub async fn recent(&self, span_s: f64) -> Result<Snapshot, PipelineError> {
+        self.ask(|reply| Query::Snapshot {
+            span_s: Some(span_s),
+            reply,
+        })
+        .await
+    }
+
+    pub async fn tracks(&self, detail: bool) -> Result<Vec<TrackView>, PipelineError> {
+        self.ask(|reply| Query::Tracks { detail, reply }).await
+    }
+
+    pub async fn track(&self, target: &str) -> Result<Option<TrackView>, PipelineError> {
+        let target = target.to_string();
+        self.ask(|reply| Query::Track { target, reply }).await
+    }
+
+    pub async fn figures(&self) -> Result<Figures, PipelineError> {
+        self.ask(|reply| Query::Figures { reply }).await
+    }
+
+    /// The split-distance figure over the last [`QUALITY_SPAN_S`] of data, raw and with
+    /// `corrections`.
+    pub async fn quality(
+        &self,
+        config: Arc<Config>,
+        corrections: Arc<Corrections>,
+    ) -> Result<Quality, PipelineError> {
+        let snapshot = self.recent(QUALITY_SPAN_S).await?;
+        tokio::task::spawn_blocking(move || {
+            let biases = corrections.padded(config.radars.len());
+            quality(&config, &snapshot.observations(&config), &biases)
+        })
+        .await
+        .map_err(|e| PipelineError::Task(e.to_string()))
+    }
+
+    /// Holds the consumer (maintenance and tests): the ingest queue fills and the
+    /// listeners push back, as when the service is overloaded. Returns once held.
+    pub async fn hold(&self) -> Result<Hold, PipelineError> {
+        let (release_tx, release) = oneshot::channel();
+        self.ask(|held| Query::Hold { held, release }).await?;
+        Ok(Hold {
+            _release: release_tx,
+        })
+    }
+}
+
+/// The consumer's state, owned by its task.
+struct Consumer {
+    buffer: Buffer,
+    tracks: TrackTable,
+    latency_s: VecDeque<f64>,
+    /// The configuration the buffer and tracks follow.
+    config: Arc<Config>,
+    live: watch::Receiver<Arc<Live>>,
+    corrections: watch::Receiver<Arc<Corrections>>,
+    events: broadcast::Sender<StreamEvent>,
+    telemetry: Arc<Telemetry>,
+}
+
+/// Starts the consumer on `queue`; it drains what was accepted before `shutdown` and
+/// stops.
+pub fn spawn(
+    mut queue: mpsc::Receiver<Queued>,
+    live: watch::Receiver<Arc<Live>>,
+    corrections: watch::Receiver<Arc<Corrections>>,
+    events: broadcast::Sender<StreamEvent>,
+    telemetry: Arc<Telemetry>,
+    shutdown: CancellationToken,
+) -> (Reader, tokio::task::JoinHandle<()>) {
+    let (queries_tx, mut queries) = mpsc::channel(64);
+    let config = live.borrow().config.clone();
+    let mut c = Consumer {
+        buffer: Buffer::new(&config),
+        tracks: TrackTable::new(&config),
+        latency_s: VecDeque::with_capacity(LATENCY_SAMPLES),
+        config,
+        live,
+        corrections,
+        events,
+        telemetry,
+    };
+    let task = tokio::spawn(async move {
+        loop {
+            tokio::select! {
+                biased;
+                q = queries.recv() => match q {
+                    Some(q) => c.answer(q).await,
+                    None => break,
+                },
+                batch = queue.recv() => match batch {
+                    Some(b) => c.consume(b),
+                    None => break,
+                },
+                _ = shutdown.cancelled() => {
+                    // Drain what was accepted before the stop.
+                    while let Ok(b) = queue.try_recv() {
+                        c.consume(b);
+                    }
+                    break;
+                }
+            }
+        }
+    });
+    (
+        Reader {
+            queries: queries_tx,
+        },
+        task,
+    )
+}
+
+impl Consumer {
+    async fn answer(&mut self, q: Query) {
+        // A reader that gave up waiting is no error.
+        match q {
+            Query::Snapshot { span_s, reply } => {
+                let _ = reply.send(match span_s {
+                    Some(s) => self.buffer.recent_snapshot(s),
+                    None => self.buffer.snapshot(),
+                });
+            }
+            Query::Tracks { detail, reply } => {
+                let _ = reply.send(self.tracks.views(&self.config, detail));
+            }
+            Query::Track { target, reply } => {
+                let _ = reply.send(self.tracks.view(&self.config, &target, true));
+            }
+            Query::Figures { reply } => {
+                let _ = reply.send(self.figures());
+            }
+            Query::Hold { held, release } => {
+                if held.send(()).is_ok() {
+                    let _ = release.await;
+                }
+            }
+        }
+    }
+
+    fn figures(&self) -> Figures {
+        let mut sorted: Vec<f64> = self.latency_s.iter().copied().collect();
+        sorted.sort_by(f64::total_cmp);
+        Figures {
+            buffer_plots: self.buffer.len(),
+            buffer_references: self.buffer.reference_len(),
+            evicted_cap: self.buffer.evicted_cap,
+            evicted_window: self.buffer.evicted_window,
+            tracks: self.tracks.len(),
+            latency_p50_ms: percentile(&sorted, 0.5).map(|s| s * 1000.0),
+            latency_p99_ms: percentile(&sorted, 0.99).map(|s| s * 1000.0),
+        }
+    }
+
+    /// Takes a reloaded configuration's buffer window and cap.
+    fn follow_config(&mut self) {
+        if self.live.has_changed().unwrap_or(false) {
+            self.config = self.live.borrow_and_update().config.clone();
+            self.buffer.retune(&self.config);
+        }
+    }
+
+    fn consume(&mut self, queued: Queued) {
+        self.follow_config();
+        let (cap, window) = (self.buffer.evicted_cap, self.buffer.evicted_window);
+        match queued.batch {
+            Batch::Plots(plots) => {
+                self.track(&plots);
+                self.count(&plots);
+                self.buffer.push_plots(plots);
+                let latency = queued.at.elapsed().as_secs_f64();
+                if self.latency_s.len() == LATENCY_SAMPLES {
+                    self.latency_s.pop_front();
+                }
+                self.latency_s.push_back(latency);
+                self.telemetry.plot_to_track_latency_s.observe(latency);
+            }
+            Batch::References(refs) => self.buffer.push_references(refs),
+        }
+        let evicted = |cause| {
+            self.telemetry
+                .buffer_evicted
+                .get_or_create(&CauseLabel { cause })
+                .clone()
+        };
+        evicted("cap").inc_by(self.buffer.evicted_cap - cap);
+        evicted("window").inc_by(self.buffer.evicted_window - window);
+    }
+
+    /// Feeds the tracks with the corrections in force and streams the updated ones.
+    fn track(&mut self, plots: &[Plot]) {
+        let corrections = self.corrections.borrow().clone();
+        let streaming = self.events.receiver_count() > 0;
+        let mut touched = Vec::new();
+        for p in plots {
+            if self.tracks.feed(&self.config, p, &corrections.of(p.radar)) && streaming {
+                touched.extend(TrackTable::key(&self.config, p));
+            }
+        }
+        self.tracks.age_out();
+        touched.sort();
+        touched.dedup();
+        for key in touched {
+            if let Some(v) = self.tracks.view(&self.config, &key, false) {
+                let _ = self.events.send(StreamEvent::Track(v));
+            }
+        }
+    }
+
+    /// Per-radar counters: plots accepted and the newest plot time, once per radar and
+    /// batch.
+    fn count(&self, plots: &[Plot]) {
+        let mut per_radar = vec![(0u64, f64::NEG_INFINITY); self.config.radars.len()];
+        for p in plots {
+            if let Some((n, newest)) = per_radar.get_mut(p.radar) {
+                *n += 1;
+                *newest = newest.max(p.time_s);
+            }
+        }
+        for (r, (n, newest)) in self.config.radars.iter().zip(per_radar) {
+            if n == 0 {
+                continue;
+            }
+            let label = RadarLabel {
+                radar: r.id.clone(),
+            };
+            self.telemetry
+                .plots_accepted
+                .get_or_create(&label)
+                .inc_by(n);
+            let last = self.telemetry.last_plot_time.get_or_create(&label);
+            if newest > last.get() {
+                last.set(newest);
+            }
+        }
+    }
+}

@@ -1,0 +1,29 @@
+//! The pipeline's tasks, each the one owner of its state: the [`consumer`] owns the
+//! time-alignment buffer and the live tracks, the [`runner`] owns the estimates in force
+//! and publishes the corrections, [`cat062`] sends the tracks downstream. Others hold
+//! narrow handles: [`consumer::Reader`] for snapshots and views, [`runner::Runs`] for
+//! runs and estimates.
+
+pub mod cat062;
+pub mod consumer;
+pub mod runner;
+
+use crate::storage::{RunRecord, StorageError};
+use crate::tracks::TrackView;
+
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    #[error(transparent)]
+    Storage(#[from] StorageError),
+    #[error("registration task failed: {0}")]
+    Task(String),
+    #[error("the service is stopping")]
+    Stopped,
+}
+
+/// One server-sent event: a track update or a finished run.
+#[derive(Debug, Clone)]
+pub enum StreamEvent {
+    Track(TrackView),
+    Run(RunRecord),
+}

@@ -1,0 +1,265 @@
+//! The registration runner: the one owner of the estimates in force. It runs the LSRM
+//! on a snapshot of the buffer, periodically (when plots arrived since the last periodic
+//! run) or on request, one run at a time; stores each run in one transaction; and
+//! publishes the estimates (watch channel) and the corrections in force, which only an
+//! accepted estimate changes. A run in progress at shutdown is abandoned: its
+//! transaction never commits.
+
+use std::sync::Arc;
+use std::time::{Duration, SystemTime};
+
+use tokio::sync::{broadcast, mpsc, oneshot, watch};
+use tokio_util::sync::CancellationToken;
+
+use super::consumer::Reader;
+use super::{PipelineError, StreamEvent};
+use crate::domain::{BiasVector, Corrections};
+use crate::infra::telemetry::{OutcomeLabel, Telemetry};
+use crate::ingest::Live;
+use crate::registration::{Status, register};
+use crate::storage::{RunInput, RunRecord, Store, StoredEstimate, Trigger};
+
+/// Per radar (config order), the estimate in force and the latest attempt.
+#[derive(Debug, Clone, Default)]
+pub struct Estimates {
+    pub in_force: Vec<Option<StoredEstimate>>,
+    pub latest: Vec<Option<StoredEstimate>>,
+}
+
+impl Estimates {
+    pub fn in_force(&self, radar: usize) -> Option<&StoredEstimate> {
+        self.in_force.get(radar).and_then(Option::as_ref)
+    }
+
+    pub fn latest(&self, radar: usize) -> Option<&StoredEstimate> {
+        self.latest.get(radar).and_then(Option::as_ref)
+    }
+
+    fn corrections(&self) -> Corrections {
+        Corrections {
+            biases: self
+                .in_force
+                .iter()
+                .map(|e| {
+                    e.as_ref()
+                        .map_or_else(BiasVector::zeros, StoredEstimate::bias)
+                })
+                .collect(),
+        }
+    }
+}
+
+/// A finished run: its record and every radar's result.
+#[derive(Debug, Clone)]
+pub struct RunOutcome {
+    pub run: RunRecord,
+    pub results: Vec<StoredEstimate>,
+}
+
+struct Request {
+    trigger: Trigger,
+    /// Who asked (an operator's name), for the log.
+    by: Option<String>,
+    reply: oneshot::Sender<Result<RunOutcome, PipelineError>>,
+}
+
+/// The handle on the runner: ask for a run, read the estimates.
+#[derive(Clone)]
+pub struct Runs {
+    requests: mpsc::Sender<Request>,
+    estimates: watch::Receiver<Arc<Estimates>>,
+}
+
+impl Runs {
+    /// Runs a registration now (after any run in progress) and waits for it.
+    pub async fn run(
+        &self,
+        trigger: Trigger,
+        by: Option<String>,
+    ) -> Result<RunOutcome, PipelineError> {
+        let (reply, answer) = oneshot::channel();
+        self.requests
+            .send(Request { trigger, by, reply })
+            .await
+            .map_err(|_| PipelineError::Stopped)?;
+        answer.await.map_err(|_| PipelineError::Stopped)?
+    }
+
+    /// The estimates as of the last run.
+    pub fn estimates(&self) -> Arc<Estimates> {
+        self.estimates.borrow().clone()
+    }
+}
+
+/// The runner's state, owned by its task.
+struct Runner {
+    store: Store,
+    reader: Reader,
+    live: watch::Receiver<Arc<Live>>,
+    estimates: watch::Sender<Arc<Estimates>>,
+    corrections: watch::Sender<Arc<Corrections>>,
+    events: broadcast::Sender<StreamEvent>,
+    telemetry: Arc<Telemetry>,
+}
+
+/// Restores the estimates in force from the database (so corrections survive a
+/// restart) and starts the runner. Returns its handle, the corrections it publishes and
+/// its task.
+#[allow(clippy::too_many_arguments)]
+pub async fn spawn(
+    store: Store,
+    reader: Reader,
+    live: watch::Receiver<Arc<Live>>,
+    corrections: watch::Sender<Arc<Corrections>>,
+    events: broadcast::Sender<StreamEvent>,
+    telemetry: Arc<Telemetry>,
+    shutdown: CancellationToken,
+) -> Result<(Runs, tokio::task::JoinHandle<()>), PipelineError> {
+    let config = live.borrow().config.clone();
+    let mut restored = Estimates::default();
+    for r in &config.radars {
+        restored.in_force.push(store.latest_accepted(&r.id).await?);
+        restored
+            .latest
+            .push(store.reader().history(&r.id, 1).await?.into_iter().next());
+    }
+    corrections.send_replace(Arc::new(restored.corrections()));
+    let (estimates, estimates_rx) = watch::channel(Arc::new(restored));
+    let (requests_tx, requests) = mpsc::channel(16);
+    let runner = Runner {
+        store,
+        reader,
+        live,
+        estimates,
+        corrections,
+        events,
+        telemetry,
+    };
+    let task = tokio::spawn(runner.run_loop(requests, shutdown));
+    Ok((
+        Runs {
+            requests: requests_tx,
+            estimates: estimates_rx,
+        },
+        task,
+    ))
+}
+
+impl Runner {
+    async fn run_loop(self, mut requests: mpsc::Receiver<Request>, shutdown: CancellationToken) {
+        let period = Duration::from_secs_f64(self.live.borrow().config.registration.interval_s);
+        let mut ticker = tokio::time::interval_at(tokio::time::Instant::now() + period, period);
+        ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        let mut seen = 0;
+        loop {
+            let (trigger, by, reply) = tokio::select! {
+                _ = shutdown.cancelled() => break,
+                r = requests.recv() => match r {
+                    Some(r) => (r.trigger, r.by, Some(r.reply)),
+                    None => break,
+                },
+                _ = ticker.tick() => {
+                    // Nothing new since the last periodic run: the result would be the same.
+                    let received = self.plots_received();
+                    if received == seen {
+                        continue;
+                    }
+                    seen = received;
+                    (Trigger::Periodic, None, None)
+                }
+            };
+            let outcome = tokio::select! {
+                _ = shutdown.cancelled() => break,
+                r = self.run_once(trigger, by.as_deref()) => r,
+            };
+            if let Err(e) = &outcome {
+                self.telemetry
+                    .registration_runs
+                    .get_or_create(&OutcomeLabel { outcome: "failed" })
+                    .inc();
+                tracing::error!(error = %e, "registration run failed");
+            }
+            if let Some(reply) = reply {
+                // A caller that gave up waiting is no error.
+                let _ = reply.send(outcome);
+            }
+        }
+    }
+
+    fn plots_received(&self) -> u64 {
+        let config = self.live.borrow().config.clone();
+        config
+            .radars
+            .iter()
+            .map(|r| self.telemetry.plots_of(&r.id))
+            .sum()
+    }
+
+    async fn run_once(
+        &self,
+        trigger: Trigger,
+        by: Option<&str>,
+    ) -> Result<RunOutcome, PipelineError> {
+        let started = SystemTime::now();
+        let snapshot = self.reader.snapshot().await?;
+        let config = self.live.borrow().config.clone();
+        let (solution, plots, reference_points, data_time) =
+            tokio::task::spawn_blocking(move || {
+                let obs = snapshot.observations(&config);
+                let plots = obs.radars.iter().map(|r| r.len()).sum::<usize>();
+                let reference_points = obs.reference.len();
+                let solution = register(&config, &obs, config.mode);
+                (solution, plots, reference_points, snapshot.newest_time())
+            })
+            .await
+            .map_err(|e| PipelineError::Task(e.to_string()))?;
+        let (record, stored) = self
+            .store
+            .insert_run(RunInput {
+                started,
+                finished: SystemTime::now(),
+                trigger,
+                plots,
+                reference_points,
+                data_time,
+                solution: &solution,
+            })
+            .await?;
+        // A correction changes only when a new estimate is accepted.
+        let mut next = (**self.estimates.borrow()).clone();
+        next.in_force.resize(stored.len(), None);
+        next.latest = stored.iter().cloned().map(Some).collect();
+        for (i, st) in stored.iter().enumerate() {
+            if st.status == Status::Accepted {
+                next.in_force[i] = Some(st.clone());
+            }
+        }
+        self.corrections.send_replace(Arc::new(next.corrections()));
+        self.estimates.send_replace(Arc::new(next));
+        let _ = self.events.send(StreamEvent::Run(record.clone()));
+        self.telemetry
+            .registration_runs
+            .get_or_create(&OutcomeLabel {
+                outcome: "completed",
+            })
+            .inc();
+        self.telemetry
+            .last_run_duration_s
+            .set(record.duration_ms / 1000.0);
+        self.telemetry.last_run_accepted_radars.set(record.accepted);
+        tracing::info!(
+            run_id = record.run_id,
+            trigger = ?trigger,
+            by = by.unwrap_or("-"),
+            accepted = record.accepted,
+            radars = stored.len(),
+            plots = record.plots,
+            duration_ms = record.duration_ms,
+            "registration run"
+        );
+        Ok(RunOutcome {
+            run: record,
+            results: stored,
+        })
+    }
+}

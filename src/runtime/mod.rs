@@ -1,0 +1,318 @@
+//! Wiring: the one module that knows the listeners, the ingest side, the pipeline and
+//! the API. It binds the listeners, builds the channels between the parts, starts every
+//! task and owns them ([`Running`]), applies configuration reloads, and stops it all
+//! within a bounded drain.
+
+pub mod reload;
+
+use std::net::SocketAddr;
+use std::sync::{Arc, OnceLock};
+use std::time::Duration;
+
+use tokio::net::{TcpListener, UdpSocket};
+use tokio::sync::{broadcast, mpsc, watch};
+use tokio::task::JoinHandle;
+use tokio_util::sync::CancellationToken;
+
+use crate::api::ApiState;
+use crate::config::Config;
+use crate::domain::Corrections;
+use crate::infra::limits::ConnectionLimit;
+use crate::infra::telemetry::Telemetry;
+use crate::ingest::{Live, Sink};
+use crate::output::Publisher;
+use crate::pipeline::consumer::Reader;
+use crate::pipeline::runner::Runs;
+use crate::pipeline::{PipelineError, cat062, consumer, runner};
+use crate::storage::{StorageError, Store};
+pub use reload::{ReloadError, Reloader};
+
+#[derive(Debug, thiserror::Error)]
+pub enum RuntimeError {
+    #[error(transparent)]
+    Storage(#[from] StorageError),
+    #[error(transparent)]
+    Pipeline(#[from] PipelineError),
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+    #[error("{0}")]
+    Exposed(String),
+    #[error(transparent)]
+    Tls(#[from] crate::infra::tls::TlsError),
+}
+
+/// The bound listeners of a service.
+pub struct Listeners {
+    pub http: TcpListener,
+    pub tcp: TcpListener,
+    /// ASTERIX over UDP: the unicast sockets, then the multicast ones.
+    pub asterix_udp: Vec<UdpSocket>,
+    pub asterix_tcp: Option<TcpListener>,
+}
+
+impl Listeners {
+    pub async fn bind(config: &Config) -> std::io::Result<Listeners> {
+        let mut asterix_udp = Vec::new();
+        for addr in &config.asterix.udp {
+            asterix_udp.push(UdpSocket::bind(addr).await?);
+        }
+        for m in &config.asterix.multicast {
+            asterix_udp.push(crate::ingest::asterix::listen::bind_multicast(m)?);
+        }
+        let asterix_tcp = match &config.asterix.tcp {
+            Some(a) => Some(TcpListener::bind(a).await?),
+            None => None,
+        };
+        Ok(Listeners {
+            http: TcpListener::bind(&config.server.http).await?,
+            tcp: TcpListener::bind(&config.server.tcp).await?,
+            asterix_udp,
+            asterix_tcp,
+        })
+    }
+}
+
+/// A started service: its addresses, its handles, and the tasks it owns.
+pub struct Running {
+    pub http_addr: SocketAddr,
+    pub tcp_addr: SocketAddr,
+    pub asterix_udp_addrs: Vec<SocketAddr>,
+    pub asterix_tcp_addr: Option<SocketAddr>,
+    /// Where plots and references go in, as a listener would hand them over.
+    pub sink: Sink,
+    /// Snapshots and views of the buffer and tracks.
+    pub pipeline: Reader,
+    /// Registration runs and the estimates.
+    pub runs: Runs,
+    /// Configuration reloads (SIGHUP, the API).
+    pub reloader: Arc<Reloader>,
+    pub shutdown: CancellationToken,
+    store: Store,
+    shutdown_timeout: Duration,
+    tasks: Vec<JoinHandle<()>>,
+    consumer: JoinHandle<()>,
+}
+
+impl Running {
+    /// Stops accepting, drains accepted batches, abandons a running registration (its
+    /// transaction never commits), closes the database; bounded by the configured deadline.
+    pub async fn stop(self) {
+        self.shutdown.cancel();
+        let drain = async move {
+            for t in self.tasks {
+                let _ = t.await;
+            }
+            let _ = self.consumer.await;
+        };
+        if tokio::time::timeout(self.shutdown_timeout, drain)
+            .await
+            .is_err()
+        {
+            tracing::warn!("shutdown deadline passed; abandoning the remaining work");
+        }
+        self.store.close().await;
+    }
+
+    /// Plots accepted so far over all radars.
+    pub fn plots_accepted(&self) -> u64 {
+        let config = self.sink.config();
+        config
+            .radars
+            .iter()
+            .map(|r| self.sink.telemetry().plots_of(&r.id))
+            .sum()
+    }
+}
+
+/// Refuses what would expose the service without authentication: an HTTP or NDJSON
+/// listener off loopback without tokens, an ASTERIX listener off loopback (or a
+/// multicast group) while some radar accepts ASTERIX from any address.
+fn check_exposure(config: &Config, listeners: &Listeners) -> Result<(), RuntimeError> {
+    for l in [&listeners.http, &listeners.tcp] {
+        let addr = l.local_addr()?;
+        if !addr.ip().is_loopback() && config.auth.enabled() && config.server.tls.is_none() {
+            tracing::warn!(%addr, "tokens travel in clear text: set server.tls_cert and server.tls_key");
+        }
+        if !addr.ip().is_loopback() && !config.auth.enabled() {
+            return Err(RuntimeError::Exposed(format!(
+                "refusing to listen on {addr} without authentication: configure \
+                 [[auth.station]] and [[auth.operator]] tokens, or bind to a loopback \
+                 address (docs/SECURITY.md)"
+            )));
+        }
+    }
+    let mut asterix: Vec<SocketAddr> = listeners
+        .asterix_udp
+        .iter()
+        .map(UdpSocket::local_addr)
+        .collect::<std::io::Result<_>>()?;
+    if let Some(t) = &listeners.asterix_tcp {
+        asterix.push(t.local_addr()?);
+    }
+    let open = config
+        .radars
+        .iter()
+        .find(|r| r.sac_sic.is_some() && r.sources.is_empty());
+    if let (Some(addr), Some(radar)) = (asterix.iter().find(|a| !a.ip().is_loopback()), open) {
+        return Err(RuntimeError::Exposed(format!(
+            "refusing to accept ASTERIX on {addr}: ASTERIX carries no authentication and \
+             radar {} has no `sources` (the addresses its data may come from)",
+            radar.id
+        )));
+    }
+    if config.auth.enabled() && config.auth.operators.is_empty() {
+        tracing::warn!(
+            "tokens are configured but no operator: registration runs and reloads are refused to everyone"
+        );
+    }
+    Ok(())
+}
+
+/// Starts the service on bound listeners: database, restored corrections, ingest
+/// consumer, registration runner, HTTP, TCP and ASTERIX listeners, ASTERIX output.
+/// `config_source` is the file a reload reads, when the service was started from one.
+pub async fn start(
+    config: Config,
+    listeners: Listeners,
+    config_source: Option<std::path::PathBuf>,
+) -> Result<Running, RuntimeError> {
+    check_exposure(&config, &listeners)?;
+    let store = Store::open(&config.server.database).await?;
+    let telemetry = Arc::new(Telemetry::new());
+    let server = config.server.clone();
+    let tls = match &server.tls {
+        Some(files) => Some(crate::infra::tls::acceptor(files)?),
+        None => None,
+    };
+    let publisher = Publisher::bind(&config, telemetry.clone())
+        .await?
+        .map(Arc::new);
+    let n = config.radars.len();
+    let (live_tx, live) = watch::channel(Arc::new(Live::new(config)));
+    let (corrections_tx, corrections) = watch::channel(Arc::new(Corrections::zeros(n)));
+    let (queue_tx, queue) = mpsc::channel(server.ingest_queue);
+    let (events, _) = broadcast::channel(4096);
+    let shutdown = CancellationToken::new();
+
+    let (reader, consumer) = consumer::spawn(
+        queue,
+        live.clone(),
+        corrections.clone(),
+        events.clone(),
+        telemetry.clone(),
+        shutdown.clone(),
+    );
+    let (runs, runner) = runner::spawn(
+        store.clone(),
+        reader.clone(),
+        live.clone(),
+        corrections_tx,
+        events.clone(),
+        telemetry.clone(),
+        shutdown.clone(),
+    )
+    .await?;
+    let sink = Sink::new(
+        queue_tx,
+        live.clone(),
+        corrections,
+        telemetry.clone(),
+        publisher.clone(),
+    );
+    let source = OnceLock::new();
+    if let Some(path) = config_source {
+        let _ = source.set(path);
+    }
+    let reloader = Arc::new(Reloader::new(live_tx, source));
+    let tcp_limit = ConnectionLimit::new(
+        server.tcp_max_connections,
+        server.max_connections_per_address,
+    );
+
+    let http_addr = listeners.http.local_addr()?;
+    let tcp_addr = listeners.tcp.local_addr()?;
+    let asterix_udp_addrs = listeners
+        .asterix_udp
+        .iter()
+        .map(UdpSocket::local_addr)
+        .collect::<std::io::Result<Vec<_>>>()?;
+    let asterix_tcp_addr = listeners
+        .asterix_tcp
+        .as_ref()
+        .map(TcpListener::local_addr)
+        .transpose()?;
+
+    let app = crate::api::router(ApiState {
+        sink: sink.clone(),
+        pipeline: reader.clone(),
+        runs: runs.clone(),
+        store: store.reader(),
+        events: events.clone(),
+        reload: reloader.clone(),
+        tcp_limit: tcp_limit.clone(),
+    });
+    let mut tasks = vec![
+        runner,
+        tokio::spawn(crate::api::serve::serve(
+            listeners.http,
+            app,
+            ConnectionLimit::new(
+                server.http_max_connections,
+                server.max_connections_per_address,
+            ),
+            Duration::from_secs_f64(server.header_timeout_s),
+            tls.clone(),
+            shutdown.clone(),
+        )),
+        tokio::spawn(crate::ingest::tcp::serve(
+            listeners.tcp,
+            sink.clone(),
+            tcp_limit,
+            tls,
+            shutdown.clone(),
+        )),
+    ];
+    for socket in listeners.asterix_udp {
+        tasks.push(tokio::spawn(crate::ingest::asterix::listen::serve_udp(
+            socket,
+            sink.clone(),
+            shutdown.clone(),
+        )));
+    }
+    if let Some(listener) = listeners.asterix_tcp {
+        tasks.push(tokio::spawn(crate::ingest::asterix::listen::serve_tcp(
+            listener,
+            sink.clone(),
+            ConnectionLimit::new(
+                server.tcp_max_connections,
+                server.max_connections_per_address,
+            ),
+            shutdown.clone(),
+        )));
+    }
+    if let Some(publisher) = publisher {
+        tasks.push(tokio::spawn(cat062::run(
+            publisher,
+            reader.clone(),
+            live,
+            shutdown.clone(),
+        )));
+    }
+
+    tracing::info!(%http_addr, %tcp_addr, asterix_udp = ?asterix_udp_addrs, asterix_tcp = ?asterix_tcp_addr, "gridlock listening");
+    Ok(Running {
+        http_addr,
+        tcp_addr,
+        asterix_udp_addrs,
+        asterix_tcp_addr,
+        sink,
+        pipeline: reader,
+        runs,
+        reloader,
+        shutdown,
+        store,
+        shutdown_timeout: Duration::from_secs_f64(server.shutdown_timeout_s),
+        tasks,
+        consumer,
+    })
+}
