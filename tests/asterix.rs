@@ -6,6 +6,7 @@
 use std::path::Path;
 use std::time::Duration;
 
+use gridlock::config::fixture;
 use gridlock::ingest::asterix::render::render;
 use gridlock::runtime::Running;
 use gridlock::simulate::Scenario;
@@ -98,28 +99,20 @@ async fn five_radars_over_udp_register_within_three_sigma() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_real_capture_over_tcp_and_a_broken_stream() {
     let dir = tempfile::tempdir().unwrap();
-    let mut base = gridlock::config::Config::from_toml(
-        r#"
-[network]
-master = "A"
-[[radar]]
-id = "A"
-sac = 25
-sic = 201
-x_m = 0.0
-y_m = 0.0
-range_sigma_m = 50.0
-azimuth_sigma_deg = 0.08
-[[radar]]
-id = "B"
-sac = 25
-sic = 12
-x_m = 90000.0
-y_m = 0.0
-range_sigma_m = 50.0
-azimuth_sigma_deg = 0.08
-"#,
-    )
+    let mut base = gridlock::config::Config::from_toml(&fixture::network_toml(
+        &[
+            fixture::TestRadar {
+                id: "A",
+                extra: "sac = 25\nsic = 201",
+            },
+            fixture::TestRadar {
+                id: "B",
+                extra: "sac = 25\nsic = 12",
+            },
+        ],
+        "",
+        "",
+    ))
     .unwrap();
     base.server.tcp_idle_timeout_s = 30.0;
     let cfg = config(&dir.path().join("gridlock.db"), &base);
@@ -176,13 +169,8 @@ azimuth_sigma_deg = 0.08
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn multicast_group_on_loopback() {
     let dir = tempfile::tempdir().unwrap();
-    let base = gridlock::config::Config::from_toml(&gridlock::config::fixture::network_toml(
-        &[gridlock::config::fixture::TestRadar {
-            id: "A",
-            extra: "sac = 25\nsic = 201\nsources = [\"127.0.0.1\"]",
-        }],
-        "",
-        "",
+    let base = gridlock::config::Config::from_toml(&fixture::one_radar(
+        "sac = 25\nsic = 201\nsources = [\"127.0.0.1\"]",
     ))
     .unwrap();
     let group = gridlock::config::Multicast {

@@ -10,7 +10,7 @@ use serde_json::Value;
 use tokio::io::AsyncWriteExt;
 
 mod common;
-use common::{Service, start_binary};
+use common::{Service, start_binary, until};
 
 fn start(db: &Path) -> Service {
     start_binary(Path::new("config/scenarios/five-radar.toml"), db)
@@ -77,15 +77,12 @@ async fn sigkill_during_ingest_and_registration_leaves_a_consistent_database() {
         .await
         .unwrap();
     assert_eq!(resp.status(), 202);
-    loop {
+    until("every plot consumed", async || {
         let st = get(&s, "/api/v1/stats").await;
-        if st["plots_accepted"].as_u64().unwrap() as usize == out.plots.len()
+        st["plots_accepted"].as_u64() == Some(out.plots.len() as u64)
             && st["ingest_queue_depth"] == 0
-        {
-            break;
-        }
-        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
-    }
+    })
+    .await;
     let run: Value = client
         .post(format!("http://{}/api/v1/registration/run", s.http))
         .send()

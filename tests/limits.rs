@@ -13,15 +13,8 @@ mod common;
 use common::{config, get_json, metrics, spawn, spawn_with};
 
 fn base(dir: &tempfile::TempDir) -> Config {
-    let mut c = Config::from_toml(&gridlock::config::fixture::network_toml(
-        &[gridlock::config::fixture::TestRadar {
-            id: "A",
-            extra: "sac = 25\nsic = 201",
-        }],
-        "",
-        "",
-    ))
-    .unwrap();
+    let mut c =
+        Config::from_toml(&gridlock::config::fixture::one_radar("sac = 25\nsic = 201")).unwrap();
     c.server.header_timeout_s = 0.3;
     c.server.request_timeout_s = 0.5;
     c.server.max_connections_per_address = 2;

@@ -5,7 +5,7 @@
 
 use std::time::Duration;
 
-use gridlock::config::Config;
+use gridlock::config::{Config, fixture};
 use gridlock::runtime::{Listeners, start};
 use serde_json::Value;
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
@@ -18,25 +18,17 @@ const STATION_B: &str = "station-b-0123456789";
 const OPERATOR: &str = "operator-0123456789";
 
 fn secured(operator_reads: bool) -> String {
-    format!(
-        r#"
-[network]
-master = "A"
-[[radar]]
-id = "A"
-x_m = 0.0
-y_m = 0.0
-range_sigma_m = 50.0
-azimuth_sigma_deg = 0.08
-[[radar]]
-id = "B"
-sac = 25
-sic = 201
-sources = ["127.0.0.2"]
-x_m = 90000.0
-y_m = 0.0
-range_sigma_m = 50.0
-azimuth_sigma_deg = 0.08
+    fixture::network_toml(
+        &[
+            fixture::TestRadar { id: "A", extra: "" },
+            fixture::TestRadar {
+                id: "B",
+                extra: "sac = 25\nsic = 201\nsources = [\"127.0.0.2\"]",
+            },
+        ],
+        "",
+        &format!(
+            r#"
 [auth]
 operator_reads = {operator_reads}
 [[auth.station]]
@@ -47,6 +39,7 @@ radars = ["B"]
 name = "ops"
 token_env = "TEST_GRIDLOCK_OPERATOR"
 "#
+        ),
     )
 }
 
@@ -218,15 +211,8 @@ async fn tcp_handshake_binds_the_stream_to_the_station() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn refuses_to_listen_off_loopback_without_tokens() {
     let dir = tempfile::tempdir().unwrap();
-    let open = Config::from_toml(&gridlock::config::fixture::network_toml(
-        &[gridlock::config::fixture::TestRadar {
-            id: "A",
-            extra: "sac = 25\nsic = 201",
-        }],
-        "",
-        "",
-    ))
-    .unwrap();
+    let open =
+        Config::from_toml(&gridlock::config::fixture::one_radar("sac = 25\nsic = 201")).unwrap();
     let cfg = config(&dir.path().join("gridlock.db"), &open);
     let listeners = Listeners {
         http: TcpListener::bind("0.0.0.0:0").await.unwrap(),

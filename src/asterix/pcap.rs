@@ -2,7 +2,12 @@
 //! either byte order) and pcapng captures of UDP traffic over Ethernet (with VLAN tags),
 //! Linux cooked (v1, v2), raw IP or BSD loopback framing, IPv4 or IPv6; or a raw file of
 //! back-to-back data blocks (no time stamps). TCP segments in a capture are not
-//! reassembled: they are counted and left out.
+//! reassembled: they are counted and left out. The capture formats are read by
+//! `pcap-parser`, the link, IP and UDP layers by `etherparse`.
+
+use etherparse::{SlicedPacket, TransportSlice};
+use pcap_parser::data::PacketData;
+use pcap_parser::{Block, Linktype, PcapBlockOwned};
 
 /// One recorded datagram.
 #[derive(Debug, Clone, PartialEq)]
@@ -58,188 +63,89 @@ fn read_raw(data: &[u8]) -> Result<Capture, CaptureError> {
     Ok(capture)
 }
 
-struct Cursor<'a> {
-    data: &'a [u8],
-    little: bool,
-}
-
-impl Cursor<'_> {
-    fn u32(&self, at: usize) -> Result<u32, CaptureError> {
-        let b: [u8; 4] = self
-            .data
-            .get(at..at + 4)
-            .and_then(|s| s.try_into().ok())
-            .ok_or(CaptureError::Truncated(at))?;
-        Ok(if self.little {
-            u32::from_le_bytes(b)
-        } else {
-            u32::from_be_bytes(b)
-        })
-    }
-
-    fn u16(&self, at: usize) -> Result<u16, CaptureError> {
-        let b: [u8; 2] = self
-            .data
-            .get(at..at + 2)
-            .and_then(|s| s.try_into().ok())
-            .ok_or(CaptureError::Truncated(at))?;
-        Ok(if self.little {
-            u16::from_le_bytes(b)
-        } else {
-            u16::from_be_bytes(b)
-        })
-    }
-
-    fn slice(&self, at: usize, len: usize) -> Result<&[u8], CaptureError> {
-        self.data
-            .get(at..at.checked_add(len).ok_or(CaptureError::Truncated(at))?)
-            .ok_or(CaptureError::Truncated(at))
-    }
+/// The octet offset of what is left of `data`.
+fn offset(data: &[u8], rest: &[u8]) -> usize {
+    data.len() - rest.len()
 }
 
 fn read_pcap(data: &[u8]) -> Result<Capture, CaptureError> {
-    let little = data[0] == 0xD4 || data[0] == 0x4D;
-    let nano = matches!(
-        data[..4],
-        [0x4D, 0x3C, 0xB2, 0xA1] | [0xA1, 0xB2, 0x3C, 0x4D]
-    );
-    let c = Cursor { data, little };
-    let link = c.u32(20)?;
+    let (mut rest, header) =
+        pcap_parser::parse_pcap_header(data).map_err(|_| CaptureError::Truncated(0))?;
+    let frame = if header.is_bigendian() {
+        pcap_parser::parse_pcap_frame_be
+    } else {
+        pcap_parser::parse_pcap_frame
+    };
+    let unit = if header.is_nanosecond_precision() {
+        1e-9
+    } else {
+        1e-6
+    };
     let mut capture = Capture::default();
-    let mut at = 24;
-    while at < data.len() {
-        let secs = c.u32(at)? as f64;
-        let frac = c.u32(at + 4)? as f64;
-        let incl = c.u32(at + 8)? as usize;
-        let frame = c.slice(at + 16, incl)?;
-        let time_s = secs + if nano { frac * 1e-9 } else { frac * 1e-6 };
-        push_frame(&mut capture, link, frame, time_s)?;
-        at += 16 + incl;
+    while !rest.is_empty() {
+        let (next, block) = frame(rest).map_err(|_| CaptureError::Truncated(offset(data, rest)))?;
+        let time_s = block.ts_sec as f64 + block.ts_usec as f64 * unit;
+        push_frame(&mut capture, header.network, block.data, time_s)?;
+        rest = next;
     }
     Ok(capture)
 }
 
 fn read_pcapng(data: &[u8]) -> Result<Capture, CaptureError> {
+    let blocks =
+        pcap_parser::PcapNGSlice::from_slice(data).map_err(|_| CaptureError::Truncated(0))?;
     let mut capture = Capture::default();
-    // Per interface: link type and seconds per time-stamp unit.
-    let mut interfaces: Vec<(u32, f64)> = Vec::new();
-    let mut c = Cursor { data, little: true };
-    let mut at = 0;
-    while at < data.len() {
-        let block_type = c.u32(at)?;
-        if block_type == 0x0A0D_0D0A {
-            // Section header: its byte-order magic decides the section's endianness.
-            c.little = c.slice(at + 8, 4)? == [0x4D, 0x3C, 0x2B, 0x1A];
-            interfaces.clear();
-        }
-        let len = c.u32(at + 4)? as usize;
-        if len < 12 || !len.is_multiple_of(4) {
-            return Err(CaptureError::Truncated(at));
-        }
-        let body = c.slice(at + 8, len - 12)?;
-        let b = Cursor {
-            data: body,
-            little: c.little,
-        };
-        match block_type {
-            1 => {
-                let link = b.u16(0)? as u32;
-                interfaces.push((link, if_tsresol(&b)?));
+    // Per interface of the current section: link type, units per second, offset.
+    let mut interfaces: Vec<(Linktype, u64, u64)> = Vec::new();
+    for (i, block) in blocks.enumerate() {
+        let block = block.map_err(|_| CaptureError::Truncated(i))?;
+        match block {
+            PcapBlockOwned::NG(Block::SectionHeader(_)) => interfaces.clear(),
+            PcapBlockOwned::NG(Block::InterfaceDescription(idb)) => {
+                let resolution = idb.ts_resolution().ok_or(CaptureError::Truncated(i))?;
+                interfaces.push((idb.linktype, resolution, idb.ts_offset() as u64));
             }
-            6 => {
-                let iface = b.u32(0)? as usize;
-                let (link, unit) = *interfaces.get(iface).ok_or(CaptureError::Truncated(at))?;
-                let ts = ((b.u32(4)? as u64) << 32 | b.u32(8)? as u64) as f64 * unit;
-                let incl = b.u32(12)? as usize;
-                push_frame(&mut capture, link, b.slice(20, incl)?, ts)?;
+            PcapBlockOwned::NG(Block::EnhancedPacket(epb)) => {
+                let (link, resolution, ts_offset) = *interfaces
+                    .get(epb.if_id as usize)
+                    .ok_or(CaptureError::Truncated(i))?;
+                let time_s = epb.decode_ts_f64(ts_offset, resolution);
+                let frame = &epb.data[..(epb.caplen as usize).min(epb.data.len())];
+                push_frame(&mut capture, link, frame, time_s)?;
             }
             _ => {}
         }
-        at += len;
     }
     Ok(capture)
 }
 
-/// The interface's time-stamp resolution option (default microseconds).
-fn if_tsresol(b: &Cursor) -> Result<f64, CaptureError> {
-    let mut at = 8;
-    while at + 4 <= b.data.len() {
-        let (code, len) = (b.u16(at)?, b.u16(at + 2)? as usize);
-        if code == 0 {
-            break;
-        }
-        if code == 9 && len >= 1 {
-            let r = b.slice(at + 4, 1)?[0];
-            let exp = (r & 0x7F) as i32;
-            return Ok(if r & 0x80 == 0 {
-                10f64.powi(-exp)
-            } else {
-                2f64.powi(-exp)
-            });
-        }
-        at += 4 + len.div_ceil(4) * 4;
-    }
-    Ok(1e-6)
-}
-
+/// Keeps the UDP payload of a captured frame; anything else is counted as skipped.
 fn push_frame(
     capture: &mut Capture,
-    link: u32,
+    link: Linktype,
     frame: &[u8],
     time_s: f64,
 ) -> Result<(), CaptureError> {
-    let ip = match link {
-        1 => ethernet_payload(frame),
-        // Linux cooked capture v1 and v2 headers, BSD loopback's address family.
-        113 => frame.get(16..),
-        276 => frame.get(20..),
-        0 => frame.get(4..),
-        12 | 101 => Some(frame),
-        other => return Err(CaptureError::LinkType(other)),
+    // DLT_RAW is 12 on some systems, 101 (LINKTYPE_RAW) in files.
+    let packet = if link.0 == 12 {
+        pcap_parser::data::get_packetdata_raw(frame, frame.len())
+    } else {
+        pcap_parser::data::get_packetdata(frame, link, frame.len())
     };
-    match ip.and_then(udp_payload) {
-        Some(payload) => capture.datagrams.push(Datagram {
+    let sliced = match packet {
+        Some(PacketData::L2(ethernet)) => SlicedPacket::from_ethernet(ethernet).ok(),
+        Some(PacketData::L3(_, ip)) => SlicedPacket::from_ip(ip).ok(),
+        Some(PacketData::L4(..)) | None => None,
+        Some(PacketData::Unsupported(_)) => return Err(CaptureError::LinkType(link.0 as u32)),
+    };
+    match sliced.and_then(|p| p.transport) {
+        Some(TransportSlice::Udp(udp)) => capture.datagrams.push(Datagram {
             time_s: Some(time_s),
-            payload: payload.to_vec(),
+            payload: udp.payload().to_vec(),
         }),
-        None => capture.skipped_packets += 1,
+        _ => capture.skipped_packets += 1,
     }
     Ok(())
-}
-
-fn ethernet_payload(frame: &[u8]) -> Option<&[u8]> {
-    let mut at = 12;
-    loop {
-        let ethertype = u16::from_be_bytes([*frame.get(at)?, *frame.get(at + 1)?]);
-        if ethertype == 0x8100 || ethertype == 0x88A8 {
-            at += 4;
-            continue;
-        }
-        return frame.get(at + 2..);
-    }
-}
-
-/// The UDP payload of an IPv4 or IPv6 packet (version from the first nibble).
-fn udp_payload(ip: &[u8]) -> Option<&[u8]> {
-    let (proto, udp) = match ip.first()? >> 4 {
-        4 => {
-            let ihl = (ip[0] & 0x0F) as usize * 4;
-            let total = u16::from_be_bytes([*ip.get(2)?, *ip.get(3)?]) as usize;
-            let frag = u16::from_be_bytes([*ip.get(6)?, *ip.get(7)?]);
-            // Later fragments, or a first fragment with more to come, are not whole.
-            if frag & 0x3FFF != 0 {
-                return None;
-            }
-            (*ip.get(9)?, ip.get(ihl.max(20)..total.min(ip.len()))?)
-        }
-        6 => (*ip.get(6)?, ip.get(40..)?),
-        _ => return None,
-    };
-    if proto != 17 {
-        return None;
-    }
-    let len = u16::from_be_bytes([*udp.get(4)?, *udp.get(5)?]) as usize;
-    udp.get(8..len.min(udp.len()).max(8))
 }
 
 #[cfg(test)]

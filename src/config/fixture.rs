@@ -24,6 +24,11 @@ pub fn network_toml(radars: &[TestRadar], network: &str, rest: &str) -> String {
     s + rest
 }
 
+/// A network of radar `A` alone, with `extra` keys.
+pub fn one_radar(extra: &str) -> String {
+    network_toml(&[TestRadar { id: "A", extra }], "", "")
+}
+
 /// Radars `ids` with no extra keys.
 pub fn plain(ids: &[&'static str]) -> Vec<TestRadar<'static>> {
     ids.iter().map(|id| TestRadar { id, extra: "" }).collect()

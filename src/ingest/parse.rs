@@ -397,18 +397,11 @@ mod tests {
     use proptest::prelude::*;
 
     fn parser() -> Parser {
-        let c = Config::from_toml(
-            r#"
-[network]
-master = "A"
-[[radar]]
-id = "A"
-x_m = 0.0
-y_m = 0.0
-range_sigma_m = 60.0
-azimuth_sigma_deg = 0.1
-"#,
-        )
+        let c = Config::from_toml(&crate::config::fixture::network_toml(
+            &crate::config::fixture::plain(&["A"]),
+            "",
+            "",
+        ))
         .unwrap();
         Parser::new(&c)
     }

@@ -360,34 +360,40 @@ impl<'a> Problem<'a> {
         }
     }
 
+    /// Calls `on` with every subject plot of `link` that aligns with the reference
+    /// track once `shift_s` is added to the subject's times.
+    fn for_each_pair(&self, link: &Link, shift_s: f64, mut on: impl FnMut(PairRef)) {
+        let max_gap = self.reg().max_gap_s;
+        let subject = &self.obs.radars[link.subject];
+        let (ref_times, ref_index) = self.reference_times(link.reference);
+        for (target, srange) in &subject.by_target {
+            let Some(rrange) = ref_index.get(target) else {
+                continue;
+            };
+            let times = &ref_times[rrange.clone()];
+            for s in srange.clone() {
+                let tau = subject.samples[s].time_s + shift_s;
+                if let Some(seg) = align(times, tau, max_gap) {
+                    let seg = Segment {
+                        k0: seg.k0 + rrange.start,
+                        k1: seg.k1 + rrange.start,
+                        alpha: seg.alpha,
+                    };
+                    on(PairRef { s, seg });
+                }
+            }
+        }
+    }
+
     /// Time-aligns every link's subject plots with the reference track.
     fn build_pairs(&self, params: &[BiasVector], located: &[RadarLocated]) -> Vec<LinkPairs> {
-        let max_gap = self.reg().max_gap_s;
         self.links
             .iter()
             .map(|link| {
-                let subject = &self.obs.radars[link.subject];
-                let (ref_times, ref_index) = self.reference_times(link.reference);
                 let shift = Self::time_offset(params, link.reference)
                     - params[link.subject][Param::TimeOffset.slot()];
                 let mut out = LinkPairs::default();
-                for (target, srange) in &subject.by_target {
-                    let Some(rrange) = ref_index.get(target) else {
-                        continue;
-                    };
-                    let times = &ref_times[rrange.clone()];
-                    for s in srange.clone() {
-                        let tau = subject.samples[s].time_s + shift;
-                        if let Some(seg) = align(times, tau, max_gap) {
-                            let seg = Segment {
-                                k0: seg.k0 + rrange.start,
-                                k1: seg.k1 + rrange.start,
-                                alpha: seg.alpha,
-                            };
-                            out.pairs.push(PairRef { s, seg });
-                        }
-                    }
-                }
+                self.for_each_pair(link, shift, |p| out.pairs.push(p));
                 if self.config.frame == Frame::Wgs84 {
                     out.proj = out
                         .pairs
@@ -407,24 +413,12 @@ impl<'a> Problem<'a> {
 
     /// Number of pairs each link would have with zero biases (the graph's edge weight).
     pub fn count_pairs(&self) -> Vec<usize> {
-        let max_gap = self.reg().max_gap_s;
         self.links
             .iter()
             .map(|link| {
-                let subject = &self.obs.radars[link.subject];
-                let (ref_times, ref_index) = self.reference_times(link.reference);
-                subject
-                    .by_target
-                    .iter()
-                    .filter_map(|(t, srange)| ref_index.get(t).map(|r| (srange, r)))
-                    .map(|(srange, rrange)| {
-                        let times = &ref_times[rrange.clone()];
-                        subject.samples[srange.clone()]
-                            .iter()
-                            .filter(|p| align(times, p.time_s, max_gap).is_some())
-                            .count()
-                    })
-                    .sum()
+                let mut n = 0;
+                self.for_each_pair(link, 0.0, |_| n += 1);
+                n
             })
             .collect()
     }
@@ -1092,24 +1086,11 @@ mod tests {
     use crate::domain::Plot;
 
     fn config() -> Config {
-        Config::from_toml(
-            r#"
-[network]
-master = "A"
-[[radar]]
-id = "A"
-x_m = 0.0
-y_m = 0.0
-range_sigma_m = 50.0
-azimuth_sigma_deg = 0.1
-[[radar]]
-id = "B"
-x_m = 80000.0
-y_m = 0.0
-range_sigma_m = 50.0
-azimuth_sigma_deg = 0.1
-"#,
-        )
+        Config::from_toml(&crate::config::fixture::network_toml(
+            &crate::config::fixture::plain(&["A", "B"]),
+            "",
+            "",
+        ))
         .unwrap()
     }
 

@@ -27,21 +27,36 @@ struct StateVector {
     onground: Option<bool>,
 }
 
+/// One state vector's time and position.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Fix {
+    time_s: f64,
+    lat_rad: f64,
+    lon_rad: f64,
+    height_m: f64,
+}
+
+impl Fix {
+    /// The position's components, in the order interpolation and smoothing walk them.
+    fn coords(&self) -> [f64; 3] {
+        [self.lat_rad, self.lon_rad, self.height_m]
+    }
+}
+
 /// One aircraft's time-ordered positions.
 #[derive(Debug, Clone)]
 pub struct Trajectory {
     pub icao24: String,
-    /// (time s, latitude rad, longitude rad, height m)
-    points: Vec<(f64, f64, f64, f64)>,
+    points: Vec<Fix>,
 }
 
 impl Trajectory {
     pub fn start_s(&self) -> f64 {
-        self.points[0].0
+        self.points[0].time_s
     }
 
     pub fn end_s(&self) -> f64 {
-        self.points[self.points.len() - 1].0
+        self.points[self.points.len() - 1].time_s
     }
 
     /// Cubic Hermite interpolation with finite-difference tangents: a smooth path
@@ -49,44 +64,45 @@ impl Trajectory {
     /// no aircraft flies). `None` outside the data or across a long gap.
     pub fn at(&self, t: f64) -> Option<Geodetic> {
         let n = self.points.len();
-        let i = self.points.partition_point(|p| p.0 <= t);
+        let i = self.points.partition_point(|p| p.time_s <= t);
         if i == 0 || (i == n && self.end_s() != t) {
             return None;
         }
         let i = i.min(n - 1);
         let (a, b) = (self.points[i - 1], self.points[i]);
-        if b.0 - a.0 > MAX_GAP_S {
+        if b.time_s - a.time_s > MAX_GAP_S {
             return None;
         }
-        let before = if i >= 2 && a.0 - self.points[i - 2].0 <= MAX_GAP_S {
+        let before = if i >= 2 && a.time_s - self.points[i - 2].time_s <= MAX_GAP_S {
             self.points[i - 2]
         } else {
             a
         };
-        let after = if i + 1 < n && self.points[i + 1].0 - b.0 <= MAX_GAP_S {
+        let after = if i + 1 < n && self.points[i + 1].time_s - b.time_s <= MAX_GAP_S {
             self.points[i + 1]
         } else {
             b
         };
-        let h = b.0 - a.0;
-        let s = (t - a.0) / h;
+        let h = b.time_s - a.time_s;
+        let s = (t - a.time_s) / h;
         let (h00, h10, h01, h11) = (
             2.0 * s.powi(3) - 3.0 * s * s + 1.0,
             s.powi(3) - 2.0 * s * s + s,
             -2.0 * s.powi(3) + 3.0 * s * s,
             s.powi(3) - s * s,
         );
-        let slope = |p: (f64, f64, f64, f64), q: (f64, f64, f64, f64), k: usize| {
-            let v = |x: (f64, f64, f64, f64)| [x.1, x.2, x.3][k];
-            if q.0 > p.0 {
-                (v(q) - v(p)) / (q.0 - p.0)
+        let slope = |p: Fix, q: Fix, k: usize| {
+            if q.time_s > p.time_s {
+                (q.coords()[k] - p.coords()[k]) / (q.time_s - p.time_s)
             } else {
                 0.0
             }
         };
         let value = |k: usize| {
-            let v = |x: (f64, f64, f64, f64)| [x.1, x.2, x.3][k];
-            h00 * v(a) + h10 * h * slope(before, b, k) + h01 * v(b) + h11 * h * slope(a, after, k)
+            h00 * a.coords()[k]
+                + h10 * h * slope(before, b, k)
+                + h01 * b.coords()[k]
+                + h11 * h * slope(a, after, k)
         };
         Some(Geodetic {
             lat_rad: value(0),
@@ -101,30 +117,29 @@ impl Trajectory {
 /// radar scan could follow.
 const SMOOTHING_HALF_WIDTH_S: f64 = 10.0;
 
-fn smooth(points: &[(f64, f64, f64, f64)]) -> Vec<(f64, f64, f64, f64)> {
+fn smooth(points: &[Fix]) -> Vec<Fix> {
     let (mut lo, mut hi) = (0, 0);
-    let mut sum = (0.0, 0.0, 0.0);
+    let mut sum = [0.0; 3];
     points
         .iter()
         .map(|p| {
-            while hi < points.len() && points[hi].0 <= p.0 + SMOOTHING_HALF_WIDTH_S {
-                sum = (
-                    sum.0 + points[hi].1,
-                    sum.1 + points[hi].2,
-                    sum.2 + points[hi].3,
-                );
+            while hi < points.len() && points[hi].time_s <= p.time_s + SMOOTHING_HALF_WIDTH_S {
+                let c = points[hi].coords();
+                sum = [sum[0] + c[0], sum[1] + c[1], sum[2] + c[2]];
                 hi += 1;
             }
-            while points[lo].0 < p.0 - SMOOTHING_HALF_WIDTH_S {
-                sum = (
-                    sum.0 - points[lo].1,
-                    sum.1 - points[lo].2,
-                    sum.2 - points[lo].3,
-                );
+            while points[lo].time_s < p.time_s - SMOOTHING_HALF_WIDTH_S {
+                let c = points[lo].coords();
+                sum = [sum[0] - c[0], sum[1] - c[1], sum[2] - c[2]];
                 lo += 1;
             }
             let n = (hi - lo) as f64;
-            (p.0, sum.0 / n, sum.1 / n, sum.2 / n)
+            Fix {
+                time_s: p.time_s,
+                lat_rad: sum[0] / n,
+                lon_rad: sum[1] / n,
+                height_m: sum[2] / n,
+            }
         })
         .collect()
 }
@@ -142,7 +157,7 @@ pub fn load(path: &Path, max_aircraft: usize) -> Result<Vec<Trajectory>, String>
         String::from_utf8(raw).map_err(|e| e.to_string())?
     };
     let vectors: Vec<StateVector> = serde_json::from_str(&text).map_err(|e| e.to_string())?;
-    let mut by_aircraft: HashMap<String, Vec<(f64, f64, f64, f64)>> = HashMap::new();
+    let mut by_aircraft: HashMap<String, Vec<Fix>> = HashMap::new();
     for v in vectors {
         let (Some(lat), Some(lon), Some(alt)) = (v.latitude, v.longitude, v.altitude) else {
             continue;
@@ -150,19 +165,19 @@ pub fn load(path: &Path, max_aircraft: usize) -> Result<Vec<Trajectory>, String>
         if v.onground == Some(true) || !(lat.is_finite() && lon.is_finite() && alt.is_finite()) {
             continue;
         }
-        by_aircraft.entry(v.icao24).or_default().push((
-            v.timestamp / 1000.0,
-            lat.to_radians(),
-            lon.to_radians(),
-            alt * FT_TO_M,
-        ));
+        by_aircraft.entry(v.icao24).or_default().push(Fix {
+            time_s: v.timestamp / 1000.0,
+            lat_rad: lat.to_radians(),
+            lon_rad: lon.to_radians(),
+            height_m: alt * FT_TO_M,
+        });
     }
     let mut out: Vec<Trajectory> = by_aircraft
         .into_iter()
         .filter(|(_, p)| p.len() >= MIN_POINTS)
         .map(|(icao24, mut points)| {
-            points.sort_by(|a, b| a.0.total_cmp(&b.0));
-            points.dedup_by(|a, b| a.0 == b.0);
+            points.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
+            points.dedup_by(|a, b| a.time_s == b.time_s);
             Trajectory {
                 icao24,
                 points: smooth(&points),

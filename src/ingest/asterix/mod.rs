@@ -364,20 +364,20 @@ fn corrected_record(
 mod tests {
     use super::*;
 
-    const CONFIG: &str = r#"
-[network]
-master = "A"
-origin_lat_deg = 48.0
-origin_lon_deg = 2.0
-[[radar]]
-id = "A"
-x_m = 0.0
-y_m = 0.0
-range_sigma_m = 50.0
-azimuth_sigma_deg = 0.08
-sac = 25
-sic = 201
-"#;
+    fn config_toml() -> String {
+        crate::config::fixture::network_toml(
+            &[crate::config::fixture::TestRadar {
+                id: "A",
+                extra: "sac = 25\nsic = 201",
+            }],
+            "origin_lat_deg = 48.0\norigin_lon_deg = 2.0",
+            "",
+        )
+    }
+
+    fn config() -> Config {
+        Config::from_toml(&config_toml()).unwrap()
+    }
 
     fn sample_block() -> Vec<u8> {
         include_bytes!("../../../tests/data/asterix/cat048.raw").to_vec()
@@ -385,7 +385,7 @@ sic = 201
 
     #[test]
     fn the_real_record_becomes_a_plot() {
-        let config = Config::from_toml(CONFIG).unwrap();
+        let config = config();
         let t = Translator::new(&config);
         let reference = 1_700_006_400.0 + 27_000.0;
         let d = t.decode(&config, &sample_block(), reference, None);
@@ -408,7 +408,7 @@ sic = 201
 
     #[test]
     fn unknown_sources_and_broken_blocks_are_counted_not_fatal() {
-        let config = Config::from_toml(&CONFIG.replace("sic = 201", "sic = 7")).unwrap();
+        let config = Config::from_toml(&config_toml().replace("sic = 201", "sic = 7")).unwrap();
         let t = Translator::new(&config);
         let mut data = sample_block();
         // A broken block after a good one: the good one is still read.
@@ -421,7 +421,7 @@ sic = 201
 
     #[test]
     fn corrections_rewrite_the_re_emitted_record() {
-        let config = Config::from_toml(CONFIG).unwrap();
+        let config = config();
         let t = Translator::new(&config);
         let mut bias = BiasVector::zeros();
         bias[crate::domain::params::Param::RangeOffset.slot()] = 926.0;
@@ -446,7 +446,7 @@ sic = 201
 
     #[test]
     fn adsb_references_respect_quality_and_project_to_the_plane() {
-        let config = Config::from_toml(CONFIG).unwrap();
+        let config = config();
         let t = Translator::new(&config);
         let good = AdsbReport {
             sac: 25,
@@ -479,9 +479,10 @@ sic = 201
 
     #[test]
     fn sources_restrict_who_speaks_for_a_radar() {
-        let config =
-            Config::from_toml(&CONFIG.replace("sic = 201", "sic = 201\nsources = [\"10.0.0.7\"]"))
-                .unwrap();
+        let config = Config::from_toml(
+            &config_toml().replace("sic = 201", "sic = 201\nsources = [\"10.0.0.7\"]"),
+        )
+        .unwrap();
         let t = Translator::new(&config);
         let from = |ip: &str| {
             t.decode_from(
@@ -522,7 +523,7 @@ sic = 201
             index in 0usize..200,
             flips in proptest::collection::vec((proptest::prelude::any::<usize>(), proptest::prelude::any::<u8>()), 0..6),
         ) {
-            let config = Config::from_toml(&CONFIG.replace("sic = 201", "sic = 12")).unwrap();
+            let config = Config::from_toml(&config_toml().replace("sic = 201", "sic = 12")).unwrap();
             let t = Translator::new(&config);
             let capture = crate::asterix::pcap::read(include_bytes!("../../../tests/data/asterix/cat_034_048.pcap")).unwrap();
             let mut d = capture.datagrams[index % capture.datagrams.len()].payload.clone();
