@@ -117,8 +117,8 @@ fn table1() {
         let mut cut = out.clone();
         let mut seen = [0usize; 2];
         cut.plots.retain(|p| {
-            seen[p.radar] += 1;
-            seen[p.radar] <= n
+            seen[p.radar.index()] += 1;
+            seen[p.radar.index()] <= n
         });
         let obs = cut.observations(&s.config);
         let e = &register(&s.config, &obs, Mode::Sequential).estimates[b];

@@ -169,7 +169,11 @@ fn mis_associations_are_gated_out() {
     let mut out = s.run();
     // One B plot in 25 carries another target's identity.
     let mut k = 0;
-    for p in out.plots.iter_mut().filter(|p| p.radar == 1) {
+    for p in out
+        .plots
+        .iter_mut()
+        .filter(|p| p.radar == gridlock::domain::RadarIdx(1))
+    {
         k += 1;
         if k % 25 == 0 {
             p.target = Some(
@@ -197,8 +201,8 @@ fn one_short_straight_route_is_not_accepted() {
     let mut out = s.run();
     let mut seen = [0usize; 2];
     out.plots.retain(|p| {
-        seen[p.radar] += 1;
-        seen[p.radar] <= 11
+        seen[p.radar.index()] += 1;
+        seen[p.radar.index()] <= 11
     });
     let solution = register(&s.config, &out.observations(&s.config), Mode::Sequential);
     assert_eq!(solution.estimates[1].status, Status::IllConditioned);

@@ -146,7 +146,7 @@ async fn streams_registers_stores_restarts_and_corrects() {
     let plot = out
         .plots
         .iter()
-        .find(|p| p.radar == 1 && p.target.is_some())
+        .find(|p| p.radar == gridlock::domain::RadarIdx(1) && p.target.is_some())
         .unwrap();
     let resp = client
         .post(url(&r, "/api/v1/plots"))

@@ -5,7 +5,6 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use gridlock::config::Config;
-use gridlock::infra::tls::TlsFiles;
 use rustls_pki_types::ServerName;
 use serde_json::Value;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
@@ -57,10 +56,8 @@ async fn http_and_tcp_over_tls() {
         "",
     ))
     .unwrap();
-    c.server.tls = Some(TlsFiles {
-        cert: cert_path,
-        key: key_path,
-    });
+    c.server.tls_cert = Some(cert_path);
+    c.server.tls_key = Some(key_path);
     c.server.header_timeout_s = 2.0;
     let r = spawn(config(&dir.path().join("gridlock.db"), &c)).await;
     let tls = connector(&cert);

@@ -154,7 +154,7 @@ impl ObservationsBuilder {
             return;
         };
         let id = self.intern(target);
-        self.radars[p.radar].push((
+        self.radars[p.radar.index()].push((
             id,
             PlotSample {
                 time_s: p.time_s,
@@ -300,7 +300,7 @@ mod tests {
         let mut b = ObservationsBuilder::new(1);
         for t in [50.0, 10.0, 30.0, 1000.0] {
             b.plot(&Plot {
-                radar: 0,
+                radar: crate::domain::RadarIdx(0),
                 time_s: t,
                 range_m: 1.0,
                 azimuth_rad: 0.0,

@@ -31,7 +31,7 @@ pub async fn metrics(
     t.tracks.set(figures.tracks as i64);
 
     let estimates = runs.estimates();
-    for (i, r) in config.radars.iter().enumerate() {
+    for (i, r) in config.indexed_radars() {
         let in_force = estimates.in_force(i);
         for p in r.estimate.params() {
             let labels = ParameterLabels {

@@ -22,6 +22,7 @@ use utoipa::OpenApi;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
+use crate::domain::RadarIdx;
 use crate::domain::params::Param;
 use crate::infra::auth::Principal;
 use crate::infra::limits::ConnectionLimit;
@@ -76,7 +77,7 @@ pub enum AppError {
         message: String,
         index: usize,
         field: Option<String>,
-        radar: Option<usize>,
+        radar: Option<RadarIdx>,
     },
     #[error("{0}")]
     Malformed(String),
@@ -94,7 +95,7 @@ pub enum AppError {
     Forbidden {
         message: String,
         index: Option<usize>,
-        radar: Option<usize>,
+        radar: Option<RadarIdx>,
     },
     #[error("internal error")]
     Internal(String),
@@ -102,7 +103,7 @@ pub enum AppError {
 
 impl AppError {
     /// The radar an invalid plot named, when known.
-    fn radar(&self) -> Option<usize> {
+    fn radar(&self) -> Option<RadarIdx> {
         match self {
             AppError::Invalid { radar, .. } | AppError::Forbidden { radar, .. } => *radar,
             _ => None,
@@ -392,7 +393,7 @@ async fn post_plots(
             Some(index) => Err(AppError::Forbidden {
                 message: format!(
                     "this token may not send for radar {}",
-                    live.config.radars[plots[index].radar].id
+                    live.config.radar(plots[index].radar).id
                 ),
                 index: Some(index),
                 radar: Some(plots[index].radar),
@@ -471,9 +472,7 @@ async fn radars(State(sink): State<Sink>, State(runs): State<Runs>) -> Json<Rada
     let config = sink.config();
     let telemetry = sink.telemetry();
     let radars = config
-        .radars
-        .iter()
-        .enumerate()
+        .indexed_radars()
         .map(|(i, r)| {
             let site = match r.site.geodetic {
                 Some(g) => {
@@ -483,7 +482,7 @@ async fn radars(State(sink): State<Sink>, State(runs): State<Runs>) -> Json<Rada
             };
             RadarInfo {
                 id: r.id.clone(),
-                role: if i == config.master {
+                role: if i.index() == config.master {
                     "master"
                 } else {
                     "slave"
@@ -499,7 +498,7 @@ async fn radars(State(sink): State<Sink>, State(runs): State<Runs>) -> Json<Rada
                 sac: r.sac_sic.map(|s| s.0),
                 sic: r.sac_sic.map(|s| s.1),
                 asterix_service: stations
-                    .get(i)
+                    .get(i.index())
                     .filter(|s| s.last_message_s.is_some() || s.north_markers > 0)
                     .map(|s| StationReport {
                         last_message_time: s.last_message_s,
@@ -523,9 +522,7 @@ async fn biases(State(sink): State<Sink>, State(runs): State<Runs>) -> Json<Bias
     let estimates = runs.estimates();
     let config = sink.config();
     let biases = config
-        .radars
-        .iter()
-        .enumerate()
+        .indexed_radars()
         .map(|(i, r)| {
             let in_force = estimates.in_force(i);
             let latest = estimates

@@ -631,7 +631,7 @@ async fn demo_table(
         "truth",
         "worst err/σ"
     );
-    for (i, r) in config.radars.iter().enumerate() {
+    for (i, r) in config.indexed_radars() {
         let t = truth.radars.get(&r.id).copied().unwrap_or_default();
         let Some(e) = estimates.latest(i) else {
             s += &format!("  {:<6} (no run yet)\n", r.id);

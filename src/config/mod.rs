@@ -85,11 +85,11 @@ struct RawFile {
     #[serde(default)]
     radar: Vec<RawRadar>,
     #[serde(default)]
-    registration: RawRegistration,
+    registration: RegistrationConfig,
     #[serde(default)]
-    server: RawServer,
+    server: ServerConfig,
     #[serde(default)]
-    asterix: RawAsterix,
+    asterix: AsterixConfig,
     #[serde(default)]
     auth: RawAuth,
 }
@@ -163,132 +163,6 @@ struct RawRadar {
     sources: Option<Vec<String>>,
 }
 
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-struct RawRegistration {
-    window_s: f64,
-    max_gap_s: f64,
-    min_pairs: usize,
-    gate_chi2: f64,
-    max_condition: f64,
-    max_chi2_per_dof: f64,
-    weighting: Weighting,
-    interval_s: f64,
-    buffer_max_plots: usize,
-}
-
-impl Default for RawRegistration {
-    fn default() -> Self {
-        let d = RegistrationConfig::default();
-        RawRegistration {
-            window_s: d.window_s,
-            max_gap_s: d.max_gap_s,
-            min_pairs: d.min_pairs,
-            gate_chi2: d.gate_chi2,
-            max_condition: d.max_condition,
-            max_chi2_per_dof: d.max_chi2_per_dof,
-            weighting: d.weighting,
-            interval_s: d.interval_s,
-            buffer_max_plots: d.buffer_max_plots,
-        }
-    }
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-struct RawServer {
-    http: String,
-    tcp: String,
-    database: String,
-    body_limit_bytes: usize,
-    ingest_queue: usize,
-    track_timeout_s: f64,
-    shutdown_timeout_s: f64,
-    tcp_max_connections: usize,
-    tcp_idle_timeout_s: f64,
-    tcp_max_line_bytes: usize,
-    http_max_connections: usize,
-    max_connections_per_address: usize,
-    request_timeout_s: f64,
-    header_timeout_s: f64,
-    tls_cert: Option<String>,
-    tls_key: Option<String>,
-}
-
-impl Default for RawServer {
-    fn default() -> Self {
-        let d = ServerConfig::default();
-        RawServer {
-            http: d.http,
-            tcp: d.tcp,
-            database: d.database,
-            body_limit_bytes: d.body_limit_bytes,
-            ingest_queue: d.ingest_queue,
-            track_timeout_s: d.track_timeout_s,
-            shutdown_timeout_s: d.shutdown_timeout_s,
-            tcp_max_connections: d.tcp_max_connections,
-            tcp_idle_timeout_s: d.tcp_idle_timeout_s,
-            tcp_max_line_bytes: d.tcp_max_line_bytes,
-            http_max_connections: d.http_max_connections,
-            max_connections_per_address: d.max_connections_per_address,
-            request_timeout_s: d.request_timeout_s,
-            header_timeout_s: d.header_timeout_s,
-            tls_cert: None,
-            tls_key: None,
-        }
-    }
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawMulticast {
-    group: String,
-    port: u16,
-    #[serde(default = "default_interface")]
-    interface: String,
-}
-
-fn default_interface() -> String {
-    "0.0.0.0".into()
-}
-
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-struct RawAsterix {
-    udp: Vec<String>,
-    multicast: Vec<RawMulticast>,
-    tcp: Option<String>,
-    min_nacp: u8,
-    min_nucp: u8,
-    cat048_destinations: Vec<String>,
-    cat062_destinations: Vec<String>,
-    cat062_period_s: f64,
-    system_sac: u8,
-    system_sic: u8,
-    service_id: u8,
-    reference_sources: Vec<String>,
-}
-
-impl Default for RawAsterix {
-    fn default() -> Self {
-        let d = AsterixConfig::default();
-        RawAsterix {
-            udp: Vec::new(),
-            multicast: Vec::new(),
-            tcp: None,
-            min_nacp: d.min_nacp,
-            min_nucp: d.min_nucp,
-            cat048_destinations: Vec::new(),
-            cat062_destinations: Vec::new(),
-            cat062_period_s: d.cat062_period_s,
-            system_sac: d.system_sac,
-            system_sic: d.system_sic,
-            service_id: d.service_id,
-            reference_sources: Vec::new(),
-        }
-    }
-}
-
 /// One radar of the network, validated.
 #[derive(Debug, Clone)]
 pub struct RadarConfig {
@@ -307,8 +181,9 @@ pub struct RadarConfig {
     pub sources: Vec<std::net::IpAddr>,
 }
 
-/// Registration tuning.
-#[derive(Debug, Clone)]
+/// Registration tuning (`[registration]`; a missing key takes its default).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct RegistrationConfig {
     /// Plots older than this, relative to the newest, are not used.
     pub window_s: f64,
@@ -345,8 +220,9 @@ impl Default for RegistrationConfig {
     }
 }
 
-/// The service's listeners and storage.
-#[derive(Debug, Clone)]
+/// The service's listeners and storage (`[server]`; a missing key takes its default).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct ServerConfig {
     pub http: String,
     pub tcp: String,
@@ -372,9 +248,20 @@ pub struct ServerConfig {
     pub request_timeout_s: f64,
     /// A connection that has not sent a request's headers within this is closed.
     pub header_timeout_s: f64,
-    /// PEM certificate chain and private key: HTTP and the NDJSON TCP listener then
-    /// speak TLS only.
-    pub tls: Option<TlsFiles>,
+    /// PEM certificate chain and private key (both or neither): HTTP and the NDJSON
+    /// TCP listener then speak TLS only.
+    pub tls_cert: Option<std::path::PathBuf>,
+    pub tls_key: Option<std::path::PathBuf>,
+}
+
+impl ServerConfig {
+    /// The TLS files, when configured.
+    pub fn tls(&self) -> Option<TlsFiles> {
+        self.tls_cert
+            .clone()
+            .zip(self.tls_key.clone())
+            .map(|(cert, key)| TlsFiles { cert, key })
+    }
 }
 
 impl Default for ServerConfig {
@@ -394,22 +281,31 @@ impl Default for ServerConfig {
             max_connections_per_address: 64,
             request_timeout_s: 30.0,
             header_timeout_s: 10.0,
-            tls: None,
+            tls_cert: None,
+            tls_key: None,
         }
     }
 }
 
 /// A UDP multicast group to join.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Multicast {
     pub group: std::net::Ipv4Addr,
     pub port: u16,
     /// Address of the interface to join on (`0.0.0.0`: the kernel's choice).
+    #[serde(default = "unspecified")]
     pub interface: std::net::Ipv4Addr,
 }
 
-/// ASTERIX listeners, reference quality filter and outputs.
-#[derive(Debug, Clone)]
+fn unspecified() -> std::net::Ipv4Addr {
+    std::net::Ipv4Addr::UNSPECIFIED
+}
+
+/// ASTERIX listeners, reference quality filter and outputs (`[asterix]`; a missing key
+/// takes its default).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct AsterixConfig {
     pub udp: Vec<SocketAddr>,
     pub multicast: Vec<Multicast>,
@@ -648,19 +544,12 @@ impl Config {
                 return Err(invalid(key, "must be at least 1"));
             }
         }
-        let tls = match (s.tls_cert, s.tls_key) {
-            (Some(cert), Some(key)) => Some(TlsFiles {
-                cert: cert.into(),
-                key: key.into(),
-            }),
-            (None, None) => None,
-            _ => {
-                return Err(invalid(
-                    "server.tls_cert",
-                    "tls_cert and tls_key go together",
-                ));
-            }
-        };
+        if s.tls_cert.is_some() != s.tls_key.is_some() {
+            return Err(invalid(
+                "server.tls_cert",
+                "tls_cert and tls_key go together",
+            ));
+        }
         if s.tcp_max_line_bytes < 256 {
             return Err(invalid("server.tcp_max_line_bytes", "must be at least 256"));
         }
@@ -695,52 +584,32 @@ impl Config {
                 ));
             }
         };
-        let asterix = validate_asterix(raw.asterix)?;
+        validate_asterix(&raw.asterix)?;
         let auth = validate_auth(raw.auth, &radars, env)?;
         Ok(Config {
             auth,
-            asterix,
+            asterix: raw.asterix,
             origin,
             frame,
             master,
             mode: raw.network.mode,
             radars,
-            registration: RegistrationConfig {
-                window_s: g.window_s,
-                max_gap_s: g.max_gap_s,
-                min_pairs: g.min_pairs,
-                gate_chi2: g.gate_chi2,
-                max_condition: g.max_condition,
-                max_chi2_per_dof: g.max_chi2_per_dof,
-                weighting: g.weighting,
-                interval_s: g.interval_s,
-                buffer_max_plots: g.buffer_max_plots,
-            },
-            server: ServerConfig {
-                http: s.http,
-                tcp: s.tcp,
-                database: s.database,
-                body_limit_bytes: s.body_limit_bytes,
-                ingest_queue: s.ingest_queue,
-                track_timeout_s: s.track_timeout_s,
-                shutdown_timeout_s: s.shutdown_timeout_s,
-                tcp_max_connections: s.tcp_max_connections,
-                tcp_idle_timeout_s: s.tcp_idle_timeout_s,
-                tcp_max_line_bytes: s.tcp_max_line_bytes,
-                http_max_connections: s.http_max_connections,
-                max_connections_per_address: s.max_connections_per_address,
-                request_timeout_s: s.request_timeout_s,
-                header_timeout_s: s.header_timeout_s,
-                tls,
-            },
+            registration: g,
+            server: s,
         })
     }
 
-    /// Index of a radar by its ASTERIX data source identifier.
-    pub fn radar_by_sac_sic(&self, sac: u8, sic: u8) -> Option<usize> {
+    /// Every radar with its index, in config order.
+    pub fn indexed_radars(&self) -> impl Iterator<Item = (crate::domain::RadarIdx, &RadarConfig)> {
         self.radars
             .iter()
-            .position(|r| r.sac_sic == Some((sac, sic)))
+            .enumerate()
+            .map(|(i, r)| (crate::domain::RadarIdx(i), r))
+    }
+
+    /// One configured radar.
+    pub fn radar(&self, r: crate::domain::RadarIdx) -> &RadarConfig {
+        &self.radars[r.index()]
     }
 
     /// Index of a radar by id.
@@ -749,37 +618,14 @@ impl Config {
     }
 }
 
-fn validate_asterix(a: RawAsterix) -> Result<AsterixConfig, ConfigError> {
-    let addrs = |key: &str, list: Vec<String>| {
-        list.iter()
-            .map(|s| {
-                s.parse::<SocketAddr>()
-                    .map_err(|e| invalid(format!("asterix.{key}"), format!("{s:?}: {e}")))
-            })
-            .collect::<Result<Vec<_>, _>>()
-    };
-    let mut multicast = Vec::new();
-    for (i, m) in a.multicast.into_iter().enumerate() {
-        let key = |k: &str| format!("asterix.multicast[{i}].{k}");
-        let group: std::net::Ipv4Addr = m
-            .group
-            .parse()
-            .map_err(|e| invalid(key("group"), format!("{e}")))?;
-        if !group.is_multicast() {
+fn validate_asterix(a: &AsterixConfig) -> Result<(), ConfigError> {
+    for (i, m) in a.multicast.iter().enumerate() {
+        if !m.group.is_multicast() {
             return Err(invalid(
-                key("group"),
-                format!("{group} is not a multicast group"),
+                format!("asterix.multicast[{i}].group"),
+                format!("{} is not a multicast group", m.group),
             ));
         }
-        let interface = m
-            .interface
-            .parse()
-            .map_err(|e| invalid(key("interface"), format!("{e}")))?;
-        multicast.push(Multicast {
-            group,
-            port: m.port,
-            interface,
-        });
     }
     if a.min_nacp > 11 {
         return Err(invalid("asterix.min_nacp", "NACp runs from 0 to 11"));
@@ -787,21 +633,7 @@ fn validate_asterix(a: RawAsterix) -> Result<AsterixConfig, ConfigError> {
     if a.min_nucp > 9 {
         return Err(invalid("asterix.min_nucp", "NUCp runs from 0 to 9"));
     }
-    positive("asterix.cat062_period_s", a.cat062_period_s)?;
-    Ok(AsterixConfig {
-        udp: addrs("udp", a.udp)?,
-        multicast,
-        tcp: a.tcp,
-        min_nacp: a.min_nacp,
-        min_nucp: a.min_nucp,
-        cat048_destinations: addrs("cat048_destinations", a.cat048_destinations)?,
-        cat062_destinations: addrs("cat062_destinations", a.cat062_destinations)?,
-        cat062_period_s: a.cat062_period_s,
-        system_sac: a.system_sac,
-        system_sic: a.system_sic,
-        service_id: a.service_id,
-        reference_sources: ips("asterix.reference_sources", a.reference_sources)?,
-    })
+    positive("asterix.cat062_period_s", a.cat062_period_s)
 }
 
 fn ips(key: &str, list: Vec<String>) -> Result<Vec<std::net::IpAddr>, ConfigError> {
@@ -845,7 +677,7 @@ fn validate_auth(
                 .iter()
                 .position(|r| &r.id == id)
                 .ok_or_else(|| invalid(format!("{key}.radars"), format!("unknown radar {id:?}")))?;
-            allowed.push(r);
+            allowed.push(crate::domain::RadarIdx(r));
         }
         stations.push(Station {
             name: t.name.clone(),

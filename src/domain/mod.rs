@@ -8,11 +8,32 @@ use nalgebra::Vector3;
 
 pub use params::{BiasCovariance, BiasVector, NamedParams, Param, ParamMask};
 
+/// A radar's position in the configured list: what every per-radar table is indexed by.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct RadarIdx(pub usize);
+
+impl RadarIdx {
+    pub fn index(self) -> usize {
+        self.0
+    }
+
+    /// Every index of `n` radars, in order.
+    pub fn all(n: usize) -> impl Iterator<Item = RadarIdx> {
+        (0..n).map(RadarIdx)
+    }
+}
+
+impl std::fmt::Display for RadarIdx {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "#{}", self.0)
+    }
+}
+
 /// A validated radar plot.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Plot {
-    /// Index into the configured radars.
-    pub radar: usize,
+    /// Which of the configured radars.
+    pub radar: RadarIdx,
     /// Reported time, seconds since the UNIX epoch.
     pub time_s: f64,
     /// Measured slant range.
@@ -54,13 +75,13 @@ impl Corrections {
 
     /// One correction per radar for `n` radars (zero for radars added since the run).
     pub fn padded(&self, n: usize) -> Vec<BiasVector> {
-        (0..n).map(|r| self.of(r)).collect()
+        RadarIdx::all(n).map(|r| self.of(r)).collect()
     }
 
     /// The correction of one radar (zero for a radar added after the last run).
-    pub fn of(&self, radar: usize) -> BiasVector {
+    pub fn of(&self, radar: RadarIdx) -> BiasVector {
         self.biases
-            .get(radar)
+            .get(radar.index())
             .copied()
             .unwrap_or_else(BiasVector::zeros)
     }

@@ -6,6 +6,8 @@
 //! allows the actions that change state and, with `auth.operator_reads`, the reads.
 
 use sha2::{Digest, Sha256};
+
+use crate::domain::RadarIdx;
 use subtle::ConstantTimeEq;
 
 /// A token's SHA-256.
@@ -37,7 +39,7 @@ pub struct Station {
     pub name: String,
     pub hash: TokenHash,
     /// Radar indices.
-    pub radars: Vec<usize>,
+    pub radars: Vec<RadarIdx>,
     pub references: bool,
 }
 
@@ -62,7 +64,7 @@ impl Principal {
         }
     }
 
-    pub fn may_send_for(&self, radar: usize) -> bool {
+    pub fn may_send_for(&self, radar: RadarIdx) -> bool {
         matches!(self, Principal::Station(s) if s.radars.contains(&radar))
     }
 
@@ -127,7 +129,7 @@ mod tests {
             stations: vec![Station {
                 name: "b-station".into(),
                 hash: TokenHash::of("s3cret-b"),
-                radars: vec![1],
+                radars: vec![RadarIdx(1)],
                 references: false,
             }],
             operators: vec![Operator {
@@ -145,7 +147,7 @@ mod tests {
     fn tokens_identify_their_principal_only() {
         let a = config();
         let s = a.identify("s3cret-b").unwrap();
-        assert!(s.may_send_for(1) && !s.may_send_for(0) && !s.is_operator());
+        assert!(s.may_send_for(RadarIdx(1)) && !s.may_send_for(RadarIdx(0)) && !s.is_operator());
         assert!(!s.may_send_references());
         // SHA-256("secret").
         assert!(a.identify("secret").unwrap().is_operator());

@@ -10,7 +10,7 @@ use nalgebra::Vector3;
 use serde::Deserialize;
 
 use crate::config::Config;
-use crate::domain::{Plot, ReferencePoint};
+use crate::domain::{Plot, RadarIdx, ReferencePoint};
 use crate::geometry::{Frame, Geodetic, geodetic_to_ecef};
 
 /// Why one input object was refused.
@@ -23,7 +23,7 @@ pub struct InputError {
     /// Malformed JSON (as opposed to a well-formed but invalid object).
     pub syntax: bool,
     /// The plot's radar, when it was known.
-    pub radar: Option<usize>,
+    pub radar: Option<RadarIdx>,
 }
 
 impl InputError {
@@ -77,7 +77,7 @@ struct RawReference<'a> {
 /// Parses plots and references against one configuration (radar ids, frame).
 #[derive(Debug, Clone)]
 pub struct Parser {
-    radars: HashMap<String, usize>,
+    radars: HashMap<String, RadarIdx>,
     frame: Frame,
 }
 
@@ -88,7 +88,7 @@ impl Parser {
                 .radars
                 .iter()
                 .enumerate()
-                .map(|(i, r)| (r.id.clone(), i))
+                .map(|(i, r)| (r.id.clone(), RadarIdx(i)))
                 .collect(),
             frame: config.frame,
         }
@@ -121,7 +121,7 @@ impl Parser {
         })
     }
 
-    fn check_plot(radar: usize, raw: RawPlot, frame: Frame) -> Result<Plot, InputError> {
+    fn check_plot(radar: RadarIdx, raw: RawPlot, frame: Frame) -> Result<Plot, InputError> {
         finite("time", raw.time)?;
         finite("range_m", raw.range_m)?;
         if raw.range_m <= 0.0 {
@@ -311,7 +311,7 @@ impl Plot {
     /// The plot as one line of the input format.
     pub fn to_json(&self, config: &Config) -> String {
         let mut v = serde_json::json!({
-            "radar": config.radars[self.radar].id,
+            "radar": config.radar(self.radar).id,
             "time": self.time_s,
             "range_m": self.range_m,
             "azimuth_deg": self.azimuth_rad.to_degrees().rem_euclid(360.0),
@@ -411,7 +411,7 @@ mod tests {
         let p = parser()
             .plot(r#"{"radar":"A","time":1700000012.5,"range_m":123456.7,"azimuth_deg":45.123,"target":"a0001f","altitude_m":10500.0,"track":17,"extra":[1]}"#)
             .unwrap();
-        assert_eq!(p.radar, 0);
+        assert_eq!(p.radar, RadarIdx(0));
         assert_eq!(p.track, Some(17));
         assert_eq!(p.target.as_deref(), Some("a0001f"));
         assert!((p.azimuth_rad - 45.123f64.to_radians()).abs() < 1e-15);

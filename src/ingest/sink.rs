@@ -10,7 +10,7 @@ use tokio::sync::{mpsc, watch};
 use super::Parser;
 use super::asterix::{StationStatus, Translator};
 use crate::config::Config;
-use crate::domain::{Corrections, Plot, ReferencePoint};
+use crate::domain::{Corrections, Plot, RadarIdx, ReferencePoint};
 use crate::infra::telemetry::Telemetry;
 use crate::output::Publisher;
 
@@ -51,12 +51,12 @@ impl Live {
 pub struct StationBoard(Mutex<Vec<StationStatus>>);
 
 impl StationBoard {
-    pub fn update(&self, radar: usize, apply: impl FnOnce(&mut StationStatus)) {
+    pub fn update(&self, radar: RadarIdx, apply: impl FnOnce(&mut StationStatus)) {
         let mut all = self.0.lock().unwrap_or_else(PoisonError::into_inner);
-        if all.len() <= radar {
-            all.resize(radar + 1, StationStatus::default());
+        if all.len() <= radar.index() {
+            all.resize(radar.index() + 1, StationStatus::default());
         }
-        apply(&mut all[radar]);
+        apply(&mut all[radar.index()]);
     }
 
     /// The status of every radar heard from so far, by radar index.
@@ -151,10 +151,10 @@ impl Sink {
     }
 
     /// Counts a refusal by radar (when known) and reason.
-    pub fn refuse(&self, radar: Option<usize>, reason: &str) {
+    pub fn refuse(&self, radar: Option<RadarIdx>, reason: &str) {
         let config = self.config();
         let radar = radar
-            .and_then(|r| config.radars.get(r))
+            .and_then(|r| config.radars.get(r.index()))
             .map_or("unknown", |r| r.id.as_str());
         self.telemetry.refuse(radar, reason);
     }

@@ -115,7 +115,7 @@ where
                         sink.refuse(Some(p.radar), "forbidden");
                         Some(format!(
                             "this token may not send for radar {}",
-                            live.config.radars[p.radar].id
+                            live.config.radar(p.radar).id
                         ))
                     }
                     Ok(p) => {

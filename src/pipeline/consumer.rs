@@ -308,7 +308,7 @@ impl Consumer {
     fn count(&self, plots: &[Plot]) {
         let mut per_radar = vec![(0u64, f64::NEG_INFINITY); self.config.radars.len()];
         for p in plots {
-            if let Some((n, newest)) = per_radar.get_mut(p.radar) {
+            if let Some((n, newest)) = per_radar.get_mut(p.radar.index()) {
                 *n += 1;
                 *newest = newest.max(p.time_s);
             }

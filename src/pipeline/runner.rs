@@ -13,7 +13,7 @@ use tokio_util::sync::CancellationToken;
 
 use super::consumer::Reader;
 use super::{PipelineError, StreamEvent};
-use crate::domain::{BiasVector, Corrections};
+use crate::domain::{BiasVector, Corrections, RadarIdx};
 use crate::infra::telemetry::{OutcomeLabel, Telemetry};
 use crate::ingest::Live;
 use crate::registration::{Status, register};
@@ -27,12 +27,12 @@ pub struct Estimates {
 }
 
 impl Estimates {
-    pub fn in_force(&self, radar: usize) -> Option<&StoredEstimate> {
-        self.in_force.get(radar).and_then(Option::as_ref)
+    pub fn in_force(&self, radar: RadarIdx) -> Option<&StoredEstimate> {
+        self.in_force.get(radar.index()).and_then(Option::as_ref)
     }
 
-    pub fn latest(&self, radar: usize) -> Option<&StoredEstimate> {
-        self.latest.get(radar).and_then(Option::as_ref)
+    pub fn latest(&self, radar: RadarIdx) -> Option<&StoredEstimate> {
+        self.latest.get(radar.index()).and_then(Option::as_ref)
     }
 
     fn corrections(&self) -> Corrections {

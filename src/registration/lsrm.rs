@@ -1114,7 +1114,7 @@ mod tests {
                     let site = &config.radars[radar].site;
                     let (range, az) = site.observe(bias[2], bias[3], &p);
                     b.plot(&Plot {
-                        radar,
+                        radar: crate::domain::RadarIdx(radar),
                         time_s: t,
                         range_m: range + bias[0],
                         azimuth_rad: az + bias[1],

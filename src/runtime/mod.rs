@@ -130,7 +130,7 @@ impl Running {
 fn check_exposure(config: &Config, listeners: &Listeners) -> Result<(), RuntimeError> {
     for l in [&listeners.http, &listeners.tcp] {
         let addr = l.local_addr()?;
-        if !addr.ip().is_loopback() && config.auth.enabled() && config.server.tls.is_none() {
+        if !addr.ip().is_loopback() && config.auth.enabled() && config.server.tls().is_none() {
             tracing::warn!(%addr, "tokens travel in clear text: set server.tls_cert and server.tls_key");
         }
         if !addr.ip().is_loopback() && !config.auth.enabled() {
@@ -180,7 +180,7 @@ pub async fn start(
     let store = Store::open(&config.server.database).await?;
     let telemetry = Arc::new(Telemetry::new());
     let server = config.server.clone();
-    let tls = match &server.tls {
+    let tls = match &server.tls() {
         Some(files) => Some(crate::infra::tls::acceptor(files)?),
         None => None,
     };

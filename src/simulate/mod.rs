@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{Config, ConfigError};
 use crate::domain::params::{NamedParams, Param};
-use crate::domain::{Plot, ReferencePoint};
+use crate::domain::{Plot, RadarIdx, ReferencePoint};
 use crate::geometry::{Frame, Geodetic, geodetic_to_ecef};
 use crate::registration::RadarEstimate;
 use trajectory::Trajectory;
@@ -498,7 +498,7 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
                     + noise * rc.azimuth_sigma_rad * unit.sample(&mut rng))
                 .rem_euclid(TAU);
                 plots.push(Plot {
-                    radar,
+                    radar: RadarIdx(radar),
                     time_s: t + b[Param::TimeOffset.slot()],
                     range_m,
                     azimuth_rad: if azimuth >= TAU { 0.0 } else { azimuth },

@@ -12,7 +12,7 @@ use crate::alignment::{Observations, align};
 use crate::config::Config;
 use crate::domain::Plot;
 use crate::domain::params::BiasVector;
-use crate::domain::percentile;
+use crate::domain::{RadarIdx, percentile};
 use crate::geometry::{Frame, east_north_projection, ecef_to_geodetic, enu_basis};
 
 /// White-acceleration process noise, (m/s²)².
@@ -105,7 +105,7 @@ struct Track {
     reported_altitude_m: Option<f64>,
     updates: u64,
     /// Each contributing radar's latest plot.
-    views: Vec<(usize, LastPlot)>,
+    views: Vec<(RadarIdx, LastPlot)>,
 }
 
 /// A radar's latest plot of a track and the correction it was given.
@@ -197,14 +197,14 @@ impl TrackTable {
     pub fn key<'p>(config: &Config, plot: &'p Plot) -> Option<std::borrow::Cow<'p, str>> {
         match (&plot.target, plot.track) {
             (Some(t), _) => Some(std::borrow::Cow::Borrowed(t)),
-            (None, Some(n)) => Some(format!("{}/{n}", config.radars[plot.radar].id).into()),
+            (None, Some(n)) => Some(format!("{}/{n}", config.radar(plot.radar).id).into()),
             (None, None) => None,
         }
     }
 
     /// Feeds one plot corrected with `bias`; false when it updated no track.
     pub fn feed(&mut self, config: &Config, plot: &Plot, bias: &BiasVector) -> bool {
-        let radar = &config.radars[plot.radar];
+        let radar = config.radar(plot.radar);
         let alt = plot.altitude_m.unwrap_or(0.0);
         let Some(corrected) = radar.site.locate(bias, plot.range_m, plot.azimuth_rad, alt) else {
             return false;
@@ -300,20 +300,20 @@ impl TrackTable {
             radars: t
                 .views
                 .iter()
-                .map(|(r, _)| config.radars[*r].id.clone())
+                .map(|(r, _)| config.radar(*r).id.clone())
                 .collect(),
             updates: t.updates,
             detail: detail.then(|| {
                 t.views
                     .iter()
                     .filter_map(|(r, v)| {
-                        let site = &config.radars[*r].site;
+                        let site = &config.radar(*r).site;
                         let at = |b: &BiasVector| {
                             site.locate(b, v.range_m, v.azimuth_rad, v.altitude_m)
                                 .map(|l| Position::from_common(self.frame, &l.position))
                         };
                         Some(RadarView {
-                            radar: config.radars[*r].id.clone(),
+                            radar: config.radar(*r).id.clone(),
                             time: v.time_s,
                             raw: at(&BiasVector::zeros())?,
                             corrected: at(&v.bias)?,

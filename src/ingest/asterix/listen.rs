@@ -11,6 +11,7 @@ use tokio_util::sync::CancellationToken;
 
 use super::Decoded;
 use crate::asterix::DecodeError;
+use crate::domain::RadarIdx;
 use crate::infra::limits::{ConnectionLimit, accept_loop};
 use crate::ingest::sink::{Batch, Sink};
 
@@ -77,7 +78,7 @@ async fn accept(sink: &Sink, d: Decoded, peer: SocketAddr, wait: bool) {
         sink.submit(Batch::Plots(d.plots)).await;
         return;
     }
-    let radars: Vec<usize> = d.plots.iter().map(|p| p.radar).collect();
+    let radars: Vec<RadarIdx> = d.plots.iter().map(|p| p.radar).collect();
     if !sink.try_submit(Batch::Plots(d.plots)) {
         for r in radars {
             sink.refuse(Some(r), "udp_queue_full");

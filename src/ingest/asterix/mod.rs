@@ -25,17 +25,17 @@ use crate::asterix::cat048::{self, TargetReport};
 use crate::asterix::{self, DecodeError, Event, Message, address_id, mode3a_id};
 use crate::config::Config;
 use crate::domain::params::BiasVector;
-use crate::domain::{Plot, ReferencePoint};
+use crate::domain::{Plot, RadarIdx, ReferencePoint};
 use crate::geometry::{Frame, Geodetic, geodetic_to_ecef};
 
 /// A decoded record that was not used: for which radar (when known) and why.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Unused {
-    pub radar: Option<usize>,
+    pub radar: Option<RadarIdx>,
     pub reason: &'static str,
 }
 
-fn unused(radar: Option<usize>, reason: &'static str) -> Unused {
+fn unused(radar: Option<RadarIdx>, reason: &'static str) -> Unused {
     Unused { radar, reason }
 }
 
@@ -90,7 +90,7 @@ pub struct Decoded {
 /// One CAT034 message of a known radar, with its resolved time.
 #[derive(Debug)]
 pub struct ServiceReport {
-    pub radar: usize,
+    pub radar: RadarIdx,
     pub message: ServiceMessage,
     pub time_s: Option<f64>,
 }
@@ -106,7 +106,7 @@ pub struct RecordCounts {
 /// Turns decoded ASTERIX into plots and references for one configuration.
 #[derive(Debug, Clone)]
 pub struct Translator {
-    by_source: HashMap<(u8, u8), usize>,
+    by_source: HashMap<(u8, u8), RadarIdx>,
     frame: Frame,
     origin: Option<crate::geometry::SiteGeometry>,
     min_nacp: u8,
@@ -128,7 +128,7 @@ impl Translator {
                 .radars
                 .iter()
                 .enumerate()
-                .filter_map(|(i, r)| r.sac_sic.map(|s| (s, i)))
+                .filter_map(|(i, r)| r.sac_sic.map(|s| (s, RadarIdx(i))))
                 .collect(),
             frame: config.frame,
             origin: config.origin.clone(),
@@ -139,7 +139,7 @@ impl Translator {
         }
     }
 
-    pub fn radar(&self, sac: u8, sic: u8) -> Option<usize> {
+    pub fn radar(&self, sac: u8, sic: u8) -> Option<RadarIdx> {
         self.by_source.get(&(sac, sic)).copied()
     }
 
@@ -264,7 +264,7 @@ impl Translator {
                 Message::TargetReport(r) => {
                     out.records.cat048 += 1;
                     let plot = self.plot(&r, reference_s).and_then(|p| {
-                        if admitted(&self.sources[p.radar], source) {
+                        if admitted(&self.sources[p.radar.index()], source) {
                             Ok(p)
                         } else {
                             Err(unused(Some(p.radar), "asterix_source_not_allowed"))
@@ -280,7 +280,7 @@ impl Translator {
                                 corrected_record(
                                     config,
                                     &plot,
-                                    &biases[plot.radar],
+                                    &biases[plot.radar.index()],
                                     &record,
                                     records,
                                 );
@@ -293,7 +293,7 @@ impl Translator {
                 Message::Service(m) => {
                     out.records.cat034 += 1;
                     match self.radar(m.sac, m.sic) {
-                        Some(radar) if !admitted(&self.sources[radar], source) => out
+                        Some(radar) if !admitted(&self.sources[radar.index()], source) => out
                             .unused
                             .push(unused(Some(radar), "asterix_source_not_allowed")),
                         Some(radar) => {
@@ -344,7 +344,7 @@ fn corrected_record(
     if bias.iter().all(|b| *b == 0.0) {
         return;
     }
-    let site = &config.radars[plot.radar].site;
+    let site = &config.radar(plot.radar).site;
     if let Some((range_m, azimuth_rad)) = site.correct(
         bias,
         plot.range_m,
@@ -398,7 +398,7 @@ mod tests {
             }
         );
         let p = &d.plots[0];
-        assert_eq!(p.radar, 0);
+        assert_eq!(p.radar, RadarIdx(0));
         assert_eq!(p.time_s, 1_700_006_400.0 + 27354.6015625);
         assert_eq!(p.range_m, 197.68359375 * 1852.0);
         assert_eq!(p.target.as_deref(), Some("3C660C"));
@@ -499,7 +499,7 @@ mod tests {
         assert!(other.plots.is_empty());
         assert_eq!(
             other.unused,
-            vec![unused(Some(0), "asterix_source_not_allowed")]
+            vec![unused(Some(RadarIdx(0)), "asterix_source_not_allowed")]
         );
         assert_eq!(t.decode(&config, &sample_block(), 0.0, None).plots.len(), 1);
     }

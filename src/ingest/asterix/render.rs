@@ -32,7 +32,7 @@ pub fn address_of(target: &str) -> u32 {
 
 /// A plot as the CAT048 report its radar would send, `shift_s` added to its time.
 pub fn plot_report(config: &Config, p: &Plot, shift_s: f64) -> Option<TargetReport> {
-    let (sac, sic) = config.radars[p.radar].sac_sic?;
+    let (sac, sic) = config.radar(p.radar).sac_sic?;
     Some(TargetReport {
         sac,
         sic,
