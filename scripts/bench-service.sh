@@ -4,12 +4,14 @@
 #   plot-to-track latency at a steady rate, one registration run over an hour of
 #   five-radar traffic.
 # Usage: scripts/bench-service.sh [REPEAT]   (REPEAT copies of the 1500 s scenario)
+#        GRIDLOCK_BIN=/path/to/gridlock scripts/bench-service.sh   (another build, e.g. an
+#        older commit's, for a side-by-side comparison; nothing is built then)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 REPEAT=${1:-100}
-BIN=target/release/gridlock
+BIN=${GRIDLOCK_BIN:-target/release/gridlock}
 SCENARIO=config/scenarios/five-radar.toml
-cargo build --release --quiet
+[ -n "${GRIDLOCK_BIN:-}" ] || cargo build --release --quiet
 DIR=$(mktemp -d)
 HTTP=127.0.0.1:18080
 TCP=127.0.0.1:17001

@@ -6,7 +6,8 @@
 //! removes them.
 //!
 //! # Layers
-//! A module imports only from the layers below it (docs/ARCHITECTURE.md has the picture).
+//! A module imports only from its own layer and those below it (docs/ARCHITECTURE.md has
+//! the picture; `tests/layers.rs` checks every `crate::` path against this list).
 //!
 //! 1. Foundations, importing nothing of the crate but each other downward:
 //!    - [`domain`]: validated plots and reference positions, the six bias parameters,

@@ -259,28 +259,42 @@ impl Store {
             .fetch_one(&mut *tx)
             .await?
             .get(0);
-            for (position, name) in s.parameters.iter().enumerate() {
-                sqlx::query(
-                    "INSERT INTO estimate_parameters (estimate_id, position, name) VALUES (?, ?, ?)",
+            // One statement for each child table: a run stays one short transaction.
+            if !s.parameters.is_empty() {
+                sqlx::QueryBuilder::<sqlx::Sqlite>::new(
+                    "INSERT INTO estimate_parameters (estimate_id, position, name) ",
                 )
-                .bind(estimate_id)
-                .bind(position as i64)
-                .bind(name)
+                .push_values(
+                    s.parameters.iter().enumerate(),
+                    |mut b, (position, name)| {
+                        b.push_bind(estimate_id)
+                            .push_bind(position as i64)
+                            .push_bind(name);
+                    },
+                )
+                .build()
                 .execute(&mut *tx)
                 .await?;
             }
-            for (row, values) in s.covariance.iter().enumerate() {
-                for (col, value) in values.iter().enumerate() {
-                    sqlx::query(
-                        "INSERT INTO estimate_covariance (estimate_id, row_index, col_index, value) VALUES (?, ?, ?, ?)",
-                    )
-                    .bind(estimate_id)
-                    .bind(row as i64)
-                    .bind(col as i64)
-                    .bind(value)
-                    .execute(&mut *tx)
-                    .await?;
-                }
+            let cells = s.covariance.iter().enumerate().flat_map(|(row, values)| {
+                values
+                    .iter()
+                    .enumerate()
+                    .map(move |(col, value)| (row, col, *value))
+            });
+            if s.covariance.iter().any(|r| !r.is_empty()) {
+                sqlx::QueryBuilder::<sqlx::Sqlite>::new(
+                    "INSERT INTO estimate_covariance (estimate_id, row_index, col_index, value) ",
+                )
+                .push_values(cells, |mut b, (row, col, value)| {
+                    b.push_bind(estimate_id)
+                        .push_bind(row as i64)
+                        .push_bind(col as i64)
+                        .push_bind(value);
+                })
+                .build()
+                .execute(&mut *tx)
+                .await?;
             }
             stored.push(s);
         }
