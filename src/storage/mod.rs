@@ -17,7 +17,7 @@ use sqlx::sqlite::{
 };
 
 use crate::config::Mode;
-use crate::domain::params::{BiasVector, NamedParams, correlation};
+use crate::domain::params::{BiasVector, NamedParams, Param, correlation};
 use crate::registration::{NetworkSolution, RadarEstimate, Status};
 
 #[derive(Debug, thiserror::Error)]
@@ -226,7 +226,7 @@ impl Store {
         let mut stored = Vec::with_capacity(run.solution.estimates.len());
         for e in &run.solution.estimates {
             let s = StoredEstimate::from_engine(e, run_id, &finished_at);
-            let estimate_id: i64 = sqlx::query(
+            let mut insert = sqlx::query(
                 "INSERT INTO estimates (run_id, radar, reference_radar, status, pairs, rejected_pairs,
                     residual_rms_m, chi2_per_dof, condition_number, estimated_at,
                     range_offset_m, azimuth_offset_deg, site_east_m, site_north_m, range_gain, time_offset_s,
@@ -243,22 +243,14 @@ impl Store {
             .bind(s.residual_rms_m)
             .bind(s.chi2_per_dof)
             .bind(s.condition)
-            .bind(&finished_at)
-            .bind(s.params.range_offset_m)
-            .bind(s.params.azimuth_offset_deg)
-            .bind(s.params.site_east_m)
-            .bind(s.params.site_north_m)
-            .bind(s.params.range_gain)
-            .bind(s.params.time_offset_s)
-            .bind(s.sigma.range_offset_m)
-            .bind(s.sigma.azimuth_offset_deg)
-            .bind(s.sigma.site_east_m)
-            .bind(s.sigma.site_north_m)
-            .bind(s.sigma.range_gain)
-            .bind(s.sigma.time_offset_s)
-            .fetch_one(&mut *tx)
-            .await?
-            .get(0);
+            .bind(&finished_at);
+            // Parameters, then sigmas, each in slot order (the columns' order).
+            for named in [&s.params, &s.sigma] {
+                for p in Param::ALL {
+                    insert = insert.bind(named.get(p));
+                }
+            }
+            let estimate_id: i64 = insert.fetch_one(&mut *tx).await?.get(0);
             // One statement for each child table: a run stays one short transaction.
             if !s.parameters.is_empty() {
                 sqlx::QueryBuilder::<sqlx::Sqlite>::new(
@@ -489,7 +481,6 @@ fn estimate_from_row(r: &SqliteRow) -> Result<StoredEstimate, StorageError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::domain::params::Param;
 
     /// An estimate written and read back is the same, typed, with its covariance.
     #[tokio::test]
