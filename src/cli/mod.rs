@@ -462,7 +462,7 @@ pub async fn serve(args: &ServeArgs) -> Result<(), CliError> {
             _ = &mut stop => break,
             _ = reload => {
                 // A bad file leaves the running configuration in force.
-                if let Err(e) = crate::api::Reload::reload_from_source(&*running.reloader, Some("SIGHUP")) {
+                if let Err(e) = running.reloader.reload_file(Some("SIGHUP")) {
                     tracing::error!(error = %e, "SIGHUP: configuration not reloaded");
                 }
             }

@@ -105,7 +105,6 @@ struct Runner {
 /// Restores the estimates in force from the database (so corrections survive a
 /// restart) and starts the runner. Returns its handle, the corrections it publishes and
 /// its task.
-#[allow(clippy::too_many_arguments)]
 pub async fn spawn(
     store: Store,
     reader: Reader,

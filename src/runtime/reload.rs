@@ -84,15 +84,19 @@ impl Reloader {
             restart_needed,
         })
     }
-}
 
-impl crate::api::Reload for Reloader {
     /// Reloads from the file the service was started with.
-    fn reload_from_source(&self, by: Option<&str>) -> Result<ReloadSummary, ReloadError> {
+    pub fn reload_file(&self, by: Option<&str>) -> Result<ReloadSummary, ReloadError> {
         let path = self.source.get().ok_or_else(|| {
             ReloadError::Refused("the service was not started from a file".into())
         })?;
         let next = Config::load(path).map_err(|e| ReloadError::Refused(e.to_string()))?;
         self.reload(next, by)
+    }
+}
+
+impl crate::api::Reload for Reloader {
+    fn reload_from_source(&self, by: Option<&str>) -> Result<ReloadSummary, ReloadError> {
+        self.reload_file(by)
     }
 }
