@@ -9,8 +9,8 @@ use std::time::Duration;
 use axum::Json;
 use axum::Router;
 use axum::body::Bytes;
-use axum::extract::rejection::BytesRejection;
-use axum::extract::{DefaultBodyLimit, FromRef, Path, Query, State};
+use axum::extract::rejection::{BytesRejection, PathRejection, QueryRejection};
+use axum::extract::{DefaultBodyLimit, FromRef, FromRequestParts, Path, Query, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
@@ -18,6 +18,7 @@ use futures_util::Stream;
 use futures_util::StreamExt;
 use serde::Deserialize;
 use tokio::sync::broadcast;
+use tokio_util::sync::CancellationToken;
 use utoipa::OpenApi;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
@@ -67,6 +68,8 @@ pub struct ApiState {
     pub reload: Arc<dyn Reload>,
     /// The NDJSON TCP listener's connections.
     pub tcp_limit: ConnectionLimit,
+    /// Cancelled at shutdown: event streams end then.
+    pub shutdown: CancellationToken,
 }
 
 /// Everything a handler can answer with besides success.
@@ -91,6 +94,8 @@ pub enum AppError {
     BadRequest(String),
     #[error("a valid bearer token is required")]
     Unauthorized,
+    #[error("method not allowed on this endpoint")]
+    MethodNotAllowed,
     #[error("{message}")]
     Forbidden {
         message: String,
@@ -119,6 +124,7 @@ impl AppError {
             AppError::Overloaded => "overloaded",
             AppError::NotFound(_) | AppError::BadRequest(_) => "bad_request",
             AppError::Unauthorized => "unauthenticated",
+            AppError::MethodNotAllowed => "method_not_allowed",
             AppError::Forbidden { .. } => "forbidden",
             AppError::Internal(_) => "internal",
         }
@@ -130,6 +136,28 @@ impl From<StorageError> for AppError {
         AppError::Internal(e.to_string())
     }
 }
+
+impl From<QueryRejection> for AppError {
+    fn from(e: QueryRejection) -> Self {
+        AppError::BadRequest(e.body_text())
+    }
+}
+
+impl From<PathRejection> for AppError {
+    fn from(e: PathRejection) -> Self {
+        AppError::BadRequest(e.body_text())
+    }
+}
+
+/// A query string, its refusal answered as JSON like every other error.
+#[derive(FromRequestParts)]
+#[from_request(via(Query), rejection(AppError))]
+struct ApiQuery<T>(T);
+
+/// A path parameter, its refusal answered as JSON.
+#[derive(FromRequestParts)]
+#[from_request(via(Path), rejection(AppError))]
+struct ApiPath<T>(T);
 
 impl From<PipelineError> for AppError {
     fn from(e: PipelineError) -> Self {
@@ -146,6 +174,7 @@ impl IntoResponse for AppError {
             AppError::TooLarge => StatusCode::PAYLOAD_TOO_LARGE,
             AppError::Overloaded => StatusCode::SERVICE_UNAVAILABLE,
             AppError::Unauthorized => StatusCode::UNAUTHORIZED,
+            AppError::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
             AppError::Forbidden { .. } => StatusCode::FORBIDDEN,
             AppError::Internal(detail) => {
                 tracing::error!(%detail, "internal error");
@@ -225,6 +254,7 @@ pub fn router(state: ApiState) -> Router {
     let (router, _) = documented_routes().split_for_parts();
     router
         .fallback(|| async { AppError::NotFound("no such endpoint".into()) })
+        .method_not_allowed_fallback(|| async { AppError::MethodNotAllowed })
         .layer(axum::middleware::from_fn_with_state(
             state.sink.clone(),
             authorize,
@@ -262,11 +292,11 @@ async fn authorize(
         .and_then(crate::infra::auth::bearer)
         .and_then(|t| auth.identify(t));
     let ingest = matches!(path, "/api/v1/plots" | "/api/v1/reference");
-    let needs_operator = if request.method() == axum::http::Method::GET {
-        auth.operator_reads
-    } else {
-        !ingest
-    };
+    let read = matches!(
+        *request.method(),
+        axum::http::Method::GET | axum::http::Method::HEAD
+    );
+    let needs_operator = if read { auth.operator_reads } else { !ingest };
     let refusal = match &principal {
         None if needs_operator || ingest => Some(AppError::Unauthorized),
         Some(p) if needs_operator && !p.is_operator() => Some(AppError::Forbidden {
@@ -326,7 +356,8 @@ fn is_ndjson(headers: &HeaderMap) -> bool {
     headers
         .get(header::CONTENT_TYPE)
         .and_then(|v| v.to_str().ok())
-        .is_some_and(|v| v.starts_with("application/x-ndjson"))
+        // Media types are case-insensitive (RFC 9110).
+        .is_some_and(|v| v.to_ascii_lowercase().starts_with("application/x-ndjson"))
 }
 
 /// Parses a whole batch (a JSON array, or NDJSON): all of it or none of it.
@@ -569,8 +600,8 @@ fn limit(q: &Limit) -> Result<i64, AppError> {
 async fn history(
     State(sink): State<Sink>,
     State(store): State<storage::Reader>,
-    Path(radar): Path<String>,
-    Query(q): Query<Limit>,
+    ApiPath(radar): ApiPath<String>,
+    ApiQuery(q): ApiQuery<Limit>,
 ) -> Result<Json<HistoryResponse>, AppError> {
     if sink.config().radar_index(&radar).is_none() {
         return Err(AppError::NotFound(format!("unknown radar {radar:?}")));
@@ -626,7 +657,7 @@ async fn reload_config(
         (status = 400, description = "Bad limit", body = ErrorBody), (status = 500, description = "Internal error", body = ErrorBody)))]
 async fn runs(
     State(store): State<storage::Reader>,
-    Query(q): Query<Limit>,
+    ApiQuery(q): ApiQuery<Limit>,
 ) -> Result<Json<RunsResponse>, AppError> {
     let runs = store.runs(limit(&q)?).await?;
     Ok(Json(RunsResponse { runs }))
@@ -643,7 +674,7 @@ struct Detail {
     responses((status = 200, description = "Live corrected tracks", body = TracksResponse), (status = 500, description = "Internal error", body = ErrorBody)))]
 async fn tracks(
     State(pipeline): State<Reader>,
-    Query(d): Query<Detail>,
+    ApiQuery(d): ApiQuery<Detail>,
 ) -> Result<Json<TracksResponse>, AppError> {
     let tracks = pipeline.tracks(d.detail).await?;
     Ok(Json(TracksResponse { tracks }))
@@ -655,7 +686,7 @@ async fn tracks(
         (status = 404, description = "No live track", body = ErrorBody), (status = 500, description = "Internal error", body = ErrorBody)))]
 async fn track(
     State(pipeline): State<Reader>,
-    Path(target): Path<String>,
+    ApiPath(target): ApiPath<String>,
 ) -> Result<Json<TrackView>, AppError> {
     pipeline
         .track(&target)
@@ -668,6 +699,7 @@ async fn track(
     responses((status = 200, description = "Server-Sent Events: `track` (a TrackView) on every update, `run` (a RunRecord) when a registration run finishes", content_type = "text/event-stream")))]
 async fn track_stream(
     State(events): State<broadcast::Sender<StreamEvent>>,
+    State(shutdown): State<CancellationToken>,
 ) -> Sse<impl Stream<Item = Result<Event, Infallible>>> {
     let rx = events.subscribe();
     let stream = tokio_stream::wrappers::BroadcastStream::new(rx).filter_map(|msg| async move {
@@ -678,6 +710,8 @@ async fn track_stream(
         };
         event.ok().map(Ok)
     });
+    // A stream ends at shutdown rather than holding the drain to its deadline.
+    let stream = stream.take_until(shutdown.cancelled_owned());
     Sse::new(stream).keep_alive(KeepAlive::default())
 }
 

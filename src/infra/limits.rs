@@ -92,6 +92,9 @@ impl Drop for Slot {
     }
 }
 
+const ACCEPT_BACKOFF_MIN: std::time::Duration = std::time::Duration::from_millis(10);
+const ACCEPT_BACKOFF_MAX: std::time::Duration = std::time::Duration::from_secs(1);
+
 /// Accepts on `listener` until shutdown. An admitted connection runs `handle` on its own
 /// task, holding its slot until it ends; a refused one gets `refusal` (when given) and is
 /// closed. On shutdown the loop waits for every connection task to end.
@@ -107,13 +110,24 @@ pub async fn accept_loop<H, F>(
     F: Future<Output = ()> + Send + 'static,
 {
     let tracker = tokio_util::task::TaskTracker::new();
+    // After an accept error (out of file descriptors, say) the loop waits before the next
+    // try, doubling up to a second, so it does not spin on a condition that persists.
+    let mut backoff = ACCEPT_BACKOFF_MIN;
     loop {
         let (mut stream, peer) = tokio::select! {
             _ = shutdown.cancelled() => break,
             accepted = listener.accept() => match accepted {
-                Ok(a) => a,
+                Ok(a) => {
+                    backoff = ACCEPT_BACKOFF_MIN;
+                    a
+                }
                 Err(e) => {
-                    tracing::warn!(error = %e, listener = what, "accept");
+                    tracing::warn!(error = %e, listener = what, retry_in = ?backoff, "accept");
+                    tokio::select! {
+                        _ = shutdown.cancelled() => break,
+                        _ = tokio::time::sleep(backoff) => {}
+                    }
+                    backoff = (backoff * 2).min(ACCEPT_BACKOFF_MAX);
                     continue;
                 }
             },

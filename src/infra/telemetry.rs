@@ -60,6 +60,8 @@ pub struct AsterixLabel {
 pub struct Telemetry {
     registry: Registry,
     pub plots_accepted: Family<RadarLabel, Counter>,
+    /// GPS/ADS-B reference positions accepted.
+    pub references_accepted: Counter,
     /// Newest plot time per radar, UNIX seconds.
     pub last_plot_time: Family<RadarLabel, FloatGauge>,
     pub rejected: Family<RefusalLabels, Counter>,
@@ -91,6 +93,7 @@ impl Telemetry {
         let t = Telemetry {
             plots_accepted: Family::default(),
             last_plot_time: Family::default(),
+            references_accepted: Counter::default(),
             rejected: Family::default(),
             ingest_queue_depth: Gauge::default(),
             tcp_connections: Gauge::default(),
@@ -113,6 +116,11 @@ impl Telemetry {
             "plots_accepted",
             "Plots accepted, per radar",
             t.plots_accepted.clone(),
+        );
+        r.register(
+            "references_accepted",
+            "GPS/ADS-B reference positions accepted",
+            t.references_accepted.clone(),
         );
         r.register(
             "last_plot_time_seconds",

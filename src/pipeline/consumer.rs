@@ -271,7 +271,10 @@ impl Consumer {
                 self.latency_s.push_back(latency);
                 self.telemetry.plot_to_track_latency_s.observe(latency);
             }
-            Batch::References(refs) => self.buffer.push_references(refs),
+            Batch::References(refs) => {
+                self.telemetry.references_accepted.inc_by(refs.len() as u64);
+                self.buffer.push_references(refs);
+            }
         }
         let evicted = |cause| {
             self.telemetry

@@ -1,6 +1,6 @@
 //! The registration runner: the one owner of the estimates in force. It runs the LSRM
-//! on a snapshot of the buffer, periodically (when plots arrived since the last periodic
-//! run) or on request, one run at a time; stores each run in one transaction; and
+//! on a snapshot of the buffer, periodically (when plots or references arrived since the
+//! last periodic run) or on request, one run at a time; stores each run in one transaction; and
 //! publishes the estimates (watch channel) and the corrections in force, which only an
 //! accepted estimate changes. A run in progress at shutdown is abandoned: its
 //! transaction never commits.
@@ -159,7 +159,7 @@ impl Runner {
                 },
                 _ = ticker.tick() => {
                     // Nothing new since the last periodic run: the result would be the same.
-                    let received = self.plots_received();
+                    let received = self.inputs_received();
                     if received == seen {
                         continue;
                     }
@@ -185,13 +185,15 @@ impl Runner {
         }
     }
 
-    fn plots_received(&self) -> u64 {
+    /// Plots and reference positions accepted so far.
+    fn inputs_received(&self) -> u64 {
         let config = self.live.borrow().config.clone();
-        config
+        let plots: u64 = config
             .radars
             .iter()
             .map(|r| self.telemetry.plots_of(&r.id))
-            .sum()
+            .sum();
+        plots + self.telemetry.references_accepted.get()
     }
 
     async fn run_once(

@@ -250,6 +250,7 @@ pub async fn start(
         events: events.clone(),
         reload: reloader.clone(),
         tcp_limit: tcp_limit.clone(),
+        shutdown: shutdown.clone(),
     });
     let mut tasks = vec![
         runner,
