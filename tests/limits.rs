@@ -166,3 +166,80 @@ async fn udp_plots_are_accepted_or_counted_as_dropped() {
     );
     r.stop().await;
 }
+
+/// A station that floods bad lines and never reads the error replies is dropped once a
+/// reply cannot be written within `server.tcp_write_timeout_s`; its slot frees, so a
+/// station from the same address gets in.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_client_that_never_reads_its_errors_is_dropped() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = base(&dir);
+    cfg.server.max_connections_per_address = 1;
+    cfg.server.tcp_write_timeout_s = 0.5;
+    let r = spawn(cfg).await;
+    let mut stuck = TcpStream::connect(r.tcp_addr).await.unwrap();
+    // Far more error replies than the socket buffers hold; the writer blocks once the
+    // server stops reading, and fails when the server drops the connection.
+    let flood = tokio::spawn(async move {
+        let lines = "not json\n".repeat(100_000);
+        for _ in 0..100 {
+            if stuck.write_all(lines.as_bytes()).await.is_err() {
+                return true;
+            }
+        }
+        false
+    });
+    assert!(
+        tokio::time::timeout(Duration::from_secs(60), flood)
+            .await
+            .expect("the server dropped the connection")
+            .unwrap(),
+        "the flood went through without the connection being dropped"
+    );
+    common::until("the slot is free", async || {
+        get_json(&r, "/api/v1/stats").await["tcp_connections"] == 0
+    })
+    .await;
+    let mut station = TcpStream::connect(r.tcp_addr).await.unwrap();
+    station
+        .write_all(
+            b"{\"radar\":\"A\",\"time\":1700000000.0,\"range_m\":50000.0,\"azimuth_deg\":10.0}\n",
+        )
+        .await
+        .unwrap();
+    drop(station);
+    common::wait_for_plots(&r, 1).await;
+    r.stop().await;
+}
+
+/// Blank lines do not keep an unauthenticated connection open past the header timeout.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_unauthenticated_connection_has_the_header_timeout_to_say_who_it_is() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Config::from_toml(&gridlock::config::fixture::network_toml(
+        &gridlock::config::fixture::plain(&["A"]),
+        "",
+        "[[auth.station]]\nname = \"a\"\ntoken = \"station-a-0123456789\"\nradars = [\"A\"]\n\
+         [[auth.operator]]\nname = \"ops\"\ntoken = \"operator-0123456789\"\n",
+    ))
+    .unwrap();
+    c.server.header_timeout_s = 0.5;
+    let r = spawn(config(&dir.path().join("gridlock.db"), &c)).await;
+    let mut idle = TcpStream::connect(r.tcp_addr).await.unwrap();
+    let (mut read, mut write) = idle.split();
+    let talk = async {
+        // A blank line every 50 ms, for far longer than the header timeout.
+        for _ in 0..1200 {
+            if write.write_all(b"\n").await.is_err() {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    };
+    let mut out = Vec::new();
+    tokio::select! {
+        _ = talk => panic!("the server kept the connection open"),
+        _ = read.read_to_end(&mut out) => {}
+    }
+    r.stop().await;
+}

@@ -240,6 +240,8 @@ pub struct ServerConfig {
     pub tcp_idle_timeout_s: f64,
     /// Longest NDJSON line over TCP.
     pub tcp_max_line_bytes: usize,
+    /// A TCP client that does not read an error reply within this is disconnected.
+    pub tcp_write_timeout_s: f64,
     /// Concurrent HTTP connections; more are closed at once.
     pub http_max_connections: usize,
     /// Concurrent connections from one address, on each listener.
@@ -277,6 +279,7 @@ impl Default for ServerConfig {
             tcp_max_connections: 1024,
             tcp_idle_timeout_s: 300.0,
             tcp_max_line_bytes: 64 * 1024,
+            tcp_write_timeout_s: 10.0,
             http_max_connections: 1024,
             max_connections_per_address: 64,
             request_timeout_s: 30.0,
@@ -530,6 +533,7 @@ impl Config {
         positive("server.track_timeout_s", s.track_timeout_s)?;
         positive("server.shutdown_timeout_s", s.shutdown_timeout_s)?;
         positive("server.tcp_idle_timeout_s", s.tcp_idle_timeout_s)?;
+        positive("server.tcp_write_timeout_s", s.tcp_write_timeout_s)?;
         positive("server.request_timeout_s", s.request_timeout_s)?;
         positive("server.header_timeout_s", s.header_timeout_s)?;
         for (key, v) in [

@@ -4,6 +4,9 @@
 //! When tokens are configured the first line is the handshake `{"token": "…"}`: a
 //! missing or unknown token gets an error line and the connection is closed; after it,
 //! a plot for a radar the token is not bound to gets an error line.
+//! A connection that has not authenticated within `server.header_timeout_s` is closed,
+//! blank lines or not; one whose error replies are not read within
+//! `server.tcp_write_timeout_s` is closed too.
 //! Valid lines are handed to the ingest queue in batches; when the queue is full the
 //! connection simply stops being read (TCP backpressure), so nothing accepted is dropped.
 
@@ -72,15 +75,37 @@ where
     let mut line = Vec::new();
     let mut batch = Vec::new();
     let mut line_no = 0u64;
-    let idle = std::time::Duration::from_secs_f64(sink.config().server.tcp_idle_timeout_s);
-    let max_line = sink.config().server.tcp_max_line_bytes;
+    let server = sink.config().server.clone();
+    let idle = std::time::Duration::from_secs_f64(server.tcp_idle_timeout_s);
+    let write_timeout = std::time::Duration::from_secs_f64(server.tcp_write_timeout_s);
+    let max_line = server.tcp_max_line_bytes;
+    // An unauthenticated connection has the header timeout to present its token, however
+    // many blank lines it sends meanwhile.
+    let handshake_by =
+        tokio::time::Instant::now() + std::time::Duration::from_secs_f64(server.header_timeout_s);
     let mut ended = Ok(());
     let mut principal: Option<crate::infra::auth::Principal> = None;
     let auth = sink.config().auth.enabled();
     // Refreshed at every hand-over, so a reload reaches open connections.
     let mut live = sink.live();
     loop {
-        let too_long = match read_line(&mut reader, &mut line, max_line, &shutdown, idle).await {
+        let next = read_line(&mut reader, &mut line, max_line, &shutdown, idle);
+        let next = if auth && principal.is_none() {
+            match tokio::time::timeout_at(handshake_by, next).await {
+                Ok(r) => r,
+                Err(_) => {
+                    sink.refuse(None, "unauthenticated");
+                    ended = Err(std::io::Error::new(
+                        std::io::ErrorKind::TimedOut,
+                        "no handshake within the header timeout",
+                    ));
+                    break;
+                }
+            }
+        } else {
+            next.await
+        };
+        let too_long = match next {
             Ok(Some(too_long)) => too_long,
             Ok(None) => break,
             Err(e) => {
@@ -103,7 +128,7 @@ where
                             "error": "authentication required: the first line must be {\"token\": \"...\"} with a station token",
                             "line": line_no,
                         });
-                        let _ = write.write_all(format!("{reply}\n").as_bytes()).await;
+                        let _ = reply_line(&mut write, &reply, write_timeout).await;
                         break;
                     }
                     None
@@ -135,7 +160,7 @@ where
         };
         if let Some(message) = error {
             let reply = serde_json::json!({ "error": message, "line": line_no });
-            if let Err(e) = write.write_all(format!("{reply}\n").as_bytes()).await {
+            if let Err(e) = reply_line(&mut write, &reply, write_timeout).await {
                 ended = Err(e);
                 break;
             }
@@ -154,6 +179,22 @@ where
         sink.submit(Batch::Plots(batch)).await;
     }
     ended
+}
+
+/// Writes one error line; a client that does not read its replies within `deadline` is
+/// dropped (it would otherwise hold its slot, and its address's, for ever).
+async fn reply_line<W: tokio::io::AsyncWrite + Unpin>(
+    write: &mut W,
+    reply: &serde_json::Value,
+    deadline: std::time::Duration,
+) -> std::io::Result<()> {
+    match tokio::time::timeout(deadline, write.write_all(format!("{reply}\n").as_bytes())).await {
+        Ok(r) => r,
+        Err(_) => Err(std::io::Error::new(
+            std::io::ErrorKind::TimedOut,
+            "the client does not read its replies",
+        )),
+    }
 }
 
 /// The principal of a `{"token": "…"}` line.
