@@ -502,3 +502,36 @@ async fn silent_and_surplus_tcp_clients_are_closed() {
     assert!(end.map(|l| l.is_none()).unwrap_or(true));
     r.stop().await;
 }
+
+/// A database file deleted under the running service: readiness says so, a run fails
+/// (and is counted) instead of being reported complete into a file nobody will open.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_deleted_database_is_not_ready_and_its_runs_fail() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("gone.db");
+    let r = spawn(config(&db, &scenario().config)).await;
+    let client = reqwest::Client::new();
+    let ready = client.get(url(&r, "/readyz")).send().await.unwrap();
+    assert_eq!(ready.status(), 200);
+    for suffix in ["", "-wal", "-shm"] {
+        let _ = std::fs::remove_file(format!("{}{suffix}", db.display()));
+    }
+    let ready = client.get(url(&r, "/readyz")).send().await.unwrap();
+    assert_eq!(ready.status(), 503);
+    assert!(ready.json::<Value>().await.unwrap()["error"].is_string());
+    let run = client
+        .post(url(&r, "/api/v1/registration/run"))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(run.status(), 500);
+    assert!(run.json::<Value>().await.unwrap()["error"].is_string());
+    let metrics = common::metrics(&r).await;
+    assert!(
+        metrics
+            .lines()
+            .any(|l| l == "gridlock_registration_runs_total{outcome=\"failed\"} 1"),
+        "{metrics}"
+    );
+    r.stop().await;
+}

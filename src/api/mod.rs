@@ -96,6 +96,8 @@ pub enum AppError {
     Unauthorized,
     #[error("method not allowed on this endpoint")]
     MethodNotAllowed,
+    #[error("not ready: the database cannot store registration runs")]
+    NotReady(String),
     #[error("{message}")]
     Forbidden {
         message: String,
@@ -125,6 +127,7 @@ impl AppError {
             AppError::NotFound(_) | AppError::BadRequest(_) => "bad_request",
             AppError::Unauthorized => "unauthenticated",
             AppError::MethodNotAllowed => "method_not_allowed",
+            AppError::NotReady(_) => "not_ready",
             AppError::Forbidden { .. } => "forbidden",
             AppError::Internal(_) => "internal",
         }
@@ -175,6 +178,10 @@ impl IntoResponse for AppError {
             AppError::Overloaded => StatusCode::SERVICE_UNAVAILABLE,
             AppError::Unauthorized => StatusCode::UNAUTHORIZED,
             AppError::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
+            AppError::NotReady(detail) => {
+                tracing::warn!(%detail, "not ready");
+                StatusCode::SERVICE_UNAVAILABLE
+            }
             AppError::Forbidden { .. } => StatusCode::FORBIDDEN,
             AppError::Internal(detail) => {
                 tracing::error!(%detail, "internal error");
@@ -336,9 +343,12 @@ async fn healthz() -> Json<Health> {
 }
 
 #[utoipa::path(get, path = "/readyz", tag = "meta",
-    responses((status = 200, description = "Ready: the database answers", body = Health), (status = 500, description = "Internal error", body = ErrorBody)))]
+    responses((status = 200, description = "Ready: the database can store runs", body = Health), (status = 503, description = "Not ready: the database file is gone or takes no writes", body = ErrorBody)))]
 async fn readyz(State(store): State<storage::Reader>) -> Result<Json<Health>, AppError> {
-    store.ping().await?;
+    store
+        .ping()
+        .await
+        .map_err(|e| AppError::NotReady(e.to_string()))?;
     Ok(Json(Health { status: "ready" }))
 }
 

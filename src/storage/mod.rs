@@ -28,6 +28,38 @@ pub enum StorageError {
     Migrate(#[from] sqlx::migrate::MigrateError),
     #[error("stored value: {0}")]
     Corrupt(String),
+    #[error("the database file {0} is gone or was replaced since the service opened it")]
+    Gone(String),
+}
+
+/// The database file as opened: a run is stored only while the same file is there (a
+/// file deleted under a running service would take every later run with it).
+#[derive(Debug, Clone, PartialEq, Eq)]
+struct FileIdentity {
+    path: std::path::PathBuf,
+    device: u64,
+    inode: u64,
+}
+
+impl FileIdentity {
+    fn of(path: &std::path::Path) -> Option<FileIdentity> {
+        use std::os::unix::fs::MetadataExt;
+        let m = std::fs::metadata(path).ok()?;
+        Some(FileIdentity {
+            path: path.to_path_buf(),
+            device: m.dev(),
+            inode: m.ino(),
+        })
+    }
+
+    fn check(this: &Option<FileIdentity>) -> Result<(), StorageError> {
+        match this {
+            Some(f) if FileIdentity::of(&f.path).as_ref() != Some(f) => {
+                Err(StorageError::Gone(f.path.display().to_string()))
+            }
+            _ => Ok(()),
+        }
+    }
 }
 
 /// How a run was started.
@@ -150,18 +182,22 @@ const ESTIMATE_COLUMNS: &str = "id, run_id, estimated_at, radar, reference_radar
 #[derive(Clone)]
 pub struct Store {
     pool: SqlitePool,
+    file: Option<FileIdentity>,
 }
 
 /// The read-only handle.
 #[derive(Clone)]
 pub struct Reader {
     pool: SqlitePool,
+    file: Option<FileIdentity>,
 }
 
 impl Store {
     /// Opens (creating when missing) and migrates the database.
     pub async fn open(url: &str) -> Result<Store, StorageError> {
-        let options = SqliteConnectOptions::from_str(url)?
+        let options = SqliteConnectOptions::from_str(url)?;
+        let filename = options.get_filename().to_path_buf();
+        let options = options
             .create_if_missing(true)
             .journal_mode(SqliteJournalMode::Wal)
             // WAL + NORMAL: a power cut may lose the last commit, never corrupt.
@@ -172,12 +208,15 @@ impl Store {
             .connect_with(options)
             .await?;
         sqlx::migrate!("./migrations").run(&pool).await?;
-        Ok(Store { pool })
+        // An in-memory database has no file to lose.
+        let file = FileIdentity::of(&filename);
+        Ok(Store { pool, file })
     }
 
     pub fn reader(&self) -> Reader {
         Reader {
             pool: self.pool.clone(),
+            file: self.file.clone(),
         }
     }
 
@@ -191,6 +230,7 @@ impl Store {
         &self,
         run: RunInput<'_>,
     ) -> Result<(RunRecord, Vec<StoredEstimate>), StorageError> {
+        FileIdentity::check(&self.file)?;
         let started_at = rfc3339(run.started);
         let finished_at = rfc3339(run.finished);
         let duration_ms = run
@@ -324,8 +364,13 @@ impl Store {
 }
 
 impl Reader {
+    /// Whether a run can be stored now: the file opened is still there and the database
+    /// takes a write lock (a read-only file or a full disk does not).
     pub async fn ping(&self) -> Result<(), StorageError> {
-        sqlx::query("SELECT 1").execute(&self.pool).await?;
+        FileIdentity::check(&self.file)?;
+        let mut conn = self.pool.acquire().await?;
+        sqlx::query("BEGIN IMMEDIATE").execute(&mut *conn).await?;
+        sqlx::query("ROLLBACK").execute(&mut *conn).await?;
         Ok(())
     }
 
