@@ -597,7 +597,10 @@ pub async fn demo(args: &DemoArgs) -> Result<(), CliError> {
         demo_table(
             &running,
             &output.truth,
-            output.plots.last().map_or(0.0, |p| p.time_s - t0)
+            output
+                .plots
+                .get((streamed as usize).saturating_sub(1))
+                .map_or(0.0, |p| p.time_s - t0)
         )
         .await
     );
