@@ -243,3 +243,56 @@ async fn an_unauthenticated_connection_has_the_header_timeout_to_say_who_it_is()
     }
     r.stop().await;
 }
+
+/// A station cannot grow memory without bound: identities have a length cap, and new
+/// tracks stop at the per-radar and total caps (counted per radar), so one radar cannot
+/// take every track.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn identities_and_tracks_are_bounded() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Config::from_toml(&gridlock::config::fixture::network_toml(
+        &gridlock::config::fixture::plain(&["A", "B"]),
+        "",
+        "",
+    ))
+    .unwrap();
+    c.server.max_tracks = 50;
+    c.server.max_tracks_per_radar = 30;
+    let r = spawn(config(&dir.path().join("gridlock.db"), &c)).await;
+    let client = reqwest::Client::new();
+    let plot = |radar: &str, target: &str| {
+        format!(
+            "{{\"radar\":\"{radar}\",\"time\":1700000000.0,\"range_m\":50000.0,\"azimuth_deg\":10.0,\"target\":\"{target}\"}}\n"
+        )
+    };
+    let post = |body: String| {
+        client
+            .post(common::url(&r, "/api/v1/plots"))
+            .header("content-type", "application/x-ndjson")
+            .body(body)
+            .send()
+    };
+    let long = post(plot("A", &"x".repeat(65))).await.unwrap();
+    assert_eq!(long.status(), 422);
+    assert_eq!(
+        long.json::<serde_json::Value>().await.unwrap()["field"],
+        "target"
+    );
+    let many = |radar: &str| -> String {
+        (0..100)
+            .map(|i| plot(radar, &format!("{radar}{i}")))
+            .collect()
+    };
+    assert_eq!(post(many("A")).await.unwrap().status(), 202);
+    common::wait_for_plots(&r, 100).await;
+    assert_eq!(get_json(&r, "/api/v1/stats").await["tracks"], 30);
+    assert_eq!(post(many("B")).await.unwrap().status(), 202);
+    common::wait_for_plots(&r, 200).await;
+    assert_eq!(get_json(&r, "/api/v1/stats").await["tracks"], 50);
+    let text = metrics(&r).await;
+    for (radar, refused) in [("A", 70), ("B", 80)] {
+        let line = format!("gridlock_tracks_refused_total{{radar=\"{radar}\"}} {refused}");
+        assert!(text.lines().any(|l| l == line), "{line} in\n{text}");
+    }
+    r.stop().await;
+}

@@ -232,6 +232,12 @@ pub struct ServerConfig {
     pub ingest_queue: usize,
     /// A track with no plot for this long (data time) is dropped.
     pub track_timeout_s: f64,
+    /// Live tracks in all; past it a new target gets no track until others age out.
+    pub max_tracks: usize,
+    /// Live tracks any one radar may have started.
+    pub max_tracks_per_radar: usize,
+    /// Longest target identity (`target` of a plot or reference), in bytes.
+    pub max_target_bytes: usize,
     /// Deadline for graceful shutdown.
     pub shutdown_timeout_s: f64,
     /// Concurrent TCP stations; one more is told so and closed.
@@ -275,6 +281,9 @@ impl Default for ServerConfig {
             body_limit_bytes: 16 * 1024 * 1024,
             ingest_queue: 256,
             track_timeout_s: 60.0,
+            max_tracks: 20_000,
+            max_tracks_per_radar: 5_000,
+            max_target_bytes: 64,
             shutdown_timeout_s: 10.0,
             tcp_max_connections: 1024,
             tcp_idle_timeout_s: 300.0,
@@ -538,6 +547,9 @@ impl Config {
         positive("server.header_timeout_s", s.header_timeout_s)?;
         for (key, v) in [
             ("server.tcp_max_connections", s.tcp_max_connections),
+            ("server.max_tracks", s.max_tracks),
+            ("server.max_tracks_per_radar", s.max_tracks_per_radar),
+            ("server.max_target_bytes", s.max_target_bytes),
             ("server.http_max_connections", s.http_max_connections),
             (
                 "server.max_connections_per_address",

@@ -70,6 +70,8 @@ pub struct Telemetry {
     pub buffer_plots: Gauge,
     pub buffer_evicted: Family<CauseLabel, Counter>,
     pub tracks: Gauge,
+    /// Plots that would have started a track past a track cap, per radar.
+    pub tracks_refused: Family<RadarLabel, Counter>,
     pub plot_to_track_latency_s: Histogram,
     pub registration_runs: Family<OutcomeLabel, Counter>,
     pub last_run_duration_s: FloatGauge,
@@ -100,6 +102,7 @@ impl Telemetry {
             buffer_plots: Gauge::default(),
             buffer_evicted: Family::default(),
             tracks: Gauge::default(),
+            tracks_refused: Family::default(),
             // 100 µs .. ~6.5 s.
             plot_to_track_latency_s: Histogram::new(exponential_buckets(1e-4, 2.0, 17)),
             registration_runs: Family::default(),
@@ -153,6 +156,11 @@ impl Telemetry {
             t.buffer_evicted.clone(),
         );
         r.register("tracks", "Live tracks", t.tracks.clone());
+        r.register(
+            "tracks_refused",
+            "Plots that would have started a track past server.max_tracks or max_tracks_per_radar, per radar",
+            t.tracks_refused.clone(),
+        );
         r.register(
             "plot_to_track_latency_seconds",
             "Accepted-to-track-updated latency of plot batches",

@@ -79,6 +79,7 @@ struct RawReference<'a> {
 pub struct Parser {
     radars: HashMap<String, RadarIdx>,
     frame: Frame,
+    max_target_bytes: usize,
 }
 
 impl Parser {
@@ -91,6 +92,7 @@ impl Parser {
                 .map(|(i, r)| (r.id.clone(), RadarIdx(i)))
                 .collect(),
             frame: config.frame,
+            max_target_bytes: config.server.max_target_bytes,
         }
     }
 
@@ -115,10 +117,27 @@ impl Parser {
             .radars
             .get(raw.radar.as_ref())
             .ok_or_else(|| InputError::field("radar", format!("unknown radar {:?}", raw.radar)))?;
+        if let Some(t) = &raw.target {
+            self.check_target(t).map_err(|e| InputError {
+                radar: Some(radar),
+                ..e
+            })?;
+        }
         Self::check_plot(radar, raw, self.frame).map_err(|e| InputError {
             radar: Some(radar),
             ..e
         })
+    }
+
+    /// An identity costs memory in the buffer and the track table: it is bounded.
+    fn check_target(&self, target: &str) -> Result<(), InputError> {
+        if target.len() > self.max_target_bytes {
+            return Err(InputError::field(
+                "target",
+                format!("target longer than {} bytes", self.max_target_bytes),
+            ));
+        }
+        Ok(())
     }
 
     fn check_plot(radar: RadarIdx, raw: RawPlot, frame: Frame) -> Result<Plot, InputError> {
@@ -180,6 +199,7 @@ impl Parser {
         if raw.target.is_empty() {
             return Err(InputError::field("target", "target must not be empty"));
         }
+        self.check_target(&raw.target)?;
         let need = |name: &str, v: Option<f64>| {
             let v = v.ok_or_else(|| {
                 InputError::field(name, format!("{name} is required in this frame"))

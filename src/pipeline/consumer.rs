@@ -16,7 +16,7 @@ use crate::config::Config;
 use crate::domain::{Corrections, Plot, percentile};
 use crate::infra::telemetry::{CauseLabel, RadarLabel, Telemetry};
 use crate::ingest::{Batch, Live, Queued};
-use crate::tracks::{QUALITY_SPAN_S, Quality, TrackTable, TrackView, quality};
+use crate::tracks::{Fed, QUALITY_SPAN_S, Quality, TrackTable, TrackView, quality};
 
 /// Latency samples kept for the percentiles.
 const LATENCY_SAMPLES: usize = 4096;
@@ -292,8 +292,16 @@ impl Consumer {
         let streaming = self.events.receiver_count() > 0;
         let mut touched = Vec::new();
         for p in plots {
-            if self.tracks.feed(&self.config, p, &corrections.of(p.radar)) && streaming {
-                touched.extend(TrackTable::key(&self.config, p));
+            match self.tracks.feed(&self.config, p, &corrections.of(p.radar)) {
+                Fed::Tracked if streaming => touched.extend(TrackTable::key(&self.config, p)),
+                Fed::TableFull => {
+                    let radar = self.config.radar(p.radar).id.clone();
+                    self.telemetry
+                        .tracks_refused
+                        .get_or_create(&RadarLabel { radar })
+                        .inc();
+                }
+                _ => {}
             }
         }
         self.tracks.age_out();

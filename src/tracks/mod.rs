@@ -106,6 +106,8 @@ struct Track {
     updates: u64,
     /// Each contributing radar's latest plot.
     views: Vec<(RadarIdx, LastPlot)>,
+    /// The radar whose plot started the track (it counts against that radar's cap).
+    creator: RadarIdx,
 }
 
 /// A radar's latest plot of a track and the correction it was given.
@@ -119,7 +121,13 @@ struct LastPlot {
 }
 
 impl Track {
-    fn new(frame: Frame, at: &Vector3<f64>, time: f64, r: &Matrix2<f64>) -> Track {
+    fn new(
+        frame: Frame,
+        at: &Vector3<f64>,
+        time: f64,
+        r: &Matrix2<f64>,
+        creator: RadarIdx,
+    ) -> Track {
         let projection = east_north_projection(frame, at);
         let mut p = Matrix4::zeros();
         p.fixed_view_mut::<2, 2>(0, 0).copy_from(r);
@@ -135,6 +143,7 @@ impl Track {
             reported_altitude_m: None,
             updates: 1,
             views: Vec::new(),
+            creator,
         }
     }
 
@@ -167,11 +176,28 @@ impl Track {
     }
 }
 
-/// Every live track, keyed by target.
+/// What became of a plot fed to the tracks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fed {
+    /// A track was started or updated.
+    Tracked,
+    /// No track could take it (no identity, no position, too late).
+    Untracked,
+    /// It would have started a track, but the table (or its radar's share) is full.
+    TableFull,
+}
+
+/// Every live track, keyed by target, within `server.max_tracks` in all and
+/// `server.max_tracks_per_radar` started by any one radar: past a cap a new target gets
+/// no track (counted) until tracks age out, so no station can crowd out the others.
 pub struct TrackTable {
     frame: Frame,
     timeout_s: f64,
+    max_tracks: usize,
+    max_per_radar: usize,
     tracks: HashMap<Box<str>, Track>,
+    /// Live tracks started by each radar, by radar index.
+    started_by: Vec<usize>,
     newest_s: f64,
 }
 
@@ -180,7 +206,10 @@ impl TrackTable {
         TrackTable {
             frame: config.frame,
             timeout_s: config.server.track_timeout_s,
+            max_tracks: config.server.max_tracks,
+            max_per_radar: config.server.max_tracks_per_radar,
             tracks: HashMap::new(),
+            started_by: Vec::new(),
             newest_s: f64::NEG_INFINITY,
         }
     }
@@ -202,15 +231,15 @@ impl TrackTable {
         }
     }
 
-    /// Feeds one plot corrected with `bias`; false when it updated no track.
-    pub fn feed(&mut self, config: &Config, plot: &Plot, bias: &BiasVector) -> bool {
+    /// Feeds one plot corrected with `bias`.
+    pub fn feed(&mut self, config: &Config, plot: &Plot, bias: &BiasVector) -> Fed {
         let radar = config.radar(plot.radar);
         let alt = plot.altitude_m.unwrap_or(0.0);
         let Some(corrected) = radar.site.locate(bias, plot.range_m, plot.azimuth_rad, alt) else {
-            return false;
+            return Fed::Untracked;
         };
         let Some(key) = Self::key(config, plot) else {
-            return false;
+            return Fed::Untracked;
         };
         self.newest_s = self.newest_s.max(plot.time_s);
         let cov3 = corrected.covariance(radar.range_sigma_m, radar.azimuth_sigma_rad);
@@ -222,22 +251,35 @@ impl TrackTable {
             bias: *bias,
         };
         let Some(track) = self.tracks.get_mut(key.as_ref()) else {
+            let started = self
+                .started_by
+                .get(plot.radar.index())
+                .copied()
+                .unwrap_or(0);
+            if self.tracks.len() >= self.max_tracks || started >= self.max_per_radar {
+                return Fed::TableFull;
+            }
+            if self.started_by.len() <= plot.radar.index() {
+                self.started_by.resize(plot.radar.index() + 1, 0);
+            }
+            self.started_by[plot.radar.index()] += 1;
             let e = east_north_projection(self.frame, &corrected.position);
             let mut track = Track::new(
                 self.frame,
                 &corrected.position,
                 plot.time_s,
                 &(e * cov3 * e.transpose()),
+                plot.radar,
             );
             track.altitude_m = alt;
             track.reported_altitude_m = plot.altitude_m;
             track.views.push((plot.radar, last));
             self.tracks.insert(key.into_owned().into_boxed_str(), track);
-            return true;
+            return Fed::Tracked;
         };
         let dt = plot.time_s - track.time;
         if dt < -MAX_LATENESS_S {
-            return false;
+            return Fed::Untracked;
         }
         let r = track.projection * cov3 * track.projection.transpose();
         let z = track.projection * (corrected.position - track.origin);
@@ -252,14 +294,21 @@ impl TrackTable {
             Some((_, v)) => *v = last,
             None => track.views.push((plot.radar, last)),
         }
-        true
+        Fed::Tracked
     }
 
     /// Drops tracks with no plot for the timeout (data time).
     pub fn age_out(&mut self) -> usize {
         let limit = self.newest_s - self.timeout_s;
         let before = self.tracks.len();
-        self.tracks.retain(|_, t| t.time >= limit);
+        let started_by = &mut self.started_by;
+        self.tracks.retain(|_, t| {
+            let keep = t.time >= limit;
+            if !keep {
+                started_by[t.creator.index()] -= 1;
+            }
+            keep
+        });
         before - self.tracks.len()
     }
 
