@@ -198,15 +198,7 @@ async fn a_client_that_never_reads_its_errors_is_dropped() {
     // One client, one HTTP connection: the polls do not count against the per-address cap.
     let client = reqwest::Client::new();
     common::until("the slot is free", async || {
-        let stats: serde_json::Value = client
-            .get(common::url(&r, "/api/v1/stats"))
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
-        stats["tcp_connections"] == 0
+        common::get_json_on(&client, &r, "/api/v1/stats").await["tcp_connections"] == 0
     })
     .await;
     let mut station = TcpStream::connect(r.tcp_addr).await.unwrap();

@@ -23,12 +23,6 @@ impl RadarIdx {
     }
 }
 
-impl std::fmt::Display for RadarIdx {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "#{}", self.0)
-    }
-}
-
 /// A validated radar plot.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Plot {

@@ -67,7 +67,14 @@ pub async fn metrics(r: &Running) -> String {
 }
 
 pub async fn get_json(r: &Running, path: &str) -> Value {
-    reqwest::get(url(r, path))
+    get_json_on(&reqwest::Client::new(), r, path).await
+}
+
+/// The same on `client`'s connection (polls that must not open a connection each).
+pub async fn get_json_on(client: &reqwest::Client, r: &Running, path: &str) -> Value {
+    client
+        .get(url(r, path))
+        .send()
         .await
         .unwrap()
         .json()
@@ -89,27 +96,17 @@ pub async fn until(what: &str, mut ok: impl AsyncFnMut() -> bool) {
 /// Waits until the service has taken in `n` plots (ingest is asynchronous).
 pub async fn wait_for_plots(r: &Running, n: u64) {
     let client = reqwest::Client::new();
-    for _ in 0..2000 {
-        let v: Value = client
-            .get(url(r, "/api/v1/radars"))
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+    until("the plots arrive", async || {
+        let v = get_json_on(&client, r, "/api/v1/radars").await;
         let total: u64 = v["radars"]
             .as_array()
             .unwrap()
             .iter()
             .map(|x| x["plots_received"].as_u64().unwrap())
             .sum();
-        if total >= n {
-            return;
-        }
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
-    panic!("plots never arrived");
+        total >= n
+    })
+    .await;
 }
 
 pub fn check_biases(biases: &Value, out: &SimOutput) {
