@@ -1,7 +1,7 @@
 //! The edges of the HTTP API and the service's tasks: every error is JSON (bad query
 //! strings, wrong methods, unknown paths), media types are case-insensitive, HEAD works
-//! where GET does (with tokens too), event streams end at shutdown, and new references
-//! alone start a periodic run.
+//! where GET does (with tokens too), event streams end at shutdown, new references
+//! alone start a periodic run, and no bias is published before there is an estimate.
 
 use gridlock::config::{Config, fixture};
 use reqwest::StatusCode;
@@ -181,5 +181,17 @@ async fn new_references_alone_start_a_periodic_run() {
         runs().await == 2
     })
     .await;
+    r.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn no_bias_is_published_before_an_estimate() {
+    let dir = tempfile::tempdir().unwrap();
+    let r = spawn(base(&dir, "")).await;
+    let text = common::metrics(&r).await;
+    assert!(
+        !text.lines().any(|l| l.starts_with("gridlock_bias")),
+        "a bias without an estimate in force:\n{text}"
+    );
     r.stop().await;
 }

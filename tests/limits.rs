@@ -210,6 +210,12 @@ async fn a_client_that_never_reads_its_errors_is_dropped() {
         .unwrap();
     drop(station);
     common::wait_for_plots(&r, 1).await;
+    let text = metrics(&r).await;
+    assert!(
+        text.lines().any(|l| l
+            == "gridlock_ingest_rejected_total{radar=\"unknown\",reason=\"replies_not_read\"} 1"),
+        "the dropped connection is counted:\n{text}"
+    );
     r.stop().await;
 }
 

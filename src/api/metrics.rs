@@ -38,14 +38,14 @@ pub async fn metrics(
                 radar: r.id.clone(),
                 parameter: p.name(),
             };
-            t.bias
-                .get_or_create(&labels)
-                .set(in_force.map_or(0.0, |e| e.params.get(p)));
+            // No estimate in force: no bias sample, rather than a zero nobody measured.
             match in_force {
                 Some(e) => {
+                    t.bias.get_or_create(&labels).set(e.params.get(p));
                     t.bias_sigma.get_or_create(&labels).set(e.sigma.get(p));
                 }
                 None => {
+                    t.bias.remove(&labels);
                     t.bias_sigma.remove(&labels);
                 }
             }

@@ -161,6 +161,10 @@ where
         if let Some(message) = error {
             let reply = serde_json::json!({ "error": message, "line": line_no });
             if let Err(e) = reply_line(&mut write, &reply, write_timeout).await {
+                if e.kind() == std::io::ErrorKind::TimedOut {
+                    // What the client sent after this line is not read: say so.
+                    sink.refuse(None, "replies_not_read");
+                }
                 ended = Err(e);
                 break;
             }
