@@ -17,7 +17,6 @@ fn base(dir: &tempfile::TempDir) -> Config {
         Config::from_toml(&gridlock::config::fixture::one_radar("sac = 25\nsic = 201")).unwrap();
     c.server.header_timeout_s = 0.3;
     c.server.request_timeout_s = 0.5;
-    c.server.max_connections_per_address = 2;
     c.server.tcp_max_line_bytes = 300;
     config(&dir.path().join("gridlock.db"), &c)
 }
@@ -60,6 +59,7 @@ async fn connections_beyond_the_per_address_cap_are_refused() {
     let dir = tempfile::tempdir().unwrap();
     let mut cfg = base(&dir);
     cfg.server.header_timeout_s = 30.0;
+    cfg.server.max_connections_per_address = 2;
     let r = spawn(cfg).await;
     // Two kept-alive HTTP connections, each answered once so the server holds them.
     let mut held = Vec::new();
@@ -195,7 +195,6 @@ async fn a_client_that_never_reads_its_errors_is_dropped() {
             .unwrap(),
         "the flood went through without the connection being dropped"
     );
-    // One client, one HTTP connection: the polls do not count against the per-address cap.
     let client = reqwest::Client::new();
     common::until("the slot is free", async || {
         common::get_json_on(&client, &r, "/api/v1/stats").await["tcp_connections"] == 0
