@@ -59,10 +59,10 @@ fn bench(c: &mut Criterion) {
         60_000.0,
         3600.0,
     ));
-    let pairs = register(&config, &obs, Mode::Sequential).estimates[1].pairs;
+    let pairs = register(&config, &obs, Mode::Sequential, None).estimates[1].pairs;
     eprintln!("pairwise: {pairs} pairs");
     group.bench_function(format!("pairwise_{pairs}_pairs"), |b| {
-        b.iter(|| register(&config, &obs, Mode::Sequential))
+        b.iter(|| register(&config, &obs, Mode::Sequential, None))
     });
 
     // 50 radars on a 100 km grid.
@@ -72,7 +72,7 @@ fn bench(c: &mut Criterion) {
     let (config, obs) = prepare(&network(&sites, 900, 1_000_000.0, 1500.0));
     let plots: usize = obs.radars.iter().map(|r| r.len()).sum();
     group.bench_function(format!("network_50_radars_{plots}_plots"), |b| {
-        b.iter(|| register(&config, &obs, Mode::Sequential))
+        b.iter(|| register(&config, &obs, Mode::Sequential, None))
     });
     group.finish();
 }

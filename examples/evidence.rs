@@ -65,7 +65,7 @@ fn efficiency(runs: u64) {
         let out = s.run_seeded(1000 + run);
         let obs = out.observations(&s.config);
         for (k, cfg) in [&s.config, &unweighted_cfg].into_iter().enumerate() {
-            let est = &register(cfg, &obs, Mode::Sequential).estimates[b];
+            let est = &register(cfg, &obs, Mode::Sequential, None).estimates[b];
             if k == 0 && est.status == Status::Accepted {
                 accepted += 1;
             }
@@ -121,8 +121,11 @@ fn table1() {
             seen[p.radar.index()] <= n
         });
         let obs = cut.observations(&s.config);
-        let e = &register(&s.config, &obs, Mode::Sequential).estimates[b];
-        let cell = |p: Param| format!("{:.3} ± {:.3}", e.params.get(p), e.sigma.get(p));
+        let e = &register(&s.config, &obs, Mode::Sequential, None).estimates[b];
+        let cell = |p: Param| match e.params.get(p).zip(e.sigma.get(p)) {
+            Some((v, s)) => format!("{v:.3} ± {s:.3}"),
+            None => "-".into(),
+        };
         println!(
             "| {n} | {} | {} | {} | {} | {} | {:.0} |",
             e.status.as_str(),
@@ -148,7 +151,11 @@ fn consistency(runs: u64, mode: Mode) {
     for run in 0..runs {
         let out = s.run_seeded(5000 + run);
         let obs = out.observations(&s.config);
-        for (r, est) in register(&s.config, &obs, mode).estimates.iter().enumerate() {
+        for (r, est) in register(&s.config, &obs, mode, None)
+            .estimates
+            .iter()
+            .enumerate()
+        {
             if est.status != Status::Accepted {
                 continue;
             }
@@ -204,7 +211,7 @@ fn frames() {
     println!("|---|---|---|---|---|---|---|");
     for (name, cfg, out) in [("wgs84", &s.config, &out), ("flat", &flat, &flat_out)] {
         let obs = out.observations(cfg);
-        for est in register(cfg, &obs, Mode::Sequential).estimates {
+        for est in register(cfg, &obs, Mode::Sequential, None).estimates {
             let errs = out.truth.compare(&est);
             let worst = errs
                 .iter()

@@ -62,12 +62,13 @@ async fn five_radars_over_udp_register_within_three_sigma() {
     let r = spawn_with(cfg.clone(), vec![udp], None).await;
     let to = r.asterix_udp_addrs[0];
 
-    // Stamped as if it happened now: the service resolves times of day on its clock.
+    // Stamped as if it ended now: the service resolves times of day on its clock, and
+    // none may lie ahead of it.
     let now = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .unwrap()
         .as_secs_f64();
-    let datagrams = render(&cfg, &out.plots, &out.references, now - s.span().0, 1400);
+    let datagrams = render(&cfg, &out.plots, &out.references, now - s.span().1, 1400);
     let plots: usize = datagrams.iter().map(|d| d.plots).sum();
     assert_eq!(plots, out.plots.len());
     let sender = UdpSocket::bind("127.0.0.1:0").await.unwrap();

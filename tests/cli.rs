@@ -56,6 +56,11 @@ fn check_against_truth(result: &serde_json::Value, dir: &Path, k: f64) {
         serde_json::from_str(&std::fs::read_to_string(dir.join("truth.json")).unwrap()).unwrap();
     for e in result["estimates"].as_array().unwrap() {
         let radar = e["radar"].as_str().unwrap();
+        if e["status"] == "uncalibrated" {
+            // A master without reference data has no values to compare.
+            assert!(e["parameters"].as_array().unwrap().is_empty(), "{e}");
+            continue;
+        }
         assert_eq!(e["status"], "accepted", "{e}");
         for name in e["parameters"].as_array().unwrap() {
             let name = name.as_str().unwrap();
@@ -108,10 +113,14 @@ fn two_radar_scenario_round_trip_with_the_documented_json() {
         "range_gain",
         "time_offset_s",
     ] {
-        assert!(
-            b["params"][name].is_number() && b["sigma"][name].is_number(),
-            "{name}"
-        );
+        // A value for each estimated parameter, null for the others.
+        let estimated = b["parameters"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|p| p == name);
+        assert_eq!(b["params"][name].is_number(), estimated, "{name}");
+        assert_eq!(b["sigma"][name].is_number(), estimated, "{name}");
     }
     let corr = b["correlation"].as_array().unwrap();
     assert_eq!(corr.len(), 4);
@@ -262,7 +271,8 @@ fn asterix_tools_on_the_real_capture() {
         &config,
         "[network]\nmaster = \"R12\"\n\
          [[radar]]\nid = \"R12\"\nsac = 25\nsic = 12\nx_m = 0.0\ny_m = 0.0\nrange_sigma_m = 50.0\nazimuth_sigma_deg = 0.08\n\
-         [[radar]]\nid = \"R13\"\nsac = 25\nsic = 13\nx_m = 50000.0\ny_m = 0.0\nrange_sigma_m = 50.0\nazimuth_sigma_deg = 0.08\n",
+         [[radar]]\nid = \"R13\"\nsac = 25\nsic = 13\nx_m = 50000.0\ny_m = 0.0\nrange_sigma_m = 50.0\nazimuth_sigma_deg = 0.08\n\
+         [[radar]]\nid = \"R201\"\nsac = 25\nsic = 201\nx_m = 0.0\ny_m = 50000.0\nrange_sigma_m = 50.0\nazimuth_sigma_deg = 0.08\n",
     )
     .unwrap();
     let config = config.to_str().unwrap();
@@ -282,7 +292,7 @@ fn asterix_tools_on_the_real_capture() {
             String::from_utf8_lossy(&out.stderr)
         );
         let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-        assert_eq!(v["estimates"].as_array().unwrap().len(), 2, "{v}");
+        assert_eq!(v["estimates"].as_array().unwrap().len(), 3, "{v}");
     }
     let out = gridlock(&[
         "estimate",
@@ -294,4 +304,57 @@ fn asterix_tools_on_the_real_capture() {
         "2016-13-01",
     ]);
     assert!(!out.status.success());
+}
+
+/// No silent drops: what a capture gives that is not used is said on stderr by cause,
+/// with the unmapped sources; a run that could use nothing fails and says why; nothing
+/// without data is printed as a number.
+#[test]
+fn asterix_records_not_used_are_said_and_nothing_usable_fails() {
+    let capture = "tests/data/asterix/cat_034_048.pcap";
+    let out = gridlock(&[
+        "estimate",
+        "--config",
+        "config/default.toml",
+        "--asterix",
+        capture,
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("162 records, asterix_unknown_source"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("SAC 25 SIC 201 (30 records)"), "{stderr}");
+    assert!(stderr.contains("nothing to register"), "{stderr}");
+    assert!(out.stdout.is_empty());
+
+    // The shipped config for the capture: used and unused said, no made-up numbers.
+    let out = gridlock(&[
+        "estimate",
+        "--config",
+        "config/capture.toml",
+        "--asterix",
+        capture,
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("80 plots and 0 references used"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("SAC 25 SIC 204 (30 records)"), "{stderr}");
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for e in v["estimates"].as_array().unwrap() {
+        assert_ne!(e["status"], "accepted", "{e}");
+        assert!(
+            e["params"]
+                .as_object()
+                .unwrap()
+                .values()
+                .all(|p| p.is_null()),
+            "{e}"
+        );
+    }
+    assert_eq!(v["estimates"][0]["status"], "uncalibrated");
 }

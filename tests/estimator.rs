@@ -4,8 +4,8 @@
 use std::path::Path;
 
 use gridlock::config::Mode;
-use gridlock::domain::params::{NamedParams, Param, ParamMask};
-use gridlock::registration::{Status, register};
+use gridlock::domain::params::{Datum, NamedParams, Param, ParamMask, ParamValues};
+use gridlock::registration::{HeldCalibration, Status, register};
 use gridlock::simulate::{Scenario, SimOutput, flat_equivalent};
 use proptest::prelude::*;
 
@@ -35,8 +35,16 @@ fn all_six() -> ParamMask {
 
 /// Every estimated parameter within `k` reported sigmas of the truth.
 fn assert_within(out: &SimOutput, s: &Scenario, mode: Mode, k: f64) {
-    let solution = register(&s.config, &out.observations(&s.config), mode);
+    let solution = register(&s.config, &out.observations(&s.config), mode, None);
     for est in &solution.estimates {
+        if est.status == Status::Uncalibrated {
+            // A master without reference data: no values, nothing to compare.
+            assert!(
+                out.references.is_empty() && est.parameters.is_empty(),
+                "{est:?}"
+            );
+            continue;
+        }
         assert_eq!(est.status, Status::Accepted, "{est:?}");
         for e in out.truth.compare(est) {
             assert!(
@@ -81,11 +89,11 @@ proptest! {
         };
         set_truth(&mut s, "B", truth);
         let out = s.run();
-        let solution = register(&s.config, &out.observations(&s.config), Mode::Sequential);
+        let solution = register(&s.config, &out.observations(&s.config), Mode::Sequential, None);
         let b = &solution.estimates[1];
         prop_assert_eq!(b.status, Status::Accepted);
         for p in Param::ALL {
-            let (t, e) = (truth.get(p), b.params.get(p));
+            let (t, e) = (truth.get(p), b.params.get(p).unwrap_or(f64::NAN));
             // Epoch seconds near 1.7e9 resolve 2.4e-7 s: the time offset cannot do better.
             let floor = if p == Param::TimeOffset { 1e-6 } else { 0.0 };
             prop_assert!((e - t).abs() <= (1e-6 * t.abs()).max(floor), "{}: {} vs {}", p.name(), e, t);
@@ -105,7 +113,12 @@ fn two_radar_estimate_is_within_three_sigma_in_both_modes() {
 fn five_radar_chain_reaches_e_through_a_neighbour() {
     let s = scenario("five-radar");
     let out = s.run();
-    let solution = register(&s.config, &out.observations(&s.config), Mode::Sequential);
+    let solution = register(
+        &s.config,
+        &out.observations(&s.config),
+        Mode::Sequential,
+        None,
+    );
     let by_id = |id: &str| solution.estimates.iter().find(|e| e.radar == id).unwrap();
     assert_eq!(by_id("A").reference.as_deref(), Some("reference"));
     let e = by_id("E");
@@ -119,7 +132,7 @@ fn five_radar_chain_reaches_e_through_a_neighbour() {
     assert_within(&out, &s, Mode::Joint, 4.0);
     // Absolute sigmas grow down the chain: E is no better known than its reference.
     let r = by_id(e.reference.as_deref().unwrap());
-    assert!(e.sigma.range_offset_m >= r.sigma.range_offset_m * 0.5);
+    assert!(e.sigma.range_offset_m.unwrap() >= r.sigma.range_offset_m.unwrap() * 0.5);
 }
 
 #[test]
@@ -128,7 +141,12 @@ fn reported_sigmas_are_consistent_over_monte_carlo_runs() {
     let (mut sum_sq, mut n, mut beyond) = (0.0, 0usize, 0usize);
     for seed in 0..12 {
         let out = s.run_seeded(100 + seed);
-        let solution = register(&s.config, &out.observations(&s.config), Mode::Sequential);
+        let solution = register(
+            &s.config,
+            &out.observations(&s.config),
+            Mode::Sequential,
+            None,
+        );
         for est in &solution.estimates {
             assert_eq!(est.status, Status::Accepted);
             for e in out.truth.compare(est) {
@@ -186,7 +204,12 @@ fn mis_associations_are_gated_out() {
             );
         }
     }
-    let solution = register(&s.config, &out.observations(&s.config), Mode::Sequential);
+    let solution = register(
+        &s.config,
+        &out.observations(&s.config),
+        Mode::Sequential,
+        None,
+    );
     let b = &solution.estimates[1];
     assert!(b.rejected_pairs >= 20, "rejected {}", b.rejected_pairs);
     assert_within(&out, &s, Mode::Sequential, 3.0);
@@ -204,10 +227,20 @@ fn one_short_straight_route_is_not_accepted() {
         seen[p.radar.index()] += 1;
         seen[p.radar.index()] <= 11
     });
-    let solution = register(&s.config, &out.observations(&s.config), Mode::Sequential);
+    let solution = register(
+        &s.config,
+        &out.observations(&s.config),
+        Mode::Sequential,
+        None,
+    );
     assert_eq!(solution.estimates[1].status, Status::IllConditioned);
     s.config.registration.min_pairs = 20;
-    let solution = register(&s.config, &out.observations(&s.config), Mode::Sequential);
+    let solution = register(
+        &s.config,
+        &out.observations(&s.config),
+        Mode::Sequential,
+        None,
+    );
     assert_eq!(solution.estimates[1].status, Status::InsufficientData);
 }
 
@@ -217,7 +250,7 @@ fn wgs84_long_baselines_need_the_wgs84_frame() {
     let out = s.run();
     assert_within(&out, &s, Mode::Sequential, 3.0);
     let (flat, flat_out) = flat_equivalent(&s.config, &out);
-    let solution = register(&flat, &flat_out.observations(&flat), Mode::Sequential);
+    let solution = register(&flat, &flat_out.observations(&flat), Mode::Sequential, None);
     let worst = solution
         .estimates
         .iter()
@@ -234,7 +267,12 @@ fn wgs84_noise_free_error_is_small_against_sigma() {
     let mut s = scenario("wgs84-paris");
     s.simulation.noise = false;
     let out = s.run();
-    let solution = register(&s.config, &out.observations(&s.config), Mode::Sequential);
+    let solution = register(
+        &s.config,
+        &out.observations(&s.config),
+        Mode::Sequential,
+        None,
+    );
     for est in &solution.estimates {
         for e in out.truth.compare(est) {
             assert!(
@@ -244,6 +282,92 @@ fn wgs84_noise_free_error_is_small_against_sigma() {
                 e.param.name(),
                 e.error()
             );
+        }
+    }
+}
+
+/// The five-radar network with its master's GPS/ADS-B references removed.
+fn without_references(s: &Scenario, seed: u64) -> SimOutput {
+    let mut out = s.run_seeded(seed);
+    out.references.clear();
+    out
+}
+
+/// A master never calibrated on references is not a measured zero, and the network is
+/// labelled relative to it; once in either mode.
+#[test]
+fn a_master_without_references_is_uncalibrated_and_the_network_relative_to_it() {
+    let s = scenario("five-radar");
+    let out = without_references(&s, 7);
+    for mode in [Mode::Sequential, Mode::Joint] {
+        let solution = register(&s.config, &out.observations(&s.config), mode, None);
+        for est in &solution.estimates {
+            assert!(est.status != Status::Accepted || est.pairs > 0, "{est:?}");
+            if est.radar == "A" {
+                assert_eq!(est.status, Status::Uncalibrated);
+                assert_eq!(est.params, ParamValues::default(), "no values: {est:?}");
+                assert_eq!(est.sigma, ParamValues::default());
+                assert_eq!(est.datum, None);
+            } else {
+                assert_eq!(est.status, Status::Accepted, "{est:?}");
+                assert_eq!(est.datum, Some(Datum::Relative), "{mode:?} {}", est.radar);
+                assert_eq!(est.relative_to.as_deref(), Some("A"));
+            }
+        }
+        // Relative sigmas cannot cover the master's own bias: passed off as absolute they
+        // would be confidently wrong, which is why they are labelled.
+        let worst = solution
+            .estimates
+            .iter()
+            .flat_map(|e| out.truth.compare(e))
+            .map(|e| e.normalized().abs())
+            .fold(0.0, f64::max);
+        assert!(worst > 10.0, "{mode:?}: worst {worst}σ against the truth");
+    }
+}
+
+/// When the references drop out, the master's last calibration is held and the slaves
+/// are registered against the corrected master: absolute, within their sigmas.
+#[test]
+fn a_held_master_calibration_keeps_the_network_absolute() {
+    let s = scenario("five-radar");
+    let calibrated = register(
+        &s.config,
+        &s.run_seeded(11).observations(&s.config),
+        Mode::Sequential,
+        None,
+    );
+    let a = &calibrated.estimates[0];
+    assert_eq!(
+        (a.status, a.datum),
+        (Status::Accepted, Some(Datum::Absolute))
+    );
+    let held = HeldCalibration {
+        run_id: 1,
+        parameters: s.config.radars[0].estimate.params().collect(),
+        bias: a.bias,
+        covariance: a.bias_covariance,
+    };
+    let out = without_references(&s, 12);
+    for mode in [Mode::Sequential, Mode::Joint] {
+        let solution = register(&s.config, &out.observations(&s.config), mode, Some(&held));
+        let master = &solution.estimates[0];
+        assert_eq!(master.status, Status::Held);
+        assert_eq!(master.held_from_run, Some(1));
+        assert_eq!(master.params, a.params);
+        for est in &solution.estimates[1..] {
+            assert_eq!(est.status, Status::Accepted, "{est:?}");
+            assert_eq!(est.datum, Some(Datum::Absolute));
+            for e in out.truth.compare(est) {
+                assert!(
+                    e.normalized().abs() <= 4.0,
+                    "{mode:?} {} {}: error {} vs sigma {}",
+                    est.radar,
+                    e.param.name(),
+                    e.error(),
+                    e.sigma
+                );
+            }
         }
     }
 }

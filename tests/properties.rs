@@ -23,7 +23,8 @@ fn network() -> String {
 fn valid_plot() -> impl Strategy<Value = Vec<u8>> {
     (
         prop::sample::select(vec!["A", "B"]),
-        1.6e9f64..1.8e9,
+        // Times up to now: the service refuses times ahead of its clock.
+        1.6e9f64..1.76e9,
         1.0f64..400_000.0,
         0.0f64..359.999,
         prop::option::of("[a-z0-9]{1,8}"),
@@ -84,7 +85,7 @@ fn http_and_tcp_answer_every_input_and_keep_every_valid_plot() {
         .unwrap();
     let dir = tempfile::tempdir().unwrap();
     let base = Config::from_toml(&network()).unwrap();
-    let parser = Parser::new(&base);
+    let parser = Parser::for_service(&base);
     let r = rt.block_on(spawn(config(&dir.path().join("gridlock.db"), &base)));
     let client = reqwest::Client::new();
     let kept = AtomicU64::new(0);

@@ -1,5 +1,6 @@
-//! The time-alignment buffer: the last `window_s` (data time) of plots and reference
-//! positions, bounded by a plot cap with the oldest evicted first, counted.
+//! The time-alignment buffer: the last `window_s` (data time, from the network's
+//! [`super::clock::DataClock`]) of plots and reference positions, bounded by a plot cap
+//! with the oldest evicted first, counted.
 
 use std::collections::VecDeque;
 
@@ -61,6 +62,10 @@ impl Buffer {
         self.max_plots = config.registration.buffer_max_plots;
     }
 
+    pub fn data_time(&self) -> Option<f64> {
+        self.newest_s.is_finite().then_some(self.newest_s)
+    }
+
     pub fn len(&self) -> usize {
         self.plots.len()
     }
@@ -73,10 +78,15 @@ impl Buffer {
         self.references.len()
     }
 
+    /// Takes plots (after [`Buffer::advance`] to their data time); plots already outside
+    /// the window are dropped at once, counted.
     pub fn push_plots(&mut self, plots: Vec<Plot>) {
         for p in plots {
-            self.newest_s = self.newest_s.max(p.time_s);
-            self.plots.push_back(p);
+            if self.is_stale(p.time_s) {
+                self.evicted_window += 1;
+            } else {
+                self.plots.push_back(p);
+            }
         }
         self.evict();
     }
@@ -84,6 +94,18 @@ impl Buffer {
     pub fn push_references(&mut self, refs: Vec<ReferencePoint>) {
         self.references.extend(refs);
         self.evict();
+    }
+
+    /// Moves the data time to the network clock's `now_s`; it never goes back.
+    pub fn advance(&mut self, now_s: Option<f64>) {
+        if let Some(t) = now_s {
+            self.newest_s = self.newest_s.max(t);
+        }
+    }
+
+    /// Whether a plot at `time_s` would leave the window at once.
+    pub fn is_stale(&self, time_s: f64) -> bool {
+        time_s < self.newest_s - self.window_s
     }
 
     /// Arrival order is close to time order, so the front holds the oldest.

@@ -2,9 +2,11 @@
 //! by time, and the rule that pairs a subject plot with the reference track at the same
 //! instant (linear interpolation between the two bracketing samples, never across a gap
 //! longer than `max_gap_s`; a sample at exactly the same time pairs directly), and the
-//! [`buffer`] that holds the last window of data to align.
+//! [`buffer`] that holds the last window of data to align, against the network's
+//! [`clock`].
 
 pub mod buffer;
+pub mod clock;
 
 use std::collections::HashMap;
 use std::ops::Range;
@@ -103,7 +105,7 @@ pub struct Observations {
 }
 
 impl Observations {
-    /// Everything within `window_s` of the newest plot, grouped for the engine.
+    /// Everything within `window_s` of the data time, grouped for the engine.
     pub fn collect<'a>(
         n_radars: usize,
         plots: impl IntoIterator<Item = &'a Plot>,
@@ -125,14 +127,15 @@ pub struct ObservationsBuilder {
     index: HashMap<Box<str>, u32>,
     targets: Vec<Box<str>>,
     untargeted: usize,
-    newest_s: f64,
+    /// Each radar's newest plot time.
+    newest_s: Vec<f64>,
 }
 
 impl ObservationsBuilder {
     pub fn new(n_radars: usize) -> Self {
         ObservationsBuilder {
             radars: vec![Vec::new(); n_radars],
-            newest_s: f64::NEG_INFINITY,
+            newest_s: vec![f64::NEG_INFINITY; n_radars],
             ..Default::default()
         }
     }
@@ -148,7 +151,9 @@ impl ObservationsBuilder {
     }
 
     pub fn plot(&mut self, p: &Plot) {
-        self.newest_s = self.newest_s.max(p.time_s);
+        if let Some(n) = self.newest_s.get_mut(p.radar.index()) {
+            *n = n.max(p.time_s);
+        }
         let Some(target) = p.target.as_deref() else {
             self.untargeted += 1;
             return;
@@ -177,13 +182,11 @@ impl ObservationsBuilder {
         ));
     }
 
-    /// Keeps what lies within `window_s` of the newest plot.
+    /// Keeps what lies within `window_s` of the data time (the radars' quorum, so one
+    /// radar stamped ahead cannot shrink the others' window).
     pub fn finish(self, window_s: f64) -> Observations {
-        let oldest = if self.newest_s.is_finite() {
-            self.newest_s - window_s
-        } else {
-            f64::NEG_INFINITY
-        };
+        let oldest =
+            clock::quorum_time(self.newest_s.clone()).map_or(f64::NEG_INFINITY, |t| t - window_s);
         Observations {
             radars: self
                 .radars

@@ -62,6 +62,25 @@ pub struct RadarInfo {
     pub sic: Option<u8>,
     /// What the radar's CAT034 service messages say, beside gridlock's estimate.
     pub asterix_service: Option<StationReport>,
+    /// The radar's clock against the network's; `null` before its first plot.
+    pub clock: Option<RadarClock>,
+}
+
+/// A radar's clock as its plots show it.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct RadarClock {
+    /// `ok`, `ahead` (plots refused for a time ahead of the service clock, or newest
+    /// plot ahead of the network), `behind` (plots arriving outside the window) or
+    /// `jumping` (plots more than a minute older than the radar's newest).
+    pub state: &'static str,
+    /// Its newest plot time minus the network's data time.
+    pub offset_s: f64,
+    /// Plots refused for a time ahead of the service's clock (`server.max_time_ahead_s`).
+    pub refused_ahead: u64,
+    /// Plots that arrived already outside the window, dropped at once.
+    pub stale: u64,
+    /// Plots more than a minute older than the radar's newest.
+    pub jumps_back: u64,
 }
 
 /// A radar's own CAT034 report of itself.
@@ -142,9 +161,22 @@ pub struct Latency {
     pub p99: Option<f64>,
 }
 
+/// Inputs refused, by radar (`unknown` when it could not be read) and reason.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Refusal {
+    pub radar: String,
+    pub reason: String,
+    pub count: u64,
+}
+
 #[derive(Debug, Serialize, ToSchema)]
 pub struct StatsResponse {
+    /// The network's data time (UNIX seconds): the lower median of the radars' newest
+    /// plot times, which no single station moves.
+    pub data_time: Option<f64>,
     pub plots_accepted: u64,
+    /// Every input not used, by radar and reason.
+    pub refused: Vec<Refusal>,
     pub ingest_queue_depth: usize,
     pub buffer_plots: usize,
     pub buffer_reference_points: usize,

@@ -3,13 +3,16 @@
 //! queue, buffer, tracks, the biases in force and the split distance. OpenMetrics text
 //! by `prometheus-client`.
 
+use std::time::SystemTime;
+
 use axum::extract::State;
 use axum::http::header;
 use axum::response::IntoResponse;
 
 use super::AppError;
+use crate::domain::{Datum, Param};
 use crate::infra::limits::ConnectionLimit;
-use crate::infra::telemetry::{ParameterLabels, SplitLabels};
+use crate::infra::telemetry::{ParameterLabels, RadarLabel, SplitLabels};
 use crate::ingest::Sink;
 use crate::pipeline::consumer::Reader;
 use crate::pipeline::runner::Runs;
@@ -29,25 +32,62 @@ pub async fn metrics(
     t.tcp_connections.set(tcp.open() as i64);
     t.buffer_plots.set(figures.buffer_plots as i64);
     t.tracks.set(figures.tracks as i64);
+    if let Some(d) = figures.data_time {
+        t.data_time_s.set(d);
+    }
 
     let estimates = runs.estimates();
     for (i, r) in config.indexed_radars() {
         let in_force = estimates.in_force(i);
-        for p in r.estimate.params() {
+        for p in Param::ALL {
             let labels = ParameterLabels {
                 radar: r.id.clone(),
                 parameter: p.name(),
             };
-            // No estimate in force: no bias sample, rather than a zero nobody measured.
-            match in_force {
-                Some(e) => {
-                    t.bias.get_or_create(&labels).set(e.params.get(p));
-                    t.bias_sigma.get_or_create(&labels).set(e.sigma.get(p));
+            // No value in force: no sample, rather than a zero nobody measured.
+            let value = in_force.and_then(|e| e.params.get(p).zip(e.sigma.get(p)));
+            match value {
+                Some((v, s)) => {
+                    t.bias.get_or_create(&labels).set(v);
+                    t.bias_sigma.get_or_create(&labels).set(s);
                 }
                 None => {
                     t.bias.remove(&labels);
                     t.bias_sigma.remove(&labels);
                 }
+            }
+        }
+        let labels = RadarLabel {
+            radar: r.id.clone(),
+        };
+        match in_force.and_then(|e| e.datum) {
+            Some(d) => {
+                t.bias_absolute
+                    .get_or_create(&labels)
+                    .set(i64::from(d == Datum::Absolute));
+            }
+            None => {
+                t.bias_absolute.remove(&labels);
+            }
+        }
+        let age = in_force
+            .and_then(|e| humantime::parse_rfc3339(&e.estimated_at).ok())
+            .and_then(|t| SystemTime::now().duration_since(t).ok());
+        match age {
+            Some(a) => {
+                t.bias_age_s.get_or_create(&labels).set(a.as_secs_f64());
+            }
+            None => {
+                t.bias_age_s.remove(&labels);
+            }
+        }
+        // The radar's clock against the network's.
+        match figures.clocks.get(i.index()).copied().flatten() {
+            Some(c) => {
+                t.clock_offset_s.get_or_create(&labels).set(c.offset_s);
+            }
+            None => {
+                t.clock_offset_s.remove(&labels);
             }
         }
     }

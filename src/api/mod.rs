@@ -505,9 +505,17 @@ async fn post_reference(
     )
 }
 
+/// How far back a radar's clock state looks.
+const CLOCK_STATE_SPAN: Duration = Duration::from_secs(300);
+
 #[utoipa::path(get, path = "/api/v1/radars", tag = "network",
     responses((status = 200, description = "Each radar's config, role and ingest counters", body = RadarsResponse)))]
-async fn radars(State(sink): State<Sink>, State(runs): State<Runs>) -> Json<RadarsResponse> {
+async fn radars(
+    State(sink): State<Sink>,
+    State(runs): State<Runs>,
+    State(pipeline): State<Reader>,
+) -> Result<Json<RadarsResponse>, AppError> {
+    let figures = pipeline.figures().await?;
     let estimates = runs.estimates();
     let stations = sink.stations().snapshot();
     let config = sink.config();
@@ -551,10 +559,35 @@ async fn radars(State(sink): State<Sink>, State(runs): State<Runs>) -> Json<Rada
                         collimation_range_m: s.collimation_range_m,
                         collimation_azimuth_deg: s.collimation_azimuth_deg,
                     }),
+                clock: figures.clocks.get(i.index()).copied().flatten().map(|c| {
+                    let refused = telemetry.refused_of(&r.id, "time");
+                    // A state names what happened in the last few minutes; the counts
+                    // are since start.
+                    let recent = |at: Option<std::time::Instant>| {
+                        at.is_some_and(|t| t.elapsed() <= CLOCK_STATE_SPAN)
+                    };
+                    let ahead = recent(refused.map(|r| r.last))
+                        || c.offset_s > config.server.max_time_ahead_s;
+                    RadarClock {
+                        state: if ahead {
+                            "ahead"
+                        } else if recent(c.last_stale) {
+                            "behind"
+                        } else if recent(c.last_jump) {
+                            "jumping"
+                        } else {
+                            "ok"
+                        },
+                        offset_s: c.offset_s,
+                        refused_ahead: refused.map_or(0, |r| r.count),
+                        stale: c.stale,
+                        jumps_back: c.jumps_back,
+                    }
+                }),
             }
         })
         .collect();
-    Json(RadarsResponse { radars })
+    Ok(Json(RadarsResponse { radars }))
 }
 
 #[utoipa::path(get, path = "/api/v1/biases", tag = "estimates",
@@ -750,7 +783,17 @@ async fn stats(
     let t = sink.telemetry();
     let counter = |what| t.asterix(what).get();
     Ok(Json(StatsResponse {
+        data_time: f.data_time,
         plots_accepted: config.radars.iter().map(|r| t.plots_of(&r.id)).sum(),
+        refused: t
+            .refusals()
+            .into_iter()
+            .map(|(radar, reason, count)| Refusal {
+                radar,
+                reason,
+                count,
+            })
+            .collect(),
         ingest_queue_depth: sink.queue_depth(),
         buffer_plots: f.buffer_plots,
         buffer_reference_points: f.buffer_references,

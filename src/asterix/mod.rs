@@ -427,6 +427,12 @@ pub fn resolve_time_of_day(tod_s: f64, reference_s: f64) -> f64 {
     }
 }
 
+/// The latest UNIX time with time of day `tod_s` not after `latest_s`.
+pub fn resolve_time_of_day_before(tod_s: f64, latest_s: f64) -> f64 {
+    let t = (latest_s / DAY_S).floor() * DAY_S + tod_s;
+    if t > latest_s { t - DAY_S } else { t }
+}
+
 /// Seconds since UTC midnight of a UNIX time.
 pub fn time_of_day(t_s: f64) -> f64 {
     t_s.rem_euclid(DAY_S)
@@ -467,6 +473,16 @@ mod tests {
         assert_eq!(resolve_time_of_day(86_399.0, day + 1.0), day - 1.0);
         assert_eq!(resolve_time_of_day(1.0, day - 1.0), day + 1.0);
         assert_eq!(resolve_time_of_day(43_000.0, day + 100.0), day + 43_000.0);
+        // Never after the latest instant allowed: a day earlier instead.
+        assert_eq!(resolve_time_of_day_before(10.0, day + 12.0), day + 10.0);
+        assert_eq!(
+            resolve_time_of_day_before(1.0, day - 1.0),
+            day + 1.0 - DAY_S
+        );
+        assert_eq!(
+            resolve_time_of_day_before(43_000.0, day + 100.0),
+            day + 43_000.0 - DAY_S
+        );
     }
 
     #[test]

@@ -2,6 +2,7 @@
 //! a running service at recorded or accelerated speed), and reading a capture for
 //! `estimate`.
 
+use std::collections::BTreeMap;
 use std::io::Write;
 use std::net::{TcpStream, UdpSocket};
 use std::path::{Path, PathBuf};
@@ -176,26 +177,71 @@ impl Destination {
     }
 }
 
+/// What a capture gave: its plots and references, and every record not used, by cause.
+#[derive(Debug, Default)]
+pub struct CaptureInput {
+    pub plots: Vec<Plot>,
+    pub references: Vec<ReferencePoint>,
+    /// Records not used, by reason (decode errors under theirs).
+    pub unused: BTreeMap<&'static str, u64>,
+    /// Sources (SAC, SIC) no radar of the configuration is mapped to, with their
+    /// record counts.
+    pub unmapped: BTreeMap<(u8, u8), u64>,
+}
+
+impl CaptureInput {
+    /// One line per cause, for stderr.
+    pub fn report(&self) -> String {
+        let mut s = format!(
+            "asterix: {} plots and {} references used",
+            self.plots.len(),
+            self.references.len()
+        );
+        if self.unused.is_empty() {
+            s += "; every record used";
+        }
+        for (reason, n) in &self.unused {
+            s += &format!("\n  not used: {n} records, {reason}");
+        }
+        if !self.unmapped.is_empty() {
+            let list: Vec<String> = self
+                .unmapped
+                .iter()
+                .map(|((sac, sic), n)| format!("SAC {sac} SIC {sic} ({n} records)"))
+                .collect();
+            s += &format!(
+                "\n  no radar configured (sac/sic in the config) for: {}",
+                list.join(", ")
+            );
+        }
+        s
+    }
+}
+
 /// Plots and references from a capture; times of day resolve against the capture's
 /// time stamps, or for a raw file against the previous record's time, starting from
 /// `start_s`.
-pub fn plots_from_capture(
-    config: &Config,
-    capture: &Capture,
-    start_s: f64,
-) -> (Vec<Plot>, Vec<ReferencePoint>, usize) {
+pub fn plots_from_capture(config: &Config, capture: &Capture, start_s: f64) -> CaptureInput {
     let translator = Translator::new(config);
-    let (mut plots, mut refs, mut refused) = (Vec::new(), Vec::new(), 0);
+    let mut input = CaptureInput::default();
     let mut clock = start_s;
     for d in &capture.datagrams {
         let reference = d.time_s.unwrap_or(clock);
         let decoded = translator.decode(config, &d.payload, reference, None);
-        refused += decoded.unused.len() + decoded.errors.len();
+        for u in &decoded.unused {
+            *input.unused.entry(u.reason).or_default() += 1;
+            if let Some(source) = u.unmapped {
+                *input.unmapped.entry(source).or_default() += 1;
+            }
+        }
+        for e in &decoded.errors {
+            *input.unused.entry(e.reason()).or_default() += 1;
+        }
         if let Some(p) = decoded.plots.last() {
             clock = p.time_s;
         }
-        plots.extend(decoded.plots);
-        refs.extend(decoded.references);
+        input.plots.extend(decoded.plots);
+        input.references.extend(decoded.references);
     }
-    (plots, refs, refused)
+    input
 }

@@ -13,7 +13,7 @@ use clap::{Args, ValueEnum};
 
 use crate::alignment::Observations;
 use crate::config::{Config, Mode};
-use crate::domain::params::Param;
+use crate::domain::params::{Datum, Param};
 use crate::ingest::Parser;
 use crate::ingest::parse::{FileError, read_ndjson};
 use crate::registration::{NetworkSolution, RadarEstimate, register};
@@ -132,18 +132,20 @@ pub fn estimate(args: &EstimateArgs, out: &mut impl Write) -> Result<(), CliErro
             Some(d) => parse_date(d)?,
             None => 0.0,
         };
-        let (p, r, refused) = asterix::plots_from_capture(&config, &capture, start);
-        progress.say(&format!(
-            "{} plots, {} references, {refused} records refused",
-            p.len(),
-            r.len()
-        ));
-        plots.extend(p);
-        references.extend(r);
+        let input = asterix::plots_from_capture(&config, &capture, start);
+        // What was not used is always said, not only on a terminal.
+        eprintln!("{}", input.report());
+        plots.extend(input.plots);
+        references.extend(input.references);
     }
     if let Some(path) = &args.reference {
         progress.say(&format!("reading {}", path.display()));
         references.extend(read_ndjson(path, |l| parser.reference(l))?);
+    }
+    if plots.is_empty() {
+        return Err(CliError::Io(
+            "nothing to register: no plot of a configured radar in the input (see above for what was not used)".into(),
+        ));
     }
     let obs = Observations::collect(
         config.radars.len(),
@@ -156,7 +158,7 @@ pub fn estimate(args: &EstimateArgs, out: &mut impl Write) -> Result<(), CliErro
         plots.len(),
         references.len()
     ));
-    let solution = register(&config, &obs, mode);
+    let solution = register(&config, &obs, mode, None);
     progress.say("done");
     let text = match args.format {
         Format::Json => {
@@ -191,10 +193,11 @@ fn parse_date(text: &str) -> Result<f64, CliError> {
 /// A person's view of a solution.
 pub fn table(solution: &NetworkSolution) -> String {
     let mut s = format!(
-        "{:<6} {:<10} {:<17} {:>6} {:>5}  {:>18} {:>20} {:>16} {:>16} {:>9} {:>8} {:>9}\n",
+        "{:<6} {:<10} {:<17} {:<9} {:>6} {:>5}  {:>18} {:>20} {:>16} {:>16} {:>9} {:>8} {:>9}\n",
         "radar",
         "against",
         "status",
+        "datum",
         "pairs",
         "rej",
         "range_offset_m",
@@ -209,23 +212,30 @@ pub fn table(solution: &NetworkSolution) -> String {
         s += &row(e);
         s.push('\n');
     }
+    if let Some(master) = solution
+        .estimates
+        .iter()
+        .find_map(|e| e.relative_to.as_ref())
+    {
+        s += &format!(
+            "datum relative: radar {master} has no GPS/ADS-B calibration, so these values and sigmas are against its unknown bias, not against the truth\n"
+        );
+    }
     s
 }
 
 fn row(e: &RadarEstimate) -> String {
-    let pm = |p: Param, prec: usize| {
-        if e.parameters.contains(&p.name()) {
-            format!("{:.*} ± {:.*}", prec, e.params.get(p), prec, e.sigma.get(p))
-        } else {
-            "-".into()
-        }
+    let pm = |p: Param, prec: usize| match e.params.get(p).zip(e.sigma.get(p)) {
+        Some((v, s)) => format!("{v:.prec$} ± {s:.prec$}"),
+        None => "-".into(),
     };
     let opt = |v: Option<f64>, prec: usize| v.map_or("-".into(), |v| format!("{v:.prec$}"));
     let mut line = format!(
-        "{:<6} {:<10} {:<17} {:>6} {:>5}  {:>18} {:>20} {:>16} {:>16} {:>9} {:>8} {:>9}",
+        "{:<6} {:<10} {:<17} {:<9} {:>6} {:>5}  {:>18} {:>20} {:>16} {:>16} {:>9} {:>8} {:>9}",
         e.radar,
-        e.reference.as_deref().unwrap_or("(frame)"),
+        e.reference.as_deref().unwrap_or("-"),
         e.status.as_str(),
+        e.datum.map_or("-", Datum::as_str),
         e.pairs,
         e.rejected_pairs,
         pm(Param::RangeOffset, 1),
@@ -333,7 +343,7 @@ fn stream_plots(
 }
 
 /// Sends the scenario as ASTERIX over UDP (CAT048 plots of radars with a `sac`/`sic`,
-/// CAT021 references), stamped as if it were happening now, paced at `rate` plots/s.
+/// CAT021 references), stamped as if it ended now, paced at `rate` plots/s.
 fn stream_asterix(
     scenario: &Scenario,
     output: &SimOutput,
@@ -343,7 +353,8 @@ fn stream_asterix(
     let now = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0.0, |d| d.as_secs_f64());
-    let shift = now - scenario.span().0;
+    // The stream ends now: a time of day ahead of the service's clock would be refused.
+    let shift = now - scenario.span().1;
     let datagrams = crate::ingest::asterix::render::render(
         &scenario.config,
         &output.plots,
@@ -642,19 +653,22 @@ async fn demo_table(
         };
         let worst = Param::ALL
             .into_iter()
-            .filter(|p| e.sigma.get(*p) > 0.0)
-            .map(|p| ((e.params.get(p) - t.get(p)) / e.sigma.get(p)).abs())
+            .filter_map(|p| e.params.get(p).zip(e.sigma.get(p)).map(|v| (p, v)))
+            .filter(|(_, (_, sigma))| *sigma > 0.0)
+            .map(|(p, (v, sigma))| ((v - t.get(p)) / sigma).abs())
             .fold(0.0, f64::max);
+        let cell =
+            |v: Option<f64>, prec: usize| v.map_or_else(|| "-".into(), |v| format!("{v:.prec$}"));
         s += &format!(
-            "  {:<6} {:<10} {:<17} {:>12.1} ± {:>7.1} {:>7.1} {:>12.4} ± {:>7.4} {:>7.3} {:>12.1}\n",
+            "  {:<6} {:<10} {:<17} {:>12} ± {:>7} {:>7.1} {:>12} ± {:>7} {:>7.3} {:>12.1}\n",
             r.id,
             e.reference.as_deref().unwrap_or("(frame)"),
             e.status.as_str(),
-            e.params.range_offset_m,
-            e.sigma.range_offset_m,
+            cell(e.params.range_offset_m, 1),
+            cell(e.sigma.range_offset_m, 1),
             t.range_offset_m,
-            e.params.azimuth_offset_deg,
-            e.sigma.azimuth_offset_deg,
+            cell(e.params.azimuth_offset_deg, 4),
+            cell(e.sigma.azimuth_offset_deg, 4),
             t.azimuth_offset_deg,
             worst,
         );

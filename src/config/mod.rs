@@ -238,6 +238,9 @@ pub struct ServerConfig {
     pub max_tracks_per_radar: usize,
     /// Longest target identity (`target` of a plot or reference), in bytes.
     pub max_target_bytes: usize,
+    /// Plots and references stamped further ahead of the service's wall clock are
+    /// refused (a station's clock, or milliseconds sent for seconds).
+    pub max_time_ahead_s: f64,
     /// Deadline for graceful shutdown.
     pub shutdown_timeout_s: f64,
     /// Concurrent TCP stations; one more is told so and closed.
@@ -284,6 +287,7 @@ impl Default for ServerConfig {
             max_tracks: 20_000,
             max_tracks_per_radar: 5_000,
             max_target_bytes: 64,
+            max_time_ahead_s: 10.0,
             shutdown_timeout_s: 10.0,
             tcp_max_connections: 1024,
             tcp_idle_timeout_s: 300.0,
@@ -545,6 +549,7 @@ impl Config {
         positive("server.tcp_write_timeout_s", s.tcp_write_timeout_s)?;
         positive("server.request_timeout_s", s.request_timeout_s)?;
         positive("server.header_timeout_s", s.header_timeout_s)?;
+        positive("server.max_time_ahead_s", s.max_time_ahead_s)?;
         for (key, v) in [
             ("server.tcp_max_connections", s.tcp_max_connections),
             ("server.max_tracks", s.max_tracks),

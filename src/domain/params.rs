@@ -163,6 +163,98 @@ impl NamedParams {
     }
 }
 
+/// An estimate's parameters in edge units, by contract name: `None` (JSON `null`) for a
+/// parameter the estimate carries no information on (not estimated, or no solve).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(default)]
+pub struct ParamValues {
+    pub range_offset_m: Option<f64>,
+    pub azimuth_offset_deg: Option<f64>,
+    pub site_east_m: Option<f64>,
+    pub site_north_m: Option<f64>,
+    pub range_gain: Option<f64>,
+    pub time_offset_s: Option<f64>,
+}
+
+impl ParamValues {
+    /// The slots of `v` (internal units) for which `present` holds.
+    pub fn from_internal(v: &BiasVector, present: impl Fn(Param) -> bool) -> ParamValues {
+        let e = |p: Param| present(p).then(|| v[p.slot()] * p.to_edge());
+        ParamValues {
+            range_offset_m: e(Param::RangeOffset),
+            azimuth_offset_deg: e(Param::AzimuthOffset),
+            site_east_m: e(Param::SiteEast),
+            site_north_m: e(Param::SiteNorth),
+            range_gain: e(Param::RangeGain),
+            time_offset_s: e(Param::TimeOffset),
+        }
+    }
+
+    /// Internal units; a parameter without a value is not corrected (0).
+    pub fn to_internal(&self) -> BiasVector {
+        BiasVector::from_fn(|i, _| {
+            let p = Param::ALL[i];
+            self.get(p).unwrap_or(0.0) / p.to_edge()
+        })
+    }
+
+    pub fn get(&self, p: Param) -> Option<f64> {
+        match p {
+            Param::RangeOffset => self.range_offset_m,
+            Param::AzimuthOffset => self.azimuth_offset_deg,
+            Param::SiteEast => self.site_east_m,
+            Param::SiteNorth => self.site_north_m,
+            Param::RangeGain => self.range_gain,
+            Param::TimeOffset => self.time_offset_s,
+        }
+    }
+
+    /// Keeps only the parameters named in `names`.
+    pub fn only(self, names: &[impl AsRef<str>]) -> ParamValues {
+        let keep =
+            |p: Param, v: Option<f64>| v.filter(|_| names.iter().any(|n| n.as_ref() == p.name()));
+        ParamValues {
+            range_offset_m: keep(Param::RangeOffset, self.range_offset_m),
+            azimuth_offset_deg: keep(Param::AzimuthOffset, self.azimuth_offset_deg),
+            site_east_m: keep(Param::SiteEast, self.site_east_m),
+            site_north_m: keep(Param::SiteNorth, self.site_north_m),
+            range_gain: keep(Param::RangeGain, self.range_gain),
+            time_offset_s: keep(Param::TimeOffset, self.time_offset_s),
+        }
+    }
+}
+
+/// What an estimate is relative to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Datum {
+    /// Its chain is anchored on GPS/ADS-B reference data: values and sigmas are against
+    /// the truth.
+    Absolute,
+    /// Relative to a master that has never been calibrated: values and sigmas are
+    /// against the master's own (unknown) bias, not against the truth.
+    Relative,
+}
+
+impl Datum {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Datum::Absolute => "absolute",
+            Datum::Relative => "relative",
+        }
+    }
+}
+
+impl std::str::FromStr for Datum {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        [Datum::Absolute, Datum::Relative]
+            .into_iter()
+            .find(|d| d.as_str() == s)
+            .ok_or_else(|| format!("unknown datum {s:?}"))
+    }
+}
+
 /// The correlation matrix of a covariance matrix (0 where a variance is not positive or
 /// the ratio is not finite).
 pub fn correlation(covariance: &[Vec<f64>]) -> Vec<Vec<f64>> {

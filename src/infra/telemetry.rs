@@ -78,9 +78,25 @@ pub struct Telemetry {
     pub last_run_accepted_radars: Gauge,
     pub bias: Family<ParameterLabels, FloatGauge>,
     pub bias_sigma: Family<ParameterLabels, FloatGauge>,
+    /// 1 when the estimate in force is absolute, 0 when relative to an uncalibrated master.
+    pub bias_absolute: Family<RadarLabel, Gauge>,
+    /// Seconds since the estimate in force was made (a held master calibration ages).
+    pub bias_age_s: Family<RadarLabel, FloatGauge>,
     pub split_distance_m: Family<SplitLabels, FloatGauge>,
     /// ASTERIX ingest and output, by what was counted.
     pub asterix: Family<AsterixLabel, Counter>,
+    /// The network's data time (UNIX seconds), which no single station moves.
+    pub data_time_s: FloatGauge,
+    /// Per radar: its newest plot time minus the network's data time.
+    pub clock_offset_s: Family<RadarLabel, FloatGauge>,
+    /// Per radar: plots more than a minute older than the radar's newest.
+    pub time_jumps: Family<RadarLabel, Counter>,
+    /// Per radar: plots that arrived already outside the window, dropped at once.
+    pub plots_stale: Family<RadarLabel, Counter>,
+    /// Rate limit for per-radar warnings in the log.
+    pub warnings: LogLimiter,
+    /// The refusals again, readable: by radar, then reason (for `/api/v1/stats`).
+    refusals: std::sync::Mutex<std::collections::BTreeMap<(String, String), Refused>>,
 }
 
 impl Default for Telemetry {
@@ -110,8 +126,16 @@ impl Telemetry {
             last_run_accepted_radars: Gauge::default(),
             bias: Family::default(),
             bias_sigma: Family::default(),
+            bias_absolute: Family::default(),
+            bias_age_s: Family::default(),
             split_distance_m: Family::default(),
             asterix: Family::default(),
+            data_time_s: FloatGauge::default(),
+            clock_offset_s: Family::default(),
+            time_jumps: Family::default(),
+            plots_stale: Family::default(),
+            warnings: LogLimiter::new(std::time::Duration::from_secs(10)),
+            refusals: std::sync::Mutex::default(),
             registry: Registry::default(),
         };
         let r = &mut registry;
@@ -192,6 +216,36 @@ impl Telemetry {
             t.bias_sigma.clone(),
         );
         r.register(
+            "data_time_seconds",
+            "The network's data time: the lower median of the radars' newest plot times",
+            t.data_time_s.clone(),
+        );
+        r.register(
+            "radar_clock_offset_seconds",
+            "A radar's newest plot time minus the network's data time",
+            t.clock_offset_s.clone(),
+        );
+        r.register(
+            "radar_time_jumps",
+            "Plots more than a minute older than their radar's newest",
+            t.time_jumps.clone(),
+        );
+        r.register(
+            "plots_stale",
+            "Plots that arrived already outside the window, dropped at once",
+            t.plots_stale.clone(),
+        );
+        r.register(
+            "bias_age_seconds",
+            "Seconds since the estimate in force was made",
+            t.bias_age_s.clone(),
+        );
+        r.register(
+            "bias_absolute",
+            "1 when the estimate in force is anchored on GPS/ADS-B, 0 when relative to an uncalibrated master",
+            t.bias_absolute.clone(),
+        );
+        r.register(
             "split_distance_meters",
             "Distance between radars' time-aligned positions of the same target, recent data",
             t.split_distance_m.clone(),
@@ -212,6 +266,38 @@ impl Telemetry {
                 reason: reason.to_string(),
             })
             .inc();
+        let now = std::time::Instant::now();
+        let mut all = self
+            .refusals
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let r = all
+            .entry((radar.to_string(), reason.to_string()))
+            .or_insert(Refused {
+                count: 0,
+                last: now,
+            });
+        r.count += 1;
+        r.last = now;
+    }
+
+    /// Refusals of one radar for one reason.
+    pub fn refused_of(&self, radar: &str, reason: &str) -> Option<Refused> {
+        self.refusals
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .get(&(radar.to_string(), reason.to_string()))
+            .copied()
+    }
+
+    /// Every refusal so far: (radar, reason, count), in order.
+    pub fn refusals(&self) -> Vec<(String, String, u64)> {
+        self.refusals
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .iter()
+            .map(|((radar, reason), r)| (radar.clone(), reason.clone(), r.count))
+            .collect()
     }
 
     /// One ASTERIX counter by name (`datagrams`, `cat048_records`, …).
@@ -267,5 +353,48 @@ mod tests {
         assert!(text.contains("gridlock_plots_accepted_total{radar=\"A\"} 5"));
         assert!(text.contains("gridlock_plot_to_track_latency_seconds_count 1"));
         assert_eq!(t.plots_of("A"), 5);
+    }
+}
+
+/// How often, and when last, one radar's input was refused for one reason.
+#[derive(Debug, Clone, Copy)]
+pub struct Refused {
+    pub count: u64,
+    pub last: std::time::Instant,
+}
+
+/// Lets a warning through at most once per `every` per key (a radar index), so a station
+/// that keeps sending bad data is said, not flooded into the log.
+#[derive(Debug)]
+pub struct LogLimiter {
+    every: std::time::Duration,
+    last: std::sync::Mutex<Vec<Option<std::time::Instant>>>,
+}
+
+impl LogLimiter {
+    pub fn new(every: std::time::Duration) -> LogLimiter {
+        LogLimiter {
+            every,
+            last: std::sync::Mutex::default(),
+        }
+    }
+
+    /// Whether a warning for `key` may be logged now.
+    pub fn allow(&self, key: usize) -> bool {
+        let now = std::time::Instant::now();
+        let mut last = self
+            .last
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if last.len() <= key {
+            last.resize(key + 1, None);
+        }
+        match last[key] {
+            Some(t) if now.duration_since(t) < self.every => false,
+            _ => {
+                last[key] = Some(now);
+                true
+            }
+        }
     }
 }

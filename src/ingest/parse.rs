@@ -80,9 +80,21 @@ pub struct Parser {
     radars: HashMap<String, RadarIdx>,
     frame: Frame,
     max_target_bytes: usize,
+    /// The service refuses times further ahead of its wall clock; offline tools do not.
+    max_time_ahead_s: Option<f64>,
 }
 
 impl Parser {
+    /// The service's parser: also refuses times more than `server.max_time_ahead_s`
+    /// ahead of the wall clock.
+    pub fn for_service(config: &Config) -> Parser {
+        Parser {
+            max_time_ahead_s: Some(config.server.max_time_ahead_s),
+            ..Parser::new(config)
+        }
+    }
+
+    /// The offline parser (files for `estimate`): times are taken as they are.
     pub fn new(config: &Config) -> Parser {
         Parser {
             radars: config
@@ -93,7 +105,29 @@ impl Parser {
                 .collect(),
             frame: config.frame,
             max_target_bytes: config.server.max_target_bytes,
+            max_time_ahead_s: None,
         }
+    }
+
+    /// No station may stamp data ahead of the service's clock: one such plot would
+    /// otherwise claim the future of everyone's data.
+    fn check_time(&self, time_s: f64) -> Result<(), InputError> {
+        let Some(max) = self.max_time_ahead_s else {
+            return Ok(());
+        };
+        let now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0.0, |d| d.as_secs_f64());
+        if time_s > now + max {
+            return Err(InputError::field(
+                "time",
+                format!(
+                    "time {time_s} is {:.1} s ahead of the service clock (at most {max} s allowed, server.max_time_ahead_s; UNIX seconds expected)",
+                    time_s - now
+                ),
+            ));
+        }
+        Ok(())
     }
 
     /// One plot from one JSON object.
@@ -123,10 +157,12 @@ impl Parser {
                 ..e
             })?;
         }
-        Self::check_plot(radar, raw, self.frame).map_err(|e| InputError {
-            radar: Some(radar),
-            ..e
-        })
+        self.check_time(raw.time)
+            .and_then(|()| Self::check_plot(radar, raw, self.frame))
+            .map_err(|e| InputError {
+                radar: Some(radar),
+                ..e
+            })
     }
 
     /// An identity costs memory in the buffer and the track table: it is bounded.
@@ -192,6 +228,7 @@ impl Parser {
 
     fn validate_reference(&self, raw: RawReference) -> Result<ReferencePoint, InputError> {
         finite("time", raw.time)?;
+        self.check_time(raw.time)?;
         finite("sigma_m", raw.sigma_m)?;
         if raw.sigma_m <= 0.0 {
             return Err(InputError::field("sigma_m", "sigma_m must be > 0"));

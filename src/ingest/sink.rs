@@ -38,8 +38,8 @@ pub struct Live {
 impl Live {
     pub fn new(config: Config) -> Live {
         Live {
-            parser: Parser::new(&config),
-            asterix: Translator::new(&config),
+            parser: Parser::for_service(&config),
+            asterix: Translator::for_service(&config),
             config: Arc::new(config),
         }
     }
@@ -150,12 +150,20 @@ impl Sink {
         self.queue.max_capacity() - self.queue.capacity()
     }
 
-    /// Counts a refusal by radar (when known) and reason.
+    /// Counts a refusal by radar (when known) and reason, and says so in the log (at
+    /// most once per radar every few seconds).
     pub fn refuse(&self, radar: Option<RadarIdx>, reason: &str) {
         let config = self.config();
-        let radar = radar
-            .and_then(|r| config.radars.get(r.index()))
-            .map_or("unknown", |r| r.id.as_str());
-        self.telemetry.refuse(radar, reason);
+        let known = radar.filter(|r| r.index() < config.radars.len());
+        let name = known.map_or("unknown", |r| config.radar(r).id.as_str());
+        self.telemetry.refuse(name, reason);
+        let key = known.map_or(config.radars.len(), RadarIdx::index);
+        if self.telemetry.warnings.allow(key) {
+            tracing::warn!(
+                radar = name,
+                reason,
+                "input refused (counted in gridlock_ingest_rejected_total)"
+            );
+        }
     }
 }

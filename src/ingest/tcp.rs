@@ -116,7 +116,7 @@ where
         line_no += 1;
         let error = if too_long {
             sink.refuse(None, "line_too_long");
-            Some(format!("line longer than {max_line} bytes"))
+            Some((format!("line longer than {max_line} bytes"), None))
         } else {
             match std::str::from_utf8(&line) {
                 Ok(text) if text.trim().is_empty() => None,
@@ -138,9 +138,12 @@ where
                         if auth && !principal.as_ref().is_some_and(|a| a.may_send_for(p.radar)) =>
                     {
                         sink.refuse(Some(p.radar), "forbidden");
-                        Some(format!(
-                            "this token may not send for radar {}",
-                            live.config.radar(p.radar).id
+                        Some((
+                            format!(
+                                "this token may not send for radar {}",
+                                live.config.radar(p.radar).id
+                            ),
+                            None,
                         ))
                     }
                     Ok(p) => {
@@ -149,17 +152,20 @@ where
                     }
                     Err(e) => {
                         sink.refuse(e.radar, e.reason());
-                        Some(e.message)
+                        Some((e.message, e.field))
                     }
                 },
                 Err(_) => {
                     sink.refuse(None, "not_utf8");
-                    Some("line is not UTF-8".to_string())
+                    Some(("line is not UTF-8".to_string(), None))
                 }
             }
         };
-        if let Some(message) = error {
-            let reply = serde_json::json!({ "error": message, "line": line_no });
+        if let Some((message, field)) = error {
+            let mut reply = serde_json::json!({ "error": message, "line": line_no });
+            if let Some(field) = field {
+                reply["field"] = field.into();
+            }
             if let Err(e) = reply_line(&mut write, &reply, write_timeout).await {
                 if e.kind() == std::io::ErrorKind::TimedOut {
                     // What the client sent after this line is not read: say so.

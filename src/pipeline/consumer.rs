@@ -1,6 +1,7 @@
 //! The ingest consumer: the one owner of the time-alignment buffer and the live track
-//! table. It takes accepted batches off the queue, corrects and tracks their plots with
-//! the corrections in force, buffers them, and answers [`Reader`] queries (buffer
+//! table, and the network's data clock. It takes accepted batches off the queue,
+//! advances the clock, corrects and tracks their plots with the corrections in force,
+//! buffers them, and answers [`Reader`] queries (buffer
 //! snapshots for runs and quality, track views, figures) between batches. Nobody else
 //! touches the buffer or the tracks, so neither needs a lock.
 
@@ -12,8 +13,9 @@ use tokio_util::sync::CancellationToken;
 
 use super::{PipelineError, StreamEvent};
 use crate::alignment::buffer::{Buffer, Snapshot};
+use crate::alignment::clock::DataClock;
 use crate::config::Config;
-use crate::domain::{Corrections, Plot, percentile};
+use crate::domain::{Corrections, Plot, RadarIdx, percentile};
 use crate::infra::telemetry::{CauseLabel, RadarLabel, Telemetry};
 use crate::ingest::{Batch, Live, Queued};
 use crate::tracks::{Fed, QUALITY_SPAN_S, Quality, TrackTable, TrackView, quality};
@@ -22,8 +24,12 @@ use crate::tracks::{Fed, QUALITY_SPAN_S, Quality, TrackTable, TrackView, quality
 const LATENCY_SAMPLES: usize = 4096;
 
 /// The consumer's figures at one moment.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct Figures {
+    /// The network's data time (UNIX seconds).
+    pub data_time: Option<f64>,
+    /// Per radar (config order), what its clock looks like.
+    pub clocks: Vec<Option<ClockFigures>>,
     pub buffer_plots: usize,
     pub buffer_references: usize,
     pub evicted_cap: u64,
@@ -32,6 +38,18 @@ pub struct Figures {
     /// Accepted-to-track-updated latency of recent batches.
     pub latency_p50_ms: Option<f64>,
     pub latency_p99_ms: Option<f64>,
+}
+
+/// One radar's clock against the network's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClockFigures {
+    pub newest_time: f64,
+    /// Its newest plot time minus the network's data time.
+    pub offset_s: f64,
+    pub jumps_back: u64,
+    pub stale: u64,
+    pub last_jump: Option<std::time::Instant>,
+    pub last_stale: Option<std::time::Instant>,
 }
 
 /// What a reader may ask of the consumer.
@@ -144,6 +162,7 @@ impl Reader {
 
 /// The consumer's state, owned by its task.
 struct Consumer {
+    clock: DataClock,
     buffer: Buffer,
     tracks: TrackTable,
     latency_s: VecDeque<f64>,
@@ -168,6 +187,7 @@ pub fn spawn(
     let (queries_tx, mut queries) = mpsc::channel(64);
     let config = live.borrow().config.clone();
     let mut c = Consumer {
+        clock: DataClock::default(),
         buffer: Buffer::new(&config),
         tracks: TrackTable::new(&config),
         latency_s: VecDeque::with_capacity(LATENCY_SAMPLES),
@@ -237,7 +257,21 @@ impl Consumer {
     fn figures(&self) -> Figures {
         let mut sorted: Vec<f64> = self.latency_s.iter().copied().collect();
         sorted.sort_by(f64::total_cmp);
+        let data_time = self.buffer.data_time();
         Figures {
+            data_time,
+            clocks: RadarIdx::all(self.config.radars.len())
+                .map(|r| {
+                    self.clock.radar(r).map(|c| ClockFigures {
+                        newest_time: c.newest_s,
+                        offset_s: data_time.map_or(0.0, |t| c.newest_s - t),
+                        jumps_back: c.jumps_back,
+                        stale: c.stale,
+                        last_jump: c.last_jump,
+                        last_stale: c.last_stale,
+                    })
+                })
+                .collect(),
             buffer_plots: self.buffer.len(),
             buffer_references: self.buffer.reference_len(),
             evicted_cap: self.buffer.evicted_cap,
@@ -261,6 +295,7 @@ impl Consumer {
         let (cap, window) = (self.buffer.evicted_cap, self.buffer.evicted_window);
         match queued.batch {
             Batch::Plots(plots) => {
+                self.observe_time(&plots, queued.at);
                 self.track(&plots);
                 self.count(&plots);
                 self.buffer.push_plots(plots);
@@ -272,6 +307,7 @@ impl Consumer {
                 self.telemetry.plot_to_track_latency_s.observe(latency);
             }
             Batch::References(refs) => {
+                // References never move the data clock.
                 self.telemetry.references_accepted.inc_by(refs.len() as u64);
                 self.buffer.push_references(refs);
             }
@@ -304,12 +340,55 @@ impl Consumer {
                 _ => {}
             }
         }
-        self.tracks.age_out();
+        if let Some(now) = self.buffer.data_time() {
+            self.tracks.age_out(now);
+        }
         touched.sort();
         touched.dedup();
         for key in touched {
             if let Some(v) = self.tracks.view(&self.config, &key, false) {
                 let _ = self.events.send(StreamEvent::Track(v));
+            }
+        }
+    }
+
+    /// Advances the data clock with a batch's plots, and counts per radar the plots that
+    /// jump back in time or arrive already outside the window.
+    fn observe_time(&mut self, plots: &[Plot], at: std::time::Instant) {
+        for p in plots {
+            if self.clock.observe(p.radar, p.time_s, at) {
+                let radar = &self.config.radar(p.radar).id;
+                self.telemetry
+                    .time_jumps
+                    .get_or_create(&RadarLabel {
+                        radar: radar.clone(),
+                    })
+                    .inc();
+                if self.telemetry.warnings.allow(p.radar.index()) {
+                    tracing::warn!(radar = %radar, time = p.time_s, "radar clock jumped back by more than a minute");
+                }
+            }
+        }
+        self.buffer
+            .advance(self.clock.now(std::time::Instant::now()));
+        for p in plots {
+            if self.buffer.is_stale(p.time_s) {
+                self.clock.stale(p.radar, at);
+                let radar = &self.config.radar(p.radar).id;
+                self.telemetry
+                    .plots_stale
+                    .get_or_create(&RadarLabel {
+                        radar: radar.clone(),
+                    })
+                    .inc();
+                if self.telemetry.warnings.allow(p.radar.index()) {
+                    tracing::warn!(
+                        radar = %radar,
+                        time = p.time_s,
+                        data_time = self.buffer.data_time(),
+                        "plot older than the window: dropped (is the radar's clock behind?)"
+                    );
+                }
             }
         }
     }

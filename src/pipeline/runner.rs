@@ -204,12 +204,20 @@ impl Runner {
         let started = SystemTime::now();
         let snapshot = self.reader.snapshot().await?;
         let config = self.live.borrow().config.clone();
+        // The master's last GPS/ADS-B calibration, held should this run lack references.
+        let held = self
+            .estimates
+            .borrow()
+            .in_force
+            .get(config.master)
+            .and_then(Option::as_ref)
+            .and_then(StoredEstimate::held_calibration);
         let (solution, plots, reference_points, data_time) =
             tokio::task::spawn_blocking(move || {
                 let obs = snapshot.observations(&config);
                 let plots = obs.radars.iter().map(|r| r.len()).sum::<usize>();
                 let reference_points = obs.reference.len();
-                let solution = register(&config, &obs, config.mode);
+                let solution = register(&config, &obs, config.mode, held.as_ref());
                 (solution, plots, reference_points, snapshot.newest_time())
             })
             .await

@@ -637,16 +637,34 @@ impl<'a> Problem<'a> {
                     normal.n[(gi, gj)] += a[(k, l)];
                 }
             }
-            if let (true, Source::Radar(r)) = (with_cross, link.reference)
-                && self.blocks[r].is_none()
-            {
-                let mut x = DMatrix::zeros(n, N_PARAMS);
-                for &(k, gi) in &global {
-                    for slot in 0..N_PARAMS {
-                        x[(gi, slot)] += a[(k, 6 + slot)];
+            if with_cross {
+                // A fixed radar on either side of the link: Σ Jᵀ W J between the unknowns
+                // and its six slots, summed over its links.
+                let sides = [
+                    Some(link.subject),
+                    match link.reference {
+                        Source::Radar(r) => Some(r),
+                        Source::Reference => None,
+                    },
+                ];
+                for (side, radar) in sides.into_iter().enumerate() {
+                    let Some(r) = radar.filter(|&r| self.blocks[r].is_none()) else {
+                        continue;
+                    };
+                    let at = match normal.cross.iter().position(|(q, _)| *q == r) {
+                        Some(at) => at,
+                        None => {
+                            normal.cross.push((r, DMatrix::zeros(n, N_PARAMS)));
+                            normal.cross.len() - 1
+                        }
+                    };
+                    let x = &mut normal.cross[at].1;
+                    for &(k, gi) in &global {
+                        for slot in 0..N_PARAMS {
+                            x[(gi, slot)] += a[(k, 6 * side + slot)];
+                        }
                     }
                 }
-                normal.cross.push((r, x));
             }
             normal.links.push(stats);
         }

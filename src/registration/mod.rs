@@ -6,6 +6,10 @@
 //!   each slave against its best registered neighbour, so a radar out of the master's
 //!   coverage is reached through a chain; covariances are carried down the chain so the
 //!   reported sigmas are absolute. Joint: one adjustment of every connected radar.
+//!
+//! The datum: an estimate whose chain is anchored on reference data (this run's, or the
+//! master's last accepted calibration, held when the references drop out) is absolute;
+//! without any, the master is `uncalibrated` and every other estimate is relative to it.
 
 pub mod lsrm;
 
@@ -13,7 +17,7 @@ use serde::Serialize;
 
 use crate::alignment::Observations;
 use crate::config::{Config, Mode};
-use crate::domain::params::{BiasCovariance, BiasVector, NamedParams, Param, correlation};
+use crate::domain::params::{BiasCovariance, BiasVector, Datum, Param, ParamValues, correlation};
 use lsrm::{Link, Outcome, PlotSensitivity, Problem, Source, Upstream};
 
 /// What became of one radar's estimate.
@@ -29,6 +33,12 @@ pub enum Status {
     /// Residuals far larger than the noise model allows (χ²/dof over the limit, or no
     /// convergence): the model does not fit, the covariance cannot be trusted.
     Inconsistent,
+    /// The master had too few reference pairs in this run: its last accepted calibration
+    /// (`held_from_run`) is held and the network registered against it.
+    Held,
+    /// The master has never been calibrated on reference data: its bias is unknown (no
+    /// values), and every other estimate is relative to it.
+    Uncalibrated,
 }
 
 impl std::str::FromStr for Status {
@@ -39,6 +49,8 @@ impl std::str::FromStr for Status {
             Status::IllConditioned,
             Status::InsufficientData,
             Status::Inconsistent,
+            Status::Held,
+            Status::Uncalibrated,
         ]
         .into_iter()
         .find(|st| st.as_str() == s)
@@ -53,6 +65,8 @@ impl Status {
             Status::IllConditioned => "ill_conditioned",
             Status::InsufficientData => "insufficient_data",
             Status::Inconsistent => "inconsistent",
+            Status::Held => "held",
+            Status::Uncalibrated => "uncalibrated",
         }
     }
 }
@@ -67,10 +81,18 @@ pub struct RadarEstimate {
     /// The radar (or `"reference"`) it was registered against; `null` for a fixed master.
     pub reference: Option<String>,
     pub status: Status,
-    pub params: NamedParams,
-    /// Absolute standard deviations (0 for parameters held fixed).
-    pub sigma: NamedParams,
-    /// Names of the estimated parameters: the order of `correlation` and `covariance`.
+    /// `null` for a parameter without data (not estimated, or no solve).
+    pub params: ParamValues,
+    /// Standard deviations in the estimate's datum.
+    pub sigma: ParamValues,
+    /// What the values and sigmas are relative to; `null` without values.
+    pub datum: Option<Datum>,
+    /// For a relative datum: the uncalibrated master it is relative to.
+    pub relative_to: Option<String>,
+    /// For a held master: the run whose calibration is held.
+    pub held_from_run: Option<i64>,
+    /// Names of the estimated parameters: the order of `correlation` and `covariance`
+    /// (empty when nothing was estimated).
     pub parameters: Vec<&'static str>,
     pub correlation: Vec<Vec<f64>>,
     /// Absolute covariance of the estimated parameters, edge units (degrees).
@@ -93,16 +115,30 @@ pub struct NetworkSolution {
     pub estimates: Vec<RadarEstimate>,
 }
 
+/// The master's last accepted calibration against reference data, held in force while
+/// its references are missing.
+#[derive(Debug, Clone)]
+pub struct HeldCalibration {
+    pub run_id: i64,
+    pub parameters: Vec<Param>,
+    pub bias: BiasVector,
+    /// Absolute, internal units.
+    pub covariance: BiasCovariance,
+}
+
 impl RadarEstimate {
+    /// An estimate without values (nothing solved).
     fn new(config: &Config, radar: usize, reference: Option<String>, status: Status) -> Self {
-        let mask = config.radars[radar].estimate;
         RadarEstimate {
             radar: config.radars[radar].id.clone(),
             reference,
             status,
-            params: NamedParams::default(),
-            sigma: NamedParams::default(),
-            parameters: mask.params().map(Param::name).collect(),
+            params: ParamValues::default(),
+            sigma: ParamValues::default(),
+            datum: None,
+            relative_to: None,
+            held_from_run: None,
+            parameters: Vec::new(),
             correlation: Vec::new(),
             covariance: Vec::new(),
             pairs: 0,
@@ -115,21 +151,37 @@ impl RadarEstimate {
         }
     }
 
-    /// Fills the figures from a bias and its absolute covariance.
+    /// The master's held calibration, as this run's estimate of it.
+    fn held(config: &Config, radar: usize, held: &HeldCalibration) -> Self {
+        let mut est = RadarEstimate::new(config, radar, Some(REFERENCE.to_string()), Status::Held);
+        est.set_estimate(
+            &held.parameters,
+            held.bias,
+            held.covariance,
+            Datum::Absolute,
+        );
+        est.held_from_run = Some(held.run_id);
+        est
+    }
+
+    /// Fills the values of the estimated parameters from a bias and its covariance in
+    /// the given datum.
     fn set_estimate(
         &mut self,
-        config: &Config,
-        radar: usize,
+        estimated: &[Param],
         bias: BiasVector,
         cov: BiasCovariance,
+        datum: Datum,
     ) {
-        let mask = config.radars[radar].estimate;
         let sigma = BiasVector::from_fn(|i, _| cov[(i, i)].max(0.0).sqrt());
+        let present = |p: Param| estimated.contains(&p);
         self.bias = bias;
         self.bias_covariance = cov;
-        self.params = NamedParams::from_internal(&bias);
-        self.sigma = NamedParams::from_internal(&sigma);
-        let est: Vec<Param> = mask.params().collect();
+        self.params = ParamValues::from_internal(&bias, present);
+        self.sigma = ParamValues::from_internal(&sigma, present);
+        self.datum = Some(datum);
+        self.parameters = estimated.iter().map(|p| p.name()).collect();
+        let est = estimated;
         self.covariance = est
             .iter()
             .map(|a| {
@@ -147,11 +199,25 @@ fn finite_or_zero(v: f64) -> f64 {
 }
 
 /// Runs registration over the network in the given mode.
-pub fn register(config: &Config, obs: &Observations, mode: Mode) -> NetworkSolution {
-    let estimates = match mode {
-        Mode::Sequential => sequential(config, obs),
-        Mode::Joint => joint(config, obs),
+///
+/// `held`: the master's last accepted calibration against reference data, used when this
+/// run has too few reference pairs for it.
+pub fn register(
+    config: &Config,
+    obs: &Observations,
+    mode: Mode,
+    held: Option<&HeldCalibration>,
+) -> NetworkSolution {
+    let mut estimates = match mode {
+        Mode::Sequential => sequential(config, obs, held),
+        Mode::Joint => joint(config, obs, held),
     };
+    let master = &config.radars[config.master].id;
+    for e in &mut estimates {
+        if e.datum == Some(Datum::Relative) {
+            e.relative_to = Some(master.clone());
+        }
+    }
     NetworkSolution { mode, estimates }
 }
 
@@ -210,7 +276,7 @@ fn shares_targets(obs: &Observations, a: usize, b: usize) -> bool {
 /// Status from the figures of one adjustment.
 fn judge(config: &Config, outcome: &Outcome, condition: f64, pairs: usize) -> Status {
     let reg = &config.registration;
-    if pairs < reg.min_pairs {
+    if pairs == 0 || pairs < reg.min_pairs {
         Status::InsufficientData
     } else if !condition.is_finite() || condition > reg.max_condition {
         Status::IllConditioned
@@ -242,6 +308,7 @@ struct Registered {
     bias: BiasVector,
     covariance: BiasCovariance,
     sensitivity: Option<PlotSensitivity>,
+    datum: Datum,
 }
 
 /// One subject radar adjusted against one source, every other radar fixed.
@@ -253,9 +320,9 @@ fn register_one(
     source: Source,
     fixed: &[Registered],
 ) -> (RadarEstimate, Option<PlotSensitivity>) {
-    let reference_name = match source {
-        Source::Radar(r) => config.radars[r].id.clone(),
-        Source::Reference => REFERENCE.to_string(),
+    let (reference_name, datum) = match source {
+        Source::Radar(r) => (config.radars[r].id.clone(), fixed[r].datum),
+        Source::Reference => (REFERENCE.to_string(), Datum::Absolute),
     };
     let link = Link {
         subject,
@@ -284,13 +351,18 @@ fn register_one(
         || problem.radar_covariance(subject, &outcome.covariance),
         |c| c.covariance,
     );
-    est.set_estimate(config, subject, outcome.params[subject], cov);
+    let estimated: Vec<Param> = config.radars[subject].estimate.params().collect();
+    est.set_estimate(&estimated, outcome.params[subject], cov, datum);
     fill_figures(&mut est, &outcome, &[0], outcome.condition);
     est.status = judge(config, &outcome, outcome.condition, est.pairs);
     (est, chain.map(|c| c.sensitivity))
 }
 
-fn sequential(config: &Config, obs: &Observations) -> Vec<RadarEstimate> {
+fn sequential(
+    config: &Config,
+    obs: &Observations,
+    held: Option<&HeldCalibration>,
+) -> Vec<RadarEstimate> {
     let n = config.radars.len();
     let g = graph(config, obs);
     let min = config.registration.min_pairs;
@@ -299,6 +371,7 @@ fn sequential(config: &Config, obs: &Observations) -> Vec<RadarEstimate> {
             bias: BiasVector::zeros(),
             covariance: BiasCovariance::zeros(),
             sensitivity: None,
+            datum: Datum::Relative,
         };
         n
     ];
@@ -306,7 +379,9 @@ fn sequential(config: &Config, obs: &Observations) -> Vec<RadarEstimate> {
     let mut estimates: Vec<Option<RadarEstimate>> = vec![None; n];
     let master = config.master;
 
-    // The seed's step 2: calibrate the master against GPS/ADS-B when there is enough.
+    // The seed's step 2: calibrate the master against GPS/ADS-B when there is enough;
+    // otherwise hold its last accepted calibration; without one it is the datum.
+    let mut calibrated = false;
     if g.master_reference >= min {
         let (est, sensitivity) = register_one(config, obs, master, Source::Reference, &fixed);
         if est.status == Status::Accepted {
@@ -314,11 +389,29 @@ fn sequential(config: &Config, obs: &Observations) -> Vec<RadarEstimate> {
                 bias: est.bias,
                 covariance: est.bias_covariance,
                 sensitivity,
+                datum: Datum::Absolute,
             };
+            calibrated = true;
         }
         estimates[master] = Some(est);
-    } else {
-        estimates[master] = Some(RadarEstimate::new(config, master, None, Status::Accepted));
+    }
+    if !calibrated {
+        match held {
+            Some(h) => {
+                fixed[master] = Registered {
+                    bias: h.bias,
+                    covariance: h.covariance,
+                    sensitivity: None,
+                    datum: Datum::Absolute,
+                };
+                estimates[master].get_or_insert_with(|| RadarEstimate::held(config, master, h));
+            }
+            None => {
+                estimates[master].get_or_insert_with(|| {
+                    RadarEstimate::new(config, master, None, Status::Uncalibrated)
+                });
+            }
+        }
     }
     registered[master] = true;
 
@@ -338,6 +431,7 @@ fn sequential(config: &Config, obs: &Observations) -> Vec<RadarEstimate> {
                 bias: est.bias,
                 covariance: est.bias_covariance,
                 sensitivity,
+                datum: fixed[r].datum,
             };
             registered[s] = true;
             estimates[s] = Some(est);
@@ -363,7 +457,11 @@ fn sequential(config: &Config, obs: &Observations) -> Vec<RadarEstimate> {
         .collect()
 }
 
-fn joint(config: &Config, obs: &Observations) -> Vec<RadarEstimate> {
+fn joint(
+    config: &Config,
+    obs: &Observations,
+    held: Option<&HeldCalibration>,
+) -> Vec<RadarEstimate> {
     let n = config.radars.len();
     let g = graph(config, obs);
     let min = config.registration.min_pairs;
@@ -419,7 +517,26 @@ fn joint(config: &Config, obs: &Observations) -> Vec<RadarEstimate> {
         &free,
         config.registration.weighting,
     );
-    let outcome = problem.solve(&vec![BiasVector::zeros(); n], None);
+    // Uncalibrated in this run: the master stays fixed at its held calibration, whose
+    // uncertainty is carried into every estimate through ∂estimate/∂master bias.
+    let hold = held.filter(|_| !calibrated);
+    let mut initial = vec![BiasVector::zeros(); n];
+    if let Some(h) = hold {
+        initial[master] = h.bias;
+    }
+    let outcome = problem.solve(&initial, None);
+    let master_sensitivity = hold.and_then(|h| {
+        outcome
+            .sensitivity
+            .iter()
+            .find(|(r, _)| *r == master)
+            .map(|(_, s)| (h, s))
+    });
+    let datum = if calibrated || hold.is_some() {
+        Datum::Absolute
+    } else {
+        Datum::Relative
+    };
 
     (0..n)
         .map(|r| {
@@ -447,7 +564,10 @@ fn joint(config: &Config, obs: &Observations) -> Vec<RadarEstimate> {
                 return est;
             }
             if r == master && !calibrated {
-                return RadarEstimate::new(config, r, None, Status::Accepted);
+                return match hold {
+                    Some(h) => RadarEstimate::held(config, r, h),
+                    None => RadarEstimate::new(config, r, None, Status::Uncalibrated),
+                };
             }
             let reference = if r == master {
                 Some(REFERENCE.to_string())
@@ -455,8 +575,13 @@ fn joint(config: &Config, obs: &Observations) -> Vec<RadarEstimate> {
                 partner
             };
             let mut est = RadarEstimate::new(config, r, reference, Status::Accepted);
-            let cov = problem.radar_covariance(r, &outcome.covariance);
-            est.set_estimate(config, r, outcome.params[r], cov);
+            let mut cov = problem.radar_covariance(r, &outcome.covariance);
+            if let Some((h, s)) = master_sensitivity {
+                let rows = problem.radar_rows(r, s);
+                cov += rows * h.covariance * rows.transpose();
+            }
+            let estimated: Vec<Param> = config.radars[r].estimate.params().collect();
+            est.set_estimate(&estimated, outcome.params[r], cov, datum);
             let condition = problem.radar_condition(r, &outcome.covariance);
             fill_figures(&mut est, &outcome, &mine, condition);
             est.status = judge(config, &outcome, condition, est.pairs);

@@ -216,12 +216,14 @@ impl Truth {
         };
         Param::ALL
             .into_iter()
-            .filter(|p| estimate.parameters.contains(&p.name()) && estimate.sigma.get(*p) > 0.0)
-            .map(|p| ParamError {
-                param: p,
-                truth: truth.get(p),
-                estimate: estimate.params.get(p),
-                sigma: estimate.sigma.get(p),
+            .filter_map(|p| {
+                let (estimate, sigma) = estimate.params.get(p).zip(estimate.sigma.get(p))?;
+                (sigma > 0.0).then(|| ParamError {
+                    param: p,
+                    truth: truth.get(p),
+                    estimate,
+                    sigma,
+                })
             })
             .collect()
     }

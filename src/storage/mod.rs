@@ -17,8 +17,8 @@ use sqlx::sqlite::{
 };
 
 use crate::config::Mode;
-use crate::domain::params::{BiasVector, NamedParams, Param, correlation};
-use crate::registration::{NetworkSolution, RadarEstimate, Status};
+use crate::domain::params::{BiasCovariance, BiasVector, Datum, Param, ParamValues, correlation};
+use crate::registration::{HeldCalibration, NetworkSolution, REFERENCE, RadarEstimate, Status};
 
 #[derive(Debug, thiserror::Error)]
 pub enum StorageError {
@@ -114,10 +114,18 @@ pub struct StoredEstimate {
     /// The radar (or `"reference"`) it was registered against; null for a fixed master.
     pub reference: Option<String>,
     pub status: Status,
-    pub params: NamedParams,
-    /// Absolute standard deviations (0 for parameters held fixed).
-    pub sigma: NamedParams,
-    /// Names of the estimated parameters: the order of `correlation` and `covariance`.
+    /// `null` for a parameter without data (not estimated, or no solve).
+    pub params: ParamValues,
+    /// Standard deviations in the estimate's datum.
+    pub sigma: ParamValues,
+    /// `absolute` (anchored on GPS/ADS-B) or `relative` (to the uncalibrated master
+    /// `relative_to`); `null` without values.
+    pub datum: Option<Datum>,
+    pub relative_to: Option<String>,
+    /// For a held master calibration: the run it was accepted in.
+    pub held_from_run: Option<i64>,
+    /// Names of the estimated parameters: the order of `correlation` and `covariance`
+    /// (empty when nothing was estimated).
     pub parameters: Vec<String>,
     pub correlation: Vec<Vec<f64>>,
     /// Absolute covariance of the estimated parameters, edge units (degrees).
@@ -135,6 +143,35 @@ impl StoredEstimate {
         self.params.to_internal()
     }
 
+    /// This estimate as the master's calibration to hold while its references are
+    /// missing: only an accepted, absolute calibration against reference data.
+    pub fn held_calibration(&self) -> Option<HeldCalibration> {
+        let calibrated = self.status == Status::Accepted
+            && self.datum == Some(Datum::Absolute)
+            && self.reference.as_deref() == Some(REFERENCE);
+        if !calibrated {
+            return None;
+        }
+        let parameters: Vec<Param> = self
+            .parameters
+            .iter()
+            .map(|n| Param::ALL.into_iter().find(|p| p.name() == n))
+            .collect::<Option<_>>()?;
+        let mut covariance = BiasCovariance::zeros();
+        for (a, pa) in parameters.iter().enumerate() {
+            for (b, pb) in parameters.iter().enumerate() {
+                let v = self.covariance.get(a)?.get(b)?;
+                covariance[(pa.slot(), pb.slot())] = v / (pa.to_edge() * pb.to_edge());
+            }
+        }
+        Some(HeldCalibration {
+            run_id: self.run_id,
+            parameters,
+            bias: self.bias(),
+            covariance,
+        })
+    }
+
     fn from_engine(e: &RadarEstimate, run_id: i64, estimated_at: &str) -> StoredEstimate {
         StoredEstimate {
             run_id,
@@ -144,6 +181,9 @@ impl StoredEstimate {
             status: e.status,
             params: e.params,
             sigma: e.sigma,
+            datum: e.datum,
+            relative_to: e.relative_to.clone(),
+            held_from_run: e.held_from_run,
             parameters: e.parameters.iter().map(|p| p.to_string()).collect(),
             correlation: e.correlation.clone(),
             covariance: e.covariance.clone(),
@@ -176,7 +216,7 @@ const ESTIMATE_COLUMNS: &str = "id, run_id, estimated_at, radar, reference_radar
     range_offset_m, azimuth_offset_deg, site_east_m, site_north_m, range_gain, time_offset_s, \
     range_offset_sigma_m, azimuth_offset_sigma_deg, site_east_sigma_m, site_north_sigma_m, \
     range_gain_sigma, time_offset_sigma_s, pairs, rejected_pairs, residual_rms_m, chi2_per_dof, \
-    condition_number";
+    condition_number, datum, relative_to, held_from_run";
 
 /// The writing handle: registration runs go in here.
 #[derive(Clone)]
@@ -271,8 +311,8 @@ impl Store {
                     residual_rms_m, chi2_per_dof, condition_number, estimated_at,
                     range_offset_m, azimuth_offset_deg, site_east_m, site_north_m, range_gain, time_offset_s,
                     range_offset_sigma_m, azimuth_offset_sigma_deg, site_east_sigma_m, site_north_sigma_m,
-                    range_gain_sigma, time_offset_sigma_s)
-                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
+                    range_gain_sigma, time_offset_sigma_s, datum, relative_to, held_from_run)
+                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
             )
             .bind(run_id)
             .bind(&s.radar)
@@ -284,12 +324,17 @@ impl Store {
             .bind(s.chi2_per_dof)
             .bind(s.condition)
             .bind(&finished_at);
-            // Parameters, then sigmas, each in slot order (the columns' order).
+            // Parameters, then sigmas, each in slot order (the columns' order); a value
+            // exists only for a listed parameter, so 0 stands for none.
             for named in [&s.params, &s.sigma] {
                 for p in Param::ALL {
-                    insert = insert.bind(named.get(p));
+                    insert = insert.bind(named.get(p).unwrap_or(0.0));
                 }
             }
+            insert = insert
+                .bind(s.datum.map(Datum::as_str))
+                .bind(&s.relative_to)
+                .bind(s.held_from_run);
             let estimate_id: i64 = insert.fetch_one(&mut *tx).await?.get(0);
             // One statement for each child table: a run stays one short transaction.
             if !s.parameters.is_empty() {
@@ -442,6 +487,8 @@ impl Reader {
         }
         for (id, e) in &mut estimates {
             e.parameters = names.remove(id).unwrap_or_default();
+            e.params = e.params.only(&e.parameters);
+            e.sigma = e.sigma.only(&e.parameters);
             // An estimate that estimated nothing has no covariance cells.
             let Some(cells) = cells.remove(id) else {
                 continue;
@@ -495,7 +542,7 @@ impl Reader {
 
 /// An estimate row (parameters and covariance are filled in afterwards).
 fn estimate_from_row(r: &SqliteRow) -> Result<StoredEstimate, StorageError> {
-    let named = |from: usize| NamedParams {
+    let named = |from: usize| ParamValues {
         range_offset_m: r.get(from),
         azimuth_offset_deg: r.get(from + 1),
         site_east_m: r.get(from + 2),
@@ -504,6 +551,10 @@ fn estimate_from_row(r: &SqliteRow) -> Result<StoredEstimate, StorageError> {
         time_offset_s: r.get(from + 5),
     };
     let status: String = r.get(5);
+    let datum = r
+        .get::<Option<String>, _>(23)
+        .map(|d| d.parse().map_err(StorageError::Corrupt))
+        .transpose()?;
     Ok(StoredEstimate {
         run_id: r.get(1),
         estimated_at: r.get(2),
@@ -520,6 +571,9 @@ fn estimate_from_row(r: &SqliteRow) -> Result<StoredEstimate, StorageError> {
         residual_rms_m: r.get(20),
         chi2_per_dof: r.get(21),
         condition: r.get(22),
+        datum,
+        relative_to: r.get(24),
+        held_from_run: r.get(25),
     })
 }
 
@@ -538,16 +592,19 @@ mod tests {
             radar: "B".into(),
             reference: Some("A".into()),
             status: Status::Accepted,
-            params: NamedParams {
-                range_offset_m: 120.5,
-                azimuth_offset_deg: -0.25,
-                ..NamedParams::default()
+            params: ParamValues {
+                range_offset_m: Some(120.5),
+                azimuth_offset_deg: Some(-0.25),
+                ..ParamValues::default()
             },
-            sigma: NamedParams {
-                range_offset_m: 3.0,
-                azimuth_offset_deg: 0.01,
-                ..NamedParams::default()
+            sigma: ParamValues {
+                range_offset_m: Some(3.0),
+                azimuth_offset_deg: Some(0.01),
+                ..ParamValues::default()
             },
+            datum: Some(Datum::Absolute),
+            relative_to: None,
+            held_from_run: None,
             parameters: vec![Param::RangeOffset.name(), Param::AzimuthOffset.name()],
             correlation: Vec::new(),
             covariance: vec![vec![9.0, 0.015], vec![0.015, 1e-4]],

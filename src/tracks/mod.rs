@@ -198,7 +198,6 @@ pub struct TrackTable {
     tracks: HashMap<Box<str>, Track>,
     /// Live tracks started by each radar, by radar index.
     started_by: Vec<usize>,
-    newest_s: f64,
 }
 
 impl TrackTable {
@@ -210,7 +209,6 @@ impl TrackTable {
             max_per_radar: config.server.max_tracks_per_radar,
             tracks: HashMap::new(),
             started_by: Vec::new(),
-            newest_s: f64::NEG_INFINITY,
         }
     }
 
@@ -241,7 +239,6 @@ impl TrackTable {
         let Some(key) = Self::key(config, plot) else {
             return Fed::Untracked;
         };
-        self.newest_s = self.newest_s.max(plot.time_s);
         let cov3 = corrected.covariance(radar.range_sigma_m, radar.azimuth_sigma_rad);
         let last = LastPlot {
             time_s: plot.time_s,
@@ -297,9 +294,10 @@ impl TrackTable {
         Fed::Tracked
     }
 
-    /// Drops tracks with no plot for the timeout (data time).
-    pub fn age_out(&mut self) -> usize {
-        let limit = self.newest_s - self.timeout_s;
+    /// Drops tracks with no plot for the timeout before the data time `now_s` (the
+    /// network's clock, which no single station moves).
+    pub fn age_out(&mut self, now_s: f64) -> usize {
+        let limit = now_s - self.timeout_s;
         let before = self.tracks.len();
         let started_by = &mut self.started_by;
         self.tracks.retain(|_, t| {

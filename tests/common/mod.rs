@@ -116,7 +116,16 @@ pub fn check_biases(biases: &Value, out: &SimOutput) {
         let radar = b["radar"].as_str().unwrap();
         let truth = &out.truth.radars[radar];
         for p in gridlock::domain::params::Param::ALL {
-            let sigma = b["sigma"][p.name()].as_f64().unwrap();
+            // A parameter without data is null in both.
+            assert_eq!(
+                b["sigma"][p.name()].is_null(),
+                b["params"][p.name()].is_null(),
+                "{b}"
+            );
+            let Some(sigma) = b["sigma"][p.name()].as_f64() else {
+                continue;
+            };
+            assert_eq!(b["datum"], "absolute", "{b}");
             if sigma > 0.0 {
                 let err = b["params"][p.name()].as_f64().unwrap() - truth.get(p);
                 assert!(

@@ -33,10 +33,23 @@ use crate::geometry::{Frame, Geodetic, geodetic_to_ecef};
 pub struct Unused {
     pub radar: Option<RadarIdx>,
     pub reason: &'static str,
+    /// The SAC/SIC of a source no radar is configured for.
+    pub unmapped: Option<(u8, u8)>,
 }
 
 fn unused(radar: Option<RadarIdx>, reason: &'static str) -> Unused {
-    Unused { radar, reason }
+    Unused {
+        radar,
+        reason,
+        unmapped: None,
+    }
+}
+
+fn unmapped(sac: u8, sic: u8) -> Unused {
+    Unused {
+        unmapped: Some((sac, sic)),
+        ..unused(None, "asterix_unknown_source")
+    }
 }
 
 /// A radar's latest CAT034 status: what the station says about itself.
@@ -114,6 +127,9 @@ pub struct Translator {
     /// Per radar, the addresses its ASTERIX may come from (empty: any).
     sources: Vec<Vec<IpAddr>>,
     reference_sources: Vec<IpAddr>,
+    /// The service resolves a time of day to the latest instant at most this far ahead
+    /// of the receive clock; offline tools (whose clock is the capture's) to the nearest.
+    max_time_ahead_s: Option<f64>,
 }
 
 /// Whether `source` may speak for something restricted to `allowed` (files have no source).
@@ -136,6 +152,28 @@ impl Translator {
             min_nucp: config.asterix.min_nucp,
             sources: config.radars.iter().map(|r| r.sources.clone()).collect(),
             reference_sources: config.asterix.reference_sources.clone(),
+            max_time_ahead_s: None,
+        }
+    }
+
+    /// The service's translator: no time of day resolves ahead of the receive clock by
+    /// more than `server.max_time_ahead_s`.
+    pub fn for_service(config: &Config) -> Translator {
+        Translator {
+            max_time_ahead_s: Some(config.server.max_time_ahead_s),
+            ..Translator::new(config)
+        }
+    }
+
+    /// A time of day as a time against the clock `reference_s`. A time of day has no
+    /// date: in the service a station whose clock runs ahead by more than the tolerance
+    /// thus lands almost a day behind, where its plots leave the window at once
+    /// (counted per radar as stale) instead of claiming the network's future; a
+    /// recorded capture replayed later lands in the past, where it belongs.
+    fn time(&self, tod: f64, reference_s: f64) -> f64 {
+        match self.max_time_ahead_s {
+            Some(max) => asterix::resolve_time_of_day_before(tod, reference_s + max),
+            None => asterix::resolve_time_of_day(tod, reference_s),
         }
     }
 
@@ -145,14 +183,13 @@ impl Translator {
 
     /// A CAT048 report as a plot; `reference_s` resolves its time of day.
     pub fn plot(&self, r: &TargetReport, reference_s: f64) -> Result<Plot, Unused> {
-        let radar = self
-            .radar(r.sac, r.sic)
-            .ok_or(unused(None, "asterix_unknown_source"))?;
+        let radar = self.radar(r.sac, r.sic).ok_or(unmapped(r.sac, r.sic))?;
         let no = |reason| unused(Some(radar), reason);
         if r.descriptor.is_some_and(|d| d.simulated || d.test_target) {
             return Err(no("asterix_test_target"));
         }
         let tod = r.time_of_day_s.ok_or(no("asterix_no_time"))?;
+        let time_s = self.time(tod, reference_s);
         let (rho, theta) = r.rho_nm.zip(r.theta_deg).ok_or(no("asterix_no_position"))?;
         if rho <= 0.0 {
             return Err(no("asterix_zero_range"));
@@ -171,7 +208,7 @@ impl Translator {
         };
         Ok(Plot {
             radar,
-            time_s: asterix::resolve_time_of_day(tod, reference_s),
+            time_s,
             range_m: rho * asterix::NM_M,
             azimuth_rad: theta.to_radians(),
             target,
@@ -187,6 +224,7 @@ impl Translator {
         }
         let address = r.address.ok_or(unused(None, "asterix_no_address"))?;
         let tod = r.time_of_day_s.ok_or(unused(None, "asterix_no_time"))?;
+        let time_s = self.time(tod, reference_s);
         let (lat, lon) = r
             .lat_deg
             .zip(r.lon_deg)
@@ -216,7 +254,7 @@ impl Translator {
             }
         };
         Ok(ReferencePoint {
-            time_s: asterix::resolve_time_of_day(tod, reference_s),
+            time_s,
             target: address_id(address).into(),
             position,
             // A 95% horizontal bound is 2.45 sigma of a circular normal.
@@ -306,7 +344,7 @@ impl Translator {
                                 time_s: t,
                             });
                         }
-                        None => out.unused.push(unused(None, "asterix_unknown_source")),
+                        None => out.unused.push(unmapped(m.sac, m.sic)),
                     }
                 }
                 Message::Adsb(r) => {
@@ -415,7 +453,9 @@ mod tests {
         data.extend_from_slice(&[48, 0, 5, 0xFF, 0xFF]);
         let d = t.decode(&config, &data, 0.0, None);
         assert!(d.plots.is_empty());
-        assert_eq!(d.unused, vec![unused(None, "asterix_unknown_source")]);
+        assert_eq!(d.unused.len(), 1);
+        assert_eq!(d.unused[0].reason, "asterix_unknown_source");
+        assert!(d.unused[0].unmapped.is_some());
         assert_eq!(d.errors.len(), 1);
     }
 
