@@ -397,18 +397,59 @@ fn parse_batch<T>(
             .map(|(i, l)| parse(l).map_err(|e| invalid(i, e)))
             .collect()
     } else {
-        let items: Vec<&serde_json::value::RawValue> = serde_json::from_str(text).map_err(|e| {
+        // Each item is validated as the array is read: a request costs its items, never
+        // a copy of every element before the first one is looked at.
+        let mut failed = None;
+        let mut de = serde_json::Deserializer::from_str(text);
+        let items = serde::Deserializer::deserialize_seq(
+            &mut de,
+            Items {
+                parse: &parse,
+                failed: &mut failed,
+            },
+        )
+        .and_then(|items| de.end().map(|()| items));
+        if let Some((index, e)) = failed {
+            return Err(invalid(index, e));
+        }
+        items.map_err(|e| {
             AppError::Malformed(format!(
                 "malformed JSON at line {} column {}: {e}",
                 e.line(),
                 e.column()
             ))
-        })?;
-        items
-            .iter()
-            .enumerate()
-            .map(|(i, raw)| parse(raw.get()).map_err(|e| invalid(i, e)))
-            .collect()
+        })
+    }
+}
+
+/// Reads a JSON array item by item into `parse`, stopping at the first invalid one.
+struct Items<'a, F> {
+    parse: &'a F,
+    failed: &'a mut Option<(usize, InputError)>,
+}
+
+impl<'de, T, F> serde::de::Visitor<'de> for Items<'_, F>
+where
+    F: Fn(&str) -> Result<T, InputError>,
+{
+    type Value = Vec<T>;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str("a JSON array of objects")
+    }
+
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<Vec<T>, A::Error> {
+        let mut out = Vec::new();
+        while let Some(raw) = seq.next_element::<&'de serde_json::value::RawValue>()? {
+            match (self.parse)(raw.get()) {
+                Ok(item) => out.push(item),
+                Err(e) => {
+                    *self.failed = Some((out.len(), e));
+                    return Err(serde::de::Error::custom("invalid item"));
+                }
+            }
+        }
+        Ok(out)
     }
 }
 
