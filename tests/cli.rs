@@ -88,6 +88,8 @@ fn two_radar_scenario_round_trip_with_the_documented_json() {
     let master = &estimates[0];
     assert_eq!(master["radar"], "A");
     assert!(master["reference"].is_null());
+    // 100 km apart, the flat plane is good enough: no warning.
+    assert_eq!(result["warnings"], serde_json::json!([]));
     let b = &estimates[1];
     assert_eq!(b["reference"], "A");
     for key in [
@@ -137,6 +139,9 @@ fn five_radar_scenario_calibrates_the_master_and_chains_e() {
         let estimates = result["estimates"].as_array().unwrap();
         assert_eq!(estimates[0]["reference"], "reference");
         assert_ne!(estimates[4]["reference"], "A");
+        // E is 371 km from the plane's origin: real radars there would need wgs84.
+        let w = result["warnings"][0].as_str().unwrap();
+        assert!(w.contains("radar E") && w.contains("wgs84"), "{w}");
         // This seed's joint solution has one 3.6-sigma estimate among 20; its sigmas are
         // consistent over 300 runs (docs/ESTIMATOR.md), so joint is held to 4.
         let k = if mode == "joint" { 4.0 } else { 3.0 };

@@ -105,17 +105,27 @@ async fn a_station_clock_ahead_moves_nothing_of_anyone_else() {
     let reply: Value = serde_json::from_str(&reply).unwrap();
     assert_eq!(reply["field"], "time", "{reply}");
 
-    // Inside the replay's own (past) time: two hours ahead of the network is taken, but
-    // the network's data time stays where the other radars are.
+    // Inside the replay's own (past) time: B two hours ahead of the network is taken,
+    // but the network's data time stays where the other radars are; C an hour behind
+    // the window is dropped at once, counted.
     let data_time = before["data_time"].as_f64().unwrap();
-    let (status, _) = post(&r, "/api/v1/plots", plot_line("B", data_time + 7200.0)).await;
+    let behind = data_time - cfg.registration.window_s - 3600.0;
+    let body = plot_line("B", data_time + 7200.0) + "\n" + &plot_line("C", behind);
+    let (status, _) = post(&r, "/api/v1/plots", body).await;
     assert_eq!(status, 202);
-    common::until("the plot is consumed", async || {
+    common::until("the plots are consumed", async || {
         get_json(&r, "/api/v1/stats").await["plots_accepted"].as_u64()
-            == Some(out.plots.len() as u64 + 1)
+            == Some(out.plots.len() as u64 + 2)
     })
     .await;
     let after = get_json(&r, "/api/v1/stats").await;
+    assert!(
+        after["refused"]
+            .as_array()
+            .unwrap()
+            .contains(&serde_json::json!({"radar": "B", "reason": "time", "count": 3})),
+        "{after}"
+    );
     // The data time (the radars' lower median) may only move among the other radars'
     // own newest times, never towards B's.
     let radars = get_json(&r, "/api/v1/radars").await;
@@ -130,7 +140,11 @@ async fn a_station_clock_ahead_moves_nothing_of_anyone_else() {
         after["data_time"].as_f64().unwrap() <= others_newest,
         "{after}"
     );
-    assert_eq!(after["evicted_window"], before["evicted_window"], "{after}");
+    assert_eq!(
+        after["evicted_window"].as_u64(),
+        before["evicted_window"].as_u64().map(|n| n + 1),
+        "only C's stale plot: {after}"
+    );
     assert_eq!(
         after["tracks"].as_u64(),
         before["tracks"].as_u64().map(|n| n + 1)
@@ -145,13 +159,23 @@ async fn a_station_clock_ahead_moves_nothing_of_anyone_else() {
     assert_eq!(b["state"], "ahead", "{b}");
     assert_eq!(b["refused_ahead"], 3, "{b}");
     assert!(b["offset_s"].as_f64().unwrap() > 7000.0, "{b}");
-    assert_eq!(radars["radars"][2]["clock"]["state"], "ok");
+    let c = &radars["radars"][2]["clock"];
+    assert_eq!(
+        (c["state"].as_str(), c["stale"].as_u64()),
+        (Some("behind"), Some(1)),
+        "{c}"
+    );
+    assert_eq!(radars["radars"][3]["clock"]["state"], "ok");
     let prom = metrics(&r).await;
     assert!(
         prom.contains(r#"gridlock_ingest_rejected_total{radar="B",reason="time"} 3"#),
         "{prom}"
     );
     assert!(prom.contains(r#"gridlock_radar_clock_offset_seconds{radar="B"}"#));
+    assert!(
+        prom.contains(r#"gridlock_plots_stale_total{radar="C"} 1"#),
+        "{prom}"
+    );
 
     // The next run sees the same data and leaves every estimate as it was.
     let second = run_now(&r).await;

@@ -160,6 +160,12 @@ pub fn estimate(args: &EstimateArgs, out: &mut impl Write) -> Result<(), CliErro
     ));
     let solution = register(&config, &obs, mode, None);
     progress.say("done");
+    // The table prints them itself.
+    if matches!(args.format, Format::Json) {
+        for w in &solution.warnings {
+            eprintln!("warning: {w}");
+        }
+    }
     let text = match args.format {
         Format::Json => {
             serde_json::to_string_pretty(&solution).map_err(|e| CliError::Io(e.to_string()))?
@@ -211,6 +217,9 @@ pub fn table(solution: &NetworkSolution) -> String {
     for e in &solution.estimates {
         s += &row(e);
         s.push('\n');
+    }
+    for w in &solution.warnings {
+        s += &format!("warning: {w}\n");
     }
     if let Some(master) = solution
         .estimates
@@ -453,6 +462,9 @@ pub async fn shutdown_signal() {
 
 pub async fn serve(args: &ServeArgs) -> Result<(), CliError> {
     let config = Config::load(&args.config)?;
+    if let Some(e) = config.flat_frame_error() {
+        tracing::warn!("{e}");
+    }
     let listeners = crate::runtime::Listeners::bind(&config)
         .await
         .map_err(|e| CliError::Io(format!("cannot bind: {e}")))?;

@@ -362,6 +362,30 @@ impl Default for AsterixConfig {
     }
 }
 
+/// Mean earth radius.
+const EARTH_RADIUS_M: f64 = 6_371_000.0;
+/// The reach assumed for a radar without `coverage_m`.
+const ASSUMED_COVERAGE_M: f64 = 250_000.0;
+
+/// The flat plane's own error at the radar where it is largest.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FlatFrameError {
+    pub radar: String,
+    pub error_m: f64,
+    /// The smallest configured range noise.
+    pub noise_m: f64,
+}
+
+impl std::fmt::Display for FlatFrameError {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(
+            f,
+            "the flat frame's own error reaches about {:.0} m at radar {} (earth curvature over its distance from the origin), more than the radars' {:.0} m noise: for real radars use frame = \"wgs84\" (data simulated in the plane are exact)",
+            self.error_m, self.radar, self.noise_m
+        )
+    }
+}
+
 /// The whole validated configuration.
 #[derive(Debug, Clone)]
 pub struct Config {
@@ -633,6 +657,35 @@ impl Config {
         &self.radars[r.index()]
     }
 
+    /// In the flat frame, the error of the plane itself where it is larger than the
+    /// radars' noise. A radar at distance D from the plane's origin has its local
+    /// horizontal tilted by D/R, which foreshortens its ranges by about ρ·D²/(2R²): an
+    /// error that looks like data, with χ²/dof near 1 (docs/ESTIMATOR.md). Data simulated
+    /// in the plane do not have it; real radars do.
+    pub fn flat_frame_error(&self) -> Option<FlatFrameError> {
+        if self.frame != Frame::Flat {
+            return None;
+        }
+        let noise_m = self
+            .radars
+            .iter()
+            .map(|r| r.range_sigma_m)
+            .fold(f64::INFINITY, f64::min);
+        self.radars
+            .iter()
+            .map(|r| {
+                let d = r.site.origin.x.hypot(r.site.origin.y);
+                let reach = r.coverage_m.unwrap_or(ASSUMED_COVERAGE_M);
+                FlatFrameError {
+                    radar: r.id.clone(),
+                    error_m: reach * d * d / (2.0 * EARTH_RADIUS_M * EARTH_RADIUS_M),
+                    noise_m,
+                }
+            })
+            .max_by(|a, b| a.error_m.total_cmp(&b.error_m))
+            .filter(|e| e.error_m > e.noise_m)
+    }
+
     /// Index of a radar by id.
     pub fn radar_index(&self, id: &str) -> Option<usize> {
         self.radars.iter().position(|r| r.id == id)
@@ -798,6 +851,19 @@ range_sigma_m = 60.0
 azimuth_sigma_deg = 0.1
 estimate = ["range_offset", "azimuth_offset", "site", "range_gain"]
 "#;
+
+    /// 100 km apart the plane is good to ~31 m (under the 60 m noise); 400 km out it
+    /// is not.
+    #[test]
+    fn the_flat_frame_warns_over_long_baselines() {
+        let c = Config::from_toml(GOOD).unwrap();
+        assert_eq!(c.flat_frame_error(), None);
+        let far = Config::from_toml(&GOOD.replace("x_m = 100000.0", "x_m = 400000.0")).unwrap();
+        let e = far.flat_frame_error().unwrap();
+        assert_eq!(e.radar, "B");
+        assert!((e.error_m - 492.8).abs() < 1.0, "{e:?}");
+        assert!(e.to_string().contains("wgs84"));
+    }
 
     #[test]
     fn parses_a_good_file() {

@@ -113,6 +113,8 @@ pub struct RadarEstimate {
 pub struct NetworkSolution {
     pub mode: Mode,
     pub estimates: Vec<RadarEstimate>,
+    /// What the configuration itself makes doubtful (the flat frame over long baselines).
+    pub warnings: Vec<String>,
 }
 
 /// The master's last accepted calibration against reference data, held in force while
@@ -218,7 +220,15 @@ pub fn register(
             e.relative_to = Some(master.clone());
         }
     }
-    NetworkSolution { mode, estimates }
+    NetworkSolution {
+        mode,
+        estimates,
+        warnings: config
+            .flat_frame_error()
+            .map(|e| e.to_string())
+            .into_iter()
+            .collect(),
+    }
 }
 
 /// Pair counts: `counts[s][r]` pairs of subject `s` against radar `r`;

@@ -628,6 +628,7 @@ mod tests {
             let solution = NetworkSolution {
                 mode: Mode::Sequential,
                 estimates: vec![est],
+                warnings: Vec::new(),
             };
             let now = SystemTime::now();
             let (record, stored) = store
