@@ -157,7 +157,10 @@ def main():
         biases = {b["radar"]: b for b in http(base, "/api/v1/biases")["biases"]}
         radars = {r["id"]: r for r in http(base, "/api/v1/radars")["radars"]}
         check.eq("B is accepted", "accepted", biases["B"]["status"])
-        params = {k: biases[k]["params"] for k in biases}
+        # The corrections in force: a parameter without data (null) and a radar with no
+        # estimate in force (the uncalibrated master A) are not corrected.
+        params = {k: {n: v for n, v in biases[k].get("params", {}).items() if v is not None}
+                  for k in biases}
         print(f"  correction in force for B: {params['B']}")
 
         # 2. The capture through the service.
