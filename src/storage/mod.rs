@@ -653,4 +653,75 @@ mod tests {
         assert_eq!(runs.len(), 2);
         assert_eq!(runs[0].trigger, Trigger::Manual);
     }
+
+    /// What older versions stored is relabelled by migration 0003: the fake "accepted
+    /// 0 ± 0" master becomes uncalibrated without values (and leaves the run's accepted
+    /// count), an unsolved estimate loses its values, a solved one gets its datum.
+    #[tokio::test]
+    async fn migration_0003_relabels_what_older_versions_stored() {
+        let dir = tempfile::tempdir().unwrap();
+        let old = dir.path().join("migrations");
+        std::fs::create_dir(&old).unwrap();
+        for f in ["0001_init.sql", "0002_typed_estimates.sql"] {
+            std::fs::copy(format!("migrations/{f}"), old.join(f)).unwrap();
+        }
+        let url = format!("sqlite://{}", dir.path().join("old.db").display());
+        let options = SqliteConnectOptions::from_str(&url)
+            .unwrap()
+            .create_if_missing(true);
+        let pool = SqlitePool::connect_with(options).await.unwrap();
+        sqlx::migrate::Migrator::new(old.as_path())
+            .await
+            .unwrap()
+            .run(&pool)
+            .await
+            .unwrap();
+        sqlx::query(
+            "INSERT INTO runs (started_at, finished_at, mode, trigger_kind, plots, reference_points, duration_ms, accepted)
+             VALUES ('t', 't', 'sequential', 'manual', 100, 0, 1.0, 2)",
+        )
+        .execute(&pool)
+        .await
+        .unwrap();
+        for (radar, reference, status, pairs) in [
+            ("A", None, "accepted", 0),
+            ("B", Some("A"), "accepted", 500),
+            ("C", Some("A"), "insufficient_data", 3),
+        ] {
+            let id: i64 = sqlx::query(
+                "INSERT INTO estimates (run_id, radar, reference_radar, status, pairs, rejected_pairs, estimated_at, range_offset_m)
+                 VALUES (1, ?, ?, ?, ?, 0, 't', 12.5) RETURNING id",
+            )
+            .bind(radar)
+            .bind(reference)
+            .bind(status)
+            .bind(pairs)
+            .fetch_one(&pool)
+            .await
+            .unwrap()
+            .get(0);
+            sqlx::query("INSERT INTO estimate_parameters VALUES (?, 0, 'range_offset_m')")
+                .bind(id)
+                .execute(&pool)
+                .await
+                .unwrap();
+        }
+        pool.close().await;
+
+        let store = Store::open(&url).await.unwrap();
+        let reader = store.reader();
+        let a = reader.history("A", 1).await.unwrap().remove(0);
+        assert_eq!(a.status, Status::Uncalibrated);
+        assert_eq!((a.datum, a.params), (None, ParamValues::default()));
+        assert!(a.parameters.is_empty());
+        let b = reader.history("B", 1).await.unwrap().remove(0);
+        assert_eq!(b.status, Status::Accepted);
+        assert_eq!(b.datum, Some(Datum::Relative));
+        assert_eq!(b.relative_to.as_deref(), Some("A"));
+        assert_eq!(b.params.range_offset_m, Some(12.5));
+        let c = reader.history("C", 1).await.unwrap().remove(0);
+        assert_eq!((c.datum, c.params.range_offset_m), (None, None));
+        assert_eq!(reader.runs(1).await.unwrap()[0].accepted, 1);
+        assert!(store.latest_accepted("A").await.unwrap().is_none());
+    }
 }

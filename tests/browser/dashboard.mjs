@@ -44,6 +44,8 @@ const waitCount = async (selector, atLeast, what) => {
 await waitCount("#map .radar", 5, "radar sites");
 await waitCount("#map .track", 3, "live tracks");
 await waitCount("#biases tbody td.accepted", 5, "accepted estimates");
+// Every estimate says what it is relative to: the demo master is GPS-calibrated.
+await waitCount("#biases tbody td.absolute", 5, "absolute estimates");
 await waitCount("#map .edge", 4, "registration graph edges");
 await waitCount("#zoom .raw", 2, "raw plots of the selected target");
 await waitCount("#zoom .corrected", 2, "corrected plots of the selected target");
