@@ -126,6 +126,13 @@ async fn a_station_clock_ahead_moves_nothing_of_anyone_else() {
             .contains(&serde_json::json!({"radar": "B", "reason": "time", "count": 3})),
         "{after}"
     );
+    assert!(
+        after["refused"]
+            .as_array()
+            .unwrap()
+            .contains(&serde_json::json!({"radar": "C", "reason": "stale", "count": 1})),
+        "{after}"
+    );
     // The data time (the radars' lower median) may only move among the other radars'
     // own newest times, never towards B's.
     let radars = get_json(&r, "/api/v1/radars").await;

@@ -381,6 +381,8 @@ impl Consumer {
                         radar: radar.clone(),
                     })
                     .inc();
+                // Taken at the door, dropped here: counted with the refusals too.
+                self.telemetry.refuse(radar, "stale");
                 if self.telemetry.warnings.allow(p.radar.index()) {
                     tracing::warn!(
                         radar = %radar,
