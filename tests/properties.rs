@@ -85,7 +85,7 @@ fn http_and_tcp_answer_every_input_and_keep_every_valid_plot() {
         .unwrap();
     let dir = tempfile::tempdir().unwrap();
     let base = Config::from_toml(&network()).unwrap();
-    let parser = Parser::for_service(&base);
+    let parser = Parser::new(&base);
     let r = rt.block_on(spawn(config(&dir.path().join("gridlock.db"), &base)));
     let client = reqwest::Client::new();
     let kept = AtomicU64::new(0);
@@ -100,8 +100,12 @@ fn http_and_tcp_answer_every_input_and_keep_every_valid_plot() {
                 let valid: Vec<bool> = lines
                     .iter()
                     .map(|(l, _)| {
-                        std::str::from_utf8(l)
-                            .is_ok_and(|t| t.trim().is_empty() || parser.plot(t).is_ok())
+                        std::str::from_utf8(l).is_ok_and(|t| {
+                            t.trim().is_empty()
+                                || parser
+                                    .plot_live(t, gridlock::ingest::parse::wall_now_s())
+                                    .is_ok()
+                        })
                     })
                     .collect();
                 let blank: Vec<bool> = lines

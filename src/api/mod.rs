@@ -27,6 +27,7 @@ use crate::domain::RadarIdx;
 use crate::domain::params::Param;
 use crate::infra::auth::Principal;
 use crate::infra::limits::ConnectionLimit;
+use crate::ingest::parse::wall_now_s;
 use crate::ingest::{Batch, InputError, Sink};
 use crate::pipeline::consumer::Reader;
 use crate::pipeline::runner::Runs;
@@ -466,6 +467,7 @@ async fn post_plots(
     body: Result<Bytes, BytesRejection>,
 ) -> Result<(StatusCode, Json<Accepted>), AppError> {
     let live = sink.live();
+    let now_s = wall_now_s();
     let allowed = |plots: &[crate::domain::Plot]| {
         let Some(axum::Extension(p)) = &principal else {
             return Ok(());
@@ -486,7 +488,7 @@ async fn post_plots(
         &sink,
         &headers,
         body,
-        |s| live.parser.plot(s),
+        |s| live.parser.plot_live(s, now_s),
         allowed,
         Batch::Plots,
     )
@@ -536,11 +538,12 @@ async fn post_reference(
         _ => Ok(()),
     };
     let live = sink.live();
+    let now_s = wall_now_s();
     ingest(
         &sink,
         &headers,
         body,
-        |s| live.parser.reference(s),
+        |s| live.parser.reference_live(s, now_s),
         allowed,
         Batch::References,
     )

@@ -80,21 +80,19 @@ pub struct Parser {
     radars: HashMap<String, RadarIdx>,
     frame: Frame,
     max_target_bytes: usize,
-    /// The service refuses times further ahead of its wall clock; offline tools do not.
-    max_time_ahead_s: Option<f64>,
+    /// How far ahead of the service's wall clock a time may be ([`Parser::plot_live`]).
+    max_time_ahead_s: f64,
+}
+
+/// UNIX seconds now. Read once per batch, not per plot: a clock read costs about as much
+/// as parsing a number.
+pub fn wall_now_s() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
 }
 
 impl Parser {
-    /// The service's parser: also refuses times more than `server.max_time_ahead_s`
-    /// ahead of the wall clock.
-    pub fn for_service(config: &Config) -> Parser {
-        Parser {
-            max_time_ahead_s: Some(config.server.max_time_ahead_s),
-            ..Parser::new(config)
-        }
-    }
-
-    /// The offline parser (files for `estimate`): times are taken as they are.
     pub fn new(config: &Config) -> Parser {
         Parser {
             radars: config
@@ -105,19 +103,33 @@ impl Parser {
                 .collect(),
             frame: config.frame,
             max_target_bytes: config.server.max_target_bytes,
-            max_time_ahead_s: None,
+            max_time_ahead_s: config.server.max_time_ahead_s,
         }
+    }
+
+    /// A plot arriving at the service, whose wall clock reads `now_s`: also refused when
+    /// stamped further ahead of it than `server.max_time_ahead_s`. ([`Parser::plot`]
+    /// takes times as they are, for recorded files.)
+    pub fn plot_live(&self, text: &str, now_s: f64) -> Result<Plot, InputError> {
+        let p = self.plot(text)?;
+        self.check_time(p.time_s, now_s).map_err(|e| InputError {
+            radar: Some(p.radar),
+            ..e
+        })?;
+        Ok(p)
+    }
+
+    /// A reference position arriving at the service (as [`Parser::plot_live`]).
+    pub fn reference_live(&self, text: &str, now_s: f64) -> Result<ReferencePoint, InputError> {
+        let r = self.reference(text)?;
+        self.check_time(r.time_s, now_s)?;
+        Ok(r)
     }
 
     /// No station may stamp data ahead of the service's clock: one such plot would
     /// otherwise claim the future of everyone's data.
-    fn check_time(&self, time_s: f64) -> Result<(), InputError> {
-        let Some(max) = self.max_time_ahead_s else {
-            return Ok(());
-        };
-        let now = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0.0, |d| d.as_secs_f64());
+    fn check_time(&self, time_s: f64, now: f64) -> Result<(), InputError> {
+        let max = self.max_time_ahead_s;
         if time_s > now + max {
             return Err(InputError::field(
                 "time",
@@ -157,12 +169,10 @@ impl Parser {
                 ..e
             })?;
         }
-        self.check_time(raw.time)
-            .and_then(|()| Self::check_plot(radar, raw, self.frame))
-            .map_err(|e| InputError {
-                radar: Some(radar),
-                ..e
-            })
+        Self::check_plot(radar, raw, self.frame).map_err(|e| InputError {
+            radar: Some(radar),
+            ..e
+        })
     }
 
     /// An identity costs memory in the buffer and the track table: it is bounded.
@@ -228,7 +238,6 @@ impl Parser {
 
     fn validate_reference(&self, raw: RawReference) -> Result<ReferencePoint, InputError> {
         finite("time", raw.time)?;
-        self.check_time(raw.time)?;
         finite("sigma_m", raw.sigma_m)?;
         if raw.sigma_m <= 0.0 {
             return Err(InputError::field("sigma_m", "sigma_m must be > 0"));
@@ -461,6 +470,28 @@ mod tests {
         ))
         .unwrap();
         Parser::new(&c)
+    }
+
+    #[test]
+    fn the_service_refuses_times_ahead_of_its_clock() {
+        let p = parser();
+        let now = 1_800_000_000.0;
+        let at = |t: f64| format!(r#"{{"radar":"A","time":{t},"range_m":5,"azimuth_deg":3}}"#);
+        assert!(p.plot_live(&at(now + 9.0), now).is_ok());
+        for t in [now + 7200.0, now * 1000.0] {
+            let e = p.plot_live(&at(t), now).unwrap_err();
+            assert_eq!(
+                (e.field.as_deref(), e.radar),
+                (Some("time"), Some(RadarIdx(0)))
+            );
+        }
+        // Recorded files are taken as they are.
+        assert!(p.plot(&at(now + 7200.0)).is_ok());
+        let r = r#"{"time":1800007200,"target":"x","x_m":1,"y_m":2,"sigma_m":10}"#;
+        assert_eq!(
+            p.reference_live(r, now).unwrap_err().field.as_deref(),
+            Some("time")
+        );
     }
 
     #[test]

@@ -38,7 +38,7 @@ pub struct Live {
 impl Live {
     pub fn new(config: Config) -> Live {
         Live {
-            parser: Parser::for_service(&config),
+            parser: Parser::new(&config),
             asterix: Translator::for_service(&config),
             config: Arc::new(config),
         }

@@ -15,6 +15,7 @@ use tokio::net::TcpListener;
 use tokio_rustls::TlsAcceptor;
 use tokio_util::sync::CancellationToken;
 
+use super::parse::wall_now_s;
 use super::sink::{Batch, Sink};
 use crate::infra::limits::{CapReached, ConnectionLimit, accept_loop};
 
@@ -88,6 +89,7 @@ where
     let auth = sink.config().auth.enabled();
     // Refreshed at every hand-over, so a reload reaches open connections.
     let mut live = sink.live();
+    let mut wall_s = wall_now_s();
     loop {
         let next = read_line(&mut reader, &mut line, max_line, &shutdown, idle);
         let next = if auth && principal.is_none() {
@@ -114,6 +116,10 @@ where
             }
         };
         line_no += 1;
+        // The clock the plots are held against, read once per batch.
+        if batch.is_empty() {
+            wall_s = wall_now_s();
+        }
         let error = if too_long {
             sink.refuse(None, "line_too_long");
             Some((format!("line longer than {max_line} bytes"), None))
@@ -133,7 +139,7 @@ where
                     }
                     None
                 }
-                Ok(text) => match live.parser.plot(text) {
+                Ok(text) => match live.parser.plot_live(text, wall_s) {
                     Ok(p)
                         if auth && !principal.as_ref().is_some_and(|a| a.may_send_for(p.radar)) =>
                     {
