@@ -647,10 +647,11 @@ async fn demo_table(
     let estimates = running.runs.estimates();
     let config = running.sink.config();
     let mut s = format!(
-        "data time +{data_t:.0} s\n  {:<6} {:<10} {:<17} {:>22} {:>7} {:>22} {:>7} {:>12}\n",
+        "data time +{data_t:.0} s\n  {:<6} {:<10} {:<17} {:<9} {:>22} {:>7} {:>22} {:>7} {:>12}\n",
         "radar",
         "against",
         "status",
+        "datum",
         "range_offset_m",
         "truth",
         "azimuth_offset_deg",
@@ -672,10 +673,11 @@ async fn demo_table(
         let cell =
             |v: Option<f64>, prec: usize| v.map_or_else(|| "-".into(), |v| format!("{v:.prec$}"));
         s += &format!(
-            "  {:<6} {:<10} {:<17} {:>12} ± {:>7} {:>7.1} {:>12} ± {:>7} {:>7.3} {:>12.1}\n",
+            "  {:<6} {:<10} {:<17} {:<9} {:>12} ± {:>7} {:>7.1} {:>12} ± {:>7} {:>7.3} {:>12.1}\n",
             r.id,
-            e.reference.as_deref().unwrap_or("(frame)"),
+            e.reference.as_deref().unwrap_or("-"),
             e.status.as_str(),
+            e.datum.map_or("-", Datum::as_str),
             cell(e.params.range_offset_m, 1),
             cell(e.sigma.range_offset_m, 1),
             t.range_offset_m,
