@@ -23,7 +23,7 @@
 //!    - [`ingest`]: plot/reference JSON and ASTERIX parsed once into domain types; the
 //!      NDJSON TCP and ASTERIX listeners, which hold only an [`ingest::Sink`].
 //!    - [`alignment`]: the time-alignment buffer, per-radar target series, the
-//!      alignment rule.
+//!      alignment rule, and the network's data clock that no single station moves.
 //!    - [`registration`]: the weighted LSRM adjustment and the network modes.
 //!    - [`storage`]: runs and estimates as typed SQLite rows.
 //!    - [`tracks`]: corrected live tracks (Kalman), the split-distance figure.
