@@ -208,8 +208,9 @@ impl ParamError {
 }
 
 impl Truth {
-    /// The estimated parameters of one radar against the truth. With a fixed master (no
-    /// reference data) the frame is the master's, so truths are relative to it.
+    /// The estimated parameters of one radar (those with values) against the absolute
+    /// truth. A `relative` estimate is against the uncalibrated master's bias instead,
+    /// so it agrees only where the master's truth is zero.
     pub fn compare(&self, estimate: &RadarEstimate) -> Vec<ParamError> {
         let Some(truth) = self.radars.get(&estimate.radar) else {
             return Vec::new();
