@@ -45,6 +45,29 @@ async fn post_references(r: &Running, out: &SimOutput, cfg: &Config) {
     assert_eq!(post(r, "/api/v1/reference", body).await.0, 202);
 }
 
+/// The five-radar scenario's plots and references in a fresh service, and its first run
+/// (every radar accepted). The directory holds the database.
+async fn calibrated() -> (
+    tempfile::TempDir,
+    Scenario,
+    SimOutput,
+    Config,
+    Running,
+    Value,
+) {
+    let dir = tempfile::tempdir().unwrap();
+    let s = scenario();
+    let out = s.run();
+    let cfg = config(&dir.path().join("gridlock.db"), &s.config);
+    let r = spawn(cfg.clone()).await;
+    post_plots(&r, &out, &cfg).await;
+    post_references(&r, &out, &cfg).await;
+    wait_for_plots(&r, out.plots.len() as u64).await;
+    let first = run_now(&r).await;
+    assert_eq!(first["run"]["accepted"], 5, "{first}");
+    (dir, s, out, cfg, r, first)
+}
+
 fn wall_now() -> f64 {
     std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
@@ -63,16 +86,7 @@ fn plot_line(radar: &str, time: f64) -> String {
 /// harmless, visible per radar, and nobody else's plots, tracks or estimates move.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_station_clock_ahead_moves_nothing_of_anyone_else() {
-    let dir = tempfile::tempdir().unwrap();
-    let s = scenario();
-    let out = s.run();
-    let cfg = config(&dir.path().join("gridlock.db"), &s.config);
-    let r = spawn(cfg.clone()).await;
-    post_plots(&r, &out, &cfg).await;
-    post_references(&r, &out, &cfg).await;
-    wait_for_plots(&r, out.plots.len() as u64).await;
-    let first = run_now(&r).await;
-    assert_eq!(first["run"]["accepted"], 5, "{first}");
+    let (_dir, _, out, cfg, r, first) = calibrated().await;
     let before = get_json(&r, "/api/v1/stats").await;
     let biases_before = get_json(&r, "/api/v1/biases").await;
 
@@ -259,16 +273,7 @@ async fn plots_without_references_give_an_uncalibrated_master_and_a_relative_net
 /// master and stay absolute and right within their sigmas.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_master_calibration_is_held_when_the_references_stop() {
-    let dir = tempfile::tempdir().unwrap();
-    let s = scenario();
-    let out = s.run();
-    let cfg = config(&dir.path().join("gridlock.db"), &s.config);
-    let r = spawn(cfg.clone()).await;
-    post_plots(&r, &out, &cfg).await;
-    post_references(&r, &out, &cfg).await;
-    wait_for_plots(&r, out.plots.len() as u64).await;
-    let first = run_now(&r).await;
-    assert_eq!(first["run"]["accepted"], 5, "{first}");
+    let (_dir, s, out, cfg, r, first) = calibrated().await;
     let master = get_json(&r, "/api/v1/biases").await["biases"][0].clone();
 
     // Later traffic, with every earlier plot and reference out of the window.

@@ -127,18 +127,6 @@ pub struct NamedParams {
 }
 
 impl NamedParams {
-    pub fn from_internal(v: &BiasVector) -> NamedParams {
-        let e = |p: Param| v[p.slot()] * p.to_edge();
-        NamedParams {
-            range_offset_m: e(Param::RangeOffset),
-            azimuth_offset_deg: e(Param::AzimuthOffset),
-            site_east_m: e(Param::SiteEast),
-            site_north_m: e(Param::SiteNorth),
-            range_gain: e(Param::RangeGain),
-            time_offset_s: e(Param::TimeOffset),
-        }
-    }
-
     pub fn to_internal(&self) -> BiasVector {
         let edge = [
             self.range_offset_m,
@@ -177,17 +165,21 @@ pub struct ParamValues {
 }
 
 impl ParamValues {
+    /// Each parameter's value from `f`.
+    fn from_fn(f: impl Fn(Param) -> Option<f64>) -> ParamValues {
+        ParamValues {
+            range_offset_m: f(Param::RangeOffset),
+            azimuth_offset_deg: f(Param::AzimuthOffset),
+            site_east_m: f(Param::SiteEast),
+            site_north_m: f(Param::SiteNorth),
+            range_gain: f(Param::RangeGain),
+            time_offset_s: f(Param::TimeOffset),
+        }
+    }
+
     /// The slots of `v` (internal units) for which `present` holds.
     pub fn from_internal(v: &BiasVector, present: impl Fn(Param) -> bool) -> ParamValues {
-        let e = |p: Param| present(p).then(|| v[p.slot()] * p.to_edge());
-        ParamValues {
-            range_offset_m: e(Param::RangeOffset),
-            azimuth_offset_deg: e(Param::AzimuthOffset),
-            site_east_m: e(Param::SiteEast),
-            site_north_m: e(Param::SiteNorth),
-            range_gain: e(Param::RangeGain),
-            time_offset_s: e(Param::TimeOffset),
-        }
+        ParamValues::from_fn(|p| present(p).then(|| v[p.slot()] * p.to_edge()))
     }
 
     /// Internal units; a parameter without a value is not corrected (0).
@@ -211,16 +203,10 @@ impl ParamValues {
 
     /// Keeps only the parameters named in `names`.
     pub fn only(self, names: &[impl AsRef<str>]) -> ParamValues {
-        let keep =
-            |p: Param, v: Option<f64>| v.filter(|_| names.iter().any(|n| n.as_ref() == p.name()));
-        ParamValues {
-            range_offset_m: keep(Param::RangeOffset, self.range_offset_m),
-            azimuth_offset_deg: keep(Param::AzimuthOffset, self.azimuth_offset_deg),
-            site_east_m: keep(Param::SiteEast, self.site_east_m),
-            site_north_m: keep(Param::SiteNorth, self.site_north_m),
-            range_gain: keep(Param::RangeGain, self.range_gain),
-            time_offset_s: keep(Param::TimeOffset, self.time_offset_s),
-        }
+        ParamValues::from_fn(|p| {
+            self.get(p)
+                .filter(|_| names.iter().any(|n| n.as_ref() == p.name()))
+        })
     }
 }
 
@@ -293,9 +279,9 @@ mod tests {
         };
         let v = n.to_internal();
         assert!((v[1] - 0.25f64.to_radians()).abs() < 1e-15);
-        let back = NamedParams::from_internal(&v);
+        let back = ParamValues::from_internal(&v, |_| true);
         for p in Param::ALL {
-            assert!((back.get(p) - n.get(p)).abs() < 1e-12);
+            assert!((back.get(p).unwrap() - n.get(p)).abs() < 1e-12);
         }
     }
 
