@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use gridlock::config::Mode;
+use gridlock::config::{Mode, NoiseWeighting};
 use gridlock::domain::params::{Datum, NamedParams, Param, ParamMask, ParamValues};
 use gridlock::registration::{HeldCalibration, Status, register};
 use gridlock::simulate::{Scenario, SimOutput, flat_equivalent};
@@ -369,5 +369,101 @@ fn a_held_master_calibration_keeps_the_network_absolute() {
                 );
             }
         }
+    }
+}
+
+/// The scenario with every radar's configured noise `factor` times its true noise.
+fn with_configured_noise(mut s: Scenario, factor: f64) -> Scenario {
+    for (rc, sr) in s.config.radars.iter_mut().zip(&mut s.simulation.radar) {
+        sr.range_sigma_m = Some(rc.range_sigma_m);
+        sr.azimuth_sigma_deg = Some(rc.azimuth_sigma_rad.to_degrees());
+        rc.range_sigma_m *= factor;
+        rc.azimuth_sigma_rad *= factor;
+    }
+    s
+}
+
+/// Weighting every radar by its estimated noise.
+fn weighted_by_estimated_noise(mut s: Scenario) -> Scenario {
+    for rc in &mut s.config.radars {
+        rc.noise = NoiseWeighting::Estimated;
+    }
+    s
+}
+
+#[test]
+fn noise_is_estimated_within_ten_percent_whatever_was_configured() {
+    for factor in [0.5, 1.0, 2.0] {
+        let mut s = with_configured_noise(scenario("five-radar"), factor);
+        if factor != 1.0 {
+            s = weighted_by_estimated_noise(s);
+        }
+        let out = s.run_seeded(7);
+        let solution = register(
+            &s.config,
+            &out.observations(&s.config),
+            Mode::Sequential,
+            None,
+        );
+        for (est, sr) in solution.estimates.iter().zip(&s.simulation.radar) {
+            let noise = est.noise.expect("every radar has pairs");
+            let sigma = est.noise_sigma.unwrap();
+            let range = sr.range_sigma_m.unwrap();
+            let azimuth = sr.azimuth_sigma_deg.unwrap();
+            println!(
+                "x{factor} {}: range {:.2} ± {:.2} (truth {range}), azimuth {:.4} ± {:.4} (truth {azimuth})",
+                est.radar,
+                noise.range_sigma_m,
+                sigma.range_sigma_m,
+                noise.azimuth_sigma_deg,
+                sigma.azimuth_sigma_deg
+            );
+            assert!((noise.range_sigma_m / range - 1.0).abs() < 0.1, "{est:?}");
+            assert!(
+                (noise.azimuth_sigma_deg / azimuth - 1.0).abs() < 0.1,
+                "{est:?}"
+            );
+            // The standard errors are honest: the truth within 4 of them.
+            assert!(
+                (noise.range_sigma_m - range).abs() < 4.0 * sigma.range_sigma_m,
+                "{est:?}"
+            );
+            assert!(
+                (noise.azimuth_sigma_deg - azimuth).abs() < 4.0 * sigma.azimuth_sigma_deg,
+                "{est:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn estimated_noise_keeps_sigmas_honest_when_the_configured_noise_is_twice_off() {
+    for factor in [0.5, 2.0] {
+        let s = weighted_by_estimated_noise(with_configured_noise(scenario("five-radar"), factor));
+        let (mut sum_sq, mut n, mut beyond) = (0.0, 0usize, 0usize);
+        for seed in 0..15 {
+            let out = s.run_seeded(300 + seed);
+            let solution = register(
+                &s.config,
+                &out.observations(&s.config),
+                Mode::Sequential,
+                None,
+            );
+            for est in &solution.estimates {
+                assert_eq!(est.status, Status::Accepted, "x{factor}: {est:?}");
+                for e in out.truth.compare(est) {
+                    sum_sq += e.normalized().powi(2);
+                    n += 1;
+                    beyond += usize::from(e.normalized().abs() > 3.5);
+                }
+            }
+        }
+        let rms = (sum_sq / n as f64).sqrt();
+        println!("x{factor}: RMS z {rms:.3} over {n}, {beyond} beyond 3.5 sigma");
+        assert!(
+            (0.8..1.25).contains(&rms),
+            "x{factor}: RMS normalised error {rms}"
+        );
+        assert!(beyond <= 2, "x{factor}: {beyond} of {n} beyond 3.5 sigma");
     }
 }

@@ -30,6 +30,7 @@ use crate::tracks::{Position, Quality, RadarView, TrackView};
         Mode,
         Trigger,
         NamedParams,
+        crate::domain::NoiseFigures,
         RadarsResponse,
         RadarInfo,
         StationReport,

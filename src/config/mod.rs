@@ -78,6 +78,18 @@ pub enum Weighting {
     Unweighted,
 }
 
+/// Which noise the solve weights a radar's plots by.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NoiseWeighting {
+    /// The configured `range_sigma_m` and `azimuth_sigma_deg` (the default).
+    #[default]
+    Configured,
+    /// The noise estimated from the residuals (variance components), iterated to
+    /// convergence; the configured sigmas only start it.
+    Estimated,
+}
+
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawFile {
@@ -161,6 +173,7 @@ struct RawRadar {
     sac: Option<u8>,
     sic: Option<u8>,
     sources: Option<Vec<String>>,
+    noise: Option<NoiseWeighting>,
 }
 
 /// One radar of the network, validated.
@@ -179,6 +192,9 @@ pub struct RadarConfig {
     pub sac_sic: Option<(u8, u8)>,
     /// Addresses ASTERIX for this radar may come from (empty: any).
     pub sources: Vec<std::net::IpAddr>,
+    /// Weighting by configured or estimated noise (`[registration] noise` unless the
+    /// radar overrides it).
+    pub noise: NoiseWeighting,
 }
 
 /// Registration tuning (`[registration]`; a missing key takes its default).
@@ -198,6 +214,8 @@ pub struct RegistrationConfig {
     /// Largest chi²/dof for acceptance: beyond it the noise model does not hold.
     pub max_chi2_per_dof: f64,
     pub weighting: Weighting,
+    /// The network's noise weighting; a `[[radar]]` may override it.
+    pub noise: NoiseWeighting,
     /// Background re-registration period of the service.
     pub interval_s: f64,
     /// Memory bound of the service's time-alignment buffer, in plots.
@@ -214,6 +232,7 @@ impl Default for RegistrationConfig {
             max_condition: 1.0e4,
             max_chi2_per_dof: 4.0,
             weighting: Weighting::Covariance,
+            noise: NoiseWeighting::Configured,
             interval_s: 10.0,
             buffer_max_plots: 2_000_000,
         }
@@ -535,6 +554,7 @@ impl Config {
                 range_sigma_m: r.range_sigma_m,
                 azimuth_sigma_rad: r.azimuth_sigma_deg.to_radians(),
                 estimate,
+                noise: r.noise.unwrap_or(raw.registration.noise),
             });
         }
         let master = radars

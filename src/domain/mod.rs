@@ -6,7 +6,9 @@ pub mod params;
 
 use nalgebra::Vector3;
 
-pub use params::{BiasCovariance, BiasVector, Datum, NamedParams, Param, ParamMask, ParamValues};
+pub use params::{
+    BiasCovariance, BiasVector, Datum, NamedParams, NoiseFigures, Param, ParamMask, ParamValues,
+};
 
 /// A radar's position in the configured list: what every per-radar table is indexed by.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]

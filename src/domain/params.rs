@@ -241,6 +241,13 @@ impl std::str::FromStr for Datum {
     }
 }
 
+/// A radar's measurement noise (one standard deviation), edge units.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct NoiseFigures {
+    pub range_sigma_m: f64,
+    pub azimuth_sigma_deg: f64,
+}
+
 /// The correlation matrix of a covariance matrix (0 where a variance is not positive or
 /// the ratio is not finite).
 pub fn correlation(covariance: &[Vec<f64>]) -> Vec<Vec<f64>> {

@@ -21,6 +21,7 @@ use crate::alignment::{Observations, Segment, align};
 use crate::config::{Config, RegistrationConfig, Weighting};
 use crate::domain::params::{BiasCovariance, BiasVector, N_PARAMS, Param};
 use crate::geometry::{Frame, Located, east_north_projection};
+use crate::registration::noise::{Component, LinkSums, Piece, VarianceSums};
 
 type Matrix2x12 = SMatrix<f64, 2, 12>;
 type Matrix12 = SMatrix<f64, 12, 12>;
@@ -104,6 +105,8 @@ pub struct Outcome {
     pub converged: bool,
     /// Present for single-link, single-radar problems (sequential registration).
     pub chain: Option<ChainCovariance>,
+    /// The inliers' variance component sums (the noise estimate's input).
+    pub variance: VarianceSums,
 }
 
 #[derive(Debug, Clone)]
@@ -846,7 +849,7 @@ impl<'a> Problem<'a> {
             flags: &flags,
             info_inv: &info_inv,
         };
-        let noise = self.noise_influence(&at);
+        let (noise, variance) = self.noise_influence(&at);
         let mut covariance = &info_inv * noise.meat(self) * &info_inv;
         covariance *= chi2_per_dof.max(1.0);
         let chain = self.single_subject().map(|subject| {
@@ -867,6 +870,7 @@ impl<'a> Problem<'a> {
             chi2_per_dof,
             converged,
             chain,
+            variance,
         }
     }
 
@@ -885,11 +889,26 @@ impl<'a> Problem<'a> {
 
     /// uₚ = Σ over the inlier pairs using noise source p of Jᵢᵀ Wᵢ ∂rᵢ/∂εₚ, per free
     /// radar block: the estimate moves by −N⁻¹ uₚ εₚ. A plot used by several pairs (or
-    /// links) is one source, so shared use is counted once.
-    fn noise_influence(&self, at: &ChainInputs) -> NoiseInfluence {
+    /// links) is one source, so shared use is counted once. The same pass sums the
+    /// inliers' variance components.
+    fn noise_influence(&self, at: &ChainInputs) -> (NoiseInfluence, VarianceSums) {
         let n_radars = self.config.radars.len();
         let mut u: Vec<Vec<Influence>> = vec![Vec::new(); n_radars + 1];
+        let mut variance = VarianceSums::default();
         for (li, link) in self.links.iter().enumerate() {
+            let mut sums = LinkSums::new(match link.reference {
+                Source::Radar(r) => vec![
+                    Component::Range(link.subject),
+                    Component::Azimuth(link.subject),
+                    Component::Range(r),
+                    Component::Azimuth(r),
+                ],
+                Source::Reference => vec![
+                    Component::Range(link.subject),
+                    Component::Azimuth(link.subject),
+                    Component::Reference,
+                ],
+            });
             let ctx = self.link_context(li, at.params);
             let lp = &at.pairs[li];
             let ref_source = match link.reference {
@@ -922,6 +941,29 @@ impl<'a> Problem<'a> {
                 else {
                     continue;
                 };
+                let pieces: [Piece; 6] = match link.reference {
+                    Source::Radar(_) => [
+                        (0, pe.a_s.column(0).into_owned()),
+                        (1, pe.a_s.column(1).into_owned()),
+                        (2, pe.a_r0.column(0).into_owned()),
+                        (2, pe.a_r1.column(0).into_owned()),
+                        (3, pe.a_r0.column(1).into_owned()),
+                        (3, pe.a_r1.column(1).into_owned()),
+                    ],
+                    Source::Reference => {
+                        let sigma = |k: usize| self.obs.reference.samples[k].sigma_m;
+                        let (s0, s1) = (sigma(pair.seg.k0), sigma(pair.seg.k1));
+                        [
+                            (0, pe.a_s.column(0).into_owned()),
+                            (1, pe.a_s.column(1).into_owned()),
+                            (2, pe.a_r0.column(0) * s0),
+                            (2, pe.a_r0.column(1) * s0),
+                            (2, pe.a_r1.column(0) * s1),
+                            (2, pe.a_r1.column(1) * s1),
+                        ]
+                    }
+                };
+                sums.add(&pe.r, &pe.s_inv, &pieces);
                 let w = match self.weighting {
                     Weighting::Covariance => pe.s_inv,
                     Weighting::Unweighted => Matrix2::identity(),
@@ -942,6 +984,7 @@ impl<'a> Problem<'a> {
                     }
                 }
             }
+            variance.merge_link(&sums);
         }
         let noise = (0..=n_radars)
             .map(|src| {
@@ -958,7 +1001,7 @@ impl<'a> Problem<'a> {
                 }
             })
             .collect();
-        NoiseInfluence { u, noise }
+        (NoiseInfluence { u, noise }, variance)
     }
 
     /// The chained estimate's absolute covariance: this link's noise, the reference's

@@ -12,13 +12,23 @@
 //! without any, the master is `uncalibrated` and every other estimate is relative to it.
 
 pub mod lsrm;
+pub mod noise;
 
 use serde::Serialize;
 
 use crate::alignment::Observations;
+use crate::config::NoiseWeighting;
 use crate::config::{Config, Mode};
+use crate::domain::NoiseFigures;
 use crate::domain::params::{BiasCovariance, BiasVector, Datum, Param, ParamValues, correlation};
 use lsrm::{Link, Outcome, PlotSensitivity, Problem, Source, Upstream};
+use noise::VarianceSums;
+
+/// Most solves of a run weighted by estimated noise: the estimate moves by well under
+/// its own uncertainty after the second.
+const NOISE_ROUNDS: usize = 4;
+/// Estimated-noise rounds stop once no weight changes by more than this fraction.
+const NOISE_SETTLED: f64 = 0.01;
 
 /// What became of one radar's estimate.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize, utoipa::ToSchema)]
@@ -102,6 +112,11 @@ pub struct RadarEstimate {
     pub residual_rms_m: Option<f64>,
     pub chi2_per_dof: Option<f64>,
     pub condition: Option<f64>,
+    /// The radar's range and azimuth noise estimated from this run's residuals; `null`
+    /// without enough pairs.
+    pub noise: Option<NoiseFigures>,
+    /// The standard errors of `noise`.
+    pub noise_sigma: Option<NoiseFigures>,
     #[serde(skip)]
     pub bias: BiasVector,
     #[serde(skip)]
@@ -148,6 +163,8 @@ impl RadarEstimate {
             residual_rms_m: None,
             chi2_per_dof: None,
             condition: None,
+            noise: None,
+            noise_sigma: None,
             bias: BiasVector::zeros(),
             bias_covariance: BiasCovariance::zeros(),
         }
@@ -210,9 +227,40 @@ pub fn register(
     mode: Mode,
     held: Option<&HeldCalibration>,
 ) -> NetworkSolution {
-    let mut estimates = match mode {
-        Mode::Sequential => sequential(config, obs, held),
-        Mode::Joint => joint(config, obs, held),
+    let estimated = |r: &crate::config::RadarConfig| r.noise == NoiseWeighting::Estimated;
+    let mut weights = std::borrow::Cow::Borrowed(config);
+    let mut rounds = 0;
+    let mut estimates = loop {
+        rounds += 1;
+        let (mut estimates, variance) = match mode {
+            Mode::Sequential => sequential(&weights, obs, held),
+            Mode::Joint => joint(&weights, obs, held),
+        };
+        let noise = variance.estimate(&weights, config.registration.min_pairs);
+        for (e, n) in estimates.iter_mut().zip(&noise) {
+            e.noise = n.map(|n| n.noise);
+            e.noise_sigma = n.map(|n| n.sigma);
+        }
+        if rounds == NOISE_ROUNDS || !config.radars.iter().any(estimated) {
+            break estimates;
+        }
+        // Re-weight the radars that ask for it by their estimated noise.
+        let mut next = weights.clone().into_owned();
+        let mut moved = false;
+        for ((r, rc), n) in next.radars.iter_mut().enumerate().zip(&noise) {
+            let Some(n) = n.filter(|_| estimated(&config.radars[r])) else {
+                continue;
+            };
+            let azimuth_rad = n.noise.azimuth_sigma_deg.to_radians();
+            moved |= (n.noise.range_sigma_m / rc.range_sigma_m - 1.0).abs() > NOISE_SETTLED
+                || (azimuth_rad / rc.azimuth_sigma_rad - 1.0).abs() > NOISE_SETTLED;
+            rc.range_sigma_m = n.noise.range_sigma_m;
+            rc.azimuth_sigma_rad = azimuth_rad;
+        }
+        if !moved {
+            break estimates;
+        }
+        weights = std::borrow::Cow::Owned(next);
     };
     let master = &config.radars[config.master].id;
     for e in &mut estimates {
@@ -321,15 +369,22 @@ struct Registered {
     datum: Datum,
 }
 
+/// One link's adjustment: the estimate with its absolute covariance, its plot
+/// sensitivity and its inliers' variance sums.
+struct LinkResult {
+    est: RadarEstimate,
+    sensitivity: Option<PlotSensitivity>,
+    variance: VarianceSums,
+}
+
 /// One subject radar adjusted against one source, every other radar fixed.
-/// Returns the estimate with its absolute covariance and its plot sensitivity.
 fn register_one(
     config: &Config,
     obs: &Observations,
     subject: usize,
     source: Source,
     fixed: &[Registered],
-) -> (RadarEstimate, Option<PlotSensitivity>) {
+) -> LinkResult {
     let (reference_name, datum) = match source {
         Source::Radar(r) => (config.radars[r].id.clone(), fixed[r].datum),
         Source::Reference => (REFERENCE.to_string(), Datum::Absolute),
@@ -365,14 +420,19 @@ fn register_one(
     est.set_estimate(&estimated, outcome.params[subject], cov, datum);
     fill_figures(&mut est, &outcome, &[0], outcome.condition);
     est.status = judge(config, &outcome, outcome.condition, est.pairs);
-    (est, chain.map(|c| c.sensitivity))
+    LinkResult {
+        est,
+        sensitivity: chain.map(|c| c.sensitivity),
+        variance: outcome.variance,
+    }
 }
 
+/// The estimates, and the variance sums of the links they rest on.
 fn sequential(
     config: &Config,
     obs: &Observations,
     held: Option<&HeldCalibration>,
-) -> Vec<RadarEstimate> {
+) -> (Vec<RadarEstimate>, VarianceSums) {
     let n = config.radars.len();
     let g = graph(config, obs);
     let min = config.registration.min_pairs;
@@ -391,10 +451,16 @@ fn sequential(
 
     // The seed's step 2: calibrate the master against GPS/ADS-B when there is enough;
     // otherwise hold its last accepted calibration; without one it is the datum.
+    let mut variance = VarianceSums::default();
     let mut calibrated = false;
     if g.master_reference >= min {
-        let (est, sensitivity) = register_one(config, obs, master, Source::Reference, &fixed);
+        let LinkResult {
+            est,
+            sensitivity,
+            variance: v,
+        } = register_one(config, obs, master, Source::Reference, &fixed);
         if est.status == Status::Accepted {
+            variance.merge(&v);
             fixed[master] = Registered {
                 bias: est.bias,
                 covariance: est.bias_covariance,
@@ -435,8 +501,13 @@ fn sequential(
             .max_by_key(|&(s, r)| (g.counts[s][r], std::cmp::Reverse((s, r))));
         let Some((s, r)) = best else { break };
         tried[s][r] = true;
-        let (est, sensitivity) = register_one(config, obs, s, Source::Radar(r), &fixed);
+        let LinkResult {
+            est,
+            sensitivity,
+            variance: v,
+        } = register_one(config, obs, s, Source::Radar(r), &fixed);
         if est.status == Status::Accepted {
+            variance.merge(&v);
             fixed[s] = Registered {
                 bias: est.bias,
                 covariance: est.bias_covariance,
@@ -450,7 +521,7 @@ fn sequential(
         }
     }
 
-    estimates
+    let estimates = estimates
         .into_iter()
         .enumerate()
         .map(|(s, e)| {
@@ -464,14 +535,15 @@ fn sequential(
                 est
             })
         })
-        .collect()
+        .collect();
+    (estimates, variance)
 }
 
 fn joint(
     config: &Config,
     obs: &Observations,
     held: Option<&HeldCalibration>,
-) -> Vec<RadarEstimate> {
+) -> (Vec<RadarEstimate>, VarianceSums) {
     let n = config.radars.len();
     let g = graph(config, obs);
     let min = config.registration.min_pairs;
@@ -548,7 +620,7 @@ fn joint(
         Datum::Relative
     };
 
-    (0..n)
+    let estimates = (0..n)
         .map(|r| {
             let mine: Vec<usize> = links
                 .iter()
@@ -597,5 +669,6 @@ fn joint(
             est.status = judge(config, &outcome, condition, est.pairs);
             est
         })
-        .collect()
+        .collect();
+    (estimates, outcome.variance)
 }

@@ -83,6 +83,10 @@ pub struct SimRadar {
     pub coverage_m: f64,
     #[serde(default)]
     pub min_range_m: f64,
+    /// The radar's true noise, when it differs from what the network configures (to
+    /// test estimating it); the configured sigmas otherwise.
+    pub range_sigma_m: Option<f64>,
+    pub azimuth_sigma_deg: Option<f64>,
     #[serde(flatten)]
     pub truth: NamedParams,
 }
@@ -463,6 +467,10 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
         let phase = rng.gen_range(0.0..TAU);
         let period = sim.synchronous_period_s.unwrap_or(sr.scan_period_s);
         let (east, north) = (b[Param::SiteEast.slot()], b[Param::SiteNorth.slot()]);
+        let range_sigma_m = sr.range_sigma_m.unwrap_or(rc.range_sigma_m);
+        let azimuth_sigma_rad = sr
+            .azimuth_sigma_deg
+            .map_or(rc.azimuth_sigma_rad, f64::to_radians);
         for (ti, target) in targets.iter().enumerate() {
             let first = ((target.span.0 - t_start) / period).floor() as i64 - 1;
             let last = ((target.span.1 - t_start) / period).ceil() as i64 + 1;
@@ -495,10 +503,10 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
                 }
                 let range_m = (1.0 + b[Param::RangeGain.slot()]) * range
                     + b[Param::RangeOffset.slot()]
-                    + noise * rc.range_sigma_m * unit.sample(&mut rng);
+                    + noise * range_sigma_m * unit.sample(&mut rng);
                 let azimuth = (az
                     + b[Param::AzimuthOffset.slot()]
-                    + noise * rc.azimuth_sigma_rad * unit.sample(&mut rng))
+                    + noise * azimuth_sigma_rad * unit.sample(&mut rng))
                 .rem_euclid(TAU);
                 plots.push(Plot {
                     radar: RadarIdx(radar),

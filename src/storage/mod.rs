@@ -17,6 +17,7 @@ use sqlx::sqlite::{
 };
 
 use crate::config::Mode;
+use crate::domain::NoiseFigures;
 use crate::domain::params::{BiasCovariance, BiasVector, Datum, Param, ParamValues, correlation};
 use crate::registration::{HeldCalibration, NetworkSolution, REFERENCE, RadarEstimate, Status};
 
@@ -135,6 +136,10 @@ pub struct StoredEstimate {
     pub residual_rms_m: Option<f64>,
     pub chi2_per_dof: Option<f64>,
     pub condition: Option<f64>,
+    /// The radar's noise estimated from the run's residuals; `null` without enough pairs.
+    pub noise: Option<NoiseFigures>,
+    /// The standard errors of `noise`.
+    pub noise_sigma: Option<NoiseFigures>,
 }
 
 impl StoredEstimate {
@@ -192,6 +197,8 @@ impl StoredEstimate {
             residual_rms_m: e.residual_rms_m,
             chi2_per_dof: e.chi2_per_dof,
             condition: e.condition,
+            noise: e.noise,
+            noise_sigma: e.noise_sigma,
         }
     }
 }
@@ -216,7 +223,8 @@ const ESTIMATE_COLUMNS: &str = "id, run_id, estimated_at, radar, reference_radar
     range_offset_m, azimuth_offset_deg, site_east_m, site_north_m, range_gain, time_offset_s, \
     range_offset_sigma_m, azimuth_offset_sigma_deg, site_east_sigma_m, site_north_sigma_m, \
     range_gain_sigma, time_offset_sigma_s, pairs, rejected_pairs, residual_rms_m, chi2_per_dof, \
-    condition_number, datum, relative_to, held_from_run";
+    condition_number, datum, relative_to, held_from_run, noise_range_sigma_m, \
+    noise_azimuth_sigma_deg, noise_range_sigma_se_m, noise_azimuth_sigma_se_deg";
 
 /// The writing handle: registration runs go in here.
 #[derive(Clone)]
@@ -311,8 +319,11 @@ impl Store {
                     residual_rms_m, chi2_per_dof, condition_number, estimated_at,
                     range_offset_m, azimuth_offset_deg, site_east_m, site_north_m, range_gain, time_offset_s,
                     range_offset_sigma_m, azimuth_offset_sigma_deg, site_east_sigma_m, site_north_sigma_m,
-                    range_gain_sigma, time_offset_sigma_s, datum, relative_to, held_from_run)
-                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
+                    range_gain_sigma, time_offset_sigma_s, datum, relative_to, held_from_run,
+                    noise_range_sigma_m, noise_azimuth_sigma_deg, noise_range_sigma_se_m,
+                    noise_azimuth_sigma_se_deg)
+                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?,
+                    ?, ?, ?, ?) RETURNING id",
             )
             .bind(run_id)
             .bind(&s.radar)
@@ -335,6 +346,11 @@ impl Store {
                 .bind(s.datum.map(Datum::as_str))
                 .bind(&s.relative_to)
                 .bind(s.held_from_run);
+            for n in [s.noise, s.noise_sigma] {
+                insert = insert
+                    .bind(n.map(|n| n.range_sigma_m))
+                    .bind(n.map(|n| n.azimuth_sigma_deg));
+            }
             let estimate_id: i64 = insert.fetch_one(&mut *tx).await?.get(0);
             // One statement for each child table: a run stays one short transaction.
             if !s.parameters.is_empty() {
@@ -550,6 +566,12 @@ fn estimate_from_row(r: &SqliteRow) -> Result<StoredEstimate, StorageError> {
         range_gain: r.get(from + 4),
         time_offset_s: r.get(from + 5),
     };
+    let noise = |from: usize| {
+        Some(NoiseFigures {
+            range_sigma_m: r.get::<Option<f64>, _>(from)?,
+            azimuth_sigma_deg: r.get::<Option<f64>, _>(from + 1)?,
+        })
+    };
     let status: String = r.get(5);
     let datum = r
         .get::<Option<String>, _>(23)
@@ -574,6 +596,8 @@ fn estimate_from_row(r: &SqliteRow) -> Result<StoredEstimate, StorageError> {
         datum,
         relative_to: r.get(24),
         held_from_run: r.get(25),
+        noise: noise(26),
+        noise_sigma: noise(28),
     })
 }
 
@@ -605,6 +629,14 @@ mod tests {
             datum: Some(Datum::Absolute),
             relative_to: None,
             held_from_run: None,
+            noise: Some(NoiseFigures {
+                range_sigma_m: 48.5,
+                azimuth_sigma_deg: 0.081,
+            }),
+            noise_sigma: Some(NoiseFigures {
+                range_sigma_m: 1.1,
+                azimuth_sigma_deg: 0.002,
+            }),
             parameters: vec![Param::RangeOffset.name(), Param::AzimuthOffset.name()],
             correlation: Vec::new(),
             covariance: vec![vec![9.0, 0.015], vec![0.015, 1e-4]],
