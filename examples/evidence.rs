@@ -235,6 +235,90 @@ fn frames() {
     }
 }
 
+/// A bias step (or ramp) on radar B of the five-radar network, replayed as the service
+/// runs: a registration every `every_s` of data time over the trailing window, each
+/// accepted estimate compared with its baseline. Reports the delay from the change to
+/// its first event, and the events outside a change (false alarms).
+fn changes(runs: u64, ramp_s: f64) {
+    use gridlock::alignment::Observations;
+    use gridlock::registration::changes::{ChangeDetector, Observed};
+    let mut s = scenario("five-radar");
+    s.simulation.duration_s = 5400.0;
+    s.config.registration.window_s = 900.0;
+    let at_s = 2700.0;
+    let every_s = 60.0;
+    let step_m = 20.0;
+    let mut text = String::from("radar = \"B\"\n");
+    text += &format!("at_s = {at_s}\nramp_s = {ramp_s}\nrange_offset_m = {step_m}\n");
+    s.simulation.change = vec![toml::from_str(&text).expect("change")];
+    let threshold = s.config.registration.bias_change_sigmas;
+    let (mut delays, mut false_alarms, mut compared, mut missed) = (Vec::new(), 0usize, 0usize, 0);
+    for run in 0..runs {
+        let out = s.run_seeded(9000 + run);
+        let start = s.span().0;
+        let mut detector = ChangeDetector::new(threshold, s.config.registration.window_s);
+        let mut detected = None;
+        let mut t = start + s.config.registration.window_s;
+        let mut run_id = 0;
+        while t <= start + s.simulation.duration_s {
+            run_id += 1;
+            let upto = out.plots.partition_point(|p| p.time_s <= t);
+            let refs = out.references.partition_point(|r| r.time_s <= t);
+            let obs = Observations::collect(
+                s.config.radars.len(),
+                &out.plots[..upto],
+                &out.references[..refs],
+                s.config.registration.window_s,
+            );
+            let solution = register(&s.config, &obs, Mode::Sequential, None);
+            for (i, e) in solution.estimates.iter().enumerate() {
+                if e.status != Status::Accepted {
+                    continue;
+                }
+                let c = detector.observe(
+                    i,
+                    Observed {
+                        radar: &e.radar,
+                        run_id,
+                        datum: e.datum,
+                        params: &e.params,
+                        sigma: &e.sigma,
+                        data_time: Some(t),
+                    },
+                );
+                compared += c.sigmas.len();
+                for ch in c.changes {
+                    let real = ch.radar == "B" && ch.param == "range_offset_m" && t >= start + at_s;
+                    if real && detected.is_none() {
+                        detected = Some(t - start - at_s);
+                    } else if !real {
+                        false_alarms += 1;
+                    }
+                }
+            }
+            t += every_s;
+        }
+        match detected {
+            Some(d) => delays.push(d),
+            None => missed += 1,
+        }
+    }
+    delays.sort_by(f64::total_cmp);
+    let q = |f: f64| gridlock::domain::percentile(&delays, f).unwrap_or(f64::NAN);
+    println!(
+        "five-radar, B range offset +{step_m} m at {at_s} s (ramp {ramp_s} s), window 900 s, a run every {every_s} s, threshold {threshold} sigmas, {runs} runs\n"
+    );
+    println!("| detected | delay min / median / max | false alarms | parameter comparisons |");
+    println!("|---|---|---|---|");
+    println!(
+        "| {}/{runs} | {:.0} / {:.0} / {:.0} s | {false_alarms} | {compared} |",
+        runs as usize - missed,
+        q(0.0),
+        q(0.5),
+        q(1.0)
+    );
+}
+
 fn main() {
     match std::env::args().nth(1).as_deref() {
         Some("efficiency") => efficiency(runs_arg(1000)),
@@ -248,6 +332,16 @@ fn main() {
             },
         ),
         Some("frames") => frames(),
-        _ => eprintln!("usage: evidence <efficiency|table1|consistency|frames> [--runs N]"),
+        Some("changes") => changes(
+            runs_arg(10),
+            std::env::args()
+                .position(|a| a == "--ramp")
+                .and_then(|i| std::env::args().nth(i + 1))
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(0.0),
+        ),
+        _ => eprintln!(
+            "usage: evidence <efficiency|table1|consistency|frames|changes> [--runs N] [--ramp S]"
+        ),
     }
 }

@@ -134,6 +134,11 @@ pub struct HistoryResponse {
 }
 
 #[derive(Debug, Serialize, ToSchema)]
+pub struct BiasChangesResponse {
+    pub changes: Vec<crate::registration::changes::BiasChange>,
+}
+
+#[derive(Debug, Serialize, ToSchema)]
 pub struct RunResponse {
     pub run: RunRecord,
     pub results: Vec<StoredEstimate>,

@@ -242,6 +242,7 @@ fn documented_routes() -> OpenApiRouter<ApiState> {
         .routes(routes!(run_now))
         .routes(routes!(reload_config))
         .routes(routes!(runs))
+        .routes(routes!(bias_changes))
         .routes(routes!(tracks))
         .routes(routes!(track_stream))
         .routes(routes!(track))
@@ -751,6 +752,33 @@ async fn runs(
 }
 
 #[derive(Deserialize)]
+struct ChangesQuery {
+    radar: Option<String>,
+    limit: Option<i64>,
+}
+
+#[utoipa::path(get, path = "/api/v1/bias_changes", tag = "estimates",
+    params(("radar" = Option<String>, Query, description = "Only this radar's"),
+        ("limit" = Option<i64>, Query, description = "1..=10000, default 50")),
+    responses((status = 200, description = "Detected bias changes, newest first", body = BiasChangesResponse),
+        (status = 400, description = "Bad limit", body = ErrorBody),
+        (status = 404, description = "Unknown radar", body = ErrorBody), (status = 500, description = "Internal error", body = ErrorBody)))]
+async fn bias_changes(
+    State(sink): State<Sink>,
+    State(store): State<storage::Reader>,
+    ApiQuery(q): ApiQuery<ChangesQuery>,
+) -> Result<Json<BiasChangesResponse>, AppError> {
+    if let Some(radar) = &q.radar
+        && sink.config().radar_index(radar).is_none()
+    {
+        return Err(AppError::NotFound(format!("unknown radar {radar:?}")));
+    }
+    let limit = limit(&Limit { limit: q.limit })?;
+    let changes = store.bias_changes(q.radar.as_deref(), limit).await?;
+    Ok(Json(BiasChangesResponse { changes }))
+}
+
+#[derive(Deserialize)]
 struct Detail {
     #[serde(default)]
     detail: bool,
@@ -794,6 +822,7 @@ async fn track_stream(
         let event = match msg.ok()? {
             StreamEvent::Track(view) => Event::default().event("track").json_data(&view),
             StreamEvent::Run(run) => Event::default().event("run").json_data(&run),
+            StreamEvent::BiasChange(c) => Event::default().event("bias_change").json_data(&c),
         };
         event.ok().map(Ok)
     });

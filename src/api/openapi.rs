@@ -41,6 +41,8 @@ use crate::tracks::{Position, Quality, RadarView, TrackView};
         HistoryResponse,
         RunResponse,
         RunsResponse,
+        BiasChangesResponse,
+        crate::registration::changes::BiasChange,
         RunRecord,
         TracksResponse,
         TrackView,

@@ -216,6 +216,8 @@ pub struct RegistrationConfig {
     pub weighting: Weighting,
     /// The network's noise weighting; a `[[radar]]` may override it.
     pub noise: NoiseWeighting,
+    /// A parameter this many combined sigmas from its baseline is a bias change.
+    pub bias_change_sigmas: f64,
     /// Background re-registration period of the service.
     pub interval_s: f64,
     /// Memory bound of the service's time-alignment buffer, in plots.
@@ -233,6 +235,7 @@ impl Default for RegistrationConfig {
             max_chi2_per_dof: 4.0,
             weighting: Weighting::Covariance,
             noise: NoiseWeighting::Configured,
+            bias_change_sigmas: 5.0,
             interval_s: 10.0,
             buffer_max_plots: 2_000_000,
         }
@@ -577,6 +580,7 @@ impl Config {
         positive("registration.max_condition", g.max_condition)?;
         positive("registration.max_chi2_per_dof", g.max_chi2_per_dof)?;
         positive("registration.interval_s", g.interval_s)?;
+        positive("registration.bias_change_sigmas", g.bias_change_sigmas)?;
         if g.min_pairs == 0 {
             return Err(invalid("registration.min_pairs", "must be at least 1"));
         }

@@ -93,6 +93,10 @@ pub struct Telemetry {
     pub time_jumps: Family<RadarLabel, Counter>,
     /// Per radar: plots that arrived already outside the window, dropped at once.
     pub plots_stale: Family<RadarLabel, Counter>,
+    /// Bias changes detected, by radar and parameter.
+    pub bias_changes: Family<ParameterLabels, Counter>,
+    /// The latest run's distance from the baseline, in combined sigmas.
+    pub bias_change_sigmas: Family<ParameterLabels, FloatGauge>,
     /// Rate limit for per-radar warnings in the log.
     pub warnings: LogLimiter,
     /// The refusals again, readable: by radar, then reason (for `/api/v1/stats`).
@@ -134,6 +138,8 @@ impl Telemetry {
             clock_offset_s: Family::default(),
             time_jumps: Family::default(),
             plots_stale: Family::default(),
+            bias_changes: Family::default(),
+            bias_change_sigmas: Family::default(),
             warnings: LogLimiter::new(std::time::Duration::from_secs(10)),
             refusals: std::sync::Mutex::default(),
             registry: Registry::default(),
@@ -249,6 +255,16 @@ impl Telemetry {
             "split_distance_meters",
             "Distance between radars' time-aligned positions of the same target, recent data",
             t.split_distance_m.clone(),
+        );
+        r.register(
+            "bias_changes",
+            "Bias changes detected: an accepted estimate beyond registration.bias_change_sigmas from its baseline",
+            t.bias_changes.clone(),
+        );
+        r.register(
+            "bias_change_sigmas",
+            "The latest accepted estimate's distance from its baseline, in combined sigmas",
+            t.bias_change_sigmas.clone(),
         );
         r.register(
             "asterix",

@@ -21,9 +21,10 @@ pub enum PipelineError {
     Stopped,
 }
 
-/// One server-sent event: a track update or a finished run.
+/// One server-sent event: a track update, a finished run, a detected bias change.
 #[derive(Debug, Clone)]
 pub enum StreamEvent {
     Track(TrackView),
     Run(RunRecord),
+    BiasChange(crate::registration::changes::BiasChange),
 }

@@ -14,10 +14,12 @@ use tokio_util::sync::CancellationToken;
 use super::consumer::Reader;
 use super::{PipelineError, StreamEvent};
 use crate::domain::{BiasVector, Corrections, RadarIdx};
+use crate::infra::telemetry::ParameterLabels;
 use crate::infra::telemetry::{OutcomeLabel, Telemetry};
 use crate::ingest::Live;
+use crate::registration::changes::{ChangeDetector, Observed};
 use crate::registration::{Status, register};
-use crate::storage::{RunInput, RunRecord, Store, StoredEstimate, Trigger};
+use crate::storage::{RunInput, RunRecord, Store, StoredEstimate, StoredRun, Trigger};
 
 /// Per radar (config order), the estimate in force and the latest attempt.
 #[derive(Debug, Clone, Default)]
@@ -100,6 +102,8 @@ struct Runner {
     corrections: watch::Sender<Arc<Corrections>>,
     events: broadcast::Sender<StreamEvent>,
     telemetry: Arc<Telemetry>,
+    /// Each radar's bias-change baseline.
+    detector: ChangeDetector,
 }
 
 /// Restores the estimates in force from the database (so corrections survive a
@@ -123,6 +127,25 @@ pub async fn spawn(
             .push(store.reader().history(&r.id, 1).await?.into_iter().next());
     }
     corrections.send_replace(Arc::new(restored.corrections()));
+    let mut detector = ChangeDetector::new(
+        config.registration.bias_change_sigmas,
+        config.registration.window_s,
+    );
+    for (i, e) in restored.in_force.iter().enumerate() {
+        if let Some(e) = e {
+            detector.restore(
+                i,
+                Observed {
+                    radar: &e.radar,
+                    run_id: e.run_id,
+                    datum: e.datum,
+                    params: &e.params,
+                    sigma: &e.sigma,
+                    data_time: None,
+                },
+            );
+        }
+    }
     let (estimates, estimates_rx) = watch::channel(Arc::new(restored));
     let (requests_tx, requests) = mpsc::channel(16);
     let runner = Runner {
@@ -133,6 +156,7 @@ pub async fn spawn(
         corrections,
         events,
         telemetry,
+        detector,
     };
     let task = tokio::spawn(runner.run_loop(requests, shutdown));
     Ok((
@@ -145,7 +169,11 @@ pub async fn spawn(
 }
 
 impl Runner {
-    async fn run_loop(self, mut requests: mpsc::Receiver<Request>, shutdown: CancellationToken) {
+    async fn run_loop(
+        mut self,
+        mut requests: mpsc::Receiver<Request>,
+        shutdown: CancellationToken,
+    ) {
         let period = Duration::from_secs_f64(self.live.borrow().config.registration.interval_s);
         let mut ticker = tokio::time::interval_at(tokio::time::Instant::now() + period, period);
         ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -197,13 +225,14 @@ impl Runner {
     }
 
     async fn run_once(
-        &self,
+        &mut self,
         trigger: Trigger,
         by: Option<&str>,
     ) -> Result<RunOutcome, PipelineError> {
         let started = SystemTime::now();
         let snapshot = self.reader.snapshot().await?;
         let config = self.live.borrow().config.clone();
+        let config_now = config.clone();
         // The master's last GPS/ADS-B calibration, held should this run lack references.
         let held = self
             .estimates
@@ -222,7 +251,40 @@ impl Runner {
             })
             .await
             .map_err(|e| PipelineError::Task(e.to_string()))?;
-        let (record, stored) = self
+        // Bias changes against a copy of the baselines, kept only if the run is stored.
+        let mut detector = self.detector.clone();
+        detector.retune(
+            config_now.registration.bias_change_sigmas,
+            config_now.registration.window_s,
+        );
+        let mut compared = Vec::new();
+        let mut detect = |run_id: i64| {
+            let mut changes = Vec::new();
+            for (i, e) in solution.estimates.iter().enumerate() {
+                if e.status != Status::Accepted {
+                    continue;
+                }
+                let c = detector.observe(
+                    i,
+                    Observed {
+                        radar: &e.radar,
+                        run_id,
+                        datum: e.datum,
+                        params: &e.params,
+                        sigma: &e.sigma,
+                        data_time,
+                    },
+                );
+                changes.extend(c.changes);
+                compared.push((e.radar.clone(), c.sigmas));
+            }
+            changes
+        };
+        let StoredRun {
+            record,
+            estimates: stored,
+            changes,
+        } = self
             .store
             .insert_run(RunInput {
                 started,
@@ -232,8 +294,41 @@ impl Runner {
                 reference_points,
                 data_time,
                 solution: &solution,
+                changes: &mut detect,
             })
             .await?;
+        self.detector = detector;
+        for (radar, sigmas) in compared {
+            for (p, z) in sigmas {
+                self.telemetry
+                    .bias_change_sigmas
+                    .get_or_create(&ParameterLabels {
+                        radar: radar.clone(),
+                        parameter: p.name(),
+                    })
+                    .set(z);
+            }
+        }
+        for c in &changes {
+            self.telemetry
+                .bias_changes
+                .get_or_create(&ParameterLabels {
+                    radar: c.radar.clone(),
+                    parameter: c.param,
+                })
+                .inc();
+            tracing::warn!(
+                radar = %c.radar,
+                parameter = c.param,
+                from = c.from,
+                to = c.to,
+                sigmas = c.sigmas,
+                run_id = c.run_id,
+                from_run = c.from_run,
+                "bias change"
+            );
+            let _ = self.events.send(StreamEvent::BiasChange(c.clone()));
+        }
         // A correction changes only when a new estimate is accepted.
         let mut next = (**self.estimates.borrow()).clone();
         next.in_force.resize(stored.len(), None);

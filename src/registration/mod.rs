@@ -11,6 +11,7 @@
 //! master's last accepted calibration, held when the references drop out) is absolute;
 //! without any, the master is `uncalibrated` and every other estimate is relative to it.
 
+pub mod changes;
 pub mod lsrm;
 pub mod noise;
 

@@ -58,6 +58,37 @@ pub struct Simulation {
     pub target: Vec<TargetSpec>,
     pub trajectories: Option<TrajectorySpec>,
     pub reference: Option<ReferenceSpec>,
+    /// Bias changes during the scenario.
+    #[serde(default)]
+    pub change: Vec<BiasChangeSpec>,
+}
+
+/// A radar's bias stepping (or ramping) by the given amounts during the scenario.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BiasChangeSpec {
+    pub radar: String,
+    /// Offset from the scenario start at which the change begins.
+    pub at_s: f64,
+    /// Over how long it ramps in; 0 is a step.
+    #[serde(default)]
+    pub ramp_s: f64,
+    /// The change of each parameter (added to the radar's truth).
+    #[serde(flatten)]
+    pub by: NamedParams,
+}
+
+impl BiasChangeSpec {
+    /// The share of the change in force at offset `dt_s` from the scenario start.
+    fn share(&self, dt_s: f64) -> f64 {
+        if dt_s < self.at_s {
+            0.0
+        } else if self.ramp_s <= 0.0 {
+            1.0
+        } else {
+            ((dt_s - self.at_s) / self.ramp_s).min(1.0)
+        }
+    }
 }
 
 fn default_seed() -> u64 {
@@ -270,6 +301,20 @@ impl Scenario {
         let simulation: Simulation = sim
             .try_into()
             .map_err(|e: toml::de::Error| bad(format!("simulation: {e}")))?;
+        for c in &simulation.change {
+            if config.radar_index(&c.radar).is_none() {
+                return Err(bad(format!(
+                    "simulation.change radar {:?} is not a configured radar",
+                    c.radar
+                )));
+            }
+            if !(c.at_s.is_finite() && c.ramp_s.is_finite() && c.ramp_s >= 0.0) {
+                return Err(bad(format!(
+                    "simulation.change of {:?}: at_s and ramp_s (>= 0) must be numbers",
+                    c.radar
+                )));
+            }
+        }
         for r in &simulation.radar {
             if config.radar_index(&r.id).is_none() {
                 return Err(bad(format!(
@@ -462,7 +507,20 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
     for sr in &sim.radar {
         let radar = s.config.radar_index(&sr.id).expect("validated at load");
         let rc = &s.config.radars[radar];
-        let b = sr.truth.to_internal();
+        let b0 = sr.truth.to_internal();
+        let changes: Vec<(&BiasChangeSpec, crate::domain::BiasVector)> = sim
+            .change
+            .iter()
+            .filter(|c| c.radar == sr.id)
+            .map(|c| (c, c.by.to_internal()))
+            .collect();
+        // The radar's bias at a true time.
+        let bias_at = |t: f64| {
+            changes
+                .iter()
+                .fold(b0, |b, (c, by)| b + by * c.share(t - t_start))
+        };
+        let b = b0;
         truth.insert(sr.id.clone(), sr.truth);
         let phase = rng.gen_range(0.0..TAU);
         let period = sim.synchronous_period_s.unwrap_or(sr.scan_period_s);
@@ -490,6 +548,8 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
                 if t < t_start || t > t_end {
                     continue;
                 }
+                let b = bias_at(t);
+                let (east, north) = (b[Param::SiteEast.slot()], b[Param::SiteNorth.slot()]);
                 let (range, az) = rc.site.observe(east, north, &p);
                 if range > sr.coverage_m || range < sr.min_range_m.max(1.0) {
                     continue;

@@ -19,6 +19,7 @@ use sqlx::sqlite::{
 use crate::config::Mode;
 use crate::domain::NoiseFigures;
 use crate::domain::params::{BiasCovariance, BiasVector, Datum, Param, ParamValues, correlation};
+use crate::registration::changes::BiasChange;
 use crate::registration::{HeldCalibration, NetworkSolution, REFERENCE, RadarEstimate, Status};
 
 #[derive(Debug, thiserror::Error)]
@@ -212,6 +213,17 @@ pub struct RunInput<'a> {
     pub reference_points: usize,
     pub data_time: Option<f64>,
     pub solution: &'a NetworkSolution,
+    /// Called with the new run's id inside its transaction: the bias changes it detected,
+    /// stored with the run or not at all.
+    pub changes: &'a mut (dyn FnMut(i64) -> Vec<BiasChange> + Send),
+}
+
+/// A stored run: its record, each radar's estimate, the bias changes it detected.
+#[derive(Debug, Clone)]
+pub struct StoredRun {
+    pub record: RunRecord,
+    pub estimates: Vec<StoredEstimate>,
+    pub changes: Vec<BiasChange>,
 }
 
 pub fn rfc3339(t: SystemTime) -> String {
@@ -272,12 +284,8 @@ impl Store {
         self.pool.close().await;
     }
 
-    /// Stores a run and all its results atomically; returns the run and each radar's
-    /// stored estimate.
-    pub async fn insert_run(
-        &self,
-        run: RunInput<'_>,
-    ) -> Result<(RunRecord, Vec<StoredEstimate>), StorageError> {
+    /// Stores a run and all its results atomically.
+    pub async fn insert_run(&self, run: RunInput<'_>) -> Result<StoredRun, StorageError> {
         FileIdentity::check(&self.file)?;
         let started_at = rfc3339(run.started);
         let finished_at = rfc3339(run.finished);
@@ -391,6 +399,28 @@ impl Store {
             }
             stored.push(s);
         }
+        let changes = (run.changes)(run_id);
+        if !changes.is_empty() {
+            sqlx::QueryBuilder::<sqlx::Sqlite>::new(
+                "INSERT INTO bias_changes (run_id, from_run, radar, param, from_value, to_value,
+                    from_sigma, to_sigma, sigmas, data_time) ",
+            )
+            .push_values(&changes, |mut b, c| {
+                b.push_bind(c.run_id)
+                    .push_bind(c.from_run)
+                    .push_bind(&c.radar)
+                    .push_bind(c.param)
+                    .push_bind(c.from)
+                    .push_bind(c.to)
+                    .push_bind(c.from_sigma)
+                    .push_bind(c.to_sigma)
+                    .push_bind(c.sigmas)
+                    .push_bind(c.data_time);
+            })
+            .build()
+            .execute(&mut *tx)
+            .await?;
+        }
         tx.commit().await?;
         let record = RunRecord {
             run_id,
@@ -404,7 +434,11 @@ impl Store {
             duration_ms,
             accepted,
         };
-        Ok((record, stored))
+        Ok(StoredRun {
+            record,
+            estimates: stored,
+            changes,
+        })
     }
 
     /// The newest accepted estimate of a radar.
@@ -433,6 +467,44 @@ impl Reader {
         sqlx::query("BEGIN IMMEDIATE").execute(&mut *conn).await?;
         sqlx::query("ROLLBACK").execute(&mut *conn).await?;
         Ok(())
+    }
+
+    /// Detected bias changes, newest first; of one radar when given.
+    pub async fn bias_changes(
+        &self,
+        radar: Option<&str>,
+        limit: i64,
+    ) -> Result<Vec<BiasChange>, StorageError> {
+        let rows = sqlx::query(
+            "SELECT run_id, from_run, radar, param, from_value, to_value, from_sigma, to_sigma,
+                sigmas, data_time FROM bias_changes
+             WHERE ?1 IS NULL OR radar = ?1 ORDER BY id DESC LIMIT ?2",
+        )
+        .bind(radar)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                let name: String = r.get(3);
+                let param = Param::ALL
+                    .into_iter()
+                    .find(|p| p.name() == name)
+                    .ok_or_else(|| StorageError::Corrupt(format!("unknown parameter {name:?}")))?;
+                Ok(BiasChange {
+                    run_id: r.get(0),
+                    from_run: r.get(1),
+                    radar: r.get(2),
+                    param: param.name(),
+                    from: r.get(4),
+                    to: r.get(5),
+                    from_sigma: r.get(6),
+                    to_sigma: r.get(7),
+                    sigmas: r.get(8),
+                    data_time: r.get(9),
+                })
+            })
+            .collect()
     }
 
     /// A radar's results, newest first.
@@ -663,7 +735,11 @@ mod tests {
                 warnings: Vec::new(),
             };
             let now = SystemTime::now();
-            let (record, stored) = store
+            let StoredRun {
+                record,
+                estimates: stored,
+                ..
+            } = store
                 .insert_run(RunInput {
                     started: now,
                     finished: now,
@@ -672,6 +748,7 @@ mod tests {
                     reference_points: 0,
                     data_time: Some(1.0),
                     solution: &solution,
+                    changes: &mut |_| Vec::new(),
                 })
                 .await
                 .unwrap();

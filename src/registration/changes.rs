@@ -1,0 +1,225 @@
+//! Bias-change detection: each run's accepted estimate of a radar against the baseline
+//! in force for it; a parameter that moved by more than `change_sigmas` combined sigmas
+//! is an event.
+//!
+//! Runs slide a window over the data, so a step in a radar's bias enters the estimate
+//! gradually (the share of post-step plots in the window) and two consecutive runs never
+//! differ by much: the baseline is therefore not the previous run but the estimate in
+//! force when the parameter last settled. After an event the baseline is held for one
+//! window of data time (the step works its way through the window; one change, one
+//! event) and then taken afresh. Consecutive windows share data, so the combined sigma
+//! √(σ₁² + σ₂²) overstates the difference's spread: the test errs towards silence.
+
+use serde::Serialize;
+
+use crate::domain::params::{Datum, Param, ParamValues};
+
+/// One detected change of one parameter, edge units.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct BiasChange {
+    pub radar: String,
+    pub param: &'static str,
+    /// The run whose estimate changed, and the baseline's run.
+    pub run_id: i64,
+    pub from_run: i64,
+    pub from: f64,
+    pub to: f64,
+    pub from_sigma: f64,
+    pub to_sigma: f64,
+    /// |to − from| / √(from_sigma² + to_sigma²).
+    pub sigmas: f64,
+    /// The data time of the run that saw it.
+    pub data_time: Option<f64>,
+}
+
+/// What the detector needs of an accepted estimate.
+#[derive(Debug, Clone, Copy)]
+pub struct Observed<'a> {
+    pub radar: &'a str,
+    pub run_id: i64,
+    pub datum: Option<Datum>,
+    pub params: &'a ParamValues,
+    pub sigma: &'a ParamValues,
+    pub data_time: Option<f64>,
+}
+
+#[derive(Debug, Clone)]
+struct Baseline {
+    run_id: i64,
+    datum: Option<Datum>,
+    params: ParamValues,
+    sigma: ParamValues,
+    /// After an event: the data time until which the baseline is held.
+    held_until: Option<f64>,
+}
+
+/// One radar's comparison: every parameter's distance in combined sigmas, and the
+/// parameters beyond the threshold.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Comparison {
+    pub sigmas: Vec<(Param, f64)>,
+    pub changes: Vec<BiasChange>,
+}
+
+/// The detector of every radar, in config order.
+#[derive(Debug, Clone)]
+pub struct ChangeDetector {
+    threshold_sigmas: f64,
+    window_s: f64,
+    baselines: Vec<Option<Baseline>>,
+}
+
+impl ChangeDetector {
+    pub fn new(threshold_sigmas: f64, window_s: f64) -> Self {
+        ChangeDetector {
+            threshold_sigmas,
+            window_s,
+            baselines: Vec::new(),
+        }
+    }
+
+    /// Takes a reloaded configuration's threshold and window.
+    pub fn retune(&mut self, threshold_sigmas: f64, window_s: f64) {
+        self.threshold_sigmas = threshold_sigmas;
+        self.window_s = window_s;
+    }
+
+    /// Starts radar `radar`'s baseline from an estimate in force (after a restart).
+    pub fn restore(&mut self, radar: usize, e: Observed) {
+        self.slot(radar).replace(Baseline::from(e));
+    }
+
+    fn slot(&mut self, radar: usize) -> &mut Option<Baseline> {
+        if self.baselines.len() <= radar {
+            self.baselines.resize(radar + 1, None);
+        }
+        &mut self.baselines[radar]
+    }
+
+    /// Compares an accepted estimate of radar `radar` with its baseline.
+    pub fn observe(&mut self, radar: usize, e: Observed) -> Comparison {
+        let (threshold, window_s) = (self.threshold_sigmas, self.window_s);
+        let slot = self.slot(radar);
+        let Some(base) = slot.as_mut().filter(|b| b.datum == e.datum) else {
+            // First estimate, or a new datum (a master calibrated for the first time):
+            // nothing comparable yet.
+            *slot = Some(Baseline::from(e));
+            return Comparison::default();
+        };
+        if let Some(until) = base.held_until {
+            if e.data_time.is_some_and(|t| t < until) {
+                return Comparison::default();
+            }
+            *base = Baseline::from(e);
+            return Comparison::default();
+        }
+        let mut out = Comparison::default();
+        for p in Param::ALL {
+            let (Some(from), Some(to), Some(sf), Some(st)) = (
+                base.params.get(p),
+                e.params.get(p),
+                base.sigma.get(p),
+                e.sigma.get(p),
+            ) else {
+                continue;
+            };
+            let combined = sf.hypot(st);
+            if combined.is_nan() || combined <= 0.0 {
+                continue;
+            }
+            let sigmas = (to - from).abs() / combined;
+            out.sigmas.push((p, sigmas));
+            if sigmas > threshold {
+                out.changes.push(BiasChange {
+                    radar: e.radar.to_string(),
+                    param: p.name(),
+                    run_id: e.run_id,
+                    from_run: base.run_id,
+                    from,
+                    to,
+                    from_sigma: sf,
+                    to_sigma: st,
+                    sigmas,
+                    data_time: e.data_time,
+                });
+            }
+        }
+        if !out.changes.is_empty() {
+            // Without a data time the hold ends at the next run.
+            base.held_until = Some(e.data_time.map_or(f64::NEG_INFINITY, |t| t + window_s));
+        }
+        out
+    }
+}
+
+impl From<Observed<'_>> for Baseline {
+    fn from(e: Observed) -> Self {
+        Baseline {
+            run_id: e.run_id,
+            datum: e.datum,
+            params: *e.params,
+            sigma: *e.sigma,
+            held_until: None,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn values(range_offset_m: f64) -> ParamValues {
+        ParamValues {
+            range_offset_m: Some(range_offset_m),
+            ..ParamValues::default()
+        }
+    }
+
+    fn observe(d: &mut ChangeDetector, run_id: i64, value: f64, t: f64) -> Comparison {
+        d.observe(
+            0,
+            Observed {
+                radar: "B",
+                run_id,
+                datum: Some(Datum::Absolute),
+                params: &values(value),
+                sigma: &values(2.0),
+                data_time: Some(t),
+            },
+        )
+    }
+
+    #[test]
+    fn a_step_is_one_event_and_the_baseline_follows_after_a_window() {
+        let mut d = ChangeDetector::new(5.0, 900.0);
+        assert!(observe(&mut d, 1, 100.0, 0.0).changes.is_empty());
+        // Drifting within the noise: compared with the first, never with the last.
+        assert!(observe(&mut d, 2, 105.0, 10.0).changes.is_empty());
+        let c = observe(&mut d, 3, 115.0, 20.0);
+        assert_eq!(c.changes.len(), 1, "15 m is 5.3 combined sigmas");
+        assert_eq!((c.changes[0].from_run, c.changes[0].run_id), (1, 3));
+        // The step keeps entering the window: no second event for it.
+        assert!(observe(&mut d, 4, 150.0, 500.0).changes.is_empty());
+        // A window later the baseline is taken afresh...
+        assert!(observe(&mut d, 5, 200.0, 921.0).changes.is_empty());
+        assert!(observe(&mut d, 6, 201.0, 930.0).changes.is_empty());
+        // ...and a further change is an event again.
+        assert_eq!(observe(&mut d, 7, 170.0, 940.0).changes.len(), 1);
+    }
+
+    #[test]
+    fn a_new_datum_starts_a_new_baseline() {
+        let mut d = ChangeDetector::new(5.0, 900.0);
+        let relative = Observed {
+            radar: "B",
+            run_id: 1,
+            datum: Some(Datum::Relative),
+            params: &values(0.0),
+            sigma: &values(2.0),
+            data_time: Some(0.0),
+        };
+        d.observe(0, relative);
+        assert!(observe(&mut d, 2, 500.0, 10.0).changes.is_empty());
+        assert_eq!(observe(&mut d, 3, 530.0, 20.0).changes.len(), 1);
+    }
+}
