@@ -265,7 +265,7 @@ fn changes(runs: u64, ramp_s: f64) {
             let upto = out.plots.partition_point(|p| p.time_s <= t);
             let refs = out.references.partition_point(|r| r.time_s <= t);
             let obs = Observations::collect(
-                s.config.radars.len(),
+                &s.config,
                 &out.plots[..upto],
                 &out.references[..refs],
                 s.config.registration.window_s,

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use gridlock::config::{Mode, NoiseWeighting};
 use gridlock::domain::params::{Datum, NamedParams, Param, ParamMask, ParamValues};
-use gridlock::registration::{HeldCalibration, Status, register};
+use gridlock::registration::{HeldCalibration, Status, initial_priors, register, register_network};
 use gridlock::simulate::{Scenario, SimOutput, flat_equivalent};
 use proptest::prelude::*;
 
@@ -465,5 +465,57 @@ fn estimated_noise_keeps_sigmas_honest_when_the_configured_noise_is_twice_off() 
             "x{factor}: RMS normalised error {rms}"
         );
         assert!(beyond <= 2, "x{factor}: {beyond} of {n} beyond 3.5 sigma");
+    }
+}
+
+/// The five-radar scenario with half the aircraft without Mode S, two aircraft on each
+/// Mode 3/A code and a share of primary-only plots.
+fn without_identities(primary_only: f64) -> Scenario {
+    let mut s = scenario("five-radar");
+    s.simulation.identity.without_mode_s = 0.5;
+    s.simulation.identity.aircraft_per_code = 2;
+    s.simulation.identity.primary_only = primary_only;
+    s
+}
+
+#[test]
+fn plots_without_an_address_are_associated_and_the_estimates_stay_honest() {
+    for (primary, track_numbers) in [(0.0, true), (0.1, true), (0.1, false)] {
+        let mut s = without_identities(primary);
+        // Without station track numbers, plots are chained into tracklets.
+        s.simulation.identity.track_numbers = track_numbers;
+        let out = s.run_seeded(11);
+        let anonymous = out.plots.iter().filter(|p| p.target.is_none()).count();
+        assert!(
+            anonymous > out.plots.len() / 3,
+            "{anonymous} of {}",
+            out.plots.len()
+        );
+        let obs = out.observations(&s.config);
+        let solution = register_network(
+            &s.config,
+            &obs,
+            Mode::Sequential,
+            None,
+            &initial_priors(&s.config),
+        );
+        for est in &solution.estimates {
+            let a = est.association.expect("pairs");
+            println!(
+                "primary {primary}, tracks {track_numbers}: {} {:?} {:?}",
+                est.radar, est.status, a
+            );
+            assert_eq!(est.status, Status::Accepted, "{est:?}");
+            for e in out.truth.compare(est) {
+                assert!(e.normalized().abs() < 4.0, "{} {:?}", est.radar, e);
+            }
+        }
+        let gated: usize = solution
+            .estimates
+            .iter()
+            .filter_map(|e| e.association)
+            .map(|a| a.gated_pairs)
+            .sum();
+        assert!(gated > 1000, "{gated} pairs by association");
     }
 }

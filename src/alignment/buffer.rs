@@ -30,12 +30,7 @@ pub struct Snapshot {
 
 impl Snapshot {
     pub fn observations(&self, config: &Config) -> Observations {
-        Observations::collect(
-            config.radars.len(),
-            &self.plots,
-            &self.references,
-            self.window_s,
-        )
+        Observations::collect(config, &self.plots, &self.references, self.window_s)
     }
 
     pub fn newest_time(&self) -> Option<f64> {

@@ -5,15 +5,22 @@
 //! [`buffer`] that holds the last window of data to align, against the network's
 //! [`clock`].
 
+pub mod associate;
 pub mod buffer;
 pub mod clock;
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::ops::Range;
 
 use nalgebra::Vector3;
 
-use crate::domain::{Plot, ReferencePoint};
+use crate::config::Config;
+use crate::domain::atmosphere::Atmosphere;
+use crate::domain::{Mode3A, Plot, ReferencePoint};
+
+/// A flight level takes the baro-geometric difference of the same aircraft's ADS-B
+/// report at most this far away in time.
+const BARO_OFFSET_MAX_GAP_S: f64 = 60.0;
 
 /// One radar measurement as the estimator sees it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -93,6 +100,15 @@ impl<S: Timed + Copy> Series<S> {
     }
 }
 
+/// A plot without an identity: what association pairs by position.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AnonymousPlot {
+    pub sample: PlotSample,
+    pub mode3a: Option<Mode3A>,
+    /// The station's track number.
+    pub track: Option<u32>,
+}
+
 /// The engine's input: every radar's plots and the reference positions inside the window.
 #[derive(Debug, Clone, Default)]
 pub struct Observations {
@@ -100,23 +116,46 @@ pub struct Observations {
     pub reference: Series<ReferenceSample>,
     /// Target names by interned id.
     pub targets: Vec<Box<str>>,
-    /// Plots that carried no target identity (they cannot be paired).
+    /// Plots without an identity that association has not paired.
     pub untargeted: usize,
+    /// Per radar, the plots without an identity, sorted by time.
+    pub anonymous: Vec<Vec<AnonymousPlot>>,
+    /// The Mode 3/A codes each radar saw for each identified target.
+    pub codes: HashMap<(usize, u32), Vec<Mode3A>>,
+    /// (radar, target) whose plots were paired by association, not by identity.
+    pub gated: HashSet<(usize, u32)>,
 }
 
 impl Observations {
     /// Everything within `window_s` of the data time, grouped for the engine.
     pub fn collect<'a>(
-        n_radars: usize,
+        config: &Config,
         plots: impl IntoIterator<Item = &'a Plot>,
         references: impl IntoIterator<Item = &'a ReferencePoint>,
         window_s: f64,
     ) -> Observations {
-        let mut b = ObservationsBuilder::new(n_radars);
+        let mut b = ObservationsBuilder::new(config.radars.len()).atmosphere(config.atmosphere);
         plots.into_iter().for_each(|p| b.plot(p));
         references.into_iter().for_each(|r| b.reference(r));
         b.finish(window_s)
     }
+
+    /// Whether association has anything to do.
+    pub fn has_anonymous(&self) -> bool {
+        self.anonymous.iter().any(|a| !a.is_empty())
+    }
+}
+
+/// A plot whose height waits for the references: its radar, where it is (identified:
+/// index into the radar's list; anonymous: into its anonymous list), its target and
+/// pressure altitude.
+#[derive(Debug, Clone, Copy)]
+struct PendingHeight {
+    radar: usize,
+    index: usize,
+    anonymous: bool,
+    target: Option<u32>,
+    pressure_m: f64,
 }
 
 /// Collects plots and references, then freezes them into [`Observations`].
@@ -126,7 +165,14 @@ pub struct ObservationsBuilder {
     reference: Vec<(u32, ReferenceSample)>,
     index: HashMap<Box<str>, u32>,
     targets: Vec<Box<str>>,
-    untargeted: usize,
+    anonymous: Vec<Vec<AnonymousPlot>>,
+    /// (radar, station track number) → the identities its plots carried.
+    track_ids: HashMap<(usize, u32), Vec<u32>>,
+    codes: HashMap<(usize, u32), Vec<Mode3A>>,
+    pending: Vec<PendingHeight>,
+    /// Per target, ADS-B (time, geometric minus pressure altitude).
+    baro: HashMap<u32, Vec<(f64, f64)>>,
+    atmosphere: Atmosphere,
     /// Each radar's newest plot time.
     newest_s: Vec<f64>,
 }
@@ -135,9 +181,16 @@ impl ObservationsBuilder {
     pub fn new(n_radars: usize) -> Self {
         ObservationsBuilder {
             radars: vec![Vec::new(); n_radars],
+            anonymous: vec![Vec::new(); n_radars],
             newest_s: vec![f64::NEG_INFINITY; n_radars],
             ..Default::default()
         }
+    }
+
+    /// The day's atmosphere, for plots that report a flight level.
+    pub fn atmosphere(mut self, atmosphere: Atmosphere) -> Self {
+        self.atmosphere = atmosphere;
+        self
     }
 
     fn intern(&mut self, name: &str) -> u32 {
@@ -151,27 +204,59 @@ impl ObservationsBuilder {
     }
 
     pub fn plot(&mut self, p: &Plot) {
-        if let Some(n) = self.newest_s.get_mut(p.radar.index()) {
+        let radar = p.radar.index();
+        if let Some(n) = self.newest_s.get_mut(radar) {
             *n = n.max(p.time_s);
         }
-        let Some(target) = p.target.as_deref() else {
-            self.untargeted += 1;
-            return;
+        let sample = PlotSample {
+            time_s: p.time_s,
+            range_m: p.range_m,
+            azimuth_rad: p.azimuth_rad,
+            altitude_m: p.altitude_m.unwrap_or(0.0),
         };
-        let id = self.intern(target);
-        self.radars[p.radar.index()].push((
-            id,
-            PlotSample {
-                time_s: p.time_s,
-                range_m: p.range_m,
-                azimuth_rad: p.azimuth_rad,
-                altitude_m: p.altitude_m.unwrap_or(0.0),
-            },
-        ));
+        let target = p.target.as_deref().map(|t| self.intern(t));
+        let (index, anonymous) = match target {
+            Some(id) => {
+                if let Some(code) = p.mode3a {
+                    let codes = self.codes.entry((radar, id)).or_default();
+                    if !codes.contains(&code) {
+                        codes.push(code);
+                    }
+                }
+                if let Some(track) = p.track {
+                    let ids = self.track_ids.entry((radar, track)).or_default();
+                    if !ids.contains(&id) {
+                        ids.push(id);
+                    }
+                }
+                self.radars[radar].push((id, sample));
+                (self.radars[radar].len() - 1, false)
+            }
+            None => {
+                self.anonymous[radar].push(AnonymousPlot {
+                    sample,
+                    mode3a: p.mode3a,
+                    track: p.track,
+                });
+                (self.anonymous[radar].len() - 1, true)
+            }
+        };
+        if let (None, Some(pressure_m)) = (p.altitude_m, p.pressure_altitude_m) {
+            self.pending.push(PendingHeight {
+                radar,
+                index,
+                anonymous,
+                target,
+                pressure_m,
+            });
+        }
     }
 
     pub fn reference(&mut self, r: &ReferencePoint) {
         let id = self.intern(&r.target);
+        if let Some(offset) = r.baro_offset_m {
+            self.baro.entry(id).or_default().push((r.time_s, offset));
+        }
         self.reference.push((
             id,
             ReferenceSample {
@@ -182,11 +267,62 @@ impl ObservationsBuilder {
         ));
     }
 
+    /// Heights of the plots that reported pressure altitude: the same aircraft's ADS-B
+    /// baro-geometric difference where there is one close in time, otherwise the
+    /// configured atmosphere.
+    fn resolve_heights(&mut self) {
+        for list in self.baro.values_mut() {
+            list.sort_by(|a, b| a.0.total_cmp(&b.0));
+        }
+        for p in std::mem::take(&mut self.pending) {
+            let time_s = if p.anonymous {
+                self.anonymous[p.radar][p.index].sample.time_s
+            } else {
+                self.radars[p.radar][p.index].1.time_s
+            };
+            let offset = p
+                .target
+                .and_then(|t| self.baro.get(&t))
+                .and_then(|list| nearest(list, time_s, BARO_OFFSET_MAX_GAP_S));
+            let height = match offset {
+                Some(offset) => p.pressure_m + offset,
+                None => self.atmosphere.height_m(p.pressure_m),
+            };
+            if p.anonymous {
+                self.anonymous[p.radar][p.index].sample.altitude_m = height;
+            } else {
+                self.radars[p.radar][p.index].1.altitude_m = height;
+            }
+        }
+    }
+
     /// Keeps what lies within `window_s` of the data time (the radars' quorum, so one
     /// radar stamped ahead cannot shrink the others' window).
-    pub fn finish(self, window_s: f64) -> Observations {
+    pub fn finish(mut self, window_s: f64) -> Observations {
+        self.resolve_heights();
         let oldest =
             clock::quorum_time(self.newest_s.clone()).map_or(f64::NEG_INFINITY, |t| t - window_s);
+        // A plot without an address whose station track carried exactly one elsewhere
+        // is that aircraft's: the station's tracker made the association.
+        let mut anonymous = std::mem::take(&mut self.anonymous);
+        for (radar, list) in anonymous.iter_mut().enumerate() {
+            list.retain(|a| {
+                let known = a
+                    .track
+                    .and_then(|t| self.track_ids.get(&(radar, t)))
+                    .filter(|ids| ids.len() == 1)
+                    .map(|ids| ids[0]);
+                match known {
+                    Some(id) => {
+                        self.radars[radar].push((id, a.sample));
+                        false
+                    }
+                    None => true,
+                }
+            });
+            list.retain(|a| a.sample.time_s >= oldest);
+            list.sort_by(|a, b| a.sample.time_s.total_cmp(&b.sample.time_s));
+        }
         Observations {
             radars: self
                 .radars
@@ -195,9 +331,25 @@ impl ObservationsBuilder {
                 .collect(),
             reference: Series::build(self.reference, oldest),
             targets: self.targets,
-            untargeted: self.untargeted,
+            untargeted: anonymous.iter().map(Vec::len).sum(),
+            anonymous,
+            codes: self.codes,
+            gated: HashSet::new(),
         }
     }
+}
+
+/// The value of the sample nearest to `t` within `max_gap_s`, of (time, value) sorted
+/// by time.
+fn nearest(list: &[(f64, f64)], t: f64, max_gap_s: f64) -> Option<f64> {
+    let i = list.partition_point(|(ts, _)| *ts < t);
+    [i.checked_sub(1), Some(i)]
+        .into_iter()
+        .flatten()
+        .filter_map(|k| list.get(k))
+        .filter(|(ts, _)| (ts - t).abs() <= max_gap_s)
+        .min_by(|a, b| (a.0 - t).abs().total_cmp(&(b.0 - t).abs()))
+        .map(|(_, v)| *v)
 }
 
 /// Where a subject plot meets the reference track: samples `k0`, `k1` (equal for a
@@ -309,6 +461,8 @@ mod tests {
                 azimuth_rad: 0.0,
                 target: Some("x".into()),
                 altitude_m: None,
+                pressure_altitude_m: None,
+                mode3a: None,
                 track: None,
             });
         }

@@ -455,12 +455,6 @@ pub fn address_id(address: u32) -> String {
     format!("{address:06X}")
 }
 
-/// The Mode 3/A code's identity when there is no address: `A` and four octal digits.
-/// Codes are not unique (7000 is shared by every VFR flight), so it is a weaker identity.
-pub fn mode3a_id(code: u16) -> String {
-    format!("A{code:04o}")
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -16,7 +16,7 @@ use crate::config::{Config, Mode};
 use crate::domain::params::{Datum, Param};
 use crate::ingest::Parser;
 use crate::ingest::parse::{FileError, read_ndjson};
-use crate::registration::{NetworkSolution, RadarEstimate, register};
+use crate::registration::{NetworkSolution, RadarEstimate, initial_priors, register_network};
 use crate::simulate::{Scenario, SimOutput};
 
 /// A command-line failure: what to print before exiting non-zero.
@@ -147,18 +147,13 @@ pub fn estimate(args: &EstimateArgs, out: &mut impl Write) -> Result<(), CliErro
             "nothing to register: no plot of a configured radar in the input (see above for what was not used)".into(),
         ));
     }
-    let obs = Observations::collect(
-        config.radars.len(),
-        &plots,
-        &references,
-        config.registration.window_s,
-    );
+    let obs = Observations::collect(&config, &plots, &references, config.registration.window_s);
     progress.say(&format!(
         "registering {} plots, {} reference positions ({mode:?})",
         plots.len(),
         references.len()
     ));
-    let solution = register(&config, &obs, mode, None);
+    let solution = register_network(&config, &obs, mode, None, &initial_priors(&config));
     progress.say("done");
     // The table prints them itself.
     if matches!(args.format, Format::Json) {

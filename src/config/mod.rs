@@ -104,6 +104,8 @@ struct RawFile {
     asterix: AsterixConfig,
     #[serde(default)]
     auth: RawAuth,
+    #[serde(default)]
+    atmosphere: crate::domain::atmosphere::Atmosphere,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -218,6 +220,9 @@ pub struct RegistrationConfig {
     pub noise: NoiseWeighting,
     /// A parameter this many combined sigmas from its baseline is a bias change.
     pub bias_change_sigmas: f64,
+    /// Association's 1σ position uncertainty of a radar without an accepted estimate:
+    /// the raw biases the first gate must tolerate.
+    pub association_sigma_m: f64,
     /// Background re-registration period of the service.
     pub interval_s: f64,
     /// Memory bound of the service's time-alignment buffer, in plots.
@@ -236,6 +241,7 @@ impl Default for RegistrationConfig {
             weighting: Weighting::Covariance,
             noise: NoiseWeighting::Configured,
             bias_change_sigmas: 5.0,
+            association_sigma_m: 3000.0,
             interval_s: 10.0,
             buffer_max_plots: 2_000_000,
         }
@@ -419,6 +425,8 @@ pub struct Config {
     pub server: ServerConfig,
     pub asterix: AsterixConfig,
     pub auth: crate::infra::auth::AuthConfig,
+    /// The day's atmosphere: turns flight levels into heights.
+    pub atmosphere: crate::domain::atmosphere::Atmosphere,
     /// The flat frame's origin on the ellipsoid (its x/y are east/north of it in the
     /// tangent plane): needed for ADS-B references and CAT062 positions in that frame.
     pub origin: Option<SiteGeometry>,
@@ -581,6 +589,7 @@ impl Config {
         positive("registration.max_chi2_per_dof", g.max_chi2_per_dof)?;
         positive("registration.interval_s", g.interval_s)?;
         positive("registration.bias_change_sigmas", g.bias_change_sigmas)?;
+        positive("registration.association_sigma_m", g.association_sigma_m)?;
         if g.min_pairs == 0 {
             return Err(invalid("registration.min_pairs", "must be at least 1"));
         }
@@ -654,8 +663,26 @@ impl Config {
             }
         };
         validate_asterix(&raw.asterix)?;
+        let atmosphere = raw.atmosphere;
+        if !(800.0..=1100.0).contains(&atmosphere.qnh_hpa) {
+            return Err(invalid(
+                "atmosphere.qnh_hpa",
+                "must be within [800, 1100] hPa",
+            ));
+        }
+        if !(-80.0..=80.0).contains(&atmosphere.temperature_deviation_c) {
+            return Err(invalid(
+                "atmosphere.temperature_deviation_c",
+                "must be within [-80, 80] K",
+            ));
+        }
+        finite(
+            "atmosphere.geoid_undulation_m",
+            atmosphere.geoid_undulation_m,
+        )?;
         let auth = validate_auth(raw.auth, &radars, env)?;
         Ok(Config {
+            atmosphere,
             auth,
             asterix: raw.asterix,
             origin,

@@ -2,6 +2,7 @@
 //! bias parameters of a radar, and the corrections in force. Nothing here knows about
 //! transport, storage or tasks.
 
+pub mod atmosphere;
 pub mod params;
 
 use nalgebra::Vector3;
@@ -25,6 +26,39 @@ impl RadarIdx {
     }
 }
 
+/// A Mode 3/A code (12 bits), written as four octal digits. Codes are reused and
+/// changed at hand-overs: a hint for association, never an identity.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct Mode3A(u16);
+
+impl Mode3A {
+    pub fn new(code: u16) -> Option<Mode3A> {
+        (code < 0o10000).then_some(Mode3A(code))
+    }
+
+    pub fn code(self) -> u16 {
+        self.0
+    }
+}
+
+impl std::str::FromStr for Mode3A {
+    type Err = &'static str;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if s.len() != 4 || !s.bytes().all(|b| (b'0'..=b'7').contains(&b)) {
+            return Err("mode3a must be four octal digits, e.g. \"7421\"");
+        }
+        u16::from_str_radix(s, 8)
+            .map(Mode3A)
+            .map_err(|_| "mode3a must be four octal digits")
+    }
+}
+
+impl std::fmt::Display for Mode3A {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:04o}", self.0)
+    }
+}
+
 /// A validated radar plot.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Plot {
@@ -36,10 +70,15 @@ pub struct Plot {
     pub range_m: f64,
     /// Measured azimuth, clockwise from north.
     pub azimuth_rad: f64,
-    /// Identity shared by all radars (Mode S address or simulator id).
+    /// Identity shared by all radars (Mode S address or simulator id); `None` for a plot
+    /// that only association can pair.
     pub target: Option<Box<str>>,
-    /// Target height above the WGS84 ellipsoid.
+    /// Geometric height above the WGS84 ellipsoid.
     pub altitude_m: Option<f64>,
+    /// Pressure altitude (a flight level in metres), when that is what was measured: the
+    /// geometric height is derived from it (see `alignment::heights`).
+    pub pressure_altitude_m: Option<f64>,
+    pub mode3a: Option<Mode3A>,
     /// The station's own track number.
     pub track: Option<u32>,
 }
@@ -52,6 +91,9 @@ pub struct ReferencePoint {
     /// Common-frame position.
     pub position: Vector3<f64>,
     pub sigma_m: f64,
+    /// Geometric height minus pressure altitude, where the report carries both (CAT021
+    /// I021/140 and I021/145): what turns the same aircraft's flight levels into heights.
+    pub baro_offset_m: Option<f64>,
 }
 
 /// The correction applied to each radar's plots, in config order: the bias of its

@@ -10,7 +10,7 @@ use nalgebra::Vector3;
 use serde::Deserialize;
 
 use crate::config::Config;
-use crate::domain::{Plot, RadarIdx, ReferencePoint};
+use crate::domain::{Mode3A, Plot, RadarIdx, ReferencePoint};
 use crate::geometry::{Frame, Geodetic, geodetic_to_ecef};
 
 /// Why one input object was refused.
@@ -58,6 +58,10 @@ struct RawPlot<'a> {
     #[serde(default)]
     altitude_m: Option<f64>,
     #[serde(default)]
+    pressure_altitude_m: Option<f64>,
+    #[serde(borrow, default)]
+    mode3a: Option<Cow<'a, str>>,
+    #[serde(default)]
     track: Option<u32>,
 }
 
@@ -71,6 +75,9 @@ struct RawReference<'a> {
     lat_deg: Option<f64>,
     lon_deg: Option<f64>,
     alt_m: Option<f64>,
+    /// The aircraft's pressure altitude at the same time (wgs84): with `alt_m`, what its
+    /// radar flight levels are corrected by.
+    pressure_altitude_m: Option<f64>,
     sigma_m: f64,
 }
 
@@ -201,15 +208,25 @@ impl Parser {
         }
         if let Some(a) = raw.altitude_m {
             finite("altitude_m", a)?;
-        } else if frame == Frame::Wgs84 {
+        }
+        if let Some(a) = raw.pressure_altitude_m {
+            finite("pressure_altitude_m", a)?;
+        }
+        if frame == Frame::Wgs84 && raw.altitude_m.is_none() && raw.pressure_altitude_m.is_none() {
             return Err(InputError::field(
                 "altitude_m",
-                "altitude_m is required in the wgs84 frame",
+                "altitude_m or pressure_altitude_m is required in the wgs84 frame",
             ));
         }
         if raw.target.as_deref() == Some("") {
             return Err(InputError::field("target", "target must not be empty"));
         }
+        let mode3a = raw
+            .mode3a
+            .as_deref()
+            .map(str::parse::<Mode3A>)
+            .transpose()
+            .map_err(|e| InputError::field("mode3a", e))?;
         Ok(Plot {
             radar,
             time_s: raw.time,
@@ -217,6 +234,8 @@ impl Parser {
             azimuth_rad: raw.azimuth_deg.to_radians(),
             target: raw.target.map(|t| t.into()),
             altitude_m: raw.altitude_m,
+            pressure_altitude_m: raw.pressure_altitude_m,
+            mode3a,
             track: raw.track,
         })
     }
@@ -246,6 +265,9 @@ impl Parser {
             return Err(InputError::field("target", "target must not be empty"));
         }
         self.check_target(&raw.target)?;
+        if let Some(p) = raw.pressure_altitude_m {
+            finite("pressure_altitude_m", p)?;
+        }
         let need = |name: &str, v: Option<f64>| {
             let v = v.ok_or_else(|| {
                 InputError::field(name, format!("{name} is required in this frame"))
@@ -273,6 +295,10 @@ impl Parser {
             target: raw.target.into(),
             position,
             sigma_m: raw.sigma_m,
+            baro_offset_m: match (raw.alt_m, raw.pressure_altitude_m) {
+                (Some(h), Some(p)) if self.frame == Frame::Wgs84 => Some(h - p),
+                _ => None,
+            },
         })
     }
 }
@@ -284,6 +310,8 @@ const PLOT_FIELDS: &[(&str, FieldKind)] = &[
     ("azimuth_deg", FieldKind::Number),
     ("target", FieldKind::OptString),
     ("altitude_m", FieldKind::OptNumber),
+    ("pressure_altitude_m", FieldKind::OptNumber),
+    ("mode3a", FieldKind::OptString),
     ("track", FieldKind::OptInteger),
 ];
 
@@ -296,6 +324,7 @@ const REFERENCE_FIELDS: &[(&str, FieldKind)] = &[
     ("lat_deg", FieldKind::OptNumber),
     ("lon_deg", FieldKind::OptNumber),
     ("alt_m", FieldKind::OptNumber),
+    ("pressure_altitude_m", FieldKind::OptNumber),
 ];
 
 #[derive(Clone, Copy)]
@@ -388,6 +417,12 @@ impl Plot {
         if let Some(a) = self.altitude_m {
             v["altitude_m"] = serde_json::json!(a);
         }
+        if let Some(a) = self.pressure_altitude_m {
+            v["pressure_altitude_m"] = serde_json::json!(a);
+        }
+        if let Some(m) = self.mode3a {
+            v["mode3a"] = serde_json::json!(m.to_string());
+        }
         if let Some(t) = self.track {
             v["track"] = serde_json::json!(t);
         }
@@ -405,11 +440,15 @@ impl ReferencePoint {
             }),
             Frame::Wgs84 => {
                 let g = crate::geometry::ecef_to_geodetic(&self.position);
-                serde_json::json!({
+                let mut v = serde_json::json!({
                     "time": self.time_s, "target": self.target,
                     "lat_deg": g.lat_rad.to_degrees(), "lon_deg": g.lon_rad.to_degrees(),
                     "alt_m": g.height_m, "sigma_m": self.sigma_m,
-                })
+                });
+                if let Some(offset) = self.baro_offset_m {
+                    v["pressure_altitude_m"] = serde_json::json!(g.height_m - offset);
+                }
+                v
             }
         }
         .to_string()

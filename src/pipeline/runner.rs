@@ -18,7 +18,7 @@ use crate::infra::telemetry::ParameterLabels;
 use crate::infra::telemetry::{OutcomeLabel, Telemetry};
 use crate::ingest::Live;
 use crate::registration::changes::{ChangeDetector, Observed};
-use crate::registration::{Status, register};
+use crate::registration::{Status, initial_priors, prior_of, register_network};
 use crate::storage::{RunInput, RunRecord, Store, StoredEstimate, StoredRun, Trigger};
 
 /// Per radar (config order), the estimate in force and the latest attempt.
@@ -241,12 +241,19 @@ impl Runner {
             .get(config.master)
             .and_then(Option::as_ref)
             .and_then(StoredEstimate::held_calibration);
+        // Association starts from the corrections in force.
+        let mut priors = initial_priors(&config);
+        for (r, e) in self.estimates.borrow().in_force.iter().enumerate() {
+            if let (Some(e), Some(p)) = (e, priors.get_mut(r)) {
+                *p = prior_of(e.bias(), &e.sigma);
+            }
+        }
         let (solution, plots, reference_points, data_time) =
             tokio::task::spawn_blocking(move || {
                 let obs = snapshot.observations(&config);
-                let plots = obs.radars.iter().map(|r| r.len()).sum::<usize>();
+                let plots = obs.radars.iter().map(|r| r.len()).sum::<usize>() + obs.untargeted;
                 let reference_points = obs.reference.len();
-                let solution = register(&config, &obs, config.mode, held.as_ref());
+                let solution = register_network(&config, &obs, config.mode, held.as_ref(), &priors);
                 (solution, plots, reference_points, snapshot.newest_time())
             })
             .await

@@ -57,6 +57,8 @@ pub struct Link {
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct LinkStats {
     pub pairs: usize,
+    /// Of the pairs, those whose plots association paired (not an address).
+    pub gated: usize,
     pub rejected: usize,
     /// Σ |residual|², m².
     pub sum_sq_m2: f64,
@@ -124,6 +126,8 @@ type RadarLocated = std::sync::Arc<Vec<Option<Located>>>;
 struct PairRef {
     s: usize,
     seg: Segment,
+    /// Paired by association rather than identity.
+    gated: bool,
 }
 
 #[derive(Debug, Clone, Default)]
@@ -373,6 +377,8 @@ impl<'a> Problem<'a> {
             let Some(rrange) = ref_index.get(target) else {
                 continue;
             };
+            let gated = self.obs.gated.contains(&(link.subject, *target))
+                || matches!(link.reference, Source::Radar(r) if self.obs.gated.contains(&(r, *target)));
             let times = &ref_times[rrange.clone()];
             for s in srange.clone() {
                 let tau = subject.samples[s].time_s + shift_s;
@@ -382,7 +388,7 @@ impl<'a> Problem<'a> {
                         k1: seg.k1 + rrange.start,
                         alpha: seg.alpha,
                     };
-                    on(PairRef { s, seg });
+                    on(PairRef { s, seg, gated });
                 }
             }
         }
@@ -592,6 +598,7 @@ impl<'a> Problem<'a> {
                     continue;
                 };
                 stats.pairs += 1;
+                stats.gated += usize::from(pair.gated);
                 stats.sum_sq_m2 += pe.r.norm_squared();
                 stats.chi2 += pe.d2;
                 let (w, robust) = match (stage, self.weighting) {
@@ -1181,6 +1188,8 @@ mod tests {
                         azimuth_rad: az + bias[1],
                         target: Some(format!("t{k}").into()),
                         altitude_m: None,
+                        pressure_altitude_m: None,
+                        mode3a: None,
                         track: None,
                     });
                 }

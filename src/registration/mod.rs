@@ -18,12 +18,21 @@ pub mod noise;
 use serde::Serialize;
 
 use crate::alignment::Observations;
+use crate::alignment::associate::{AssociationReport, Prior, associate};
 use crate::config::NoiseWeighting;
 use crate::config::{Config, Mode};
 use crate::domain::NoiseFigures;
 use crate::domain::params::{BiasCovariance, BiasVector, Datum, Param, ParamValues, correlation};
 use lsrm::{Link, Outcome, PlotSensitivity, Problem, Source, Upstream};
 use noise::VarianceSums;
+
+/// Most association rounds of a run (each with the corrections of the one before).
+const ASSOCIATION_ROUNDS: usize = 4;
+/// Association's floor on a corrected position's uncertainty: what the bias model
+/// leaves even when its sigmas are small.
+const MIN_PRIOR_SIGMA_M: f64 = 10.0;
+/// The range at which an azimuth sigma is turned into a position sigma for association.
+const PRIOR_RANGE_M: f64 = 150_000.0;
 
 /// Most solves of a run weighted by estimated noise: the estimate moves by well under
 /// its own uncertainty after the second.
@@ -118,10 +127,25 @@ pub struct RadarEstimate {
     pub noise: Option<NoiseFigures>,
     /// The standard errors of `noise`.
     pub noise_sigma: Option<NoiseFigures>,
+    /// How the pairs were found; `null` without pairs.
+    pub association: Option<AssociationFigures>,
     #[serde(skip)]
     pub bias: BiasVector,
     #[serde(skip)]
     pub bias_covariance: BiasCovariance,
+}
+
+/// How an estimate's pairs were found: by address, or by association (per link in
+/// sequential mode; over all of the radar's links in joint mode).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize, utoipa::ToSchema)]
+pub struct AssociationFigures {
+    pub identity_pairs: usize,
+    pub gated_pairs: usize,
+    /// Tracklets left unpaired because more than one candidate fitted.
+    pub ambiguous_rejected: usize,
+    /// Estimated share of associated tracklets that are another aircraft; `null` where
+    /// nothing was associated.
+    pub misassociation_rate: Option<f64>,
 }
 
 /// The estimates of one registration run, one per configured radar, in config order.
@@ -166,6 +190,7 @@ impl RadarEstimate {
             condition: None,
             noise: None,
             noise_sigma: None,
+            association: None,
             bias: BiasVector::zeros(),
             bias_covariance: BiasCovariance::zeros(),
         }
@@ -280,6 +305,95 @@ pub fn register(
     }
 }
 
+/// What association may assume of a radar with this estimate in force: its bias, and
+/// the position uncertainty its sigmas leave.
+pub fn prior_of(bias: BiasVector, sigma: &ParamValues) -> Prior {
+    let v = |p: Param| sigma.get(p).unwrap_or(0.0).powi(2);
+    let azimuth_m = sigma
+        .get(Param::AzimuthOffset)
+        .map_or(0.0, |deg| deg.to_radians() * PRIOR_RANGE_M);
+    let sigma_m =
+        (v(Param::RangeOffset) + v(Param::SiteEast) + v(Param::SiteNorth) + azimuth_m.powi(2))
+            .sqrt();
+    Prior {
+        bias,
+        sigma_m: sigma_m.max(MIN_PRIOR_SIGMA_M),
+    }
+}
+
+/// Association's start without corrections in force: raw plots, with the configured
+/// uncertainty for raw biases (none for the master, the datum).
+pub fn initial_priors(config: &Config) -> Vec<Prior> {
+    (0..config.radars.len())
+        .map(|r| Prior {
+            bias: BiasVector::zeros(),
+            sigma_m: if r == config.master {
+                0.0
+            } else {
+                config.registration.association_sigma_m
+            },
+        })
+        .collect()
+}
+
+/// Registration of observations that may hold plots without an address: they are
+/// associated with the corrections `priors` (one per radar), registered, and associated
+/// again with the new corrections, until the association no longer changes.
+pub fn register_network(
+    config: &Config,
+    base: &Observations,
+    mode: Mode,
+    held: Option<&HeldCalibration>,
+    priors: &[Prior],
+) -> NetworkSolution {
+    if !base.has_anonymous() {
+        return register(config, base, mode, held);
+    }
+    let mut priors = priors.to_vec();
+    let mut last: Option<(NetworkSolution, AssociationReport)> = None;
+    for _ in 0..ASSOCIATION_ROUNDS {
+        let (obs, report) = associate(base, config, &priors);
+        if let Some((solution, previous)) = &last
+            && previous.assignment == report.assignment
+        {
+            return with_association(solution.clone(), previous, mode, config);
+        }
+        let solution = register(config, &obs, mode, held);
+        for (r, e) in solution.estimates.iter().enumerate() {
+            if e.status == Status::Accepted {
+                priors[r] = prior_of(e.bias, &e.sigma);
+            }
+        }
+        last = Some((solution, report));
+    }
+    let (solution, report) = last.expect("at least one round");
+    with_association(solution, &report, mode, config)
+}
+
+/// Adds what association rejected and its estimated error rate to each estimate.
+fn with_association(
+    mut solution: NetworkSolution,
+    report: &AssociationReport,
+    mode: Mode,
+    config: &Config,
+) -> NetworkSolution {
+    for (r, e) in solution.estimates.iter_mut().enumerate() {
+        let pair = match (
+            mode,
+            e.reference.as_deref().and_then(|id| config.radar_index(id)),
+        ) {
+            (Mode::Sequential, Some(other)) => report.between(r, other),
+            (Mode::Sequential, None) => continue,
+            (Mode::Joint, _) => report.of(r),
+        };
+        if let Some(a) = &mut e.association {
+            a.ambiguous_rejected = pair.ambiguous;
+            a.misassociation_rate = pair.misassociation_rate();
+        }
+    }
+    solution
+}
+
 /// Pair counts: `counts[s][r]` pairs of subject `s` against radar `r`;
 /// `master_reference`, the master's against the reference data.
 struct Graph {
@@ -348,6 +462,15 @@ fn judge(config: &Config, outcome: &Outcome, condition: f64, pairs: usize) -> St
 
 fn fill_figures(est: &mut RadarEstimate, outcome: &Outcome, link_ids: &[usize], condition: f64) {
     let pairs: usize = link_ids.iter().map(|&l| outcome.links[l].pairs).sum();
+    let gated: usize = link_ids.iter().map(|&l| outcome.links[l].gated).sum();
+    if pairs > 0 {
+        est.association = Some(AssociationFigures {
+            identity_pairs: pairs - gated,
+            gated_pairs: gated,
+            ambiguous_rejected: 0,
+            misassociation_rate: None,
+        });
+    }
     let sum_sq: f64 = link_ids.iter().map(|&l| outcome.links[l].sum_sq_m2).sum();
     let chi2: f64 = link_ids.iter().map(|&l| outcome.links[l].chi2).sum();
     est.pairs = pairs;

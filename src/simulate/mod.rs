@@ -61,6 +61,49 @@ pub struct Simulation {
     /// Bias changes during the scenario.
     #[serde(default)]
     pub change: Vec<BiasChangeSpec>,
+    /// What identities the plots carry.
+    #[serde(default)]
+    pub identity: IdentitySpec,
+    /// The day's true atmosphere, when radars report flight levels.
+    pub atmosphere: Option<SimAtmosphere>,
+}
+
+/// How plots identify their aircraft (`[simulation.identity]`). By default every plot
+/// carries its aircraft's Mode S address.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IdentitySpec {
+    /// Share of aircraft without a Mode S address: their plots carry a Mode 3/A code.
+    pub without_mode_s: f64,
+    /// Share of plots that are primary only: no address, no code.
+    pub primary_only: f64,
+    /// Aircraft sharing each Mode 3/A code.
+    pub aircraft_per_code: usize,
+    /// Plots carry their radar's own track number (different numbers on each radar).
+    pub track_numbers: bool,
+}
+
+impl Default for IdentitySpec {
+    fn default() -> Self {
+        IdentitySpec {
+            without_mode_s: 0.0,
+            primary_only: 0.0,
+            aircraft_per_code: 1,
+            track_numbers: true,
+        }
+    }
+}
+
+/// The true atmosphere of the simulated day (`[simulation.atmosphere]`): radars report
+/// the pressure altitude an altimeter would read in it.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimAtmosphere {
+    #[serde(flatten)]
+    pub truth: crate::domain::atmosphere::Atmosphere,
+    /// References (CAT021) carry the pressure altitude too.
+    #[serde(default = "yes")]
+    pub adsb_baro: bool,
 }
 
 /// A radar's bias stepping (or ramping) by the given amounts during the scenario.
@@ -203,7 +246,7 @@ impl SimOutput {
     /// The engine's input for these plots and references.
     pub fn observations(&self, config: &Config) -> crate::alignment::Observations {
         crate::alignment::Observations::collect(
-            config.radars.len(),
+            config,
             &self.plots,
             &self.references,
             config.registration.window_s,
@@ -501,6 +544,17 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
     }));
 
     let unit = Normal::new(0.0, 1.0).expect("unit normal");
+    // Identities from a stream of their own: the measurements stay those of the same
+    // scenario with full identities.
+    let ident = &sim.identity;
+    let mut id_rng = rand::rngs::StdRng::seed_from_u64(seed ^ 0x1D_E471);
+    let mode_s: Vec<bool> = targets
+        .iter()
+        .map(|_| id_rng.r#gen::<f64>() >= ident.without_mode_s)
+        .collect();
+    let per_code = ident.aircraft_per_code.max(1);
+    let code_of =
+        |ti: usize| crate::domain::Mode3A::new(((ti / per_code) * 7 + 0o1000) as u16 % 0o10000);
     let noise = if sim.noise { 1.0 } else { 0.0 };
     let mut plots = Vec::new();
     let mut truth = std::collections::BTreeMap::new();
@@ -568,14 +622,25 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
                     + b[Param::AzimuthOffset.slot()]
                     + noise * azimuth_sigma_rad * unit.sample(&mut rng))
                 .rem_euclid(TAU);
+                let primary =
+                    ident.primary_only > 0.0 && id_rng.r#gen::<f64>() < ident.primary_only;
+                let (altitude_m, pressure_altitude_m) = match &sim.atmosphere {
+                    Some(a) => (None, Some(a.truth.pressure_altitude_m(h))),
+                    None => (Some(h), None),
+                };
                 plots.push(Plot {
                     radar: RadarIdx(radar),
                     time_s: t + b[Param::TimeOffset.slot()],
                     range_m,
                     azimuth_rad: if azimuth >= TAU { 0.0 } else { azimuth },
-                    target: Some(target.id.as_str().into()),
-                    altitude_m: Some(h),
-                    track: Some(ti as u32 + 1),
+                    target: (mode_s[ti] && !primary).then(|| target.id.as_str().into()),
+                    altitude_m,
+                    pressure_altitude_m,
+                    mode3a: if primary { None } else { code_of(ti) },
+                    // Each radar numbers its tracks its own way.
+                    track: ident
+                        .track_numbers
+                        .then_some((radar as u32 * 1013 + ti as u32 * 17 + 1) % 65_536),
                 });
             }
         }
@@ -591,7 +656,8 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
         for (_, target) in targets
             .iter()
             .enumerate()
-            .filter(|(i, t)| chosen(*i, &t.id))
+            // ADS-B needs a Mode S transponder.
+            .filter(|(i, t)| chosen(*i, &t.id) && mode_s[*i])
         {
             let mut t = target.span.0;
             while t <= target.span.1 {
@@ -608,11 +674,17 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
                             geodetic_to_ecef(Geodetic { height_m: h, ..mg })
                         }
                     };
+                    let baro_offset_m = sim
+                        .atmosphere
+                        .as_ref()
+                        .filter(|a| a.adsb_baro)
+                        .map(|a| h - a.truth.pressure_altitude_m(h));
                     references.push(ReferencePoint {
                         time_s: t,
                         target: target.id.as_str().into(),
                         position,
                         sigma_m: spec.sigma_m,
+                        baro_offset_m,
                     });
                 }
                 t += spec.period_s;

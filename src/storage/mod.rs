@@ -20,7 +20,9 @@ use crate::config::Mode;
 use crate::domain::NoiseFigures;
 use crate::domain::params::{BiasCovariance, BiasVector, Datum, Param, ParamValues, correlation};
 use crate::registration::changes::BiasChange;
-use crate::registration::{HeldCalibration, NetworkSolution, REFERENCE, RadarEstimate, Status};
+use crate::registration::{
+    AssociationFigures, HeldCalibration, NetworkSolution, REFERENCE, RadarEstimate, Status,
+};
 
 #[derive(Debug, thiserror::Error)]
 pub enum StorageError {
@@ -141,6 +143,8 @@ pub struct StoredEstimate {
     pub noise: Option<NoiseFigures>,
     /// The standard errors of `noise`.
     pub noise_sigma: Option<NoiseFigures>,
+    /// How the pairs were found; `null` without pairs.
+    pub association: Option<AssociationFigures>,
 }
 
 impl StoredEstimate {
@@ -200,6 +204,7 @@ impl StoredEstimate {
             condition: e.condition,
             noise: e.noise,
             noise_sigma: e.noise_sigma,
+            association: e.association,
         }
     }
 }
@@ -236,7 +241,8 @@ const ESTIMATE_COLUMNS: &str = "id, run_id, estimated_at, radar, reference_radar
     range_offset_sigma_m, azimuth_offset_sigma_deg, site_east_sigma_m, site_north_sigma_m, \
     range_gain_sigma, time_offset_sigma_s, pairs, rejected_pairs, residual_rms_m, chi2_per_dof, \
     condition_number, datum, relative_to, held_from_run, noise_range_sigma_m, \
-    noise_azimuth_sigma_deg, noise_range_sigma_se_m, noise_azimuth_sigma_se_deg";
+    noise_azimuth_sigma_deg, noise_range_sigma_se_m, noise_azimuth_sigma_se_deg, identity_pairs, \
+    gated_pairs, ambiguous_rejected, misassociation_rate";
 
 /// The writing handle: registration runs go in here.
 #[derive(Clone)]
@@ -329,9 +335,10 @@ impl Store {
                     range_offset_sigma_m, azimuth_offset_sigma_deg, site_east_sigma_m, site_north_sigma_m,
                     range_gain_sigma, time_offset_sigma_s, datum, relative_to, held_from_run,
                     noise_range_sigma_m, noise_azimuth_sigma_deg, noise_range_sigma_se_m,
-                    noise_azimuth_sigma_se_deg)
+                    noise_azimuth_sigma_se_deg, identity_pairs, gated_pairs, ambiguous_rejected,
+                    misassociation_rate)
                  VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?,
-                    ?, ?, ?, ?) RETURNING id",
+                    ?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
             )
             .bind(run_id)
             .bind(&s.radar)
@@ -359,6 +366,12 @@ impl Store {
                     .bind(n.map(|n| n.range_sigma_m))
                     .bind(n.map(|n| n.azimuth_sigma_deg));
             }
+            let a = s.association;
+            insert = insert
+                .bind(a.map(|a| a.identity_pairs as i64))
+                .bind(a.map(|a| a.gated_pairs as i64))
+                .bind(a.map(|a| a.ambiguous_rejected as i64))
+                .bind(a.and_then(|a| a.misassociation_rate));
             let estimate_id: i64 = insert.fetch_one(&mut *tx).await?.get(0);
             // One statement for each child table: a run stays one short transaction.
             if !s.parameters.is_empty() {
@@ -670,6 +683,19 @@ fn estimate_from_row(r: &SqliteRow) -> Result<StoredEstimate, StorageError> {
         held_from_run: r.get(25),
         noise: noise(26),
         noise_sigma: noise(28),
+        association: match (
+            r.get::<Option<i64>, _>(30),
+            r.get::<Option<i64>, _>(31),
+            r.get::<Option<i64>, _>(32),
+        ) {
+            (Some(identity), Some(gated), Some(ambiguous)) => Some(AssociationFigures {
+                identity_pairs: identity as usize,
+                gated_pairs: gated as usize,
+                ambiguous_rejected: ambiguous as usize,
+                misassociation_rate: r.get(33),
+            }),
+            _ => None,
+        },
     })
 }
 
@@ -708,6 +734,12 @@ mod tests {
             noise_sigma: Some(NoiseFigures {
                 range_sigma_m: 1.1,
                 azimuth_sigma_deg: 0.002,
+            }),
+            association: Some(AssociationFigures {
+                identity_pairs: 600,
+                gated_pairs: 400,
+                ambiguous_rejected: 2,
+                misassociation_rate: Some(0.001),
             }),
             parameters: vec![Param::RangeOffset.name(), Param::AzimuthOffset.name()],
             correlation: Vec::new(),

@@ -22,10 +22,10 @@ use std::net::IpAddr;
 use crate::asterix::cat021::{self, AdsbReport};
 use crate::asterix::cat034::{MessageType, ServiceMessage};
 use crate::asterix::cat048::{self, TargetReport};
-use crate::asterix::{self, DecodeError, Event, Message, address_id, mode3a_id};
+use crate::asterix::{self, DecodeError, Event, Message, address_id};
 use crate::config::Config;
 use crate::domain::params::BiasVector;
-use crate::domain::{Plot, RadarIdx, ReferencePoint};
+use crate::domain::{Mode3A, Plot, RadarIdx, ReferencePoint};
 use crate::geometry::{Frame, Geodetic, geodetic_to_ecef};
 
 /// A decoded record that was not used: for which radar (when known) and why.
@@ -194,25 +194,28 @@ impl Translator {
         if rho <= 0.0 {
             return Err(no("asterix_zero_range"));
         }
-        let altitude_m = r
+        // A flight level is pressure altitude: its height is resolved at alignment.
+        let pressure_altitude_m = r
             .flight_level
             .filter(|f| !f.garbled)
             .map(|f| asterix::flight_level_to_m(f.fl));
-        if altitude_m.is_none() && self.frame == Frame::Wgs84 {
+        if pressure_altitude_m.is_none() && self.frame == Frame::Wgs84 {
             return Err(no("asterix_no_altitude"));
         }
-        let target = match (r.address, r.mode3a) {
-            (Some(a), _) => Some(address_id(a).into()),
-            (None, Some(m)) if !m.garbled && !m.not_validated => Some(mode3a_id(m.code).into()),
-            _ => None,
-        };
+        // Only a Mode S address is an identity; a Mode 3/A code narrows association.
+        let mode3a = r
+            .mode3a
+            .filter(|m| !m.garbled && !m.not_validated)
+            .and_then(|m| Mode3A::new(m.code));
         Ok(Plot {
             radar,
             time_s,
             range_m: rho * asterix::NM_M,
             azimuth_rad: theta.to_radians(),
-            target,
-            altitude_m,
+            target: r.address.map(|a| address_id(a).into()),
+            altitude_m: None,
+            pressure_altitude_m,
+            mode3a,
             track: r.track_number.map(u32::from),
         })
     }
@@ -259,6 +262,10 @@ impl Translator {
             position,
             // A 95% horizontal bound is 2.45 sigma of a circular normal.
             sigma_m: bound_m / 2.4477,
+            baro_offset_m: r
+                .geometric_height_ft
+                .zip(r.flight_level)
+                .map(|(geo_ft, fl)| (geo_ft - fl * 100.0) * asterix::FT_M),
         })
     }
 
@@ -440,7 +447,10 @@ mod tests {
         assert_eq!(p.time_s, 1_700_006_400.0 + 27354.6015625);
         assert_eq!(p.range_m, 197.68359375 * 1852.0);
         assert_eq!(p.target.as_deref(), Some("3C660C"));
-        assert_eq!(p.altitude_m, Some(330.0 * 30.48));
+        // A flight level is pressure altitude; the height is resolved at alignment.
+        assert_eq!(p.altitude_m, None);
+        assert_eq!(p.pressure_altitude_m, Some(330.0 * 30.48));
+        assert_eq!(p.mode3a.map(|m| m.to_string()).as_deref(), Some("1000"));
         assert_eq!(p.track, Some(3563));
     }
 

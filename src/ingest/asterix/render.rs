@@ -43,10 +43,17 @@ pub fn plot_report(config: &Config, p: &Plot, shift_s: f64) -> Option<TargetRepo
         }),
         rho_nm: Some(p.range_m / asterix::NM_M),
         theta_deg: Some(p.azimuth_rad.to_degrees()),
-        flight_level: p.altitude_m.map(|h| FlightLevel {
+        // A radar reports a flight level: the pressure altitude where the plot has one.
+        flight_level: p.pressure_altitude_m.or(p.altitude_m).map(|h| FlightLevel {
             fl: asterix::m_to_flight_level(h),
             not_validated: false,
             garbled: false,
+        }),
+        mode3a: p.mode3a.map(|m| cat048::Mode3A {
+            code: m.code(),
+            not_validated: false,
+            garbled: false,
+            smoothed: false,
         }),
         address: p.target.as_deref().map(address_of),
         track_number: p.track.map(|t| (t & 0x0FFF) as u16),
@@ -92,6 +99,9 @@ pub fn reference_report(config: &Config, r: &ReferencePoint, shift_s: f64) -> Op
         nacp: Some(nacp_for(r.sigma_m)),
         mops_version: Some(2),
         geometric_height_ft: Some(g.height_m / asterix::FT_M),
+        flight_level: r
+            .baro_offset_m
+            .map(|offset| (g.height_m - offset) / asterix::FT_M / 100.0),
         ..AdsbReport::default()
     })
 }
