@@ -319,6 +319,174 @@ fn changes(runs: u64, ramp_s: f64) {
     );
 }
 
+/// A realism case: what the plots lack or get wrong, and how gridlock is configured.
+fn realism_case(s: &mut Scenario, case: &str) {
+    let scale_noise = |s: &mut Scenario, factor: f64, estimated: bool| {
+        for (rc, sr) in s.config.radars.iter_mut().zip(&mut s.simulation.radar) {
+            sr.range_sigma_m = Some(rc.range_sigma_m);
+            sr.azimuth_sigma_deg = Some(rc.azimuth_sigma_rad.to_degrees());
+            rc.range_sigma_m *= factor;
+            rc.azimuth_sigma_rad *= factor;
+            if estimated {
+                rc.noise = gridlock::config::NoiseWeighting::Estimated;
+            }
+        }
+    };
+    let warm_day = |s: &mut Scenario, adsb_baro: bool| {
+        let text = format!("temperature_deviation_c = 15.0\nadsb_baro = {adsb_baro}\n");
+        s.simulation.atmosphere = Some(toml::from_str(&text).expect("atmosphere"));
+    };
+    let id = &mut s.simulation.identity;
+    match case {
+        "plain" => {}
+        // (a) half the aircraft without Mode S, two aircraft on each Mode 3/A code.
+        "identity" => {
+            id.without_mode_s = 0.5;
+            id.aircraft_per_code = 2;
+        }
+        // (a) as above, and no station track numbers: plots chained into tracklets.
+        "identity-untracked" => {
+            id.without_mode_s = 0.5;
+            id.aircraft_per_code = 2;
+            id.track_numbers = false;
+        }
+        // (b) 10 % of plots primary only.
+        "primary" => id.primary_only = 0.1,
+        "primary-untracked" => {
+            id.primary_only = 0.1;
+            id.track_numbers = false;
+        }
+        // (c) flight levels on an ISA+15 day: uncorrected, corrected by the configured
+        // temperature, corrected by ADS-B where the aircraft reports it.
+        "heights-uncorrected" => warm_day(s, false),
+        "heights-configured" => {
+            warm_day(s, false);
+            s.config.atmosphere.temperature_deviation_c = 15.0;
+        }
+        "heights-adsb" => warm_day(s, true),
+        // (d) configured noise twice or half the truth.
+        "noise-x2" => scale_noise(s, 2.0, false),
+        "noise-x0.5" => scale_noise(s, 0.5, false),
+        "noise-x2-estimated" => scale_noise(s, 2.0, true),
+        "noise-x0.5-estimated" => scale_noise(s, 0.5, true),
+        other => panic!("unknown case {other}"),
+    }
+}
+
+/// Accuracy and consistency of one realism case over Monte Carlo runs, with the
+/// association's figures: estimated and measured mis-association rates.
+fn realism(name: &str, case: &str, runs: u64, mode: Mode) {
+    use gridlock::alignment::associate::associate;
+    use gridlock::registration::{initial_priors, prior_of, register_network};
+    let base = scenario(name);
+    let mut s = base.clone();
+    realism_case(&mut s, case);
+    let (mut sum_sq, mut total, mut beyond, mut accepted, mut estimates) = (0.0, 0, 0, 0, 0);
+    let (mut identity, mut gated, mut ambiguous, mut expected) = (0usize, 0usize, 0usize, 0.0);
+    let (mut assigned, mut wrong) = (0usize, 0usize);
+    let mut noise_err: Vec<f64> = Vec::new();
+    for run in 0..runs {
+        let seed = 7000 + run;
+        let out = s.run_seeded(seed);
+        let obs = out.observations(&s.config);
+        let solution = register_network(&s.config, &obs, mode, None, &initial_priors(&s.config));
+        for (est, sr) in solution.estimates.iter().zip(&s.simulation.radar) {
+            estimates += 1;
+            if let Some(a) = est.association {
+                identity += a.identity_pairs;
+                gated += a.gated_pairs;
+                ambiguous += a.ambiguous_rejected;
+                expected += a.misassociation_rate.unwrap_or(0.0) * a.gated_pairs as f64;
+            }
+            if let Some(n) = est.noise {
+                let rc = &base.config.radars[s.config.radar_index(&est.radar).unwrap()];
+                let truth = sr.range_sigma_m.unwrap_or(rc.range_sigma_m);
+                noise_err.push((n.range_sigma_m / truth - 1.0).abs());
+            }
+            if est.status != Status::Accepted {
+                continue;
+            }
+            accepted += 1;
+            for e in out.truth.compare(est) {
+                let z = e.normalized();
+                sum_sq += z * z;
+                total += 1;
+                beyond += usize::from(z.abs() > 3.5);
+            }
+        }
+        if obs.has_anonymous() {
+            // The association that converged, against who each plot really was: the
+            // same seed with every identity gives the same measurements.
+            let mut priors = initial_priors(&s.config);
+            for (p, e) in priors.iter_mut().zip(&solution.estimates) {
+                if e.status == Status::Accepted {
+                    *p = prior_of(e.bias, &e.sigma);
+                }
+            }
+            let (_, report) = associate(&obs, &s.config, &priors);
+            let mut twin = s.clone();
+            twin.simulation.identity = Default::default();
+            let truth_of: std::collections::HashMap<(usize, u64, u64), String> = twin
+                .run_seeded(seed)
+                .plots
+                .iter()
+                .map(|p| {
+                    (
+                        (p.radar.index(), p.time_s.to_bits(), p.range_m.to_bits()),
+                        p.target.as_deref().unwrap_or("").to_string(),
+                    )
+                })
+                .collect();
+            let mut members: std::collections::BTreeMap<u32, Vec<String>> = Default::default();
+            for (r, list) in report.assignment.iter().enumerate() {
+                for (i, a) in list.iter().enumerate() {
+                    if let Some(id) = a {
+                        let p = &obs.anonymous[r][i].sample;
+                        let key = (r, p.time_s.to_bits(), p.range_m.to_bits());
+                        members.entry(*id).or_default().push(truth_of[&key].clone());
+                    }
+                }
+            }
+            for (id, truths) in members {
+                let name = obs.targets.get(id as usize).map(|t| t.to_string());
+                let own = match name.filter(|n| !n.starts_with('~')) {
+                    Some(address) => address,
+                    None => {
+                        let mut counts = std::collections::BTreeMap::<&str, usize>::new();
+                        truths
+                            .iter()
+                            .for_each(|t| *counts.entry(t).or_default() += 1);
+                        counts
+                            .into_iter()
+                            .max_by_key(|(_, c)| *c)
+                            .map(|(t, _)| t.to_string())
+                            .unwrap_or_default()
+                    }
+                };
+                assigned += truths.len();
+                wrong += truths.iter().filter(|t| **t != own).count();
+            }
+        }
+    }
+    noise_err.sort_by(f64::total_cmp);
+    let rms = (sum_sq / total.max(1) as f64).sqrt();
+    let rate = |x: f64, of: usize| {
+        if of == 0 {
+            "-".to_string()
+        } else {
+            format!("{:.2} %", 100.0 * x / of as f64)
+        }
+    };
+    println!(
+        "| {name} | {case} | {mode:?} | {runs} | {accepted}/{estimates} | {rms:.3} | {beyond}/{total} | {} | {ambiguous} | {} | {} | {} |",
+        rate(gated as f64, identity + gated),
+        rate(expected, gated),
+        rate(wrong as f64, assigned),
+        gridlock::domain::percentile(&noise_err, 0.5)
+            .map_or("-".into(), |e| format!("{:.1} %", 100.0 * e)),
+    );
+}
+
 fn main() {
     match std::env::args().nth(1).as_deref() {
         Some("efficiency") => efficiency(runs_arg(1000)),
@@ -332,6 +500,33 @@ fn main() {
             },
         ),
         Some("frames") => frames(),
+        Some("realism") => {
+            let args: Vec<String> = std::env::args().collect();
+            let value = |flag: &str, default: &str| {
+                args.iter()
+                    .position(|a| a == flag)
+                    .and_then(|i| args.get(i + 1))
+                    .cloned()
+                    .unwrap_or_else(|| default.to_string())
+            };
+            let mode = if args.iter().any(|a| a == "--joint") {
+                Mode::Joint
+            } else {
+                Mode::Sequential
+            };
+            if args.iter().any(|a| a == "--header") {
+                println!(
+                    "| scenario | case | mode | runs | accepted | RMS z | beyond 3.5σ | pairs by association | ambiguous rejected | mis-association estimated | mis-association measured | median range-noise error |"
+                );
+                println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+            }
+            realism(
+                &value("--scenario", "five-radar"),
+                &value("--case", "plain"),
+                runs_arg(20),
+                mode,
+            )
+        }
         Some("changes") => changes(
             runs_arg(10),
             std::env::args()
@@ -341,7 +536,7 @@ fn main() {
                 .unwrap_or(0.0),
         ),
         _ => eprintln!(
-            "usage: evidence <efficiency|table1|consistency|frames|changes> [--runs N] [--ramp S]"
+            "usage: evidence <efficiency|table1|consistency|frames|changes|realism> [--runs N] [--ramp S] [--scenario NAME --case CASE [--joint] [--header]]"
         ),
     }
 }

@@ -98,9 +98,21 @@ pub struct PlotInput {
     pub range_m: f64,
     /// Clockwise from north, [0, 360).
     pub azimuth_deg: f64,
+    /// The aircraft's Mode S address (or another identity shared by every radar). Plots
+    /// without one are paired by association (position and time after the corrections
+    /// in force, narrowed by `mode3a`).
     pub target: Option<String>,
-    /// Height above the WGS84 ellipsoid; required in the wgs84 frame.
+    /// Mode 3/A code, four octal digits (e.g. "7421"): narrows association, never an
+    /// identity.
+    #[schema(pattern = "^[0-7]{4}$")]
+    pub mode3a: Option<String>,
+    /// Geometric height above the WGS84 ellipsoid. In the wgs84 frame this or
+    /// `pressure_altitude_m` is required.
     pub altitude_m: Option<f64>,
+    /// Pressure altitude (flight level × 30.48 m), when that is what the radar measured:
+    /// turned into a height by the same aircraft's ADS-B baro offset or `[atmosphere]`.
+    pub pressure_altitude_m: Option<f64>,
+    /// The station's own track number.
     pub track: Option<u32>,
 }
 
@@ -114,5 +126,8 @@ pub struct ReferenceInput {
     pub lat_deg: Option<f64>,
     pub lon_deg: Option<f64>,
     pub alt_m: Option<f64>,
+    /// The aircraft's pressure altitude at the same time (wgs84; CAT021 I021/145): with
+    /// `alt_m`, what its radar flight levels are corrected by.
+    pub pressure_altitude_m: Option<f64>,
     pub sigma_m: f64,
 }
