@@ -382,6 +382,7 @@ fn realism(name: &str, case: &str, runs: u64, mode: Mode) {
     let mut s = base.clone();
     realism_case(&mut s, case);
     let (mut sum_sq, mut total, mut beyond, mut accepted, mut estimates) = (0.0, 0, 0, 0, 0);
+    let mut relative = 0;
     let (mut identity, mut gated, mut ambiguous, mut expected) = (0usize, 0usize, 0usize, 0.0);
     let (mut assigned, mut wrong) = (0usize, 0usize);
     let mut noise_err: Vec<f64> = Vec::new();
@@ -407,6 +408,11 @@ fn realism(name: &str, case: &str, runs: u64, mode: Mode) {
                 continue;
             }
             accepted += 1;
+            // A relative estimate is against the uncalibrated master, not the truth.
+            if est.datum != Some(gridlock::domain::Datum::Absolute) {
+                relative += 1;
+                continue;
+            }
             for e in out.truth.compare(est) {
                 let z = e.normalized();
                 sum_sq += z * z;
@@ -478,7 +484,7 @@ fn realism(name: &str, case: &str, runs: u64, mode: Mode) {
         }
     };
     println!(
-        "| {name} | {case} | {mode:?} | {runs} | {accepted}/{estimates} | {rms:.3} | {beyond}/{total} | {} | {ambiguous} | {} | {} | {} |",
+        "| {name} | {case} | {mode:?} | {runs} | {accepted}/{estimates} ({relative} relative) | {rms:.3} | {beyond}/{total} | {} | {ambiguous} | {} | {} | {} |",
         rate(gated as f64, identity + gated),
         rate(expected, gated),
         rate(wrong as f64, assigned),

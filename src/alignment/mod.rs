@@ -15,7 +15,7 @@ use std::ops::Range;
 use nalgebra::Vector3;
 
 use crate::config::Config;
-use crate::domain::atmosphere::Atmosphere;
+use crate::domain::atmosphere::{Atmosphere, MeasuredAtmosphere};
 use crate::domain::{Mode3A, Plot, ReferencePoint};
 
 /// A flight level takes the baro-geometric difference of the same aircraft's ADS-B
@@ -134,7 +134,7 @@ impl Observations {
         references: impl IntoIterator<Item = &'a ReferencePoint>,
         window_s: f64,
     ) -> Observations {
-        let mut b = ObservationsBuilder::new(config.radars.len()).atmosphere(config.atmosphere);
+        let mut b = ObservationsBuilder::new(config.radars.len()).heights(config);
         plots.into_iter().for_each(|p| b.plot(p));
         references.into_iter().for_each(|r| b.reference(r));
         b.finish(window_s)
@@ -172,7 +172,10 @@ pub struct ObservationsBuilder {
     pending: Vec<PendingHeight>,
     /// Per target, ADS-B (time, geometric minus pressure altitude).
     baro: HashMap<u32, Vec<(f64, f64)>>,
+    /// Every ADS-B (pressure altitude, geometric minus pressure): the day's atmosphere.
+    baro_profile: Vec<(f64, f64)>,
     atmosphere: Atmosphere,
+    wgs84: bool,
     /// Each radar's newest plot time.
     newest_s: Vec<f64>,
 }
@@ -187,9 +190,10 @@ impl ObservationsBuilder {
         }
     }
 
-    /// The day's atmosphere, for plots that report a flight level.
-    pub fn atmosphere(mut self, atmosphere: Atmosphere) -> Self {
-        self.atmosphere = atmosphere;
+    /// The configuration's frame and atmosphere, for plots that report a flight level.
+    pub fn heights(mut self, config: &Config) -> Self {
+        self.atmosphere = config.atmosphere;
+        self.wgs84 = config.frame == crate::geometry::Frame::Wgs84;
         self
     }
 
@@ -256,6 +260,10 @@ impl ObservationsBuilder {
         let id = self.intern(&r.target);
         if let Some(offset) = r.baro_offset_m {
             self.baro.entry(id).or_default().push((r.time_s, offset));
+            if self.wgs84 {
+                let height = crate::geometry::ecef_to_geodetic(&r.position).height_m;
+                self.baro_profile.push((height - offset, offset));
+            }
         }
         self.reference.push((
             id,
@@ -268,12 +276,13 @@ impl ObservationsBuilder {
     }
 
     /// Heights of the plots that reported pressure altitude: the same aircraft's ADS-B
-    /// baro-geometric difference where there is one close in time, otherwise the
-    /// configured atmosphere.
+    /// baro-geometric difference where there is one close in time, otherwise the day's
+    /// atmosphere as the ADS-B aircraft measure it, otherwise the configured one.
     fn resolve_heights(&mut self) {
         for list in self.baro.values_mut() {
             list.sort_by(|a, b| a.0.total_cmp(&b.0));
         }
+        let measured = MeasuredAtmosphere::fit(&self.baro_profile);
         for p in std::mem::take(&mut self.pending) {
             let time_s = if p.anonymous {
                 self.anonymous[p.radar][p.index].sample.time_s
@@ -284,9 +293,10 @@ impl ObservationsBuilder {
                 .target
                 .and_then(|t| self.baro.get(&t))
                 .and_then(|list| nearest(list, time_s, BARO_OFFSET_MAX_GAP_S));
-            let height = match offset {
-                Some(offset) => p.pressure_m + offset,
-                None => self.atmosphere.height_m(p.pressure_m),
+            let height = match (offset, measured) {
+                (Some(offset), _) => p.pressure_m + offset,
+                (None, Some(m)) => m.height_m(p.pressure_m),
+                (None, None) => self.atmosphere.height_m(p.pressure_m),
             };
             if p.anonymous {
                 self.anonymous[p.radar][p.index].sample.altitude_m = height;

@@ -42,8 +42,9 @@ impl Default for Atmosphere {
     }
 }
 
-/// ∫₀ʰ dz / T(z) of the standard atmosphere, m/K.
-fn inverse_temperature_integral(h_m: f64) -> f64 {
+/// ∫₀ʰ dz / T(z) of the standard atmosphere, m/K: a height's sensitivity to the
+/// temperature deviation.
+pub fn inverse_temperature_integral(h_m: f64) -> f64 {
     let below = h_m.min(TROPOPAUSE_M);
     let lower = (T0_K / (T0_K - LAPSE_K_PER_M * below)).ln() / LAPSE_K_PER_M;
     lower + (h_m - TROPOPAUSE_M).max(0.0) / T_TROPOPAUSE_K
@@ -78,6 +79,65 @@ impl Atmosphere {
     }
 }
 
+/// The day's atmosphere as measured by aircraft that report both heights (ADS-B
+/// geometric height and pressure altitude): geometric − pressure ≈ c + ΔT·∫dz/T, fitted
+/// by least squares (c takes the QNH shift and the geoid together).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MeasuredAtmosphere {
+    pub offset_m: f64,
+    pub temperature_deviation_c: f64,
+}
+
+impl MeasuredAtmosphere {
+    /// Fewest samples, and the least spread of pressure altitude that separates the two
+    /// terms (below it only the constant is fitted).
+    const MIN_SAMPLES: usize = 20;
+    const MIN_SPREAD_M: f64 = 1500.0;
+
+    /// From (pressure altitude, geometric − pressure) samples.
+    pub fn fit(samples: &[(f64, f64)]) -> Option<MeasuredAtmosphere> {
+        if samples.len() < Self::MIN_SAMPLES {
+            return None;
+        }
+        let n = samples.len() as f64;
+        let x: Vec<f64> = samples
+            .iter()
+            .map(|(p, _)| inverse_temperature_integral(*p))
+            .collect();
+        let mean_x = x.iter().sum::<f64>() / n;
+        let mean_y = samples.iter().map(|s| s.1).sum::<f64>() / n;
+        let (lo, hi) = samples
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), s| {
+                (l.min(s.0), h.max(s.0))
+            });
+        if hi - lo < Self::MIN_SPREAD_M {
+            return Some(MeasuredAtmosphere {
+                offset_m: mean_y,
+                temperature_deviation_c: 0.0,
+            });
+        }
+        let sxx: f64 = x.iter().map(|v| (v - mean_x).powi(2)).sum();
+        let sxy: f64 = x
+            .iter()
+            .zip(samples)
+            .map(|(v, s)| (v - mean_x) * (s.1 - mean_y))
+            .sum();
+        let dt = sxy / sxx;
+        Some(MeasuredAtmosphere {
+            offset_m: mean_y - dt * mean_x,
+            temperature_deviation_c: dt,
+        })
+    }
+
+    /// The height of an aircraft at pressure altitude `pressure_m`.
+    pub fn height_m(&self, pressure_m: f64) -> f64 {
+        pressure_m
+            + self.offset_m
+            + self.temperature_deviation_c * inverse_temperature_integral(pressure_m)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -109,5 +169,26 @@ mod tests {
         for h in [500.0, 9000.0, 11_500.0] {
             assert!((warm.height_m(warm.pressure_altitude_m(h)) - h).abs() < 1e-6);
         }
+    }
+
+    #[test]
+    fn the_day_is_measured_from_aircraft_reporting_both_heights() {
+        let day = Atmosphere {
+            temperature_deviation_c: 15.0,
+            qnh_hpa: 1020.0,
+            geoid_undulation_m: 45.0,
+        };
+        let samples: Vec<(f64, f64)> = (0..40)
+            .map(|k| {
+                let p = 3000.0 + 200.0 * k as f64;
+                (p, day.height_m(p) - p)
+            })
+            .collect();
+        let m = MeasuredAtmosphere::fit(&samples).unwrap();
+        for p in [4000.0, 8000.0, 10_500.0] {
+            let err = m.height_m(p) - day.height_m(p);
+            assert!(err.abs() < 10.0, "{p}: {err}");
+        }
+        assert!(MeasuredAtmosphere::fit(&samples[..5]).is_none());
     }
 }

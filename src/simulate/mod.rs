@@ -649,15 +649,16 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
 
     let mut references = Vec::new();
     if let Some(spec) = &sim.reference {
+        // ADS-B needs a Mode S transponder: `count` is of the aircraft that have one.
+        let equipped: Vec<usize> = (0..targets.len()).filter(|&i| mode_s[i]).collect();
         let chosen = |i: usize, id: &str| match spec.count {
-            Some(n) => i < n,
+            Some(n) => equipped.iter().position(|&e| e == i).is_some_and(|k| k < n),
             None => spec.targets.is_empty() || spec.targets.iter().any(|t| t == id),
         };
         for (_, target) in targets
             .iter()
             .enumerate()
-            // ADS-B needs a Mode S transponder.
-            .filter(|(i, t)| chosen(*i, &t.id) && mode_s[*i])
+            .filter(|(i, t)| mode_s[*i] && chosen(*i, &t.id))
         {
             let mut t = target.span.0;
             while t <= target.span.1 {
