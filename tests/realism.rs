@@ -279,5 +279,16 @@ async fn a_bias_step_is_reported_once() {
         "{m}"
     );
     assert!(m.contains(r#"gridlock_bias_change_sigmas{radar="C",parameter="range_offset_m"}"#));
+    // The shipped alert rules use only metrics the service exports.
+    let rules = std::fs::read_to_string("deploy/prometheus/alerts.yml").unwrap();
+    for name in rules
+        .split(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
+        .filter(|w| w.starts_with("gridlock_"))
+    {
+        assert!(
+            m.contains(&format!("{name}{{")) || m.contains(&format!("{name} ")),
+            "{name} in deploy/prometheus/alerts.yml is not exported"
+        );
+    }
     r.stop().await;
 }

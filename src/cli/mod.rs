@@ -255,6 +255,22 @@ fn row(e: &RadarEstimate) -> String {
             line += &format!("  {}={}", p.name(), pm(p, prec));
         }
     }
+    if let Some(n) = e.noise {
+        line += &format!(
+            "  noise={:.1} m/{:.4}°",
+            n.range_sigma_m, n.azimuth_sigma_deg
+        );
+    }
+    if let Some(a) = e
+        .association
+        .filter(|a| a.gated_pairs > 0 || a.ambiguous_rejected > 0)
+    {
+        let total = (a.identity_pairs + a.gated_pairs).max(1);
+        line += &format!(
+            "  by_association={}/{} ({} ambiguous rejected)",
+            a.gated_pairs, total, a.ambiguous_rejected
+        );
+    }
     line
 }
 
