@@ -239,20 +239,26 @@ fn frames() {
 /// runs: a registration every `every_s` of data time over the trailing window, each
 /// accepted estimate compared with its baseline. Reports the delay from the change to
 /// its first event, and the events outside a change (false alarms).
-fn changes(runs: u64, ramp_s: f64) {
+fn changes(runs: u64, ramp_s: f64, step_m: f64) {
     use gridlock::alignment::Observations;
     use gridlock::registration::changes::{ChangeDetector, Observed};
     let mut s = scenario("five-radar");
     s.simulation.duration_s = 5400.0;
+    // Circling (radius 55-90 km) instead of flying straight out of coverage: the
+    // network sees its aircraft for the whole 90 minutes.
+    for (k, t) in s.simulation.target.iter_mut().enumerate() {
+        t.kind = "turning".into();
+        t.turn_rate_deg_s = if k % 2 == 0 { 0.15 } else { -0.25 } + 0.005 * k as f64;
+    }
     s.config.registration.window_s = 900.0;
     let at_s = 2700.0;
     let every_s = 60.0;
-    let step_m = 20.0;
     let mut text = String::from("radar = \"B\"\n");
     text += &format!("at_s = {at_s}\nramp_s = {ramp_s}\nrange_offset_m = {step_m}\n");
     s.simulation.change = vec![toml::from_str(&text).expect("change")];
     let threshold = s.config.registration.bias_change_sigmas;
     let (mut delays, mut false_alarms, mut compared, mut missed) = (Vec::new(), 0usize, 0usize, 0);
+    let (mut knock_on, mut clean_total, mut clean_beyond) = (0usize, 0usize, 0usize);
     for run in 0..runs {
         let out = s.run_seeded(9000 + run);
         let start = s.span().0;
@@ -271,9 +277,23 @@ fn changes(runs: u64, ramp_s: f64) {
                 s.config.registration.window_s,
             );
             let solution = register(&s.config, &obs, Mode::Sequential, None);
+            // Windows wholly before or after the step: the truth is one bias.
+            let window_start = t - start - s.config.registration.window_s;
+            let clean = t - start < at_s || window_start >= at_s + ramp_s;
+            let mut truth = out.truth.clone();
+            if t - start >= at_s {
+                let b = truth.radars.get_mut("B").expect("B");
+                b.range_offset_m += step_m;
+            }
             for (i, e) in solution.estimates.iter().enumerate() {
                 if e.status != Status::Accepted {
                     continue;
+                }
+                if clean && e.datum == Some(gridlock::domain::Datum::Absolute) {
+                    for err in truth.compare(e) {
+                        clean_total += 1;
+                        clean_beyond += usize::from(err.normalized().abs() > 3.5);
+                    }
                 }
                 let c = detector.observe(
                     i,
@@ -291,8 +311,12 @@ fn changes(runs: u64, ramp_s: f64) {
                     let real = ch.radar == "B" && ch.param == "range_offset_m" && t >= start + at_s;
                     if real && detected.is_none() {
                         detected = Some(t - start - at_s);
-                    } else if !real {
+                    } else if t < start + at_s {
                         false_alarms += 1;
+                    } else if !real {
+                        // B's change moving a correlated parameter, or a radar
+                        // registered against B while B's estimate is a mixture.
+                        knock_on += 1;
                     }
                 }
             }
@@ -306,12 +330,14 @@ fn changes(runs: u64, ramp_s: f64) {
     delays.sort_by(f64::total_cmp);
     let q = |f: f64| gridlock::domain::percentile(&delays, f).unwrap_or(f64::NAN);
     println!(
-        "five-radar, B range offset +{step_m} m at {at_s} s (ramp {ramp_s} s), window 900 s, a run every {every_s} s, threshold {threshold} sigmas, {runs} runs\n"
+        "five-radar (aircraft circling), B range offset +{step_m} m at {at_s} s (ramp {ramp_s} s), window 900 s, a run every {every_s} s, threshold {threshold} sigmas, {runs} runs\n"
     );
-    println!("| detected | delay min / median / max | false alarms | parameter comparisons |");
-    println!("|---|---|---|---|");
     println!(
-        "| {}/{runs} | {:.0} / {:.0} / {:.0} s | {false_alarms} | {compared} |",
+        "| detected | delay min / median / max | false alarms before the step | other events after it | comparisons | beyond 3.5σ, windows not straddling the change |"
+    );
+    println!("|---|---|---|---|---|---|");
+    println!(
+        "| {}/{runs} | {:.0} / {:.0} / {:.0} s | {false_alarms} | {knock_on} | {compared} | {clean_beyond}/{clean_total} |",
         runs as usize - missed,
         q(0.0),
         q(0.5),
@@ -488,8 +514,13 @@ fn realism(name: &str, case: &str, runs: u64, mode: Mode) {
         rate(gated as f64, identity + gated),
         rate(expected, gated),
         rate(wrong as f64, assigned),
-        gridlock::domain::percentile(&noise_err, 0.5)
-            .map_or("-".into(), |e| format!("{:.1} %", 100.0 * e)),
+        match (
+            gridlock::domain::percentile(&noise_err, 0.5),
+            gridlock::domain::percentile(&noise_err, 1.0)
+        ) {
+            (Some(m), Some(x)) => format!("{:.1} / {:.1} %", 100.0 * m, 100.0 * x),
+            _ => "-".into(),
+        },
     );
 }
 
@@ -522,7 +553,7 @@ fn main() {
             };
             if args.iter().any(|a| a == "--header") {
                 println!(
-                    "| scenario | case | mode | runs | accepted | RMS z | beyond 3.5σ | pairs by association | ambiguous rejected | mis-association estimated | mis-association measured | median range-noise error |"
+                    "| scenario | case | mode | runs | accepted | RMS z | beyond 3.5σ | pairs by association | ambiguous rejected | mis-association estimated | mis-association measured | range-noise error median / max |"
                 );
                 println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
             }
@@ -533,16 +564,18 @@ fn main() {
                 mode,
             )
         }
-        Some("changes") => changes(
-            runs_arg(10),
-            std::env::args()
-                .position(|a| a == "--ramp")
-                .and_then(|i| std::env::args().nth(i + 1))
-                .and_then(|v| v.parse().ok())
-                .unwrap_or(0.0),
-        ),
+        Some("changes") => {
+            let number = |flag: &str, default: f64| {
+                std::env::args()
+                    .position(|a| a == flag)
+                    .and_then(|i| std::env::args().nth(i + 1))
+                    .and_then(|v| v.parse().ok())
+                    .unwrap_or(default)
+            };
+            changes(runs_arg(10), number("--ramp", 0.0), number("--step", 80.0))
+        }
         _ => eprintln!(
-            "usage: evidence <efficiency|table1|consistency|frames|changes|realism> [--runs N] [--ramp S] [--scenario NAME --case CASE [--joint] [--header]]"
+            "usage: evidence <efficiency|table1|consistency|frames|changes|realism> [--runs N] [--ramp S] [--step M] [--scenario NAME --case CASE [--joint] [--header]]"
         ),
     }
 }

@@ -46,7 +46,6 @@ pub struct Observed<'a> {
 #[derive(Debug, Clone)]
 struct Baseline {
     run_id: i64,
-    datum: Option<Datum>,
     params: ParamValues,
     sigma: ParamValues,
     /// After an event: the data time until which the baseline is held.
@@ -66,7 +65,9 @@ pub struct Comparison {
 pub struct ChangeDetector {
     threshold_sigmas: f64,
     window_s: f64,
-    baselines: Vec<Option<Baseline>>,
+    /// Per radar, one baseline per datum: a master losing its references for a while
+    /// makes the network relative without losing the absolute baseline.
+    baselines: Vec<[Option<Baseline>; 2]>,
 }
 
 impl ChangeDetector {
@@ -86,23 +87,23 @@ impl ChangeDetector {
 
     /// Starts radar `radar`'s baseline from an estimate in force (after a restart).
     pub fn restore(&mut self, radar: usize, e: Observed) {
-        self.slot(radar).replace(Baseline::from(e));
+        self.slot(radar, e.datum).replace(Baseline::from(e));
     }
 
-    fn slot(&mut self, radar: usize) -> &mut Option<Baseline> {
+    fn slot(&mut self, radar: usize, datum: Option<Datum>) -> &mut Option<Baseline> {
         if self.baselines.len() <= radar {
-            self.baselines.resize(radar + 1, None);
+            self.baselines.resize(radar + 1, [None, None]);
         }
-        &mut self.baselines[radar]
+        let k = usize::from(datum == Some(Datum::Absolute));
+        &mut self.baselines[radar][k]
     }
 
     /// Compares an accepted estimate of radar `radar` with its baseline.
     pub fn observe(&mut self, radar: usize, e: Observed) -> Comparison {
         let (threshold, window_s) = (self.threshold_sigmas, self.window_s);
-        let slot = self.slot(radar);
-        let Some(base) = slot.as_mut().filter(|b| b.datum == e.datum) else {
-            // First estimate, or a new datum (a master calibrated for the first time):
-            // nothing comparable yet.
+        let slot = self.slot(radar, e.datum);
+        let Some(base) = slot.as_mut() else {
+            // The first estimate in this datum: nothing comparable yet.
             *slot = Some(Baseline::from(e));
             return Comparison::default();
         };
@@ -156,7 +157,6 @@ impl From<Observed<'_>> for Baseline {
     fn from(e: Observed) -> Self {
         Baseline {
             run_id: e.run_id,
-            datum: e.datum,
             params: *e.params,
             sigma: *e.sigma,
             held_until: None,
@@ -208,18 +208,24 @@ mod tests {
     }
 
     #[test]
-    fn a_new_datum_starts_a_new_baseline() {
+    fn each_datum_keeps_its_own_baseline() {
         let mut d = ChangeDetector::new(5.0, 900.0);
-        let relative = Observed {
+        let (zero, sigma) = (values(0.0), values(2.0));
+        let relative = |run_id| Observed {
             radar: "B",
-            run_id: 1,
+            run_id,
             datum: Some(Datum::Relative),
-            params: &values(0.0),
-            sigma: &values(2.0),
+            params: &zero,
+            sigma: &sigma,
             data_time: Some(0.0),
         };
-        d.observe(0, relative);
-        assert!(observe(&mut d, 2, 500.0, 10.0).changes.is_empty());
-        assert_eq!(observe(&mut d, 3, 530.0, 20.0).changes.len(), 1);
+        assert!(observe(&mut d, 1, 500.0, 0.0).changes.is_empty());
+        // The master's references drop out: relative values are another scale.
+        assert!(d.observe(0, relative(2)).changes.is_empty());
+        assert!(d.observe(0, relative(3)).changes.is_empty());
+        // Back to absolute, compared with the absolute baseline.
+        assert!(observe(&mut d, 4, 503.0, 20.0).changes.is_empty());
+        let c = observe(&mut d, 5, 530.0, 30.0);
+        assert_eq!((c.changes.len(), c.changes[0].from_run), (1, 1));
     }
 }
