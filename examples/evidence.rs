@@ -412,6 +412,9 @@ fn realism(name: &str, case: &str, runs: u64, mode: Mode) {
     let (mut identity, mut gated, mut ambiguous, mut expected) = (0usize, 0usize, 0usize, 0.0);
     let (mut assigned, mut wrong) = (0usize, 0usize);
     let mut noise_err: Vec<f64> = Vec::new();
+    let (mut noise_z2, mut noise_n) = (0.0, 0usize);
+    // Per parameter: Σ |error|, Σ z², count.
+    let mut per_param = [(0.0, 0.0, 0usize); 6];
     for run in 0..runs {
         let seed = 7000 + run;
         let out = s.run_seeded(seed);
@@ -425,10 +428,16 @@ fn realism(name: &str, case: &str, runs: u64, mode: Mode) {
                 ambiguous += a.ambiguous_rejected;
                 expected += a.misassociation_rate.unwrap_or(0.0) * a.gated_pairs as f64;
             }
-            if let Some(n) = est.noise {
+            if let (Some(n), Some(se)) = (est.noise, est.noise_sigma) {
                 let rc = &base.config.radars[s.config.radar_index(&est.radar).unwrap()];
                 let truth = sr.range_sigma_m.unwrap_or(rc.range_sigma_m);
                 noise_err.push((n.range_sigma_m / truth - 1.0).abs());
+                let truth_az = sr
+                    .azimuth_sigma_deg
+                    .unwrap_or(rc.azimuth_sigma_rad.to_degrees());
+                noise_z2 += ((n.range_sigma_m - truth) / se.range_sigma_m).powi(2)
+                    + ((n.azimuth_sigma_deg - truth_az) / se.azimuth_sigma_deg).powi(2);
+                noise_n += 2;
             }
             if est.status != Status::Accepted {
                 continue;
@@ -444,6 +453,10 @@ fn realism(name: &str, case: &str, runs: u64, mode: Mode) {
                 sum_sq += z * z;
                 total += 1;
                 beyond += usize::from(z.abs() > 3.5);
+                let slot = &mut per_param[e.param.slot()];
+                slot.0 += e.error().abs();
+                slot.1 += z * z;
+                slot.2 += 1;
             }
         }
         if obs.has_anonymous() {
@@ -518,10 +531,28 @@ fn realism(name: &str, case: &str, runs: u64, mode: Mode) {
             gridlock::domain::percentile(&noise_err, 0.5),
             gridlock::domain::percentile(&noise_err, 1.0)
         ) {
-            (Some(m), Some(x)) => format!("{:.1} / {:.1} %", 100.0 * m, 100.0 * x),
+            (Some(m), Some(x)) => format!(
+                "{:.1} / {:.1} % (RMS z {:.2})",
+                100.0 * m,
+                100.0 * x,
+                (noise_z2 / noise_n.max(1) as f64).sqrt()
+            ),
             _ => "-".into(),
         },
     );
+    if std::env::args().any(|a| a == "--per-param") {
+        for p in gridlock::domain::params::Param::ALL {
+            let (abs, z2, n) = per_param[p.slot()];
+            if n > 0 {
+                println!(
+                    "|   | {} | mean abs(error) {:.4} | RMS z {:.3} |",
+                    p.name(),
+                    abs / n as f64,
+                    (z2 / n as f64).sqrt()
+                );
+            }
+        }
+    }
 }
 
 fn main() {

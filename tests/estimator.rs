@@ -398,7 +398,8 @@ fn noise_is_estimated_within_ten_percent_whatever_was_configured() {
         if factor != 1.0 {
             s = weighted_by_estimated_noise(s);
         }
-        let out = s.run_seeded(7);
+        // The scenario as shipped (its own seed).
+        let out = s.run();
         let solution = register(
             &s.config,
             &out.observations(&s.config),

@@ -107,8 +107,6 @@ pub struct Outcome {
     pub converged: bool,
     /// Present for single-link, single-radar problems (sequential registration).
     pub chain: Option<ChainCovariance>,
-    /// The inliers' variance component sums (the noise estimate's input).
-    pub variance: VarianceSums,
 }
 
 #[derive(Debug, Clone)]
@@ -856,7 +854,7 @@ impl<'a> Problem<'a> {
             flags: &flags,
             info_inv: &info_inv,
         };
-        let (noise, variance) = self.noise_influence(&at);
+        let (noise, _) = self.noise_influence(&at);
         let mut covariance = &info_inv * noise.meat(self) * &info_inv;
         covariance *= chi2_per_dof.max(1.0);
         let chain = self.single_subject().map(|subject| {
@@ -877,8 +875,23 @@ impl<'a> Problem<'a> {
             chi2_per_dof,
             converged,
             chain,
-            variance,
         }
+    }
+
+    /// The variance component sums of every link's inliers with every radar at `params`
+    /// (nothing solved): the noise estimate's input.
+    pub fn variance_at(&self, params: &[BiasVector]) -> VarianceSums {
+        let located = self.locate(params, None);
+        let pairs = self.build_pairs(params, &located);
+        let flags = self.gate_flags(params, &pairs, &located);
+        let at = ChainInputs {
+            params,
+            pairs: &pairs,
+            located: &located,
+            flags: &flags,
+            info_inv: &DMatrix::zeros(0, 0),
+        };
+        self.noise_influence(&at).1
     }
 
     /// The subject, when this is one radar against one source.

@@ -258,11 +258,12 @@ pub fn register(
     let mut rounds = 0;
     let mut estimates = loop {
         rounds += 1;
-        let (mut estimates, variance) = match mode {
+        let mut estimates = match mode {
             Mode::Sequential => sequential(&weights, obs, held),
             Mode::Joint => joint(&weights, obs, held),
         };
-        let noise = variance.estimate(&weights, config.registration.min_pairs);
+        let noise = network_variance(&weights, obs, &estimates)
+            .estimate(&weights, config.registration.min_pairs);
         for (e, n) in estimates.iter_mut().zip(&noise) {
             e.noise = n.map(|n| n.noise);
             e.noise_sigma = n.map(|n| n.sigma);
@@ -493,12 +494,49 @@ struct Registered {
     datum: Datum,
 }
 
-/// One link's adjustment: the estimate with its absolute covariance, its plot
-/// sensitivity and its inliers' variance sums.
+/// The noise estimate's input: the residuals of every overlapping pair of registered
+/// radars (each pair once, not only the links a chain used), and the master's against
+/// the reference data, at the run's estimates.
+fn network_variance(
+    config: &Config,
+    obs: &Observations,
+    estimates: &[RadarEstimate],
+) -> VarianceSums {
+    let n = config.radars.len();
+    // Radars whose bias this run trusts; an uncalibrated master is the datum itself.
+    let known: Vec<bool> = estimates
+        .iter()
+        .enumerate()
+        .map(|(r, e)| matches!(e.status, Status::Accepted | Status::Held) || r == config.master)
+        .collect();
+    let g = graph(config, obs);
+    let min = config.registration.min_pairs;
+    let mut links = Vec::new();
+    if known[config.master] && g.master_reference >= min {
+        links.push(Link {
+            subject: config.master,
+            reference: Source::Reference,
+        });
+    }
+    for s in 0..n {
+        for r in 0..s {
+            if known[s] && known[r] && g.counts[s][r].max(g.counts[r][s]) >= min {
+                links.push(Link {
+                    subject: s,
+                    reference: Source::Radar(r),
+                });
+            }
+        }
+    }
+    let params: Vec<BiasVector> = estimates.iter().map(|e| e.bias).collect();
+    Problem::new(config, obs, links, &[], config.registration.weighting).variance_at(&params)
+}
+
+/// One link's adjustment: the estimate with its absolute covariance and its plot
+/// sensitivity.
 struct LinkResult {
     est: RadarEstimate,
     sensitivity: Option<PlotSensitivity>,
-    variance: VarianceSums,
 }
 
 /// One subject radar adjusted against one source, every other radar fixed.
@@ -547,16 +585,14 @@ fn register_one(
     LinkResult {
         est,
         sensitivity: chain.map(|c| c.sensitivity),
-        variance: outcome.variance,
     }
 }
 
-/// The estimates, and the variance sums of the links they rest on.
 fn sequential(
     config: &Config,
     obs: &Observations,
     held: Option<&HeldCalibration>,
-) -> (Vec<RadarEstimate>, VarianceSums) {
+) -> Vec<RadarEstimate> {
     let n = config.radars.len();
     let g = graph(config, obs);
     let min = config.registration.min_pairs;
@@ -575,16 +611,11 @@ fn sequential(
 
     // The seed's step 2: calibrate the master against GPS/ADS-B when there is enough;
     // otherwise hold its last accepted calibration; without one it is the datum.
-    let mut variance = VarianceSums::default();
     let mut calibrated = false;
     if g.master_reference >= min {
-        let LinkResult {
-            est,
-            sensitivity,
-            variance: v,
-        } = register_one(config, obs, master, Source::Reference, &fixed);
+        let LinkResult { est, sensitivity } =
+            register_one(config, obs, master, Source::Reference, &fixed);
         if est.status == Status::Accepted {
-            variance.merge(&v);
             fixed[master] = Registered {
                 bias: est.bias,
                 covariance: est.bias_covariance,
@@ -625,13 +656,9 @@ fn sequential(
             .max_by_key(|&(s, r)| (g.counts[s][r], std::cmp::Reverse((s, r))));
         let Some((s, r)) = best else { break };
         tried[s][r] = true;
-        let LinkResult {
-            est,
-            sensitivity,
-            variance: v,
-        } = register_one(config, obs, s, Source::Radar(r), &fixed);
+        let LinkResult { est, sensitivity } =
+            register_one(config, obs, s, Source::Radar(r), &fixed);
         if est.status == Status::Accepted {
-            variance.merge(&v);
             fixed[s] = Registered {
                 bias: est.bias,
                 covariance: est.bias_covariance,
@@ -645,7 +672,7 @@ fn sequential(
         }
     }
 
-    let estimates = estimates
+    estimates
         .into_iter()
         .enumerate()
         .map(|(s, e)| {
@@ -659,15 +686,14 @@ fn sequential(
                 est
             })
         })
-        .collect();
-    (estimates, variance)
+        .collect()
 }
 
 fn joint(
     config: &Config,
     obs: &Observations,
     held: Option<&HeldCalibration>,
-) -> (Vec<RadarEstimate>, VarianceSums) {
+) -> Vec<RadarEstimate> {
     let n = config.radars.len();
     let g = graph(config, obs);
     let min = config.registration.min_pairs;
@@ -744,7 +770,7 @@ fn joint(
         Datum::Relative
     };
 
-    let estimates = (0..n)
+    (0..n)
         .map(|r| {
             let mine: Vec<usize> = links
                 .iter()
@@ -793,6 +819,5 @@ fn joint(
             est.status = judge(config, &outcome, condition, est.pairs);
             est
         })
-        .collect();
-    (estimates, outcome.variance)
+        .collect()
 }

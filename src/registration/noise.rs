@@ -100,18 +100,6 @@ impl VarianceSums {
         }
     }
 
-    pub fn merge(&mut self, other: &VarianceSums) {
-        for (k, v) in &other.q {
-            *self.q.entry(*k).or_default() += v;
-        }
-        for (k, v) in &other.h {
-            *self.h.entry(*k).or_default() += v;
-        }
-        for (k, v) in &other.pairs {
-            *self.pairs.entry(*k).or_default() += v;
-        }
-    }
-
     /// Each radar's estimated noise and its standard error, where both of its components
     /// rest on at least `min_pairs` pairs and come out positive; `weights` is the config
     /// whose sigmas weighted the pairs.
