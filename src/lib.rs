@@ -11,7 +11,7 @@
 //!
 //! 1. Foundations, importing nothing of the crate but each other downward:
 //!    - [`domain`]: validated plots and reference positions, the six bias parameters,
-//!      the corrections in force.
+//!      the corrections in force, the atmosphere that turns flight levels into heights.
 //!    - [`asterix`]: the ASTERIX codec (CAT048, CAT034, CAT021 in; CAT048, CAT062 out)
 //!      and the pcap/pcapng/raw capture reader.
 //!    - [`infra`]: tokens ([`infra::auth`]), connection caps ([`infra::limits`]), TLS,
@@ -23,8 +23,10 @@
 //!    - [`ingest`]: plot/reference JSON and ASTERIX parsed once into domain types; the
 //!      NDJSON TCP and ASTERIX listeners, which hold only an [`ingest::Sink`].
 //!    - [`alignment`]: the time-alignment buffer, per-radar target series, the
-//!      alignment rule, and the network's data clock that no single station moves.
-//!    - [`registration`]: the weighted LSRM adjustment and the network modes.
+//!      alignment rule, the network's data clock that no single station moves, heights
+//!      from flight levels, and association of plots without an address.
+//!    - [`registration`]: the weighted LSRM adjustment, the network modes, the noise
+//!      estimated from the residuals and bias-change detection.
 //!    - [`storage`]: runs and estimates as typed SQLite rows.
 //!    - [`tracks`]: corrected live tracks (Kalman), the split-distance figure.
 //!    - [`simulate`]: scenarios, rotating-antenna plots, real trajectory replay.
