@@ -131,13 +131,10 @@ async fn json_plots_without_an_address_are_associated() {
     r.stop().await;
 }
 
-/// The wgs84 network over UDP as CAT048 without I048/220 (pairs by I048/070 and
-/// position) and flight levels on a day 15 °C warmer than standard, with CAT021 for the
-/// reference aircraft: heights from their baro-geometric difference and the configured
-/// temperature, estimates within 3 sigma.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn cat048_without_addresses_and_with_flight_levels_over_udp() {
-    let dir = tempfile::tempdir().unwrap();
+/// The wgs84 network on a day 15 °C warmer than standard, with SAC/SIC, half its
+/// aircraft without Mode S, radars reporting flight levels and the reference aircraft
+/// both heights.
+fn warm_paris(extra_config: &str) -> Scenario {
     let mut s = without_addresses(load("wgs84-paris", |mut text| {
         for (i, id) in ["A", "B", "C"].iter().enumerate() {
             text = text.replacen(
@@ -148,12 +145,74 @@ async fn cat048_without_addresses_and_with_flight_levels_over_udp() {
         }
         text.replacen(
             "[registration]",
-            "[atmosphere]\ntemperature_deviation_c = 15.0\n\n[registration]",
+            &format!("{extra_config}\n[registration]"),
             1,
         )
     }));
     s.simulation.atmosphere =
         Some(toml::from_str("temperature_deviation_c = 15.0\nadsb_baro = true\n").unwrap());
+    s
+}
+
+/// The same over JSON (`pressure_altitude_m` on plots and references, no `target` on
+/// half the aircraft), with every radar's configured noise twice the truth and
+/// `noise = "estimated"`: the estimates and their sigmas hold, and the estimated noise
+/// is the true one.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn json_flight_levels_and_estimated_noise() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = warm_paris("");
+    for (rc, sr) in s.config.radars.iter_mut().zip(&mut s.simulation.radar) {
+        sr.range_sigma_m = Some(rc.range_sigma_m);
+        sr.azimuth_sigma_deg = Some(rc.azimuth_sigma_rad.to_degrees());
+        rc.range_sigma_m *= 2.0;
+        rc.azimuth_sigma_rad *= 2.0;
+    }
+    s.config.registration.noise = gridlock::config::NoiseWeighting::Estimated;
+    for rc in &mut s.config.radars {
+        rc.noise = gridlock::config::NoiseWeighting::Estimated;
+    }
+    let out = s.run();
+    let line = out.plots[0].to_json(&s.config);
+    assert!(line.contains("pressure_altitude_m") && !line.contains("\"altitude_m\""));
+    assert!(
+        out.references[0]
+            .to_json(s.config.frame)
+            .contains("pressure_altitude_m")
+    );
+    let cfg = config(&dir.path().join("gridlock.db"), &s.config);
+    let r = spawn(cfg.clone()).await;
+    post_all(&r, &out, &cfg, &out.plots).await;
+    until("plots", async || {
+        plots_received(&r).await >= out.plots.len() as u64
+    })
+    .await;
+    let run = run_now(&r).await;
+    assert_eq!(run["run"]["accepted"], 3, "{run}");
+    let biases = get_json(&r, "/api/v1/biases").await;
+    check_biases(&biases, &out);
+    check_association(&biases, "A");
+    for (b, sr) in biases["biases"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(&s.simulation.radar)
+    {
+        let noise = b["noise"]["range_sigma_m"].as_f64().unwrap();
+        let truth = sr.range_sigma_m.unwrap();
+        assert!((noise / truth - 1.0).abs() < 0.15, "{b}");
+    }
+    r.stop().await;
+}
+
+/// The wgs84 network over UDP as CAT048 without I048/220 (pairs by I048/070 and
+/// position) and flight levels on a day 15 °C warmer than standard, with CAT021 for the
+/// reference aircraft: heights from their baro-geometric difference and the configured
+/// temperature, estimates within 3 sigma.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cat048_without_addresses_and_with_flight_levels_over_udp() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = warm_paris("[atmosphere]\ntemperature_deviation_c = 15.0\n");
     let out = s.run();
     assert!(out.plots.iter().all(|p| p.altitude_m.is_none()));
     assert!(out.references.iter().all(|r| r.baro_offset_m.is_some()));

@@ -255,14 +255,16 @@ pub fn register(
 ) -> NetworkSolution {
     let estimated = |r: &crate::config::RadarConfig| r.noise == NoiseWeighting::Estimated;
     let mut weights = std::borrow::Cow::Borrowed(config);
+    // Pair counts do not depend on the weights: one graph for every round.
+    let g = graph(config, obs);
     let mut rounds = 0;
     let mut estimates = loop {
         rounds += 1;
         let mut estimates = match mode {
-            Mode::Sequential => sequential(&weights, obs, held),
-            Mode::Joint => joint(&weights, obs, held),
+            Mode::Sequential => sequential(&weights, obs, &g, held),
+            Mode::Joint => joint(&weights, obs, &g, held),
         };
-        let noise = network_variance(&weights, obs, &estimates)
+        let noise = network_variance(&weights, obs, &g, &estimates)
             .estimate(&weights, config.registration.min_pairs);
         for (e, n) in estimates.iter_mut().zip(&noise) {
             e.noise = n.map(|n| n.noise);
@@ -500,6 +502,7 @@ struct Registered {
 fn network_variance(
     config: &Config,
     obs: &Observations,
+    g: &Graph,
     estimates: &[RadarEstimate],
 ) -> VarianceSums {
     let n = config.radars.len();
@@ -509,7 +512,6 @@ fn network_variance(
         .enumerate()
         .map(|(r, e)| matches!(e.status, Status::Accepted | Status::Held) || r == config.master)
         .collect();
-    let g = graph(config, obs);
     let min = config.registration.min_pairs;
     let mut links = Vec::new();
     if known[config.master] && g.master_reference >= min {
@@ -591,10 +593,10 @@ fn register_one(
 fn sequential(
     config: &Config,
     obs: &Observations,
+    g: &Graph,
     held: Option<&HeldCalibration>,
 ) -> Vec<RadarEstimate> {
     let n = config.radars.len();
-    let g = graph(config, obs);
     let min = config.registration.min_pairs;
     let mut fixed = vec![
         Registered {
@@ -692,10 +694,10 @@ fn sequential(
 fn joint(
     config: &Config,
     obs: &Observations,
+    g: &Graph,
     held: Option<&HeldCalibration>,
 ) -> Vec<RadarEstimate> {
     let n = config.radars.len();
-    let g = graph(config, obs);
     let min = config.registration.min_pairs;
     let master = config.master;
     let mut links = Vec::new();
