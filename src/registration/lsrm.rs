@@ -38,6 +38,8 @@ const CONVERGED_STEP: f64 = 1e-8;
 /// Below this step (in sigmas) the line search tries the full step only.
 const NEAR_STEP: f64 = 1e-3;
 const ROBUST_STEP: f64 = 0.2;
+/// Pairs a link gives the noise estimate: a noise σ from 4 000 pairs is good to about 1 %.
+const VARIANCE_PAIRS: usize = 4000;
 
 /// What a subject radar's plots are compared with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -854,7 +856,7 @@ impl<'a> Problem<'a> {
             flags: &flags,
             info_inv: &info_inv,
         };
-        let (noise, _) = self.noise_influence(&at);
+        let noise = self.noise_influence(&at);
         let mut covariance = &info_inv * noise.meat(self) * &info_inv;
         covariance *= chi2_per_dof.max(1.0);
         let chain = self.single_subject().map(|subject| {
@@ -878,20 +880,59 @@ impl<'a> Problem<'a> {
         }
     }
 
-    /// The variance component sums of every link's inliers with every radar at `params`
-    /// (nothing solved): the noise estimate's input.
+    /// The variance component sums of every link's inliers (within the χ² gate) with
+    /// every radar at `params` (nothing solved): the noise estimate's input. One
+    /// evaluation per pair, of at most [`VARIANCE_PAIRS`] evenly spread pairs a link.
     pub fn variance_at(&self, params: &[BiasVector]) -> VarianceSums {
         let located = self.locate(params, None);
         let pairs = self.build_pairs(params, &located);
-        let flags = self.gate_flags(params, &pairs, &located);
-        let at = ChainInputs {
-            params,
-            pairs: &pairs,
-            located: &located,
-            flags: &flags,
-            info_inv: &DMatrix::zeros(0, 0),
-        };
-        self.noise_influence(&at).1
+        let gate = self.reg().gate_chi2;
+        let mut variance = VarianceSums::default();
+        for (li, link) in self.links.iter().enumerate() {
+            let ctx = self.link_context(li, params);
+            let lp = &pairs[li];
+            let mut sums = LinkSums::new(link_components(link));
+            let stride = lp.pairs.len().div_ceil(VARIANCE_PAIRS).max(1);
+            for (pi, pair) in lp.pairs.iter().enumerate().step_by(stride) {
+                let Some(pe) = self.eval_pair(&ctx, params, &located, pair, lp.proj.get(pi), None)
+                else {
+                    continue;
+                };
+                if pe.d2 <= gate {
+                    sums.add(&pe.r, &pe.s_inv, &self.noise_pieces(link, pair, &pe));
+                }
+            }
+            variance.merge_link(&sums);
+        }
+        variance
+    }
+
+    /// A pair's noise terms for the variance components of its link (see
+    /// [`link_components`]): the subject plot's range and azimuth, the reference's two
+    /// samples (radar) or their stated position noise (reference data).
+    fn noise_pieces(&self, link: &Link, pair: &PairRef, pe: &PairEval) -> [Piece; 6] {
+        match link.reference {
+            Source::Radar(_) => [
+                (0, pe.a_s.column(0).into_owned()),
+                (1, pe.a_s.column(1).into_owned()),
+                (2, pe.a_r0.column(0).into_owned()),
+                (2, pe.a_r1.column(0).into_owned()),
+                (3, pe.a_r0.column(1).into_owned()),
+                (3, pe.a_r1.column(1).into_owned()),
+            ],
+            Source::Reference => {
+                let sigma = |k: usize| self.obs.reference.samples[k].sigma_m;
+                let (s0, s1) = (sigma(pair.seg.k0), sigma(pair.seg.k1));
+                [
+                    (0, pe.a_s.column(0).into_owned()),
+                    (1, pe.a_s.column(1).into_owned()),
+                    (2, pe.a_r0.column(0) * s0),
+                    (2, pe.a_r0.column(1) * s0),
+                    (2, pe.a_r1.column(0) * s1),
+                    (2, pe.a_r1.column(1) * s1),
+                ]
+            }
+        }
     }
 
     /// The subject, when this is one radar against one source.
@@ -909,26 +950,11 @@ impl<'a> Problem<'a> {
 
     /// uₚ = Σ over the inlier pairs using noise source p of Jᵢᵀ Wᵢ ∂rᵢ/∂εₚ, per free
     /// radar block: the estimate moves by −N⁻¹ uₚ εₚ. A plot used by several pairs (or
-    /// links) is one source, so shared use is counted once. The same pass sums the
-    /// inliers' variance components.
-    fn noise_influence(&self, at: &ChainInputs) -> (NoiseInfluence, VarianceSums) {
+    /// links) is one source, so shared use is counted once.
+    fn noise_influence(&self, at: &ChainInputs) -> NoiseInfluence {
         let n_radars = self.config.radars.len();
         let mut u: Vec<Vec<Influence>> = vec![Vec::new(); n_radars + 1];
-        let mut variance = VarianceSums::default();
         for (li, link) in self.links.iter().enumerate() {
-            let mut sums = LinkSums::new(match link.reference {
-                Source::Radar(r) => vec![
-                    Component::Range(link.subject),
-                    Component::Azimuth(link.subject),
-                    Component::Range(r),
-                    Component::Azimuth(r),
-                ],
-                Source::Reference => vec![
-                    Component::Range(link.subject),
-                    Component::Azimuth(link.subject),
-                    Component::Reference,
-                ],
-            });
             let ctx = self.link_context(li, at.params);
             let lp = &at.pairs[li];
             let ref_source = match link.reference {
@@ -961,29 +987,6 @@ impl<'a> Problem<'a> {
                 else {
                     continue;
                 };
-                let pieces: [Piece; 6] = match link.reference {
-                    Source::Radar(_) => [
-                        (0, pe.a_s.column(0).into_owned()),
-                        (1, pe.a_s.column(1).into_owned()),
-                        (2, pe.a_r0.column(0).into_owned()),
-                        (2, pe.a_r1.column(0).into_owned()),
-                        (3, pe.a_r0.column(1).into_owned()),
-                        (3, pe.a_r1.column(1).into_owned()),
-                    ],
-                    Source::Reference => {
-                        let sigma = |k: usize| self.obs.reference.samples[k].sigma_m;
-                        let (s0, s1) = (sigma(pair.seg.k0), sigma(pair.seg.k1));
-                        [
-                            (0, pe.a_s.column(0).into_owned()),
-                            (1, pe.a_s.column(1).into_owned()),
-                            (2, pe.a_r0.column(0) * s0),
-                            (2, pe.a_r0.column(1) * s0),
-                            (2, pe.a_r1.column(0) * s1),
-                            (2, pe.a_r1.column(1) * s1),
-                        ]
-                    }
-                };
-                sums.add(&pe.r, &pe.s_inv, &pieces);
                 let w = match self.weighting {
                     Weighting::Covariance => pe.s_inv,
                     Weighting::Unweighted => Matrix2::identity(),
@@ -1004,7 +1007,6 @@ impl<'a> Problem<'a> {
                     }
                 }
             }
-            variance.merge_link(&sums);
         }
         let noise = (0..=n_radars)
             .map(|src| {
@@ -1021,7 +1023,7 @@ impl<'a> Problem<'a> {
                 }
             })
             .collect();
-        (NoiseInfluence { u, noise }, variance)
+        NoiseInfluence { u, noise }
     }
 
     /// The chained estimate's absolute covariance: this link's noise, the reference's
@@ -1104,6 +1106,24 @@ impl<'a> Problem<'a> {
         let block = cov.view((b.offset, b.offset), (n, n)).into_owned();
         let (_, c) = scaled_inverse(&block);
         c
+    }
+}
+
+/// The variance components a link's residuals carry: the subject's range and azimuth
+/// noise, then the reference radar's, or the reference data's scale.
+fn link_components(link: &Link) -> Vec<Component> {
+    match link.reference {
+        Source::Radar(r) => vec![
+            Component::Range(link.subject),
+            Component::Azimuth(link.subject),
+            Component::Range(r),
+            Component::Azimuth(r),
+        ],
+        Source::Reference => vec![
+            Component::Range(link.subject),
+            Component::Azimuth(link.subject),
+            Component::Reference,
+        ],
     }
 }
 

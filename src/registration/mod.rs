@@ -37,6 +37,8 @@ const PRIOR_RANGE_M: f64 = 150_000.0;
 /// Most solves of a run weighted by estimated noise: the estimate moves by well under
 /// its own uncertainty after the second.
 const NOISE_ROUNDS: usize = 4;
+/// Partners per radar whose residuals estimate its noise.
+const NOISE_PARTNERS: usize = 3;
 /// Estimated-noise rounds stop once no weight changes by more than this fraction.
 const NOISE_SETTLED: f64 = 0.01;
 
@@ -496,9 +498,9 @@ struct Registered {
     datum: Datum,
 }
 
-/// The noise estimate's input: the residuals of every overlapping pair of registered
-/// radars (each pair once, not only the links a chain used), and the master's against
-/// the reference data, at the run's estimates.
+/// The noise estimate's input: the residuals between each registered radar and its
+/// best-covered registered partners (each pair once, not only the links a chain used),
+/// and the master's against the reference data, at the run's estimates.
 fn network_variance(
     config: &Config,
     obs: &Observations,
@@ -520,16 +522,23 @@ fn network_variance(
             reference: Source::Reference,
         });
     }
-    for s in 0..n {
-        for r in 0..s {
-            if known[s] && known[r] && g.counts[s][r].max(g.counts[r][s]) >= min {
-                links.push(Link {
-                    subject: s,
-                    reference: Source::Radar(r),
-                });
-            }
+    // Each radar with its best-covered partners: enough pairs to separate its two
+    // components from theirs, without a pass over every overlap of a large network.
+    let count = |a: usize, b: usize| g.counts[a][b].max(g.counts[b][a]);
+    let mut chosen = std::collections::BTreeSet::new();
+    for s in (0..n).filter(|&s| known[s]) {
+        let mut partners: Vec<usize> = (0..n)
+            .filter(|&r| r != s && known[r] && count(s, r) >= min)
+            .collect();
+        partners.sort_by_key(|&r| (std::cmp::Reverse(count(s, r)), r));
+        for &r in partners.iter().take(NOISE_PARTNERS) {
+            chosen.insert((s.max(r), s.min(r)));
         }
     }
+    links.extend(chosen.into_iter().map(|(s, r)| Link {
+        subject: s,
+        reference: Source::Radar(r),
+    }));
     let params: Vec<BiasVector> = estimates.iter().map(|e| e.bias).collect();
     Problem::new(config, obs, links, &[], config.registration.weighting).variance_at(&params)
 }
