@@ -214,7 +214,11 @@ async fn cat048_without_addresses_and_with_flight_levels_over_udp() {
     let dir = tempfile::tempdir().unwrap();
     let s = warm_paris("[atmosphere]\ntemperature_deviation_c = 15.0\n");
     let out = s.run();
-    assert!(out.plots.iter().all(|p| p.altitude_m.is_none()));
+    assert!(
+        out.plots
+            .iter()
+            .all(|p| matches!(p.height, Some(gridlock::domain::Height::Pressure(_))))
+    );
     assert!(out.references.iter().all(|r| r.baro_offset_m.is_some()));
     let cfg = config(&dir.path().join("gridlock.db"), &s.config);
     let udp = UdpSocket::bind("127.0.0.1:0").await.unwrap();

@@ -16,7 +16,7 @@ use nalgebra::Vector3;
 
 use crate::config::Config;
 use crate::domain::atmosphere::{Atmosphere, MeasuredAtmosphere};
-use crate::domain::{Mode3A, Plot, ReferencePoint};
+use crate::domain::{Height, Mode3A, Plot, ReferencePoint};
 
 /// A flight level takes the baro-geometric difference of the same aircraft's ADS-B
 /// report at most this far away in time.
@@ -216,7 +216,7 @@ impl ObservationsBuilder {
             time_s: p.time_s,
             range_m: p.range_m,
             azimuth_rad: p.azimuth_rad,
-            altitude_m: p.altitude_m.unwrap_or(0.0),
+            altitude_m: p.height.and_then(Height::geometric_m).unwrap_or(0.0),
         };
         let target = p.target.as_deref().map(|t| self.intern(t));
         let (index, anonymous) = match target {
@@ -245,7 +245,7 @@ impl ObservationsBuilder {
                 (self.anonymous[radar].len() - 1, true)
             }
         };
-        if let (None, Some(pressure_m)) = (p.altitude_m, p.pressure_altitude_m) {
+        if let Some(pressure_m) = p.height.and_then(Height::pressure_m) {
             self.pending.push(PendingHeight {
                 radar,
                 index,
@@ -470,8 +470,7 @@ mod tests {
                 range_m: 1.0,
                 azimuth_rad: 0.0,
                 target: Some("x".into()),
-                altitude_m: None,
-                pressure_altitude_m: None,
+                height: None,
                 mode3a: None,
                 track: None,
             });

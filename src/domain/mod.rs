@@ -59,6 +59,45 @@ impl std::fmt::Display for Mode3A {
     }
 }
 
+/// A plot's height as measured: geometric (above the WGS84 ellipsoid), or pressure
+/// altitude (a flight level in metres), which the day's atmosphere turns into a height.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Height {
+    Geometric(f64),
+    Pressure(f64),
+}
+
+impl Height {
+    /// From the two optional fields of the input (the geometric height wins).
+    pub fn from_fields(geometric_m: Option<f64>, pressure_m: Option<f64>) -> Option<Height> {
+        geometric_m
+            .map(Height::Geometric)
+            .or(pressure_m.map(Height::Pressure))
+    }
+
+    pub fn geometric_m(self) -> Option<f64> {
+        match self {
+            Height::Geometric(h) => Some(h),
+            Height::Pressure(_) => None,
+        }
+    }
+
+    pub fn pressure_m(self) -> Option<f64> {
+        match self {
+            Height::Pressure(p) => Some(p),
+            Height::Geometric(_) => None,
+        }
+    }
+
+    /// The height above the ellipsoid, a pressure altitude through `atmosphere`.
+    pub fn resolve_m(self, atmosphere: &atmosphere::Atmosphere) -> f64 {
+        match self {
+            Height::Geometric(h) => h,
+            Height::Pressure(p) => atmosphere.height_m(p),
+        }
+    }
+}
+
 /// A validated radar plot.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Plot {
@@ -73,11 +112,8 @@ pub struct Plot {
     /// Identity shared by all radars (Mode S address or simulator id); `None` for a plot
     /// that only association can pair.
     pub target: Option<Box<str>>,
-    /// Geometric height above the WGS84 ellipsoid.
-    pub altitude_m: Option<f64>,
-    /// Pressure altitude (a flight level in metres), when that is what was measured: the
-    /// geometric height is derived from it (see `alignment::heights`).
-    pub pressure_altitude_m: Option<f64>,
+    /// The target's height as measured.
+    pub height: Option<Height>,
     pub mode3a: Option<Mode3A>,
     /// The station's own track number.
     pub track: Option<u32>,

@@ -10,7 +10,7 @@ use nalgebra::Vector3;
 use serde::Deserialize;
 
 use crate::config::Config;
-use crate::domain::{Mode3A, Plot, RadarIdx, ReferencePoint};
+use crate::domain::{Height, Mode3A, Plot, RadarIdx, ReferencePoint};
 use crate::geometry::{Frame, Geodetic, geodetic_to_ecef};
 
 /// Why one input object was refused.
@@ -233,8 +233,7 @@ impl Parser {
             range_m: raw.range_m,
             azimuth_rad: raw.azimuth_deg.to_radians(),
             target: raw.target.map(|t| t.into()),
-            altitude_m: raw.altitude_m,
-            pressure_altitude_m: raw.pressure_altitude_m,
+            height: Height::from_fields(raw.altitude_m, raw.pressure_altitude_m),
             mode3a,
             track: raw.track,
         })
@@ -414,11 +413,10 @@ impl Plot {
         if let Some(t) = &self.target {
             v["target"] = serde_json::json!(t);
         }
-        if let Some(a) = self.altitude_m {
-            v["altitude_m"] = serde_json::json!(a);
-        }
-        if let Some(a) = self.pressure_altitude_m {
-            v["pressure_altitude_m"] = serde_json::json!(a);
+        match self.height {
+            Some(Height::Geometric(h)) => v["altitude_m"] = serde_json::json!(h),
+            Some(Height::Pressure(p)) => v["pressure_altitude_m"] = serde_json::json!(p),
+            None => {}
         }
         if let Some(m) = self.mode3a {
             v["mode3a"] = serde_json::json!(m.to_string());

@@ -1220,8 +1220,7 @@ mod tests {
                         range_m: range + bias[0],
                         azimuth_rad: az + bias[1],
                         target: Some(format!("t{k}").into()),
-                        altitude_m: None,
-                        pressure_altitude_m: None,
+                        height: None,
                         mode3a: None,
                         track: None,
                     });

@@ -624,9 +624,9 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
                 .rem_euclid(TAU);
                 let primary =
                     ident.primary_only > 0.0 && id_rng.r#gen::<f64>() < ident.primary_only;
-                let (altitude_m, pressure_altitude_m) = match &sim.atmosphere {
-                    Some(a) => (None, Some(a.truth.pressure_altitude_m(h))),
-                    None => (Some(h), None),
+                let height = match &sim.atmosphere {
+                    Some(a) => crate::domain::Height::Pressure(a.truth.pressure_altitude_m(h)),
+                    None => crate::domain::Height::Geometric(h),
                 };
                 plots.push(Plot {
                     radar: RadarIdx(radar),
@@ -634,8 +634,7 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
                     range_m,
                     azimuth_rad: if azimuth >= TAU { 0.0 } else { azimuth },
                     target: (mode_s[ti] && !primary).then(|| target.id.as_str().into()),
-                    altitude_m,
-                    pressure_altitude_m,
+                    height: Some(height),
                     mode3a: if primary { None } else { code_of(ti) },
                     // Each radar numbers its tracks its own way.
                     track: ident

@@ -232,7 +232,8 @@ impl TrackTable {
     /// Feeds one plot corrected with `bias`.
     pub fn feed(&mut self, config: &Config, plot: &Plot, bias: &BiasVector) -> Fed {
         let radar = config.radar(plot.radar);
-        let alt = plot.altitude_m.unwrap_or(0.0);
+        let reported = plot.height.map(|h| h.resolve_m(&config.atmosphere));
+        let alt = reported.unwrap_or(0.0);
         let Some(corrected) = radar.site.locate(bias, plot.range_m, plot.azimuth_rad, alt) else {
             return Fed::Untracked;
         };
@@ -269,7 +270,7 @@ impl TrackTable {
                 plot.radar,
             );
             track.altitude_m = alt;
-            track.reported_altitude_m = plot.altitude_m;
+            track.reported_altitude_m = reported;
             track.views.push((plot.radar, last));
             self.tracks.insert(key.into_owned().into_boxed_str(), track);
             return Fed::Tracked;
@@ -286,7 +287,7 @@ impl TrackTable {
         }
         track.update(z, &r);
         track.altitude_m = alt;
-        track.reported_altitude_m = plot.altitude_m.or(track.reported_altitude_m);
+        track.reported_altitude_m = reported.or(track.reported_altitude_m);
         match track.views.iter_mut().find(|(r, _)| *r == plot.radar) {
             Some((_, v)) => *v = last,
             None => track.views.push((plot.radar, last)),

@@ -25,7 +25,7 @@ use crate::asterix::cat048::{self, TargetReport};
 use crate::asterix::{self, DecodeError, Event, Message, address_id};
 use crate::config::Config;
 use crate::domain::params::BiasVector;
-use crate::domain::{Mode3A, Plot, RadarIdx, ReferencePoint};
+use crate::domain::{Height, Mode3A, Plot, RadarIdx, ReferencePoint};
 use crate::geometry::{Frame, Geodetic, geodetic_to_ecef};
 
 /// A decoded record that was not used: for which radar (when known) and why.
@@ -213,8 +213,7 @@ impl Translator {
             range_m: rho * asterix::NM_M,
             azimuth_rad: theta.to_radians(),
             target: r.address.map(|a| address_id(a).into()),
-            altitude_m: None,
-            pressure_altitude_m,
+            height: pressure_altitude_m.map(Height::Pressure),
             mode3a,
             track: r.track_number.map(u32::from),
         })
@@ -394,7 +393,7 @@ fn corrected_record(
         bias,
         plot.range_m,
         plot.azimuth_rad,
-        plot.altitude_m.unwrap_or(0.0),
+        plot.height.map_or(0.0, |h| h.resolve_m(&config.atmosphere)),
     ) {
         cat048::rewrite_position(
             &mut out[start..],
@@ -448,8 +447,7 @@ mod tests {
         assert_eq!(p.range_m, 197.68359375 * 1852.0);
         assert_eq!(p.target.as_deref(), Some("3C660C"));
         // A flight level is pressure altitude; the height is resolved at alignment.
-        assert_eq!(p.altitude_m, None);
-        assert_eq!(p.pressure_altitude_m, Some(330.0 * 30.48));
+        assert_eq!(p.height, Some(Height::Pressure(330.0 * 30.48)));
         assert_eq!(p.mode3a.map(|m| m.to_string()).as_deref(), Some("1000"));
         assert_eq!(p.track, Some(3563));
     }

@@ -6,7 +6,7 @@ use crate::asterix::cat021::{self, AdsbReport};
 use crate::asterix::cat048::{self, Descriptor, FlightLevel, TargetReport};
 use crate::asterix::{self, time_of_day, write_block};
 use crate::config::Config;
-use crate::domain::{Plot, ReferencePoint};
+use crate::domain::{Height, Plot, ReferencePoint};
 use crate::geometry::{Frame, ecef_to_geodetic};
 
 /// One rendered datagram and how many plots it carries.
@@ -44,11 +44,16 @@ pub fn plot_report(config: &Config, p: &Plot, shift_s: f64) -> Option<TargetRepo
         rho_nm: Some(p.range_m / asterix::NM_M),
         theta_deg: Some(p.azimuth_rad.to_degrees()),
         // A radar reports a flight level: the pressure altitude where the plot has one.
-        flight_level: p.pressure_altitude_m.or(p.altitude_m).map(|h| FlightLevel {
-            fl: asterix::m_to_flight_level(h),
-            not_validated: false,
-            garbled: false,
-        }),
+        flight_level: p
+            .height
+            .map(|h| match h {
+                Height::Pressure(m) | Height::Geometric(m) => m,
+            })
+            .map(|h| FlightLevel {
+                fl: asterix::m_to_flight_level(h),
+                not_validated: false,
+                garbled: false,
+            }),
         mode3a: p.mode3a.map(|m| cat048::Mode3A {
             code: m.code(),
             not_validated: false,
