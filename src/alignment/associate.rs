@@ -23,7 +23,7 @@
 //! the expected number of foreign tracklets inside the gate itself. It bounds the
 //! chance that a match was another aircraft while its own one was missing.
 
-use std::collections::{BTreeMap, HashSet};
+use std::collections::BTreeMap;
 
 use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
 
@@ -591,13 +591,9 @@ fn joinable(
     members: &[usize],
     identity: Option<u32>,
 ) -> bool {
-    let mut seen: HashSet<usize> = HashSet::new();
     for (k, &m) in members.iter().enumerate() {
         let t = &tracklets[m];
         if t.identity.is_some() {
-            continue;
-        }
-        if !seen.insert(m) {
             continue;
         }
         // Against the aircraft's own identified plots on the same radar.
@@ -612,8 +608,7 @@ fn joinable(
         // Against its other tracklets on the same radar.
         for &o in &members[k + 1..] {
             let u = &tracklets[o];
-            if u.identity.is_none() && u.radar == t.radar && o != m && overlaps(t.span(), u.span())
-            {
+            if u.identity.is_none() && u.radar == t.radar && overlaps(t.span(), u.span()) {
                 return false;
             }
         }
