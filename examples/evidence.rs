@@ -239,20 +239,24 @@ fn frames() {
 /// runs: a registration every `every_s` of data time over the trailing window, each
 /// accepted estimate compared with its baseline. Reports the delay from the change to
 /// its first event, and the events outside a change (false alarms).
-fn changes(runs: u64, ramp_s: f64, step_m: f64) {
+fn changes(name: &str, runs: u64, ramp_s: f64, step_m: f64) {
     use gridlock::alignment::Observations;
     use gridlock::registration::changes::{ChangeDetector, Observed};
-    let mut s = scenario("five-radar");
-    s.simulation.duration_s = 5400.0;
-    // Circling (radius 55-90 km) instead of flying straight out of coverage: the
-    // network sees its aircraft for the whole 90 minutes.
-    for (k, t) in s.simulation.target.iter_mut().enumerate() {
-        t.kind = "turning".into();
-        t.turn_rate_deg_s = if k % 2 == 0 { 0.15 } else { -0.25 } + 0.005 * k as f64;
-    }
-    s.config.registration.window_s = 900.0;
-    let at_s = 2700.0;
-    let every_s = 60.0;
+    let mut s = scenario(name);
+    let (window_s, at_s, every_s) = if name == "five-radar" {
+        s.simulation.duration_s = 5400.0;
+        // Circling (radius 55-90 km) instead of flying straight out of coverage: the
+        // network sees its aircraft for the whole 90 minutes.
+        for (k, t) in s.simulation.target.iter_mut().enumerate() {
+            t.kind = "turning".into();
+            t.turn_rate_deg_s = if k % 2 == 0 { 0.15 } else { -0.25 } + 0.005 * k as f64;
+        }
+        (900.0, 2700.0, 60.0)
+    } else {
+        // The real flights last 20 minutes: a shorter window, the step halfway.
+        (300.0, s.simulation.duration_s / 2.0, 30.0)
+    };
+    s.config.registration.window_s = window_s;
     let mut text = String::from("radar = \"B\"\n");
     text += &format!("at_s = {at_s}\nramp_s = {ramp_s}\nrange_offset_m = {step_m}\n");
     s.simulation.change = vec![toml::from_str(&text).expect("change")];
@@ -330,7 +334,7 @@ fn changes(runs: u64, ramp_s: f64, step_m: f64) {
     delays.sort_by(f64::total_cmp);
     let q = |f: f64| gridlock::domain::percentile(&delays, f).unwrap_or(f64::NAN);
     println!(
-        "five-radar (aircraft circling), B range offset +{step_m} m at {at_s} s (ramp {ramp_s} s), window 900 s, a run every {every_s} s, threshold {threshold} sigmas, {runs} runs\n"
+        "{name}, B range offset +{step_m} m at {at_s} s (ramp {ramp_s} s), window {window_s} s, a run every {every_s} s, threshold {threshold} sigmas, {runs} runs\n"
     );
     println!(
         "| detected | delay min / median / max | false alarms before the step | other events after it | comparisons | beyond 3.5σ, windows not straddling the change |"
@@ -603,7 +607,11 @@ fn main() {
                     .and_then(|v| v.parse().ok())
                     .unwrap_or(default)
             };
-            changes(runs_arg(10), number("--ramp", 0.0), number("--step", 80.0))
+            let name = std::env::args()
+                .position(|a| a == "--scenario")
+                .and_then(|i| std::env::args().nth(i + 1))
+                .unwrap_or_else(|| "five-radar".into());
+            changes(&name, runs_arg(10), number("--ramp", 0.0), number("--step", 80.0))
         }
         _ => eprintln!(
             "usage: evidence <efficiency|table1|consistency|frames|changes|realism> [--runs N] [--ramp S] [--step M] [--scenario NAME --case CASE [--joint] [--header]]"
