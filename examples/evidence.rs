@@ -611,7 +611,12 @@ fn main() {
                 .position(|a| a == "--scenario")
                 .and_then(|i| std::env::args().nth(i + 1))
                 .unwrap_or_else(|| "five-radar".into());
-            changes(&name, runs_arg(10), number("--ramp", 0.0), number("--step", 80.0))
+            changes(
+                &name,
+                runs_arg(10),
+                number("--ramp", 0.0),
+                number("--step", 80.0),
+            )
         }
         _ => eprintln!(
             "usage: evidence <efficiency|table1|consistency|frames|changes|realism> [--runs N] [--ramp S] [--step M] [--scenario NAME --case CASE [--joint] [--header]]"
