@@ -299,17 +299,7 @@ fn changes(name: &str, runs: u64, ramp_s: f64, step_m: f64) {
                         clean_beyond += usize::from(err.normalized().abs() > 3.5);
                     }
                 }
-                let c = detector.observe(
-                    i,
-                    Observed {
-                        radar: &e.radar,
-                        run_id,
-                        datum: e.datum,
-                        params: &e.params,
-                        sigma: &e.sigma,
-                        data_time: Some(t),
-                    },
-                );
+                let c = detector.observe(i, Observed::of(e, run_id, Some(t)));
                 compared += c.sigmas.len();
                 for ch in c.changes {
                     let real = ch.radar == "B" && ch.param == "range_offset_m" && t >= start + at_s;

@@ -65,6 +65,22 @@ async fn plots_received(r: &Running) -> u64 {
         .sum()
 }
 
+/// Posts the plots and every reference, waits until all plots are in, runs a
+/// registration; the run's answer.
+async fn register_all(
+    r: &Running,
+    out: &SimOutput,
+    cfg: &Config,
+    plots: &[gridlock::domain::Plot],
+) -> Value {
+    post_all(r, out, cfg, plots).await;
+    until("plots", async || {
+        plots_received(r).await >= plots.len() as u64
+    })
+    .await;
+    run_now(r).await
+}
+
 /// Every slave's estimate rests partly on pairs found by association, none is
 /// mistaken for identity, and every estimate carries its noise.
 fn check_association(biases: &Value, master: &str) {
@@ -99,12 +115,7 @@ async fn json_plots_without_an_address_are_associated() {
     );
     let cfg = config(&dir.path().join("gridlock.db"), &s.config);
     let r = spawn(cfg.clone()).await;
-    post_all(&r, &out, &cfg, &out.plots).await;
-    until("plots", async || {
-        plots_received(&r).await >= out.plots.len() as u64
-    })
-    .await;
-    let run = run_now(&r).await;
+    let run = register_all(&r, &out, &cfg, &out.plots).await;
     assert_eq!(run["run"]["accepted"], 5, "{run}");
     let biases = get_json(&r, "/api/v1/biases").await;
     check_biases(&biases, &out);
@@ -182,12 +193,7 @@ async fn json_flight_levels_and_estimated_noise() {
     );
     let cfg = config(&dir.path().join("gridlock.db"), &s.config);
     let r = spawn(cfg.clone()).await;
-    post_all(&r, &out, &cfg, &out.plots).await;
-    until("plots", async || {
-        plots_received(&r).await >= out.plots.len() as u64
-    })
-    .await;
-    let run = run_now(&r).await;
+    let run = register_all(&r, &out, &cfg, &out.plots).await;
     assert_eq!(run["run"]["accepted"], 3, "{run}");
     let biases = get_json(&r, "/api/v1/biases").await;
     check_biases(&biases, &out);
@@ -274,12 +280,7 @@ async fn a_bias_step_is_reported_once() {
     // The first run's window ends before the step, the second's starts after it.
     let split = out.plots.partition_point(|p| p.time_s < start + 700.0);
     let (before, after) = out.plots.split_at(split);
-    post_all(&r, &out, &cfg, before).await;
-    until("plots", async || {
-        plots_received(&r).await >= before.len() as u64
-    })
-    .await;
-    let first = run_now(&r).await;
+    let first = register_all(&r, &out, &cfg, before).await;
     assert_eq!(first["run"]["accepted"], 5, "{first}");
     let no_change = get_json(&r, "/api/v1/bias_changes").await;
     assert_eq!(no_change["changes"], serde_json::json!([]), "{no_change}");

@@ -271,17 +271,7 @@ impl Runner {
                 if e.status != Status::Accepted {
                     continue;
                 }
-                let c = detector.observe(
-                    i,
-                    Observed {
-                        radar: &e.radar,
-                        run_id,
-                        datum: e.datum,
-                        params: &e.params,
-                        sigma: &e.sigma,
-                        data_time,
-                    },
-                );
+                let c = detector.observe(i, Observed::of(e, run_id, data_time));
                 changes.extend(c.changes);
                 compared.push((e.radar.clone(), c.sigmas));
             }

@@ -43,6 +43,24 @@ pub struct Observed<'a> {
     pub data_time: Option<f64>,
 }
 
+impl<'a> Observed<'a> {
+    /// A run's estimate as the detector sees it.
+    pub fn of(
+        e: &'a crate::registration::RadarEstimate,
+        run_id: i64,
+        data_time: Option<f64>,
+    ) -> Self {
+        Observed {
+            radar: &e.radar,
+            run_id,
+            datum: e.datum,
+            params: &e.params,
+            sigma: &e.sigma,
+            data_time,
+        }
+    }
+}
+
 #[derive(Debug, Clone)]
 struct Baseline {
     run_id: i64,
