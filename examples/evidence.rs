@@ -487,7 +487,7 @@ fn realism(name: &str, case: &str, runs: u64, mode: Mode) {
                 }
             }
             for (id, truths) in members {
-                let name = obs.targets.get(id as usize).map(|t| t.to_string());
+                let name = obs.names.get(id as usize).map(|t| t.to_string());
                 let own = match name.filter(|n| !n.starts_with('~')) {
                     Some(address) => address,
                     None => {

@@ -199,6 +199,23 @@ impl SiteGeometry {
         }
         let site = self.shifted(bias[Param::SiteEast.slot()], bias[Param::SiteNorth.slot()]);
         let (st, ct) = theta.sin_cos();
+        self.locate_from(&site, rho, st, ct, altitude_m)
+    }
+
+    /// [`locate`](Self::locate) from the true site, the true slant range and the sine and
+    /// cosine of the true azimuth: what a solver that rotates precomputed sines by the
+    /// azimuth bias (instead of calling `sin_cos` per plot and pass) locates with.
+    pub fn locate_from(
+        &self,
+        site: &Vector3<f64>,
+        rho: f64,
+        st: f64,
+        ct: f64,
+        altitude_m: f64,
+    ) -> Option<Located> {
+        if rho.is_nan() || rho <= 0.0 {
+            return None;
+        }
         match self.frame {
             Frame::Flat => Some(Located {
                 position: site + Vector3::new(rho * st, rho * ct, 0.0),
@@ -206,7 +223,7 @@ impl SiteGeometry {
                 d_azimuth: Vector3::new(rho * ct, -rho * st, 0.0),
                 range_true_m: rho,
             }),
-            Frame::Wgs84 => self.locate_wgs84(site, rho, st, ct, altitude_m),
+            Frame::Wgs84 => self.locate_wgs84(*site, rho, st, ct, altitude_m),
         }
     }
 

@@ -303,11 +303,10 @@ fn chain(
 /// Every identified track of a radar as a tracklet.
 fn identified_tracklets(obs: &Observations, radar: usize, locator: &Locator) -> Vec<Tracklet> {
     let series = &obs.radars[radar];
-    let mut ids: Vec<&u32> = series.by_target.keys().collect();
-    ids.sort();
-    ids.into_iter()
-        .filter_map(|&id| {
-            let range = series.by_target[&id].clone();
+    series
+        .by_target
+        .iter()
+        .filter_map(|(id, range)| {
             let codes = obs.codes.get(&(radar, id)).cloned().unwrap_or_default();
             locator.tracklet(radar, Some(id), Vec::new(), &series.samples[range], codes)
         })
@@ -555,8 +554,8 @@ pub fn associate(
             continue;
         }
         let id = plane.identity.unwrap_or_else(|| {
-            let id = obs.targets.len() as u32;
-            obs.targets.push(format!("~{id}").into());
+            let id = obs.next_target;
+            obs.next_target += 1;
             id
         });
         for &m in &plane.members {
@@ -598,9 +597,9 @@ fn joinable(
         }
         // Against the aircraft's own identified plots on the same radar.
         if let Some(id) = identity
-            && let Some(range) = base.radars[t.radar].by_target.get(&id)
+            && let Some(range) = base.radars[t.radar].by_target.get(id)
         {
-            let times = &base.radars[t.radar].times[range.clone()];
+            let times = &base.radars[t.radar].times[range];
             if overlaps(t.span(), (times[0], times[times.len() - 1])) {
                 return false;
             }
@@ -619,8 +618,8 @@ fn joinable(
 /// A series with more (target, sample) pairs.
 fn merged(series: &Series<PlotSample>, extra: Vec<(u32, PlotSample)>) -> Series<PlotSample> {
     let mut tagged: Vec<(u32, PlotSample)> = Vec::with_capacity(series.len() + extra.len());
-    for (&target, range) in &series.by_target {
-        tagged.extend(series.samples[range.clone()].iter().map(|s| (target, *s)));
+    for (target, range) in series.by_target.iter() {
+        tagged.extend(series.samples[range].iter().map(|s| (target, *s)));
     }
     tagged.extend(extra);
     Series::build(tagged, f64::NEG_INFINITY)

@@ -45,7 +45,7 @@ pub struct Series<S> {
     pub samples: Vec<S>,
     /// The samples' times, in the same order (what alignment searches).
     pub times: Vec<f64>,
-    pub by_target: HashMap<u32, Range<usize>>,
+    pub by_target: Groups,
 }
 
 impl<S> Default for Series<S> {
@@ -53,8 +53,62 @@ impl<S> Default for Series<S> {
         Series {
             samples: Vec::new(),
             times: Vec::new(),
-            by_target: HashMap::new(),
+            by_target: Groups::default(),
         }
+    }
+}
+
+/// Each target's range of samples, in ascending target order: whatever walks the
+/// groups sees them in the same order on every run (no hash-seed dependence).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Groups(Vec<(u32, Range<usize>)>);
+
+impl Groups {
+    pub fn get(&self, target: u32) -> Option<Range<usize>> {
+        self.0
+            .binary_search_by_key(&target, |(t, _)| *t)
+            .ok()
+            .map(|i| self.0[i].1.clone())
+    }
+
+    pub fn contains(&self, target: u32) -> bool {
+        self.get(target).is_some()
+    }
+
+    /// (target, samples), ascending by target.
+    pub fn iter(&self) -> impl Iterator<Item = (u32, Range<usize>)> + '_ {
+        self.0.iter().map(|(t, r)| (*t, r.clone()))
+    }
+
+    pub fn len(&self) -> usize {
+        self.0.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+
+    /// The targets both hold, each once, ascending, with both ranges (a merge walk).
+    pub fn common<'g>(
+        &'g self,
+        other: &'g Groups,
+    ) -> impl Iterator<Item = (u32, Range<usize>, Range<usize>)> + 'g {
+        let (mut i, mut j) = (0, 0);
+        std::iter::from_fn(move || {
+            while i < self.0.len() && j < other.0.len() {
+                let (a, b) = (&self.0[i], &other.0[j]);
+                match a.0.cmp(&b.0) {
+                    std::cmp::Ordering::Less => i += 1,
+                    std::cmp::Ordering::Greater => j += 1,
+                    std::cmp::Ordering::Equal => {
+                        i += 1;
+                        j += 1;
+                        return Some((a.0, a.1.clone(), b.1.clone()));
+                    }
+                }
+            }
+            None
+        })
     }
 }
 
@@ -76,18 +130,18 @@ impl<S: Timed + Copy> Series<S> {
     fn build(mut tagged: Vec<(u32, S)>, oldest_s: f64) -> Series<S> {
         tagged.retain(|(_, s)| s.time_s() >= oldest_s);
         tagged.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.time_s().total_cmp(&b.1.time_s())));
-        let mut by_target = HashMap::new();
+        let mut groups = Vec::new();
         let mut start = 0;
         for i in 1..=tagged.len() {
             if i == tagged.len() || tagged[i].0 != tagged[start].0 {
-                by_target.insert(tagged[start].0, start..i);
+                groups.push((tagged[start].0, start..i));
                 start = i;
             }
         }
         Series {
             times: tagged.iter().map(|(_, s)| s.time_s()).collect(),
             samples: tagged.into_iter().map(|(_, s)| s).collect(),
-            by_target,
+            by_target: Groups(groups),
         }
     }
 
@@ -114,8 +168,12 @@ pub struct AnonymousPlot {
 pub struct Observations {
     pub radars: Vec<Series<PlotSample>>,
     pub reference: Series<ReferenceSample>,
-    /// Target names by interned id.
-    pub targets: Vec<Box<str>>,
+    /// Every target id in use is below this: association numbers the aircraft it
+    /// finds from here on.
+    pub next_target: u32,
+    /// Target names by id, where the input named them (a buffer snapshot carries ids
+    /// only: empty).
+    pub names: Vec<Box<str>>,
     /// Plots without an identity that association has not paired.
     pub untargeted: usize,
     /// Per radar, the plots without an identity, sorted by time.
@@ -164,7 +222,9 @@ pub struct ObservationsBuilder {
     radars: Vec<Vec<(u32, PlotSample)>>,
     reference: Vec<(u32, ReferenceSample)>,
     index: HashMap<Box<str>, u32>,
-    targets: Vec<Box<str>>,
+    /// Ids below this are taken (interned by the names seen, or by the buffer).
+    next_target: u32,
+    names: Vec<Box<str>>,
     anonymous: Vec<Vec<AnonymousPlot>>,
     /// (radar, station track number) → the identities its plots carried.
     track_ids: HashMap<(usize, u32), Vec<u32>>,
@@ -197,37 +257,81 @@ impl ObservationsBuilder {
         self
     }
 
+    /// Targets already interned to ids below `bound` (the buffer's): the builder is fed
+    /// ids only ([`Self::stored_plot`], [`Self::stored_reference`]).
+    pub fn interned(mut self, bound: u32) -> Self {
+        self.next_target = self.next_target.max(bound);
+        self
+    }
+
     fn intern(&mut self, name: &str) -> u32 {
         if let Some(&id) = self.index.get(name) {
             return id;
         }
-        let id = self.targets.len() as u32;
-        self.targets.push(name.into());
+        let id = self.next_target;
+        self.next_target += 1;
         self.index.insert(name.into(), id);
+        self.names.push(name.into());
         id
     }
 
     pub fn plot(&mut self, p: &Plot) {
-        let radar = p.radar.index();
-        if let Some(n) = self.newest_s.get_mut(radar) {
-            *n = n.max(p.time_s);
-        }
-        let sample = PlotSample {
-            time_s: p.time_s,
-            range_m: p.range_m,
-            azimuth_rad: p.azimuth_rad,
-            altitude_m: p.height.and_then(Height::geometric_m).unwrap_or(0.0),
-        };
         let target = p.target.as_deref().map(|t| self.intern(t));
+        self.add_plot(
+            p.radar.index(),
+            PlotSample {
+                time_s: p.time_s,
+                range_m: p.range_m,
+                azimuth_rad: p.azimuth_rad,
+                altitude_m: 0.0,
+            },
+            p.height,
+            target,
+            p.mode3a,
+            p.track,
+        );
+    }
+
+    /// A plot from the buffer, its target already an id.
+    pub fn stored_plot(&mut self, p: &buffer::StoredPlot) {
+        self.add_plot(
+            p.radar().index(),
+            PlotSample {
+                time_s: p.time_s(),
+                range_m: p.range_m(),
+                azimuth_rad: p.azimuth_rad(),
+                altitude_m: 0.0,
+            },
+            p.height(),
+            p.target(),
+            p.mode3a(),
+            p.track(),
+        );
+    }
+
+    fn add_plot(
+        &mut self,
+        radar: usize,
+        mut sample: PlotSample,
+        height: Option<Height>,
+        target: Option<u32>,
+        mode3a: Option<Mode3A>,
+        track: Option<u32>,
+    ) {
+        if let Some(n) = self.newest_s.get_mut(radar) {
+            *n = n.max(sample.time_s);
+        }
+        sample.altitude_m = height.and_then(Height::geometric_m).unwrap_or(0.0);
+        let p = (mode3a, track);
         let (index, anonymous) = match target {
             Some(id) => {
-                if let Some(code) = p.mode3a {
+                if let Some(code) = p.0 {
                     let codes = self.codes.entry((radar, id)).or_default();
                     if !codes.contains(&code) {
                         codes.push(code);
                     }
                 }
-                if let Some(track) = p.track {
+                if let Some(track) = p.1 {
                     let ids = self.track_ids.entry((radar, track)).or_default();
                     if !ids.contains(&id) {
                         ids.push(id);
@@ -239,13 +343,13 @@ impl ObservationsBuilder {
             None => {
                 self.anonymous[radar].push(AnonymousPlot {
                     sample,
-                    mode3a: p.mode3a,
-                    track: p.track,
+                    mode3a,
+                    track,
                 });
                 (self.anonymous[radar].len() - 1, true)
             }
         };
-        if let Some(pressure_m) = p.height.and_then(Height::pressure_m) {
+        if let Some(pressure_m) = height.and_then(Height::pressure_m) {
             self.pending.push(PendingHeight {
                 radar,
                 index,
@@ -258,21 +362,42 @@ impl ObservationsBuilder {
 
     pub fn reference(&mut self, r: &ReferencePoint) {
         let id = self.intern(&r.target);
-        if let Some(offset) = r.baro_offset_m {
-            self.baro.entry(id).or_default().push((r.time_s, offset));
-            if self.wgs84 {
-                let height = crate::geometry::ecef_to_geodetic(&r.position).height_m;
-                self.baro_profile.push((height - offset, offset));
-            }
-        }
-        self.reference.push((
+        self.add_reference(
             id,
             ReferenceSample {
                 time_s: r.time_s,
                 position: r.position,
                 sigma_m: r.sigma_m,
             },
-        ));
+            r.baro_offset_m,
+        );
+    }
+
+    /// A reference from the buffer, its target already an id.
+    pub fn stored_reference(&mut self, r: &buffer::StoredReference) {
+        self.add_reference(
+            r.target,
+            ReferenceSample {
+                time_s: r.time_s,
+                position: r.position,
+                sigma_m: r.sigma_m,
+            },
+            r.baro_offset_m,
+        );
+    }
+
+    fn add_reference(&mut self, id: u32, sample: ReferenceSample, baro_offset_m: Option<f64>) {
+        if let Some(offset) = baro_offset_m {
+            self.baro
+                .entry(id)
+                .or_default()
+                .push((sample.time_s, offset));
+            if self.wgs84 {
+                let height = crate::geometry::ecef_to_geodetic(&sample.position).height_m;
+                self.baro_profile.push((height - offset, offset));
+            }
+        }
+        self.reference.push((id, sample));
     }
 
     /// Heights of the plots that reported pressure altitude: the same aircraft's ADS-B
@@ -340,7 +465,8 @@ impl ObservationsBuilder {
                 .map(|r| Series::build(r, oldest))
                 .collect(),
             reference: Series::build(self.reference, oldest),
-            targets: self.targets,
+            next_target: self.next_target,
+            names: self.names,
             untargeted: anonymous.iter().map(Vec::len).sum(),
             anonymous,
             codes: self.codes,
@@ -477,7 +603,7 @@ mod tests {
         }
         let o = b.finish(975.0);
         let r = &o.radars[0];
-        let times = &r.times[r.by_target[&0].clone()];
+        let times = &r.times[r.by_target.get(0).unwrap()];
         assert_eq!(times, [30.0, 50.0, 1000.0]);
     }
 }

@@ -496,6 +496,10 @@ impl Config {
         if raw.radar.is_empty() {
             return Err(invalid("radar", "at least one [[radar]] is required"));
         }
+        // The buffer keeps a plot's radar in 16 bits.
+        if raw.radar.len() > usize::from(u16::MAX) {
+            return Err(invalid("radar", "at most 65 535 radars"));
+        }
         let mut seen = HashSet::new();
         let mut radars = Vec::with_capacity(raw.radar.len());
         for (i, r) in raw.radar.into_iter().enumerate() {

@@ -10,17 +10,14 @@
 //! removes them, and a plain weighted solve on the inliers gives the estimate and its
 //! covariance.
 
-use std::collections::HashMap;
-use std::ops::Range;
-
 use nalgebra::{
     DMatrix, DVector, Matrix2, Matrix2x3, Matrix3, Matrix6, Matrix6x2, SMatrix, Vector2, Vector3,
 };
 
-use crate::alignment::{Observations, Segment, align};
+use crate::alignment::{Groups, Observations, PlotSample, Segment, align};
 use crate::config::{Config, RegistrationConfig, Weighting};
 use crate::domain::params::{BiasCovariance, BiasVector, N_PARAMS, Param};
-use crate::geometry::{Frame, Located, east_north_projection};
+use crate::geometry::{Frame, Located, SiteGeometry, east_north_projection};
 use crate::registration::noise::{Component, LinkSums, Piece, VarianceSums};
 
 type Matrix2x12 = SMatrix<f64, 2, 12>;
@@ -33,11 +30,15 @@ const CAUCHY_C2: f64 = 9.0;
 /// moving well-posed solutions.
 const DAMPING: f64 = 1e-12;
 const MAX_ITERATIONS: usize = 40;
+/// Re-gating rounds of the plain solve: the inliers settle in one or two.
+const GATE_ROUNDS: usize = 4;
 /// Convergence: the Gauss-Newton step is below this fraction of every unknown's sigma.
-const CONVERGED_STEP: f64 = 1e-8;
+const CONVERGED_STEP: f64 = 1e-4;
 /// Below this step (in sigmas) the line search tries the full step only.
 const NEAR_STEP: f64 = 1e-3;
-const ROBUST_STEP: f64 = 0.2;
+/// The robust start stops when its step would move a typical pair (whose share of the
+/// information is one over pairs per unknown) by less than this fraction of its noise.
+const ROBUST_SHIFT: f64 = 0.05;
 /// Pairs a link gives the noise estimate: a noise σ from 4 000 pairs is good to about 1 %.
 const VARIANCE_PAIRS: usize = 4000;
 
@@ -109,6 +110,8 @@ pub struct Outcome {
     pub converged: bool,
     /// Present for single-link, single-radar problems (sequential registration).
     pub chain: Option<ChainCovariance>,
+    /// Passes over every pair the adjustment made (the figure its time scales with).
+    pub passes: usize,
 }
 
 #[derive(Debug, Clone)]
@@ -135,17 +138,131 @@ struct LinkPairs {
     pairs: Vec<PairRef>,
     /// East/north projection per pair (wgs84 only).
     proj: Vec<Matrix2x3<f64>>,
-    /// Per pair, what does not change while the reference is fixed (empty otherwise).
-    cache: Vec<Option<PairCache>>,
+    /// Per pair, what one pass needs while the reference is fixed (empty otherwise).
+    fixed: Vec<Option<FixedPair>>,
 }
 
-/// The reference side of a pair against a fixed reference, and its weight, frozen for
-/// one stage of iterations: only the subject's position moves.
+/// A pair against a reference that does not move during the adjustment, reduced to what
+/// one pass needs, side by side in memory: the subject plot's measurement with its
+/// azimuth's sine and cosine (a pass rotates them by the azimuth bias instead of calling
+/// `sin_cos`), the reference position in the pair's east/north plane, and the pair's
+/// weight, frozen at the start, as its whitening: U upper triangular, UᵀU = S⁻¹.
 #[derive(Debug, Clone, Copy)]
-struct PairCache {
-    e: Matrix2x3<f64>,
-    p_ref: Vector3<f64>,
-    s_inv: Matrix2<f64>,
+struct FixedPair {
+    range_m: f64,
+    sin_az: f64,
+    cos_az: f64,
+    altitude_m: f64,
+    reference_en: Vector2<f64>,
+    whiten: Matrix2<f64>,
+}
+
+impl FixedPair {
+    fn new(sample: &PlotSample, pe: &PairEval) -> Option<FixedPair> {
+        let l = pe.s_inv.cholesky()?.l();
+        let (sin_az, cos_az) = sample.azimuth_rad.sin_cos();
+        Some(FixedPair {
+            range_m: sample.range_m,
+            sin_az,
+            cos_az,
+            altitude_m: sample.altitude_m,
+            reference_en: pe.reference_en,
+            whiten: l.transpose(),
+        })
+    }
+}
+
+/// One link's share of a pass: its 12×12 block (subject slots, then the reference
+/// radar's), the gradient, the figures, and which pairs lie within the χ² gate at the
+/// pass's biases.
+struct LinkSum {
+    a: Matrix12,
+    g: Vector12,
+    stats: LinkStats,
+    objective: f64,
+    inliers: Vec<bool>,
+    /// What re-gating at this pass's own inliers adds: the pairs that enter the gate
+    /// minus those that leave it (so a new gate needs no second pass).
+    moved: Moved,
+}
+
+/// The normal equations' change when a pass's own inliers become the gate.
+#[derive(Clone, Default)]
+struct Moved {
+    a: Matrix12,
+    g: Vector12,
+    objective: f64,
+}
+
+/// Where a pair's terms go: the normal equations of the gate in force, and/or the
+/// change to the gate at this pass's inliers (+1 entering, −1 leaving).
+#[derive(Clone, Copy)]
+struct Role {
+    kept: bool,
+    moved: f64,
+}
+
+impl Role {
+    /// `None` when the pair counts for neither.
+    fn of(kept: bool, inlier: bool, regating: bool) -> Option<Role> {
+        let moved = match (regating, kept, inlier) {
+            (true, true, false) => -1.0,
+            (true, false, true) => 1.0,
+            _ => 0.0,
+        };
+        (kept || moved != 0.0).then_some(Role { kept, moved })
+    }
+}
+
+impl Normal {
+    fn pairs(&self) -> usize {
+        self.links.iter().map(|l| l.pairs).sum()
+    }
+}
+
+impl LinkSum {
+    fn new(pairs: usize) -> LinkSum {
+        LinkSum {
+            a: Matrix12::zeros(),
+            g: Vector12::zeros(),
+            stats: LinkStats::default(),
+            objective: 0.0,
+            inliers: vec![false; pairs],
+            moved: Moved::default(),
+        }
+    }
+
+    /// One evaluated pair by the stage: the factor of its whitened residual (robust) or
+    /// the plain weighting, its objective term added where its role says.
+    fn weigh(
+        &mut self,
+        role: Role,
+        stage: Stage,
+        d2: f64,
+        r2_m2: f64,
+        weighting: Weighting,
+    ) -> f64 {
+        let (k, term) = match (stage, weighting) {
+            (Stage::Robust, _) => (
+                (1.0 / (1.0 + d2 / CAUCHY_C2)).sqrt(),
+                CAUCHY_C2 * (1.0 + d2 / CAUCHY_C2).ln(),
+            ),
+            (Stage::Plain, Weighting::Covariance) => (1.0, d2),
+            (Stage::Plain, Weighting::Unweighted) => (1.0, r2_m2),
+        };
+        if role.kept {
+            self.objective += term;
+        }
+        self.moved.objective += role.moved * term;
+        k
+    }
+
+    fn count(&mut self, gated: bool, r2_m2: f64, d2: f64) {
+        self.stats.pairs += 1;
+        self.stats.gated += usize::from(gated);
+        self.stats.sum_sq_m2 += r2_m2;
+        self.stats.chi2 += d2;
+    }
 }
 
 #[derive(Clone, Copy, PartialEq)]
@@ -155,8 +272,8 @@ enum Stage {
 }
 
 struct PairEval {
-    p_ref: Vector3<f64>,
-    e: Matrix2x3<f64>,
+    /// The reference position in the pair's east/north plane.
+    reference_en: Vector2<f64>,
     /// ∂r/∂(range, azimuth noise) of the subject plot and of the two reference samples
     /// (for reference data: ∂r/∂(east, north) position noise).
     a_s: Matrix2<f64>,
@@ -167,6 +284,20 @@ struct PairEval {
     s_inv: Matrix2<f64>,
     /// ∂r/∂(subject slots, reference slots).
     j: Matrix2x12,
+}
+
+/// A pair's east/north plane: the flat frame's own x/y (the first two rows, nothing to
+/// multiply), or the tangent plane at the reference position (wgs84).
+#[derive(Clone, Copy)]
+struct Plane<'p>(Option<&'p Matrix2x3<f64>>);
+
+impl Plane<'_> {
+    fn of<const C: usize>(&self, m: &SMatrix<f64, 3, C>) -> SMatrix<f64, 2, C> {
+        match self.0 {
+            Some(e) => e * m,
+            None => m.fixed_rows::<2>(0).into_owned(),
+        }
+    }
 }
 
 /// One noise source's influence on the free radars' normal equations.
@@ -233,13 +364,22 @@ impl NoiseInfluence {
     }
 }
 
+/// What [`Problem::single_covariance`] finds besides the chain covariance.
+struct SingleFigures {
+    covariance: DMatrix<f64>,
+    sensitivity: Vec<(usize, DMatrix<f64>)>,
+    condition: f64,
+    stats: LinkStats,
+    chi2_per_dof: f64,
+}
+
 /// The converged state a covariance is computed at.
 struct ChainInputs<'c> {
     params: &'c [BiasVector],
     pairs: &'c [LinkPairs],
     located: &'c [RadarLocated],
+    /// Inliers per link, by pair.
     flags: &'c [Vec<bool>],
-    info_inv: &'c DMatrix<f64>,
 }
 
 struct LinkContext<'l> {
@@ -255,6 +395,193 @@ struct Normal {
     cross: Vec<(usize, DMatrix<f64>)>,
     objective: f64,
     links: Vec<LinkStats>,
+    /// Per link, by pair: within the χ² gate at this pass's biases.
+    inliers: Vec<Vec<bool>>,
+    /// N, b and objective added when `inliers` become the gate.
+    moved: (DMatrix<f64>, DVector<f64>, f64),
+}
+
+/// One pass of a link against a fixed reference, in scalars: the subject plot located
+/// by rotating its precomputed azimuth sine and cosine (in the flat frame in closed form,
+/// `Located` and `jacobian` written out; on the ellipsoid through
+/// [`SiteGeometry::locate_from`]), whitened, into the upper triangle of the first `N`
+/// slots (range, azimuth, site east, north, and gain when it is estimated; the time slot
+/// never enters a frozen link).
+struct FixedPass<'p> {
+    site: &'p SiteGeometry,
+    bias: &'p BiasVector,
+    /// The true site under the bias.
+    site_m: Vector3<f64>,
+    sin_d: f64,
+    cos_d: f64,
+    inv_gain: f64,
+    range_offset_m: f64,
+    gate_chi2: f64,
+    unweighted: bool,
+    stage: Stage,
+    weighting: Weighting,
+}
+
+/// The upper triangle and gradient of `N` slots.
+struct Upper<const N: usize> {
+    a: [[f64; N]; N],
+    g: [f64; N],
+}
+
+impl<const N: usize> Upper<N> {
+    fn new() -> Self {
+        Upper {
+            a: [[0.0; N]; N],
+            g: [0.0; N],
+        }
+    }
+
+    /// Adds `scale` × one whitened pair: rows `jx`, `jy`, gradient terms `t`, less the
+    /// `radial` curvature correction.
+    fn add(&mut self, jx: &[f64; N], jy: &[f64; N], t: &[f64; N], radial: f64, scale: f64) {
+        for i in 0..N {
+            self.g[i] += scale * t[i];
+            for j in i..N {
+                self.a[i][j] += scale * (jx[i] * jx[j] + jy[i] * jy[j] - radial * t[i] * t[j]);
+            }
+        }
+    }
+
+    fn into_block(self, a: &mut Matrix12, g: &mut Vector12) {
+        for i in 0..N {
+            g[i] = self.g[i];
+            for j in i..N {
+                a[(i, j)] = self.a[i][j];
+                a[(j, i)] = self.a[i][j];
+            }
+        }
+    }
+}
+
+impl FixedPass<'_> {
+    /// Residual and ∂position/∂(range offset, azimuth, site east, site north, gain) of
+    /// one pair in its plane; `None` when the plot cannot be located.
+    fn residual(
+        &self,
+        fp: &FixedPair,
+        proj: Option<&Matrix2x3<f64>>,
+    ) -> Option<(Vector2<f64>, [Vector2<f64>; 5])> {
+        // sin/cos(az − δaz) from sin/cos(az).
+        let st = fp.sin_az * self.cos_d - fp.cos_az * self.sin_d;
+        let ct = fp.cos_az * self.cos_d + fp.sin_az * self.sin_d;
+        let rho = (fp.range_m - self.range_offset_m) * self.inv_gain;
+        match proj {
+            None => {
+                if rho.is_nan() || rho <= 0.0 {
+                    return None;
+                }
+                let r = Vector2::new(
+                    self.site_m.x + rho * st - fp.reference_en.x,
+                    self.site_m.y + rho * ct - fp.reference_en.y,
+                );
+                let d_range = Vector2::new(st, ct) * self.inv_gain;
+                Some((
+                    r,
+                    [
+                        -d_range,
+                        Vector2::new(-rho * ct, rho * st),
+                        Vector2::new(1.0, 0.0),
+                        Vector2::new(0.0, 1.0),
+                        -d_range * rho,
+                    ],
+                ))
+            }
+            Some(e) => {
+                let ls = self
+                    .site
+                    .locate_from(&self.site_m, rho, st, ct, fp.altitude_m)?;
+                let js = e * ls.jacobian(self.site, self.bias);
+                let position: Vector2<f64> = e * ls.position;
+                Some((
+                    position - fp.reference_en,
+                    std::array::from_fn(|i| js.column(i).into_owned()),
+                ))
+            }
+        }
+    }
+
+    fn run<const N: usize>(&self, lp: &LinkPairs, keep: Option<&[bool]>, sum: &mut LinkSum) {
+        let mut kept = Upper::<N>::new();
+        let mut moved = Upper::<N>::new();
+        for (pi, (pair, fp)) in lp.pairs.iter().zip(&lp.fixed).enumerate() {
+            let dropped = keep.is_some_and(|k| !k[pi]);
+            let Some((fp, (r, cols))) = fp
+                .as_ref()
+                .and_then(|fp| Some((fp, self.residual(fp, lp.proj.get(pi))?)))
+            else {
+                sum.stats.rejected += usize::from(dropped);
+                continue;
+            };
+            let (a, b, c) = (fp.whiten[(0, 0)], fp.whiten[(0, 1)], fp.whiten[(1, 1)]);
+            let (w0, w1) = (a * r.x + b * r.y, c * r.y);
+            let d2 = w0 * w0 + w1 * w1;
+            let inlier = d2 <= self.gate_chi2;
+            sum.inliers[pi] = inlier;
+            sum.stats.rejected += usize::from(dropped);
+            let Some(role) = Role::of(!dropped, inlier, keep.is_some()) else {
+                continue;
+            };
+            let r2 = r.norm_squared();
+            if role.kept {
+                sum.count(pair.gated, r2, d2);
+            }
+            let k = sum.weigh(role, self.stage, d2, r2, self.weighting);
+            let (u, (e0, e1)) = if self.unweighted {
+                ((1.0, 0.0, 1.0), (r.x, r.y))
+            } else {
+                ((a * k, b * k, c * k), (w0 * k, w1 * k))
+            };
+            let mut jx = [0.0; N];
+            let mut jy = [0.0; N];
+            let mut t = [0.0; N];
+            for i in 0..N {
+                jx[i] = u.0 * cols[i].x + u.1 * cols[i].y;
+                jy[i] = u.2 * cols[i].y;
+                t[i] = jx[i] * e0 + jy[i] * e1;
+            }
+            // The Cauchy loss's curvature along the residual is below its weight
+            // (negative beyond d² = c²): Newton's term for it, clamped at zero, so the
+            // robust start converges like Newton, not like reweighting.
+            let radial = if self.stage == Stage::Robust && d2 > 0.0 {
+                let w = k * k;
+                (0.5 * w).min(2.0 * w * w * d2 / CAUCHY_C2) / (w * w * d2)
+            } else {
+                0.0
+            };
+            if role.kept {
+                kept.add(&jx, &jy, &t, radial, 1.0);
+            }
+            if role.moved != 0.0 {
+                moved.add(&jx, &jy, &t, radial, role.moved);
+            }
+        }
+        kept.into_block(&mut sum.a, &mut sum.g);
+        moved.into_block(&mut sum.moved.a, &mut sum.moved.g);
+    }
+}
+
+/// The inlier flags of the plain solve, per link by pair, and how many more times a
+/// pass may move them.
+struct Gate {
+    flags: Vec<Vec<bool>>,
+    rounds_left: usize,
+}
+
+impl Gate {
+    /// Takes a pass's inliers as the gate while re-gating is allowed; whether it moved.
+    fn update(&mut self, inliers: &[Vec<bool>]) -> bool {
+        if self.rounds_left == 0 || self.flags == inliers {
+            return false;
+        }
+        self.rounds_left -= 1;
+        self.flags = inliers.to_vec();
+        true
+    }
 }
 
 /// One adjustment problem over a fixed set of links and free radars.
@@ -307,20 +634,30 @@ impl<'a> Problem<'a> {
         &self.config.registration
     }
 
-    /// Locates every plot of the radars the links touch; fixed radars are taken from
-    /// `previous` when given (their biases do not change during a solve).
-    fn locate(
-        &self,
-        params: &[BiasVector],
-        previous: Option<&[RadarLocated]>,
-    ) -> Vec<RadarLocated> {
+    /// The radars the links touch; with `pairs`, only through links that a pass
+    /// evaluates in full (not frozen against a fixed reference).
+    fn touched(&self, pairs: Option<&[LinkPairs]>) -> Vec<bool> {
         let mut needed = vec![false; self.config.radars.len()];
-        for l in &self.links {
+        for (li, l) in self.links.iter().enumerate() {
+            if pairs.is_some_and(|p| !p[li].fixed.is_empty()) {
+                continue;
+            }
             needed[l.subject] = true;
             if let Source::Radar(r) = l.reference {
                 needed[r] = true;
             }
         }
+        needed
+    }
+
+    /// Locates every plot of the `needed` radars; fixed radars are taken from
+    /// `previous` when given (their biases do not change during a solve).
+    fn locate(
+        &self,
+        params: &[BiasVector],
+        previous: Option<&[RadarLocated]>,
+        needed: &[bool],
+    ) -> Vec<RadarLocated> {
         (0..self.config.radars.len())
             .map(|r| {
                 if !needed[r] {
@@ -348,7 +685,7 @@ impl<'a> Problem<'a> {
         }
     }
 
-    fn reference_times(&self, source: Source) -> (&[f64], &HashMap<u32, Range<usize>>) {
+    fn reference_times(&self, source: Source) -> (&[f64], &Groups) {
         match source {
             Source::Radar(r) => (&self.obs.radars[r].times, &self.obs.radars[r].by_target),
             Source::Reference => (&self.obs.reference.times, &self.obs.reference.by_target),
@@ -373,14 +710,11 @@ impl<'a> Problem<'a> {
         let max_gap = self.reg().max_gap_s;
         let subject = &self.obs.radars[link.subject];
         let (ref_times, ref_index) = self.reference_times(link.reference);
-        for (target, srange) in &subject.by_target {
-            let Some(rrange) = ref_index.get(target) else {
-                continue;
-            };
-            let gated = self.obs.gated.contains(&(link.subject, *target))
-                || matches!(link.reference, Source::Radar(r) if self.obs.gated.contains(&(r, *target)));
+        for (target, srange, rrange) in subject.by_target.common(ref_index) {
+            let gated = self.obs.gated.contains(&(link.subject, target))
+                || matches!(link.reference, Source::Radar(r) if self.obs.gated.contains(&(r, target)));
             let times = &ref_times[rrange.clone()];
-            for s in srange.clone() {
+            for s in srange {
                 let tau = subject.samples[s].time_s + shift_s;
                 if let Some(seg) = align(times, tau, max_gap) {
                     let seg = Segment {
@@ -452,29 +786,10 @@ impl<'a> Problem<'a> {
         located: &[RadarLocated],
         pair: &PairRef,
         proj: Option<&Matrix2x3<f64>>,
-        cache: Option<&Option<PairCache>>,
     ) -> Option<PairEval> {
         let link = ctx.link;
         let subject_cfg = &self.config.radars[link.subject];
         let ls = located[link.subject][pair.s]?;
-        if let Some(cached) = cache {
-            let c = cached.as_ref()?;
-            let r = c.e * (ls.position - c.p_ref);
-            let mut j = Matrix2x12::zeros();
-            j.fixed_view_mut::<2, 6>(0, 0)
-                .copy_from(&(c.e * ls.jacobian(&subject_cfg.site, &params[link.subject])));
-            return Some(PairEval {
-                a_s: Matrix2::zeros(),
-                a_r0: Matrix2::zeros(),
-                a_r1: Matrix2::zeros(),
-                p_ref: c.p_ref,
-                e: c.e,
-                d2: r.dot(&(c.s_inv * r)),
-                r,
-                s_inv: c.s_inv,
-                j,
-            });
-        }
         let seg = pair.seg;
         let (t0, t1) = (ctx.ref_times[seg.k0], ctx.ref_times[seg.k1]);
         let tau = self.obs.radars[link.subject].samples[pair.s].time_s + ctx.shift;
@@ -483,15 +798,13 @@ impl<'a> Problem<'a> {
         } else {
             ((tau - t0) / (t1 - t0), t1 - t0)
         };
-        let e = proj
-            .copied()
-            .unwrap_or_else(|| Matrix2x3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0));
+        let plane = Plane(proj);
         // Reference side: position, covariance and Jacobian at the subject's instant.
         let noise_partials = |l: &Located, gain: f64| {
             let mut d = nalgebra::Matrix3x2::zeros();
             d.set_column(0, &(l.d_range / gain));
             d.set_column(1, &l.d_azimuth);
-            e * d
+            plane.of(&d)
         };
         let (p_ref, cov_ref, j_ref, v_ref, a_r0, a_r1) = match link.reference {
             Source::Radar(r) => {
@@ -524,24 +837,24 @@ impl<'a> Problem<'a> {
                 )
             }
         };
-        let r: Vector2<f64> = e * (ls.position - p_ref);
+        let r: Vector2<f64> = plane.of(&(ls.position - p_ref));
         let cov_s = ls.covariance(subject_cfg.range_sigma_m, subject_cfg.azimuth_sigma_rad);
-        let s_cov: Matrix2<f64> = e * (cov_s + cov_ref) * e.transpose();
+        let s_cov: Matrix2<f64> = plane.of(&plane.of(&(cov_s + cov_ref)).transpose());
         let s_inv = s_cov.try_inverse()?;
         let mut j = Matrix2x12::zeros();
         j.fixed_view_mut::<2, 6>(0, 0)
-            .copy_from(&(e * ls.jacobian(&subject_cfg.site, &params[link.subject])));
-        j.fixed_view_mut::<2, 6>(0, 6).copy_from(&(-(e * j_ref)));
+            .copy_from(&plane.of(&ls.jacobian(&subject_cfg.site, &params[link.subject])));
+        j.fixed_view_mut::<2, 6>(0, 6)
+            .copy_from(&(-plane.of(&j_ref)));
         // Reported = true time + offset: a late subject clock meets the reference track
         // at an earlier instant.
-        let v: Vector2<f64> = e * v_ref;
+        let v: Vector2<f64> = plane.of(&v_ref);
         if v.iter().all(|x| x.is_finite()) {
             j.set_column(Param::TimeOffset.slot(), &v);
             j.set_column(6 + Param::TimeOffset.slot(), &(-v));
         }
         Some(PairEval {
-            p_ref,
-            e,
+            reference_en: plane.of(&p_ref),
             a_s: noise_partials(&ls, 1.0 + params[link.subject][Param::RangeGain.slot()]),
             a_r0,
             a_r1,
@@ -562,6 +875,11 @@ impl<'a> Problem<'a> {
         }
     }
 
+    /// One pass over every pair at `params`: the normal equations of `stage` over the
+    /// pairs `gate` keeps, and which pairs lie within the χ² gate at `params` (the next
+    /// gate, without another pass). Links frozen against a fixed reference take the fused
+    /// path ([`Self::fixed_link`]); the others, and every link when `with_cross`, are
+    /// evaluated in full.
     fn accumulate(
         &self,
         params: &[BiasVector],
@@ -578,58 +896,27 @@ impl<'a> Problem<'a> {
             cross: Vec::new(),
             objective: 0.0,
             links: Vec::with_capacity(self.links.len()),
+            inliers: Vec::with_capacity(self.links.len()),
+            moved: (DMatrix::zeros(n, n), DVector::zeros(n), 0.0),
         };
         for (li, link) in self.links.iter().enumerate() {
-            let ctx = self.link_context(li, params);
-            let mut a = Matrix12::zeros();
-            let mut g = Vector12::zeros();
-            let mut stats = LinkStats::default();
             let lp = &pairs[li];
-            let full = with_cross
-                || matches!(link.reference, Source::Radar(r) if self.blocks[r].is_some());
-            for (pi, pair) in lp.pairs.iter().enumerate() {
-                if gate.is_some_and(|g| !g[li][pair.s]) {
-                    stats.rejected += 1;
-                    continue;
-                }
-                let cache = if with_cross { None } else { lp.cache.get(pi) };
-                let Some(pe) = self.eval_pair(&ctx, params, located, pair, lp.proj.get(pi), cache)
-                else {
-                    continue;
-                };
-                stats.pairs += 1;
-                stats.gated += usize::from(pair.gated);
-                stats.sum_sq_m2 += pe.r.norm_squared();
-                stats.chi2 += pe.d2;
-                let (w, robust) = match (stage, self.weighting) {
-                    (Stage::Robust, _) => {
-                        normal.objective += CAUCHY_C2 * (1.0 + pe.d2 / CAUCHY_C2).ln();
-                        (pe.s_inv, 1.0 / (1.0 + pe.d2 / CAUCHY_C2))
-                    }
-                    (Stage::Plain, Weighting::Covariance) => {
-                        normal.objective += pe.d2;
-                        (pe.s_inv, 1.0)
-                    }
-                    (Stage::Plain, Weighting::Unweighted) => {
-                        normal.objective += pe.r.norm_squared();
-                        (Matrix2::identity(), 1.0)
-                    }
-                };
-                let w = w * robust;
-                if full {
-                    let wj = w * pe.j;
-                    a += pe.j.transpose() * wj;
-                    g += wj.transpose() * pe.r;
-                } else {
-                    // A fixed reference needs only the subject's block.
-                    let js = pe.j.fixed_columns::<6>(0);
-                    let wjs = w * js;
-                    let mut block = a.fixed_view_mut::<6, 6>(0, 0);
-                    block += js.transpose() * wjs;
-                    let mut gs = g.fixed_rows_mut::<6>(0);
-                    gs += wjs.transpose() * pe.r;
-                }
-            }
+            let keep = gate.map(|g| g[li].as_slice());
+            let sum = if !with_cross && !lp.fixed.is_empty() {
+                self.fixed_link(li, params, lp, stage, keep)
+            } else {
+                self.full_link(li, params, lp, located, stage, keep, with_cross)
+            };
+            let LinkSum {
+                a,
+                g,
+                stats,
+                objective,
+                inliers,
+                moved,
+            } = sum;
+            normal.objective += objective;
+            normal.moved.2 += moved.objective;
             // Scatter the 12×12 link block into the unknowns.
             let maps = [
                 self.slot_map(link.subject),
@@ -643,8 +930,10 @@ impl<'a> Problem<'a> {
                 .collect();
             for &(k, gi) in &global {
                 normal.b[gi] += g[k];
+                normal.moved.1[gi] += moved.g[k];
                 for &(l, gj) in &global {
                     normal.n[(gi, gj)] += a[(k, l)];
+                    normal.moved.0[(gi, gj)] += moved.a[(k, l)];
                 }
             }
             if with_cross {
@@ -677,8 +966,116 @@ impl<'a> Problem<'a> {
                 }
             }
             normal.links.push(stats);
+            normal.inliers.push(inliers);
         }
         normal
+    }
+
+    /// A link evaluated in full: both sides located at `params`, weights afresh.
+    #[allow(clippy::too_many_arguments)]
+    fn full_link(
+        &self,
+        li: usize,
+        params: &[BiasVector],
+        lp: &LinkPairs,
+        located: &[RadarLocated],
+        stage: Stage,
+        keep: Option<&[bool]>,
+        with_cross: bool,
+    ) -> LinkSum {
+        let link = &self.links[li];
+        let ctx = self.link_context(li, params);
+        let gate_chi2 = self.reg().gate_chi2;
+        let mut sum = LinkSum::new(lp.pairs.len());
+        let full =
+            with_cross || matches!(link.reference, Source::Radar(r) if self.blocks[r].is_some());
+        for (pi, pair) in lp.pairs.iter().enumerate() {
+            let dropped = keep.is_some_and(|k| !k[pi]);
+            sum.stats.rejected += usize::from(dropped);
+            let Some(pe) = self.eval_pair(&ctx, params, located, pair, lp.proj.get(pi)) else {
+                continue;
+            };
+            let inlier = pe.d2 <= gate_chi2;
+            sum.inliers[pi] = inlier;
+            let Some(role) = Role::of(!dropped, inlier, keep.is_some()) else {
+                continue;
+            };
+            let r2 = pe.r.norm_squared();
+            if role.kept {
+                sum.count(pair.gated, r2, pe.d2);
+            }
+            let robust = sum.weigh(role, stage, pe.d2, r2, self.weighting).powi(2);
+            let w = match (stage, self.weighting) {
+                (Stage::Plain, Weighting::Unweighted) => Matrix2::identity(),
+                _ => pe.s_inv * robust,
+            };
+            let (a, g) = if full {
+                let wj = w * pe.j;
+                (pe.j.transpose() * wj, wj.transpose() * pe.r)
+            } else {
+                // A fixed reference needs only the subject's block.
+                let js = pe.j.fixed_columns::<6>(0);
+                let wjs = w * js;
+                let mut a = Matrix12::zeros();
+                let mut g = Vector12::zeros();
+                a.fixed_view_mut::<6, 6>(0, 0)
+                    .copy_from(&(js.transpose() * wjs));
+                g.fixed_rows_mut::<6>(0)
+                    .copy_from(&(wjs.transpose() * pe.r));
+                (a, g)
+            };
+            if role.kept {
+                sum.a += a;
+                sum.g += g;
+            }
+            if role.moved != 0.0 {
+                sum.moved.a += a * role.moved;
+                sum.moved.g += g * role.moved;
+            }
+        }
+        sum
+    }
+
+    /// A link against a fixed reference in one fused pass per pair: locate the subject
+    /// plot (rotating its precomputed azimuth sine and cosine), residual, Jacobian,
+    /// whitened, into the subject's 6×6 block; no allocation beyond the inlier flags.
+    fn fixed_link(
+        &self,
+        li: usize,
+        params: &[BiasVector],
+        lp: &LinkPairs,
+        stage: Stage,
+        keep: Option<&[bool]>,
+    ) -> LinkSum {
+        let link = &self.links[li];
+        let cfg = &self.config.radars[link.subject];
+        let bias = &params[link.subject];
+        let (sin_d, cos_d) = bias[Param::AzimuthOffset.slot()].sin_cos();
+        let site = cfg
+            .site
+            .shifted(bias[Param::SiteEast.slot()], bias[Param::SiteNorth.slot()]);
+        let gain = 1.0 + bias[Param::RangeGain.slot()];
+        let range_offset_m = bias[Param::RangeOffset.slot()];
+        let pass = FixedPass {
+            site: &cfg.site,
+            bias,
+            site_m: site,
+            sin_d,
+            cos_d,
+            inv_gain: 1.0 / gain,
+            range_offset_m,
+            gate_chi2: self.reg().gate_chi2,
+            unweighted: stage == Stage::Plain && self.weighting == Weighting::Unweighted,
+            stage,
+            weighting: self.weighting,
+        };
+        let mut sum = LinkSum::new(lp.pairs.len());
+        if cfg.estimate.params().any(|p| p == Param::RangeGain) {
+            pass.run::<5>(lp, keep, &mut sum);
+        } else {
+            pass.run::<4>(lp, keep, &mut sum);
+        }
+        sum
     }
 
     fn apply(&self, params: &[BiasVector], delta: &DVector<f64>, scale: f64) -> Vec<BiasVector> {
@@ -693,79 +1090,86 @@ impl<'a> Problem<'a> {
         out
     }
 
-    /// Inlier flags per link, indexed by subject plot: the pair's squared Mahalanobis
-    /// distance within the gate.
-    fn gate_flags(
-        &self,
-        params: &[BiasVector],
-        pairs: &[LinkPairs],
-        located: &[RadarLocated],
-    ) -> Vec<Vec<bool>> {
-        let gate = self.reg().gate_chi2;
-        pairs
-            .iter()
-            .enumerate()
-            .map(|(li, lp)| {
-                let ctx = self.link_context(li, params);
-                let mut flags = vec![false; self.obs.radars[ctx.link.subject].len()];
-                for (pi, p) in lp.pairs.iter().enumerate() {
-                    flags[p.s] = self
-                        .eval_pair(&ctx, params, located, p, lp.proj.get(pi), lp.cache.get(pi))
-                        .is_some_and(|pe| pe.d2 <= gate);
-                }
-                flags
-            })
-            .collect()
-    }
-
-    /// Iterates Gauss-Newton with a backtracking line search to convergence.
+    /// Iterates Gauss-Newton with a backtracking line search to convergence, from
+    /// `normal`, this stage's pass at `params`; returns whether it converged and the last
+    /// pass (at the final `params` but for the last, pass-free step within tolerance).
+    ///
+    /// With a `gate`, every pass also re-gates: the inliers a pass finds at its biases
+    /// are the next pass's, so the gate and the solution settle together instead of a
+    /// full solve per gate (the fixed point is the same: the plain minimum over the
+    /// pairs within the gate at that minimum). Converged when the step is below
+    /// tolerance and the gate no longer changes.
+    #[allow(clippy::too_many_arguments)]
     fn iterate(
         &self,
         params: &mut Vec<BiasVector>,
         pairs: &mut Vec<LinkPairs>,
+        located: &mut Vec<RadarLocated>,
         stage: Stage,
-        gate: Option<&[Vec<bool>]>,
-    ) -> bool {
-        let mut located = self.locate(params, None);
-        // The accepted trial's normal equations are the next iteration's.
-        let mut normal = self.accumulate(params, pairs, &located, stage, gate, false);
+        mut gate: Option<&mut Gate>,
+        mut normal: Normal,
+        passes: &mut usize,
+    ) -> (bool, Normal) {
+        let needed = self.touched(Some(pairs));
+        let tolerance = match stage {
+            // The robust pass only has to start the gate from the right place: stop
+            // once its step moves a typical pair by a small fraction of its noise.
+            Stage::Robust => {
+                ROBUST_SHIFT * (normal.pairs() as f64 / self.n_unknowns.max(1) as f64).sqrt()
+            }
+            Stage::Plain => CONVERGED_STEP,
+        };
         for _ in 0..MAX_ITERATIONS {
+            let regated = gate
+                .as_deref_mut()
+                .is_some_and(|g| g.update(&normal.inliers));
+            if regated {
+                // The same pass under its own inliers: the new gate's normal equations.
+                let (n, b, objective) = std::mem::replace(
+                    &mut normal.moved,
+                    (DMatrix::zeros(0, 0), DVector::zeros(0), 0.0),
+                );
+                normal.n += n;
+                normal.b += b;
+                normal.objective += objective;
+            }
             let Some(delta) = scaled_solve(&normal.n, &normal.b) else {
-                return false;
+                return (false, normal);
             };
             // Step in units of each unknown's own uncertainty.
-            let tolerance = match stage {
-                // The robust pass only has to start the gate from the right place.
-                Stage::Robust => ROBUST_STEP,
-                Stage::Plain => CONVERGED_STEP,
-            };
             let step = scaled_norm(&normal.n, &delta);
-            if step < tolerance {
-                return true;
+            if step < tolerance && !regated {
+                // The last step costs no pass to take: within tolerance its Gauss-Newton
+                // step is right, and noise-free data meet their exact solution.
+                *params = self.apply(params, &delta, -1.0);
+                *located = self.locate(params, Some(located), &needed);
+                return (true, normal);
             }
             // Close to the minimum the full Gauss-Newton step is right, and a step that
-            // does not lower the objective only meets rounding: no point in halving.
-            let tries = if step < NEAR_STEP { 1 } else { 6 };
+            // does not lower the objective only meets rounding: no point in halving. A
+            // new gate changes the objective itself: its first step is taken as is.
+            let tries = if step < NEAR_STEP || regated { 1 } else { 6 };
             let mut scale = 1.0;
             let mut accepted = false;
             for _ in 0..tries {
                 let trial = self.apply(params, &delta, -scale);
-                let trial_located = self.locate(&trial, Some(&located));
+                let trial_located = self.locate(&trial, Some(located), &needed);
                 // A time offset moves the alignment itself; otherwise the pairs stay.
                 let realigned = self
                     .estimates_time
                     .then(|| self.build_pairs(&trial, &trial_located));
+                *passes += 1;
                 let t = self.accumulate(
                     &trial,
                     realigned.as_deref().unwrap_or(pairs),
                     &trial_located,
                     stage,
-                    gate,
+                    gate.as_deref().map(|g| g.flags.as_slice()),
                     false,
                 );
-                if t.objective <= normal.objective {
+                if regated || t.objective <= normal.objective {
                     *params = trial;
-                    located = trial_located;
+                    *located = trial_located;
                     if let Some(p) = realigned {
                         *pairs = p;
                     }
@@ -777,42 +1181,34 @@ impl<'a> Problem<'a> {
             }
             if !accepted {
                 // No descent left within floating-point precision: at the minimum.
-                return true;
+                return (true, normal);
             }
         }
-        false
+        (false, normal)
     }
 
-    /// Freezes the reference side of every pair whose reference does not move (a fixed
-    /// radar or reference data, no time offset being estimated).
-    fn refresh_cache(
-        &self,
-        params: &[BiasVector],
-        pairs: &mut [LinkPairs],
-        located: &[RadarLocated],
-    ) {
+    /// Freezes the reference side and the weight of every pair whose reference does not
+    /// move (a fixed radar or reference data, no time offset being estimated).
+    fn freeze(&self, params: &[BiasVector], pairs: &mut [LinkPairs], located: &[RadarLocated]) {
         for (li, link) in self.links.iter().enumerate() {
             let fixed = match link.reference {
                 Source::Radar(r) => self.blocks[r].is_none(),
                 Source::Reference => true,
             };
             let lp = &mut pairs[li];
-            lp.cache.clear();
+            lp.fixed.clear();
             if !fixed || self.estimates_time {
                 continue;
             }
             let ctx = self.link_context(li, params);
-            lp.cache = lp
+            let samples = &self.obs.radars[link.subject].samples;
+            lp.fixed = lp
                 .pairs
                 .iter()
                 .enumerate()
                 .map(|(pi, pair)| {
-                    self.eval_pair(&ctx, params, located, pair, lp.proj.get(pi), None)
-                        .map(|pe| PairCache {
-                            e: pe.e,
-                            p_ref: pe.p_ref,
-                            s_inv: pe.s_inv,
-                        })
+                    let pe = self.eval_pair(&ctx, params, located, pair, lp.proj.get(pi))?;
+                    FixedPair::new(&samples[pair.s], &pe)
                 })
                 .collect();
         }
@@ -821,23 +1217,70 @@ impl<'a> Problem<'a> {
     /// Robust pass, χ² gate, plain re-solve on the inliers, covariance.
     pub fn solve(&self, initial: &[BiasVector], upstream: Option<Upstream>) -> Outcome {
         let mut params = initial.to_vec();
-        let located = self.locate(&params, None);
-        let mut pairs = self.build_pairs(&params, &located);
+        let touched = self.touched(None);
+        let start = self.locate(&params, None, &touched);
+        let mut pairs = self.build_pairs(&params, &start);
         // Weights and the fixed reference side, frozen for the whole adjustment; the final
         // covariance is computed afresh at the solution.
-        self.refresh_cache(&params, &mut pairs, &located);
-        self.iterate(&mut params, &mut pairs, Stage::Robust, None);
-        let mut converged = false;
-        let mut flags = self.gate_flags(&params, &pairs, &self.locate(&params, Some(&located)));
-        for _ in 0..4 {
-            converged = self.iterate(&mut params, &mut pairs, Stage::Plain, Some(&flags));
-            let next = self.gate_flags(&params, &pairs, &self.locate(&params, Some(&located)));
-            if next == flags {
-                break;
-            }
-            flags = next;
+        self.freeze(&params, &mut pairs, &start);
+        let mut located = self.locate(&params, Some(&start), &self.touched(Some(&pairs)));
+        let mut passes = 1;
+        let first = self.accumulate(&params, &pairs, &located, Stage::Robust, None, false);
+        let (_, mut normal) = self.iterate(
+            &mut params,
+            &mut pairs,
+            &mut located,
+            Stage::Robust,
+            None,
+            first,
+            &mut passes,
+        );
+        // The robust pass's last evaluation is the first gate.
+        let mut gate = Gate {
+            flags: std::mem::take(&mut normal.inliers),
+            rounds_left: GATE_ROUNDS - 1,
+        };
+        passes += 1;
+        let first = self.accumulate(
+            &params,
+            &pairs,
+            &located,
+            Stage::Plain,
+            Some(&gate.flags),
+            false,
+        );
+        let (converged, _) = self.iterate(
+            &mut params,
+            &mut pairs,
+            &mut located,
+            Stage::Plain,
+            Some(&mut gate),
+            first,
+            &mut passes,
+        );
+        let flags = gate.flags;
+        let located = self.locate(&params, Some(&start), &touched);
+        passes += 1;
+        if let Some(subject) = self.single_subject() {
+            let at = ChainInputs {
+                params: &params,
+                pairs: &pairs,
+                located: &located,
+                flags: &flags,
+            };
+            let (figures, chain) = self.single_covariance(subject, &at, upstream);
+            return Outcome {
+                params,
+                covariance: figures.covariance,
+                sensitivity: figures.sensitivity,
+                condition: figures.condition,
+                links: vec![figures.stats],
+                chi2_per_dof: figures.chi2_per_dof,
+                converged,
+                chain: Some(chain),
+                passes,
+            };
         }
-        let located = self.locate(&params, Some(&located));
         let normal = self.accumulate(&params, &pairs, &located, Stage::Plain, Some(&flags), true);
         let n_pairs: usize = normal.links.iter().map(|l| l.pairs).sum();
         let chi2: f64 = normal.links.iter().map(|l| l.chi2).sum();
@@ -854,20 +1297,10 @@ impl<'a> Problem<'a> {
             pairs: &pairs,
             located: &located,
             flags: &flags,
-            info_inv: &info_inv,
         };
         let noise = self.noise_influence(&at);
         let mut covariance = &info_inv * noise.meat(self) * &info_inv;
         covariance *= chi2_per_dof.max(1.0);
-        let chain = self.single_subject().map(|subject| {
-            let upstream = upstream.and_then(|u| {
-                sensitivity
-                    .iter()
-                    .find(|(r, _)| *r == u.radar)
-                    .map(|(_, h)| (u, self.radar_rows(subject, h)))
-            });
-            self.chain_covariance(subject, &at, &noise, &covariance, upstream)
-        });
         Outcome {
             params,
             covariance,
@@ -876,7 +1309,8 @@ impl<'a> Problem<'a> {
             links: normal.links,
             chi2_per_dof,
             converged,
-            chain,
+            chain: None,
+            passes,
         }
     }
 
@@ -884,7 +1318,7 @@ impl<'a> Problem<'a> {
     /// every radar at `params` (nothing solved): the noise estimate's input. One
     /// evaluation per pair, of at most [`VARIANCE_PAIRS`] evenly spread pairs a link.
     pub fn variance_at(&self, params: &[BiasVector]) -> VarianceSums {
-        let located = self.locate(params, None);
+        let located = self.locate(params, None, &self.touched(None));
         let pairs = self.build_pairs(params, &located);
         let gate = self.reg().gate_chi2;
         let mut variance = VarianceSums::default();
@@ -894,8 +1328,7 @@ impl<'a> Problem<'a> {
             let mut sums = LinkSums::new(link_components(link));
             let stride = lp.pairs.len().div_ceil(VARIANCE_PAIRS).max(1);
             for (pi, pair) in lp.pairs.iter().enumerate().step_by(stride) {
-                let Some(pe) = self.eval_pair(&ctx, params, &located, pair, lp.proj.get(pi), None)
-                else {
+                let Some(pe) = self.eval_pair(&ctx, params, &located, pair, lp.proj.get(pi)) else {
                     continue;
                 };
                 if pe.d2 <= gate {
@@ -979,11 +1412,10 @@ impl<'a> Problem<'a> {
                 },
             ];
             for (pi, pair) in lp.pairs.iter().enumerate() {
-                if !at.flags[li][pair.s] {
+                if !at.flags[li][pi] {
                     continue;
                 }
-                let Some(pe) =
-                    self.eval_pair(&ctx, at.params, at.located, pair, lp.proj.get(pi), None)
+                let Some(pe) = self.eval_pair(&ctx, at.params, at.located, pair, lp.proj.get(pi))
                 else {
                     continue;
                 };
@@ -1026,52 +1458,160 @@ impl<'a> Problem<'a> {
         NoiseInfluence { u, noise }
     }
 
-    /// The chained estimate's absolute covariance: this link's noise, the reference's
-    /// uncertainty carried through ∂estimate/∂reference bias, and their correlation where
-    /// the reference's plots served both its own estimate and this one.
-    fn chain_covariance(
+    /// One radar against a fixed source (sequential registration), in one streaming
+    /// pass at the solution: the normal equations with fresh weights, the cross terms to
+    /// the reference radar's slots, and every plot's noise influence, the subject's
+    /// plots each in its one pair, the reference's summed over the consecutive pairs
+    /// that share it (pairs run in time order per target) and folded in as soon as no
+    /// later pair can use it; no vector per plot beyond the subject's sensitivity.
+    fn single_covariance(
         &self,
         subject: usize,
         at: &ChainInputs,
-        noise: &NoiseInfluence,
-        local: &DMatrix<f64>,
-        upstream: Option<(Upstream, Matrix6<f64>)>,
-    ) -> ChainCovariance {
-        // Only the subject is free: −N⁻¹ uₚ in its six slots.
-        let n_inv = self.radar_covariance(subject, at.info_inv);
-        let to_slots = |g: &Influence| -> Matrix6x2<f64> {
-            g.blocks
-                .iter()
-                .filter(|(radar, _)| *radar == subject)
-                .map(|(_, block)| -(n_inv * block))
-                .sum()
+        upstream: Option<Upstream>,
+    ) -> (SingleFigures, ChainCovariance) {
+        let link = &self.links[0];
+        let ctx = self.link_context(0, at.params);
+        let lp = &at.pairs[0];
+        let noise_of = |r: usize| {
+            let c = &self.config.radars[r];
+            Matrix2::new(
+                c.range_sigma_m.powi(2),
+                0.0,
+                0.0,
+                c.azimuth_sigma_rad.powi(2),
+            )
         };
-        let sensitivity: PlotSensitivity = noise.u[subject].iter().map(to_slots).collect();
-        let mut covariance = self.radar_covariance(subject, local);
-        if let Some((up, h)) = &upstream {
-            covariance += h * up.covariance * h.transpose();
-            if let Some(up_sens) = up.sensitivity {
-                let r_noise = noise.noise[up.radar];
-                let cross: Matrix6<f64> = noise.u[up.radar]
-                    .iter()
-                    .zip(up_sens)
-                    .filter(|(g, _)| !g.blocks.is_empty())
-                    .map(|(g, gr)| to_slots(g) * r_noise * gr.transpose())
-                    .sum::<Matrix6<f64>>()
-                    * h.transpose();
-                covariance += cross + cross.transpose();
+        let subject_noise = noise_of(subject);
+        let reference_noise = |k: usize| match link.reference {
+            Source::Radar(r) => noise_of(r),
+            Source::Reference => {
+                Matrix2::identity() * self.obs.reference.samples[k].sigma_m.powi(2)
+            }
+        };
+        let up_sensitivity = upstream.and_then(|u| u.sensitivity);
+        let mut stats = LinkStats::default();
+        let mut a = Matrix6::zeros();
+        let mut cross = Matrix6::zeros();
+        let mut meat = Matrix6::zeros();
+        // Σ over the reference's plots of u Σ gᵀ, g its own estimate's sensitivity.
+        let mut shared = Matrix6::zeros();
+        let mut sensitivity: PlotSensitivity =
+            vec![Matrix6x2::zeros(); self.obs.radars[subject].len()];
+        let mut open: Vec<(usize, Matrix6x2<f64>)> = Vec::with_capacity(4);
+        let mut fold = |k: usize, u: &Matrix6x2<f64>, meat: &mut Matrix6<f64>| {
+            let sigma = reference_noise(k);
+            *meat += u * sigma * u.transpose();
+            if let Some(g) = up_sensitivity.and_then(|s| s.get(k)) {
+                shared += u * sigma * g.transpose();
+            }
+        };
+        for (pi, pair) in lp.pairs.iter().enumerate() {
+            if !at.flags[0][pi] {
+                stats.rejected += 1;
+                continue;
+            }
+            let Some(pe) = self.eval_pair(&ctx, at.params, at.located, pair, lp.proj.get(pi))
+            else {
+                continue;
+            };
+            stats.pairs += 1;
+            stats.gated += usize::from(pair.gated);
+            stats.sum_sq_m2 += pe.r.norm_squared();
+            stats.chi2 += pe.d2;
+            let w = match self.weighting {
+                Weighting::Covariance => pe.s_inv,
+                Weighting::Unweighted => Matrix2::identity(),
+            };
+            let js = pe.j.fixed_columns::<6>(0);
+            let jw: Matrix6x2<f64> = js.transpose() * w;
+            a += jw * js;
+            cross += jw * pe.j.fixed_columns::<6>(6);
+            let u_s = jw * pe.a_s;
+            meat += u_s * subject_noise * u_s.transpose();
+            sensitivity[pair.s] = u_s;
+            let (k0, k1) = (pair.seg.k0, pair.seg.k1);
+            let mut i = 0;
+            while i < open.len() {
+                if open[i].0 == k0 || open[i].0 == k1 {
+                    i += 1;
+                } else {
+                    let (k, u) = open.swap_remove(i);
+                    fold(k, &u, &mut meat);
+                }
+            }
+            for (k, a_r) in [(k0, pe.a_r0), (k1, pe.a_r1)] {
+                let u = jw * a_r;
+                match open.iter_mut().find(|(q, _)| *q == k) {
+                    Some((_, acc)) => *acc += u,
+                    None => open.push((k, u)),
+                }
             }
         }
-        ChainCovariance {
-            covariance,
-            sensitivity,
+        // Folded in index order: the sum does not depend on the open list's order.
+        open.sort_by_key(|(k, _)| *k);
+        for (k, u) in open {
+            fold(k, &u, &mut meat);
         }
+        // Into the unknowns.
+        let map = self.slot_map(subject);
+        let unknowns: Vec<(usize, usize)> = (0..N_PARAMS)
+            .filter_map(|slot| map[slot].map(|u| (slot, u)))
+            .collect();
+        let n = self.n_unknowns;
+        let mut info = DMatrix::zeros(n, n);
+        let mut meat_u = DMatrix::zeros(n, n);
+        let mut cross_u = DMatrix::zeros(n, N_PARAMS);
+        for &(si, ui) in &unknowns {
+            for &(sj, uj) in &unknowns {
+                info[(ui, uj)] = a[(si, sj)];
+                meat_u[(ui, uj)] = meat[(si, sj)];
+            }
+            for slot in 0..N_PARAMS {
+                cross_u[(ui, slot)] = cross[(si, slot)];
+            }
+        }
+        let dof = (2 * stats.pairs).saturating_sub(n).max(1);
+        let chi2_per_dof = stats.chi2 / dof as f64;
+        let (info_inv, condition) = scaled_inverse(&info);
+        let mut covariance = &info_inv * meat_u * &info_inv;
+        covariance *= chi2_per_dof.max(1.0);
+        let reference_sensitivity: Vec<(usize, DMatrix<f64>)> = match link.reference {
+            Source::Radar(r) => vec![(r, -(&info_inv * cross_u))],
+            Source::Reference => Vec::new(),
+        };
+        let n_inv = self.radar_covariance(subject, &info_inv);
+        for g in &mut sensitivity {
+            *g = -(n_inv * *g);
+        }
+        let mut absolute = self.radar_covariance(subject, &covariance);
+        if let Some(up) = upstream
+            && let Some((_, s)) = reference_sensitivity.iter().find(|(r, _)| *r == up.radar)
+        {
+            let h = self.radar_rows(subject, s);
+            absolute += h * up.covariance * h.transpose();
+            let c = -(n_inv * shared) * h.transpose();
+            absolute += c + c.transpose();
+        }
+        (
+            SingleFigures {
+                covariance,
+                sensitivity: reference_sensitivity,
+                condition,
+                stats,
+                chi2_per_dof,
+            },
+            ChainCovariance {
+                covariance: absolute,
+                sensitivity,
+            },
+        )
     }
 
     /// The information matrix Σ Jᵀ S⁻¹ J of every pair at `params`: with noise-free data
     /// at the true biases, its inverse is the Cramér-Rao bound.
     pub fn information(&self, params: &[BiasVector]) -> DMatrix<f64> {
-        let located = self.locate(params, None);
+        let located = self.locate(params, None, &self.touched(None));
         let pairs = self.build_pairs(params, &located);
         let weighted = Problem {
             weighting: Weighting::Covariance,
@@ -1242,6 +1782,7 @@ mod tests {
         let problem = Problem::new(&config, &obs, vec![link], &[1], Weighting::Covariance);
         let out = problem.solve(&[BiasVector::zeros(); 2], None);
         assert!(out.converged);
+        assert!(out.passes <= 8, "{} passes", out.passes);
         assert_eq!(out.links[0].pairs, 150);
         assert_eq!(out.links[0].rejected, 0);
         for i in 0..4 {
@@ -1271,7 +1812,12 @@ mod tests {
         let problem = Problem::new(&config, &obs, vec![link], &[1], Weighting::Covariance);
         let out = problem.solve(&[BiasVector::zeros(); 2], None);
         assert_eq!(out.links[0].rejected, 1);
-        assert!((out.params[1][0] - truth[0]).abs() < 1e-6);
+        // Converged to 1e-4 of a sigma (about 5 m here): the outlier moves nothing.
+        assert!(
+            (out.params[1][0] - truth[0]).abs() < 1e-3,
+            "{:?}",
+            out.params[1]
+        );
     }
 
     #[test]

@@ -446,9 +446,11 @@ fn graph(config: &Config, obs: &Observations) -> Graph {
 }
 
 fn shares_targets(obs: &Observations, a: usize, b: usize) -> bool {
-    let (a, b) = (&obs.radars[a].by_target, &obs.radars[b].by_target);
-    let (small, large) = if a.len() < b.len() { (a, b) } else { (b, a) };
-    small.keys().any(|k| large.contains_key(k))
+    obs.radars[a]
+        .by_target
+        .common(&obs.radars[b].by_target)
+        .next()
+        .is_some()
 }
 
 /// Status from the figures of one adjustment.

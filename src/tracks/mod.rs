@@ -406,17 +406,14 @@ pub fn quality(config: &Config, obs: &Observations, biases: &[BiasVector]) -> Qu
     for s in 0..config.radars.len() {
         for r in 0..s {
             let (subject, reference) = (&obs.radars[s], &obs.radars[r]);
-            for (target, srange) in &subject.by_target {
-                let Some(rrange) = reference.by_target.get(target) else {
-                    continue;
-                };
+            for (target, srange, rrange) in subject.by_target.common(&reference.by_target) {
                 let ref_samples = &reference.samples[rrange.clone()];
                 let times = &reference.times[rrange.clone()];
                 for p in &subject.samples[srange.clone()] {
                     let Some(seg) = align(times, p.time_s, max_gap) else {
                         continue;
                     };
-                    targets.insert(*target);
+                    targets.insert(target);
                     for (biases, out) in [(&zero[..], &mut raw), (biases, &mut corrected)] {
                         let loc = |radar: usize, q: &crate::alignment::PlotSample| {
                             config.radars[radar]
