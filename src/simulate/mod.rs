@@ -56,6 +56,8 @@ pub struct Simulation {
     pub radar: Vec<SimRadar>,
     #[serde(default)]
     pub target: Vec<TargetSpec>,
+    /// Generated traffic: many aircraft circling over an area (a scale scenario).
+    pub traffic: Option<TrafficSpec>,
     pub trajectories: Option<TrajectorySpec>,
     pub reference: Option<ReferenceSpec>,
     /// Bias changes during the scenario.
@@ -189,6 +191,56 @@ pub struct TargetSpec {
     #[serde(default)]
     pub start_s: f64,
     pub end_s: Option<f64>,
+}
+
+/// `[simulation.traffic]`: `aircraft` targets named `a0`, `a1`, …, placed uniformly
+/// over the box (plane coordinates, as [`TargetSpec`]) with a uniform heading, flying
+/// constant-rate turns so the density over the area stays the same for any duration.
+/// Seeded by `simulation.seed`: the same scenario gives the same traffic.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrafficSpec {
+    pub aircraft: usize,
+    pub x_min_m: f64,
+    pub x_max_m: f64,
+    pub y_min_m: f64,
+    pub y_max_m: f64,
+    #[serde(default = "default_speed")]
+    pub speed_mps: f64,
+    #[serde(default = "default_traffic_turn")]
+    pub turn_rate_deg_s: f64,
+}
+
+fn default_speed() -> f64 {
+    230.0
+}
+fn default_traffic_turn() -> f64 {
+    0.3
+}
+
+impl TrafficSpec {
+    fn targets(&self, seed: u64) -> Vec<TargetSpec> {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed ^ 0x7472_6166_6669_63);
+        (0..self.aircraft)
+            .map(|i| TargetSpec {
+                id: format!("a{i}"),
+                kind: "turning".into(),
+                x_m: rng.gen_range(self.x_min_m..=self.x_max_m),
+                y_m: rng.gen_range(self.y_min_m..=self.y_max_m),
+                heading_deg: rng.gen_range(0.0..360.0),
+                speed_mps: self.speed_mps,
+                altitude_m: rng.gen_range(3000.0..12000.0),
+                // Half turn left, half right.
+                turn_rate_deg_s: if i % 2 == 0 {
+                    self.turn_rate_deg_s
+                } else {
+                    -self.turn_rate_deg_s
+                },
+                start_s: 0.0,
+                end_s: None,
+            })
+            .collect()
+    }
 }
 
 fn straight() -> String {
@@ -341,9 +393,21 @@ impl Scenario {
         let sim = table
             .remove("simulation")
             .ok_or_else(|| bad("missing [simulation] table".into()))?;
-        let simulation: Simulation = sim
+        let mut simulation: Simulation = sim
             .try_into()
             .map_err(|e: toml::de::Error| bad(format!("simulation: {e}")))?;
+        if let Some(traffic) = &simulation.traffic {
+            let ok = traffic.x_min_m <= traffic.x_max_m
+                && traffic.y_min_m <= traffic.y_max_m
+                && traffic.speed_mps > 0.0;
+            if !ok {
+                return Err(bad(
+                    "simulation.traffic: the box needs min <= max and a positive speed".into(),
+                ));
+            }
+            let generated = traffic.targets(simulation.seed);
+            simulation.target.extend(generated);
+        }
         for c in &simulation.change {
             if config.radar_index(&c.radar).is_none() {
                 return Err(bad(format!(
