@@ -549,6 +549,91 @@ fn realism(name: &str, case: &str, runs: u64, mode: Mode) {
     }
 }
 
+/// Resident and peak resident memory of this process, bytes.
+fn memory() -> (u64, u64) {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    let field = |name: &str| {
+        status
+            .lines()
+            .find(|l| l.starts_with(name))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|v| v.parse::<u64>().ok())
+            .map_or(0, |kib| kib * 1024)
+    };
+    (field("VmRSS:"), field("VmHWM:"))
+}
+
+/// A registration run as the service makes it, over a full buffer: the plots and
+/// references of `dir` (as `gridlock simulate --out` writes them) read line by line
+/// into the service's own buffer, then snapshot, observations and registration, timed,
+/// with the buffer's resident memory per plot and the run's peak over it.
+fn speed(config_path: &str, dir: &str, mode: Mode, runs: u64) {
+    use gridlock::alignment::buffer::Buffer;
+    use gridlock::ingest::parse::Parser;
+    use std::io::BufRead;
+    let config = gridlock::config::Config::load(Path::new(config_path)).expect("config");
+    let parser = Parser::new(&config);
+    let (rss_empty, _) = memory();
+    let mut buffer = Buffer::new(&config);
+    let lines = |name: &str| {
+        let file = std::fs::File::open(Path::new(dir).join(name)).expect("input");
+        std::io::BufReader::new(file).lines().map(Result::unwrap)
+    };
+    let mut batch = Vec::new();
+    for line in lines("plots.ndjson") {
+        let p = parser.plot(&line).expect("plot");
+        buffer.advance(Some(p.time_s));
+        batch.push(p);
+        if batch.len() == 10_000 {
+            buffer.push_plots(std::mem::take(&mut batch));
+        }
+    }
+    buffer.push_plots(batch);
+    let refs: Vec<_> = lines("reference.ndjson")
+        .map(|l| parser.reference(&l).expect("reference"))
+        .collect();
+    buffer.push_references(refs);
+    let (rss_full, _) = memory();
+    let plots = buffer.len();
+    println!(
+        "{plots} plots, {} references buffered: {:.1} B resident per buffered plot",
+        buffer.reference_len(),
+        (rss_full - rss_empty) as f64 / plots as f64
+    );
+    for run in 0..runs {
+        // Peak from here on (Linux: writing 5 to clear_refs resets VmHWM).
+        let _ = std::fs::write("/proc/self/clear_refs", "5");
+        let started = std::time::Instant::now();
+        let snapshot = buffer.snapshot();
+        let obs = snapshot.observations(&config);
+        let collected = started.elapsed();
+        let solution = gridlock::registration::register_network(
+            &config,
+            &obs,
+            mode,
+            None,
+            &gridlock::registration::initial_priors(&config),
+        );
+        let total = started.elapsed();
+        drop(obs);
+        drop(snapshot);
+        let (_, peak) = memory();
+        let accepted = solution
+            .estimates
+            .iter()
+            .filter(|e| e.status == Status::Accepted)
+            .count();
+        println!(
+            "run {run}: {:.2} s ({:.2} s snapshot and observations, {:.2} s registration), {accepted}/{} accepted, peak {:.0} B per plot over the buffer",
+            total.as_secs_f64(),
+            collected.as_secs_f64(),
+            (total - collected).as_secs_f64(),
+            solution.estimates.len(),
+            peak.saturating_sub(rss_full) as f64 / plots as f64
+        );
+    }
+}
+
 fn main() {
     match std::env::args().nth(1).as_deref() {
         Some("efficiency") => efficiency(runs_arg(1000)),
@@ -589,6 +674,22 @@ fn main() {
                 mode,
             )
         }
+        Some("speed") => {
+            let args: Vec<String> = std::env::args().collect();
+            let value = |flag: &str| {
+                args.iter()
+                    .position(|a| a == flag)
+                    .and_then(|i| args.get(i + 1))
+                    .cloned()
+                    .unwrap_or_else(|| panic!("speed needs {flag}"))
+            };
+            let mode = if args.iter().any(|a| a == "--joint") {
+                Mode::Joint
+            } else {
+                Mode::Sequential
+            };
+            speed(&value("--config"), &value("--data"), mode, runs_arg(3))
+        }
         Some("changes") => {
             let number = |flag: &str, default: f64| {
                 std::env::args()
@@ -609,7 +710,7 @@ fn main() {
             )
         }
         _ => eprintln!(
-            "usage: evidence <efficiency|table1|consistency|frames|changes|realism> [--runs N] [--ramp S] [--step M] [--scenario NAME --case CASE [--joint] [--header]]"
+            "usage: evidence <efficiency|table1|consistency|frames|changes|realism|speed> [--runs N] [--ramp S] [--step M] [--scenario NAME --case CASE [--joint] [--header]] [--config FILE --data DIR (speed: gridlock simulate --out DIR)]"
         ),
     }
 }

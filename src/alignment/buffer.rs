@@ -277,6 +277,13 @@ impl Snapshot {
         let mut b = ObservationsBuilder::new(config.radars.len())
             .heights(config)
             .interned(self.target_bound);
+        let mut per_radar = vec![0; config.radars.len()];
+        for p in self.plots.iter().filter(|p| p.time_s >= self.from_s) {
+            if let Some(n) = per_radar.get_mut(usize::from(p.radar)) {
+                *n += 1;
+            }
+        }
+        b.reserve(&per_radar);
         for p in self.plots.iter().filter(|p| p.time_s >= self.from_s) {
             b.stored_plot(p);
         }

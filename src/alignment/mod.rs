@@ -9,7 +9,7 @@ pub mod associate;
 pub mod buffer;
 pub mod clock;
 
-use std::collections::{HashMap, HashSet};
+use rustc_hash::{FxHashMap as HashMap, FxHashSet as HashSet};
 use std::ops::Range;
 
 use nalgebra::Vector3;
@@ -264,6 +264,14 @@ impl ObservationsBuilder {
         self
     }
 
+    /// Room for `plots[r]` plots of each radar `r`: a builder fed a known set grows no
+    /// list by doubling.
+    pub fn reserve(&mut self, plots: &[usize]) {
+        for (list, &n) in self.radars.iter_mut().zip(plots) {
+            list.reserve_exact(n);
+        }
+    }
+
     fn intern(&mut self, name: &str) -> u32 {
         if let Some(&id) = self.index.get(name) {
             return id;
@@ -470,7 +478,7 @@ impl ObservationsBuilder {
             untargeted: anonymous.iter().map(Vec::len).sum(),
             anonymous,
             codes: self.codes,
-            gated: HashSet::new(),
+            gated: HashSet::default(),
         }
     }
 }
@@ -500,7 +508,33 @@ pub struct Segment {
 /// Aligns time `tau` (in the reference's reported time) against sorted `times`; indices
 /// are relative to the slice.
 pub fn align(times: &[f64], tau: f64, max_gap_s: f64) -> Option<Segment> {
-    let idx = times.partition_point(|t| *t <= tau);
+    align_at(times, times.partition_point(|t| *t <= tau), tau, max_gap_s)
+}
+
+/// [`align`] for times that never decrease: each search starts where the last ended,
+/// so aligning a whole track costs one walk over both, not a search per plot.
+#[derive(Debug, Clone, Copy)]
+pub struct Aligner<'t> {
+    times: &'t [f64],
+    next: usize,
+}
+
+impl<'t> Aligner<'t> {
+    pub fn new(times: &'t [f64]) -> Self {
+        Aligner { times, next: 0 }
+    }
+
+    /// `tau` at or after the previous call's.
+    pub fn at(&mut self, tau: f64, max_gap_s: f64) -> Option<Segment> {
+        while self.next < self.times.len() && self.times[self.next] <= tau {
+            self.next += 1;
+        }
+        align_at(self.times, self.next, tau, max_gap_s)
+    }
+}
+
+/// The alignment of `tau` given `idx`, the first sample after it.
+fn align_at(times: &[f64], idx: usize, tau: f64, max_gap_s: f64) -> Option<Segment> {
     if idx == 0 {
         return None;
     }
@@ -555,6 +589,15 @@ mod tests {
         assert_eq!(align(&t, -1.0, 12.0), None);
         assert_eq!(align(&t, 10.0, 12.0), None, "gap of 22 s is too long");
         assert_eq!(align(&t, 31.0, 12.0), None);
+    }
+
+    #[test]
+    fn the_aligner_walks_to_what_align_finds() {
+        let t = [0.0, 4.0, 8.0, 30.0, 31.0];
+        let mut walk = Aligner::new(&t);
+        for tau in [-1.0, 0.0, 1.0, 4.0, 4.0, 9.0, 10.0, 30.0, 30.5, 31.0, 40.0] {
+            assert_eq!(walk.at(tau, 12.0), align(&t, tau, 12.0), "{tau}");
+        }
     }
 
     #[test]

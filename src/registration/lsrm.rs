@@ -14,7 +14,7 @@ use nalgebra::{
     DMatrix, DVector, Matrix2, Matrix2x3, Matrix3, Matrix6, Matrix6x2, SMatrix, Vector2, Vector3,
 };
 
-use crate::alignment::{Groups, Observations, PlotSample, Segment, align};
+use crate::alignment::{Aligner, Groups, Observations, PlotSample, Segment};
 use crate::config::{Config, RegistrationConfig, Weighting};
 use crate::domain::params::{BiasCovariance, BiasVector, N_PARAMS, Param};
 use crate::geometry::{Frame, Located, SiteGeometry, east_north_projection};
@@ -71,7 +71,27 @@ pub struct LinkStats {
 
 /// ∂(a radar's six bias slots)/∂(range noise m, azimuth noise rad) of each of its plots:
 /// what a chained estimate needs to account for plots used twice.
-pub type PlotSensitivity = Vec<Matrix6x2<f64>>;
+/// Kept in single precision: it is kept for every plot of every registered radar until
+/// the run ends, and only ever enters a correlation term of a covariance.
+#[derive(Debug, Clone, Default)]
+pub struct PlotSensitivity(Vec<[f32; 12]>);
+
+impl PlotSensitivity {
+    fn of(full: &[Matrix6x2<f64>]) -> PlotSensitivity {
+        PlotSensitivity(
+            full.iter()
+                .map(|m| std::array::from_fn(|i| m[i] as f32))
+                .collect(),
+        )
+    }
+
+    /// Plot `k`'s, when it has one.
+    pub fn get(&self, k: usize) -> Option<Matrix6x2<f64>> {
+        self.0
+            .get(k)
+            .map(|m| Matrix6x2::from_iterator(m.iter().map(|v| f64::from(*v))))
+    }
+}
 
 /// The registered reference radar of a chained (sequential) estimate.
 #[derive(Debug, Clone, Copy)]
@@ -713,10 +733,10 @@ impl<'a> Problem<'a> {
         for (target, srange, rrange) in subject.by_target.common(ref_index) {
             let gated = self.obs.gated.contains(&(link.subject, target))
                 || matches!(link.reference, Source::Radar(r) if self.obs.gated.contains(&(r, target)));
-            let times = &ref_times[rrange.clone()];
+            let mut aligner = Aligner::new(&ref_times[rrange.clone()]);
             for s in srange {
                 let tau = subject.samples[s].time_s + shift_s;
-                if let Some(seg) = align(times, tau, max_gap) {
+                if let Some(seg) = aligner.at(tau, max_gap) {
                     let seg = Segment {
                         k0: seg.k0 + rrange.start,
                         k1: seg.k1 + rrange.start,
@@ -733,23 +753,41 @@ impl<'a> Problem<'a> {
         self.links
             .iter()
             .map(|link| {
-                let shift = Self::time_offset(params, link.reference)
-                    - params[link.subject][Param::TimeOffset.slot()];
-                let mut out = LinkPairs::default();
-                self.for_each_pair(link, shift, |p| out.pairs.push(p));
-                if self.config.frame == Frame::Wgs84 {
-                    out.proj = out
-                        .pairs
-                        .iter()
-                        .map(|p| {
-                            let at = self
-                                .reference_position(link.reference, located, p.seg.k0)
-                                .unwrap_or(self.config.radars[link.subject].site.origin);
-                            east_north_projection(Frame::Wgs84, &at)
-                        })
-                        .collect();
+                let pairs = self.link_pairs(link, params);
+                LinkPairs {
+                    proj: self.projections(link, &pairs, located),
+                    pairs,
+                    fixed: Vec::new(),
                 }
-                out
+            })
+            .collect()
+    }
+
+    fn link_pairs(&self, link: &Link, params: &[BiasVector]) -> Vec<PairRef> {
+        let shift = Self::time_offset(params, link.reference)
+            - params[link.subject][Param::TimeOffset.slot()];
+        let mut pairs = Vec::new();
+        self.for_each_pair(link, shift, |p| pairs.push(p));
+        pairs
+    }
+
+    /// Each pair's east/north plane on the ellipsoid (none in the flat frame).
+    fn projections(
+        &self,
+        link: &Link,
+        pairs: &[PairRef],
+        located: &[RadarLocated],
+    ) -> Vec<Matrix2x3<f64>> {
+        if self.config.frame != Frame::Wgs84 {
+            return Vec::new();
+        }
+        pairs
+            .iter()
+            .map(|p| {
+                let at = self
+                    .reference_position(link.reference, located, p.seg.k0)
+                    .unwrap_or(self.config.radars[link.subject].site.origin);
+                east_north_projection(Frame::Wgs84, &at)
             })
             .collect()
     }
@@ -1318,16 +1356,55 @@ impl<'a> Problem<'a> {
     /// every radar at `params` (nothing solved): the noise estimate's input. One
     /// evaluation per pair, of at most [`VARIANCE_PAIRS`] evenly spread pairs a link.
     pub fn variance_at(&self, params: &[BiasVector]) -> VarianceSums {
-        let located = self.locate(params, None, &self.touched(None));
-        let pairs = self.build_pairs(params, &located);
         let gate = self.reg().gate_chi2;
         let mut variance = VarianceSums::default();
+        // One link at a time, locating only the plots its chosen pairs use.
         for (li, link) in self.links.iter().enumerate() {
             let ctx = self.link_context(li, params);
-            let lp = &pairs[li];
+            let all = self.link_pairs(link, params);
+            let stride = all.len().div_ceil(VARIANCE_PAIRS).max(1);
+            let chosen: Vec<PairRef> = all.into_iter().step_by(stride).collect();
+            let mut wanted: Vec<Vec<bool>> = vec![Vec::new(); self.config.radars.len()];
+            let mut want = |radar: usize, k: usize| {
+                let mask = &mut wanted[radar];
+                if mask.is_empty() {
+                    *mask = vec![false; self.obs.radars[radar].len()];
+                }
+                mask[k] = true;
+            };
+            for p in &chosen {
+                want(link.subject, p.s);
+                if let Source::Radar(r) = link.reference {
+                    want(r, p.seg.k0);
+                    want(r, p.seg.k1);
+                }
+            }
+            let located: Vec<RadarLocated> = wanted
+                .iter()
+                .enumerate()
+                .map(|(r, mask)| {
+                    let site = &self.config.radars[r].site;
+                    let samples = &self.obs.radars[r].samples;
+                    std::sync::Arc::new(
+                        mask.iter()
+                            .zip(samples)
+                            .map(|(&w, p)| {
+                                w.then(|| {
+                                    site.locate(&params[r], p.range_m, p.azimuth_rad, p.altitude_m)
+                                })
+                                .flatten()
+                            })
+                            .collect(),
+                    )
+                })
+                .collect();
+            let lp = LinkPairs {
+                proj: self.projections(link, &chosen, &located),
+                pairs: chosen,
+                fixed: Vec::new(),
+            };
             let mut sums = LinkSums::new(link_components(link));
-            let stride = lp.pairs.len().div_ceil(VARIANCE_PAIRS).max(1);
-            for (pi, pair) in lp.pairs.iter().enumerate().step_by(stride) {
+            for (pi, pair) in lp.pairs.iter().enumerate() {
                 let Some(pe) = self.eval_pair(&ctx, params, &located, pair, lp.proj.get(pi)) else {
                     continue;
                 };
@@ -1496,8 +1573,7 @@ impl<'a> Problem<'a> {
         let mut meat = Matrix6::zeros();
         // Σ over the reference's plots of u Σ gᵀ, g its own estimate's sensitivity.
         let mut shared = Matrix6::zeros();
-        let mut sensitivity: PlotSensitivity =
-            vec![Matrix6x2::zeros(); self.obs.radars[subject].len()];
+        let mut sensitivity = vec![Matrix6x2::zeros(); self.obs.radars[subject].len()];
         let mut open: Vec<(usize, Matrix6x2<f64>)> = Vec::with_capacity(4);
         let mut fold = |k: usize, u: &Matrix6x2<f64>, meat: &mut Matrix6<f64>| {
             let sigma = reference_noise(k);
@@ -1584,6 +1660,7 @@ impl<'a> Problem<'a> {
         for g in &mut sensitivity {
             *g = -(n_inv * *g);
         }
+        let sensitivity = PlotSensitivity::of(&sensitivity);
         let mut absolute = self.radar_covariance(subject, &covariance);
         if let Some(up) = upstream
             && let Some((_, s)) = reference_sensitivity.iter().find(|(r, _)| *r == up.radar)

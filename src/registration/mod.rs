@@ -661,16 +661,54 @@ fn sequential(
 
     // Each slave against its best registered neighbour, largest pair count first.
     let mut tried = vec![vec![false; n]; n];
+    let workers = std::thread::available_parallelism().map_or(1, |w| w.get());
+    let mut ahead: std::collections::BTreeMap<(usize, usize), LinkResult> = Default::default();
     loop {
-        let best = (0..n)
+        let mut ranked: Vec<(usize, usize)> = (0..n)
             .filter(|&s| !registered[s])
             .flat_map(|s| (0..n).filter(|&r| registered[r]).map(move |r| (s, r)))
             .filter(|&(s, r)| !tried[s][r] && g.counts[s][r] >= min)
-            .max_by_key(|&(s, r)| (g.counts[s][r], std::cmp::Reverse((s, r))));
-        let Some((s, r)) = best else { break };
+            .collect();
+        ranked.sort_by_key(|&(s, r)| (std::cmp::Reverse(g.counts[s][r]), (s, r)));
+        let Some(&(s, r)) = ranked.first() else { break };
         tried[s][r] = true;
-        let LinkResult { est, sensitivity } =
-            register_one(config, obs, s, Source::Radar(r), &fixed);
+        let LinkResult { est, sensitivity } = match ahead.remove(&(s, r)) {
+            Some(done) => done,
+            None => {
+                // The pick and, on the other cores, the next subjects' best links: a link
+                // depends only on its registered reference, so a result computed ahead is
+                // the one the serial order computes when it reaches that link (and is
+                // dropped if the order picks another reference first).
+                let mut batch = vec![(s, r)];
+                for &(s2, r2) in &ranked[1..] {
+                    if batch.len() == workers {
+                        break;
+                    }
+                    if batch.iter().all(|&(b, _)| b != s2) && !ahead.contains_key(&(s2, r2)) {
+                        batch.push((s2, r2));
+                    }
+                }
+                let fixed = &fixed;
+                let mut results = std::thread::scope(|scope| {
+                    let handles: Vec<_> = batch
+                        .iter()
+                        .map(|&(bs, br)| {
+                            scope.spawn(move || {
+                                register_one(config, obs, bs, Source::Radar(br), fixed)
+                            })
+                        })
+                        .collect();
+                    handles
+                        .into_iter()
+                        .map(|h| h.join().expect("a registration thread panicked"))
+                        .collect::<Vec<_>>()
+                })
+                .into_iter();
+                let first = results.next().expect("the pick is in the batch");
+                ahead.extend(batch[1..].iter().copied().zip(results));
+                first
+            }
+        };
         if est.status == Status::Accepted {
             fixed[s] = Registered {
                 bias: est.bias,

@@ -686,6 +686,11 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
                     + b[Param::AzimuthOffset.slot()]
                     + noise * azimuth_sigma_rad * unit.sample(&mut rng))
                 .rem_euclid(TAU);
+                // Next to the site a negative range offset gives no plot, as no radar
+                // reports a range at or below zero (the service refuses one).
+                if range_m <= 0.0 {
+                    continue;
+                }
                 let primary =
                     ident.primary_only > 0.0 && id_rng.r#gen::<f64>() < ident.primary_only;
                 let height = match &sim.atmosphere {
