@@ -220,7 +220,7 @@ fn default_traffic_turn() -> f64 {
 
 impl TrafficSpec {
     fn targets(&self, seed: u64) -> Vec<TargetSpec> {
-        let mut rng = rand::rngs::StdRng::seed_from_u64(seed ^ 0x7472_6166_6669_63);
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed ^ 0x0074_7261_6666_6963);
         (0..self.aircraft)
             .map(|i| TargetSpec {
                 id: format!("a{i}"),
