@@ -53,12 +53,12 @@ fn bench(c: &mut Criterion) {
     group.sample_size(10);
 
     // Two radars 60 km apart, every target in common coverage: ~100 000 pairs for B.
-    let (config, obs) = prepare(&network(
-        &[(0.0, 0.0), (60_000.0, 0.0)],
-        110,
-        60_000.0,
-        3600.0,
-    ));
+    let pairwise = network(&[(0.0, 0.0), (60_000.0, 0.0)], 110, 60_000.0, 3600.0);
+    // The same scenario for scripts/lsrm_numpy.py (`gridlock simulate` it).
+    if let Ok(path) = std::env::var("GRIDLOCK_BENCH_DUMP") {
+        std::fs::write(path, &pairwise).unwrap();
+    }
+    let (config, obs) = prepare(&pairwise);
     let pairs = register(&config, &obs, Mode::Sequential, None).estimates[1].pairs;
     eprintln!("pairwise: {pairs} pairs");
     group.bench_function(format!("pairwise_{pairs}_pairs"), |b| {

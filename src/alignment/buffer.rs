@@ -7,7 +7,9 @@
 //! plots (only the open chunk is copied), so a registration over the whole window
 //! costs no second copy of it.
 
-use std::collections::{HashMap, VecDeque};
+use std::collections::VecDeque;
+
+use rustc_hash::FxHashMap as HashMap;
 use std::sync::Arc;
 
 use nalgebra::Vector3;
