@@ -24,11 +24,12 @@ def load(config_path, plots_path):
     config = tomllib.load(open(config_path, "rb"))
     sites = {r["id"]: (r["x_m"], r["y_m"], r["range_sigma_m"], np.radians(r["azimuth_sigma_deg"]))
              for r in config["radar"]}
-    cols = {}
+    cols, ids = {}, {}
     for line in open(plots_path):
         p = json.loads(line)
+        target = ids.setdefault(p["target"], len(ids))
         cols.setdefault(p["radar"], []).append(
-            (hash(p["target"]) & 0x7FFFFFFF, p["time"], p["range_m"], np.radians(p["azimuth_deg"])))
+            (target, p["time"], p["range_m"], np.radians(p["azimuth_deg"])))
     return sites, {r: np.array(v) for r, v in cols.items()}
 
 
@@ -36,8 +37,10 @@ def pair(a, b):
     """Indices into A (k0, k1), interpolation weight, and the B rows that pair."""
     oa = np.lexsort((a[:, 1], a[:, 0]))
     a = a[oa]
-    keys = a[:, 0] * 1e10 + (a[:, 1] - a[0, 1])
-    kb = b[:, 0] * 1e10 + (b[:, 1] - a[0, 1])
+    # One sorted key per sample: target, then time (targets 1e6 s apart).
+    t0 = a[:, 1].min()
+    keys = a[:, 0] * 1e6 + (a[:, 1] - t0)
+    kb = b[:, 0] * 1e6 + (b[:, 1] - t0)
     idx = np.searchsorted(keys, kb, side="right")
     ok = (idx > 0) & (idx < len(a))
     idx = np.where(ok, idx, 1)
