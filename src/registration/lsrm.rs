@@ -267,7 +267,7 @@ impl LinkSum {
                 (1.0 / (1.0 + d2 / CAUCHY_C2)).sqrt(),
                 CAUCHY_C2 * (1.0 + d2 / CAUCHY_C2).ln(),
             ),
-            (Stage::Plain, Weighting::Covariance) => (1.0, d2),
+            (Stage::Start, _) | (Stage::Plain, Weighting::Covariance) => (1.0, d2),
             (Stage::Plain, Weighting::Unweighted) => (1.0, r2_m2),
         };
         if role.kept {
@@ -287,6 +287,10 @@ impl LinkSum {
 
 #[derive(Clone, Copy, PartialEq)]
 enum Stage {
+    /// Least squares over every pair, to the robust stage's tolerance: from far away
+    /// (biases of hundreds of metres against the noise) the Cauchy loss weighs nearly
+    /// every pair down alike and creeps; the plain solve gets near in a few steps.
+    Start,
     Robust,
     Plain,
 }
@@ -1152,7 +1156,7 @@ impl<'a> Problem<'a> {
         let tolerance = match stage {
             // The robust pass only has to start the gate from the right place: stop
             // once its step moves a typical pair by a small fraction of its noise.
-            Stage::Robust => {
+            Stage::Start | Stage::Robust => {
                 ROBUST_SHIFT * (normal.pairs() as f64 / self.n_unknowns.max(1) as f64).sqrt()
             }
             Stage::Plain => CONVERGED_STEP,
@@ -1263,6 +1267,17 @@ impl<'a> Problem<'a> {
         self.freeze(&params, &mut pairs, &start);
         let mut located = self.locate(&params, Some(&start), &self.touched(Some(&pairs)));
         let mut passes = 1;
+        let first = self.accumulate(&params, &pairs, &located, Stage::Start, None, false);
+        self.iterate(
+            &mut params,
+            &mut pairs,
+            &mut located,
+            Stage::Start,
+            None,
+            first,
+            &mut passes,
+        );
+        passes += 1;
         let first = self.accumulate(&params, &pairs, &located, Stage::Robust, None, false);
         let (_, mut normal) = self.iterate(
             &mut params,
