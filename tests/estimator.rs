@@ -101,6 +101,28 @@ proptest! {
     }
 }
 
+/// Identical input, identical output to the bit: every std `HashMap` built in the run
+/// gets a new random seed, and links are solved on several threads; neither may show.
+#[test]
+fn registration_is_bit_identical_from_run_to_run() {
+    for name in ["five-radar", "five-radar-realistic", "wgs84-paris"] {
+        let s = scenario(name);
+        let out = s.run();
+        for mode in [Mode::Sequential, Mode::Joint] {
+            let run = || {
+                let obs = out.observations(&s.config);
+                let solution =
+                    register_network(&s.config, &obs, mode, None, &initial_priors(&s.config));
+                serde_json::to_string(&solution).unwrap()
+            };
+            let first = run();
+            for _ in 0..3 {
+                assert_eq!(run(), first, "{name} {mode:?}");
+            }
+        }
+    }
+}
+
 #[test]
 fn two_radar_estimate_is_within_three_sigma_in_both_modes() {
     let s = scenario("two-radar");
