@@ -277,6 +277,22 @@ impl LinkSum {
         k
     }
 
+    /// Adds one pair's block of the first `K` slots where its role says.
+    fn add<const K: usize>(&mut self, role: Role, a: &SMatrix<f64, K, K>, g: &SMatrix<f64, K, 1>) {
+        if role.kept {
+            let mut block = self.a.fixed_view_mut::<K, K>(0, 0);
+            block += a;
+            let mut rows = self.g.fixed_rows_mut::<K>(0);
+            rows += g;
+        }
+        if role.moved != 0.0 {
+            let mut block = self.moved.a.fixed_view_mut::<K, K>(0, 0);
+            block += a * role.moved;
+            let mut rows = self.moved.g.fixed_rows_mut::<K>(0);
+            rows += g * role.moved;
+        }
+    }
+
     fn count(&mut self, gated: bool, r2_m2: f64, d2: f64) {
         self.stats.pairs += 1;
         self.stats.gated += usize::from(gated);
@@ -421,8 +437,16 @@ struct Normal {
     links: Vec<LinkStats>,
     /// Per link, by pair: within the χ² gate at this pass's biases.
     inliers: Vec<Vec<bool>>,
-    /// N, b and objective added when `inliers` become the gate.
-    moved: (DMatrix<f64>, DVector<f64>, f64),
+    /// What `inliers` as the gate would change.
+    moved: GateChange,
+}
+
+/// N, b and the objective added when a pass's own inliers become the gate.
+#[derive(Default)]
+struct GateChange {
+    n: DMatrix<f64>,
+    b: DVector<f64>,
+    objective: f64,
 }
 
 /// One pass of a link against a fixed reference, in scalars: the subject plot located
@@ -939,7 +963,11 @@ impl<'a> Problem<'a> {
             objective: 0.0,
             links: Vec::with_capacity(self.links.len()),
             inliers: Vec::with_capacity(self.links.len()),
-            moved: (DMatrix::zeros(n, n), DVector::zeros(n), 0.0),
+            moved: GateChange {
+                n: DMatrix::zeros(n, n),
+                b: DVector::zeros(n),
+                objective: 0.0,
+            },
         };
         for (li, link) in self.links.iter().enumerate() {
             let lp = &pairs[li];
@@ -958,7 +986,7 @@ impl<'a> Problem<'a> {
                 moved,
             } = sum;
             normal.objective += objective;
-            normal.moved.2 += moved.objective;
+            normal.moved.objective += moved.objective;
             // Scatter the 12×12 link block into the unknowns.
             let maps = [
                 self.slot_map(link.subject),
@@ -972,10 +1000,10 @@ impl<'a> Problem<'a> {
                 .collect();
             for &(k, gi) in &global {
                 normal.b[gi] += g[k];
-                normal.moved.1[gi] += moved.g[k];
+                normal.moved.b[gi] += moved.g[k];
                 for &(l, gj) in &global {
                     normal.n[(gi, gj)] += a[(k, l)];
-                    normal.moved.0[(gi, gj)] += moved.a[(k, l)];
+                    normal.moved.n[(gi, gj)] += moved.a[(k, l)];
                 }
             }
             if with_cross {
@@ -1051,28 +1079,14 @@ impl<'a> Problem<'a> {
                 (Stage::Plain, Weighting::Unweighted) => Matrix2::identity(),
                 _ => pe.s_inv * robust,
             };
-            let (a, g) = if full {
+            if full {
                 let wj = w * pe.j;
-                (pe.j.transpose() * wj, wj.transpose() * pe.r)
+                sum.add(role, &(pe.j.transpose() * wj), &(wj.transpose() * pe.r));
             } else {
                 // A fixed reference needs only the subject's block.
                 let js = pe.j.fixed_columns::<6>(0);
                 let wjs = w * js;
-                let mut a = Matrix12::zeros();
-                let mut g = Vector12::zeros();
-                a.fixed_view_mut::<6, 6>(0, 0)
-                    .copy_from(&(js.transpose() * wjs));
-                g.fixed_rows_mut::<6>(0)
-                    .copy_from(&(wjs.transpose() * pe.r));
-                (a, g)
-            };
-            if role.kept {
-                sum.a += a;
-                sum.g += g;
-            }
-            if role.moved != 0.0 {
-                sum.moved.a += a * role.moved;
-                sum.moved.g += g * role.moved;
+                sum.add(role, &(js.transpose() * wjs), &(wjs.transpose() * pe.r));
             }
         }
         sum
@@ -1167,13 +1181,10 @@ impl<'a> Problem<'a> {
                 .is_some_and(|g| g.update(&normal.inliers));
             if regated {
                 // The same pass under its own inliers: the new gate's normal equations.
-                let (n, b, objective) = std::mem::replace(
-                    &mut normal.moved,
-                    (DMatrix::zeros(0, 0), DVector::zeros(0), 0.0),
-                );
-                normal.n += n;
-                normal.b += b;
-                normal.objective += objective;
+                let change = std::mem::take(&mut normal.moved);
+                normal.n += change.n;
+                normal.b += change.b;
+                normal.objective += change.objective;
             }
             let Some(delta) = scaled_solve(&normal.n, &normal.b) else {
                 return (false, normal);
@@ -1537,17 +1548,22 @@ impl<'a> Problem<'a> {
                 if src == n_radars {
                     Matrix2::identity()
                 } else {
-                    let c = &self.config.radars[src];
-                    Matrix2::new(
-                        c.range_sigma_m.powi(2),
-                        0.0,
-                        0.0,
-                        c.azimuth_sigma_rad.powi(2),
-                    )
+                    self.plot_noise(src)
                 }
             })
             .collect();
         NoiseInfluence { u, noise }
+    }
+
+    /// A radar's plot noise covariance, (range m, azimuth rad).
+    fn plot_noise(&self, radar: usize) -> Matrix2<f64> {
+        let c = &self.config.radars[radar];
+        Matrix2::new(
+            c.range_sigma_m.powi(2),
+            0.0,
+            0.0,
+            c.azimuth_sigma_rad.powi(2),
+        )
     }
 
     /// One radar against a fixed source (sequential registration), in one streaming
@@ -1565,18 +1581,9 @@ impl<'a> Problem<'a> {
         let link = &self.links[0];
         let ctx = self.link_context(0, at.params);
         let lp = &at.pairs[0];
-        let noise_of = |r: usize| {
-            let c = &self.config.radars[r];
-            Matrix2::new(
-                c.range_sigma_m.powi(2),
-                0.0,
-                0.0,
-                c.azimuth_sigma_rad.powi(2),
-            )
-        };
-        let subject_noise = noise_of(subject);
+        let subject_noise = self.plot_noise(subject);
         let reference_noise = |k: usize| match link.reference {
-            Source::Radar(r) => noise_of(r),
+            Source::Radar(r) => self.plot_noise(r),
             Source::Reference => {
                 Matrix2::identity() * self.obs.reference.samples[k].sigma_m.powi(2)
             }
