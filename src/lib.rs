@@ -27,7 +27,9 @@
 //!      from flight levels, and association of plots without an address.
 //!    - [`registration`]: the weighted LSRM adjustment, the network modes, the noise
 //!      estimated from the residuals and bias-change detection.
-//!    - [`storage`]: runs and estimates as typed SQLite rows.
+//!    - [`storage`]: runs and estimates as typed rows, SQLite or PostgreSQL; the
+//!      leadership lease and run notices on PostgreSQL.
+//!    - [`cluster`]: which instance leads (stores runs), from PostgreSQL's advisory lock.
 //!    - [`tracks`]: corrected live tracks (Kalman), the split-distance figure.
 //!    - [`simulate`]: scenarios, rotating-antenna plots, real trajectory replay.
 //! 5. [`pipeline`]: the tasks that own mutable state: the consumer (buffer and tracks),
@@ -42,6 +44,7 @@ pub mod alignment;
 pub mod api;
 pub mod asterix;
 pub mod cli;
+pub mod cluster;
 pub mod config;
 pub mod domain;
 pub mod geometry;

@@ -13,6 +13,7 @@ const LAYERS: &[&[&str]] = &[
     &["alignment"],
     &["registration"],
     &["storage"],
+    &["cluster"],
     &["tracks"],
     &["simulate"],
     &["pipeline"],

@@ -15,6 +15,44 @@ pub struct ErrorBody {
     pub index: Option<usize>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub field: Option<String>,
+    /// A run asked of a follower: the leader to ask instead (null while there is none).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub leader: Option<Option<String>>,
+    /// Readiness refused: this instance's place in the cluster.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub cluster: Option<ClusterBody>,
+}
+
+impl ErrorBody {
+    pub fn new(error: String) -> ErrorBody {
+        ErrorBody {
+            error,
+            index: None,
+            field: None,
+            leader: None,
+            cluster: None,
+        }
+    }
+}
+
+/// This instance in the cluster (`GET /api/v1/cluster`).
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct ClusterBody {
+    pub instance: String,
+    pub role: crate::cluster::Role,
+    /// The leader's epoch (this instance's own while it leads).
+    pub epoch: i64,
+    /// The leader as this instance knows it.
+    pub leader: Option<String>,
+    /// The newest run whose estimates this instance serves.
+    pub last_run: Option<i64>,
+}
+
+/// Ready, with the instance's place in the cluster.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Ready {
+    pub status: &'static str,
+    pub cluster: ClusterBody,
 }
 
 #[derive(Debug, Serialize, ToSchema)]

@@ -23,6 +23,7 @@ use utoipa::OpenApi;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
+use crate::cluster::Cluster;
 use crate::domain::RadarIdx;
 use crate::domain::params::Param;
 use crate::infra::auth::Principal;
@@ -64,6 +65,8 @@ pub struct ApiState {
     pub runs: Runs,
     /// Stored runs and history, read-only.
     pub store: storage::Reader,
+    /// This instance's role, epoch and leader.
+    pub cluster: Cluster,
     /// Live events for `/api/v1/tracks/stream`.
     pub events: broadcast::Sender<StreamEvent>,
     pub reload: Arc<dyn Reload>,
@@ -98,7 +101,9 @@ pub enum AppError {
     #[error("method not allowed on this endpoint")]
     MethodNotAllowed,
     #[error("not ready: the database cannot store registration runs")]
-    NotReady(String),
+    NotReady(String, Box<ClusterBody>),
+    #[error("{0}")]
+    NotLeader(String, Option<String>),
     #[error("{message}")]
     Forbidden {
         message: String,
@@ -128,7 +133,8 @@ impl AppError {
             AppError::NotFound(_) | AppError::BadRequest(_) => "bad_request",
             AppError::Unauthorized => "unauthenticated",
             AppError::MethodNotAllowed => "method_not_allowed",
-            AppError::NotReady(_) => "not_ready",
+            AppError::NotReady(..) => "not_ready",
+            AppError::NotLeader(..) => "not_leader",
             AppError::Forbidden { .. } => "forbidden",
             AppError::Internal(_) => "internal",
         }
@@ -165,7 +171,12 @@ struct ApiPath<T>(T);
 
 impl From<PipelineError> for AppError {
     fn from(e: PipelineError) -> Self {
-        AppError::Internal(e.to_string())
+        match e {
+            PipelineError::NotLeader { ref leader, .. } => {
+                AppError::NotLeader(e.to_string(), leader.clone())
+            }
+            e => AppError::Internal(e.to_string()),
+        }
     }
 }
 
@@ -179,10 +190,11 @@ impl IntoResponse for AppError {
             AppError::Overloaded => StatusCode::SERVICE_UNAVAILABLE,
             AppError::Unauthorized => StatusCode::UNAUTHORIZED,
             AppError::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
-            AppError::NotReady(detail) => {
+            AppError::NotReady(detail, _) => {
                 tracing::warn!(%detail, "not ready");
                 StatusCode::SERVICE_UNAVAILABLE
             }
+            AppError::NotLeader(..) => StatusCode::CONFLICT,
             AppError::Forbidden { .. } => StatusCode::FORBIDDEN,
             AppError::Internal(detail) => {
                 tracing::error!(%detail, "internal error");
@@ -199,17 +211,21 @@ impl IntoResponse for AppError {
                 error: message.clone(),
                 index: Some(*index),
                 field: field.clone(),
+                ..ErrorBody::new(String::new())
             },
             AppError::Forbidden { message, index, .. } => ErrorBody {
-                error: message.clone(),
                 index: *index,
-                field: None,
+                ..ErrorBody::new(message.clone())
             },
-            other => ErrorBody {
-                error: other.to_string(),
-                index: None,
-                field: None,
+            AppError::NotLeader(message, leader) => ErrorBody {
+                leader: Some(leader.clone()),
+                ..ErrorBody::new(message.clone())
             },
+            AppError::NotReady(_, cluster) => ErrorBody {
+                cluster: Some((**cluster).clone()),
+                ..ErrorBody::new(self.to_string())
+            },
+            other => ErrorBody::new(other.to_string()),
         };
         let mut response = (status, Json(body)).into_response();
         if matches!(self, AppError::Overloaded) {
@@ -232,6 +248,7 @@ fn documented_routes() -> OpenApiRouter<ApiState> {
         .routes(routes!(dashboard))
         .routes(routes!(healthz))
         .routes(routes!(readyz))
+        .routes(routes!(cluster))
         .routes(routes!(metrics::metrics))
         .routes(routes!(openapi_json))
         .routes(routes!(post_plots))
@@ -345,13 +362,39 @@ async fn healthz() -> Json<Health> {
 }
 
 #[utoipa::path(get, path = "/readyz", tag = "meta",
-    responses((status = 200, description = "Ready: the database can store runs", body = Health), (status = 503, description = "Not ready: the database file is gone or takes no writes", body = ErrorBody)))]
-async fn readyz(State(store): State<storage::Reader>) -> Result<Json<Health>, AppError> {
-    store
-        .ping()
-        .await
-        .map_err(|e| AppError::NotReady(e.to_string()))?;
-    Ok(Json(Health { status: "ready" }))
+    responses((status = 200, description = "Ready: the database can store runs; with this instance's place in the cluster", body = Ready), (status = 503, description = "Not ready: the database file is gone or takes no writes, or the PostgreSQL server does not answer", body = ErrorBody)))]
+async fn readyz(
+    State(store): State<storage::Reader>,
+    State(cluster): State<Cluster>,
+    State(runs): State<Runs>,
+) -> Result<Json<Ready>, AppError> {
+    let here = cluster_body(&cluster, &runs);
+    if let Err(e) = store.ping().await {
+        return Err(AppError::NotReady(e.to_string(), Box::new(here)));
+    }
+    Ok(Json(Ready {
+        status: "ready",
+        cluster: here,
+    }))
+}
+
+fn cluster_body(cluster: &Cluster, runs: &Runs) -> ClusterBody {
+    let m = cluster.membership();
+    ClusterBody {
+        instance: m.instance.clone(),
+        role: m.role,
+        epoch: m.epoch,
+        leader: m.leader.clone(),
+        last_run: runs.estimates().last_run,
+    }
+}
+
+/// This instance's place in the cluster: its name, whether it leads, the leader's epoch
+/// and name as it knows them, the newest run whose estimates it serves.
+#[utoipa::path(get, path = "/api/v1/cluster", tag = "meta",
+    responses((status = 200, description = "This instance in the cluster", body = ClusterBody)))]
+async fn cluster(State(cluster): State<Cluster>, State(runs): State<Runs>) -> Json<ClusterBody> {
+    Json(cluster_body(&cluster, &runs))
 }
 
 fn body_bytes(body: Result<Bytes, BytesRejection>) -> Result<Bytes, AppError> {
@@ -709,6 +752,7 @@ fn caller(principal: &Option<axum::Extension<Principal>>) -> Option<String> {
     responses((status = 200, description = "The run, once done, with every radar's result", body = RunResponse),
         (status = 401, description = "Tokens are configured and none was given", body = ErrorBody),
         (status = 403, description = "The token is not an operator's", body = ErrorBody),
+        (status = 409, description = "This instance follows: `leader` names the one that runs registrations", body = ErrorBody),
         (status = 500, description = "Internal error", body = ErrorBody)))]
 async fn run_now(
     State(runs): State<Runs>,

@@ -52,7 +52,10 @@ use crate::tracks::{Position, Quality, RadarView, TrackView};
         Quality,
         StatsResponse,
         Latency,
-        Health
+        Health,
+        Ready,
+        ClusterBody,
+        crate::cluster::Role
     ))
 )]
 pub struct ApiDoc;

@@ -106,6 +106,8 @@ struct RawFile {
     auth: RawAuth,
     #[serde(default)]
     atmosphere: crate::domain::atmosphere::Atmosphere,
+    #[serde(default)]
+    cluster: ClusterConfig,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -331,6 +333,42 @@ impl Default for ServerConfig {
     }
 }
 
+/// This instance among others on one PostgreSQL database (`[cluster]`). With SQLite
+/// the one instance always leads.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ClusterConfig {
+    /// This instance's name, unique in the cluster (default: the host name).
+    pub instance: String,
+    /// How often the leader checks its lease session (and how long it waits for the
+    /// answer), and how often a follower tries to take the lease.
+    pub heartbeat_s: f64,
+    /// How long a follower that took the lease waits before it leads: longer than a
+    /// leader needs to notice a lost session (2 × heartbeat_s), so the old leader has
+    /// stepped down first.
+    pub takeover_s: f64,
+}
+
+impl Default for ClusterConfig {
+    fn default() -> Self {
+        ClusterConfig {
+            instance: host_name(),
+            heartbeat_s: 0.5,
+            takeover_s: 1.5,
+        }
+    }
+}
+
+/// The machine's host name (Linux), or "gridlock".
+fn host_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .ok()
+        .or_else(|| std::env::var("HOSTNAME").ok())
+        .map(|h| h.trim().to_string())
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "gridlock".into())
+}
+
 /// A UDP multicast group to join.
 #[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -430,6 +468,7 @@ pub struct Config {
     /// The flat frame's origin on the ellipsoid (its x/y are east/north of it in the
     /// tangent plane): needed for ADS-B references and CAT062 positions in that frame.
     pub origin: Option<SiteGeometry>,
+    pub cluster: ClusterConfig,
 }
 
 impl Config {
@@ -604,6 +643,26 @@ impl Config {
             ));
         }
         let s = raw.server;
+        database_url(&s.database)?;
+        let c = raw.cluster;
+        positive("cluster.heartbeat_s", c.heartbeat_s)?;
+        if c.takeover_s.is_nan() || c.takeover_s <= 2.0 * c.heartbeat_s {
+            return Err(invalid(
+                "cluster.takeover_s",
+                "must be more than twice cluster.heartbeat_s (a leader's time to notice a lost session)",
+            ));
+        }
+        let name_ok = |n: &str| {
+            (1..=48).contains(&n.len())
+                && n.bytes()
+                    .all(|b| b.is_ascii_alphanumeric() || b"-_.".contains(&b))
+        };
+        if !name_ok(&c.instance) {
+            return Err(invalid(
+                "cluster.instance",
+                format!("{:?}: 1 to 48 letters, digits, '-', '_' or '.'", c.instance),
+            ));
+        }
         positive("server.track_timeout_s", s.track_timeout_s)?;
         positive("server.shutdown_timeout_s", s.shutdown_timeout_s)?;
         positive("server.tcp_idle_timeout_s", s.tcp_idle_timeout_s)?;
@@ -696,6 +755,7 @@ impl Config {
             radars,
             registration: g,
             server: s,
+            cluster: c,
         })
     }
 
@@ -745,6 +805,33 @@ impl Config {
     pub fn radar_index(&self, id: &str) -> Option<usize> {
         self.radars.iter().position(|r| r.id == id)
     }
+}
+
+/// The engine a `server.database` URL names.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    Sqlite,
+    Postgres,
+}
+
+impl Backend {
+    /// `sqlite://…` or `postgres://…` (`postgresql://…`); `None` for anything else.
+    pub fn of(url: &str) -> Option<Backend> {
+        match url.split_once("://").map(|(scheme, _)| scheme) {
+            Some("sqlite") => Some(Backend::Sqlite),
+            Some("postgres" | "postgresql") => Some(Backend::Postgres),
+            _ => None,
+        }
+    }
+}
+
+fn database_url(url: &str) -> Result<(), ConfigError> {
+    Backend::of(url).map(drop).ok_or_else(|| {
+        invalid(
+            "server.database",
+            "expected sqlite://PATH or postgres://USER@HOST/DATABASE",
+        )
+    })
 }
 
 fn validate_asterix(a: &AsterixConfig) -> Result<(), ConfigError> {

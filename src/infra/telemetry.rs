@@ -76,6 +76,12 @@ pub struct Telemetry {
     pub registration_runs: Family<OutcomeLabel, Counter>,
     pub last_run_duration_s: FloatGauge,
     pub last_run_accepted_radars: Gauge,
+    /// 1 while this instance leads (runs registrations and stores them), else 0.
+    pub cluster_leader: Gauge,
+    /// The leader's epoch as this instance knows it.
+    pub cluster_epoch: Gauge,
+    /// The newest run whose estimates this instance serves.
+    pub cluster_last_run: Gauge,
     pub bias: Family<ParameterLabels, FloatGauge>,
     pub bias_sigma: Family<ParameterLabels, FloatGauge>,
     /// 1 when the estimate in force is absolute, 0 when relative to an uncalibrated master.
@@ -128,6 +134,9 @@ impl Telemetry {
             registration_runs: Family::default(),
             last_run_duration_s: FloatGauge::default(),
             last_run_accepted_radars: Gauge::default(),
+            cluster_leader: Gauge::default(),
+            cluster_epoch: Gauge::default(),
+            cluster_last_run: Gauge::default(),
             bias: Family::default(),
             bias_sigma: Family::default(),
             bias_absolute: Family::default(),
@@ -210,6 +219,21 @@ impl Telemetry {
             "registration_last_accepted_radars",
             "Radars accepted by the last run",
             t.last_run_accepted_radars.clone(),
+        );
+        r.register(
+            "cluster_leader",
+            "1 while this instance leads the cluster (runs and stores registrations)",
+            t.cluster_leader.clone(),
+        );
+        r.register(
+            "cluster_epoch",
+            "The leader's epoch as this instance knows it",
+            t.cluster_epoch.clone(),
+        );
+        r.register(
+            "cluster_last_run",
+            "The newest registration run whose estimates this instance serves",
+            t.cluster_last_run.clone(),
         );
         r.register(
             "bias",

@@ -19,6 +19,12 @@ pub enum PipelineError {
     Task(String),
     #[error("the service is stopping")]
     Stopped,
+    /// This instance follows: runs are made by the leader.
+    #[error("{instance} is a follower: registration runs are made by the leader ({})", leader.as_deref().unwrap_or("none at the moment"))]
+    NotLeader {
+        instance: String,
+        leader: Option<String>,
+    },
 }
 
 /// One server-sent event: a track update, a finished run, a detected bias change.

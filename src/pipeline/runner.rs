@@ -1,9 +1,11 @@
-//! The registration runner: the one owner of the estimates in force. It runs the LSRM
-//! on a snapshot of the buffer, periodically (when plots or references arrived since the
-//! last periodic run) or on request, one run at a time; stores each run in one transaction; and
-//! publishes the estimates (watch channel) and the corrections in force, which only an
-//! accepted estimate changes. A run in progress at shutdown is abandoned: its
-//! transaction never commits.
+//! The registration runner: the one owner of the estimates in force. While this instance
+//! leads, it runs the LSRM on a snapshot of the buffer, periodically (when plots or
+//! references arrived since the last periodic run) or on request, one run at a time;
+//! stores each run in one transaction under the leader's term; and publishes the
+//! estimates (watch channel) and the corrections in force, which only an accepted
+//! estimate changes. While it follows, it reads the runs the leader stores and publishes
+//! them the same way; a run asked of it is refused, naming the leader. A run in progress
+//! at shutdown or when leadership is lost is abandoned: its transaction never commits.
 
 use std::sync::Arc;
 use std::time::{Duration, SystemTime};
@@ -13,19 +15,25 @@ use tokio_util::sync::CancellationToken;
 
 use super::consumer::Reader;
 use super::{PipelineError, StreamEvent};
+use crate::cluster::{Cluster, Role};
+use crate::config::Config;
 use crate::domain::{BiasVector, Corrections, RadarIdx};
 use crate::infra::telemetry::ParameterLabels;
 use crate::infra::telemetry::{OutcomeLabel, Telemetry};
 use crate::ingest::Live;
 use crate::registration::changes::{ChangeDetector, Observed};
 use crate::registration::{Status, initial_priors, prior_of, register_network};
-use crate::storage::{RunInput, RunRecord, Store, StoredEstimate, StoredRun, Trigger};
+use crate::storage::{
+    RunInput, RunRecord, StorageError, Store, StoredEstimate, StoredRun, Term, Trigger,
+};
 
 /// Per radar (config order), the estimate in force and the latest attempt.
 #[derive(Debug, Clone, Default)]
 pub struct Estimates {
     pub in_force: Vec<Option<StoredEstimate>>,
     pub latest: Vec<Option<StoredEstimate>>,
+    /// The newest run these come from.
+    pub last_run: Option<i64>,
 }
 
 impl Estimates {
@@ -104,29 +112,25 @@ struct Runner {
     telemetry: Arc<Telemetry>,
     /// Each radar's bias-change baseline.
     detector: ChangeDetector,
+    cluster: Cluster,
 }
 
-/// Restores the estimates in force from the database (so corrections survive a
-/// restart) and starts the runner. Returns its handle, the corrections it publishes and
-/// its task.
-pub async fn spawn(
-    store: Store,
-    reader: Reader,
-    live: watch::Receiver<Arc<Live>>,
-    corrections: watch::Sender<Arc<Corrections>>,
-    events: broadcast::Sender<StreamEvent>,
-    telemetry: Arc<Telemetry>,
-    shutdown: CancellationToken,
-) -> Result<(Runs, tokio::task::JoinHandle<()>), PipelineError> {
-    let config = live.borrow().config.clone();
-    let mut restored = Estimates::default();
+/// The estimates in force and the bias-change baselines as the database has them.
+async fn restore(
+    store: &Store,
+    config: &Config,
+) -> Result<(Estimates, ChangeDetector), StorageError> {
+    let reader = store.reader();
+    let mut restored = Estimates {
+        last_run: reader.latest_run_id().await?,
+        ..Estimates::default()
+    };
     for r in &config.radars {
-        restored.in_force.push(store.latest_accepted(&r.id).await?);
+        restored.in_force.push(reader.latest_accepted(&r.id).await?);
         restored
             .latest
-            .push(store.reader().history(&r.id, 1).await?.into_iter().next());
+            .push(reader.history(&r.id, 1).await?.into_iter().next());
     }
-    corrections.send_replace(Arc::new(restored.corrections()));
     let mut detector = ChangeDetector::new(
         config.registration.bias_change_sigmas,
         config.registration.window_s,
@@ -146,6 +150,29 @@ pub async fn spawn(
             );
         }
     }
+    Ok((restored, detector))
+}
+
+/// Restores the estimates in force from the database (so corrections survive a
+/// restart) and starts the runner. Returns its handle, the corrections it publishes and
+/// its task.
+#[allow(clippy::too_many_arguments)]
+pub async fn spawn(
+    store: Store,
+    cluster: Cluster,
+    reader: Reader,
+    live: watch::Receiver<Arc<Live>>,
+    corrections: watch::Sender<Arc<Corrections>>,
+    events: broadcast::Sender<StreamEvent>,
+    telemetry: Arc<Telemetry>,
+    shutdown: CancellationToken,
+) -> Result<(Runs, tokio::task::JoinHandle<()>), PipelineError> {
+    let config = live.borrow().config.clone();
+    let (restored, detector) = restore(&store, &config).await?;
+    corrections.send_replace(Arc::new(restored.corrections()));
+    telemetry
+        .cluster_last_run
+        .set(restored.last_run.unwrap_or(0));
     let (estimates, estimates_rx) = watch::channel(Arc::new(restored));
     let (requests_tx, requests) = mpsc::channel(16);
     let runner = Runner {
@@ -157,6 +184,7 @@ pub async fn spawn(
         events,
         telemetry,
         detector,
+        cluster,
     };
     let task = tokio::spawn(runner.run_loop(requests, shutdown));
     Ok((
@@ -177,6 +205,9 @@ impl Runner {
         let period = Duration::from_secs_f64(self.live.borrow().config.registration.interval_s);
         let mut ticker = tokio::time::interval_at(tokio::time::Instant::now() + period, period);
         ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        let mut membership = self.cluster.membership.clone();
+        let mut stored = self.cluster.stored.clone();
+        let (mut membership_open, mut stored_open) = (true, true);
         let mut seen = 0;
         loop {
             let (trigger, by, reply) = tokio::select! {
@@ -194,10 +225,53 @@ impl Runner {
                     seen = received;
                     (Trigger::Periodic, None, None)
                 }
+                // Closed for good on SQLite: one instance, always leading.
+                changed = membership.changed(), if membership_open => {
+                    if changed.is_err() {
+                        membership_open = false;
+                        continue;
+                    }
+                    // A new leader starts from what the database holds (runs stored by
+                    // the leader before it, and their baselines).
+                    if membership.borrow_and_update().role == Role::Leader {
+                        self.reload_from_database().await;
+                    }
+                    continue;
+                }
+                changed = stored.changed(), if stored_open => {
+                    if changed.is_err() {
+                        stored_open = false;
+                        continue;
+                    }
+                    stored.borrow_and_update();
+                    if self.cluster.membership().role == Role::Follower {
+                        self.reload_from_database().await;
+                    }
+                    continue;
+                }
+            };
+            let m = self.cluster.membership();
+            let Some(term) = m.term.clone() else {
+                if let Some(reply) = reply {
+                    let _ = reply.send(Err(PipelineError::NotLeader {
+                        instance: m.instance.clone(),
+                        leader: m.leader.clone(),
+                    }));
+                }
+                continue;
             };
             let outcome = tokio::select! {
                 _ = shutdown.cancelled() => break,
-                r = self.run_once(trigger, by.as_deref()) => r,
+                // Leadership lost: the run is abandoned (its transaction, if open, rolls
+                // back); a follower's estimates come from the new leader.
+                Ok(_) = membership.wait_for(|m| m.term.as_ref() != Some(&term)) => {
+                    tracing::warn!(epoch = term.epoch, "leadership lost during a run: abandoned");
+                    Err(PipelineError::NotLeader {
+                        instance: m.instance.clone(),
+                        leader: None,
+                    })
+                }
+                r = self.run_once(&term, trigger, by.as_deref()) => r,
             };
             if let Err(e) = &outcome {
                 self.telemetry
@@ -213,6 +287,48 @@ impl Runner {
         }
     }
 
+    /// Publishes the estimates the database holds, when newer than those in force (a run
+    /// stored by the leader); on a database error keeps those in force.
+    async fn reload_from_database(&mut self) {
+        let config = self.live.borrow().config.clone();
+        let (restored, detector) = match restore(&self.store, &config).await {
+            Ok(r) => r,
+            Err(e) => {
+                tracing::warn!(error = %e, "could not read the stored runs: estimates in force kept");
+                return;
+            }
+        };
+        self.detector = detector;
+        let current = self.estimates.borrow().last_run;
+        if restored.last_run <= current {
+            return;
+        }
+        let reader = self.store.reader();
+        let newest = match restored.last_run {
+            Some(id) => reader.run(id).await.ok().flatten(),
+            None => None,
+        };
+        self.publish(restored);
+        if let Some(run) = newest {
+            tracing::info!(
+                run_id = run.record.run_id,
+                "run stored by the leader: estimates in force updated"
+            );
+            let _ = self.events.send(StreamEvent::Run(run.record));
+            for c in run.changes {
+                let _ = self.events.send(StreamEvent::BiasChange(c));
+            }
+        }
+    }
+
+    fn publish(&self, next: Estimates) {
+        self.telemetry
+            .cluster_last_run
+            .set(next.last_run.unwrap_or(0));
+        self.corrections.send_replace(Arc::new(next.corrections()));
+        self.estimates.send_replace(Arc::new(next));
+    }
+
     /// Plots and reference positions accepted so far.
     fn inputs_received(&self) -> u64 {
         let config = self.live.borrow().config.clone();
@@ -226,6 +342,7 @@ impl Runner {
 
     async fn run_once(
         &mut self,
+        term: &Term,
         trigger: Trigger,
         by: Option<&str>,
     ) -> Result<RunOutcome, PipelineError> {
@@ -283,16 +400,19 @@ impl Runner {
             changes,
         } = self
             .store
-            .insert_run(RunInput {
-                started,
-                finished: SystemTime::now(),
-                trigger,
-                plots,
-                reference_points,
-                data_time,
-                solution: &solution,
-                changes: &mut detect,
-            })
+            .insert_run(
+                term,
+                RunInput {
+                    started,
+                    finished: SystemTime::now(),
+                    trigger,
+                    plots,
+                    reference_points,
+                    data_time,
+                    solution: &solution,
+                    changes: &mut detect,
+                },
+            )
             .await?;
         self.detector = detector;
         for (radar, sigmas) in compared {
@@ -330,13 +450,13 @@ impl Runner {
         let mut next = (**self.estimates.borrow()).clone();
         next.in_force.resize(stored.len(), None);
         next.latest = stored.iter().cloned().map(Some).collect();
+        next.last_run = Some(record.run_id);
         for (i, st) in stored.iter().enumerate() {
             if st.status == Status::Accepted {
                 next.in_force[i] = Some(st.clone());
             }
         }
-        self.corrections.send_replace(Arc::new(next.corrections()));
-        self.estimates.send_replace(Arc::new(next));
+        self.publish(next);
         let _ = self.events.send(StreamEvent::Run(record.clone()));
         self.telemetry
             .registration_runs

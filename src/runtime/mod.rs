@@ -177,8 +177,16 @@ pub async fn start(
     config_source: Option<std::path::PathBuf>,
 ) -> Result<Running, RuntimeError> {
     check_exposure(&config, &listeners)?;
-    let store = Store::open(&config.server.database).await?;
+    let store = Store::open(&config.server.database, &config.cluster.instance).await?;
+    tracing::info!(
+        instance = %config.cluster.instance,
+        database = %crate::storage::redact(&config.server.database),
+        "database open"
+    );
     let telemetry = Arc::new(Telemetry::new());
+    let shutdown = CancellationToken::new();
+    let (cluster, cluster_tasks) =
+        crate::cluster::start(&store, &config.cluster, telemetry.clone(), shutdown.clone()).await?;
     let server = config.server.clone();
     let tls = match &server.tls() {
         Some(files) => Some(crate::infra::tls::acceptor(files)?),
@@ -192,7 +200,6 @@ pub async fn start(
     let (corrections_tx, corrections) = watch::channel(Arc::new(Corrections::zeros(n)));
     let (queue_tx, queue) = mpsc::channel(server.ingest_queue);
     let (events, _) = broadcast::channel(4096);
-    let shutdown = CancellationToken::new();
 
     let (reader, consumer) = consumer::spawn(
         queue,
@@ -204,6 +211,7 @@ pub async fn start(
     );
     let (runs, runner) = runner::spawn(
         store.clone(),
+        cluster.clone(),
         reader.clone(),
         live.clone(),
         corrections_tx,
@@ -247,12 +255,14 @@ pub async fn start(
         pipeline: reader.clone(),
         runs: runs.clone(),
         store: store.reader(),
+        cluster,
         events: events.clone(),
         reload: reloader.clone(),
         tcp_limit: tcp_limit.clone(),
         shutdown: shutdown.clone(),
     });
-    let mut tasks = vec![
+    let mut tasks = cluster_tasks;
+    tasks.extend([
         runner,
         tokio::spawn(crate::api::serve::serve(
             listeners.http,
@@ -272,7 +282,7 @@ pub async fn start(
             tls,
             shutdown.clone(),
         )),
-    ];
+    ]);
     for socket in listeners.asterix_udp {
         tasks.push(tokio::spawn(crate::ingest::asterix::listen::serve_udp(
             socket,

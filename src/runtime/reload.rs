@@ -55,15 +55,19 @@ impl Reloader {
         let restart_needed = next.server.http != current.server.http
             || next.server.tcp != current.server.tcp
             || next.server.database != current.server.database
+            || next.cluster != current.cluster
             || next.asterix.udp != current.asterix.udp
             || next.asterix.multicast != current.asterix.multicast
             || next.asterix.tcp != current.asterix.tcp
             || next.asterix.cat048_destinations != current.asterix.cat048_destinations
             || next.asterix.cat062_destinations != current.asterix.cat062_destinations;
         if restart_needed {
-            tracing::warn!("listener, output and database changes take effect at the next start");
+            tracing::warn!(
+                "listener, output, database and cluster changes take effect at the next start"
+            );
         }
         next.server = current.server.clone();
+        next.cluster = current.cluster.clone();
         next.asterix.udp = current.asterix.udp.clone();
         next.asterix.multicast = current.asterix.multicast.clone();
         next.asterix.tcp = current.asterix.tcp.clone();

@@ -1,21 +1,32 @@
-//! Storage: the SQLite database of registration runs and per-radar estimates (sqlx,
-//! WAL journal, migrations embedded from `migrations/`), as typed rows: a status is a
-//! [`Status`], every parameter and sigma a number, the covariance rows of its own. A run
-//! and all its results are written in one transaction, so a crash leaves either the whole
-//! run or none of it. [`Store`] writes (the registration runner owns it); [`Reader`] is
-//! the read-only handle the API gets.
+//! Storage: the database of registration runs and per-radar estimates (sqlx), embedded
+//! SQLite (WAL journal, migrations from `migrations/sqlite`) or a shared PostgreSQL
+//! (`migrations/postgres`, the same tables), as typed rows: a status is a [`Status`],
+//! every parameter and sigma a number, the covariance rows of its own. A run and all its
+//! results are written in one transaction, so a crash leaves either the whole run or none
+//! of it, and under the epoch of the leader that stores it (fencing: a stale leader's
+//! transaction finds a later epoch and stores nothing). [`Store`] writes (the registration
+//! runner owns it); [`Reader`] is the read-only handle the API gets; [`lease`] holds
+//! PostgreSQL's leadership lock and hears of runs stored by any instance.
+
+pub mod lease;
 
 use std::collections::BTreeMap;
 use std::str::FromStr;
 use std::time::SystemTime;
 
 use serde::Serialize;
+use std::time::Duration;
+
 use sqlx::Row;
+use sqlx::postgres::{PgConnectOptions, PgPool, PgPoolOptions, PgRow};
 use sqlx::sqlite::{
     SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteRow,
     SqliteSynchronous,
 };
 
+pub use lease::{Lease, Notice, RunNotices};
+
+pub use crate::config::Backend;
 use crate::config::Mode;
 use crate::domain::NoiseFigures;
 use crate::domain::params::{BiasCovariance, BiasVector, Datum, Param, ParamValues, correlation};
@@ -34,6 +45,18 @@ pub enum StorageError {
     Corrupt(String),
     #[error("the database file {0} is gone or was replaced since the service opened it")]
     Gone(String),
+    #[error("not a sqlite:// or postgres:// database URL: {0}")]
+    Url(String),
+    #[error("{0}")]
+    Unsupported(&'static str),
+    #[error(
+        "fenced: this instance's epoch {epoch} is not the current one ({current:?}, held by {holder:?}); nothing stored"
+    )]
+    Fenced {
+        epoch: i64,
+        current: Option<i64>,
+        holder: Option<String>,
+    },
 }
 
 /// The database file as opened: a run is stored only while the same file is there (a
@@ -244,23 +267,143 @@ const ESTIMATE_COLUMNS: &str = "id, run_id, estimated_at, radar, reference_radar
     noise_azimuth_sigma_deg, noise_range_sigma_se_m, noise_azimuth_sigma_se_deg, identity_pairs, \
     gated_pairs, ambiguous_rejected, misassociation_rate";
 
+const RUN_COLUMNS: &str = "id, started_at, finished_at, mode, trigger_kind, plots, \
+    reference_points, data_time, duration_ms, accepted";
+
+/// A new term: the epoch after the current one, taken by `$1`.
+const TAKE_EPOCH: &str = "INSERT INTO cluster_leader (id, epoch, instance) VALUES (1, 1, $1)
+    ON CONFLICT (id) DO UPDATE SET epoch = cluster_leader.epoch + 1, instance = excluded.instance
+    RETURNING epoch";
+const RECORD_EPOCH: &str =
+    "INSERT INTO leader_epochs (epoch, instance, taken_at) VALUES ($1, $2, $3)";
+
+/// The channel on which a stored run's id is announced (PostgreSQL).
+pub const RUNS_CHANNEL: &str = "gridlock_runs";
+
+/// A leader's term: the epoch it took and its instance name. Every run is stored under
+/// one, checked in the run's own transaction.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Term {
+    pub epoch: i64,
+    pub instance: String,
+}
+
+/// A database URL without its password, for messages and logs.
+pub fn redact(url: &str) -> String {
+    match (url.find("://"), url.rfind('@')) {
+        (Some(s), Some(at)) if at > s => {
+            let user = &url[s + 3..at];
+            let user = user.split_once(':').map_or(user, |(u, _)| u);
+            format!("{}://{user}@{}", &url[..s], &url[at + 1..])
+        }
+        _ => url.to_string(),
+    }
+}
+
+#[derive(Clone)]
+enum Pool {
+    Sqlite(SqlitePool),
+    Postgres(PgPool),
+}
+
+/// Runs `$body` with `$p` bound to whichever pool this is: the queries are written once,
+/// in the SQL both engines take (`$N` parameters).
+macro_rules! on_pool {
+    ($pool:expr, $p:ident => $body:expr) => {
+        match $pool {
+            Pool::Sqlite($p) => $body,
+            Pool::Postgres($p) => $body,
+        }
+    };
+}
+
+/// The cells of a result row, whichever engine it came from.
+trait Cells {
+    fn int(&self, i: usize) -> Result<i64, sqlx::Error>;
+    fn opt_int(&self, i: usize) -> Result<Option<i64>, sqlx::Error>;
+    fn real(&self, i: usize) -> Result<f64, sqlx::Error>;
+    fn opt_real(&self, i: usize) -> Result<Option<f64>, sqlx::Error>;
+    fn text(&self, i: usize) -> Result<String, sqlx::Error>;
+    fn opt_text(&self, i: usize) -> Result<Option<String>, sqlx::Error>;
+}
+
+macro_rules! impl_cells {
+    ($row:ty) => {
+        impl Cells for $row {
+            fn int(&self, i: usize) -> Result<i64, sqlx::Error> {
+                self.try_get(i)
+            }
+            fn opt_int(&self, i: usize) -> Result<Option<i64>, sqlx::Error> {
+                self.try_get(i)
+            }
+            fn real(&self, i: usize) -> Result<f64, sqlx::Error> {
+                self.try_get(i)
+            }
+            fn opt_real(&self, i: usize) -> Result<Option<f64>, sqlx::Error> {
+                self.try_get(i)
+            }
+            fn text(&self, i: usize) -> Result<String, sqlx::Error> {
+                self.try_get(i)
+            }
+            fn opt_text(&self, i: usize) -> Result<Option<String>, sqlx::Error> {
+                self.try_get(i)
+            }
+        }
+    };
+}
+impl_cells!(SqliteRow);
+impl_cells!(PgRow);
+
 /// The writing handle: registration runs go in here.
 #[derive(Clone)]
 pub struct Store {
-    pool: SqlitePool,
+    pool: Pool,
     file: Option<FileIdentity>,
+    /// PostgreSQL: how to open a session of our own (the leadership lease).
+    connect: Option<PgConnectOptions>,
 }
 
 /// The read-only handle.
 #[derive(Clone)]
 pub struct Reader {
-    pool: SqlitePool,
+    pool: Pool,
     file: Option<FileIdentity>,
 }
 
+/// Which estimates of a radar or run to read.
+#[derive(Clone, Copy)]
+enum Selection<'a> {
+    /// A radar's newest `limit`, accepted ones only when `accepted`.
+    Radar {
+        radar: &'a str,
+        accepted: bool,
+        limit: i64,
+    },
+    /// Every estimate of one run, in the run's (configuration) order.
+    Run(i64),
+}
+
+/// Binds a selection's radar or run (the `$1` of its child-table filter).
+macro_rules! bind_selection {
+    ($query:expr, $which:expr) => {
+        match $which {
+            Selection::Radar { radar, .. } => $query.bind(radar),
+            Selection::Run(run_id) => $query.bind(run_id),
+        }
+    };
+}
+
 impl Store {
-    /// Opens (creating when missing) and migrates the database.
-    pub async fn open(url: &str) -> Result<Store, StorageError> {
+    /// Opens (creating when missing) and migrates the database: a SQLite file, or a
+    /// PostgreSQL server whose sessions carry `gridlock/INSTANCE` as application name.
+    pub async fn open(url: &str, instance: &str) -> Result<Store, StorageError> {
+        match Backend::of(url).ok_or_else(|| StorageError::Url(redact(url)))? {
+            Backend::Sqlite => Self::open_sqlite(url).await,
+            Backend::Postgres => Self::open_postgres(url, instance).await,
+        }
+    }
+
+    async fn open_sqlite(url: &str) -> Result<Store, StorageError> {
         let options = SqliteConnectOptions::from_str(url)?;
         let filename = options.get_filename().to_path_buf();
         let options = options
@@ -273,10 +416,41 @@ impl Store {
             .max_connections(4)
             .connect_with(options)
             .await?;
-        sqlx::migrate!("./migrations").run(&pool).await?;
+        sqlx::migrate!("./migrations/sqlite").run(&pool).await?;
         // An in-memory database has no file to lose.
         let file = FileIdentity::of(&filename);
-        Ok(Store { pool, file })
+        Ok(Store {
+            pool: Pool::Sqlite(pool),
+            file,
+            connect: None,
+        })
+    }
+
+    async fn open_postgres(url: &str, instance: &str) -> Result<Store, StorageError> {
+        let options =
+            PgConnectOptions::from_str(url)?.application_name(&format!("gridlock/{instance}"));
+        let pool = PgPoolOptions::new()
+            // Queries, the run being stored, and the notification listener.
+            .max_connections(6)
+            // An unreachable server answers "not ready" within seconds, not at the
+            // default 30 s.
+            .acquire_timeout(Duration::from_secs(3))
+            .connect_with(options.clone())
+            .await?;
+        // Instances starting together take turns at the migrations (sqlx locks them).
+        sqlx::migrate!("./migrations/postgres").run(&pool).await?;
+        Ok(Store {
+            pool: Pool::Postgres(pool),
+            file: None,
+            connect: Some(options),
+        })
+    }
+
+    pub fn backend(&self) -> Backend {
+        match self.pool {
+            Pool::Sqlite(_) => Backend::Sqlite,
+            Pool::Postgres(_) => Backend::Postgres,
+        }
     }
 
     pub fn reader(&self) -> Reader {
@@ -287,11 +461,51 @@ impl Store {
     }
 
     pub async fn close(&self) {
-        self.pool.close().await;
+        on_pool!(&self.pool, p => p.close().await)
     }
 
-    /// Stores a run and all its results atomically.
-    pub async fn insert_run(&self, run: RunInput<'_>) -> Result<StoredRun, StorageError> {
+    /// Takes the next epoch for `instance` without a lease: the single instance on an
+    /// embedded database (any other instance writing to the same file is fenced off).
+    pub async fn begin_term(&self, instance: &str) -> Result<Term, StorageError> {
+        on_pool!(&self.pool, p => {
+            let mut tx = p.begin().await?;
+            let epoch: i64 = sqlx::query_scalar(TAKE_EPOCH).bind(instance).fetch_one(&mut *tx).await?;
+            sqlx::query(RECORD_EPOCH)
+                .bind(epoch)
+                .bind(instance)
+                .bind(rfc3339(SystemTime::now()))
+                .execute(&mut *tx)
+                .await?;
+            tx.commit().await?;
+            Ok(Term { epoch, instance: instance.to_string() })
+        })
+    }
+
+    /// PostgreSQL: tries to take the leadership lease on a session of its own.
+    pub async fn try_lease(&self, instance: &str) -> Result<Option<Lease>, StorageError> {
+        let Some(options) = &self.connect else {
+            return Err(StorageError::Unsupported(
+                "a leadership lease needs a postgres:// database",
+            ));
+        };
+        Lease::try_take(options, instance).await
+    }
+
+    /// PostgreSQL: the stream of stored runs' ids.
+    pub async fn listen(&self) -> Result<Option<RunNotices>, StorageError> {
+        match &self.pool {
+            Pool::Sqlite(_) => Ok(None),
+            Pool::Postgres(p) => Ok(Some(RunNotices::listen(p).await?)),
+        }
+    }
+
+    /// Stores a run and all its results atomically, under `term`: if another instance
+    /// has taken a later epoch, nothing is stored ([`StorageError::Fenced`]).
+    pub async fn insert_run(
+        &self,
+        term: &Term,
+        run: RunInput<'_>,
+    ) -> Result<StoredRun, StorageError> {
         FileIdentity::check(&self.file)?;
         let started_at = rfc3339(run.started);
         let finished_at = rfc3339(run.finished);
@@ -308,133 +522,166 @@ impl Store {
             .filter(|e| e.status == Status::Accepted)
             .count() as i64;
         let mode = run.solution.mode;
-        let mut tx = self.pool.begin().await?;
-        let run_id: i64 = sqlx::query(
-            "INSERT INTO runs (started_at, finished_at, mode, trigger_kind, plots, reference_points, data_time, duration_ms, accepted)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
-        )
-        .bind(&started_at)
-        .bind(&finished_at)
-        .bind(mode.as_str())
-        .bind(run.trigger.as_str())
-        .bind(run.plots as i64)
-        .bind(run.reference_points as i64)
-        .bind(run.data_time)
-        .bind(duration_ms)
-        .bind(accepted)
-        .fetch_one(&mut *tx)
-        .await?
-        .get(0);
-        let mut stored = Vec::with_capacity(run.solution.estimates.len());
-        for e in &run.solution.estimates {
-            let s = StoredEstimate::from_engine(e, run_id, &finished_at);
-            let mut insert = sqlx::query(
-                "INSERT INTO estimates (run_id, radar, reference_radar, status, pairs, rejected_pairs,
-                    residual_rms_m, chi2_per_dof, condition_number, estimated_at,
-                    range_offset_m, azimuth_offset_deg, site_east_m, site_north_m, range_gain, time_offset_s,
-                    range_offset_sigma_m, azimuth_offset_sigma_deg, site_east_sigma_m, site_north_sigma_m,
-                    range_gain_sigma, time_offset_sigma_s, datum, relative_to, held_from_run,
-                    noise_range_sigma_m, noise_azimuth_sigma_deg, noise_range_sigma_se_m,
-                    noise_azimuth_sigma_se_deg, identity_pairs, gated_pairs, ambiguous_rejected,
-                    misassociation_rate)
-                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?,
-                    ?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
-            )
-            .bind(run_id)
-            .bind(&s.radar)
-            .bind(&s.reference)
-            .bind(s.status.as_str())
-            .bind(s.pairs)
-            .bind(s.rejected_pairs)
-            .bind(s.residual_rms_m)
-            .bind(s.chi2_per_dof)
-            .bind(s.condition)
-            .bind(&finished_at);
-            // Parameters, then sigmas, each in slot order (the columns' order); a value
-            // exists only for a listed parameter, so 0 stands for none.
-            for named in [&s.params, &s.sigma] {
-                for p in Param::ALL {
-                    insert = insert.bind(named.get(p).unwrap_or(0.0));
+        // PostgreSQL: the share lock makes a takeover wait for this transaction (and
+        // this one see a takeover that committed first). SQLite writes one at a time.
+        let fence = match self.pool {
+            Pool::Sqlite(_) => "SELECT epoch, instance FROM cluster_leader WHERE id = 1",
+            Pool::Postgres(_) => {
+                "SELECT epoch, instance FROM cluster_leader WHERE id = 1 FOR SHARE"
+            }
+        };
+        let (run_id, stored, changes) = on_pool!(&self.pool, p => {
+            let mut tx = p.begin().await?;
+            let current: Option<(i64, String)> = sqlx::query_as(fence).fetch_optional(&mut *tx).await?;
+            match current {
+                Some((epoch, _)) if epoch == term.epoch => {}
+                other => {
+                    return Err(StorageError::Fenced {
+                        epoch: term.epoch,
+                        current: other.as_ref().map(|c| c.0),
+                        holder: other.map(|c| c.1),
+                    });
                 }
             }
-            insert = insert
-                .bind(s.datum.map(Datum::as_str))
-                .bind(&s.relative_to)
-                .bind(s.held_from_run);
-            for n in [s.noise, s.noise_sigma] {
+            let run_id: i64 = sqlx::query_scalar(
+                "INSERT INTO runs (started_at, finished_at, mode, trigger_kind, plots, reference_points,
+                    data_time, duration_ms, accepted, epoch, instance)
+                 VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11) RETURNING id",
+            )
+            .bind(&started_at)
+            .bind(&finished_at)
+            .bind(mode.as_str())
+            .bind(run.trigger.as_str())
+            .bind(run.plots as i64)
+            .bind(run.reference_points as i64)
+            .bind(run.data_time)
+            .bind(duration_ms)
+            .bind(accepted)
+            .bind(term.epoch)
+            .bind(&term.instance)
+            .fetch_one(&mut *tx)
+            .await?;
+            let mut stored = Vec::with_capacity(run.solution.estimates.len());
+            for e in &run.solution.estimates {
+                let s = StoredEstimate::from_engine(e, run_id, &finished_at);
+                let mut insert = sqlx::query_scalar(
+                    "INSERT INTO estimates (run_id, radar, reference_radar, status, pairs, rejected_pairs,
+                        residual_rms_m, chi2_per_dof, condition_number, estimated_at,
+                        range_offset_m, azimuth_offset_deg, site_east_m, site_north_m, range_gain, time_offset_s,
+                        range_offset_sigma_m, azimuth_offset_sigma_deg, site_east_sigma_m, site_north_sigma_m,
+                        range_gain_sigma, time_offset_sigma_s, datum, relative_to, held_from_run,
+                        noise_range_sigma_m, noise_azimuth_sigma_deg, noise_range_sigma_se_m,
+                        noise_azimuth_sigma_se_deg, identity_pairs, gated_pairs, ambiguous_rejected,
+                        misassociation_rate)
+                     VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16,
+                        $17, $18, $19, $20, $21, $22, $23, $24, $25, $26, $27, $28, $29, $30, $31,
+                        $32, $33) RETURNING id",
+                )
+                .bind(run_id)
+                .bind(&s.radar)
+                .bind(&s.reference)
+                .bind(s.status.as_str())
+                .bind(s.pairs)
+                .bind(s.rejected_pairs)
+                .bind(s.residual_rms_m)
+                .bind(s.chi2_per_dof)
+                .bind(s.condition)
+                .bind(&finished_at);
+                // Parameters, then sigmas, each in slot order (the columns' order); a value
+                // exists only for a listed parameter, so 0 stands for none.
+                for named in [&s.params, &s.sigma] {
+                    for p in Param::ALL {
+                        insert = insert.bind(named.get(p).unwrap_or(0.0));
+                    }
+                }
                 insert = insert
-                    .bind(n.map(|n| n.range_sigma_m))
-                    .bind(n.map(|n| n.azimuth_sigma_deg));
-            }
-            let a = s.association;
-            insert = insert
-                .bind(a.map(|a| a.identity_pairs as i64))
-                .bind(a.map(|a| a.gated_pairs as i64))
-                .bind(a.map(|a| a.ambiguous_rejected as i64))
-                .bind(a.and_then(|a| a.misassociation_rate));
-            let estimate_id: i64 = insert.fetch_one(&mut *tx).await?.get(0);
-            // One statement for each child table: a run stays one short transaction.
-            if !s.parameters.is_empty() {
-                sqlx::QueryBuilder::<sqlx::Sqlite>::new(
-                    "INSERT INTO estimate_parameters (estimate_id, position, name) ",
-                )
-                .push_values(
-                    s.parameters.iter().enumerate(),
-                    |mut b, (position, name)| {
+                    .bind(s.datum.map(Datum::as_str))
+                    .bind(&s.relative_to)
+                    .bind(s.held_from_run);
+                for n in [s.noise, s.noise_sigma] {
+                    insert = insert
+                        .bind(n.map(|n| n.range_sigma_m))
+                        .bind(n.map(|n| n.azimuth_sigma_deg));
+                }
+                let a = s.association;
+                insert = insert
+                    .bind(a.map(|a| a.identity_pairs as i64))
+                    .bind(a.map(|a| a.gated_pairs as i64))
+                    .bind(a.map(|a| a.ambiguous_rejected as i64))
+                    .bind(a.and_then(|a| a.misassociation_rate));
+                let estimate_id: i64 = insert.fetch_one(&mut *tx).await?;
+                // One statement for each child table: a run stays one short transaction.
+                if !s.parameters.is_empty() {
+                    sqlx::QueryBuilder::new(
+                        "INSERT INTO estimate_parameters (estimate_id, position, name) ",
+                    )
+                    .push_values(
+                        s.parameters.iter().enumerate(),
+                        |mut b, (position, name)| {
+                            b.push_bind(estimate_id)
+                                .push_bind(position as i64)
+                                .push_bind(name);
+                        },
+                    )
+                    .build()
+                    .execute(&mut *tx)
+                    .await?;
+                }
+                let cells = s.covariance.iter().enumerate().flat_map(|(row, values)| {
+                    values
+                        .iter()
+                        .enumerate()
+                        .map(move |(col, value)| (row, col, *value))
+                });
+                if s.covariance.iter().any(|r| !r.is_empty()) {
+                    sqlx::QueryBuilder::new(
+                        "INSERT INTO estimate_covariance (estimate_id, row_index, col_index, value) ",
+                    )
+                    .push_values(cells, |mut b, (row, col, value)| {
                         b.push_bind(estimate_id)
-                            .push_bind(position as i64)
-                            .push_bind(name);
-                    },
-                )
-                .build()
-                .execute(&mut *tx)
-                .await?;
+                            .push_bind(row as i64)
+                            .push_bind(col as i64)
+                            .push_bind(value);
+                    })
+                    .build()
+                    .execute(&mut *tx)
+                    .await?;
+                }
+                stored.push(s);
             }
-            let cells = s.covariance.iter().enumerate().flat_map(|(row, values)| {
-                values
-                    .iter()
-                    .enumerate()
-                    .map(move |(col, value)| (row, col, *value))
-            });
-            if s.covariance.iter().any(|r| !r.is_empty()) {
-                sqlx::QueryBuilder::<sqlx::Sqlite>::new(
-                    "INSERT INTO estimate_covariance (estimate_id, row_index, col_index, value) ",
+            let changes = (run.changes)(run_id);
+            if !changes.is_empty() {
+                sqlx::QueryBuilder::new(
+                    "INSERT INTO bias_changes (run_id, from_run, radar, param, from_value, to_value,
+                        from_sigma, to_sigma, sigmas, data_time) ",
                 )
-                .push_values(cells, |mut b, (row, col, value)| {
-                    b.push_bind(estimate_id)
-                        .push_bind(row as i64)
-                        .push_bind(col as i64)
-                        .push_bind(value);
+                .push_values(&changes, |mut b, c| {
+                    b.push_bind(c.run_id)
+                        .push_bind(c.from_run)
+                        .push_bind(&c.radar)
+                        .push_bind(c.param)
+                        .push_bind(c.from)
+                        .push_bind(c.to)
+                        .push_bind(c.from_sigma)
+                        .push_bind(c.to_sigma)
+                        .push_bind(c.sigmas)
+                        .push_bind(c.data_time);
                 })
                 .build()
                 .execute(&mut *tx)
                 .await?;
             }
-            stored.push(s);
-        }
-        let changes = (run.changes)(run_id);
-        if !changes.is_empty() {
-            sqlx::QueryBuilder::<sqlx::Sqlite>::new(
-                "INSERT INTO bias_changes (run_id, from_run, radar, param, from_value, to_value,
-                    from_sigma, to_sigma, sigmas, data_time) ",
-            )
-            .push_values(&changes, |mut b, c| {
-                b.push_bind(c.run_id)
-                    .push_bind(c.from_run)
-                    .push_bind(&c.radar)
-                    .push_bind(c.param)
-                    .push_bind(c.from)
-                    .push_bind(c.to)
-                    .push_bind(c.from_sigma)
-                    .push_bind(c.to_sigma)
-                    .push_bind(c.sigmas)
-                    .push_bind(c.data_time);
-            })
-            .build()
-            .execute(&mut *tx)
-            .await?;
-        }
-        tx.commit().await?;
+            if matches!(self.pool, Pool::Postgres(_)) {
+                // Delivered to every listening instance when (and only if) this commits.
+                sqlx::query("SELECT pg_notify($1, $2)")
+                    .bind(RUNS_CHANNEL)
+                    .bind(run_id.to_string())
+                    .execute(&mut *tx)
+                    .await?;
+            }
+            tx.commit().await?;
+            (run_id, stored, changes)
+        });
         let record = RunRecord {
             run_id,
             started_at,
@@ -453,33 +700,55 @@ impl Store {
             changes,
         })
     }
-
-    /// The newest accepted estimate of a radar.
-    pub async fn latest_accepted(
-        &self,
-        radar: &str,
-    ) -> Result<Option<StoredEstimate>, StorageError> {
-        let mut found = self
-            .reader()
-            .estimates(
-                "WHERE radar = ? AND status = 'accepted' ORDER BY id DESC LIMIT 1",
-                radar,
-                1,
-            )
-            .await?;
-        Ok(found.pop())
-    }
 }
 
 impl Reader {
-    /// Whether a run can be stored now: the file opened is still there and the database
-    /// takes a write lock (a read-only file or a full disk does not).
+    /// Whether a run can be stored now. SQLite: the file opened is still there and the
+    /// database takes a write lock (a read-only file or a full disk does not).
+    /// PostgreSQL: the server answers.
     pub async fn ping(&self) -> Result<(), StorageError> {
         FileIdentity::check(&self.file)?;
-        let mut conn = self.pool.acquire().await?;
-        sqlx::query("BEGIN IMMEDIATE").execute(&mut *conn).await?;
-        sqlx::query("ROLLBACK").execute(&mut *conn).await?;
+        match &self.pool {
+            Pool::Sqlite(p) => {
+                let mut conn = p.acquire().await?;
+                sqlx::query("BEGIN IMMEDIATE").execute(&mut *conn).await?;
+                sqlx::query("ROLLBACK").execute(&mut *conn).await?;
+            }
+            Pool::Postgres(p) => {
+                sqlx::query("SELECT 1").execute(p).await?;
+            }
+        }
         Ok(())
+    }
+
+    /// The current leader's term, if any instance ever took one.
+    pub async fn leader(&self) -> Result<Option<Term>, StorageError> {
+        let row: Option<(i64, String)> = on_pool!(&self.pool, p => {
+            sqlx::query_as("SELECT epoch, instance FROM cluster_leader WHERE id = 1")
+                .fetch_optional(p)
+                .await?
+        });
+        Ok(row.map(|(epoch, instance)| Term { epoch, instance }))
+    }
+
+    /// Every term taken, oldest first.
+    pub async fn terms(&self) -> Result<Vec<Term>, StorageError> {
+        let rows: Vec<(i64, String)> = on_pool!(&self.pool, p => {
+            sqlx::query_as("SELECT epoch, instance FROM leader_epochs ORDER BY epoch")
+                .fetch_all(p)
+                .await?
+        });
+        Ok(rows
+            .into_iter()
+            .map(|(epoch, instance)| Term { epoch, instance })
+            .collect())
+    }
+
+    /// The newest stored run's id.
+    pub async fn latest_run_id(&self) -> Result<Option<i64>, StorageError> {
+        Ok(on_pool!(&self.pool, p => {
+            sqlx::query_scalar("SELECT MAX(id) FROM runs").fetch_one(p).await?
+        }))
     }
 
     /// Detected bias changes, newest first; of one radar when given.
@@ -488,36 +757,20 @@ impl Reader {
         radar: Option<&str>,
         limit: i64,
     ) -> Result<Vec<BiasChange>, StorageError> {
-        let rows = sqlx::query(
+        let sql =
             "SELECT run_id, from_run, radar, param, from_value, to_value, from_sigma, to_sigma,
                 sigmas, data_time FROM bias_changes
-             WHERE ?1 IS NULL OR radar = ?1 ORDER BY id DESC LIMIT ?2",
-        )
-        .bind(radar)
-        .bind(limit)
-        .fetch_all(&self.pool)
-        .await?;
-        rows.iter()
-            .map(|r| {
-                let name: String = r.get(3);
-                let param = Param::ALL
-                    .into_iter()
-                    .find(|p| p.name() == name)
-                    .ok_or_else(|| StorageError::Corrupt(format!("unknown parameter {name:?}")))?;
-                Ok(BiasChange {
-                    run_id: r.get(0),
-                    from_run: r.get(1),
-                    radar: r.get(2),
-                    param: param.name(),
-                    from: r.get(4),
-                    to: r.get(5),
-                    from_sigma: r.get(6),
-                    to_sigma: r.get(7),
-                    sigmas: r.get(8),
-                    data_time: r.get(9),
-                })
-            })
-            .collect()
+             WHERE $1 IS NULL OR radar = $1 ORDER BY id DESC LIMIT $2";
+        on_pool!(&self.pool, p => {
+            sqlx::query(sql)
+                .bind(radar)
+                .bind(limit)
+                .fetch_all(p)
+                .await?
+                .iter()
+                .map(change_from_row)
+                .collect()
+        })
     }
 
     /// A radar's results, newest first.
@@ -526,66 +779,103 @@ impl Reader {
         radar: &str,
         limit: i64,
     ) -> Result<Vec<StoredEstimate>, StorageError> {
-        self.estimates("WHERE radar = ? ORDER BY id DESC LIMIT ?", radar, limit)
-            .await
+        self.estimates(Selection::Radar {
+            radar,
+            accepted: false,
+            limit,
+        })
+        .await
     }
 
-    /// Estimates of one radar selected by `filter` (binding the radar, then the limit),
-    /// with their parameters and covariance.
-    async fn estimates(
+    /// The newest accepted estimate of a radar.
+    pub async fn latest_accepted(
         &self,
-        filter: &str,
         radar: &str,
-        limit: i64,
-    ) -> Result<Vec<StoredEstimate>, StorageError> {
-        let rows = sqlx::query(&format!(
-            "SELECT {ESTIMATE_COLUMNS} FROM estimates {filter}"
-        ))
-        .bind(radar)
-        .bind(limit)
-        .fetch_all(&self.pool)
-        .await?;
-        let mut estimates = rows
-            .iter()
-            .map(|r| Ok((r.get::<i64, _>(0), estimate_from_row(r)?)))
-            .collect::<Result<Vec<_>, StorageError>>()?;
-        let (Some(lo), Some(hi)) = (
-            estimates.iter().map(|e| e.0).min(),
-            estimates.iter().map(|e| e.0).max(),
-        ) else {
-            return Ok(Vec::new());
+    ) -> Result<Option<StoredEstimate>, StorageError> {
+        let mut found = self
+            .estimates(Selection::Radar {
+                radar,
+                accepted: true,
+                limit: 1,
+            })
+            .await?;
+        Ok(found.pop())
+    }
+
+    /// One stored run: its record and every radar's estimate in it.
+    pub async fn run(&self, run_id: i64) -> Result<Option<StoredRun>, StorageError> {
+        let Some(record) = self.runs_where("WHERE id = $1", run_id).await?.pop() else {
+            return Ok(None);
         };
-        let mut names: BTreeMap<i64, Vec<String>> = BTreeMap::new();
-        for r in sqlx::query(
+        let estimates = self.estimates(Selection::Run(run_id)).await?;
+        let changes: Vec<BiasChange> = on_pool!(&self.pool, p => {
+            sqlx::query(
+                "SELECT run_id, from_run, radar, param, from_value, to_value, from_sigma, to_sigma,
+                    sigmas, data_time FROM bias_changes WHERE run_id = $1 ORDER BY id",
+            )
+            .bind(run_id)
+            .fetch_all(p)
+            .await?
+            .iter()
+            .map(change_from_row)
+            .collect::<Result<_, StorageError>>()?
+        });
+        Ok(Some(StoredRun {
+            record,
+            estimates,
+            changes,
+        }))
+    }
+
+    /// Estimates selected by `which`, with their parameters and covariance.
+    async fn estimates(&self, which: Selection<'_>) -> Result<Vec<StoredEstimate>, StorageError> {
+        let (filter, child_filter) = match which {
+            Selection::Radar {
+                accepted: false, ..
+            } => ("WHERE radar = $1 ORDER BY id DESC LIMIT $2", "e.radar = $1"),
+            Selection::Radar { accepted: true, .. } => (
+                "WHERE radar = $1 AND status = 'accepted' ORDER BY id DESC LIMIT $2",
+                "e.radar = $1",
+            ),
+            Selection::Run(_) => ("WHERE run_id = $1 ORDER BY id", "e.run_id = $1"),
+        };
+        let sql = format!("SELECT {ESTIMATE_COLUMNS} FROM estimates {filter}");
+        let names_sql = format!(
             "SELECT p.estimate_id, p.name FROM estimate_parameters p JOIN estimates e ON e.id = p.estimate_id
-             WHERE e.radar = ? AND p.estimate_id BETWEEN ? AND ? ORDER BY p.estimate_id, p.position",
-        )
-        .bind(radar)
-        .bind(lo)
-        .bind(hi)
-        .fetch_all(&self.pool)
-        .await?
-        {
-            names.entry(r.get(0)).or_default().push(r.get(1));
-        }
-        let mut cells: BTreeMap<i64, Vec<(usize, usize, f64)>> = BTreeMap::new();
-        for r in sqlx::query(
+             WHERE {child_filter} AND p.estimate_id BETWEEN $2 AND $3 ORDER BY p.estimate_id, p.position"
+        );
+        let cells_sql = format!(
             "SELECT c.estimate_id, c.row_index, c.col_index, c.value FROM estimate_covariance c
              JOIN estimates e ON e.id = c.estimate_id
-             WHERE e.radar = ? AND c.estimate_id BETWEEN ? AND ?",
-        )
-        .bind(radar)
-        .bind(lo)
-        .bind(hi)
-        .fetch_all(&self.pool)
-        .await?
-        {
-            let (row, col): (i64, i64) = (r.get(1), r.get(2));
-            cells
-                .entry(r.get(0))
-                .or_default()
-                .push((row as usize, col as usize, r.get(3)));
-        }
+             WHERE {child_filter} AND c.estimate_id BETWEEN $2 AND $3"
+        );
+        let mut estimates = Vec::new();
+        let mut names: BTreeMap<i64, Vec<String>> = BTreeMap::new();
+        let mut cells: BTreeMap<i64, Vec<(usize, usize, f64)>> = BTreeMap::new();
+        on_pool!(&self.pool, p => {
+            let query = match which {
+                Selection::Radar { radar, limit, .. } => sqlx::query(&sql).bind(radar).bind(limit),
+                Selection::Run(run_id) => sqlx::query(&sql).bind(run_id),
+            };
+            for r in query.fetch_all(p).await? {
+                estimates.push((r.int(0)?, estimate_from_row(&r)?));
+            }
+            let (Some(lo), Some(hi)) = (
+                estimates.iter().map(|e| e.0).min(),
+                estimates.iter().map(|e| e.0).max(),
+            ) else {
+                return Ok(Vec::new());
+            };
+            for r in bind_selection!(sqlx::query(&names_sql), which).bind(lo).bind(hi).fetch_all(p).await? {
+                names.entry(r.int(0)?).or_default().push(r.text(1)?);
+            }
+            for r in bind_selection!(sqlx::query(&cells_sql), which).bind(lo).bind(hi).fetch_all(p).await? {
+                cells
+                    .entry(r.int(0)?)
+                    .or_default()
+                    .push((r.int(1)? as usize, r.int(2)? as usize, r.real(3)?));
+            }
+        });
         for (id, e) in &mut estimates {
             e.parameters = names.remove(id).unwrap_or_default();
             e.params = e.params.only(&e.parameters);
@@ -612,87 +902,112 @@ impl Reader {
 
     /// Runs, newest first.
     pub async fn runs(&self, limit: i64) -> Result<Vec<RunRecord>, StorageError> {
-        let rows = sqlx::query(
-            "SELECT id, started_at, finished_at, mode, trigger_kind, plots, reference_points, data_time, duration_ms, accepted
-             FROM runs ORDER BY id DESC LIMIT ?",
-        )
-        .bind(limit)
-        .fetch_all(&self.pool)
-        .await?;
-        rows.into_iter()
-            .map(|r| {
-                Ok(RunRecord {
-                    run_id: r.get(0),
-                    started_at: r.get(1),
-                    finished_at: r.get(2),
-                    mode: r
-                        .get::<String, _>(3)
-                        .parse()
-                        .map_err(StorageError::Corrupt)?,
-                    trigger: Trigger::parse(&r.get::<String, _>(4))?,
-                    plots: r.get(5),
-                    reference_points: r.get(6),
-                    data_time: r.get(7),
-                    duration_ms: r.get(8),
-                    accepted: r.get(9),
-                })
-            })
-            .collect()
+        self.runs_where("ORDER BY id DESC LIMIT $1", limit).await
+    }
+
+    async fn runs_where(&self, filter: &str, value: i64) -> Result<Vec<RunRecord>, StorageError> {
+        let sql = format!("SELECT {RUN_COLUMNS} FROM runs {filter}");
+        on_pool!(&self.pool, p => {
+            sqlx::query(&sql)
+                .bind(value)
+                .fetch_all(p)
+                .await?
+                .iter()
+                .map(run_from_row)
+                .collect()
+        })
     }
 }
 
+/// A run row, in [`RUN_COLUMNS`] order.
+fn run_from_row(r: &impl Cells) -> Result<RunRecord, StorageError> {
+    Ok(RunRecord {
+        run_id: r.int(0)?,
+        started_at: r.text(1)?,
+        finished_at: r.text(2)?,
+        mode: r.text(3)?.parse().map_err(StorageError::Corrupt)?,
+        trigger: Trigger::parse(&r.text(4)?)?,
+        plots: r.int(5)?,
+        reference_points: r.int(6)?,
+        data_time: r.opt_real(7)?,
+        duration_ms: r.real(8)?,
+        accepted: r.int(9)?,
+    })
+}
+
+/// A bias-change row.
+fn change_from_row(r: &impl Cells) -> Result<BiasChange, StorageError> {
+    let name = r.text(3)?;
+    let param = Param::ALL
+        .into_iter()
+        .find(|p| p.name() == name)
+        .ok_or_else(|| StorageError::Corrupt(format!("unknown parameter {name:?}")))?;
+    Ok(BiasChange {
+        run_id: r.int(0)?,
+        from_run: r.int(1)?,
+        radar: r.text(2)?,
+        param: param.name(),
+        from: r.real(4)?,
+        to: r.real(5)?,
+        from_sigma: r.real(6)?,
+        to_sigma: r.real(7)?,
+        sigmas: r.real(8)?,
+        data_time: r.opt_real(9)?,
+    })
+}
+
 /// An estimate row (parameters and covariance are filled in afterwards).
-fn estimate_from_row(r: &SqliteRow) -> Result<StoredEstimate, StorageError> {
-    let named = |from: usize| ParamValues {
-        range_offset_m: r.get(from),
-        azimuth_offset_deg: r.get(from + 1),
-        site_east_m: r.get(from + 2),
-        site_north_m: r.get(from + 3),
-        range_gain: r.get(from + 4),
-        time_offset_s: r.get(from + 5),
-    };
-    let noise = |from: usize| {
-        Some(NoiseFigures {
-            range_sigma_m: r.get::<Option<f64>, _>(from)?,
-            azimuth_sigma_deg: r.get::<Option<f64>, _>(from + 1)?,
+fn estimate_from_row(r: &impl Cells) -> Result<StoredEstimate, StorageError> {
+    let named = |from: usize| -> Result<ParamValues, sqlx::Error> {
+        Ok(ParamValues {
+            range_offset_m: Some(r.real(from)?),
+            azimuth_offset_deg: Some(r.real(from + 1)?),
+            site_east_m: Some(r.real(from + 2)?),
+            site_north_m: Some(r.real(from + 3)?),
+            range_gain: Some(r.real(from + 4)?),
+            time_offset_s: Some(r.real(from + 5)?),
         })
     };
-    let status: String = r.get(5);
+    let noise = |from: usize| -> Result<Option<NoiseFigures>, sqlx::Error> {
+        Ok(match (r.opt_real(from)?, r.opt_real(from + 1)?) {
+            (Some(range_sigma_m), Some(azimuth_sigma_deg)) => Some(NoiseFigures {
+                range_sigma_m,
+                azimuth_sigma_deg,
+            }),
+            _ => None,
+        })
+    };
     let datum = r
-        .get::<Option<String>, _>(23)
+        .opt_text(23)?
         .map(|d| d.parse().map_err(StorageError::Corrupt))
         .transpose()?;
     Ok(StoredEstimate {
-        run_id: r.get(1),
-        estimated_at: r.get(2),
-        radar: r.get(3),
-        reference: r.get(4),
-        status: status.parse().map_err(StorageError::Corrupt)?,
-        params: named(6),
-        sigma: named(12),
+        run_id: r.int(1)?,
+        estimated_at: r.text(2)?,
+        radar: r.text(3)?,
+        reference: r.opt_text(4)?,
+        status: r.text(5)?.parse().map_err(StorageError::Corrupt)?,
+        params: named(6)?,
+        sigma: named(12)?,
         parameters: Vec::new(),
         correlation: Vec::new(),
         covariance: Vec::new(),
-        pairs: r.get(18),
-        rejected_pairs: r.get(19),
-        residual_rms_m: r.get(20),
-        chi2_per_dof: r.get(21),
-        condition: r.get(22),
+        pairs: r.int(18)?,
+        rejected_pairs: r.int(19)?,
+        residual_rms_m: r.opt_real(20)?,
+        chi2_per_dof: r.opt_real(21)?,
+        condition: r.opt_real(22)?,
         datum,
-        relative_to: r.get(24),
-        held_from_run: r.get(25),
-        noise: noise(26),
-        noise_sigma: noise(28),
-        association: match (
-            r.get::<Option<i64>, _>(30),
-            r.get::<Option<i64>, _>(31),
-            r.get::<Option<i64>, _>(32),
-        ) {
+        relative_to: r.opt_text(24)?,
+        held_from_run: r.opt_int(25)?,
+        noise: noise(26)?,
+        noise_sigma: noise(28)?,
+        association: match (r.opt_int(30)?, r.opt_int(31)?, r.opt_int(32)?) {
             (Some(identity), Some(gated), Some(ambiguous)) => Some(AssociationFigures {
                 identity_pairs: identity as usize,
                 gated_pairs: gated as usize,
                 ambiguous_rejected: ambiguous as usize,
-                misassociation_rate: r.get(33),
+                misassociation_rate: r.opt_real(33)?,
             }),
             _ => None,
         },
@@ -707,9 +1022,13 @@ mod tests {
     #[tokio::test]
     async fn estimates_round_trip_as_typed_rows() {
         let dir = tempfile::tempdir().unwrap();
-        let store = Store::open(&format!("sqlite://{}", dir.path().join("t.db").display()))
-            .await
-            .unwrap();
+        let store = Store::open(
+            &format!("sqlite://{}", dir.path().join("t.db").display()),
+            "test",
+        )
+        .await
+        .unwrap();
+        let term = store.begin_term("test").await.unwrap();
         let mut e = RadarEstimate {
             radar: "B".into(),
             reference: Some("A".into()),
@@ -772,27 +1091,78 @@ mod tests {
                 estimates: stored,
                 ..
             } = store
-                .insert_run(RunInput {
-                    started: now,
-                    finished: now,
-                    trigger: Trigger::Manual,
-                    plots: 10,
-                    reference_points: 0,
-                    data_time: Some(1.0),
-                    solution: &solution,
-                    changes: &mut |_| Vec::new(),
-                })
+                .insert_run(
+                    &term,
+                    RunInput {
+                        started: now,
+                        finished: now,
+                        trigger: Trigger::Manual,
+                        plots: 10,
+                        reference_points: 0,
+                        data_time: Some(1.0),
+                        solution: &solution,
+                        changes: &mut |_| Vec::new(),
+                    },
+                )
                 .await
                 .unwrap();
             let read = store.reader().history("B", 1).await.unwrap();
             assert_eq!(read, stored, "{record:?}");
         }
-        let accepted = store.latest_accepted("B").await.unwrap().unwrap();
+        let accepted = store.reader().latest_accepted("B").await.unwrap().unwrap();
         assert_eq!(accepted.status, Status::Accepted);
         assert!((accepted.correlation[0][1] - 0.5).abs() < 1e-12);
         let runs = store.reader().runs(10).await.unwrap();
         assert_eq!(runs.len(), 2);
         assert_eq!(runs[0].trigger, Trigger::Manual);
+    }
+
+    /// A second instance taking the next epoch on the same database fences the first:
+    /// its run is refused whole, nothing of it stored; the terms are kept in order.
+    #[tokio::test]
+    async fn a_later_term_fences_the_earlier_one() {
+        let dir = tempfile::tempdir().unwrap();
+        let url = format!("sqlite://{}", dir.path().join("t.db").display());
+        let first = Store::open(&url, "a").await.unwrap();
+        let old = first.begin_term("a").await.unwrap();
+        let second = Store::open(&url, "b").await.unwrap();
+        let new = second.begin_term("b").await.unwrap();
+        assert_eq!((old.epoch, new.epoch), (1, 2));
+        let solution = NetworkSolution {
+            mode: Mode::Sequential,
+            estimates: Vec::new(),
+            warnings: Vec::new(),
+        };
+        let mut none = |_: i64| Vec::new();
+        macro_rules! input {
+            () => {
+                RunInput {
+                    started: SystemTime::now(),
+                    finished: SystemTime::now(),
+                    trigger: Trigger::Periodic,
+                    plots: 0,
+                    reference_points: 0,
+                    data_time: None,
+                    solution: &solution,
+                    changes: &mut none,
+                }
+            };
+        }
+        let refused = first.insert_run(&old, input!()).await;
+        assert!(
+            matches!(
+                refused,
+                Err(StorageError::Fenced { epoch: 1, current: Some(2), ref holder }) if holder.as_deref() == Some("b")
+            ),
+            "{:?}",
+            refused.map(|r| r.record)
+        );
+        assert!(first.reader().runs(10).await.unwrap().is_empty());
+        second.insert_run(&new, input!()).await.unwrap();
+        let reader = first.reader();
+        assert_eq!(reader.runs(10).await.unwrap().len(), 1);
+        assert_eq!(reader.leader().await.unwrap(), Some(new.clone()));
+        assert_eq!(reader.terms().await.unwrap(), vec![old, new]);
     }
 
     /// What older versions stored is relabelled by migration 0003: the fake "accepted
@@ -804,7 +1174,7 @@ mod tests {
         let old = dir.path().join("migrations");
         std::fs::create_dir(&old).unwrap();
         for f in ["0001_init.sql", "0002_typed_estimates.sql"] {
-            std::fs::copy(format!("migrations/{f}"), old.join(f)).unwrap();
+            std::fs::copy(format!("migrations/sqlite/{f}"), old.join(f)).unwrap();
         }
         let url = format!("sqlite://{}", dir.path().join("old.db").display());
         let options = SqliteConnectOptions::from_str(&url)
@@ -849,7 +1219,7 @@ mod tests {
         }
         pool.close().await;
 
-        let store = Store::open(&url).await.unwrap();
+        let store = Store::open(&url, "test").await.unwrap();
         let reader = store.reader();
         let a = reader.history("A", 1).await.unwrap().remove(0);
         assert_eq!(a.status, Status::Uncalibrated);
@@ -863,6 +1233,6 @@ mod tests {
         let c = reader.history("C", 1).await.unwrap().remove(0);
         assert_eq!((c.datum, c.params.range_offset_m), (None, None));
         assert_eq!(reader.runs(1).await.unwrap()[0].accepted, 1);
-        assert!(store.latest_accepted("A").await.unwrap().is_none());
+        assert!(store.reader().latest_accepted("A").await.unwrap().is_none());
     }
 }

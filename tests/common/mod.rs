@@ -155,17 +155,27 @@ impl Drop for Service {
 /// Starts `gridlock serve --config CONFIG` on ports chosen by the OS with a database at
 /// `db`; the addresses are read from its log.
 pub fn start_binary(config: &Path, db: &Path) -> Service {
+    start_binary_with(
+        config,
+        &[
+            (
+                "GRIDLOCK_SERVER__DATABASE",
+                format!("sqlite://{}", db.display()),
+            ),
+            ("GRIDLOCK_REGISTRATION__INTERVAL_S", "100000".into()),
+        ],
+    )
+}
+
+/// The same with `env` (database, cluster instance, run interval) set.
+pub fn start_binary_with(config: &Path, env: &[(&str, String)]) -> Service {
     let child = Command::new(env!("CARGO_BIN_EXE_gridlock"))
         .arg("serve")
         .arg("--config")
         .arg(config)
         .env("GRIDLOCK_SERVER__HTTP", "127.0.0.1:0")
         .env("GRIDLOCK_SERVER__TCP", "127.0.0.1:0")
-        .env(
-            "GRIDLOCK_SERVER__DATABASE",
-            format!("sqlite://{}", db.display()),
-        )
-        .env("GRIDLOCK_REGISTRATION__INTERVAL_S", "100000")
+        .envs(env.iter().map(|(k, v)| (k, v)))
         .env("RUST_LOG", "info")
         .env("NO_COLOR", "1")
         .stderr(Stdio::piped())
@@ -186,11 +196,44 @@ pub fn start_binary(config: &Path, db: &Path) -> Service {
     loop {
         let line = lines.next().expect("service log").unwrap();
         if let (Some(http), Some(tcp)) = (field(&line, "http_addr="), field(&line, "tcp_addr=")) {
-            // Keep draining the log so the service never blocks on a full pipe.
-            std::thread::spawn(move || lines.for_each(drop));
+            // Keep draining the log so the service never blocks on a full pipe; kept in
+            // GRIDLOCK_TEST_LOGS/PID.log when that names a folder.
+            let keep = std::env::var_os("GRIDLOCK_TEST_LOGS").map(|dir| {
+                std::path::PathBuf::from(dir).join(format!("{}.log", service.child.id()))
+            });
+            std::thread::spawn(move || {
+                let mut file = keep.and_then(|p| std::fs::File::create(p).ok());
+                for line in lines.map_while(Result::ok) {
+                    if let Some(f) = file.as_mut() {
+                        use std::io::Write;
+                        let _ = writeln!(f, "{line}");
+                    }
+                }
+            });
             service.http = http;
             service.tcp = tcp;
             return service;
         }
+    }
+}
+
+impl Service {
+    /// Asks the service to stop (SIGTERM: the graceful path) and waits for it.
+    pub fn terminate(&mut self) {
+        let _ = Command::new("kill")
+            .arg("-TERM")
+            .arg(self.child.id().to_string())
+            .status();
+        let _ = self.child.wait();
+    }
+
+    /// SIGKILL, and wait.
+    pub fn sigkill(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
+    pub fn url(&self, path: &str) -> String {
+        format!("http://{}{path}", self.http)
     }
 }
