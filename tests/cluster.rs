@@ -738,3 +738,87 @@ async fn a_rolling_restart_under_load_keeps_the_network_registered() {
     let epochs: std::collections::BTreeSet<i64> = runs.iter().map(|r| r.1).collect();
     assert!(epochs.len() >= 2, "runs under both leaders: {epochs:?}");
 }
+
+/// The same runs stored in SQLite and in PostgreSQL read back the same: history, runs,
+/// one run whole, the bias changes, the terms.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn both_backends_store_and_read_the_same() {
+    use gridlock::registration::changes::BiasChange;
+    use gridlock::registration::{initial_priors, register_network};
+    use gridlock::storage::{RunInput, Store, Trigger};
+
+    let Some(db) = TestDb::create("same").await else {
+        return;
+    };
+    let scenario = Scenario::load(Path::new(SCENARIO)).unwrap();
+    let out = scenario.run();
+    let config = &scenario.config;
+    let obs = out.observations(config);
+    let solution = register_network(config, &obs, config.mode, None, &initial_priors(config));
+    let dir = tempfile::tempdir().unwrap();
+    let sqlite = format!("sqlite://{}", dir.path().join("same.db").display());
+    let mut read = Vec::new();
+    for url in [sqlite.as_str(), db.url.as_str()] {
+        let store = Store::open(url, "x").await.unwrap();
+        let term = store.begin_term("x").await.unwrap();
+        let at = std::time::UNIX_EPOCH + Duration::from_secs(1_700_000_000);
+        for n in 0..3 {
+            let mut changes = |run_id: i64| {
+                (n == 2)
+                    .then(|| BiasChange {
+                        run_id,
+                        from_run: 1,
+                        radar: "B".into(),
+                        param: "range_offset_m",
+                        from: 1.5,
+                        to: 40.25,
+                        from_sigma: 2.0,
+                        to_sigma: 2.5,
+                        sigmas: 12.1,
+                        data_time: Some(1.7e9),
+                    })
+                    .into_iter()
+                    .collect()
+            };
+            store
+                .insert_run(
+                    &term,
+                    RunInput {
+                        started: at,
+                        finished: at + Duration::from_millis(250),
+                        trigger: Trigger::Periodic,
+                        plots: out.plots.len(),
+                        reference_points: out.references.len(),
+                        data_time: Some(1.7e9 + n as f64),
+                        solution: &solution,
+                        changes: &mut changes,
+                    },
+                )
+                .await
+                .unwrap();
+        }
+        let r = store.reader();
+        let mut history = Vec::new();
+        for radar in &config.radars {
+            history.push(r.history(&radar.id, 10).await.unwrap());
+            history.push(
+                r.latest_accepted(&radar.id)
+                    .await
+                    .unwrap()
+                    .into_iter()
+                    .collect(),
+            );
+        }
+        let run = r.run(2).await.unwrap().unwrap();
+        read.push((
+            format!("{history:?}"),
+            format!("{:?}", r.runs(10).await.unwrap()),
+            format!("{:?} {:?}", run.record, run.estimates),
+            format!("{:?}", r.bias_changes(None, 10).await.unwrap()),
+            r.terms().await.unwrap(),
+        ));
+        store.close().await;
+    }
+    assert_eq!(read[0], read[1]);
+    assert!(read[0].0.contains("Accepted"));
+}

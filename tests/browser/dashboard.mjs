@@ -51,6 +51,12 @@ await waitCount("#zoom .raw", 2, "raw plots of the selected target");
 await waitCount("#zoom .corrected", 2, "corrected plots of the selected target");
 await waitCount("#history polyline", 4, "parameter history charts");
 await waitCount("#quality polyline", 2, "quality chart");
+// The instance's role, as the API gives it at the same moment.
+const shown = await page.textContent("#cluster");
+const role = await (await fetch(new URL("/api/v1/cluster", url))).json();
+if (!shown.includes(role.instance) || !shown.includes(role.role) || !shown.includes(`epoch ${role.epoch}`)) {
+  fail(`cluster shown as "${shown}", the API says ${JSON.stringify(role)}`);
+}
 
 const before = await page.textContent("#status");
 await page.click("#run");
