@@ -48,7 +48,12 @@ fn main() -> ExitCode {
         } else {
             filter
         })
-        .with_writer(std::io::stderr);
+        .with_writer(std::io::stderr)
+        // Colour for a person at a terminal; never escape codes in a file or a pipe.
+        .with_ansi(
+            std::io::IsTerminal::is_terminal(&std::io::stderr())
+                && std::env::var_os("NO_COLOR").is_none(),
+        );
     if args.log_json {
         builder.json().init();
     } else {

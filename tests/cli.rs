@@ -3,6 +3,8 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
+mod common;
+
 fn gridlock(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_gridlock"))
         .args(args)
@@ -177,6 +179,96 @@ fn table_format_is_for_people() {
         text.lines()
             .any(|l| l.starts_with("B ") && l.contains("accepted") && l.contains('±'))
     );
+    // The words and columns are explained under the table.
+    for word in ["legend:", "±", "rej:", "cond:", "status:", "datum:"] {
+        assert!(text.contains(word), "{word} missing: {text}");
+    }
+    // A pipe is no terminal: no progress and no escape codes on stderr.
+    let err = String::from_utf8(out.stderr).unwrap();
+    assert!(!err.contains('\u{1b}'), "{err:?}");
+    assert!(!err.contains("registering"), "{err:?}");
+}
+
+/// `--truth` compares every absolute estimate with the simulator's truth: the same
+/// error and error/σ in the table and in the JSON, computed from the printed values.
+#[test]
+fn truth_adds_error_and_error_over_sigma() {
+    let dir = tempfile::tempdir().unwrap();
+    simulate("five-radar", dir.path());
+    let truth = dir.path().join("truth.json");
+    let json = estimate(
+        "five-radar",
+        dir.path(),
+        &["--truth", truth.to_str().unwrap()],
+    );
+    let rows = json["against_truth"].as_array().unwrap();
+    assert_eq!(rows.len(), 5 * 4, "{rows:?}");
+    let truth_file: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&truth).unwrap()).unwrap();
+    for r in rows {
+        let radar = r["radar"].as_str().unwrap();
+        let p = r["parameter"].as_str().unwrap();
+        let e = json["estimates"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|e| e["radar"] == radar)
+            .unwrap();
+        let (est, sigma) = (
+            e["params"][p].as_f64().unwrap(),
+            e["sigma"][p].as_f64().unwrap(),
+        );
+        let t = truth_file["radars"][radar][p].as_f64().unwrap();
+        assert_eq!(r["estimate"].as_f64().unwrap(), est);
+        assert_eq!(r["truth"].as_f64().unwrap(), t);
+        assert!((r["error"].as_f64().unwrap() - (est - t)).abs() < 1e-12);
+        assert!((r["error_sigmas"].as_f64().unwrap() - (est - t) / sigma).abs() < 1e-9);
+    }
+    let config = "config/scenarios/five-radar.toml".to_string();
+    let plots = dir.path().join("plots.ndjson");
+    let reference = dir.path().join("reference.ndjson");
+    let out = gridlock(&[
+        "estimate",
+        "--config",
+        &config,
+        "--plots",
+        plots.to_str().unwrap(),
+        "--reference",
+        reference.to_str().unwrap(),
+        "--format",
+        "table",
+        "--truth",
+        truth.to_str().unwrap(),
+    ]);
+    let text = String::from_utf8(out.stdout).unwrap();
+    let block = text
+        .split("against the truth\n")
+        .nth(1)
+        .expect("a truth block");
+    assert!(block.starts_with("radar"), "{block}");
+    assert!(block.lines().next().unwrap().contains("error/σ"));
+    assert_eq!(
+        block
+            .lines()
+            .filter(|l| l.starts_with("E ") && l.contains('±'))
+            .count(),
+        4,
+        "{block}"
+    );
+    // Without references the network is relative: nothing to compare, and it says so.
+    let out = gridlock(&[
+        "estimate",
+        "--config",
+        &config,
+        "--plots",
+        plots.to_str().unwrap(),
+        "--format",
+        "table",
+        "--truth",
+        truth.to_str().unwrap(),
+    ]);
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.contains("(no absolute estimate to compare)"), "{text}");
 }
 
 #[test]
@@ -362,4 +454,56 @@ fn asterix_records_not_used_are_said_and_nothing_usable_fails() {
         );
     }
     assert_eq!(v["estimates"][0]["status"], "uncalibrated");
+}
+
+/// The README's service walk-through: `simulate --to tcp://… --references-to http://…`
+/// into `gridlock serve` calibrates the master, so every radar is accepted, absolute.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn simulate_streams_plots_and_references_into_the_service() {
+    let dir = tempfile::tempdir().unwrap();
+    let service = common::start_binary(
+        Path::new("config/scenarios/five-radar.toml"),
+        &dir.path().join("walk.db"),
+    );
+    let out = gridlock(&[
+        "simulate",
+        "--scenario",
+        "config/scenarios/five-radar.toml",
+        "--to",
+        &format!("tcp://{}", service.tcp),
+        "--references-to",
+        &format!("http://{}", service.http),
+    ]);
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{said}");
+    assert!(
+        said.contains("0 refused") && said.contains("references to"),
+        "{said}"
+    );
+    let count = |after: &str| -> u64 {
+        let rest = &said[said.find(after).unwrap() + after.len()..];
+        rest.split_whitespace().next().unwrap().parse().unwrap()
+    };
+    let (plots, references) = (count("sent "), count("plots/s; 0 refused; "));
+    assert!(references > 0, "{said}");
+    let stats = service.url("/api/v1/stats");
+    common::until("the plots and references are in", async || {
+        let st: serde_json::Value = reqwest::get(&stats).await.unwrap().json().await.unwrap();
+        st["ingest_queue_depth"] == 0
+            && st["buffer_reference_points"].as_u64().unwrap_or(0) > 0
+            && st["plots_accepted"].as_u64() == Some(plots)
+    })
+    .await;
+    let run: serde_json::Value = reqwest::Client::new()
+        .post(service.url("/api/v1/registration/run"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    for r in run["results"].as_array().unwrap() {
+        assert_eq!(r["status"], "accepted", "{r}");
+        assert_eq!(r["datum"], "absolute", "{r}");
+    }
 }

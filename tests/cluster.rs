@@ -37,8 +37,12 @@ impl TestDb {
     /// `None` (after saying so) when `GRIDLOCK_TEST_POSTGRES` is not set.
     async fn create(test: &str) -> Option<TestDb> {
         let Ok(admin) = std::env::var("GRIDLOCK_TEST_POSTGRES") else {
-            eprintln!(
-                "skipped {test}: PostgreSQL tests need GRIDLOCK_TEST_POSTGRES=postgres://USER@HOST:PORT/DATABASE \
+            // Past the harness's capture (which would hide it for a passing test): the
+            // skip must be seen.
+            use std::io::Write;
+            let _ = writeln!(
+                std::io::stderr(),
+                "skipped cluster::{test}: the PostgreSQL tests need GRIDLOCK_TEST_POSTGRES=postgres://USER@HOST:PORT/DATABASE \
                  (a server where USER may create databases; .ci/run sets it)"
             );
             return None;
@@ -634,6 +638,16 @@ async fn a_database_outage_is_ridden_out() {
         assert_eq!(get(s, "/api/v1/biases").await.unwrap()["biases"], before);
         let (status, _) = run_now(s).await.unwrap_err();
         assert_eq!(status, 409);
+        // Stored history cannot be read now, and says so.
+        let history = reqwest::get(s.url("/api/v1/biases/B/history"))
+            .await
+            .unwrap();
+        assert_eq!(history.status(), 503);
+        let body: Value = history.json().await.unwrap();
+        assert!(
+            body["error"].as_str().unwrap().contains("unreachable"),
+            "{body}"
+        );
     }
     tokio::time::sleep(Duration::from_secs(2)).await;
 

@@ -110,6 +110,9 @@ pub enum AppError {
         index: Option<usize>,
         radar: Option<RadarIdx>,
     },
+    /// The database does not answer: stored history cannot be read now.
+    #[error("the database is unreachable: stored runs and history cannot be read now")]
+    Unavailable(String),
     #[error("internal error")]
     Internal(String),
 }
@@ -136,6 +139,7 @@ impl AppError {
             AppError::NotReady(..) => "not_ready",
             AppError::NotLeader(..) => "not_leader",
             AppError::Forbidden { .. } => "forbidden",
+            AppError::Unavailable(_) => "database_unreachable",
             AppError::Internal(_) => "internal",
         }
     }
@@ -143,7 +147,11 @@ impl AppError {
 
 impl From<StorageError> for AppError {
     fn from(e: StorageError) -> Self {
-        AppError::Internal(e.to_string())
+        if e.is_unreachable() {
+            AppError::Unavailable(e.to_string())
+        } else {
+            AppError::Internal(e.to_string())
+        }
     }
 }
 
@@ -175,6 +183,7 @@ impl From<PipelineError> for AppError {
             PipelineError::NotLeader { ref leader, .. } => {
                 AppError::NotLeader(e.to_string(), leader.clone())
             }
+            PipelineError::Storage(e) => AppError::from(e),
             e => AppError::Internal(e.to_string()),
         }
     }
@@ -196,6 +205,10 @@ impl IntoResponse for AppError {
             }
             AppError::NotLeader(..) => StatusCode::CONFLICT,
             AppError::Forbidden { .. } => StatusCode::FORBIDDEN,
+            AppError::Unavailable(detail) => {
+                tracing::warn!(%detail, "database unreachable");
+                StatusCode::SERVICE_UNAVAILABLE
+            }
             AppError::Internal(detail) => {
                 tracing::error!(%detail, "internal error");
                 StatusCode::INTERNAL_SERVER_ERROR
@@ -228,7 +241,7 @@ impl IntoResponse for AppError {
             other => ErrorBody::new(other.to_string()),
         };
         let mut response = (status, Json(body)).into_response();
-        if matches!(self, AppError::Overloaded) {
+        if matches!(self, AppError::Overloaded | AppError::Unavailable(_)) {
             response
                 .headers_mut()
                 .insert(header::RETRY_AFTER, HeaderValue::from_static("1"));

@@ -17,7 +17,7 @@ use crate::domain::params::{Datum, Param};
 use crate::ingest::Parser;
 use crate::ingest::parse::{FileError, read_ndjson};
 use crate::registration::{NetworkSolution, RadarEstimate, initial_priors, register_network};
-use crate::simulate::{Scenario, SimOutput};
+use crate::simulate::{ParamError, Scenario, SimOutput, Truth};
 
 /// A command-line failure: what to print before exiting non-zero.
 #[derive(Debug, thiserror::Error)]
@@ -61,6 +61,10 @@ pub struct EstimateArgs {
     pub mode: Option<String>,
     #[arg(long, value_enum, default_value = "json")]
     pub format: Format,
+    /// The simulator's truth.json: adds each parameter's error and error/σ (table) or
+    /// `against_truth` (JSON).
+    #[arg(long)]
+    pub truth: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -85,29 +89,78 @@ pub struct SimulateArgs {
     /// Stream the scenario this many times, each copy shifted by its duration.
     #[arg(long, default_value_t = 1)]
     pub repeat: u32,
-    /// Station token, sent as the TCP handshake `{"token": …}` when the service has tokens.
+    /// Station token, sent as the TCP handshake `{"token": …}` when the service has tokens
+    /// (and as the bearer token of `--references-to`).
     #[arg(long)]
     pub token: Option<String>,
+    /// With `--to tcp://…`: also send the scenario's GPS/ADS-B references, to the
+    /// service's HTTP API at this address (`http://HOST:PORT`, `POST /api/v1/reference`),
+    /// interleaved with the plots in time order, so that the master is calibrated.
+    #[arg(long)]
+    pub references_to: Option<String>,
 }
 
-/// Progress lines on stderr, only when a person is watching.
+/// Progress on stderr (indicatif), only when a person is watching: nothing at all when
+/// stderr is a file or a pipe.
 struct Progress {
-    on: bool,
-    start: Instant,
+    bar: indicatif::ProgressBar,
 }
 
 impl Progress {
     fn new() -> Progress {
-        Progress {
-            on: std::io::stderr().is_terminal(),
-            start: Instant::now(),
-        }
+        let bar = if std::io::stderr().is_terminal() {
+            let bar = indicatif::ProgressBar::new_spinner();
+            bar.set_style(
+                indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}")
+                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
+            );
+            bar.enable_steady_tick(std::time::Duration::from_millis(120));
+            bar
+        } else {
+            indicatif::ProgressBar::hidden()
+        };
+        Progress { bar }
     }
 
     fn say(&self, what: &str) {
-        if self.on {
-            eprintln!("[{:>6.2} s] {what}", self.start.elapsed().as_secs_f64());
+        self.bar.set_message(what.to_string());
+    }
+
+    /// Reading a file: a bar over its bytes, for the time it is read.
+    fn reading(&self, path: &Path) -> impl FnOnce(std::fs::File) -> Box<dyn std::io::Read> {
+        let bar = self.bar.clone();
+        let name = path.display().to_string();
+        move |file| {
+            if bar.is_hidden() {
+                return Box::new(file);
+            }
+            let size = file.metadata().map_or(0, |m| m.len());
+            bar.set_length(size);
+            bar.set_position(0);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{spinner} [{elapsed_precise}] reading {msg} {bytes}/{total_bytes} ({bytes_per_sec}, {eta} left)",
+                )
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            );
+            bar.set_message(name);
+            Box::new(bar.wrap_read(file))
         }
+    }
+
+    /// Back to a message after a file.
+    fn spin(&self, what: &str) {
+        if !self.bar.is_hidden() {
+            self.bar.set_style(
+                indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}")
+                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
+            );
+        }
+        self.say(what);
+    }
+
+    fn done(&self) {
+        self.bar.finish_and_clear();
     }
 }
 
@@ -122,11 +175,10 @@ pub fn estimate(args: &EstimateArgs, out: &mut impl Write) -> Result<(), CliErro
     let mut plots = Vec::new();
     let mut references = Vec::new();
     if let Some(path) = &args.plots {
-        progress.say(&format!("reading {}", path.display()));
-        plots = read_ndjson(path, |l| parser.plot(l))?;
+        plots = read_ndjson(path, |l| parser.plot(l), progress.reading(path))?;
     }
     if let Some(path) = &args.asterix {
-        progress.say(&format!("decoding {}", path.display()));
+        progress.spin(&format!("decoding {}", path.display()));
         let capture = asterix::read_capture(path)?;
         let start = match &args.date {
             Some(d) => parse_date(d)?,
@@ -139,22 +191,29 @@ pub fn estimate(args: &EstimateArgs, out: &mut impl Write) -> Result<(), CliErro
         references.extend(input.references);
     }
     if let Some(path) = &args.reference {
-        progress.say(&format!("reading {}", path.display()));
-        references.extend(read_ndjson(path, |l| parser.reference(l))?);
+        references.extend(read_ndjson(
+            path,
+            |l| parser.reference(l),
+            progress.reading(path),
+        )?);
     }
+    let truth = match &args.truth {
+        Some(path) => Some(read_truth(path)?),
+        None => None,
+    };
     if plots.is_empty() {
         return Err(CliError::Io(
             "nothing to register: no plot of a configured radar in the input (see above for what was not used)".into(),
         ));
     }
     let obs = Observations::collect(&config, &plots, &references, config.registration.window_s);
-    progress.say(&format!(
+    progress.spin(&format!(
         "registering {} plots, {} reference positions ({mode:?})",
         plots.len(),
         references.len()
     ));
     let solution = register_network(&config, &obs, mode, None, &initial_priors(&config));
-    progress.say("done");
+    progress.done();
     // The table prints them itself.
     if matches!(args.format, Format::Json) {
         for w in &solution.warnings {
@@ -163,9 +222,14 @@ pub fn estimate(args: &EstimateArgs, out: &mut impl Write) -> Result<(), CliErro
     }
     let text = match args.format {
         Format::Json => {
-            serde_json::to_string_pretty(&solution).map_err(|e| CliError::Io(e.to_string()))?
+            let mut json =
+                serde_json::to_value(&solution).map_err(|e| CliError::Io(e.to_string()))?;
+            if let (Some(truth), Some(object)) = (&truth, json.as_object_mut()) {
+                object.insert("against_truth".into(), against_truth_json(&solution, truth));
+            }
+            serde_json::to_string_pretty(&json).map_err(|e| CliError::Io(e.to_string()))?
         }
-        Format::Table => table(&solution),
+        Format::Table => table(&solution, truth.as_ref()),
     };
     writeln!(out, "{text}").map_err(|e| CliError::Io(e.to_string()))
 }
@@ -191,8 +255,75 @@ fn parse_date(text: &str) -> Result<f64, CliError> {
     Ok((era * 146_097 + doe - 719_468) as f64 * 86_400.0)
 }
 
-/// A person's view of a solution.
-pub fn table(solution: &NetworkSolution) -> String {
+/// The simulator's truth.json.
+fn read_truth(path: &Path) -> Result<Truth, CliError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CliError::Io(format!("--truth {}: {e}", path.display())))?;
+    serde_json::from_str(&text).map_err(|e| {
+        CliError::Io(format!(
+            "--truth {}: not a simulator truth.json: {e}",
+            path.display()
+        ))
+    })
+}
+
+/// Each estimated parameter against the truth; only for an absolute estimate (a relative
+/// one is against the master's unknown bias, so its error would mean nothing).
+fn against_truth(solution: &NetworkSolution, truth: &Truth) -> Vec<(String, Option<ParamError>)> {
+    solution
+        .estimates
+        .iter()
+        .flat_map(|e| {
+            let errors = truth.compare(e);
+            let radar = e.radar.clone();
+            match e.datum {
+                Some(Datum::Absolute) if !errors.is_empty() => errors
+                    .into_iter()
+                    .map(|p| (radar.clone(), Some(p)))
+                    .collect(),
+                _ => vec![(radar, None)],
+            }
+        })
+        .collect()
+}
+
+fn against_truth_json(solution: &NetworkSolution, truth: &Truth) -> serde_json::Value {
+    let rows: Vec<serde_json::Value> = against_truth(solution, truth)
+        .into_iter()
+        .filter_map(|(radar, p)| {
+            let p = p?;
+            Some(serde_json::json!({
+                "radar": radar,
+                "parameter": p.param.name(),
+                "estimate": p.estimate,
+                "sigma": p.sigma,
+                "truth": p.truth,
+                "error": p.error(),
+                "error_sigmas": p.normalized(),
+            }))
+        })
+        .collect();
+    serde_json::Value::Array(rows)
+}
+
+/// What the table's columns and words mean, printed under it.
+const LEGEND: &str = "\
+legend: value ± one standard deviation (edge units: m, degrees); pairs: inlier pairs used;
+  rej: pairs rejected by the outlier gate (registration.gate_chi2); rms_m: residual RMS;
+  chi2/dof: weighted residuals against the noise model (about 1 when it fits; accepted
+  up to registration.max_chi2_per_dof); cond: condition number of the scaled normal
+  matrix (accepted up to registration.max_condition); against: the radar (or GPS/ADS-B
+  `reference`) each was registered against.
+  status: accepted | ill_conditioned (the data cannot separate the parameters) |
+  inconsistent (residuals too large for the noise: sigmas not to be trusted) |
+  insufficient_data (too few pairs, or no registered neighbour) | held (the master's
+  last calibration kept while references are missing) | uncalibrated (master without
+  GPS/ADS-B: no values). datum: absolute (anchored on GPS/ADS-B) or relative (against
+  the uncalibrated master's unknown bias).
+";
+
+/// A person's view of a solution, with the truth when it is known.
+pub fn table(solution: &NetworkSolution, truth: Option<&Truth>) -> String {
     let mut s = format!(
         "{:<6} {:<10} {:<17} {:<9} {:>6} {:>5}  {:>18} {:>20} {:>16} {:>16} {:>9} {:>8} {:>9}\n",
         "radar",
@@ -225,12 +356,38 @@ pub fn table(solution: &NetworkSolution) -> String {
             "datum relative: radar {master} has no GPS/ADS-B calibration, so these values and sigmas are against its unknown bias, not against the truth\n"
         );
     }
+    if let Some(truth) = truth {
+        s += &format!(
+            "\nagainst the truth\n{:<6} {:<20} {:>20} {:>14} {:>12} {:>8}\n",
+            "radar", "parameter", "estimate ± σ", "truth", "error", "error/σ"
+        );
+        for (radar, p) in against_truth(solution, truth) {
+            match p {
+                Some(p) => {
+                    let prec = p.param.precision();
+                    s += &format!(
+                        "{radar:<6} {:<20} {:>20} {:>14.prec$} {:>12.prec$} {:>8.2}\n",
+                        p.param.name(),
+                        format!("{:.prec$} ± {:.prec$}", p.estimate, p.sigma),
+                        p.truth,
+                        p.error(),
+                        p.normalized(),
+                    );
+                }
+                None => s += &format!("{radar:<6} (no absolute estimate to compare)\n"),
+            }
+        }
+    }
+    s += LEGEND;
     s
 }
 
 fn row(e: &RadarEstimate) -> String {
-    let pm = |p: Param, prec: usize| match e.params.get(p).zip(e.sigma.get(p)) {
-        Some((v, s)) => format!("{v:.prec$} ± {s:.prec$}"),
+    let pm = |p: Param| match e.params.get(p).zip(e.sigma.get(p)) {
+        Some((v, s)) => {
+            let prec = p.precision();
+            format!("{v:.prec$} ± {s:.prec$}")
+        }
         None => "-".into(),
     };
     let opt = |v: Option<f64>, prec: usize| v.map_or("-".into(), |v| format!("{v:.prec$}"));
@@ -242,17 +399,17 @@ fn row(e: &RadarEstimate) -> String {
         e.datum.map_or("-", Datum::as_str),
         e.pairs,
         e.rejected_pairs,
-        pm(Param::RangeOffset, 1),
-        pm(Param::AzimuthOffset, 4),
-        pm(Param::SiteEast, 1),
-        pm(Param::SiteNorth, 1),
+        pm(Param::RangeOffset),
+        pm(Param::AzimuthOffset),
+        pm(Param::SiteEast),
+        pm(Param::SiteNorth),
         opt(e.residual_rms_m, 1),
         opt(e.chi2_per_dof, 2),
         opt(e.condition, 0),
     );
-    for (p, prec) in [(Param::RangeGain, 6), (Param::TimeOffset, 3)] {
+    for p in [Param::RangeGain, Param::TimeOffset] {
         if e.parameters.contains(&p.name()) {
-            line += &format!("  {}={}", p.name(), pm(p, prec));
+            line += &format!("  {}={}", p.name(), pm(p));
         }
     }
     if let Some(n) = e.noise {
@@ -294,9 +451,90 @@ pub fn simulate(args: &SimulateArgs) -> Result<SimOutput, CliError> {
     Ok(output)
 }
 
+/// NDJSON lines rendered once, each split around its time so that a repeat rewrites only
+/// the time field.
+struct TimedLines(Vec<(String, f64, String)>);
+
+impl TimedLines {
+    fn new(lines: impl Iterator<Item = (String, f64)>) -> TimedLines {
+        TimedLines(
+            lines
+                .filter_map(|(s, t)| {
+                    let i = s.find("\"time\":")? + 7;
+                    let j = i + s[i..].find([',', '}'])?;
+                    Some((s[..i].to_string(), t, s[j..].to_string()))
+                })
+                .collect(),
+        )
+    }
+
+    fn write(
+        lines: &[(String, f64, String)],
+        shift: f64,
+        out: &mut impl Write,
+    ) -> std::io::Result<()> {
+        for (before, t, after) in lines {
+            writeln!(out, "{before}{}{after}", t + shift)?;
+        }
+        Ok(())
+    }
+}
+
+/// References posted to `POST /api/v1/reference` as the plots reach their time.
+struct ReferenceFeed {
+    agent: ureq::Agent,
+    url: String,
+    token: Option<String>,
+    lines: TimedLines,
+    /// The next line to send, of the current repeat.
+    next: usize,
+    sent: u64,
+}
+
+impl ReferenceFeed {
+    fn new(to: &str, token: Option<String>, lines: TimedLines) -> Result<ReferenceFeed, CliError> {
+        let base = to.strip_prefix("http://").ok_or_else(|| {
+            CliError::Io(format!("--references-to {to:?}: expected http://HOST:PORT"))
+        })?;
+        Ok(ReferenceFeed {
+            agent: ureq::Agent::new_with_defaults(),
+            url: format!("http://{}/api/v1/reference", base.trim_end_matches('/')),
+            token,
+            lines,
+            next: 0,
+            sent: 0,
+        })
+    }
+
+    /// Sends every reference of this repeat up to time `until` (unshifted).
+    fn until(&mut self, until: f64, shift: f64) -> Result<(), CliError> {
+        let end = self.next + self.lines.0[self.next..].partition_point(|l| l.1 <= until);
+        if end == self.next {
+            return Ok(());
+        }
+        let mut body = Vec::new();
+        TimedLines::write(&self.lines.0[self.next..end], shift, &mut body)
+            .map_err(|e| CliError::Io(e.to_string()))?;
+        let mut request = self
+            .agent
+            .post(&self.url)
+            .header("content-type", "application/x-ndjson");
+        if let Some(t) = &self.token {
+            request = request.header("authorization", &format!("Bearer {t}"));
+        }
+        request
+            .send(&body[..])
+            .map_err(|e| CliError::Io(format!("{}: {e}", self.url)))?;
+        self.sent += (end - self.next) as u64;
+        self.next = end;
+        Ok(())
+    }
+}
+
 /// The load generator: one copy of the plots rendered once, each repeat rewriting only
 /// the time field; sent at a rate (or as fast as accepted), reporting what it sent. The
-/// service's error lines are counted.
+/// service's error lines are counted. With `--references-to`, the references go to the
+/// HTTP API as the plots reach their times.
 fn stream_plots(
     scenario: &Scenario,
     output: &SimOutput,
@@ -308,17 +546,25 @@ fn stream_plots(
         .strip_prefix("tcp://")
         .ok_or_else(|| CliError::Io(format!("--to {to:?}: expected tcp://HOST:PORT")))?;
     let (t_start, t_end) = scenario.span();
-    let lines: Vec<(String, f64, String)> = output
-        .plots
-        .iter()
-        .filter_map(|p| {
-            let s = p.to_json(&scenario.config);
-            let i = s.find("\"time\":")? + 7;
-            let j = i + s[i..].find([',', '}'])?;
-            Some((s[..i].to_string(), p.time_s, s[j..].to_string()))
-        })
-        .collect();
-    let total = lines.len() as u64 * args.repeat as u64;
+    let lines = TimedLines::new(
+        output
+            .plots
+            .iter()
+            .map(|p| (p.to_json(&scenario.config), p.time_s)),
+    );
+    let mut references = match &args.references_to {
+        Some(url) => {
+            let mut refs: Vec<_> = output.references.iter().collect();
+            refs.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
+            let lines = TimedLines::new(
+                refs.into_iter()
+                    .map(|r| (r.to_json(scenario.config.frame), r.time_s)),
+            );
+            Some(ReferenceFeed::new(url, args.token.clone(), lines)?)
+        }
+        None => None,
+    };
+    let total = lines.0.len() as u64 * args.repeat as u64;
     let io = |e: std::io::Error| CliError::Io(format!("{addr}: {e}"));
     let stream = std::net::TcpStream::connect(addr).map_err(io)?;
     let reader = stream.try_clone().map_err(io)?;
@@ -337,17 +583,26 @@ fn stream_plots(
     let mut sent = 0u64;
     for k in 0..args.repeat {
         let shift = k as f64 * (t_end - t_start);
-        for chunk in lines.chunks(2000) {
+        if let Some(r) = references.as_mut() {
+            r.next = 0;
+        }
+        for chunk in lines.0.chunks(2000) {
             if args.rate > 0.0 {
                 let due = start + std::time::Duration::from_secs_f64(sent as f64 / args.rate);
                 if let Some(wait) = due.checked_duration_since(Instant::now()) {
                     std::thread::sleep(wait);
                 }
             }
-            for (before, t, after) in chunk {
-                writeln!(writer, "{before}{}{after}", t + shift).map_err(io)?;
+            if let (Some(r), Some(last)) = (references.as_mut(), chunk.last()) {
+                // What is written so far reaches the service first.
+                writer.flush().map_err(io)?;
+                r.until(last.1, shift)?;
             }
+            TimedLines::write(chunk, shift, &mut writer).map_err(io)?;
             sent += chunk.len() as u64;
+        }
+        if let Some(r) = references.as_mut() {
+            r.until(f64::INFINITY, shift)?;
         }
     }
     writer.flush().map_err(io)?;
@@ -355,8 +610,11 @@ fn stream_plots(
     let elapsed = start.elapsed().as_secs_f64();
     stream.shutdown(std::net::Shutdown::Write).map_err(io)?;
     let refused = errors.join().unwrap_or(0);
+    let references = references.map_or(String::new(), |r| {
+        format!("; {} references to {}", r.sent, r.url)
+    });
     eprintln!(
-        "sent {total} plots in {elapsed:.3} s: {:.0} plots/s; {refused} refused",
+        "sent {total} plots in {elapsed:.3} s: {:.0} plots/s; {refused} refused{references}",
         total as f64 / elapsed
     );
     Ok(())

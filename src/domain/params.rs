@@ -56,6 +56,16 @@ impl Param {
     pub fn slot(self) -> usize {
         self as usize
     }
+
+    /// Decimals worth printing in edge units (about a tenth of a typical sigma).
+    pub fn precision(self) -> usize {
+        match self {
+            Param::RangeOffset | Param::SiteEast | Param::SiteNorth => 1,
+            Param::AzimuthOffset => 4,
+            Param::RangeGain => 6,
+            Param::TimeOffset => 3,
+        }
+    }
 }
 
 /// Which slots a radar estimates.

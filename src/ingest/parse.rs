@@ -469,10 +469,12 @@ pub enum FileError {
     },
 }
 
-/// Reads an NDJSON file (blank lines allowed), refusing it at the first bad line.
+/// Reads an NDJSON file (blank lines allowed), refusing it at the first bad line; `wrap`
+/// sees the file first (a progress bar counting its bytes).
 pub fn read_ndjson<T>(
     path: &Path,
     mut parse: impl FnMut(&str) -> Result<T, InputError>,
+    wrap: impl FnOnce(std::fs::File) -> Box<dyn std::io::Read>,
 ) -> Result<Vec<T>, FileError> {
     let io = |source| FileError::Io {
         path: path.display().to_string(),
@@ -480,7 +482,7 @@ pub fn read_ndjson<T>(
     };
     let file = std::fs::File::open(path).map_err(io)?;
     let mut out = Vec::new();
-    for (i, line) in std::io::BufReader::new(file).lines().enumerate() {
+    for (i, line) in std::io::BufReader::new(wrap(file)).lines().enumerate() {
         let line = line.map_err(io)?;
         if line.trim().is_empty() {
             continue;

@@ -59,6 +59,22 @@ pub enum StorageError {
     },
 }
 
+impl StorageError {
+    /// The database cannot be reached (server down, network, pool exhausted): a state
+    /// to wait out, not a fault of the request or of what is stored.
+    pub fn is_unreachable(&self) -> bool {
+        matches!(
+            self,
+            StorageError::Sqlx(
+                sqlx::Error::Io(_)
+                    | sqlx::Error::PoolTimedOut
+                    | sqlx::Error::PoolClosed
+                    | sqlx::Error::Tls(_)
+            )
+        )
+    }
+}
+
 /// The database file as opened: a run is stored only while the same file is there (a
 /// file deleted under a running service would take every later run with it).
 #[derive(Debug, Clone, PartialEq, Eq)]
