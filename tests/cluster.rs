@@ -804,6 +804,13 @@ async fn both_backends_store_and_read_the_same() {
                         plots: out.plots.len(),
                         reference_points: out.references.len(),
                         data_time: Some(1.7e9 + n as f64),
+                        split: Some(gridlock::storage::SplitFigures {
+                            pairs: 40 + n,
+                            raw_median_m: Some(812.5),
+                            raw_p95_m: Some(1500.25),
+                            corrected_median_m: (n > 0).then_some(60.125),
+                            corrected_p95_m: Some(99.0),
+                        }),
                         solution: &solution,
                         changes: &mut changes,
                     },

@@ -86,7 +86,10 @@ fn every_config_key_is_documented_and_every_documented_key_exists() {
         // A documented `section.key` that the types do not take is stale.
         if named_as.ends_with('.') {
             for w in words.iter().filter_map(|w| w.strip_prefix(named_as)) {
-                let k = w.split(|c: char| !(c.is_ascii_alphanumeric() || c == '_')).next().unwrap();
+                let k = w
+                    .split(|c: char| !(c.is_ascii_alphanumeric() || c == '_'))
+                    .next()
+                    .unwrap();
                 assert!(
                     keys.iter().any(|x| x == k),
                     "the docs name {named_as}{k}, which the config does not take"

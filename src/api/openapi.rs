@@ -44,6 +44,7 @@ use crate::tracks::{Position, Quality, RadarView, TrackView};
         BiasChangesResponse,
         crate::registration::changes::BiasChange,
         RunRecord,
+        crate::storage::SplitFigures,
         TracksResponse,
         TrackView,
         RadarView,

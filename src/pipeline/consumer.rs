@@ -198,6 +198,9 @@ pub fn spawn(
         telemetry,
     };
     let task = tokio::spawn(async move {
+        // Tracks age out by the wall clock too, when no data comes to move the data time.
+        let mut ageing = tokio::time::interval(std::time::Duration::from_secs(5));
+        ageing.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         loop {
             tokio::select! {
                 biased;
@@ -205,6 +208,9 @@ pub fn spawn(
                     Some(q) => c.answer(q).await,
                     None => break,
                 },
+                _ = ageing.tick() => {
+                    c.tracks.age_out(c.buffer.data_time(), std::time::Instant::now());
+                }
                 batch = queue.recv() => match batch {
                     Some(b) => c.consume(b),
                     None => break,
@@ -296,7 +302,7 @@ impl Consumer {
         match queued.batch {
             Batch::Plots(plots) => {
                 self.observe_time(&plots, queued.at);
-                self.track(&plots);
+                self.track(&plots, queued.at);
                 self.count(&plots);
                 self.buffer.push_plots(plots);
                 let latency = queued.at.elapsed().as_secs_f64();
@@ -323,12 +329,15 @@ impl Consumer {
     }
 
     /// Feeds the tracks with the corrections in force and streams the updated ones.
-    fn track(&mut self, plots: &[Plot]) {
+    fn track(&mut self, plots: &[Plot], received: std::time::Instant) {
         let corrections = self.corrections.borrow().clone();
         let streaming = self.events.receiver_count() > 0;
         let mut touched = Vec::new();
         for p in plots {
-            match self.tracks.feed(&self.config, p, &corrections.of(p.radar)) {
+            match self
+                .tracks
+                .feed(&self.config, p, &corrections.of(p.radar), received)
+            {
                 Fed::Tracked if streaming => touched.extend(TrackTable::key(&self.config, p)),
                 Fed::TableFull => {
                     let radar = self.config.radar(p.radar).id.clone();
@@ -340,9 +349,7 @@ impl Consumer {
                 _ => {}
             }
         }
-        if let Some(now) = self.buffer.data_time() {
-            self.tracks.age_out(now);
-        }
+        self.tracks.age_out(self.buffer.data_time(), received);
         touched.sort();
         touched.dedup();
         for key in touched {

@@ -24,8 +24,10 @@ use crate::ingest::Live;
 use crate::registration::changes::{ChangeDetector, Observed};
 use crate::registration::{Status, initial_priors, prior_of, register_network};
 use crate::storage::{
-    RunInput, RunRecord, StorageError, Store, StoredEstimate, StoredRun, Term, Trigger,
+    RunInput, RunRecord, SplitFigures, StorageError, Store, StoredEstimate, StoredRun, Term,
+    Trigger,
 };
+use crate::tracks::{QUALITY_SPAN_S, quality};
 
 /// Per radar (config order), the estimate in force and the latest attempt.
 #[derive(Debug, Clone, Default)]
@@ -365,13 +367,36 @@ impl Runner {
                 *p = prior_of(e.bias(), &e.sigma);
             }
         }
-        let (solution, plots, reference_points, data_time) =
+        // The split distance over the last minutes, raw and with this run's corrections.
+        let recent = self.reader.recent(QUALITY_SPAN_S).await?;
+        let in_force = self.estimates.borrow().corrections();
+        let (solution, plots, reference_points, data_time, split) =
             tokio::task::spawn_blocking(move || {
                 let obs = snapshot.observations(&config);
                 let plots = obs.radars.iter().map(|r| r.len()).sum::<usize>() + obs.untargeted;
                 let reference_points = obs.reference.len();
                 let solution = register_network(&config, &obs, config.mode, held.as_ref(), &priors);
-                (solution, plots, reference_points, snapshot.newest_time())
+                let mut biases = in_force.padded(config.radars.len());
+                for (b, e) in biases.iter_mut().zip(&solution.estimates) {
+                    if e.status == Status::Accepted {
+                        *b = e.bias;
+                    }
+                }
+                let q = quality(&config, &recent.observations(&config), &biases);
+                let split = (q.pairs > 0).then_some(SplitFigures {
+                    pairs: q.pairs as i64,
+                    raw_median_m: q.raw_median_m,
+                    raw_p95_m: q.raw_p95_m,
+                    corrected_median_m: q.corrected_median_m,
+                    corrected_p95_m: q.corrected_p95_m,
+                });
+                (
+                    solution,
+                    plots,
+                    reference_points,
+                    snapshot.newest_time(),
+                    split,
+                )
             })
             .await
             .map_err(|e| PipelineError::Task(e.to_string()))?;
@@ -409,6 +434,7 @@ impl Runner {
                     plots,
                     reference_points,
                     data_time,
+                    split,
                     solution: &solution,
                     changes: &mut detect,
                 },

@@ -145,6 +145,21 @@ pub struct RunRecord {
     pub duration_ms: f64,
     /// Radars whose estimate was accepted.
     pub accepted: i64,
+    /// The split distance when the run was made; `null` for runs stored before it was
+    /// recorded, or without a target seen by two radars.
+    pub split: Option<SplitFigures>,
+}
+
+/// The split distance over the last two minutes of data at a run: the distance between
+/// radars' time-aligned positions of the same target, raw and with the run's corrections.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct SplitFigures {
+    /// Aligned pairs measured.
+    pub pairs: i64,
+    pub raw_median_m: Option<f64>,
+    pub raw_p95_m: Option<f64>,
+    pub corrected_median_m: Option<f64>,
+    pub corrected_p95_m: Option<f64>,
 }
 
 /// One stored estimate of one radar, as served.
@@ -256,6 +271,7 @@ pub struct RunInput<'a> {
     pub plots: usize,
     pub reference_points: usize,
     pub data_time: Option<f64>,
+    pub split: Option<SplitFigures>,
     pub solution: &'a NetworkSolution,
     /// Called with the new run's id inside its transaction: the bias changes it detected,
     /// stored with the run or not at all.
@@ -284,7 +300,8 @@ const ESTIMATE_COLUMNS: &str = "id, run_id, estimated_at, radar, reference_radar
     gated_pairs, ambiguous_rejected, misassociation_rate";
 
 const RUN_COLUMNS: &str = "id, started_at, finished_at, mode, trigger_kind, plots, \
-    reference_points, data_time, duration_ms, accepted";
+    reference_points, data_time, duration_ms, accepted, split_pairs, split_raw_median_m, \
+    split_raw_p95_m, split_corrected_median_m, split_corrected_p95_m";
 
 /// A new term: the epoch after the current one, taken by `$1`.
 const TAKE_EPOCH: &str = "INSERT INTO cluster_leader (id, epoch, instance) VALUES (1, 1, $1)
@@ -561,8 +578,10 @@ impl Store {
             }
             let run_id: i64 = sqlx::query_scalar(
                 "INSERT INTO runs (started_at, finished_at, mode, trigger_kind, plots, reference_points,
-                    data_time, duration_ms, accepted, epoch, instance)
-                 VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11) RETURNING id",
+                    data_time, duration_ms, accepted, epoch, instance, split_pairs, split_raw_median_m,
+                    split_raw_p95_m, split_corrected_median_m, split_corrected_p95_m)
+                 VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16)
+                 RETURNING id",
             )
             .bind(&started_at)
             .bind(&finished_at)
@@ -575,6 +594,11 @@ impl Store {
             .bind(accepted)
             .bind(term.epoch)
             .bind(&term.instance)
+            .bind(run.split.map(|q| q.pairs))
+            .bind(run.split.and_then(|q| q.raw_median_m))
+            .bind(run.split.and_then(|q| q.raw_p95_m))
+            .bind(run.split.and_then(|q| q.corrected_median_m))
+            .bind(run.split.and_then(|q| q.corrected_p95_m))
             .fetch_one(&mut *tx)
             .await?;
             let mut stored = Vec::with_capacity(run.solution.estimates.len());
@@ -709,6 +733,7 @@ impl Store {
             data_time: run.data_time,
             duration_ms,
             accepted,
+            split: run.split,
         };
         Ok(StoredRun {
             record,
@@ -948,6 +973,16 @@ fn run_from_row(r: &impl Cells) -> Result<RunRecord, StorageError> {
         data_time: r.opt_real(7)?,
         duration_ms: r.real(8)?,
         accepted: r.int(9)?,
+        split: match r.opt_int(10)? {
+            Some(pairs) => Some(SplitFigures {
+                pairs,
+                raw_median_m: r.opt_real(11)?,
+                raw_p95_m: r.opt_real(12)?,
+                corrected_median_m: r.opt_real(13)?,
+                corrected_p95_m: r.opt_real(14)?,
+            }),
+            None => None,
+        },
     })
 }
 
@@ -1116,6 +1151,13 @@ mod tests {
                         plots: 10,
                         reference_points: 0,
                         data_time: Some(1.0),
+                        split: Some(SplitFigures {
+                            pairs: 12,
+                            raw_median_m: Some(800.5),
+                            raw_p95_m: Some(1200.0),
+                            corrected_median_m: Some(55.25),
+                            corrected_p95_m: None,
+                        }),
                         solution: &solution,
                         changes: &mut |_| Vec::new(),
                     },
@@ -1131,6 +1173,7 @@ mod tests {
         let runs = store.reader().runs(10).await.unwrap();
         assert_eq!(runs.len(), 2);
         assert_eq!(runs[0].trigger, Trigger::Manual);
+        assert_eq!(runs[0].split.unwrap().corrected_median_m, Some(55.25));
     }
 
     /// A second instance taking the next epoch on the same database fences the first:
@@ -1159,6 +1202,7 @@ mod tests {
                     plots: 0,
                     reference_points: 0,
                     data_time: None,
+                    split: None,
                     solution: &solution,
                     changes: &mut none,
                 }

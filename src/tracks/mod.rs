@@ -4,6 +4,7 @@
 //! radars' time-aligned pictures of the same target are, raw and corrected.
 
 use std::collections::HashMap;
+use std::time::Instant;
 
 use nalgebra::{Matrix2, Matrix2x4, Matrix4, Vector2, Vector3, Vector4};
 use serde::Serialize;
@@ -108,7 +109,14 @@ struct Track {
     views: Vec<(RadarIdx, LastPlot)>,
     /// The radar whose plot started the track (it counts against that radar's cap).
     creator: RadarIdx,
+    /// When its last plot arrived (wall clock): a track whose data stopped coming ages
+    /// out even while the network's data time stands still.
+    received: Instant,
 }
+
+/// A radar's view of a track counts (in `radars` and the detail) while its last plot is
+/// at most this much older than the track: a few scans.
+pub const VIEW_SPAN_S: f64 = 30.0;
 
 /// A radar's latest plot of a track and the correction it was given.
 #[derive(Debug, Clone, Copy)]
@@ -127,6 +135,7 @@ impl Track {
         time: f64,
         r: &Matrix2<f64>,
         creator: RadarIdx,
+        received: Instant,
     ) -> Track {
         let projection = east_north_projection(frame, at);
         let mut p = Matrix4::zeros();
@@ -144,6 +153,7 @@ impl Track {
             updates: 1,
             views: Vec::new(),
             creator,
+            received,
         }
     }
 
@@ -230,7 +240,13 @@ impl TrackTable {
     }
 
     /// Feeds one plot corrected with `bias`.
-    pub fn feed(&mut self, config: &Config, plot: &Plot, bias: &BiasVector) -> Fed {
+    pub fn feed(
+        &mut self,
+        config: &Config,
+        plot: &Plot,
+        bias: &BiasVector,
+        received: Instant,
+    ) -> Fed {
         let radar = config.radar(plot.radar);
         let reported = plot.height.map(|h| h.resolve_m(&config.atmosphere));
         let alt = reported.unwrap_or(0.0);
@@ -268,6 +284,7 @@ impl TrackTable {
                 plot.time_s,
                 &(e * cov3 * e.transpose()),
                 plot.radar,
+                received,
             );
             track.altitude_m = alt;
             track.reported_altitude_m = reported;
@@ -279,6 +296,7 @@ impl TrackTable {
         if dt < -MAX_LATENESS_S {
             return Fed::Untracked;
         }
+        track.received = received;
         let r = track.projection * cov3 * track.projection.transpose();
         let z = track.projection * (corrected.position - track.origin);
         if dt > 0.0 {
@@ -295,14 +313,16 @@ impl TrackTable {
         Fed::Tracked
     }
 
-    /// Drops tracks with no plot for the timeout before the data time `now_s` (the
-    /// network's clock, which no single station moves).
-    pub fn age_out(&mut self, now_s: f64) -> usize {
-        let limit = now_s - self.timeout_s;
+    /// Drops tracks with no plot for the timeout: before the data time `now_s` (the
+    /// network's clock, which no single station moves), or, should the data stop
+    /// altogether, before the wall clock `wall`.
+    pub fn age_out(&mut self, now_s: Option<f64>, wall: Instant) -> usize {
+        let limit = now_s.map_or(f64::NEG_INFINITY, |t| t - self.timeout_s);
+        let timeout = std::time::Duration::from_secs_f64(self.timeout_s);
         let before = self.tracks.len();
         let started_by = &mut self.started_by;
         self.tracks.retain(|_, t| {
-            let keep = t.time >= limit;
+            let keep = t.time >= limit && wall.saturating_duration_since(t.received) <= timeout;
             if !keep {
                 started_by[t.creator.index()] -= 1;
             }
@@ -348,12 +368,14 @@ impl TrackTable {
             radars: t
                 .views
                 .iter()
+                .filter(|(_, v)| t.time - v.time_s <= VIEW_SPAN_S)
                 .map(|(r, _)| config.radar(*r).id.clone())
                 .collect(),
             updates: t.updates,
             detail: detail.then(|| {
                 t.views
                     .iter()
+                    .filter(|(_, v)| t.time - v.time_s <= VIEW_SPAN_S)
                     .filter_map(|(r, v)| {
                         let site = &config.radar(*r).site;
                         let at = |b: &BiasVector| {
