@@ -23,6 +23,9 @@ struct Cli {
 enum Command {
     /// Estimate every radar's biases from recorded plots.
     Estimate(cli::EstimateArgs),
+    /// Write a registration report (one self-contained HTML file) from a service's
+    /// database or from an offline estimate.
+    Report(cli::report::ReportArgs),
     /// Simulate a scenario into plots, reference positions and truth.
     Simulate(cli::SimulateArgs),
     /// Run the fusion service.
@@ -61,6 +64,7 @@ fn main() -> ExitCode {
     }
     let result = match args.command {
         Command::Estimate(a) => cli::estimate(&a, &mut std::io::stdout().lock()),
+        Command::Report(a) => runtime().and_then(|rt| rt.block_on(cli::report::report(&a))),
         Command::Simulate(a) => cli::simulate(&a).map(|_| ()),
         Command::Serve(a) => runtime().and_then(|rt| rt.block_on(cli::serve(&a))),
         Command::Demo(a) => runtime().and_then(|rt| rt.block_on(cli::demo(&a))),

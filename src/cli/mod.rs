@@ -4,6 +4,7 @@
 //! terminal.
 
 pub mod asterix;
+pub mod report;
 
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
@@ -164,7 +165,18 @@ impl Progress {
     }
 }
 
-pub fn estimate(args: &EstimateArgs, out: &mut impl Write) -> Result<(), CliError> {
+/// What an offline estimate found in its input files.
+pub struct Solved {
+    pub config: Config,
+    pub solution: NetworkSolution,
+    pub plots: usize,
+    pub references: usize,
+    /// Newest plot time of the input.
+    pub data_time: Option<f64>,
+}
+
+/// Reads the input files of an estimate and registers them.
+pub fn solve(args: &EstimateArgs) -> Result<Solved, CliError> {
     let progress = Progress::new();
     let config = Config::load(&args.config)?;
     let mode: Mode = match &args.mode {
@@ -197,10 +209,6 @@ pub fn estimate(args: &EstimateArgs, out: &mut impl Write) -> Result<(), CliErro
             progress.reading(path),
         )?);
     }
-    let truth = match &args.truth {
-        Some(path) => Some(read_truth(path)?),
-        None => None,
-    };
     if plots.is_empty() {
         return Err(CliError::Io(
             "nothing to register: no plot of a configured radar in the input (see above for what was not used)".into(),
@@ -214,6 +222,21 @@ pub fn estimate(args: &EstimateArgs, out: &mut impl Write) -> Result<(), CliErro
     ));
     let solution = register_network(&config, &obs, mode, None, &initial_priors(&config));
     progress.done();
+    Ok(Solved {
+        data_time: plots.iter().map(|p| p.time_s).reduce(f64::max),
+        plots: plots.len(),
+        references: references.len(),
+        config,
+        solution,
+    })
+}
+
+pub fn estimate(args: &EstimateArgs, out: &mut impl Write) -> Result<(), CliError> {
+    let truth = match &args.truth {
+        Some(path) => Some(read_truth(path)?),
+        None => None,
+    };
+    let Solved { solution, .. } = solve(args)?;
     // The table prints them itself.
     if matches!(args.format, Format::Json) {
         for w in &solution.warnings {

@@ -1,0 +1,41 @@
+// The registration report in a real browser: opens the HTML file `gridlock report`
+// wrote, fails on any page or console error, checks that its figures are there, and
+// saves a screenshot.
+// Usage: node tests/browser/report.mjs REPORT.html [screenshot.png]
+import { mkdtempSync } from "node:fs";
+import { tmpdir } from "node:os";
+import { join, resolve } from "node:path";
+import { pathToFileURL } from "node:url";
+import { chromium } from "playwright-core";
+
+const file = process.argv[2];
+const shot = process.argv[3] || join(tmpdir(), "gridlock-report.png");
+const fail = (msg) => { console.error("FAIL: " + msg); process.exit(1); };
+if (!file) fail("usage: report.mjs REPORT.html [screenshot.png]");
+
+const browser = await chromium.launchPersistentContext(mkdtempSync(join(tmpdir(), "chromium-")), {
+  executablePath: "/usr/bin/chromium",
+  headless: true,
+  viewport: { width: 1280, height: 900 },
+  args: ["--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-background-networking"],
+});
+const page = await browser.newPage();
+const errors = [];
+page.on("pageerror", (e) => errors.push(e.message));
+page.on("console", (m) => { if (m.type() === "error") errors.push("console: " + m.text()); });
+page.on("requestfailed", (r) => errors.push("request failed: " + r.url()));
+await page.goto(pathToFileURL(resolve(file)).href);
+const count = (s) => page.evaluate((s) => document.querySelectorAll(s).length, s);
+const checks = [
+  ["#map svg", 1], ["#estimates tbody tr", 2], ["#links tbody tr", 1],
+  ["figure.history svg", 2], ["#map svg text", 3],
+];
+for (const [selector, atLeast] of checks) {
+  const n = await count(selector);
+  if (n < atLeast) fail(`${selector}: ${n}, expected at least ${atLeast}`);
+}
+await page.screenshot({ path: shot, fullPage: true });
+console.log("screenshot", shot);
+if (errors.length) fail("page errors: " + errors.join("; "));
+await browser.close();
+console.log("PASS");
