@@ -14,6 +14,21 @@ fn keys_of(section: &str) -> Vec<String> {
         "radar" => table["radar"].as_array_mut().unwrap()[0]
             .as_table_mut()
             .unwrap(),
+        "auth.station" | "auth.operator" => {
+            let kind = section.trim_start_matches("auth.");
+            let mut token = toml::Table::new();
+            token.insert("name".into(), "t".into());
+            token.insert("token".into(), "a-token-of-sixteen-chars".into());
+            let auth = table
+                .entry("auth")
+                .or_insert(toml::Value::Table(toml::Table::new()))
+                .as_table_mut()
+                .unwrap();
+            auth.insert(kind.into(), toml::Value::Array(vec![token.into()]));
+            auth[kind].as_array_mut().unwrap()[0]
+                .as_table_mut()
+                .unwrap()
+        }
         "asterix.multicast" => {
             let mut group = toml::Table::new();
             group.insert("group".into(), "239.1.1.1".into());
@@ -61,6 +76,7 @@ fn documented(doc: &str, prefix: &str) -> Vec<String> {
 fn every_config_key_is_documented_and_every_documented_key_exists() {
     let api = std::fs::read_to_string("docs/API.md").unwrap();
     let asterix = std::fs::read_to_string("docs/ASTERIX.md").unwrap();
+    let security = std::fs::read_to_string("docs/SECURITY.md").unwrap();
     for (section, doc, named_as) in [
         ("network", &api, "network."),
         ("registration", &api, "registration."),
@@ -70,6 +86,9 @@ fn every_config_key_is_documented_and_every_documented_key_exists() {
         ("asterix", &asterix, "asterix."),
         ("asterix.multicast", &asterix, "[[asterix.multicast]]"),
         ("radar", &api, "[[radar]]"),
+        ("auth", &security, "auth."),
+        ("auth.station", &security, "[[auth.station]]"),
+        ("auth.operator", &security, "[[auth.operator]]"),
     ] {
         let keys = keys_of(section);
         assert!(!keys.is_empty(), "{section}");
