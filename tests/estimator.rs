@@ -542,3 +542,31 @@ fn plots_without_an_address_are_associated_and_the_estimates_stay_honest() {
         assert!(gated > 1000, "{gated} pairs by association");
     }
 }
+
+/// At the estimates, each link's whitened residuals are standard normal where the noise
+/// model holds (simulated data): what the report draws against the curve.
+#[test]
+fn whitened_residuals_are_standard_normal_on_simulated_data() {
+    let s = scenario("five-radar");
+    let out = s.run();
+    let obs = out.observations(&s.config);
+    let solution = register_network(
+        &s.config,
+        &obs,
+        s.config.mode,
+        None,
+        &initial_priors(&s.config),
+    );
+    let all = gridlock::registration::residuals(&s.config, &obs, &solution);
+    assert_eq!(all.len(), 5, "every radar's own link");
+    for r in &all {
+        let v: Vec<f64> = r.whitened.iter().flatten().copied().collect();
+        assert!(v.len() > 1000, "{}: {} components", r.radar, v.len());
+        let n = v.len() as f64;
+        let mean = v.iter().sum::<f64>() / n;
+        let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt();
+        // Standard errors here are about 0.02 (mean) and 0.015 (sd).
+        assert!(mean.abs() < 0.1, "{}: mean {mean}", r.radar);
+        assert!((0.9..1.1).contains(&sd), "{}: sd {sd}", r.radar);
+    }
+}

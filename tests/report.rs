@@ -74,6 +74,8 @@ async fn the_report_of_a_service_database_shows_the_apis_figures() {
         assert!(text.contains(part), "{part} missing");
     }
     assert!(text.contains("3 runs"), "{}", &text[..400]);
+    // A database keeps no plots: the residuals section says where they are.
+    assert!(text.contains("residual histograms are in the offline report"));
     // Every radar's row carries the API's values, as the API's numbers print.
     for b in biases["biases"].as_array().unwrap() {
         let radar = b["radar"].as_str().unwrap();

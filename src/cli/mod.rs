@@ -169,6 +169,8 @@ impl Progress {
 pub struct Solved {
     pub config: Config,
     pub solution: NetworkSolution,
+    /// The engine's input, for what else is drawn from it (a report's residuals).
+    pub observations: Observations,
     pub plots: usize,
     pub references: usize,
     /// Newest plot time of the input.
@@ -223,6 +225,7 @@ pub fn solve(args: &EstimateArgs) -> Result<Solved, CliError> {
     let solution = register_network(&config, &obs, mode, None, &initial_priors(&config));
     progress.done();
     Ok(Solved {
+        observations: obs,
         data_time: plots.iter().map(|p| p.time_s).reduce(f64::max),
         plots: plots.len(),
         references: references.len(),

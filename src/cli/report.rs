@@ -14,6 +14,7 @@ use plotters::prelude::*;
 use super::{CliError, EstimateArgs, Format, Solved, solve};
 use crate::config::Config;
 use crate::domain::params::{Datum, Param};
+use crate::registration::RadarResiduals;
 use crate::storage::{Reader, RunInput, RunRecord, Store, StoredEstimate, Trigger, redact};
 
 #[derive(Debug, Args)]
@@ -44,6 +45,8 @@ struct Contents {
     runs: Vec<RunRecord>,
     /// Per radar (config order): its estimates, newest first.
     history: Vec<Vec<StoredEstimate>>,
+    /// An offline estimate's residuals (a database keeps no plots).
+    residuals: Option<Vec<RadarResiduals>>,
 }
 
 pub async fn report(args: &ReportArgs) -> Result<(), CliError> {
@@ -70,11 +73,13 @@ pub async fn report(args: &ReportArgs) -> Result<(), CliError> {
             };
             let Solved {
                 solution,
+                observations,
                 plots: n_plots,
                 references,
                 data_time,
                 ..
             } = solve(&estimate)?;
+            let residuals = crate::registration::residuals(&config, &observations, &solution);
             let file = std::env::temp_dir().join(format!(
                 "gridlock-report-{}-{}.db",
                 std::process::id(),
@@ -106,7 +111,12 @@ pub async fn report(args: &ReportArgs) -> Result<(), CliError> {
                 .await
                 .map_err(storage)?;
             let source = format!("offline estimate of {}", plots.display());
-            let c = read(&store.reader(), &config, 1, source).await;
+            let c = read(&store.reader(), &config, 1, source)
+                .await
+                .map(|c| Contents {
+                    residuals: Some(residuals),
+                    ..c
+                });
             store.close().await;
             for suffix in ["", "-wal", "-shm"] {
                 let _ = std::fs::remove_file(format!("{}{suffix}", file.display()));
@@ -148,6 +158,7 @@ async fn read(
         source,
         runs,
         history,
+        residuals: None,
     })
 }
 
@@ -270,6 +281,41 @@ fn render(config: &Config, c: &Contents) -> Result<String, CliError> {
 
     h += "<h2>Split distance over the runs</h2>";
     h += &split_chart(&c.runs).map_err(draw)?;
+
+    h += "<h2>Residuals against the expected distribution</h2>";
+    match &c.residuals {
+        Some(all) => {
+            h += "<p class=\"note\">Each pair's east/north residual at the estimates, whitened by the pair's \
+                  covariance: where the noise model holds these are standard normal (the curve). A sample \
+                  of at most 4 000 pairs a link; pairs beyond the outlier gate are counted, not drawn.</p>\
+                  <table id=\"residuals\"><thead><tr><th>radar</th><th>against</th><th>pairs</th>\
+                  <th>beyond the gate</th><th>mean</th><th>standard deviation (expected 1)</th></tr></thead><tbody>";
+            for r in all {
+                let v: Vec<f64> = r.whitened.iter().flatten().copied().collect();
+                let n = v.len().max(1) as f64;
+                let mean = v.iter().sum::<f64>() / n;
+                let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt();
+                let _ = write!(
+                    h,
+                    "<tr><td>{}</td><td>{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td>\
+                     <td class=\"num\">{mean:.3}</td><td class=\"num\">{sd:.3}</td></tr>",
+                    esc(&r.radar),
+                    esc(&r.against),
+                    r.whitened.len(),
+                    r.outliers
+                );
+            }
+            h += "</tbody></table><div class=\"charts\">";
+            for r in all {
+                h += &residual_histogram(r).map_err(draw)?;
+            }
+            h += "</div>";
+        }
+        None => {
+            h += "<p class=\"note\" id=\"residuals\">A service's database keeps estimates, not plots: \
+                  residual histograms are in the offline report (<code>gridlock report --plots …</code>).</p>";
+        }
+    }
 
     h += "<h2>History of each radar's estimates (accepted runs, ±σ)</h2>";
     for (r, hist) in config.radars.iter().zip(&c.history) {
@@ -520,5 +566,71 @@ fn history_chart(name: &str, points: &[(f64, f64, f64)]) -> Result<String, Strin
     }
     Ok(format!(
         "<figure class=\"history\" data-param=\"{name}\">{svg}</figure>"
+    ))
+}
+
+/// A radar's whitened residual components against the standard normal density.
+fn residual_histogram(r: &RadarResiduals) -> Result<String, String> {
+    const BINS: usize = 24;
+    const HALF: f64 = 4.0;
+    let width = 2.0 * HALF / BINS as f64;
+    let mut counts = [0usize; BINS];
+    let mut total = 0usize;
+    for v in r.whitened.iter().flatten() {
+        total += 1;
+        if v.abs() < HALF {
+            counts[((v + HALF) / width) as usize] += 1;
+        }
+    }
+    let density = |c: usize| c as f64 / (total.max(1) as f64 * width);
+    let normal = |x: f64| (-0.5 * x * x).exp() / (2.0 * std::f64::consts::PI).sqrt();
+    let top = counts
+        .iter()
+        .map(|&c| density(c))
+        .fold(normal(0.0), f64::max)
+        * 1.1;
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (380, 220)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                format!("{} against {}", r.radar, r.against),
+                ("sans-serif", 14),
+            )
+            .margin(6)
+            .x_label_area_size(26)
+            .y_label_area_size(44)
+            .build_cartesian_2d(-HALF..HALF, 0.0..top)
+            .map_err(|e| e.to_string())?;
+        chart
+            .configure_mesh()
+            .x_desc("whitened residual")
+            .y_desc("density")
+            .draw()
+            .map_err(|e| e.to_string())?;
+        chart
+            .draw_series(counts.iter().enumerate().map(|(i, &c)| {
+                let x0 = -HALF + i as f64 * width;
+                Rectangle::new(
+                    [(x0, 0.0), (x0 + width, density(c))],
+                    BLUE.mix(0.35).filled(),
+                )
+            }))
+            .map_err(|e| e.to_string())?;
+        chart
+            .draw_series(LineSeries::new(
+                (0..=160).map(|k| {
+                    let x = -HALF + k as f64 * 2.0 * HALF / 160.0;
+                    (x, normal(x))
+                }),
+                BLACK.stroke_width(2),
+            ))
+            .map_err(|e| e.to_string())?;
+        root.present().map_err(|e| e.to_string())?;
+    }
+    Ok(format!(
+        "<figure class=\"residuals\" data-radar=\"{}\">{svg}</figure>",
+        esc(&r.radar)
     ))
 }

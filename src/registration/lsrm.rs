@@ -326,6 +326,14 @@ struct PairEval {
     j: Matrix2x12,
 }
 
+/// A link's whitened residuals (a sample), and the sampled pairs beyond the gate.
+#[derive(Debug, Clone)]
+pub struct LinkResiduals {
+    pub link: Link,
+    pub whitened: Vec<[f64; 2]>,
+    pub outliers: usize,
+}
+
 /// A pair's east/north plane: the flat frame's own x/y (the first two rows, nothing to
 /// multiply), or the tangent plane at the reference position (wgs84).
 #[derive(Clone, Copy)]
@@ -1384,63 +1392,103 @@ impl<'a> Problem<'a> {
     pub fn variance_at(&self, params: &[BiasVector]) -> VarianceSums {
         let gate = self.reg().gate_chi2;
         let mut variance = VarianceSums::default();
-        // One link at a time, locating only the plots its chosen pairs use.
         for (li, link) in self.links.iter().enumerate() {
-            let ctx = self.link_context(li, params);
-            let all = self.link_pairs(link, params);
-            let stride = all.len().div_ceil(VARIANCE_PAIRS).max(1);
-            let chosen: Vec<PairRef> = all.into_iter().step_by(stride).collect();
-            let mut wanted: Vec<Vec<bool>> = vec![Vec::new(); self.config.radars.len()];
-            let mut want = |radar: usize, k: usize| {
-                let mask = &mut wanted[radar];
-                if mask.is_empty() {
-                    *mask = vec![false; self.obs.radars[radar].len()];
-                }
-                mask[k] = true;
-            };
-            for p in &chosen {
-                want(link.subject, p.s);
-                if let Source::Radar(r) = link.reference {
-                    want(r, p.seg.k0);
-                    want(r, p.seg.k1);
-                }
-            }
-            let located: Vec<RadarLocated> = wanted
-                .iter()
-                .enumerate()
-                .map(|(r, mask)| {
-                    let site = &self.config.radars[r].site;
-                    let samples = &self.obs.radars[r].samples;
-                    std::sync::Arc::new(
-                        mask.iter()
-                            .zip(samples)
-                            .map(|(&w, p)| {
-                                w.then(|| {
-                                    site.locate(&params[r], p.range_m, p.azimuth_rad, p.altitude_m)
-                                })
-                                .flatten()
-                            })
-                            .collect(),
-                    )
-                })
-                .collect();
-            let lp = LinkPairs {
-                proj: self.projections(link, &chosen, &located),
-                pairs: chosen,
-                fixed: Vec::new(),
-            };
             let mut sums = LinkSums::new(link_components(link));
-            for (pi, pair) in lp.pairs.iter().enumerate() {
-                let Some(pe) = self.eval_pair(&ctx, params, &located, pair, lp.proj.get(pi)) else {
-                    continue;
-                };
+            self.sample_link(li, params, |pair, pe| {
                 if pe.d2 <= gate {
-                    sums.add(&pe.r, &pe.s_inv, &self.noise_pieces(link, pair, &pe));
+                    sums.add(&pe.r, &pe.s_inv, &self.noise_pieces(link, pair, pe));
                 }
-            }
+            });
             variance.merge_link(&sums);
         }
         variance
+    }
+
+    /// Each link's residuals at `params`, whitened by the pair's covariance (each
+    /// component then has unit variance where the noise model holds), on a sample of at
+    /// most [`VARIANCE_PAIRS`] pairs a link.
+    pub fn residuals(&self, params: &[BiasVector]) -> Vec<LinkResiduals> {
+        let gate = self.reg().gate_chi2;
+        self.links
+            .iter()
+            .enumerate()
+            .map(|(li, link)| {
+                let mut out = LinkResiduals {
+                    link: *link,
+                    whitened: Vec::new(),
+                    outliers: 0,
+                };
+                self.sample_link(li, params, |_, pe| {
+                    if pe.d2 > gate {
+                        out.outliers += 1;
+                    } else if let Some(l) = pe.s_inv.cholesky() {
+                        // S⁻¹ = L Lᵀ, so Lᵀ r has unit covariance.
+                        let w = l.l().transpose() * pe.r;
+                        out.whitened.push([w.x, w.y]);
+                    }
+                });
+                out
+            })
+            .collect()
+    }
+
+    /// Evaluates a sample of link `li`'s pairs at `params` (at most [`VARIANCE_PAIRS`],
+    /// evenly spread), locating only the plots they use.
+    fn sample_link(
+        &self,
+        li: usize,
+        params: &[BiasVector],
+        mut on: impl FnMut(&PairRef, &PairEval),
+    ) {
+        let link = &self.links[li];
+        let ctx = self.link_context(li, params);
+        let all = self.link_pairs(link, params);
+        let stride = all.len().div_ceil(VARIANCE_PAIRS).max(1);
+        let chosen: Vec<PairRef> = all.into_iter().step_by(stride).collect();
+        let mut wanted: Vec<Vec<bool>> = vec![Vec::new(); self.config.radars.len()];
+        let mut want = |radar: usize, k: usize| {
+            let mask = &mut wanted[radar];
+            if mask.is_empty() {
+                *mask = vec![false; self.obs.radars[radar].len()];
+            }
+            mask[k] = true;
+        };
+        for p in &chosen {
+            want(link.subject, p.s);
+            if let Source::Radar(r) = link.reference {
+                want(r, p.seg.k0);
+                want(r, p.seg.k1);
+            }
+        }
+        let located: Vec<RadarLocated> = wanted
+            .iter()
+            .enumerate()
+            .map(|(r, mask)| {
+                let site = &self.config.radars[r].site;
+                let samples = &self.obs.radars[r].samples;
+                std::sync::Arc::new(
+                    mask.iter()
+                        .zip(samples)
+                        .map(|(&w, p)| {
+                            w.then(|| {
+                                site.locate(&params[r], p.range_m, p.azimuth_rad, p.altitude_m)
+                            })
+                            .flatten()
+                        })
+                        .collect(),
+                )
+            })
+            .collect();
+        let lp = LinkPairs {
+            proj: self.projections(link, &chosen, &located),
+            pairs: chosen,
+            fixed: Vec::new(),
+        };
+        for (pi, pair) in lp.pairs.iter().enumerate() {
+            if let Some(pe) = self.eval_pair(&ctx, params, &located, pair, lp.proj.get(pi)) {
+                on(pair, &pe);
+            }
+        }
     }
 
     /// A pair's noise terms for the variance components of its link (see

@@ -545,6 +545,59 @@ fn network_variance(
     Problem::new(config, obs, links, &[], config.registration.weighting).variance_at(&params)
 }
 
+/// One radar's residuals against what it was registered against, at a solution.
+#[derive(Debug, Clone)]
+pub struct RadarResiduals {
+    pub radar: String,
+    pub against: String,
+    /// Whitened by each pair's covariance: where the noise model holds, each component
+    /// is a standard normal draw. A sample of at most a few thousand pairs.
+    pub whitened: Vec<[f64; 2]>,
+    /// Sampled pairs beyond the outlier gate (not in `whitened`).
+    pub outliers: usize,
+}
+
+/// Every solved radar's residuals against its own link, at the solution's estimates:
+/// what a report draws against the expected distribution.
+pub fn residuals(
+    config: &Config,
+    obs: &Observations,
+    solution: &NetworkSolution,
+) -> Vec<RadarResiduals> {
+    let links: Vec<Link> = solution
+        .estimates
+        .iter()
+        .enumerate()
+        .filter(|(_, e)| e.datum.is_some())
+        .filter_map(|(s, e)| {
+            let against = e.reference.as_deref()?;
+            let reference = if against == REFERENCE {
+                Source::Reference
+            } else {
+                Source::Radar(config.radar_index(against)?)
+            };
+            Some(Link {
+                subject: s,
+                reference,
+            })
+        })
+        .collect();
+    let params: Vec<BiasVector> = solution.estimates.iter().map(|e| e.bias).collect();
+    Problem::new(config, obs, links, &[], config.registration.weighting)
+        .residuals(&params)
+        .into_iter()
+        .map(|l| RadarResiduals {
+            radar: config.radars[l.link.subject].id.clone(),
+            against: match l.link.reference {
+                Source::Reference => REFERENCE.to_string(),
+                Source::Radar(r) => config.radars[r].id.clone(),
+            },
+            whitened: l.whitened,
+            outliers: l.outliers,
+        })
+        .collect()
+}
+
 /// One link's adjustment: the estimate with its absolute covariance and its plot
 /// sensitivity.
 struct LinkResult {
