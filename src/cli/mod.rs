@@ -29,6 +29,8 @@ pub enum CliError {
     Input(#[from] FileError),
     #[error(transparent)]
     Simulation(#[from] crate::simulate::SimError),
+    #[error(transparent)]
+    Storage(#[from] crate::storage::StorageError),
     #[error("{0}")]
     Io(String),
 }
@@ -107,14 +109,17 @@ struct Progress {
     bar: indicatif::ProgressBar,
 }
 
+/// A spinner with the elapsed time and what is being done.
+fn spinner_style() -> indicatif::ProgressStyle {
+    indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}")
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner())
+}
+
 impl Progress {
     fn new() -> Progress {
         let bar = if std::io::stderr().is_terminal() {
             let bar = indicatif::ProgressBar::new_spinner();
-            bar.set_style(
-                indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}")
-                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
-            );
+            bar.set_style(spinner_style());
             bar.enable_steady_tick(std::time::Duration::from_millis(120));
             bar
         } else {
@@ -152,10 +157,7 @@ impl Progress {
     /// Back to a message after a file.
     fn spin(&self, what: &str) {
         if !self.bar.is_hidden() {
-            self.bar.set_style(
-                indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}")
-                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()),
-            );
+            self.bar.set_style(spinner_style());
         }
         self.say(what);
     }

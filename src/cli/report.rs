@@ -51,10 +51,9 @@ struct Contents {
 
 pub async fn report(args: &ReportArgs) -> Result<(), CliError> {
     let config = Config::load(&args.config)?;
-    let storage = |e: crate::storage::StorageError| CliError::Io(e.to_string());
     let contents = match (&args.database, &args.plots) {
         (Some(url), _) => {
-            let store = Store::open(url, "report").await.map_err(storage)?;
+            let store = Store::open(url, "report").await?;
             let c = read(&store.reader(), &config, args.runs, redact(url)).await;
             store.close().await;
             c?
@@ -88,10 +87,8 @@ pub async fn report(args: &ReportArgs) -> Result<(), CliError> {
                     .unwrap_or_default()
                     .as_nanos()
             ));
-            let store = Store::open(&format!("sqlite://{}", file.display()), "report")
-                .await
-                .map_err(storage)?;
-            let term = store.begin_term("report").await.map_err(storage)?;
+            let store = Store::open(&format!("sqlite://{}", file.display()), "report").await?;
+            let term = store.begin_term("report").await?;
             let now = std::time::SystemTime::now();
             store
                 .insert_run(
@@ -108,8 +105,7 @@ pub async fn report(args: &ReportArgs) -> Result<(), CliError> {
                         changes: &mut |_| Vec::new(),
                     },
                 )
-                .await
-                .map_err(storage)?;
+                .await?;
             let source = format!("offline estimate of {}", plots.display());
             let c = read(&store.reader(), &config, 1, source)
                 .await
@@ -142,15 +138,11 @@ async fn read(
     runs: i64,
     source: String,
 ) -> Result<Contents, CliError> {
-    let storage = |e: crate::storage::StorageError| CliError::Io(e.to_string());
-    let runs = reader.runs(runs.clamp(1, 10_000)).await.map_err(storage)?;
+    let runs = reader.runs(runs.clamp(1, 10_000)).await?;
     let oldest = runs.last().map_or(i64::MAX, |r| r.run_id);
     let mut history = Vec::new();
     for r in &config.radars {
-        let mut h = reader
-            .history(&r.id, runs.len() as i64)
-            .await
-            .map_err(storage)?;
+        let mut h = reader.history(&r.id, runs.len() as i64).await?;
         h.retain(|e| e.run_id >= oldest);
         history.push(h);
     }
