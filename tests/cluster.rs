@@ -769,6 +769,8 @@ async fn both_backends_store_and_read_the_same() {
     let config = &scenario.config;
     let obs = out.observations(config);
     let solution = register_network(config, &obs, config.mode, None, &initial_priors(config));
+    let residuals = gridlock::registration::residuals(config, &obs, &solution);
+    assert!(residuals.iter().flatten().count() >= 4, "{residuals:?}");
     let dir = tempfile::tempdir().unwrap();
     let sqlite = format!("sqlite://{}", dir.path().join("same.db").display());
     let mut read = Vec::new();
@@ -812,6 +814,7 @@ async fn both_backends_store_and_read_the_same() {
                             corrected_p95_m: Some(99.0),
                         }),
                         solution: &solution,
+                        residuals: &residuals,
                         changes: &mut changes,
                     },
                 )

@@ -558,15 +558,21 @@ fn whitened_residuals_are_standard_normal_on_simulated_data() {
         &initial_priors(&s.config),
     );
     let all = gridlock::registration::residuals(&s.config, &obs, &solution);
-    assert_eq!(all.len(), 5, "every radar's own link");
-    for r in &all {
-        let v: Vec<f64> = r.whitened.iter().flatten().copied().collect();
-        assert!(v.len() > 1000, "{}: {} components", r.radar, v.len());
-        let n = v.len() as f64;
-        let mean = v.iter().sum::<f64>() / n;
-        let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt();
+    assert_eq!(all.len(), 5);
+    for (radar, r) in s.config.radars.iter().zip(&all) {
+        let r = r.as_ref().expect("every radar's own link");
+        assert!(r.pairs > 500, "{}: {} pairs", radar.id, r.pairs);
         // Standard errors here are about 0.02 (mean) and 0.015 (sd).
-        assert!(mean.abs() < 0.1, "{}: mean {mean}", r.radar);
-        assert!((0.9..1.1).contains(&sd), "{}: sd {sd}", r.radar);
+        assert!(r.mean.abs() < 0.1, "{}: mean {}", radar.id, r.mean);
+        assert!((0.9..1.1).contains(&r.sd), "{}: sd {}", radar.id, r.sd);
+        // The histogram holds every component inside ±4 (a normal draw is beyond with p = 6e-5).
+        let binned: usize = r.histogram.iter().sum();
+        assert_eq!(binned + r.outside, 2 * r.pairs);
+        assert!(
+            r.outside * 1000 < r.pairs,
+            "{}: {} outside",
+            radar.id,
+            r.outside
+        );
     }
 }

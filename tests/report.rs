@@ -74,8 +74,54 @@ async fn the_report_of_a_service_database_shows_the_apis_figures() {
         assert!(text.contains(part), "{part} missing");
     }
     assert!(text.contains("3 runs"), "{}", &text[..400]);
-    // A database keeps no plots: the residuals section says where they are.
-    assert!(text.contains("residual histograms are in the offline report"));
+    // The residuals are kept with each estimate: every radar with a solved link has its
+    // row (the API's figures) and its histogram, drawn from the database alone.
+    let residuals = &text[text
+        .find("<table id=\"residuals\">")
+        .expect("residuals table")..];
+    let residuals = &residuals[..residuals.find("</table>").unwrap()];
+    let mut drawn = 0;
+    for b in biases["biases"].as_array().unwrap() {
+        let radar = b["radar"].as_str().unwrap();
+        let w = &b["residuals"];
+        assert!(w.is_object(), "{radar}: no residuals in the API: {b}");
+        assert!(w["pairs"].as_u64().unwrap() > 500, "{radar}: {w}");
+        let sd = w["sd"].as_f64().unwrap();
+        assert!((0.9..1.1).contains(&sd), "{radar}: {w}");
+        let row_start = residuals
+            .find(&format!("<tr data-radar=\"{radar}\">"))
+            .unwrap_or_else(|| panic!("{radar}: no residuals row"));
+        let row = &residuals[row_start..row_start + residuals[row_start..].find("</tr>").unwrap()];
+        for cell in [
+            w["pairs"].to_string(),
+            w["beyond_gate"].to_string(),
+            format!("{:.3}", w["mean"].as_f64().unwrap()),
+            format!("{sd:.3}"),
+        ] {
+            assert!(
+                row.contains(&format!(">{cell}</td>")),
+                "{radar}: {cell} not in {row}"
+            );
+        }
+        let histogram: Vec<u64> = w["histogram"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|n| n.as_u64().unwrap())
+            .collect();
+        assert_eq!(
+            histogram.iter().sum::<u64>() + w["outside"].as_u64().unwrap(),
+            2 * w["pairs"].as_u64().unwrap()
+        );
+        assert!(
+            text.contains(&format!(
+                "<figure class=\"residuals\" data-radar=\"{radar}\">"
+            )),
+            "{radar}: no histogram"
+        );
+        drawn += 1;
+    }
+    assert_eq!(drawn, 5);
     // Every radar's row carries the API's values, as the API's numbers print.
     for b in biases["biases"].as_array().unwrap() {
         let radar = b["radar"].as_str().unwrap();

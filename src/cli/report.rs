@@ -14,7 +14,7 @@ use plotters::prelude::*;
 use super::{CliError, EstimateArgs, Format, Solved, solve};
 use crate::config::Config;
 use crate::domain::params::{Datum, Param};
-use crate::registration::RadarResiduals;
+use crate::registration::{RESIDUAL_HISTOGRAM_HALF, ResidualSummary};
 use crate::storage::{Reader, RunInput, RunRecord, Store, StoredEstimate, Trigger, redact};
 
 #[derive(Debug, Args)]
@@ -45,8 +45,6 @@ struct Contents {
     runs: Vec<RunRecord>,
     /// Per radar (config order): its estimates, newest first.
     history: Vec<Vec<StoredEstimate>>,
-    /// An offline estimate's residuals (a database keeps no plots).
-    residuals: Option<Vec<RadarResiduals>>,
 }
 
 pub async fn report(args: &ReportArgs) -> Result<(), CliError> {
@@ -102,17 +100,13 @@ pub async fn report(args: &ReportArgs) -> Result<(), CliError> {
                         data_time,
                         split: None,
                         solution: &solution,
+                        residuals: &residuals,
                         changes: &mut |_| Vec::new(),
                     },
                 )
                 .await?;
             let source = format!("offline estimate of {}", plots.display());
-            let c = read(&store.reader(), &config, 1, source)
-                .await
-                .map(|c| Contents {
-                    residuals: Some(residuals),
-                    ..c
-                });
+            let c = read(&store.reader(), &config, 1, source).await;
             store.close().await;
             for suffix in ["", "-wal", "-shm"] {
                 let _ = std::fs::remove_file(format!("{}{suffix}", file.display()));
@@ -150,7 +144,6 @@ async fn read(
         source,
         runs,
         history,
-        residuals: None,
     })
 }
 
@@ -275,38 +268,46 @@ fn render(config: &Config, c: &Contents) -> Result<String, CliError> {
     h += &split_chart(&c.runs).map_err(draw)?;
 
     h += "<h2>Residuals against the expected distribution</h2>";
-    match &c.residuals {
-        Some(all) => {
-            h += "<p class=\"note\">Each pair's east/north residual at the estimates, whitened by the pair's \
-                  covariance: where the noise model holds these are standard normal (the curve). A sample \
-                  of at most 4 000 pairs a link; pairs beyond the outlier gate are counted, not drawn.</p>\
-                  <table id=\"residuals\"><thead><tr><th>radar</th><th>against</th><th>pairs</th>\
-                  <th>beyond the gate</th><th>mean</th><th>standard deviation (expected 1)</th></tr></thead><tbody>";
-            for r in all {
-                let v: Vec<f64> = r.whitened.iter().flatten().copied().collect();
-                let n = v.len().max(1) as f64;
-                let mean = v.iter().sum::<f64>() / n;
-                let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt();
-                let _ = write!(
-                    h,
-                    "<tr><td>{}</td><td>{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td>\
-                     <td class=\"num\">{mean:.3}</td><td class=\"num\">{sd:.3}</td></tr>",
-                    esc(&r.radar),
-                    esc(&r.against),
-                    r.whitened.len(),
-                    r.outliers
-                );
-            }
-            h += "</tbody></table><div class=\"charts\">";
-            for r in all {
-                h += &residual_histogram(r).map_err(draw)?;
-            }
-            h += "</div>";
+    let with_residuals: Vec<(&str, &StoredEstimate, &ResidualSummary)> = config
+        .radars
+        .iter()
+        .zip(&latest)
+        .filter_map(|(r, e)| {
+            let e = (*e)?;
+            Some((r.id.as_str(), e, e.residuals.as_ref()?))
+        })
+        .collect();
+    if with_residuals.is_empty() {
+        h += "<p class=\"note\" id=\"residuals\">No stored estimate has residuals (runs stored \
+              before they were kept, or no solved link).</p>";
+    } else {
+        h += "<p class=\"note\">Each radar's east/north residuals against its link at its newest \
+              estimate, whitened by each pair's covariance: where the noise model holds these are \
+              standard normal (the curve). A sample of at most 4 000 pairs a link; pairs beyond the \
+              outlier gate are counted, not drawn.</p>\
+              <table id=\"residuals\"><thead><tr><th>radar</th><th>against</th><th>run</th><th>pairs</th>\
+              <th>beyond the gate</th><th>mean</th><th>standard deviation (expected 1)</th></tr></thead><tbody>";
+        for (radar, e, r) in &with_residuals {
+            let _ = write!(
+                h,
+                "<tr data-radar=\"{}\"><td>{}</td><td>{}</td><td class=\"num\">{}</td><td class=\"num\">{}</td>\
+                 <td class=\"num\">{}</td><td class=\"num\">{:.3}</td><td class=\"num\">{:.3}</td></tr>",
+                esc(radar),
+                esc(radar),
+                esc(e.reference.as_deref().unwrap_or("–")),
+                e.run_id,
+                r.pairs,
+                r.beyond_gate,
+                r.mean,
+                r.sd,
+            );
         }
-        None => {
-            h += "<p class=\"note\" id=\"residuals\">A service's database keeps estimates, not plots: \
-                  residual histograms are in the offline report (<code>gridlock report --plots …</code>).</p>";
+        h += "</tbody></table><div class=\"charts\">";
+        for (radar, e, r) in &with_residuals {
+            let against = e.reference.as_deref().unwrap_or("–");
+            h += &residual_histogram(radar, against, r).map_err(draw)?;
         }
+        h += "</div>";
     }
 
     h += "<h2>History of each radar's estimates (accepted runs, ±σ)</h2>";
@@ -446,13 +447,30 @@ fn network_map(config: &Config, latest: &[Option<&StoredEstimate>]) -> Result<St
     ))
 }
 
+/// Seconds since the Unix epoch of an RFC 3339 instant.
+fn epoch_s(rfc3339: &str) -> Option<f64> {
+    let t = humantime::parse_rfc3339(rfc3339).ok()?;
+    Some(t.duration_since(std::time::UNIX_EPOCH).ok()?.as_secs_f64())
+}
+
+/// A time axis label: UTC time of day of seconds since the epoch.
+fn utc_time_of_day(epoch_s: f64) -> String {
+    let s = epoch_s.rem_euclid(86_400.0) as u64;
+    format!("{:02}:{:02}:{:02}", s / 3600, s / 60 % 60, s % 60)
+}
+
 fn split_chart(runs: &[RunRecord]) -> Result<String, String> {
+    // Against the time each run finished (its figures are of the data just before).
     let points: Vec<(f64, f64, Option<f64>)> = runs
         .iter()
         .rev()
         .filter_map(|r| {
             let s = r.split?;
-            Some((r.run_id as f64, s.raw_median_m?, s.corrected_median_m))
+            Some((
+                epoch_s(&r.finished_at)?,
+                s.raw_median_m?,
+                s.corrected_median_m,
+            ))
         })
         .collect();
     if points.is_empty() {
@@ -477,7 +495,9 @@ fn split_chart(runs: &[RunRecord]) -> Result<String, String> {
             .map_err(|e| e.to_string())?;
         chart
             .configure_mesh()
-            .x_desc("run")
+            .x_desc("time the run finished, UTC")
+            .x_label_formatter(&|x| utc_time_of_day(*x))
+            .x_labels(6)
             .y_desc("median split, m")
             .draw()
             .map_err(|e| e.to_string())?;
@@ -562,18 +582,11 @@ fn history_chart(name: &str, points: &[(f64, f64, f64)]) -> Result<String, Strin
 }
 
 /// A radar's whitened residual components against the standard normal density.
-fn residual_histogram(r: &RadarResiduals) -> Result<String, String> {
-    const BINS: usize = 24;
-    const HALF: f64 = 4.0;
-    let width = 2.0 * HALF / BINS as f64;
-    let mut counts = [0usize; BINS];
-    let mut total = 0usize;
-    for v in r.whitened.iter().flatten() {
-        total += 1;
-        if v.abs() < HALF {
-            counts[((v + HALF) / width) as usize] += 1;
-        }
-    }
+fn residual_histogram(radar: &str, against: &str, r: &ResidualSummary) -> Result<String, String> {
+    const HALF: f64 = RESIDUAL_HISTOGRAM_HALF;
+    let width = 2.0 * HALF / r.histogram.len().max(1) as f64;
+    let counts = &r.histogram;
+    let total = 2 * r.pairs;
     let density = |c: usize| c as f64 / (total.max(1) as f64 * width);
     let normal = |x: f64| (-0.5 * x * x).exp() / (2.0 * std::f64::consts::PI).sqrt();
     let top = counts
@@ -586,10 +599,7 @@ fn residual_histogram(r: &RadarResiduals) -> Result<String, String> {
         let root = SVGBackend::with_string(&mut svg, (380, 220)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| e.to_string())?;
         let mut chart = ChartBuilder::on(&root)
-            .caption(
-                format!("{} against {}", r.radar, r.against),
-                ("sans-serif", 14),
-            )
+            .caption(format!("{radar} against {against}"), ("sans-serif", 14))
             .margin(6)
             .x_label_area_size(26)
             .y_label_area_size(44)
@@ -623,6 +633,6 @@ fn residual_histogram(r: &RadarResiduals) -> Result<String, String> {
     }
     Ok(format!(
         "<figure class=\"residuals\" data-radar=\"{}\">{svg}</figure>",
-        esc(&r.radar)
+        esc(radar)
     ))
 }

@@ -22,7 +22,7 @@ use crate::infra::telemetry::ParameterLabels;
 use crate::infra::telemetry::{OutcomeLabel, Telemetry};
 use crate::ingest::Live;
 use crate::registration::changes::{ChangeDetector, Observed};
-use crate::registration::{Status, initial_priors, prior_of, register_network};
+use crate::registration::{self, Status, initial_priors, prior_of, register_network};
 use crate::storage::{
     RunInput, RunRecord, SplitFigures, StorageError, Store, StoredEstimate, StoredRun, Term,
     Trigger,
@@ -370,12 +370,14 @@ impl Runner {
         // The split distance over the last minutes, raw and with this run's corrections.
         let recent = self.reader.recent(QUALITY_SPAN_S).await?;
         let in_force = self.estimates.borrow().corrections();
-        let (solution, plots, reference_points, data_time, split) =
+        let (solution, residuals, plots, reference_points, data_time, split) =
             tokio::task::spawn_blocking(move || {
                 let obs = snapshot.observations(&config);
                 let plots = obs.radars.iter().map(|r| r.len()).sum::<usize>() + obs.untargeted;
                 let reference_points = obs.reference.len();
                 let solution = register_network(&config, &obs, config.mode, held.as_ref(), &priors);
+                // Kept with the estimates: what a report draws without the plots.
+                let residuals = registration::residuals(&config, &obs, &solution);
                 let mut biases = in_force.padded(config.radars.len());
                 for (b, e) in biases.iter_mut().zip(&solution.estimates) {
                     if e.status == Status::Accepted {
@@ -392,6 +394,7 @@ impl Runner {
                 });
                 (
                     solution,
+                    residuals,
                     plots,
                     reference_points,
                     snapshot.newest_time(),
@@ -436,6 +439,7 @@ impl Runner {
                     data_time,
                     split,
                     solution: &solution,
+                    residuals: &residuals,
                     changes: &mut detect,
                 },
             )

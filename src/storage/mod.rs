@@ -32,7 +32,8 @@ use crate::domain::NoiseFigures;
 use crate::domain::params::{BiasCovariance, BiasVector, Datum, Param, ParamValues, correlation};
 use crate::registration::changes::BiasChange;
 use crate::registration::{
-    AssociationFigures, HeldCalibration, NetworkSolution, REFERENCE, RadarEstimate, Status,
+    AssociationFigures, HeldCalibration, NetworkSolution, REFERENCE, RESIDUAL_HISTOGRAM_BINS,
+    RadarEstimate, ResidualSummary, Status,
 };
 
 #[derive(Debug, thiserror::Error)]
@@ -199,6 +200,9 @@ pub struct StoredEstimate {
     pub noise_sigma: Option<NoiseFigures>,
     /// How the pairs were found; `null` without pairs.
     pub association: Option<AssociationFigures>,
+    /// The radar's whitened residuals against its link at this estimate; `null` without
+    /// a solved link (a fixed master, no pairs) and for runs stored before they were kept.
+    pub residuals: Option<ResidualSummary>,
 }
 
 impl StoredEstimate {
@@ -236,7 +240,12 @@ impl StoredEstimate {
         })
     }
 
-    fn from_engine(e: &RadarEstimate, run_id: i64, estimated_at: &str) -> StoredEstimate {
+    fn from_engine(
+        e: &RadarEstimate,
+        residuals: Option<ResidualSummary>,
+        run_id: i64,
+        estimated_at: &str,
+    ) -> StoredEstimate {
         StoredEstimate {
             run_id,
             estimated_at: estimated_at.to_string(),
@@ -259,6 +268,7 @@ impl StoredEstimate {
             noise: e.noise,
             noise_sigma: e.noise_sigma,
             association: e.association,
+            residuals,
         }
     }
 }
@@ -273,6 +283,9 @@ pub struct RunInput<'a> {
     pub data_time: Option<f64>,
     pub split: Option<SplitFigures>,
     pub solution: &'a NetworkSolution,
+    /// Each estimate's residuals (as [`crate::registration::residuals`] gives them, in
+    /// the solution's order); empty when they were not computed.
+    pub residuals: &'a [Option<ResidualSummary>],
     /// Called with the new run's id inside its transaction: the bias changes it detected,
     /// stored with the run or not at all.
     pub changes: &'a mut (dyn FnMut(i64) -> Vec<BiasChange> + Send),
@@ -297,7 +310,8 @@ const ESTIMATE_COLUMNS: &str = "id, run_id, estimated_at, radar, reference_radar
     range_gain_sigma, time_offset_sigma_s, pairs, rejected_pairs, residual_rms_m, chi2_per_dof, \
     condition_number, datum, relative_to, held_from_run, noise_range_sigma_m, \
     noise_azimuth_sigma_deg, noise_range_sigma_se_m, noise_azimuth_sigma_se_deg, identity_pairs, \
-    gated_pairs, ambiguous_rejected, misassociation_rate";
+    gated_pairs, ambiguous_rejected, misassociation_rate, residual_pairs, residual_beyond_gate, \
+    residual_mean, residual_sd, residual_outside";
 
 const RUN_COLUMNS: &str = "id, started_at, finished_at, mode, trigger_kind, plots, \
     reference_points, data_time, duration_ms, accepted, split_pairs, split_raw_median_m, \
@@ -602,8 +616,9 @@ impl Store {
             .fetch_one(&mut *tx)
             .await?;
             let mut stored = Vec::with_capacity(run.solution.estimates.len());
-            for e in &run.solution.estimates {
-                let s = StoredEstimate::from_engine(e, run_id, &finished_at);
+            for (i, e) in run.solution.estimates.iter().enumerate() {
+                let residuals = run.residuals.get(i).cloned().flatten();
+                let s = StoredEstimate::from_engine(e, residuals, run_id, &finished_at);
                 let mut insert = sqlx::query_scalar(
                     "INSERT INTO estimates (run_id, radar, reference_radar, status, pairs, rejected_pairs,
                         residual_rms_m, chi2_per_dof, condition_number, estimated_at,
@@ -612,10 +627,11 @@ impl Store {
                         range_gain_sigma, time_offset_sigma_s, datum, relative_to, held_from_run,
                         noise_range_sigma_m, noise_azimuth_sigma_deg, noise_range_sigma_se_m,
                         noise_azimuth_sigma_se_deg, identity_pairs, gated_pairs, ambiguous_rejected,
-                        misassociation_rate)
+                        misassociation_rate, residual_pairs, residual_beyond_gate, residual_mean,
+                        residual_sd, residual_outside)
                      VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16,
                         $17, $18, $19, $20, $21, $22, $23, $24, $25, $26, $27, $28, $29, $30, $31,
-                        $32, $33) RETURNING id",
+                        $32, $33, $34, $35, $36, $37, $38) RETURNING id",
                 )
                 .bind(run_id)
                 .bind(&s.radar)
@@ -649,6 +665,13 @@ impl Store {
                     .bind(a.map(|a| a.gated_pairs as i64))
                     .bind(a.map(|a| a.ambiguous_rejected as i64))
                     .bind(a.and_then(|a| a.misassociation_rate));
+                let w = s.residuals.as_ref();
+                insert = insert
+                    .bind(w.map(|w| w.pairs as i64))
+                    .bind(w.map(|w| w.beyond_gate as i64))
+                    .bind(w.map(|w| w.mean))
+                    .bind(w.map(|w| w.sd))
+                    .bind(w.map(|w| w.outside as i64));
                 let estimate_id: i64 = insert.fetch_one(&mut *tx).await?;
                 // One statement for each child table: a run stays one short transaction.
                 if !s.parameters.is_empty() {
@@ -682,6 +705,19 @@ impl Store {
                             .push_bind(row as i64)
                             .push_bind(col as i64)
                             .push_bind(value);
+                    })
+                    .build()
+                    .execute(&mut *tx)
+                    .await?;
+                }
+                if let Some(w) = &s.residuals {
+                    sqlx::QueryBuilder::new(
+                        "INSERT INTO estimate_residual_bins (estimate_id, bin, components) ",
+                    )
+                    .push_values(w.histogram.iter().enumerate(), |mut b, (bin, n)| {
+                        b.push_bind(estimate_id)
+                            .push_bind(bin as i64)
+                            .push_bind(*n as i64);
                     })
                     .build()
                     .execute(&mut *tx)
@@ -890,7 +926,13 @@ impl Reader {
              JOIN estimates e ON e.id = c.estimate_id
              WHERE {child_filter} AND c.estimate_id BETWEEN $2 AND $3"
         );
+        let bins_sql = format!(
+            "SELECT b.estimate_id, b.bin, b.components FROM estimate_residual_bins b
+             JOIN estimates e ON e.id = b.estimate_id
+             WHERE {child_filter} AND b.estimate_id BETWEEN $2 AND $3"
+        );
         let mut estimates = Vec::new();
+        let mut bins: BTreeMap<i64, Vec<(usize, usize)>> = BTreeMap::new();
         let mut names: BTreeMap<i64, Vec<String>> = BTreeMap::new();
         let mut cells: BTreeMap<i64, Vec<(usize, usize, f64)>> = BTreeMap::new();
         on_pool!(&self.pool, p => {
@@ -916,8 +958,23 @@ impl Reader {
                     .or_default()
                     .push((r.int(1)? as usize, r.int(2)? as usize, r.real(3)?));
             }
+            for r in bind_selection!(sqlx::query(&bins_sql), which).bind(lo).bind(hi).fetch_all(p).await? {
+                bins.entry(r.int(0)?)
+                    .or_default()
+                    .push((r.int(1)? as usize, r.int(2)? as usize));
+            }
         });
         for (id, e) in &mut estimates {
+            if let Some(w) = &mut e.residuals {
+                for (bin, n) in bins.remove(id).unwrap_or_default() {
+                    let Some(slot) = w.histogram.get_mut(bin) else {
+                        return Err(StorageError::Corrupt(format!(
+                            "residual bin {bin} of estimate {id}"
+                        )));
+                    };
+                    *slot = n;
+                }
+            }
             e.parameters = names.remove(id).unwrap_or_default();
             e.params = e.params.only(&e.parameters);
             e.sigma = e.sigma.only(&e.parameters);
@@ -1062,6 +1119,17 @@ fn estimate_from_row(r: &impl Cells) -> Result<StoredEstimate, StorageError> {
             }),
             _ => None,
         },
+        residuals: match (r.opt_int(34)?, r.opt_int(35)?, r.opt_int(38)?) {
+            (Some(pairs), Some(beyond_gate), Some(outside)) => Some(ResidualSummary {
+                pairs: pairs as usize,
+                beyond_gate: beyond_gate as usize,
+                mean: r.real(36)?,
+                sd: r.real(37)?,
+                histogram: vec![0; RESIDUAL_HISTOGRAM_BINS],
+                outside: outside as usize,
+            }),
+            _ => None,
+        },
     })
 }
 
@@ -1159,6 +1227,14 @@ mod tests {
                             corrected_p95_m: None,
                         }),
                         solution: &solution,
+                        residuals: &[Some(ResidualSummary {
+                            pairs: 3,
+                            beyond_gate: 1,
+                            mean: 0.125,
+                            sd: 0.875,
+                            histogram: (0..RESIDUAL_HISTOGRAM_BINS).collect(),
+                            outside: 2,
+                        })],
                         changes: &mut |_| Vec::new(),
                     },
                 )
@@ -1204,6 +1280,7 @@ mod tests {
                     data_time: None,
                     split: None,
                     solution: &solution,
+                    residuals: &[],
                     changes: &mut none,
                 }
             };
