@@ -37,6 +37,12 @@ pub struct ReportArgs {
     /// The HTML file to write.
     #[arg(long)]
     pub out: PathBuf,
+    /// Also print it to this PDF file, with headless Chromium (Debian's `chromium`).
+    #[arg(long)]
+    pub pdf: Option<PathBuf>,
+    /// The Chromium binary for `--pdf`.
+    #[arg(long, default_value = "chromium", requires = "pdf")]
+    pub chromium: PathBuf,
 }
 
 /// What the report shows, read from a database.
@@ -77,14 +83,7 @@ pub async fn report(args: &ReportArgs) -> Result<(), CliError> {
                 ..
             } = solve(&estimate)?;
             let residuals = crate::registration::residuals(&config, &observations, &solution);
-            let file = std::env::temp_dir().join(format!(
-                "gridlock-report-{}-{}.db",
-                std::process::id(),
-                std::time::SystemTime::now()
-                    .duration_since(std::time::UNIX_EPOCH)
-                    .unwrap_or_default()
-                    .as_nanos()
-            ));
+            let file = temp_path("db");
             let store = Store::open(&format!("sqlite://{}", file.display()), "report").await?;
             let term = store.begin_term("report").await?;
             let now = std::time::SystemTime::now();
@@ -123,6 +122,57 @@ pub async fn report(args: &ReportArgs) -> Result<(), CliError> {
         contents.runs.len(),
         args.out.display()
     );
+    if let Some(pdf) = &args.pdf {
+        print_pdf(&args.chromium, &args.out, pdf)?;
+        eprintln!("and printed to {}", pdf.display());
+    }
+    Ok(())
+}
+
+/// A fresh path in the temporary directory, for this process only.
+fn temp_path(what: &str) -> PathBuf {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap_or_default()
+        .as_nanos();
+    std::env::temp_dir().join(format!(
+        "gridlock-report-{}-{nanos}.{what}",
+        std::process::id()
+    ))
+}
+
+/// Prints the HTML report to PDF with headless Chromium: the report is plain HTML and
+/// SVG, which the browser lays out and prints as the page shows.
+fn print_pdf(
+    chromium: &std::path::Path,
+    html: &std::path::Path,
+    pdf: &std::path::Path,
+) -> Result<(), CliError> {
+    let fail = |why: String| CliError::Io(format!("--pdf: {} ({why})", chromium.display()));
+    let html = std::fs::canonicalize(html).map_err(|e| fail(e.to_string()))?;
+    let profile = temp_path("chromium");
+    let out = std::process::Command::new(chromium)
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--no-pdf-header-footer",
+        ])
+        .arg(format!("--user-data-dir={}", profile.display()))
+        .arg(format!("--print-to-pdf={}", pdf.display()))
+        .arg(format!("file://{}", html.display()))
+        .output()
+        .map_err(|e| fail(format!("{e}; install Chromium or name it with --chromium")));
+    let _ = std::fs::remove_dir_all(&profile);
+    let out = out?;
+    let written = std::fs::metadata(pdf).map(|m| m.len() > 0).unwrap_or(false);
+    if !out.status.success() || !written {
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        let last = stderr.lines().last().unwrap_or("no output");
+        return Err(fail(format!("{}: {last}", out.status)));
+    }
     Ok(())
 }
 
@@ -264,7 +314,7 @@ fn render(config: &Config, c: &Contents) -> Result<String, CliError> {
     }
     h += "</tbody></table>";
 
-    h += "<h2>Split distance over the runs</h2>";
+    h += "<h2>Split distance over time</h2>";
     h += &split_chart(&c.runs).map_err(draw)?;
 
     h += "<h2>Residuals against the expected distribution</h2>";
