@@ -634,6 +634,96 @@ fn speed(config_path: &str, dir: &str, mode: Mode, runs: u64) {
     }
 }
 
+/// A continental network (`[simulation.grid]`), Monte Carlo: each run a new network
+/// (sites, biases, traffic: the seed changes them all), registered in `mode`, every
+/// accepted absolute estimate against the truth. Prints one table row.
+fn continental(path: &str, runs: u64, mode: Mode, grid: &[(&str, Option<f64>)]) {
+    use gridlock::domain::Datum;
+    use gridlock::registration::{initial_priors, register_network};
+    let text = std::fs::read_to_string(path).expect("scenario file");
+    let mut table: toml::Table = text.parse().expect("scenario TOML");
+    let sim = table["simulation"].as_table_mut().expect("[simulation]");
+    let g = sim["grid"].as_table_mut().expect("[simulation.grid]");
+    for (key, value) in grid {
+        if let Some(v) = value {
+            let v = match *key {
+                "rows" | "cols" => toml::Value::Integer(*v as i64),
+                _ => toml::Value::Float(*v),
+            };
+            g.insert(key.to_string(), v);
+        }
+    }
+    let cols = g["cols"].as_integer().unwrap() as usize;
+    let adsb = g["adsb_share"].as_float().unwrap();
+    let mut z_all = Vec::new();
+    let mut run_rms = Vec::new();
+    // Site error (m) by ring: the Chebyshev distance in the grid from the master G0.
+    let mut site_by_ring: std::collections::BTreeMap<usize, Vec<f64>> = Default::default();
+    let (mut plots, mut seconds, mut radars, mut accepted, mut relative) = (0, 0.0, 0, 0, 0);
+    for run in 0..runs {
+        table["simulation"]
+            .as_table_mut()
+            .unwrap()
+            .insert("seed".into(), toml::Value::Integer(1000 + run as i64));
+        let s = Scenario::parse(&toml::to_string(&table).unwrap(), path, None).expect("scenario");
+        let out = s.run();
+        plots += out.plots.len();
+        let obs = out.observations(&s.config);
+        let started = std::time::Instant::now();
+        let solution = register_network(&s.config, &obs, mode, None, &initial_priors(&s.config));
+        seconds += started.elapsed().as_secs_f64();
+        let mut z_run = Vec::new();
+        for (i, e) in solution.estimates.iter().enumerate() {
+            radars += 1;
+            if e.status != Status::Accepted {
+                continue;
+            }
+            accepted += 1;
+            if e.datum != Some(Datum::Absolute) {
+                relative += 1;
+                continue;
+            }
+            let errors = out.truth.compare(e);
+            z_run.extend(errors.iter().map(|x| x.normalized()));
+            let of = |p: Param| errors.iter().find(|x| x.param == p).map_or(0.0, |x| x.error());
+            let ring = (i / cols).max(i % cols);
+            site_by_ring
+                .entry(ring)
+                .or_default()
+                .push(of(Param::SiteEast).hypot(of(Param::SiteNorth)));
+        }
+        let rms = (z_run.iter().map(|z| z * z).sum::<f64>() / z_run.len().max(1) as f64).sqrt();
+        run_rms.push(rms);
+        z_all.extend(z_run);
+    }
+    let (_, peak) = memory();
+    let rms = (z_all.iter().map(|z| z * z).sum::<f64>() / z_all.len().max(1) as f64).sqrt();
+    let beyond = z_all.iter().filter(|z| z.abs() > 3.5).count();
+    let median = |v: &[f64]| gridlock::domain::percentile(v, 0.5).unwrap_or(f64::NAN);
+    let lo = run_rms.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = run_rms.iter().copied().fold(0.0, f64::max);
+    let near = site_by_ring.get(&1).map_or(f64::NAN, |v| median(v));
+    let far: Vec<f64> = site_by_ring
+        .range(8..)
+        .flat_map(|(_, v)| v.iter().copied())
+        .collect();
+    let far = if far.is_empty() { "–".to_string() } else { format!("{:.1}", median(&far)) };
+    println!(
+        "| {} | {} | {:.0} % | {runs} | {:.2} M | {:.2} s | {:.2} GiB | {accepted}/{radars} ({relative} relative) | {rms:.2} ({lo:.2}–{hi:.2}) | {beyond}/{} ({:.2} %) | {near:.1} | {far} |",
+        radars / runs as usize,
+        match mode {
+            Mode::Sequential => "sequential",
+            Mode::Joint => "joint",
+        },
+        100.0 * adsb,
+        plots as f64 / runs as f64 / 1e6,
+        seconds / runs as f64,
+        peak as f64 / (1u64 << 30) as f64,
+        z_all.len(),
+        100.0 * beyond as f64 / z_all.len().max(1) as f64,
+    );
+}
+
 fn main() {
     match std::env::args().nth(1).as_deref() {
         Some("efficiency") => efficiency(runs_arg(1000)),
@@ -690,6 +780,37 @@ fn main() {
             };
             speed(&value("--config"), &value("--data"), mode, runs_arg(3))
         }
+        Some("continental") => {
+            let args: Vec<String> = std::env::args().collect();
+            let value = |flag: &str| {
+                args.iter()
+                    .position(|a| a == flag)
+                    .and_then(|i| args.get(i + 1))
+                    .cloned()
+            };
+            let number = |flag: &str| value(flag).and_then(|v| v.parse::<f64>().ok());
+            if args.iter().any(|a| a == "--header") {
+                println!(
+                    "| radars | mode | ADS-B | runs | plots | time | peak RSS | accepted | RMS z (per run) | beyond 3.5σ | site error ring 1, m | site error rings ≥ 8, m |"
+                );
+                println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+            }
+            let mode = if args.iter().any(|a| a == "--joint") {
+                Mode::Joint
+            } else {
+                Mode::Sequential
+            };
+            continental(
+                &value("--scenario").unwrap_or_else(|| "config/scenarios/continental-25.toml".into()),
+                runs_arg(10),
+                mode,
+                &[
+                    ("rows", number("--rows")),
+                    ("cols", number("--cols")),
+                    ("adsb_share", number("--adsb")),
+                ],
+            )
+        }
         Some("changes") => {
             let number = |flag: &str, default: f64| {
                 std::env::args()
@@ -710,7 +831,7 @@ fn main() {
             )
         }
         _ => eprintln!(
-            "usage: evidence <efficiency|table1|consistency|frames|changes|realism|speed> [--runs N] [--ramp S] [--step M] [--scenario NAME --case CASE [--joint] [--header]] [--config FILE --data DIR (speed: gridlock simulate --out DIR)]"
+            "usage: evidence <efficiency|table1|consistency|frames|changes|realism|speed|continental> [--runs N] [--ramp S] [--step M] [--scenario NAME --case CASE [--joint] [--header]] [--config FILE --data DIR (speed: gridlock simulate --out DIR)] [--scenario FILE --rows R --cols C --adsb SHARE [--joint] (continental)]"
         ),
     }
 }

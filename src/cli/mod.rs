@@ -75,7 +75,8 @@ pub struct SimulateArgs {
     /// Scenario file (a config plus a [simulation] table).
     #[arg(long)]
     pub scenario: PathBuf,
-    /// Folder for plots.ndjson, reference.ndjson and truth.json.
+    /// Folder for plots.ndjson, reference.ndjson and truth.json (and, for a generated
+    /// `[simulation.grid]` network, config.toml: the network to estimate with).
     #[arg(long, required_unless_present = "to")]
     pub out: Option<PathBuf>,
     /// Overrides simulation.seed.
@@ -691,10 +692,14 @@ fn stream_asterix(
     Ok(())
 }
 
-/// Writes plots.ndjson, reference.ndjson and truth.json into `dir`.
+/// Writes plots.ndjson, reference.ndjson and truth.json into `dir`, and config.toml for
+/// a generated network.
 pub fn write_output(scenario: &Scenario, output: &SimOutput, dir: &Path) -> Result<(), CliError> {
     let io = |e: std::io::Error| CliError::Io(format!("{}: {e}", dir.display()));
     std::fs::create_dir_all(dir).map_err(io)?;
+    if let Some(config) = &scenario.generated_config {
+        std::fs::write(dir.join("config.toml"), config).map_err(io)?;
+    }
     let mut plots =
         std::io::BufWriter::new(std::fs::File::create(dir.join("plots.ndjson")).map_err(io)?);
     for p in &output.plots {

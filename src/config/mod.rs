@@ -90,6 +90,17 @@ pub enum NoiseWeighting {
     Estimated,
 }
 
+/// Which radars GPS/ADS-B reference data may calibrate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Anchors {
+    /// Every radar with enough reference pairs (the default): chains only fill the gaps.
+    #[default]
+    Every,
+    /// The master only (the seed's method: every other radar through a chain).
+    Master,
+}
+
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawFile {
@@ -220,6 +231,8 @@ pub struct RegistrationConfig {
     pub weighting: Weighting,
     /// The network's noise weighting; a `[[radar]]` may override it.
     pub noise: NoiseWeighting,
+    /// Which radars the reference data calibrates.
+    pub anchors: Anchors,
     /// A parameter this many combined sigmas from its baseline is a bias change.
     pub bias_change_sigmas: f64,
     /// Association's 1σ position uncertainty of a radar without an accepted estimate:
@@ -242,6 +255,7 @@ impl Default for RegistrationConfig {
             max_chi2_per_dof: 4.0,
             weighting: Weighting::Covariance,
             noise: NoiseWeighting::Configured,
+            anchors: Anchors::Every,
             bias_change_sigmas: 5.0,
             association_sigma_m: 3000.0,
             interval_s: 10.0,

@@ -20,7 +20,7 @@ use serde::Serialize;
 use crate::alignment::Observations;
 use crate::alignment::associate::{AssociationReport, Prior, associate};
 use crate::config::NoiseWeighting;
-use crate::config::{Config, Mode};
+use crate::config::{Anchors, Config, Mode};
 use crate::domain::NoiseFigures;
 use crate::domain::params::{BiasCovariance, BiasVector, Datum, Param, ParamValues, correlation};
 use lsrm::{Link, Outcome, PlotSensitivity, Problem, Source, Upstream};
@@ -399,21 +399,32 @@ fn with_association(
     solution
 }
 
-/// Pair counts: `counts[s][r]` pairs of subject `s` against radar `r`;
-/// `master_reference`, the master's against the reference data.
+/// Pair counts: `counts[s][r]` pairs of subject `s` against radar `r`; `reference[s]`,
+/// its pairs against the reference data (counted only for the radars the reference
+/// data may calibrate, `registration.anchors`).
 struct Graph {
     counts: Vec<Vec<usize>>,
-    master_reference: usize,
+    reference: Vec<usize>,
+}
+
+impl Graph {
+    /// Whether radar `s` has enough reference pairs to be calibrated on them.
+    fn anchored(&self, s: usize, min: usize) -> bool {
+        self.reference[s] >= min
+    }
 }
 
 fn graph(config: &Config, obs: &Observations) -> Graph {
     let n = config.radars.len();
     let mut links = Vec::new();
-    // Only the master is ever calibrated against the reference data.
-    links.push(Link {
-        subject: config.master,
-        reference: Source::Reference,
-    });
+    for s in 0..n {
+        if s == config.master || config.registration.anchors == Anchors::Every {
+            links.push(Link {
+                subject: s,
+                reference: Source::Reference,
+            });
+        }
+    }
     for s in 0..n {
         for r in 0..n {
             if r != s && shares_targets(obs, s, r) {
@@ -434,12 +445,12 @@ fn graph(config: &Config, obs: &Observations) -> Graph {
     .count_pairs();
     let mut g = Graph {
         counts: vec![vec![0; n]; n],
-        master_reference: 0,
+        reference: vec![0; n],
     };
     for (l, c) in links.iter().zip(counted) {
         match l.reference {
             Source::Radar(r) => g.counts[l.subject][r] = c,
-            Source::Reference => g.master_reference = c,
+            Source::Reference => g.reference[l.subject] = c,
         }
     }
     g
@@ -517,13 +528,13 @@ fn network_variance(
         .map(|(r, e)| matches!(e.status, Status::Accepted | Status::Held) || r == config.master)
         .collect();
     let min = config.registration.min_pairs;
-    let mut links = Vec::new();
-    if known[config.master] && g.master_reference >= min {
-        links.push(Link {
-            subject: config.master,
+    let mut links: Vec<Link> = (0..n)
+        .filter(|&s| known[s] && g.anchored(s, min))
+        .map(|s| Link {
+            subject: s,
             reference: Source::Reference,
-        });
-    }
+        })
+        .collect();
     // Each radar with its best-covered partners: enough pairs to separate its two
     // components from theirs, without a pass over every overlap of a large network.
     let count = |a: usize, b: usize| g.counts[a][b].max(g.counts[b][a]);
@@ -713,24 +724,41 @@ fn sequential(
     let mut estimates: Vec<Option<RadarEstimate>> = vec![None; n];
     let master = config.master;
 
-    // The seed's step 2: calibrate the master against GPS/ADS-B when there is enough;
-    // otherwise hold its last accepted calibration; without one it is the datum.
-    let mut calibrated = false;
-    if g.master_reference >= min {
-        let LinkResult { est, sensitivity } =
-            register_one(config, obs, master, Source::Reference, &fixed);
-        if est.status == Status::Accepted {
-            fixed[master] = Registered {
-                bias: est.bias,
-                covariance: est.bias_covariance,
-                sensitivity,
-                datum: Datum::Absolute,
-            };
-            calibrated = true;
+    let workers = std::thread::available_parallelism().map_or(1, |w| w.get());
+    // Every radar with enough reference pairs is calibrated on GPS/ADS-B (the seed's
+    // step 2, for the master only with `anchors = "master"`): each is independent of the
+    // others, so they run side by side.
+    let anchors: Vec<usize> = (0..n).filter(|&s| g.anchored(s, min)).collect();
+    for chunk in anchors.chunks(workers) {
+        let fixed_now = &fixed;
+        let results: Vec<LinkResult> = std::thread::scope(|scope| {
+            let handles: Vec<_> = chunk
+                .iter()
+                .map(|&s| {
+                    scope.spawn(move || register_one(config, obs, s, Source::Reference, fixed_now))
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().expect("a registration thread panicked"))
+                .collect()
+        });
+        for (&s, LinkResult { est, sensitivity }) in chunk.iter().zip(results) {
+            if est.status == Status::Accepted {
+                fixed[s] = Registered {
+                    bias: est.bias,
+                    covariance: est.bias_covariance,
+                    sensitivity,
+                    datum: Datum::Absolute,
+                };
+                registered[s] = true;
+            }
+            estimates[s] = Some(est);
         }
-        estimates[master] = Some(est);
     }
-    if !calibrated {
+    // A master without its own calibration: its last one held; without that, it is the
+    // datum when no radar is anchored, else it is chained like any other radar.
+    if !registered[master] {
         match held {
             Some(h) => {
                 fixed[master] = Registered {
@@ -740,27 +768,47 @@ fn sequential(
                     datum: Datum::Absolute,
                 };
                 estimates[master].get_or_insert_with(|| RadarEstimate::held(config, master, h));
+                registered[master] = true;
             }
-            None => {
+            None if !registered.iter().any(|&r| r) => {
                 estimates[master].get_or_insert_with(|| {
                     RadarEstimate::new(config, master, None, Status::Uncalibrated)
                 });
+                registered[master] = true;
             }
+            None => {}
         }
     }
-    registered[master] = true;
 
-    // Each slave against its best registered neighbour, largest pair count first.
+    // Each remaining radar against a registered neighbour, the one whose result is
+    // expected to be the most precise first: the neighbour's own position variance plus
+    // what the link's pairs add (Dijkstra's order on the information), so a radar far
+    // from every anchor is reached along the shortest chain, not the best-covered one.
+    let position_var = |c: &BiasCovariance| {
+        c[(Param::RangeOffset.slot(), Param::RangeOffset.slot())]
+            + c[(Param::SiteEast.slot(), Param::SiteEast.slot())]
+            + c[(Param::SiteNorth.slot(), Param::SiteNorth.slot())]
+            + c[(Param::AzimuthOffset.slot(), Param::AzimuthOffset.slot())] * PRIOR_RANGE_M.powi(2)
+    };
+    let plot_var = |r: usize| {
+        let rc = &config.radars[r];
+        rc.range_sigma_m.powi(2) + (rc.azimuth_sigma_rad * PRIOR_RANGE_M).powi(2)
+    };
+    let expected_var = |fixed: &[Registered], s: usize, r: usize| {
+        let k = config.radars[s].estimate.params().count().max(1) as f64;
+        position_var(&fixed[r].covariance) + k * (plot_var(s) + plot_var(r)) / g.counts[s][r].max(1) as f64
+    };
     let mut tried = vec![vec![false; n]; n];
-    let workers = std::thread::available_parallelism().map_or(1, |w| w.get());
     let mut ahead: std::collections::BTreeMap<(usize, usize), LinkResult> = Default::default();
     loop {
-        let mut ranked: Vec<(usize, usize)> = (0..n)
+        let mut ranked: Vec<(f64, usize, usize)> = (0..n)
             .filter(|&s| !registered[s])
             .flat_map(|s| (0..n).filter(|&r| registered[r]).map(move |r| (s, r)))
             .filter(|&(s, r)| !tried[s][r] && g.counts[s][r] >= min)
+            .map(|(s, r)| (expected_var(&fixed, s, r), s, r))
             .collect();
-        ranked.sort_by_key(|&(s, r)| (std::cmp::Reverse(g.counts[s][r]), (s, r)));
+        ranked.sort_by(|a, b| a.0.total_cmp(&b.0).then((a.1, a.2).cmp(&(b.1, b.2))));
+        let ranked: Vec<(usize, usize)> = ranked.into_iter().map(|(_, s, r)| (s, r)).collect();
         let Some(&(s, r)) = ranked.first() else { break };
         tried[s][r] = true;
         let LinkResult { est, sensitivity } = match ahead.remove(&(s, r)) {
@@ -857,29 +905,45 @@ fn joint(
             }
         }
     }
-    let calibrated = g.master_reference >= min;
-    if calibrated {
+    // Every anchored radar's reference pairs enter the one adjustment.
+    let referenced: Vec<bool> = (0..n).map(|s| g.anchored(s, min)).collect();
+    for s in (0..n).filter(|&s| referenced[s]) {
         links.push(Link {
-            subject: master,
+            subject: s,
             reference: Source::Reference,
         });
     }
-    // The radars connected to the master through links with enough pairs.
-    let mut connected = vec![false; n];
-    connected[master] = true;
-    let mut changed = true;
-    while changed {
-        changed = false;
-        for l in &links {
-            if let Source::Radar(r) = l.reference
-                && connected[l.subject] != connected[r]
-            {
-                connected[l.subject] = true;
-                connected[r] = true;
-                changed = true;
-            }
+    // Connected parts of the network (through links with enough pairs): one with
+    // reference pairs is solved in the absolute datum, every radar free; the master's,
+    // without any, keeps the master fixed (its held calibration, or the relative datum);
+    // any other part has nothing to fix its datum and is not solved.
+    let mut part: Vec<usize> = (0..n).collect();
+    fn root(part: &mut [usize], mut r: usize) -> usize {
+        while part[r] != r {
+            part[r] = part[part[r]];
+            r = part[r];
+        }
+        r
+    }
+    for l in &links {
+        if let Source::Radar(r) = l.reference {
+            let (a, b) = (root(&mut part, l.subject), root(&mut part, r));
+            // The smaller index as the root: the same parts whatever the link order.
+            part[a.max(b)] = a.min(b);
         }
     }
+    let parts: Vec<usize> = (0..n).map(|r| root(&mut part, r)).collect();
+    let absolute_part: Vec<bool> = {
+        let mut has = vec![false; n];
+        for s in (0..n).filter(|&s| referenced[s]) {
+            has[parts[s]] = true;
+        }
+        (0..n).map(|r| has[parts[r]]).collect()
+    };
+    let calibrated = absolute_part[master];
+    let connected: Vec<bool> = (0..n)
+        .map(|r| absolute_part[r] || parts[r] == parts[master])
+        .collect();
     links.retain(|l| connected[l.subject]);
     let free: Vec<usize> = (0..n)
         .filter(|&r| connected[r] && (r != master || calibrated))
@@ -906,10 +970,12 @@ fn joint(
             .find(|(r, _)| *r == master)
             .map(|(_, s)| (h, s))
     });
-    let datum = if calibrated || hold.is_some() {
-        Datum::Absolute
-    } else {
-        Datum::Relative
+    let datum_of = |r: usize| {
+        if absolute_part[r] || hold.is_some() {
+            Datum::Absolute
+        } else {
+            Datum::Relative
+        }
     };
 
     (0..n)
@@ -943,7 +1009,9 @@ fn joint(
                     None => RadarEstimate::new(config, r, None, Status::Uncalibrated),
                 };
             }
-            let reference = if r == master {
+            // A radar on its own reference pairs says so (a master's calibration is
+            // held only from those).
+            let reference = if referenced[r] {
                 Some(REFERENCE.to_string())
             } else {
                 partner
@@ -955,7 +1023,7 @@ fn joint(
                 cov += rows * h.covariance * rows.transpose();
             }
             let estimated: Vec<Param> = config.radars[r].estimate.params().collect();
-            est.set_estimate(&estimated, outcome.params[r], cov, datum);
+            est.set_estimate(&estimated, outcome.params[r], cov, datum_of(r));
             let condition = problem.radar_condition(r, &outcome.covariance);
             fill_figures(&mut est, &outcome, &mine, condition);
             est.status = judge(config, &outcome, condition, est.pairs);
