@@ -74,6 +74,18 @@ fn bench(c: &mut Criterion) {
     group.bench_function(format!("network_50_radars_{plots}_plots"), |b| {
         b.iter(|| register(&config, &obs, Mode::Sequential, None))
     });
+
+    // The continental scenario: 25 radars on a 150 km grid, every one anchored where it
+    // sees ADS-B (10 % of the aircraft), both modes.
+    let text = std::fs::read_to_string("config/scenarios/continental-25.toml").expect("scenario");
+    let (config, obs) = prepare(&text);
+    let plots: usize = obs.radars.iter().map(|r| r.len()).sum();
+    for mode in [Mode::Sequential, Mode::Joint] {
+        group.bench_function(
+            format!("continental_25_radars_{plots}_plots_{mode:?}"),
+            |b| b.iter(|| register(&config, &obs, mode, None)),
+        );
+    }
     group.finish();
 }
 

@@ -685,7 +685,12 @@ fn continental(path: &str, runs: u64, mode: Mode, grid: &[(&str, Option<f64>)]) 
             }
             let errors = out.truth.compare(e);
             z_run.extend(errors.iter().map(|x| x.normalized()));
-            let of = |p: Param| errors.iter().find(|x| x.param == p).map_or(0.0, |x| x.error());
+            let of = |p: Param| {
+                errors
+                    .iter()
+                    .find(|x| x.param == p)
+                    .map_or(0.0, |x| x.error())
+            };
             let ring = (i / cols).max(i % cols);
             site_by_ring
                 .entry(ring)
@@ -707,7 +712,11 @@ fn continental(path: &str, runs: u64, mode: Mode, grid: &[(&str, Option<f64>)]) 
         .range(8..)
         .flat_map(|(_, v)| v.iter().copied())
         .collect();
-    let far = if far.is_empty() { "–".to_string() } else { format!("{:.1}", median(&far)) };
+    let far = if far.is_empty() {
+        "–".to_string()
+    } else {
+        format!("{:.1}", median(&far))
+    };
     println!(
         "| {} | {} | {:.0} % | {runs} | {:.2} M | {:.2} s | {:.2} GiB | {accepted}/{radars} ({relative} relative) | {rms:.2} ({lo:.2}–{hi:.2}) | {beyond}/{} ({:.2} %) | {near:.1} | {far} |",
         radars / runs as usize,
@@ -801,7 +810,8 @@ fn main() {
                 Mode::Sequential
             };
             continental(
-                &value("--scenario").unwrap_or_else(|| "config/scenarios/continental-25.toml".into()),
+                &value("--scenario")
+                    .unwrap_or_else(|| "config/scenarios/continental-25.toml".into()),
                 runs_arg(10),
                 mode,
                 &[

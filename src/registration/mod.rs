@@ -131,6 +131,19 @@ pub struct RadarEstimate {
     pub noise_sigma: Option<NoiseFigures>,
     /// How the pairs were found; `null` without pairs.
     pub association: Option<AssociationFigures>,
+    /// What the absolute datum rests on: the radar whose GPS/ADS-B calibration the
+    /// estimate is tied to (itself when calibrated on its own reference pairs, the master
+    /// when its calibration is held); in joint mode only a radar with reference pairs
+    /// names itself, the others rest on `anchors` together. `null` without values and in
+    /// the relative datum.
+    pub anchor: Option<String>,
+    /// How many radars calibrated on GPS/ADS-B the estimate rests on: in sequential mode
+    /// one (its chain's start), in joint mode every one of its connected part; 0 in the
+    /// relative datum.
+    pub anchors: usize,
+    /// Sequential mode: links between the radar and its anchor (0 for the anchor itself);
+    /// `null` in joint mode and without an anchor.
+    pub chain_links: Option<usize>,
     #[serde(skip)]
     pub bias: BiasVector,
     #[serde(skip)]
@@ -193,6 +206,9 @@ impl RadarEstimate {
             noise: None,
             noise_sigma: None,
             association: None,
+            anchor: None,
+            anchors: 0,
+            chain_links: None,
             bias: BiasVector::zeros(),
             bias_covariance: BiasCovariance::zeros(),
         }
@@ -208,7 +224,21 @@ impl RadarEstimate {
             Datum::Absolute,
         );
         est.held_from_run = Some(held.run_id);
+        est.anchored_on(config, radar, 1, Some(0));
         est
+    }
+
+    /// Records what the estimate's datum rests on (see [`RadarEstimate::anchor`]).
+    fn anchored_on(
+        &mut self,
+        config: &Config,
+        anchor: usize,
+        anchors: usize,
+        links: Option<usize>,
+    ) {
+        self.anchor = Some(config.radars[anchor].id.clone());
+        self.anchors = anchors;
+        self.chain_links = links;
     }
 
     /// Fills the values of the estimated parameters from a bias and its covariance in
@@ -299,15 +329,40 @@ pub fn register(
             e.relative_to = Some(master.clone());
         }
     }
+    let mut warnings: Vec<String> = config
+        .flat_frame_error()
+        .map(|e| e.to_string())
+        .into_iter()
+        .collect();
+    warnings.extend(long_chains(&estimates));
     NetworkSolution {
         mode,
         estimates,
-        warnings: config
-            .flat_frame_error()
-            .map(|e| e.to_string())
-            .into_iter()
-            .collect(),
+        warnings,
     }
+}
+
+/// Links from an anchor beyond which a sequential estimate is flagged.
+pub const LONG_CHAIN_LINKS: usize = 5;
+
+/// Sequential chains this long accumulate every link's error (each estimate's sigma
+/// includes its upstream's, so it stays honest, but grows): said in the output, with
+/// what does better.
+fn long_chains(estimates: &[RadarEstimate]) -> Option<String> {
+    let deep: Vec<(&str, usize)> = estimates
+        .iter()
+        .filter_map(|e| Some((e.radar.as_str(), e.chain_links?)))
+        .filter(|&(_, links)| links >= LONG_CHAIN_LINKS)
+        .collect();
+    let longest = deep.iter().max_by_key(|d| (d.1, std::cmp::Reverse(d.0)))?;
+    Some(format!(
+        "{} radars are {LONG_CHAIN_LINKS} or more links from a GPS/ADS-B anchor (longest: {}, {} links): \
+         errors add up along sequential chains; ADS-B near them with [registration] anchors = \"every\", \
+         or mode = \"joint\", gives smaller errors there",
+        deep.len(),
+        longest.0,
+        longest.1
+    ))
 }
 
 /// What association may assume of a radar with this estimate in force: its bias, and
@@ -509,6 +564,9 @@ struct Registered {
     covariance: BiasCovariance,
     sensitivity: Option<PlotSensitivity>,
     datum: Datum,
+    /// The anchor its chain starts from and the links to it; `None` in the relative
+    /// datum.
+    anchor: Option<(usize, usize)>,
 }
 
 /// The noise estimate's input: the residuals between each registered radar and its
@@ -717,6 +775,7 @@ fn sequential(
             covariance: BiasCovariance::zeros(),
             sensitivity: None,
             datum: Datum::Relative,
+            anchor: None,
         };
         n
     ];
@@ -743,13 +802,22 @@ fn sequential(
                 .map(|h| h.join().expect("a registration thread panicked"))
                 .collect()
         });
-        for (&s, LinkResult { est, sensitivity }) in chunk.iter().zip(results) {
+        for (
+            &s,
+            LinkResult {
+                mut est,
+                sensitivity,
+            },
+        ) in chunk.iter().zip(results)
+        {
             if est.status == Status::Accepted {
+                est.anchored_on(config, s, 1, Some(0));
                 fixed[s] = Registered {
                     bias: est.bias,
                     covariance: est.bias_covariance,
                     sensitivity,
                     datum: Datum::Absolute,
+                    anchor: Some((s, 0)),
                 };
                 registered[s] = true;
             }
@@ -766,6 +834,7 @@ fn sequential(
                     covariance: h.covariance,
                     sensitivity: None,
                     datum: Datum::Absolute,
+                    anchor: Some((master, 0)),
                 };
                 estimates[master].get_or_insert_with(|| RadarEstimate::held(config, master, h));
                 registered[master] = true;
@@ -783,7 +852,8 @@ fn sequential(
     // Each remaining radar against a registered neighbour, the one whose result is
     // expected to be the most precise first: the neighbour's own position variance plus
     // what the link's pairs add (Dijkstra's order on the information), so a radar far
-    // from every anchor is reached along the shortest chain, not the best-covered one.
+    // from every anchor is reached along the shortest chain, not the best-covered one
+    // (`anchors = "master"` keeps the seed's order, most pairs first).
     let position_var = |c: &BiasCovariance| {
         c[(Param::RangeOffset.slot(), Param::RangeOffset.slot())]
             + c[(Param::SiteEast.slot(), Param::SiteEast.slot())]
@@ -794,9 +864,15 @@ fn sequential(
         let rc = &config.radars[r];
         rc.range_sigma_m.powi(2) + (rc.azimuth_sigma_rad * PRIOR_RANGE_M).powi(2)
     };
+    let seed_order = config.registration.anchors == Anchors::Master;
     let expected_var = |fixed: &[Registered], s: usize, r: usize| {
+        if seed_order {
+            // The seed's rule, with its method: the most pairs first.
+            return -(g.counts[s][r] as f64);
+        }
         let k = config.radars[s].estimate.params().count().max(1) as f64;
-        position_var(&fixed[r].covariance) + k * (plot_var(s) + plot_var(r)) / g.counts[s][r].max(1) as f64
+        position_var(&fixed[r].covariance)
+            + k * (plot_var(s) + plot_var(r)) / g.counts[s][r].max(1) as f64
     };
     let mut tried = vec![vec![false; n]; n];
     let mut ahead: std::collections::BTreeMap<(usize, usize), LinkResult> = Default::default();
@@ -811,7 +887,10 @@ fn sequential(
         let ranked: Vec<(usize, usize)> = ranked.into_iter().map(|(_, s, r)| (s, r)).collect();
         let Some(&(s, r)) = ranked.first() else { break };
         tried[s][r] = true;
-        let LinkResult { est, sensitivity } = match ahead.remove(&(s, r)) {
+        let LinkResult {
+            mut est,
+            sensitivity,
+        } = match ahead.remove(&(s, r)) {
             Some(done) => done,
             None => {
                 // The pick and, on the other cores, the next subjects' best links: a link
@@ -849,11 +928,16 @@ fn sequential(
             }
         };
         if est.status == Status::Accepted {
+            let anchor = fixed[r].anchor.map(|(a, links)| (a, links + 1));
+            if let Some((a, links)) = anchor {
+                est.anchored_on(config, a, 1, Some(links));
+            }
             fixed[s] = Registered {
                 bias: est.bias,
                 covariance: est.bias_covariance,
                 sensitivity,
                 datum: fixed[r].datum,
+                anchor,
             };
             registered[s] = true;
             estimates[s] = Some(est);
@@ -933,13 +1017,12 @@ fn joint(
         }
     }
     let parts: Vec<usize> = (0..n).map(|r| root(&mut part, r)).collect();
-    let absolute_part: Vec<bool> = {
-        let mut has = vec![false; n];
-        for s in (0..n).filter(|&s| referenced[s]) {
-            has[parts[s]] = true;
-        }
-        (0..n).map(|r| has[parts[r]]).collect()
-    };
+    // Anchored radars per part (by its root).
+    let mut anchors_of_part = vec![0usize; n];
+    for s in (0..n).filter(|&s| referenced[s]) {
+        anchors_of_part[parts[s]] += 1;
+    }
+    let absolute_part: Vec<bool> = (0..n).map(|r| anchors_of_part[parts[r]] > 0).collect();
     let calibrated = absolute_part[master];
     let connected: Vec<bool> = (0..n)
         .map(|r| absolute_part[r] || parts[r] == parts[master])
@@ -1024,6 +1107,12 @@ fn joint(
             }
             let estimated: Vec<Param> = config.radars[r].estimate.params().collect();
             est.set_estimate(&estimated, outcome.params[r], cov, datum_of(r));
+            if absolute_part[r] {
+                est.anchors = anchors_of_part[parts[r]];
+                est.anchor = referenced[r].then(|| config.radars[r].id.clone());
+            } else if hold.is_some() {
+                est.anchored_on(config, master, 1, None);
+            }
             let condition = problem.radar_condition(r, &outcome.covariance);
             fill_figures(&mut est, &outcome, &mine, condition);
             est.status = judge(config, &outcome, condition, est.pairs);

@@ -102,7 +102,12 @@ impl GridSpec {
     /// Writes the grid into the scenario's TOML table: the radars (config and
     /// simulation), the traffic and the references. `duration_s` sizes the area the
     /// traffic starts in, so the density holds for the whole run.
-    pub fn expand(&self, table: &mut toml::Table, seed: u64, duration_s: f64) -> Result<(), String> {
+    pub fn expand(
+        &self,
+        table: &mut toml::Table,
+        seed: u64,
+        duration_s: f64,
+    ) -> Result<(), String> {
         use toml::Value;
         self.check()?;
         let mut rng = rand::rngs::StdRng::seed_from_u64(seed ^ 0x6772_6964);
@@ -126,7 +131,10 @@ impl GridSpec {
                 r.insert("x_m".into(), Value::Float(x_m));
                 r.insert("y_m".into(), Value::Float(y_m));
                 r.insert("range_sigma_m".into(), Value::Float(self.range_sigma_m));
-                r.insert("azimuth_sigma_deg".into(), Value::Float(self.azimuth_sigma_deg));
+                r.insert(
+                    "azimuth_sigma_deg".into(),
+                    Value::Float(self.azimuth_sigma_deg),
+                );
                 r.insert("coverage_m".into(), Value::Float(self.coverage_m));
                 radars.push(Value::Table(r));
                 let mut s = toml::Table::new();
@@ -150,16 +158,23 @@ impl GridSpec {
         let (x0, x1) = (-pad, (self.cols - 1) as f64 * self.spacing_m + pad);
         let (y0, y1) = (-pad, (self.rows - 1) as f64 * self.spacing_m + pad);
         let coverage_area = std::f64::consts::PI * self.coverage_m.powi(2);
-        let aircraft = (self.aircraft_per_radar * (x1 - x0) * (y1 - y0) / coverage_area).round() as usize;
+        let aircraft =
+            (self.aircraft_per_radar * (x1 - x0) * (y1 - y0) / coverage_area).round() as usize;
         let mut targets = Vec::with_capacity(aircraft);
         for i in 0..aircraft {
             let mut t = toml::Table::new();
             t.insert("id".into(), Value::String(format!("g{i}")));
             t.insert("x_m".into(), Value::Float(rng.gen_range(x0..=x1)));
             t.insert("y_m".into(), Value::Float(rng.gen_range(y0..=y1)));
-            t.insert("heading_deg".into(), Value::Float(rng.gen_range(0.0..360.0)));
+            t.insert(
+                "heading_deg".into(),
+                Value::Float(rng.gen_range(0.0..360.0)),
+            );
             t.insert("speed_mps".into(), Value::Float(self.speed_mps));
-            t.insert("altitude_m".into(), Value::Float(rng.gen_range(3000.0..12000.0)));
+            t.insert(
+                "altitude_m".into(),
+                Value::Float(rng.gen_range(3000.0..12000.0)),
+            );
             targets.push(Value::Table(t));
         }
         // The aircraft are placed at random, so the first ones are a random share.
@@ -229,7 +244,10 @@ mod tests {
         let pad = 200_000.0 + 230.0 * 300.0;
         let area = (450_000.0 + 2.0 * pad) * (300_000.0 + 2.0 * pad);
         let expected = 20.0 * area / (std::f64::consts::PI * 200_000f64.powi(2));
-        assert!((aircraft as f64 - expected).abs() <= 1.0, "{aircraft} vs {expected}");
+        assert!(
+            (aircraft as f64 - expected).abs() <= 1.0,
+            "{aircraft} vs {expected}"
+        );
         let count = sim["reference"]["count"].as_integer().unwrap() as f64;
         assert!((count - 0.5 * aircraft as f64).abs() <= 1.0);
         // Jitter within bounds; biases drawn only where a spread is given.
@@ -249,10 +267,19 @@ mod tests {
     #[test]
     fn a_grid_refuses_what_it_would_overwrite_or_cannot_build() {
         let mut listed: toml::Table = "[[radar]]\nid = \"A\"\n[simulation]\n".parse().unwrap();
-        assert!(spec().expand(&mut listed, 1, 60.0).unwrap_err().contains("[[radar]]"));
+        assert!(
+            spec()
+                .expand(&mut listed, 1, 60.0)
+                .unwrap_err()
+                .contains("[[radar]]")
+        );
         let mut bad = spec();
         bad.adsb_share = 1.5;
         let mut table: toml::Table = "[simulation]\n".parse().unwrap();
-        assert!(bad.expand(&mut table, 1, 60.0).unwrap_err().contains("adsb_share"));
+        assert!(
+            bad.expand(&mut table, 1, 60.0)
+                .unwrap_err()
+                .contains("adsb_share")
+        );
     }
 }

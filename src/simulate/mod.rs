@@ -409,7 +409,8 @@ impl Scenario {
             None => text,
             Some(grid) => {
                 let sim = table.get("simulation");
-                let number = |key: &str| sim.and_then(|s| s.get(key)).and_then(toml::Value::as_float);
+                let number =
+                    |key: &str| sim.and_then(|s| s.get(key)).and_then(toml::Value::as_float);
                 let seed = sim
                     .and_then(|s| s.get("seed"))
                     .and_then(toml::Value::as_integer)

@@ -203,6 +203,10 @@ pub struct StoredEstimate {
     /// The radar's whitened residuals against its link at this estimate; `null` without
     /// a solved link (a fixed master, no pairs) and for runs stored before they were kept.
     pub residuals: Option<ResidualSummary>,
+    /// What the absolute datum rests on (see the engine's `RadarEstimate::anchor`).
+    pub anchor: Option<String>,
+    pub anchors: i64,
+    pub chain_links: Option<i64>,
 }
 
 impl StoredEstimate {
@@ -269,6 +273,9 @@ impl StoredEstimate {
             noise_sigma: e.noise_sigma,
             association: e.association,
             residuals,
+            anchor: e.anchor.clone(),
+            anchors: e.anchors as i64,
+            chain_links: e.chain_links.map(|l| l as i64),
         }
     }
 }
@@ -311,7 +318,7 @@ const ESTIMATE_COLUMNS: &str = "id, run_id, estimated_at, radar, reference_radar
     condition_number, datum, relative_to, held_from_run, noise_range_sigma_m, \
     noise_azimuth_sigma_deg, noise_range_sigma_se_m, noise_azimuth_sigma_se_deg, identity_pairs, \
     gated_pairs, ambiguous_rejected, misassociation_rate, residual_pairs, residual_beyond_gate, \
-    residual_mean, residual_sd, residual_outside";
+    residual_mean, residual_sd, residual_outside, anchor, anchors, chain_links";
 
 const RUN_COLUMNS: &str = "id, started_at, finished_at, mode, trigger_kind, plots, \
     reference_points, data_time, duration_ms, accepted, split_pairs, split_raw_median_m, \
@@ -628,10 +635,10 @@ impl Store {
                         noise_range_sigma_m, noise_azimuth_sigma_deg, noise_range_sigma_se_m,
                         noise_azimuth_sigma_se_deg, identity_pairs, gated_pairs, ambiguous_rejected,
                         misassociation_rate, residual_pairs, residual_beyond_gate, residual_mean,
-                        residual_sd, residual_outside)
+                        residual_sd, residual_outside, anchor, anchors, chain_links)
                      VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16,
                         $17, $18, $19, $20, $21, $22, $23, $24, $25, $26, $27, $28, $29, $30, $31,
-                        $32, $33, $34, $35, $36, $37, $38) RETURNING id",
+                        $32, $33, $34, $35, $36, $37, $38, $39, $40, $41) RETURNING id",
                 )
                 .bind(run_id)
                 .bind(&s.radar)
@@ -671,7 +678,10 @@ impl Store {
                     .bind(w.map(|w| w.beyond_gate as i64))
                     .bind(w.map(|w| w.mean))
                     .bind(w.map(|w| w.sd))
-                    .bind(w.map(|w| w.outside as i64));
+                    .bind(w.map(|w| w.outside as i64))
+                    .bind(&s.anchor)
+                    .bind(s.anchors)
+                    .bind(s.chain_links);
                 let estimate_id: i64 = insert.fetch_one(&mut *tx).await?;
                 // One statement for each child table: a run stays one short transaction.
                 if !s.parameters.is_empty() {
@@ -1130,6 +1140,9 @@ fn estimate_from_row(r: &impl Cells) -> Result<StoredEstimate, StorageError> {
             }),
             _ => None,
         },
+        anchor: r.opt_text(39)?,
+        anchors: r.int(40)?,
+        chain_links: r.opt_int(41)?,
     })
 }
 
@@ -1179,6 +1192,9 @@ mod tests {
                 ambiguous_rejected: 2,
                 misassociation_rate: Some(0.001),
             }),
+            anchor: Some("A".into()),
+            anchors: 1,
+            chain_links: Some(2),
             parameters: vec![Param::RangeOffset.name(), Param::AzimuthOffset.name()],
             correlation: Vec::new(),
             covariance: vec![vec![9.0, 0.015], vec![0.015, 1e-4]],

@@ -1,0 +1,162 @@
+//! Continental networks (`[simulation.grid]`): GPS/ADS-B anchors every radar that has
+//! enough reference pairs, chains only fill the gaps, and every estimate says what its
+//! datum rests on. A 3 x 4 grid of the continental scenario keeps each test short.
+
+use gridlock::config::Mode;
+use gridlock::domain::params::Datum;
+use gridlock::registration::{RadarEstimate, Status, initial_priors, register_network};
+use gridlock::simulate::{Scenario, SimOutput};
+
+/// The continental scenario cut to `rows` x `cols`, with this equipage and anchoring.
+fn grid(rows: i64, cols: i64, adsb_share: f64, anchors: &str) -> Scenario {
+    let path = "config/scenarios/continental-25.toml";
+    let mut t: toml::Table = std::fs::read_to_string(path).unwrap().parse().unwrap();
+    let g = t["simulation"]["grid"].as_table_mut().unwrap();
+    g.insert("rows".into(), rows.into());
+    g.insert("cols".into(), cols.into());
+    g.insert("adsb_share".into(), adsb_share.into());
+    g.insert("aircraft_per_radar".into(), 40.0.into());
+    t["registration"]
+        .as_table_mut()
+        .unwrap()
+        .insert("anchors".into(), anchors.into());
+    t["simulation"]
+        .as_table_mut()
+        .unwrap()
+        .insert("duration_s".into(), 600.0.into());
+    Scenario::parse(&toml::to_string(&t).unwrap(), path, None).unwrap()
+}
+
+fn solve(s: &Scenario, out: &SimOutput, mode: Mode) -> Vec<RadarEstimate> {
+    let obs = out.observations(&s.config);
+    register_network(&s.config, &obs, mode, None, &initial_priors(&s.config)).estimates
+}
+
+/// Every accepted, absolute estimate within 4.5 sigmas of the truth (each parameter: a
+/// false failure about once in 10⁵ tests).
+fn assert_honest(out: &SimOutput, estimates: &[RadarEstimate]) {
+    for e in estimates {
+        assert_eq!(e.status, Status::Accepted, "{}: {:?}", e.radar, e.status);
+        assert_eq!(e.datum, Some(Datum::Absolute), "{}", e.radar);
+        for x in out.truth.compare(e) {
+            assert!(
+                x.normalized().abs() < 4.5,
+                "{} {}: error {} with sigma {}",
+                e.radar,
+                x.param.name(),
+                x.error(),
+                x.sigma
+            );
+        }
+    }
+}
+
+#[test]
+fn every_radar_with_reference_pairs_is_anchored_on_them_in_both_modes() {
+    let s = grid(3, 4, 0.3, "every");
+    let out = s.run();
+    let sequential = solve(&s, &out, Mode::Sequential);
+    assert_honest(&out, &sequential);
+    let anchored: Vec<&RadarEstimate> = sequential
+        .iter()
+        .filter(|e| e.reference.as_deref() == Some("reference"))
+        .collect();
+    // A third of the aircraft report ADS-B: every radar sees enough of them.
+    assert_eq!(anchored.len(), 12);
+    for e in &anchored {
+        assert_eq!(e.anchor.as_deref(), Some(e.radar.as_str()));
+        assert_eq!((e.anchors, e.chain_links), (1, Some(0)));
+    }
+    let joint = solve(&s, &out, Mode::Joint);
+    assert_honest(&out, &joint);
+    for e in &joint {
+        // One connected network, every radar's reference pairs in the one adjustment.
+        assert_eq!(e.anchors, 12, "{}", e.radar);
+        assert_eq!(e.anchor.as_deref(), Some(e.radar.as_str()));
+        assert_eq!(e.chain_links, None);
+    }
+}
+
+#[test]
+fn a_master_without_reference_pairs_is_chained_from_an_anchored_radar() {
+    let s = grid(3, 4, 0.3, "every");
+    let mut out = s.run();
+    // No ADS-B inside the master's coverage (and a margin for its site error).
+    let master = s.config.radars[s.config.master].site.origin;
+    out.references
+        .retain(|r| (r.position - master).xy().norm() > 210_000.0);
+    for mode in [Mode::Sequential, Mode::Joint] {
+        let estimates = solve(&s, &out, mode);
+        assert_honest(&out, &estimates);
+        let m = &estimates[s.config.master];
+        assert_ne!(m.reference.as_deref(), Some("reference"), "{mode:?}");
+        assert_ne!(m.anchor.as_deref(), Some(m.radar.as_str()), "{mode:?}");
+        if mode == Mode::Sequential {
+            assert!(m.chain_links >= Some(1), "{:?}", m.chain_links);
+        } else {
+            assert!(m.anchors >= 1);
+        }
+    }
+}
+
+#[test]
+fn without_any_reference_the_uncalibrated_master_is_the_datum() {
+    let s = grid(3, 4, 0.0, "every");
+    let out = s.run();
+    assert!(out.references.is_empty());
+    for mode in [Mode::Sequential, Mode::Joint] {
+        let estimates = solve(&s, &out, mode);
+        assert_eq!(estimates[s.config.master].status, Status::Uncalibrated);
+        for e in estimates.iter().filter(|e| e.status == Status::Accepted) {
+            assert_eq!(e.datum, Some(Datum::Relative), "{}", e.radar);
+            assert_eq!((e.anchor.as_deref(), e.anchors), (None, 0));
+        }
+    }
+}
+
+#[test]
+fn the_seed_method_chains_every_radar_from_the_master() {
+    let s = grid(3, 4, 0.3, "master");
+    let out = s.run();
+    let estimates = solve(&s, &out, Mode::Sequential);
+    assert_honest(&out, &estimates);
+    for e in &estimates {
+        assert_eq!(e.anchor.as_deref(), Some("G0"), "{}", e.radar);
+    }
+    // G11, the far corner, is three grid steps away: coverage reaches only neighbours.
+    let far = estimates.iter().find(|e| e.radar == "G11").unwrap();
+    assert!(far.chain_links >= Some(3), "{:?}", far.chain_links);
+}
+
+#[test]
+fn long_sequential_chains_are_said_in_the_output() {
+    let run = |anchors: &str| {
+        let s = grid(1, 7, 0.3, anchors);
+        let out = s.run();
+        let obs = out.observations(&s.config);
+        register_network(
+            &s.config,
+            &obs,
+            Mode::Sequential,
+            None,
+            &initial_priors(&s.config),
+        )
+    };
+    // A line of seven: G6 is six links from the master.
+    let seed = run("master");
+    let g6 = seed.estimates.iter().find(|e| e.radar == "G6").unwrap();
+    assert!(g6.chain_links >= Some(6), "{:?}", g6.chain_links);
+    assert!(
+        seed.warnings
+            .iter()
+            .any(|w| w.contains("links from a GPS/ADS-B anchor")),
+        "{:?}",
+        seed.warnings
+    );
+    let anchored = run("every");
+    assert!(
+        !anchored.warnings.iter().any(|w| w.contains("links from")),
+        "{:?}",
+        anchored.warnings
+    );
+}
