@@ -637,7 +637,13 @@ fn speed(config_path: &str, dir: &str, mode: Mode, runs: u64) {
 /// A continental network (`[simulation.grid]`), Monte Carlo: each run a new network
 /// (sites, biases, traffic: the seed changes them all), registered in `mode`, every
 /// accepted absolute estimate against the truth. Prints one table row.
-fn continental(path: &str, runs: u64, mode: Mode, grid: &[(&str, Option<f64>)]) {
+fn continental(
+    path: &str,
+    runs: u64,
+    mode: Mode,
+    anchors: Option<&str>,
+    grid: &[(&str, Option<f64>)],
+) {
     use gridlock::domain::Datum;
     use gridlock::registration::{initial_priors, register_network};
     let text = std::fs::read_to_string(path).expect("scenario file");
@@ -655,6 +661,15 @@ fn continental(path: &str, runs: u64, mode: Mode, grid: &[(&str, Option<f64>)]) 
     }
     let cols = g["cols"].as_integer().unwrap() as usize;
     let adsb = g["adsb_share"].as_float().unwrap();
+    if let Some(a) = anchors {
+        table
+            .entry("registration")
+            .or_insert_with(|| toml::Value::Table(Default::default()))
+            .as_table_mut()
+            .expect("[registration]")
+            .insert("anchors".into(), a.into());
+    }
+    let anchors = anchors.unwrap_or("every");
     let mut z_all = Vec::new();
     let mut run_rms = Vec::new();
     // Site error (m) by ring: the Chebyshev distance in the grid from the master G0.
@@ -718,11 +733,16 @@ fn continental(path: &str, runs: u64, mode: Mode, grid: &[(&str, Option<f64>)]) 
         format!("{:.1}", median(&far))
     };
     println!(
-        "| {} | {} | {:.0} % | {runs} | {:.2} M | {:.2} s | {:.2} GiB | {accepted}/{radars} ({relative} relative) | {rms:.2} ({lo:.2}–{hi:.2}) | {beyond}/{} ({:.2} %) | {near:.1} | {far} |",
+        "| {} | {}{} | {:.0} % | {runs} | {:.2} M | {:.2} s | {:.2} GiB | {accepted}/{radars} ({relative} relative) | {rms:.2} ({lo:.2}–{hi:.2}) | {beyond}/{} ({:.2} %) | {near:.1} | {far} |",
         radars / runs as usize,
         match mode {
             Mode::Sequential => "sequential",
             Mode::Joint => "joint",
+        },
+        if anchors == "every" {
+            String::new()
+        } else {
+            format!(", anchors {anchors}")
         },
         100.0 * adsb,
         plots as f64 / runs as f64 / 1e6,
@@ -814,6 +834,7 @@ fn main() {
                     .unwrap_or_else(|| "config/scenarios/continental-25.toml".into()),
                 runs_arg(10),
                 mode,
+                value("--anchors").as_deref(),
                 &[
                     ("rows", number("--rows")),
                     ("cols", number("--cols")),
@@ -841,7 +862,7 @@ fn main() {
             )
         }
         _ => eprintln!(
-            "usage: evidence <efficiency|table1|consistency|frames|changes|realism|speed|continental> [--runs N] [--ramp S] [--step M] [--scenario NAME --case CASE [--joint] [--header]] [--config FILE --data DIR (speed: gridlock simulate --out DIR)] [--scenario FILE --rows R --cols C --adsb SHARE [--joint] (continental)]"
+            "usage: evidence <efficiency|table1|consistency|frames|changes|realism|speed|continental> [--runs N] [--ramp S] [--step M] [--scenario NAME --case CASE [--joint] [--header]] [--config FILE --data DIR (speed: gridlock simulate --out DIR)] [--scenario FILE --rows R --cols C --adsb SHARE --anchors every|master [--joint] (continental)]"
         ),
     }
 }
