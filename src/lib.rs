@@ -31,7 +31,8 @@
 //!      leadership lease and run notices on PostgreSQL.
 //!    - [`cluster`]: which instance leads (stores runs), from PostgreSQL's advisory lock.
 //!    - [`tracks`]: corrected live tracks (Kalman), the split-distance figure.
-//!    - [`simulate`]: scenarios, rotating-antenna plots, real trajectory replay.
+//!    - [`simulate`]: scenarios, rotating-antenna plots, real trajectory replay, generated
+//!      continental grids.
 //! 5. [`pipeline`]: the tasks that own mutable state: the consumer (buffer and tracks),
 //!    the registration runner (estimates in force), the CAT062 sender.
 //! 6. [`api`]: the REST API and track stream (axum), on narrow handles.
