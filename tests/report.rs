@@ -145,6 +145,17 @@ async fn the_report_of_a_service_database_shows_the_apis_figures() {
             );
         }
         assert!(row.contains(&format!(">{}</td>", b["run_id"])), "{row}");
+        // The datum says what it rests on, as the API does.
+        let rests = match b["chain_links"].as_u64() {
+            Some(0) => "absolute (own GPS/ADS-B)".to_string(),
+            Some(1) => format!("absolute via {}, 1 link", b["anchor"].as_str().unwrap()),
+            Some(n) => format!("absolute via {}, {n} links", b["anchor"].as_str().unwrap()),
+            None => panic!("{radar}: sequential estimates have chain_links: {b}"),
+        };
+        assert!(
+            row.contains(&format!("<td>{rests}</td>")),
+            "{radar}: {rests} not in {row}"
+        );
     }
     // The split distance of every run is drawn: one point per run on each line.
     let with_split = runs["runs"]

@@ -215,6 +215,20 @@ fn value(e: &StoredEstimate, p: Param) -> String {
     }
 }
 
+/// What an absolute estimate rests on, as the datum cell's suffix.
+fn rests_on(e: &StoredEstimate) -> String {
+    if let Some(run) = e.held_from_run {
+        return format!(" (held from run #{run})");
+    }
+    match (e.chain_links, &e.anchor) {
+        (Some(0), _) => " (own GPS/ADS-B)".into(),
+        (Some(1), Some(a)) => format!(" via {a}, 1 link"),
+        (Some(links), Some(a)) => format!(" via {a}, {links} links"),
+        _ if e.anchors > 0 => format!(" ({} anchors)", e.anchors),
+        _ => String::new(),
+    }
+}
+
 fn opt(v: Option<f64>, prec: usize) -> String {
     v.map_or("–".into(), |v| format!("{v:.prec$}"))
 }
@@ -260,7 +274,7 @@ fn render(config: &Config, c: &Contents) -> Result<String, CliError> {
             Some(e) => {
                 let datum = match (e.datum, &e.relative_to) {
                     (Some(Datum::Relative), Some(m)) => format!("relative to {m}"),
-                    (Some(d), _) => d.as_str().to_string(),
+                    (Some(d), _) => format!("{}{}", d.as_str(), rests_on(e)),
                     (None, _) => "–".into(),
                 };
                 let _ = write!(
