@@ -684,6 +684,8 @@ fn continental(
         let out = s.run();
         plots += out.plots.len();
         let obs = out.observations(&s.config);
+        // Only the observations are registered: the simulator's plot list goes first.
+        drop(out.plots);
         let started = std::time::Instant::now();
         let solution = register_network(&s.config, &obs, mode, None, &initial_priors(&s.config));
         seconds += started.elapsed().as_secs_f64();
@@ -839,6 +841,7 @@ fn main() {
                     ("rows", number("--rows")),
                     ("cols", number("--cols")),
                     ("adsb_share", number("--adsb")),
+                    ("aircraft_per_radar", number("--aircraft")),
                 ],
             )
         }
@@ -862,7 +865,7 @@ fn main() {
             )
         }
         _ => eprintln!(
-            "usage: evidence <efficiency|table1|consistency|frames|changes|realism|speed|continental> [--runs N] [--ramp S] [--step M] [--scenario NAME --case CASE [--joint] [--header]] [--config FILE --data DIR (speed: gridlock simulate --out DIR)] [--scenario FILE --rows R --cols C --adsb SHARE --anchors every|master [--joint] (continental)]"
+            "usage: evidence <efficiency|table1|consistency|frames|changes|realism|speed|continental> [--runs N] [--ramp S] [--step M] [--scenario NAME --case CASE [--joint] [--header]] [--config FILE --data DIR (speed: gridlock simulate --out DIR)] [--scenario FILE --rows R --cols C --adsb SHARE --aircraft N --anchors every|master [--joint] (continental)]"
         ),
     }
 }

@@ -10,25 +10,27 @@
 //! removes them, and a plain weighted solve on the inliers gives the estimate and its
 //! covariance.
 
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
 use nalgebra::{
     DMatrix, DVector, Matrix2, Matrix2x3, Matrix3, Matrix6, Matrix6x2, SMatrix, Vector2, Vector3,
 };
+use rayon::prelude::*;
 
 use crate::alignment::{Aligner, Groups, Observations, PlotSample, Segment};
 use crate::config::{Config, RegistrationConfig, Weighting};
 use crate::domain::params::{BiasCovariance, BiasVector, N_PARAMS, Param};
 use crate::geometry::{Frame, Located, SiteGeometry, east_north_projection};
 use crate::registration::noise::{Component, LinkSums, Piece, VarianceSums};
+use crate::registration::sparse::{Factor, Layout, LinkBlocks, Matrix12, Vector12};
 
 type Matrix2x12 = SMatrix<f64, 2, 12>;
-type Matrix12 = SMatrix<f64, 12, 12>;
-type Vector12 = SMatrix<f64, 12, 1>;
+/// The sandwich covariance's meat by pair of free radars (a ≤ b), in their six slots.
+type Meat = BTreeMap<(usize, usize), Matrix6<f64>>;
 
 /// Cauchy loss scale, in units of the pair's Mahalanobis distance.
 const CAUCHY_C2: f64 = 9.0;
-/// Damping on the scaled normal matrix: keeps singular problems solvable without
-/// moving well-posed solutions.
-const DAMPING: f64 = 1e-12;
 const MAX_ITERATIONS: usize = 40;
 /// Re-gating rounds of the plain solve: the inliers settle in one or two.
 const GATE_ROUNDS: usize = 4;
@@ -117,14 +119,17 @@ pub struct ChainCovariance {
 pub struct Outcome {
     /// Every radar's bias; free radars at their estimate.
     pub params: Vec<BiasVector>,
-    /// Covariance of the free unknowns from this adjustment's data alone, scaled by
-    /// max(1, χ²/dof).
-    pub covariance: DMatrix<f64>,
+    /// Per radar, the covariance of its free slots from this adjustment's data alone,
+    /// scaled by max(1, χ²/dof) (zero for fixed radars): only these blocks are reported,
+    /// so only these are computed.
+    pub covariance: Vec<BiasCovariance>,
     /// For each fixed reference radar: ∂(unknowns)/∂(its six slots), to carry its own
     /// uncertainty into the estimate.
     pub sensitivity: Vec<(usize, DMatrix<f64>)>,
-    /// Condition number of the scaled information matrix.
-    pub condition: f64,
+    /// Per radar: the condition number of its scaled information matrix (one free
+    /// radar), or of its marginal covariance block as a correlation matrix (several);
+    /// 1 for fixed radars.
+    pub condition: Vec<f64>,
     pub links: Vec<LinkStats>,
     pub chi2_per_dof: f64,
     pub converged: bool,
@@ -367,51 +372,6 @@ impl Influence {
     }
 }
 
-/// Every noise source's influence, by source (radars, then the reference data last),
-/// with each source's noise covariance (reference: per unit σ², scaled per sample).
-struct NoiseInfluence {
-    u: Vec<Vec<Influence>>,
-    noise: Vec<Matrix2<f64>>,
-}
-
-impl NoiseInfluence {
-    /// M = Σₚ uₚ Σₚ uₚᵀ over the unknowns.
-    fn meat(&self, problem: &Problem) -> DMatrix<f64> {
-        let n = problem.n_unknowns;
-        let n_radars = problem.config.radars.len();
-        let mut blocks: std::collections::HashMap<(usize, usize), Matrix6<f64>> =
-            std::collections::HashMap::new();
-        for (src, list) in self.u.iter().enumerate() {
-            for (idx, g) in list.iter().enumerate() {
-                let sigma = if src == n_radars {
-                    self.noise[src] * problem.obs.reference.samples[idx].sigma_m.powi(2)
-                } else {
-                    self.noise[src]
-                };
-                for (a, ua) in &g.blocks {
-                    let left = ua * sigma;
-                    for (b, ub) in &g.blocks {
-                        *blocks.entry((*a, *b)).or_insert_with(Matrix6::zeros) +=
-                            left * ub.transpose();
-                    }
-                }
-            }
-        }
-        let mut m = DMatrix::zeros(n, n);
-        for ((a, b), block) in blocks {
-            let (ma, mb) = (problem.slot_map(a), problem.slot_map(b));
-            for (i, gi) in ma.iter().enumerate() {
-                for (j, gj) in mb.iter().enumerate() {
-                    if let (Some(gi), Some(gj)) = (gi, gj) {
-                        m[(*gi, *gj)] += block[(i, j)];
-                    }
-                }
-            }
-        }
-        m
-    }
-}
-
 /// What [`Problem::single_covariance`] finds besides the chain covariance.
 struct SingleFigures {
     covariance: DMatrix<f64>,
@@ -438,9 +398,7 @@ struct LinkContext<'l> {
 }
 
 struct Normal {
-    n: DMatrix<f64>,
-    b: DVector<f64>,
-    cross: Vec<(usize, DMatrix<f64>)>,
+    eq: LinkBlocks,
     objective: f64,
     links: Vec<LinkStats>,
     /// Per link, by pair: within the χ² gate at this pass's biases.
@@ -452,8 +410,7 @@ struct Normal {
 /// N, b and the objective added when a pass's own inliers become the gate.
 #[derive(Default)]
 struct GateChange {
-    n: DMatrix<f64>,
-    b: DVector<f64>,
+    eq: LinkBlocks,
     objective: f64,
 }
 
@@ -650,6 +607,8 @@ pub struct Problem<'a> {
     n_unknowns: usize,
     weighting: Weighting,
     estimates_time: bool,
+    /// The normal equations' pattern over the links.
+    layout: Arc<Layout>,
 }
 
 impl<'a> Problem<'a> {
@@ -675,6 +634,23 @@ impl<'a> Problem<'a> {
         let estimates_time = free
             .iter()
             .any(|&r| config.radars[r].estimate.estimates_time());
+        let slot_map = |r: usize| slot_map(&blocks, r);
+        let scatter = links
+            .iter()
+            .map(|link| {
+                let maps = [
+                    slot_map(link.subject),
+                    match link.reference {
+                        Source::Radar(r) => slot_map(r),
+                        Source::Reference => [None; N_PARAMS],
+                    },
+                ];
+                (0..12)
+                    .filter_map(|k| maps[k / 6][k % 6].map(|gi| (k, gi)))
+                    .collect()
+            })
+            .collect();
+        let layout = Arc::new(Layout::new(offset, scatter));
         Problem {
             config,
             obs,
@@ -683,6 +659,7 @@ impl<'a> Problem<'a> {
             n_unknowns: offset,
             weighting,
             estimates_time,
+            layout,
         }
     }
 
@@ -842,13 +819,7 @@ impl<'a> Problem<'a> {
 
     /// Scatter map of one radar's six slots into the unknown vector.
     fn slot_map(&self, radar: usize) -> [Option<usize>; N_PARAMS] {
-        let mut m = [None; N_PARAMS];
-        if let Some(b) = &self.blocks[radar] {
-            for (k, &slot) in b.slots.iter().enumerate() {
-                m[slot] = Some(b.offset + k);
-            }
-        }
-        m
+        slot_map(&self.blocks, radar)
     }
 
     /// Residual, covariance and Jacobian of one pair; `None` when a plot of it cannot be
@@ -952,8 +923,9 @@ impl<'a> Problem<'a> {
     /// One pass over every pair at `params`: the normal equations of `stage` over the
     /// pairs `gate` keeps, and which pairs lie within the χ² gate at `params` (the next
     /// gate, without another pass). Links frozen against a fixed reference take the fused
-    /// path ([`Self::fixed_link`]); the others, and every link when `with_cross`, are
-    /// evaluated in full.
+    /// path ([`Self::fixed_link`]); the others, and every link when `full`, are
+    /// evaluated in full (both sides' slots, fixed radars too). Links are summed on every
+    /// core, each into its own block: the result does not depend on the thread count.
     fn accumulate(
         &self,
         params: &[BiasVector],
@@ -961,92 +933,76 @@ impl<'a> Problem<'a> {
         located: &[RadarLocated],
         stage: Stage,
         gate: Option<&[Vec<bool>]>,
-        with_cross: bool,
+        full: bool,
     ) -> Normal {
-        let n = self.n_unknowns;
+        let sums: Vec<LinkSum> = (0..self.links.len())
+            .into_par_iter()
+            .map(|li| {
+                let lp = &pairs[li];
+                let keep = gate.map(|g| g[li].as_slice());
+                if !full && !lp.fixed.is_empty() {
+                    self.fixed_link(li, params, lp, stage, keep)
+                } else {
+                    self.full_link(li, params, lp, located, stage, keep, full)
+                }
+            })
+            .collect();
+        let links = sums.len();
         let mut normal = Normal {
-            n: DMatrix::zeros(n, n),
-            b: DVector::zeros(n),
-            cross: Vec::new(),
+            eq: LinkBlocks::default(),
             objective: 0.0,
-            links: Vec::with_capacity(self.links.len()),
-            inliers: Vec::with_capacity(self.links.len()),
+            links: Vec::with_capacity(links),
+            inliers: Vec::with_capacity(links),
             moved: GateChange {
-                n: DMatrix::zeros(n, n),
-                b: DVector::zeros(n),
+                eq: LinkBlocks::default(),
                 objective: 0.0,
             },
         };
+        for sum in sums {
+            normal.objective += sum.objective;
+            normal.moved.objective += sum.moved.objective;
+            normal.eq.a.push(sum.a);
+            normal.eq.g.push(sum.g);
+            normal.moved.eq.a.push(sum.moved.a);
+            normal.moved.eq.g.push(sum.moved.g);
+            normal.links.push(sum.stats);
+            normal.inliers.push(sum.inliers);
+        }
+        normal
+    }
+
+    /// Σ Jᵀ W J between the unknowns and each fixed radar's six slots, summed over the
+    /// links that touch it (from a pass evaluated in full).
+    fn cross(&self, eq: &LinkBlocks) -> Vec<(usize, DMatrix<f64>)> {
+        let mut cross: Vec<(usize, DMatrix<f64>)> = Vec::new();
         for (li, link) in self.links.iter().enumerate() {
-            let lp = &pairs[li];
-            let keep = gate.map(|g| g[li].as_slice());
-            let sum = if !with_cross && !lp.fixed.is_empty() {
-                self.fixed_link(li, params, lp, stage, keep)
-            } else {
-                self.full_link(li, params, lp, located, stage, keep, with_cross)
-            };
-            let LinkSum {
-                a,
-                g,
-                stats,
-                objective,
-                inliers,
-                moved,
-            } = sum;
-            normal.objective += objective;
-            normal.moved.objective += moved.objective;
-            // Scatter the 12×12 link block into the unknowns.
-            let maps = [
-                self.slot_map(link.subject),
+            let sides = [
+                Some(link.subject),
                 match link.reference {
-                    Source::Radar(r) => self.slot_map(r),
-                    Source::Reference => [None; N_PARAMS],
+                    Source::Radar(r) => Some(r),
+                    Source::Reference => None,
                 },
             ];
-            let global: Vec<(usize, usize)> = (0..12)
-                .filter_map(|k| maps[k / 6][k % 6].map(|gi| (k, gi)))
-                .collect();
-            for &(k, gi) in &global {
-                normal.b[gi] += g[k];
-                normal.moved.b[gi] += moved.g[k];
-                for &(l, gj) in &global {
-                    normal.n[(gi, gj)] += a[(k, l)];
-                    normal.moved.n[(gi, gj)] += moved.a[(k, l)];
-                }
-            }
-            if with_cross {
-                // A fixed radar on either side of the link: Σ Jᵀ W J between the unknowns
-                // and its six slots, summed over its links.
-                let sides = [
-                    Some(link.subject),
-                    match link.reference {
-                        Source::Radar(r) => Some(r),
-                        Source::Reference => None,
-                    },
-                ];
-                for (side, radar) in sides.into_iter().enumerate() {
-                    let Some(r) = radar.filter(|&r| self.blocks[r].is_none()) else {
-                        continue;
-                    };
-                    let at = match normal.cross.iter().position(|(q, _)| *q == r) {
-                        Some(at) => at,
-                        None => {
-                            normal.cross.push((r, DMatrix::zeros(n, N_PARAMS)));
-                            normal.cross.len() - 1
-                        }
-                    };
-                    let x = &mut normal.cross[at].1;
-                    for &(k, gi) in &global {
-                        for slot in 0..N_PARAMS {
-                            x[(gi, slot)] += a[(k, 6 * side + slot)];
-                        }
+            for (side, radar) in sides.into_iter().enumerate() {
+                let Some(r) = radar.filter(|&r| self.blocks[r].is_none()) else {
+                    continue;
+                };
+                let at = match cross.iter().position(|(q, _)| *q == r) {
+                    Some(at) => at,
+                    None => {
+                        cross.push((r, DMatrix::zeros(self.n_unknowns, N_PARAMS)));
+                        cross.len() - 1
+                    }
+                };
+                let x = &mut cross[at].1;
+                for &(k, gi) in self.layout.scatter(li) {
+                    for slot in 0..N_PARAMS {
+                        x[(gi, slot)] += eq.a[li][(k, 6 * side + slot)];
                     }
                 }
             }
-            normal.links.push(stats);
-            normal.inliers.push(inliers);
         }
-        normal
+        cross
     }
 
     /// A link evaluated in full: both sides located at `params`, weights afresh.
@@ -1059,14 +1015,14 @@ impl<'a> Problem<'a> {
         located: &[RadarLocated],
         stage: Stage,
         keep: Option<&[bool]>,
-        with_cross: bool,
+        both_sides: bool,
     ) -> LinkSum {
         let link = &self.links[li];
         let ctx = self.link_context(li, params);
         let gate_chi2 = self.reg().gate_chi2;
         let mut sum = LinkSum::new(lp.pairs.len());
         let full =
-            with_cross || matches!(link.reference, Source::Radar(r) if self.blocks[r].is_some());
+            both_sides || matches!(link.reference, Source::Radar(r) if self.blocks[r].is_some());
         for (pi, pair) in lp.pairs.iter().enumerate() {
             let dropped = keep.is_some_and(|k| !k[pi]);
             sum.stats.rejected += usize::from(dropped);
@@ -1190,15 +1146,14 @@ impl<'a> Problem<'a> {
             if regated {
                 // The same pass under its own inliers: the new gate's normal equations.
                 let change = std::mem::take(&mut normal.moved);
-                normal.n += change.n;
-                normal.b += change.b;
+                normal.eq.add(&change.eq);
                 normal.objective += change.objective;
             }
-            let Some(delta) = scaled_solve(&normal.n, &normal.b) else {
+            let Some(delta) = self.layout.solve(&normal.eq) else {
                 return (false, normal);
             };
             // Step in units of each unknown's own uncertainty.
-            let step = scaled_norm(&normal.n, &delta);
+            let step = self.layout.step_norm(&normal.eq, &delta);
             if step < tolerance && !regated {
                 // The last step costs no pass to take: within tolerance its Gauss-Newton
                 // step is right, and noise-free data meet their exact solution.
@@ -1341,11 +1296,16 @@ impl<'a> Problem<'a> {
                 flags: &flags,
             };
             let (figures, chain) = self.single_covariance(subject, &at, upstream);
+            let n_radars = self.config.radars.len();
+            let mut covariance = vec![BiasCovariance::zeros(); n_radars];
+            covariance[subject] = self.radar_covariance(subject, &figures.covariance);
+            let mut condition = vec![1.0; n_radars];
+            condition[subject] = figures.condition;
             return Outcome {
                 params,
-                covariance: figures.covariance,
+                covariance,
                 sensitivity: figures.sensitivity,
-                condition: figures.condition,
+                condition,
                 links: vec![figures.stats],
                 chi2_per_dof: figures.chi2_per_dof,
                 converged,
@@ -1358,11 +1318,17 @@ impl<'a> Problem<'a> {
         let chi2: f64 = normal.links.iter().map(|l| l.chi2).sum();
         let dof = (2 * n_pairs).saturating_sub(self.n_unknowns).max(1);
         let chi2_per_dof = chi2 / dof as f64;
-        let (info_inv, condition) = scaled_inverse(&normal.n);
-        let sensitivity: Vec<(usize, DMatrix<f64>)> = normal
-            .cross
-            .iter()
-            .map(|(r, x)| (*r, -(&info_inv * x)))
+        let factor = self.layout.factor(&normal.eq);
+        let sensitivity: Vec<(usize, DMatrix<f64>)> = self
+            .cross(&normal.eq)
+            .into_iter()
+            .map(|(r, x)| {
+                let s = factor.as_ref().map_or_else(
+                    || DMatrix::from_element(x.nrows(), x.ncols(), f64::NAN),
+                    |f| -f.solve(&x),
+                );
+                (r, s)
+            })
             .collect();
         let at = ChainInputs {
             params: &params,
@@ -1370,9 +1336,11 @@ impl<'a> Problem<'a> {
             located: &located,
             flags: &flags,
         };
-        let noise = self.noise_influence(&at);
-        let mut covariance = &info_inv * noise.meat(self) * &info_inv;
-        covariance *= chi2_per_dof.max(1.0);
+        let meat = self.noise_meat(&at);
+        let covariance = self.marginals(factor.as_ref(), &meat, chi2_per_dof.max(1.0));
+        let condition = (0..covariance.len())
+            .map(|r| self.radar_condition(r, &covariance[r]))
+            .collect();
         Outcome {
             params,
             covariance,
@@ -1532,29 +1500,48 @@ impl<'a> Problem<'a> {
         }
     }
 
-    /// uₚ = Σ over the inlier pairs using noise source p of Jᵢᵀ Wᵢ ∂rᵢ/∂εₚ, per free
-    /// radar block: the estimate moves by −N⁻¹ uₚ εₚ. A plot used by several pairs (or
-    /// links) is one source, so shared use is counted once.
-    fn noise_influence(&self, at: &ChainInputs) -> NoiseInfluence {
-        let n_radars = self.config.radars.len();
-        let mut u: Vec<Vec<Influence>> = vec![Vec::new(); n_radars + 1];
+    /// M = Σₚ uₚ Σₚ uₚᵀ by pairs of free radars (a ≤ b, in their six slots), one noise
+    /// source at a time on every core (only that source's plots held), summed in source
+    /// order: the same whatever the thread count.
+    fn noise_meat(&self, at: &ChainInputs) -> Meat {
+        let sources = self.config.radars.len() + 1;
+        let shares: Vec<Meat> = (0..sources)
+            .into_par_iter()
+            .map(|src| self.source_meat(src, at))
+            .collect();
+        let mut meat = BTreeMap::new();
+        for (key, m) in shares.into_iter().flatten() {
+            *meat.entry(key).or_insert_with(Matrix6::zeros) += m;
+        }
+        meat
+    }
+
+    /// One noise source's share of the meat (a radar's plots, or the reference data when
+    /// `src` is the radar count). uₚ = Σ over the inlier pairs using plot p of
+    /// Jᵢᵀ Wᵢ ∂rᵢ/∂εₚ, per free radar: the estimate moves by −N⁻¹ uₚ εₚ. A plot used by
+    /// several pairs (or links) is one source, so shared use is counted once.
+    fn source_meat(&self, src: usize, at: &ChainInputs) -> Meat {
+        let is_reference = src == self.config.radars.len();
+        let mut u: Vec<Influence> = Vec::new();
         for (li, link) in self.links.iter().enumerate() {
-            let ctx = self.link_context(li, at.params);
-            let lp = &at.pairs[li];
-            let ref_source = match link.reference {
-                Source::Radar(r) => r,
-                Source::Reference => n_radars,
+            let subject_side = !is_reference && link.subject == src;
+            let reference_side = match link.reference {
+                Source::Radar(r) => r == src,
+                Source::Reference => is_reference,
             };
-            for source in [link.subject, ref_source] {
-                let len = if source == n_radars {
+            if !subject_side && !reference_side {
+                continue;
+            }
+            if u.is_empty() {
+                let len = if is_reference {
                     self.obs.reference.len()
                 } else {
-                    self.obs.radars[source].len()
+                    self.obs.radars[src].len()
                 };
-                if u[source].is_empty() {
-                    u[source] = vec![Influence::new(); len];
-                }
+                u = vec![Influence::new(); len];
             }
+            let ctx = self.link_context(li, at.params);
+            let lp = &at.pairs[li];
             let free = [
                 self.blocks[link.subject].is_some().then_some(link.subject),
                 match link.reference {
@@ -1575,32 +1562,99 @@ impl<'a> Problem<'a> {
                     Weighting::Unweighted => Matrix2::identity(),
                 };
                 let jw = pe.j.transpose() * w;
-                for (source, idx, a) in [
-                    (link.subject, pair.s, pe.a_s),
-                    (ref_source, pair.seg.k0, pe.a_r0),
-                    (ref_source, pair.seg.k1, pe.a_r1),
-                ] {
+                let subject_use = [(pair.s, pe.a_s)];
+                let reference_use = [(pair.seg.k0, pe.a_r0), (pair.seg.k1, pe.a_r1)];
+                let uses: &[(usize, Matrix2<f64>)] = if subject_side {
+                    &subject_use
+                } else {
+                    &reference_use
+                };
+                for &(idx, a) in uses {
                     let contrib = jw * a;
                     for (side, radar) in free.iter().enumerate() {
                         if let Some(radar) = radar {
-                            let block: Matrix6x2<f64> =
-                                contrib.fixed_view::<6, 2>(6 * side, 0).into_owned();
-                            u[source][idx].add(*radar, block);
+                            u[idx]
+                                .add(*radar, contrib.fixed_view::<6, 2>(6 * side, 0).into_owned());
                         }
                     }
                 }
             }
         }
-        let noise = (0..=n_radars)
-            .map(|src| {
-                if src == n_radars {
-                    Matrix2::identity()
-                } else {
-                    self.plot_noise(src)
+        let noise = if is_reference {
+            Matrix2::identity()
+        } else {
+            self.plot_noise(src)
+        };
+        let mut blocks = Meat::new();
+        for (idx, g) in u.iter().enumerate() {
+            let sigma = if is_reference {
+                noise * self.obs.reference.samples[idx].sigma_m.powi(2)
+            } else {
+                noise
+            };
+            for (a, ua) in &g.blocks {
+                let left = ua * sigma;
+                for (b, ub) in g.blocks.iter().filter(|(b, _)| a <= b) {
+                    *blocks.entry((*a, *b)).or_insert_with(Matrix6::zeros) += left * ub.transpose();
                 }
+            }
+        }
+        blocks
+    }
+
+    /// Each free radar's covariance block of N⁻¹ M N⁻¹ in its six slots, scaled: one
+    /// solve with its unknowns as right-hand sides (its columns of N⁻¹), then the meat's
+    /// blocks; nothing else of the covariance is formed. NaN when N is singular.
+    fn marginals(&self, factor: Option<&Factor>, meat: &Meat, scale: f64) -> Vec<BiasCovariance> {
+        let n = self.n_unknowns;
+        (0..self.config.radars.len())
+            .into_par_iter()
+            .map(|r| {
+                let Some(block) = &self.blocks[r] else {
+                    return BiasCovariance::zeros();
+                };
+                let map = self.slot_map(r);
+                let Some(factor) = factor else {
+                    return BiasCovariance::from_fn(|i, j| {
+                        if map[i].is_some() && map[j].is_some() {
+                            f64::NAN
+                        } else {
+                            0.0
+                        }
+                    });
+                };
+                let k = block.slots.len();
+                let unit =
+                    DMatrix::from_fn(n, k, |i, j| f64::from(u8::from(i == block.offset + j)));
+                let z = factor.solve(&unit);
+                // N⁻¹'s rows of radar a against r's columns, both in six slots.
+                let rows = |a: usize| -> Matrix6<f64> {
+                    let ma = self.slot_map(a);
+                    Matrix6::from_fn(|i, j| match (ma[i], map[j]) {
+                        (Some(gi), Some(gj)) => z[(gi, gj - block.offset)],
+                        _ => 0.0,
+                    })
+                };
+                let mut c = Matrix6::zeros();
+                let mut cached: Option<(usize, Matrix6<f64>)> = None;
+                for (&(a, b), m) in meat {
+                    let za = match cached {
+                        Some((q, za)) if q == a => za,
+                        _ => {
+                            let za = rows(a);
+                            cached = Some((a, za));
+                            za
+                        }
+                    };
+                    let t = za.transpose() * m * rows(b);
+                    c += t;
+                    if a != b {
+                        c += t.transpose();
+                    }
+                }
+                c * scale
             })
-            .collect();
-        NoiseInfluence { u, noise }
+            .collect()
     }
 
     /// A radar's plot noise covariance, (range m, azimuth rad).
@@ -1764,9 +1818,8 @@ impl<'a> Problem<'a> {
             weighting: Weighting::Covariance,
             ..self.clone()
         };
-        weighted
-            .accumulate(params, &pairs, &located, Stage::Plain, None, false)
-            .n
+        let normal = weighted.accumulate(params, &pairs, &located, Stage::Plain, None, false);
+        self.layout.dense(&normal.eq)
     }
 
     /// The free unknowns' covariance block of one radar, expanded to its six slots.
@@ -1784,13 +1837,13 @@ impl<'a> Problem<'a> {
         BiasCovariance::from_fn(|i, j| map[i].map_or(0.0, |a| m[(a, j)]))
     }
 
-    /// Condition number of one radar's marginal correlation block.
-    pub fn radar_condition(&self, radar: usize, cov: &DMatrix<f64>) -> f64 {
+    /// Condition number of one radar's marginal correlation block (1 for a fixed radar).
+    fn radar_condition(&self, radar: usize, cov: &BiasCovariance) -> f64 {
         let Some(b) = &self.blocks[radar] else {
             return 1.0;
         };
         let n = b.slots.len();
-        let block = cov.view((b.offset, b.offset), (n, n)).into_owned();
+        let block = DMatrix::from_fn(n, n, |i, j| cov[(b.slots[i], b.slots[j])]);
         let (_, c) = scaled_inverse(&block);
         c
     }
@@ -1798,6 +1851,17 @@ impl<'a> Problem<'a> {
 
 /// The variance components a link's residuals carry: the subject's range and azimuth
 /// noise, then the reference radar's, or the reference data's scale.
+/// Scatter map of one radar's six slots into the unknown vector.
+fn slot_map(blocks: &[Option<Block>], radar: usize) -> [Option<usize>; N_PARAMS] {
+    let mut m = [None; N_PARAMS];
+    if let Some(b) = &blocks[radar] {
+        for (k, &slot) in b.slots.iter().enumerate() {
+            m[slot] = Some(b.offset + k);
+        }
+    }
+    m
+}
+
 fn link_components(link: &Link) -> Vec<Component> {
     match link.reference {
         Source::Radar(r) => vec![
@@ -1827,24 +1891,6 @@ fn scaling(n: &DMatrix<f64>) -> DVector<f64> {
             }
         }),
     )
-}
-
-/// Solves N δ = b on the Jacobi-scaled, lightly damped system.
-fn scaled_solve(n: &DMatrix<f64>, b: &DVector<f64>) -> Option<DVector<f64>> {
-    let d = scaling(n);
-    let mut ns = DMatrix::from_fn(n.nrows(), n.ncols(), |i, j| n[(i, j)] * d[i] * d[j]);
-    for i in 0..ns.nrows() {
-        ns[(i, i)] += DAMPING;
-    }
-    let bs = b.component_mul(&d);
-    let x = ns.cholesky()?.solve(&bs);
-    let out = x.component_mul(&d);
-    out.iter().all(|v| v.is_finite()).then_some(out)
-}
-
-fn scaled_norm(n: &DMatrix<f64>, delta: &DVector<f64>) -> f64 {
-    let d = scaling(n);
-    delta.component_div(&d).norm()
 }
 
 /// Inverse and condition number of the scaled matrix (∞ when singular).
@@ -1941,8 +1987,8 @@ mod tests {
         assert!(out.chi2_per_dof < 1e-12);
         // The covariance is the inverse information (no noise inflation below χ²/dof = 1).
         let info = problem.information(&out.params);
-        let inv = info.try_inverse().unwrap();
-        assert!((&out.covariance - &inv).norm() <= 1e-6 * inv.norm());
+        let inv = problem.radar_covariance(1, &info.try_inverse().unwrap());
+        assert!((out.covariance[1] - inv).norm() <= 1e-6 * inv.norm());
     }
 
     #[test]
@@ -1977,11 +2023,5 @@ mod tests {
         );
         let singular = DMatrix::from_row_slice(2, 2, &[1.0, 1.0, 1.0, 1.0]);
         assert!(scaled_inverse(&singular).1 > 1e12);
-        let x = scaled_solve(
-            &DMatrix::from_row_slice(2, 2, &[4.0, 1.0, 1.0, 3.0]),
-            &DVector::from_column_slice(&[1.0, 2.0]),
-        )
-        .unwrap();
-        assert!((x[0] - 1.0 / 11.0).abs() < 1e-9 && (x[1] - 7.0 / 11.0).abs() < 1e-9);
     }
 }

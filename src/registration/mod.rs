@@ -14,6 +14,7 @@
 pub mod changes;
 pub mod lsrm;
 pub mod noise;
+mod sparse;
 
 use serde::Serialize;
 
@@ -747,14 +748,14 @@ fn register_one(
     let outcome = problem.solve(&initial, upstream);
     let mut est = RadarEstimate::new(config, subject, Some(reference_name), Status::Accepted);
     let chain = outcome.chain.clone();
-    let cov = chain.as_ref().map_or_else(
-        || problem.radar_covariance(subject, &outcome.covariance),
-        |c| c.covariance,
-    );
+    let cov = chain
+        .as_ref()
+        .map_or_else(|| outcome.covariance[subject], |c| c.covariance);
     let estimated: Vec<Param> = config.radars[subject].estimate.params().collect();
     est.set_estimate(&estimated, outcome.params[subject], cov, datum);
-    fill_figures(&mut est, &outcome, &[0], outcome.condition);
-    est.status = judge(config, &outcome, outcome.condition, est.pairs);
+    let condition = outcome.condition[subject];
+    fill_figures(&mut est, &outcome, &[0], condition);
+    est.status = judge(config, &outcome, condition, est.pairs);
     LinkResult {
         est,
         sensitivity: chain.map(|c| c.sensitivity),
@@ -1100,7 +1101,7 @@ fn joint(
                 partner
             };
             let mut est = RadarEstimate::new(config, r, reference, Status::Accepted);
-            let mut cov = problem.radar_covariance(r, &outcome.covariance);
+            let mut cov = outcome.covariance[r];
             if let Some((h, s)) = master_sensitivity {
                 let rows = problem.radar_rows(r, s);
                 cov += rows * h.covariance * rows.transpose();
@@ -1113,7 +1114,7 @@ fn joint(
             } else if hold.is_some() {
                 est.anchored_on(config, master, 1, None);
             }
-            let condition = problem.radar_condition(r, &outcome.covariance);
+            let condition = outcome.condition[r];
             fill_figures(&mut est, &outcome, &mine, condition);
             est.status = judge(config, &outcome, condition, est.pairs);
             est
