@@ -563,6 +563,12 @@ fn memory() -> (u64, u64) {
     (field("VmRSS:"), field("VmHWM:"))
 }
 
+/// Resets the peak resident memory (VmHWM) to the current, so a later [`memory`] gives
+/// the peak of what ran in between.
+fn reset_peak() {
+    let _ = std::fs::write("/proc/self/clear_refs", "5");
+}
+
 /// A registration run as the service makes it, over a full buffer: the plots and
 /// references of `dir` (as `gridlock simulate --out` writes them) read line by line
 /// into the service's own buffer, then snapshot, observations and registration, timed,
@@ -675,6 +681,8 @@ fn continental(
     // Site error (m) by ring: the Chebyshev distance in the grid from the master G0.
     let mut site_by_ring: std::collections::BTreeMap<usize, Vec<f64>> = Default::default();
     let (mut plots, mut seconds, mut radars, mut accepted, mut relative) = (0, 0.0, 0, 0, 0);
+    // Resident memory with the observations held, and its peak while registering them.
+    let (mut held, mut peak) = (0u64, 0u64);
     for run in 0..runs {
         table["simulation"]
             .as_table_mut()
@@ -684,11 +692,15 @@ fn continental(
         let out = s.run();
         plots += out.plots.len();
         let obs = out.observations(&s.config);
-        // Only the observations are registered: the simulator's plot list goes first.
+        // Only the observations are registered: the simulator's lists go first.
         drop(out.plots);
+        drop(out.references);
+        held = held.max(memory().0);
+        reset_peak();
         let started = std::time::Instant::now();
         let solution = register_network(&s.config, &obs, mode, None, &initial_priors(&s.config));
         seconds += started.elapsed().as_secs_f64();
+        peak = peak.max(memory().1);
         let mut z_run = Vec::new();
         for (i, e) in solution.estimates.iter().enumerate() {
             radars += 1;
@@ -718,7 +730,6 @@ fn continental(
         run_rms.push(rms);
         z_all.extend(z_run);
     }
-    let (_, peak) = memory();
     let rms = (z_all.iter().map(|z| z * z).sum::<f64>() / z_all.len().max(1) as f64).sqrt();
     let beyond = z_all.iter().filter(|z| z.abs() > 3.5).count();
     let median = |v: &[f64]| gridlock::domain::percentile(v, 0.5).unwrap_or(f64::NAN);
@@ -735,7 +746,7 @@ fn continental(
         format!("{:.1}", median(&far))
     };
     println!(
-        "| {} | {}{} | {:.0} % | {runs} | {:.2} M | {:.2} s | {:.2} GiB | {accepted}/{radars} ({relative} relative) | {rms:.2} ({lo:.2}–{hi:.2}) | {beyond}/{} ({:.2} %) | {near:.1} | {far} |",
+        "| {} | {}{} | {:.0} % | {runs} | {:.2} M | {:.2} s | {:.2} GiB ({:.2} GiB held) | {accepted}/{radars} ({relative} relative) | {rms:.2} ({lo:.2}–{hi:.2}) | {beyond}/{} ({:.2} %) | {near:.1} | {far} |",
         radars / runs as usize,
         match mode {
             Mode::Sequential => "sequential",
@@ -750,6 +761,7 @@ fn continental(
         plots as f64 / runs as f64 / 1e6,
         seconds / runs as f64,
         peak as f64 / (1u64 << 30) as f64,
+        held as f64 / (1u64 << 30) as f64,
         z_all.len(),
         100.0 * beyond as f64 / z_all.len().max(1) as f64,
     );
@@ -822,7 +834,7 @@ fn main() {
             let number = |flag: &str| value(flag).and_then(|v| v.parse::<f64>().ok());
             if args.iter().any(|a| a == "--header") {
                 println!(
-                    "| radars | mode | ADS-B | runs | plots | time | peak RSS | accepted | RMS z (per run) | beyond 3.5σ | site error ring 1, m | site error rings ≥ 8, m |"
+                    "| radars | mode | ADS-B | runs | plots | time | peak RSS while registering (held before) | accepted | RMS z (per run) | beyond 3.5σ | site error ring 1, m | site error rings ≥ 8, m |"
                 );
                 println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
             }

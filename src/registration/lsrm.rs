@@ -11,6 +11,7 @@
 //! covariance.
 
 use std::collections::BTreeMap;
+use std::ops::Range;
 use std::sync::Arc;
 
 use nalgebra::{
@@ -28,6 +29,8 @@ use crate::registration::sparse::{Factor, Layout, LinkBlocks, Matrix12, Vector12
 type Matrix2x12 = SMatrix<f64, 2, 12>;
 /// The sandwich covariance's meat by pair of free radars (a ≤ b), in their six slots.
 type Meat = BTreeMap<(usize, usize), Matrix6<f64>>;
+/// A target's pairs: (link, range of its pairs), link by link.
+type TargetRuns = Vec<(usize, Range<usize>)>;
 
 /// Cauchy loss scale, in units of the pair's Mahalanobis distance.
 const CAUCHY_C2: f64 = 9.0;
@@ -43,6 +46,9 @@ const NEAR_STEP: f64 = 1e-3;
 const ROBUST_SHIFT: f64 = 0.05;
 /// Pairs a link gives the noise estimate: a noise σ from 4 000 pairs is good to about 1 %.
 const VARIANCE_PAIRS: usize = 4000;
+/// Targets a task sums the sandwich's meat over (a fixed size: the sums' order does not
+/// depend on the thread count).
+const TARGETS_A_TASK: usize = 16;
 
 /// What a subject radar's plots are compared with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -149,18 +155,46 @@ struct Block {
 /// iterations while the radar's bias is fixed.
 type RadarLocated = std::sync::Arc<Vec<Option<Located>>>;
 
-/// Subject plot `s` paired with reference samples of `segment` (absolute indices).
+/// Subject plot `s` paired with the reference samples `k0`, `k1` it falls between
+/// (absolute indices), in 32-bit indices: a pass holds one for every pair.
 #[derive(Debug, Clone, Copy)]
 struct PairRef {
-    s: usize,
-    seg: Segment,
+    s: u32,
+    k0: u32,
+    k1: u32,
     /// Paired by association rather than identity.
     gated: bool,
+}
+
+impl PairRef {
+    fn new(s: usize, seg: &Segment, gated: bool) -> PairRef {
+        let index = |i: usize| u32::try_from(i).expect("fewer than 2³² samples a source");
+        PairRef {
+            s: index(s),
+            k0: index(seg.k0),
+            k1: index(seg.k1),
+            gated,
+        }
+    }
+
+    fn s(&self) -> usize {
+        self.s as usize
+    }
+
+    fn k0(&self) -> usize {
+        self.k0 as usize
+    }
+
+    fn k1(&self) -> usize {
+        self.k1 as usize
+    }
 }
 
 #[derive(Debug, Clone, Default)]
 struct LinkPairs {
     pairs: Vec<PairRef>,
+    /// The pairs' targets in runs: (target, end of its run); pairs are in target order.
+    runs: Vec<(u32, u32)>,
     /// East/north projection per pair (wgs84 only).
     proj: Vec<Matrix2x3<f64>>,
     /// Per pair, what one pass needs while the reference is fixed (empty otherwise).
@@ -691,24 +725,43 @@ impl<'a> Problem<'a> {
         previous: Option<&[RadarLocated]>,
         needed: &[bool],
     ) -> Vec<RadarLocated> {
-        (0..self.config.radars.len())
-            .map(|r| {
-                if !needed[r] {
-                    return RadarLocated::default();
-                }
-                if let (Some(prev), None) = (previous, &self.blocks[r]) {
-                    return prev[r].clone();
-                }
-                let site = &self.config.radars[r].site;
-                std::sync::Arc::new(
-                    self.obs.radars[r]
-                        .samples
-                        .iter()
-                        .map(|p| site.locate(&params[r], p.range_m, p.azimuth_rad, p.altitude_m))
-                        .collect(),
-                )
+        let mut located: Vec<RadarLocated> = (0..self.config.radars.len())
+            .map(|r| match (previous, &self.blocks[r]) {
+                (Some(prev), None) if needed[r] => prev[r].clone(),
+                _ => RadarLocated::default(),
             })
-            .collect()
+            .collect();
+        self.relocate(params, &mut located, needed, previous.is_none());
+        located
+    }
+
+    /// Re-locates, in place and on every core, the plots of the `needed` free radars
+    /// (and, with `fixed_too`, of the fixed ones) at `params`: no second copy of them.
+    fn relocate(
+        &self,
+        params: &[BiasVector],
+        located: &mut [RadarLocated],
+        needed: &[bool],
+        fixed_too: bool,
+    ) {
+        located.par_iter_mut().enumerate().for_each(|(r, out)| {
+            if !needed[r] || (self.blocks[r].is_none() && !fixed_too) {
+                return;
+            }
+            let bias = &params[r];
+            let site = &self.config.radars[r].site;
+            let shifted = site.shifted(bias[Param::SiteEast.slot()], bias[Param::SiteNorth.slot()]);
+            let gain = 1.0 + bias[Param::RangeGain.slot()];
+            let samples = &self.obs.radars[r].samples;
+            let out = Arc::make_mut(out);
+            out.resize(samples.len(), None);
+            for (l, p) in out.iter_mut().zip(samples) {
+                // As `SiteGeometry::locate`, the shifted site computed once a radar.
+                let rho = (p.range_m - bias[Param::RangeOffset.slot()]) / gain;
+                let (st, ct) = (p.azimuth_rad - bias[Param::AzimuthOffset.slot()]).sin_cos();
+                *l = site.locate_from(&shifted, rho, st, ct, p.altitude_m);
+            }
+        });
     }
 
     fn time_offset(params: &[BiasVector], source: Source) -> f64 {
@@ -739,7 +792,7 @@ impl<'a> Problem<'a> {
 
     /// Calls `on` with every subject plot of `link` that aligns with the reference
     /// track once `shift_s` is added to the subject's times.
-    fn for_each_pair(&self, link: &Link, shift_s: f64, mut on: impl FnMut(PairRef)) {
+    fn for_each_pair(&self, link: &Link, shift_s: f64, mut on: impl FnMut(u32, PairRef)) {
         let max_gap = self.reg().max_gap_s;
         let subject = &self.obs.radars[link.subject];
         let (ref_times, ref_index) = self.reference_times(link.reference);
@@ -755,7 +808,7 @@ impl<'a> Problem<'a> {
                         k1: seg.k1 + rrange.start,
                         alpha: seg.alpha,
                     };
-                    on(PairRef { s, seg, gated });
+                    on(target, PairRef::new(s, &seg, gated));
                 }
             }
         }
@@ -766,22 +819,31 @@ impl<'a> Problem<'a> {
         self.links
             .iter()
             .map(|link| {
-                let pairs = self.link_pairs(link, params);
+                let (pairs, runs) = self.link_pairs(link, params);
                 LinkPairs {
                     proj: self.projections(link, &pairs, located),
                     pairs,
+                    runs,
                     fixed: Vec::new(),
                 }
             })
             .collect()
     }
 
-    fn link_pairs(&self, link: &Link, params: &[BiasVector]) -> Vec<PairRef> {
+    /// A link's pairs, and their runs by target.
+    fn link_pairs(&self, link: &Link, params: &[BiasVector]) -> (Vec<PairRef>, Vec<(u32, u32)>) {
         let shift = Self::time_offset(params, link.reference)
             - params[link.subject][Param::TimeOffset.slot()];
         let mut pairs = Vec::new();
-        self.for_each_pair(link, shift, |p| pairs.push(p));
-        pairs
+        let mut runs: Vec<(u32, u32)> = Vec::new();
+        self.for_each_pair(link, shift, |target, p| {
+            pairs.push(p);
+            match runs.last_mut() {
+                Some((t, end)) if *t == target => *end += 1,
+                _ => runs.push((target, pairs.len() as u32)),
+            }
+        });
+        (pairs, runs)
     }
 
     /// Each pair's east/north plane on the ellipsoid (none in the flat frame).
@@ -798,7 +860,7 @@ impl<'a> Problem<'a> {
             .iter()
             .map(|p| {
                 let at = self
-                    .reference_position(link.reference, located, p.seg.k0)
+                    .reference_position(link.reference, located, p.k0())
                     .unwrap_or(self.config.radars[link.subject].site.origin);
                 east_north_projection(Frame::Wgs84, &at)
             })
@@ -811,7 +873,7 @@ impl<'a> Problem<'a> {
             .iter()
             .map(|link| {
                 let mut n = 0;
-                self.for_each_pair(link, 0.0, |_| n += 1);
+                self.for_each_pair(link, 0.0, |_, _| n += 1);
                 n
             })
             .collect()
@@ -834,11 +896,11 @@ impl<'a> Problem<'a> {
     ) -> Option<PairEval> {
         let link = ctx.link;
         let subject_cfg = &self.config.radars[link.subject];
-        let ls = located[link.subject][pair.s]?;
-        let seg = pair.seg;
-        let (t0, t1) = (ctx.ref_times[seg.k0], ctx.ref_times[seg.k1]);
-        let tau = self.obs.radars[link.subject].samples[pair.s].time_s + ctx.shift;
-        let (alpha, dt) = if seg.k1 == seg.k0 {
+        let ls = located[link.subject][pair.s()]?;
+        let (k0, k1) = (pair.k0(), pair.k1());
+        let (t0, t1) = (ctx.ref_times[k0], ctx.ref_times[k1]);
+        let tau = self.obs.radars[link.subject].samples[pair.s()].time_s + ctx.shift;
+        let (alpha, dt) = if k1 == k0 {
             (0.0, f64::INFINITY)
         } else {
             ((tau - t0) / (t1 - t0), t1 - t0)
@@ -854,7 +916,7 @@ impl<'a> Problem<'a> {
         let (p_ref, cov_ref, j_ref, v_ref, a_r0, a_r1) = match link.reference {
             Source::Radar(r) => {
                 let rc = &self.config.radars[r];
-                let (l0, l1) = (located[r][seg.k0]?, located[r][seg.k1]?);
+                let (l0, l1) = (located[r][k0]?, located[r][k1]?);
                 let gain = 1.0 + params[r][Param::RangeGain.slot()];
                 let c0 = l0.covariance(rc.range_sigma_m, rc.azimuth_sigma_rad);
                 let c1 = l1.covariance(rc.range_sigma_m, rc.azimuth_sigma_rad);
@@ -869,8 +931,8 @@ impl<'a> Problem<'a> {
                 )
             }
             Source::Reference => {
-                let s0 = &self.obs.reference.samples[seg.k0];
-                let s1 = &self.obs.reference.samples[seg.k1];
+                let s0 = &self.obs.reference.samples[k0];
+                let s1 = &self.obs.reference.samples[k1];
                 let var = (s0.sigma_m * (1.0 - alpha)).powi(2) + (s1.sigma_m * alpha).powi(2);
                 (
                     s0.position * (1.0 - alpha) + s1.position * alpha,
@@ -1124,7 +1186,7 @@ impl<'a> Problem<'a> {
         &self,
         params: &mut Vec<BiasVector>,
         pairs: &mut Vec<LinkPairs>,
-        located: &mut Vec<RadarLocated>,
+        located: &mut [RadarLocated],
         stage: Stage,
         mut gate: Option<&mut Gate>,
         mut normal: Normal,
@@ -1158,7 +1220,7 @@ impl<'a> Problem<'a> {
                 // The last step costs no pass to take: within tolerance its Gauss-Newton
                 // step is right, and noise-free data meet their exact solution.
                 *params = self.apply(params, &delta, -1.0);
-                *located = self.locate(params, Some(located), &needed);
+                self.relocate(params, located, &needed, false);
                 return (true, normal);
             }
             // Close to the minimum the full Gauss-Newton step is right, and a step that
@@ -1169,23 +1231,23 @@ impl<'a> Problem<'a> {
             let mut accepted = false;
             for _ in 0..tries {
                 let trial = self.apply(params, &delta, -scale);
-                let trial_located = self.locate(&trial, Some(located), &needed);
+                // The trial is located in place: a rejected one is undone below.
+                self.relocate(&trial, located, &needed, false);
                 // A time offset moves the alignment itself; otherwise the pairs stay.
                 let realigned = self
                     .estimates_time
-                    .then(|| self.build_pairs(&trial, &trial_located));
+                    .then(|| self.build_pairs(&trial, located));
                 *passes += 1;
                 let t = self.accumulate(
                     &trial,
                     realigned.as_deref().unwrap_or(pairs),
-                    &trial_located,
+                    located,
                     stage,
                     gate.as_deref().map(|g| g.flags.as_slice()),
                     false,
                 );
                 if regated || t.objective <= normal.objective {
                     *params = trial;
-                    *located = trial_located;
                     if let Some(p) = realigned {
                         *pairs = p;
                     }
@@ -1197,6 +1259,7 @@ impl<'a> Problem<'a> {
             }
             if !accepted {
                 // No descent left within floating-point precision: at the minimum.
+                self.relocate(params, located, &needed, false);
                 return (true, normal);
             }
         }
@@ -1224,7 +1287,7 @@ impl<'a> Problem<'a> {
                 .enumerate()
                 .map(|(pi, pair)| {
                     let pe = self.eval_pair(&ctx, params, located, pair, lp.proj.get(pi))?;
-                    FixedPair::new(&samples[pair.s], &pe)
+                    FixedPair::new(&samples[pair.s()], &pe)
                 })
                 .collect();
         }
@@ -1239,7 +1302,18 @@ impl<'a> Problem<'a> {
         // Weights and the fixed reference side, frozen for the whole adjustment; the final
         // covariance is computed afresh at the solution.
         self.freeze(&params, &mut pairs, &start);
-        let mut located = self.locate(&params, Some(&start), &self.touched(Some(&pairs)));
+        // The passes locate the free radars through links evaluated in full; `start`
+        // keeps only the fixed radars (so the passes re-locate in place, no copy).
+        let needed = self.touched(Some(&pairs));
+        let (mut located, start): (Vec<RadarLocated>, Vec<RadarLocated>) = start
+            .into_iter()
+            .enumerate()
+            .map(|(r, l)| match (&self.blocks[r], needed[r]) {
+                (Some(_), true) => (l, RadarLocated::default()),
+                (Some(_), false) => Default::default(),
+                (None, _) => (l.clone(), l),
+            })
+            .unzip();
         let mut passes = 1;
         let first = self.accumulate(&params, &pairs, &located, Stage::Start, None, false);
         self.iterate(
@@ -1286,6 +1360,7 @@ impl<'a> Problem<'a> {
             &mut passes,
         );
         let flags = gate.flags;
+        drop(located);
         let located = self.locate(&params, Some(&start), &touched);
         passes += 1;
         if let Some(subject) = self.single_subject() {
@@ -1410,7 +1485,7 @@ impl<'a> Problem<'a> {
     ) {
         let link = &self.links[li];
         let ctx = self.link_context(li, params);
-        let all = self.link_pairs(link, params);
+        let (all, _) = self.link_pairs(link, params);
         let stride = all.len().div_ceil(VARIANCE_PAIRS).max(1);
         let chosen: Vec<PairRef> = all.into_iter().step_by(stride).collect();
         let mut wanted: Vec<Vec<bool>> = vec![Vec::new(); self.config.radars.len()];
@@ -1422,10 +1497,10 @@ impl<'a> Problem<'a> {
             mask[k] = true;
         };
         for p in &chosen {
-            want(link.subject, p.s);
+            want(link.subject, p.s());
             if let Source::Radar(r) = link.reference {
-                want(r, p.seg.k0);
-                want(r, p.seg.k1);
+                want(r, p.k0());
+                want(r, p.k1());
             }
         }
         let located: Vec<RadarLocated> = wanted
@@ -1450,6 +1525,7 @@ impl<'a> Problem<'a> {
         let lp = LinkPairs {
             proj: self.projections(link, &chosen, &located),
             pairs: chosen,
+            runs: Vec::new(),
             fixed: Vec::new(),
         };
         for (pi, pair) in lp.pairs.iter().enumerate() {
@@ -1474,7 +1550,7 @@ impl<'a> Problem<'a> {
             ],
             Source::Reference => {
                 let sigma = |k: usize| self.obs.reference.samples[k].sigma_m;
-                let (s0, s1) = (sigma(pair.seg.k0), sigma(pair.seg.k1));
+                let (s0, s1) = (sigma(pair.k0()), sigma(pair.k1()));
                 [
                     (0, pe.a_s.column(0).into_owned()),
                     (1, pe.a_s.column(1).into_owned()),
@@ -1500,48 +1576,96 @@ impl<'a> Problem<'a> {
         }
     }
 
-    /// M = Σₚ uₚ Σₚ uₚᵀ by pairs of free radars (a ≤ b, in their six slots), one noise
-    /// source at a time on every core (only that source's plots held), summed in source
-    /// order: the same whatever the thread count.
+    /// M = Σₚ uₚ Σₚ uₚᵀ by pairs of free radars (a ≤ b, in their six slots). Target by
+    /// target: every pair using a plot belongs to the plot's target, so a target's plots
+    /// are complete once its pairs are summed, and are folded in and dropped; each pair
+    /// is evaluated once and only one target's plots are held a core. Chunks of targets
+    /// run on every core and are summed in target order: the same whatever the thread
+    /// count.
     fn noise_meat(&self, at: &ChainInputs) -> Meat {
-        let sources = self.config.radars.len() + 1;
-        let shares: Vec<Meat> = (0..sources)
-            .into_par_iter()
-            .map(|src| self.source_meat(src, at))
+        let mut by_target: BTreeMap<u32, TargetRuns> = BTreeMap::new();
+        for (li, lp) in at.pairs.iter().enumerate() {
+            let mut start = 0;
+            for &(target, end) in &lp.runs {
+                let end = end as usize;
+                by_target.entry(target).or_default().push((li, start..end));
+                start = end;
+            }
+        }
+        let targets: Vec<(u32, TargetRuns)> = by_target.into_iter().collect();
+        let shares: Vec<Meat> = targets
+            .par_chunks(TARGETS_A_TASK)
+            .map(|chunk| {
+                let mut work = Vec::new();
+                let mut meat = Meat::new();
+                for (target, runs) in chunk {
+                    self.target_meat(*target, runs, at, &mut work, &mut meat);
+                }
+                meat
+            })
             .collect();
-        let mut meat = BTreeMap::new();
+        let mut meat = Meat::new();
         for (key, m) in shares.into_iter().flatten() {
             *meat.entry(key).or_insert_with(Matrix6::zeros) += m;
         }
         meat
     }
 
-    /// One noise source's share of the meat (a radar's plots, or the reference data when
-    /// `src` is the radar count). uₚ = Σ over the inlier pairs using plot p of
-    /// Jᵢᵀ Wᵢ ∂rᵢ/∂εₚ, per free radar: the estimate moves by −N⁻¹ uₚ εₚ. A plot used by
-    /// several pairs (or links) is one source, so shared use is counted once.
-    fn source_meat(&self, src: usize, at: &ChainInputs) -> Meat {
-        let is_reference = src == self.config.radars.len();
-        let mut u: Vec<Influence> = Vec::new();
-        for (li, link) in self.links.iter().enumerate() {
-            let subject_side = !is_reference && link.subject == src;
-            let reference_side = match link.reference {
-                Source::Radar(r) => r == src,
-                Source::Reference => is_reference,
-            };
-            if !subject_side && !reference_side {
-                continue;
-            }
-            if u.is_empty() {
-                let len = if is_reference {
-                    self.obs.reference.len()
+    /// One target's share of the meat from its `runs` of pairs (link, pair range):
+    /// uₚ = Σ over the inlier pairs using plot p of Jᵢᵀ Wᵢ ∂rᵢ/∂εₚ, per free radar (the
+    /// estimate moves by −N⁻¹ uₚ εₚ), for every radar plot and reference sample the
+    /// target's pairs use; a plot used by several pairs (or links) is one source, so
+    /// shared use is counted once. `work` is reused from target to target.
+    fn target_meat(
+        &self,
+        target: u32,
+        runs: &[(usize, Range<usize>)],
+        at: &ChainInputs,
+        work: &mut Vec<Influence>,
+        meat: &mut Meat,
+    ) {
+        let n_radars = self.config.radars.len();
+        let source_of = |link: &Link| match link.reference {
+            Source::Radar(r) => r,
+            Source::Reference => n_radars,
+        };
+        // The sources this target's pairs use: (source, its first sample of the target,
+        // the samples' place in `work`, how many).
+        let mut sources: Vec<(usize, usize, usize, usize)> = Vec::new();
+        let mut total = 0;
+        for &(li, _) in runs {
+            let link = &self.links[li];
+            for src in [link.subject, source_of(link)] {
+                if sources.iter().any(|s| s.0 == src) {
+                    continue;
+                }
+                let groups = if src == n_radars {
+                    &self.obs.reference.by_target
                 } else {
-                    self.obs.radars[src].len()
+                    &self.obs.radars[src].by_target
                 };
-                u = vec![Influence::new(); len];
+                let range = groups.get(target).unwrap_or(0..0);
+                sources.push((src, range.start, total, range.len()));
+                total += range.len();
             }
-            let ctx = self.link_context(li, at.params);
-            let lp = &at.pairs[li];
+        }
+        if work.len() < total {
+            work.resize_with(total, Influence::new);
+        }
+        for u in &mut work[..total] {
+            u.blocks.clear();
+        }
+        let place = |src: usize, k: usize| {
+            let &(_, first, offset, _) = sources
+                .iter()
+                .find(|s| s.0 == src)
+                .expect("every source of the runs is listed");
+            offset + k - first
+        };
+        for (li, range) in runs {
+            let link = &self.links[*li];
+            let ctx = self.link_context(*li, at.params);
+            let lp = &at.pairs[*li];
             let free = [
                 self.blocks[link.subject].is_some().then_some(link.subject),
                 match link.reference {
@@ -1549,10 +1673,12 @@ impl<'a> Problem<'a> {
                     Source::Reference => None,
                 },
             ];
-            for (pi, pair) in lp.pairs.iter().enumerate() {
-                if !at.flags[li][pi] {
+            let reference = source_of(link);
+            for pi in range.clone() {
+                if !at.flags[*li][pi] {
                     continue;
                 }
+                let pair = &lp.pairs[pi];
                 let Some(pe) = self.eval_pair(&ctx, at.params, at.located, pair, lp.proj.get(pi))
                 else {
                     continue;
@@ -1562,44 +1688,37 @@ impl<'a> Problem<'a> {
                     Weighting::Unweighted => Matrix2::identity(),
                 };
                 let jw = pe.j.transpose() * w;
-                let subject_use = [(pair.s, pe.a_s)];
-                let reference_use = [(pair.seg.k0, pe.a_r0), (pair.seg.k1, pe.a_r1)];
-                let uses: &[(usize, Matrix2<f64>)] = if subject_side {
-                    &subject_use
-                } else {
-                    &reference_use
-                };
-                for &(idx, a) in uses {
+                for (src, k, a) in [
+                    (link.subject, pair.s(), pe.a_s),
+                    (reference, pair.k0(), pe.a_r0),
+                    (reference, pair.k1(), pe.a_r1),
+                ] {
                     let contrib = jw * a;
+                    let u = &mut work[place(src, k)];
                     for (side, radar) in free.iter().enumerate() {
                         if let Some(radar) = radar {
-                            u[idx]
-                                .add(*radar, contrib.fixed_view::<6, 2>(6 * side, 0).into_owned());
+                            u.add(*radar, contrib.fixed_view::<6, 2>(6 * side, 0).into_owned());
                         }
                     }
                 }
             }
         }
-        let noise = if is_reference {
-            Matrix2::identity()
-        } else {
-            self.plot_noise(src)
-        };
-        let mut blocks = Meat::new();
-        for (idx, g) in u.iter().enumerate() {
-            let sigma = if is_reference {
-                noise * self.obs.reference.samples[idx].sigma_m.powi(2)
-            } else {
-                noise
-            };
-            for (a, ua) in &g.blocks {
-                let left = ua * sigma;
-                for (b, ub) in g.blocks.iter().filter(|(b, _)| a <= b) {
-                    *blocks.entry((*a, *b)).or_insert_with(Matrix6::zeros) += left * ub.transpose();
+        for &(src, first, offset, len) in &sources {
+            for (i, g) in work[offset..offset + len].iter().enumerate() {
+                let sigma = if src == n_radars {
+                    Matrix2::identity() * self.obs.reference.samples[first + i].sigma_m.powi(2)
+                } else {
+                    self.plot_noise(src)
+                };
+                for (a, ua) in &g.blocks {
+                    let left = ua * sigma;
+                    for (b, ub) in g.blocks.iter().filter(|(b, _)| a <= b) {
+                        *meat.entry((*a, *b)).or_insert_with(Matrix6::zeros) +=
+                            left * ub.transpose();
+                    }
                 }
             }
         }
-        blocks
     }
 
     /// Each free radar's covariance block of N⁻¹ M N⁻¹ in its six slots, scaled: one
@@ -1729,8 +1848,8 @@ impl<'a> Problem<'a> {
             cross += jw * pe.j.fixed_columns::<6>(6);
             let u_s = jw * pe.a_s;
             meat += u_s * subject_noise * u_s.transpose();
-            sensitivity[pair.s] = u_s;
-            let (k0, k1) = (pair.seg.k0, pair.seg.k1);
+            sensitivity[pair.s()] = u_s;
+            let (k0, k1) = (pair.k0(), pair.k1());
             let mut i = 0;
             while i < open.len() {
                 if open[i].0 == k0 || open[i].0 == k1 {
