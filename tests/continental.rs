@@ -160,3 +160,25 @@ fn long_sequential_chains_are_said_in_the_output() {
         anchored.warnings
     );
 }
+
+/// The joint adjustment sums its links, its plots' noise and its covariance blocks on
+/// every core in fixed pieces and adds them in a fixed order: one thread or two give
+/// bit-identical estimates, sigmas and figures.
+#[test]
+fn joint_estimates_do_not_depend_on_the_thread_count() {
+    let s = grid(3, 4, 0.3, "every");
+    let out = s.run();
+    let on = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| solve(&s, &out, Mode::Joint))
+    };
+    let (one, two) = (on(1), on(2));
+    assert_eq!(one.len(), two.len());
+    for (a, b) in one.iter().zip(&two) {
+        // Debug formatting prints every f64 exactly (shortest round-trip form).
+        assert_eq!(format!("{a:?}"), format!("{b:?}"), "{}", a.radar);
+    }
+}

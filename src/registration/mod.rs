@@ -1,11 +1,14 @@
 //! Registration: estimating every radar's systematic errors over the network.
 //!
 //! - [`lsrm`]: the weighted least squares adjustment of one problem.
-//! - this module: the registration graph and the two network modes. Sequential (the
-//!   seed): the master is calibrated against the reference data when there is any, then
-//!   each slave against its best registered neighbour, so a radar out of the master's
-//!   coverage is reached through a chain; covariances are carried down the chain so the
-//!   reported sigmas are absolute. Joint: one adjustment of every connected radar.
+//! - `sparse`: its normal equations kept by link, and their sparse factorisation.
+//! - this module: the registration graph and the two network modes. Sequential: every
+//!   radar with enough GPS/ADS-B reference pairs is calibrated on them (`anchors =
+//!   "master"`: the master alone, the seed's method), then each other radar against the
+//!   registered neighbour that gives it the smallest expected variance, so a radar
+//!   without references is reached through a chain; covariances are carried down the
+//!   chain so the reported sigmas are absolute. Joint: one block-sparse adjustment of
+//!   every connected radar, every anchored radar's reference pairs in it.
 //!
 //! The datum: an estimate whose chain is anchored on reference data (this run's, or the
 //! master's last accepted calibration, held when the references drop out) is absolute;
