@@ -2018,6 +2018,10 @@ fn scaled_inverse(n: &DMatrix<f64>) -> (DMatrix<f64>, f64) {
     if k == 0 {
         return (DMatrix::zeros(0, 0), 1.0);
     }
+    if n.iter().any(|v| !v.is_finite()) {
+        // No covariance (a failed factorisation): never reported as well conditioned.
+        return (DMatrix::from_element(k, k, f64::NAN), f64::INFINITY);
+    }
     let d = scaling(n);
     let ns = DMatrix::from_fn(k, k, |i, j| n[(i, j)] * d[i] * d[j]);
     let eig = ns.clone().symmetric_eigenvalues();
@@ -2142,5 +2146,7 @@ mod tests {
         );
         let singular = DMatrix::from_row_slice(2, 2, &[1.0, 1.0, 1.0, 1.0]);
         assert!(scaled_inverse(&singular).1 > 1e12);
+        let missing = DMatrix::from_element(2, 2, f64::NAN);
+        assert_eq!(scaled_inverse(&missing).1, f64::INFINITY);
     }
 }
