@@ -648,6 +648,7 @@ fn continental(
     runs: u64,
     mode: Mode,
     anchors: Option<&str>,
+    anchor_neighbours: Option<i64>,
     grid: &[(&str, Option<f64>)],
 ) {
     use gridlock::domain::Datum;
@@ -667,13 +668,16 @@ fn continental(
     }
     let cols = g["cols"].as_integer().unwrap() as usize;
     let adsb = g["adsb_share"].as_float().unwrap();
+    let registration = table
+        .entry("registration")
+        .or_insert_with(|| toml::Value::Table(Default::default()))
+        .as_table_mut()
+        .expect("[registration]");
     if let Some(a) = anchors {
-        table
-            .entry("registration")
-            .or_insert_with(|| toml::Value::Table(Default::default()))
-            .as_table_mut()
-            .expect("[registration]")
-            .insert("anchors".into(), a.into());
+        registration.insert("anchors".into(), a.into());
+    }
+    if let Some(k) = anchor_neighbours {
+        registration.insert("anchor_neighbours".into(), k.into());
     }
     let anchors = anchors.unwrap_or("every");
     let mut z_all = Vec::new();
@@ -732,7 +736,11 @@ fn continental(
     }
     let rms = (z_all.iter().map(|z| z * z).sum::<f64>() / z_all.len().max(1) as f64).sqrt();
     let beyond = z_all.iter().filter(|z| z.abs() > 3.5).count();
-    let median = |v: &[f64]| gridlock::domain::percentile(v, 0.5).unwrap_or(f64::NAN);
+    let median = |v: &[f64]| {
+        let mut sorted = v.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        gridlock::domain::percentile(&sorted, 0.5).unwrap_or(f64::NAN)
+    };
     let lo = run_rms.iter().copied().fold(f64::INFINITY, f64::min);
     let hi = run_rms.iter().copied().fold(0.0, f64::max);
     let near = site_by_ring.get(&1).map_or(f64::NAN, |v| median(v));
@@ -745,17 +753,19 @@ fn continental(
     } else {
         format!("{:.1}", median(&far))
     };
+    let all: Vec<f64> = site_by_ring.values().flatten().copied().collect();
+    let all = median(&all);
     println!(
-        "| {} | {}{} | {:.0} % | {runs} | {:.2} M | {:.2} s | {:.2} GiB ({:.2} GiB held) | {accepted}/{radars} ({relative} relative) | {rms:.2} ({lo:.2}–{hi:.2}) | {beyond}/{} ({:.2} %) | {near:.1} | {far} |",
+        "| {} | {}{} | {:.0} % | {runs} | {:.2} M | {:.2} s | {:.2} GiB ({:.2} GiB held) | {accepted}/{radars} ({relative} relative) | {rms:.2} ({lo:.2}–{hi:.2}) | {beyond}/{} ({:.2} %) | {all:.1} | {near:.1} | {far} |",
         radars / runs as usize,
         match mode {
             Mode::Sequential => "sequential",
             Mode::Joint => "joint",
         },
-        if anchors == "every" {
-            String::new()
-        } else {
-            format!(", anchors {anchors}")
+        match (anchors, anchor_neighbours) {
+            ("every", None) => String::new(),
+            ("every", Some(k)) => format!(", anchor neighbours {k}"),
+            (a, _) => format!(", anchors {a}"),
         },
         100.0 * adsb,
         plots as f64 / runs as f64 / 1e6,
@@ -834,9 +844,9 @@ fn main() {
             let number = |flag: &str| value(flag).and_then(|v| v.parse::<f64>().ok());
             if args.iter().any(|a| a == "--header") {
                 println!(
-                    "| radars | mode | ADS-B | runs | plots | time | peak RSS while registering (held before) | accepted | RMS z (per run) | beyond 3.5σ | site error ring 1, m | site error rings ≥ 8, m |"
+                    "| radars | mode | ADS-B | runs | plots | time | peak RSS while registering (held before) | accepted | RMS z (per run) | beyond 3.5σ | site error all, m | site error ring 1, m | site error rings ≥ 8, m |"
                 );
-                println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+                println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
             }
             let mode = if args.iter().any(|a| a == "--joint") {
                 Mode::Joint
@@ -849,6 +859,7 @@ fn main() {
                 runs_arg(10),
                 mode,
                 value("--anchors").as_deref(),
+                number("--anchor-neighbours").map(|k| k as i64),
                 &[
                     ("rows", number("--rows")),
                     ("cols", number("--cols")),

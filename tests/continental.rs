@@ -65,7 +65,10 @@ fn every_radar_with_reference_pairs_is_anchored_on_them_in_both_modes() {
     assert_eq!(anchored.len(), 12);
     for e in &anchored {
         assert_eq!(e.anchor.as_deref(), Some(e.radar.as_str()));
-        assert_eq!((e.anchors, e.chain_links), (1, Some(0)));
+        // Calibrated on its references together with anchored neighbours (at most
+        // `anchor_neighbours`, 2 by default), each resting on its own.
+        assert!((2..=3).contains(&e.anchors), "{}: {}", e.radar, e.anchors);
+        assert_eq!(e.chain_links, Some(0));
     }
     let joint = solve(&s, &out, Mode::Joint);
     assert_honest(&out, &joint);
@@ -75,6 +78,49 @@ fn every_radar_with_reference_pairs_is_anchored_on_them_in_both_modes() {
         assert_eq!(e.anchor.as_deref(), Some(e.radar.as_str()));
         assert_eq!(e.chain_links, None);
     }
+}
+
+/// Sequential mode with few ADS-B aircraft: an anchor calibrated on its references
+/// together with its anchored neighbours is more precise than on its references alone,
+/// and as honest; with `anchor_neighbours = 0` it rests on its references only.
+#[test]
+fn neighbours_add_their_information_to_an_anchor() {
+    let mut s = grid(3, 4, 0.1, "every");
+    let out = s.run();
+    let together = solve(&s, &out, Mode::Sequential);
+    s.config.registration.anchor_neighbours = 0;
+    let alone = solve(&s, &out, Mode::Sequential);
+    assert_honest(&out, &together);
+    assert_honest(&out, &alone);
+    let mut ratios = Vec::new();
+    for (t, a) in together.iter().zip(&alone) {
+        assert_eq!(a.reference.as_deref(), Some("reference"), "{}", a.radar);
+        assert_eq!((a.anchors, a.chain_links), (1, Some(0)), "{}", a.radar);
+        assert!(t.anchors >= 2, "{}: {}", t.radar, t.anchors);
+        let site = |e: &RadarEstimate| {
+            e.sigma
+                .site_east_m
+                .unwrap()
+                .hypot(e.sigma.site_north_m.unwrap())
+        };
+        // More information never makes it worse (beyond the χ² scaling's wobble).
+        assert!(
+            site(t) < 1.02 * site(a),
+            "{}: {} vs {}",
+            t.radar,
+            site(t),
+            site(a)
+        );
+        ratios.push(site(t) / site(a));
+    }
+    ratios.sort_by(f64::total_cmp);
+    let median = ratios[ratios.len() / 2];
+    // Two neighbours with their own few references: about a tenth off the site sigma
+    // (0.88 here; 1 would be no gain).
+    assert!(
+        median < 0.95,
+        "median site sigma ratio {median}: {ratios:?}"
+    );
 }
 
 #[test]
@@ -162,23 +208,26 @@ fn long_sequential_chains_are_said_in_the_output() {
 }
 
 /// The joint adjustment sums its links, its plots' noise and its covariance blocks on
-/// every core in fixed pieces and adds them in a fixed order: one thread or two give
-/// bit-identical estimates, sigmas and figures.
+/// every core in fixed pieces and adds them in a fixed order, and sequential mode's
+/// anchor solves are pure functions of the reference-only estimates collected in radar
+/// order: one thread or two give bit-identical estimates, sigmas and figures.
 #[test]
-fn joint_estimates_do_not_depend_on_the_thread_count() {
+fn estimates_do_not_depend_on_the_thread_count() {
     let s = grid(3, 4, 0.3, "every");
     let out = s.run();
-    let on = |threads: usize| {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap()
-            .install(|| solve(&s, &out, Mode::Joint))
-    };
-    let (one, two) = (on(1), on(2));
-    assert_eq!(one.len(), two.len());
-    for (a, b) in one.iter().zip(&two) {
-        // Debug formatting prints every f64 exactly (shortest round-trip form).
-        assert_eq!(format!("{a:?}"), format!("{b:?}"), "{}", a.radar);
+    for mode in [Mode::Joint, Mode::Sequential] {
+        let on = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| solve(&s, &out, mode))
+        };
+        let (one, two) = (on(1), on(2));
+        assert_eq!(one.len(), two.len());
+        for (a, b) in one.iter().zip(&two) {
+            // Debug formatting prints every f64 exactly (shortest round-trip form).
+            assert_eq!(format!("{a:?}"), format!("{b:?}"), "{mode:?} {}", a.radar);
+        }
     }
 }

@@ -233,6 +233,9 @@ pub struct RegistrationConfig {
     pub noise: NoiseWeighting,
     /// Which radars the reference data calibrates.
     pub anchors: Anchors,
+    /// Sequential mode: an anchored radar is calibrated on its references together with
+    /// up to this many anchored neighbours, the best-covered ones (0: references alone).
+    pub anchor_neighbours: usize,
     /// A parameter this many combined sigmas from its baseline is a bias change.
     pub bias_change_sigmas: f64,
     /// Association's 1σ position uncertainty of a radar without an accepted estimate:
@@ -256,6 +259,7 @@ impl Default for RegistrationConfig {
             weighting: Weighting::Covariance,
             noise: NoiseWeighting::Configured,
             anchors: Anchors::Every,
+            anchor_neighbours: 2,
             bias_change_sigmas: 5.0,
             association_sigma_m: 3000.0,
             interval_s: 10.0,

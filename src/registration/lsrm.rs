@@ -411,7 +411,7 @@ struct SingleFigures {
     covariance: DMatrix<f64>,
     sensitivity: Vec<(usize, DMatrix<f64>)>,
     condition: f64,
-    stats: LinkStats,
+    stats: Vec<LinkStats>,
     chi2_per_dof: f64,
 }
 
@@ -870,7 +870,7 @@ impl<'a> Problem<'a> {
     /// Number of pairs each link would have with zero biases (the graph's edge weight).
     pub fn count_pairs(&self) -> Vec<usize> {
         self.links
-            .iter()
+            .par_iter()
             .map(|link| {
                 let mut n = 0;
                 self.for_each_pair(link, 0.0, |_, _| n += 1);
@@ -1294,7 +1294,9 @@ impl<'a> Problem<'a> {
     }
 
     /// Robust pass, χ² gate, plain re-solve on the inliers, covariance.
-    pub fn solve(&self, initial: &[BiasVector], upstream: Option<Upstream>) -> Outcome {
+    /// `upstream`: the registered reference radars of a single-subject problem, whose
+    /// uncertainty is carried into its absolute covariance.
+    pub fn solve(&self, initial: &[BiasVector], upstream: &[Upstream]) -> Outcome {
         let mut params = initial.to_vec();
         let touched = self.touched(None);
         let start = self.locate(&params, None, &touched);
@@ -1381,7 +1383,7 @@ impl<'a> Problem<'a> {
                 covariance,
                 sensitivity: figures.sensitivity,
                 condition,
-                links: vec![figures.stats],
+                links: figures.stats,
                 chi2_per_dof: figures.chi2_per_dof,
                 converged,
                 chain: Some(chain),
@@ -1563,17 +1565,13 @@ impl<'a> Problem<'a> {
         }
     }
 
-    /// The subject, when this is one radar against one source.
+    /// The subject, when this is one free radar against fixed sources.
     fn single_subject(&self) -> Option<usize> {
-        match self.links.as_slice() {
-            [link]
-                if self.blocks[link.subject].is_some()
-                    && self.blocks.iter().filter(|b| b.is_some()).count() == 1 =>
-            {
-                Some(link.subject)
-            }
-            _ => None,
-        }
+        let subject = self.links.first()?.subject;
+        let single = self.blocks[subject].is_some()
+            && self.blocks.iter().filter(|b| b.is_some()).count() == 1
+            && self.links.iter().all(|l| l.subject == subject);
+        single.then_some(subject)
     }
 
     /// M = Σₚ uₚ Σₚ uₚᵀ by pairs of free radars (a ≤ b, in their six slots). Target by
@@ -1787,90 +1785,106 @@ impl<'a> Problem<'a> {
         )
     }
 
-    /// One radar against a fixed source (sequential registration), in one streaming
-    /// pass at the solution: the normal equations with fresh weights, the cross terms to
-    /// the reference radar's slots, and every plot's noise influence, the subject's
-    /// plots each in its one pair, the reference's summed over the consecutive pairs
-    /// that share it (pairs run in time order per target) and folded in as soon as no
-    /// later pair can use it; no vector per plot beyond the subject's sensitivity.
+    /// One radar against fixed sources (sequential registration: one, or an anchored
+    /// radar's references with its registered neighbours), in one streaming pass a link
+    /// at the solution: the normal equations with fresh weights, the cross terms to each
+    /// reference radar's slots, and every plot's noise influence, a reference's plots
+    /// summed over the consecutive pairs that share them (pairs run in time order per
+    /// target) and folded in as soon as no later pair can use them, the subject's summed
+    /// over its links and folded at the end; no vector per plot beyond the subject's
+    /// sensitivity. The upstream radars' estimates are taken as independent of each
+    /// other (each rests on its own plots and references).
     fn single_covariance(
         &self,
         subject: usize,
         at: &ChainInputs,
-        upstream: Option<Upstream>,
+        upstream: &[Upstream],
     ) -> (SingleFigures, ChainCovariance) {
-        let link = &self.links[0];
-        let ctx = self.link_context(0, at.params);
-        let lp = &at.pairs[0];
-        let subject_noise = self.plot_noise(subject);
-        let reference_noise = |k: usize| match link.reference {
-            Source::Radar(r) => self.plot_noise(r),
-            Source::Reference => {
-                Matrix2::identity() * self.obs.reference.samples[k].sigma_m.powi(2)
-            }
-        };
-        let up_sensitivity = upstream.and_then(|u| u.sensitivity);
-        let mut stats = LinkStats::default();
+        let mut stats = Vec::with_capacity(self.links.len());
         let mut a = Matrix6::zeros();
-        let mut cross = Matrix6::zeros();
         let mut meat = Matrix6::zeros();
-        // Σ over the reference's plots of u Σ gᵀ, g its own estimate's sensitivity.
-        let mut shared = Matrix6::zeros();
+        // Per reference radar: the cross terms to its slots and Σ over its plots of
+        // u Σ gᵀ, g its own estimate's sensitivity.
+        let mut cross: Vec<(usize, Matrix6<f64>, Matrix6<f64>)> = Vec::new();
+        // ∂(the subject's normal equations' right side)/∂(each of its plots' noise).
         let mut sensitivity = vec![Matrix6x2::zeros(); self.obs.radars[subject].len()];
-        let mut open: Vec<(usize, Matrix6x2<f64>)> = Vec::with_capacity(4);
-        let mut fold = |k: usize, u: &Matrix6x2<f64>, meat: &mut Matrix6<f64>| {
-            let sigma = reference_noise(k);
-            *meat += u * sigma * u.transpose();
-            if let Some(g) = up_sensitivity.and_then(|s| s.get(k)) {
-                shared += u * sigma * g.transpose();
-            }
-        };
-        for (pi, pair) in lp.pairs.iter().enumerate() {
-            if !at.flags[0][pi] {
-                stats.rejected += 1;
-                continue;
-            }
-            let Some(pe) = self.eval_pair(&ctx, at.params, at.located, pair, lp.proj.get(pi))
-            else {
-                continue;
+        for (li, link) in self.links.iter().enumerate() {
+            let ctx = self.link_context(li, at.params);
+            let lp = &at.pairs[li];
+            let reference_noise = |k: usize| match link.reference {
+                Source::Radar(r) => self.plot_noise(r),
+                Source::Reference => {
+                    Matrix2::identity() * self.obs.reference.samples[k].sigma_m.powi(2)
+                }
             };
-            stats.pairs += 1;
-            stats.gated += usize::from(pair.gated);
-            stats.sum_sq_m2 += pe.r.norm_squared();
-            stats.chi2 += pe.d2;
-            let w = match self.weighting {
-                Weighting::Covariance => pe.s_inv,
-                Weighting::Unweighted => Matrix2::identity(),
+            let up_sensitivity = upstream
+                .iter()
+                .find(|u| link.reference == Source::Radar(u.radar))
+                .and_then(|u| u.sensitivity);
+            let mut link_stats = LinkStats::default();
+            let mut link_cross = Matrix6::zeros();
+            let mut shared = Matrix6::zeros();
+            let mut open: Vec<(usize, Matrix6x2<f64>)> = Vec::with_capacity(4);
+            let mut fold = |k: usize, u: &Matrix6x2<f64>, meat: &mut Matrix6<f64>| {
+                let sigma = reference_noise(k);
+                *meat += u * sigma * u.transpose();
+                if let Some(g) = up_sensitivity.and_then(|s| s.get(k)) {
+                    shared += u * sigma * g.transpose();
+                }
             };
-            let js = pe.j.fixed_columns::<6>(0);
-            let jw: Matrix6x2<f64> = js.transpose() * w;
-            a += jw * js;
-            cross += jw * pe.j.fixed_columns::<6>(6);
-            let u_s = jw * pe.a_s;
-            meat += u_s * subject_noise * u_s.transpose();
-            sensitivity[pair.s()] = u_s;
-            let (k0, k1) = (pair.k0(), pair.k1());
-            let mut i = 0;
-            while i < open.len() {
-                if open[i].0 == k0 || open[i].0 == k1 {
-                    i += 1;
-                } else {
-                    let (k, u) = open.swap_remove(i);
-                    fold(k, &u, &mut meat);
+            for (pi, pair) in lp.pairs.iter().enumerate() {
+                if !at.flags[li][pi] {
+                    link_stats.rejected += 1;
+                    continue;
+                }
+                let Some(pe) = self.eval_pair(&ctx, at.params, at.located, pair, lp.proj.get(pi))
+                else {
+                    continue;
+                };
+                link_stats.pairs += 1;
+                link_stats.gated += usize::from(pair.gated);
+                link_stats.sum_sq_m2 += pe.r.norm_squared();
+                link_stats.chi2 += pe.d2;
+                let w = match self.weighting {
+                    Weighting::Covariance => pe.s_inv,
+                    Weighting::Unweighted => Matrix2::identity(),
+                };
+                let js = pe.j.fixed_columns::<6>(0);
+                let jw: Matrix6x2<f64> = js.transpose() * w;
+                a += jw * js;
+                link_cross += jw * pe.j.fixed_columns::<6>(6);
+                sensitivity[pair.s()] += jw * pe.a_s;
+                let (k0, k1) = (pair.k0(), pair.k1());
+                let mut i = 0;
+                while i < open.len() {
+                    if open[i].0 == k0 || open[i].0 == k1 {
+                        i += 1;
+                    } else {
+                        let (k, u) = open.swap_remove(i);
+                        fold(k, &u, &mut meat);
+                    }
+                }
+                for (k, a_r) in [(k0, pe.a_r0), (k1, pe.a_r1)] {
+                    let u = jw * a_r;
+                    match open.iter_mut().find(|(q, _)| *q == k) {
+                        Some((_, acc)) => *acc += u,
+                        None => open.push((k, u)),
+                    }
                 }
             }
-            for (k, a_r) in [(k0, pe.a_r0), (k1, pe.a_r1)] {
-                let u = jw * a_r;
-                match open.iter_mut().find(|(q, _)| *q == k) {
-                    Some((_, acc)) => *acc += u,
-                    None => open.push((k, u)),
-                }
+            // Folded in index order: the sum does not depend on the open list's order.
+            open.sort_by_key(|(k, _)| *k);
+            for (k, u) in open {
+                fold(k, &u, &mut meat);
             }
+            if let Source::Radar(r) = link.reference {
+                cross.push((r, link_cross, shared));
+            }
+            stats.push(link_stats);
         }
-        // Folded in index order: the sum does not depend on the open list's order.
-        open.sort_by_key(|(k, _)| *k);
-        for (k, u) in open {
-            fold(k, &u, &mut meat);
+        let subject_noise = self.plot_noise(subject);
+        for u in &sensitivity {
+            meat += u * subject_noise * u.transpose();
         }
         // Into the unknowns.
         let map = self.slot_map(subject);
@@ -1880,38 +1894,40 @@ impl<'a> Problem<'a> {
         let n = self.n_unknowns;
         let mut info = DMatrix::zeros(n, n);
         let mut meat_u = DMatrix::zeros(n, n);
-        let mut cross_u = DMatrix::zeros(n, N_PARAMS);
         for &(si, ui) in &unknowns {
             for &(sj, uj) in &unknowns {
                 info[(ui, uj)] = a[(si, sj)];
                 meat_u[(ui, uj)] = meat[(si, sj)];
             }
-            for slot in 0..N_PARAMS {
-                cross_u[(ui, slot)] = cross[(si, slot)];
-            }
         }
-        let dof = (2 * stats.pairs).saturating_sub(n).max(1);
-        let chi2_per_dof = stats.chi2 / dof as f64;
+        let n_pairs: usize = stats.iter().map(|l| l.pairs).sum();
+        let chi2: f64 = stats.iter().map(|l| l.chi2).sum();
+        let dof = (2 * n_pairs).saturating_sub(n).max(1);
+        let chi2_per_dof = chi2 / dof as f64;
         let (info_inv, condition) = scaled_inverse(&info);
         let mut covariance = &info_inv * meat_u * &info_inv;
         covariance *= chi2_per_dof.max(1.0);
-        let reference_sensitivity: Vec<(usize, DMatrix<f64>)> = match link.reference {
-            Source::Radar(r) => vec![(r, -(&info_inv * cross_u))],
-            Source::Reference => Vec::new(),
-        };
         let n_inv = self.radar_covariance(subject, &info_inv);
+        let mut absolute = self.radar_covariance(subject, &covariance);
+        let mut reference_sensitivity = Vec::with_capacity(cross.len());
+        for (r, link_cross, shared) in cross {
+            let mut cross_u = DMatrix::zeros(n, N_PARAMS);
+            for &(si, ui) in &unknowns {
+                for slot in 0..N_PARAMS {
+                    cross_u[(ui, slot)] = link_cross[(si, slot)];
+                }
+            }
+            let s = -(&info_inv * cross_u);
+            if let Some(up) = upstream.iter().find(|u| u.radar == r) {
+                let h = self.radar_rows(subject, &s);
+                absolute += h * up.covariance * h.transpose();
+                let c = -(n_inv * shared) * h.transpose();
+                absolute += c + c.transpose();
+            }
+            reference_sensitivity.push((r, s));
+        }
         for g in &mut sensitivity {
             *g = -(n_inv * *g);
-        }
-        let sensitivity = PlotSensitivity::of(&sensitivity);
-        let mut absolute = self.radar_covariance(subject, &covariance);
-        if let Some(up) = upstream
-            && let Some((_, s)) = reference_sensitivity.iter().find(|(r, _)| *r == up.radar)
-        {
-            let h = self.radar_rows(subject, s);
-            absolute += h * up.covariance * h.transpose();
-            let c = -(n_inv * shared) * h.transpose();
-            absolute += c + c.transpose();
         }
         (
             SingleFigures {
@@ -1923,7 +1939,7 @@ impl<'a> Problem<'a> {
             },
             ChainCovariance {
                 covariance: absolute,
-                sensitivity,
+                sensitivity: PlotSensitivity::of(&sensitivity),
             },
         )
     }
@@ -2096,7 +2112,7 @@ mod tests {
             reference: Source::Radar(0),
         };
         let problem = Problem::new(&config, &obs, vec![link], &[1], Weighting::Covariance);
-        let out = problem.solve(&[BiasVector::zeros(); 2], None);
+        let out = problem.solve(&[BiasVector::zeros(); 2], &[]);
         assert!(out.converged);
         assert!(out.passes <= 8, "{} passes", out.passes);
         assert_eq!(out.links[0].pairs, 150);
@@ -2126,7 +2142,7 @@ mod tests {
             reference: Source::Radar(0),
         };
         let problem = Problem::new(&config, &obs, vec![link], &[1], Weighting::Covariance);
-        let out = problem.solve(&[BiasVector::zeros(); 2], None);
+        let out = problem.solve(&[BiasVector::zeros(); 2], &[]);
         assert_eq!(out.links[0].rejected, 1);
         // Converged to 1e-4 of a sigma (about 5 m here): the outlier moves nothing.
         assert!(

@@ -4,7 +4,8 @@
 //! - `sparse`: its normal equations kept by link, and their sparse factorisation.
 //! - this module: the registration graph and the two network modes. Sequential: every
 //!   radar with enough GPS/ADS-B reference pairs is calibrated on them (`anchors =
-//!   "master"`: the master alone, the seed's method), then each other radar against the
+//!   "master"`: the master alone, the seed's method), then again on them together with
+//!   its best-covered anchored neighbours, then each other radar against the
 //!   registered neighbour that gives it the smallest expected variance, so a radar
 //!   without references is reached through a chain; covariances are carried down the
 //!   chain so the reported sigmas are absolute. Joint: one block-sparse adjustment of
@@ -29,6 +30,7 @@ use crate::domain::NoiseFigures;
 use crate::domain::params::{BiasCovariance, BiasVector, Datum, Param, ParamValues, correlation};
 use lsrm::{Link, Outcome, PlotSensitivity, Problem, Source, Upstream};
 use noise::VarianceSums;
+use rayon::prelude::*;
 
 /// Most association rounds of a run (each with the corrections of the one before).
 const ASSOCIATION_ROUNDS: usize = 4;
@@ -142,8 +144,9 @@ pub struct RadarEstimate {
     /// the relative datum.
     pub anchor: Option<String>,
     /// How many radars calibrated on GPS/ADS-B the estimate rests on: in sequential mode
-    /// one (its chain's start), in joint mode every one of its connected part; 0 in the
-    /// relative datum.
+    /// its chain's start, with the anchored neighbours that start was calibrated with
+    /// together with its own references (`anchor` is that start); in joint mode every
+    /// one of its connected part; 0 in the relative datum.
     pub anchors: usize,
     /// Sequential mode: links between the radar and its anchor (0 for the anchor itself);
     /// `null` in joint mode and without an anchor.
@@ -568,9 +571,20 @@ struct Registered {
     covariance: BiasCovariance,
     sensitivity: Option<PlotSensitivity>,
     datum: Datum,
-    /// The anchor its chain starts from and the links to it; `None` in the relative
-    /// datum.
-    anchor: Option<(usize, usize)>,
+    /// What its chain starts from; `None` in the relative datum.
+    anchor: Option<ChainAnchor>,
+}
+
+/// The start of a registered radar's chain.
+#[derive(Debug, Clone, Copy)]
+struct ChainAnchor {
+    /// The radar calibrated on GPS/ADS-B the chain starts from.
+    radar: usize,
+    /// Links between it and the registered radar.
+    links: usize,
+    /// Radars calibrated on GPS/ADS-B the estimate rests on: the start and, for an
+    /// anchor calibrated with its anchored neighbours, those too.
+    anchors: usize,
 }
 
 /// The noise estimate's input: the residuals between each registered radar and its
@@ -716,39 +730,43 @@ struct LinkResult {
     sensitivity: Option<PlotSensitivity>,
 }
 
-/// One subject radar adjusted against one source, every other radar fixed.
-fn register_one(
+/// One subject radar adjusted against fixed sources (one, or its references with its
+/// registered neighbours), every other radar fixed; named after the first source.
+fn register_against(
     config: &Config,
     obs: &Observations,
     subject: usize,
-    source: Source,
+    sources: &[Source],
     fixed: &[Registered],
 ) -> LinkResult {
-    let (reference_name, datum) = match source {
+    let (reference_name, datum) = match sources[0] {
         Source::Radar(r) => (config.radars[r].id.clone(), fixed[r].datum),
         Source::Reference => (REFERENCE.to_string(), Datum::Absolute),
     };
-    let link = Link {
-        subject,
-        reference: source,
-    };
+    let links = sources
+        .iter()
+        .map(|&reference| Link { subject, reference })
+        .collect();
     let problem = Problem::new(
         config,
         obs,
-        vec![link],
+        links,
         &[subject],
         config.registration.weighting,
     );
     let initial: Vec<BiasVector> = fixed.iter().map(|f| f.bias).collect();
-    let upstream = match source {
-        Source::Radar(r) => Some(Upstream {
-            radar: r,
-            covariance: &fixed[r].covariance,
-            sensitivity: fixed[r].sensitivity.as_ref(),
-        }),
-        Source::Reference => None,
-    };
-    let outcome = problem.solve(&initial, upstream);
+    let upstream: Vec<Upstream> = sources
+        .iter()
+        .filter_map(|&source| match source {
+            Source::Radar(r) => Some(Upstream {
+                radar: r,
+                covariance: &fixed[r].covariance,
+                sensitivity: fixed[r].sensitivity.as_ref(),
+            }),
+            Source::Reference => None,
+        })
+        .collect();
+    let outcome = problem.solve(&initial, &upstream);
     let mut est = RadarEstimate::new(config, subject, Some(reference_name), Status::Accepted);
     let chain = outcome.chain.clone();
     let cov = chain
@@ -757,8 +775,18 @@ fn register_one(
     let estimated: Vec<Param> = config.radars[subject].estimate.params().collect();
     est.set_estimate(&estimated, outcome.params[subject], cov, datum);
     let condition = outcome.condition[subject];
-    fill_figures(&mut est, &outcome, &[0], condition);
+    let link_ids: Vec<usize> = (0..sources.len()).collect();
+    fill_figures(&mut est, &outcome, &link_ids, condition);
     est.status = judge(config, &outcome, condition, est.pairs);
+    // Every link must fit on its own: a neighbour whose pairs do not is not allowed to
+    // hide behind the others' χ².
+    let misfit = outcome.links.iter().any(|l| {
+        let dof = (2 * l.pairs).saturating_sub(estimated.len()).max(1);
+        l.chi2 / dof as f64 > config.registration.max_chi2_per_dof
+    });
+    if est.status == Status::Accepted && misfit {
+        est.status = Status::Inconsistent;
+    }
     LinkResult {
         est,
         sensitivity: chain.map(|c| c.sensitivity),
@@ -792,42 +820,36 @@ fn sequential(
     // step 2, for the master only with `anchors = "master"`): each is independent of the
     // others, so they run side by side.
     let anchors: Vec<usize> = (0..n).filter(|&s| g.anchored(s, min)).collect();
-    for chunk in anchors.chunks(workers) {
-        let fixed_now = &fixed;
-        let results: Vec<LinkResult> = std::thread::scope(|scope| {
-            let handles: Vec<_> = chunk
-                .iter()
-                .map(|&s| {
-                    scope.spawn(move || register_one(config, obs, s, Source::Reference, fixed_now))
-                })
-                .collect();
-            handles
-                .into_iter()
-                .map(|h| h.join().expect("a registration thread panicked"))
-                .collect()
-        });
-        for (
-            &s,
-            LinkResult {
-                mut est,
+    let results: Vec<LinkResult> = anchors
+        .par_iter()
+        .map(|&s| register_against(config, obs, s, &[Source::Reference], &fixed))
+        .collect();
+    for (
+        &s,
+        LinkResult {
+            mut est,
+            sensitivity,
+        },
+    ) in anchors.iter().zip(results)
+    {
+        if est.status == Status::Accepted {
+            est.anchored_on(config, s, 1, Some(0));
+            fixed[s] = Registered {
+                bias: est.bias,
+                covariance: est.bias_covariance,
                 sensitivity,
-            },
-        ) in chunk.iter().zip(results)
-        {
-            if est.status == Status::Accepted {
-                est.anchored_on(config, s, 1, Some(0));
-                fixed[s] = Registered {
-                    bias: est.bias,
-                    covariance: est.bias_covariance,
-                    sensitivity,
-                    datum: Datum::Absolute,
-                    anchor: Some((s, 0)),
-                };
-                registered[s] = true;
-            }
-            estimates[s] = Some(est);
+                datum: Datum::Absolute,
+                anchor: Some(ChainAnchor {
+                    radar: s,
+                    links: 0,
+                    anchors: 1,
+                }),
+            };
+            registered[s] = true;
         }
+        estimates[s] = Some(est);
     }
+    together(config, obs, g, &registered, &mut fixed, &mut estimates);
     // A master without its own calibration: its last one held; without that, it is the
     // datum when no radar is anchored, else it is chained like any other radar.
     if !registered[master] {
@@ -838,7 +860,11 @@ fn sequential(
                     covariance: h.covariance,
                     sensitivity: None,
                     datum: Datum::Absolute,
-                    anchor: Some((master, 0)),
+                    anchor: Some(ChainAnchor {
+                        radar: master,
+                        links: 0,
+                        anchors: 1,
+                    }),
                 };
                 estimates[master].get_or_insert_with(|| RadarEstimate::held(config, master, h));
                 registered[master] = true;
@@ -916,7 +942,7 @@ fn sequential(
                         .iter()
                         .map(|&(bs, br)| {
                             scope.spawn(move || {
-                                register_one(config, obs, bs, Source::Radar(br), fixed)
+                                register_against(config, obs, bs, &[Source::Radar(br)], fixed)
                             })
                         })
                         .collect();
@@ -932,9 +958,12 @@ fn sequential(
             }
         };
         if est.status == Status::Accepted {
-            let anchor = fixed[r].anchor.map(|(a, links)| (a, links + 1));
-            if let Some((a, links)) = anchor {
-                est.anchored_on(config, a, 1, Some(links));
+            let anchor = fixed[r].anchor.map(|a| ChainAnchor {
+                links: a.links + 1,
+                ..a
+            });
+            if let Some(a) = anchor {
+                est.anchored_on(config, a.radar, a.anchors, Some(a.links));
             }
             fixed[s] = Registered {
                 bias: est.bias,
@@ -945,6 +974,12 @@ fn sequential(
             };
             registered[s] = true;
             estimates[s] = Some(est);
+            // Sensitivities no chain can use any more are let go.
+            for q in (0..n).filter(|&q| q == s || (registered[q] && g.counts[s][q] >= min)) {
+                if !chain_may_use(g, &registered, q, min) {
+                    fixed[q].sensitivity = None;
+                }
+            }
         } else if estimates[s].is_none() {
             estimates[s] = Some(est);
         }
@@ -965,6 +1000,118 @@ fn sequential(
             })
         })
         .collect()
+}
+
+/// Every anchor again on its reference pairs and its best-covered anchored neighbours
+/// together (the neighbours at their reference-only estimates, so their errors are
+/// independent of each other and the result does not depend on the order): a radar with
+/// few reference pairs gains its neighbours' information, and the chains that start
+/// from it inherit the gain. A together-solve that is not accepted, or one of whose
+/// links does not fit on its own, leaves the reference-only estimate in place (its
+/// `anchors` stays 1).
+fn together(
+    config: &Config,
+    obs: &Observations,
+    g: &Graph,
+    registered: &[bool],
+    fixed: &mut [Registered],
+    estimates: &mut [Option<RadarEstimate>],
+) {
+    let min = config.registration.min_pairs;
+    let anchored: Vec<usize> = (0..fixed.len())
+        .filter(|&s| fixed[s].anchor.is_some_and(|a| a.radar == s))
+        .collect();
+    let plan: Vec<(usize, Vec<Source>)> = anchored
+        .iter()
+        .filter_map(|&s| {
+            let mut neighbours: Vec<usize> = anchored
+                .iter()
+                .copied()
+                .filter(|&r| r != s && g.counts[s][r] >= min)
+                .collect();
+            neighbours.sort_by_key(|&r| (std::cmp::Reverse(g.counts[s][r]), r));
+            neighbours.truncate(config.registration.anchor_neighbours);
+            (!neighbours.is_empty()).then(|| {
+                let sources = std::iter::once(Source::Reference)
+                    .chain(neighbours.into_iter().map(Source::Radar))
+                    .collect();
+                (s, sources)
+            })
+        })
+        .collect();
+    // Reference-only sensitivities are let go as soon as no remaining together-solve
+    // and no chain can use them: the plan runs in radar order and a radar's neighbours
+    // are near it, so only a band of the network's is held at a time.
+    let may_chain: Vec<bool> = (0..fixed.len())
+        .map(|r| chain_may_use(g, registered, r, min))
+        .collect();
+    let mut last_use: Vec<Option<usize>> = vec![None; fixed.len()];
+    let mut plan_of: Vec<Option<usize>> = vec![None; fixed.len()];
+    for (i, (s, sources)) in plan.iter().enumerate() {
+        plan_of[*s] = Some(i);
+        for source in sources {
+            if let Source::Radar(r) = *source {
+                last_use[r] = Some(i);
+            }
+        }
+    }
+    let mut results: Vec<LinkResult> = Vec::with_capacity(plan.len());
+    for chunk in plan.chunks(TOGETHER_CHUNK) {
+        let fixed_now = &*fixed;
+        let done: Vec<LinkResult> = chunk
+            .par_iter()
+            .map(|(s, sources)| {
+                let mut result = register_against(config, obs, *s, sources, fixed_now);
+                if !may_chain[*s] {
+                    result.sensitivity = None;
+                }
+                result
+            })
+            .collect();
+        results.extend(done);
+        for r in 0..fixed.len() {
+            let used_up = last_use[r].is_none_or(|i| i < results.len());
+            let replaced = plan_of[r]
+                .and_then(|i| results.get(i))
+                .is_some_and(|x| x.est.status == Status::Accepted);
+            if used_up && (replaced || !may_chain[r]) {
+                fixed[r].sensitivity = None;
+            }
+        }
+    }
+    for ((s, sources), result) in plan.iter().zip(results) {
+        let LinkResult {
+            mut est,
+            sensitivity,
+        } = result;
+        if est.status != Status::Accepted {
+            continue;
+        }
+        let anchors = sources.len();
+        est.anchored_on(config, *s, anchors, Some(0));
+        fixed[*s] = Registered {
+            bias: est.bias,
+            covariance: est.bias_covariance,
+            sensitivity,
+            datum: Datum::Absolute,
+            anchor: Some(ChainAnchor {
+                radar: *s,
+                links: 0,
+                anchors,
+            }),
+        };
+        estimates[*s] = Some(est);
+    }
+}
+
+/// Together-solves run side by side between two releases of the sensitivities no longer
+/// needed.
+const TOGETHER_CHUNK: usize = 32;
+
+/// Whether a radar not yet registered may still be chained to registered radar `r`
+/// (and so need its plot sensitivity).
+fn chain_may_use(g: &Graph, registered: &[bool], r: usize, min: usize) -> bool {
+    (0..registered.len()).any(|t| t != r && !registered[t] && g.counts[t][r] >= min)
 }
 
 fn joint(
@@ -1049,7 +1196,7 @@ fn joint(
     if let Some(h) = hold {
         initial[master] = h.bias;
     }
-    let outcome = problem.solve(&initial, None);
+    let outcome = problem.solve(&initial, &[]);
     let master_sensitivity = hold.and_then(|h| {
         outcome
             .sensitivity
