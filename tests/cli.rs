@@ -180,7 +180,9 @@ fn table_format_is_for_people() {
             .any(|l| l.starts_with("B ") && l.contains("accepted") && l.contains('±'))
     );
     // The words and columns are explained under the table.
-    for word in ["legend:", "±", "rej:", "cond:", "status:", "datum:"] {
+    for word in [
+        "legend:", "±", "rej:", "cond:", "status:", "datum:", "anchor:",
+    ] {
         assert!(text.contains(word), "{word} missing: {text}");
     }
     // A pipe is no terminal: no progress and no escape codes on stderr.
@@ -241,6 +243,13 @@ fn truth_adds_error_and_error_over_sigma() {
         truth.to_str().unwrap(),
     ]);
     let text = String::from_utf8(out.stdout).unwrap();
+    // What each absolute estimate rests on: the master's GPS calibration, E through a
+    // chain of at least two links.
+    let e_row = text.lines().find(|l| l.starts_with("E ")).unwrap();
+    assert!(
+        e_row.contains("anchor=A (") && e_row.contains(" links"),
+        "{e_row}"
+    );
     let block = text
         .split("against the truth\n")
         .nth(1)

@@ -348,7 +348,9 @@ legend: value ± one standard deviation (edge units: m, degrees); pairs: inlier 
   insufficient_data (too few pairs, or no registered neighbour) | held (the master's
   last calibration kept while references are missing) | uncalibrated (master without
   GPS/ADS-B: no values). datum: absolute (anchored on GPS/ADS-B) or relative (against
-  the uncalibrated master's unknown bias).
+  the uncalibrated master's unknown bias). anchor: the radar calibrated on GPS/ADS-B
+  the datum rests on, with the links from it and how many such radars it rests on in
+  all (an anchor calibrated with its neighbours; every one of its part in joint mode).
 ";
 
 /// A person's view of a solution, with the truth when it is known.
@@ -456,6 +458,23 @@ fn row(e: &RadarEstimate) -> String {
             "  by_association={}/{} ({} ambiguous rejected)",
             a.gated_pairs, total, a.ambiguous_rejected
         );
+    }
+    match (&e.anchor, e.anchors) {
+        (None, 0) => {}
+        (None, n) => line += &format!("  anchors={n}"),
+        (Some(a), n) => {
+            line += &format!("  anchor={a}");
+            let mut more = Vec::new();
+            if let Some(l) = e.chain_links.filter(|&l| l > 0) {
+                more.push(format!("{l} link{}", if l == 1 { "" } else { "s" }));
+            }
+            if n > 1 {
+                more.push(format!("{n} anchors"));
+            }
+            if !more.is_empty() {
+                line += &format!(" ({})", more.join(", "));
+            }
+        }
     }
     line
 }
