@@ -640,99 +640,196 @@ fn speed(config_path: &str, dir: &str, mode: Mode, runs: u64) {
     }
 }
 
-/// A continental network (`[simulation.grid]`), Monte Carlo: each run a new network
-/// (sites, biases, traffic: the seed changes them all), registered in `mode`, every
-/// accepted absolute estimate against the truth. Prints one table row.
-fn continental(
-    path: &str,
-    runs: u64,
+/// What `evidence continental` varies: the scenario file and its overrides.
+struct ContinentalArgs {
+    path: String,
     mode: Mode,
-    anchors: Option<&str>,
+    anchors: Option<String>,
     anchor_neighbours: Option<i64>,
-    grid: &[(&str, Option<f64>)],
-) {
+    grid: Vec<(&'static str, Option<f64>)>,
+}
+
+impl ContinentalArgs {
+    fn from_command_line() -> ContinentalArgs {
+        let args: Vec<String> = std::env::args().collect();
+        let value = |flag: &str| {
+            args.iter()
+                .position(|a| a == flag)
+                .and_then(|i| args.get(i + 1))
+                .cloned()
+        };
+        let number = |flag: &str| value(flag).and_then(|v| v.parse::<f64>().ok());
+        ContinentalArgs {
+            path: value("--scenario")
+                .unwrap_or_else(|| "config/scenarios/continental-25.toml".into()),
+            mode: if args.iter().any(|a| a == "--joint") {
+                Mode::Joint
+            } else {
+                Mode::Sequential
+            },
+            anchors: value("--anchors"),
+            anchor_neighbours: number("--anchor-neighbours").map(|k| k as i64),
+            grid: vec![
+                ("rows", number("--rows")),
+                ("cols", number("--cols")),
+                ("adsb_share", number("--adsb")),
+                ("aircraft_per_radar", number("--aircraft")),
+            ],
+        }
+    }
+
+    /// The scenario with the overrides, its grid's column count and ADS-B share.
+    fn scenario(&self) -> (toml::Table, usize, f64) {
+        let text = std::fs::read_to_string(&self.path).expect("scenario file");
+        let mut table: toml::Table = text.parse().expect("scenario TOML");
+        let sim = table["simulation"].as_table_mut().expect("[simulation]");
+        let g = sim["grid"].as_table_mut().expect("[simulation.grid]");
+        for (key, value) in &self.grid {
+            if let Some(v) = value {
+                let v = match *key {
+                    "rows" | "cols" => toml::Value::Integer(*v as i64),
+                    _ => toml::Value::Float(*v),
+                };
+                g.insert(key.to_string(), v);
+            }
+        }
+        let cols = g["cols"].as_integer().unwrap() as usize;
+        let adsb = g["adsb_share"].as_float().unwrap();
+        let registration = table
+            .entry("registration")
+            .or_insert_with(|| toml::Value::Table(Default::default()))
+            .as_table_mut()
+            .expect("[registration]");
+        if let Some(a) = &self.anchors {
+            registration.insert("anchors".into(), a.as_str().into());
+        }
+        if let Some(k) = self.anchor_neighbours {
+            registration.insert("anchor_neighbours".into(), k.into());
+        }
+        (table, cols, adsb)
+    }
+}
+
+/// One continental run's figures, as its own process reports them.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct RunFigures {
+    plots: usize,
+    seconds: f64,
+    /// Resident memory with the observations held, and its peak while registering.
+    held_bytes: u64,
+    peak_bytes: u64,
+    radars: usize,
+    accepted: usize,
+    relative: usize,
+    /// (estimate − truth)/σ of every parameter of the accepted absolute estimates.
+    z: Vec<f64>,
+    sites: Vec<RingSite>,
+}
+
+/// An accepted absolute estimate's site error and its ring: the Chebyshev distance in
+/// the grid from the master G0.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct RingSite {
+    ring: usize,
+    error_m: f64,
+}
+
+/// Run `run` (seed 1000 + run) of `evidence continental`, in this process: simulate,
+/// keep only the observations, register them.
+fn continental_run(args: &ContinentalArgs, run: u64) -> RunFigures {
     use gridlock::domain::Datum;
     use gridlock::registration::{initial_priors, register_network};
-    let text = std::fs::read_to_string(path).expect("scenario file");
-    let mut table: toml::Table = text.parse().expect("scenario TOML");
-    let sim = table["simulation"].as_table_mut().expect("[simulation]");
-    let g = sim["grid"].as_table_mut().expect("[simulation.grid]");
-    for (key, value) in grid {
-        if let Some(v) = value {
-            let v = match *key {
-                "rows" | "cols" => toml::Value::Integer(*v as i64),
-                _ => toml::Value::Float(*v),
-            };
-            g.insert(key.to_string(), v);
-        }
-    }
-    let cols = g["cols"].as_integer().unwrap() as usize;
-    let adsb = g["adsb_share"].as_float().unwrap();
-    let registration = table
-        .entry("registration")
-        .or_insert_with(|| toml::Value::Table(Default::default()))
+    let (mut table, cols, _) = args.scenario();
+    table["simulation"]
         .as_table_mut()
-        .expect("[registration]");
-    if let Some(a) = anchors {
-        registration.insert("anchors".into(), a.into());
+        .unwrap()
+        .insert("seed".into(), toml::Value::Integer(1000 + run as i64));
+    let s = Scenario::parse(&toml::to_string(&table).unwrap(), &args.path, None).expect("scenario");
+    let out = s.run();
+    let plots = out.plots.len();
+    let obs = out.observations(&s.config);
+    // Only the observations are registered: the simulator's lists go first.
+    drop(out.plots);
+    drop(out.references);
+    let held_bytes = memory().0;
+    reset_peak();
+    let started = std::time::Instant::now();
+    let solution = register_network(&s.config, &obs, args.mode, None, &initial_priors(&s.config));
+    let seconds = started.elapsed().as_secs_f64();
+    let peak_bytes = memory().1;
+    let mut figures = RunFigures {
+        plots,
+        seconds,
+        held_bytes,
+        peak_bytes,
+        radars: 0,
+        accepted: 0,
+        relative: 0,
+        z: Vec::new(),
+        sites: Vec::new(),
+    };
+    for (i, e) in solution.estimates.iter().enumerate() {
+        figures.radars += 1;
+        if e.status != Status::Accepted {
+            continue;
+        }
+        figures.accepted += 1;
+        if e.datum != Some(Datum::Absolute) {
+            figures.relative += 1;
+            continue;
+        }
+        let errors = out.truth.compare(e);
+        figures.z.extend(errors.iter().map(|x| x.normalized()));
+        let of = |p: Param| {
+            errors
+                .iter()
+                .find(|x| x.param == p)
+                .map_or(0.0, |x| x.error())
+        };
+        figures.sites.push(RingSite {
+            ring: (i / cols).max(i % cols),
+            error_m: of(Param::SiteEast).hypot(of(Param::SiteNorth)),
+        });
     }
-    if let Some(k) = anchor_neighbours {
-        registration.insert("anchor_neighbours".into(), k.into());
-    }
-    let anchors = anchors.unwrap_or("every");
+    figures
+}
+
+/// A continental network (`[simulation.grid]`), Monte Carlo: each run a new network
+/// (sites, biases, traffic: the seed changes them all), registered in `mode`, every
+/// accepted absolute estimate against the truth. Prints one table row. Each run is a
+/// child process of its own (this program's `continental-run`), so that its memory
+/// figures are its own, not what an earlier run freed and the allocator kept.
+fn continental(args: &ContinentalArgs, runs: u64) {
+    let (_, _, adsb) = args.scenario();
+    let forwarded: Vec<String> = std::env::args().skip(2).collect();
     let mut z_all = Vec::new();
     let mut run_rms = Vec::new();
-    // Site error (m) by ring: the Chebyshev distance in the grid from the master G0.
     let mut site_by_ring: std::collections::BTreeMap<usize, Vec<f64>> = Default::default();
     let (mut plots, mut seconds, mut radars, mut accepted, mut relative) = (0, 0.0, 0, 0, 0);
-    // Resident memory with the observations held, and its peak while registering them.
     let (mut held, mut peak) = (0u64, 0u64);
     for run in 0..runs {
-        table["simulation"]
-            .as_table_mut()
-            .unwrap()
-            .insert("seed".into(), toml::Value::Integer(1000 + run as i64));
-        let s = Scenario::parse(&toml::to_string(&table).unwrap(), path, None).expect("scenario");
-        let out = s.run();
-        plots += out.plots.len();
-        let obs = out.observations(&s.config);
-        // Only the observations are registered: the simulator's lists go first.
-        drop(out.plots);
-        drop(out.references);
-        held = held.max(memory().0);
-        reset_peak();
-        let started = std::time::Instant::now();
-        let solution = register_network(&s.config, &obs, mode, None, &initial_priors(&s.config));
-        seconds += started.elapsed().as_secs_f64();
-        peak = peak.max(memory().1);
-        let mut z_run = Vec::new();
-        for (i, e) in solution.estimates.iter().enumerate() {
-            radars += 1;
-            if e.status != Status::Accepted {
-                continue;
-            }
-            accepted += 1;
-            if e.datum != Some(Datum::Absolute) {
-                relative += 1;
-                continue;
-            }
-            let errors = out.truth.compare(e);
-            z_run.extend(errors.iter().map(|x| x.normalized()));
-            let of = |p: Param| {
-                errors
-                    .iter()
-                    .find(|x| x.param == p)
-                    .map_or(0.0, |x| x.error())
-            };
-            let ring = (i / cols).max(i % cols);
-            site_by_ring
-                .entry(ring)
-                .or_default()
-                .push(of(Param::SiteEast).hypot(of(Param::SiteNorth)));
+        let output = std::process::Command::new(std::env::current_exe().expect("own path"))
+            .arg("continental-run")
+            .args(&forwarded)
+            .args(["--run", &run.to_string()])
+            .stderr(std::process::Stdio::inherit())
+            .output()
+            .expect("continental-run");
+        assert!(output.status.success(), "continental-run {run} failed");
+        let f: RunFigures = serde_json::from_slice(&output.stdout).expect("run figures");
+        plots += f.plots;
+        seconds += f.seconds;
+        held = held.max(f.held_bytes);
+        peak = peak.max(f.peak_bytes);
+        radars += f.radars;
+        accepted += f.accepted;
+        relative += f.relative;
+        for s in f.sites {
+            site_by_ring.entry(s.ring).or_default().push(s.error_m);
         }
-        let rms = (z_run.iter().map(|z| z * z).sum::<f64>() / z_run.len().max(1) as f64).sqrt();
+        let rms = (f.z.iter().map(|z| z * z).sum::<f64>() / f.z.len().max(1) as f64).sqrt();
         run_rms.push(rms);
-        z_all.extend(z_run);
+        z_all.extend(f.z);
     }
     let rms = (z_all.iter().map(|z| z * z).sum::<f64>() / z_all.len().max(1) as f64).sqrt();
     let beyond = z_all.iter().filter(|z| z.abs() > 3.5).count();
@@ -757,12 +854,15 @@ fn continental(
     let all = median(&all);
     println!(
         "| {} | {}{} | {:.0} % | {runs} | {:.2} M | {:.2} s | {:.2} GiB ({:.2} GiB held) | {accepted}/{radars} ({relative} relative) | {rms:.2} ({lo:.2}–{hi:.2}) | {beyond}/{} ({:.2} %) | {all:.1} | {near:.1} | {far} |",
-        radars / runs as usize,
-        match mode {
+        radars / runs.max(1) as usize,
+        match args.mode {
             Mode::Sequential => "sequential",
             Mode::Joint => "joint",
         },
-        match (anchors, anchor_neighbours) {
+        match (
+            args.anchors.as_deref().unwrap_or("every"),
+            args.anchor_neighbours
+        ) {
             ("every", None) => String::new(),
             ("every", Some(k)) => format!(", anchor neighbours {k}"),
             (a, _) => format!(", anchors {a}"),
@@ -834,39 +934,23 @@ fn main() {
             speed(&value("--config"), &value("--data"), mode, runs_arg(3))
         }
         Some("continental") => {
-            let args: Vec<String> = std::env::args().collect();
-            let value = |flag: &str| {
-                args.iter()
-                    .position(|a| a == flag)
-                    .and_then(|i| args.get(i + 1))
-                    .cloned()
-            };
-            let number = |flag: &str| value(flag).and_then(|v| v.parse::<f64>().ok());
-            if args.iter().any(|a| a == "--header") {
+            if std::env::args().any(|a| a == "--header") {
                 println!(
                     "| radars | mode | ADS-B | runs | plots | time | peak RSS while registering (held before) | accepted | RMS z (per run) | beyond 3.5σ | site error all, m | site error ring 1, m | site error rings ≥ 8, m |"
                 );
                 println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
             }
-            let mode = if args.iter().any(|a| a == "--joint") {
-                Mode::Joint
-            } else {
-                Mode::Sequential
-            };
-            continental(
-                &value("--scenario")
-                    .unwrap_or_else(|| "config/scenarios/continental-25.toml".into()),
-                runs_arg(10),
-                mode,
-                value("--anchors").as_deref(),
-                number("--anchor-neighbours").map(|k| k as i64),
-                &[
-                    ("rows", number("--rows")),
-                    ("cols", number("--cols")),
-                    ("adsb_share", number("--adsb")),
-                    ("aircraft_per_radar", number("--aircraft")),
-                ],
-            )
+            continental(&ContinentalArgs::from_command_line(), runs_arg(10))
+        }
+        // One run of `continental`, its figures as JSON on stdout.
+        Some("continental-run") => {
+            let run = std::env::args()
+                .skip_while(|a| a != "--run")
+                .nth(1)
+                .and_then(|v| v.parse().ok())
+                .expect("--run N");
+            let figures = continental_run(&ContinentalArgs::from_command_line(), run);
+            println!("{}", serde_json::to_string(&figures).expect("figures"));
         }
         Some("changes") => {
             let number = |flag: &str, default: f64| {

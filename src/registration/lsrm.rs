@@ -201,6 +201,63 @@ struct LinkPairs {
     fixed: Vec<Option<FixedPair>>,
 }
 
+/// One pass over a link evaluated in full (see [`Problem::full_link`]).
+struct FullPass<'p, 'a> {
+    problem: &'p Problem<'a>,
+    li: usize,
+    params: &'p [BiasVector],
+    lp: &'p LinkPairs,
+    located: &'p [RadarLocated],
+    stage: Stage,
+    keep: Option<&'p [bool]>,
+}
+
+impl FullPass<'_, '_> {
+    /// Sums the pairs over the `K` block columns `columns` (ascending), then puts the
+    /// sums in their places of the link's 12×12 block.
+    fn run<const K: usize>(&self, columns: &[usize]) -> LinkSum {
+        let problem = self.problem;
+        let cols: [usize; K] = std::array::from_fn(|i| columns[i]);
+        let ctx = problem.link_context(self.li, self.params);
+        let gate_chi2 = problem.reg().gate_chi2;
+        let mut sum = LinkSum::new(self.lp.pairs.len());
+        for (pi, pair) in self.lp.pairs.iter().enumerate() {
+            let dropped = self.keep.is_some_and(|k| !k[pi]);
+            sum.stats.rejected += usize::from(dropped);
+            let Some(pe) = problem.eval_pair::<false>(
+                &ctx,
+                self.params,
+                self.located,
+                pair,
+                self.lp.proj.get(pi),
+            ) else {
+                continue;
+            };
+            let inlier = pe.d2 <= gate_chi2;
+            sum.inliers[pi] = inlier;
+            let Some(role) = Role::of(!dropped, inlier, self.keep.is_some()) else {
+                continue;
+            };
+            let r2 = pe.r.norm_squared();
+            if role.kept {
+                sum.count(pair.gated, r2, pe.d2);
+            }
+            let robust = sum
+                .weigh(role, self.stage, pe.d2, r2, problem.weighting)
+                .powi(2);
+            let w = match (self.stage, problem.weighting) {
+                (Stage::Plain, Weighting::Unweighted) => Matrix2::identity(),
+                _ => pe.s_inv * robust,
+            };
+            let j = SMatrix::<f64, 2, K>::from_fn(|r, c| pe.j[(r, cols[c])]);
+            let wj = w * j;
+            sum.add::<K>(role, &(j.transpose() * wj), &(wj.transpose() * pe.r));
+        }
+        sum.spread(&cols);
+        sum
+    }
+}
+
 /// A pair against a reference that does not move during the adjustment, reduced to what
 /// one pass needs, side by side in memory: the subject plot's measurement with its
 /// azimuth's sine and cosine (a pass rotates them by the azimuth bias instead of calling
@@ -329,6 +386,25 @@ impl LinkSum {
             block += a * role.moved;
             let mut rows = self.moved.g.fixed_rows_mut::<K>(0);
             rows += g * role.moved;
+        }
+    }
+
+    /// Moves sums made over the first `columns.len()` rows and columns to the block's
+    /// `columns`.
+    fn spread(&mut self, columns: &[usize]) {
+        for (a, g) in [
+            (&mut self.a, &mut self.g),
+            (&mut self.moved.a, &mut self.moved.g),
+        ] {
+            let (compact_a, compact_g) = (*a, *g);
+            *a = Matrix12::zeros();
+            *g = Vector12::zeros();
+            for (i, &ci) in columns.iter().enumerate() {
+                g[ci] = compact_g[i];
+                for (j, &cj) in columns.iter().enumerate() {
+                    a[(ci, cj)] = compact_a[(i, j)];
+                }
+            }
         }
     }
 
@@ -885,8 +961,9 @@ impl<'a> Problem<'a> {
     }
 
     /// Residual, covariance and Jacobian of one pair; `None` when a plot of it cannot be
-    /// located or its covariance is singular.
-    fn eval_pair(
+    /// located or its covariance is singular. The noise partials (`a_s`, `a_r0`, `a_r1`)
+    /// only with `NOISE`: a pass does not need them (zero otherwise).
+    fn eval_pair<const NOISE: bool>(
         &self,
         ctx: &LinkContext,
         params: &[BiasVector],
@@ -908,6 +985,9 @@ impl<'a> Problem<'a> {
         let plane = Plane(proj);
         // Reference side: position, covariance and Jacobian at the subject's instant.
         let noise_partials = |l: &Located, gain: f64| {
+            if !NOISE {
+                return Matrix2::zeros();
+            }
             let mut d = nalgebra::Matrix3x2::zeros();
             d.set_column(0, &(l.d_range / gain));
             d.set_column(1, &l.d_azimuth);
@@ -1067,7 +1147,10 @@ impl<'a> Problem<'a> {
         cross
     }
 
-    /// A link evaluated in full: both sides located at `params`, weights afresh.
+    /// A link evaluated in full: both sides located at `params`, weights afresh. A pass
+    /// sums only the block's columns the layout scatters (the free radars' estimated
+    /// slots: 8 of 12 for two free four-parameter radars); `both_sides` (the cross terms
+    /// with fixed radars) sums all twelve.
     #[allow(clippy::too_many_arguments)]
     fn full_link(
         &self,
@@ -1079,43 +1162,32 @@ impl<'a> Problem<'a> {
         keep: Option<&[bool]>,
         both_sides: bool,
     ) -> LinkSum {
-        let link = &self.links[li];
-        let ctx = self.link_context(li, params);
-        let gate_chi2 = self.reg().gate_chi2;
-        let mut sum = LinkSum::new(lp.pairs.len());
-        let full =
-            both_sides || matches!(link.reference, Source::Radar(r) if self.blocks[r].is_some());
-        for (pi, pair) in lp.pairs.iter().enumerate() {
-            let dropped = keep.is_some_and(|k| !k[pi]);
-            sum.stats.rejected += usize::from(dropped);
-            let Some(pe) = self.eval_pair(&ctx, params, located, pair, lp.proj.get(pi)) else {
-                continue;
-            };
-            let inlier = pe.d2 <= gate_chi2;
-            sum.inliers[pi] = inlier;
-            let Some(role) = Role::of(!dropped, inlier, keep.is_some()) else {
-                continue;
-            };
-            let r2 = pe.r.norm_squared();
-            if role.kept {
-                sum.count(pair.gated, r2, pe.d2);
-            }
-            let robust = sum.weigh(role, stage, pe.d2, r2, self.weighting).powi(2);
-            let w = match (stage, self.weighting) {
-                (Stage::Plain, Weighting::Unweighted) => Matrix2::identity(),
-                _ => pe.s_inv * robust,
-            };
-            if full {
-                let wj = w * pe.j;
-                sum.add(role, &(pe.j.transpose() * wj), &(wj.transpose() * pe.r));
-            } else {
-                // A fixed reference needs only the subject's block.
-                let js = pe.j.fixed_columns::<6>(0);
-                let wjs = w * js;
-                sum.add(role, &(js.transpose() * wjs), &(wjs.transpose() * pe.r));
-            }
+        let mut columns: Vec<usize> = if both_sides {
+            (0..12).collect()
+        } else {
+            self.layout.scatter(li).iter().map(|&(k, _)| k).collect()
+        };
+        columns.sort_unstable();
+        columns.dedup();
+        let pass = FullPass {
+            problem: self,
+            li,
+            params,
+            lp,
+            located,
+            stage,
+            keep,
+        };
+        // The sizes of the block that occur (four or five parameters a radar, one or
+        // two free sides, a time offset); any other is summed over all twelve columns.
+        match columns.len() {
+            4 => pass.run::<4>(&columns),
+            5 => pass.run::<5>(&columns),
+            6 => pass.run::<6>(&columns),
+            8 => pass.run::<8>(&columns),
+            10 => pass.run::<10>(&columns),
+            _ => pass.run::<12>(&(0..12).collect::<Vec<_>>()),
         }
-        sum
     }
 
     /// A link against a fixed reference in one fused pass per pair: locate the subject
@@ -1286,7 +1358,8 @@ impl<'a> Problem<'a> {
                 .iter()
                 .enumerate()
                 .map(|(pi, pair)| {
-                    let pe = self.eval_pair(&ctx, params, located, pair, lp.proj.get(pi))?;
+                    let pe =
+                        self.eval_pair::<false>(&ctx, params, located, pair, lp.proj.get(pi))?;
                     FixedPair::new(&samples[pair.s()], &pe)
                 })
                 .collect();
@@ -1531,7 +1604,8 @@ impl<'a> Problem<'a> {
             fixed: Vec::new(),
         };
         for (pi, pair) in lp.pairs.iter().enumerate() {
-            if let Some(pe) = self.eval_pair(&ctx, params, &located, pair, lp.proj.get(pi)) {
+            if let Some(pe) = self.eval_pair::<true>(&ctx, params, &located, pair, lp.proj.get(pi))
+            {
                 on(pair, &pe);
             }
         }
@@ -1677,7 +1751,8 @@ impl<'a> Problem<'a> {
                     continue;
                 }
                 let pair = &lp.pairs[pi];
-                let Some(pe) = self.eval_pair(&ctx, at.params, at.located, pair, lp.proj.get(pi))
+                let Some(pe) =
+                    self.eval_pair::<true>(&ctx, at.params, at.located, pair, lp.proj.get(pi))
                 else {
                     continue;
                 };
@@ -1837,7 +1912,8 @@ impl<'a> Problem<'a> {
                     link_stats.rejected += 1;
                     continue;
                 }
-                let Some(pe) = self.eval_pair(&ctx, at.params, at.located, pair, lp.proj.get(pi))
+                let Some(pe) =
+                    self.eval_pair::<true>(&ctx, at.params, at.located, pair, lp.proj.get(pi))
                 else {
                     continue;
                 };
