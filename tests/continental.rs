@@ -68,6 +68,15 @@ fn every_radar_with_reference_pairs_is_anchored_on_them_in_both_modes() {
         // Calibrated on its references together with anchored neighbours (at most
         // `anchor_neighbours`, 2 by default), each resting on its own.
         assert!((2..=3).contains(&e.anchors), "{}: {}", e.radar, e.anchors);
+        // It names them: other anchored radars, each once.
+        assert_eq!(e.anchor_neighbours.len() + 1, e.anchors, "{}", e.radar);
+        for n in &e.anchor_neighbours {
+            assert_ne!(n, &e.radar);
+            assert!(anchored.iter().any(|a| &a.radar == n), "{}: {n}", e.radar);
+        }
+        let mut distinct = e.anchor_neighbours.clone();
+        distinct.dedup();
+        assert_eq!(distinct.len(), e.anchor_neighbours.len());
         assert_eq!(e.chain_links, Some(0));
     }
     let joint = solve(&s, &out, Mode::Joint);
@@ -75,6 +84,7 @@ fn every_radar_with_reference_pairs_is_anchored_on_them_in_both_modes() {
     for e in &joint {
         // One connected network, every radar's reference pairs in the one adjustment.
         assert_eq!(e.anchors, 12, "{}", e.radar);
+        assert!(e.anchor_neighbours.is_empty(), "{}", e.radar);
         assert_eq!(e.anchor.as_deref(), Some(e.radar.as_str()));
         assert_eq!(e.chain_links, None);
     }
@@ -96,6 +106,7 @@ fn neighbours_add_their_information_to_an_anchor() {
     for (t, a) in together.iter().zip(&alone) {
         assert_eq!(a.reference.as_deref(), Some("reference"), "{}", a.radar);
         assert_eq!((a.anchors, a.chain_links), (1, Some(0)), "{}", a.radar);
+        assert!(a.anchor_neighbours.is_empty(), "{}", a.radar);
         assert!(t.anchors >= 2, "{}: {}", t.radar, t.anchors);
         let site = |e: &RadarEstimate| {
             e.sigma
@@ -139,6 +150,13 @@ fn a_master_without_reference_pairs_is_chained_from_an_anchored_radar() {
         assert_ne!(m.anchor.as_deref(), Some(m.radar.as_str()), "{mode:?}");
         if mode == Mode::Sequential {
             assert!(m.chain_links >= Some(1), "{:?}", m.chain_links);
+            // It carries its anchor's neighbours, as its anchor names them.
+            let anchor = estimates
+                .iter()
+                .find(|e| Some(e.radar.as_str()) == m.anchor.as_deref())
+                .expect("its anchor is in the network");
+            assert_eq!(m.anchor_neighbours, anchor.anchor_neighbours);
+            assert_eq!(m.anchors, anchor.anchors);
         } else {
             assert!(m.anchors >= 1);
         }

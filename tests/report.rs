@@ -146,10 +146,22 @@ async fn the_report_of_a_service_database_shows_the_apis_figures() {
         }
         assert!(row.contains(&format!(">{}</td>", b["run_id"])), "{row}");
         // The datum says what it rests on, as the API does.
+        let neighbours: Vec<&str> = b["anchor_neighbours"]
+            .as_array()
+            .unwrap_or_else(|| panic!("{radar}: no anchor_neighbours list: {b}"))
+            .iter()
+            .map(|n| n.as_str().unwrap())
+            .collect();
+        let with = if neighbours.is_empty() {
+            String::new()
+        } else {
+            format!(" with {}", neighbours.join(", "))
+        };
+        let anchor = b["anchor"].as_str().unwrap_or_default();
         let rests = match b["chain_links"].as_u64() {
-            Some(0) => "absolute (own GPS/ADS-B)".to_string(),
-            Some(1) => format!("absolute via {}, 1 link", b["anchor"].as_str().unwrap()),
-            Some(n) => format!("absolute via {}, {n} links", b["anchor"].as_str().unwrap()),
+            Some(0) => format!("absolute (own GPS/ADS-B{with})"),
+            Some(1) => format!("absolute via {anchor}{with}, 1 link"),
+            Some(n) => format!("absolute via {anchor}{with}, {n} links"),
             None => panic!("{radar}: sequential estimates have chain_links: {b}"),
         };
         assert!(

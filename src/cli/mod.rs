@@ -349,8 +349,9 @@ legend: value ± one standard deviation (edge units: m, degrees); pairs: inlier 
   last calibration kept while references are missing) | uncalibrated (master without
   GPS/ADS-B: no values). datum: absolute (anchored on GPS/ADS-B) or relative (against
   the uncalibrated master's unknown bias). anchor: the radar calibrated on GPS/ADS-B
-  the datum rests on, with the links from it and how many such radars it rests on in
-  all (an anchor calibrated with its neighbours; every one of its part in joint mode).
+  the datum rests on, `with` the anchored neighbours it was calibrated with together,
+  the links from it and how many such radars it rests on in all (every one of its part
+  in joint mode).
 ";
 
 /// A person's view of a solution, with the truth when it is known.
@@ -464,6 +465,9 @@ fn row(e: &RadarEstimate) -> String {
         (None, n) => line += &format!("  anchors={n}"),
         (Some(a), n) => {
             line += &format!("  anchor={a}");
+            if !e.anchor_neighbours.is_empty() {
+                line += &format!(" with {}", e.anchor_neighbours.join(","));
+            }
             let mut more = Vec::new();
             if let Some(l) = e.chain_links.filter(|&l| l > 0) {
                 more.push(format!("{l} link{}", if l == 1 { "" } else { "s" }));

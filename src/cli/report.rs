@@ -220,10 +220,15 @@ fn rests_on(e: &StoredEstimate) -> String {
     if let Some(run) = e.held_from_run {
         return format!(" (held from run #{run})");
     }
+    let with = if e.anchor_neighbours.is_empty() {
+        String::new()
+    } else {
+        format!(" with {}", e.anchor_neighbours.join(", "))
+    };
     match (e.chain_links, &e.anchor) {
-        (Some(0), _) => " (own GPS/ADS-B)".into(),
-        (Some(1), Some(a)) => format!(" via {a}, 1 link"),
-        (Some(links), Some(a)) => format!(" via {a}, {links} links"),
+        (Some(0), _) => format!(" (own GPS/ADS-B{with})"),
+        (Some(1), Some(a)) => format!(" via {a}{with}, 1 link"),
+        (Some(links), Some(a)) => format!(" via {a}{with}, {links} links"),
         _ if e.anchors > 0 => format!(" ({} anchors)", e.anchors),
         _ => String::new(),
     }

@@ -148,6 +148,11 @@ pub struct RadarEstimate {
     /// together with its own references (`anchor` is that start); in joint mode every
     /// one of its connected part; 0 in the relative datum.
     pub anchors: usize,
+    /// Sequential mode: the anchored neighbours `anchor` was calibrated with, together
+    /// with its own references (their links' pairs are in the anchor's own `pairs`,
+    /// `residual_rms_m` and `chi2_per_dof`); chained estimates name their anchor's.
+    /// Empty otherwise.
+    pub anchor_neighbours: Vec<String>,
     /// Sequential mode: links between the radar and its anchor (0 for the anchor itself);
     /// `null` in joint mode and without an anchor.
     pub chain_links: Option<usize>,
@@ -215,6 +220,7 @@ impl RadarEstimate {
             association: None,
             anchor: None,
             anchors: 0,
+            anchor_neighbours: Vec::new(),
             chain_links: None,
             bias: BiasVector::zeros(),
             bias_covariance: BiasCovariance::zeros(),
@@ -231,21 +237,20 @@ impl RadarEstimate {
             Datum::Absolute,
         );
         est.held_from_run = Some(held.run_id);
-        est.anchored_on(config, radar, 1, Some(0));
+        est.anchored_on(config, &ChainAnchor::at(radar, Vec::new()));
         est
     }
 
     /// Records what the estimate's datum rests on (see [`RadarEstimate::anchor`]).
-    fn anchored_on(
-        &mut self,
-        config: &Config,
-        anchor: usize,
-        anchors: usize,
-        links: Option<usize>,
-    ) {
-        self.anchor = Some(config.radars[anchor].id.clone());
-        self.anchors = anchors;
-        self.chain_links = links;
+    fn anchored_on(&mut self, config: &Config, anchor: &ChainAnchor) {
+        self.anchor = Some(config.radars[anchor.radar].id.clone());
+        self.anchors = 1 + anchor.neighbours.len();
+        self.anchor_neighbours = anchor
+            .neighbours
+            .iter()
+            .map(|&r| config.radars[r].id.clone())
+            .collect();
+        self.chain_links = Some(anchor.links);
     }
 
     /// Fills the values of the estimated parameters from a bias and its covariance in
@@ -575,16 +580,46 @@ struct Registered {
     anchor: Option<ChainAnchor>,
 }
 
+impl Registered {
+    /// A radar calibrated on GPS/ADS-B (with `neighbours`, anchored radars calibrated
+    /// together with it): an absolute chain start.
+    fn anchor(
+        bias: BiasVector,
+        covariance: BiasCovariance,
+        sensitivity: Option<PlotSensitivity>,
+        anchor: ChainAnchor,
+    ) -> Registered {
+        Registered {
+            bias,
+            covariance,
+            sensitivity,
+            datum: Datum::Absolute,
+            anchor: Some(anchor),
+        }
+    }
+}
+
 /// The start of a registered radar's chain.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 struct ChainAnchor {
     /// The radar calibrated on GPS/ADS-B the chain starts from.
     radar: usize,
     /// Links between it and the registered radar.
     links: usize,
-    /// Radars calibrated on GPS/ADS-B the estimate rests on: the start and, for an
-    /// anchor calibrated with its anchored neighbours, those too.
-    anchors: usize,
+    /// The anchored neighbours the start was calibrated with, together with its own
+    /// references.
+    neighbours: Vec<usize>,
+}
+
+impl ChainAnchor {
+    /// The start itself.
+    fn at(radar: usize, neighbours: Vec<usize>) -> ChainAnchor {
+        ChainAnchor {
+            radar,
+            links: 0,
+            neighbours,
+        }
+    }
 }
 
 /// The noise estimate's input: the residuals between each registered radar and its
@@ -833,18 +868,9 @@ fn sequential(
     ) in anchors.iter().zip(results)
     {
         if est.status == Status::Accepted {
-            est.anchored_on(config, s, 1, Some(0));
-            fixed[s] = Registered {
-                bias: est.bias,
-                covariance: est.bias_covariance,
-                sensitivity,
-                datum: Datum::Absolute,
-                anchor: Some(ChainAnchor {
-                    radar: s,
-                    links: 0,
-                    anchors: 1,
-                }),
-            };
+            let anchor = ChainAnchor::at(s, Vec::new());
+            est.anchored_on(config, &anchor);
+            fixed[s] = Registered::anchor(est.bias, est.bias_covariance, sensitivity, anchor);
             registered[s] = true;
         }
         estimates[s] = Some(est);
@@ -855,17 +881,8 @@ fn sequential(
     if !registered[master] {
         match held {
             Some(h) => {
-                fixed[master] = Registered {
-                    bias: h.bias,
-                    covariance: h.covariance,
-                    sensitivity: None,
-                    datum: Datum::Absolute,
-                    anchor: Some(ChainAnchor {
-                        radar: master,
-                        links: 0,
-                        anchors: 1,
-                    }),
-                };
+                let anchor = ChainAnchor::at(master, Vec::new());
+                fixed[master] = Registered::anchor(h.bias, h.covariance, None, anchor);
                 estimates[master].get_or_insert_with(|| RadarEstimate::held(config, master, h));
                 registered[master] = true;
             }
@@ -958,12 +975,12 @@ fn sequential(
             }
         };
         if est.status == Status::Accepted {
-            let anchor = fixed[r].anchor.map(|a| ChainAnchor {
+            let anchor = fixed[r].anchor.as_ref().map(|a| ChainAnchor {
                 links: a.links + 1,
-                ..a
+                ..a.clone()
             });
-            if let Some(a) = anchor {
-                est.anchored_on(config, a.radar, a.anchors, Some(a.links));
+            if let Some(a) = &anchor {
+                est.anchored_on(config, a);
             }
             fixed[s] = Registered {
                 bias: est.bias,
@@ -1019,7 +1036,7 @@ fn together(
 ) {
     let min = config.registration.min_pairs;
     let anchored: Vec<usize> = (0..fixed.len())
-        .filter(|&s| fixed[s].anchor.is_some_and(|a| a.radar == s))
+        .filter(|&s| fixed[s].anchor.as_ref().is_some_and(|a| a.radar == s))
         .collect();
     let plan: Vec<(usize, Vec<Source>)> = anchored
         .iter()
@@ -1087,19 +1104,16 @@ fn together(
         if est.status != Status::Accepted {
             continue;
         }
-        let anchors = sources.len();
-        est.anchored_on(config, *s, anchors, Some(0));
-        fixed[*s] = Registered {
-            bias: est.bias,
-            covariance: est.bias_covariance,
-            sensitivity,
-            datum: Datum::Absolute,
-            anchor: Some(ChainAnchor {
-                radar: *s,
-                links: 0,
-                anchors,
-            }),
-        };
+        let neighbours = sources
+            .iter()
+            .filter_map(|source| match *source {
+                Source::Radar(r) => Some(r),
+                Source::Reference => None,
+            })
+            .collect();
+        let anchor = ChainAnchor::at(*s, neighbours);
+        est.anchored_on(config, &anchor);
+        fixed[*s] = Registered::anchor(est.bias, est.bias_covariance, sensitivity, anchor);
         estimates[*s] = Some(est);
     }
 }
@@ -1262,7 +1276,8 @@ fn joint(
                 est.anchors = anchors_of_part[parts[r]];
                 est.anchor = referenced[r].then(|| config.radars[r].id.clone());
             } else if hold.is_some() {
-                est.anchored_on(config, master, 1, None);
+                est.anchored_on(config, &ChainAnchor::at(master, Vec::new()));
+                est.chain_links = None;
             }
             let condition = outcome.condition[r];
             fill_figures(&mut est, &outcome, &mine, condition);

@@ -598,7 +598,10 @@ fn plane_to_common(s: &Scenario, east_m: f64, north_m: f64, height_m: f64) -> Ve
 
 /// When scan `k` sees the target: the beam (at azimuth 0 at `scan0`) passes the target's
 /// true azimuth once per scan; a few fixed-point steps follow the target's motion. In
-/// synchronous mode the instant is the scan start itself.
+/// synchronous mode the instant is the scan start itself. `None` as well when the first
+/// step finds the target more than `out_of_reach_m` away: it cannot be in coverage at
+/// the hit (what makes a continental network's simulation fast: most targets are far
+/// from most radars).
 #[allow(clippy::too_many_arguments)]
 fn hit_time(
     s: &Scenario,
@@ -609,6 +612,7 @@ fn hit_time(
     phase: f64,
     t_start: f64,
     k: i64,
+    out_of_reach_m: f64,
 ) -> Option<(f64, Vector3<f64>, f64)> {
     if s.simulation.synchronous_period_s.is_some() {
         let t = t_start + k as f64 * period;
@@ -616,9 +620,12 @@ fn hit_time(
     }
     let scan0 = t_start + k as f64 * period - phase / TAU * period;
     let mut t = scan0 + period / 2.0;
-    for _ in 0..4 {
+    for step in 0..4 {
         let (p, _) = target.at(s, t)?;
-        let (_, az) = site.observe(site_offset.0, site_offset.1, &p);
+        let (range, az) = site.observe(site_offset.0, site_offset.1, &p);
+        if step == 0 && range > out_of_reach_m {
+            return None;
+        }
         t = scan0 + az / TAU * period;
     }
     target.at(s, t).map(|(p, h)| (t, p, h))
@@ -686,7 +693,23 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
         let azimuth_sigma_rad = sr
             .azimuth_sigma_deg
             .map_or(rc.azimuth_sigma_rad, f64::to_radians);
+        // How far the site moves with the bias changes, at most.
+        let site_moves_m: f64 = changes
+            .iter()
+            .map(|(_, by)| by[Param::SiteEast.slot()].abs() + by[Param::SiteNorth.slot()].abs())
+            .sum();
         for (ti, target) in targets.iter().enumerate() {
+            // The hit is within a period of the first step's instant: a target farther
+            // than the coverage plus what it flies in a period (and the site moves) is
+            // out of coverage then too. The plane-to-ellipsoid mapping stretches the
+            // east/north metres by less than two; a replayed trajectory has no bound.
+            let out_of_reach_m = match (&target.mover, s.config.frame) {
+                (Mover::Kinematic(spec), frame) => {
+                    let stretch = if frame == Frame::Flat { 1.0 } else { 2.0 };
+                    sr.coverage_m + stretch * spec.speed_mps.abs() * period + site_moves_m + 1.0
+                }
+                (Mover::Replay(_), _) => f64::INFINITY,
+            };
             let first = ((target.span.0 - t_start) / period).floor() as i64 - 1;
             let last = ((target.span.1 - t_start) / period).ceil() as i64 + 1;
             for k in first.max(0)..=last {
@@ -699,6 +722,7 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
                     phase,
                     t_start,
                     k,
+                    out_of_reach_m,
                 ) else {
                     continue;
                 };

@@ -206,6 +206,8 @@ pub struct StoredEstimate {
     /// What the absolute datum rests on (see the engine's `RadarEstimate::anchor`).
     pub anchor: Option<String>,
     pub anchors: i64,
+    /// The anchored neighbours `anchor` was calibrated with (sequential mode).
+    pub anchor_neighbours: Vec<String>,
     pub chain_links: Option<i64>,
 }
 
@@ -275,6 +277,7 @@ impl StoredEstimate {
             residuals,
             anchor: e.anchor.clone(),
             anchors: e.anchors as i64,
+            anchor_neighbours: e.anchor_neighbours.clone(),
             chain_links: e.chain_links.map(|l| l as i64),
         }
     }
@@ -720,6 +723,22 @@ impl Store {
                     .execute(&mut *tx)
                     .await?;
                 }
+                if !s.anchor_neighbours.is_empty() {
+                    sqlx::QueryBuilder::new(
+                        "INSERT INTO estimate_anchor_neighbours (estimate_id, position, radar) ",
+                    )
+                    .push_values(
+                        s.anchor_neighbours.iter().enumerate(),
+                        |mut b, (position, radar)| {
+                            b.push_bind(estimate_id)
+                                .push_bind(position as i64)
+                                .push_bind(radar);
+                        },
+                    )
+                    .build()
+                    .execute(&mut *tx)
+                    .await?;
+                }
                 if let Some(w) = &s.residuals {
                     sqlx::QueryBuilder::new(
                         "INSERT INTO estimate_residual_bins (estimate_id, bin, components) ",
@@ -941,8 +960,14 @@ impl Reader {
              JOIN estimates e ON e.id = b.estimate_id
              WHERE {child_filter} AND b.estimate_id BETWEEN $2 AND $3"
         );
+        let neighbours_sql = format!(
+            "SELECT a.estimate_id, a.radar FROM estimate_anchor_neighbours a
+             JOIN estimates e ON e.id = a.estimate_id
+             WHERE {child_filter} AND a.estimate_id BETWEEN $2 AND $3 ORDER BY a.estimate_id, a.position"
+        );
         let mut estimates = Vec::new();
         let mut bins: BTreeMap<i64, Vec<(usize, usize)>> = BTreeMap::new();
+        let mut neighbours: BTreeMap<i64, Vec<String>> = BTreeMap::new();
         let mut names: BTreeMap<i64, Vec<String>> = BTreeMap::new();
         let mut cells: BTreeMap<i64, Vec<(usize, usize, f64)>> = BTreeMap::new();
         on_pool!(&self.pool, p => {
@@ -968,6 +993,9 @@ impl Reader {
                     .or_default()
                     .push((r.int(1)? as usize, r.int(2)? as usize, r.real(3)?));
             }
+            for r in bind_selection!(sqlx::query(&neighbours_sql), which).bind(lo).bind(hi).fetch_all(p).await? {
+                neighbours.entry(r.int(0)?).or_default().push(r.text(1)?);
+            }
             for r in bind_selection!(sqlx::query(&bins_sql), which).bind(lo).bind(hi).fetch_all(p).await? {
                 bins.entry(r.int(0)?)
                     .or_default()
@@ -986,6 +1014,7 @@ impl Reader {
                 }
             }
             e.parameters = names.remove(id).unwrap_or_default();
+            e.anchor_neighbours = neighbours.remove(id).unwrap_or_default();
             e.params = e.params.only(&e.parameters);
             e.sigma = e.sigma.only(&e.parameters);
             // An estimate that estimated nothing has no covariance cells.
@@ -1142,6 +1171,8 @@ fn estimate_from_row(r: &impl Cells) -> Result<StoredEstimate, StorageError> {
         },
         anchor: r.opt_text(39)?,
         anchors: r.int(40)?,
+        // From its child table.
+        anchor_neighbours: Vec::new(),
         chain_links: r.opt_int(41)?,
     })
 }
@@ -1193,7 +1224,8 @@ mod tests {
                 misassociation_rate: Some(0.001),
             }),
             anchor: Some("A".into()),
-            anchors: 1,
+            anchors: 3,
+            anchor_neighbours: vec!["D".into(), "E".into()],
             chain_links: Some(2),
             parameters: vec![Param::RangeOffset.name(), Param::AzimuthOffset.name()],
             correlation: Vec::new(),
