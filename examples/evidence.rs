@@ -734,27 +734,51 @@ struct RingSite {
     error_m: f64,
 }
 
-/// Run `run` (seed 1000 + run) of `evidence continental`, in this process: simulate,
-/// keep only the observations, register them.
-fn continental_run(args: &ContinentalArgs, run: u64) -> RunFigures {
-    use gridlock::domain::Datum;
-    use gridlock::registration::{initial_priors, register_network};
-    let (mut table, cols, _) = args.scenario();
+/// Run `run` (seed 1000 + run) of `evidence continental`, simulated and written to
+/// `dir` as `gridlock simulate --out` writes it.
+fn continental_simulate(args: &ContinentalArgs, run: u64, dir: &Path) {
+    let (mut table, _, _) = args.scenario();
     table["simulation"]
         .as_table_mut()
         .unwrap()
         .insert("seed".into(), toml::Value::Integer(1000 + run as i64));
     let s = Scenario::parse(&toml::to_string(&table).unwrap(), &args.path, None).expect("scenario");
     let out = s.run();
-    let plots = out.plots.len();
-    let obs = out.observations(&s.config);
-    // Only the observations are registered: the simulator's lists go first.
-    drop(out.plots);
-    drop(out.references);
+    gridlock::cli::write_output(&s, &out, dir).expect("simulation files");
+}
+
+/// One continental run registered in this process from the files in `dir`, read line by
+/// line into the observations (as the service's buffer would hold them, no list of
+/// plots), so the memory figures are the observations' and the registration's.
+fn continental_run(mode: Mode, cols: usize, dir: &Path) -> RunFigures {
+    use gridlock::domain::Datum;
+    use gridlock::ingest::parse::Parser;
+    use gridlock::registration::{initial_priors, register_network};
+    use std::io::BufRead;
+    let config = gridlock::config::Config::load(&dir.join("config.toml")).expect("config");
+    let truth: gridlock::simulate::Truth =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("truth.json")).expect("truth"))
+            .expect("truth.json");
+    let parser = Parser::new(&config);
+    let lines = |name: &str| {
+        let file = std::fs::File::open(dir.join(name)).expect("input");
+        std::io::BufReader::new(file).lines().map(Result::unwrap)
+    };
+    let mut builder =
+        gridlock::alignment::ObservationsBuilder::new(config.radars.len()).heights(&config);
+    let mut plots = 0;
+    for line in lines("plots.ndjson") {
+        builder.plot(&parser.plot(&line).expect("plot"));
+        plots += 1;
+    }
+    for line in lines("reference.ndjson") {
+        builder.reference(&parser.reference(&line).expect("reference"));
+    }
+    let obs = builder.finish(config.registration.window_s);
     let held_bytes = memory().0;
     reset_peak();
     let started = std::time::Instant::now();
-    let solution = register_network(&s.config, &obs, args.mode, None, &initial_priors(&s.config));
+    let solution = register_network(&config, &obs, mode, None, &initial_priors(&config));
     let seconds = started.elapsed().as_secs_f64();
     let peak_bytes = memory().1;
     let mut figures = RunFigures {
@@ -778,7 +802,7 @@ fn continental_run(args: &ContinentalArgs, run: u64) -> RunFigures {
             figures.relative += 1;
             continue;
         }
-        let errors = out.truth.compare(e);
+        let errors = truth.compare(e);
         figures.z.extend(errors.iter().map(|x| x.normalized()));
         let of = |p: Param| {
             errors
@@ -796,25 +820,30 @@ fn continental_run(args: &ContinentalArgs, run: u64) -> RunFigures {
 
 /// A continental network (`[simulation.grid]`), Monte Carlo: each run a new network
 /// (sites, biases, traffic: the seed changes them all), registered in `mode`, every
-/// accepted absolute estimate against the truth. Prints one table row. Each run is a
-/// child process of its own (this program's `continental-run`), so that its memory
-/// figures are its own, not what an earlier run freed and the allocator kept.
+/// accepted absolute estimate against the truth. Prints one table row. Each run is
+/// simulated here and registered in a child process of its own (this program's
+/// `continental-run`) that reads the simulator's files: its memory figures are its own,
+/// not what the simulator or an earlier run freed and the allocator kept.
 fn continental(args: &ContinentalArgs, runs: u64) {
     let (_, _, adsb) = args.scenario();
-    let forwarded: Vec<String> = std::env::args().skip(2).collect();
     let mut z_all = Vec::new();
     let mut run_rms = Vec::new();
     let mut site_by_ring: std::collections::BTreeMap<usize, Vec<f64>> = Default::default();
     let (mut plots, mut seconds, mut radars, mut accepted, mut relative) = (0, 0.0, 0, 0, 0);
     let (mut held, mut peak) = (0u64, 0u64);
+    let (_, cols, _) = args.scenario();
     for run in 0..runs {
+        let dir = std::env::temp_dir().join(format!("gridlock-continental-{}", std::process::id()));
+        continental_simulate(args, run, &dir);
         let output = std::process::Command::new(std::env::current_exe().expect("own path"))
             .arg("continental-run")
-            .args(&forwarded)
-            .args(["--run", &run.to_string()])
+            .args(["--dir", dir.to_str().expect("a UTF-8 temporary directory")])
+            .args(["--cols", &cols.to_string()])
+            .args(matches!(args.mode, Mode::Joint).then_some("--joint"))
             .stderr(std::process::Stdio::inherit())
             .output()
             .expect("continental-run");
+        let _ = std::fs::remove_dir_all(&dir);
         assert!(output.status.success(), "continental-run {run} failed");
         let f: RunFigures = serde_json::from_slice(&output.stdout).expect("run figures");
         plots += f.plots;
@@ -875,6 +904,19 @@ fn continental(args: &ContinentalArgs, runs: u64) {
         z_all.len(),
         100.0 * beyond as f64 / z_all.len().max(1) as f64,
     );
+    if std::env::args().any(|a| a == "--by-ring") {
+        println!(
+            "\n| ring | radars | site error median, m | site error RMS, m |\n|---|---|---|---|"
+        );
+        for (ring, errors) in &site_by_ring {
+            let rms = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
+            println!(
+                "| {ring} | {} | {:.2} | {rms:.2} |",
+                errors.len(),
+                median(errors)
+            );
+        }
+    }
 }
 
 fn main() {
@@ -942,14 +984,23 @@ fn main() {
             }
             continental(&ContinentalArgs::from_command_line(), runs_arg(10))
         }
-        // One run of `continental`, its figures as JSON on stdout.
+        // One run of `continental` from the files in --dir, its figures as JSON on stdout.
         Some("continental-run") => {
-            let run = std::env::args()
-                .skip_while(|a| a != "--run")
-                .nth(1)
-                .and_then(|v| v.parse().ok())
-                .expect("--run N");
-            let figures = continental_run(&ContinentalArgs::from_command_line(), run);
+            let args: Vec<String> = std::env::args().collect();
+            let value = |flag: &str| {
+                args.iter()
+                    .position(|a| a == flag)
+                    .and_then(|i| args.get(i + 1))
+                    .cloned()
+                    .unwrap_or_else(|| panic!("{flag} is needed"))
+            };
+            let mode = if args.iter().any(|a| a == "--joint") {
+                Mode::Joint
+            } else {
+                Mode::Sequential
+            };
+            let cols = value("--cols").parse().expect("--cols N");
+            let figures = continental_run(mode, cols, Path::new(&value("--dir")));
             println!("{}", serde_json::to_string(&figures).expect("figures"));
         }
         Some("changes") => {

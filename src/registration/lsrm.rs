@@ -15,7 +15,7 @@ use std::ops::Range;
 use std::sync::Arc;
 
 use nalgebra::{
-    DMatrix, DVector, Matrix2, Matrix2x3, Matrix3, Matrix6, Matrix6x2, SMatrix, Vector2, Vector3,
+    DMatrix, DVector, Matrix2, Matrix2x3, Matrix2x6, Matrix6, Matrix6x2, SMatrix, Vector2, Vector3,
 };
 use rayon::prelude::*;
 
@@ -57,6 +57,16 @@ pub enum Source {
     Reference,
 }
 
+impl Source {
+    /// The radar, when the source is one.
+    pub fn radar(self) -> Option<usize> {
+        match self {
+            Source::Radar(r) => Some(r),
+            Source::Reference => None,
+        }
+    }
+}
+
 /// A (subject, reference) pairing whose plots enter the objective.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Link {
@@ -79,25 +89,42 @@ pub struct LinkStats {
 
 /// ∂(a radar's six bias slots)/∂(range noise m, azimuth noise rad) of each of its plots:
 /// what a chained estimate needs to account for plots used twice.
-/// Kept in single precision: it is kept for every plot of every registered radar until
-/// the run ends, and only ever enters a correlation term of a covariance.
+/// Kept in single precision, and only for the plots the estimate used (the others' is
+/// zero: an anchor on 10 % ADS-B uses a tenth of its plots): it is kept for every
+/// registered radar that a chain may still start from, and only ever enters a
+/// correlation term of a covariance.
 #[derive(Debug, Clone, Default)]
-pub struct PlotSensitivity(Vec<[f32; 12]>);
+pub struct PlotSensitivity {
+    /// Per plot, its row in `rows`, or [`PlotSensitivity::UNUSED`].
+    index: Vec<u32>,
+    rows: Vec<[f32; 12]>,
+}
 
 impl PlotSensitivity {
+    const UNUSED: u32 = u32::MAX;
+
     fn of(full: &[Matrix6x2<f64>]) -> PlotSensitivity {
-        PlotSensitivity(
-            full.iter()
-                .map(|m| std::array::from_fn(|i| m[i] as f32))
-                .collect(),
-        )
+        let mut out = PlotSensitivity {
+            index: Vec::with_capacity(full.len()),
+            rows: Vec::new(),
+        };
+        for m in full {
+            if m.iter().all(|v| *v == 0.0) {
+                out.index.push(Self::UNUSED);
+            } else {
+                out.index.push(out.rows.len() as u32);
+                out.rows.push(std::array::from_fn(|i| m[i] as f32));
+            }
+        }
+        out.rows.shrink_to_fit();
+        out
     }
 
-    /// Plot `k`'s, when it has one.
+    /// Plot `k`'s, when the estimate used it.
     pub fn get(&self, k: usize) -> Option<Matrix6x2<f64>> {
-        self.0
-            .get(k)
-            .map(|m| Matrix6x2::from_iterator(m.iter().map(|v| f64::from(*v))))
+        let row = *self.index.get(k)?;
+        let m = self.rows.get(row as usize)?;
+        Some(Matrix6x2::from_iterator(m.iter().map(|v| f64::from(*v))))
     }
 }
 
@@ -455,11 +482,72 @@ pub struct LinkResiduals {
 struct Plane<'p>(Option<&'p Matrix2x3<f64>>);
 
 impl Plane<'_> {
-    fn of<const C: usize>(&self, m: &SMatrix<f64, 3, C>) -> SMatrix<f64, 2, C> {
+    fn vector(&self, v: &Vector3<f64>) -> Vector2<f64> {
         match self.0 {
-            Some(e) => e * m,
-            None => m.fixed_rows::<2>(0).into_owned(),
+            Some(e) => e * v,
+            None => v.xy(),
         }
+    }
+
+    /// P Pᵀ: the plane's image of an isotropic covariance of unit variance.
+    fn gram(&self) -> Matrix2<f64> {
+        match self.0 {
+            Some(e) => e * e.transpose(),
+            None => Matrix2::identity(),
+        }
+    }
+
+    fn located(&self, l: &Located) -> InPlane {
+        InPlane {
+            d_range: self.vector(&l.d_range),
+            d_azimuth: self.vector(&l.d_azimuth),
+            range_true_m: l.range_true_m,
+        }
+    }
+
+    /// A site's east and north axes in the plane (where a site error moves a plot).
+    fn site_axes(&self, site: &SiteGeometry) -> [Vector2<f64>; 2] {
+        [
+            self.vector(&site.basis.column(0).into_owned()),
+            self.vector(&site.basis.column(1).into_owned()),
+        ]
+    }
+}
+
+/// A located plot's derivatives in a pair's plane (as [`Located`]'s, two rows).
+#[derive(Clone, Copy)]
+struct InPlane {
+    d_range: Vector2<f64>,
+    d_azimuth: Vector2<f64>,
+    range_true_m: f64,
+}
+
+impl InPlane {
+    /// Its position covariance from the radar's range and azimuth noise.
+    fn covariance(&self, range_sigma_m: f64, azimuth_sigma_rad: f64) -> Matrix2<f64> {
+        let r = self.d_range * range_sigma_m;
+        let a = self.d_azimuth * azimuth_sigma_rad;
+        r * r.transpose() + a * a.transpose()
+    }
+
+    /// ∂position/∂bias for the position-dependent slots, as [`Located::jacobian`].
+    fn jacobian(&self, site_axes: &[Vector2<f64>; 2], bias: &BiasVector) -> Matrix2x6<f64> {
+        let gain = 1.0 + bias[Param::RangeGain.slot()];
+        let mut j = Matrix2x6::zeros();
+        j.set_column(Param::RangeOffset.slot(), &(-self.d_range / gain));
+        j.set_column(Param::AzimuthOffset.slot(), &(-self.d_azimuth));
+        j.set_column(Param::SiteEast.slot(), &site_axes[0]);
+        j.set_column(Param::SiteNorth.slot(), &site_axes[1]);
+        j.set_column(
+            Param::RangeGain.slot(),
+            &(-self.d_range * (self.range_true_m / gain)),
+        );
+        j
+    }
+
+    /// ∂position/∂(range noise m, azimuth noise rad).
+    fn noise_partials(&self, gain: f64) -> Matrix2<f64> {
+        Matrix2::from_columns(&[self.d_range / gain, self.d_azimuth])
     }
 }
 
@@ -983,31 +1071,33 @@ impl<'a> Problem<'a> {
             ((tau - t0) / (t1 - t0), t1 - t0)
         };
         let plane = Plane(proj);
-        // Reference side: position, covariance and Jacobian at the subject's instant.
-        let noise_partials = |l: &Located, gain: f64| {
-            if !NOISE {
-                return Matrix2::zeros();
-            }
-            let mut d = nalgebra::Matrix3x2::zeros();
-            d.set_column(0, &(l.d_range / gain));
-            d.set_column(1, &l.d_azimuth);
-            plane.of(&d)
-        };
+        // Reference side: position, covariance and Jacobian at the subject's instant,
+        // in the pair's plane (what the residual is in; only its two rows are formed).
         let (p_ref, cov_ref, j_ref, v_ref, a_r0, a_r1) = match link.reference {
             Source::Radar(r) => {
                 let rc = &self.config.radars[r];
                 let (l0, l1) = (located[r][k0]?, located[r][k1]?);
+                let (q0, q1) = (plane.located(&l0), plane.located(&l1));
+                let axes = plane.site_axes(&rc.site);
                 let gain = 1.0 + params[r][Param::RangeGain.slot()];
-                let c0 = l0.covariance(rc.range_sigma_m, rc.azimuth_sigma_rad);
-                let c1 = l1.covariance(rc.range_sigma_m, rc.azimuth_sigma_rad);
+                let c0 = q0.covariance(rc.range_sigma_m, rc.azimuth_sigma_rad);
+                let c1 = q1.covariance(rc.range_sigma_m, rc.azimuth_sigma_rad);
+                let (a_r0, a_r1) = if NOISE {
+                    (
+                        -q0.noise_partials(gain) * (1.0 - alpha),
+                        -q1.noise_partials(gain) * alpha,
+                    )
+                } else {
+                    (Matrix2::zeros(), Matrix2::zeros())
+                };
                 (
                     l0.position * (1.0 - alpha) + l1.position * alpha,
                     c0 * (1.0 - alpha).powi(2) + c1 * alpha.powi(2),
-                    l0.jacobian(&rc.site, &params[r]) * (1.0 - alpha)
-                        + l1.jacobian(&rc.site, &params[r]) * alpha,
+                    q0.jacobian(&axes, &params[r]) * (1.0 - alpha)
+                        + q1.jacobian(&axes, &params[r]) * alpha,
                     (l1.position - l0.position) / dt,
-                    -noise_partials(&l0, gain) * (1.0 - alpha),
-                    -noise_partials(&l1, gain) * alpha,
+                    a_r0,
+                    a_r1,
                 )
             }
             Source::Reference => {
@@ -1016,33 +1106,36 @@ impl<'a> Problem<'a> {
                 let var = (s0.sigma_m * (1.0 - alpha)).powi(2) + (s1.sigma_m * alpha).powi(2);
                 (
                     s0.position * (1.0 - alpha) + s1.position * alpha,
-                    Matrix3::identity() * var,
-                    nalgebra::Matrix3x6::zeros(),
+                    plane.gram() * var,
+                    Matrix2x6::zeros(),
                     (s1.position - s0.position) / dt,
                     -Matrix2::identity() * (1.0 - alpha),
                     -Matrix2::identity() * alpha,
                 )
             }
         };
-        let r: Vector2<f64> = plane.of(&(ls.position - p_ref));
-        let cov_s = ls.covariance(subject_cfg.range_sigma_m, subject_cfg.azimuth_sigma_rad);
-        let s_cov: Matrix2<f64> = plane.of(&plane.of(&(cov_s + cov_ref)).transpose());
-        let s_inv = s_cov.try_inverse()?;
+        let qs = plane.located(&ls);
+        let r: Vector2<f64> = plane.vector(&(ls.position - p_ref));
+        let cov_s = qs.covariance(subject_cfg.range_sigma_m, subject_cfg.azimuth_sigma_rad);
+        let s_inv = (cov_s + cov_ref).try_inverse()?;
         let mut j = Matrix2x12::zeros();
         j.fixed_view_mut::<2, 6>(0, 0)
-            .copy_from(&plane.of(&ls.jacobian(&subject_cfg.site, &params[link.subject])));
-        j.fixed_view_mut::<2, 6>(0, 6)
-            .copy_from(&(-plane.of(&j_ref)));
+            .copy_from(&qs.jacobian(&plane.site_axes(&subject_cfg.site), &params[link.subject]));
+        j.fixed_view_mut::<2, 6>(0, 6).copy_from(&(-j_ref));
         // Reported = true time + offset: a late subject clock meets the reference track
         // at an earlier instant.
-        let v: Vector2<f64> = plane.of(&v_ref);
+        let v: Vector2<f64> = plane.vector(&v_ref);
         if v.iter().all(|x| x.is_finite()) {
             j.set_column(Param::TimeOffset.slot(), &v);
             j.set_column(6 + Param::TimeOffset.slot(), &(-v));
         }
         Some(PairEval {
-            reference_en: plane.of(&p_ref),
-            a_s: noise_partials(&ls, 1.0 + params[link.subject][Param::RangeGain.slot()]),
+            reference_en: plane.vector(&p_ref),
+            a_s: if NOISE {
+                qs.noise_partials(1.0 + params[link.subject][Param::RangeGain.slot()])
+            } else {
+                Matrix2::zeros()
+            },
             a_r0,
             a_r1,
             d2: r.dot(&(s_inv * r)),
@@ -1150,7 +1243,7 @@ impl<'a> Problem<'a> {
     /// A link evaluated in full: both sides located at `params`, weights afresh. A pass
     /// sums only the block's columns the layout scatters (the free radars' estimated
     /// slots: 8 of 12 for two free four-parameter radars); `both_sides` (the cross terms
-    /// with fixed radars) sums all twelve.
+    /// with fixed radars) adds all six slots of a fixed radar's side.
     #[allow(clippy::too_many_arguments)]
     fn full_link(
         &self,
@@ -1162,11 +1255,17 @@ impl<'a> Problem<'a> {
         keep: Option<&[bool]>,
         both_sides: bool,
     ) -> LinkSum {
-        let mut columns: Vec<usize> = if both_sides {
-            (0..12).collect()
-        } else {
-            self.layout.scatter(li).iter().map(|&(k, _)| k).collect()
-        };
+        let link = &self.links[li];
+        let mut columns: Vec<usize> = self.layout.scatter(li).iter().map(|&(k, _)| k).collect();
+        if both_sides {
+            // The cross terms: every slot of a side whose radar is fixed.
+            let sides = [Some(link.subject), link.reference.radar()];
+            for (side, radar) in sides.into_iter().enumerate() {
+                if radar.is_some_and(|r| self.blocks[r].is_none()) {
+                    columns.extend(6 * side..6 * side + N_PARAMS);
+                }
+            }
+        }
         columns.sort_unstable();
         columns.dedup();
         let pass = FullPass {
