@@ -15,11 +15,32 @@ fn scenario(name: &str) -> Scenario {
     Scenario::load(Path::new(&format!("config/scenarios/{name}.toml"))).expect("scenario")
 }
 
+/// The value after `name` on the command line.
+fn flag(name: &str) -> Option<String> {
+    std::env::args().skip_while(|a| a != name).nth(1)
+}
+
+/// `name`'s value, which the subcommand needs.
+fn required(name: &str) -> String {
+    flag(name).unwrap_or_else(|| panic!("{name} is needed"))
+}
+
+/// Whether `name` is on the command line.
+fn has(name: &str) -> bool {
+    std::env::args().any(|a| a == name)
+}
+
+/// `--joint` or not.
+fn mode_arg() -> Mode {
+    if has("--joint") {
+        Mode::Joint
+    } else {
+        Mode::Sequential
+    }
+}
+
 fn runs_arg(default: u64) -> u64 {
-    let args: Vec<String> = std::env::args().collect();
-    args.iter()
-        .position(|a| a == "--runs")
-        .and_then(|i| args.get(i + 1))
+    flag("--runs")
         .and_then(|v| v.parse().ok())
         .unwrap_or(default)
 }
@@ -534,7 +555,7 @@ fn realism(name: &str, case: &str, runs: u64, mode: Mode) {
             _ => "-".into(),
         },
     );
-    if std::env::args().any(|a| a == "--per-param") {
+    if has("--per-param") {
         for p in gridlock::domain::params::Param::ALL {
             let (abs, z2, n) = per_param[p.slot()];
             if n > 0 {
@@ -651,23 +672,12 @@ struct ContinentalArgs {
 
 impl ContinentalArgs {
     fn from_command_line() -> ContinentalArgs {
-        let args: Vec<String> = std::env::args().collect();
-        let value = |flag: &str| {
-            args.iter()
-                .position(|a| a == flag)
-                .and_then(|i| args.get(i + 1))
-                .cloned()
-        };
-        let number = |flag: &str| value(flag).and_then(|v| v.parse::<f64>().ok());
+        let number = |name: &str| flag(name).and_then(|v| v.parse::<f64>().ok());
         ContinentalArgs {
-            path: value("--scenario")
+            path: flag("--scenario")
                 .unwrap_or_else(|| "config/scenarios/continental-25.toml".into()),
-            mode: if args.iter().any(|a| a == "--joint") {
-                Mode::Joint
-            } else {
-                Mode::Sequential
-            },
-            anchors: value("--anchors"),
+            mode: mode_arg(),
+            anchors: flag("--anchors"),
             anchor_neighbours: number("--anchor-neighbours").map(|k| k as i64),
             grid: vec![
                 ("rows", number("--rows")),
@@ -904,7 +914,7 @@ fn continental(args: &ContinentalArgs, runs: u64) {
         z_all.len(),
         100.0 * beyond as f64 / z_all.len().max(1) as f64,
     );
-    if std::env::args().any(|a| a == "--by-ring") {
+    if has("--by-ring") {
         println!(
             "\n| ring | radars | site error median, m | site error RMS, m |\n|---|---|---|---|"
         );
@@ -923,30 +933,11 @@ fn main() {
     match std::env::args().nth(1).as_deref() {
         Some("efficiency") => efficiency(runs_arg(1000)),
         Some("table1") => table1(),
-        Some("consistency") => consistency(
-            runs_arg(300),
-            if std::env::args().any(|a| a == "--joint") {
-                Mode::Joint
-            } else {
-                Mode::Sequential
-            },
-        ),
+        Some("consistency") => consistency(runs_arg(300), mode_arg()),
         Some("frames") => frames(),
         Some("realism") => {
-            let args: Vec<String> = std::env::args().collect();
-            let value = |flag: &str, default: &str| {
-                args.iter()
-                    .position(|a| a == flag)
-                    .and_then(|i| args.get(i + 1))
-                    .cloned()
-                    .unwrap_or_else(|| default.to_string())
-            };
-            let mode = if args.iter().any(|a| a == "--joint") {
-                Mode::Joint
-            } else {
-                Mode::Sequential
-            };
-            if args.iter().any(|a| a == "--header") {
+            let value = |name: &str, default: &str| flag(name).unwrap_or_else(|| default.into());
+            if has("--header") {
                 println!(
                     "| scenario | case | mode | runs | accepted | RMS z | beyond 3.5σ | pairs by association | ambiguous rejected | mis-association estimated | mis-association measured | range-noise error median / max |"
                 );
@@ -956,27 +947,17 @@ fn main() {
                 &value("--scenario", "five-radar"),
                 &value("--case", "plain"),
                 runs_arg(20),
-                mode,
+                mode_arg(),
             )
         }
-        Some("speed") => {
-            let args: Vec<String> = std::env::args().collect();
-            let value = |flag: &str| {
-                args.iter()
-                    .position(|a| a == flag)
-                    .and_then(|i| args.get(i + 1))
-                    .cloned()
-                    .unwrap_or_else(|| panic!("speed needs {flag}"))
-            };
-            let mode = if args.iter().any(|a| a == "--joint") {
-                Mode::Joint
-            } else {
-                Mode::Sequential
-            };
-            speed(&value("--config"), &value("--data"), mode, runs_arg(3))
-        }
+        Some("speed") => speed(
+            &required("--config"),
+            &required("--data"),
+            mode_arg(),
+            runs_arg(3),
+        ),
         Some("continental") => {
-            if std::env::args().any(|a| a == "--header") {
+            if has("--header") {
                 println!(
                     "| radars | mode | ADS-B | runs | plots | time | peak RSS while registering (held before) | accepted | RMS z (per run) | beyond 3.5σ | site error all, m | site error ring 1, m | site error rings ≥ 8, m |"
                 );
@@ -986,35 +967,15 @@ fn main() {
         }
         // One run of `continental` from the files in --dir, its figures as JSON on stdout.
         Some("continental-run") => {
-            let args: Vec<String> = std::env::args().collect();
-            let value = |flag: &str| {
-                args.iter()
-                    .position(|a| a == flag)
-                    .and_then(|i| args.get(i + 1))
-                    .cloned()
-                    .unwrap_or_else(|| panic!("{flag} is needed"))
-            };
-            let mode = if args.iter().any(|a| a == "--joint") {
-                Mode::Joint
-            } else {
-                Mode::Sequential
-            };
-            let cols = value("--cols").parse().expect("--cols N");
-            let figures = continental_run(mode, cols, Path::new(&value("--dir")));
+            let cols = required("--cols").parse().expect("--cols N");
+            let figures = continental_run(mode_arg(), cols, Path::new(&required("--dir")));
             println!("{}", serde_json::to_string(&figures).expect("figures"));
         }
         Some("changes") => {
-            let number = |flag: &str, default: f64| {
-                std::env::args()
-                    .position(|a| a == flag)
-                    .and_then(|i| std::env::args().nth(i + 1))
-                    .and_then(|v| v.parse().ok())
-                    .unwrap_or(default)
+            let number = |name: &str, default: f64| {
+                flag(name).and_then(|v| v.parse().ok()).unwrap_or(default)
             };
-            let name = std::env::args()
-                .position(|a| a == "--scenario")
-                .and_then(|i| std::env::args().nth(i + 1))
-                .unwrap_or_else(|| "five-radar".into());
+            let name = flag("--scenario").unwrap_or_else(|| "five-radar".into());
             changes(
                 &name,
                 runs_arg(10),
