@@ -790,6 +790,11 @@ pub async fn serve(args: &ServeArgs) -> Result<(), CliError> {
     if let Some(e) = config.flat_frame_error() {
         tracing::warn!("{e}");
     }
+    // SIGHUP is caught before anything listens: a reload sent as soon as the service
+    // answers must not meet the default action (terminate).
+    #[cfg(unix)]
+    let mut hangup = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::hangup())
+        .map_err(|e| CliError::Io(e.to_string()))?;
     let listeners = crate::runtime::Listeners::bind(&config)
         .await
         .map_err(|e| CliError::Io(format!("cannot bind: {e}")))?;
@@ -798,9 +803,6 @@ pub async fn serve(args: &ServeArgs) -> Result<(), CliError> {
         .map_err(|e| CliError::Io(e.to_string()))?;
     let stop = shutdown_signal();
     tokio::pin!(stop);
-    #[cfg(unix)]
-    let mut hangup = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::hangup())
-        .map_err(|e| CliError::Io(e.to_string()))?;
     loop {
         #[cfg(unix)]
         let reload = hangup.recv();
