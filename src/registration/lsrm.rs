@@ -49,6 +49,9 @@ const VARIANCE_PAIRS: usize = 4000;
 /// Targets a task sums the sandwich's meat over (a fixed size: the sums' order does not
 /// depend on the thread count).
 const TARGETS_A_TASK: usize = 16;
+/// Pairs (or plots) a task takes in a pass over one link (a fixed size: the same
+/// reason).
+const PAIRS_A_TASK: usize = 8192;
 
 /// What a subject radar's plots are compared with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -87,6 +90,16 @@ pub struct LinkStats {
     pub chi2: f64,
 }
 
+impl LinkStats {
+    fn add(&mut self, other: &LinkStats) {
+        self.pairs += other.pairs;
+        self.gated += other.gated;
+        self.rejected += other.rejected;
+        self.sum_sq_m2 += other.sum_sq_m2;
+        self.chi2 += other.chi2;
+    }
+}
+
 /// ∂(a radar's six bias slots)/∂(range noise m, azimuth noise rad) of each of its plots:
 /// what a chained estimate needs to account for plots used twice.
 /// Kept in single precision, and only for the plots the estimate used (the others' is
@@ -103,21 +116,15 @@ pub struct PlotSensitivity {
 impl PlotSensitivity {
     const UNUSED: u32 = u32::MAX;
 
-    fn of(full: &[Matrix6x2<f64>]) -> PlotSensitivity {
-        let mut out = PlotSensitivity {
-            index: Vec::with_capacity(full.len()),
-            rows: Vec::new(),
-        };
-        for m in full {
-            if m.iter().all(|v| *v == 0.0) {
-                out.index.push(Self::UNUSED);
-            } else {
-                out.index.push(out.rows.len() as u32);
-                out.rows.push(std::array::from_fn(|i| m[i] as f32));
-            }
+    fn of(sum: SensitivitySum) -> PlotSensitivity {
+        PlotSensitivity {
+            index: sum.index,
+            rows: sum
+                .rows
+                .iter()
+                .map(|m| std::array::from_fn(|i| m[i] as f32))
+                .collect(),
         }
-        out.rows.shrink_to_fit();
-        out
     }
 
     /// Plot `k`'s, when the estimate used it.
@@ -125,6 +132,32 @@ impl PlotSensitivity {
         let row = *self.index.get(k)?;
         let m = self.rows.get(row as usize)?;
         Some(Matrix6x2::from_iterator(m.iter().map(|v| f64::from(*v))))
+    }
+}
+
+/// A [`PlotSensitivity`] while it is summed (in double precision): a row for each plot
+/// some pair used, in the order they were first met.
+struct SensitivitySum {
+    index: Vec<u32>,
+    rows: Vec<Matrix6x2<f64>>,
+}
+
+impl SensitivitySum {
+    fn new(plots: usize) -> SensitivitySum {
+        SensitivitySum {
+            index: vec![PlotSensitivity::UNUSED; plots],
+            rows: Vec::new(),
+        }
+    }
+
+    fn add(&mut self, plot: u32, u: &Matrix6x2<f64>) {
+        let row = &mut self.index[plot as usize];
+        if *row == PlotSensitivity::UNUSED {
+            *row = u32::try_from(self.rows.len()).expect("fewer than 2³² plots a radar");
+            self.rows.push(*u);
+        } else {
+            self.rows[*row as usize] += u;
+        }
     }
 }
 
@@ -251,7 +284,7 @@ impl FullPass<'_, '_> {
         for (pi, pair) in self.lp.pairs.iter().enumerate() {
             let dropped = self.keep.is_some_and(|k| !k[pi]);
             sum.stats.rejected += usize::from(dropped);
-            let Some(pe) = problem.eval_pair::<false>(
+            let Some(pe) = problem.eval_pair::<false, true>(
                 &ctx,
                 self.params,
                 self.located,
@@ -579,6 +612,26 @@ struct SingleFigures {
     chi2_per_dof: f64,
 }
 
+/// What one reference radar's link adds to a single-radar covariance: the cross terms
+/// Σ Jᵀ W J_ref to its six slots, and Σ over its plots of u Σ gᵀ (g its own estimate's
+/// sensitivity to them).
+struct ReferenceTerms {
+    radar: usize,
+    cross: Matrix6<f64>,
+    shared: Matrix6<f64>,
+}
+
+/// A task's share of one link in [`Problem::single_covariance`].
+struct CovariancePart {
+    stats: LinkStats,
+    a: Matrix6<f64>,
+    meat: Matrix6<f64>,
+    cross: Matrix6<f64>,
+    shared: Matrix6<f64>,
+    /// (subject plot, its sensitivity term), in pair order.
+    sensitivity: Vec<(u32, Matrix6x2<f64>)>,
+}
+
 /// The converged state a covariance is computed at.
 struct ChainInputs<'c> {
     params: &'c [BiasVector],
@@ -658,6 +711,15 @@ impl<const N: usize> Upper<N> {
         }
     }
 
+    fn merge(&mut self, other: &Upper<N>) {
+        for i in 0..N {
+            self.g[i] += other.g[i];
+            for j in i..N {
+                self.a[i][j] += other.a[i][j];
+            }
+        }
+    }
+
     fn into_block(self, a: &mut Matrix12, g: &mut Vector12) {
         for i in 0..N {
             g[i] = self.g[i];
@@ -716,10 +778,47 @@ impl FixedPass<'_> {
         }
     }
 
-    fn run<const N: usize>(&self, lp: &LinkPairs, keep: Option<&[bool]>, sum: &mut LinkSum) {
-        let mut kept = Upper::<N>::new();
-        let mut moved = Upper::<N>::new();
-        for (pi, (pair, fp)) in lp.pairs.iter().zip(&lp.fixed).enumerate() {
+    /// The whole link, in fixed chunks of [`PAIRS_A_TASK`] pairs on every core, summed
+    /// chunk by chunk in order: the result does not depend on the thread count.
+    fn link<const N: usize>(&self, lp: &LinkPairs, keep: Option<&[bool]>) -> LinkSum {
+        let mut sum = LinkSum::new(lp.pairs.len());
+        let parts: Vec<(LinkSum, Upper<N>, Upper<N>)> = sum
+            .inliers
+            .par_chunks_mut(PAIRS_A_TASK)
+            .enumerate()
+            .map(|(c, inliers)| {
+                let start = c * PAIRS_A_TASK;
+                let mut part = (LinkSum::new(0), Upper::new(), Upper::new());
+                self.run(lp, keep, start..start + inliers.len(), inliers, &mut part);
+                part
+            })
+            .collect();
+        let (mut kept, mut moved) = (Upper::<N>::new(), Upper::<N>::new());
+        for (part, k, m) in parts {
+            sum.stats.add(&part.stats);
+            sum.objective += part.objective;
+            sum.moved.objective += part.moved.objective;
+            kept.merge(&k);
+            moved.merge(&m);
+        }
+        kept.into_block(&mut sum.a, &mut sum.g);
+        moved.into_block(&mut sum.moved.a, &mut sum.moved.g);
+        sum
+    }
+
+    /// Pairs `range` of a link into `part` (figures, kept and moved sums); their
+    /// inlier flags into `inliers`.
+    fn run<const N: usize>(
+        &self,
+        lp: &LinkPairs,
+        keep: Option<&[bool]>,
+        range: Range<usize>,
+        inliers: &mut [bool],
+        part: &mut (LinkSum, Upper<N>, Upper<N>),
+    ) {
+        let (sum, kept, moved) = part;
+        let pairs = lp.pairs[range.clone()].iter().zip(&lp.fixed[range.clone()]);
+        for ((pi, (pair, fp)), inlier_out) in range.zip(pairs).zip(inliers) {
             let dropped = keep.is_some_and(|k| !k[pi]);
             let Some((fp, (r, cols))) = fp
                 .as_ref()
@@ -732,7 +831,7 @@ impl FixedPass<'_> {
             let (w0, w1) = (a * r.x + b * r.y, c * r.y);
             let d2 = w0 * w0 + w1 * w1;
             let inlier = d2 <= self.gate_chi2;
-            sum.inliers[pi] = inlier;
+            *inlier_out = inlier;
             sum.stats.rejected += usize::from(dropped);
             let Some(role) = Role::of(!dropped, inlier, keep.is_some()) else {
                 continue;
@@ -771,8 +870,6 @@ impl FixedPass<'_> {
                 moved.add(&jx, &jy, &t, radial, role.moved);
             }
         }
-        kept.into_block(&mut sum.a, &mut sum.g);
-        moved.into_block(&mut sum.moved.a, &mut sum.moved.g);
     }
 }
 
@@ -919,12 +1016,16 @@ impl<'a> Problem<'a> {
             let samples = &self.obs.radars[r].samples;
             let out = Arc::make_mut(out);
             out.resize(samples.len(), None);
-            for (l, p) in out.iter_mut().zip(samples) {
-                // As `SiteGeometry::locate`, the shifted site computed once a radar.
-                let rho = (p.range_m - bias[Param::RangeOffset.slot()]) / gain;
-                let (st, ct) = (p.azimuth_rad - bias[Param::AzimuthOffset.slot()]).sin_cos();
-                *l = site.locate_from(&shifted, rho, st, ct, p.altitude_m);
-            }
+            // Each plot on its own: in chunks on every core.
+            out.par_iter_mut()
+                .with_min_len(PAIRS_A_TASK)
+                .zip(samples.par_iter())
+                .for_each(|(l, p)| {
+                    // As `SiteGeometry::locate`, the shifted site computed once a radar.
+                    let rho = (p.range_m - bias[Param::RangeOffset.slot()]) / gain;
+                    let (st, ct) = (p.azimuth_rad - bias[Param::AzimuthOffset.slot()]).sin_cos();
+                    *l = site.locate_from(&shifted, rho, st, ct, p.altitude_m);
+                });
         });
     }
 
@@ -1051,7 +1152,7 @@ impl<'a> Problem<'a> {
     /// Residual, covariance and Jacobian of one pair; `None` when a plot of it cannot be
     /// located or its covariance is singular. The noise partials (`a_s`, `a_r0`, `a_r1`)
     /// only with `NOISE`: a pass does not need them (zero otherwise).
-    fn eval_pair<const NOISE: bool>(
+    fn eval_pair<const NOISE: bool, const JAC: bool>(
         &self,
         ctx: &LinkContext,
         params: &[BiasVector],
@@ -1078,7 +1179,6 @@ impl<'a> Problem<'a> {
                 let rc = &self.config.radars[r];
                 let (l0, l1) = (located[r][k0]?, located[r][k1]?);
                 let (q0, q1) = (plane.located(&l0), plane.located(&l1));
-                let axes = plane.site_axes(&rc.site);
                 let gain = 1.0 + params[r][Param::RangeGain.slot()];
                 let c0 = q0.covariance(rc.range_sigma_m, rc.azimuth_sigma_rad);
                 let c1 = q1.covariance(rc.range_sigma_m, rc.azimuth_sigma_rad);
@@ -1093,8 +1193,13 @@ impl<'a> Problem<'a> {
                 (
                     l0.position * (1.0 - alpha) + l1.position * alpha,
                     c0 * (1.0 - alpha).powi(2) + c1 * alpha.powi(2),
-                    q0.jacobian(&axes, &params[r]) * (1.0 - alpha)
-                        + q1.jacobian(&axes, &params[r]) * alpha,
+                    if JAC {
+                        let axes = plane.site_axes(&rc.site);
+                        q0.jacobian(&axes, &params[r]) * (1.0 - alpha)
+                            + q1.jacobian(&axes, &params[r]) * alpha
+                    } else {
+                        Matrix2x6::zeros()
+                    },
                     (l1.position - l0.position) / dt,
                     a_r0,
                     a_r1,
@@ -1119,15 +1224,18 @@ impl<'a> Problem<'a> {
         let cov_s = qs.covariance(subject_cfg.range_sigma_m, subject_cfg.azimuth_sigma_rad);
         let s_inv = (cov_s + cov_ref).try_inverse()?;
         let mut j = Matrix2x12::zeros();
-        j.fixed_view_mut::<2, 6>(0, 0)
-            .copy_from(&qs.jacobian(&plane.site_axes(&subject_cfg.site), &params[link.subject]));
-        j.fixed_view_mut::<2, 6>(0, 6).copy_from(&(-j_ref));
-        // Reported = true time + offset: a late subject clock meets the reference track
-        // at an earlier instant.
-        let v: Vector2<f64> = plane.vector(&v_ref);
-        if v.iter().all(|x| x.is_finite()) {
-            j.set_column(Param::TimeOffset.slot(), &v);
-            j.set_column(6 + Param::TimeOffset.slot(), &(-v));
+        if JAC {
+            j.fixed_view_mut::<2, 6>(0, 0).copy_from(
+                &qs.jacobian(&plane.site_axes(&subject_cfg.site), &params[link.subject]),
+            );
+            j.fixed_view_mut::<2, 6>(0, 6).copy_from(&(-j_ref));
+            // Reported = true time + offset: a late subject clock meets the reference
+            // track at an earlier instant.
+            let v: Vector2<f64> = plane.vector(&v_ref);
+            if v.iter().all(|x| x.is_finite()) {
+                j.set_column(Param::TimeOffset.slot(), &v);
+                j.set_column(6 + Param::TimeOffset.slot(), &(-v));
+            }
         }
         Some(PairEval {
             reference_en: plane.vector(&p_ref),
@@ -1322,13 +1430,11 @@ impl<'a> Problem<'a> {
             stage,
             weighting: self.weighting,
         };
-        let mut sum = LinkSum::new(lp.pairs.len());
         if cfg.estimate.params().any(|p| p == Param::RangeGain) {
-            pass.run::<5>(lp, keep, &mut sum);
+            pass.link::<5>(lp, keep)
         } else {
-            pass.run::<4>(lp, keep, &mut sum);
+            pass.link::<4>(lp, keep)
         }
-        sum
     }
 
     fn apply(&self, params: &[BiasVector], delta: &DVector<f64>, scale: f64) -> Vec<BiasVector> {
@@ -1452,13 +1558,20 @@ impl<'a> Problem<'a> {
             }
             let ctx = self.link_context(li, params);
             let samples = &self.obs.radars[link.subject].samples;
+            // Each pair on its own: on every core, in pair order.
             lp.fixed = lp
                 .pairs
-                .iter()
+                .par_iter()
+                .with_min_len(PAIRS_A_TASK)
                 .enumerate()
                 .map(|(pi, pair)| {
-                    let pe =
-                        self.eval_pair::<false>(&ctx, params, located, pair, lp.proj.get(pi))?;
+                    let pe = self.eval_pair::<false, false>(
+                        &ctx,
+                        params,
+                        located,
+                        pair,
+                        lp.proj.get(pi),
+                    )?;
                     FixedPair::new(&samples[pair.s()], &pe)
                 })
                 .collect();
@@ -1703,7 +1816,8 @@ impl<'a> Problem<'a> {
             fixed: Vec::new(),
         };
         for (pi, pair) in lp.pairs.iter().enumerate() {
-            if let Some(pe) = self.eval_pair::<true>(&ctx, params, &located, pair, lp.proj.get(pi))
+            if let Some(pe) =
+                self.eval_pair::<true, true>(&ctx, params, &located, pair, lp.proj.get(pi))
             {
                 on(pair, &pe);
             }
@@ -1850,9 +1964,13 @@ impl<'a> Problem<'a> {
                     continue;
                 }
                 let pair = &lp.pairs[pi];
-                let Some(pe) =
-                    self.eval_pair::<true>(&ctx, at.params, at.located, pair, lp.proj.get(pi))
-                else {
+                let Some(pe) = self.eval_pair::<true, true>(
+                    &ctx,
+                    at.params,
+                    at.located,
+                    pair,
+                    lp.proj.get(pi),
+                ) else {
                     continue;
                 };
                 let w = match self.weighting {
@@ -1959,6 +2077,118 @@ impl<'a> Problem<'a> {
         )
     }
 
+    /// Pairs `range` of link `li` (whole targets) at the solution, for
+    /// [`Self::single_covariance`]: the subject's normal equations, the cross terms to the
+    /// reference's slots, each reference plot's noise influence folded in as soon as no
+    /// later pair uses it, and the subject plots' sensitivities (by plot, in pair order).
+    fn covariance_part<const K: usize>(
+        &self,
+        li: usize,
+        at: &ChainInputs,
+        up_sensitivity: Option<&PlotSensitivity>,
+        slots: &[usize],
+        range: Range<usize>,
+    ) -> CovariancePart {
+        let link = &self.links[li];
+        let ctx = self.link_context(li, at.params);
+        let lp = &at.pairs[li];
+        let slots: [usize; K] = std::array::from_fn(|i| slots[i]);
+        let reference_noise = |k: usize| match link.reference {
+            Source::Radar(r) => self.plot_noise(r),
+            Source::Reference => {
+                Matrix2::identity() * self.obs.reference.samples[k].sigma_m.powi(2)
+            }
+        };
+        // Reference data have no slots: no cross terms.
+        let reference_radar = link.reference.radar().is_some();
+        let mut stats = LinkStats::default();
+        let mut a = SMatrix::<f64, K, K>::zeros();
+        let mut meat = SMatrix::<f64, K, K>::zeros();
+        let mut cross = SMatrix::<f64, K, 6>::zeros();
+        let mut shared = SMatrix::<f64, K, 6>::zeros();
+        let mut sensitivity = Vec::with_capacity(range.len());
+        let mut open: Vec<(usize, SMatrix<f64, K, 2>)> = Vec::with_capacity(4);
+        let mut fold = |k: usize, u: &SMatrix<f64, K, 2>| {
+            let u_sigma = u * reference_noise(k);
+            meat += u_sigma * u.transpose();
+            if let Some(g) = up_sensitivity.and_then(|s| s.get(k)) {
+                shared += u_sigma * g.transpose();
+            }
+        };
+        for pi in range {
+            let pair = &lp.pairs[pi];
+            if !at.flags[li][pi] {
+                stats.rejected += 1;
+                continue;
+            }
+            let Some(pe) =
+                self.eval_pair::<true, true>(&ctx, at.params, at.located, pair, lp.proj.get(pi))
+            else {
+                continue;
+            };
+            stats.pairs += 1;
+            stats.gated += usize::from(pair.gated);
+            stats.sum_sq_m2 += pe.r.norm_squared();
+            stats.chi2 += pe.d2;
+            let w = match self.weighting {
+                Weighting::Covariance => pe.s_inv,
+                Weighting::Unweighted => Matrix2::identity(),
+            };
+            let js = SMatrix::<f64, 2, K>::from_fn(|r, c| pe.j[(r, slots[c])]);
+            let jw: SMatrix<f64, K, 2> = js.transpose() * w;
+            a += jw * js;
+            if reference_radar {
+                cross += jw * pe.j.fixed_columns::<6>(6);
+            }
+            let u = jw * pe.a_s;
+            let mut full = Matrix6x2::zeros();
+            for (i, &slot) in slots.iter().enumerate() {
+                full.set_row(slot, &u.row(i));
+            }
+            sensitivity.push((pair.s, full));
+            let (k0, k1) = (pair.k0(), pair.k1());
+            let mut i = 0;
+            while i < open.len() {
+                if open[i].0 == k0 || open[i].0 == k1 {
+                    i += 1;
+                } else {
+                    let (k, u) = open.swap_remove(i);
+                    fold(k, &u);
+                }
+            }
+            for (k, a_r) in [(k0, pe.a_r0), (k1, pe.a_r1)] {
+                let u = jw * a_r;
+                match open.iter_mut().find(|(q, _)| *q == k) {
+                    Some((_, acc)) => *acc += u,
+                    None => open.push((k, u)),
+                }
+            }
+        }
+        // Folded in index order: the sum does not depend on the open list's order.
+        open.sort_by_key(|(k, _)| *k);
+        for (k, u) in open {
+            fold(k, &u);
+        }
+        // Back to the six slots.
+        let mut part = CovariancePart {
+            stats,
+            a: Matrix6::zeros(),
+            meat: Matrix6::zeros(),
+            cross: Matrix6::zeros(),
+            shared: Matrix6::zeros(),
+            sensitivity,
+        };
+        for (i, &si) in slots.iter().enumerate() {
+            for (j, &sj) in slots.iter().enumerate() {
+                part.a[(si, sj)] = a[(i, j)];
+                part.meat[(si, sj)] = meat[(i, j)];
+            }
+            part.cross.set_row(si, &cross.row(i));
+            part.shared.set_row(si, &shared.row(i));
+        }
+        part
+    }
+
     /// One radar against fixed sources (sequential registration: one, or an anchored
     /// radar's references with its registered neighbours), in one streaming pass a link
     /// at the solution: the normal equations with fresh weights, the cross terms to each
@@ -1979,90 +2209,70 @@ impl<'a> Problem<'a> {
         let mut meat = Matrix6::zeros();
         // Per reference radar: the cross terms to its slots and Σ over its plots of
         // u Σ gᵀ, g its own estimate's sensitivity.
-        let mut cross: Vec<(usize, Matrix6<f64>, Matrix6<f64>)> = Vec::new();
+        let mut cross: Vec<ReferenceTerms> = Vec::new();
         // ∂(the subject's normal equations' right side)/∂(each of its plots' noise).
-        let mut sensitivity = vec![Matrix6x2::zeros(); self.obs.radars[subject].len()];
+        let mut sensitivity = SensitivitySum::new(self.obs.radars[subject].len());
+        let map = self.slot_map(subject);
         for (li, link) in self.links.iter().enumerate() {
-            let ctx = self.link_context(li, at.params);
-            let lp = &at.pairs[li];
-            let reference_noise = |k: usize| match link.reference {
-                Source::Radar(r) => self.plot_noise(r),
-                Source::Reference => {
-                    Matrix2::identity() * self.obs.reference.samples[k].sigma_m.powi(2)
-                }
-            };
             let up_sensitivity = upstream
                 .iter()
                 .find(|u| link.reference == Source::Radar(u.radar))
                 .and_then(|u| u.sensitivity);
+            let lp = &at.pairs[li];
+            // Whole targets a task (no reference plot is shared across targets), summed
+            // task by task in order: the result does not depend on the thread count.
+            let mut chunks: Vec<Range<usize>> = Vec::new();
+            let mut begin = 0;
+            for &(_, end) in &lp.runs {
+                let end = end as usize;
+                if end - begin >= PAIRS_A_TASK {
+                    chunks.push(begin..end);
+                    begin = end;
+                }
+            }
+            if begin < lp.pairs.len() {
+                chunks.push(begin..lp.pairs.len());
+            }
+            // The subject's estimated slots only (four or five of six, a time offset
+            // six); any other count over all six.
+            let slots: Vec<usize> = (0..N_PARAMS).filter(|&i| map[i].is_some()).collect();
+            let parts: Vec<CovariancePart> = chunks
+                .into_par_iter()
+                .map(|range| match slots.len() {
+                    4 => self.covariance_part::<4>(li, at, up_sensitivity, &slots, range),
+                    5 => self.covariance_part::<5>(li, at, up_sensitivity, &slots, range),
+                    _ => {
+                        let all: Vec<usize> = (0..N_PARAMS).collect();
+                        self.covariance_part::<6>(li, at, up_sensitivity, &all, range)
+                    }
+                })
+                .collect();
             let mut link_stats = LinkStats::default();
-            let mut link_cross = Matrix6::zeros();
-            let mut shared = Matrix6::zeros();
-            let mut open: Vec<(usize, Matrix6x2<f64>)> = Vec::with_capacity(4);
-            let mut fold = |k: usize, u: &Matrix6x2<f64>, meat: &mut Matrix6<f64>| {
-                let sigma = reference_noise(k);
-                *meat += u * sigma * u.transpose();
-                if let Some(g) = up_sensitivity.and_then(|s| s.get(k)) {
-                    shared += u * sigma * g.transpose();
+            let mut terms = link.reference.radar().map(|radar| ReferenceTerms {
+                radar,
+                cross: Matrix6::zeros(),
+                shared: Matrix6::zeros(),
+            });
+            for part in parts {
+                link_stats.add(&part.stats);
+                a += part.a;
+                meat += part.meat;
+                if let Some(t) = terms.as_mut() {
+                    t.cross += part.cross;
+                    t.shared += part.shared;
                 }
-            };
-            for (pi, pair) in lp.pairs.iter().enumerate() {
-                if !at.flags[li][pi] {
-                    link_stats.rejected += 1;
-                    continue;
-                }
-                let Some(pe) =
-                    self.eval_pair::<true>(&ctx, at.params, at.located, pair, lp.proj.get(pi))
-                else {
-                    continue;
-                };
-                link_stats.pairs += 1;
-                link_stats.gated += usize::from(pair.gated);
-                link_stats.sum_sq_m2 += pe.r.norm_squared();
-                link_stats.chi2 += pe.d2;
-                let w = match self.weighting {
-                    Weighting::Covariance => pe.s_inv,
-                    Weighting::Unweighted => Matrix2::identity(),
-                };
-                let js = pe.j.fixed_columns::<6>(0);
-                let jw: Matrix6x2<f64> = js.transpose() * w;
-                a += jw * js;
-                link_cross += jw * pe.j.fixed_columns::<6>(6);
-                sensitivity[pair.s()] += jw * pe.a_s;
-                let (k0, k1) = (pair.k0(), pair.k1());
-                let mut i = 0;
-                while i < open.len() {
-                    if open[i].0 == k0 || open[i].0 == k1 {
-                        i += 1;
-                    } else {
-                        let (k, u) = open.swap_remove(i);
-                        fold(k, &u, &mut meat);
-                    }
-                }
-                for (k, a_r) in [(k0, pe.a_r0), (k1, pe.a_r1)] {
-                    let u = jw * a_r;
-                    match open.iter_mut().find(|(q, _)| *q == k) {
-                        Some((_, acc)) => *acc += u,
-                        None => open.push((k, u)),
-                    }
+                for (s, u) in &part.sensitivity {
+                    sensitivity.add(*s, u);
                 }
             }
-            // Folded in index order: the sum does not depend on the open list's order.
-            open.sort_by_key(|(k, _)| *k);
-            for (k, u) in open {
-                fold(k, &u, &mut meat);
-            }
-            if let Source::Radar(r) = link.reference {
-                cross.push((r, link_cross, shared));
-            }
+            cross.extend(terms);
             stats.push(link_stats);
         }
         let subject_noise = self.plot_noise(subject);
-        for u in &sensitivity {
+        for u in &sensitivity.rows {
             meat += u * subject_noise * u.transpose();
         }
         // Into the unknowns.
-        let map = self.slot_map(subject);
         let unknowns: Vec<(usize, usize)> = (0..N_PARAMS)
             .filter_map(|slot| map[slot].map(|u| (slot, u)))
             .collect();
@@ -2085,23 +2295,24 @@ impl<'a> Problem<'a> {
         let n_inv = self.radar_covariance(subject, &info_inv);
         let mut absolute = self.radar_covariance(subject, &covariance);
         let mut reference_sensitivity = Vec::with_capacity(cross.len());
-        for (r, link_cross, shared) in cross {
+        for terms in cross {
+            let r = terms.radar;
             let mut cross_u = DMatrix::zeros(n, N_PARAMS);
             for &(si, ui) in &unknowns {
                 for slot in 0..N_PARAMS {
-                    cross_u[(ui, slot)] = link_cross[(si, slot)];
+                    cross_u[(ui, slot)] = terms.cross[(si, slot)];
                 }
             }
             let s = -(&info_inv * cross_u);
             if let Some(up) = upstream.iter().find(|u| u.radar == r) {
                 let h = self.radar_rows(subject, &s);
                 absolute += h * up.covariance * h.transpose();
-                let c = -(n_inv * shared) * h.transpose();
+                let c = -(n_inv * terms.shared) * h.transpose();
                 absolute += c + c.transpose();
             }
             reference_sensitivity.push((r, s));
         }
-        for g in &mut sensitivity {
+        for g in &mut sensitivity.rows {
             *g = -(n_inv * *g);
         }
         (
@@ -2114,7 +2325,7 @@ impl<'a> Problem<'a> {
             },
             ChainCovariance {
                 covariance: absolute,
-                sensitivity: PlotSensitivity::of(&sensitivity),
+                sensitivity: PlotSensitivity::of(sensitivity),
             },
         )
     }
