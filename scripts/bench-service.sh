@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Service benchmarks on loopback, load from a second process (figures in docs/SERVICE.md):
-#   sustained TCP NDJSON ingest, memory per buffered plot, HTTP batch ingest,
+#   sustained TCP NDJSON ingest (one connection, then five stations on one each),
+#   memory per buffered plot, HTTP batch ingest,
 #   plot-to-track latency at a steady rate, one registration run over an hour of
 #   five-radar traffic.
 # Usage: scripts/bench-service.sh [REPEAT]   (REPEAT copies of the 1500 s scenario)
@@ -51,6 +52,18 @@ echo "sustained TCP ingest until all accepted: $(calc "f'{$PER*$REPEAT/($T1-$T0)
 RSS1=$(rss_kb); BUF=$(stat buffer_plots)
 echo "resident memory $((RSS0 / 1024)) MiB idle, $((RSS1 / 1024)) MiB with $BUF buffered plots: $(calc "round(($RSS1-$RSS0)*1024/$BUF)") bytes per buffered plot"
 
+stop
+
+echo "== TCP ingest from five stations, one connection each: $((PER * REPEAT * 4)) plots"
+start 1e9
+T0=$(now)
+$BIN simulate --scenario $SCENARIO --to tcp://$TCP --repeat $((REPEAT * 4)) --connections 5
+while [ "$(stat plots_accepted)" -lt $((PER * REPEAT * 4)) ]; do sleep 0.02; done
+T1=$(now)
+echo "sustained TCP ingest from five stations until all accepted: $(calc "f'{$PER*$REPEAT*4/($T1-$T0):.0f} plots/s over {$T1-$T0:.2f} s'")"
+stop
+
+start 1e9
 echo "== HTTP batch ingest: 50 x 10 000-plot NDJSON batches, one client"
 head -n 10000 "$DIR/sim/plots.ndjson" > "$DIR/batch.ndjson"
 BEFORE=$(stat plots_accepted)

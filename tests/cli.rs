@@ -516,3 +516,58 @@ async fn simulate_streams_plots_and_references_into_the_service() {
         assert_eq!(r["datum"], "absolute", "{r}");
     }
 }
+
+/// The load generator's stations on their own connections (`--connections`): every plot
+/// sent is accepted; references need the single interleaved stream.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn simulate_streams_each_station_on_its_own_connection() {
+    let dir = tempfile::tempdir().unwrap();
+    let service = common::start_binary(
+        Path::new("config/scenarios/five-radar.toml"),
+        &dir.path().join("stations.db"),
+    );
+    let to = format!("tcp://{}", service.tcp);
+    let args = [
+        "simulate",
+        "--scenario",
+        "config/scenarios/five-radar.toml",
+        "--to",
+        &to,
+        "--connections",
+        "3",
+    ];
+    let out = gridlock(&args);
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{said}");
+    assert!(
+        said.contains("over 3 connection(s)") && said.contains("0 refused"),
+        "{said}"
+    );
+    let rest = &said[said.find("sent ").unwrap() + 5..];
+    let plots: u64 = rest.split_whitespace().next().unwrap().parse().unwrap();
+    let sim = tempfile::tempdir().unwrap();
+    let written = gridlock(&[
+        "simulate",
+        "--scenario",
+        "config/scenarios/five-radar.toml",
+        "--out",
+        sim.path().to_str().unwrap(),
+    ]);
+    assert!(written.status.success());
+    let expected = std::fs::read_to_string(sim.path().join("plots.ndjson")).unwrap();
+    assert_eq!(plots, expected.lines().count() as u64);
+    let stats = service.url("/api/v1/stats");
+    common::until("every plot is in", async || {
+        let st: serde_json::Value = reqwest::get(&stats).await.unwrap().json().await.unwrap();
+        st["ingest_queue_depth"] == 0 && st["plots_accepted"].as_u64() == Some(plots)
+    })
+    .await;
+    let with_references = [&args[..], &["--references-to", "http://127.0.0.1:9"]].concat();
+    let out = gridlock(&with_references);
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("--connections 1"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}

@@ -93,6 +93,10 @@ pub struct SimulateArgs {
     /// Stream the scenario this many times, each copy shifted by its duration.
     #[arg(long, default_value_t = 1)]
     pub repeat: u32,
+    /// With `--to tcp://…`: one connection per station, this many (radar i on
+    /// connection i mod N), as a network of stations sends.
+    #[arg(long, default_value_t = 1)]
+    pub connections: usize,
     /// Station token, sent as the TCP handshake `{"token": …}` when the service has tokens
     /// (and as the bearer token of `--references-to`).
     #[arg(long)]
@@ -525,8 +529,14 @@ impl TimedLines {
         shift: f64,
         out: &mut impl Write,
     ) -> std::io::Result<()> {
+        // ryu: the shortest round-trip digits, several times faster than `Display`
+        // (the generator must outpace the service it loads).
+        let mut time = ryu::Buffer::new();
         for (before, t, after) in lines {
-            writeln!(out, "{before}{}{after}", t + shift)?;
+            out.write_all(before.as_bytes())?;
+            out.write_all(time.format(t + shift).as_bytes())?;
+            out.write_all(after.as_bytes())?;
+            out.write_all(b"\n")?;
         }
         Ok(())
     }
@@ -584,26 +594,32 @@ impl ReferenceFeed {
 }
 
 /// The load generator: one copy of the plots rendered once, each repeat rewriting only
-/// the time field; sent at a rate (or as fast as accepted), reporting what it sent. The
-/// service's error lines are counted. With `--references-to`, the references go to the
-/// HTTP API as the plots reach their times.
+/// the time field; sent at a rate (or as fast as accepted) over one connection, or one
+/// per station (`--connections`: radar i on connection i mod N, each on its own
+/// thread), reporting what it sent. The service's error lines are counted. With
+/// `--references-to` (one connection), the references go to the HTTP API as the plots
+/// reach their times.
 fn stream_plots(
     scenario: &Scenario,
     output: &SimOutput,
     args: &SimulateArgs,
     to: &str,
 ) -> Result<(), CliError> {
-    use std::io::BufRead;
     let addr = to
         .strip_prefix("tcp://")
         .ok_or_else(|| CliError::Io(format!("--to {to:?}: expected tcp://HOST:PORT")))?;
+    let connections = args.connections.max(1);
+    if connections > 1 && args.references_to.is_some() {
+        return Err(CliError::Io(
+            "--references-to interleaves the references with one stream: use --connections 1"
+                .into(),
+        ));
+    }
     let (t_start, t_end) = scenario.span();
-    let lines = TimedLines::new(
-        output
-            .plots
-            .iter()
-            .map(|p| (p.to_json(&scenario.config), p.time_s)),
-    );
+    let mut streams: Vec<Vec<(String, f64)>> = vec![Vec::new(); connections];
+    for p in &output.plots {
+        streams[p.radar.index() % connections].push((p.to_json(&scenario.config), p.time_s));
+    }
     let mut references = match &args.references_to {
         Some(url) => {
             let mut refs: Vec<_> = output.references.iter().collect();
@@ -616,60 +632,117 @@ fn stream_plots(
         }
         None => None,
     };
-    let total = lines.0.len() as u64 * args.repeat as u64;
-    let io = |e: std::io::Error| CliError::Io(format!("{addr}: {e}"));
-    let stream = std::net::TcpStream::connect(addr).map_err(io)?;
-    let reader = stream.try_clone().map_err(io)?;
-    let errors = std::thread::spawn(move || {
-        std::io::BufReader::new(reader)
-            .lines()
-            .map_while(Result::ok)
-            .count()
-    });
-    let mut writer = std::io::BufWriter::with_capacity(1 << 20, &stream);
-    if let Some(token) = &args.token {
-        let hello = serde_json::json!({ "token": token });
-        writeln!(writer, "{hello}").map_err(io)?;
-    }
+    let stream = Stream {
+        addr,
+        token: args.token.as_deref(),
+        repeat: args.repeat,
+        span_s: t_end - t_start,
+        rate: args.rate / connections as f64,
+    };
     let start = Instant::now();
-    let mut sent = 0u64;
-    for k in 0..args.repeat {
-        let shift = k as f64 * (t_end - t_start);
-        if let Some(r) = references.as_mut() {
-            r.next = 0;
+    let (sent, refused) = if connections == 1 {
+        let lines = TimedLines::new(streams.pop().into_iter().flatten());
+        stream.send(&lines, references.as_mut())?
+    } else {
+        let results: Vec<Result<(u64, usize), CliError>> = std::thread::scope(|scope| {
+            let stream = &stream;
+            let handles: Vec<_> = streams
+                .into_iter()
+                .map(|lines| {
+                    let lines = TimedLines::new(lines.into_iter());
+                    scope.spawn(move || stream.send(&lines, None))
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| {
+                    h.join()
+                        .unwrap_or_else(|_| Err(CliError::Io("a sender thread panicked".into())))
+                })
+                .collect()
+        });
+        let mut total = (0, 0);
+        for r in results {
+            let (sent, refused) = r?;
+            total = (total.0 + sent, total.1 + refused);
         }
-        for chunk in lines.0.chunks(2000) {
-            if args.rate > 0.0 {
-                let due = start + std::time::Duration::from_secs_f64(sent as f64 / args.rate);
-                if let Some(wait) = due.checked_duration_since(Instant::now()) {
-                    std::thread::sleep(wait);
-                }
-            }
-            if let (Some(r), Some(last)) = (references.as_mut(), chunk.last()) {
-                // What is written so far reaches the service first.
-                writer.flush().map_err(io)?;
-                r.until(last.1, shift)?;
-            }
-            TimedLines::write(chunk, shift, &mut writer).map_err(io)?;
-            sent += chunk.len() as u64;
-        }
-        if let Some(r) = references.as_mut() {
-            r.until(f64::INFINITY, shift)?;
-        }
-    }
-    writer.flush().map_err(io)?;
-    drop(writer);
+        total
+    };
     let elapsed = start.elapsed().as_secs_f64();
-    stream.shutdown(std::net::Shutdown::Write).map_err(io)?;
-    let refused = errors.join().unwrap_or(0);
     let references = references.map_or(String::new(), |r| {
         format!("; {} references to {}", r.sent, r.url)
     });
     eprintln!(
-        "sent {total} plots in {elapsed:.3} s: {:.0} plots/s; {refused} refused{references}",
-        total as f64 / elapsed
+        "sent {sent} plots in {elapsed:.3} s over {connections} connection(s): {:.0} plots/s; {refused} refused{references}",
+        sent as f64 / elapsed
     );
     Ok(())
+}
+
+/// One NDJSON connection of the load generator.
+struct Stream<'a> {
+    addr: &'a str,
+    token: Option<&'a str>,
+    repeat: u32,
+    /// Each repeat is shifted by this.
+    span_s: f64,
+    /// Plots per second on this connection (0: as fast as accepted).
+    rate: f64,
+}
+
+impl Stream<'_> {
+    /// Sends `lines` `repeat` times; what was sent, and the error lines received back.
+    fn send(
+        &self,
+        lines: &TimedLines,
+        mut references: Option<&mut ReferenceFeed>,
+    ) -> Result<(u64, usize), CliError> {
+        use std::io::BufRead;
+        let io = |e: std::io::Error| CliError::Io(format!("{}: {e}", self.addr));
+        let stream = std::net::TcpStream::connect(self.addr).map_err(io)?;
+        let reader = stream.try_clone().map_err(io)?;
+        let errors = std::thread::spawn(move || {
+            std::io::BufReader::new(reader)
+                .lines()
+                .map_while(Result::ok)
+                .count()
+        });
+        let mut writer = std::io::BufWriter::with_capacity(1 << 20, &stream);
+        if let Some(token) = self.token {
+            let hello = serde_json::json!({ "token": token });
+            writeln!(writer, "{hello}").map_err(io)?;
+        }
+        let start = Instant::now();
+        let mut sent = 0u64;
+        for k in 0..self.repeat {
+            let shift = f64::from(k) * self.span_s;
+            if let Some(r) = references.as_deref_mut() {
+                r.next = 0;
+            }
+            for chunk in lines.0.chunks(2000) {
+                if self.rate > 0.0 {
+                    let due = start + std::time::Duration::from_secs_f64(sent as f64 / self.rate);
+                    if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                        std::thread::sleep(wait);
+                    }
+                }
+                if let (Some(r), Some(last)) = (references.as_deref_mut(), chunk.last()) {
+                    // What is written so far reaches the service first.
+                    writer.flush().map_err(io)?;
+                    r.until(last.1, shift)?;
+                }
+                TimedLines::write(chunk, shift, &mut writer).map_err(io)?;
+                sent += chunk.len() as u64;
+            }
+            if let Some(r) = references.as_deref_mut() {
+                r.until(f64::INFINITY, shift)?;
+            }
+        }
+        writer.flush().map_err(io)?;
+        drop(writer);
+        stream.shutdown(std::net::Shutdown::Write).map_err(io)?;
+        Ok((sent, errors.join().unwrap_or(0)))
+    }
 }
 
 /// Sends the scenario as ASTERIX over UDP (CAT048 plots of radars with a `sac`/`sic`,
