@@ -466,13 +466,20 @@ impl ObservationsBuilder {
             list.retain(|a| a.sample.time_s >= oldest);
             list.sort_by(|a, b| a.sample.time_s.total_cmp(&b.sample.time_s));
         }
+        // Each radar's series sorted on its own, on every core (in radar order).
+        let (radars, reference) = rayon::join(
+            || {
+                use rayon::prelude::*;
+                self.radars
+                    .into_par_iter()
+                    .map(|r| Series::build(r, oldest))
+                    .collect()
+            },
+            || Series::build(self.reference, oldest),
+        );
         Observations {
-            radars: self
-                .radars
-                .into_iter()
-                .map(|r| Series::build(r, oldest))
-                .collect(),
-            reference: Series::build(self.reference, oldest),
+            radars,
+            reference,
             next_target: self.next_target,
             names: self.names,
             untargeted: anonymous.iter().map(Vec::len).sum(),
