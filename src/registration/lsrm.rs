@@ -628,8 +628,14 @@ struct CovariancePart {
     meat: Matrix6<f64>,
     cross: Matrix6<f64>,
     shared: Matrix6<f64>,
-    /// (subject plot, its sensitivity term), in pair order.
-    sensitivity: Vec<(u32, Matrix6x2<f64>)>,
+    /// The subject plots' sensitivity terms, in pair order.
+    sensitivity: Vec<PlotTerm>,
+}
+
+/// One subject plot's term of its sensitivity, from one pair.
+struct PlotTerm {
+    plot: u32,
+    term: Matrix6x2<f64>,
 }
 
 /// The converged state a covariance is computed at.
@@ -684,6 +690,14 @@ struct FixedPass<'p> {
     unweighted: bool,
     stage: Stage,
     weighting: Weighting,
+}
+
+/// One chunk's share of a frozen link's pass: its figures and objective (in a
+/// [`LinkSum`] without flags), and the sums of the gate in force and of its change.
+struct ChunkSum<const N: usize> {
+    figures: LinkSum,
+    kept: Upper<N>,
+    moved: Upper<N>,
 }
 
 /// The upper triangle and gradient of `N` slots.
@@ -782,24 +796,28 @@ impl FixedPass<'_> {
     /// chunk by chunk in order: the result does not depend on the thread count.
     fn link<const N: usize>(&self, lp: &LinkPairs, keep: Option<&[bool]>) -> LinkSum {
         let mut sum = LinkSum::new(lp.pairs.len());
-        let parts: Vec<(LinkSum, Upper<N>, Upper<N>)> = sum
+        let parts: Vec<ChunkSum<N>> = sum
             .inliers
             .par_chunks_mut(PAIRS_A_TASK)
             .enumerate()
             .map(|(c, inliers)| {
                 let start = c * PAIRS_A_TASK;
-                let mut part = (LinkSum::new(0), Upper::new(), Upper::new());
+                let mut part = ChunkSum {
+                    figures: LinkSum::new(0),
+                    kept: Upper::new(),
+                    moved: Upper::new(),
+                };
                 self.run(lp, keep, start..start + inliers.len(), inliers, &mut part);
                 part
             })
             .collect();
         let (mut kept, mut moved) = (Upper::<N>::new(), Upper::<N>::new());
-        for (part, k, m) in parts {
-            sum.stats.add(&part.stats);
-            sum.objective += part.objective;
-            sum.moved.objective += part.moved.objective;
-            kept.merge(&k);
-            moved.merge(&m);
+        for part in parts {
+            sum.stats.add(&part.figures.stats);
+            sum.objective += part.figures.objective;
+            sum.moved.objective += part.figures.moved.objective;
+            kept.merge(&part.kept);
+            moved.merge(&part.moved);
         }
         kept.into_block(&mut sum.a, &mut sum.g);
         moved.into_block(&mut sum.moved.a, &mut sum.moved.g);
@@ -814,9 +832,13 @@ impl FixedPass<'_> {
         keep: Option<&[bool]>,
         range: Range<usize>,
         inliers: &mut [bool],
-        part: &mut (LinkSum, Upper<N>, Upper<N>),
+        part: &mut ChunkSum<N>,
     ) {
-        let (sum, kept, moved) = part;
+        let ChunkSum {
+            figures: sum,
+            kept,
+            moved,
+        } = part;
         let pairs = lp.pairs[range.clone()].iter().zip(&lp.fixed[range.clone()]);
         for ((pi, (pair, fp)), inlier_out) in range.zip(pairs).zip(inliers) {
             let dropped = keep.is_some_and(|k| !k[pi]);
@@ -2145,7 +2167,10 @@ impl<'a> Problem<'a> {
             for (i, &slot) in slots.iter().enumerate() {
                 full.set_row(slot, &u.row(i));
             }
-            sensitivity.push((pair.s, full));
+            sensitivity.push(PlotTerm {
+                plot: pair.s,
+                term: full,
+            });
             let (k0, k1) = (pair.k0(), pair.k1());
             let mut i = 0;
             while i < open.len() {
@@ -2261,8 +2286,8 @@ impl<'a> Problem<'a> {
                     t.cross += part.cross;
                     t.shared += part.shared;
                 }
-                for (s, u) in &part.sensitivity {
-                    sensitivity.add(*s, u);
+                for t in &part.sensitivity {
+                    sensitivity.add(t.plot, &t.term);
                 }
             }
             cross.extend(terms);
