@@ -2238,6 +2238,12 @@ impl<'a> Problem<'a> {
         // ∂(the subject's normal equations' right side)/∂(each of its plots' noise).
         let mut sensitivity = SensitivitySum::new(self.obs.radars[subject].len());
         let map = self.slot_map(subject);
+        // The subject's estimated slots only (four or five of six, a time offset six);
+        // any other count over all six.
+        let mut slots: Vec<usize> = (0..N_PARAMS).filter(|&i| map[i].is_some()).collect();
+        if !matches!(slots.len(), 4 | 5) {
+            slots = (0..N_PARAMS).collect();
+        }
         for (li, link) in self.links.iter().enumerate() {
             let up_sensitivity = upstream
                 .iter()
@@ -2258,18 +2264,12 @@ impl<'a> Problem<'a> {
             if begin < lp.pairs.len() {
                 chunks.push(begin..lp.pairs.len());
             }
-            // The subject's estimated slots only (four or five of six, a time offset
-            // six); any other count over all six.
-            let slots: Vec<usize> = (0..N_PARAMS).filter(|&i| map[i].is_some()).collect();
             let parts: Vec<CovariancePart> = chunks
                 .into_par_iter()
                 .map(|range| match slots.len() {
                     4 => self.covariance_part::<4>(li, at, up_sensitivity, &slots, range),
                     5 => self.covariance_part::<5>(li, at, up_sensitivity, &slots, range),
-                    _ => {
-                        let all: Vec<usize> = (0..N_PARAMS).collect();
-                        self.covariance_part::<6>(li, at, up_sensitivity, &all, range)
-                    }
+                    _ => self.covariance_part::<6>(li, at, up_sensitivity, &slots, range),
                 })
                 .collect();
             let mut link_stats = LinkStats::default();
