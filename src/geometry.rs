@@ -191,15 +191,27 @@ impl SiteGeometry {
         azimuth_rad: f64,
         altitude_m: f64,
     ) -> Option<Located> {
+        let site = self.shifted(bias[Param::SiteEast.slot()], bias[Param::SiteNorth.slot()]);
+        self.locate_at(&site, bias, range_m, azimuth_rad, altitude_m)
+    }
+
+    /// [`locate`](Self::locate) from the true site `site` (the surveyed one shifted by
+    /// `bias`'s site error, computed once for many plots).
+    pub fn locate_at(
+        &self,
+        site: &Vector3<f64>,
+        bias: &BiasVector,
+        range_m: f64,
+        azimuth_rad: f64,
+        altitude_m: f64,
+    ) -> Option<Located> {
         let rho =
             (range_m - bias[Param::RangeOffset.slot()]) / (1.0 + bias[Param::RangeGain.slot()]);
-        let theta = azimuth_rad - bias[Param::AzimuthOffset.slot()];
         if rho.is_nan() || rho <= 0.0 {
             return None;
         }
-        let site = self.shifted(bias[Param::SiteEast.slot()], bias[Param::SiteNorth.slot()]);
-        let (st, ct) = theta.sin_cos();
-        self.locate_from(&site, rho, st, ct, altitude_m)
+        let (st, ct) = (azimuth_rad - bias[Param::AzimuthOffset.slot()]).sin_cos();
+        self.locate_from(site, rho, st, ct, altitude_m)
     }
 
     /// [`locate`](Self::locate) from the true site, the true slant range and the sine and

@@ -121,7 +121,8 @@ impl PlotSensitivity {
             index: sum.index,
             rows: sum
                 .rows
-                .iter()
+                .par_iter()
+                .with_min_len(PAIRS_A_TASK)
                 .map(|m| std::array::from_fn(|i| m[i] as f32))
                 .collect(),
         }
@@ -250,15 +251,25 @@ impl PairRef {
     }
 }
 
+/// One target's consecutive pairs in a link.
+#[derive(Debug, Clone, Copy)]
+struct TargetRun {
+    target: u32,
+    /// One past the run's last pair.
+    end: u32,
+    /// Paired by association rather than identity (the same for every pair of a target).
+    gated: bool,
+}
+
 #[derive(Debug, Clone, Default)]
 struct LinkPairs {
     pairs: Vec<PairRef>,
-    /// The pairs' targets in runs: (target, end of its run); pairs are in target order.
-    runs: Vec<(u32, u32)>,
+    /// The pairs' targets in runs; pairs are in target order.
+    runs: Vec<TargetRun>,
     /// East/north projection per pair (wgs84 only).
     proj: Vec<Matrix2x3<f64>>,
     /// Per pair, what one pass needs while the reference is fixed (empty otherwise).
-    fixed: Vec<Option<FixedPair>>,
+    fixed: Vec<FixedPair>,
 }
 
 /// One pass over a link evaluated in full (see [`Problem::full_link`]).
@@ -319,31 +330,54 @@ impl FullPass<'_, '_> {
 }
 
 /// A pair against a reference that does not move during the adjustment, reduced to what
-/// one pass needs, side by side in memory: the subject plot's measurement with its
-/// azimuth's sine and cosine (a pass rotates them by the azimuth bias instead of calling
-/// `sin_cos`), the reference position in the pair's east/north plane, and the pair's
-/// weight, frozen at the start, as its whitening: U upper triangular, UᵀU = S⁻¹.
+/// one pass needs, in one 64-byte line: the subject plot's range with its azimuth's sine
+/// and cosine (a pass rotates them by the azimuth bias instead of calling `sin_cos`), the
+/// reference position in the pair's east/north plane, and the pair's weight, frozen at
+/// the start, as its whitening U = [[u_xx, u_xy], [0, u_yy]], UᵀU = S⁻¹. A pass reads
+/// nothing else of the pair in the flat frame (its target's association flag comes with
+/// the target's run), so its memory traffic is this line; on the ellipsoid it also reads
+/// the plot's altitude and the pair's plane.
 #[derive(Debug, Clone, Copy)]
+#[repr(align(64))]
 struct FixedPair {
+    /// NaN for a pair that cannot enter a pass (see [`FixedPair::UNUSABLE`]).
     range_m: f64,
     sin_az: f64,
     cos_az: f64,
-    altitude_m: f64,
-    reference_en: Vector2<f64>,
-    whiten: Matrix2<f64>,
+    reference_e_m: f64,
+    reference_n_m: f64,
+    u_xx: f64,
+    u_xy: f64,
+    u_yy: f64,
 }
 
 impl FixedPair {
+    /// A pair whose plot cannot be located or whose weight is singular: a NaN range
+    /// locates nowhere, so a pass skips it like any plot that cannot be located.
+    const UNUSABLE: FixedPair = FixedPair {
+        range_m: f64::NAN,
+        sin_az: 0.0,
+        cos_az: 0.0,
+        reference_e_m: 0.0,
+        reference_n_m: 0.0,
+        u_xx: 0.0,
+        u_xy: 0.0,
+        u_yy: 0.0,
+    };
+
     fn new(sample: &PlotSample, pe: &PairEval) -> Option<FixedPair> {
         let l = pe.s_inv.cholesky()?.l();
         let (sin_az, cos_az) = sample.azimuth_rad.sin_cos();
+        // U = Lᵀ: upper triangular.
         Some(FixedPair {
             range_m: sample.range_m,
             sin_az,
             cos_az,
-            altitude_m: sample.altitude_m,
-            reference_en: pe.reference_en,
-            whiten: l.transpose(),
+            reference_e_m: pe.reference_en.x,
+            reference_n_m: pe.reference_en.y,
+            u_xx: l[(0, 0)],
+            u_xy: l[(1, 0)],
+            u_yy: l[(1, 1)],
         })
     }
 }
@@ -652,6 +686,9 @@ struct LinkContext<'l> {
     ref_times: &'l [f64],
     /// Reference reported time minus subject reported time of the same instant.
     shift: f64,
+    /// The subject's true site under its bias (its plots located pair by pair where
+    /// they are not located ahead).
+    subject_site_m: Vector3<f64>,
 }
 
 struct Normal {
@@ -679,6 +716,8 @@ struct GateChange {
 /// never enters a frozen link).
 struct FixedPass<'p> {
     site: &'p SiteGeometry,
+    /// The subject's plots (their altitudes, on the ellipsoid).
+    samples: &'p [PlotSample],
     bias: &'p BiasVector,
     /// The true site under the bias.
     site_m: Vector3<f64>,
@@ -700,7 +739,9 @@ struct ChunkSum<const N: usize> {
     moved: Upper<N>,
 }
 
-/// The upper triangle and gradient of `N` slots.
+/// The normal matrix and gradient of `N` slots, summed over whole rows: a row of `N`
+/// the compiler vectorises costs less than the triangle's scalar terms (measured), and
+/// the lower triangle is the upper's mirror bit for bit.
 struct Upper<const N: usize> {
     a: [[f64; N]; N],
     g: [f64; N],
@@ -719,8 +760,9 @@ impl<const N: usize> Upper<N> {
     fn add(&mut self, jx: &[f64; N], jy: &[f64; N], t: &[f64; N], radial: f64, scale: f64) {
         for i in 0..N {
             self.g[i] += scale * t[i];
-            for j in i..N {
-                self.a[i][j] += scale * (jx[i] * jx[j] + jy[i] * jy[j] - radial * t[i] * t[j]);
+            for j in 0..N {
+                // Each product's factors commute: the lower triangle mirrors the upper.
+                self.a[i][j] += scale * (jx[i] * jx[j] + jy[i] * jy[j] - radial * (t[i] * t[j]));
             }
         }
     }
@@ -728,7 +770,7 @@ impl<const N: usize> Upper<N> {
     fn merge(&mut self, other: &Upper<N>) {
         for i in 0..N {
             self.g[i] += other.g[i];
-            for j in i..N {
+            for j in 0..N {
                 self.a[i][j] += other.a[i][j];
             }
         }
@@ -737,9 +779,8 @@ impl<const N: usize> Upper<N> {
     fn into_block(self, a: &mut Matrix12, g: &mut Vector12) {
         for i in 0..N {
             g[i] = self.g[i];
-            for j in i..N {
+            for j in 0..N {
                 a[(i, j)] = self.a[i][j];
-                a[(j, i)] = self.a[i][j];
             }
         }
     }
@@ -747,24 +788,27 @@ impl<const N: usize> Upper<N> {
 
 impl FixedPass<'_> {
     /// Residual and ∂position/∂(range offset, azimuth, site east, site north, gain) of
-    /// one pair in its plane; `None` when the plot cannot be located.
+    /// one pair in its plane; `None` when the plot cannot be located. Inlined into the
+    /// pass (perf: returned through the stack, the pass's loads of it waited on the
+    /// stores that wrote it); the ellipsoid's case stays a call.
+    #[inline(always)]
     fn residual(
         &self,
         fp: &FixedPair,
-        proj: Option<&Matrix2x3<f64>>,
+        plane: Option<(&Matrix2x3<f64>, f64)>,
     ) -> Option<(Vector2<f64>, [Vector2<f64>; 5])> {
         // sin/cos(az − δaz) from sin/cos(az).
         let st = fp.sin_az * self.cos_d - fp.cos_az * self.sin_d;
         let ct = fp.cos_az * self.cos_d + fp.sin_az * self.sin_d;
         let rho = (fp.range_m - self.range_offset_m) * self.inv_gain;
-        match proj {
+        match plane {
             None => {
                 if rho.is_nan() || rho <= 0.0 {
                     return None;
                 }
                 let r = Vector2::new(
-                    self.site_m.x + rho * st - fp.reference_en.x,
-                    self.site_m.y + rho * ct - fp.reference_en.y,
+                    self.site_m.x + rho * st - fp.reference_e_m,
+                    self.site_m.y + rho * ct - fp.reference_n_m,
                 );
                 let d_range = Vector2::new(st, ct) * self.inv_gain;
                 Some((
@@ -778,18 +822,31 @@ impl FixedPass<'_> {
                     ],
                 ))
             }
-            Some(e) => {
-                let ls = self
-                    .site
-                    .locate_from(&self.site_m, rho, st, ct, fp.altitude_m)?;
-                let js = e * ls.jacobian(self.site, self.bias);
-                let position: Vector2<f64> = e * ls.position;
-                Some((
-                    position - fp.reference_en,
-                    std::array::from_fn(|i| js.column(i).into_owned()),
-                ))
-            }
+            Some((e, altitude_m)) => self.on_ellipsoid(fp, e, altitude_m, rho, st, ct),
         }
+    }
+
+    /// [`Self::residual`] on the ellipsoid, the plot at true range `rho` and true
+    /// azimuth sine and cosine `st`, `ct`.
+    #[inline(never)]
+    fn on_ellipsoid(
+        &self,
+        fp: &FixedPair,
+        e: &Matrix2x3<f64>,
+        altitude_m: f64,
+        rho: f64,
+        st: f64,
+        ct: f64,
+    ) -> Option<(Vector2<f64>, [Vector2<f64>; 5])> {
+        let ls = self
+            .site
+            .locate_from(&self.site_m, rho, st, ct, altitude_m)?;
+        let js = e * ls.jacobian(self.site, self.bias);
+        let position: Vector2<f64> = e * ls.position;
+        Some((
+            position - Vector2::new(fp.reference_e_m, fp.reference_n_m),
+            std::array::from_fn(|i| js.column(i).into_owned()),
+        ))
     }
 
     /// The whole link, in fixed chunks of [`PAIRS_A_TASK`] pairs on every core, summed
@@ -839,17 +896,23 @@ impl FixedPass<'_> {
             kept,
             moved,
         } = part;
-        let pairs = lp.pairs[range.clone()].iter().zip(&lp.fixed[range.clone()]);
-        for ((pi, (pair, fp)), inlier_out) in range.zip(pairs).zip(inliers) {
+        // The target run the chunk starts in: its association flag is every pair's.
+        let mut run = lp.runs.partition_point(|r| r.end as usize <= range.start);
+        for ((pi, fp), inlier_out) in range.clone().zip(&lp.fixed[range]).zip(inliers) {
+            while lp.runs[run].end as usize <= pi {
+                run += 1;
+            }
             let dropped = keep.is_some_and(|k| !k[pi]);
-            let Some((fp, (r, cols))) = fp
-                .as_ref()
-                .and_then(|fp| Some((fp, self.residual(fp, lp.proj.get(pi))?)))
-            else {
+            // On the ellipsoid: the pair's plane and the plot's altitude.
+            let plane = lp
+                .proj
+                .get(pi)
+                .map(|e| (e, self.samples[lp.pairs[pi].s()].altitude_m));
+            let Some((r, cols)) = self.residual(fp, plane) else {
                 sum.stats.rejected += usize::from(dropped);
                 continue;
             };
-            let (a, b, c) = (fp.whiten[(0, 0)], fp.whiten[(0, 1)], fp.whiten[(1, 1)]);
+            let (a, b, c) = (fp.u_xx, fp.u_xy, fp.u_yy);
             let (w0, w1) = (a * r.x + b * r.y, c * r.y);
             let d2 = w0 * w0 + w1 * w1;
             let inlier = d2 <= self.gate_chi2;
@@ -860,7 +923,7 @@ impl FixedPass<'_> {
             };
             let r2 = r.norm_squared();
             if role.kept {
-                sum.count(pair.gated, r2, d2);
+                sum.count(lp.runs[run].gated, r2, d2);
             }
             let k = sum.weigh(role, self.stage, d2, r2, self.weighting);
             let (u, (e0, e1)) = if self.unweighted {
@@ -984,12 +1047,39 @@ impl<'a> Problem<'a> {
         &self.config.registration
     }
 
-    /// The radars the links touch; with `pairs`, only through links that a pass
+    /// Whether link `li` is frozen in a solve: its reference does not move (a fixed radar
+    /// or reference data) and no time offset is estimated (which would move the pairs).
+    fn frozen(&self, li: usize) -> bool {
+        let fixed = match self.links[li].reference {
+            Source::Radar(r) => self.blocks[r].is_none(),
+            Source::Reference => true,
+        };
+        fixed && !self.estimates_time
+    }
+
+    /// The radars whose plots a solve locates ahead, for every plot: those of the links
+    /// evaluated in full, and the reference radars of frozen ones. A frozen link's
+    /// subject is located pair by pair where it is needed (the freeze, the covariance):
+    /// its passes do not locate, and only its paired plots are ever located.
+    fn located_ahead(&self) -> Vec<bool> {
+        let mut ahead = vec![false; self.config.radars.len()];
+        for (li, l) in self.links.iter().enumerate() {
+            if !self.frozen(li) {
+                ahead[l.subject] = true;
+            }
+            if let Source::Radar(r) = l.reference {
+                ahead[r] = true;
+            }
+        }
+        ahead
+    }
+
+    /// The radars the links touch; with `in_full`, only through links that a pass
     /// evaluates in full (not frozen against a fixed reference).
-    fn touched(&self, pairs: Option<&[LinkPairs]>) -> Vec<bool> {
+    fn touched(&self, in_full: bool) -> Vec<bool> {
         let mut needed = vec![false; self.config.radars.len()];
         for (li, l) in self.links.iter().enumerate() {
-            if pairs.is_some_and(|p| !p[li].fixed.is_empty()) {
+            if in_full && self.frozen(li) {
                 continue;
             }
             needed[l.subject] = true;
@@ -1034,7 +1124,6 @@ impl<'a> Problem<'a> {
             let bias = &params[r];
             let site = &self.config.radars[r].site;
             let shifted = site.shifted(bias[Param::SiteEast.slot()], bias[Param::SiteNorth.slot()]);
-            let gain = 1.0 + bias[Param::RangeGain.slot()];
             let samples = &self.obs.radars[r].samples;
             let out = Arc::make_mut(out);
             out.resize(samples.len(), None);
@@ -1043,10 +1132,7 @@ impl<'a> Problem<'a> {
                 .with_min_len(PAIRS_A_TASK)
                 .zip(samples.par_iter())
                 .for_each(|(l, p)| {
-                    // As `SiteGeometry::locate`, the shifted site computed once a radar.
-                    let rho = (p.range_m - bias[Param::RangeOffset.slot()]) / gain;
-                    let (st, ct) = (p.azimuth_rad - bias[Param::AzimuthOffset.slot()]).sin_cos();
-                    *l = site.locate_from(&shifted, rho, st, ct, p.altitude_m);
+                    *l = site.locate_at(&shifted, bias, p.range_m, p.azimuth_rad, p.altitude_m);
                 });
         });
     }
@@ -1118,16 +1204,20 @@ impl<'a> Problem<'a> {
     }
 
     /// A link's pairs, and their runs by target.
-    fn link_pairs(&self, link: &Link, params: &[BiasVector]) -> (Vec<PairRef>, Vec<(u32, u32)>) {
+    fn link_pairs(&self, link: &Link, params: &[BiasVector]) -> (Vec<PairRef>, Vec<TargetRun>) {
         let shift = Self::time_offset(params, link.reference)
             - params[link.subject][Param::TimeOffset.slot()];
         let mut pairs = Vec::new();
-        let mut runs: Vec<(u32, u32)> = Vec::new();
+        let mut runs: Vec<TargetRun> = Vec::new();
         self.for_each_pair(link, shift, |target, p| {
             pairs.push(p);
             match runs.last_mut() {
-                Some((t, end)) if *t == target => *end += 1,
-                _ => runs.push((target, pairs.len() as u32)),
+                Some(run) if run.target == target => run.end += 1,
+                _ => runs.push(TargetRun {
+                    target,
+                    end: pairs.len() as u32,
+                    gated: p.gated,
+                }),
             }
         });
         (pairs, runs)
@@ -1184,7 +1274,18 @@ impl<'a> Problem<'a> {
     ) -> Option<PairEval> {
         let link = ctx.link;
         let subject_cfg = &self.config.radars[link.subject];
-        let ls = located[link.subject][pair.s()]?;
+        let subject_located = &located[link.subject];
+        let ls = if subject_located.is_empty() {
+            // Not located ahead (a frozen link's subject): located here, as ahead.
+            let p = &self.obs.radars[link.subject].samples[pair.s()];
+            let bias = &params[link.subject];
+            let site = &ctx.subject_site_m;
+            subject_cfg
+                .site
+                .locate_at(site, bias, p.range_m, p.azimuth_rad, p.altitude_m)?
+        } else {
+            subject_located[pair.s()]?
+        };
         let (k0, k1) = (pair.k0(), pair.k1());
         let (t0, t1) = (ctx.ref_times[k0], ctx.ref_times[k1]);
         let tau = self.obs.radars[link.subject].samples[pair.s()].time_s + ctx.shift;
@@ -1277,11 +1378,14 @@ impl<'a> Problem<'a> {
 
     fn link_context(&self, li: usize, params: &[BiasVector]) -> LinkContext<'_> {
         let link = &self.links[li];
+        let bias = &params[link.subject];
         LinkContext {
             link,
             ref_times: self.reference_times(link.reference).0,
-            shift: Self::time_offset(params, link.reference)
-                - params[link.subject][Param::TimeOffset.slot()],
+            shift: Self::time_offset(params, link.reference) - bias[Param::TimeOffset.slot()],
+            subject_site_m: self.config.radars[link.subject]
+                .site
+                .shifted(bias[Param::SiteEast.slot()], bias[Param::SiteNorth.slot()]),
         }
     }
 
@@ -1441,6 +1545,7 @@ impl<'a> Problem<'a> {
         let range_offset_m = bias[Param::RangeOffset.slot()];
         let pass = FixedPass {
             site: &cfg.site,
+            samples: &self.obs.radars[link.subject].samples,
             bias,
             site_m: site,
             sin_d,
@@ -1491,7 +1596,7 @@ impl<'a> Problem<'a> {
         mut normal: Normal,
         passes: &mut usize,
     ) -> (bool, Normal) {
-        let needed = self.touched(Some(pairs));
+        let needed = self.touched(true);
         let tolerance = match stage {
             // The robust pass only has to start the gate from the right place: stop
             // once its step moves a typical pair by a small fraction of its noise.
@@ -1569,13 +1674,9 @@ impl<'a> Problem<'a> {
     /// move (a fixed radar or reference data, no time offset being estimated).
     fn freeze(&self, params: &[BiasVector], pairs: &mut [LinkPairs], located: &[RadarLocated]) {
         for (li, link) in self.links.iter().enumerate() {
-            let fixed = match link.reference {
-                Source::Radar(r) => self.blocks[r].is_none(),
-                Source::Reference => true,
-            };
             let lp = &mut pairs[li];
             lp.fixed.clear();
-            if !fixed || self.estimates_time {
+            if !self.frozen(li) {
                 continue;
             }
             let ctx = self.link_context(li, params);
@@ -1596,6 +1697,7 @@ impl<'a> Problem<'a> {
                     )?;
                     FixedPair::new(&samples[pair.s()], &pe)
                 })
+                .map(|fp| fp.unwrap_or(FixedPair::UNUSABLE))
                 .collect();
         }
     }
@@ -1605,15 +1707,15 @@ impl<'a> Problem<'a> {
     /// uncertainty is carried into its absolute covariance.
     pub fn solve(&self, initial: &[BiasVector], upstream: &[Upstream]) -> Outcome {
         let mut params = initial.to_vec();
-        let touched = self.touched(None);
-        let start = self.locate(&params, None, &touched);
+        let ahead = self.located_ahead();
+        let start = self.locate(&params, None, &ahead);
         let mut pairs = self.build_pairs(&params, &start);
         // Weights and the fixed reference side, frozen for the whole adjustment; the final
         // covariance is computed afresh at the solution.
         self.freeze(&params, &mut pairs, &start);
         // The passes locate the free radars through links evaluated in full; `start`
         // keeps only the fixed radars (so the passes re-locate in place, no copy).
-        let needed = self.touched(Some(&pairs));
+        let needed = self.touched(true);
         let (mut located, start): (Vec<RadarLocated>, Vec<RadarLocated>) = start
             .into_iter()
             .enumerate()
@@ -1670,7 +1772,7 @@ impl<'a> Problem<'a> {
         );
         let flags = gate.flags;
         drop(located);
-        let located = self.locate(&params, Some(&start), &touched);
+        let located = self.locate(&params, Some(&start), &ahead);
         passes += 1;
         if let Some(subject) = self.single_subject() {
             let at = ChainInputs {
@@ -1893,9 +1995,12 @@ impl<'a> Problem<'a> {
         let mut by_target: BTreeMap<u32, TargetRuns> = BTreeMap::new();
         for (li, lp) in at.pairs.iter().enumerate() {
             let mut start = 0;
-            for &(target, end) in &lp.runs {
-                let end = end as usize;
-                by_target.entry(target).or_default().push((li, start..end));
+            for run in &lp.runs {
+                let end = run.end as usize;
+                by_target
+                    .entry(run.target)
+                    .or_default()
+                    .push((li, start..end));
                 start = end;
             }
         }
@@ -2254,8 +2359,8 @@ impl<'a> Problem<'a> {
             // task by task in order: the result does not depend on the thread count.
             let mut chunks: Vec<Range<usize>> = Vec::new();
             let mut begin = 0;
-            for &(_, end) in &lp.runs {
-                let end = end as usize;
+            for run in &lp.runs {
+                let end = run.end as usize;
                 if end - begin >= PAIRS_A_TASK {
                     chunks.push(begin..end);
                     begin = end;
@@ -2286,6 +2391,7 @@ impl<'a> Problem<'a> {
                     t.cross += part.cross;
                     t.shared += part.shared;
                 }
+                sensitivity.rows.reserve(part.sensitivity.len());
                 for t in &part.sensitivity {
                     sensitivity.add(t.plot, &t.term);
                 }
@@ -2293,20 +2399,41 @@ impl<'a> Problem<'a> {
             cross.extend(terms);
             stats.push(link_stats);
         }
-        let subject_noise = self.plot_noise(subject);
-        for u in &sensitivity.rows {
-            meat += u * subject_noise * u.transpose();
-        }
         // Into the unknowns.
         let unknowns: Vec<(usize, usize)> = (0..N_PARAMS)
             .filter_map(|slot| map[slot].map(|u| (slot, u)))
             .collect();
         let n = self.n_unknowns;
         let mut info = DMatrix::zeros(n, n);
-        let mut meat_u = DMatrix::zeros(n, n);
         for &(si, ui) in &unknowns {
             for &(sj, uj) in &unknowns {
                 info[(ui, uj)] = a[(si, sj)];
+            }
+        }
+        let (info_inv, condition) = scaled_inverse(&info);
+        let n_inv = self.radar_covariance(subject, &info_inv);
+        // One pass over the subject plots' summed terms, in fixed chunks on every core
+        // (added in chunk order: the same whatever the thread count): each plot's noise
+        // into the meat, and its term turned into the estimate's sensitivity to it.
+        let subject_noise = self.plot_noise(subject);
+        let shares: Vec<Matrix6<f64>> = sensitivity
+            .rows
+            .par_chunks_mut(PAIRS_A_TASK)
+            .map(|rows| {
+                let mut share = Matrix6::zeros();
+                for g in rows {
+                    share += *g * subject_noise * g.transpose();
+                    *g = -(n_inv * *g);
+                }
+                share
+            })
+            .collect();
+        for share in shares {
+            meat += share;
+        }
+        let mut meat_u = DMatrix::zeros(n, n);
+        for &(si, ui) in &unknowns {
+            for &(sj, uj) in &unknowns {
                 meat_u[(ui, uj)] = meat[(si, sj)];
             }
         }
@@ -2314,10 +2441,8 @@ impl<'a> Problem<'a> {
         let chi2: f64 = stats.iter().map(|l| l.chi2).sum();
         let dof = (2 * n_pairs).saturating_sub(n).max(1);
         let chi2_per_dof = chi2 / dof as f64;
-        let (info_inv, condition) = scaled_inverse(&info);
         let mut covariance = &info_inv * meat_u * &info_inv;
         covariance *= chi2_per_dof.max(1.0);
-        let n_inv = self.radar_covariance(subject, &info_inv);
         let mut absolute = self.radar_covariance(subject, &covariance);
         let mut reference_sensitivity = Vec::with_capacity(cross.len());
         for terms in cross {
@@ -2337,9 +2462,6 @@ impl<'a> Problem<'a> {
             }
             reference_sensitivity.push((r, s));
         }
-        for g in &mut sensitivity.rows {
-            *g = -(n_inv * *g);
-        }
         (
             SingleFigures {
                 covariance,
@@ -2358,7 +2480,7 @@ impl<'a> Problem<'a> {
     /// The information matrix Σ Jᵀ S⁻¹ J of every pair at `params`: with noise-free data
     /// at the true biases, its inverse is the Cramér-Rao bound.
     pub fn information(&self, params: &[BiasVector]) -> DMatrix<f64> {
-        let located = self.locate(params, None, &self.touched(None));
+        let located = self.locate(params, None, &self.touched(false));
         let pairs = self.build_pairs(params, &located);
         let weighted = Problem {
             weighting: Weighting::Covariance,
