@@ -465,42 +465,59 @@ fn asterix_records_not_used_are_said_and_nothing_usable_fails() {
     assert_eq!(v["estimates"][0]["status"], "uncalibrated");
 }
 
+/// `gridlock simulate` of the five-radar scenario into a fresh `gridlock serve` on it,
+/// with the arguments `extra` gives for that service after `--to tcp://…`: the service
+/// (kept running), what the generator said, and the number of plots it says it sent,
+/// once the service has accepted exactly those and its ingest queue is empty.
+async fn simulate_into_service(
+    dir: &Path,
+    extra: impl Fn(&common::Service) -> Vec<String>,
+) -> (common::Service, String, u64) {
+    let service = common::start_binary(
+        Path::new("config/scenarios/five-radar.toml"),
+        &dir.join("service.db"),
+    );
+    let mut args: Vec<String> = ["simulate", "--scenario", "config/scenarios/five-radar.toml"]
+        .map(String::from)
+        .into();
+    args.extend(["--to".into(), format!("tcp://{}", service.tcp)]);
+    args.extend(extra(&service));
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = gridlock(&args);
+    let said = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "{said}");
+    assert!(said.contains("0 refused"), "{said}");
+    let plots = count_after(&said, "sent ");
+    let stats = service.url("/api/v1/stats");
+    common::until("every plot sent is in", async || {
+        let st: serde_json::Value = reqwest::get(&stats).await.unwrap().json().await.unwrap();
+        st["ingest_queue_depth"] == 0 && st["plots_accepted"].as_u64() == Some(plots)
+    })
+    .await;
+    (service, said, plots)
+}
+
+/// The number that follows `after` in what a command said.
+fn count_after(said: &str, after: &str) -> u64 {
+    let rest = &said[said.find(after).expect(after) + after.len()..];
+    rest.split_whitespace().next().unwrap().parse().unwrap()
+}
+
 /// The README's service walk-through: `simulate --to tcp://… --references-to http://…`
 /// into `gridlock serve` calibrates the master, so every radar is accepted, absolute.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn simulate_streams_plots_and_references_into_the_service() {
     let dir = tempfile::tempdir().unwrap();
-    let service = common::start_binary(
-        Path::new("config/scenarios/five-radar.toml"),
-        &dir.path().join("walk.db"),
-    );
-    let out = gridlock(&[
-        "simulate",
-        "--scenario",
-        "config/scenarios/five-radar.toml",
-        "--to",
-        &format!("tcp://{}", service.tcp),
-        "--references-to",
-        &format!("http://{}", service.http),
-    ]);
-    let said = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{said}");
-    assert!(
-        said.contains("0 refused") && said.contains("references to"),
-        "{said}"
-    );
-    let count = |after: &str| -> u64 {
-        let rest = &said[said.find(after).unwrap() + after.len()..];
-        rest.split_whitespace().next().unwrap().parse().unwrap()
-    };
-    let (plots, references) = (count("sent "), count("plots/s; 0 refused; "));
-    assert!(references > 0, "{said}");
+    let (service, said, _) = simulate_into_service(dir.path(), |s| {
+        vec!["--references-to".into(), format!("http://{}", s.http)]
+    })
+    .await;
+    assert!(said.contains("references to"), "{said}");
+    assert!(count_after(&said, "plots/s; 0 refused; ") > 0, "{said}");
     let stats = service.url("/api/v1/stats");
-    common::until("the plots and references are in", async || {
+    common::until("the references are in", async || {
         let st: serde_json::Value = reqwest::get(&stats).await.unwrap().json().await.unwrap();
-        st["ingest_queue_depth"] == 0
-            && st["buffer_reference_points"].as_u64().unwrap_or(0) > 0
-            && st["plots_accepted"].as_u64() == Some(plots)
+        st["buffer_reference_points"].as_u64().unwrap_or(0) > 0
     })
     .await;
     let run: serde_json::Value = reqwest::Client::new()
@@ -522,29 +539,9 @@ async fn simulate_streams_plots_and_references_into_the_service() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn simulate_streams_each_station_on_its_own_connection() {
     let dir = tempfile::tempdir().unwrap();
-    let service = common::start_binary(
-        Path::new("config/scenarios/five-radar.toml"),
-        &dir.path().join("stations.db"),
-    );
-    let to = format!("tcp://{}", service.tcp);
-    let args = [
-        "simulate",
-        "--scenario",
-        "config/scenarios/five-radar.toml",
-        "--to",
-        &to,
-        "--connections",
-        "3",
-    ];
-    let out = gridlock(&args);
-    let said = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{said}");
-    assert!(
-        said.contains("over 3 connection(s)") && said.contains("0 refused"),
-        "{said}"
-    );
-    let rest = &said[said.find("sent ").unwrap() + 5..];
-    let plots: u64 = rest.split_whitespace().next().unwrap().parse().unwrap();
+    let (service, said, plots) =
+        simulate_into_service(dir.path(), |_| vec!["--connections".into(), "3".into()]).await;
+    assert!(said.contains("over 3 connection(s)"), "{said}");
     let sim = tempfile::tempdir().unwrap();
     let written = gridlock(&[
         "simulate",
@@ -556,14 +553,11 @@ async fn simulate_streams_each_station_on_its_own_connection() {
     assert!(written.status.success());
     let expected = std::fs::read_to_string(sim.path().join("plots.ndjson")).unwrap();
     assert_eq!(plots, expected.lines().count() as u64);
-    let stats = service.url("/api/v1/stats");
-    common::until("every plot is in", async || {
-        let st: serde_json::Value = reqwest::get(&stats).await.unwrap().json().await.unwrap();
-        st["ingest_queue_depth"] == 0 && st["plots_accepted"].as_u64() == Some(plots)
-    })
-    .await;
-    let with_references = [&args[..], &["--references-to", "http://127.0.0.1:9"]].concat();
-    let out = gridlock(&with_references);
+    let to = format!("tcp://{}", service.tcp);
+    let mut refused = vec!["simulate", "--scenario", "config/scenarios/five-radar.toml"];
+    refused.extend(["--to", &to, "--connections", "3"]);
+    refused.extend(["--references-to", "http://127.0.0.1:9"]);
+    let out = gridlock(&refused);
     assert!(!out.status.success());
     assert!(
         String::from_utf8_lossy(&out.stderr).contains("--connections 1"),

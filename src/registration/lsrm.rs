@@ -711,7 +711,7 @@ struct GateChange {
 /// One pass of a link against a fixed reference, in scalars: the subject plot located
 /// by rotating its precomputed azimuth sine and cosine (in the flat frame in closed form,
 /// `Located` and `jacobian` written out; on the ellipsoid through
-/// [`SiteGeometry::locate_from`]), whitened, into the upper triangle of the first `N`
+/// [`SiteGeometry::locate_from`]), whitened, into the normal rows of the first `N`
 /// slots (range, azimuth, site east, north, and gain when it is estimated; the time slot
 /// never enters a frozen link).
 struct FixedPass<'p> {
