@@ -212,8 +212,9 @@ struct Block {
     slots: Vec<usize>,
 }
 
-/// One radar's located plots (empty for radars no link touches), shared between
-/// iterations while the radar's bias is fixed.
+/// One radar's located plots, shared between iterations while the radar's bias is
+/// fixed; empty for radars no link touches and for a frozen link's subject, whose plots
+/// [`Problem::eval_pair`] locates pair by pair (see [`Problem::located_ahead`]).
 type RadarLocated = std::sync::Arc<Vec<Option<Located>>>;
 
 /// Subject plot `s` paired with the reference samples `k0`, `k1` it falls between
