@@ -178,7 +178,29 @@ pub struct Upstream<'u> {
 #[derive(Debug, Clone)]
 pub struct ChainCovariance {
     pub covariance: BiasCovariance,
-    pub sensitivity: PlotSensitivity,
+    /// Absent when the solve was told no chain can start from the subject.
+    pub sensitivity: Option<PlotSensitivity>,
+}
+
+/// Whether a radar may still be chained to a single-radar solve's subject, and so
+/// needs the subject estimate's sensitivity to its own plots.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Downstream {
+    /// Some radar not yet registered may be chained to it: the sensitivity is kept.
+    MayChain,
+    /// None can: the sensitivity is neither formed nor kept (a single link then folds
+    /// its subject plots' noise pair by pair, each plot being in one pair).
+    None,
+}
+
+impl Downstream {
+    pub fn when(may_chain: bool) -> Downstream {
+        if may_chain {
+            Downstream::MayChain
+        } else {
+            Downstream::None
+        }
+    }
 }
 
 /// The result of one adjustment.
@@ -1706,7 +1728,12 @@ impl<'a> Problem<'a> {
     /// Robust pass, χ² gate, plain re-solve on the inliers, covariance.
     /// `upstream`: the registered reference radars of a single-subject problem, whose
     /// uncertainty is carried into its absolute covariance.
-    pub fn solve(&self, initial: &[BiasVector], upstream: &[Upstream]) -> Outcome {
+    pub fn solve(
+        &self,
+        initial: &[BiasVector],
+        upstream: &[Upstream],
+        downstream: Downstream,
+    ) -> Outcome {
         let mut params = initial.to_vec();
         let ahead = self.located_ahead();
         let start = self.locate(&params, None, &ahead);
@@ -1782,7 +1809,7 @@ impl<'a> Problem<'a> {
                 located: &located,
                 flags: &flags,
             };
-            let (figures, chain) = self.single_covariance(subject, &at, upstream);
+            let (figures, chain) = self.single_covariance(subject, &at, upstream, downstream);
             let n_radars = self.config.radars.len();
             let mut covariance = vec![BiasCovariance::zeros(); n_radars];
             covariance[subject] = self.radar_covariance(subject, &figures.covariance);
@@ -2214,6 +2241,7 @@ impl<'a> Problem<'a> {
         li: usize,
         at: &ChainInputs,
         up_sensitivity: Option<&PlotSensitivity>,
+        subject_noise: Option<&Matrix2<f64>>,
         slots: &[usize],
         range: Range<usize>,
     ) -> CovariancePart {
@@ -2232,6 +2260,8 @@ impl<'a> Problem<'a> {
         let mut stats = LinkStats::default();
         let mut a = SMatrix::<f64, K, K>::zeros();
         let mut meat = SMatrix::<f64, K, K>::zeros();
+        // The subject plots' share, when folded here.
+        let mut own = SMatrix::<f64, K, K>::zeros();
         let mut cross = SMatrix::<f64, K, 6>::zeros();
         let mut shared = SMatrix::<f64, K, 6>::zeros();
         let mut sensitivity = Vec::with_capacity(range.len());
@@ -2269,14 +2299,20 @@ impl<'a> Problem<'a> {
                 cross += jw * pe.j.fixed_columns::<6>(6);
             }
             let u = jw * pe.a_s;
-            let mut full = Matrix6x2::zeros();
-            for (i, &slot) in slots.iter().enumerate() {
-                full.set_row(slot, &u.row(i));
+            match subject_noise {
+                // The plot's only pair: its noise goes straight into the meat.
+                Some(noise) => own += u * noise * u.transpose(),
+                None => {
+                    let mut full = Matrix6x2::zeros();
+                    for (i, &slot) in slots.iter().enumerate() {
+                        full.set_row(slot, &u.row(i));
+                    }
+                    sensitivity.push(PlotTerm {
+                        plot: pair.s,
+                        term: full,
+                    });
+                }
             }
-            sensitivity.push(PlotTerm {
-                plot: pair.s,
-                term: full,
-            });
             let (k0, k1) = (pair.k0(), pair.k1());
             let mut i = 0;
             while i < open.len() {
@@ -2300,6 +2336,7 @@ impl<'a> Problem<'a> {
         for (k, u) in open {
             fold(k, &u);
         }
+        meat += own;
         // Back to the six slots.
         let mut part = CovariancePart {
             stats,
@@ -2327,13 +2364,15 @@ impl<'a> Problem<'a> {
     /// summed over the consecutive pairs that share them (pairs run in time order per
     /// target) and folded in as soon as no later pair can use them, the subject's summed
     /// over its links and folded at the end; no vector per plot beyond the subject's
-    /// sensitivity. The upstream radars' estimates are taken as independent of each
-    /// other (each rests on its own plots and references).
+    /// sensitivity (none with one link and no radar `downstream`: each subject plot is in
+    /// one pair, whose term is folded at once). The upstream radars' estimates are taken
+    /// as independent of each other (each rests on its own plots and references).
     fn single_covariance(
         &self,
         subject: usize,
         at: &ChainInputs,
         upstream: &[Upstream],
+        downstream: Downstream,
     ) -> (SingleFigures, ChainCovariance) {
         let mut stats = Vec::with_capacity(self.links.len());
         let mut a = Matrix6::zeros();
@@ -2350,6 +2389,9 @@ impl<'a> Problem<'a> {
         if !matches!(slots.len(), 4 | 5) {
             slots = (0..N_PARAMS).collect();
         }
+        let subject_noise = self.plot_noise(subject);
+        let fold_subject =
+            (downstream == Downstream::None && self.links.len() == 1).then_some(&subject_noise);
         for (li, link) in self.links.iter().enumerate() {
             let up_sensitivity = upstream
                 .iter()
@@ -2372,10 +2414,13 @@ impl<'a> Problem<'a> {
             }
             let parts: Vec<CovariancePart> = chunks
                 .into_par_iter()
-                .map(|range| match slots.len() {
-                    4 => self.covariance_part::<4>(li, at, up_sensitivity, &slots, range),
-                    5 => self.covariance_part::<5>(li, at, up_sensitivity, &slots, range),
-                    _ => self.covariance_part::<6>(li, at, up_sensitivity, &slots, range),
+                .map(|range| {
+                    let (up, fold) = (up_sensitivity, fold_subject);
+                    match slots.len() {
+                        4 => self.covariance_part::<4>(li, at, up, fold, &slots, range),
+                        5 => self.covariance_part::<5>(li, at, up, fold, &slots, range),
+                        _ => self.covariance_part::<6>(li, at, up, fold, &slots, range),
+                    }
                 })
                 .collect();
             let mut link_stats = LinkStats::default();
@@ -2415,8 +2460,9 @@ impl<'a> Problem<'a> {
         let n_inv = self.radar_covariance(subject, &info_inv);
         // One pass over the subject plots' summed terms, in fixed chunks on every core
         // (added in chunk order: the same whatever the thread count): each plot's noise
-        // into the meat, and its term turned into the estimate's sensitivity to it.
-        let subject_noise = self.plot_noise(subject);
+        // into the meat, and its term turned into the estimate's sensitivity to it where
+        // a chain may use it.
+        let chained = downstream == Downstream::MayChain;
         let shares: Vec<Matrix6<f64>> = sensitivity
             .rows
             .par_chunks_mut(PAIRS_A_TASK)
@@ -2424,7 +2470,9 @@ impl<'a> Problem<'a> {
                 let mut share = Matrix6::zeros();
                 for g in rows {
                     share += *g * subject_noise * g.transpose();
-                    *g = -(n_inv * *g);
+                    if chained {
+                        *g = -(n_inv * *g);
+                    }
                 }
                 share
             })
@@ -2473,7 +2521,7 @@ impl<'a> Problem<'a> {
             },
             ChainCovariance {
                 covariance: absolute,
-                sensitivity: PlotSensitivity::of(sensitivity),
+                sensitivity: chained.then(|| PlotSensitivity::of(sensitivity)),
             },
         )
     }
@@ -2646,7 +2694,7 @@ mod tests {
             reference: Source::Radar(0),
         };
         let problem = Problem::new(&config, &obs, vec![link], &[1], Weighting::Covariance);
-        let out = problem.solve(&[BiasVector::zeros(); 2], &[]);
+        let out = problem.solve(&[BiasVector::zeros(); 2], &[], Downstream::None);
         assert!(out.converged);
         assert!(out.passes <= 8, "{} passes", out.passes);
         assert_eq!(out.links[0].pairs, 150);
@@ -2676,7 +2724,7 @@ mod tests {
             reference: Source::Radar(0),
         };
         let problem = Problem::new(&config, &obs, vec![link], &[1], Weighting::Covariance);
-        let out = problem.solve(&[BiasVector::zeros(); 2], &[]);
+        let out = problem.solve(&[BiasVector::zeros(); 2], &[], Downstream::None);
         assert_eq!(out.links[0].rejected, 1);
         // Converged to 1e-4 of a sigma (about 5 m here): the outlier moves nothing.
         assert!(

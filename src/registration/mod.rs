@@ -28,7 +28,7 @@ use crate::config::NoiseWeighting;
 use crate::config::{Anchors, Config, Mode};
 use crate::domain::NoiseFigures;
 use crate::domain::params::{BiasCovariance, BiasVector, Datum, Param, ParamValues, correlation};
-use lsrm::{Link, Outcome, PlotSensitivity, Problem, Source, Upstream};
+use lsrm::{Downstream, Link, Outcome, PlotSensitivity, Problem, Source, Upstream};
 use noise::VarianceSums;
 use rayon::prelude::*;
 
@@ -766,13 +766,15 @@ struct LinkResult {
 }
 
 /// One subject radar adjusted against fixed sources (one, or its references with its
-/// registered neighbours), every other radar fixed; named after the first source.
+/// registered neighbours), every other radar fixed; named after the first source. Its
+/// plot sensitivity only where a radar may still be chained to it (`downstream`).
 fn register_against(
     config: &Config,
     obs: &Observations,
     subject: usize,
     sources: &[Source],
     fixed: &[Registered],
+    downstream: Downstream,
 ) -> LinkResult {
     let (reference_name, datum) = match sources[0] {
         Source::Radar(r) => (config.radars[r].id.clone(), fixed[r].datum),
@@ -801,9 +803,9 @@ fn register_against(
             Source::Reference => None,
         })
         .collect();
-    let outcome = problem.solve(&initial, &upstream);
+    let mut outcome = problem.solve(&initial, &upstream, downstream);
     let mut est = RadarEstimate::new(config, subject, Some(reference_name), Status::Accepted);
-    let chain = outcome.chain.clone();
+    let chain = outcome.chain.take();
     let cov = chain
         .as_ref()
         .map_or_else(|| outcome.covariance[subject], |c| c.covariance);
@@ -824,7 +826,7 @@ fn register_against(
     }
     LinkResult {
         est,
-        sensitivity: chain.map(|c| c.sensitivity),
+        sensitivity: chain.and_then(|c| c.sensitivity),
     }
 }
 
@@ -857,7 +859,11 @@ fn sequential(
     let anchors: Vec<usize> = (0..n).filter(|&s| g.anchored(s, min)).collect();
     let results: Vec<LinkResult> = anchors
         .par_iter()
-        .map(|&s| register_against(config, obs, s, &[Source::Reference], &fixed))
+        // Kept: the together-solves below and any chain may start from an anchor.
+        .map(|&s| {
+            let sources = [Source::Reference];
+            register_against(config, obs, s, &sources, &fixed, Downstream::MayChain)
+        })
         .collect();
     for (
         &s,
@@ -958,8 +964,13 @@ fn sequential(
                     let handles: Vec<_> = batch
                         .iter()
                         .map(|&(bs, br)| {
+                            // Radars only get registered: if none left can be chained
+                            // to `bs` now, none can when its result is taken.
+                            let downstream =
+                                Downstream::when(chain_may_use(g, &registered, bs, min));
+                            let sources = [Source::Radar(br)];
                             scope.spawn(move || {
-                                register_against(config, obs, bs, &[Source::Radar(br)], fixed)
+                                register_against(config, obs, bs, &sources, fixed, downstream)
                             })
                         })
                         .collect();
@@ -1078,11 +1089,8 @@ fn together(
         let done: Vec<LinkResult> = chunk
             .par_iter()
             .map(|(s, sources)| {
-                let mut result = register_against(config, obs, *s, sources, fixed_now);
-                if !may_chain[*s] {
-                    result.sensitivity = None;
-                }
-                result
+                let downstream = Downstream::when(may_chain[*s]);
+                register_against(config, obs, *s, sources, fixed_now, downstream)
             })
             .collect();
         results.extend(done);
@@ -1210,7 +1218,8 @@ fn joint(
     if let Some(h) = hold {
         initial[master] = h.bias;
     }
-    let outcome = problem.solve(&initial, &[]);
+    // A joint adjustment chains nothing.
+    let outcome = problem.solve(&initial, &[], Downstream::None);
     let master_sensitivity = hold.and_then(|h| {
         outcome
             .sensitivity
