@@ -388,9 +388,11 @@ impl FixedPair {
         u_yy: 0.0,
     };
 
-    fn new(sample: &PlotSample, pe: &PairEval) -> Option<FixedPair> {
+    /// The pair of `sample`, whose azimuth has sine and cosine `sin_cos_az`, as `pe`
+    /// evaluated it.
+    fn new(sample: &PlotSample, sin_cos_az: (f64, f64), pe: &PairEval) -> Option<FixedPair> {
         let l = pe.s_inv.cholesky()?.l();
-        let (sin_az, cos_az) = sample.azimuth_rad.sin_cos();
+        let (sin_az, cos_az) = sin_cos_az;
         // U = Lᵀ: upper triangular.
         Some(FixedPair {
             range_m: sample.range_m,
@@ -1296,19 +1298,37 @@ impl<'a> Problem<'a> {
         proj: Option<&Matrix2x3<f64>>,
     ) -> Option<PairEval> {
         let link = ctx.link;
-        let subject_cfg = &self.config.radars[link.subject];
         let subject_located = &located[link.subject];
         let ls = if subject_located.is_empty() {
             // Not located ahead (a frozen link's subject): located here, as ahead.
             let p = &self.obs.radars[link.subject].samples[pair.s()];
             let bias = &params[link.subject];
             let site = &ctx.subject_site_m;
-            subject_cfg
-                .site
-                .locate_at(site, bias, p.range_m, p.azimuth_rad, p.altitude_m)?
+            self.config.radars[link.subject].site.locate_at(
+                site,
+                bias,
+                p.range_m,
+                p.azimuth_rad,
+                p.altitude_m,
+            )?
         } else {
             subject_located[pair.s()]?
         };
+        self.eval_located::<NOISE, JAC>(ctx, params, located, pair, proj, &ls)
+    }
+
+    /// [`Self::eval_pair`] with the subject plot located as `ls`.
+    fn eval_located<const NOISE: bool, const JAC: bool>(
+        &self,
+        ctx: &LinkContext,
+        params: &[BiasVector],
+        located: &[RadarLocated],
+        pair: &PairRef,
+        proj: Option<&Matrix2x3<f64>>,
+        ls: &Located,
+    ) -> Option<PairEval> {
+        let link = ctx.link;
+        let subject_cfg = &self.config.radars[link.subject];
         let (k0, k1) = (pair.k0(), pair.k1());
         let (t0, t1) = (ctx.ref_times[k0], ctx.ref_times[k1]);
         let tau = self.obs.radars[link.subject].samples[pair.s()].time_s + ctx.shift;
@@ -1365,7 +1385,7 @@ impl<'a> Problem<'a> {
                 )
             }
         };
-        let qs = plane.located(&ls);
+        let qs = plane.located(ls);
         let r: Vector2<f64> = plane.vector(&(ls.position - p_ref));
         let cov_s = qs.covariance(subject_cfg.range_sigma_m, subject_cfg.azimuth_sigma_rad);
         let s_inv = (cov_s + cov_ref).try_inverse()?;
@@ -1704,21 +1724,30 @@ impl<'a> Problem<'a> {
             }
             let ctx = self.link_context(li, params);
             let samples = &self.obs.radars[link.subject].samples;
-            // Each pair on its own: on every core, in pair order.
+            let site = &self.config.radars[link.subject].site;
+            let bias = &params[link.subject];
+            let (sin_d, cos_d) = bias[Param::AzimuthOffset.slot()].sin_cos();
+            let gain = 1.0 + bias[Param::RangeGain.slot()];
+            // Each pair on its own: on every core, in pair order. The subject plot is
+            // located by rotating its azimuth's sine and cosine, which the frozen pair
+            // keeps (one `sin_cos` a pair; with no azimuth bias yet, the same bits as
+            // `locate_at`).
             lp.fixed = lp
                 .pairs
                 .par_iter()
                 .with_min_len(PAIRS_A_TASK)
                 .enumerate()
                 .map(|(pi, pair)| {
-                    let pe = self.eval_pair::<false, false>(
-                        &ctx,
-                        params,
-                        located,
-                        pair,
-                        lp.proj.get(pi),
-                    )?;
-                    FixedPair::new(&samples[pair.s()], &pe)
+                    let p = &samples[pair.s()];
+                    let (sin_az, cos_az) = p.azimuth_rad.sin_cos();
+                    let st = sin_az * cos_d - cos_az * sin_d;
+                    let ct = cos_az * cos_d + sin_az * sin_d;
+                    let rho = (p.range_m - bias[Param::RangeOffset.slot()]) / gain;
+                    let ls = site.locate_from(&ctx.subject_site_m, rho, st, ct, p.altitude_m)?;
+                    let proj = lp.proj.get(pi);
+                    let pe =
+                        self.eval_located::<false, false>(&ctx, params, located, pair, proj, &ls)?;
+                    FixedPair::new(p, (sin_az, cos_az), &pe)
                 })
                 .map(|fp| fp.unwrap_or(FixedPair::UNUSABLE))
                 .collect();
