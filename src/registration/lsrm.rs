@@ -2742,6 +2742,31 @@ mod tests {
     }
 
     #[test]
+    fn a_subject_no_chain_follows_gets_the_same_covariance_without_a_sensitivity() {
+        let config = config();
+        let truth = BiasVector::from_column_slice(&[400.0, 0.004, -120.0, 75.0, 0.0, 0.0]);
+        let obs = observations(&config, &truth);
+        let link = Link {
+            subject: 1,
+            reference: Source::Radar(0),
+        };
+        let problem = Problem::new(&config, &obs, vec![link], &[1], Weighting::Covariance);
+        let start = [BiasVector::zeros(); 2];
+        let kept = problem.solve(&start, &[], Downstream::MayChain);
+        let folded = problem.solve(&start, &[], Downstream::None);
+        assert_eq!(kept.params, folded.params);
+        let (kept, folded) = (kept.chain.unwrap(), folded.chain.unwrap());
+        // The subject's plot noise folded pair by pair, not summed by plot: the same
+        // covariance but for the order of the sums.
+        let scale = kept.covariance.norm();
+        assert!(scale > 0.0);
+        assert!((kept.covariance - folded.covariance).norm() <= 1e-12 * scale);
+        let sensitivity = kept.sensitivity.expect("kept for a chain");
+        assert!((0..150).all(|k| sensitivity.get(k).is_some()));
+        assert!(folded.sensitivity.is_none());
+    }
+
+    #[test]
     fn an_outlier_is_gated_and_does_not_move_the_estimate() {
         let config = config();
         let truth = BiasVector::from_column_slice(&[400.0, 0.004, -120.0, 75.0, 0.0, 0.0]);
