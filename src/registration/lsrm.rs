@@ -822,9 +822,7 @@ impl FixedPass<'_> {
         fp: &FixedPair,
         plane: Option<(&Matrix2x3<f64>, f64)>,
     ) -> Option<(Vector2<f64>, [Vector2<f64>; 5])> {
-        // sin/cos(az − δaz) from sin/cos(az).
-        let st = fp.sin_az * self.cos_d - fp.cos_az * self.sin_d;
-        let ct = fp.cos_az * self.cos_d + fp.sin_az * self.sin_d;
+        let (st, ct) = rotated(fp.sin_az, fp.cos_az, self.sin_d, self.cos_d);
         let rho = (fp.range_m - self.range_offset_m) * self.inv_gain;
         match plane {
             None => {
@@ -1740,8 +1738,7 @@ impl<'a> Problem<'a> {
                 .map(|(pi, pair)| {
                     let p = &samples[pair.s()];
                     let (sin_az, cos_az) = p.azimuth_rad.sin_cos();
-                    let st = sin_az * cos_d - cos_az * sin_d;
-                    let ct = cos_az * cos_d + sin_az * sin_d;
+                    let (st, ct) = rotated(sin_az, cos_az, sin_d, cos_d);
                     let rho = (p.range_m - bias[Param::RangeOffset.slot()]) / gain;
                     let ls = site.locate_from(&ctx.subject_site_m, rho, st, ct, p.altitude_m)?;
                     let proj = lp.proj.get(pi);
@@ -2598,6 +2595,15 @@ impl<'a> Problem<'a> {
 /// The variance components a link's residuals carry: the subject's range and azimuth
 /// noise, then the reference radar's, or the reference data's scale.
 /// Scatter map of one radar's six slots into the unknown vector.
+/// sin/cos(az − δ) from sin/cos(az) and sin/cos(δ): no trigonometric call a plot.
+#[inline(always)]
+fn rotated(sin_az: f64, cos_az: f64, sin_d: f64, cos_d: f64) -> (f64, f64) {
+    (
+        sin_az * cos_d - cos_az * sin_d,
+        cos_az * cos_d + sin_az * sin_d,
+    )
+}
+
 fn slot_map(blocks: &[Option<Block>], radar: usize) -> [Option<usize>; N_PARAMS] {
     let mut m = [None; N_PARAMS];
     if let Some(b) = &blocks[radar] {
@@ -2713,16 +2719,26 @@ mod tests {
         b.finish(1e6)
     }
 
-    #[test]
-    fn recovers_the_seed_parameters_from_exact_plots() {
-        let config = config();
-        let truth = BiasVector::from_column_slice(&[400.0, 0.004, -120.0, 75.0, 0.0, 0.0]);
-        let obs = observations(&config, &truth);
+    /// B's biases in the seed's example.
+    fn seed_truth() -> BiasVector {
+        BiasVector::from_column_slice(&[400.0, 0.004, -120.0, 75.0, 0.0, 0.0])
+    }
+
+    /// B, free, against A.
+    fn b_against_a<'a>(config: &'a Config, obs: &'a Observations) -> Problem<'a> {
         let link = Link {
             subject: 1,
             reference: Source::Radar(0),
         };
-        let problem = Problem::new(&config, &obs, vec![link], &[1], Weighting::Covariance);
+        Problem::new(config, obs, vec![link], &[1], Weighting::Covariance)
+    }
+
+    #[test]
+    fn recovers_the_seed_parameters_from_exact_plots() {
+        let config = config();
+        let truth = seed_truth();
+        let obs = observations(&config, &truth);
+        let problem = b_against_a(&config, &obs);
         let out = problem.solve(&[BiasVector::zeros(); 2], &[], Downstream::None);
         assert!(out.converged);
         assert!(out.passes <= 8, "{} passes", out.passes);
@@ -2744,13 +2760,9 @@ mod tests {
     #[test]
     fn a_subject_no_chain_follows_gets_the_same_covariance_without_a_sensitivity() {
         let config = config();
-        let truth = BiasVector::from_column_slice(&[400.0, 0.004, -120.0, 75.0, 0.0, 0.0]);
+        let truth = seed_truth();
         let obs = observations(&config, &truth);
-        let link = Link {
-            subject: 1,
-            reference: Source::Radar(0),
-        };
-        let problem = Problem::new(&config, &obs, vec![link], &[1], Weighting::Covariance);
+        let problem = b_against_a(&config, &obs);
         let start = [BiasVector::zeros(); 2];
         let kept = problem.solve(&start, &[], Downstream::MayChain);
         let folded = problem.solve(&start, &[], Downstream::None);
@@ -2769,15 +2781,11 @@ mod tests {
     #[test]
     fn an_outlier_is_gated_and_does_not_move_the_estimate() {
         let config = config();
-        let truth = BiasVector::from_column_slice(&[400.0, 0.004, -120.0, 75.0, 0.0, 0.0]);
+        let truth = seed_truth();
         let mut obs = observations(&config, &truth);
         // One B plot 5 km off in range: a mis-association.
         obs.radars[1].samples[7].range_m += 5000.0;
-        let link = Link {
-            subject: 1,
-            reference: Source::Radar(0),
-        };
-        let problem = Problem::new(&config, &obs, vec![link], &[1], Weighting::Covariance);
+        let problem = b_against_a(&config, &obs);
         let out = problem.solve(&[BiasVector::zeros(); 2], &[], Downstream::None);
         assert_eq!(out.links[0].rejected, 1);
         // Converged to 1e-4 of a sigma (about 5 m here): the outlier moves nothing.
