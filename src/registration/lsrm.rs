@@ -714,6 +714,9 @@ struct LinkContext<'l> {
     /// The subject's true site under its bias (its plots located pair by pair where
     /// they are not located ahead).
     subject_site_m: Vector3<f64>,
+    /// The sine and cosine of the subject's azimuth bias, which a frozen link's subject
+    /// plots are rotated by.
+    subject_sin_cos_d: (f64, f64),
 }
 
 struct Normal {
@@ -1315,6 +1318,29 @@ impl<'a> Problem<'a> {
         self.eval_located::<NOISE, JAC>(ctx, params, located, pair, proj, &ls)
     }
 
+    /// A frozen link's subject plot `p`, whose azimuth has sine and cosine `sin_cos_az`,
+    /// located by rotating them by the subject's azimuth bias, as its passes locate it
+    /// (no `sin_cos` a pair; with no azimuth bias, the same bits as `locate_at`).
+    fn locate_rotated(
+        &self,
+        ctx: &LinkContext,
+        bias: &BiasVector,
+        p: &PlotSample,
+        (sin_az, cos_az): (f64, f64),
+    ) -> Option<Located> {
+        let (sin_d, cos_d) = ctx.subject_sin_cos_d;
+        let (st, ct) = rotated(sin_az, cos_az, sin_d, cos_d);
+        let rho =
+            (p.range_m - bias[Param::RangeOffset.slot()]) / (1.0 + bias[Param::RangeGain.slot()]);
+        self.config.radars[ctx.link.subject].site.locate_from(
+            &ctx.subject_site_m,
+            rho,
+            st,
+            ct,
+            p.altitude_m,
+        )
+    }
+
     /// [`Self::eval_pair`] with the subject plot located as `ls`.
     fn eval_located<const NOISE: bool, const JAC: bool>(
         &self,
@@ -1427,6 +1453,7 @@ impl<'a> Problem<'a> {
             subject_site_m: self.config.radars[link.subject]
                 .site
                 .shifted(bias[Param::SiteEast.slot()], bias[Param::SiteNorth.slot()]),
+            subject_sin_cos_d: bias[Param::AzimuthOffset.slot()].sin_cos(),
         }
     }
 
@@ -1722,14 +1749,10 @@ impl<'a> Problem<'a> {
             }
             let ctx = self.link_context(li, params);
             let samples = &self.obs.radars[link.subject].samples;
-            let site = &self.config.radars[link.subject].site;
             let bias = &params[link.subject];
-            let (sin_d, cos_d) = bias[Param::AzimuthOffset.slot()].sin_cos();
-            let gain = 1.0 + bias[Param::RangeGain.slot()];
             // Each pair on its own: on every core, in pair order. The subject plot is
             // located by rotating its azimuth's sine and cosine, which the frozen pair
-            // keeps (one `sin_cos` a pair; with no azimuth bias yet, the same bits as
-            // `locate_at`).
+            // keeps for the passes and the covariance (one `sin_cos` a pair).
             lp.fixed = lp
                 .pairs
                 .par_iter()
@@ -1737,14 +1760,12 @@ impl<'a> Problem<'a> {
                 .enumerate()
                 .map(|(pi, pair)| {
                     let p = &samples[pair.s()];
-                    let (sin_az, cos_az) = p.azimuth_rad.sin_cos();
-                    let (st, ct) = rotated(sin_az, cos_az, sin_d, cos_d);
-                    let rho = (p.range_m - bias[Param::RangeOffset.slot()]) / gain;
-                    let ls = site.locate_from(&ctx.subject_site_m, rho, st, ct, p.altitude_m)?;
+                    let sin_cos_az = p.azimuth_rad.sin_cos();
+                    let ls = self.locate_rotated(&ctx, bias, p, sin_cos_az)?;
                     let proj = lp.proj.get(pi);
                     let pe =
                         self.eval_located::<false, false>(&ctx, params, located, pair, proj, &ls)?;
-                    FixedPair::new(p, (sin_az, cos_az), &pe)
+                    FixedPair::new(p, sin_cos_az, &pe)
                 })
                 .map(|fp| fp.unwrap_or(FixedPair::UNUSABLE))
                 .collect();
@@ -2274,6 +2295,8 @@ impl<'a> Problem<'a> {
         let link = &self.links[li];
         let ctx = self.link_context(li, at.params);
         let lp = &at.pairs[li];
+        let samples = &self.obs.radars[link.subject].samples;
+        let bias = &at.params[link.subject];
         let slots: [usize; K] = std::array::from_fn(|i| slots[i]);
         let reference_noise = |k: usize| match link.reference {
             Source::Radar(r) => self.plot_noise(r),
@@ -2305,9 +2328,19 @@ impl<'a> Problem<'a> {
                 stats.rejected += 1;
                 continue;
             }
-            let Some(pe) =
-                self.eval_pair::<true, true>(&ctx, at.params, at.located, pair, lp.proj.get(pi))
-            else {
+            let proj = lp.proj.get(pi);
+            let pe = match lp.fixed.get(pi) {
+                // A frozen link's subject plot, located as its passes locate it.
+                Some(fp) => self
+                    .locate_rotated(&ctx, bias, &samples[pair.s()], (fp.sin_az, fp.cos_az))
+                    .and_then(|ls| {
+                        self.eval_located::<true, true>(
+                            &ctx, at.params, at.located, pair, proj, &ls,
+                        )
+                    }),
+                None => self.eval_pair::<true, true>(&ctx, at.params, at.located, pair, proj),
+            };
+            let Some(pe) = pe else {
                 continue;
             };
             stats.pairs += 1;
