@@ -1673,6 +1673,8 @@ impl<'a> Problem<'a> {
             }
             Stage::Plain => CONVERGED_STEP,
         };
+        // The last full Gauss-Newton step under the gate in force, if the one before.
+        let mut previous: Option<f64> = None;
         for _ in 0..MAX_ITERATIONS {
             let regated = gate
                 .as_deref_mut()
@@ -1688,7 +1690,11 @@ impl<'a> Problem<'a> {
             };
             // Step in units of each unknown's own uncertainty.
             let step = self.layout.step_norm(&normal.eq, &delta);
-            if step < tolerance && !regated {
+            // Gauss-Newton contracts: the step after this one is at most this one times
+            // the ratio of this one to the last (linear convergence; at the minimum it
+            // converges faster). Within tolerance, that step's pass is saved too.
+            let next = previous.map_or(step, |p| step * (step / p));
+            if !regated && (step < tolerance || next < tolerance) {
                 // The last step costs no pass to take: within tolerance its Gauss-Newton
                 // step is right, and noise-free data meet their exact solution.
                 *params = self.apply(params, &delta, -1.0);
@@ -1719,6 +1725,9 @@ impl<'a> Problem<'a> {
                     false,
                 );
                 if regated || t.objective <= normal.objective {
+                    // A halved step says nothing of the contraction (a new gate's step is
+                    // a full one under the gate the next step is taken under).
+                    previous = (scale == 1.0).then_some(step);
                     *params = trial;
                     if let Some(p) = realigned {
                         *pairs = p;
