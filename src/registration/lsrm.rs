@@ -1983,40 +1983,29 @@ impl<'a> Problem<'a> {
         let (all, _) = self.link_pairs(link, params);
         let stride = all.len().div_ceil(VARIANCE_PAIRS).max(1);
         let chosen: Vec<PairRef> = all.into_iter().step_by(stride).collect();
-        let mut wanted: Vec<Vec<bool>> = vec![Vec::new(); self.config.radars.len()];
-        let mut want = |radar: usize, k: usize| {
-            let mask = &mut wanted[radar];
-            if mask.is_empty() {
-                *mask = vec![false; self.obs.radars[radar].len()];
+        // The subject's plots are located pair by pair (an empty array, as a frozen
+        // link's); the reference radar's that the chosen pairs use, on every core, into
+        // the array its pairs index.
+        let mut located = vec![RadarLocated::default(); self.config.radars.len()];
+        if let Source::Radar(r) = link.reference {
+            let mut wanted = vec![false; self.obs.radars[r].len()];
+            for p in &chosen {
+                wanted[p.k0()] = true;
+                wanted[p.k1()] = true;
             }
-            mask[k] = true;
-        };
-        for p in &chosen {
-            want(link.subject, p.s());
-            if let Source::Radar(r) = link.reference {
-                want(r, p.k0());
-                want(r, p.k1());
-            }
-        }
-        let located: Vec<RadarLocated> = wanted
-            .iter()
-            .enumerate()
-            .map(|(r, mask)| {
-                let site = &self.config.radars[r].site;
-                let samples = &self.obs.radars[r].samples;
-                std::sync::Arc::new(
-                    mask.iter()
-                        .zip(samples)
-                        .map(|(&w, p)| {
-                            w.then(|| {
-                                site.locate(&params[r], p.range_m, p.azimuth_rad, p.altitude_m)
-                            })
+            let site = &self.config.radars[r].site;
+            located[r] = Arc::new(
+                wanted
+                    .par_iter()
+                    .zip(self.obs.radars[r].samples.par_iter())
+                    .with_min_len(PAIRS_A_TASK)
+                    .map(|(&w, p)| {
+                        w.then(|| site.locate(&params[r], p.range_m, p.azimuth_rad, p.altitude_m))
                             .flatten()
-                        })
-                        .collect(),
-                )
-            })
-            .collect();
+                    })
+                    .collect(),
+            );
+        }
         let lp = LinkPairs {
             proj: self.projections(link, &chosen, &located),
             pairs: chosen,
