@@ -1651,8 +1651,9 @@ impl<'a> Problem<'a> {
     /// With a `gate`, every pass also re-gates: the inliers a pass finds at its biases
     /// are the next pass's, so the gate and the solution settle together instead of a
     /// full solve per gate (the fixed point is the same: the plain minimum over the
-    /// pairs within the gate at that minimum). Converged when the step is below
-    /// tolerance and the gate no longer changes.
+    /// pairs within the gate at that minimum). Converged when the step, or the next one
+    /// as Gauss-Newton's contraction so far predicts it, is below tolerance and the gate
+    /// no longer changes.
     #[allow(clippy::too_many_arguments)]
     fn iterate(
         &self,
@@ -1690,11 +1691,7 @@ impl<'a> Problem<'a> {
             };
             // Step in units of each unknown's own uncertainty.
             let step = self.layout.step_norm(&normal.eq, &delta);
-            // Gauss-Newton contracts: the step after this one is at most this one times
-            // the ratio of this one to the last (linear convergence; at the minimum it
-            // converges faster). Within tolerance, that step's pass is saved too.
-            let next = previous.map_or(step, |p| step * (step / p));
-            if !regated && (step < tolerance || next < tolerance) {
+            if settled(step, previous, tolerance, regated) {
                 // The last step costs no pass to take: within tolerance its Gauss-Newton
                 // step is right, and noise-free data meet their exact solution.
                 *params = self.apply(params, &delta, -1.0);
@@ -2661,6 +2658,16 @@ fn link_components(link: &Link) -> Vec<Component> {
     }
 }
 
+/// Whether Gauss-Newton has settled under the gate in force (no new gate): this `step`
+/// is within `tolerance`, or the next is as its contraction from the last full step
+/// `previous` predicts it. The step after this one is at most this one times the ratio
+/// of this one to the last (linear convergence; near the minimum it converges faster),
+/// so within tolerance that step's pass is saved too.
+fn settled(step: f64, previous: Option<f64>, tolerance: f64, regated: bool) -> bool {
+    let next = previous.map_or(step, |p| step * (step / p));
+    !regated && (step < tolerance || next < tolerance)
+}
+
 /// Jacobi scaling of a symmetric positive semi-definite matrix.
 fn scaling(n: &DMatrix<f64>) -> DVector<f64> {
     DVector::from_iterator(
@@ -2786,6 +2793,44 @@ mod tests {
         let info = problem.information(&out.params);
         let inv = problem.radar_covariance(1, &info.try_inverse().unwrap());
         assert!((out.covariance[1] - inv).norm() <= 1e-6 * inv.norm());
+    }
+
+    #[test]
+    fn a_far_start_lands_within_a_thousandth_of_a_sigma_of_exact_biases() {
+        // From far away (a 1.5° north error bends 100 km ranges by tens of metres) the
+        // stages take several Gauss-Newton steps, each stopping on its tolerance or its
+        // contraction: together they must still land on the minimum, for exact plots the
+        // truth (the stopping rule itself: the test beside).
+        let config = config();
+        let truth =
+            BiasVector::from_column_slice(&[2500.0, 1.5f64.to_radians(), -800.0, 600.0, 0.0, 0.0]);
+        let obs = observations(&config, &truth);
+        let problem = b_against_a(&config, &obs);
+        let out = problem.solve(&[BiasVector::zeros(); 2], &[], Downstream::None);
+        assert!(out.converged);
+        assert_eq!(out.links[0].pairs, 150);
+        for i in 0..4 {
+            let sigma = out.covariance[1][(i, i)].sqrt();
+            let error = (out.params[1][i] - truth[i]).abs();
+            assert!(
+                error <= 1e-3 * sigma,
+                "slot {i}: error {error:e}, sigma {sigma:e}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_step_settles_when_it_or_the_next_one_its_contraction_predicts_is_within_tolerance() {
+        // The pairwise bench's last plain steps: 7.5 sigma as the gate settled, then 0.015
+        // (the next 4e-5).
+        assert!(settled(0.015, Some(7.5), 1e-4, false));
+        // Converging too slowly to say so: 0.5 after 7.5 predicts 0.033.
+        assert!(!settled(0.5, Some(7.5), 1e-4, false));
+        // No full step before (the first, or after a halved one): only the step itself.
+        assert!(!settled(0.015, None, 1e-4, false));
+        assert!(settled(5e-5, None, 1e-4, false));
+        // A new gate changes the objective: never settled at it.
+        assert!(!settled(1e-9, Some(1.0), 1e-4, true));
     }
 
     #[test]
