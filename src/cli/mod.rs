@@ -72,7 +72,7 @@ pub struct EstimateArgs {
 
 #[derive(Debug, Args)]
 pub struct SimulateArgs {
-    /// Scenario file (a config plus a [simulation] table).
+    /// Scenario file (a config plus a `[simulation]` table).
     #[arg(long)]
     pub scenario: PathBuf,
     /// Folder for plots.ndjson, reference.ndjson and truth.json (and, for a generated

@@ -1923,7 +1923,7 @@ impl<'a> Problem<'a> {
 
     /// The variance component sums of every link's inliers (within the χ² gate) with
     /// every radar at `params` (nothing solved): the noise estimate's input. One
-    /// evaluation per pair, of at most [`VARIANCE_PAIRS`] evenly spread pairs a link.
+    /// evaluation per pair, of at most 4 000 (`VARIANCE_PAIRS`) evenly spread pairs a link.
     pub fn variance_at(&self, params: &[BiasVector]) -> VarianceSums {
         let gate = self.reg().gate_chi2;
         let mut variance = VarianceSums::default();
@@ -1941,7 +1941,7 @@ impl<'a> Problem<'a> {
 
     /// Each link's residuals at `params`, whitened by the pair's covariance (each
     /// component then has unit variance where the noise model holds), on a sample of at
-    /// most [`VARIANCE_PAIRS`] pairs a link.
+    /// most 4 000 (`VARIANCE_PAIRS`) pairs a link.
     pub fn residuals(&self, params: &[BiasVector]) -> Vec<LinkResiduals> {
         let gate = self.reg().gate_chi2;
         self.links
