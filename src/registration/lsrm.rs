@@ -1605,17 +1605,16 @@ impl<'a> Problem<'a> {
         let link = &self.links[li];
         let cfg = &self.config.radars[link.subject];
         let bias = &params[link.subject];
-        let (sin_d, cos_d) = bias[Param::AzimuthOffset.slot()].sin_cos();
-        let site = cfg
-            .site
-            .shifted(bias[Param::SiteEast.slot()], bias[Param::SiteNorth.slot()]);
+        // The true site and the bias's rotation, as the freeze and the covariance have them.
+        let ctx = self.link_context(li, params);
+        let (sin_d, cos_d) = ctx.subject_sin_cos_d;
         let gain = 1.0 + bias[Param::RangeGain.slot()];
         let range_offset_m = bias[Param::RangeOffset.slot()];
         let pass = FixedPass {
             site: &cfg.site,
             samples: &self.obs.radars[link.subject].samples,
             bias,
-            site_m: site,
+            site_m: ctx.subject_site_m,
             sin_d,
             cos_d,
             inv_gain: 1.0 / gain,
