@@ -4,6 +4,8 @@
 FROM rust:1.95-slim-bookworm AS build
 WORKDIR /src
 COPY Cargo.toml Cargo.lock ./
+# The build's target CPU (x86-64-v3): see .cargo/config.toml.
+COPY .cargo .cargo
 COPY src src
 COPY migrations migrations
 COPY config config
