@@ -697,6 +697,94 @@ struct PlotTerm {
     term: Matrix6x2<f64>,
 }
 
+/// A K×2 matrix as its two columns of `K` (the slots of a pair's Jᵀ W, and what it
+/// multiplies): the covariance's per-pair products in rows the compiler vectorises, as
+/// [`Upper`] does for the passes.
+#[derive(Clone, Copy)]
+struct Columns<const K: usize>([[f64; K]; 2]);
+
+impl<const K: usize> Columns<K> {
+    /// The transpose of the 2×K matrix whose entry (row, column) is `entry(row, column)`.
+    #[inline(always)]
+    fn of(entry: impl Fn(usize, usize) -> f64) -> Self {
+        Columns([
+            std::array::from_fn(|c| entry(0, c)),
+            std::array::from_fn(|c| entry(1, c)),
+        ])
+    }
+
+    /// This K×2 matrix times the 2×2 `m`.
+    #[inline(always)]
+    fn times(&self, m: &Matrix2<f64>) -> Self {
+        let [x, y] = &self.0;
+        Columns([
+            std::array::from_fn(|i| x[i] * m[(0, 0)] + y[i] * m[(1, 0)]),
+            std::array::from_fn(|i| x[i] * m[(0, 1)] + y[i] * m[(1, 1)]),
+        ])
+    }
+
+    #[inline(always)]
+    fn accumulate(&mut self, other: &Self) {
+        for (mine, theirs) in self.0.iter_mut().zip(&other.0) {
+            for (m, t) in mine.iter_mut().zip(theirs) {
+                *m += t;
+            }
+        }
+    }
+}
+
+impl Columns<N_PARAMS> {
+    /// A 6×2 matrix by its columns.
+    fn of_matrix(m: &Matrix6x2<f64>) -> Self {
+        Columns::of(|c, i| m[(i, c)])
+    }
+}
+
+/// A K×M sum of products `left · rightᵀ` of K×2 and M×2 matrices, by rows.
+struct Product<const K: usize, const M: usize>([[f64; M]; K]);
+
+impl<const K: usize, const M: usize> Product<K, M> {
+    fn new() -> Self {
+        Product([[0.0; M]; K])
+    }
+
+    #[inline(always)]
+    fn add(&mut self, left: &Columns<K>, right: &Columns<M>) {
+        for (i, row) in self.0.iter_mut().enumerate() {
+            let (l0, l1) = (left.0[0][i], left.0[1][i]);
+            for (j, v) in row.iter_mut().enumerate() {
+                *v += l0 * right.0[0][j] + l1 * right.0[1][j];
+            }
+        }
+    }
+}
+
+/// One task's sums in [`Problem::covariance_part`] over the subject's `K` slots.
+struct CovarianceSums<const K: usize> {
+    /// Σ Jᵀ W J.
+    a: Product<K, K>,
+    /// The reference plots' noise, folded plot by plot.
+    meat: Product<K, K>,
+    /// The subject plots' noise, where each is in one pair.
+    own: Product<K, K>,
+    /// Σ Jᵀ W J_ref, to the reference radar's six slots.
+    cross: Product<K, N_PARAMS>,
+    /// Σ over reference plots of u Σ gᵀ.
+    shared: Product<K, N_PARAMS>,
+}
+
+impl<const K: usize> CovarianceSums<K> {
+    fn new() -> Self {
+        CovarianceSums {
+            a: Product::new(),
+            meat: Product::new(),
+            own: Product::new(),
+            cross: Product::new(),
+            shared: Product::new(),
+        }
+    }
+}
+
 /// The converged state a covariance is computed at.
 struct ChainInputs<'c> {
     params: &'c [BiasVector],
@@ -784,13 +872,28 @@ impl<const N: usize> Upper<N> {
     }
 
     /// Adds `scale` × one whitened pair: rows `jx`, `jy`, gradient terms `t`, less the
-    /// `radial` curvature correction.
-    fn add(&mut self, jx: &[f64; N], jy: &[f64; N], t: &[f64; N], radial: f64, scale: f64) {
+    /// `radial` curvature correction where the stage has one (`CURVED`: the robust one;
+    /// without it the same sums, bit for bit, at fewer operations).
+    #[inline(always)]
+    fn add<const CURVED: bool>(
+        &mut self,
+        jx: &[f64; N],
+        jy: &[f64; N],
+        t: &[f64; N],
+        radial: f64,
+        scale: f64,
+    ) {
         for i in 0..N {
             self.g[i] += scale * t[i];
             for j in 0..N {
                 // Each product's factors commute: the lower triangle mirrors the upper.
-                self.a[i][j] += scale * (jx[i] * jx[j] + jy[i] * jy[j] - radial * (t[i] * t[j]));
+                let normal = jx[i] * jx[j] + jy[i] * jy[j];
+                let curved = if CURVED {
+                    normal - radial * (t[i] * t[j])
+                } else {
+                    normal
+                };
+                self.a[i][j] += scale * curved;
             }
         }
     }
@@ -890,7 +993,13 @@ impl FixedPass<'_> {
                     kept: Upper::new(),
                     moved: Upper::new(),
                 };
-                self.run(lp, keep, start..start + inliers.len(), inliers, &mut part);
+                let range = start..start + inliers.len();
+                // The robust stage's curvature term, compiled in only where it is used.
+                if self.stage == Stage::Robust {
+                    self.run::<N, true>(lp, keep, range, inliers, &mut part);
+                } else {
+                    self.run::<N, false>(lp, keep, range, inliers, &mut part);
+                }
                 part
             })
             .collect();
@@ -909,7 +1018,7 @@ impl FixedPass<'_> {
 
     /// Pairs `range` of a link into `part` (figures, kept and moved sums); their
     /// inlier flags into `inliers`.
-    fn run<const N: usize>(
+    fn run<const N: usize, const CURVED: bool>(
         &self,
         lp: &LinkPairs,
         keep: Option<&[bool]>,
@@ -968,17 +1077,17 @@ impl FixedPass<'_> {
             // The Cauchy loss's curvature along the residual is below its weight
             // (negative beyond d² = c²): Newton's term for it, clamped at zero, so the
             // robust start converges like Newton, not like reweighting.
-            let radial = if self.stage == Stage::Robust && d2 > 0.0 {
+            let radial = if CURVED && d2 > 0.0 {
                 let w = k * k;
                 (0.5 * w).min(2.0 * w * w * d2 / CAUCHY_C2) / (w * w * d2)
             } else {
                 0.0
             };
             if role.kept {
-                kept.add(&jx, &jy, &t, radial, 1.0);
+                kept.add::<CURVED>(&jx, &jy, &t, radial, 1.0);
             }
             if role.moved != 0.0 {
-                moved.add(&jx, &jy, &t, radial, role.moved);
+                moved.add::<CURVED>(&jx, &jy, &t, radial, role.moved);
             }
         }
     }
@@ -2301,19 +2410,15 @@ impl<'a> Problem<'a> {
         // Reference data have no slots: no cross terms.
         let reference_radar = link.reference.radar().is_some();
         let mut stats = LinkStats::default();
-        let mut a = SMatrix::<f64, K, K>::zeros();
-        let mut meat = SMatrix::<f64, K, K>::zeros();
-        // The subject plots' share, when folded here.
-        let mut own = SMatrix::<f64, K, K>::zeros();
-        let mut cross = SMatrix::<f64, K, 6>::zeros();
-        let mut shared = SMatrix::<f64, K, 6>::zeros();
+        let mut sums = CovarianceSums::<K>::new();
         let mut sensitivity = Vec::with_capacity(range.len());
-        let mut open: Vec<(usize, SMatrix<f64, K, 2>)> = Vec::with_capacity(4);
-        let mut fold = |k: usize, u: &SMatrix<f64, K, 2>| {
-            let u_sigma = u * reference_noise(k);
-            meat += u_sigma * u.transpose();
+        // Each open reference plot's Σ over its pairs of Jᵀ W ∂r/∂(its noise).
+        let mut open: Vec<(usize, Columns<K>)> = Vec::with_capacity(4);
+        let fold = |sums: &mut CovarianceSums<K>, k: usize, u: &Columns<K>| {
+            let u_sigma = u.times(&reference_noise(k));
+            sums.meat.add(&u_sigma, u);
             if let Some(g) = up_sensitivity.and_then(|s| s.get(k)) {
-                shared += u_sigma * g.transpose();
+                sums.shared.add(&u_sigma, &Columns::of_matrix(&g));
             }
         };
         for pi in range {
@@ -2345,20 +2450,22 @@ impl<'a> Problem<'a> {
                 Weighting::Covariance => pe.s_inv,
                 Weighting::Unweighted => Matrix2::identity(),
             };
-            let js = SMatrix::<f64, 2, K>::from_fn(|r, c| pe.j[(r, slots[c])]);
-            let jw: SMatrix<f64, K, 2> = js.transpose() * w;
-            a += jw * js;
+            // Jᵀ W over the slots, as two columns.
+            let js = Columns::<K>::of(|r, c| pe.j[(r, slots[c])]);
+            let jw = js.times(&w);
+            sums.a.add(&jw, &js);
             if reference_radar {
-                cross += jw * pe.j.fixed_columns::<6>(6);
+                sums.cross.add(&jw, &Columns::of(|r, c| pe.j[(r, 6 + c)]));
             }
-            let u = jw * pe.a_s;
+            let u = jw.times(&pe.a_s);
             match subject_noise {
                 // The plot's only pair: its noise goes straight into the meat.
-                Some(noise) => own += u * noise * u.transpose(),
+                Some(noise) => sums.own.add(&u.times(noise), &u),
                 None => {
                     let mut full = Matrix6x2::zeros();
                     for (i, &slot) in slots.iter().enumerate() {
-                        full.set_row(slot, &u.row(i));
+                        full[(slot, 0)] = u.0[0][i];
+                        full[(slot, 1)] = u.0[1][i];
                     }
                     sensitivity.push(PlotTerm {
                         plot: pair.s,
@@ -2373,13 +2480,13 @@ impl<'a> Problem<'a> {
                     i += 1;
                 } else {
                     let (k, u) = open.swap_remove(i);
-                    fold(k, &u);
+                    fold(&mut sums, k, &u);
                 }
             }
             for (k, a_r) in [(k0, pe.a_r0), (k1, pe.a_r1)] {
-                let u = jw * a_r;
+                let u = jw.times(&a_r);
                 match open.iter_mut().find(|(q, _)| *q == k) {
-                    Some((_, acc)) => *acc += u,
+                    Some((_, acc)) => acc.accumulate(&u),
                     None => open.push((k, u)),
                 }
             }
@@ -2387,9 +2494,8 @@ impl<'a> Problem<'a> {
         // Folded in index order: the sum does not depend on the open list's order.
         open.sort_by_key(|(k, _)| *k);
         for (k, u) in open {
-            fold(k, &u);
+            fold(&mut sums, k, &u);
         }
-        meat += own;
         // Back to the six slots.
         let mut part = CovariancePart {
             stats,
@@ -2401,11 +2507,13 @@ impl<'a> Problem<'a> {
         };
         for (i, &si) in slots.iter().enumerate() {
             for (j, &sj) in slots.iter().enumerate() {
-                part.a[(si, sj)] = a[(i, j)];
-                part.meat[(si, sj)] = meat[(i, j)];
+                part.a[(si, sj)] = sums.a.0[i][j];
+                part.meat[(si, sj)] = sums.meat.0[i][j] + sums.own.0[i][j];
             }
-            part.cross.set_row(si, &cross.row(i));
-            part.shared.set_row(si, &shared.row(i));
+            for c in 0..N_PARAMS {
+                part.cross[(si, c)] = sums.cross.0[i][c];
+                part.shared[(si, c)] = sums.shared.0[i][c];
+            }
         }
         part
     }
