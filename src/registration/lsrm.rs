@@ -898,6 +898,20 @@ impl<const N: usize> Upper<N> {
         }
     }
 
+    /// [`Self::add`] out of the pass's loop: for the few pairs that enter or leave the
+    /// gate, so that the loop keeps its own sums in registers.
+    #[inline(never)]
+    fn add_rare<const CURVED: bool>(
+        &mut self,
+        jx: &[f64; N],
+        jy: &[f64; N],
+        t: &[f64; N],
+        radial: f64,
+        scale: f64,
+    ) {
+        self.add::<CURVED>(jx, jy, t, radial, scale);
+    }
+
     fn merge(&mut self, other: &Upper<N>) {
         for i in 0..N {
             self.g[i] += other.g[i];
@@ -1087,7 +1101,7 @@ impl FixedPass<'_> {
                 kept.add::<CURVED>(&jx, &jy, &t, radial, 1.0);
             }
             if role.moved != 0.0 {
-                moved.add::<CURVED>(&jx, &jy, &t, radial, role.moved);
+                moved.add_rare::<CURVED>(&jx, &jy, &t, radial, role.moved);
             }
         }
     }
@@ -2034,15 +2048,24 @@ impl<'a> Problem<'a> {
     /// evaluation per pair, of at most 4 000 (`VARIANCE_PAIRS`) evenly spread pairs a link.
     pub fn variance_at(&self, params: &[BiasVector]) -> VarianceSums {
         let gate = self.reg().gate_chi2;
+        // Links on every core, merged in link order: the same whatever the thread count.
+        let links: Vec<LinkSums> = self
+            .links
+            .par_iter()
+            .enumerate()
+            .map(|(li, link)| {
+                let mut sums = LinkSums::new(link_components(link));
+                self.sample_link(li, params, |pair, pe| {
+                    if pe.d2 <= gate {
+                        sums.add(&pe.r, &pe.s_inv, &self.noise_pieces(link, pair, pe));
+                    }
+                });
+                sums
+            })
+            .collect();
         let mut variance = VarianceSums::default();
-        for (li, link) in self.links.iter().enumerate() {
-            let mut sums = LinkSums::new(link_components(link));
-            self.sample_link(li, params, |pair, pe| {
-                if pe.d2 <= gate {
-                    sums.add(&pe.r, &pe.s_inv, &self.noise_pieces(link, pair, pe));
-                }
-            });
-            variance.merge_link(&sums);
+        for sums in &links {
+            variance.merge_link(sums);
         }
         variance
     }
@@ -2084,32 +2107,41 @@ impl<'a> Problem<'a> {
         mut on: impl FnMut(&PairRef, &PairEval),
     ) {
         let link = &self.links[li];
-        let ctx = self.link_context(li, params);
+        let mut ctx = self.link_context(li, params);
         let (all, _) = self.link_pairs(link, params);
         let stride = all.len().div_ceil(VARIANCE_PAIRS).max(1);
-        let chosen: Vec<PairRef> = all.into_iter().step_by(stride).collect();
+        let mut chosen: Vec<PairRef> = all.into_iter().step_by(stride).collect();
         // The subject's plots are located pair by pair (an empty array, as a frozen
-        // link's); the reference radar's that the chosen pairs use, on every core, into
-        // the array its pairs index.
+        // link's); the reference radar's that the chosen pairs use into an array of their
+        // own, which the pairs (and the reference times) are renumbered into: no array
+        // over every plot of the reference for a sample of a few thousand pairs.
         let mut located = vec![RadarLocated::default(); self.config.radars.len()];
+        let times: Vec<f64>;
         if let Source::Radar(r) = link.reference {
-            let mut wanted = vec![false; self.obs.radars[r].len()];
-            for p in &chosen {
-                wanted[p.k0()] = true;
-                wanted[p.k1()] = true;
+            let mut wanted: Vec<u32> = chosen.iter().flat_map(|p| [p.k0, p.k1]).collect();
+            // In order already where the reference's samples run target by target in
+            // the order the pairs do.
+            if !wanted.is_sorted() {
+                wanted.sort_unstable();
+            }
+            wanted.dedup();
+            let compact = |k: u32| wanted.binary_search(&k).expect("wanted") as u32;
+            for p in &mut chosen {
+                (p.k0, p.k1) = (compact(p.k0), compact(p.k1));
             }
             let site = &self.config.radars[r].site;
+            let samples = &self.obs.radars[r].samples;
             located[r] = Arc::new(
                 wanted
-                    .par_iter()
-                    .zip(self.obs.radars[r].samples.par_iter())
-                    .with_min_len(PAIRS_A_TASK)
-                    .map(|(&w, p)| {
-                        w.then(|| site.locate(&params[r], p.range_m, p.azimuth_rad, p.altitude_m))
-                            .flatten()
+                    .iter()
+                    .map(|&k| {
+                        let p = &samples[k as usize];
+                        site.locate(&params[r], p.range_m, p.azimuth_rad, p.altitude_m)
                     })
                     .collect(),
             );
+            times = wanted.iter().map(|&k| ctx.ref_times[k as usize]).collect();
+            ctx.ref_times = &times;
         }
         let lp = LinkPairs {
             proj: self.projections(link, &chosen, &located),
