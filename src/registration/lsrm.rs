@@ -1239,13 +1239,15 @@ impl<'a> Problem<'a> {
         needed
     }
 
-    /// Locates every plot of the `needed` radars; fixed radars are taken from
-    /// `previous` when given (their biases do not change during a solve).
+    /// Locates every plot of the `needed` radars, of a radar with a mask in `used` only
+    /// the plots it marks (the others `None`); fixed radars are taken from `previous`
+    /// when given (their biases do not change during a solve).
     fn locate(
         &self,
         params: &[BiasVector],
         previous: Option<&[RadarLocated]>,
         needed: &[bool],
+        used: &[Option<Vec<bool>>],
     ) -> Vec<RadarLocated> {
         let mut located: Vec<RadarLocated> = (0..self.config.radars.len())
             .map(|r| match (previous, &self.blocks[r]) {
@@ -1253,8 +1255,33 @@ impl<'a> Problem<'a> {
                 _ => RadarLocated::default(),
             })
             .collect();
-        self.relocate(params, &mut located, needed, previous.is_none());
+        self.relocate(params, &mut located, needed, previous.is_none(), used);
         located
+    }
+
+    /// Per radar, the plots some pair of `aligned` (each link's pairs) uses, for the
+    /// fixed radars whose pairs stay put during a solve (no time offset estimated): the
+    /// others' plots are never located. `None` for every other radar.
+    fn used_plots(&self, aligned: &[(Vec<PairRef>, Vec<TargetRun>)]) -> Vec<Option<Vec<bool>>> {
+        let mut used: Vec<Option<Vec<bool>>> = vec![None; self.config.radars.len()];
+        if self.estimates_time {
+            return used;
+        }
+        for (link, (pairs, _)) in self.links.iter().zip(aligned) {
+            let Source::Radar(r) = link.reference else {
+                continue;
+            };
+            // A radar that is also a link's subject has every plot located.
+            if self.blocks[r].is_some() || self.links.iter().any(|l| l.subject == r) {
+                continue;
+            }
+            let marks = used[r].get_or_insert_with(|| vec![false; self.obs.radars[r].len()]);
+            for p in pairs {
+                marks[p.k0()] = true;
+                marks[p.k1()] = true;
+            }
+        }
+        used
     }
 
     /// Re-locates, in place and on every core, the plots of the `needed` free radars
@@ -1265,11 +1292,13 @@ impl<'a> Problem<'a> {
         located: &mut [RadarLocated],
         needed: &[bool],
         fixed_too: bool,
+        used: &[Option<Vec<bool>>],
     ) {
         located.par_iter_mut().enumerate().for_each(|(r, out)| {
             if !needed[r] || (self.blocks[r].is_none() && !fixed_too) {
                 return;
             }
+            let used = used.get(r).and_then(Option::as_deref);
             let bias = &params[r];
             let site = &self.config.radars[r].site;
             let shifted = site.shifted(bias[Param::SiteEast.slot()], bias[Param::SiteNorth.slot()]);
@@ -1280,8 +1309,13 @@ impl<'a> Problem<'a> {
             out.par_iter_mut()
                 .with_min_len(PAIRS_A_TASK)
                 .zip(samples.par_iter())
-                .for_each(|(l, p)| {
-                    *l = site.locate_at(&shifted, bias, p.range_m, p.azimuth_rad, p.altitude_m);
+                .enumerate()
+                .for_each(|(k, (l, p))| {
+                    *l = if used.is_some_and(|u| !u[k]) {
+                        None
+                    } else {
+                        site.locate_at(&shifted, bias, p.range_m, p.azimuth_rad, p.altitude_m)
+                    };
                 });
         });
     }
@@ -1338,16 +1372,31 @@ impl<'a> Problem<'a> {
 
     /// Time-aligns every link's subject plots with the reference track.
     fn build_pairs(&self, params: &[BiasVector], located: &[RadarLocated]) -> Vec<LinkPairs> {
+        self.with_projections(self.align(params), located)
+    }
+
+    /// Every link's pairs and their runs by target: from the times alone.
+    fn align(&self, params: &[BiasVector]) -> Vec<(Vec<PairRef>, Vec<TargetRun>)> {
         self.links
             .iter()
-            .map(|link| {
-                let (pairs, runs) = self.link_pairs(link, params);
-                LinkPairs {
-                    proj: self.projections(link, &pairs, located),
-                    pairs,
-                    runs,
-                    fixed: Vec::new(),
-                }
+            .map(|link| self.link_pairs(link, params))
+            .collect()
+    }
+
+    /// Each link's `aligned` pairs with their planes (on the ellipsoid).
+    fn with_projections(
+        &self,
+        aligned: Vec<(Vec<PairRef>, Vec<TargetRun>)>,
+        located: &[RadarLocated],
+    ) -> Vec<LinkPairs> {
+        self.links
+            .iter()
+            .zip(aligned)
+            .map(|(link, (pairs, runs))| LinkPairs {
+                proj: self.projections(link, &pairs, located),
+                pairs,
+                runs,
+                fixed: Vec::new(),
             })
             .collect()
     }
@@ -1817,7 +1866,7 @@ impl<'a> Problem<'a> {
                 // The last step costs no pass to take: within tolerance its Gauss-Newton
                 // step is right, and noise-free data meet their exact solution.
                 *params = self.apply(params, &delta, -1.0);
-                self.relocate(params, located, &needed, false);
+                self.relocate(params, located, &needed, false, &[]);
                 return (true, normal);
             }
             // Close to the minimum the full Gauss-Newton step is right, and a step that
@@ -1829,7 +1878,7 @@ impl<'a> Problem<'a> {
             for _ in 0..tries {
                 let trial = self.apply(params, &delta, -scale);
                 // The trial is located in place: a rejected one is undone below.
-                self.relocate(&trial, located, &needed, false);
+                self.relocate(&trial, located, &needed, false, &[]);
                 // A time offset moves the alignment itself; otherwise the pairs stay.
                 let realigned = self
                     .estimates_time
@@ -1859,7 +1908,7 @@ impl<'a> Problem<'a> {
             }
             if !accepted {
                 // No descent left within floating-point precision: at the minimum.
-                self.relocate(params, located, &needed, false);
+                self.relocate(params, located, &needed, false, &[]);
                 return (true, normal);
             }
         }
@@ -1911,8 +1960,10 @@ impl<'a> Problem<'a> {
     ) -> Outcome {
         let mut params = initial.to_vec();
         let ahead = self.located_ahead();
-        let start = self.locate(&params, None, &ahead);
-        let mut pairs = self.build_pairs(&params, &start);
+        // Pairs first: a fixed radar's plots that no pair uses are never located.
+        let aligned = self.align(&params);
+        let start = self.locate(&params, None, &ahead, &self.used_plots(&aligned));
+        let mut pairs = self.with_projections(aligned, &start);
         // Weights and the fixed reference side, frozen for the whole adjustment; the final
         // covariance is computed afresh at the solution.
         self.freeze(&params, &mut pairs, &start);
@@ -1975,7 +2026,7 @@ impl<'a> Problem<'a> {
         );
         let flags = gate.flags;
         drop(located);
-        let located = self.locate(&params, Some(&start), &ahead);
+        let located = self.locate(&params, Some(&start), &ahead, &[]);
         passes += 1;
         if let Some(subject) = self.single_subject() {
             let at = ChainInputs {
@@ -2722,7 +2773,7 @@ impl<'a> Problem<'a> {
     /// The information matrix Σ Jᵀ S⁻¹ J of every pair at `params`: with noise-free data
     /// at the true biases, its inverse is the Cramér-Rao bound.
     pub fn information(&self, params: &[BiasVector]) -> DMatrix<f64> {
-        let located = self.locate(params, None, &self.touched(false));
+        let located = self.locate(params, None, &self.touched(false), &[]);
         let pairs = self.build_pairs(params, &located);
         let weighted = Problem {
             weighting: Weighting::Covariance,
