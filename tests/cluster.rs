@@ -423,8 +423,9 @@ async fn the_leader_killed_during_ingest_and_during_a_run() {
     feed.send(&a).await;
     feed.send(&b).await;
     let acknowledged = vec![run_now(&a).await.unwrap()];
+    // a's periodic runs go on (0.3 s, new data came in): b may already serve a later one.
     within("b serves a's run", Duration::from_secs(10), async || {
-        in_force(&b).await == Some(vec![Some(acknowledged[0]); RADARS])
+        serves_since(&b, acknowledged[0]).await
     })
     .await;
 
@@ -698,8 +699,9 @@ async fn a_rolling_restart_under_load_keeps_the_network_registered() {
     feed.send(&a).await;
     feed.send(&b).await;
     let first = run_now(&a).await.unwrap();
+    // Periodic runs go on (0.5 s, new data came in): b may already serve a later one.
     within("b serves a's run", Duration::from_secs(10), async || {
-        in_force(&b).await == Some(vec![Some(first); RADARS])
+        serves_since(&b, first).await
     })
     .await;
 
