@@ -7,7 +7,7 @@
 
 use nalgebra::{Matrix2x3, Matrix3, Vector3};
 
-use crate::domain::params::{BiasVector, Param};
+use crate::domain::params::{BiasVector, Param, true_range_m};
 
 /// WGS84 semi-major axis, metres.
 pub const WGS84_A: f64 = 6_378_137.0;
@@ -205,8 +205,7 @@ impl SiteGeometry {
         azimuth_rad: f64,
         altitude_m: f64,
     ) -> Option<Located> {
-        let rho =
-            (range_m - bias[Param::RangeOffset.slot()]) / (1.0 + bias[Param::RangeGain.slot()]);
+        let rho = true_range_m(bias, range_m);
         if rho.is_nan() || rho <= 0.0 {
             return None;
         }

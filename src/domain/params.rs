@@ -9,6 +9,12 @@ pub const N_PARAMS: usize = 6;
 
 /// A radar's bias vector in internal units (azimuth in radians), slot order of [`Param`].
 pub type BiasVector = SVector<f64, N_PARAMS>;
+/// The true slant range of a reported `range_m` under `bias`: reported = (1 + gain) ×
+/// true + offset.
+pub fn true_range_m(bias: &BiasVector, range_m: f64) -> f64 {
+    (range_m - bias[Param::RangeOffset.slot()]) / (1.0 + bias[Param::RangeGain.slot()])
+}
+
 /// A covariance over the six slots, internal units.
 pub type BiasCovariance = SMatrix<f64, N_PARAMS, N_PARAMS>;
 

@@ -21,9 +21,10 @@ use rayon::prelude::*;
 
 use crate::alignment::{Aligner, Groups, Observations, PlotSample, Segment};
 use crate::config::{Config, RegistrationConfig, Weighting};
-use crate::domain::params::{BiasCovariance, BiasVector, N_PARAMS, Param};
+use crate::domain::params::{BiasCovariance, BiasVector, N_PARAMS, Param, true_range_m};
 use crate::geometry::{Frame, Located, SiteGeometry, east_north_projection};
 use crate::registration::noise::{Component, LinkSums, Piece, VarianceSums};
+use crate::registration::rows::{Columns, PairRows, Product, Upper};
 use crate::registration::sparse::{Factor, Layout, LinkBlocks, Matrix12, Vector12};
 
 type Matrix2x12 = SMatrix<f64, 2, 12>;
@@ -697,68 +698,6 @@ struct PlotTerm {
     term: Matrix6x2<f64>,
 }
 
-/// A K×2 matrix as its two columns of `K` (the slots of a pair's Jᵀ W, and what it
-/// multiplies): the covariance's per-pair products in rows the compiler vectorises, as
-/// [`Upper`] does for the passes.
-#[derive(Clone, Copy)]
-struct Columns<const K: usize>([[f64; K]; 2]);
-
-impl<const K: usize> Columns<K> {
-    /// The transpose of the 2×K matrix whose entry (row, column) is `entry(row, column)`.
-    #[inline(always)]
-    fn of(entry: impl Fn(usize, usize) -> f64) -> Self {
-        Columns([
-            std::array::from_fn(|c| entry(0, c)),
-            std::array::from_fn(|c| entry(1, c)),
-        ])
-    }
-
-    /// This K×2 matrix times the 2×2 `m`.
-    #[inline(always)]
-    fn times(&self, m: &Matrix2<f64>) -> Self {
-        let [x, y] = &self.0;
-        Columns([
-            std::array::from_fn(|i| x[i] * m[(0, 0)] + y[i] * m[(1, 0)]),
-            std::array::from_fn(|i| x[i] * m[(0, 1)] + y[i] * m[(1, 1)]),
-        ])
-    }
-
-    #[inline(always)]
-    fn accumulate(&mut self, other: &Self) {
-        for (mine, theirs) in self.0.iter_mut().zip(&other.0) {
-            for (m, t) in mine.iter_mut().zip(theirs) {
-                *m += t;
-            }
-        }
-    }
-}
-
-impl Columns<N_PARAMS> {
-    /// A 6×2 matrix by its columns.
-    fn of_matrix(m: &Matrix6x2<f64>) -> Self {
-        Columns::of(|c, i| m[(i, c)])
-    }
-}
-
-/// A K×M sum of products `left · rightᵀ` of K×2 and M×2 matrices, by rows.
-struct Product<const K: usize, const M: usize>([[f64; M]; K]);
-
-impl<const K: usize, const M: usize> Product<K, M> {
-    fn new() -> Self {
-        Product([[0.0; M]; K])
-    }
-
-    #[inline(always)]
-    fn add(&mut self, left: &Columns<K>, right: &Columns<M>) {
-        for (i, row) in self.0.iter_mut().enumerate() {
-            let (l0, l1) = (left.0[0][i], left.0[1][i]);
-            for (j, v) in row.iter_mut().enumerate() {
-                *v += l0 * right.0[0][j] + l1 * right.0[1][j];
-            }
-        }
-    }
-}
-
 /// One task's sums in [`Problem::covariance_part`] over the subject's `K` slots.
 struct CovarianceSums<const K: usize> {
     /// Σ Jᵀ W J.
@@ -853,82 +792,6 @@ struct ChunkSum<const N: usize> {
     figures: LinkSum,
     kept: Upper<N>,
     moved: Upper<N>,
-}
-
-/// The normal matrix and gradient of `N` slots, summed over whole rows: a row of `N`
-/// the compiler vectorises costs less than the triangle's scalar terms (measured), and
-/// the lower triangle is the upper's mirror bit for bit.
-struct Upper<const N: usize> {
-    a: [[f64; N]; N],
-    g: [f64; N],
-}
-
-impl<const N: usize> Upper<N> {
-    fn new() -> Self {
-        Upper {
-            a: [[0.0; N]; N],
-            g: [0.0; N],
-        }
-    }
-
-    /// Adds `scale` × one whitened pair: rows `jx`, `jy`, gradient terms `t`, less the
-    /// `radial` curvature correction where the stage has one (`CURVED`: the robust one;
-    /// without it the same sums, bit for bit, at fewer operations).
-    #[inline(always)]
-    fn add<const CURVED: bool>(
-        &mut self,
-        jx: &[f64; N],
-        jy: &[f64; N],
-        t: &[f64; N],
-        radial: f64,
-        scale: f64,
-    ) {
-        for i in 0..N {
-            self.g[i] += scale * t[i];
-            for j in 0..N {
-                // Each product's factors commute: the lower triangle mirrors the upper.
-                let normal = jx[i] * jx[j] + jy[i] * jy[j];
-                let curved = if CURVED {
-                    normal - radial * (t[i] * t[j])
-                } else {
-                    normal
-                };
-                self.a[i][j] += scale * curved;
-            }
-        }
-    }
-
-    /// [`Self::add`] out of the pass's loop: for the few pairs that enter or leave the
-    /// gate, so that the loop keeps its own sums in registers.
-    #[inline(never)]
-    fn add_rare<const CURVED: bool>(
-        &mut self,
-        jx: &[f64; N],
-        jy: &[f64; N],
-        t: &[f64; N],
-        radial: f64,
-        scale: f64,
-    ) {
-        self.add::<CURVED>(jx, jy, t, radial, scale);
-    }
-
-    fn merge(&mut self, other: &Upper<N>) {
-        for i in 0..N {
-            self.g[i] += other.g[i];
-            for j in 0..N {
-                self.a[i][j] += other.a[i][j];
-            }
-        }
-    }
-
-    fn into_block(self, a: &mut Matrix12, g: &mut Vector12) {
-        for i in 0..N {
-            g[i] = self.g[i];
-            for j in 0..N {
-                a[(i, j)] = self.a[i][j];
-            }
-        }
-    }
 }
 
 impl FixedPass<'_> {
@@ -1097,11 +960,12 @@ impl FixedPass<'_> {
             } else {
                 0.0
             };
+            let rows = PairRows { jx, jy, t, radial };
             if role.kept {
-                kept.add::<CURVED>(&jx, &jy, &t, radial, 1.0);
+                kept.add::<CURVED>(&rows, 1.0);
             }
             if role.moved != 0.0 {
-                moved.add_rare::<CURVED>(&jx, &jy, &t, radial, role.moved);
+                moved.add_rare::<CURVED>(&rows, role.moved);
             }
         }
     }
@@ -1502,8 +1366,7 @@ impl<'a> Problem<'a> {
     ) -> Option<Located> {
         let (sin_d, cos_d) = ctx.subject_sin_cos_d;
         let (st, ct) = rotated(sin_az, cos_az, sin_d, cos_d);
-        let rho =
-            (p.range_m - bias[Param::RangeOffset.slot()]) / (1.0 + bias[Param::RangeGain.slot()]);
+        let rho = true_range_m(bias, p.range_m);
         self.config.radars[ctx.link.subject].site.locate_from(
             &ctx.subject_site_m,
             rho,

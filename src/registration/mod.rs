@@ -18,6 +18,7 @@
 pub mod changes;
 pub mod lsrm;
 pub mod noise;
+mod rows;
 mod sparse;
 
 use serde::Serialize;
