@@ -247,18 +247,15 @@ struct PairRef {
     s: u32,
     k0: u32,
     k1: u32,
-    /// Paired by association rather than identity.
-    gated: bool,
 }
 
 impl PairRef {
-    fn new(s: usize, seg: &Segment, gated: bool) -> PairRef {
+    fn new(s: usize, seg: &Segment) -> PairRef {
         let index = |i: usize| u32::try_from(i).expect("fewer than 2³² samples a source");
         PairRef {
             s: index(s),
             k0: index(seg.k0),
             k1: index(seg.k1),
-            gated,
         }
     }
 
@@ -283,6 +280,31 @@ struct TargetRun {
     end: u32,
     /// Paired by association rather than identity (the same for every pair of a target).
     gated: bool,
+}
+
+/// A link's target runs walked alongside its pairs, in pair order.
+struct RunCursor<'r> {
+    runs: &'r [TargetRun],
+    at: usize,
+}
+
+impl<'r> RunCursor<'r> {
+    /// From the run pair `start` is in.
+    fn new(runs: &'r [TargetRun], start: usize) -> Self {
+        RunCursor {
+            at: runs.partition_point(|r| r.end as usize <= start),
+            runs,
+        }
+    }
+
+    /// Whether pair `pi` (no earlier than the last one asked) was paired by association.
+    #[inline(always)]
+    fn gated(&mut self, pi: usize) -> bool {
+        while self.runs[self.at].end as usize <= pi {
+            self.at += 1;
+        }
+        self.runs[self.at].gated
+    }
 }
 
 #[derive(Debug, Clone, Default)]
@@ -316,6 +338,7 @@ impl FullPass<'_, '_> {
         let ctx = problem.link_context(self.li, self.params);
         let gate_chi2 = problem.reg().gate_chi2;
         let mut sum = LinkSum::new(self.lp.pairs.len());
+        let mut runs = RunCursor::new(&self.lp.runs, 0);
         for (pi, pair) in self.lp.pairs.iter().enumerate() {
             let dropped = self.keep.is_some_and(|k| !k[pi]);
             sum.stats.rejected += usize::from(dropped);
@@ -335,7 +358,7 @@ impl FullPass<'_, '_> {
             };
             let r2 = pe.r.norm_squared();
             if role.kept {
-                sum.count(pair.gated, r2, pe.d2);
+                sum.count(runs.gated(pi), r2, pe.d2);
             }
             let robust = sum
                 .weigh(role, self.stage, pe.d2, r2, problem.weighting)
@@ -908,7 +931,9 @@ impl FixedPass<'_> {
             kept,
             moved,
         } = part;
-        // The target run the chunk starts in: its association flag is every pair's.
+        // The target run the chunk starts in, walked here rather than by a RunCursor:
+        // the pass's loop keeps the index in a register (callgrind: +6 M instructions a
+        // pairwise registration through the cursor).
         let mut run = lp.runs.partition_point(|r| r.end as usize <= range.start);
         for ((pi, fp), inlier_out) in range.clone().zip(&lp.fixed[range]).zip(inliers) {
             while lp.runs[run].end as usize <= pi {
@@ -1212,7 +1237,7 @@ impl<'a> Problem<'a> {
 
     /// Calls `on` with every subject plot of `link` that aligns with the reference
     /// track once `shift_s` is added to the subject's times.
-    fn for_each_pair(&self, link: &Link, shift_s: f64, mut on: impl FnMut(u32, PairRef)) {
+    fn for_each_pair(&self, link: &Link, shift_s: f64, mut on: impl FnMut(u32, bool, PairRef)) {
         let max_gap = self.reg().max_gap_s;
         let subject = &self.obs.radars[link.subject];
         let (ref_times, ref_index) = self.reference_times(link.reference);
@@ -1228,7 +1253,7 @@ impl<'a> Problem<'a> {
                         k1: seg.k1 + rrange.start,
                         alpha: seg.alpha,
                     };
-                    on(target, PairRef::new(s, &seg, gated));
+                    on(target, gated, PairRef::new(s, &seg));
                 }
             }
         }
@@ -1271,14 +1296,14 @@ impl<'a> Problem<'a> {
             - params[link.subject][Param::TimeOffset.slot()];
         let mut pairs = Vec::new();
         let mut runs: Vec<TargetRun> = Vec::new();
-        self.for_each_pair(link, shift, |target, p| {
+        self.for_each_pair(link, shift, |target, gated, p| {
             pairs.push(p);
             match runs.last_mut() {
                 Some(run) if run.target == target => run.end += 1,
                 _ => runs.push(TargetRun {
                     target,
                     end: pairs.len() as u32,
-                    gated: p.gated,
+                    gated,
                 }),
             }
         });
@@ -1312,7 +1337,7 @@ impl<'a> Problem<'a> {
             .par_iter()
             .map(|link| {
                 let mut n = 0;
-                self.for_each_pair(link, 0.0, |_, _| n += 1);
+                self.for_each_pair(link, 0.0, |_, _, _| n += 1);
                 n
             })
             .collect()
@@ -2360,6 +2385,7 @@ impl<'a> Problem<'a> {
         let mut sensitivity = Vec::with_capacity(range.len());
         // Each open reference plot's Σ over its pairs of Jᵀ W ∂r/∂(its noise).
         let mut open: Vec<(usize, Columns<K>)> = Vec::with_capacity(4);
+        let mut runs = RunCursor::new(&lp.runs, range.start);
         let fold = |sums: &mut CovarianceSums<K>, k: usize, u: &Columns<K>| {
             let u_sigma = u.times(&reference_noise(k));
             sums.meat.add(&u_sigma, u);
@@ -2389,7 +2415,7 @@ impl<'a> Problem<'a> {
                 continue;
             };
             stats.pairs += 1;
-            stats.gated += usize::from(pair.gated);
+            stats.gated += usize::from(runs.gated(pi));
             stats.sum_sq_m2 += pe.r.norm_squared();
             stats.chi2 += pe.d2;
             let w = match self.weighting {
