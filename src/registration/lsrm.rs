@@ -931,9 +931,8 @@ impl FixedPass<'_> {
             kept,
             moved,
         } = part;
-        // The target run the chunk starts in, walked here rather than by a RunCursor:
-        // the pass's loop keeps the index in a register (callgrind: +6 M instructions a
-        // pairwise registration through the cursor).
+        // The target run the chunk starts in, walked here rather than by a RunCursor,
+        // which cost this loop 6 M more instructions a pairwise registration (callgrind).
         let mut run = lp.runs.partition_point(|r| r.end as usize <= range.start);
         for ((pi, fp), inlier_out) in range.clone().zip(&lp.fixed[range]).zip(inliers) {
             while lp.runs[run].end as usize <= pi {
