@@ -307,6 +307,23 @@ impl<'r> RunCursor<'r> {
     }
 }
 
+/// A link's pairs from the times alone, before any plot is located.
+struct Aligned {
+    pairs: Vec<PairRef>,
+    /// The pairs' targets in runs; pairs are in target order.
+    runs: Vec<TargetRun>,
+}
+
+/// Which plots [`Problem::relocate`] locates.
+#[derive(Clone, Copy)]
+enum Wanted<'u> {
+    /// Every plot of a needed radar.
+    Every,
+    /// Per radar, only the plots a mask marks (no mask: every plot).
+    Used(&'u [Option<Vec<bool>>]),
+}
+
+/// A link's aligned pairs ready for the passes.
 #[derive(Debug, Clone, Default)]
 struct LinkPairs {
     pairs: Vec<PairRef>,
@@ -1127,15 +1144,15 @@ impl<'a> Problem<'a> {
         needed
     }
 
-    /// Locates every plot of the `needed` radars, of a radar with a mask in `used` only
-    /// the plots it marks (the others `None`); fixed radars are taken from `previous`
-    /// when given (their biases do not change during a solve).
+    /// Locates the `wanted` plots of the `needed` radars (the others `None`); fixed
+    /// radars are taken from `previous` when given (their biases do not change during a
+    /// solve).
     fn locate(
         &self,
         params: &[BiasVector],
         previous: Option<&[RadarLocated]>,
         needed: &[bool],
-        used: &[Option<Vec<bool>>],
+        wanted: Wanted,
     ) -> Vec<RadarLocated> {
         let mut located: Vec<RadarLocated> = (0..self.config.radars.len())
             .map(|r| match (previous, &self.blocks[r]) {
@@ -1143,24 +1160,28 @@ impl<'a> Problem<'a> {
                 _ => RadarLocated::default(),
             })
             .collect();
-        self.relocate(params, &mut located, needed, previous.is_none(), used);
+        self.relocate(params, &mut located, needed, previous.is_none(), wanted);
         located
     }
 
     /// Per radar, the plots some pair of `aligned` (each link's pairs) uses, for the
     /// fixed radars whose pairs stay put during a solve (no time offset estimated): the
     /// others' plots are never located. `None` for every other radar.
-    fn used_plots(&self, aligned: &[(Vec<PairRef>, Vec<TargetRun>)]) -> Vec<Option<Vec<bool>>> {
+    fn used_plots(&self, aligned: &[Aligned]) -> Vec<Option<Vec<bool>>> {
         let mut used: Vec<Option<Vec<bool>>> = vec![None; self.config.radars.len()];
         if self.estimates_time {
             return used;
         }
-        for (link, (pairs, _)) in self.links.iter().zip(aligned) {
+        let mut subject = vec![false; self.config.radars.len()];
+        for l in &self.links {
+            subject[l.subject] = true;
+        }
+        for (link, Aligned { pairs, .. }) in self.links.iter().zip(aligned) {
             let Source::Radar(r) = link.reference else {
                 continue;
             };
             // A radar that is also a link's subject has every plot located.
-            if self.blocks[r].is_some() || self.links.iter().any(|l| l.subject == r) {
+            if self.blocks[r].is_some() || subject[r] {
                 continue;
             }
             let marks = used[r].get_or_insert_with(|| vec![false; self.obs.radars[r].len()]);
@@ -1180,13 +1201,16 @@ impl<'a> Problem<'a> {
         located: &mut [RadarLocated],
         needed: &[bool],
         fixed_too: bool,
-        used: &[Option<Vec<bool>>],
+        wanted: Wanted,
     ) {
         located.par_iter_mut().enumerate().for_each(|(r, out)| {
             if !needed[r] || (self.blocks[r].is_none() && !fixed_too) {
                 return;
             }
-            let used = used.get(r).and_then(Option::as_deref);
+            let used = match wanted {
+                Wanted::Every => None,
+                Wanted::Used(masks) => masks[r].as_deref(),
+            };
             let bias = &params[r];
             let site = &self.config.radars[r].site;
             let shifted = site.shifted(bias[Param::SiteEast.slot()], bias[Param::SiteNorth.slot()]);
@@ -1264,7 +1288,7 @@ impl<'a> Problem<'a> {
     }
 
     /// Every link's pairs and their runs by target: from the times alone.
-    fn align(&self, params: &[BiasVector]) -> Vec<(Vec<PairRef>, Vec<TargetRun>)> {
+    fn align(&self, params: &[BiasVector]) -> Vec<Aligned> {
         self.links
             .iter()
             .map(|link| self.link_pairs(link, params))
@@ -1272,15 +1296,11 @@ impl<'a> Problem<'a> {
     }
 
     /// Each link's `aligned` pairs with their planes (on the ellipsoid).
-    fn with_projections(
-        &self,
-        aligned: Vec<(Vec<PairRef>, Vec<TargetRun>)>,
-        located: &[RadarLocated],
-    ) -> Vec<LinkPairs> {
+    fn with_projections(&self, aligned: Vec<Aligned>, located: &[RadarLocated]) -> Vec<LinkPairs> {
         self.links
             .iter()
             .zip(aligned)
-            .map(|(link, (pairs, runs))| LinkPairs {
+            .map(|(link, Aligned { pairs, runs })| LinkPairs {
                 proj: self.projections(link, &pairs, located),
                 pairs,
                 runs,
@@ -1290,7 +1310,7 @@ impl<'a> Problem<'a> {
     }
 
     /// A link's pairs, and their runs by target.
-    fn link_pairs(&self, link: &Link, params: &[BiasVector]) -> (Vec<PairRef>, Vec<TargetRun>) {
+    fn link_pairs(&self, link: &Link, params: &[BiasVector]) -> Aligned {
         let shift = Self::time_offset(params, link.reference)
             - params[link.subject][Param::TimeOffset.slot()];
         let mut pairs = Vec::new();
@@ -1306,7 +1326,7 @@ impl<'a> Problem<'a> {
                 }),
             }
         });
-        (pairs, runs)
+        Aligned { pairs, runs }
     }
 
     /// Each pair's east/north plane on the ellipsoid (none in the flat frame).
@@ -1753,7 +1773,7 @@ impl<'a> Problem<'a> {
                 // The last step costs no pass to take: within tolerance its Gauss-Newton
                 // step is right, and noise-free data meet their exact solution.
                 *params = self.apply(params, &delta, -1.0);
-                self.relocate(params, located, &needed, false, &[]);
+                self.relocate(params, located, &needed, false, Wanted::Every);
                 return (true, normal);
             }
             // Close to the minimum the full Gauss-Newton step is right, and a step that
@@ -1765,7 +1785,7 @@ impl<'a> Problem<'a> {
             for _ in 0..tries {
                 let trial = self.apply(params, &delta, -scale);
                 // The trial is located in place: a rejected one is undone below.
-                self.relocate(&trial, located, &needed, false, &[]);
+                self.relocate(&trial, located, &needed, false, Wanted::Every);
                 // A time offset moves the alignment itself; otherwise the pairs stay.
                 let realigned = self
                     .estimates_time
@@ -1795,7 +1815,7 @@ impl<'a> Problem<'a> {
             }
             if !accepted {
                 // No descent left within floating-point precision: at the minimum.
-                self.relocate(params, located, &needed, false, &[]);
+                self.relocate(params, located, &needed, false, Wanted::Every);
                 return (true, normal);
             }
         }
@@ -1849,7 +1869,12 @@ impl<'a> Problem<'a> {
         let ahead = self.located_ahead();
         // Pairs first: a fixed radar's plots that no pair uses are never located.
         let aligned = self.align(&params);
-        let start = self.locate(&params, None, &ahead, &self.used_plots(&aligned));
+        let start = self.locate(
+            &params,
+            None,
+            &ahead,
+            Wanted::Used(&self.used_plots(&aligned)),
+        );
         let mut pairs = self.with_projections(aligned, &start);
         // Weights and the fixed reference side, frozen for the whole adjustment; the final
         // covariance is computed afresh at the solution.
@@ -1913,7 +1938,7 @@ impl<'a> Problem<'a> {
         );
         let flags = gate.flags;
         drop(located);
-        let located = self.locate(&params, Some(&start), &ahead, &[]);
+        let located = self.locate(&params, Some(&start), &ahead, Wanted::Every);
         passes += 1;
         if let Some(subject) = self.single_subject() {
             let at = ChainInputs {
@@ -2046,7 +2071,7 @@ impl<'a> Problem<'a> {
     ) {
         let link = &self.links[li];
         let mut ctx = self.link_context(li, params);
-        let (all, _) = self.link_pairs(link, params);
+        let all = self.link_pairs(link, params).pairs;
         let stride = all.len().div_ceil(VARIANCE_PAIRS).max(1);
         let mut chosen: Vec<PairRef> = all.into_iter().step_by(stride).collect();
         // The subject's plots are located pair by pair (an empty array, as a frozen
@@ -2661,7 +2686,7 @@ impl<'a> Problem<'a> {
     /// The information matrix Σ Jᵀ S⁻¹ J of every pair at `params`: with noise-free data
     /// at the true biases, its inverse is the Cramér-Rao bound.
     pub fn information(&self, params: &[BiasVector]) -> DMatrix<f64> {
-        let located = self.locate(params, None, &self.touched(false), &[]);
+        let located = self.locate(params, None, &self.touched(false), Wanted::Every);
         let pairs = self.build_pairs(params, &located);
         let weighted = Problem {
             weighting: Weighting::Covariance,
