@@ -45,6 +45,10 @@ const NEAR_STEP: f64 = 1e-3;
 /// The robust start stops when its step would move a typical pair (whose share of the
 /// information is one over pairs per unknown) by less than this fraction of its noise.
 const ROBUST_SHIFT: f64 = 0.05;
+/// Pairs a link's start stages (least squares, then robust) need: they only place the
+/// first gate, which the plain solve then moves to its own fixed point, so a link of at
+/// least twice as many starts on an evenly spaced sample of about this many.
+const START_PAIRS: usize = 4096;
 /// Pairs a link gives the noise estimate: a noise σ from 4 000 pairs is good to about 1 %.
 const VARIANCE_PAIRS: usize = 4000;
 /// Targets a task sums the sandwich's meat over (a fixed size: the sums' order does not
@@ -333,6 +337,30 @@ struct LinkPairs {
     proj: Vec<Matrix2x3<f64>>,
     /// Per pair, what one pass needs while the reference is fixed (empty otherwise).
     fixed: Vec<FixedPair>,
+}
+
+impl LinkPairs {
+    /// Every `stride`-th pair (the first of each stride), with its runs, plane and frozen
+    /// line.
+    fn every(&self, stride: usize) -> LinkPairs {
+        fn thin<T: Copy>(v: &[T], stride: usize) -> Vec<T> {
+            v.iter().step_by(stride).copied().collect()
+        }
+        // A run ending at pair `end` keeps the kept pairs below it: ⌈end / stride⌉.
+        let mut runs: Vec<TargetRun> = Vec::new();
+        for run in &self.runs {
+            let end = (run.end as usize).div_ceil(stride) as u32;
+            if runs.last().is_none_or(|last| last.end < end) {
+                runs.push(TargetRun { end, ..*run });
+            }
+        }
+        LinkPairs {
+            pairs: thin(&self.pairs, stride),
+            runs,
+            proj: thin(&self.proj, stride),
+            fixed: thin(&self.fixed, stride),
+        }
+    }
 }
 
 /// One pass over a link evaluated in full (see [`Problem::full_link`]).
@@ -1287,6 +1315,26 @@ impl<'a> Problem<'a> {
         self.with_projections(self.align(params), located)
     }
 
+    /// The start stages' pairs where a link has at least twice [`START_PAIRS`]: every
+    /// `stride`-th pair of each link (a fixed stride: deterministic), so that they cost a
+    /// fraction of a pass. `None` when no link is that large, or when a time offset is
+    /// estimated (the pairs are realigned at every step).
+    fn start_sample(&self, pairs: &[LinkPairs]) -> Option<Vec<LinkPairs>> {
+        if self.estimates_time || pairs.iter().all(|lp| lp.pairs.len() < 2 * START_PAIRS) {
+            return None;
+        }
+        let stride = |n: usize| match n >= 2 * START_PAIRS {
+            true => n.div_ceil(START_PAIRS),
+            false => 1,
+        };
+        Some(
+            pairs
+                .iter()
+                .map(|lp| lp.every(stride(lp.pairs.len())))
+                .collect(),
+        )
+    }
+
     /// Every link's pairs and their runs by target: from the times alone.
     fn align(&self, params: &[BiasVector]) -> Vec<Aligned> {
         self.links
@@ -1891,11 +1939,13 @@ impl<'a> Problem<'a> {
                 (None, _) => (l.clone(), l),
             })
             .unzip();
+        let mut sample = self.start_sample(&pairs);
+        let start_pairs = sample.as_mut().unwrap_or(&mut pairs);
         let mut passes = 1;
-        let first = self.accumulate(&params, &pairs, &located, Stage::Start, None, false);
+        let first = self.accumulate(&params, start_pairs, &located, Stage::Start, None, false);
         self.iterate(
             &mut params,
-            &mut pairs,
+            start_pairs,
             &mut located,
             Stage::Start,
             None,
@@ -1903,19 +1953,26 @@ impl<'a> Problem<'a> {
             &mut passes,
         );
         passes += 1;
-        let first = self.accumulate(&params, &pairs, &located, Stage::Robust, None, false);
+        let first = self.accumulate(&params, start_pairs, &located, Stage::Robust, None, false);
         let (_, mut normal) = self.iterate(
             &mut params,
-            &mut pairs,
+            start_pairs,
             &mut located,
             Stage::Robust,
             None,
             first,
             &mut passes,
         );
-        // The robust pass's last evaluation is the first gate.
         let mut gate = Gate {
-            flags: std::mem::take(&mut normal.inliers),
+            flags: match sample {
+                // The robust pass's last evaluation is the first gate.
+                None => std::mem::take(&mut normal.inliers),
+                // A sample's inliers are not every pair's: the first plain pass gates
+                // itself, every pair kept and its own outliers taken out as its re-gate
+                // (the inliers at the robust solution, as above, with no robust pass
+                // over every pair; that re-gate is this first gate's round).
+                Some(_) => pairs.iter().map(|lp| vec![true; lp.pairs.len()]).collect(),
+            },
             rounds_left: GATE_ROUNDS - 1,
         };
         passes += 1;
@@ -2827,6 +2884,16 @@ mod tests {
 
     /// Exact plots of targets on a grid, seen by both radars at the same instants.
     fn observations(config: &Config, bias_b: &BiasVector) -> Observations {
+        observations_every(config, bias_b, 30, 4.0)
+    }
+
+    /// [`observations`] with `scans` plots a target, `period_s` apart.
+    fn observations_every(
+        config: &Config,
+        bias_b: &BiasVector,
+        scans: usize,
+        period_s: f64,
+    ) -> Observations {
         let mut b = ObservationsBuilder::new(2);
         for (k, (x, y)) in [
             (20e3, 40e3),
@@ -2838,8 +2905,8 @@ mod tests {
         .into_iter()
         .enumerate()
         {
-            for i in 0..30 {
-                let t = 1000.0 + 4.0 * i as f64;
+            for i in 0..scans {
+                let t = 1000.0 + period_s * i as f64;
                 let p = Vector3::new(x + 200.0 * (t - 1000.0), y - 100.0 * (t - 1000.0), 0.0);
                 for (radar, bias) in [(0, BiasVector::zeros()), (1, *bias_b)] {
                     let site = &config.radars[radar].site;
@@ -2896,6 +2963,78 @@ mod tests {
         let info = problem.information(&out.params);
         let inv = problem.radar_covariance(1, &info.try_inverse().unwrap());
         assert!((out.covariance[1] - inv).norm() <= 1e-6 * inv.norm());
+    }
+
+    #[test]
+    fn a_large_link_starts_on_a_sample_and_lands_on_the_same_minimum() {
+        // 5 targets × 2 000 scans: every pair paired, at least twice START_PAIRS, so the
+        // start stages run on every third pair; beside it a link with no pairs at all
+        // (no reference data), which a sample must leave empty.
+        let config = config();
+        let truth = seed_truth();
+        let obs = observations_every(&config, &truth, 2000, 0.2);
+        let links = vec![
+            Link {
+                subject: 1,
+                reference: Source::Radar(0),
+            },
+            Link {
+                subject: 1,
+                reference: Source::Reference,
+            },
+        ];
+        let problem = Problem::new(&config, &obs, links, &[1], Weighting::Covariance);
+        let out = problem.solve(&[BiasVector::zeros(); 2], &[], Downstream::None);
+        assert!(out.converged);
+        assert_eq!(out.links[0].pairs, 10_000);
+        assert!(out.links[0].pairs >= 2 * START_PAIRS);
+        assert_eq!(out.links[1].pairs, 0);
+        assert!(out.passes <= 8, "{} passes", out.passes);
+        for i in 0..4 {
+            assert!(
+                (out.params[1][i] - truth[i]).abs() <= 1e-7 * truth[i].abs(),
+                "{i}: {} against {}",
+                out.params[1][i],
+                truth[i]
+            );
+        }
+    }
+
+    #[test]
+    fn a_sample_keeps_every_strideth_pair_with_its_target() {
+        let runs = [(7, 3), (9, 4), (3, 10), (5, 11)];
+        let mut lp = LinkPairs::default();
+        for (target, n) in runs {
+            for _ in 0..n {
+                lp.pairs.push(PairRef::new(
+                    lp.pairs.len(),
+                    &Segment {
+                        k0: 0,
+                        k1: 1,
+                        alpha: 0.5,
+                    },
+                ));
+            }
+            lp.runs.push(TargetRun {
+                target,
+                end: lp.pairs.len() as u32,
+                gated: target == 9,
+            });
+        }
+        let target_of = |lp: &LinkPairs, pi: usize| {
+            lp.runs[lp.runs.partition_point(|r| r.end as usize <= pi)].target
+        };
+        for stride in 1..=12 {
+            let sample = lp.every(stride);
+            assert_eq!(sample.pairs.len(), lp.pairs.len().div_ceil(stride));
+            assert_eq!(sample.runs.last().unwrap().end as usize, sample.pairs.len());
+            for (i, p) in sample.pairs.iter().enumerate() {
+                assert_eq!(p.s(), i * stride);
+                assert_eq!(target_of(&sample, i), target_of(&lp, i * stride));
+            }
+            // No empty run: each ends past the one before.
+            assert!(sample.runs.windows(2).all(|w| w[0].end < w[1].end));
+        }
     }
 
     #[test]
