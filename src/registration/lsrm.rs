@@ -229,7 +229,8 @@ pub struct Outcome {
     pub converged: bool,
     /// Present for single-link, single-radar problems (sequential registration).
     pub chain: Option<ChainCovariance>,
-    /// Passes over every pair the adjustment made (the figure its time scales with).
+    /// Passes over its pairs the adjustment made (the figure its time scales with); a
+    /// start stage's over a large link's sample (`START_PAIRS`) count as one each.
     pub passes: usize,
 }
 
