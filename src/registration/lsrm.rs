@@ -1321,19 +1321,18 @@ impl<'a> Problem<'a> {
     /// fraction of a pass. `None` when no link is that large, or when a time offset is
     /// estimated (the pairs are realigned at every step).
     fn start_sample(&self, pairs: &[LinkPairs]) -> Option<Vec<LinkPairs>> {
-        if self.estimates_time || pairs.iter().all(|lp| lp.pairs.len() < 2 * START_PAIRS) {
+        let stride = |lp: &LinkPairs| {
+            let n = lp.pairs.len();
+            if n >= 2 * START_PAIRS {
+                n.div_ceil(START_PAIRS)
+            } else {
+                1
+            }
+        };
+        if self.estimates_time || pairs.iter().all(|lp| stride(lp) == 1) {
             return None;
         }
-        let stride = |n: usize| match n >= 2 * START_PAIRS {
-            true => n.div_ceil(START_PAIRS),
-            false => 1,
-        };
-        Some(
-            pairs
-                .iter()
-                .map(|lp| lp.every(stride(lp.pairs.len())))
-                .collect(),
-        )
+        Some(pairs.iter().map(|lp| lp.every(stride(lp))).collect())
     }
 
     /// Every link's pairs and their runs by target: from the times alone.
