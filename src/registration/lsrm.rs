@@ -218,7 +218,8 @@ pub struct Outcome {
     /// so only these are computed.
     pub covariance: Vec<BiasCovariance>,
     /// For each fixed reference radar: ∂(unknowns)/∂(its six slots), to carry its own
-    /// uncertainty into the estimate.
+    /// uncertainty into the estimate (one free radar: only those with an uncertainty
+    /// to carry, a non-zero covariance or a plot sensitivity).
     pub sensitivity: Vec<(usize, DMatrix<f64>)>,
     /// Per radar: the condition number of its scaled information matrix (one free
     /// radar), or of its marginal covariance block as a correlation matrix (several);
@@ -388,7 +389,7 @@ impl FullPass<'_, '_> {
         for (pi, pair) in self.lp.pairs.iter().enumerate() {
             let dropped = self.keep.is_some_and(|k| !k[pi]);
             sum.stats.rejected += usize::from(dropped);
-            let Some(pe) = problem.eval_pair::<false, true>(
+            let Some(pe) = problem.eval_pair::<false, true, true>(
                 &ctx,
                 self.params,
                 self.located,
@@ -1418,7 +1419,7 @@ impl<'a> Problem<'a> {
     /// Residual, covariance and Jacobian of one pair; `None` when a plot of it cannot be
     /// located or its covariance is singular. The noise partials (`a_s`, `a_r0`, `a_r1`)
     /// only with `NOISE`: a pass does not need them (zero otherwise).
-    fn eval_pair<const NOISE: bool, const JAC: bool>(
+    fn eval_pair<const NOISE: bool, const JAC: bool, const REF_JAC: bool>(
         &self,
         ctx: &LinkContext,
         params: &[BiasVector],
@@ -1443,7 +1444,7 @@ impl<'a> Problem<'a> {
         } else {
             subject_located[pair.s()]?
         };
-        self.eval_located::<NOISE, JAC>(ctx, params, located, pair, proj, &ls)
+        self.eval_located::<NOISE, JAC, REF_JAC>(ctx, params, located, pair, proj, &ls)
     }
 
     /// A frozen link's subject plot `p`, whose azimuth has sine and cosine `sin_cos_az`,
@@ -1468,8 +1469,10 @@ impl<'a> Problem<'a> {
         )
     }
 
-    /// [`Self::eval_pair`] with the subject plot located as `ls`.
-    fn eval_located<const NOISE: bool, const JAC: bool>(
+    /// [`Self::eval_pair`] with the subject plot located as `ls`. `JAC`: the Jacobian
+    /// (without it zero); `REF_JAC`: with it, a reference radar's six columns too (without
+    /// them zero: where nothing uses them, they are not formed).
+    fn eval_located<const NOISE: bool, const JAC: bool, const REF_JAC: bool>(
         &self,
         ctx: &LinkContext,
         params: &[BiasVector],
@@ -1510,7 +1513,7 @@ impl<'a> Problem<'a> {
                 (
                     l0.position * (1.0 - alpha) + l1.position * alpha,
                     c0 * (1.0 - alpha).powi(2) + c1 * alpha.powi(2),
-                    if JAC {
+                    if JAC && REF_JAC {
                         let axes = plane.site_axes(&rc.site);
                         q0.jacobian(&axes, &params[r]) * (1.0 - alpha)
                             + q1.jacobian(&axes, &params[r]) * alpha
@@ -1545,13 +1548,18 @@ impl<'a> Problem<'a> {
             j.fixed_view_mut::<2, 6>(0, 0).copy_from(
                 &qs.jacobian(&plane.site_axes(&subject_cfg.site), &params[link.subject]),
             );
-            j.fixed_view_mut::<2, 6>(0, 6).copy_from(&(-j_ref));
             // Reported = true time + offset: a late subject clock meets the reference
             // track at an earlier instant.
             let v: Vector2<f64> = plane.vector(&v_ref);
-            if v.iter().all(|x| x.is_finite()) {
+            let finite = v.iter().all(|x| x.is_finite());
+            if finite {
                 j.set_column(Param::TimeOffset.slot(), &v);
-                j.set_column(6 + Param::TimeOffset.slot(), &(-v));
+            }
+            if REF_JAC {
+                j.fixed_view_mut::<2, 6>(0, 6).copy_from(&(-j_ref));
+                if finite {
+                    j.set_column(6 + Param::TimeOffset.slot(), &(-v));
+                }
             }
         }
         Some(PairEval {
@@ -1895,8 +1903,9 @@ impl<'a> Problem<'a> {
                     let sin_cos_az = p.azimuth_rad.sin_cos();
                     let ls = self.locate_rotated(&ctx, bias, p, sin_cos_az)?;
                     let proj = lp.proj.get(pi);
-                    let pe =
-                        self.eval_located::<false, false>(&ctx, params, located, pair, proj, &ls)?;
+                    let pe = self.eval_located::<false, false, false>(
+                        &ctx, params, located, pair, proj, &ls,
+                    )?;
                     FixedPair::new(p, sin_cos_az, &pe)
                 })
                 .map(|fp| fp.unwrap_or(FixedPair::UNUSABLE))
@@ -2171,7 +2180,7 @@ impl<'a> Problem<'a> {
         };
         for (pi, pair) in lp.pairs.iter().enumerate() {
             if let Some(pe) =
-                self.eval_pair::<true, true>(&ctx, params, &located, pair, lp.proj.get(pi))
+                self.eval_pair::<true, false, false>(&ctx, params, &located, pair, lp.proj.get(pi))
             {
                 on(pair, &pe);
             }
@@ -2321,7 +2330,7 @@ impl<'a> Problem<'a> {
                     continue;
                 }
                 let pair = &lp.pairs[pi];
-                let Some(pe) = self.eval_pair::<true, true>(
+                let Some(pe) = self.eval_pair::<true, true, true>(
                     &ctx,
                     at.params,
                     at.located,
@@ -2438,11 +2447,14 @@ impl<'a> Problem<'a> {
     /// [`Self::single_covariance`]: the subject's normal equations, the cross terms to the
     /// reference's slots, each reference plot's noise influence folded in as soon as no
     /// later pair uses it, and the subject plots' sensitivities (by plot, in pair order).
-    fn covariance_part<const K: usize>(
+    /// `CROSS`: the link's reference radar is `carried` (its uncertainty enters the
+    /// subject's): the cross terms to its slots are summed, and its own plots'
+    /// sensitivity (if any) met with theirs.
+    fn covariance_part<const K: usize, const CROSS: bool>(
         &self,
         li: usize,
         at: &ChainInputs,
-        up_sensitivity: Option<&PlotSensitivity>,
+        carried: Option<&Upstream>,
         subject_noise: Option<&Matrix2<f64>>,
         slots: &[usize],
         range: Range<usize>,
@@ -2459,8 +2471,7 @@ impl<'a> Problem<'a> {
                 Matrix2::identity() * self.obs.reference.samples[k].sigma_m.powi(2)
             }
         };
-        // Reference data have no slots: no cross terms.
-        let reference_radar = link.reference.radar().is_some();
+        let up_sensitivity = carried.and_then(|u| u.sensitivity);
         let mut stats = LinkStats::default();
         let mut sums = CovarianceSums::<K>::new();
         let mut sensitivity = Vec::with_capacity(range.len());
@@ -2486,11 +2497,13 @@ impl<'a> Problem<'a> {
                 Some(fp) => self
                     .locate_rotated(&ctx, bias, &samples[pair.s()], (fp.sin_az, fp.cos_az))
                     .and_then(|ls| {
-                        self.eval_located::<true, true>(
+                        self.eval_located::<true, true, CROSS>(
                             &ctx, at.params, at.located, pair, proj, &ls,
                         )
                     }),
-                None => self.eval_pair::<true, true>(&ctx, at.params, at.located, pair, proj),
+                None => {
+                    self.eval_pair::<true, true, CROSS>(&ctx, at.params, at.located, pair, proj)
+                }
             };
             let Some(pe) = pe else {
                 continue;
@@ -2507,7 +2520,7 @@ impl<'a> Problem<'a> {
             let js = Columns::<K>::of(|r, c| pe.j[(r, slots[c])]);
             let jw = js.times(&w);
             sums.a.add(&jw, &js);
-            if reference_radar {
+            if CROSS {
                 sums.cross.add(&jw, &Columns::of(|r, c| pe.j[(r, 6 + c)]));
             }
             let u = jw.times(&pe.a_s);
@@ -2607,10 +2620,13 @@ impl<'a> Problem<'a> {
         let fold_subject =
             (downstream == Downstream::None && self.links.len() == 1).then_some(&subject_noise);
         for (li, link) in self.links.iter().enumerate() {
-            let up_sensitivity = upstream
-                .iter()
-                .find(|u| link.reference == Source::Radar(u.radar))
-                .and_then(|u| u.sensitivity);
+            // A reference radar whose estimate has no uncertainty to carry (a fixed
+            // master in its own datum: zero covariance, no plot sensitivity) adds
+            // exactly nothing through the cross terms: they are not formed.
+            let carried = upstream.iter().find(|u| {
+                link.reference == Source::Radar(u.radar)
+                    && (u.sensitivity.is_some() || *u.covariance != BiasCovariance::zeros())
+            });
             let lp = &at.pairs[li];
             // Whole targets a task (no reference plot is shared across targets), summed
             // task by task in order: the result does not depend on the thread count.
@@ -2629,17 +2645,32 @@ impl<'a> Problem<'a> {
             let parts: Vec<CovariancePart> = chunks
                 .into_par_iter()
                 .map(|range| {
-                    let (up, fold) = (up_sensitivity, fold_subject);
-                    match slots.len() {
-                        4 => self.covariance_part::<4>(li, at, up, fold, &slots, range),
-                        5 => self.covariance_part::<5>(li, at, up, fold, &slots, range),
-                        _ => self.covariance_part::<6>(li, at, up, fold, &slots, range),
+                    let (up, fold) = (carried, fold_subject);
+                    match (slots.len(), up.is_some()) {
+                        (4, true) => {
+                            self.covariance_part::<4, true>(li, at, up, fold, &slots, range)
+                        }
+                        (4, false) => {
+                            self.covariance_part::<4, false>(li, at, up, fold, &slots, range)
+                        }
+                        (5, true) => {
+                            self.covariance_part::<5, true>(li, at, up, fold, &slots, range)
+                        }
+                        (5, false) => {
+                            self.covariance_part::<5, false>(li, at, up, fold, &slots, range)
+                        }
+                        (_, true) => {
+                            self.covariance_part::<6, true>(li, at, up, fold, &slots, range)
+                        }
+                        (_, false) => {
+                            self.covariance_part::<6, false>(li, at, up, fold, &slots, range)
+                        }
                     }
                 })
                 .collect();
             let mut link_stats = LinkStats::default();
-            let mut terms = link.reference.radar().map(|radar| ReferenceTerms {
-                radar,
+            let mut terms = carried.map(|u| ReferenceTerms {
+                radar: u.radar,
                 cross: Matrix6::zeros(),
                 shared: Matrix6::zeros(),
             });
@@ -3094,6 +3125,37 @@ mod tests {
         let sensitivity = kept.sensitivity.expect("kept for a chain");
         assert!((0..150).all(|k| sensitivity.get(k).is_some()));
         assert!(folded.sensitivity.is_none());
+    }
+
+    #[test]
+    fn a_reference_with_no_uncertainty_adds_nothing_and_one_with_some_adds_it() {
+        // A fixed master in its own datum carries nothing: its cross terms are not
+        // formed. One with a vanishing covariance takes the carrying path: the same
+        // figures; one with a real covariance adds it through those terms.
+        let config = config();
+        let truth = seed_truth();
+        let obs = observations(&config, &truth);
+        let problem = b_against_a(&config, &obs);
+        let start = [BiasVector::zeros(); 2];
+        let covariance = |variance: f64| BiasCovariance::from_diagonal_element(variance);
+        let with = |c: &BiasCovariance| {
+            let up = [Upstream {
+                radar: 0,
+                covariance: c,
+                sensitivity: None,
+            }];
+            let out = problem.solve(&start, &up, Downstream::None);
+            (out.sensitivity.len(), out.chain.unwrap().covariance)
+        };
+        let (none, exact) = with(&covariance(0.0));
+        let (tiny, vanishing) = with(&covariance(1e-300));
+        let (some, carried) = with(&covariance(1e-2));
+        assert_eq!((none, tiny, some), (0, 1, 1));
+        let scale = exact.norm();
+        assert!(scale > 0.0);
+        assert!((exact - vanishing).norm() <= 1e-12 * scale);
+        // Every parameter of the subject moves with the master's: its variances grow.
+        assert!((0..4).all(|i| carried[(i, i)] > exact[(i, i)] * (1.0 + 1e-9)));
     }
 
     #[test]
