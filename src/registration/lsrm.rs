@@ -57,6 +57,9 @@ const TARGETS_A_TASK: usize = 16;
 /// Pairs (or plots) a task takes in a pass over one link (a fixed size: the same
 /// reason).
 const PAIRS_A_TASK: usize = 8192;
+/// Pairs (or plots) a task takes where each is evaluated on its own and the results are
+/// used in order (the noise sample): any size gives the same result.
+const SAMPLE_PAIRS_A_TASK: usize = 1024;
 
 /// What a subject radar's plots are compared with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -1288,26 +1291,48 @@ impl<'a> Problem<'a> {
         }
     }
 
-    /// Calls `on` with every subject plot of `link` that aligns with the reference
-    /// track once `shift_s` is added to the subject's times.
-    fn for_each_pair(&self, link: &Link, shift_s: f64, mut on: impl FnMut(u32, bool, PairRef)) {
+    /// The targets `link`'s subject and reference both saw: each with whether either
+    /// radar's plots of it were associated rather than addressed, the subject's plots of
+    /// it and the reference's samples, ascending by target.
+    fn shared_targets<'l>(
+        &'l self,
+        link: &'l Link,
+    ) -> impl Iterator<Item = (u32, bool, Range<usize>, Range<usize>)> + 'l {
+        let subject = &self.obs.radars[link.subject];
+        let (_, ref_index) = self.reference_times(link.reference);
+        subject
+            .by_target
+            .common(ref_index)
+            .map(move |(target, srange, rrange)| {
+                let gated = self.obs.gated.contains(&(link.subject, target))
+                    || matches!(link.reference, Source::Radar(r) if self.obs.gated.contains(&(r, target)));
+                (target, gated, srange, rrange)
+            })
+    }
+
+    /// Calls `on` with every subject plot of `srange` (one target's) that aligns with the
+    /// reference samples `rrange` once `shift_s` is added to the subject's times.
+    fn target_pairs(
+        &self,
+        link: &Link,
+        shift_s: f64,
+        srange: Range<usize>,
+        rrange: Range<usize>,
+        mut on: impl FnMut(PairRef),
+    ) {
         let max_gap = self.reg().max_gap_s;
         let subject = &self.obs.radars[link.subject];
-        let (ref_times, ref_index) = self.reference_times(link.reference);
-        for (target, srange, rrange) in subject.by_target.common(ref_index) {
-            let gated = self.obs.gated.contains(&(link.subject, target))
-                || matches!(link.reference, Source::Radar(r) if self.obs.gated.contains(&(r, target)));
-            let mut aligner = Aligner::new(&ref_times[rrange.clone()]);
-            for s in srange {
-                let tau = subject.samples[s].time_s + shift_s;
-                if let Some(seg) = aligner.at(tau, max_gap) {
-                    let seg = Segment {
-                        k0: seg.k0 + rrange.start,
-                        k1: seg.k1 + rrange.start,
-                        alpha: seg.alpha,
-                    };
-                    on(target, gated, PairRef::new(s, &seg));
-                }
+        let (ref_times, _) = self.reference_times(link.reference);
+        let mut aligner = Aligner::new(&ref_times[rrange.clone()]);
+        for s in srange {
+            let tau = subject.samples[s].time_s + shift_s;
+            if let Some(seg) = aligner.at(tau, max_gap) {
+                let seg = Segment {
+                    k0: seg.k0 + rrange.start,
+                    k1: seg.k1 + rrange.start,
+                    alpha: seg.alpha,
+                };
+                on(PairRef::new(s, &seg));
             }
         }
     }
@@ -1358,23 +1383,36 @@ impl<'a> Problem<'a> {
             .collect()
     }
 
-    /// A link's pairs, and their runs by target.
+    /// A link's pairs, and their runs by target: target by target on every core (a
+    /// target's pairs are its own), joined in target order, so the same pairs in the same
+    /// order whatever the thread count.
     fn link_pairs(&self, link: &Link, params: &[BiasVector]) -> Aligned {
         let shift = Self::time_offset(params, link.reference)
             - params[link.subject][Param::TimeOffset.slot()];
-        let mut pairs = Vec::new();
+        let targets: Vec<_> = self.shared_targets(link).collect();
+        let by_target: Vec<Vec<PairRef>> = targets
+            .par_iter()
+            .map(|(_, _, srange, rrange)| {
+                let mut pairs = Vec::new();
+                self.target_pairs(link, shift, srange.clone(), rrange.clone(), |p| {
+                    pairs.push(p)
+                });
+                pairs
+            })
+            .collect();
+        let mut pairs = Vec::with_capacity(by_target.iter().map(Vec::len).sum());
         let mut runs: Vec<TargetRun> = Vec::new();
-        self.for_each_pair(link, shift, |target, gated, p| {
-            pairs.push(p);
-            match runs.last_mut() {
-                Some(run) if run.target == target => run.end += 1,
-                _ => runs.push(TargetRun {
-                    target,
-                    end: pairs.len() as u32,
-                    gated,
-                }),
+        for ((target, gated, _, _), mine) in targets.into_iter().zip(by_target) {
+            if mine.is_empty() {
+                continue;
             }
-        });
+            pairs.extend(mine);
+            runs.push(TargetRun {
+                target,
+                end: pairs.len() as u32,
+                gated,
+            });
+        }
         Aligned { pairs, runs }
     }
 
@@ -1405,7 +1443,9 @@ impl<'a> Problem<'a> {
             .par_iter()
             .map(|link| {
                 let mut n = 0;
-                self.for_each_pair(link, 0.0, |_, _, _| n += 1);
+                for (_, _, srange, rrange) in self.shared_targets(link) {
+                    self.target_pairs(link, 0.0, srange, rrange, |_| n += 1);
+                }
                 n
             })
             .collect()
@@ -2162,7 +2202,8 @@ impl<'a> Problem<'a> {
             let samples = &self.obs.radars[r].samples;
             located[r] = Arc::new(
                 wanted
-                    .iter()
+                    .par_iter()
+                    .with_min_len(SAMPLE_PAIRS_A_TASK)
                     .map(|&k| {
                         let p = &samples[k as usize];
                         site.locate(&params[r], p.range_m, p.azimuth_rad, p.altitude_m)
@@ -2178,11 +2219,20 @@ impl<'a> Problem<'a> {
             runs: Vec::new(),
             fixed: Vec::new(),
         };
-        for (pi, pair) in lp.pairs.iter().enumerate() {
-            if let Some(pe) =
+        // Evaluated on every core, then handed to `on` in pair order: its sums are the
+        // same whatever the thread count.
+        let evaluated: Vec<Option<PairEval>> = lp
+            .pairs
+            .par_iter()
+            .enumerate()
+            .with_min_len(SAMPLE_PAIRS_A_TASK)
+            .map(|(pi, pair)| {
                 self.eval_pair::<true, false, false>(&ctx, params, &located, pair, lp.proj.get(pi))
-            {
-                on(pair, &pe);
+            })
+            .collect();
+        for (pair, pe) in lp.pairs.iter().zip(&evaluated) {
+            if let Some(pe) = pe {
+                on(pair, pe);
             }
         }
     }
