@@ -2524,7 +2524,13 @@ impl<'a> Problem<'a> {
         let up_sensitivity = carried.and_then(|u| u.sensitivity);
         let mut stats = LinkStats::default();
         let mut sums = CovarianceSums::<K>::new();
-        let mut sensitivity = Vec::with_capacity(range.len());
+        // A term a pair where the subject's plots are summed by plot; none where each
+        // is folded at once.
+        let mut sensitivity = Vec::with_capacity(if subject_noise.is_some() {
+            0
+        } else {
+            range.len()
+        });
         // Each open reference plot's Σ over its pairs of Jᵀ W ∂r/∂(its noise).
         let mut open: Vec<(usize, Columns<K>)> = Vec::with_capacity(4);
         let mut runs = RunCursor::new(&lp.runs, range.start);
