@@ -1291,23 +1291,21 @@ impl<'a> Problem<'a> {
         }
     }
 
-    /// The targets `link`'s subject and reference both saw: each with whether either
-    /// radar's plots of it were associated rather than addressed, the subject's plots of
-    /// it and the reference's samples, ascending by target.
+    /// The targets `link`'s subject and reference both saw: each with the subject's
+    /// plots of it and the reference's samples, ascending by target.
     fn shared_targets<'l>(
         &'l self,
         link: &'l Link,
-    ) -> impl Iterator<Item = (u32, bool, Range<usize>, Range<usize>)> + 'l {
-        let subject = &self.obs.radars[link.subject];
+    ) -> impl Iterator<Item = (u32, Range<usize>, Range<usize>)> + 'l {
         let (_, ref_index) = self.reference_times(link.reference);
-        subject
-            .by_target
-            .common(ref_index)
-            .map(move |(target, srange, rrange)| {
-                let gated = self.obs.gated.contains(&(link.subject, target))
-                    || matches!(link.reference, Source::Radar(r) if self.obs.gated.contains(&(r, target)));
-                (target, gated, srange, rrange)
-            })
+        self.obs.radars[link.subject].by_target.common(ref_index)
+    }
+
+    /// Whether either radar of `link` associated its plots of `target` rather than
+    /// reading its address.
+    fn gated(&self, link: &Link, target: u32) -> bool {
+        self.obs.gated.contains(&(link.subject, target))
+            || matches!(link.reference, Source::Radar(r) if self.obs.gated.contains(&(r, target)))
     }
 
     /// Calls `on` with every subject plot of `srange` (one target's) that aligns with the
@@ -1392,7 +1390,7 @@ impl<'a> Problem<'a> {
         let targets: Vec<_> = self.shared_targets(link).collect();
         let by_target: Vec<Vec<PairRef>> = targets
             .par_iter()
-            .map(|(_, _, srange, rrange)| {
+            .map(|(_, srange, rrange)| {
                 let mut pairs = Vec::new();
                 self.target_pairs(link, shift, srange.clone(), rrange.clone(), |p| {
                     pairs.push(p)
@@ -1402,7 +1400,7 @@ impl<'a> Problem<'a> {
             .collect();
         let mut pairs = Vec::with_capacity(by_target.iter().map(Vec::len).sum());
         let mut runs: Vec<TargetRun> = Vec::new();
-        for ((target, gated, _, _), mine) in targets.into_iter().zip(by_target) {
+        for ((target, _, _), mine) in targets.into_iter().zip(by_target) {
             if mine.is_empty() {
                 continue;
             }
@@ -1410,7 +1408,7 @@ impl<'a> Problem<'a> {
             runs.push(TargetRun {
                 target,
                 end: pairs.len() as u32,
-                gated,
+                gated: self.gated(link, target),
             });
         }
         Aligned { pairs, runs }
@@ -1443,7 +1441,7 @@ impl<'a> Problem<'a> {
             .par_iter()
             .map(|link| {
                 let mut n = 0;
-                for (_, _, srange, rrange) in self.shared_targets(link) {
+                for (_, srange, rrange) in self.shared_targets(link) {
                     self.target_pairs(link, 0.0, srange, rrange, |_| n += 1);
                 }
                 n
