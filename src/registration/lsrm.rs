@@ -465,20 +465,32 @@ impl FixedPair {
     /// The pair of `sample`, whose azimuth has sine and cosine `sin_cos_az`, as `pe`
     /// evaluated it.
     fn new(sample: &PlotSample, sin_cos_az: (f64, f64), pe: &PairEval) -> Option<FixedPair> {
-        let l = pe.s_inv.cholesky()?.l();
+        let [u_xx, u_xy, u_yy] = whitening(&pe.s_inv)?;
         let (sin_az, cos_az) = sin_cos_az;
-        // U = Lᵀ: upper triangular.
         Some(FixedPair {
             range_m: sample.range_m,
             sin_az,
             cos_az,
             reference_e_m: pe.reference_en.x,
             reference_n_m: pe.reference_en.y,
-            u_xx: l[(0, 0)],
-            u_xy: l[(1, 0)],
-            u_yy: l[(1, 1)],
+            u_xx,
+            u_xy,
+            u_yy,
         })
     }
+}
+
+/// The whitening U = Lᵀ of a pair's weight S⁻¹ = L Lᵀ as `[u_xx, u_xy, u_yy]`; `None`
+/// where S⁻¹ is not positive definite. The operations of nalgebra's Cholesky, in its
+/// order (the same bits), without its general loops and its copy of L: in the freeze,
+/// once a pair, the general one took 12 % of the phase (perf, the pairwise bench).
+fn whitening(s_inv: &Matrix2<f64>) -> Option<[f64; 3]> {
+    // As nalgebra: zero, negative or NaN has no root.
+    let root = |v: f64| (v > 0.0).then(|| v.sqrt());
+    let u_xx = root(s_inv[(0, 0)])?;
+    let u_xy = s_inv[(1, 0)] / u_xx;
+    let u_yy = root(-u_xy * u_xy + s_inv[(1, 1)])?;
+    Some([u_xx, u_xy, u_yy])
 }
 
 /// One link's share of a pass: its 12×12 block (subject slots, then the reference
@@ -1248,20 +1260,32 @@ impl<'a> Problem<'a> {
             let site = &self.config.radars[r].site;
             let shifted = site.shifted(bias[Param::SiteEast.slot()], bias[Param::SiteNorth.slot()]);
             let samples = &self.obs.radars[r].samples;
-            let out = Arc::make_mut(out);
-            out.resize(samples.len(), None);
-            // Each plot on its own: in chunks on every core.
-            out.par_iter_mut()
+            let locate = |k: usize, p: &PlotSample| {
+                if used.is_some_and(|u| !u[k]) {
+                    None
+                } else {
+                    site.locate_at(&shifted, bias, p.range_m, p.azimuth_rad, p.altitude_m)
+                }
+            };
+            // Each plot on its own: in chunks on every core. The first location writes
+            // each plot once (no placeholder to overwrite); later ones in place.
+            if out.len() != samples.len() {
+                *out = Arc::new(
+                    samples
+                        .par_iter()
+                        .with_min_len(PAIRS_A_TASK)
+                        .enumerate()
+                        .map(|(k, p)| locate(k, p))
+                        .collect(),
+                );
+                return;
+            }
+            Arc::make_mut(out)
+                .par_iter_mut()
                 .with_min_len(PAIRS_A_TASK)
                 .zip(samples.par_iter())
                 .enumerate()
-                .for_each(|(k, (l, p))| {
-                    *l = if used.is_some_and(|u| !u[k]) {
-                        None
-                    } else {
-                        site.locate_at(&shifted, bias, p.range_m, p.azimuth_rad, p.altitude_m)
-                    };
-                });
+                .for_each(|(k, (l, p))| *l = locate(k, p));
         });
     }
 
@@ -1465,24 +1489,33 @@ impl<'a> Problem<'a> {
         pair: &PairRef,
         proj: Option<&Matrix2x3<f64>>,
     ) -> Option<PairEval> {
+        let ls = self.subject_plot(ctx, params, located, pair)?;
+        self.eval_located::<NOISE, JAC, REF_JAC>(ctx, params, located, pair, proj, &ls)
+    }
+
+    /// A pair's subject plot, located: as located ahead, or here where it was not (a
+    /// frozen link's subject).
+    fn subject_plot(
+        &self,
+        ctx: &LinkContext,
+        params: &[BiasVector],
+        located: &[RadarLocated],
+        pair: &PairRef,
+    ) -> Option<Located> {
         let link = ctx.link;
         let subject_located = &located[link.subject];
-        let ls = if subject_located.is_empty() {
-            // Not located ahead (a frozen link's subject): located here, as ahead.
+        if subject_located.is_empty() {
             let p = &self.obs.radars[link.subject].samples[pair.s()];
-            let bias = &params[link.subject];
-            let site = &ctx.subject_site_m;
             self.config.radars[link.subject].site.locate_at(
-                site,
-                bias,
+                &ctx.subject_site_m,
+                &params[link.subject],
                 p.range_m,
                 p.azimuth_rad,
                 p.altitude_m,
-            )?
+            )
         } else {
-            subject_located[pair.s()]?
-        };
-        self.eval_located::<NOISE, JAC, REF_JAC>(ctx, params, located, pair, proj, &ls)
+            subject_located[pair.s()]
+        }
     }
 
     /// A frozen link's subject plot `p`, whose azimuth has sine and cosine `sin_cos_az`,
@@ -1509,7 +1542,10 @@ impl<'a> Problem<'a> {
 
     /// [`Self::eval_pair`] with the subject plot located as `ls`. `JAC`: the Jacobian
     /// (without it zero); `REF_JAC`: with it, a reference radar's six columns too (without
-    /// them zero: where nothing uses them, they are not formed).
+    /// them zero: where nothing uses them, they are not formed). Inlined, and bound by its
+    /// callers where it is built: a 360-byte evaluation copied out and between match arms
+    /// was a tenth of the covariance's time (perf, the pairwise bench).
+    #[inline(always)]
     fn eval_located<const NOISE: bool, const JAC: bool, const REF_JAC: bool>(
         &self,
         ctx: &LinkContext,
@@ -1939,14 +1975,16 @@ impl<'a> Problem<'a> {
                 .map(|(pi, pair)| {
                     let p = &samples[pair.s()];
                     let sin_cos_az = p.azimuth_rad.sin_cos();
-                    let ls = self.locate_rotated(&ctx, bias, p, sin_cos_az)?;
-                    let proj = lp.proj.get(pi);
-                    let pe = self.eval_located::<false, false, false>(
-                        &ctx, params, located, pair, proj, &ls,
-                    )?;
-                    FixedPair::new(p, sin_cos_az, &pe)
+                    self.locate_rotated(&ctx, bias, p, sin_cos_az)
+                        .and_then(|ls| {
+                            let proj = lp.proj.get(pi);
+                            self.eval_located::<false, false, false>(
+                                &ctx, params, located, pair, proj, &ls,
+                            )
+                        })
+                        .and_then(|pe| FixedPair::new(p, sin_cos_az, &pe))
+                        .unwrap_or(FixedPair::UNUSABLE)
                 })
-                .map(|fp| fp.unwrap_or(FixedPair::UNUSABLE))
                 .collect();
         }
     }
@@ -2546,20 +2584,17 @@ impl<'a> Problem<'a> {
                 continue;
             }
             let proj = lp.proj.get(pi);
-            let pe = match lp.fixed.get(pi) {
+            let ls = match lp.fixed.get(pi) {
                 // A frozen link's subject plot, located as its passes locate it.
-                Some(fp) => self
-                    .locate_rotated(&ctx, bias, &samples[pair.s()], (fp.sin_az, fp.cos_az))
-                    .and_then(|ls| {
-                        self.eval_located::<true, true, CROSS>(
-                            &ctx, at.params, at.located, pair, proj, &ls,
-                        )
-                    }),
-                None => {
-                    self.eval_pair::<true, true, CROSS>(&ctx, at.params, at.located, pair, proj)
+                Some(fp) => {
+                    self.locate_rotated(&ctx, bias, &samples[pair.s()], (fp.sin_az, fp.cos_az))
                 }
+                None => self.subject_plot(&ctx, at.params, at.located, pair),
             };
-            let Some(pe) = pe else {
+            // One evaluation, bound where it is built (no copy of it between arms).
+            let Some(pe) = ls.and_then(|ls| {
+                self.eval_located::<true, true, CROSS>(&ctx, at.params, at.located, pair, proj, &ls)
+            }) else {
                 continue;
             };
             stats.pairs += 1;
@@ -3242,5 +3277,37 @@ mod tests {
         assert!(scaled_inverse(&singular).1 > 1e12);
         let missing = DMatrix::from_element(2, 2, f64::NAN);
         assert_eq!(scaled_inverse(&missing).1, f64::INFINITY);
+    }
+
+    proptest::proptest! {
+        /// The closed-form whitening is nalgebra's Cholesky bit for bit, and fails where
+        /// it fails (not positive definite, zero, NaN).
+        #[test]
+        fn whitening_is_nalgebras_cholesky_bit_for_bit(
+            xx in -1e-3f64..1e-2,
+            xy in -1e-2f64..1e-2,
+            yy in -1e-3f64..1e-2,
+            scale in -12i32..12,
+        ) {
+            let k = 10f64.powi(scale);
+            let s_inv = Matrix2::new(xx * k, xy * k, xy * k, yy * k);
+            let want = s_inv.cholesky().map(|c| {
+                let l = c.l();
+                [l[(0, 0)], l[(1, 0)], l[(1, 1)]].map(f64::to_bits)
+            });
+            proptest::prop_assert_eq!(whitening(&s_inv).map(|u| u.map(f64::to_bits)), want);
+        }
+    }
+
+    #[test]
+    fn whitening_refuses_what_cholesky_refuses() {
+        for bad in [
+            Matrix2::zeros(),
+            Matrix2::from_element(f64::NAN),
+            Matrix2::new(1.0, 2.0, 2.0, 1.0),
+        ] {
+            assert_eq!(whitening(&bad), None);
+            assert!(bad.cholesky().is_none());
+        }
     }
 }
