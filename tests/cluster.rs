@@ -482,10 +482,11 @@ async fn the_leader_killed_during_ingest_and_during_a_run() {
     assert!(serves_since(&a, next).await);
 }
 
-/// The leader's sessions terminated from PostgreSQL: it steps down, the other takes
-/// over; at no poll do both claim to lead, and the stored epochs say the same.
+/// The leader's sessions terminated from PostgreSQL: the lease is a row judged by the
+/// database, not a session, so the leader renews it on a new session and keeps leading;
+/// at no poll do both claim to lead, and its next run is stored under the same epoch.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn terminated_sessions_make_the_leader_step_down() {
+async fn terminated_sessions_do_not_move_the_lease() {
     let Some(db) = TestDb::create("terminate").await else {
         return;
     };
@@ -535,22 +536,35 @@ async fn terminated_sessions_make_the_leader_step_down() {
         terminated.len() >= 2,
         "the lease and the pool: {terminated:?}"
     );
-    let stepped_down = until_role(&a, "follower").await;
-    let took_over = until_role(&b, "leader").await;
-    eprintln!("sessions terminated: a follows after {stepped_down:?}, b leads after {took_over:?}");
-    let _ = feed.stream(&b).await;
-    let next = run_now(&b).await.unwrap();
+    // a renews its lease, epoch 1, on a new session: past the expiry it had when its
+    // sessions ended (a lease that was lost would have moved to b instead).
+    let expiry = "SELECT (extract(epoch FROM lease_expires_at) * 1000)::bigint FROM cluster_leader WHERE epoch = 1";
+    let ended_at: i64 = sqlx::query_scalar(expiry)
+        .fetch_one(&db.pool)
+        .await
+        .unwrap();
+    within("a renews its lease", Duration::from_secs(10), async || {
+        let now: Option<i64> = sqlx::query_scalar(expiry)
+            .fetch_optional(&db.pool)
+            .await
+            .unwrap();
+        now.is_some_and(|t| t > ended_at + 2500)
+    })
+    .await;
+    assert_eq!(cluster(&a).await["role"], "leader");
+    assert_eq!(cluster(&b).await["role"], "follower");
+    let _ = feed.stream(&a).await;
+    let next = within(
+        "a stores a run again",
+        Duration::from_secs(10),
+        async || run_now(&a).await.is_ok(),
+    )
+    .await;
+    eprintln!("sessions terminated: a still leads, stores again after {next:?}");
     stop.store(true, Ordering::Relaxed);
     assert!(both.await.unwrap() > 0);
     let runs = check_stored(&db).await;
-    assert!(runs.contains(&(next, 2, "b".to_string())), "{runs:?}");
-    // a rejoined as a follower of b, and serves b's run.
-    within(
-        "a follows b and serves its run",
-        Duration::from_secs(10),
-        async || serves_since(&a, next).await && cluster(&a).await["leader"] == "b",
-    )
-    .await;
+    assert!(runs.iter().all(|r| r.1 == 1 && r.2 == "a"), "{runs:?}");
 }
 
 /// A TCP proxy in front of PostgreSQL that can be cut (every connection closed, new
@@ -778,7 +792,16 @@ async fn both_backends_store_and_read_the_same() {
     let mut read = Vec::new();
     for url in [sqlite.as_str(), db.url.as_str()] {
         let store = Store::open(url, "x").await.unwrap();
-        let term = store.begin_term("x").await.unwrap();
+        // SQLite's one instance takes a term; on PostgreSQL a term comes with a lease.
+        let term = if url.starts_with("sqlite") {
+            store.begin_term("x").await.unwrap()
+        } else {
+            let lease = store
+                .try_lease("x", Duration::from_secs(600))
+                .await
+                .unwrap();
+            lease.unwrap().term().clone()
+        };
         let at = std::time::UNIX_EPOCH + Duration::from_secs(1_700_000_000);
         for n in 0..3 {
             let mut changes = |run_id: i64| {

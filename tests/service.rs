@@ -504,7 +504,7 @@ async fn silent_and_surplus_tcp_clients_are_closed() {
 }
 
 /// A database file deleted under the running service: readiness says so, a run fails
-/// (and is counted) instead of being reported complete into a file nobody will open.
+/// (503, counted) instead of being reported complete into a file nobody will open.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_deleted_database_is_not_ready_and_its_runs_fail() {
     let dir = tempfile::tempdir().unwrap();
@@ -524,9 +524,21 @@ async fn a_deleted_database_is_not_ready_and_its_runs_fail() {
         .send()
         .await
         .unwrap();
-    assert_eq!(run.status(), 500);
-    assert!(run.json::<Value>().await.unwrap()["error"].is_string());
+    // Not stored: 503 with the reason, never a run id.
+    assert_eq!(run.status(), 503);
+    let said = run.json::<Value>().await.unwrap();
+    assert!(
+        said["error"]
+            .as_str()
+            .unwrap()
+            .contains("gone or was replaced"),
+        "{said}"
+    );
     let metrics = common::metrics(&r).await;
+    assert!(
+        metrics.contains("gridlock_storage_write_failing 1"),
+        "{metrics}"
+    );
     assert!(
         metrics
             .lines()

@@ -100,7 +100,7 @@ pub enum AppError {
     Unauthorized,
     #[error("method not allowed on this endpoint")]
     MethodNotAllowed,
-    #[error("not ready: the database cannot store registration runs")]
+    #[error("not ready: the database cannot store registration runs ({0})")]
     NotReady(String, Box<ClusterBody>),
     #[error("{0}")]
     NotLeader(String, Option<String>),
@@ -113,6 +113,9 @@ pub enum AppError {
     /// The database does not answer: stored history cannot be read now.
     #[error("the database is unreachable: stored runs and history cannot be read now")]
     Unavailable(String),
+    /// A run was made but not stored (the database takes no writes): the reason said.
+    #[error("{0}")]
+    NotStored(String),
     #[error("internal error")]
     Internal(String),
 }
@@ -140,6 +143,7 @@ impl AppError {
             AppError::NotLeader(..) => "not_leader",
             AppError::Forbidden { .. } => "forbidden",
             AppError::Unavailable(_) => "database_unreachable",
+            AppError::NotStored(_) => "not_stored",
             AppError::Internal(_) => "internal",
         }
     }
@@ -184,6 +188,7 @@ impl From<PipelineError> for AppError {
                 AppError::NotLeader(e.to_string(), leader.clone())
             }
             PipelineError::Storage(e) => AppError::from(e),
+            PipelineError::NotStored(_) => AppError::NotStored(e.to_string()),
             e => AppError::Internal(e.to_string()),
         }
     }
@@ -209,6 +214,8 @@ impl IntoResponse for AppError {
                 tracing::warn!(%detail, "database unreachable");
                 StatusCode::SERVICE_UNAVAILABLE
             }
+            // Logged by the runner, rate-limited.
+            AppError::NotStored(_) => StatusCode::SERVICE_UNAVAILABLE,
             AppError::Internal(detail) => {
                 tracing::error!(%detail, "internal error");
                 StatusCode::INTERNAL_SERVER_ERROR
@@ -241,7 +248,10 @@ impl IntoResponse for AppError {
             other => ErrorBody::new(other.to_string()),
         };
         let mut response = (status, Json(body)).into_response();
-        if matches!(self, AppError::Overloaded | AppError::Unavailable(_)) {
+        if matches!(
+            self,
+            AppError::Overloaded | AppError::Unavailable(_) | AppError::NotStored(_)
+        ) {
             response
                 .headers_mut()
                 .insert(header::RETRY_AFTER, HeaderValue::from_static("1"));
@@ -766,6 +776,7 @@ fn caller(principal: &Option<axum::Extension<Principal>>) -> Option<String> {
         (status = 401, description = "Tokens are configured and none was given", body = ErrorBody),
         (status = 403, description = "The token is not an operator's", body = ErrorBody),
         (status = 409, description = "This instance follows: `leader` names the one that runs registrations", body = ErrorBody),
+        (status = 503, description = "The run was made but could not be stored (a full disk, a database that takes no writes): nothing of it is published, the corrections of the last stored run stay in force; `error` says why", body = ErrorBody),
         (status = 500, description = "Internal error", body = ErrorBody)))]
 async fn run_now(
     State(runs): State<Runs>,

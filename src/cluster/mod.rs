@@ -1,15 +1,14 @@
 //! Cluster: which instance leads, i.e. runs registrations and stores them. On SQLite the
 //! one instance leads from the start. On PostgreSQL every instance ingests and tracks;
-//! the leader is whichever holds PostgreSQL's session advisory lock (the lease, see
-//! [`crate::storage::lease`]), never a consensus of our own:
+//! the leader is whichever holds the lease, a row with an expiry in the database's clock
+//! (see [`crate::storage::lease`]), never a consensus of our own:
 //!
-//! - a follower tries the lease every `heartbeat_s`; having it, it waits `takeover_s`
-//!   (longer than a leader needs to notice a lost session) and takes the next epoch on
-//!   the lease's own session;
-//! - a leader checks its session every `heartbeat_s`, with the same deadline; a session
-//!   that is gone or does not answer makes it a follower at once;
-//! - every run is stored under the leader's epoch, checked in the run's transaction, so
-//!   a leader that has not yet noticed cannot store a run once another has taken over.
+//! - a follower checks the lease every `heartbeat_s` and takes it, with the next epoch,
+//!   once it expired;
+//! - a leader renews it every `heartbeat_s`; told it lost the lease, or past its time to
+//!   live without a renewal by its own clock (frozen, cut off), it is a follower at once;
+//! - every run is stored under the leader's epoch and unexpired lease, checked in the
+//!   run's transaction, so a leader that has not yet noticed stores nothing.
 //!
 //! Runs stored by the leader reach the followers by PostgreSQL notifications, and by a
 //! poll of the newest run every heartbeat should a notification be lost.
@@ -24,7 +23,7 @@ use tokio_util::sync::CancellationToken;
 
 use crate::config::ClusterConfig;
 use crate::infra::telemetry::Telemetry;
-use crate::storage::{Backend, Lease, Notice, Reader, StorageError, Store, Term};
+use crate::storage::{Backend, Lease, Notice, Reader, Renewal, StorageError, Store, Term};
 
 /// Whether this instance stores runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
@@ -118,6 +117,7 @@ pub async fn start(
         instance: config.instance.clone(),
         heartbeat: Duration::from_secs_f64(config.heartbeat_s),
         takeover: Duration::from_secs_f64(config.takeover_s),
+        ttl: Duration::from_secs_f64(config.lease_ttl_s),
         membership: tx,
         stored: stored_tx.clone(),
         telemetry,
@@ -149,6 +149,8 @@ struct Leadership {
     instance: String,
     heartbeat: Duration,
     takeover: Duration,
+    /// The lease's time to live.
+    ttl: Duration,
     membership: watch::Sender<Arc<Membership>>,
     stored: Arc<watch::Sender<u64>>,
     telemetry: Arc<Telemetry>,
@@ -162,61 +164,85 @@ impl Leadership {
         let mut unreachable = false;
         let mut hold_off = Duration::ZERO;
         loop {
-            let lease = tokio::select! {
+            // Stopping meanwhile drops a lease just taken: it expires by itself.
+            let (mut lease, taken) = tokio::select! {
                 _ = shutdown.cancelled() => return,
                 l = self.follow(&mut unreachable, hold_off) => l,
             };
-            // Stopping meanwhile drops the lease: its session ends, and the lock with it.
-            let term = tokio::select! {
-                _ = shutdown.cancelled() => return,
-                t = self.take_over(lease) => t,
-            };
-            let Some((mut lease, term)) = term else {
-                continue;
-            };
+            let term = lease.term().clone();
             tracing::info!(instance = %self.instance, epoch = term.epoch, "leading");
             self.publish(Membership::leader(term.clone()));
-            let stepped_down = loop {
-                tokio::select! {
-                    _ = shutdown.cancelled() => break false,
-                    _ = tokio::time::sleep(self.heartbeat) => {}
-                }
-                if !lease.alive(self.heartbeat).await {
-                    break true;
-                }
-            };
-            // Follower first, then the session closes: no run starts in between.
+            let stepped_down = self.lead(&mut lease, taken, &shutdown).await;
+            // Follower first, then the lease ends: no run starts in between.
             self.publish(Membership::follower(&self.instance, Some(&term)));
             if stepped_down {
                 tracing::warn!(instance = %self.instance, epoch = term.epoch,
-                    "lost the database session that holds the lease: stepped down");
+                    "the lease was not renewed within its time to live: stepped down");
             }
-            lease.release().await;
+            lease.release(self.heartbeat).await;
             if !stepped_down {
                 return;
             }
-            // Others get the first chance at the lease: an instance whose session was
-            // cut is the likeliest to lose it again.
+            // Others get the first chance at the lease: an instance that could not renew
+            // is the likeliest to fail again.
             hold_off = self.takeover;
         }
     }
 
+    /// As the leader: renews the lease every heartbeat. Returns `true` when the lease is
+    /// lost (the database says so, or no renewal succeeded within its time to live by
+    /// this instance's own clock: a process that froze past it steps down on its first
+    /// beat after resuming), `false` on shutdown.
+    async fn lead(
+        &self,
+        lease: &mut Lease,
+        taken: tokio::time::Instant,
+        shutdown: &CancellationToken,
+    ) -> bool {
+        // The database set the expiry no earlier than this clock's `taken`.
+        let mut deadline = taken + lease.ttl();
+        loop {
+            tokio::select! {
+                _ = shutdown.cancelled() => return false,
+                _ = tokio::time::sleep(self.heartbeat) => {}
+            }
+            let asked = tokio::time::Instant::now();
+            if asked >= deadline {
+                return true;
+            }
+            match lease.renew(deadline - asked).await {
+                Renewal::Renewed => deadline = asked + lease.ttl(),
+                Renewal::Lost => return true,
+                Renewal::Unknown => {}
+            }
+            if tokio::time::Instant::now() >= deadline {
+                return true;
+            }
+        }
+    }
+
     /// As a follower: refreshes the leader of record and notices runs every heartbeat,
-    /// and tries the lease (after `hold_off`) until it is ours.
-    async fn follow(&mut self, unreachable: &mut bool, hold_off: Duration) -> Lease {
+    /// and tries the lease (after `hold_off`) until it is ours; with the instant it was
+    /// asked for.
+    async fn follow(
+        &mut self,
+        unreachable: &mut bool,
+        hold_off: Duration,
+    ) -> (Lease, tokio::time::Instant) {
         let from = tokio::time::Instant::now() + hold_off;
         loop {
+            let asked = tokio::time::Instant::now();
             let attempt = async {
                 self.refresh().await?;
-                if tokio::time::Instant::now() < from {
+                if asked < from {
                     return Ok(None);
                 }
-                self.store.try_lease(&self.instance).await
+                self.store.try_lease(&self.instance, self.ttl).await
             };
             match attempt.await {
                 Ok(Some(lease)) => {
                     *unreachable = false;
-                    return lease;
+                    return (lease, asked);
                 }
                 Ok(None) => *unreachable = false,
                 Err(e) => {
@@ -227,27 +253,6 @@ impl Leadership {
                 }
             }
             tokio::time::sleep(self.heartbeat).await;
-        }
-    }
-
-    /// Holds the lease for `takeover` (checking it every heartbeat), then takes the next
-    /// epoch on it. `None` if the session was lost meanwhile.
-    async fn take_over(&mut self, mut lease: Lease) -> Option<(Lease, Term)> {
-        let until = tokio::time::Instant::now() + self.takeover;
-        while tokio::time::Instant::now() < until {
-            tokio::time::sleep(self.heartbeat.min(until - tokio::time::Instant::now())).await;
-            if !lease.alive(self.heartbeat).await {
-                lease.release().await;
-                return None;
-            }
-        }
-        match lease.begin_term(&self.instance).await {
-            Ok(term) => Some((lease, term)),
-            Err(e) => {
-                tracing::warn!(error = %e, "could not take the next epoch");
-                lease.release().await;
-                None
-            }
         }
     }
 

@@ -358,13 +358,16 @@ impl Default for ServerConfig {
 pub struct ClusterConfig {
     /// This instance's name, unique in the cluster (default: the host name).
     pub instance: String,
-    /// How often the leader checks its lease session (and how long it waits for the
-    /// answer), and how often a follower tries to take the lease.
+    /// How often the leader renews its lease, and how often a follower checks whether
+    /// the lease expired.
     pub heartbeat_s: f64,
-    /// How long a follower that took the lease waits before it leads: longer than a
-    /// leader needs to notice a lost session (2 × heartbeat_s), so the old leader has
-    /// stepped down first.
+    /// How long a leader that stepped down (its lease lost) leaves the lease to the
+    /// others before it competes for it again.
     pub takeover_s: f64,
+    /// The lease's time to live, judged by the database's clock: a leader that has not
+    /// renewed it for this long is no longer leader (it stops by its own clock first),
+    /// and a follower takes over within `lease_ttl_s + heartbeat_s`.
+    pub lease_ttl_s: f64,
 }
 
 impl Default for ClusterConfig {
@@ -373,6 +376,7 @@ impl Default for ClusterConfig {
             instance: host_name(),
             heartbeat_s: 0.5,
             takeover_s: 1.5,
+            lease_ttl_s: 2.5,
         }
     }
 }
@@ -668,6 +672,13 @@ impl Config {
             return Err(invalid(
                 "cluster.takeover_s",
                 "must be more than twice cluster.heartbeat_s (a leader's time to notice a lost session)",
+            ));
+        }
+        positive("cluster.lease_ttl_s", c.lease_ttl_s)?;
+        if c.lease_ttl_s < 2.0 * c.heartbeat_s {
+            return Err(invalid(
+                "cluster.lease_ttl_s",
+                "must be at least twice cluster.heartbeat_s (a leader renews at least twice a lease)",
             ));
         }
         let name_ok = |n: &str| {

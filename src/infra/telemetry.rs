@@ -82,6 +82,10 @@ pub struct Telemetry {
     pub cluster_epoch: Gauge,
     /// The newest run whose estimates this instance serves.
     pub cluster_last_run: Gauge,
+    /// Writes (runs, epochs, probes) that did not reach the database.
+    pub storage_write_failures: Counter,
+    /// 1 while the last write failed (nothing is stored; readiness is 503).
+    pub storage_write_failing: Gauge,
     pub bias: Family<ParameterLabels, FloatGauge>,
     pub bias_sigma: Family<ParameterLabels, FloatGauge>,
     /// 1 when the estimate in force is absolute, 0 when relative to an uncalibrated master.
@@ -137,6 +141,8 @@ impl Telemetry {
             cluster_leader: Gauge::default(),
             cluster_epoch: Gauge::default(),
             cluster_last_run: Gauge::default(),
+            storage_write_failures: Counter::default(),
+            storage_write_failing: Gauge::default(),
             bias: Family::default(),
             bias_sigma: Family::default(),
             bias_absolute: Family::default(),
@@ -234,6 +240,16 @@ impl Telemetry {
             "cluster_last_run",
             "The newest registration run whose estimates this instance serves",
             t.cluster_last_run.clone(),
+        );
+        r.register(
+            "storage_write_failures",
+            "Writes (runs, epochs, probes) that did not reach the database",
+            t.storage_write_failures.clone(),
+        );
+        r.register(
+            "storage_write_failing",
+            "1 while the last write to the database failed: nothing is stored, readiness is 503",
+            t.storage_write_failing.clone(),
         );
         r.register(
             "bias",

@@ -19,6 +19,10 @@ pub enum PipelineError {
     Task(String),
     #[error("the service is stopping")]
     Stopped,
+    /// The run was made but its transaction did not commit: nothing of it was published,
+    /// the corrections of the last stored run stay in force.
+    #[error("the run could not be stored (corrections of the last stored run stay in force): {0}")]
+    NotStored(String),
     /// This instance follows: runs are made by the leader.
     #[error("{instance} is a follower: registration runs are made by the leader ({})", leader.as_deref().unwrap_or("none at the moment"))]
     NotLeader {

@@ -29,6 +29,11 @@ use crate::storage::{
 };
 use crate::tracks::{QUALITY_SPAN_S, quality};
 
+/// How often a failed write is retried (a one-row probe, then a run).
+const STORE_RETRY: Duration = Duration::from_secs(2);
+/// How often a storage failure that goes on is logged again.
+const STORE_RETRY_LOG: Duration = Duration::from_secs(30);
+
 /// Per radar (config order), the estimate in force and the latest attempt.
 #[derive(Debug, Clone, Default)]
 pub struct Estimates {
@@ -115,6 +120,8 @@ struct Runner {
     /// Each radar's bias-change baseline.
     detector: ChangeDetector,
     cluster: Cluster,
+    /// When a storage failure was last logged.
+    store_logged: Option<tokio::time::Instant>,
 }
 
 /// The estimates in force and the bias-change baselines as the database has them.
@@ -187,6 +194,7 @@ pub async fn spawn(
         telemetry,
         detector,
         cluster,
+        store_logged: None,
     };
     let task = tokio::spawn(runner.run_loop(requests, shutdown));
     Ok((
@@ -211,9 +219,28 @@ impl Runner {
         let mut stored = self.cluster.stored.clone();
         let (mut membership_open, mut stored_open) = (true, true);
         let mut seen = 0;
+        let mut retry = tokio::time::interval(STORE_RETRY);
+        retry.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         loop {
             let (trigger, by, reply) = tokio::select! {
                 _ = shutdown.cancelled() => break,
+                // After a failed write: a probe every few seconds, and a run as soon as
+                // the database takes writes again (the estimates in force are from the
+                // last stored run meanwhile).
+                _ = retry.tick(), if self.store.write_failure().is_some() => {
+                    match self.store.probe_write().await {
+                        Ok(()) => {
+                            tracing::info!("the database takes writes again: running a registration");
+                            self.telemetry.storage_write_failing.set(0);
+                            self.store_logged = None;
+                            (Trigger::Periodic, None, None)
+                        }
+                        Err(e) => {
+                            self.not_stored(&e);
+                            continue;
+                        }
+                    }
+                }
                 r = requests.recv() => match r {
                     Some(r) => (r.trigger, r.by, Some(r.reply)),
                     None => break,
@@ -286,6 +313,23 @@ impl Runner {
                 // A caller that gave up waiting is no error.
                 let _ = reply.send(outcome);
             }
+        }
+    }
+
+    /// Says that a write failed: a metric always, the log at most every
+    /// [`STORE_RETRY_LOG`].
+    fn not_stored(&mut self, e: &StorageError) {
+        self.telemetry.storage_write_failures.inc();
+        self.telemetry.storage_write_failing.set(1);
+        let now = tokio::time::Instant::now();
+        if self
+            .store_logged
+            .is_none_or(|t| now.duration_since(t) >= STORE_RETRY_LOG)
+        {
+            self.store_logged = Some(now);
+            let failures = self.telemetry.storage_write_failures.get();
+            tracing::error!(error = %e, failures,
+                "the database takes no writes: nothing stored, corrections of the last stored run stay in force");
         }
     }
 
@@ -422,11 +466,7 @@ impl Runner {
             }
             changes
         };
-        let StoredRun {
-            record,
-            estimates: stored,
-            changes,
-        } = self
+        let stored = self
             .store
             .insert_run(
                 term,
@@ -443,7 +483,25 @@ impl Runner {
                     changes: &mut detect,
                 },
             )
-            .await?;
+            .await;
+        let StoredRun {
+            record,
+            estimates: stored,
+            changes,
+        } = match stored {
+            Ok(s) => s,
+            Err(StorageError::Fenced { .. }) => {
+                return Err(PipelineError::NotLeader {
+                    instance: term.instance.clone(),
+                    leader: None,
+                });
+            }
+            Err(e) => {
+                self.not_stored(&e);
+                return Err(PipelineError::NotStored(e.to_string()));
+            }
+        };
+        self.telemetry.storage_write_failing.set(0);
         self.detector = detector;
         for (radar, sigmas) in compared {
             for (p, z) in sigmas {

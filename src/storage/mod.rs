@@ -12,19 +12,22 @@ pub mod lease;
 
 use std::collections::BTreeMap;
 use std::str::FromStr;
+use std::sync::Arc;
 use std::time::SystemTime;
+
+use tokio::sync::watch;
 
 use serde::Serialize;
 use std::time::Duration;
 
-use sqlx::Row;
 use sqlx::postgres::{PgConnectOptions, PgPool, PgPoolOptions, PgRow};
 use sqlx::sqlite::{
     SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteRow,
     SqliteSynchronous,
 };
+use sqlx::{Connection, Row};
 
-pub use lease::{Lease, Notice, RunNotices};
+pub use lease::{Lease, Notice, Renewal, RunNotices};
 
 pub use crate::config::Backend;
 use crate::config::Mode;
@@ -50,6 +53,10 @@ pub enum StorageError {
     Url(String),
     #[error("{0}")]
     Unsupported(&'static str),
+    /// The last write did not reach the database (a full disk, a read-only file, a
+    /// refused transaction): nothing is stored until a write succeeds again.
+    #[error("the last write to the database failed: {0}")]
+    WriteFailing(String),
     #[error(
         "fenced: this instance's epoch {epoch} is not the current one ({current:?}, held by {holder:?}); nothing stored"
     )]
@@ -102,6 +109,41 @@ impl FileIdentity {
                 Err(StorageError::Gone(f.path.display().to_string()))
             }
             _ => Ok(()),
+        }
+    }
+}
+
+/// Whether the last write reached the database, shared by the writing and the reading
+/// handle (readiness says 503 while it did not). Written only by [`Store`]'s writes.
+#[derive(Clone, Default)]
+struct WriteHealth(Arc<watch::Sender<Option<WriteFailure>>>);
+
+/// A write that did not reach the database: why, and since when writes fail.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WriteFailure {
+    pub reason: String,
+    pub since: SystemTime,
+}
+
+impl WriteHealth {
+    fn failing(&self) -> Option<WriteFailure> {
+        self.0.borrow().clone()
+    }
+
+    /// Records a write's outcome; a fencing refusal says nothing of the database.
+    fn record<T>(&self, outcome: &Result<T, StorageError>) {
+        match outcome {
+            Ok(_) => {
+                self.0.send_if_modified(|f| f.take().is_some());
+            }
+            Err(StorageError::Fenced { .. }) => {}
+            Err(e) => {
+                let reason = e.to_string();
+                self.0.send_modify(|f| {
+                    let since = f.as_ref().map_or_else(SystemTime::now, |f| f.since);
+                    *f = Some(WriteFailure { reason, since });
+                });
+            }
         }
     }
 }
@@ -374,6 +416,22 @@ macro_rules! on_pool {
     };
 }
 
+/// Runs `$body` (a transaction's statements, ending in `Ok`) on a connection of `$p`'s own,
+/// closed instead of returned to the pool when the body fails: a connection whose commit
+/// or rollback failed may still be inside its transaction, and reused it would wedge every
+/// later write (SQLite: its write lock held, each later "transaction" a savepoint of the
+/// open one, never committed).
+macro_rules! discarding {
+    ($p:expr, $conn:ident => $body:expr) => {{
+        let mut $conn = $p.acquire().await?;
+        let outcome: Result<_, StorageError> = async { $body }.await;
+        if outcome.is_err() {
+            let _ = $conn.close().await;
+        }
+        outcome
+    }};
+}
+
 /// The cells of a result row, whichever engine it came from.
 trait Cells {
     fn int(&self, i: usize) -> Result<i64, sqlx::Error>;
@@ -416,6 +474,7 @@ impl_cells!(PgRow);
 pub struct Store {
     pool: Pool,
     file: Option<FileIdentity>,
+    health: WriteHealth,
     /// PostgreSQL: how to open a session of our own (the leadership lease).
     connect: Option<PgConnectOptions>,
 }
@@ -425,6 +484,7 @@ pub struct Store {
 pub struct Reader {
     pool: Pool,
     file: Option<FileIdentity>,
+    health: WriteHealth,
 }
 
 /// Which estimates of a radar or run to read.
@@ -479,6 +539,7 @@ impl Store {
         Ok(Store {
             pool: Pool::Sqlite(pool),
             file,
+            health: WriteHealth::default(),
             connect: None,
         })
     }
@@ -499,6 +560,7 @@ impl Store {
         Ok(Store {
             pool: Pool::Postgres(pool),
             file: None,
+            health: WriteHealth::default(),
             connect: Some(options),
         })
     }
@@ -514,6 +576,7 @@ impl Store {
         Reader {
             pool: self.pool.clone(),
             file: self.file.clone(),
+            health: self.health.clone(),
         }
     }
 
@@ -523,9 +586,15 @@ impl Store {
 
     /// Takes the next epoch for `instance` without a lease: the single instance on an
     /// embedded database (any other instance writing to the same file is fenced off).
+    /// On PostgreSQL a term comes only with a lease ([`Store::try_lease`]).
     pub async fn begin_term(&self, instance: &str) -> Result<Term, StorageError> {
-        on_pool!(&self.pool, p => {
-            let mut tx = p.begin().await?;
+        if self.backend() == Backend::Postgres {
+            return Err(StorageError::Unsupported(
+                "on PostgreSQL a term is taken with the lease",
+            ));
+        }
+        let taken = on_pool!(&self.pool, p => discarding!(p, conn => {
+            let mut tx = conn.begin().await?;
             let epoch: i64 = sqlx::query_scalar(TAKE_EPOCH).bind(instance).fetch_one(&mut *tx).await?;
             sqlx::query(RECORD_EPOCH)
                 .bind(epoch)
@@ -535,17 +604,52 @@ impl Store {
                 .await?;
             tx.commit().await?;
             Ok(Term { epoch, instance: instance.to_string() })
-        })
+        }));
+        self.health.record(&taken);
+        taken
     }
 
-    /// PostgreSQL: tries to take the leadership lease on a session of its own.
-    pub async fn try_lease(&self, instance: &str) -> Result<Option<Lease>, StorageError> {
+    /// Why writes fail, while the last one did.
+    pub fn write_failure(&self) -> Option<WriteFailure> {
+        self.health.failing()
+    }
+
+    /// Writes one small row and commits it: whether the database takes writes again
+    /// after a failed one (space freed, the server back). Clears the failure on success.
+    pub async fn probe_write(&self) -> Result<(), StorageError> {
+        let probed = async {
+            FileIdentity::check(&self.file)?;
+            on_pool!(&self.pool, p => discarding!(p, conn => {
+                let mut tx = conn.begin().await?;
+                sqlx::query(
+                    "INSERT INTO write_probe (id, written_at) VALUES (1, $1)
+                     ON CONFLICT (id) DO UPDATE SET written_at = excluded.written_at",
+                )
+                .bind(rfc3339(SystemTime::now()))
+                .execute(&mut *tx)
+                .await?;
+                tx.commit().await?;
+                Ok(())
+            }))
+        }
+        .await;
+        self.health.record(&probed);
+        probed
+    }
+
+    /// PostgreSQL: takes the leadership lease (for `ttl`, by the database's clock) with
+    /// the next epoch, if the current one expired.
+    pub async fn try_lease(
+        &self,
+        instance: &str,
+        ttl: Duration,
+    ) -> Result<Option<Lease>, StorageError> {
         let Some(options) = &self.connect else {
             return Err(StorageError::Unsupported(
                 "a leadership lease needs a postgres:// database",
             ));
         };
-        Lease::try_take(options, instance).await
+        Lease::try_take(options, instance, ttl).await
     }
 
     /// PostgreSQL: the stream of stored runs' ids.
@@ -558,11 +662,19 @@ impl Store {
 
     /// Stores a run and all its results atomically, under `term`: if another instance
     /// has taken a later epoch, nothing is stored ([`StorageError::Fenced`]).
+    /// A run that fails to commit is rolled back, its connection discarded, and every
+    /// later readiness check fails until a write succeeds again.
     pub async fn insert_run(
         &self,
         term: &Term,
         run: RunInput<'_>,
     ) -> Result<StoredRun, StorageError> {
+        let written = self.write_run(term, run).await;
+        self.health.record(&written);
+        written
+    }
+
+    async fn write_run(&self, term: &Term, run: RunInput<'_>) -> Result<StoredRun, StorageError> {
         FileIdentity::check(&self.file)?;
         let started_at = rfc3339(run.started);
         let finished_at = rfc3339(run.finished);
@@ -580,23 +692,26 @@ impl Store {
             .count() as i64;
         let mode = run.solution.mode;
         // PostgreSQL: the share lock makes a takeover wait for this transaction (and
-        // this one see a takeover that committed first). SQLite writes one at a time.
+        // this one see a takeover that committed first), and the lease must not have
+        // expired by the database's clock (a leader frozen past it stores nothing).
+        // SQLite writes one at a time, without a lease.
         let fence = match self.pool {
-            Pool::Sqlite(_) => "SELECT epoch, instance FROM cluster_leader WHERE id = 1",
+            Pool::Sqlite(_) => "SELECT epoch, instance, 1 FROM cluster_leader WHERE id = 1",
             Pool::Postgres(_) => {
-                "SELECT epoch, instance FROM cluster_leader WHERE id = 1 FOR SHARE"
+                "SELECT epoch, instance, COALESCE(lease_expires_at > clock_timestamp(), false)
+                 FROM cluster_leader WHERE id = 1 FOR SHARE"
             }
         };
-        let (run_id, stored, changes) = on_pool!(&self.pool, p => {
-            let mut tx = p.begin().await?;
-            let current: Option<(i64, String)> = sqlx::query_as(fence).fetch_optional(&mut *tx).await?;
+        let (run_id, stored, changes) = on_pool!(&self.pool, p => discarding!(p, conn => {
+            let mut tx = conn.begin().await?;
+            let current: Option<(i64, String, bool)> = sqlx::query_as(fence).fetch_optional(&mut *tx).await?;
             match current {
-                Some((epoch, _)) if epoch == term.epoch => {}
+                Some((epoch, _, true)) if epoch == term.epoch => {}
                 other => {
                     return Err(StorageError::Fenced {
                         epoch: term.epoch,
-                        current: other.as_ref().map(|c| c.0),
-                        holder: other.map(|c| c.1),
+                        current: other.as_ref().filter(|c| c.2).map(|c| c.0),
+                        holder: other.filter(|c| c.2).map(|c| c.1),
                     });
                 }
             }
@@ -785,8 +900,8 @@ impl Store {
                     .await?;
             }
             tx.commit().await?;
-            (run_id, stored, changes)
-        });
+            Ok((run_id, stored, changes))
+        }))?;
         let record = RunRecord {
             run_id,
             started_at,
@@ -812,19 +927,28 @@ impl Reader {
     /// Whether a run can be stored now. SQLite: the file opened is still there and the
     /// database takes a write lock (a read-only file or a full disk does not).
     /// PostgreSQL: the server answers.
+    /// Either way, not while the last write failed.
     pub async fn ping(&self) -> Result<(), StorageError> {
         FileIdentity::check(&self.file)?;
+        if let Some(f) = self.health.failing() {
+            return Err(StorageError::WriteFailing(f.reason));
+        }
         match &self.pool {
-            Pool::Sqlite(p) => {
-                let mut conn = p.acquire().await?;
-                sqlx::query("BEGIN IMMEDIATE").execute(&mut *conn).await?;
-                sqlx::query("ROLLBACK").execute(&mut *conn).await?;
-            }
+            Pool::Sqlite(p) => discarding!(p, conn => {
+                let tx = conn.begin_with("BEGIN IMMEDIATE").await?;
+                tx.rollback().await?;
+                Ok(())
+            }),
             Pool::Postgres(p) => {
                 sqlx::query("SELECT 1").execute(p).await?;
+                Ok(())
             }
         }
-        Ok(())
+    }
+
+    /// Why writes fail, while the last one did.
+    pub fn write_failure(&self) -> Option<WriteFailure> {
+        self.health.failing()
     }
 
     /// The current leader's term, if any instance ever took one.

@@ -237,3 +237,40 @@ impl Service {
         format!("http://{}{path}", self.http)
     }
 }
+
+/// Streams `scenario`'s plots to `s`'s NDJSON listener, posts its references, and waits
+/// until the service has consumed every plot. The simulated output, for truth checks.
+pub async fn feed_binary(s: &Service, scenario: &Path) -> SimOutput {
+    use tokio::io::AsyncWriteExt;
+    let scenario = gridlock::simulate::Scenario::load(scenario).unwrap();
+    let out = scenario.run();
+    let config = &scenario.config;
+    let text: String = out.plots.iter().map(|p| p.to_json(config) + "\n").collect();
+    let refs: String = out
+        .references
+        .iter()
+        .map(|r| r.to_json(config.frame) + "\n")
+        .collect();
+    let mut tcp = tokio::net::TcpStream::connect(&s.tcp).await.unwrap();
+    tcp.write_all(text.as_bytes()).await.unwrap();
+    tcp.shutdown().await.unwrap();
+    let client = reqwest::Client::new();
+    let resp = client
+        .post(s.url("/api/v1/reference"))
+        .header("content-type", "application/x-ndjson")
+        .body(refs)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resp.status(), 202);
+    let total = out.plots.len() as u64;
+    until("every plot consumed", async || {
+        let st: Value = match client.get(s.url("/api/v1/stats")).send().await {
+            Ok(r) => r.json().await.unwrap_or(Value::Null),
+            Err(_) => Value::Null,
+        };
+        st["plots_accepted"].as_u64() == Some(total) && st["ingest_queue_depth"] == 0
+    })
+    .await;
+    out
+}
