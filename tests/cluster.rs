@@ -1,6 +1,7 @@
-//! Redundant instances on a real PostgreSQL: one leader from PostgreSQL's advisory lock,
-//! followers serving the leader's runs, failover when the leader is killed or its
-//! sessions are terminated, a database outage ridden out, a rolling restart under load.
+//! Redundant instances on a real PostgreSQL: one leader holding the lease, followers
+//! serving the leader's runs, failover when the leader is killed, its sessions terminated
+//! and survived, a database outage ridden out, a rolling restart under load (a frozen or
+//! cut-off leader and a database that refuses writes: tests/failover.rs).
 //!
 //! Each test creates a database of its own on the server named by
 //! `GRIDLOCK_TEST_POSTGRES` (e.g. `postgres://postgres@127.0.0.1:5432/test`) and drops it
@@ -10,341 +11,15 @@
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use gridlock::simulate::Scenario;
 use serde_json::Value;
-use sqlx::Row;
-use sqlx::postgres::PgPool;
-use tokio::io::AsyncWriteExt;
 
 mod common;
-use common::{Service, start_binary_with};
-
-const SCENARIO: &str = "config/scenarios/five-radar.toml";
-const RADARS: usize = 5;
-
-/// A database of this test's own, dropped at the end.
-struct TestDb {
-    admin: String,
-    name: String,
-    /// Its URL.
-    url: String,
-    pool: PgPool,
-}
-
-impl TestDb {
-    /// `None` (after saying so) when `GRIDLOCK_TEST_POSTGRES` is not set.
-    async fn create(test: &str) -> Option<TestDb> {
-        let Ok(admin) = std::env::var("GRIDLOCK_TEST_POSTGRES") else {
-            // Past the harness's capture (which would hide it for a passing test): the
-            // skip must be seen.
-            use std::io::Write;
-            let _ = writeln!(
-                std::io::stderr(),
-                "skipped cluster::{test}: the PostgreSQL tests need GRIDLOCK_TEST_POSTGRES=postgres://USER@HOST:PORT/DATABASE \
-                 (a server where USER may create databases; .ci/run sets it)"
-            );
-            return None;
-        };
-        let server = PgPool::connect(&admin).await.unwrap_or_else(|e| {
-            panic!("GRIDLOCK_TEST_POSTGRES is set but the server cannot be reached: {e}")
-        });
-        let name = format!(
-            "gridlock_{test}_{}_{}",
-            std::process::id(),
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .unwrap()
-                .subsec_nanos()
-        );
-        sqlx::query(&format!("CREATE DATABASE {name}"))
-            .execute(&server)
-            .await
-            .unwrap();
-        server.close().await;
-        let url = with_database(&admin, &name);
-        let pool = PgPool::connect(&url).await.unwrap();
-        Some(TestDb {
-            admin,
-            name,
-            url,
-            pool,
-        })
-    }
-
-    /// The URL through `port` instead of the server's own (a proxy in front of it).
-    fn url_via(&self, port: u16) -> String {
-        let (scheme_user, rest) = self.url.split_once('@').unwrap();
-        let (_, path) = rest.split_once('/').unwrap();
-        format!("{scheme_user}@127.0.0.1:{port}/{path}")
-    }
-}
-
-impl Drop for TestDb {
-    fn drop(&mut self) {
-        let (admin, name) = (self.admin.clone(), self.name.clone());
-        // Its own runtime: Drop cannot await, and the test's runtime may be gone.
-        std::thread::spawn(move || {
-            tokio::runtime::Runtime::new().unwrap().block_on(async {
-                if let Ok(server) = PgPool::connect(&admin).await {
-                    let _ = sqlx::query(&format!("DROP DATABASE IF EXISTS {name} WITH (FORCE)"))
-                        .execute(&server)
-                        .await;
-                }
-            })
-        })
-        .join()
-        .unwrap();
-    }
-}
-
-fn with_database(url: &str, name: &str) -> String {
-    let (base, query) = url
-        .split_once('?')
-        .map_or((url, None), |(b, q)| (b, Some(q)));
-    let base = base.rsplit_once('/').map_or(base, |(b, _)| b);
-    match query {
-        Some(q) => format!("{base}/{name}?{q}"),
-        None => format!("{base}/{name}"),
-    }
-}
-
-/// One instance: `gridlock serve` on the five-radar network, on `database`, running a
-/// registration every `interval_s` while new data arrives.
-fn instance(name: &str, database: &str, interval_s: f64) -> Service {
-    start_binary_with(
-        Path::new(SCENARIO),
-        &[
-            ("GRIDLOCK_SERVER__DATABASE", database.to_string()),
-            ("GRIDLOCK_CLUSTER__INSTANCE", name.to_string()),
-            ("GRIDLOCK_REGISTRATION__INTERVAL_S", interval_s.to_string()),
-        ],
-    )
-}
-
-async fn get(s: &Service, path: &str) -> Option<Value> {
-    let r = reqwest::Client::new()
-        .get(s.url(path))
-        .timeout(Duration::from_secs(5))
-        .send()
-        .await
-        .ok()?;
-    r.json().await.ok()
-}
-
-async fn cluster(s: &Service) -> Value {
-    get(s, "/api/v1/cluster").await.expect("cluster answers")
-}
-
-/// Polls until `ok` (20 ms apart, `limit` at most); the time it took.
-async fn within(what: &str, limit: Duration, mut ok: impl AsyncFnMut() -> bool) -> Duration {
-    let start = Instant::now();
-    while start.elapsed() < limit {
-        if ok().await {
-            return start.elapsed();
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-    panic!("not within {limit:?}: {what}");
-}
-
-async fn until_role(s: &Service, role: &str) -> Duration {
-    within(
-        &format!("{} becomes {role}", s.http),
-        Duration::from_secs(30),
-        async || {
-            get(s, "/api/v1/cluster")
-                .await
-                .is_some_and(|c| c["role"] == role)
-        },
-    )
-    .await
-}
-
-/// The scenario's plots and references as NDJSON.
-struct Feed {
-    plots: String,
-    references: String,
-    count: u64,
-}
-
-impl Feed {
-    fn new() -> Feed {
-        let scenario = Scenario::load(Path::new(SCENARIO)).unwrap();
-        let out = scenario.run();
-        let config = &scenario.config;
-        Feed {
-            plots: out.plots.iter().map(|p| p.to_json(config) + "\n").collect(),
-            references: out
-                .references
-                .iter()
-                .map(|r| r.to_json(config.frame) + "\n")
-                .collect(),
-            count: out.plots.len() as u64,
-        }
-    }
-
-    /// Sends everything to `s` and waits until its buffer has it.
-    async fn send(&self, s: &Service) {
-        let before = get(s, "/api/v1/stats").await.unwrap()["plots_accepted"]
-            .as_u64()
-            .unwrap();
-        self.stream(s).await.unwrap();
-        within("every plot consumed", Duration::from_secs(60), async || {
-            let st = get(s, "/api/v1/stats").await.unwrap();
-            st["plots_accepted"].as_u64() == Some(before + self.count)
-                && st["ingest_queue_depth"] == 0
-        })
-        .await;
-    }
-
-    /// Sends everything to `s` without waiting.
-    async fn stream(&self, s: &Service) -> std::io::Result<()> {
-        let mut tcp = tokio::net::TcpStream::connect(&s.tcp).await?;
-        tcp.write_all(self.plots.as_bytes()).await?;
-        tcp.shutdown().await?;
-        let resp = reqwest::Client::new()
-            .post(s.url("/api/v1/reference"))
-            .header("content-type", "application/x-ndjson")
-            .body(self.references.clone())
-            .send()
-            .await
-            .map_err(std::io::Error::other)?;
-        assert_eq!(resp.status(), 202);
-        Ok(())
-    }
-}
-
-/// A manual run; its id, or the refusal.
-async fn run_now(s: &Service) -> Result<i64, (u16, Value)> {
-    let r = reqwest::Client::new()
-        .post(s.url("/api/v1/registration/run"))
-        .send()
-        .await
-        .map_err(|_| (0, Value::Null))?;
-    let status = r.status().as_u16();
-    let body: Value = r.json().await.unwrap_or(Value::Null);
-    if status == 200 {
-        Ok(body["run"]["run_id"].as_i64().unwrap())
-    } else {
-        Err((status, body))
-    }
-}
-
-/// Per radar, the run whose estimate is in force (`None` for a radar without one).
-async fn in_force(s: &Service) -> Option<Vec<Option<i64>>> {
-    let b = get(s, "/api/v1/biases").await?;
-    Some(
-        b["biases"]
-            .as_array()?
-            .iter()
-            .map(|e| {
-                (e["in_force"] == true)
-                    .then(|| e["run_id"].as_i64())
-                    .flatten()
-            })
-            .collect(),
-    )
-}
-
-/// Whether `s` serves, for every radar, an estimate from run `run` or a later one.
-async fn serves_since(s: &Service, run: i64) -> bool {
-    in_force(s)
-        .await
-        .is_some_and(|v| v.iter().all(|r| r.is_some_and(|r| r >= run)))
-}
-
-/// Watches the runs in force at `s` until stopped: they must never go back.
-fn watch_in_force(s: &Service, stop: Arc<AtomicBool>) -> tokio::task::JoinHandle<usize> {
-    let url = s.url("/api/v1/biases");
-    tokio::spawn(async move {
-        let client = reqwest::Client::new();
-        let mut last: Vec<Option<i64>> = Vec::new();
-        let mut polls = 0;
-        while !stop.load(Ordering::Relaxed) {
-            let answer = client
-                .get(&url)
-                .timeout(Duration::from_secs(5))
-                .send()
-                .await;
-            if let Ok(r) = answer
-                && let Ok(b) = r.json::<Value>().await
-            {
-                let now: Vec<Option<i64>> = b["biases"]
-                    .as_array()
-                    .unwrap()
-                    .iter()
-                    .map(|e| {
-                        (e["in_force"] == true)
-                            .then(|| e["run_id"].as_i64())
-                            .flatten()
-                    })
-                    .collect();
-                for (was, is) in last.iter().zip(&now) {
-                    assert!(
-                        is >= was,
-                        "the correction in force went back: {last:?} -> {now:?}"
-                    );
-                }
-                last = now;
-                polls += 1;
-            }
-            tokio::time::sleep(Duration::from_millis(20)).await;
-        }
-        polls
-    })
-}
-
-/// What the database holds is consistent: every run whole (one estimate per radar),
-/// stored under an epoch that its instance held, epochs never going back along the runs;
-/// the terms one instance each, numbered 1, 2, ….
-async fn check_stored(db: &TestDb) -> Vec<(i64, i64, String)> {
-    let terms: Vec<(i64, String)> =
-        sqlx::query_as("SELECT epoch, instance FROM leader_epochs ORDER BY epoch")
-            .fetch_all(&db.pool)
-            .await
-            .unwrap();
-    for (i, (epoch, _)) in terms.iter().enumerate() {
-        assert_eq!(*epoch, i as i64 + 1, "terms {terms:?}");
-    }
-    let runs: Vec<(i64, i64, String)> =
-        sqlx::query_as("SELECT id, epoch, instance FROM runs ORDER BY id")
-            .fetch_all(&db.pool)
-            .await
-            .unwrap();
-    let mut last_epoch = 0;
-    for (id, epoch, instance) in &runs {
-        let holder = terms.iter().find(|t| t.0 == *epoch).map(|t| &t.1);
-        assert_eq!(
-            holder,
-            Some(instance),
-            "run {id}: epoch {epoch} not {instance}'s"
-        );
-        assert!(
-            *epoch >= last_epoch,
-            "run {id}: epoch {epoch} after {last_epoch}"
-        );
-        last_epoch = *epoch;
-    }
-    let partial = sqlx::query(
-        "SELECT r.id, COUNT(e.id) FROM runs r LEFT JOIN estimates e ON e.run_id = r.id
-         GROUP BY r.id HAVING COUNT(e.id) <> $1",
-    )
-    .bind(RADARS as i64)
-    .fetch_all(&db.pool)
-    .await
-    .unwrap();
-    assert!(
-        partial.is_empty(),
-        "runs not whole: {:?}",
-        partial
-            .iter()
-            .map(|r| (r.get::<i64, _>(0), r.get::<i64, _>(1)))
-            .collect::<Vec<_>>()
-    );
-    runs
-}
+use common::Service;
+use common::postgres::*;
+use tokio::io::AsyncWriteExt;
 
 /// Two instances: one leads, the other follows; the follower serves the leader's runs
 /// within a second, refuses a run naming the leader; /api/v1/cluster, /readyz and
@@ -567,47 +242,6 @@ async fn terminated_sessions_do_not_move_the_lease() {
     assert!(runs.iter().all(|r| r.1 == 1 && r.2 == "a"), "{runs:?}");
 }
 
-/// A TCP proxy in front of PostgreSQL that can be cut (every connection closed, new
-/// ones refused), as a restart or a network loss looks to the instances.
-struct Proxy {
-    port: u16,
-    open: tokio::sync::watch::Sender<bool>,
-}
-
-impl Proxy {
-    async fn start(upstream: String) -> Proxy {
-        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-        let port = listener.local_addr().unwrap().port();
-        let (open, rx) = tokio::sync::watch::channel(true);
-        tokio::spawn(async move {
-            loop {
-                let Ok((mut client, _)) = listener.accept().await else {
-                    return;
-                };
-                if !*rx.borrow() {
-                    continue;
-                }
-                let mut cut = rx.clone();
-                let upstream = upstream.clone();
-                tokio::spawn(async move {
-                    let Ok(mut server) = tokio::net::TcpStream::connect(&upstream).await else {
-                        return;
-                    };
-                    tokio::select! {
-                        _ = tokio::io::copy_bidirectional(&mut client, &mut server) => {}
-                        _ = cut.wait_for(|open| !open) => {}
-                    }
-                });
-            }
-        });
-        Proxy { port, open }
-    }
-
-    fn set(&self, open: bool) {
-        self.open.send_replace(open);
-    }
-}
-
 /// PostgreSQL unreachable for a while: instances keep ingesting and serving tracks with
 /// the corrections in force, answer not-ready, and recover by themselves.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -634,7 +268,7 @@ async fn a_database_outage_is_ridden_out() {
     .await;
     let before = get(&b, "/api/v1/biases").await.unwrap()["biases"].clone();
 
-    proxy.set(false);
+    proxy.set(Link::Cut);
     let stepped_down = until_role(&a, "follower").await;
     eprintln!("database cut: a follows after {stepped_down:?}");
     for s in [&a, &b] {
@@ -666,7 +300,7 @@ async fn a_database_outage_is_ridden_out() {
     }
     tokio::time::sleep(Duration::from_secs(2)).await;
 
-    proxy.set(true);
+    proxy.set(Link::Open);
     let back = within("a leader again", Duration::from_secs(30), async || {
         let (ca, cb) = (cluster(&a).await, cluster(&b).await);
         ca["role"] == "leader" || cb["role"] == "leader"

@@ -2,6 +2,8 @@
 //! a fresh SQLite file, JSON GETs, waiting for ingest, checking biases against truth.
 #![allow(dead_code)]
 
+pub mod postgres;
+
 use std::io::{BufRead, BufReader};
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
@@ -225,6 +227,25 @@ impl Service {
             .arg(self.child.id().to_string())
             .status();
         let _ = self.child.wait();
+    }
+
+    /// SIGSTOP: the process frozen, its sockets left open (a stalled process, a paused VM).
+    pub fn freeze(&self) {
+        self.signal("-STOP");
+    }
+
+    /// SIGCONT: the frozen process resumes.
+    pub fn thaw(&self) {
+        self.signal("-CONT");
+    }
+
+    fn signal(&self, which: &str) {
+        let done = Command::new("kill")
+            .arg(which)
+            .arg(self.child.id().to_string())
+            .status()
+            .unwrap();
+        assert!(done.success(), "kill {which}");
     }
 
     /// SIGKILL, and wait.
