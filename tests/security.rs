@@ -279,3 +279,80 @@ async fn asterix_only_from_the_radars_sources() {
     );
     r.stop().await;
 }
+
+/// Unauthenticated connections cannot lock a station out (with tokens and four
+/// connections a host): a line that is not a handshake (here not UTF-8) is answered and
+/// closed at once; silent connections live within an allowance of their own, the oldest
+/// closed when a newer one needs room; the per-address cap counts authenticated stations.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn unauthenticated_connections_never_take_a_stations_slot() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = load(&secured(false), &dir);
+    c.server.max_connections_per_address = 4;
+    c.server.tcp_max_unauthenticated_per_address = 4;
+    let r = spawn(c).await;
+
+    // Junk instead of a handshake, and the replies never read: closed at once.
+    let mut junk = Vec::new();
+    for _ in 0..4 {
+        let mut s = TcpStream::connect(r.tcp_addr).await.unwrap();
+        s.write_all(b"\xff\xfe\x00junk\n").await.unwrap();
+        junk.push(s);
+    }
+    for s in junk {
+        let (read, _write) = s.into_split();
+        let mut reader = BufReader::new(read);
+        let answer = read_line(&mut reader).await.unwrap();
+        assert!(
+            answer["error"].as_str().unwrap().contains("token"),
+            "{answer}"
+        );
+        assert_eq!(
+            read_line(&mut reader).await,
+            None,
+            "closed after the refusal"
+        );
+    }
+    // Four silent connections fill the address's unauthenticated allowance.
+    let mut silent = Vec::new();
+    for _ in 0..4 {
+        silent.push(TcpStream::connect(r.tcp_addr).await.unwrap());
+    }
+    // Stations from the same address still get in, four of them (the authenticated cap),
+    // each closing the oldest silent connection to make room for its handshake.
+    let mut stations = Vec::new();
+    for i in 0..4 {
+        let (read, mut write) = TcpStream::connect(r.tcp_addr).await.unwrap().into_split();
+        write
+            .write_all(format!("{{\"token\":\"{STATION_B}\"}}\n{}\n", plot("B")).as_bytes())
+            .await
+            .unwrap();
+        wait_for_plots(&r, i + 1).await;
+        stations.push((read, write));
+    }
+    for s in silent {
+        let (read, _write) = s.into_split();
+        assert_eq!(
+            read_line(&mut BufReader::new(read)).await,
+            None,
+            "a silent connection was closed for a station"
+        );
+    }
+    // A fifth station from this address is over the authenticated cap: told so.
+    let (read, mut write) = TcpStream::connect(r.tcp_addr).await.unwrap().into_split();
+    write
+        .write_all(format!("{{\"token\":\"{STATION_B}\"}}\n{}\n", plot("B")).as_bytes())
+        .await
+        .unwrap();
+    let mut reader = BufReader::new(read);
+    let answer = read_line(&mut reader).await.unwrap();
+    assert_eq!(
+        answer["error"], "too many connections from this address",
+        "{answer}"
+    );
+    assert_eq!(read_line(&mut reader).await, None);
+    let radars = get_json(&r, "/api/v1/radars").await;
+    assert_eq!(radars["radars"][1]["plots_received"], 4);
+    drop(stations);
+    r.stop().await;
+}

@@ -31,10 +31,13 @@ pub async fn serve(
         limit,
         "http",
         None,
+        // Every request carries its own token.
+        || false,
         shutdown,
-        move |stream, peer| {
+        move |stream, peer, slot| {
             let (app, token, tls) = (app.clone(), token.clone(), tls.clone());
             async move {
+                let _slot = slot;
                 let result = match tls {
                     None => connection(stream, app, header_timeout, token).await,
                     Some(acceptor) => {

@@ -301,8 +301,13 @@ pub struct ServerConfig {
     pub tcp_write_timeout_s: f64,
     /// Concurrent HTTP connections; more are closed at once.
     pub http_max_connections: usize,
-    /// Concurrent connections from one address, on each listener.
+    /// Concurrent connections from one address, on each listener (with tokens on the
+    /// NDJSON TCP listener: authenticated ones).
     pub max_connections_per_address: usize,
+    /// With tokens: NDJSON TCP connections that have not sent their handshake yet, in
+    /// all and per address, beside the authenticated ones; when full the oldest is closed.
+    pub tcp_max_unauthenticated: usize,
+    pub tcp_max_unauthenticated_per_address: usize,
     /// A request not answered within this (a slow upload included) gets 408.
     pub request_timeout_s: f64,
     /// A connection that has not sent a request's headers within this is closed.
@@ -343,6 +348,8 @@ impl Default for ServerConfig {
             tcp_write_timeout_s: 10.0,
             http_max_connections: 1024,
             max_connections_per_address: 64,
+            tcp_max_unauthenticated: 64,
+            tcp_max_unauthenticated_per_address: 8,
             request_timeout_s: 30.0,
             header_timeout_s: 10.0,
             tls_cert: None,
@@ -708,6 +715,11 @@ impl Config {
             (
                 "server.max_connections_per_address",
                 s.max_connections_per_address,
+            ),
+            ("server.tcp_max_unauthenticated", s.tcp_max_unauthenticated),
+            (
+                "server.tcp_max_unauthenticated_per_address",
+                s.tcp_max_unauthenticated_per_address,
             ),
         ] {
             if v == 0 {

@@ -17,7 +17,7 @@ use tokio_util::sync::CancellationToken;
 
 use super::parse::wall_now_s;
 use super::sink::{Batch, Sink};
-use crate::infra::limits::{CapReached, ConnectionLimit, accept_loop};
+use crate::infra::limits::{CapReached, ConnectionLimit, Slot, accept_loop};
 
 /// Largest batch handed over at once.
 const MAX_BATCH: usize = 4096;
@@ -38,22 +38,24 @@ pub async fn serve(
         )
     };
     let token = shutdown.clone();
+    let tokens = sink.clone();
     accept_loop(
         listener,
         limit,
         "tcp",
         Some(refusal),
+        move || tokens.config().auth.enabled(),
         shutdown,
-        move |stream, peer| {
+        move |stream, peer, mut slot| {
             let (sink, token, tls) = (sink.clone(), token.clone(), tls.clone());
             async move {
                 let idle =
                     std::time::Duration::from_secs_f64(sink.config().server.tcp_idle_timeout_s);
                 let ended = match tls {
-                    None => connection(stream, &sink, token).await,
+                    None => connection(stream, &sink, &mut slot, token).await,
                     Some(acceptor) => {
                         match crate::infra::tls::accept(&acceptor, stream, idle).await {
-                            Ok(tls) => connection(tls, &sink, token).await,
+                            Ok(tls) => connection(tls, &sink, &mut slot, token).await,
                             Err(e) => Err(e),
                         }
                     }
@@ -67,7 +69,12 @@ pub async fn serve(
     .await;
 }
 
-async fn connection<S>(stream: S, sink: &Sink, shutdown: CancellationToken) -> std::io::Result<()>
+async fn connection<S>(
+    stream: S,
+    sink: &Sink,
+    slot: &mut Slot,
+    shutdown: CancellationToken,
+) -> std::io::Result<()>
 where
     S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin,
 {
@@ -93,14 +100,21 @@ where
     loop {
         let next = read_line(&mut reader, &mut line, max_line, &shutdown, idle);
         let next = if auth && principal.is_none() {
-            match tokio::time::timeout_at(handshake_by, next).await {
-                Ok(r) => r,
-                Err(_) => {
-                    sink.refuse(None, "unauthenticated");
-                    ended = Err(std::io::Error::new(
-                        std::io::ErrorKind::TimedOut,
-                        "no handshake within the header timeout",
-                    ));
+            tokio::select! {
+                r = tokio::time::timeout_at(handshake_by, next) => match r {
+                    Ok(r) => r,
+                    Err(_) => {
+                        sink.refuse(None, "unauthenticated");
+                        ended = Err(std::io::Error::new(
+                            std::io::ErrorKind::TimedOut,
+                            "no handshake within the header timeout",
+                        ));
+                        break;
+                    }
+                },
+                // A newer unauthenticated connection needed the room.
+                () = slot.evicted() => {
+                    sink.refuse(None, "unauthenticated_evicted");
                     break;
                 }
             }
@@ -120,25 +134,40 @@ where
         if batch.is_empty() {
             wall_s = wall_now_s();
         }
+        if auth && principal.is_none() {
+            // Before the handshake only blank lines are waited through: any other line
+            // that is not a valid handshake (junk, not UTF-8, too long) is answered and
+            // the connection closed at once.
+            let text = std::str::from_utf8(&line).ok().filter(|_| !too_long);
+            if text.is_some_and(|t| t.trim().is_empty()) {
+                continue;
+            }
+            let refusal = match text.and_then(|t| handshake(sink, t)) {
+                Some(p) => match slot.authenticate() {
+                    Ok(()) => {
+                        principal = Some(p);
+                        continue;
+                    }
+                    Err(cap) => {
+                        sink.refuse(None, "connection_cap");
+                        cap.reason().to_string()
+                    }
+                },
+                None => {
+                    sink.refuse(None, "unauthenticated");
+                    "authentication required: the first line must be {\"token\": \"...\"} with a station token".to_string()
+                }
+            };
+            let reply = serde_json::json!({ "error": refusal, "line": line_no });
+            let _ = reply_line(&mut write, &reply, write_timeout).await;
+            break;
+        }
         let error = if too_long {
             sink.refuse(None, "line_too_long");
             Some((format!("line longer than {max_line} bytes"), None))
         } else {
             match std::str::from_utf8(&line) {
                 Ok(text) if text.trim().is_empty() => None,
-                Ok(text) if auth && principal.is_none() => {
-                    principal = handshake(sink, text);
-                    if principal.is_none() {
-                        sink.refuse(None, "unauthenticated");
-                        let reply = serde_json::json!({
-                            "error": "authentication required: the first line must be {\"token\": \"...\"} with a station token",
-                            "line": line_no,
-                        });
-                        let _ = reply_line(&mut write, &reply, write_timeout).await;
-                        break;
-                    }
-                    None
-                }
                 Ok(text) => match live.parser.plot_live(text, wall_s) {
                     Ok(p)
                         if auth && !principal.as_ref().is_some_and(|a| a.may_send_for(p.radar)) =>

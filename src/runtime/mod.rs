@@ -235,6 +235,10 @@ pub async fn start(
     let tcp_limit = ConnectionLimit::new(
         server.tcp_max_connections,
         server.max_connections_per_address,
+    )
+    .with_unauthenticated(
+        server.tcp_max_unauthenticated,
+        server.tcp_max_unauthenticated_per_address,
     );
 
     let http_addr = listeners.http.local_addr()?;

@@ -131,10 +131,13 @@ pub async fn serve_tcp(
         limit,
         "asterix tcp",
         None,
+        // ASTERIX carries no token: its sources are told apart by SAC/SIC.
+        || false,
         shutdown,
-        move |stream, peer| {
+        move |stream, peer, slot| {
             let (sink, token) = (sink.clone(), token.clone());
             async move {
+                let _slot = slot;
                 if let Err(e) = tcp_connection(stream, peer, &sink, token).await {
                     tracing::info!(%peer, error = %e, "ASTERIX tcp connection closed");
                 }
