@@ -196,8 +196,11 @@ impl Parser {
     fn check_plot(radar: RadarIdx, raw: RawPlot, frame: Frame) -> Result<Plot, InputError> {
         finite("time", raw.time)?;
         finite("range_m", raw.range_m)?;
-        if raw.range_m <= 0.0 {
-            return Err(InputError::field("range_m", "range_m must be > 0"));
+        if raw.range_m <= 0.0 || raw.range_m > MAX_RANGE_M {
+            return Err(InputError::field(
+                "range_m",
+                format!("range_m must be > 0 and at most {MAX_RANGE_M}"),
+            ));
         }
         finite("azimuth_deg", raw.azimuth_deg)?;
         if !(0.0..360.0).contains(&raw.azimuth_deg) {
@@ -207,10 +210,10 @@ impl Parser {
             ));
         }
         if let Some(a) = raw.altitude_m {
-            finite("altitude_m", a)?;
+            bounded("altitude_m", a, HEIGHT_M)?;
         }
         if let Some(a) = raw.pressure_altitude_m {
-            finite("pressure_altitude_m", a)?;
+            bounded("pressure_altitude_m", a, HEIGHT_M)?;
         }
         if frame == Frame::Wgs84 && raw.altitude_m.is_none() && raw.pressure_altitude_m.is_none() {
             return Err(InputError::field(
@@ -256,16 +259,13 @@ impl Parser {
 
     fn validate_reference(&self, raw: RawReference) -> Result<ReferencePoint, InputError> {
         finite("time", raw.time)?;
-        finite("sigma_m", raw.sigma_m)?;
-        if raw.sigma_m <= 0.0 {
-            return Err(InputError::field("sigma_m", "sigma_m must be > 0"));
-        }
+        bounded("sigma_m", raw.sigma_m, REFERENCE_SIGMA_M)?;
         if raw.target.is_empty() {
             return Err(InputError::field("target", "target must not be empty"));
         }
         self.check_target(&raw.target)?;
         if let Some(p) = raw.pressure_altitude_m {
-            finite("pressure_altitude_m", p)?;
+            bounded("pressure_altitude_m", p, HEIGHT_M)?;
         }
         let need = |name: &str, v: Option<f64>| {
             let v = v.ok_or_else(|| {
@@ -274,14 +274,20 @@ impl Parser {
             finite(name, v).map(|_| v)
         };
         let position = match self.frame {
-            Frame::Flat => Vector3::new(need("x_m", raw.x_m)?, need("y_m", raw.y_m)?, 0.0),
+            Frame::Flat => {
+                let flat = -MAX_FLAT_POSITION_M..=MAX_FLAT_POSITION_M;
+                let (x, y) = (need("x_m", raw.x_m)?, need("y_m", raw.y_m)?);
+                bounded("x_m", x, flat.clone())?;
+                bounded("y_m", y, flat)?;
+                Vector3::new(x, y, 0.0)
+            }
             Frame::Wgs84 => {
                 let lat = need("lat_deg", raw.lat_deg)?;
                 let lon = need("lon_deg", raw.lon_deg)?;
                 let alt = need("alt_m", raw.alt_m)?;
-                if !(-90.0..=90.0).contains(&lat) {
-                    return Err(InputError::field("lat_deg", "lat_deg must be in [-90, 90]"));
-                }
+                bounded("lat_deg", lat, -90.0..=90.0)?;
+                bounded("lon_deg", lon, -180.0..=180.0)?;
+                bounded("alt_m", alt, HEIGHT_M)?;
                 geodetic_to_ecef(Geodetic {
                     lat_rad: lat.to_radians(),
                     lon_rad: lon.to_radians(),
@@ -333,6 +339,27 @@ enum FieldKind {
     OptString,
     OptNumber,
     OptInteger,
+}
+
+/// Physical bounds at the door (docs/API.md "Bounds"): a value outside them is a broken
+/// or hostile source, refused with a 422 naming the field, never carried into an estimate
+/// (a reference with a sigma of 1e-300 m would outweigh every radar).
+const MAX_RANGE_M: f64 = 2_000_000.0;
+const HEIGHT_M: std::ops::RangeInclusive<f64> = -1_000.0..=100_000.0;
+const REFERENCE_SIGMA_M: std::ops::RangeInclusive<f64> = 0.1..=10_000.0;
+const MAX_FLAT_POSITION_M: f64 = 10_000_000.0;
+
+/// `v` finite and within `bounds`, or an error naming the field and the bounds.
+fn bounded(field: &str, v: f64, bounds: std::ops::RangeInclusive<f64>) -> Result<(), InputError> {
+    finite(field, v)?;
+    if bounds.contains(&v) {
+        Ok(())
+    } else {
+        Err(InputError::field(
+            field,
+            format!("{field} must be in [{}, {}]", bounds.start(), bounds.end()),
+        ))
+    }
 }
 
 fn finite(field: &str, v: f64) -> Result<(), InputError> {
@@ -592,5 +619,44 @@ mod tests {
             prop_assert_eq!(p.time_s, t);
             prop_assert_eq!(p.range_m, r);
         }
+    }
+
+    #[test]
+    fn physically_impossible_values_are_refused_naming_the_field() {
+        let p = parser();
+        let refused = |text: &str, field: &str| {
+            let e = if text.contains("radar") {
+                p.plot(text).err()
+            } else {
+                p.reference(text).err()
+            }
+            .expect("refused");
+            assert_eq!(e.field.as_deref(), Some(field), "{text}: {}", e.message);
+        };
+        refused(
+            r#"{"radar":"A","time":1,"range_m":1e300,"azimuth_deg":3}"#,
+            "range_m",
+        );
+        refused(
+            r#"{"radar":"A","time":1,"range_m":5,"azimuth_deg":3,"altitude_m":1e300}"#,
+            "altitude_m",
+        );
+        refused(
+            r#"{"time":1,"target":"x","x_m":1,"y_m":2,"sigma_m":1e-300}"#,
+            "sigma_m",
+        );
+        refused(
+            r#"{"time":1,"target":"x","x_m":1e300,"y_m":2,"sigma_m":10}"#,
+            "x_m",
+        );
+        // Within the bounds: taken.
+        assert!(
+            p.plot(r#"{"radar":"A","time":1,"range_m":450000,"azimuth_deg":3}"#)
+                .is_ok()
+        );
+        assert!(
+            p.reference(r#"{"time":1,"target":"x","x_m":1,"y_m":2,"sigma_m":0.5}"#)
+                .is_ok()
+        );
     }
 }
