@@ -28,6 +28,7 @@ use crate::domain::RadarIdx;
 use crate::domain::params::Param;
 use crate::infra::auth::Principal;
 use crate::infra::limits::ConnectionLimit;
+use crate::infra::tasks::Tasks;
 use crate::ingest::parse::wall_now_s;
 use crate::ingest::{Batch, InputError, Sink};
 use crate::pipeline::consumer::Reader;
@@ -74,6 +75,8 @@ pub struct ApiState {
     pub tcp_limit: ConnectionLimit,
     /// Cancelled at shutdown: event streams end then.
     pub shutdown: CancellationToken,
+    /// The service's tasks: readiness fails while one has stopped.
+    pub tasks: Tasks,
 }
 
 /// Everything a handler can answer with besides success.
@@ -385,13 +388,19 @@ async fn healthz() -> Json<Health> {
 }
 
 #[utoipa::path(get, path = "/readyz", tag = "meta",
-    responses((status = 200, description = "Ready: the database can store runs; with this instance's place in the cluster", body = Ready), (status = 503, description = "Not ready: the database file is gone or takes no writes, or the PostgreSQL server does not answer", body = ErrorBody)))]
+    responses((status = 200, description = "Ready: the database can store runs; with this instance's place in the cluster", body = Ready), (status = 503, description = "Not ready: the database file is gone or takes no writes, the last write failed, the PostgreSQL server does not answer, or a service task (consumer, runner, a listener, the lease) has stopped; `error` says which", body = ErrorBody)))]
 async fn readyz(
     State(store): State<storage::Reader>,
     State(cluster): State<Cluster>,
     State(runs): State<Runs>,
+    State(tasks): State<Tasks>,
 ) -> Result<Json<Ready>, AppError> {
     let here = cluster_body(&cluster, &runs);
+    let stopped = tasks.stopped();
+    if !stopped.is_empty() {
+        let detail = format!("service tasks stopped: {}", stopped.join(", "));
+        return Err(AppError::NotReady(detail, Box::new(here)));
+    }
     if let Err(e) = store.ping().await {
         return Err(AppError::NotReady(e.to_string(), Box::new(here)));
     }

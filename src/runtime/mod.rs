@@ -18,6 +18,7 @@ use crate::api::ApiState;
 use crate::config::Config;
 use crate::domain::Corrections;
 use crate::infra::limits::ConnectionLimit;
+use crate::infra::tasks::Tasks;
 use crate::infra::telemetry::Telemetry;
 use crate::ingest::{Live, Sink};
 use crate::output::Publisher;
@@ -185,6 +186,7 @@ pub async fn start(
     );
     let telemetry = Arc::new(Telemetry::new());
     let shutdown = CancellationToken::new();
+    let watched = Tasks::new(shutdown.clone());
     let (cluster, cluster_tasks) =
         crate::cluster::start(&store, &config.cluster, telemetry.clone(), shutdown.clone()).await?;
     let server = config.server.clone();
@@ -264,54 +266,69 @@ pub async fn start(
         reload: reloader.clone(),
         tcp_limit: tcp_limit.clone(),
         shutdown: shutdown.clone(),
+        tasks: watched.clone(),
     });
-    let mut tasks = cluster_tasks;
+    let mut tasks: Vec<_> = cluster_tasks
+        .into_iter()
+        .map(|t| watched.watch("cluster", t))
+        .collect();
     tasks.extend([
-        runner,
-        tokio::spawn(crate::api::serve::serve(
-            listeners.http,
-            app,
-            ConnectionLimit::new(
-                server.http_max_connections,
-                server.max_connections_per_address,
-            ),
-            Duration::from_secs_f64(server.header_timeout_s),
-            tls.clone(),
-            shutdown.clone(),
-        )),
-        tokio::spawn(crate::ingest::tcp::serve(
-            listeners.tcp,
-            sink.clone(),
-            tcp_limit,
-            tls,
-            shutdown.clone(),
-        )),
+        watched.watch("runner", runner),
+        watched.watch(
+            "http",
+            tokio::spawn(crate::api::serve::serve(
+                listeners.http,
+                app,
+                ConnectionLimit::new(
+                    server.http_max_connections,
+                    server.max_connections_per_address,
+                ),
+                Duration::from_secs_f64(server.header_timeout_s),
+                tls.clone(),
+                shutdown.clone(),
+            )),
+        ),
+        watched.watch(
+            "tcp",
+            tokio::spawn(crate::ingest::tcp::serve(
+                listeners.tcp,
+                sink.clone(),
+                tcp_limit,
+                tls,
+                shutdown.clone(),
+            )),
+        ),
     ]);
     for socket in listeners.asterix_udp {
-        tasks.push(tokio::spawn(crate::ingest::asterix::listen::serve_udp(
+        let task = tokio::spawn(crate::ingest::asterix::listen::serve_udp(
             socket,
             sink.clone(),
             shutdown.clone(),
-        )));
+        ));
+        tasks.push(watched.watch("asterix_udp", task));
     }
     if let Some(listener) = listeners.asterix_tcp {
-        tasks.push(tokio::spawn(crate::ingest::asterix::listen::serve_tcp(
-            listener,
-            sink.clone(),
-            ConnectionLimit::new(
-                server.tcp_max_connections,
-                server.max_connections_per_address,
-            ),
-            shutdown.clone(),
-        )));
+        tasks.push(watched.watch(
+            "asterix_tcp",
+            tokio::spawn(crate::ingest::asterix::listen::serve_tcp(
+                listener,
+                sink.clone(),
+                ConnectionLimit::new(
+                    server.tcp_max_connections,
+                    server.max_connections_per_address,
+                ),
+                shutdown.clone(),
+            )),
+        ));
     }
     if let Some(publisher) = publisher {
-        tasks.push(tokio::spawn(cat062::run(
+        let task = tokio::spawn(cat062::run(
             publisher,
             reader.clone(),
             live,
             shutdown.clone(),
-        )));
+        ));
+        tasks.push(watched.watch("cat062", task));
     }
 
     tracing::info!(%http_addr, %tcp_addr, asterix_udp = ?asterix_udp_addrs, asterix_tcp = ?asterix_tcp_addr, "gridlock listening");
@@ -328,6 +345,6 @@ pub async fn start(
         store,
         shutdown_timeout: Duration::from_secs_f64(server.shutdown_timeout_s),
         tasks,
-        consumer,
+        consumer: watched.watch("consumer", consumer),
     })
 }
