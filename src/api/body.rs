@@ -243,6 +243,9 @@ pub struct AsterixCounters {
     pub other_blocks: u64,
     /// Broken blocks or records (reasons under `gridlock_ingest_rejected_total`).
     pub decode_errors: u64,
+    /// Datagrams the kernel dropped on the UDP listeners (receive buffer full), read
+    /// from /proc every second.
+    pub udp_kernel_drops: u64,
     pub cat048_forwarded_octets: u64,
     pub cat062_records_sent: u64,
     /// Output datagrams the socket could not take at once.

@@ -962,6 +962,7 @@ async fn stats(
             cat021_records: counter("cat021_records"),
             other_blocks: counter("other_blocks"),
             decode_errors: counter("decode_errors"),
+            udp_kernel_drops: counter("udp_kernel_drops"),
             cat048_forwarded_octets: counter("cat048_forwarded_octets"),
             cat062_records_sent: counter("cat062_records_sent"),
             output_dropped_datagrams: counter("output_dropped_datagrams"),

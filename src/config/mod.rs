@@ -436,6 +436,10 @@ pub struct AsterixConfig {
     pub service_id: u8,
     /// Addresses CAT021 references may come from (empty: any).
     pub reference_sources: Vec<std::net::IpAddr>,
+    /// The kernel receive buffer asked for each UDP listener (the kernel caps it at
+    /// `net.core.rmem_max`; the size granted is logged). Datagrams the kernel drops
+    /// when it is full are counted (`udp_kernel_drops`).
+    pub udp_receive_buffer_bytes: usize,
 }
 
 impl Default for AsterixConfig {
@@ -453,6 +457,7 @@ impl Default for AsterixConfig {
             system_sic: 1,
             service_id: 1,
             reference_sources: Vec::new(),
+            udp_receive_buffer_bytes: 16 * 1024 * 1024,
         }
     }
 }

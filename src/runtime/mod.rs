@@ -299,10 +299,12 @@ pub async fn start(
             )),
         ),
     ]);
+    let udp_buffer_bytes = sink.config().asterix.udp_receive_buffer_bytes;
     for socket in listeners.asterix_udp {
         let task = tokio::spawn(crate::ingest::asterix::listen::serve_udp(
             socket,
             sink.clone(),
+            udp_buffer_bytes,
             shutdown.clone(),
         ));
         tasks.push(watched.watch("asterix_udp", task));

@@ -86,12 +86,40 @@ async fn accept(sink: &Sink, d: Decoded, peer: SocketAddr, wait: bool) {
     }
 }
 
-/// Reads datagrams until shutdown.
-pub async fn serve_udp(socket: UdpSocket, sink: Sink, shutdown: CancellationToken) {
+/// Reads datagrams until shutdown, with a kernel receive buffer of `buffer_bytes` asked
+/// for; the datagrams the kernel dropped on this socket (its buffer full) are read from
+/// `/proc` every second into the `udp_kernel_drops` counter.
+pub async fn serve_udp(
+    socket: UdpSocket,
+    sink: Sink,
+    buffer_bytes: usize,
+    shutdown: CancellationToken,
+) {
+    let sock = socket2::SockRef::from(&socket);
+    if let Err(e) = sock.set_recv_buffer_size(buffer_bytes) {
+        tracing::warn!(error = %e, buffer_bytes, "could not set the UDP receive buffer");
+    }
+    let granted = sock.recv_buffer_size().unwrap_or(0);
+    tracing::info!(
+        local = ?socket.local_addr().ok(),
+        asked = buffer_bytes,
+        granted,
+        "ASTERIX udp receive buffer (the kernel caps it at net.core.rmem_max)"
+    );
+    let inode = kernel::socket_inode(&socket);
+    let drops = sink.telemetry().asterix("udp_kernel_drops");
+    let mut counted = inode.and_then(kernel::drops_of).unwrap_or(0);
+    let mut poll = tokio::time::interval(std::time::Duration::from_secs(1));
     let mut buf = vec![0u8; MAX_DATAGRAM];
     loop {
         tokio::select! {
             _ = shutdown.cancelled() => break,
+            _ = poll.tick() => {
+                if let Some(now) = inode.and_then(kernel::drops_of) {
+                    drops.inc_by(now.saturating_sub(counted));
+                    counted = counted.max(now);
+                }
+            }
             received = socket.recv_from(&mut buf) => match received {
                 Ok((n, peer)) => {
                     let decoded = decode(&sink, &buf[..n], peer);
@@ -99,6 +127,59 @@ pub async fn serve_udp(socket: UdpSocket, sink: Sink, shutdown: CancellationToke
                 }
                 Err(e) => tracing::warn!(error = %e, "ASTERIX udp receive"),
             }
+        }
+    }
+}
+
+/// The kernel's own count of the datagrams it dropped for a socket (Linux `/proc`).
+mod kernel {
+    use std::os::fd::AsRawFd;
+
+    /// The socket's inode, as `/proc/net/udp` names it.
+    pub(super) fn socket_inode(socket: &tokio::net::UdpSocket) -> Option<u64> {
+        let link = std::fs::read_link(format!("/proc/self/fd/{}", socket.as_raw_fd())).ok()?;
+        link.to_str()?
+            .strip_prefix("socket:[")?
+            .strip_suffix(']')?
+            .parse()
+            .ok()
+    }
+
+    /// The `drops` column of the socket's line in `/proc/self/net/udp` or `udp6`.
+    pub(super) fn drops_of(inode: u64) -> Option<u64> {
+        ["/proc/self/net/udp", "/proc/self/net/udp6"]
+            .iter()
+            .filter_map(|f| std::fs::read_to_string(f).ok())
+            .find_map(|table| drops_in(&table, inode))
+    }
+
+    /// Columns: sl local rem st tx:rx tr:when retrnsmt uid timeout inode ref pointer drops.
+    pub(super) fn drops_in(table: &str, inode: u64) -> Option<u64> {
+        table.lines().skip(1).find_map(|line| {
+            let cols: Vec<&str> = line.split_whitespace().collect();
+            (cols.get(9)?.parse::<u64>().ok()? == inode)
+                .then(|| cols.get(12)?.parse().ok())
+                .flatten()
+        })
+    }
+
+    #[cfg(test)]
+    mod tests {
+        #[test]
+        fn reads_the_drops_of_the_socket_by_inode() {
+            let table = "  sl  local_address rem_address   st tx_queue rx_queue tr tm->when retrnsmt   uid  timeout inode ref pointer drops
+  1: 0100007F:1F90 00000000:0000 07 00000000:00000000 00:00000000 00000000     0        0 4242 2 0000000000000000 17
+  2: 0100007F:1F91 00000000:0000 07 00000000:00000000 00:00000000 00000000     0        0 4343 2 0000000000000000 0";
+            assert_eq!(super::drops_in(table, 4242), Some(17));
+            assert_eq!(super::drops_in(table, 4343), Some(0));
+            assert_eq!(super::drops_in(table, 1), None);
+        }
+
+        #[tokio::test]
+        async fn a_bound_socket_is_found_with_no_drops() {
+            let s = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+            let inode = super::socket_inode(&s).expect("an inode under /proc");
+            assert_eq!(super::drops_of(inode), Some(0));
         }
     }
 }

@@ -1,0 +1,72 @@
+// The dashboard with a hostile radar id: a config whose radar B is named with markup that
+// would run script if inserted as HTML. The service is fed the five-radar scenario under
+// that name and registered; the page must render every name as text: no element from the
+// name appears, no script runs, no page error.
+// Usage: node tests/browser/hostile.mjs
+import { spawn, spawnSync } from "node:child_process";
+import { mkdtempSync, readFileSync, writeFileSync } from "node:fs";
+import { tmpdir } from "node:os";
+import { join } from "node:path";
+import { createInterface } from "node:readline";
+import { chromium } from "playwright-core";
+
+const HOSTILE = `<img src=x onerror="window.__pwned=1">B`;
+const dir = mkdtempSync(join(tmpdir(), "gridlock-hostile-"));
+const config = join(dir, "hostile.toml");
+writeFileSync(config, readFileSync("config/scenarios/five-radar.toml", "utf8").replaceAll(`id = "B"`, `id = '${HOSTILE}'`));
+
+let server;
+const fail = (msg) => { console.error("FAIL: " + msg); server?.kill("SIGKILL"); process.exit(1); };
+setTimeout(() => fail("timed out"), 180_000).unref();
+
+server = spawn("target/release/gridlock", ["serve", "--config", config], {
+  stdio: ["ignore", "ignore", "pipe"],
+  env: { ...process.env, NO_COLOR: "1", GRIDLOCK_SERVER__HTTP: "127.0.0.1:0", GRIDLOCK_SERVER__TCP: "127.0.0.1:0",
+    GRIDLOCK_SERVER__DATABASE: `sqlite://${join(dir, "gridlock.db")}`, GRIDLOCK_REGISTRATION__INTERVAL_S: "100000" },
+});
+server.on("exit", (code) => fail(`serve exited early (${code})`));
+const [http, tcp] = await new Promise((resolve) => {
+  createInterface({ input: server.stderr }).on("line", (line) => {
+    const h = line.match(/http_addr=(\S+)/), t = line.match(/tcp_addr=(\S+)/);
+    if (h && t) resolve([h[1], t[1]]);
+  });
+});
+const fed = spawnSync("target/release/gridlock", ["simulate", "--scenario", config, "--to", `tcp://${tcp}`, "--references-to", `http://${http}`], { stdio: "inherit" });
+if (fed.status !== 0) fail("simulate --to failed");
+const run = await fetch(`http://${http}/api/v1/registration/run`, { method: "POST" });
+if (run.status !== 200) fail(`run answered ${run.status}`);
+
+const browser = await chromium.launchPersistentContext(mkdtempSync(join(tmpdir(), "chromium-")), {
+  executablePath: "/usr/bin/chromium",
+  headless: true,
+  viewport: { width: 1500, height: 900 },
+  args: ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+    "--disable-component-update", "--disable-sync"],
+});
+const page = await browser.newPage();
+const errors = [];
+page.on("pageerror", (e) => errors.push(e.message));
+// The markup's <img src=x> would be fetched (a 404) were it ever inserted.
+page.on("request", (r) => { if (new URL(r.url()).pathname === "/x") errors.push("the hostile markup was loaded: " + r.url()); });
+await page.goto(`http://${http}/`);
+const waitCount = async (selector, atLeast, what) => {
+  try {
+    await page.waitForFunction(([s, n]) => document.querySelectorAll(s).length >= n, [selector, atLeast], { timeout: 60_000 });
+  } catch { fail(`${what}: fewer than ${atLeast} of ${selector}`); }
+};
+await waitCount("#map .radar", 5, "radar sites");
+await waitCount("#biases tbody tr", 5, "estimate rows");
+await waitCount("#zoomlegend .dist", 2, "distances of the selected target");
+const found = await page.evaluate((name) => ({
+  pwned: window.__pwned === 1,
+  images: document.querySelectorAll("img").length,
+  asText: [...document.querySelectorAll("#biases tbody tr td:first-child")].some((td) => td.textContent === name),
+}), HOSTILE);
+if (found.pwned) fail("the hostile radar id ran script");
+if (found.images) fail(`${found.images} <img> element(s) from the hostile radar id`);
+if (!found.asText) fail("the hostile radar id is not shown as text in the estimates");
+if (errors.length) fail("page errors: " + errors.join("; "));
+await browser.close();
+server.kill("SIGINT");
+console.log("PASS: the hostile radar id is shown as text");
+process.exit(0);
