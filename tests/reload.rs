@@ -180,3 +180,70 @@ async fn sighup_reloads_the_running_binary() {
     })
     .await;
 }
+
+/// A reload that moves a radar's site: its estimate made under the old site is taken out
+/// of force at once (marked stale, its correction no longer applied), and a run under the
+/// new configuration starts by itself.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_reload_that_moves_a_radar_makes_its_estimate_stale_and_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("five.toml");
+    let text = std::fs::read_to_string("config/scenarios/five-radar.toml").unwrap();
+    std::fs::write(&file, &text).unwrap();
+    let r = spawn(config(
+        &dir.path().join("gridlock.db"),
+        &Config::load(&file).unwrap(),
+    ))
+    .await;
+    r.reloader.set_source(file.clone()).unwrap();
+    let base = url(&r, "");
+    let scenario = gridlock::simulate::Scenario::load(&file).unwrap();
+    let out = scenario.run();
+    let c = &scenario.config;
+    let body: String = out.plots.iter().map(|p| p.to_json(c) + "\n").collect();
+    assert_eq!(post(&base, "/api/v1/plots", body).await.0, 202);
+    let refs: String = out
+        .references
+        .iter()
+        .map(|p| p.to_json(c.frame) + "\n")
+        .collect();
+    assert_eq!(post(&base, "/api/v1/reference", refs).await.0, 202);
+    common::wait_for_plots(&r, out.plots.len() as u64).await;
+    let first = common::run_now(&r).await;
+    let first_id = first["run"]["run_id"].as_i64().unwrap();
+    assert_eq!(first["run"]["accepted"], 5, "{first}");
+
+    // B moved 5 km east: its estimate was made under the old site.
+    let moved = text.replacen("x_m = 120000.0", "x_m = 125000.0", 1);
+    assert_ne!(moved, text);
+    std::fs::write(&file, moved).unwrap();
+    let (status, body) = post(&base, "/api/v1/config/reload", String::new()).await;
+    assert_eq!(status, 200, "{body}");
+    let b_entry = |v: &Value| {
+        v["biases"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|b| b["radar"] == "B")
+            .unwrap()
+            .clone()
+    };
+    let b = b_entry(&get(&base, "/api/v1/biases").await);
+    if b["in_force"] == true {
+        // The run the reload started may already be done: then it is a new one.
+        assert!(b["run_id"].as_i64() > Some(first_id), "{b}");
+    } else {
+        assert!(b["stale"].as_str().unwrap().contains("reload"), "{b}");
+    }
+    // The others stay in force; a run under the new configuration follows by itself.
+    until("a run after the reload", async || {
+        get(&base, "/api/v1/runs?limit=1").await["runs"][0]["run_id"].as_i64() > Some(first_id)
+    })
+    .await;
+    let b = b_entry(&get(&base, "/api/v1/biases").await);
+    assert!(b.get("stale").is_none(), "no longer stale after a run: {b}");
+    if b["in_force"] == true {
+        assert!(b["run_id"].as_i64() > Some(first_id), "{b}");
+    }
+    r.stop().await;
+}

@@ -155,6 +155,10 @@ pub enum BiasEntry {
     NoneInForce {
         radar: String,
         in_force: bool,
+        /// Why earlier estimates are not applied (a reload moved the radar's site,
+        /// sigmas or SAC/SIC), until a run under the new configuration.
+        #[serde(skip_serializing_if = "Option::is_none")]
+        stale: Option<String>,
         #[serde(skip_serializing_if = "Option::is_none")]
         latest: Option<Box<StoredEstimate>>,
     },

@@ -732,6 +732,7 @@ async fn biases(State(sink): State<Sink>, State(runs): State<Runs>) -> Json<Bias
                 None => BiasEntry::NoneInForce {
                     radar: r.id.clone(),
                     in_force: false,
+                    stale: estimates.stale(i).map(str::to_string),
                     latest,
                 },
             }

@@ -212,6 +212,18 @@ pub struct RadarConfig {
     pub noise: NoiseWeighting,
 }
 
+impl RadarConfig {
+    /// Whether an estimate made under `earlier` still describes this radar: the same
+    /// surveyed site, noise and ASTERIX source. A reload that moves any of them makes the
+    /// radar's earlier estimates stale.
+    pub fn same_geometry(&self, earlier: &RadarConfig) -> bool {
+        self.site.origin == earlier.site.origin
+            && self.range_sigma_m == earlier.range_sigma_m
+            && self.azimuth_sigma_rad == earlier.azimuth_sigma_rad
+            && self.sac_sic == earlier.sac_sic
+    }
+}
+
 /// Registration tuning (`[registration]`; a missing key takes its default).
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]

@@ -41,6 +41,9 @@ pub struct Estimates {
     pub latest: Vec<Option<StoredEstimate>>,
     /// The newest run these come from.
     pub last_run: Option<i64>,
+    /// Per radar: why its earlier estimates are not applied (a reload moved its site,
+    /// sigmas or SAC/SIC), until a run under the new configuration.
+    pub stale: Vec<Option<String>>,
 }
 
 impl Estimates {
@@ -50,6 +53,34 @@ impl Estimates {
 
     pub fn latest(&self, radar: RadarIdx) -> Option<&StoredEstimate> {
         self.latest.get(radar.index()).and_then(Option::as_ref)
+    }
+
+    /// Why the radar's earlier estimates are not applied, while they are stale.
+    pub fn stale(&self, radar: RadarIdx) -> Option<&str> {
+        self.stale.get(radar.index()).and_then(Option::as_deref)
+    }
+
+    /// Takes the estimates of the radars whose geometry `now` changed against `before`
+    /// out of force (kept as the latest attempt): true when any was.
+    fn mark_stale(&mut self, before: &Config, now: &Config, at: &str) -> bool {
+        let mut any = false;
+        self.stale.resize(now.radars.len(), None);
+        for (i, (b, n)) in before.radars.iter().zip(&now.radars).enumerate() {
+            if n.same_geometry(b) {
+                continue;
+            }
+            if let Some(e) = self.in_force.get_mut(i).and_then(Option::take) {
+                if self.latest.get(i).is_none_or(Option::is_none) {
+                    self.latest.resize(now.radars.len(), None);
+                    self.latest[i] = Some(e);
+                }
+            }
+            self.stale[i] = Some(format!(
+                "the radar's site, sigmas or SAC/SIC changed by a reload at {at}: its earlier estimates are not applied until a run under the new configuration"
+            ));
+            any = true;
+        }
+        any
     }
 
     fn corrections(&self) -> Corrections {
@@ -215,6 +246,8 @@ impl Runner {
         let period = Duration::from_secs_f64(self.live.borrow().config.registration.interval_s);
         let mut ticker = tokio::time::interval_at(tokio::time::Instant::now() + period, period);
         ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+        let mut live = self.live.clone();
+        let mut seen_config = live.borrow_and_update().config.clone();
         let mut membership = self.cluster.membership.clone();
         let mut stored = self.cluster.stored.clone();
         let (mut membership_open, mut stored_open) = (true, true);
@@ -252,6 +285,24 @@ impl Runner {
                         continue;
                     }
                     seen = received;
+                    (Trigger::Periodic, None, None)
+                }
+                // A reload that moves a radar: its estimates stop applying, and a run
+                // under the new configuration is made at once.
+                changed = live.changed() => {
+                    if changed.is_err() {
+                        break;
+                    }
+                    let now = live.borrow_and_update().config.clone();
+                    let mut next = (**self.estimates.borrow()).clone();
+                    let at = crate::storage::rfc3339(SystemTime::now());
+                    let moved = next.mark_stale(&seen_config, &now, &at);
+                    seen_config = now;
+                    if !moved {
+                        continue;
+                    }
+                    tracing::warn!("a reload moved a radar's site, sigmas or SAC/SIC: its estimates are not applied; running a registration");
+                    self.publish(next);
                     (Trigger::Periodic, None, None)
                 }
                 // Closed for good on SQLite: one instance, always leading.
@@ -537,9 +588,20 @@ impl Runner {
         // A correction changes only when a new estimate is accepted.
         let mut next = (**self.estimates.borrow()).clone();
         next.in_force.resize(stored.len(), None);
+        next.stale.resize(stored.len(), None);
         next.latest = stored.iter().cloned().map(Some).collect();
         next.last_run = Some(record.run_id);
+        // A radar moved by a reload during this run keeps its estimates out of force.
+        let current = self.live.borrow().config.clone();
         for (i, st) in stored.iter().enumerate() {
+            let made_under_current = match (config_now.radars.get(i), current.radars.get(i)) {
+                (Some(then), Some(now)) => now.same_geometry(then),
+                _ => false,
+            };
+            if !made_under_current {
+                continue;
+            }
+            next.stale[i] = None;
             if st.status == Status::Accepted {
                 next.in_force[i] = Some(st.clone());
             }
