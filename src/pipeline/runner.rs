@@ -69,11 +69,12 @@ impl Estimates {
             if n.same_geometry(b) {
                 continue;
             }
-            if let Some(e) = self.in_force.get_mut(i).and_then(Option::take) {
-                if self.latest.get(i).is_none_or(Option::is_none) {
-                    self.latest.resize(now.radars.len(), None);
-                    self.latest[i] = Some(e);
-                }
+            let taken = self.in_force.get_mut(i).and_then(Option::take);
+            if let Some(e) = taken
+                && self.latest.get(i).is_none_or(Option::is_none)
+            {
+                self.latest.resize(now.radars.len(), None);
+                self.latest[i] = Some(e);
             }
             self.stale[i] = Some(format!(
                 "the radar's site, sigmas or SAC/SIC changed by a reload at {at}: its earlier estimates are not applied until a run under the new configuration"
