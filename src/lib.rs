@@ -29,7 +29,7 @@
 //!      estimated from the residuals and bias-change detection.
 //!    - [`storage`]: runs and estimates as typed rows, SQLite or PostgreSQL; the
 //!      leadership lease and run notices on PostgreSQL.
-//!    - [`cluster`]: which instance leads (stores runs), from PostgreSQL's advisory lock.
+//!    - [`cluster`]: which instance leads (stores runs), from a lease with an expiry in PostgreSQL's clock.
 //!    - [`tracks`]: corrected live tracks (Kalman), the split-distance figure.
 //!    - [`simulate`]: scenarios, rotating-antenna plots, real trajectory replay, generated
 //!      continental grids.

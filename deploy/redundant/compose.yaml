@@ -1,6 +1,6 @@
 # Two gridlock instances sharing one PostgreSQL: one leads (runs and stores the
 # registrations), the other follows (same corrected tracks, same /api/v1/biases) and
-# takes over within about 2 s if the leader goes (docs/OPERATIONS.md, "Redundant
+# takes over within about 2.5 s if the leader goes (docs/OPERATIONS.md, "Redundant
 # deployment"). Each instance is fed by a simulator of its own, as stations that send
 # to both would.
 #   docker compose -f deploy/redundant/compose.yaml up --build
