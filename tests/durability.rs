@@ -132,12 +132,7 @@ async fn a_full_disk_loses_no_acknowledged_run_and_storage_recovers_by_itself() 
             "the estimate in force is the last stored run's"
         );
     }
-    let metrics = reqwest::get(s.url("/metrics"))
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = s.metrics().await;
     assert!(
         metrics.contains("gridlock_storage_write_failing 1"),
         "{metrics}"

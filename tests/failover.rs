@@ -177,12 +177,7 @@ async fn a_database_that_refuses_writes_is_not_ready_and_recovers() {
     );
     let ready = reqwest::get(a.url("/readyz")).await.unwrap();
     assert_eq!(ready.status(), 503);
-    let metrics = reqwest::get(a.url("/metrics"))
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = a.metrics().await;
     assert!(
         metrics.contains("gridlock_storage_write_failing 1"),
         "{metrics}"

@@ -3,10 +3,9 @@
 // and that the run button works, and saves a screenshot.
 // Usage: node tests/browser/dashboard.mjs [screenshot.png]
 import { spawn } from "node:child_process";
-import { mkdtempSync } from "node:fs";
 import { tmpdir } from "node:os";
 import { join } from "node:path";
-import { chromium } from "playwright-core";
+import { launch, waitCount as waitFor } from "./chromium.mjs";
 
 const shot = process.argv[2] || join(tmpdir(), "gridlock-dashboard.png");
 const demo = spawn("target/release/gridlock", ["demo", "--speed", "60", "--linger"], { stdio: ["ignore", "pipe", "inherit"] });
@@ -24,13 +23,7 @@ const url = await new Promise((resolve) => {
 });
 console.log("dashboard at", url);
 
-const browser = await chromium.launchPersistentContext(mkdtempSync(join(tmpdir(), "chromium-")), {
-  executablePath: "/usr/bin/chromium",
-  headless: true,
-  viewport: { width: 1500, height: 900 },
-  args: ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-    "--disable-component-update", "--disable-sync"],
-});
+const browser = await launch(1500);
 const page = await browser.newPage();
 const errors = [];
 page.on("pageerror", (e) => errors.push(e.message));
@@ -39,11 +32,7 @@ page.on("console", (m) => { if (m.type() === "error") errors.push("console: " + 
 page.on("response", (r) => { if (r.status() >= 400) errors.push(`HTTP ${r.status()} ${r.url()}`); });
 await page.goto(url);
 
-const waitCount = async (selector, atLeast, what) => {
-  try {
-    await page.waitForFunction(([s, n]) => document.querySelectorAll(s).length >= n, [selector, atLeast], { timeout: 60_000 });
-  } catch { fail(`${what}: fewer than ${atLeast} of ${selector}`); }
-};
+const waitCount = waitFor(page, fail);
 await waitCount("#map .radar", 5, "radar sites");
 await waitCount("#map .track", 3, "live tracks");
 await waitCount("#biases tbody td.accepted", 5, "accepted estimates");

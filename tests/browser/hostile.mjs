@@ -8,7 +8,7 @@ import { mkdtempSync, readFileSync, writeFileSync } from "node:fs";
 import { tmpdir } from "node:os";
 import { join } from "node:path";
 import { createInterface } from "node:readline";
-import { chromium } from "playwright-core";
+import { launch, waitCount as waitFor } from "./chromium.mjs";
 
 const HOSTILE = `<img src=x onerror="window.__pwned=1">B`;
 const dir = mkdtempSync(join(tmpdir(), "gridlock-hostile-"));
@@ -36,24 +36,14 @@ if (fed.status !== 0) fail("simulate --to failed");
 const run = await fetch(`http://${http}/api/v1/registration/run`, { method: "POST" });
 if (run.status !== 200) fail(`run answered ${run.status}`);
 
-const browser = await chromium.launchPersistentContext(mkdtempSync(join(tmpdir(), "chromium-")), {
-  executablePath: "/usr/bin/chromium",
-  headless: true,
-  viewport: { width: 1500, height: 900 },
-  args: ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-    "--disable-component-update", "--disable-sync"],
-});
+const browser = await launch(1500);
 const page = await browser.newPage();
 const errors = [];
 page.on("pageerror", (e) => errors.push(e.message));
 // The markup's <img src=x> would be fetched (a 404) were it ever inserted.
 page.on("request", (r) => { if (new URL(r.url()).pathname === "/x") errors.push("the hostile markup was loaded: " + r.url()); });
 await page.goto(`http://${http}/`);
-const waitCount = async (selector, atLeast, what) => {
-  try {
-    await page.waitForFunction(([s, n]) => document.querySelectorAll(s).length >= n, [selector, atLeast], { timeout: 60_000 });
-  } catch { fail(`${what}: fewer than ${atLeast} of ${selector}`); }
-};
+const waitCount = waitFor(page, fail);
 await waitCount("#map .radar", 5, "radar sites");
 await waitCount("#biases tbody tr", 5, "estimate rows");
 await waitCount("#zoomlegend .dist", 2, "distances of the selected target");

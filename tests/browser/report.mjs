@@ -2,23 +2,17 @@
 // wrote, fails on any page or console error, checks that its figures are there, and
 // saves a screenshot.
 // Usage: node tests/browser/report.mjs REPORT.html [screenshot.png]
-import { mkdtempSync } from "node:fs";
 import { tmpdir } from "node:os";
 import { join, resolve } from "node:path";
 import { pathToFileURL } from "node:url";
-import { chromium } from "playwright-core";
+import { launch } from "./chromium.mjs";
 
 const file = process.argv[2];
 const shot = process.argv[3] || join(tmpdir(), "gridlock-report.png");
 const fail = (msg) => { console.error("FAIL: " + msg); process.exit(1); };
 if (!file) fail("usage: report.mjs REPORT.html [screenshot.png]");
 
-const browser = await chromium.launchPersistentContext(mkdtempSync(join(tmpdir(), "chromium-")), {
-  executablePath: "/usr/bin/chromium",
-  headless: true,
-  viewport: { width: 1280, height: 900 },
-  args: ["--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-background-networking"],
-});
+const browser = await launch(1280);
 const page = await browser.newPage();
 const errors = [];
 page.on("pageerror", (e) => errors.push(e.message));
