@@ -1,7 +1,9 @@
 //! Redundant instances on a real PostgreSQL: one leader holding the lease, followers
-//! serving the leader's runs, failover when the leader is killed, its sessions terminated
-//! and survived, a database outage ridden out, a rolling restart under load (a frozen or
-//! cut-off leader and a database that refuses writes: tests/failover.rs).
+//! serving the leader's runs, failover when the leader is killed, frozen (SIGSTOP) or cut
+//! off behind a black hole (the lease is judged by the database's clock: a follower leads
+//! within 2 x its time to live, and a leader that resumes stores nothing under its old
+//! epoch), its sessions terminated and survived, a database outage ridden out, a rolling
+//! restart under load (a database that refuses writes: tests/durability_postgres.rs).
 //!
 //! Each test creates a database of its own on the server named by
 //! `GRIDLOCK_TEST_POSTGRES` (e.g. `postgres://postgres@127.0.0.1:5432/test`) and drops it
@@ -11,7 +13,7 @@
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use gridlock::simulate::Scenario;
 use serde_json::Value;
@@ -504,4 +506,129 @@ async fn both_backends_store_and_read_the_same() {
     }
     assert_eq!(read[0], read[1]);
     assert!(read[0].0.contains("Accepted"));
+}
+
+/// The default lease's time to live.
+const TTL: Duration = Duration::from_millis(2500);
+
+/// Runs stored under `epoch`.
+async fn runs_of_epoch(db: &TestDb, epoch: i64) -> Vec<i64> {
+    sqlx::query_scalar("SELECT id FROM runs WHERE epoch = $1 ORDER BY id")
+        .bind(epoch)
+        .fetch_all(&db.pool)
+        .await
+        .unwrap()
+}
+
+/// Two instances, `a` leading with a stored run, both fed.
+async fn pair(db: &TestDb, a_url: &str) -> (Service, Service, i64) {
+    let feed = Feed::new();
+    let a = instance("a", a_url, 100_000.0);
+    until_role(&a, "leader").await;
+    let b = instance("b", &db.url, 100_000.0);
+    until_role(&b, "follower").await;
+    feed.send(&a).await;
+    feed.send(&b).await;
+    let first = run_now(&a).await.unwrap();
+    (a, b, first)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_frozen_leader_is_replaced_and_stores_nothing_when_it_resumes() {
+    let Some(db) = TestDb::create("freeze").await else {
+        return;
+    };
+    let (a, b, first) = pair(&db, &db.url).await;
+
+    // Frozen with its sessions open: the lease expires by the database's clock.
+    let frozen = Instant::now();
+    a.freeze();
+    // A run asked of the frozen leader: the kernel takes the request, the process
+    // answers it only after it resumes.
+    let asked = {
+        let url = a.url("/api/v1/registration/run");
+        tokio::spawn(async move {
+            let r = reqwest::Client::new().post(url).send().await.ok()?;
+            let status = r.status().as_u16();
+            Some((status, r.json::<Value>().await.unwrap_or(Value::Null)))
+        })
+    };
+    let took_over = within("b leads while a is frozen", 2 * TTL, async || {
+        get(&b, "/api/v1/cluster")
+            .await
+            .is_some_and(|c| c["role"] == "leader")
+    })
+    .await;
+    eprintln!("SIGSTOP: b leads {took_over:?} after the freeze");
+    let second = run_now(&b).await.unwrap();
+    // Frozen past the lease for a while longer, then resumed.
+    tokio::time::sleep(
+        TTL.saturating_sub(frozen.elapsed())
+            .max(Duration::from_secs(1)),
+    )
+    .await;
+    a.thaw();
+    let resumed = Instant::now();
+    until_role(&a, "follower").await;
+    eprintln!(
+        "SIGCONT: a says follower {:?} after resuming",
+        resumed.elapsed()
+    );
+    // The run asked while frozen is refused (its epoch is fenced), never stored.
+    let (status, body) = asked.await.unwrap().expect("a answers after resuming");
+    assert_ne!(status, 200, "a stored a run after resuming: {body}");
+    assert_eq!(
+        runs_of_epoch(&db, 1).await,
+        vec![first],
+        "a's epoch stored nothing more"
+    );
+    assert_eq!(runs_of_epoch(&db, 2).await, vec![second]);
+    check_stored(&db).await;
+    // a now serves b's run.
+    within("a serves b's run", Duration::from_secs(10), async || {
+        serves_since(&a, second).await && cluster(&a).await["leader"] == "b"
+    })
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_leader_behind_a_black_hole_is_replaced() {
+    let Some(db) = TestDb::create("blackhole").await else {
+        return;
+    };
+    let host = db.url.split('@').nth(1).unwrap().split('/').next().unwrap();
+    let proxy = Proxy::start(host.to_string()).await;
+    let (a, b, first) = pair(&db, &db.url_via(proxy.port)).await;
+
+    // Every packet between a and the database dropped, no connection closed.
+    let cut = Instant::now();
+    proxy.set(Link::BlackHole);
+    let took_over = within("b leads while a is cut off", 2 * TTL, async || {
+        get(&b, "/api/v1/cluster")
+            .await
+            .is_some_and(|c| c["role"] == "leader")
+    })
+    .await;
+    // a stops leading by its own clock, without an answer from the database.
+    within("a follows while cut off", 2 * TTL, async || {
+        get(&a, "/api/v1/cluster")
+            .await
+            .is_some_and(|c| c["role"] == "follower")
+    })
+    .await;
+    eprintln!(
+        "black hole: b leads {took_over:?}, a follows {:?} after the cut",
+        cut.elapsed()
+    );
+    let second = run_now(&b).await.unwrap();
+
+    // The network heals: a stays a follower and serves b's runs.
+    proxy.set(Link::Open);
+    within("a serves b's run", Duration::from_secs(20), async || {
+        serves_since(&a, second).await && cluster(&a).await["leader"] == "b"
+    })
+    .await;
+    assert_eq!(cluster(&a).await["role"], "follower");
+    assert_eq!(runs_of_epoch(&db, 1).await, vec![first]);
+    check_stored(&db).await;
 }

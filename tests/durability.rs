@@ -1,6 +1,7 @@
-//! Durability on a full disk (SQLite): the real binary on a small tmpfs that is then
-//! filled. A run answered with a run id is in the file (a restart serves it); a run that
-//! could not be stored is answered 503 with the reason, readiness is 503 while writes
+//! Durability on a full disk (SQLite; PostgreSQL refusing writes is
+//! tests/durability_postgres.rs): the real binary on a small tmpfs that is then filled.
+//! A run answered with a run id is in the file (a restart serves it); a run that could
+//! not be stored is answered 503 with the reason, readiness is 503 while writes
 //! fail, the corrections of the last stored run stay in force, and once space is freed
 //! the store recovers by itself, without a restart. Skipped, saying so, where a tmpfs
 //! cannot be mounted (not root, or no mount namespace rights).

@@ -1,4 +1,4 @@
-//! Helpers for the tests on a real PostgreSQL (tests/cluster.rs, tests/failover.rs): a
+//! Helpers for the tests on a real PostgreSQL (tests/cluster.rs, tests/durability_postgres.rs): a
 //! database of a test's own, instances of the real binary on it, the five-radar feed,
 //! polls with bounds, the consistency of what is stored, a proxy that can fail.
 
