@@ -24,10 +24,13 @@ pub async fn metrics(
     State(pipeline): State<Reader>,
     State(runs): State<Runs>,
     State(tcp): State<ConnectionLimit>,
+    State(store): State<crate::storage::Reader>,
 ) -> Result<impl IntoResponse, AppError> {
     let t = sink.telemetry();
     let config = sink.config();
     let figures = pipeline.figures().await?;
+    t.storage_write_failing
+        .set(i64::from(store.write_failure().is_some()));
     t.ingest_queue_depth.set(sink.queue_depth() as i64);
     t.tcp_connections.set(tcp.open() as i64);
     t.buffer_plots.set(figures.buffer_plots as i64);

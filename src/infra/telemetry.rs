@@ -84,7 +84,8 @@ pub struct Telemetry {
     pub cluster_last_run: Gauge,
     /// Writes (runs, epochs, probes) that did not reach the database.
     pub storage_write_failures: Counter,
-    /// 1 while the last write failed (nothing is stored; readiness is 503).
+    /// 1 while the last write failed (nothing is stored; readiness is 503); set by
+    /// `/metrics` from the store's own record.
     pub storage_write_failing: Gauge,
     pub bias: Family<ParameterLabels, FloatGauge>,
     pub bias_sigma: Family<ParameterLabels, FloatGauge>,

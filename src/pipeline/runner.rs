@@ -265,7 +265,6 @@ impl Runner {
                     match self.store.probe_write().await {
                         Ok(()) => {
                             tracing::info!("the database takes writes again: running a registration");
-                            self.telemetry.storage_write_failing.set(0);
                             self.store_logged = None;
                             (Trigger::Periodic, None, None)
                         }
@@ -372,7 +371,6 @@ impl Runner {
     /// [`STORE_RETRY_LOG`].
     fn not_stored(&mut self, e: &StorageError) {
         self.telemetry.storage_write_failures.inc();
-        self.telemetry.storage_write_failing.set(1);
         let now = tokio::time::Instant::now();
         if self
             .store_logged
@@ -553,7 +551,6 @@ impl Runner {
                 return Err(PipelineError::NotStored(e.to_string()));
             }
         };
-        self.telemetry.storage_write_failing.set(0);
         self.detector = detector;
         for (radar, sigmas) in compared {
             for (p, z) in sigmas {
