@@ -526,8 +526,9 @@ impl Store {
         let options = options
             .create_if_missing(true)
             .journal_mode(SqliteJournalMode::Wal)
-            // WAL + NORMAL: a power cut may lose the last commit, never corrupt.
-            .synchronous(SqliteSynchronous::Normal)
+            // WAL + FULL: a commit is on disk before a run is answered with its id, so a
+            // power cut loses no acknowledged run (one fsync a run: runs are seconds apart).
+            .synchronous(SqliteSynchronous::Full)
             .foreign_keys(true);
         let pool = SqlitePoolOptions::new()
             .max_connections(4)
