@@ -127,7 +127,8 @@ impl Timed for ReferenceSample {
 }
 
 impl<S: Timed + Copy> Series<S> {
-    fn build(mut tagged: Vec<(u32, S)>, oldest_s: f64) -> Series<S> {
+    /// Samples tagged with their target, those before `oldest_s` left out.
+    pub(crate) fn build(mut tagged: Vec<(u32, S)>, oldest_s: f64) -> Series<S> {
         tagged.retain(|(_, s)| s.time_s() >= oldest_s);
         tagged.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.time_s().total_cmp(&b.1.time_s())));
         let mut groups = Vec::new();

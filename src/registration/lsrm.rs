@@ -27,6 +27,9 @@ use crate::registration::noise::{Component, LinkSums, Piece, VarianceSums};
 use crate::registration::rows::{Columns, PairRows, Product, Upper};
 use crate::registration::sparse::{Factor, Layout, LinkBlocks, Matrix12, Vector12};
 
+mod reference_fit;
+pub use reference_fit::TargetFit;
+
 type Matrix2x12 = SMatrix<f64, 2, 12>;
 /// The sandwich covariance's meat by pair of free radars (a ≤ b), in their six slots.
 type Meat = BTreeMap<(usize, usize), Matrix6<f64>>;

@@ -16,6 +16,7 @@
 //! without any, the master is `uncalibrated` and every other estimate is relative to it.
 
 pub mod changes;
+pub mod integrity;
 pub mod lsrm;
 pub mod noise;
 mod rows;
@@ -183,6 +184,8 @@ pub struct NetworkSolution {
     pub estimates: Vec<RadarEstimate>,
     /// What the configuration itself makes doubtful (the flat frame over long baselines).
     pub warnings: Vec<String>,
+    /// What testing the GPS/ADS-B references against the radars found and excluded.
+    pub integrity: integrity::ReferenceIntegrity,
 }
 
 /// The master's last accepted calibration against reference data, held in force while
@@ -352,6 +355,7 @@ pub fn register(
         mode,
         estimates,
         warnings,
+        integrity: integrity::ReferenceIntegrity::default(),
     }
 }
 
@@ -409,10 +413,26 @@ pub fn initial_priors(config: &Config) -> Vec<Prior> {
         .collect()
 }
 
+/// Registration of the network: every reference aircraft tested against the radars at
+/// the run's estimates, and the run solved again without what fails
+/// ([`integrity`]); each solve associates the plots without an address (see
+/// [`associated`]).
+pub fn register_network(
+    config: &Config,
+    base: &Observations,
+    mode: Mode,
+    held: Option<&HeldCalibration>,
+    priors: &[Prior],
+) -> NetworkSolution {
+    integrity::screened(config, base, |obs| {
+        associated(config, obs, mode, held, priors)
+    })
+}
+
 /// Registration of observations that may hold plots without an address: they are
 /// associated with the corrections `priors` (one per radar), registered, and associated
 /// again with the new corrections, until the association no longer changes.
-pub fn register_network(
+fn associated(
     config: &Config,
     base: &Observations,
     mode: Mode,

@@ -283,6 +283,34 @@ pub struct ReferenceSpec {
     pub period_s: f64,
     #[serde(default = "default_ref_sigma")]
     pub sigma_m: f64,
+    /// A fault: every reference stamped this much late (its time of reception).
+    #[serde(default)]
+    pub latency_s: f64,
+    /// A fault: this share of the reference aircraft (every n-th, n = 1 / share) report
+    /// positions `faulty_offset_m` off, each in its own direction, with the nominal sigma.
+    #[serde(default)]
+    pub faulty_share: f64,
+    #[serde(default)]
+    pub faulty_offset_m: f64,
+}
+
+impl ReferenceSpec {
+    /// The offset (east, north) of the `k`-th reference aircraft's positions: zero but
+    /// for the faulty ones, whose directions are spread by the golden angle.
+    fn fault_of(&self, k: usize) -> (f64, f64) {
+        if self.faulty_share <= 0.0 {
+            return (0.0, 0.0);
+        }
+        let every = (1.0 / self.faulty_share).round().max(1.0) as usize;
+        if k % every != every / 2 {
+            return (0.0, 0.0);
+        }
+        let angle = k as f64 * 2.399_963_229_728_653;
+        (
+            self.faulty_offset_m * angle.cos(),
+            self.faulty_offset_m * angle.sin(),
+        )
+    }
 }
 
 fn default_ref_sigma() -> f64 {
@@ -786,16 +814,18 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
             Some(n) => equipped.iter().position(|&e| e == i).is_some_and(|k| k < n),
             None => spec.targets.is_empty() || spec.targets.iter().any(|t| t == id),
         };
-        for (_, target) in targets
+        for (k, (_, target)) in targets
             .iter()
             .enumerate()
             .filter(|(i, t)| mode_s[*i] && chosen(*i, &t.id))
+            .enumerate()
         {
+            let (fault_e, fault_n) = spec.fault_of(k);
             let mut t = target.span.0;
             while t <= target.span.1 {
                 if let Some((p, h)) = target.at(s, t) {
-                    let de = noise * spec.sigma_m * unit.sample(&mut rng);
-                    let dn = noise * spec.sigma_m * unit.sample(&mut rng);
+                    let de = noise * spec.sigma_m * unit.sample(&mut rng) + fault_e;
+                    let dn = noise * spec.sigma_m * unit.sample(&mut rng) + fault_n;
                     let position = match s.config.frame {
                         Frame::Flat => p + Vector3::new(de, dn, 0.0),
                         Frame::Wgs84 => {
@@ -812,7 +842,7 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
                         .filter(|a| a.adsb_baro)
                         .map(|a| h - a.truth.pressure_altitude_m(h));
                     references.push(ReferencePoint {
-                        time_s: t,
+                        time_s: t + spec.latency_s,
                         target: target.id.as_str().into(),
                         position,
                         sigma_m: spec.sigma_m,

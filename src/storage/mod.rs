@@ -1376,6 +1376,7 @@ mod tests {
                 mode: Mode::Sequential,
                 estimates: vec![est],
                 warnings: Vec::new(),
+                integrity: Default::default(),
             };
             let now = SystemTime::now();
             let StoredRun {
@@ -1440,6 +1441,7 @@ mod tests {
             mode: Mode::Sequential,
             estimates: Vec::new(),
             warnings: Vec::new(),
+            integrity: Default::default(),
         };
         let mut none = |_: i64| Vec::new();
         macro_rules! input {

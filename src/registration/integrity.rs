@@ -1,0 +1,394 @@
+//! Integrity of the GPS/ADS-B references: every reference aircraft is tested against
+//! the radars that see it, at the run's estimates, before its references are believed.
+//!
+//! Two faults are looked for, as a GNSS receiver's fault detection looks for a bad
+//! satellite:
+//! - the reference feed stamped late (its time of reception, not of applicability): every
+//!   aircraft's residuals then lie along its track, in proportion to its speed. Aircraft
+//!   flying different headings make the shift observable; a site or azimuth error cannot
+//!   mimic it. A significant common shift is estimated and taken off the reference times,
+//!   and the run solved again (the shift is shown, never absorbed);
+//! - an aircraft whose positions are wrong (faulty avionics, GNSS interference): its mean
+//!   residual over the radars that see it is tested against its covariance (the pairs'
+//!   noise and the radars' bias uncertainty); one that fails is excluded from every link,
+//!   named with the reason, and the run solved again.
+//!
+//! A test that still fails after [`SCREEN_ROUNDS`] solves withdraws the references of the
+//! run altogether: the master is then held (or uncalibrated) as in a reference outage,
+//! never accepted on references that do not fit.
+
+use std::borrow::Cow;
+use std::collections::BTreeMap;
+
+use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
+use serde::Serialize;
+
+use super::lsrm::{Link, Problem, Source, TargetFit};
+use super::{NetworkSolution, RadarEstimate, Status};
+use crate::alignment::Observations;
+use crate::config::Config;
+use crate::domain::params::{BiasVector, Datum, Param};
+
+/// Solves of a run that screening may ask for beyond the first.
+pub const SCREEN_ROUNDS: usize = 6;
+/// An aircraft's mean residual is tested as χ² with 2 degrees of freedom: beyond this
+/// (a false alarm probability of 10⁻⁷ an aircraft) it is excluded.
+pub const OFFSET_LIMIT: f64 = 32.2;
+/// An aircraft's along-track shift is tested as χ² with 1 degree of freedom (10⁻⁷).
+pub const TIME_LIMIT: f64 = 28.4;
+/// The reference feed's common shift is taken off when it is this many sigmas from zero
+/// (a false alarm probability of 6·10⁻⁷ a run).
+pub const LATENCY_Z: f64 = 5.0;
+/// Aircraft excluded in one round are those whose statistic is at least this share of
+/// the worst's.
+pub const WORST_SHARE: f64 = 0.25;
+/// Pairs an aircraft needs with a radar to be tested on them.
+const MIN_PAIRS: usize = 10;
+
+/// Why an aircraft's references were excluded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Exclusion {
+    /// Its positions are offset from where the radars see it.
+    Offset,
+    /// Its positions lie along its track from where the radars see it: its time stamps
+    /// are not those of the positions.
+    Time,
+}
+
+impl Exclusion {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Exclusion::Offset => "offset",
+            Exclusion::Time => "time",
+        }
+    }
+}
+
+impl std::str::FromStr for Exclusion {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        [Exclusion::Offset, Exclusion::Time]
+            .into_iter()
+            .find(|e| e.as_str() == s)
+            .ok_or_else(|| format!("unknown exclusion reason {s:?}"))
+    }
+}
+
+/// One aircraft whose references a run excluded.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize, utoipa::ToSchema)]
+pub struct ExcludedReference {
+    /// The aircraft's identity (its Mode S address where the references carry one).
+    pub target: String,
+    pub reason: Exclusion,
+    /// The test's statistic (χ², 2 degrees of freedom for `offset`, 1 for `time`) and
+    /// the limit it exceeded.
+    pub statistic: f64,
+    pub threshold: f64,
+    /// Radars it was tested against, and its pairs with them.
+    pub radars: usize,
+    pub pairs: usize,
+}
+
+/// What a run's screening of its references found.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize, utoipa::ToSchema)]
+pub struct ReferenceIntegrity {
+    /// Aircraft whose references were tested (at least 10 pairs with a radar whose
+    /// estimate is accepted or held in the absolute datum), in the last solve.
+    pub tested_aircraft: usize,
+    /// The reference feed's time shift (positive: stamped late) from every tested
+    /// aircraft's along-track residuals, including what was taken off; `null` where
+    /// nothing could be tested.
+    pub latency_s: Option<f64>,
+    pub latency_sigma_s: Option<f64>,
+    /// The shift taken off the reference times before the published solve (0 when none
+    /// was significant).
+    pub latency_removed_s: f64,
+    /// Aircraft whose references were excluded from every link, in the order found.
+    pub excluded: Vec<ExcludedReference>,
+    /// Every reference of the run was withdrawn: more than half the tested aircraft
+    /// failed, or the tests still failed after [`SCREEN_ROUNDS`] further solves.
+    pub withdrawn: bool,
+}
+
+/// One aircraft's tests over the radars that see it.
+struct AircraftTest {
+    target: u32,
+    radars: usize,
+    pairs: usize,
+    /// χ² of the mean residual (2 dof).
+    offset_chi2: f64,
+    /// Along-track shift, its information (1 / variance), and its χ² (1 dof); `None`
+    /// without a radar whose time is not estimated.
+    shift: Option<(f64, f64)>,
+}
+
+impl AircraftTest {
+    fn time_chi2(&self) -> f64 {
+        self.shift.map_or(0.0, |(s, w)| s * s * w)
+    }
+}
+
+/// What one screening of a solution asks for.
+enum Finding {
+    /// The feed is late by this much: shift and solve again.
+    Late(f64),
+    /// These aircraft (by id) fail: exclude and solve again.
+    Faulty(Vec<(u32, ExcludedReference)>),
+    Clean,
+}
+
+/// Registers with every reference aircraft tested at the run's estimates: the feed's
+/// latency taken off and faulty aircraft excluded, each followed by a new solve.
+pub(super) fn screened(
+    config: &Config,
+    base: &Observations,
+    solve: impl Fn(&Observations) -> NetworkSolution,
+) -> NetworkSolution {
+    let mut obs = Cow::Borrowed(base);
+    let mut integrity = ReferenceIntegrity::default();
+    let mut first_tested = None;
+    for round in 0..=SCREEN_ROUNDS {
+        let mut solution = solve(&obs);
+        let (tests, latency) = test(config, &obs, &solution.estimates);
+        let first_tested = *first_tested.get_or_insert(tests.len());
+        integrity.tested_aircraft = tests.len();
+        integrity.latency_s = latency.map(|(l, _)| l + integrity.latency_removed_s);
+        integrity.latency_sigma_s = latency.map(|(_, s)| s);
+        let finding = judge(&obs, &tests, latency);
+        if matches!(finding, Finding::Clean) {
+            solution.integrity = integrity;
+            return solution;
+        }
+        if round == SCREEN_ROUNDS {
+            break;
+        }
+        match finding {
+            Finding::Late(shift_s) => {
+                integrity.latency_removed_s += shift_s;
+                shift_references(obs.to_mut(), shift_s);
+            }
+            Finding::Faulty(list) => {
+                let targets: Vec<u32> = list.iter().map(|(t, _)| *t).collect();
+                drop_references(obs.to_mut(), &targets);
+                integrity.excluded.extend(list.into_iter().map(|(_, e)| e));
+                // Most aircraft failing is the feed failing: what is left of it is not
+                // trusted either.
+                if 2 * integrity.excluded.len() > first_tested {
+                    break;
+                }
+            }
+            Finding::Clean => unreachable!("returned above"),
+        }
+    }
+    // Still failing: no reference of this run is believed.
+    let obs = obs.to_mut();
+    let all: Vec<u32> = obs.reference.by_target.iter().map(|(t, _)| t).collect();
+    drop_references(obs, &all);
+    let mut solution = solve(obs);
+    integrity.withdrawn = true;
+    integrity.tested_aircraft = 0;
+    solution.integrity = integrity;
+    solution
+}
+
+/// The one fault that explains most: the feed's shift when it is significant and
+/// explains more than any one aircraft's misfit, otherwise the aircraft that fail worst
+/// (within [`WORST_SHARE`] of the worst statistic): those a faulty aircraft merely drags
+/// off with it are tested again after the solve without it.
+fn judge(obs: &Observations, tests: &[AircraftTest], latency: Option<(f64, f64)>) -> Finding {
+    let worst = tests
+        .iter()
+        .map(|t| t.offset_chi2.max(t.time_chi2()))
+        .fold(0.0, f64::max);
+    if let Some((shift_s, sigma_s)) = latency
+        && shift_s.abs() > LATENCY_Z * sigma_s
+        && (shift_s / sigma_s).powi(2) >= worst
+    {
+        return Finding::Late(shift_s);
+    }
+    let faulty: Vec<(u32, ExcludedReference)> = tests
+        .iter()
+        .filter(|t| t.offset_chi2.max(t.time_chi2()) >= WORST_SHARE * worst)
+        .filter_map(|t| {
+            let (time, offset) = (t.time_chi2(), t.offset_chi2);
+            // Along its track when the shift explains most of the misfit.
+            let (reason, statistic, threshold) = if time > TIME_LIMIT && time >= 0.8 * offset {
+                (Exclusion::Time, time, TIME_LIMIT)
+            } else if offset > OFFSET_LIMIT {
+                (Exclusion::Offset, offset, OFFSET_LIMIT)
+            } else {
+                return None;
+            };
+            let excluded = ExcludedReference {
+                target: name_of(obs, t.target),
+                reason,
+                statistic,
+                threshold,
+                radars: t.radars,
+                pairs: t.pairs,
+            };
+            Some((t.target, excluded))
+        })
+        .collect();
+    if faulty.is_empty() {
+        Finding::Clean
+    } else {
+        Finding::Faulty(faulty)
+    }
+}
+
+fn name_of(obs: &Observations, target: u32) -> String {
+    obs.names
+        .get(target as usize)
+        .filter(|n| !n.is_empty())
+        .map_or_else(|| format!("#{target}"), |n| n.to_string())
+}
+
+/// Radars whose estimate the references are tested against: known biases in the
+/// absolute datum.
+fn testable(e: &RadarEstimate) -> bool {
+    matches!(e.status, Status::Accepted | Status::Held) && e.datum == Some(Datum::Absolute)
+}
+
+/// Every aircraft's tests, ascending by target, and the feed's common shift with its
+/// sigma.
+fn test(
+    config: &Config,
+    obs: &Observations,
+    estimates: &[RadarEstimate],
+) -> (Vec<AircraftTest>, Option<(f64, f64)>) {
+    let links: Vec<Link> = (0..config.radars.len())
+        .filter(|&r| testable(&estimates[r]) && !obs.radars[r].is_empty())
+        .map(|subject| Link {
+            subject,
+            reference: Source::Reference,
+        })
+        .collect();
+    if links.is_empty() || obs.reference.is_empty() {
+        return (Vec::new(), None);
+    }
+    let params: Vec<BiasVector> = estimates.iter().map(|e| e.bias).collect();
+    let problem = Problem::new(config, obs, links, &[], config.registration.weighting);
+    let fits = problem.reference_fits(&params);
+    let mut by_target: BTreeMap<u32, Vec<TargetFit>> = BTreeMap::new();
+    for fit in fits.iter().filter(|f| f.pairs >= MIN_PAIRS) {
+        by_target.entry(fit.target).or_default().push(*fit);
+    }
+    let tests: Vec<AircraftTest> = by_target
+        .into_iter()
+        .filter_map(|(target, fits)| aircraft_test(config, estimates, target, &fits))
+        .collect();
+    let latency = common_shift(config, &fits);
+    (tests, latency)
+}
+
+/// One aircraft's mean residual and along-track shift over its radars, each radar's
+/// with the covariance its noise and its bias uncertainty give.
+fn aircraft_test(
+    config: &Config,
+    estimates: &[RadarEstimate],
+    target: u32,
+    fits: &[TargetFit],
+) -> Option<AircraftTest> {
+    let mut info = Matrix2::zeros();
+    let mut weighted = Vector2::zeros();
+    let mut shift_info = 0.0;
+    let mut shift_weighted = 0.0;
+    let mut with_time = false;
+    for fit in fits {
+        let cov_b = &estimates[fit.subject].bias_covariance;
+        let a_inv = fit.information.try_inverse()?;
+        let mean = a_inv * fit.weighted_residual;
+        let g = a_inv * fit.bias_sensitivity;
+        let cov = a_inv + g * cov_b * g.transpose();
+        let c_inv = cov.try_inverse()?;
+        info += c_inv;
+        weighted += c_inv * mean;
+        // A radar whose clock offset is estimated has absorbed any shift: not a witness.
+        if fit.time_information > 0.0 && !config.radars[fit.subject].estimate.estimates_time() {
+            let at = fit.time_information;
+            let shift = fit.time_weighted_residual / at;
+            let gt = fit.time_bias_sensitivity / at;
+            let var = 1.0 / at + (gt * cov_b * gt.transpose())[(0, 0)];
+            if var > 0.0 && var.is_finite() {
+                shift_info += 1.0 / var;
+                shift_weighted += shift / var;
+                with_time = true;
+            }
+        }
+    }
+    let offset_chi2 = weighted.dot(&(info.try_inverse()? * weighted));
+    Some(AircraftTest {
+        target,
+        radars: fits.len(),
+        pairs: fits.iter().map(|f| f.pairs).sum(),
+        offset_chi2,
+        shift: with_time.then(|| (shift_weighted / shift_info, shift_info)),
+    })
+}
+
+/// The feed's time shift that no bias of the radars can explain: each witness radar's
+/// along-track information with its own estimated biases profiled out (a Schur
+/// complement of its normal equations), summed over the radars, with its sigma. A radar
+/// whose clock offset is estimated is no witness (it has absorbed any shift). `None`
+/// without a witness.
+fn common_shift(config: &Config, fits: &[TargetFit]) -> Option<(f64, f64)> {
+    let (mut info, mut weighted) = (0.0_f64, 0.0_f64);
+    for r in 0..config.radars.len() {
+        let rc = &config.radars[r];
+        let mine: Vec<&TargetFit> = fits.iter().filter(|f| f.subject == r).collect();
+        if mine.is_empty() || rc.estimate.estimates_time() {
+            continue;
+        }
+        let slots: Vec<usize> = rc.estimate.params().map(Param::slot).collect();
+        let k = slots.len();
+        let mut h = DMatrix::<f64>::zeros(k, k);
+        let (mut c, mut g) = (DVector::<f64>::zeros(k), DVector::<f64>::zeros(k));
+        let (mut at, mut bt) = (0.0_f64, 0.0_f64);
+        for f in &mine {
+            for (i, &si) in slots.iter().enumerate() {
+                c[i] += f.normal_residual[si];
+                g[i] += f.time_bias_sensitivity[si];
+                for (j, &sj) in slots.iter().enumerate() {
+                    h[(i, j)] += f.normal[(si, sj)];
+                }
+            }
+            at += f.time_information;
+            bt += f.time_weighted_residual;
+        }
+        let Some(chol) = h.cholesky() else { continue };
+        let hg = chol.solve(&g);
+        let a = at - g.dot(&hg);
+        if a > 0.0 && a.is_finite() {
+            info += a;
+            weighted += bt - hg.dot(&c);
+        }
+    }
+    (info > 0.0).then(|| (weighted / info, info.sqrt().recip()))
+}
+
+/// Takes `shift_s` off every reference time (a late feed's positions belong earlier).
+fn shift_references(obs: &mut Observations, shift_s: f64) {
+    for (sample, time) in obs
+        .reference
+        .samples
+        .iter_mut()
+        .zip(&mut obs.reference.times)
+    {
+        sample.time_s -= shift_s;
+        *time -= shift_s;
+    }
+}
+
+/// Removes the references of `targets` (ascending or not) from the observations.
+fn drop_references(obs: &mut Observations, targets: &[u32]) {
+    let keep: Vec<(u32, crate::alignment::ReferenceSample)> = obs
+        .reference
+        .by_target
+        .iter()
+        .filter(|(t, _)| !targets.contains(t))
+        .flat_map(|(t, range)| obs.reference.samples[range].iter().map(move |s| (t, *s)))
+        .collect();
+    obs.reference = crate::alignment::Series::build(keep, f64::NEG_INFINITY);
+}
