@@ -157,3 +157,106 @@ fn references_most_of_which_fail_are_withdrawn_and_the_master_is_not_accepted_on
             .all(|e| e.datum != Some(Datum::Absolute))
     );
 }
+
+mod common;
+
+/// A service fed `s`'s plots and references over HTTP, one run made: its answer.
+async fn served(
+    s: &Scenario,
+    out: &SimOutput,
+) -> (
+    tempfile::TempDir,
+    gridlock::runtime::Running,
+    serde_json::Value,
+) {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = common::config(&dir.path().join("gridlock.db"), &s.config);
+    let r = common::spawn(cfg.clone()).await;
+    let client = reqwest::Client::new();
+    for (path, body) in [
+        (
+            "/api/v1/plots",
+            out.plots
+                .iter()
+                .map(|p| p.to_json(&cfg) + "\n")
+                .collect::<String>(),
+        ),
+        (
+            "/api/v1/reference",
+            out.references
+                .iter()
+                .map(|x| x.to_json(cfg.frame) + "\n")
+                .collect(),
+        ),
+    ] {
+        let resp = client
+            .post(common::url(&r, path))
+            .header("content-type", "application/x-ndjson")
+            .body(body)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(resp.status().as_u16(), 202, "{path}");
+    }
+    common::wait_for_plots(&r, out.plots.len() as u64).await;
+    let run = common::run_now(&r).await;
+    (dir, r, run)
+}
+
+/// Faulty aircraft and a late feed sent to the running service: the run names what it
+/// excluded and the latency it took off, in `/api/v1/runs`, the run's answer and
+/// `/metrics`, and every estimate is right.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_service_names_faulty_aircraft_and_takes_a_late_feeds_latency_off() {
+    let s = five_radar(Anchors::Every, 0.0, 0.25, 800.0);
+    let out = s.run_seeded(11);
+    let (_dir, r, run) = served(&s, &out).await;
+    assert_eq!(run["run"]["accepted"], 5, "{run}");
+    let runs = common::get_json(&r, "/api/v1/runs?limit=1").await;
+    let screen = &runs["runs"][0]["references"];
+    let mut named: Vec<&str> = screen["excluded"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| {
+            assert_eq!(e["reason"], "offset", "{e}");
+            e["target"].as_str().unwrap()
+        })
+        .collect();
+    named.sort();
+    assert_eq!(named, ["g3", "t3", "t7"], "{screen}");
+    assert_eq!(screen["tested_aircraft"], 9);
+    assert_eq!(
+        run["run"]["references"], *screen,
+        "the run's answer says the same"
+    );
+    let metrics = common::metrics(&r).await;
+    assert!(
+        metrics.contains("gridlock_registration_last_references_excluded{reason=\"offset\"} 3"),
+        "{metrics}"
+    );
+    common::check_biases(&common::get_json(&r, "/api/v1/biases").await, &out);
+    r.stop().await;
+
+    let s = five_radar(Anchors::Every, 2.0, 0.0, 0.0);
+    let out = s.run_seeded(11);
+    let (_dir, r, run) = served(&s, &out).await;
+    assert_eq!(run["run"]["accepted"], 5, "{run}");
+    let screen = &run["run"]["references"];
+    let removed = screen["latency_removed_s"].as_f64().unwrap();
+    assert!((removed - 2.0).abs() < 0.05, "{screen}");
+    assert!(
+        screen["excluded"].as_array().unwrap().is_empty(),
+        "{screen}"
+    );
+    let metrics = common::metrics(&r).await;
+    let latency: f64 = metrics
+        .lines()
+        .find_map(|l| l.strip_prefix("gridlock_registration_last_reference_latency_seconds "))
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!((latency - 2.0).abs() < 0.05, "{latency}");
+    common::check_biases(&common::get_json(&r, "/api/v1/biases").await, &out);
+    r.stop().await;
+}

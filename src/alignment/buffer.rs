@@ -270,6 +270,9 @@ pub struct Snapshot {
     /// Only plots from this time on (a recent view).
     from_s: f64,
     target_bound: u32,
+    /// Target names by id (what a run names an excluded aircraft by); empty in a recent
+    /// view, which names nothing.
+    names: Vec<Box<str>>,
     newest_s: f64,
     window_s: f64,
 }
@@ -292,7 +295,9 @@ impl Snapshot {
         for r in self.references.iter() {
             b.stored_reference(r);
         }
-        b.finish(self.window_s)
+        let mut obs = b.finish(self.window_s);
+        obs.names.clone_from(&self.names);
+        obs
     }
 
     pub fn newest_time(&self) -> Option<f64> {
@@ -431,6 +436,7 @@ impl Buffer {
             },
             from_s,
             target_bound: self.targets.bound(),
+            names: Vec::new(),
             newest_s: self.newest_s,
             window_s: span_s,
         }
@@ -442,6 +448,7 @@ impl Buffer {
             references: self.references.shared(),
             from_s: f64::NEG_INFINITY,
             target_bound: self.targets.bound(),
+            names: self.targets.names.clone(),
             newest_s: self.newest_s,
             window_s: self.window_s,
         }

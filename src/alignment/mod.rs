@@ -172,8 +172,8 @@ pub struct Observations {
     /// Every target id in use is below this: association numbers the aircraft it
     /// finds from here on.
     pub next_target: u32,
-    /// Target names by id, where the input named them (a buffer snapshot carries ids
-    /// only: empty).
+    /// Target names by id, where the input named them (a buffer's recent view carries
+    /// ids only: empty).
     pub names: Vec<Box<str>>,
     /// Plots without an identity that association has not paired.
     pub untargeted: usize,

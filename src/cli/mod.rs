@@ -252,6 +252,9 @@ pub fn estimate(args: &EstimateArgs, out: &mut impl Write) -> Result<(), CliErro
         for w in &solution.warnings {
             eprintln!("warning: {w}");
         }
+        for n in solution.integrity.notes() {
+            eprintln!("integrity: {n}");
+        }
     }
     let text = match args.format {
         Format::Json => {
@@ -382,6 +385,9 @@ pub fn table(solution: &NetworkSolution, truth: Option<&Truth>) -> String {
     }
     for w in &solution.warnings {
         s += &format!("warning: {w}\n");
+    }
+    for n in solution.integrity.notes() {
+        s += &format!("integrity: {n}\n");
     }
     if let Some(master) = solution
         .estimates

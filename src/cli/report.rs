@@ -14,6 +14,7 @@ use plotters::prelude::*;
 use super::{CliError, EstimateArgs, Format, Solved, solve};
 use crate::config::Config;
 use crate::domain::params::{Datum, Param};
+use crate::registration::integrity::ReferenceIntegrity;
 use crate::registration::{RESIDUAL_HISTOGRAM_HALF, ResidualSummary};
 use crate::storage::{Reader, RunInput, RunRecord, Store, StoredEstimate, Trigger, redact};
 
@@ -127,6 +128,47 @@ pub async fn report(args: &ReportArgs) -> Result<(), CliError> {
         eprintln!("and printed to {}", pdf.display());
     }
     Ok(())
+}
+
+/// The newest run's reference screening: the feed's latency, what was excluded and why.
+fn reference_integrity(screen: Option<&ReferenceIntegrity>) -> String {
+    let Some(screen) = screen else {
+        return "<p class=\"note\" id=\"integrity\">The newest run recorded no test of its references (stored before they were tested).</p>".into();
+    };
+    let mut h = format!(
+        "<p id=\"integrity\">{} reference aircraft tested against the radars. Reference feed latency: {}; taken off before the solve: {:.3} s.{}</p>",
+        screen.tested_aircraft,
+        match (screen.latency_s, screen.latency_sigma_s) {
+            (Some(l), Some(s)) => format!("{l:.3} s ± {s:.3} s"),
+            _ => "not measurable".into(),
+        },
+        screen.latency_removed_s,
+        if screen.withdrawn {
+            " <strong class=\"inconsistent\">Every reference was withdrawn: most aircraft failed their test.</strong>"
+        } else {
+            ""
+        }
+    );
+    if screen.excluded.is_empty() {
+        h += "<p class=\"note\">No reference aircraft was excluded.</p>";
+        return h;
+    }
+    h += "<table id=\"excluded-references\"><thead><tr><th>aircraft</th><th>reason</th>\
+          <th>χ²</th><th>limit</th><th>radars</th><th>pairs</th></tr></thead><tbody>";
+    for e in &screen.excluded {
+        let _ = write!(
+            h,
+            "<tr><td>{}</td><td>{}</td><td class=\"num\">{:.1}</td><td class=\"num\">{:.1}</td>\
+             <td class=\"num\">{}</td><td class=\"num\">{}</td></tr>",
+            esc(&e.target),
+            e.reason.as_str(),
+            e.statistic,
+            e.threshold,
+            e.radars,
+            e.pairs
+        );
+    }
+    h + "</tbody></table>"
 }
 
 /// A fresh path in the temporary directory, for this process only.
@@ -306,6 +348,9 @@ fn render(config: &Config, c: &Contents) -> Result<String, CliError> {
     }
     h += "</tbody></table><p class=\"note\">± one standard deviation, in the estimate's datum \
           (absolute: anchored on GPS/ADS-B; relative: against the uncalibrated master's unknown bias).</p>";
+
+    h += "<h2>Integrity of the GPS/ADS-B references</h2>";
+    h += &reference_integrity(newest.and_then(|r| r.references.as_ref()));
 
     h += "<h2>Links: pairs, rejections, conditioning</h2><table id=\"links\"><thead><tr>\
           <th>radar</th><th>against</th><th>pairs</th><th>rejected</th><th>rejected %</th>\

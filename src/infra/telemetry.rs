@@ -39,6 +39,11 @@ pub struct OutcomeLabel {
 }
 
 #[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
+pub struct ReasonLabel {
+    pub reason: &'static str,
+}
+
+#[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
 pub struct ParameterLabels {
     pub radar: String,
     pub parameter: &'static str,
@@ -76,6 +81,12 @@ pub struct Telemetry {
     pub registration_runs: Family<OutcomeLabel, Counter>,
     pub last_run_duration_s: FloatGauge,
     pub last_run_accepted_radars: Gauge,
+    /// Reference aircraft the last run excluded, per reason (`offset`, `time`).
+    pub last_run_references_excluded: Family<ReasonLabel, Gauge>,
+    /// The reference feed's latency the last run estimated (NaN where none could be).
+    pub last_run_reference_latency_s: FloatGauge,
+    /// 1 when the last run withdrew every reference (most aircraft failed their test).
+    pub last_run_references_withdrawn: Gauge,
     /// 1 while this instance leads (runs registrations and stores them), else 0.
     pub cluster_leader: Gauge,
     /// The leader's epoch as this instance knows it.
@@ -139,6 +150,9 @@ impl Telemetry {
             registration_runs: Family::default(),
             last_run_duration_s: FloatGauge::default(),
             last_run_accepted_radars: Gauge::default(),
+            last_run_references_excluded: Family::default(),
+            last_run_reference_latency_s: FloatGauge::default(),
+            last_run_references_withdrawn: Gauge::default(),
             cluster_leader: Gauge::default(),
             cluster_epoch: Gauge::default(),
             cluster_last_run: Gauge::default(),
@@ -226,6 +240,21 @@ impl Telemetry {
             "registration_last_accepted_radars",
             "Radars accepted by the last run",
             t.last_run_accepted_radars.clone(),
+        );
+        r.register(
+            "registration_last_references_excluded",
+            "GPS/ADS-B aircraft whose references the last run excluded, per reason",
+            t.last_run_references_excluded.clone(),
+        );
+        r.register(
+            "registration_last_reference_latency_seconds",
+            "The reference feed's latency the last run estimated (positive: stamped late)",
+            t.last_run_reference_latency_s.clone(),
+        );
+        r.register(
+            "registration_last_references_withdrawn",
+            "1 when the last run withdrew every reference because most failed their test",
+            t.last_run_references_withdrawn.clone(),
         );
         r.register(
             "cluster_leader",

@@ -19,9 +19,11 @@ use crate::cluster::{Cluster, Role};
 use crate::config::Config;
 use crate::domain::{BiasVector, Corrections, RadarIdx};
 use crate::infra::telemetry::ParameterLabels;
+use crate::infra::telemetry::ReasonLabel;
 use crate::infra::telemetry::{OutcomeLabel, Telemetry};
 use crate::ingest::Live;
 use crate::registration::changes::{ChangeDetector, Observed};
+use crate::registration::integrity::{Exclusion, ReferenceIntegrity};
 use crate::registration::{self, Status, initial_priors, prior_of, register_network};
 use crate::storage::{
     RunInput, RunRecord, SplitFigures, StorageError, Store, StoredEstimate, StoredRun, Term,
@@ -616,6 +618,9 @@ impl Runner {
             .last_run_duration_s
             .set(record.duration_ms / 1000.0);
         self.telemetry.last_run_accepted_radars.set(record.accepted);
+        if let Some(screen) = &record.references {
+            self.report_screening(screen);
+        }
         tracing::info!(
             run_id = record.run_id,
             trigger = ?trigger,
@@ -630,5 +635,46 @@ impl Runner {
             run: record,
             results: stored,
         })
+    }
+
+    /// What the run's reference screening found, in the metrics and the log.
+    fn report_screening(&self, screen: &ReferenceIntegrity) {
+        let t = &self.telemetry;
+        for reason in [Exclusion::Offset, Exclusion::Time] {
+            let n = screen
+                .excluded
+                .iter()
+                .filter(|e| e.reason == reason)
+                .count();
+            t.last_run_references_excluded
+                .get_or_create(&ReasonLabel {
+                    reason: reason.as_str(),
+                })
+                .set(n as i64);
+        }
+        t.last_run_reference_latency_s
+            .set(screen.latency_s.unwrap_or(f64::NAN));
+        t.last_run_references_withdrawn
+            .set(i64::from(screen.withdrawn));
+        for e in &screen.excluded {
+            tracing::warn!(
+                target = %e.target,
+                reason = e.reason.as_str(),
+                statistic = e.statistic,
+                threshold = e.threshold,
+                "reference aircraft excluded: its positions do not fit the radars"
+            );
+        }
+        if screen.latency_removed_s != 0.0 {
+            tracing::warn!(
+                latency_s = screen.latency_removed_s,
+                "reference feed late: its time stamps were corrected by the estimated latency"
+            );
+        }
+        if screen.withdrawn {
+            tracing::warn!(
+                "every reference withdrawn from the run: most aircraft failed their test"
+            );
+        }
     }
 }

@@ -111,6 +111,38 @@ pub struct ReferenceIntegrity {
     pub withdrawn: bool,
 }
 
+impl ReferenceIntegrity {
+    /// What an operator must be told, one sentence each: a latency taken off, each
+    /// excluded aircraft, references withdrawn. Empty when nothing was found.
+    pub fn notes(&self) -> Vec<String> {
+        let mut notes = Vec::new();
+        if self.latency_removed_s != 0.0 {
+            notes.push(format!(
+                "GPS/ADS-B references stamped {:.3} s late (± {:.3} s): their times were corrected before the solve",
+                self.latency_s.unwrap_or(self.latency_removed_s),
+                self.latency_sigma_s.unwrap_or(f64::NAN)
+            ));
+        }
+        for e in &self.excluded {
+            let what = match e.reason {
+                Exclusion::Offset => "positions offset from where the radars see it",
+                Exclusion::Time => "positions along its track from where the radars see it",
+            };
+            notes.push(format!(
+                "reference aircraft {} excluded: {what} (χ² {:.1} > {:.1}, {} radars, {} pairs)",
+                e.target, e.statistic, e.threshold, e.radars, e.pairs
+            ));
+        }
+        if self.withdrawn {
+            notes.push(
+                "every GPS/ADS-B reference withdrawn from the run: most aircraft failed their test, so the feed is not trusted"
+                    .to_string(),
+            );
+        }
+        notes
+    }
+}
+
 /// One aircraft's tests over the radars that see it.
 struct AircraftTest {
     target: u32,

@@ -347,6 +347,9 @@ pub struct Truth {
     pub targets: usize,
     pub plots: usize,
     pub references: usize,
+    /// The reference aircraft made to report wrong positions (`faulty_share`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub faulty_references: Vec<String>,
 }
 
 /// One estimated parameter against the truth, edge units.
@@ -807,6 +810,7 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
     plots.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
 
     let mut references = Vec::new();
+    let mut faulty_references = Vec::new();
     if let Some(spec) = &sim.reference {
         // ADS-B needs a Mode S transponder: `count` is of the aircraft that have one.
         let equipped: Vec<usize> = (0..targets.len()).filter(|&i| mode_s[i]).collect();
@@ -821,6 +825,9 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
             .enumerate()
         {
             let (fault_e, fault_n) = spec.fault_of(k);
+            if (fault_e, fault_n) != (0.0, 0.0) {
+                faulty_references.push(target.id.to_string());
+            }
             let mut t = target.span.0;
             while t <= target.span.1 {
                 if let Some((p, h)) = target.at(s, t) {
@@ -862,6 +869,7 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
         targets: targets.len(),
         plots: plots.len(),
         references: references.len(),
+        faulty_references,
     };
     SimOutput {
         plots,

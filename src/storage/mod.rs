@@ -34,6 +34,7 @@ use crate::config::Mode;
 use crate::domain::NoiseFigures;
 use crate::domain::params::{BiasCovariance, BiasVector, Datum, Param, ParamValues, correlation};
 use crate::registration::changes::BiasChange;
+use crate::registration::integrity::{ExcludedReference, ReferenceIntegrity};
 use crate::registration::{
     AssociationFigures, HeldCalibration, NetworkSolution, REFERENCE, RESIDUAL_HISTOGRAM_BINS,
     RadarEstimate, ResidualSummary, Status,
@@ -191,6 +192,9 @@ pub struct RunRecord {
     /// The split distance when the run was made; `null` for runs stored before it was
     /// recorded, or without a target seen by two radars.
     pub split: Option<SplitFigures>,
+    /// What testing the run's GPS/ADS-B references found: latency taken off, aircraft
+    /// excluded; `null` for runs stored before it was recorded.
+    pub references: Option<ReferenceIntegrity>,
 }
 
 /// The split distance over the last two minutes of data at a run: the distance between
@@ -892,6 +896,38 @@ impl Store {
                 .execute(&mut *tx)
                 .await?;
             }
+            let integrity = &run.solution.integrity;
+            sqlx::query(
+                "INSERT INTO run_reference_integrity (run_id, tested_aircraft, latency_s,
+                    latency_sigma_s, latency_removed_s, withdrawn) VALUES ($1, $2, $3, $4, $5, $6)",
+            )
+            .bind(run_id)
+            .bind(integrity.tested_aircraft as i64)
+            .bind(integrity.latency_s)
+            .bind(integrity.latency_sigma_s)
+            .bind(integrity.latency_removed_s)
+            .bind(integrity.withdrawn)
+            .execute(&mut *tx)
+            .await?;
+            if !integrity.excluded.is_empty() {
+                sqlx::QueryBuilder::new(
+                    "INSERT INTO run_excluded_references (run_id, position, target, reason,
+                        statistic, threshold, radars, pairs) ",
+                )
+                .push_values(integrity.excluded.iter().enumerate(), |mut b, (position, e)| {
+                    b.push_bind(run_id)
+                        .push_bind(position as i64)
+                        .push_bind(&e.target)
+                        .push_bind(e.reason.as_str())
+                        .push_bind(e.statistic)
+                        .push_bind(e.threshold)
+                        .push_bind(e.radars as i64)
+                        .push_bind(e.pairs as i64);
+                })
+                .build()
+                .execute(&mut *tx)
+                .await?;
+            }
             if matches!(self.pool, Pool::Postgres(_)) {
                 // Delivered to every listening instance when (and only if) this commits.
                 sqlx::query("SELECT pg_notify($1, $2)")
@@ -915,6 +951,7 @@ impl Store {
             duration_ms,
             accepted,
             split: run.split,
+            references: Some(run.solution.integrity.clone()),
         };
         Ok(StoredRun {
             record,
@@ -1169,15 +1206,83 @@ impl Reader {
 
     async fn runs_where(&self, filter: &str, value: i64) -> Result<Vec<RunRecord>, StorageError> {
         let sql = format!("SELECT {RUN_COLUMNS} FROM runs {filter}");
-        on_pool!(&self.pool, p => {
+        let mut runs: Vec<RunRecord> = on_pool!(&self.pool, p => {
             sqlx::query(&sql)
                 .bind(value)
                 .fetch_all(p)
                 .await?
                 .iter()
                 .map(run_from_row)
-                .collect()
-        })
+                .collect::<Result<_, StorageError>>()?
+        });
+        let mut integrity = self.reference_integrity(&runs).await?;
+        for run in &mut runs {
+            run.references = integrity.remove(&run.run_id);
+        }
+        Ok(runs)
+    }
+
+    /// The reference screening of `runs` that recorded one, by run id.
+    async fn reference_integrity(
+        &self,
+        runs: &[RunRecord],
+    ) -> Result<BTreeMap<i64, ReferenceIntegrity>, StorageError> {
+        let mut by_run = BTreeMap::new();
+        let (Some(lo), Some(hi)) = (
+            runs.iter().map(|r| r.run_id).min(),
+            runs.iter().map(|r| r.run_id).max(),
+        ) else {
+            return Ok(by_run);
+        };
+        type Row = (i64, i64, Option<f64>, Option<f64>, f64, bool);
+        type Excluded = (i64, String, String, f64, f64, i64, i64);
+        let (rows, excluded): (Vec<Row>, Vec<Excluded>) = on_pool!(&self.pool, p => {
+            let rows = sqlx::query_as(
+                "SELECT run_id, tested_aircraft, latency_s, latency_sigma_s, latency_removed_s,
+                    withdrawn FROM run_reference_integrity WHERE run_id BETWEEN $1 AND $2",
+            )
+            .bind(lo)
+            .bind(hi)
+            .fetch_all(p)
+            .await?;
+            let excluded = sqlx::query_as(
+                "SELECT run_id, target, reason, statistic, threshold, radars, pairs
+                 FROM run_excluded_references WHERE run_id BETWEEN $1 AND $2
+                 ORDER BY run_id, position",
+            )
+            .bind(lo)
+            .bind(hi)
+            .fetch_all(p)
+            .await?;
+            (rows, excluded)
+        });
+        for (run_id, tested, latency_s, latency_sigma_s, latency_removed_s, withdrawn) in rows {
+            let integrity = ReferenceIntegrity {
+                tested_aircraft: tested as usize,
+                latency_s,
+                latency_sigma_s,
+                latency_removed_s,
+                excluded: Vec::new(),
+                withdrawn,
+            };
+            by_run.insert(run_id, integrity);
+        }
+        for (run_id, target, reason, statistic, threshold, radars, pairs) in excluded {
+            let Some(integrity) = by_run.get_mut(&run_id) else {
+                return Err(StorageError::Corrupt(format!(
+                    "excluded reference {target:?} of run {run_id} without its screening"
+                )));
+            };
+            integrity.excluded.push(ExcludedReference {
+                target,
+                reason: reason.parse().map_err(StorageError::Corrupt)?,
+                statistic,
+                threshold,
+                radars: radars as usize,
+                pairs: pairs as usize,
+            });
+        }
+        Ok(by_run)
     }
 }
 
@@ -1194,6 +1299,7 @@ fn run_from_row(r: &impl Cells) -> Result<RunRecord, StorageError> {
         data_time: r.opt_real(7)?,
         duration_ms: r.real(8)?,
         accepted: r.int(9)?,
+        references: None,
         split: match r.opt_int(10)? {
             Some(pairs) => Some(SplitFigures {
                 pairs,

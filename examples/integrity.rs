@@ -1,0 +1,169 @@
+//! The measured evidence behind docs/ESTIMATOR.md "Integrity of the references": each
+//! reference fault over Monte Carlo runs, with and without the screening. Run with
+//! `cargo run --release --example integrity -- --scenario five-radar --runs 20 [--joint]
+//! [--anchors master] [--header]`.
+//!
+//! Per fault case: runs; runs whose screening acted (latency taken off, aircraft
+//! excluded or references withdrawn); runs where the faulty source was named (every
+//! faulty aircraft excluded, or the latency taken off within 5 % of the truth); runs
+//! that also excluded an honest aircraft; accepted absolute parameters beyond 4.5 sigma
+//! over all runs, screened and unscreened (`register` without the screening), and the
+//! largest |z| of each.
+
+use std::path::Path;
+
+use gridlock::config::{Anchors, Mode};
+use gridlock::domain::Datum;
+use gridlock::registration::{NetworkSolution, Status, initial_priors, register, register_network};
+use gridlock::simulate::{Scenario, SimOutput};
+
+fn flag(name: &str) -> Option<String> {
+    std::env::args().skip_while(|a| a != name).nth(1)
+}
+
+/// Accepted absolute parameters beyond 4.5 sigma, and the largest |z|.
+fn beyond(out: &SimOutput, solution: &NetworkSolution) -> (usize, f64) {
+    let z: Vec<f64> = solution
+        .estimates
+        .iter()
+        .filter(|e| e.status == Status::Accepted && e.datum == Some(Datum::Absolute))
+        .flat_map(|e| out.truth.compare(e))
+        .map(|e| e.normalized().abs())
+        .collect();
+    (
+        z.iter().filter(|z| **z > 4.5).count(),
+        z.iter().copied().fold(0.0, f64::max),
+    )
+}
+
+struct Case {
+    label: &'static str,
+    latency_s: f64,
+    share: f64,
+    offset_m: f64,
+}
+
+const CASES: [Case; 8] = [
+    Case {
+        label: "none",
+        latency_s: 0.0,
+        share: 0.0,
+        offset_m: 0.0,
+    },
+    Case {
+        label: "latency 0.5 s",
+        latency_s: 0.5,
+        share: 0.0,
+        offset_m: 0.0,
+    },
+    Case {
+        label: "latency 2 s",
+        latency_s: 2.0,
+        share: 0.0,
+        offset_m: 0.0,
+    },
+    Case {
+        label: "latency 20 s",
+        latency_s: 20.0,
+        share: 0.0,
+        offset_m: 0.0,
+    },
+    Case {
+        label: "10 % of aircraft 100 m off",
+        latency_s: 0.0,
+        share: 0.1,
+        offset_m: 100.0,
+    },
+    Case {
+        label: "10 % of aircraft 800 m off",
+        latency_s: 0.0,
+        share: 0.1,
+        offset_m: 800.0,
+    },
+    Case {
+        label: "5 % of aircraft 2 km off",
+        latency_s: 0.0,
+        share: 0.05,
+        offset_m: 2000.0,
+    },
+    Case {
+        label: "1 % of aircraft 800 m off",
+        latency_s: 0.0,
+        share: 0.01,
+        offset_m: 800.0,
+    },
+];
+
+fn main() {
+    let name = flag("--scenario").unwrap_or_else(|| "five-radar".into());
+    let runs: u64 = flag("--runs").and_then(|v| v.parse().ok()).unwrap_or(20);
+    let mode = if std::env::args().any(|a| a == "--joint") {
+        Mode::Joint
+    } else {
+        Mode::Sequential
+    };
+    let anchors = match flag("--anchors").as_deref() {
+        Some("master") => Anchors::Master,
+        _ => Anchors::Every,
+    };
+    let mut base =
+        Scenario::load(Path::new(&format!("config/scenarios/{name}.toml"))).expect("scenario");
+    base.config.registration.anchors = anchors;
+    let reference = base
+        .simulation
+        .reference
+        .as_mut()
+        .expect("a scenario with references");
+    // The five-radar scenario's four ADS-B aircraft are too few to tell one from the feed.
+    if name == "five-radar" {
+        reference.count = Some(12);
+    }
+    if std::env::args().any(|a| a == "--header") {
+        println!(
+            "| scenario | mode | anchors | fault | runs | acted | named | honest excluded | beyond 4.5σ screened (max \\|z\\|) | beyond 4.5σ unscreened (max \\|z\\|) |"
+        );
+        println!("|---|---|---|---|---|---|---|---|---|---|");
+    }
+    for case in &CASES {
+        let mut s = base.clone();
+        let r = s.simulation.reference.as_mut().expect("references");
+        (r.latency_s, r.faulty_share, r.faulty_offset_m) =
+            (case.latency_s, case.share, case.offset_m);
+        let (mut acted, mut named, mut collateral) = (0, 0, 0);
+        let (mut screened_beyond, mut screened_max) = (0, 0.0_f64);
+        let (mut plain_beyond, mut plain_max) = (0, 0.0_f64);
+        for run in 0..runs {
+            let out = s.run_seeded(9000 + run);
+            let obs = out.observations(&s.config);
+            let solution =
+                register_network(&s.config, &obs, mode, None, &initial_priors(&s.config));
+            let i = &solution.integrity;
+            acted +=
+                usize::from(!i.excluded.is_empty() || i.latency_removed_s != 0.0 || i.withdrawn);
+            let faulty = &out.truth.faulty_references;
+            let excluded: Vec<&str> = i.excluded.iter().map(|e| e.target.as_str()).collect();
+            let found = if case.latency_s > 0.0 {
+                (i.latency_removed_s - case.latency_s).abs() <= 0.05 * case.latency_s
+            } else {
+                !faulty.is_empty() && faulty.iter().all(|f| excluded.contains(&f.as_str()))
+            };
+            named += usize::from(found);
+            collateral += usize::from(excluded.iter().any(|e| !faulty.iter().any(|f| f == e)));
+            let (n, max) = beyond(&out, &solution);
+            screened_beyond += n;
+            screened_max = screened_max.max(max);
+            let (n, max) = beyond(&out, &register(&s.config, &obs, mode, None));
+            plain_beyond += n;
+            plain_max = plain_max.max(max);
+        }
+        println!(
+            "| {name} | {mode:?} | {anchors:?} | {} | {runs} | {acted} | {} | {collateral} | {screened_beyond} ({screened_max:.1}) | {plain_beyond} ({plain_max:.1}) |",
+            case.label,
+            if case.label == "none" {
+                "–".to_string()
+            } else {
+                named.to_string()
+            },
+        );
+    }
+}
