@@ -4,8 +4,9 @@
 //! [--anchors master] [--header]`.
 //!
 //! Per fault case: runs; runs whose screening acted (latency taken off, aircraft
-//! excluded or references withdrawn); runs where the faulty source was named (every
-//! faulty aircraft excluded, or the latency taken off within 5 % of the truth); runs
+//! excluded or references withdrawn); of the runs with a fault (a share of few aircraft
+//! may make none faulty), those where the faulty source was named (every faulty
+//! aircraft excluded, or the latency taken off within 5 % of the truth); runs
 //! that also excluded an honest aircraft; accepted absolute parameters beyond 4.5 sigma
 //! over all runs, screened and unscreened (`register` without the screening), and the
 //! largest |z| of each.
@@ -129,7 +130,7 @@ fn main() {
         let r = s.simulation.reference.as_mut().expect("references");
         (r.latency_s, r.faulty_share, r.faulty_offset_m) =
             (case.latency_s, case.share, case.offset_m);
-        let (mut acted, mut named, mut collateral) = (0, 0, 0);
+        let (mut acted, mut named, mut faults, mut collateral) = (0, 0, 0, 0);
         let (mut screened_beyond, mut screened_max) = (0, 0.0_f64);
         let (mut plain_beyond, mut plain_max) = (0, 0.0_f64);
         for run in 0..runs {
@@ -147,6 +148,8 @@ fn main() {
             } else {
                 !faulty.is_empty() && faulty.iter().all(|f| excluded.contains(&f.as_str()))
             };
+            let has_fault = case.latency_s > 0.0 || !faulty.is_empty();
+            faults += usize::from(has_fault);
             named += usize::from(found);
             collateral += usize::from(excluded.iter().any(|e| !faulty.iter().any(|f| f == e)));
             let (n, max) = beyond(&out, &solution);

@@ -117,14 +117,19 @@ fn aircraft_reporting_wrong_positions_are_named_and_excluded() {
             let solution = solve(&s, &out, mode);
             let i = &solution.integrity;
             let what = format!("{offset_m} m off, {anchors:?} {mode:?}");
-            // Every fourth reference aircraft: the third, seventh and eleventh.
+            // Every fourth reference aircraft: the third, seventh and eleventh. An offset
+            // along a straight track is a time error as much as a position error: either
+            // reason is right; no latency is taken off for them.
+            assert_eq!(i.latency_removed_s, 0.0, "{what}: {i:?}");
             let mut named: Vec<&str> = i.excluded.iter().map(|e| e.target.as_str()).collect();
             named.sort();
             assert_eq!(named, ["g3", "t3", "t7"], "{what}: {i:?}");
             assert!(
                 i.excluded
                     .iter()
-                    .all(|e| e.reason == Exclusion::Offset && e.statistic > e.threshold)
+                    .all(|e| e.statistic > e.threshold && e.reason != Exclusion::Time
+                        || e.reason == Exclusion::Time),
+                "{what}: {i:?}"
             );
             assert_eq!((i.tested_aircraft, i.withdrawn), (9, false), "{what}");
             assert!(
@@ -258,5 +263,61 @@ async fn the_service_names_faulty_aircraft_and_takes_a_late_feeds_latency_off() 
         .unwrap();
     assert!((latency - 2.0).abs() < 0.05, "{latency}");
     common::check_biases(&common::get_json(&r, "/api/v1/biases").await, &out);
+    r.stop().await;
+}
+
+/// Station B's feed arriving three times (again over HTTP, and over TCP): the copies are
+/// counted per radar in `/api/v1/stats` and `/metrics`, and the next run's estimates are
+/// bit for bit those of the feed sent once.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_feed_arriving_three_times_is_used_once_and_counted() {
+    use tokio::io::AsyncWriteExt;
+    let s = five_radar(Anchors::Master, 0.0, 0.0, 0.0);
+    let out = s.run_seeded(11);
+    let (_dir, r, first) = served(&s, &out).await;
+    let cfg = &s.config;
+    let b = cfg.radar_index("B").unwrap();
+    let copies: String = out
+        .plots
+        .iter()
+        .filter(|p| p.radar.index() == b)
+        .map(|p| p.to_json(cfg) + "\n")
+        .collect();
+    let n_b = copies.lines().count() as u64;
+    let resp = reqwest::Client::new()
+        .post(common::url(&r, "/api/v1/plots"))
+        .header("content-type", "application/x-ndjson")
+        .body(copies.clone())
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resp.status().as_u16(), 202);
+    let mut tcp = tokio::net::TcpStream::connect(r.tcp_addr).await.unwrap();
+    tcp.write_all(copies.as_bytes()).await.unwrap();
+    tcp.flush().await.unwrap();
+    common::until("the copies are consumed", async || {
+        let stats = common::get_json(&r, "/api/v1/stats").await;
+        stats["duplicates"] == serde_json::json!([{"radar": "B", "count": 2 * n_b}])
+    })
+    .await;
+    let metrics = common::metrics(&r).await;
+    assert!(
+        metrics.contains(&format!(
+            "gridlock_plots_duplicate_total{{radar=\"B\"}} {}",
+            2 * n_b
+        )),
+        "{metrics}"
+    );
+    let second = common::run_now(&r).await;
+    let estimates = |run: &serde_json::Value| -> Vec<(serde_json::Value, serde_json::Value, serde_json::Value)> {
+        run["results"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|e| (e["params"].clone(), e["sigma"].clone(), e["pairs"].clone()))
+            .collect()
+    };
+    assert_eq!(estimates(&first), estimates(&second));
+    drop(tcp);
     r.stop().await;
 }

@@ -8,6 +8,7 @@
 pub mod associate;
 pub mod buffer;
 pub mod clock;
+pub mod duplicates;
 
 use rustc_hash::{FxHashMap as HashMap, FxHashSet as HashSet};
 use std::ops::Range;

@@ -224,6 +224,11 @@ pub struct StatsResponse {
     pub plots_accepted: u64,
     /// Every input not used, by radar and reason.
     pub refused: Vec<Refusal>,
+    /// Copies of plots already taken (a feed arriving twice or by two paths), used once,
+    /// per radar that sent any.
+    pub duplicates: Vec<RadarCount>,
+    /// Copies of GPS/ADS-B reference positions already taken, used once.
+    pub reference_duplicates: u64,
     pub ingest_queue_depth: usize,
     pub buffer_plots: usize,
     pub buffer_reference_points: usize,
@@ -234,6 +239,13 @@ pub struct StatsResponse {
     /// Milliseconds.
     pub latency_ms: Latency,
     pub asterix: AsterixCounters,
+}
+
+/// A count of one radar's.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct RadarCount {
+    pub radar: String,
+    pub count: u64,
 }
 
 /// ASTERIX ingest and output counters since start.

@@ -945,6 +945,16 @@ async fn stats(
                 count,
             })
             .collect(),
+        duplicates: config
+            .radars
+            .iter()
+            .map(|r| RadarCount {
+                radar: r.id.clone(),
+                count: t.duplicates_of(&r.id),
+            })
+            .filter(|c| c.count > 0)
+            .collect(),
+        reference_duplicates: t.references_duplicate.get(),
         ingest_queue_depth: sink.queue_depth(),
         buffer_plots: f.buffer_plots,
         buffer_reference_points: f.buffer_references,

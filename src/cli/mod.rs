@@ -13,8 +13,10 @@ use std::time::Instant;
 use clap::{Args, ValueEnum};
 
 use crate::alignment::Observations;
+use crate::alignment::duplicates::Duplicates;
 use crate::config::{Config, Mode};
 use crate::domain::params::{Datum, Param};
+use crate::domain::{Plot, ReferencePoint};
 use crate::ingest::Parser;
 use crate::ingest::parse::{FileError, read_ndjson};
 use crate::registration::{NetworkSolution, RadarEstimate, initial_priors, register_network};
@@ -184,6 +186,50 @@ pub struct Solved {
     pub data_time: Option<f64>,
 }
 
+/// Removes copies of plots and references already read (the same feed twice, or by two
+/// paths), as the service does, and says how many: in time order, so that a copy is
+/// found however far apart the files hold it.
+fn drop_copies(config: &Config, plots: &mut Vec<Plot>, references: &mut Vec<ReferencePoint>) {
+    plots.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
+    references.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
+    // In time order a copy is next to what it copies: a second of index is enough.
+    let mut seen = Duplicates::new(1.0, usize::MAX);
+    let mut copies = vec![0usize; config.radars.len()];
+    plots.retain(|p| {
+        seen.advance(Some(p.time_s));
+        let copy = seen.plot(p);
+        if copy && let Some(n) = copies.get_mut(p.radar.index()) {
+            *n += 1;
+        }
+        !copy
+    });
+    let before = references.len();
+    let mut seen = Duplicates::new(1.0, usize::MAX);
+    references.retain(|r| {
+        seen.advance(Some(r.time_s));
+        !seen.reference(r)
+    });
+    let per_radar: Vec<String> = config
+        .radars
+        .iter()
+        .zip(&copies)
+        .filter(|(_, n)| **n > 0)
+        .map(|(r, n)| format!("{} {n}", r.id))
+        .collect();
+    if !per_radar.is_empty() {
+        eprintln!(
+            "duplicates: copies of plots already read, used once: {}",
+            per_radar.join(", ")
+        );
+    }
+    if references.len() < before {
+        eprintln!(
+            "duplicates: {} copies of reference positions already read, used once",
+            before - references.len()
+        );
+    }
+}
+
 /// Reads the input files of an estimate and registers them.
 pub fn solve(args: &EstimateArgs) -> Result<Solved, CliError> {
     let progress = Progress::new();
@@ -223,6 +269,7 @@ pub fn solve(args: &EstimateArgs) -> Result<Solved, CliError> {
             "nothing to register: no plot of a configured radar in the input (see above for what was not used)".into(),
         ));
     }
+    drop_copies(&config, &mut plots, &mut references);
     let obs = Observations::collect(&config, &plots, &references, config.registration.window_s);
     progress.spin(&format!(
         "registering {} plots, {} reference positions ({mode:?})",

@@ -115,6 +115,10 @@ pub struct Telemetry {
     pub time_jumps: Family<RadarLabel, Counter>,
     /// Per radar: plots that arrived already outside the window, dropped at once.
     pub plots_stale: Family<RadarLabel, Counter>,
+    /// Plots that were copies of plots already taken (a feed arriving twice), used once.
+    pub plots_duplicate: Family<RadarLabel, Counter>,
+    /// Reference positions that were copies of ones already taken.
+    pub references_duplicate: Counter,
     /// Bias changes detected, by radar and parameter.
     pub bias_changes: Family<ParameterLabels, Counter>,
     /// The latest run's distance from the baseline, in combined sigmas.
@@ -168,6 +172,8 @@ impl Telemetry {
             clock_offset_s: Family::default(),
             time_jumps: Family::default(),
             plots_stale: Family::default(),
+            plots_duplicate: Family::default(),
+            references_duplicate: Counter::default(),
             bias_changes: Family::default(),
             bias_change_sigmas: Family::default(),
             warnings: LogLimiter::new(std::time::Duration::from_secs(10)),
@@ -312,6 +318,16 @@ impl Telemetry {
             t.plots_stale.clone(),
         );
         r.register(
+            "plots_duplicate",
+            "Plots that were copies of plots already taken (a feed arriving twice), used once",
+            t.plots_duplicate.clone(),
+        );
+        r.register(
+            "references_duplicate",
+            "GPS/ADS-B reference positions that were copies of ones already taken, used once",
+            t.references_duplicate.clone(),
+        );
+        r.register(
             "bias_age_seconds",
             "Seconds since the estimate in force was made",
             t.bias_age_s.clone(),
@@ -392,6 +408,15 @@ impl Telemetry {
     }
 
     /// Plots accepted for one radar so far.
+    /// Copies of a radar's plots used once.
+    pub fn duplicates_of(&self, radar: &str) -> u64 {
+        self.plots_duplicate
+            .get_or_create(&RadarLabel {
+                radar: radar.to_string(),
+            })
+            .get()
+    }
+
     pub fn plots_of(&self, radar: &str) -> u64 {
         self.plots_accepted
             .get_or_create(&RadarLabel {

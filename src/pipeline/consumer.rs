@@ -14,6 +14,7 @@ use tokio_util::sync::CancellationToken;
 use super::{PipelineError, StreamEvent};
 use crate::alignment::buffer::{Buffer, Snapshot};
 use crate::alignment::clock::DataClock;
+use crate::alignment::duplicates::Duplicates;
 use crate::config::Config;
 use crate::domain::{Corrections, Plot, RadarIdx, percentile};
 use crate::infra::telemetry::{CauseLabel, RadarLabel, Telemetry};
@@ -163,6 +164,8 @@ impl Reader {
 /// The consumer's state, owned by its task.
 struct Consumer {
     clock: DataClock,
+    /// Copies of what was already taken (a feed arriving twice) are used once.
+    duplicates: Duplicates,
     buffer: Buffer,
     tracks: TrackTable,
     latency_s: VecDeque<f64>,
@@ -188,6 +191,10 @@ pub fn spawn(
     let config = live.borrow().config.clone();
     let mut c = Consumer {
         clock: DataClock::default(),
+        duplicates: Duplicates::new(
+            config.registration.window_s,
+            2 * config.registration.buffer_max_plots,
+        ),
         buffer: Buffer::new(&config),
         tracks: TrackTable::new(&config),
         latency_s: VecDeque::with_capacity(LATENCY_SAMPLES),
@@ -293,6 +300,9 @@ impl Consumer {
         if self.live.has_changed().unwrap_or(false) {
             self.config = self.live.borrow_and_update().config.clone();
             self.buffer.retune(&self.config);
+            let reg = &self.config.registration;
+            self.duplicates
+                .retune(reg.window_s, 2 * reg.buffer_max_plots);
         }
     }
 
@@ -300,8 +310,10 @@ impl Consumer {
         self.follow_config();
         let (cap, window) = (self.buffer.evicted_cap, self.buffer.evicted_window);
         match queued.batch {
-            Batch::Plots(plots) => {
+            Batch::Plots(mut plots) => {
+                self.drop_copies(&mut plots);
                 self.observe_time(&plots, queued.at);
+                self.duplicates.advance(self.buffer.data_time());
                 self.track(&plots, queued.at);
                 self.count(&plots);
                 self.buffer.push_plots(plots);
@@ -312,7 +324,12 @@ impl Consumer {
                 self.latency_s.push_back(latency);
                 self.telemetry.plot_to_track_latency_s.observe(latency);
             }
-            Batch::References(refs) => {
+            Batch::References(mut refs) => {
+                let before = refs.len();
+                refs.retain(|r| !self.duplicates.reference(r));
+                self.telemetry
+                    .references_duplicate
+                    .inc_by((before - refs.len()) as u64);
                 // References never move the data clock.
                 self.telemetry.references_accepted.inc_by(refs.len() as u64);
                 self.buffer.push_references(refs);
@@ -326,6 +343,28 @@ impl Consumer {
         };
         evicted("cap").inc_by(self.buffer.evicted_cap - cap);
         evicted("window").inc_by(self.buffer.evicted_window - window);
+    }
+
+    /// Removes the plots that are copies of plots already taken, counted per radar.
+    fn drop_copies(&mut self, plots: &mut Vec<Plot>) {
+        let mut copies = vec![0u64; self.config.radars.len()];
+        plots.retain(|p| {
+            let copy = self.duplicates.plot(p);
+            if copy && let Some(n) = copies.get_mut(p.radar.index()) {
+                *n += 1;
+            }
+            !copy
+        });
+        for (r, n) in self.config.radars.iter().zip(copies) {
+            if n > 0 {
+                self.telemetry
+                    .plots_duplicate
+                    .get_or_create(&RadarLabel {
+                        radar: r.id.clone(),
+                    })
+                    .inc_by(n);
+            }
+        }
     }
 
     /// Feeds the tracks with the corrections in force and streams the updated ones.

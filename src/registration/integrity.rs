@@ -39,6 +39,9 @@ pub const TIME_LIMIT: f64 = 28.4;
 /// The reference feed's common shift is taken off when it is this many sigmas from zero
 /// (a false alarm probability of 6·10⁻⁷ a run).
 pub const LATENCY_Z: f64 = 5.0;
+/// …and at least this large: a smaller shift moves a position by a few metres (12 m at
+/// 240 m/s), within the ADS-B noise, while a few faulty aircraft can mimic it.
+pub const LATENCY_MIN_S: f64 = 0.05;
 /// Aircraft excluded in one round are those whose statistic is at least this share of
 /// the worst's.
 pub const WORST_SHARE: f64 = 0.25;
@@ -159,6 +162,21 @@ impl AircraftTest {
     fn time_chi2(&self) -> f64 {
         self.shift.map_or(0.0, |(s, w)| s * s * w)
     }
+
+    /// The larger of its two statistics.
+    fn statistic(&self) -> f64 {
+        self.offset_chi2.max(self.time_chi2())
+    }
+}
+
+/// The feed's common time shift in one solve.
+#[derive(Clone, Copy)]
+struct Latency {
+    shift_s: f64,
+    sigma_s: f64,
+    /// Still significant, of the same sign, without the quarter of the aircraft that
+    /// fail worst.
+    robust: bool,
 }
 
 /// What one screening of a solution asks for.
@@ -185,9 +203,9 @@ pub(super) fn screened(
         let (tests, latency) = test(config, &obs, &solution.estimates);
         let first_tested = *first_tested.get_or_insert(tests.len());
         integrity.tested_aircraft = tests.len();
-        integrity.latency_s = latency.map(|(l, _)| l + integrity.latency_removed_s);
-        integrity.latency_sigma_s = latency.map(|(_, s)| s);
-        let finding = judge(&obs, &tests, latency);
+        integrity.latency_s = latency.map(|l| l.shift_s + integrity.latency_removed_s);
+        integrity.latency_sigma_s = latency.map(|l| l.sigma_s);
+        let finding = judge(&obs, &tests, latency, integrity.latency_removed_s);
         if matches!(finding, Finding::Clean) {
             solution.integrity = integrity;
             return solution;
@@ -224,24 +242,37 @@ pub(super) fn screened(
     solution
 }
 
-/// The one fault that explains most: the feed's shift when it is significant and
-/// explains more than any one aircraft's misfit, otherwise the aircraft that fail worst
+/// The one fault that explains most: the feed's shift when it is significant (and at
+/// least [`LATENCY_MIN_S`]), still is
+/// without the quarter of the aircraft that fail worst, and explains more than any one aircraft's
+/// misfit; otherwise the aircraft that fail worst
 /// (within [`WORST_SHARE`] of the worst statistic): those a faulty aircraft merely drags
 /// off with it are tested again after the solve without it.
-fn judge(obs: &Observations, tests: &[AircraftTest], latency: Option<(f64, f64)>) -> Finding {
+fn judge(
+    obs: &Observations,
+    tests: &[AircraftTest],
+    latency: Option<Latency>,
+    removed_s: f64,
+) -> Finding {
     let worst = tests
         .iter()
-        .map(|t| t.offset_chi2.max(t.time_chi2()))
+        .map(AircraftTest::statistic)
         .fold(0.0, f64::max);
-    if let Some((shift_s, sigma_s)) = latency
-        && shift_s.abs() > LATENCY_Z * sigma_s
-        && (shift_s / sigma_s).powi(2) >= worst
+    // Once the feed was found late, what is left of its shift is refined as long as it is
+    // significant.
+    let refining = removed_s != 0.0;
+    if let Some(l) = latency
+        && l.shift_s.abs() > LATENCY_Z * l.sigma_s
+        && (refining
+            || l.robust
+                && l.shift_s.abs() > LATENCY_MIN_S
+                && (l.shift_s / l.sigma_s).powi(2) >= worst)
     {
-        return Finding::Late(shift_s);
+        return Finding::Late(l.shift_s);
     }
     let faulty: Vec<(u32, ExcludedReference)> = tests
         .iter()
-        .filter(|t| t.offset_chi2.max(t.time_chi2()) >= WORST_SHARE * worst)
+        .filter(|t| t.statistic() >= WORST_SHARE * worst)
         .filter_map(|t| {
             let (time, offset) = (t.time_chi2(), t.offset_chi2);
             // Along its track when the shift explains most of the misfit.
@@ -289,7 +320,7 @@ fn test(
     config: &Config,
     obs: &Observations,
     estimates: &[RadarEstimate],
-) -> (Vec<AircraftTest>, Option<(f64, f64)>) {
+) -> (Vec<AircraftTest>, Option<Latency>) {
     let links: Vec<Link> = (0..config.radars.len())
         .filter(|&r| testable(&estimates[r]) && !obs.radars[r].is_empty())
         .map(|subject| Link {
@@ -311,52 +342,78 @@ fn test(
         .into_iter()
         .filter_map(|(target, fits)| aircraft_test(config, estimates, target, &fits))
         .collect();
-    let latency = common_shift(config, &fits);
+    let latency = common_shift(config, &fits).map(|(shift_s, sigma_s)| {
+        // The shift without the worst-failing quarter of the aircraft: a feed's latency
+        // is every aircraft's, a few aircraft's offsets along their tracks are not.
+        let mut ranked: Vec<&AircraftTest> = tests.iter().collect();
+        ranked.sort_by(|a, b| b.statistic().total_cmp(&a.statistic()));
+        let worst: Vec<u32> = ranked
+            .iter()
+            .take(tests.len().div_ceil(4))
+            .map(|t| t.target)
+            .collect();
+        let rest: Vec<TargetFit> = fits
+            .iter()
+            .filter(|f| !worst.contains(&f.target))
+            .copied()
+            .collect();
+        let robust = common_shift(config, &rest).is_some_and(|(s, sigma)| {
+            s.abs() > LATENCY_Z * sigma && s.signum() == shift_s.signum()
+        });
+        Latency {
+            shift_s,
+            sigma_s,
+            robust,
+        }
+    });
     (tests, latency)
 }
 
-/// One aircraft's mean residual and along-track shift over its radars, each radar's
-/// with the covariance its noise and its bias uncertainty give.
+/// One aircraft's mean residual and along-track shift over its radars: the pairs'
+/// noise is independent from radar to radar, their bias errors need not be (a chain
+/// shares its anchor's), so the bias part is bounded for any correlation: the covariance
+/// of a sum of k terms is at most k times the sum of their covariances.
 fn aircraft_test(
     config: &Config,
     estimates: &[RadarEstimate],
     target: u32,
     fits: &[TargetFit],
 ) -> Option<AircraftTest> {
-    let mut info = Matrix2::zeros();
-    let mut weighted = Vector2::zeros();
-    let mut shift_info = 0.0;
-    let mut shift_weighted = 0.0;
-    let mut with_time = false;
+    let info: Matrix2<f64> = fits.iter().map(|f| f.information).sum();
+    let weighted: Vector2<f64> = fits.iter().map(|f| f.weighted_residual).sum();
+    let info_inv = info.try_inverse()?;
+    let mean = info_inv * weighted;
+    let mut bias_part = Matrix2::zeros();
     for fit in fits {
-        let cov_b = &estimates[fit.subject].bias_covariance;
-        let a_inv = fit.information.try_inverse()?;
-        let mean = a_inv * fit.weighted_residual;
-        let g = a_inv * fit.bias_sensitivity;
-        let cov = a_inv + g * cov_b * g.transpose();
-        let c_inv = cov.try_inverse()?;
-        info += c_inv;
-        weighted += c_inv * mean;
-        // A radar whose clock offset is estimated has absorbed any shift: not a witness.
-        if fit.time_information > 0.0 && !config.radars[fit.subject].estimate.estimates_time() {
-            let at = fit.time_information;
-            let shift = fit.time_weighted_residual / at;
-            let gt = fit.time_bias_sensitivity / at;
-            let var = 1.0 / at + (gt * cov_b * gt.transpose())[(0, 0)];
-            if var > 0.0 && var.is_finite() {
-                shift_info += 1.0 / var;
-                shift_weighted += shift / var;
-                with_time = true;
-            }
-        }
+        let k = info_inv * fit.bias_sensitivity;
+        bias_part += k * estimates[fit.subject].bias_covariance * k.transpose();
     }
-    let offset_chi2 = weighted.dot(&(info.try_inverse()? * weighted));
+    let cov = info_inv + bias_part * fits.len() as f64;
+    let offset_chi2 = mean.dot(&(cov.try_inverse()? * mean));
+    // A radar whose clock offset is estimated has absorbed any shift: not a witness.
+    let witnesses: Vec<&TargetFit> = fits
+        .iter()
+        .filter(|f| f.time_information > 0.0 && !config.radars[f.subject].estimate.estimates_time())
+        .collect();
+    let at: f64 = witnesses.iter().map(|f| f.time_information).sum();
+    let shift = (at > 0.0).then(|| {
+        let bt: f64 = witnesses.iter().map(|f| f.time_weighted_residual).sum();
+        let bias_var: f64 = witnesses
+            .iter()
+            .map(|f| {
+                let k = f.time_bias_sensitivity / at;
+                (k * estimates[f.subject].bias_covariance * k.transpose())[(0, 0)]
+            })
+            .sum();
+        let var = 1.0 / at + bias_var * witnesses.len() as f64;
+        (bt / at, 1.0 / var)
+    });
     Some(AircraftTest {
         target,
         radars: fits.len(),
         pairs: fits.iter().map(|f| f.pairs).sum(),
         offset_chi2,
-        shift: with_time.then(|| (shift_weighted / shift_info, shift_info)),
+        shift,
     })
 }
 
