@@ -162,10 +162,10 @@ fn main() {
         println!(
             "| {name} | {mode:?} | {anchors:?} | {} | {runs} | {acted} | {} | {collateral} | {screened_beyond} ({screened_max:.1}) | {plain_beyond} ({plain_max:.1}) |",
             case.label,
-            if case.label == "none" {
+            if faults == 0 {
                 "–".to_string()
             } else {
-                named.to_string()
+                format!("{named} of {faults}")
             },
         );
     }
