@@ -6,7 +6,7 @@
 //! Per fault case: runs; runs whose screening acted (latency taken off, aircraft
 //! excluded or references withdrawn); of the runs with a fault (a share of few aircraft
 //! may make none faulty), those where the faulty source was named (every faulty
-//! aircraft excluded, or the latency taken off within 5 % of the truth); runs
+//! aircraft some radar saw excluded, or the latency taken off within 5 % of the truth); runs
 //! that also excluded an honest aircraft; accepted absolute parameters beyond 4.5 sigma
 //! over all runs, screened and unscreened (`register` without the screening), and the
 //! largest |z| of each.
@@ -141,7 +141,26 @@ fn main() {
             let i = &solution.integrity;
             acted +=
                 usize::from(!i.excluded.is_empty() || i.latency_removed_s != 0.0 || i.withdrawn);
-            let faulty = &out.truth.faulty_references;
+            // The faulty aircraft some radar saw (an aircraft no radar sees harms nothing and
+            // cannot be tested).
+            let seen = |name: &str| {
+                obs.names
+                    .iter()
+                    .position(|n| &**n == name)
+                    .is_some_and(|id| {
+                        obs.radars
+                            .iter()
+                            .any(|r| r.by_target.get(id as u32).is_some_and(|g| g.len() >= 10))
+                    })
+            };
+            let faulty: Vec<String> = out
+                .truth
+                .faulty_references
+                .iter()
+                .filter(|f| seen(f))
+                .cloned()
+                .collect();
+            let faulty = &faulty;
             let excluded: Vec<&str> = i.excluded.iter().map(|e| e.target.as_str()).collect();
             let found = if case.latency_s > 0.0 {
                 (i.latency_removed_s - case.latency_s).abs() <= 0.05 * case.latency_s
@@ -152,6 +171,20 @@ fn main() {
             faults += usize::from(has_fault);
             named += usize::from(found);
             collateral += usize::from(excluded.iter().any(|e| !faulty.iter().any(|f| f == e)));
+            if std::env::args().any(|a| a == "--verbose") {
+                let missed: Vec<&String> = faulty
+                    .iter()
+                    .filter(|f| !excluded.contains(&f.as_str()))
+                    .collect();
+                eprintln!(
+                    "{}: run {run}: tested {} excluded {} withdrawn {} removed {:.3} missed {missed:?}",
+                    case.label,
+                    i.tested_aircraft,
+                    i.excluded.len(),
+                    i.withdrawn,
+                    i.latency_removed_s
+                );
+            }
             let (n, max) = beyond(&out, &solution);
             screened_beyond += n;
             screened_max = screened_max.max(max);
