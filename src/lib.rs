@@ -24,9 +24,11 @@
 //!      NDJSON TCP and ASTERIX listeners, which hold only an [`ingest::Sink`].
 //!    - [`alignment`]: the time-alignment buffer, per-radar target series, the
 //!      alignment rule, the network's data clock that no single station moves, heights
-//!      from flight levels, and association of plots without an address.
+//!      from flight levels, copies of a feed used once, and association of plots
+//!      without an address.
 //!    - [`registration`]: the weighted LSRM adjustment, the network modes, the noise
-//!      estimated from the residuals and bias-change detection.
+//!      estimated from the residuals, bias-change detection, and the integrity tests
+//!      that exclude a faulty reference aircraft or take a late feed's latency off.
 //!    - [`storage`]: runs and estimates as typed rows, SQLite or PostgreSQL; the
 //!      leadership lease and run notices on PostgreSQL.
 //!    - [`cluster`]: which instance leads (stores runs), from a lease with an expiry in PostgreSQL's clock.

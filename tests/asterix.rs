@@ -134,8 +134,15 @@ async fn the_real_capture_over_tcp_and_a_broken_stream() {
         stream.write_all(piece).await.unwrap();
     }
     stream.shutdown().await.unwrap();
-    // SIC 201 has 28 CAT048 records, SIC 12 has 38.
-    wait_for_plots(&r, 28 + 38).await;
+    // SIC 201 has 28 CAT048 records, SIC 12 has 38: the capture holds every one twice
+    // (a recording of both LANs of a dual network), so 14 and 19 plots, each once, and
+    // their copies counted.
+    wait_for_plots(&r, 14 + 19).await;
+    until("the copies are counted", async || {
+        stats(&r).await["duplicates"]
+            == serde_json::json!([{"radar": "A", "count": 14}, {"radar": "B", "count": 19}])
+    })
+    .await;
     let st = stats(&r).await;
     assert_eq!(st["asterix"]["cat048_records"], 128, "{st}");
     assert_eq!(st["asterix"]["cat034_records"], 34, "{st}");
@@ -204,7 +211,67 @@ async fn multicast_group_on_loopback() {
         sender.send_to(&d.payload, &to.into()).unwrap();
         wait_for_datagrams(&r, i as u64 + 1).await;
     }
-    wait_for_plots(&r, 28).await;
-    assert_eq!(stats(&r).await["asterix"]["cat048_records"], 128);
+    // SIC 201's 28 records are 14 plots, each twice (see above).
+    wait_for_plots(&r, 14).await;
+    let st = stats(&r).await;
+    assert_eq!(st["asterix"]["cat048_records"], 128);
+    assert_eq!(
+        st["duplicates"],
+        serde_json::json!([{"radar": "A", "count": 14}])
+    );
+    r.stop().await;
+}
+
+/// CAT021 references two seconds late with a quarter of the aircraft 800 m off, over
+/// UDP: the run takes the latency off, names the three faulty aircraft by their
+/// addresses and every estimate is right.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_late_cat021_feed_with_faulty_aircraft_is_corrected_and_they_are_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = scenario();
+    let reference = s.simulation.reference.as_mut().unwrap();
+    reference.count = Some(12);
+    reference.latency_s = 2.0;
+    reference.faulty_share = 0.25;
+    reference.faulty_offset_m = 800.0;
+    let out = s.run_seeded(11);
+    let cfg = config(&dir.path().join("gridlock.db"), &s.config);
+    let udp = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let r = spawn_with(cfg.clone(), vec![udp], None).await;
+    let to = r.asterix_udp_addrs[0];
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64();
+    // Ending early enough that the late references are not ahead of the clock either.
+    let datagrams = render(
+        &cfg,
+        &out.plots,
+        &out.references,
+        now - s.span().1 - 5.0,
+        1400,
+    );
+    let sender = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    for (i, chunk) in datagrams.chunks(16).enumerate() {
+        for d in chunk {
+            sender.send_to(&d.datagram, to).await.unwrap();
+        }
+        wait_for_datagrams(&r, (i * 16 + chunk.len()) as u64).await;
+    }
+    wait_for_plots(&r, out.plots.len() as u64).await;
+    let st = stats(&r).await;
+    assert_eq!(
+        st["buffer_reference_points"].as_u64().unwrap() as usize,
+        out.references.len(),
+        "{st}"
+    );
+    let run = run_now(&r).await;
+    assert_eq!(run["run"]["accepted"], 5, "{run}");
+    let screen = &run["run"]["references"];
+    let removed = screen["latency_removed_s"].as_f64().unwrap();
+    assert!((removed - 2.0).abs() < 0.05, "{screen}");
+    assert_eq!(screen["excluded"].as_array().unwrap().len(), 3, "{screen}");
+    assert_eq!(screen["withdrawn"], false, "{screen}");
+    check_biases(&get_json(&r, "/api/v1/biases").await, &out);
     r.stop().await;
 }

@@ -321,3 +321,26 @@ async fn a_feed_arriving_three_times_is_used_once_and_counted() {
     drop(tcp);
     r.stop().await;
 }
+
+#[test]
+fn a_late_feed_with_faulty_aircraft_has_both_found() {
+    for (anchors, mode) in SETTINGS {
+        let s = five_radar(anchors, 2.0, 0.25, 800.0);
+        let out = s.run_seeded(11);
+        let solution = solve(&s, &out, mode);
+        let i = &solution.integrity;
+        let what = format!("{anchors:?} {mode:?}");
+        assert!((i.latency_removed_s - 2.0).abs() < 0.05, "{what}: {i:?}");
+        let mut named: Vec<&str> = i.excluded.iter().map(|e| e.target.as_str()).collect();
+        named.sort();
+        assert_eq!(named, ["g3", "t3", "t7"], "{what}: {i:?}");
+        assert!(
+            solution
+                .estimates
+                .iter()
+                .all(|e| e.status == Status::Accepted),
+            "{what}"
+        );
+        assert_right(&out, &solution, &what);
+    }
+}

@@ -44,7 +44,7 @@ pub const LATENCY_Z: f64 = 5.0;
 pub const LATENCY_MIN_S: f64 = 0.05;
 /// Aircraft excluded in one round are those whose statistic is at least this share of
 /// the worst's.
-pub const WORST_SHARE: f64 = 0.25;
+pub const WORST_SHARE: f64 = 0.5;
 /// Pairs an aircraft needs with a radar to be tested on them.
 const MIN_PAIRS: usize = 10;
 
