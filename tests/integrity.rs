@@ -1,12 +1,13 @@
-//! Integrity of the references: faulty ADS-B aircraft and a late reference feed found,
-//! named and kept out of the estimates (the engine on simulated networks; the service's
-//! own tests send the same faults over HTTP, TCP and CAT021).
+//! Integrity of the sources: faulty ADS-B aircraft, a late reference feed and a radar
+//! whose clock drifts found, named and kept out of the estimates (the engine on
+//! simulated networks; the service's own tests send the same faults over HTTP, TCP and
+//! CAT021).
 
 use std::path::Path;
 
 use gridlock::config::{Anchors, Mode};
 use gridlock::domain::Datum;
-use gridlock::registration::integrity::Exclusion;
+use gridlock::registration::integrity::{Exclusion, RadarExclusion};
 use gridlock::registration::{NetworkSolution, Status, initial_priors, register_network};
 use gridlock::simulate::{Scenario, SimOutput};
 
@@ -343,4 +344,207 @@ fn a_late_feed_with_faulty_aircraft_has_both_found() {
         );
         assert_right(&out, &solution, &what);
     }
+}
+
+/// `s` with radar C's clock drifting by `rate` seconds an hour.
+fn drifting(mut s: Scenario, rate: f64) -> Scenario {
+    let c = s.simulation.radar.iter_mut().find(|r| r.id == "C").unwrap();
+    c.clock_drift_s_per_h = rate;
+    s
+}
+
+/// Without a fault every accepted radar is tested and passes: its drift within 4.5 σ of
+/// zero, no radar taken out.
+#[test]
+fn honest_clocks_are_tested_and_pass() {
+    for seed in 1..=4 {
+        for mode in [Mode::Sequential, Mode::Joint] {
+            let s = five_radar(Anchors::Every, 0.0, 0.0, 0.0);
+            let out = s.run_seeded(seed);
+            let solution = solve(&s, &out, mode);
+            for e in &solution.estimates {
+                let what = format!("seed {seed} {mode:?} {}", e.radar);
+                assert_eq!(e.status, Status::Accepted, "{what}");
+                let t = e.integrity.unwrap_or_else(|| panic!("{what}: not tested"));
+                assert_eq!(t.excluded, None, "{what}: {t:?}");
+                let (rate, sigma) = (
+                    t.clock_drift_s_per_h.unwrap(),
+                    t.clock_drift_sigma_s_per_h.unwrap(),
+                );
+                assert!(rate.abs() < 4.5 * sigma, "{what}: {rate} ± {sigma}");
+                assert!(t.gated_share.unwrap() < 0.01, "{what}: {t:?}");
+            }
+        }
+    }
+}
+
+/// C's clock gaining 3 s an hour (2 s over 40 minutes): C is taken out as `clock_drift`
+/// with the rate measured, published `inconsistent` without values and is no one's
+/// reference; every other estimate is accepted and right.
+#[test]
+fn a_drifting_clock_is_measured_and_its_radar_taken_out() {
+    for mode in [Mode::Sequential, Mode::Joint] {
+        let s = drifting(five_radar(Anchors::Every, 0.0, 0.0, 0.0), 3.0);
+        let out = s.run_seeded(11);
+        let solution = solve(&s, &out, mode);
+        let what = format!("{mode:?}");
+        for e in &solution.estimates {
+            if e.radar == "C" {
+                assert_eq!(e.status, Status::Inconsistent, "{what}");
+                assert!(
+                    e.params
+                        .get(gridlock::domain::params::Param::RangeOffset)
+                        .is_none()
+                );
+                let t = e.integrity.unwrap();
+                assert_eq!(
+                    t.excluded,
+                    Some(RadarExclusion::ClockDrift),
+                    "{what}: {t:?}"
+                );
+                let (rate, sigma) = (
+                    t.clock_drift_s_per_h.unwrap(),
+                    t.clock_drift_sigma_s_per_h.unwrap(),
+                );
+                assert!((rate - 3.0).abs() < 4.5 * sigma, "{what}: {rate} ± {sigma}");
+            } else {
+                assert_eq!(e.status, Status::Accepted, "{what} {}", e.radar);
+                assert_ne!(e.reference.as_deref(), Some("C"), "{what} {}", e.radar);
+            }
+        }
+        let notes = solution.integrity_notes();
+        assert!(
+            notes
+                .iter()
+                .any(|n| n.contains("radar C not accepted") && n.contains("drifts")),
+            "{notes:?}"
+        );
+        assert_right(&out, &solution, &what);
+    }
+}
+
+/// The same drift sent to the running service: the stored estimate says so in
+/// `/api/v1/biases`, C's clock is `drifting` with its rate in `/api/v1/radars`, and
+/// `/metrics` counts it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_service_names_a_drifting_clock() {
+    let s = drifting(five_radar(Anchors::Every, 0.0, 0.0, 0.0), 3.0);
+    let out = s.run_seeded(11);
+    let (_dir, r, run) = served(&s, &out).await;
+    assert_eq!(run["run"]["accepted"], 4, "{run}");
+    let biases = common::get_json(&r, "/api/v1/biases").await;
+    let c = biases["biases"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|b| b["radar"] == "C")
+        .unwrap();
+    let latest = if c["latest"].is_object() {
+        &c["latest"]
+    } else {
+        c
+    };
+    assert_eq!(latest["status"], "inconsistent", "{c}");
+    assert_eq!(latest["integrity"]["excluded"], "clock_drift", "{c}");
+    let radars = common::get_json(&r, "/api/v1/radars").await;
+    let clock = radars["radars"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|x| x["id"] == "C")
+        .map(|x| x["clock"].clone())
+        .unwrap();
+    assert_eq!(clock["state"], "drifting", "{clock}");
+    let rate = clock["drift_s_per_h"].as_f64().unwrap();
+    assert!((rate - 3.0).abs() < 0.5, "{clock}");
+    let metrics = common::metrics(&r).await;
+    assert!(
+        metrics.contains("gridlock_registration_last_radars_excluded{reason=\"clock_drift\"} 1"),
+        "{metrics}"
+    );
+    assert!(metrics.contains("gridlock_radar_clock_drift_seconds_per_hour{radar=\"C\"}"));
+    r.stop().await;
+}
+
+/// The shipped five-radar scenario (anchors on the master) with station B adding 300 m
+/// to its plots of every aircraft without references.
+fn b_lies() -> Scenario {
+    let mut s = Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap();
+    let b = s.simulation.radar.iter_mut().find(|r| r.id == "B").unwrap();
+    b.lie_range_m = 300.0;
+    s
+}
+
+/// B is taken out as `disputed` in both modes, and every other estimate is right.
+#[test]
+fn a_station_that_lies_about_some_targets_is_taken_out() {
+    for mode in [Mode::Sequential, Mode::Joint] {
+        let s = b_lies();
+        let out = s.run_seeded(9000);
+        let solution = solve(&s, &out, mode);
+        let what = format!("{mode:?}");
+        let b = solution.estimates.iter().find(|e| e.radar == "B").unwrap();
+        assert_eq!(b.status, Status::Inconsistent, "{what}");
+        let t = b.integrity.unwrap();
+        assert_eq!(t.excluded, Some(RadarExclusion::Disputed), "{what}: {t:?}");
+        assert!(t.disputed_targets.unwrap() >= 3, "{what}: {t:?}");
+        for e in solution.estimates.iter().filter(|e| e.radar != "B") {
+            assert_eq!(e.status, Status::Accepted, "{what} {}", e.radar);
+            assert_ne!(e.reference.as_deref(), Some("B"), "{what} {}", e.radar);
+        }
+        assert_right(&out, &solution, &what);
+    }
+}
+
+/// The lying station's plots sent over TCP to the running service: the run takes B out
+/// and says so in `/api/v1/biases` and `/metrics`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_service_takes_out_a_station_that_lies_over_tcp() {
+    use tokio::io::AsyncWriteExt;
+    let s = b_lies();
+    let out = s.run_seeded(9000);
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = common::config(&dir.path().join("gridlock.db"), &s.config);
+    let r = common::spawn(cfg.clone()).await;
+    let mut tcp = tokio::net::TcpStream::connect(r.tcp_addr).await.unwrap();
+    let plots: String = out.plots.iter().map(|p| p.to_json(&cfg) + "\n").collect();
+    tcp.write_all(plots.as_bytes()).await.unwrap();
+    tcp.flush().await.unwrap();
+    let references: String = out
+        .references
+        .iter()
+        .map(|x| x.to_json(cfg.frame) + "\n")
+        .collect();
+    let resp = reqwest::Client::new()
+        .post(common::url(&r, "/api/v1/reference"))
+        .header("content-type", "application/x-ndjson")
+        .body(references)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resp.status().as_u16(), 202);
+    common::wait_for_plots(&r, out.plots.len() as u64).await;
+    let run = common::run_now(&r).await;
+    assert_eq!(run["run"]["accepted"], 4, "{run}");
+    let biases = common::get_json(&r, "/api/v1/biases").await;
+    let b = biases["biases"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|b| b["radar"] == "B")
+        .unwrap();
+    let latest = if b["latest"].is_object() {
+        &b["latest"]
+    } else {
+        b
+    };
+    assert_eq!(latest["status"], "inconsistent", "{b}");
+    assert_eq!(latest["integrity"]["excluded"], "disputed", "{b}");
+    let metrics = common::metrics(&r).await;
+    assert!(
+        metrics.contains("gridlock_registration_last_radars_excluded{reason=\"disputed\"} 1"),
+        "{metrics}"
+    );
+    drop(tcp);
+    r.stop().await;
 }

@@ -108,8 +108,9 @@ pub struct RadarInfo {
 #[derive(Debug, Serialize, ToSchema)]
 pub struct RadarClock {
     /// `ok`, `ahead` (plots refused for a time ahead of the service clock, or newest
-    /// plot ahead of the network), `behind` (plots arriving outside the window) or
-    /// `jumping` (plots more than a minute older than the radar's newest).
+    /// plot ahead of the network), `behind` (plots arriving outside the window),
+    /// `jumping` (plots more than a minute older than the radar's newest) or `drifting`
+    /// (the newest run found its clock drifting against GPS time and took it out).
     pub state: &'static str,
     /// Its newest plot time minus the network's data time.
     pub offset_s: f64,
@@ -119,6 +120,10 @@ pub struct RadarClock {
     pub stale: u64,
     /// Plots more than a minute older than the radar's newest.
     pub jumps_back: u64,
+    /// Its clock's drift against GPS time in the newest run, seconds an hour (positive:
+    /// it gains), with its sigma; `null` where that run could not test it.
+    pub drift_s_per_h: Option<f64>,
+    pub drift_sigma_s_per_h: Option<f64>,
 }
 
 /// A radar's own CAT034 report of itself.

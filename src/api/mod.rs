@@ -34,6 +34,7 @@ use crate::ingest::{Batch, InputError, Sink};
 use crate::pipeline::consumer::Reader;
 use crate::pipeline::runner::Runs;
 use crate::pipeline::{PipelineError, StreamEvent};
+use crate::registration::integrity::RadarExclusion;
 use crate::storage::{self, StorageError, Trigger};
 use crate::tracks::{Position, QUALITY_SPAN_S, TrackView};
 use body::*;
@@ -688,6 +689,10 @@ async fn radars(
                     };
                     let ahead = recent(refused.map(|r| r.last))
                         || c.offset_s > config.server.max_time_ahead_s;
+                    // What the newest run measured of its clock against GPS time.
+                    let tested = estimates.latest(i).and_then(|e| e.integrity);
+                    let drifting =
+                        tested.is_some_and(|t| t.excluded == Some(RadarExclusion::ClockDrift));
                     RadarClock {
                         state: if ahead {
                             "ahead"
@@ -695,6 +700,8 @@ async fn radars(
                             "behind"
                         } else if recent(c.last_jump) {
                             "jumping"
+                        } else if drifting {
+                            "drifting"
                         } else {
                             "ok"
                         },
@@ -702,6 +709,8 @@ async fn radars(
                         refused_ahead: refused.map_or(0, |r| r.count),
                         stale: c.stale,
                         jumps_back: c.jumps_back,
+                        drift_s_per_h: tested.and_then(|t| t.clock_drift_s_per_h),
+                        drift_sigma_s_per_h: tested.and_then(|t| t.clock_drift_sigma_s_per_h),
                     }
                 }),
             }

@@ -299,7 +299,7 @@ pub fn estimate(args: &EstimateArgs, out: &mut impl Write) -> Result<(), CliErro
         for w in &solution.warnings {
             eprintln!("warning: {w}");
         }
-        for n in solution.integrity.notes() {
+        for n in solution.integrity_notes() {
             eprintln!("integrity: {n}");
         }
     }
@@ -433,7 +433,7 @@ pub fn table(solution: &NetworkSolution, truth: Option<&Truth>) -> String {
     for w in &solution.warnings {
         s += &format!("warning: {w}\n");
     }
-    for n in solution.integrity.notes() {
+    for n in solution.integrity_notes() {
         s += &format!("integrity: {n}\n");
     }
     if let Some(master) = solution

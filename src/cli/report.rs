@@ -14,7 +14,9 @@ use plotters::prelude::*;
 use super::{CliError, EstimateArgs, Format, Solved, solve};
 use crate::config::Config;
 use crate::domain::params::{Datum, Param};
-use crate::registration::integrity::ReferenceIntegrity;
+use crate::registration::integrity::{
+    DRIFT_MIN_S_PER_H, DRIFT_Z, MAX_GATED_SHARE, ReferenceIntegrity,
+};
 use crate::registration::{RESIDUAL_HISTOGRAM_HALF, ResidualSummary};
 use crate::storage::{Reader, RunInput, RunRecord, Store, StoredEstimate, Trigger, redact};
 
@@ -169,6 +171,47 @@ fn reference_integrity(screen: Option<&ReferenceIntegrity>) -> String {
         );
     }
     h + "</tbody></table>"
+}
+
+/// Each radar's own tests in its newest estimate: clock drift against GPS time, the
+/// share of pairs the gate removed, and whether they took it out.
+fn radar_integrity(config: &Config, latest: &[Option<&StoredEstimate>]) -> String {
+    let mut h = String::from(
+        "<table id=\"radar-integrity\"><thead><tr><th>radar</th><th>clock drift s/h</th>\
+         <th>gated %</th><th>result</th></tr></thead><tbody>",
+    );
+    for (r, e) in config.radars.iter().zip(latest) {
+        let tested = e.and_then(|e| e.integrity);
+        let drift =
+            match tested.and_then(|t| t.clock_drift_s_per_h.zip(t.clock_drift_sigma_s_per_h)) {
+                Some((rate, sigma)) => format!("{rate:+.2} ± {sigma:.2}"),
+                None => "not tested".into(),
+            };
+        let gated = tested
+            .and_then(|t| t.gated_share)
+            .map_or_else(|| "–".into(), |g| format!("{:.1}", 100.0 * g));
+        let result = match tested {
+            None => "not tested (no accepted estimate)".to_string(),
+            Some(t) => match t.excluded {
+                Some(x) => format!(
+                    "<strong class=\"inconsistent\">excluded: {}</strong>",
+                    x.as_str()
+                ),
+                None => "passed".to_string(),
+            },
+        };
+        let _ = write!(
+            h,
+            "<tr><td>{}</td><td class=\"num\">{drift}</td><td class=\"num\">{gated}</td><td>{result}</td></tr>",
+            esc(&r.id)
+        );
+    }
+    h + &format!(
+        "</tbody></table><p class=\"note\">A radar fails when its clock drifts more than {} σ and at least {} s/h, or when the gate removed more than {:.0} % of its pairs; it is then no one's reference and its estimate is not accepted.</p>",
+        DRIFT_Z,
+        DRIFT_MIN_S_PER_H,
+        100.0 * MAX_GATED_SHARE
+    )
 }
 
 /// A fresh path in the temporary directory, for this process only.
@@ -351,6 +394,8 @@ fn render(config: &Config, c: &Contents) -> Result<String, CliError> {
 
     h += "<h2>Integrity of the GPS/ADS-B references</h2>";
     h += &reference_integrity(newest.and_then(|r| r.references.as_ref()));
+    h += "<h2>Integrity of the radars</h2>";
+    h += &radar_integrity(config, &latest);
 
     h += "<h2>Links: pairs, rejections, conditioning</h2><table id=\"links\"><thead><tr>\
           <th>radar</th><th>against</th><th>pairs</th><th>rejected</th><th>rejected %</th>\

@@ -87,6 +87,10 @@ pub struct Telemetry {
     pub last_run_reference_latency_s: FloatGauge,
     /// 1 when the last run withdrew every reference (most aircraft failed their test).
     pub last_run_references_withdrawn: Gauge,
+    /// Radars the last run took out, per failed test (`clock_drift`, `gated`).
+    pub last_run_radars_excluded: Family<ReasonLabel, Gauge>,
+    /// Each tested radar's clock drift against GPS time in the last run, s/h.
+    pub radar_clock_drift: Family<RadarLabel, FloatGauge>,
     /// 1 while this instance leads (runs registrations and stores them), else 0.
     pub cluster_leader: Gauge,
     /// The leader's epoch as this instance knows it.
@@ -157,6 +161,8 @@ impl Telemetry {
             last_run_references_excluded: Family::default(),
             last_run_reference_latency_s: FloatGauge::default(),
             last_run_references_withdrawn: Gauge::default(),
+            last_run_radars_excluded: Family::default(),
+            radar_clock_drift: Family::default(),
             cluster_leader: Gauge::default(),
             cluster_epoch: Gauge::default(),
             cluster_last_run: Gauge::default(),
@@ -261,6 +267,16 @@ impl Telemetry {
             "registration_last_references_withdrawn",
             "1 when the last run withdrew every reference because most failed their test",
             t.last_run_references_withdrawn.clone(),
+        );
+        r.register(
+            "registration_last_radars_excluded",
+            "Radars the last run took out as no one's reference, per failed test",
+            t.last_run_radars_excluded.clone(),
+        );
+        r.register(
+            "radar_clock_drift_seconds_per_hour",
+            "A radar's clock drift against GPS time in the last run that tested it (positive: it gains)",
+            t.radar_clock_drift.clone(),
         );
         r.register(
             "cluster_leader",

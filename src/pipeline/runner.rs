@@ -19,11 +19,11 @@ use crate::cluster::{Cluster, Role};
 use crate::config::Config;
 use crate::domain::{BiasVector, Corrections, RadarIdx};
 use crate::infra::telemetry::ParameterLabels;
-use crate::infra::telemetry::ReasonLabel;
 use crate::infra::telemetry::{OutcomeLabel, Telemetry};
+use crate::infra::telemetry::{RadarLabel, ReasonLabel};
 use crate::ingest::Live;
 use crate::registration::changes::{ChangeDetector, Observed};
-use crate::registration::integrity::{Exclusion, ReferenceIntegrity};
+use crate::registration::integrity::{Exclusion, RadarExclusion, ReferenceIntegrity};
 use crate::registration::{self, Status, initial_priors, prior_of, register_network};
 use crate::storage::{
     RunInput, RunRecord, SplitFigures, StorageError, Store, StoredEstimate, StoredRun, Term,
@@ -621,6 +621,7 @@ impl Runner {
         if let Some(screen) = &record.references {
             self.report_screening(screen);
         }
+        self.report_radar_tests(&stored);
         tracing::info!(
             run_id = record.run_id,
             trigger = ?trigger,
@@ -635,6 +636,35 @@ impl Runner {
             run: record,
             results: stored,
         })
+    }
+
+    /// What the run's tests of the radars found, in the metrics and the log.
+    fn report_radar_tests(&self, stored: &[StoredEstimate]) {
+        let t = &self.telemetry;
+        for reason in [RadarExclusion::ClockDrift, RadarExclusion::Gated] {
+            let n = stored
+                .iter()
+                .filter(|e| e.integrity.and_then(|i| i.excluded) == Some(reason))
+                .count();
+            t.last_run_radars_excluded
+                .get_or_create(&ReasonLabel {
+                    reason: reason.as_str(),
+                })
+                .set(n as i64);
+        }
+        for e in stored {
+            let Some(figures) = e.integrity else { continue };
+            if let Some(rate) = figures.clock_drift_s_per_h {
+                t.radar_clock_drift
+                    .get_or_create(&RadarLabel {
+                        radar: e.radar.clone(),
+                    })
+                    .set(rate);
+            }
+            if let Some(note) = figures.note(&e.radar) {
+                tracing::warn!(radar = %e.radar, "{note}");
+            }
+        }
     }
 
     /// What the run's reference screening found, in the metrics and the log.

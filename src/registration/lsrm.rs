@@ -27,7 +27,9 @@ use crate::registration::noise::{Component, LinkSums, Piece, VarianceSums};
 use crate::registration::rows::{Columns, PairRows, Product, Upper};
 use crate::registration::sparse::{Factor, Layout, LinkBlocks, Matrix12, Vector12};
 
+mod cross_fit;
 mod reference_fit;
+pub use cross_fit::CrossFit;
 pub use reference_fit::TargetFit;
 
 type Matrix2x12 = SMatrix<f64, 2, 12>;

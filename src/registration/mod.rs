@@ -158,6 +158,9 @@ pub struct RadarEstimate {
     /// Sequential mode: links between the radar and its anchor (0 for the anchor itself);
     /// `null` in joint mode and without an anchor.
     pub chain_links: Option<usize>,
+    /// The radar's own tests (clock drift, gated share) and what they excluded; `null`
+    /// for an estimate that was not accepted before them.
+    pub integrity: Option<integrity::RadarIntegrity>,
     #[serde(skip)]
     pub bias: BiasVector,
     #[serde(skip)]
@@ -186,6 +189,20 @@ pub struct NetworkSolution {
     pub warnings: Vec<String>,
     /// What testing the GPS/ADS-B references against the radars found and excluded.
     pub integrity: integrity::ReferenceIntegrity,
+}
+
+impl NetworkSolution {
+    /// What its tests found, one sentence each: the references' findings, then each
+    /// radar taken out.
+    pub fn integrity_notes(&self) -> Vec<String> {
+        let mut notes = self.integrity.notes();
+        notes.extend(
+            self.estimates
+                .iter()
+                .filter_map(|e| e.integrity.and_then(|t| t.note(&e.radar))),
+        );
+        notes
+    }
 }
 
 /// The master's last accepted calibration against reference data, held in force while
@@ -226,6 +243,7 @@ impl RadarEstimate {
             anchors: 0,
             anchor_neighbours: Vec::new(),
             chain_links: None,
+            integrity: None,
             bias: BiasVector::zeros(),
             bias_covariance: BiasCovariance::zeros(),
         }

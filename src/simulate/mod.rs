@@ -167,6 +167,14 @@ pub struct SimRadar {
     /// test estimating it); the configured sigmas otherwise.
     pub range_sigma_m: Option<f64>,
     pub azimuth_sigma_deg: Option<f64>,
+    /// The radar's clock drift from the scenario's start, seconds an hour (positive: it
+    /// gains): its plots are stamped later and later than their true times.
+    #[serde(default)]
+    pub clock_drift_s_per_h: f64,
+    /// A station that lies: metres added to the range of its plots of the aircraft
+    /// without GPS/ADS-B references (those no reference can check).
+    #[serde(default)]
+    pub lie_range_m: f64,
     #[serde(flatten)]
     pub truth: NamedParams,
 }
@@ -697,6 +705,26 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
     let code_of =
         |ti: usize| crate::domain::Mode3A::new(((ti / per_code) * 7 + 0o1000) as u16 % 0o10000);
     let noise = if sim.noise { 1.0 } else { 0.0 };
+    // The aircraft with GPS/ADS-B references: ADS-B needs a Mode S transponder, and
+    // `count` is of the aircraft that have one.
+    let referenced: Vec<bool> = match &sim.reference {
+        None => vec![false; targets.len()],
+        Some(spec) => {
+            let equipped: Vec<usize> = (0..targets.len()).filter(|&i| mode_s[i]).collect();
+            (0..targets.len())
+                .map(|i| {
+                    mode_s[i]
+                        && match spec.count {
+                            Some(n) => equipped.iter().position(|&e| e == i).is_some_and(|k| k < n),
+                            None => {
+                                spec.targets.is_empty()
+                                    || spec.targets.iter().any(|t| *t == targets[i].id.as_ref())
+                            }
+                        }
+                })
+                .collect()
+        }
+    };
     let mut plots = Vec::new();
     let mut truth = std::collections::BTreeMap::new();
     for sr in &sim.radar {
@@ -773,8 +801,10 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
                 {
                     continue;
                 }
+                let lie_m = if referenced[ti] { 0.0 } else { sr.lie_range_m };
                 let range_m = (1.0 + b[Param::RangeGain.slot()]) * range
                     + b[Param::RangeOffset.slot()]
+                    + lie_m
                     + noise * range_sigma_m * unit.sample(&mut rng);
                 let azimuth = (az
                     + b[Param::AzimuthOffset.slot()]
@@ -793,7 +823,9 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
                 };
                 plots.push(Plot {
                     radar: RadarIdx(radar),
-                    time_s: t + b[Param::TimeOffset.slot()],
+                    time_s: t
+                        + b[Param::TimeOffset.slot()]
+                        + sr.clock_drift_s_per_h * (t - t_start) / 3600.0,
                     range_m,
                     azimuth_rad: if azimuth >= TAU { 0.0 } else { azimuth },
                     target: (mode_s[ti] && !primary).then(|| target.id.as_str().into()),
@@ -812,16 +844,10 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
     let mut references = Vec::new();
     let mut faulty_references = Vec::new();
     if let Some(spec) = &sim.reference {
-        // ADS-B needs a Mode S transponder: `count` is of the aircraft that have one.
-        let equipped: Vec<usize> = (0..targets.len()).filter(|&i| mode_s[i]).collect();
-        let chosen = |i: usize, id: &str| match spec.count {
-            Some(n) => equipped.iter().position(|&e| e == i).is_some_and(|k| k < n),
-            None => spec.targets.is_empty() || spec.targets.iter().any(|t| t == id),
-        };
         for (k, (_, target)) in targets
             .iter()
             .enumerate()
-            .filter(|(i, t)| mode_s[*i] && chosen(*i, &t.id))
+            .filter(|(i, _)| referenced[*i])
             .enumerate()
         {
             let (fault_e, fault_n) = spec.fault_of(k);

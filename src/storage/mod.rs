@@ -34,7 +34,9 @@ use crate::config::Mode;
 use crate::domain::NoiseFigures;
 use crate::domain::params::{BiasCovariance, BiasVector, Datum, Param, ParamValues, correlation};
 use crate::registration::changes::BiasChange;
-use crate::registration::integrity::{ExcludedReference, ReferenceIntegrity};
+use crate::registration::integrity::{
+    ExcludedReference, RadarExclusion, RadarIntegrity, ReferenceIntegrity,
+};
 use crate::registration::{
     AssociationFigures, HeldCalibration, NetworkSolution, REFERENCE, RESIDUAL_HISTOGRAM_BINS,
     RadarEstimate, ResidualSummary, Status,
@@ -255,6 +257,9 @@ pub struct StoredEstimate {
     /// The anchored neighbours `anchor` was calibrated with (sequential mode).
     pub anchor_neighbours: Vec<String>,
     pub chain_links: Option<i64>,
+    /// The radar's own tests and what they excluded (see the engine's
+    /// `RadarEstimate::integrity`).
+    pub integrity: Option<RadarIntegrity>,
 }
 
 impl StoredEstimate {
@@ -325,6 +330,7 @@ impl StoredEstimate {
             anchors: e.anchors as i64,
             anchor_neighbours: e.anchor_neighbours.clone(),
             chain_links: e.chain_links.map(|l| l as i64),
+            integrity: e.integrity,
         }
     }
 }
@@ -367,7 +373,9 @@ const ESTIMATE_COLUMNS: &str = "id, run_id, estimated_at, radar, reference_radar
     condition_number, datum, relative_to, held_from_run, noise_range_sigma_m, \
     noise_azimuth_sigma_deg, noise_range_sigma_se_m, noise_azimuth_sigma_se_deg, identity_pairs, \
     gated_pairs, ambiguous_rejected, misassociation_rate, residual_pairs, residual_beyond_gate, \
-    residual_mean, residual_sd, residual_outside, anchor, anchors, chain_links";
+    residual_mean, residual_sd, residual_outside, anchor, anchors, chain_links, \
+    clock_drift_s_per_h, clock_drift_sigma_s_per_h, gated_share, radar_excluded, tested_targets, \
+    disputed_targets";
 
 const RUN_COLUMNS: &str = "id, started_at, finished_at, mode, trigger_kind, plots, \
     reference_points, data_time, duration_ms, accepted, split_pairs, split_raw_median_m, \
@@ -758,10 +766,14 @@ impl Store {
                         noise_range_sigma_m, noise_azimuth_sigma_deg, noise_range_sigma_se_m,
                         noise_azimuth_sigma_se_deg, identity_pairs, gated_pairs, ambiguous_rejected,
                         misassociation_rate, residual_pairs, residual_beyond_gate, residual_mean,
-                        residual_sd, residual_outside, anchor, anchors, chain_links)
+                        residual_sd, residual_outside, anchor, anchors, chain_links,
+                        clock_drift_s_per_h, clock_drift_sigma_s_per_h, gated_share, radar_excluded,
+                        tested_targets, disputed_targets)
                      VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16,
                         $17, $18, $19, $20, $21, $22, $23, $24, $25, $26, $27, $28, $29, $30, $31,
-                        $32, $33, $34, $35, $36, $37, $38, $39, $40, $41) RETURNING id",
+                        $32, $33, $34, $35, $36, $37, $38, $39, $40, $41, $42, $43, $44, $45,
+                        $46, $47)
+                     RETURNING id",
                 )
                 .bind(run_id)
                 .bind(&s.radar)
@@ -805,6 +817,14 @@ impl Store {
                     .bind(&s.anchor)
                     .bind(s.anchors)
                     .bind(s.chain_links);
+                let t = s.integrity;
+                insert = insert
+                    .bind(t.and_then(|t| t.clock_drift_s_per_h))
+                    .bind(t.and_then(|t| t.clock_drift_sigma_s_per_h))
+                    .bind(t.and_then(|t| t.gated_share))
+                    .bind(t.and_then(|t| t.excluded).map(RadarExclusion::as_str))
+                    .bind(t.and_then(|t| t.tested_targets).map(|n| n as i64))
+                    .bind(t.and_then(|t| t.disputed_targets).map(|n| n as i64));
                 let estimate_id: i64 = insert.fetch_one(&mut *tx).await?;
                 // One statement for each child table: a run stays one short transaction.
                 if !s.parameters.is_empty() {
@@ -1405,6 +1425,21 @@ fn estimate_from_row(r: &impl Cells) -> Result<StoredEstimate, StorageError> {
         // From its child table.
         anchor_neighbours: Vec::new(),
         chain_links: r.opt_int(41)?,
+        integrity: {
+            let excluded = r
+                .opt_text(45)?
+                .map(|x| x.parse().map_err(StorageError::Corrupt))
+                .transpose()?;
+            let t = RadarIntegrity {
+                clock_drift_s_per_h: r.opt_real(42)?,
+                clock_drift_sigma_s_per_h: r.opt_real(43)?,
+                gated_share: r.opt_real(44)?,
+                tested_targets: r.opt_int(46)?.map(|n| n as usize),
+                disputed_targets: r.opt_int(47)?.map(|n| n as usize),
+                excluded,
+            };
+            (t != RadarIntegrity::default()).then_some(t)
+        },
     })
 }
 
@@ -1458,6 +1493,14 @@ mod tests {
             anchors: 3,
             anchor_neighbours: vec!["D".into(), "E".into()],
             chain_links: Some(2),
+            integrity: Some(RadarIntegrity {
+                clock_drift_s_per_h: Some(0.12),
+                clock_drift_sigma_s_per_h: Some(0.05),
+                gated_share: Some(0.003),
+                tested_targets: Some(12),
+                disputed_targets: Some(0),
+                excluded: None,
+            }),
             parameters: vec![Param::RangeOffset.name(), Param::AzimuthOffset.name()],
             correlation: Vec::new(),
             covariance: vec![vec![9.0, 0.015], vec![0.015, 1e-4]],

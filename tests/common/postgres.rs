@@ -156,6 +156,17 @@ pub async fn until_role(s: &Service, role: &str) -> Duration {
     .await
 }
 
+/// Plots a service took or dropped as copies, by its `/api/v1/stats`.
+fn consumed(stats: &Value) -> u64 {
+    let copies: u64 = stats["duplicates"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|d| d["count"].as_u64().unwrap())
+        .sum();
+    stats["plots_accepted"].as_u64().unwrap() + copies
+}
+
 /// The scenario's plots and references as NDJSON.
 pub struct Feed {
     pub plots: String,
@@ -179,16 +190,14 @@ impl Feed {
         }
     }
 
-    /// Sends everything to `s` and waits until its buffer has it.
+    /// Sends everything to `s` and waits until its buffer has it: each plot taken, or
+    /// counted as a copy of one it already had (the same feed sent again).
     pub async fn send(&self, s: &Service) {
-        let before = get(s, "/api/v1/stats").await.unwrap()["plots_accepted"]
-            .as_u64()
-            .unwrap();
+        let before = consumed(&get(s, "/api/v1/stats").await.unwrap());
         self.stream(s).await.unwrap();
         within("every plot consumed", Duration::from_secs(60), async || {
             let st = get(s, "/api/v1/stats").await.unwrap();
-            st["plots_accepted"].as_u64() == Some(before + self.count)
-                && st["ingest_queue_depth"] == 0
+            consumed(&st) == before + self.count && st["ingest_queue_depth"] == 0
         })
         .await;
     }

@@ -29,6 +29,13 @@ pub struct TargetFit {
     pub time_weighted_residual: f64,
     /// Σ vᵀ S⁻¹ J.
     pub time_bias_sensitivity: RowVector6<f64>,
+    /// With τ each pair's plot time in hours from the fits' epoch: Σ τ vᵀ S⁻¹ v,
+    /// Σ τ² vᵀ S⁻¹ v, Σ τ vᵀ S⁻¹ r and Σ τ vᵀ S⁻¹ J, what a test of a shift growing
+    /// with time (a drifting clock) needs beside the constant shift's sums.
+    pub drift_cross: f64,
+    pub drift_information: f64,
+    pub drift_weighted_residual: f64,
+    pub drift_bias_sensitivity: RowVector6<f64>,
     /// Σ Jᵀ S⁻¹ J and Σ Jᵀ S⁻¹ r: the subject's normal equations on these pairs, what a
     /// test profiles the subject's own bias out with.
     pub normal: Matrix6<f64>,
@@ -47,6 +54,10 @@ impl TargetFit {
             time_information: 0.0,
             time_weighted_residual: 0.0,
             time_bias_sensitivity: RowVector6::zeros(),
+            drift_cross: 0.0,
+            drift_information: 0.0,
+            drift_weighted_residual: 0.0,
+            drift_bias_sensitivity: RowVector6::zeros(),
             normal: Matrix6::zeros(),
             normal_residual: Vector6::zeros(),
         }
@@ -55,15 +66,16 @@ impl TargetFit {
 
 impl Problem<'_> {
     /// Every reference link's pairs at `params`, summed by aircraft, in link order and
-    /// ascending target within a link. Every pair counts, the gate's outliers too: a
-    /// faulty aircraft's pairs are exactly what the gate would hide.
-    pub fn reference_fits(&self, params: &[BiasVector]) -> Vec<TargetFit> {
+    /// ascending target within a link, with plot times counted from `epoch_s`. Every
+    /// pair counts, the gate's outliers too: a faulty aircraft's pairs are exactly what
+    /// the gate would hide.
+    pub fn reference_fits(&self, params: &[BiasVector], epoch_s: f64) -> Vec<TargetFit> {
         let located = vec![RadarLocated::default(); self.config.radars.len()];
         self.links
             .iter()
             .enumerate()
             .filter(|(_, link)| link.reference == Source::Reference)
-            .flat_map(|(li, link)| self.link_fits(li, link, params, &located))
+            .flat_map(|(li, link)| self.link_fits(li, link, params, &located, epoch_s))
             .collect()
     }
 
@@ -73,6 +85,7 @@ impl Problem<'_> {
         link: &Link,
         params: &[BiasVector],
         located: &[RadarLocated],
+        epoch_s: f64,
     ) -> Vec<TargetFit> {
         let ctx = self.link_context(li, params);
         let aligned = self.link_pairs(link, params);
@@ -127,6 +140,13 @@ impl Problem<'_> {
                     fit.time_information += v.dot(&sv);
                     fit.time_weighted_residual += sv.dot(&pe.r);
                     fit.time_bias_sensitivity += sv.transpose() * j;
+                    let plot = &self.obs.radars[link.subject].samples[pair.s()];
+                    let tau_h = (plot.time_s - epoch_s) / 3600.0;
+                    let vsv = v.dot(&sv);
+                    fit.drift_cross += tau_h * vsv;
+                    fit.drift_information += tau_h * tau_h * vsv;
+                    fit.drift_weighted_residual += tau_h * sv.dot(&pe.r);
+                    fit.drift_bias_sensitivity += tau_h * (sv.transpose() * j);
                     let sj = pe.s_inv * j;
                     fit.normal += j.transpose() * sj;
                     fit.normal_residual += sj.transpose() * pe.r;

@@ -1,5 +1,5 @@
-//! Integrity of the GPS/ADS-B references: every reference aircraft is tested against
-//! the radars that see it, at the run's estimates, before its references are believed.
+//! The GPS/ADS-B references: every reference aircraft is tested against the radars that
+//! see it, at the run's estimates, before its references are believed.
 //!
 //! Two faults are looked for, as a GNSS receiver's fault detection looks for a bad
 //! satellite:
@@ -23,11 +23,11 @@ use std::collections::BTreeMap;
 use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
 use serde::Serialize;
 
-use super::lsrm::{Link, Problem, Source, TargetFit};
-use super::{NetworkSolution, RadarEstimate, Status};
 use crate::alignment::Observations;
 use crate::config::Config;
 use crate::domain::params::{BiasVector, Datum, Param};
+use crate::registration::lsrm::{Link, Problem, Source, TargetFit};
+use crate::registration::{NetworkSolution, RadarEstimate, Status};
 
 /// Solves of a run that screening may ask for beyond the first.
 pub const SCREEN_ROUNDS: usize = 6;
@@ -189,12 +189,13 @@ enum Finding {
 }
 
 /// Registers with every reference aircraft tested at the run's estimates: the feed's
-/// latency taken off and faulty aircraft excluded, each followed by a new solve.
-pub(super) fn screened(
+/// latency taken off and faulty aircraft excluded, each followed by a new solve. Gives
+/// the observations as screened (what the radars are then tested on).
+pub(super) fn screened<'o>(
     config: &Config,
-    base: &Observations,
+    base: &'o Observations,
     solve: impl Fn(&Observations) -> NetworkSolution,
-) -> NetworkSolution {
+) -> (NetworkSolution, Cow<'o, Observations>) {
     let mut obs = Cow::Borrowed(base);
     let mut integrity = ReferenceIntegrity::default();
     let mut first_tested = None;
@@ -208,7 +209,7 @@ pub(super) fn screened(
         let finding = judge(&obs, &tests, latency, integrity.latency_removed_s);
         if matches!(finding, Finding::Clean) {
             solution.integrity = integrity;
-            return solution;
+            return (solution, obs);
         }
         if round == SCREEN_ROUNDS {
             break;
@@ -232,14 +233,13 @@ pub(super) fn screened(
         }
     }
     // Still failing: no reference of this run is believed.
-    let obs = obs.to_mut();
     let all: Vec<u32> = obs.reference.by_target.iter().map(|(t, _)| t).collect();
-    drop_references(obs, &all);
-    let mut solution = solve(obs);
+    drop_references(obs.to_mut(), &all);
+    let mut solution = solve(&obs);
     integrity.withdrawn = true;
     integrity.tested_aircraft = 0;
     solution.integrity = integrity;
-    solution
+    (solution, obs)
 }
 
 /// The one fault that explains most: the feed's shift when it is significant (and at
@@ -321,19 +321,10 @@ fn test(
     obs: &Observations,
     estimates: &[RadarEstimate],
 ) -> (Vec<AircraftTest>, Option<Latency>) {
-    let links: Vec<Link> = (0..config.radars.len())
-        .filter(|&r| testable(&estimates[r]) && !obs.radars[r].is_empty())
-        .map(|subject| Link {
-            subject,
-            reference: Source::Reference,
-        })
-        .collect();
-    if links.is_empty() || obs.reference.is_empty() {
+    let fits = reference_fits(config, obs, estimates, testable);
+    if fits.is_empty() {
         return (Vec::new(), None);
     }
-    let params: Vec<BiasVector> = estimates.iter().map(|e| e.bias).collect();
-    let problem = Problem::new(config, obs, links, &[], config.registration.weighting);
-    let fits = problem.reference_fits(&params);
     let mut by_target: BTreeMap<u32, Vec<TargetFit>> = BTreeMap::new();
     for fit in fits.iter().filter(|f| f.pairs >= MIN_PAIRS) {
         by_target.entry(fit.target).or_default().push(*fit);
@@ -367,6 +358,36 @@ fn test(
         }
     });
     (tests, latency)
+}
+
+/// The reference pairs of every radar whose estimate passes `tested`, at the run's
+/// estimates, by aircraft (see [`Problem::reference_fits`]); plot times in hours from the
+/// first reference.
+pub(super) fn reference_fits(
+    config: &Config,
+    obs: &Observations,
+    estimates: &[RadarEstimate],
+    tested: impl Fn(&RadarEstimate) -> bool,
+) -> Vec<TargetFit> {
+    let links: Vec<Link> = (0..config.radars.len())
+        .filter(|&r| tested(&estimates[r]) && !obs.radars[r].is_empty())
+        .map(|subject| Link {
+            subject,
+            reference: Source::Reference,
+        })
+        .collect();
+    if links.is_empty() || obs.reference.is_empty() {
+        return Vec::new();
+    }
+    let epoch_s = obs
+        .reference
+        .times
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
+    let params: Vec<BiasVector> = estimates.iter().map(|e| e.bias).collect();
+    let problem = Problem::new(config, obs, links, &[], config.registration.weighting);
+    problem.reference_fits(&params, epoch_s)
 }
 
 /// One aircraft's mean residual and along-track shift over its radars: the pairs'

@@ -1,0 +1,208 @@
+//! The measured evidence behind docs/ESTIMATOR.md "Integrity of the radars": one radar's
+//! clock drifting, or one station lying about the aircraft without references, over
+//! Monte Carlo runs, with and without the screening. Run with
+//! `cargo run --release --example radar_integrity -- --scenario five-radar --runs 20
+//! [--joint] [--header]`.
+//!
+//! Per fault: runs; runs whose screening took a radar out; of the runs where the drift
+//! harmed the unscreened estimate (moved some accepted parameter by more than 3 of its
+//! sigmas from the same run's estimate without the drift), those where the drifting
+//! radar was named (taken out for `clock_drift`); runs that
+//! also took out an honest radar; accepted absolute parameters beyond 4.5 sigma over
+//! all runs, screened and unscreened (`register` without the screening), and the
+//! largest |z| of each; the drift measured on the drifting radar (median over runs).
+
+use std::path::Path;
+
+use gridlock::config::Mode;
+use gridlock::domain::Datum;
+use gridlock::registration::integrity::RadarExclusion;
+use gridlock::registration::{NetworkSolution, Status, initial_priors, register, register_network};
+use gridlock::simulate::{Scenario, SimOutput};
+
+fn flag(name: &str) -> Option<String> {
+    std::env::args().skip_while(|a| a != name).nth(1)
+}
+
+/// Accepted absolute parameters beyond 4.5 sigma, and the largest |z|.
+fn beyond(out: &SimOutput, solution: &NetworkSolution) -> (usize, f64) {
+    let z: Vec<f64> = solution
+        .estimates
+        .iter()
+        .filter(|e| e.status == Status::Accepted && e.datum == Some(Datum::Absolute))
+        .flat_map(|e| out.truth.compare(e))
+        .map(|e| e.normalized().abs())
+        .collect();
+    (
+        z.iter().filter(|z| **z > 4.5).count(),
+        z.iter().copied().fold(0.0, f64::max),
+    )
+}
+
+/// The largest move, in sigmas, of an accepted parameter of `clean` in `faulty`.
+fn effect(clean: &NetworkSolution, faulty: &NetworkSolution) -> f64 {
+    let mut worst = 0.0_f64;
+    for (c, f) in clean.estimates.iter().zip(&faulty.estimates) {
+        if c.status != Status::Accepted || f.status != Status::Accepted {
+            continue;
+        }
+        for p in gridlock::domain::params::Param::ALL {
+            if let (Some(a), Some(b), Some(sigma)) =
+                (c.params.get(p), f.params.get(p), c.sigma.get(p))
+                && sigma > 0.0
+            {
+                worst = worst.max((b - a).abs() / sigma);
+            }
+        }
+    }
+    worst
+}
+
+/// One radar fault: a clock drift (on the radar in the middle of the list, C of five)
+/// or a station's lie about the aircraft without references (on the second, B).
+struct Case {
+    drift_s_per_h: f64,
+    lie_m: f64,
+}
+
+const CASES: [Case; 10] = [
+    Case {
+        drift_s_per_h: 0.0,
+        lie_m: 0.0,
+    },
+    Case {
+        drift_s_per_h: 0.5,
+        lie_m: 0.0,
+    },
+    Case {
+        drift_s_per_h: 1.0,
+        lie_m: 0.0,
+    },
+    Case {
+        drift_s_per_h: 2.0,
+        lie_m: 0.0,
+    },
+    Case {
+        drift_s_per_h: 3.0,
+        lie_m: 0.0,
+    },
+    Case {
+        drift_s_per_h: 5.0,
+        lie_m: 0.0,
+    },
+    Case {
+        drift_s_per_h: 0.0,
+        lie_m: 50.0,
+    },
+    Case {
+        drift_s_per_h: 0.0,
+        lie_m: 100.0,
+    },
+    Case {
+        drift_s_per_h: 0.0,
+        lie_m: 300.0,
+    },
+    Case {
+        drift_s_per_h: 0.0,
+        lie_m: 500.0,
+    },
+];
+
+fn main() {
+    let name = flag("--scenario").unwrap_or_else(|| "five-radar".into());
+    let runs: u64 = flag("--runs").and_then(|v| v.parse().ok()).unwrap_or(20);
+    let mode = if std::env::args().any(|a| a == "--joint") {
+        Mode::Joint
+    } else {
+        Mode::Sequential
+    };
+    let base =
+        Scenario::load(Path::new(&format!("config/scenarios/{name}.toml"))).expect("scenario");
+    if std::env::args().any(|a| a == "--header") {
+        println!(
+            "| scenario | mode | fault | runs | acted | harmed (>3σ unscreened) | named | honest excluded | beyond 4.5σ screened (max \\|z\\|) | beyond 4.5σ unscreened (max \\|z\\|) | measured drift s/h (median) |"
+        );
+        println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    }
+    for case in &CASES {
+        let mut s = base.clone();
+        let (victim, reason, label) = if case.lie_m > 0.0 {
+            let v = 1;
+            s.simulation.radar[v].lie_range_m = case.lie_m;
+            (
+                v,
+                RadarExclusion::Disputed,
+                format!("{} lies {} m", s.simulation.radar[v].id, case.lie_m),
+            )
+        } else {
+            let v = s.simulation.radar.len() / 2;
+            s.simulation.radar[v].clock_drift_s_per_h = case.drift_s_per_h;
+            (
+                v,
+                RadarExclusion::ClockDrift,
+                format!(
+                    "{} drifts {} s/h",
+                    s.simulation.radar[v].id, case.drift_s_per_h
+                ),
+            )
+        };
+        let faulty = case.lie_m > 0.0 || case.drift_s_per_h > 0.0;
+        let id = s.simulation.radar[victim].id.clone();
+        let (mut acted, mut harmed, mut named, mut collateral) = (0, 0, 0, 0);
+        let (mut screened_beyond, mut screened_max) = (0, 0.0_f64);
+        let (mut plain_beyond, mut plain_max) = (0, 0.0_f64);
+        let mut measured = Vec::new();
+        for run in 0..runs {
+            let out = s.run_seeded(9000 + run);
+            let clean_out = base.run_seeded(9000 + run);
+            let clean = register(
+                &base.config,
+                &clean_out.observations(&base.config),
+                mode,
+                None,
+            );
+            let obs = out.observations(&s.config);
+            let solution =
+                register_network(&s.config, &obs, mode, None, &initial_priors(&s.config));
+            let taken: Vec<(&str, RadarExclusion)> = solution
+                .estimates
+                .iter()
+                .filter_map(|e| Some((e.radar.as_str(), e.integrity?.excluded?)))
+                .collect();
+            acted += usize::from(!taken.is_empty());
+            collateral += usize::from(taken.iter().any(|(r, _)| *r != id));
+            let victim_est = solution.estimates.iter().find(|e| e.radar == id);
+            if let Some(rate) = victim_est
+                .and_then(|e| e.integrity)
+                .and_then(|t| t.clock_drift_s_per_h)
+            {
+                measured.push(rate);
+            }
+            let plain = register(&s.config, &obs, mode, None);
+            let (n, max) = beyond(&out, &plain);
+            plain_beyond += n;
+            plain_max = plain_max.max(max);
+            if faulty && effect(&clean, &plain) > 3.0 {
+                harmed += 1;
+                named += usize::from(taken.contains(&(id.as_str(), reason)));
+            }
+            let (n, max) = beyond(&out, &solution);
+            screened_beyond += n;
+            screened_max = screened_max.max(max);
+            if std::env::args().any(|a| a == "--verbose") {
+                let t = victim_est.and_then(|e| e.integrity);
+
+                eprintln!(
+                    "{label}: run {run}: taken {taken:?} screened max |z| {max:.1} victim {t:?}"
+                );
+            }
+        }
+        measured.sort_by(f64::total_cmp);
+        let median = measured
+            .get(measured.len() / 2)
+            .map_or("–".into(), |m| format!("{m:+.2}"));
+        println!(
+            "| {name} | {mode:?} | {label} | {runs} | {acted} | {harmed} | {named} | {collateral} | {screened_beyond} ({screened_max:.1}) | {plain_beyond} ({plain_max:.1}) | {median} |"
+        );
+    }
+}

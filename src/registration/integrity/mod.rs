@@ -1,0 +1,38 @@
+//! Integrity of a run: no source is believed before it is tested against the others.
+//!
+//! - [`references`]: every GPS/ADS-B aircraft, and the reference feed's time, against
+//!   the radars that see them; a faulty aircraft is excluded, a late feed corrected.
+//! - [`radars`]: every radar's clock against the GPS/ADS-B time, its plots against the
+//!   other radars' target by target, and the share of its pairs the outlier gate
+//!   removed; a radar that fails is no one's reference.
+//!
+//! Each test that fails is followed by a new solve without what failed; the radars'
+//! screening wraps the references' (a radar is judged on references already tested).
+
+mod radars;
+mod references;
+
+pub use radars::{
+    DISPUTED_SHARE, DRIFT_MIN_S_PER_H, DRIFT_Z, MAX_GATED_SHARE, MIN_DISPUTED, RadarExclusion,
+    RadarIntegrity, TARGET_LIMIT,
+};
+pub use references::{
+    ExcludedReference, Exclusion, LATENCY_MIN_S, LATENCY_Z, OFFSET_LIMIT, ReferenceIntegrity,
+    SCREEN_ROUNDS, TIME_LIMIT, WORST_SHARE,
+};
+
+use super::NetworkSolution;
+use crate::alignment::Observations;
+use crate::config::Config;
+
+/// Registers with every source tested: the references first, then the radars, each
+/// failure followed by a new solve.
+pub(super) fn screened(
+    config: &Config,
+    base: &Observations,
+    solve: impl Fn(&Observations) -> NetworkSolution,
+) -> NetworkSolution {
+    radars::screened(config, base, |obs| {
+        references::screened(config, obs, &solve)
+    })
+}

@@ -1,0 +1,603 @@
+//! The radars: each radar's own data tested once its references were, as a GNSS
+//! receiver's fault detection tests a satellite's clock.
+//!
+//! - Its clock against the GPS/ADS-B time. A clock that drifts stamps its plots later
+//!   and later (or earlier) than the positions' true time, so its residuals against the
+//!   references lie along each aircraft's track, in proportion to the aircraft's speed
+//!   and growing with time. The radar's own biases and a constant shift are profiled out
+//!   of its reference pairs (a constant clock offset is the time offset's business, and
+//!   with site and azimuth it cannot mimic a shift that grows); the rate that is left is
+//!   tested against its sigma.
+//! - Its plots against every other radar's, target by target (as a station that lies
+//!   about some targets would fail): each pair of radars' mean residual on a target they
+//!   both see is tested against its covariance (noise and both radars' bias
+//!   uncertainty). A target on which one radar disagrees with each of the others while
+//!   they agree among themselves is disputed to that radar; one that has disputed
+//!   targets beyond [`MIN_DISPUTED`] and [`DISPUTED_SHARE`] of those it was tested on
+//!   fails. A target on which everyone disagrees (its height wrong, say) blames no one.
+//! - The share of its pairs the outlier gate removed: an estimate that had to throw away
+//!   much of its data fits what was left, not the radar.
+//!
+//! A radar that fails is no one's reference: its plots are taken out of the run, which
+//! is solved again (chains route around it, its anchored neighbours are calibrated
+//! without it), and its estimate is published as `inconsistent` without values, naming
+//! the test and its figures.
+
+use std::borrow::Cow;
+use std::collections::BTreeMap;
+
+use nalgebra::{DMatrix, DVector, Matrix2};
+use serde::Serialize;
+
+use super::references::reference_fits;
+use crate::alignment::{Observations, Series};
+use crate::config::Config;
+use crate::domain::params::Param;
+use crate::registration::lsrm::{CrossFit, Link, Problem, Source, TargetFit};
+use crate::registration::{NetworkSolution, RadarEstimate, Status};
+
+/// A clock drift this many sigmas from zero fails (a false alarm probability of
+/// 6·10⁻⁵ a radar and run: 0.6 % of runs of a 100-radar network). A drift moves a
+/// radar's estimate by about as many of its sigmas as it is sigmas from zero, so the
+/// limit is no higher.
+pub const DRIFT_Z: f64 = 4.0;
+/// …when it is at least this large, in seconds an hour: over a half-hour window a
+/// smaller drift moves a plot by a few metres along its track.
+pub const DRIFT_MIN_S_PER_H: f64 = 0.2;
+/// An estimate whose links' outlier gate removed more than this share of the pairs is
+/// not accepted.
+pub const MAX_GATED_SHARE: f64 = 0.2;
+/// A radar with at least this many disputed targets…
+pub const MIN_DISPUTED: usize = 3;
+/// …making up more than this share of the targets it was tested on fails.
+pub const DISPUTED_SHARE: f64 = 0.05;
+/// A link's mean residual on one target is tested as χ² with 2 degrees of freedom:
+/// beyond this (10⁻⁴ a target) it fails. One target failing makes no radar
+/// inconsistent ([`MIN_DISPUTED`]), so the limit can be lower than an aircraft's.
+pub const TARGET_LIMIT: f64 = 18.4;
+/// Pairs two radars need on a target to be tested on it.
+const MIN_TARGET_PAIRS: usize = 10;
+/// Solves the radars' screening may ask for beyond the first.
+const RADAR_ROUNDS: usize = 3;
+
+/// Which test took a radar out of its run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum RadarExclusion {
+    /// Its clock drifts against the GPS/ADS-B time.
+    ClockDrift,
+    /// Its plots of some targets disagree with every other radar's that sees them.
+    Disputed,
+    /// The outlier gate removed more than [`MAX_GATED_SHARE`] of its pairs.
+    Gated,
+}
+
+impl RadarExclusion {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            RadarExclusion::ClockDrift => "clock_drift",
+            RadarExclusion::Disputed => "disputed",
+            RadarExclusion::Gated => "gated",
+        }
+    }
+}
+
+impl std::str::FromStr for RadarExclusion {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        [
+            RadarExclusion::ClockDrift,
+            RadarExclusion::Disputed,
+            RadarExclusion::Gated,
+        ]
+        .into_iter()
+        .find(|e| e.as_str() == s)
+        .ok_or_else(|| format!("unknown radar exclusion {s:?}"))
+    }
+}
+
+/// The tests one radar's estimate went through, with their figures.
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Serialize, serde::Deserialize, utoipa::ToSchema,
+)]
+pub struct RadarIntegrity {
+    /// Its clock's drift against the GPS/ADS-B time, seconds an hour (positive: its
+    /// clock gains), with its sigma; `null` without enough reference pairs to test it.
+    pub clock_drift_s_per_h: Option<f64>,
+    pub clock_drift_sigma_s_per_h: Option<f64>,
+    /// Targets it was tested on against at least two other radars, and of those, the
+    /// ones on which it disagreed with each of them while they agreed.
+    pub tested_targets: Option<usize>,
+    pub disputed_targets: Option<usize>,
+    /// The share of its links' pairs the outlier gate removed; `null` without pairs.
+    pub gated_share: Option<f64>,
+    /// The test that failed: the radar's plots were taken out of the run and its
+    /// estimate is `inconsistent`. `null` when every test passed.
+    pub excluded: Option<RadarExclusion>,
+}
+
+impl RadarIntegrity {
+    fn drifting(&self) -> bool {
+        match (self.clock_drift_s_per_h, self.clock_drift_sigma_s_per_h) {
+            (Some(rate), Some(sigma)) => {
+                rate.abs() > DRIFT_Z * sigma && rate.abs() >= DRIFT_MIN_S_PER_H
+            }
+            _ => false,
+        }
+    }
+
+    fn disputed(&self) -> bool {
+        match (self.disputed_targets, self.tested_targets) {
+            (Some(d), Some(t)) => d >= MIN_DISPUTED && d as f64 > DISPUTED_SHARE * t as f64,
+            _ => false,
+        }
+    }
+
+    fn gated(&self) -> bool {
+        self.gated_share.is_some_and(|s| s > MAX_GATED_SHARE)
+    }
+
+    /// The test it fails, drift first (a drifting clock also disputes targets and fills
+    /// the gate), then disputed targets.
+    fn failure(&self) -> Option<RadarExclusion> {
+        if self.drifting() {
+            Some(RadarExclusion::ClockDrift)
+        } else if self.disputed() {
+            Some(RadarExclusion::Disputed)
+        } else if self.gated() {
+            Some(RadarExclusion::Gated)
+        } else {
+            None
+        }
+    }
+
+    /// What an operator must be told about `radar`, or `None` when it passed.
+    pub fn note(&self, radar: &str) -> Option<String> {
+        let what = match self.excluded? {
+            RadarExclusion::ClockDrift => format!(
+                "its clock drifts {:+.2} s/h (± {:.2}) against GPS time",
+                self.clock_drift_s_per_h.unwrap_or(f64::NAN),
+                self.clock_drift_sigma_s_per_h.unwrap_or(f64::NAN)
+            ),
+            RadarExclusion::Disputed => format!(
+                "on {} of the {} targets it was tested on its plots disagree with every other radar that sees them",
+                self.disputed_targets.unwrap_or(0),
+                self.tested_targets.unwrap_or(0)
+            ),
+            RadarExclusion::Gated => format!(
+                "the outlier gate removed {:.0} % of its pairs (more than {:.0} %)",
+                100.0 * self.gated_share.unwrap_or(f64::NAN),
+                100.0 * MAX_GATED_SHARE
+            ),
+        };
+        Some(format!(
+            "radar {radar} not accepted: {what}; it is no one's reference in this run"
+        ))
+    }
+}
+
+/// Registers with every radar tested on the solution `solve` gives (with the
+/// observations its reference screening left); a radar that fails is taken out and the
+/// run solved again.
+pub(super) fn screened(
+    config: &Config,
+    base: &Observations,
+    solve: impl for<'o> Fn(&'o Observations) -> (NetworkSolution, Cow<'o, Observations>),
+) -> NetworkSolution {
+    let mut obs = Cow::Borrowed(base);
+    let mut excluded: Vec<(usize, RadarIntegrity)> = Vec::new();
+    let mut round = 0;
+    loop {
+        // Tested on the references as their screening left them (a late feed's times
+        // corrected, faulty aircraft out).
+        let (mut solution, screened) = solve(&obs);
+        let tests = test(config, &screened, &solution.estimates);
+        drop(screened);
+        let failing = failing(&solution.estimates, &tests);
+        if failing.is_empty() || round == RADAR_ROUNDS {
+            publish(&mut solution, &tests, &failing, &excluded);
+            return solution;
+        }
+        let obs = obs.to_mut();
+        for (r, reason) in failing {
+            obs.radars[r] = Series::default();
+            if let Some(anonymous) = obs.anonymous.get_mut(r) {
+                anonymous.clear();
+            }
+            let mut figures = tests[r].unwrap_or_default();
+            figures.excluded = Some(reason);
+            excluded.push((r, figures));
+        }
+        round += 1;
+    }
+}
+
+/// Radars that fail, ascending. Disputed targets and a full gate may be a radar's
+/// reference's doing (a chain inherits its reference's errors): such a radar waits
+/// until a failing reference has been taken out. A drift is the radar's own. Of the
+/// radars with disputed targets only the one with the largest share is taken out in a
+/// round: its partners' links with it fail too.
+fn failing(
+    estimates: &[RadarEstimate],
+    tests: &[Option<RadarIntegrity>],
+) -> Vec<(usize, RadarExclusion)> {
+    let fails = |r: usize| tests[r].and_then(|t| t.failure());
+    let reference_fails = |r: usize| {
+        estimates[r]
+            .reference
+            .as_deref()
+            .and_then(|name| estimates.iter().position(|e| e.radar == name))
+            .is_some_and(|q| fails(q).is_some())
+    };
+    let all: Vec<(usize, RadarExclusion)> = (0..estimates.len())
+        .filter_map(|r| Some((r, fails(r)?)))
+        .collect();
+    let mut out: Vec<(usize, RadarExclusion)> = all
+        .iter()
+        .copied()
+        .filter(|&(r, x)| x == RadarExclusion::ClockDrift || !reference_fails(r))
+        .collect();
+    // Radars registered against each other (joint mode names the strongest link) all
+    // wait: when nothing else goes, the worst of them does.
+    if out.is_empty() {
+        out.extend(all.iter().filter(|(_, x)| *x == RadarExclusion::Disputed));
+    }
+    let share = |r: usize| {
+        tests[r].map_or(0.0, |t| {
+            t.disputed_targets.unwrap_or(0) as f64 / t.tested_targets.unwrap_or(1).max(1) as f64
+        })
+    };
+    let worst = out
+        .iter()
+        .filter(|(_, x)| *x == RadarExclusion::Disputed)
+        .map(|&(r, _)| r)
+        .max_by(|&a, &b| share(a).total_cmp(&share(b)).then(b.cmp(&a)));
+    out.retain(|&(r, x)| x != RadarExclusion::Disputed || Some(r) == worst);
+    out
+}
+
+/// Puts each radar's figures on its estimate: those taken out (and any still failing
+/// after the last round) are `inconsistent`.
+fn publish(
+    solution: &mut NetworkSolution,
+    tests: &[Option<RadarIntegrity>],
+    failing: &[(usize, RadarExclusion)],
+    excluded: &[(usize, RadarIntegrity)],
+) {
+    for (est, figures) in solution.estimates.iter_mut().zip(tests) {
+        est.integrity = *figures;
+    }
+    for &(r, reason) in failing {
+        let est = &mut solution.estimates[r];
+        est.status = Status::Inconsistent;
+        if let Some(figures) = est.integrity.as_mut() {
+            figures.excluded = Some(reason);
+        }
+    }
+    for (r, figures) in excluded {
+        let est = &mut solution.estimates[*r];
+        est.status = Status::Inconsistent;
+        est.integrity = Some(*figures);
+    }
+}
+
+/// Every accepted (or inconsistent) estimate's figures (`None` for the others).
+fn test(
+    config: &Config,
+    obs: &Observations,
+    estimates: &[RadarEstimate],
+) -> Vec<Option<RadarIntegrity>> {
+    // An estimate the fit already refused still pulls the others in joint mode: it is
+    // tested too.
+    let accepted = |e: &RadarEstimate| {
+        e.status == Status::Accepted
+            || e.status == Status::Inconsistent && e.params.range_offset_m.is_some()
+    };
+    let fits = reference_fits(config, obs, estimates, accepted);
+    let cross = cross_check(config, obs, estimates, &fits, accepted);
+    estimates
+        .iter()
+        .enumerate()
+        .map(|(r, e)| {
+            if !accepted(e) {
+                return None;
+            }
+            let mine: Vec<&TargetFit> = fits.iter().filter(|f| f.subject == r).collect();
+            let pairs: usize = mine.iter().map(|f| f.pairs).sum();
+            let scale = e.chi2_per_dof.unwrap_or(1.0).max(1.0);
+            let drift = (pairs >= config.registration.min_pairs.max(1))
+                .then(|| clock_drift(config, r, &mine, scale))
+                .flatten();
+            let total = e.pairs + e.rejected_pairs;
+            Some(RadarIntegrity {
+                clock_drift_s_per_h: drift.map(|d| d.0),
+                clock_drift_sigma_s_per_h: drift.map(|d| d.1),
+                tested_targets: Some(cross.tested[r]),
+                disputed_targets: Some(cross.disputed[r]),
+                gated_share: (total > 0).then(|| e.rejected_pairs as f64 / total as f64),
+                excluded: None,
+            })
+        })
+        .collect()
+}
+
+/// A radar's clock drift (s/h) and its sigma from its reference pairs: the residuals
+/// regressed on its estimated biases (its time offset aside), a constant along-track
+/// shift and a shift growing with time, the last read off. A clock that gains stamps a
+/// plot late by d, whose residual against the reference is then −v·d. `scale` is its
+/// fit's χ²/dof (at least 1).
+fn clock_drift(config: &Config, r: usize, fits: &[&TargetFit], scale: f64) -> Option<(f64, f64)> {
+    let slots: Vec<usize> = config.radars[r]
+        .estimate
+        .params()
+        .filter(|p| *p != Param::TimeOffset)
+        .map(Param::slot)
+        .collect();
+    let (shift, rate) = (slots.len(), slots.len() + 1);
+    let n = slots.len() + 2;
+    let mut h = DMatrix::<f64>::zeros(n, n);
+    let mut g = DVector::<f64>::zeros(n);
+    for f in fits {
+        for (i, &si) in slots.iter().enumerate() {
+            g[i] += f.normal_residual[si];
+            for (j, &sj) in slots.iter().enumerate() {
+                h[(i, j)] += f.normal[(si, sj)];
+            }
+            h[(i, shift)] += f.time_bias_sensitivity[si];
+            h[(i, rate)] += f.drift_bias_sensitivity[si];
+        }
+        h[(shift, shift)] += f.time_information;
+        h[(shift, rate)] += f.drift_cross;
+        h[(rate, rate)] += f.drift_information;
+        g[shift] += f.time_weighted_residual;
+        g[rate] += f.drift_weighted_residual;
+    }
+    for i in 0..n {
+        for j in 0..i {
+            h[(i, j)] = h[(j, i)];
+        }
+    }
+    let chol = h.cholesky()?;
+    let x = chol.solve(&g);
+    let variance = chol.inverse()[(rate, rate)] * scale;
+    (variance > 0.0 && variance.is_finite() && x[rate].is_finite())
+        .then(|| (-x[rate], variance.sqrt()))
+}
+
+/// Per radar, the targets of the links its estimate rests on, and those on which the
+/// link's mean residual fails its test.
+struct CrossCheck {
+    tested: Vec<usize>,
+    disputed: Vec<usize>,
+}
+
+/// The partners a radar is tested against: in sequential mode its reference and
+/// anchored neighbours, in joint mode (`None`) every radar it shares targets with; in
+/// both the GPS/ADS-B references (witness `n`) of the aircraft it sees, which stand
+/// apart from any chain.
+fn partners(estimates: &[RadarEstimate], r: usize, n: usize) -> Option<Vec<usize>> {
+    let e = &estimates[r];
+    let index = |name: &str| estimates.iter().position(|x| x.radar == name);
+    match e.reference.as_deref() {
+        None => None,
+        Some(crate::registration::REFERENCE) => {
+            let mut p: Vec<usize> = e
+                .anchor_neighbours
+                .iter()
+                .filter_map(|x| index(x))
+                .collect();
+            p.push(n);
+            Some(p)
+        }
+        Some(name) => index(name).map(|q| vec![q, n]),
+    }
+}
+
+/// Each tested radar's links, target by target, at the run's estimates: the mean
+/// residual of the pairs two radars (or a radar and an aircraft's GPS/ADS-B references)
+/// have on one target, tested against its covariance. A station that lies about some
+/// targets, or whose data is not one sensor's, fails on those targets while a bias
+/// absorbs the rest: its residuals are not the noise model's, but bimodal by target.
+fn cross_check(
+    config: &Config,
+    obs: &Observations,
+    estimates: &[RadarEstimate],
+    references: &[TargetFit],
+    tested: impl Fn(&RadarEstimate) -> bool,
+) -> CrossCheck {
+    let n = config.radars.len();
+    let mut check = CrossCheck {
+        tested: vec![0; n],
+        disputed: vec![0; n],
+    };
+    let radars: Vec<usize> = (0..n)
+        .filter(|&r| tested(&estimates[r]) && !obs.radars[r].is_empty())
+        .collect();
+    let mut links = Vec::new();
+    for (i, &a) in radars.iter().enumerate() {
+        for &b in &radars[i + 1..] {
+            if obs.radars[a]
+                .by_target
+                .common(&obs.radars[b].by_target)
+                .next()
+                .is_some()
+            {
+                links.push(Link {
+                    subject: a,
+                    reference: Source::Radar(b),
+                });
+            }
+        }
+    }
+    // Per unordered pair of witnesses (the references as `n`): each target's verdict.
+    let mut verdicts: BTreeMap<(usize, usize), Vec<bool>> = BTreeMap::new();
+    // Only an estimate in the absolute datum can be held against the references.
+    let absolute = |r: usize| estimates[r].datum == Some(crate::domain::params::Datum::Absolute);
+    for fit in references
+        .iter()
+        .filter(|f| f.pairs >= MIN_TARGET_PAIRS && absolute(f.subject))
+    {
+        if let Some(chi2) = reference_disagreement(&estimates[fit.subject], fit) {
+            verdicts
+                .entry((fit.subject, n))
+                .or_default()
+                .push(chi2 > TARGET_LIMIT);
+        }
+    }
+    let params: Vec<_> = estimates.iter().map(|e| e.bias).collect();
+    let problem = Problem::new(config, obs, links, &[], config.registration.weighting);
+    for fit in problem.cross_fits(&params) {
+        if fit.pairs < MIN_TARGET_PAIRS {
+            continue;
+        }
+        if let Some(chi2) = disagreement(estimates, &fit) {
+            verdicts
+                .entry((fit.subject, fit.reference))
+                .or_default()
+                .push(chi2 > TARGET_LIMIT);
+        }
+    }
+    for &r in &radars {
+        let chosen = partners(estimates, r, n);
+        for (&(a, b), v) in &verdicts {
+            let other = match (a == r, b == r) {
+                (true, _) => b,
+                (_, true) => a,
+                _ => continue,
+            };
+            if chosen.as_ref().is_some_and(|p| !p.contains(&other)) {
+                continue;
+            }
+            check.tested[r] += v.len();
+            check.disputed[r] += v.iter().filter(|f| **f).count();
+        }
+    }
+    check
+}
+
+/// χ² (2 degrees of freedom) of a radar's mean residual against one aircraft's
+/// references: the pairs' noise, scaled by its fit's χ²/dof, plus its bias uncertainty.
+fn reference_disagreement(estimate: &RadarEstimate, fit: &TargetFit) -> Option<f64> {
+    let info_inv = fit.information.try_inverse()?;
+    let mean = info_inv * fit.weighted_residual;
+    let scale = estimate.chi2_per_dof.unwrap_or(1.0).max(1.0);
+    let k = info_inv * fit.bias_sensitivity;
+    let cov = info_inv * scale + k * estimate.bias_covariance * k.transpose();
+    Some(mean.dot(&(cov.try_inverse()? * mean)))
+}
+
+/// χ² (2 degrees of freedom) of two radars' mean residual on one target: the pairs'
+/// noise, scaled by the worse of their fits' χ²/dof, plus both radars' bias uncertainty
+/// bounded for any correlation between them (twice the sum).
+fn disagreement(estimates: &[RadarEstimate], fit: &CrossFit) -> Option<f64> {
+    let info_inv = fit.information.try_inverse()?;
+    let mean = info_inv * fit.weighted_residual;
+    let (s, r) = (&estimates[fit.subject], &estimates[fit.reference]);
+    let scale = [s, r]
+        .iter()
+        .map(|e| e.chi2_per_dof.unwrap_or(1.0))
+        .fold(1.0, f64::max);
+    let ks = info_inv * fit.subject_sensitivity;
+    let kr = info_inv * fit.reference_sensitivity;
+    let bias: Matrix2<f64> =
+        ks * s.bias_covariance * ks.transpose() + kr * r.bias_covariance * kr.transpose();
+    let cov = info_inv * scale + bias * 2.0;
+    Some(mean.dot(&(cov.try_inverse()? * mean)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn figures(drift: Option<(f64, f64)>, disputed: (usize, usize), gated: f64) -> RadarIntegrity {
+        RadarIntegrity {
+            clock_drift_s_per_h: drift.map(|d| d.0),
+            clock_drift_sigma_s_per_h: drift.map(|d| d.1),
+            tested_targets: Some(disputed.1),
+            disputed_targets: Some(disputed.0),
+            gated_share: Some(gated),
+            excluded: None,
+        }
+    }
+
+    /// Each rule fails at its limit and not below it; a drift is named first.
+    #[test]
+    fn each_test_fails_beyond_its_limit_only() {
+        let pass = figures(Some((0.3, 0.1)), (2, 10), MAX_GATED_SHARE);
+        assert_eq!(pass.failure(), None);
+        // 4.1 sigma and at least the minimum rate.
+        assert_eq!(
+            figures(Some((0.41, 0.1)), (0, 10), 0.0).failure(),
+            Some(RadarExclusion::ClockDrift)
+        );
+        // Significant but too small to matter.
+        assert_eq!(figures(Some((0.15, 0.01)), (0, 10), 0.0).failure(), None);
+        // Three disputed targets of 40 (7.5 %) fail; of 100 (3 %) do not; two never.
+        assert_eq!(
+            figures(None, (3, 40), 0.0).failure(),
+            Some(RadarExclusion::Disputed)
+        );
+        assert_eq!(figures(None, (3, 100), 0.0).failure(), None);
+        assert_eq!(figures(None, (2, 10), 0.0).failure(), None);
+        assert_eq!(
+            figures(None, (0, 10), MAX_GATED_SHARE + 0.01).failure(),
+            Some(RadarExclusion::Gated)
+        );
+        assert_eq!(
+            figures(Some((1.0, 0.1)), (5, 10), 0.5).failure(),
+            Some(RadarExclusion::ClockDrift)
+        );
+        for x in [
+            RadarExclusion::ClockDrift,
+            RadarExclusion::Disputed,
+            RadarExclusion::Gated,
+        ] {
+            assert_eq!(x.as_str().parse::<RadarExclusion>(), Ok(x));
+        }
+        assert!("late".parse::<RadarExclusion>().is_err());
+    }
+
+    fn estimate(radar: &str, reference: Option<&str>) -> RadarEstimate {
+        let config = Config::from_toml(&crate::config::fixture::network_toml(
+            &crate::config::fixture::plain(&["A"]),
+            "",
+            "",
+        ))
+        .unwrap();
+        let mut e = RadarEstimate::new(&config, 0, reference.map(str::to_string), Status::Accepted);
+        e.radar = radar.to_string();
+        e
+    }
+
+    /// A radar registered against a failing one waits (a chain inherits its reference's
+    /// errors) unless its own clock drifts; of several with disputed targets only the
+    /// worst share goes; radars registered against each other do not block each other.
+    #[test]
+    fn a_chain_waits_for_its_reference_and_the_worst_goes_first() {
+        let estimates = vec![
+            estimate("A", Some("reference")),
+            estimate("B", Some("A")),
+            estimate("C", Some("B")),
+            estimate("D", Some("B")),
+        ];
+        let tests = vec![
+            Some(figures(None, (0, 10), 0.0)),
+            Some(figures(None, (5, 10), 0.0)),
+            Some(figures(None, (10, 10), 0.0)),
+            Some(figures(Some((3.0, 0.1)), (0, 10), 0.0)),
+        ];
+        assert_eq!(
+            failing(&estimates, &tests),
+            [
+                (1, RadarExclusion::Disputed),
+                (3, RadarExclusion::ClockDrift)
+            ]
+        );
+        let mutual = vec![estimate("B", Some("C")), estimate("C", Some("B"))];
+        let tests = vec![
+            Some(figures(None, (4, 10), 0.0)),
+            Some(figures(None, (6, 10), 0.0)),
+        ];
+        assert_eq!(failing(&mutual, &tests), [(1, RadarExclusion::Disputed)]);
+    }
+}
