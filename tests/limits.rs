@@ -159,10 +159,18 @@ async fn udp_plots_are_accepted_or_counted_as_dropped() {
         .lines()
         .find(|l| l.contains(r#"reason="udp_queue_full""#))
         .map_or(0, |l| l.rsplit(' ').next().unwrap().parse().unwrap());
+    // The same datagram again and again: what reached the consumer past the first is a
+    // copy, used once and counted.
+    let copies: u64 = get_json(&r, "/api/v1/stats").await["duplicates"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|d| d["count"].as_u64().unwrap())
+        .sum();
     assert_eq!(
-        accepted + dropped,
+        accepted + dropped + copies,
         last,
-        "accepted {accepted} dropped {dropped}"
+        "accepted {accepted} dropped {dropped} copies {copies}"
     );
     r.stop().await;
 }

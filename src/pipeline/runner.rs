@@ -641,7 +641,11 @@ impl Runner {
     /// What the run's tests of the radars found, in the metrics and the log.
     fn report_radar_tests(&self, stored: &[StoredEstimate]) {
         let t = &self.telemetry;
-        for reason in [RadarExclusion::ClockDrift, RadarExclusion::Gated] {
+        for reason in [
+            RadarExclusion::ClockDrift,
+            RadarExclusion::Disputed,
+            RadarExclusion::Gated,
+        ] {
             let n = stored
                 .iter()
                 .filter(|e| e.integrity.and_then(|i| i.excluded) == Some(reason))

@@ -23,6 +23,7 @@ const count = (s) => page.evaluate((s) => document.querySelectorAll(s).length, s
 const checks = [
   ["#map svg", 1], ["#estimates tbody tr", 2], ["#links tbody tr", 1],
   ["figure.history svg", 2], ["#map svg text", 3], ["#residuals tbody tr", 1], ["figure.residuals svg", 1],
+  ["#radar-integrity tbody tr", 5],
 ];
 for (const [selector, atLeast] of checks) {
   const n = await count(selector);

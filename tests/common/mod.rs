@@ -95,18 +95,19 @@ pub async fn until(what: &str, mut ok: impl AsyncFnMut() -> bool) {
     panic!("never: {what}");
 }
 
-/// Waits until the service has taken in `n` plots (ingest is asynchronous).
+/// Waits until the service has taken in `n` plots (ingest is asynchronous): each one
+/// kept, or counted as a copy of one it already had (a plot sent again is used once).
 pub async fn wait_for_plots(r: &Running, n: u64) {
     let client = reqwest::Client::new();
     until("the plots arrive", async || {
-        let v = get_json_on(&client, r, "/api/v1/radars").await;
-        let total: u64 = v["radars"]
+        let v = get_json_on(&client, r, "/api/v1/stats").await;
+        let copies: u64 = v["duplicates"]
             .as_array()
             .unwrap()
             .iter()
-            .map(|x| x["plots_received"].as_u64().unwrap())
+            .map(|d| d["count"].as_u64().unwrap())
             .sum();
-        total >= n
+        v["plots_accepted"].as_u64().unwrap() + copies >= n
     })
     .await;
 }

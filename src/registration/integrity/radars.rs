@@ -213,21 +213,23 @@ pub(super) fn screened(
 }
 
 /// Radars that fail, ascending. Disputed targets and a full gate may be a radar's
-/// reference's doing (a chain inherits its reference's errors): such a radar waits
-/// until a failing reference has been taken out. A drift is the radar's own. Of the
-/// radars with disputed targets only the one with the largest share is taken out in a
-/// round: its partners' links with it fail too.
+/// reference's or anchored neighbour's doing (a chain inherits its reference's errors):
+/// such a radar waits until a failing one has been taken out. A drift is the radar's
+/// own. Of the radars with disputed targets only the one with the largest share is
+/// taken out in a round: its partners' links with it fail too.
 fn failing(
     estimates: &[RadarEstimate],
     tests: &[Option<RadarIntegrity>],
 ) -> Vec<(usize, RadarExclusion)> {
     let fails = |r: usize| tests[r].and_then(|t| t.failure());
+    // Its reference and the anchored neighbours it was calibrated with.
     let reference_fails = |r: usize| {
-        estimates[r]
-            .reference
-            .as_deref()
-            .and_then(|name| estimates.iter().position(|e| e.radar == name))
-            .is_some_and(|q| fails(q).is_some())
+        let e = &estimates[r];
+        e.reference
+            .iter()
+            .chain(&e.anchor_neighbours)
+            .filter_map(|name| estimates.iter().position(|x| &x.radar == name))
+            .any(|q| q != r && fails(q).is_some())
     };
     let all: Vec<(usize, RadarExclusion)> = (0..estimates.len())
         .filter_map(|r| Some((r, fails(r)?)))
@@ -253,6 +255,16 @@ fn failing(
         .map(|&(r, _)| r)
         .max_by(|&a, &b| share(a).total_cmp(&share(b)).then(b.cmp(&a)));
     out.retain(|&(r, x)| x != RadarExclusion::Disputed || Some(r) == worst);
+    // One kind a round, the radar's own fault first: a drifting clock disputes its
+    // partners' targets and fills their gates, a lying station fills its partners' gates.
+    let first = [
+        RadarExclusion::ClockDrift,
+        RadarExclusion::Disputed,
+        RadarExclusion::Gated,
+    ]
+    .into_iter()
+    .find(|kind| out.iter().any(|(_, x)| x == kind));
+    out.retain(|(_, x)| Some(*x) == first);
     out
 }
 
@@ -410,8 +422,12 @@ fn cross_check(
         tested: vec![0; n],
         disputed: vec![0; n],
     };
+    // In the relative datum the master's own bias is uncorrected: its partners' residuals
+    // against it are not the noise model's target by target, so only estimates in the
+    // absolute datum are held against each other.
+    let absolute = |r: usize| estimates[r].datum == Some(crate::domain::params::Datum::Absolute);
     let radars: Vec<usize> = (0..n)
-        .filter(|&r| tested(&estimates[r]) && !obs.radars[r].is_empty())
+        .filter(|&r| tested(&estimates[r]) && absolute(r) && !obs.radars[r].is_empty())
         .collect();
     let mut links = Vec::new();
     for (i, &a) in radars.iter().enumerate() {
@@ -431,8 +447,6 @@ fn cross_check(
     }
     // Per unordered pair of witnesses (the references as `n`): each target's verdict.
     let mut verdicts: BTreeMap<(usize, usize), Vec<bool>> = BTreeMap::new();
-    // Only an estimate in the absolute datum can be held against the references.
-    let absolute = |r: usize| estimates[r].datum == Some(crate::domain::params::Datum::Absolute);
     for fit in references
         .iter()
         .filter(|f| f.pairs >= MIN_TARGET_PAIRS && absolute(f.subject))
