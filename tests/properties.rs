@@ -14,7 +14,7 @@ use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::TcpStream;
 
 mod common;
-use common::{config, spawn, url, wait_for_plots};
+use common::{config, spawn, taken, url, wait_for_plots};
 
 fn network() -> String {
     fixture::network_toml(&fixture::plain(&["A", "B"]), "", "")
@@ -181,12 +181,10 @@ fn http_and_tcp_answer_every_input_and_keep_every_valid_plot() {
             .json()
             .await
             .unwrap();
-        let received: u64 = radars["radars"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|x| x["plots_received"].as_u64().unwrap())
-            .sum();
+        let mut received = 0;
+        for i in 0..radars["radars"].as_array().unwrap().len() {
+            received += taken(&r, i).await;
+        }
         assert_eq!(
             received, total,
             "no more and no fewer plots than the valid ones"

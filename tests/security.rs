@@ -12,7 +12,7 @@ use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::{TcpListener, TcpStream, UdpSocket};
 
 mod common;
-use common::{config, get_json, metrics, spawn, spawn_with, url, wait_for_plots};
+use common::{config, get_json, metrics, spawn, spawn_with, taken, url, wait_for_plots};
 
 const STATION_B: &str = "station-b-0123456789";
 const OPERATOR: &str = "operator-0123456789";
@@ -202,9 +202,8 @@ async fn tcp_handshake_binds_the_stream_to_the_station() {
     );
     write.shutdown().await.unwrap();
     wait_for_plots(&r, 2).await;
-    let radars = get_json(&r, "/api/v1/radars").await;
-    assert_eq!(radars["radars"][0]["plots_received"], 0);
-    assert_eq!(radars["radars"][1]["plots_received"], 2);
+    assert_eq!(taken(&r, 0).await, 0);
+    assert_eq!(taken(&r, 1).await, 2);
     r.stop().await;
 }
 
@@ -351,8 +350,7 @@ async fn unauthenticated_connections_never_take_a_stations_slot() {
         "{answer}"
     );
     assert_eq!(read_line(&mut reader).await, None);
-    let radars = get_json(&r, "/api/v1/radars").await;
-    assert_eq!(radars["radars"][1]["plots_received"], 4);
+    assert_eq!(taken(&r, 1).await, 4);
     drop(stations);
     r.stop().await;
 }

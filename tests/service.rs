@@ -13,7 +13,7 @@ use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::TcpStream;
 
 mod common;
-use common::{check_biases, config, get_json, run_now, spawn, url, wait_for_plots};
+use common::{check_biases, config, get_json, run_now, spawn, taken, url, wait_for_plots};
 
 fn scenario() -> Scenario {
     Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap()
@@ -357,11 +357,7 @@ async fn overload_answers_503_with_retry_after_and_loses_nothing_accepted() {
     assert!(accepted <= 3, "queue 2 plus one batch in the consumer");
     stall.release();
     wait_for_plots(&r, accepted).await;
-    let radars: Value = get_json(&r, "/api/v1/radars").await;
-    assert_eq!(
-        radars["radars"][0]["plots_received"].as_u64(),
-        Some(accepted)
-    );
+    assert_eq!(taken(&r, 0).await, accepted);
     r.stop().await;
 }
 
@@ -387,8 +383,7 @@ async fn a_stalled_service_stops_reading_tcp_and_loses_nothing() {
     stall.release();
     writer.await.unwrap();
     wait_for_plots(&r, n).await;
-    let radars: Value = get_json(&r, "/api/v1/radars").await;
-    assert_eq!(radars["radars"][0]["plots_received"].as_u64(), Some(n));
+    assert_eq!(taken(&r, 0).await, n);
     r.stop().await;
 }
 

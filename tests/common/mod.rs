@@ -95,6 +95,22 @@ pub async fn until(what: &str, mut ok: impl AsyncFnMut() -> bool) {
     panic!("never: {what}");
 }
 
+/// Plots the service took from the radar with index `i`: kept, or counted as copies of
+/// plots it already had (a plot sent again is used once).
+pub async fn taken(r: &Running, i: usize) -> u64 {
+    let radars = get_json(r, "/api/v1/radars").await;
+    let radar = &radars["radars"][i];
+    let stats = get_json(r, "/api/v1/stats").await;
+    let copies = stats["duplicates"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|d| d["radar"] == radar["id"])
+        .map(|d| d["count"].as_u64().unwrap())
+        .sum::<u64>();
+    radar["plots_received"].as_u64().unwrap() + copies
+}
+
 /// Waits until the service has taken in `n` plots (ingest is asynchronous): each one
 /// kept, or counted as a copy of one it already had (a plot sent again is used once).
 pub async fn wait_for_plots(r: &Running, n: u64) {

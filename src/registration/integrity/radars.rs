@@ -191,7 +191,12 @@ pub(super) fn screened(
         // Tested on the references as their screening left them (a late feed's times
         // corrected, faulty aircraft out).
         let (mut solution, screened) = solve(&obs);
-        let tests = test(config, &screened, &solution.estimates);
+        let tests = test(
+            config,
+            &screened,
+            &solution.estimates,
+            !base.reference.is_empty(),
+        );
         drop(screened);
         let failing = failing(&solution.estimates, &tests);
         if failing.is_empty() || round == RADAR_ROUNDS {
@@ -298,6 +303,7 @@ fn test(
     config: &Config,
     obs: &Observations,
     estimates: &[RadarEstimate],
+    had_references: bool,
 ) -> Vec<Option<RadarIntegrity>> {
     // An estimate the fit already refused still pulls the others in joint mode: it is
     // tested too.
@@ -306,7 +312,7 @@ fn test(
             || e.status == Status::Inconsistent && e.params.range_offset_m.is_some()
     };
     let fits = reference_fits(config, obs, estimates, accepted);
-    let cross = cross_check(config, obs, estimates, &fits, accepted);
+    let cross = cross_check(config, obs, estimates, &fits, had_references, accepted);
     estimates
         .iter()
         .enumerate()
@@ -415,6 +421,7 @@ fn cross_check(
     obs: &Observations,
     estimates: &[RadarEstimate],
     references: &[TargetFit],
+    had_references: bool,
     tested: impl Fn(&RadarEstimate) -> bool,
 ) -> CrossCheck {
     let n = config.radars.len();
@@ -422,12 +429,15 @@ fn cross_check(
         tested: vec![0; n],
         disputed: vec![0; n],
     };
-    // In the relative datum the master's own bias is uncorrected: its partners' residuals
-    // against it are not the noise model's target by target, so only estimates in the
-    // absolute datum are held against each other.
+    // In a network that never had references the master's own bias is uncorrected: its
+    // partners' residuals are not the noise model's target by target, so they are not
+    // held against each other. (Where the references' screening withdrew them, a radar
+    // may be the cause: the radars are tested in the relative datum then.)
     let absolute = |r: usize| estimates[r].datum == Some(crate::domain::params::Datum::Absolute);
     let radars: Vec<usize> = (0..n)
-        .filter(|&r| tested(&estimates[r]) && absolute(r) && !obs.radars[r].is_empty())
+        .filter(|&r| {
+            tested(&estimates[r]) && (had_references || absolute(r)) && !obs.radars[r].is_empty()
+        })
         .collect();
     let mut links = Vec::new();
     for (i, &a) in radars.iter().enumerate() {
@@ -600,12 +610,16 @@ mod tests {
             Some(figures(None, (10, 10), 0.0)),
             Some(figures(Some((3.0, 0.1)), (0, 10), 0.0)),
         ];
+        // A drift goes first, alone; then the disputed radar, not its chain.
         assert_eq!(
             failing(&estimates, &tests),
-            [
-                (1, RadarExclusion::Disputed),
-                (3, RadarExclusion::ClockDrift)
-            ]
+            [(3, RadarExclusion::ClockDrift)]
+        );
+        let mut without_drift = tests.clone();
+        without_drift[3] = Some(figures(None, (0, 10), 0.0));
+        assert_eq!(
+            failing(&estimates, &without_drift),
+            [(1, RadarExclusion::Disputed)]
         );
         let mutual = vec![estimate("B", Some("C")), estimate("C", Some("B"))];
         let tests = vec![
