@@ -14,28 +14,11 @@
 use std::path::Path;
 
 use gridlock::config::{Anchors, Mode};
-use gridlock::domain::Datum;
-use gridlock::registration::{NetworkSolution, Status, initial_priors, register, register_network};
-use gridlock::simulate::{Scenario, SimOutput};
+use gridlock::registration::{initial_priors, register, register_network};
+use gridlock::simulate::Scenario;
 
-fn flag(name: &str) -> Option<String> {
-    std::env::args().skip_while(|a| a != name).nth(1)
-}
-
-/// Accepted absolute parameters beyond 4.5 sigma, and the largest |z|.
-fn beyond(out: &SimOutput, solution: &NetworkSolution) -> (usize, f64) {
-    let z: Vec<f64> = solution
-        .estimates
-        .iter()
-        .filter(|e| e.status == Status::Accepted && e.datum == Some(Datum::Absolute))
-        .flat_map(|e| out.truth.compare(e))
-        .map(|e| e.normalized().abs())
-        .collect();
-    (
-        z.iter().filter(|z| **z > 4.5).count(),
-        z.iter().copied().fold(0.0, f64::max),
-    )
-}
+mod support;
+use support::{Protection, beyond, flag};
 
 struct Case {
     label: &'static str,
@@ -121,9 +104,9 @@ fn main() {
     }
     if std::env::args().any(|a| a == "--header") {
         println!(
-            "| scenario | mode | anchors | fault | runs | acted | named | honest excluded | beyond 4.5σ screened (max \\|z\\|) | beyond 4.5σ unscreened (max \\|z\\|) |"
+            "| scenario | mode | anchors | fault | runs | acted | named | honest excluded | beyond 4.5σ screened (max \\|z\\|) | beyond 4.5σ unscreened (max \\|z\\|) | error beyond PL / protected (alarm, unmonitored) | median PL / 3σ |"
         );
-        println!("|---|---|---|---|---|---|---|---|---|---|");
+        println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     }
     for case in &CASES {
         let mut s = base.clone();
@@ -133,6 +116,7 @@ fn main() {
         let (mut acted, mut named, mut faults, mut collateral) = (0, 0, 0, 0);
         let (mut screened_beyond, mut screened_max) = (0, 0.0_f64);
         let (mut plain_beyond, mut plain_max) = (0, 0.0_f64);
+        let mut protection = Protection::default();
         for run in 0..runs {
             let out = s.run_seeded(9000 + run);
             let obs = out.observations(&s.config);
@@ -185,6 +169,7 @@ fn main() {
                     i.latency_removed_s
                 );
             }
+            protection.add(&out, &solution);
             let (n, max) = beyond(&out, &solution);
             screened_beyond += n;
             screened_max = screened_max.max(max);
@@ -193,13 +178,14 @@ fn main() {
             plain_max = plain_max.max(max);
         }
         println!(
-            "| {name} | {mode:?} | {anchors:?} | {} | {runs} | {acted} | {} | {collateral} | {screened_beyond} ({screened_max:.1}) | {plain_beyond} ({plain_max:.1}) |",
+            "| {name} | {mode:?} | {anchors:?} | {} | {runs} | {acted} | {} | {collateral} | {screened_beyond} ({screened_max:.1}) | {plain_beyond} ({plain_max:.1}) | {} |",
             case.label,
             if faults == 0 {
                 "–".to_string()
             } else {
                 format!("{named} of {faults}")
             },
+            protection.cell(),
         );
     }
 }

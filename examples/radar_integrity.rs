@@ -2,7 +2,8 @@
 //! clock drifting, or one station lying about the aircraft without references, over
 //! Monte Carlo runs, with and without the screening. Run with
 //! `cargo run --release --example radar_integrity -- --scenario five-radar --runs 20
-//! [--joint] [--header]`.
+//! [--joint] [--anchors every|master] [--header]` (anchors as the scenario says unless
+//! given).
 //!
 //! Per fault: runs; runs whose screening took a radar out; of the runs where the drift
 //! harmed the unscreened estimate (moved some accepted parameter by more than 3 of its
@@ -14,30 +15,13 @@
 
 use std::path::Path;
 
-use gridlock::config::Mode;
-use gridlock::domain::Datum;
+use gridlock::config::{Anchors, Mode};
 use gridlock::registration::integrity::RadarExclusion;
 use gridlock::registration::{NetworkSolution, Status, initial_priors, register, register_network};
-use gridlock::simulate::{Scenario, SimOutput};
+use gridlock::simulate::Scenario;
 
-fn flag(name: &str) -> Option<String> {
-    std::env::args().skip_while(|a| a != name).nth(1)
-}
-
-/// Accepted absolute parameters beyond 4.5 sigma, and the largest |z|.
-fn beyond(out: &SimOutput, solution: &NetworkSolution) -> (usize, f64) {
-    let z: Vec<f64> = solution
-        .estimates
-        .iter()
-        .filter(|e| e.status == Status::Accepted && e.datum == Some(Datum::Absolute))
-        .flat_map(|e| out.truth.compare(e))
-        .map(|e| e.normalized().abs())
-        .collect();
-    (
-        z.iter().filter(|z| **z > 4.5).count(),
-        z.iter().copied().fold(0.0, f64::max),
-    )
-}
+mod support;
+use support::{Protection, beyond, flag};
 
 /// The largest move, in sigmas, of an accepted parameter of `clean` in `faulty`.
 fn effect(clean: &NetworkSolution, faulty: &NetworkSolution) -> f64 {
@@ -116,13 +100,19 @@ fn main() {
     } else {
         Mode::Sequential
     };
-    let base =
+    let mut base =
         Scenario::load(Path::new(&format!("config/scenarios/{name}.toml"))).expect("scenario");
+    match flag("--anchors").as_deref() {
+        Some("master") => base.config.registration.anchors = Anchors::Master,
+        Some("every") => base.config.registration.anchors = Anchors::Every,
+        _ => {}
+    }
+    let anchors = base.config.registration.anchors;
     if std::env::args().any(|a| a == "--header") {
         println!(
-            "| scenario | mode | fault | runs | acted | harmed (>3σ unscreened) | named | honest excluded | beyond 4.5σ screened (max \\|z\\|) | beyond 4.5σ unscreened (max \\|z\\|) | measured drift s/h (median) |"
+            "| scenario | mode | anchors | fault | runs | acted | harmed (>3σ unscreened) | named | honest excluded | beyond 4.5σ screened (max \\|z\\|) | beyond 4.5σ unscreened (max \\|z\\|) | measured drift s/h (median) | error beyond PL / protected (alarm, unmonitored) | median PL / 3σ |"
         );
-        println!("|---|---|---|---|---|---|---|---|---|---|---|");
+        println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     }
     for case in &CASES {
         let mut s = base.clone();
@@ -152,6 +142,7 @@ fn main() {
         let (mut screened_beyond, mut screened_max) = (0, 0.0_f64);
         let (mut plain_beyond, mut plain_max) = (0, 0.0_f64);
         let mut measured = Vec::new();
+        let mut protection = Protection::default();
         for run in 0..runs {
             let out = s.run_seeded(9000 + run);
             let clean_out = base.run_seeded(9000 + run);
@@ -167,13 +158,13 @@ fn main() {
             let taken: Vec<(&str, RadarExclusion)> = solution
                 .estimates
                 .iter()
-                .filter_map(|e| Some((e.radar.as_str(), e.integrity?.excluded?)))
+                .filter_map(|e| Some((e.radar.as_str(), e.integrity.as_ref()?.excluded?)))
                 .collect();
             acted += usize::from(!taken.is_empty());
             collateral += usize::from(taken.iter().any(|(r, _)| *r != id));
             let victim_est = solution.estimates.iter().find(|e| e.radar == id);
             if let Some(rate) = victim_est
-                .and_then(|e| e.integrity)
+                .and_then(|e| e.integrity.as_ref())
                 .and_then(|t| t.clock_drift_s_per_h)
             {
                 measured.push(rate);
@@ -186,12 +177,12 @@ fn main() {
                 harmed += 1;
                 named += usize::from(taken.contains(&(id.as_str(), reason)));
             }
+            protection.add(&out, &solution);
             let (n, max) = beyond(&out, &solution);
             screened_beyond += n;
             screened_max = screened_max.max(max);
             if std::env::args().any(|a| a == "--verbose") {
-                let t = victim_est.and_then(|e| e.integrity);
-
+                let t = victim_est.and_then(|e| e.integrity.as_ref());
                 eprintln!(
                     "{label}: run {run}: taken {taken:?} screened max |z| {max:.1} victim {t:?}"
                 );
@@ -202,7 +193,8 @@ fn main() {
             .get(measured.len() / 2)
             .map_or("–".into(), |m| format!("{m:+.2}"));
         println!(
-            "| {name} | {mode:?} | {label} | {runs} | {acted} | {harmed} | {named} | {collateral} | {screened_beyond} ({screened_max:.1}) | {plain_beyond} ({plain_max:.1}) | {median} |"
+            "| {name} | {mode:?} | {anchors:?} | {label} | {runs} | {acted} | {harmed} | {named} | {collateral} | {screened_beyond} ({screened_max:.1}) | {plain_beyond} ({plain_max:.1}) | {median} | {} |",
+            protection.cell()
         );
     }
 }

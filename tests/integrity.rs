@@ -365,7 +365,10 @@ fn honest_clocks_are_tested_and_pass() {
             for e in &solution.estimates {
                 let what = format!("seed {seed} {mode:?} {}", e.radar);
                 assert_eq!(e.status, Status::Accepted, "{what}");
-                let t = e.integrity.unwrap_or_else(|| panic!("{what}: not tested"));
+                let t = e
+                    .integrity
+                    .clone()
+                    .unwrap_or_else(|| panic!("{what}: not tested"));
                 assert_eq!(t.excluded, None, "{what}: {t:?}");
                 let (rate, sigma) = (
                     t.clock_drift_s_per_h.unwrap(),
@@ -396,7 +399,7 @@ fn a_drifting_clock_is_measured_and_its_radar_taken_out() {
                         .get(gridlock::domain::params::Param::RangeOffset)
                         .is_none()
                 );
-                let t = e.integrity.unwrap();
+                let t = e.integrity.clone().unwrap();
                 assert_eq!(
                     t.excluded,
                     Some(RadarExclusion::ClockDrift),
@@ -485,7 +488,7 @@ fn a_station_that_lies_about_some_targets_is_taken_out() {
         let what = format!("{mode:?}");
         let b = solution.estimates.iter().find(|e| e.radar == "B").unwrap();
         assert_eq!(b.status, Status::Inconsistent, "{what}");
-        let t = b.integrity.unwrap();
+        let t = b.integrity.clone().unwrap();
         assert_eq!(t.excluded, Some(RadarExclusion::Disputed), "{what}: {t:?}");
         assert!(t.disputed_targets.unwrap() >= 3, "{what}: {t:?}");
         for e in solution.estimates.iter().filter(|e| e.radar != "B") {

@@ -690,7 +690,7 @@ async fn radars(
                     let ahead = recent(refused.map(|r| r.last))
                         || c.offset_s > config.server.max_time_ahead_s;
                     // What the newest run measured of its clock against GPS time.
-                    let tested = estimates.latest(i).and_then(|e| e.integrity);
+                    let tested = estimates.latest(i).and_then(|e| e.integrity.as_ref());
                     let drifting =
                         tested.is_some_and(|t| t.excluded == Some(RadarExclusion::ClockDrift));
                     RadarClock {

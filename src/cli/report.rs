@@ -15,7 +15,8 @@ use super::{CliError, EstimateArgs, Format, Solved, solve};
 use crate::config::Config;
 use crate::domain::params::{Datum, Param};
 use crate::registration::integrity::{
-    DRIFT_MIN_S_PER_H, DRIFT_Z, MAX_GATED_SHARE, ReferenceIntegrity,
+    DRIFT_MIN_S_PER_H, DRIFT_Z, MAX_GATED_SHARE, PROTECTION_FAULT_FREE, PROTECTION_MISSED,
+    ProtectionState, ReferenceIntegrity,
 };
 use crate::registration::{RESIDUAL_HISTOGRAM_HALF, ResidualSummary};
 use crate::storage::{Reader, RunInput, RunRecord, Store, StoredEstimate, Trigger, redact};
@@ -178,10 +179,10 @@ fn reference_integrity(screen: Option<&ReferenceIntegrity>) -> String {
 fn radar_integrity(config: &Config, latest: &[Option<&StoredEstimate>]) -> String {
     let mut h = String::from(
         "<table id=\"radar-integrity\"><thead><tr><th>radar</th><th>clock drift s/h</th>\
-         <th>gated %</th><th>result</th></tr></thead><tbody>",
+         <th>gated %</th><th>σ at edge m</th><th>protection level m</th><th>result</th></tr></thead><tbody>",
     );
     for (r, e) in config.radars.iter().zip(latest) {
-        let tested = e.and_then(|e| e.integrity);
+        let tested = e.and_then(|e| e.integrity.as_ref());
         let drift =
             match tested.and_then(|t| t.clock_drift_s_per_h.zip(t.clock_drift_sigma_s_per_h)) {
                 Some((rate, sigma)) => format!("{rate:+.2} ± {sigma:.2}"),
@@ -190,6 +191,24 @@ fn radar_integrity(config: &Config, latest: &[Option<&StoredEstimate>]) -> Strin
         let gated = tested
             .and_then(|t| t.gated_share)
             .map_or_else(|| "–".into(), |g| format!("{:.1}", 100.0 * g));
+        let protection = tested.and_then(|t| t.protection.as_ref());
+        let sigma = protection.map_or_else(
+            || "–".into(),
+            |p| format!("{:.1} at {:.0} km", p.sigma_m, p.range_m / 1e3),
+        );
+        let level = protection.map_or_else(
+            || "–".into(),
+            |p| match (p.state, p.level_m) {
+                (ProtectionState::Protected, Some(l)) => format!("{l:.1}"),
+                (state, _) => format!(
+                    "<strong class=\"inconsistent\">{}{}</strong>",
+                    state.as_str(),
+                    p.source
+                        .as_deref()
+                        .map_or_else(String::new, |s| format!(": {}", esc(s)))
+                ),
+            },
+        );
         let result = match tested {
             None => "not tested (no accepted estimate)".to_string(),
             Some(t) => match t.excluded {
@@ -202,15 +221,18 @@ fn radar_integrity(config: &Config, latest: &[Option<&StoredEstimate>]) -> Strin
         };
         let _ = write!(
             h,
-            "<tr><td>{}</td><td class=\"num\">{drift}</td><td class=\"num\">{gated}</td><td>{result}</td></tr>",
+            "<tr><td>{}</td><td class=\"num\">{drift}</td><td class=\"num\">{gated}</td>\
+             <td class=\"num\">{sigma}</td><td class=\"num\">{level}</td><td>{result}</td></tr>",
             esc(&r.id)
         );
     }
     h + &format!(
-        "</tbody></table><p class=\"note\">A radar fails when its clock drifts more than {} σ and at least {} s/h, or when the gate removed more than {:.0} % of its pairs; it is then no one's reference and its estimate is not accepted.</p>",
+        "</tbody></table><p class=\"note\">A radar fails when its clock drifts more than {} σ and at least {} s/h, or when the gate removed more than {:.0} % of its pairs; it is then no one's reference and its estimate is not accepted. The protection level bounds the horizontal error of the radar's corrected plots at its farthest range, whatever one faulty source it rests on (an aircraft's GPS/ADS-B, a neighbour) did: exceeded with probability at most {:e} fault-free and {:e} once such a fault passed its test; `alarm` names a source its test found, `unmonitored` one no other source can check.</p>",
         DRIFT_Z,
         DRIFT_MIN_S_PER_H,
-        100.0 * MAX_GATED_SHARE
+        100.0 * MAX_GATED_SHARE,
+        PROTECTION_FAULT_FREE,
+        PROTECTION_MISSED
     )
 }
 

@@ -648,7 +648,7 @@ impl Runner {
         ] {
             let n = stored
                 .iter()
-                .filter(|e| e.integrity.and_then(|i| i.excluded) == Some(reason))
+                .filter(|e| e.integrity.as_ref().and_then(|i| i.excluded) == Some(reason))
                 .count();
             t.last_run_radars_excluded
                 .get_or_create(&ReasonLabel {
@@ -657,7 +657,9 @@ impl Runner {
                 .set(n as i64);
         }
         for e in stored {
-            let Some(figures) = e.integrity else { continue };
+            let Some(figures) = &e.integrity else {
+                continue;
+            };
             if let Some(rate) = figures.clock_drift_s_per_h {
                 t.radar_clock_drift
                     .get_or_create(&RadarLabel {

@@ -29,7 +29,7 @@ use crate::registration::sparse::{Factor, Layout, LinkBlocks, Matrix12, Vector12
 
 mod cross_fit;
 mod reference_fit;
-pub use cross_fit::CrossFit;
+pub use cross_fit::{CrossFit, CrossFits, LinkNormals};
 pub use reference_fit::TargetFit;
 
 type Matrix2x12 = SMatrix<f64, 2, 12>;

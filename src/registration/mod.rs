@@ -199,7 +199,7 @@ impl NetworkSolution {
         notes.extend(
             self.estimates
                 .iter()
-                .filter_map(|e| e.integrity.and_then(|t| t.note(&e.radar))),
+                .filter_map(|e| e.integrity.as_ref().and_then(|t| t.note(&e.radar))),
         );
         notes
     }

@@ -35,7 +35,7 @@ use crate::domain::NoiseFigures;
 use crate::domain::params::{BiasCovariance, BiasVector, Datum, Param, ParamValues, correlation};
 use crate::registration::changes::BiasChange;
 use crate::registration::integrity::{
-    ExcludedReference, RadarExclusion, RadarIntegrity, ReferenceIntegrity,
+    ExcludedReference, ProtectionLevel, RadarExclusion, RadarIntegrity, ReferenceIntegrity,
 };
 use crate::registration::{
     AssociationFigures, HeldCalibration, NetworkSolution, REFERENCE, RESIDUAL_HISTOGRAM_BINS,
@@ -330,7 +330,7 @@ impl StoredEstimate {
             anchors: e.anchors as i64,
             anchor_neighbours: e.anchor_neighbours.clone(),
             chain_links: e.chain_links.map(|l| l as i64),
-            integrity: e.integrity,
+            integrity: e.integrity.clone(),
         }
     }
 }
@@ -375,7 +375,9 @@ const ESTIMATE_COLUMNS: &str = "id, run_id, estimated_at, radar, reference_radar
     gated_pairs, ambiguous_rejected, misassociation_rate, residual_pairs, residual_beyond_gate, \
     residual_mean, residual_sd, residual_outside, anchor, anchors, chain_links, \
     clock_drift_s_per_h, clock_drift_sigma_s_per_h, gated_share, radar_excluded, tested_targets, \
-    disputed_targets";
+    disputed_targets, protection_state, protection_level_m, protection_sigma_m, \
+    protection_range_m, protection_hypotheses, protection_source, separation_chi2, \
+    separation_limit";
 
 const RUN_COLUMNS: &str = "id, started_at, finished_at, mode, trigger_kind, plots, \
     reference_points, data_time, duration_ms, accepted, split_pairs, split_raw_median_m, \
@@ -768,11 +770,13 @@ impl Store {
                         misassociation_rate, residual_pairs, residual_beyond_gate, residual_mean,
                         residual_sd, residual_outside, anchor, anchors, chain_links,
                         clock_drift_s_per_h, clock_drift_sigma_s_per_h, gated_share, radar_excluded,
-                        tested_targets, disputed_targets)
+                        tested_targets, disputed_targets, protection_state, protection_level_m,
+                        protection_sigma_m, protection_range_m, protection_hypotheses,
+                        protection_source, separation_chi2, separation_limit)
                      VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16,
                         $17, $18, $19, $20, $21, $22, $23, $24, $25, $26, $27, $28, $29, $30, $31,
                         $32, $33, $34, $35, $36, $37, $38, $39, $40, $41, $42, $43, $44, $45,
-                        $46, $47)
+                        $46, $47, $48, $49, $50, $51, $52, $53, $54, $55)
                      RETURNING id",
                 )
                 .bind(run_id)
@@ -817,14 +821,23 @@ impl Store {
                     .bind(&s.anchor)
                     .bind(s.anchors)
                     .bind(s.chain_links);
-                let t = s.integrity;
+                let t = s.integrity.as_ref();
+                let p = t.and_then(|t| t.protection.as_ref());
                 insert = insert
                     .bind(t.and_then(|t| t.clock_drift_s_per_h))
                     .bind(t.and_then(|t| t.clock_drift_sigma_s_per_h))
                     .bind(t.and_then(|t| t.gated_share))
                     .bind(t.and_then(|t| t.excluded).map(RadarExclusion::as_str))
                     .bind(t.and_then(|t| t.tested_targets).map(|n| n as i64))
-                    .bind(t.and_then(|t| t.disputed_targets).map(|n| n as i64));
+                    .bind(t.and_then(|t| t.disputed_targets).map(|n| n as i64))
+                    .bind(p.map(|p| p.state.as_str()))
+                    .bind(p.and_then(|p| p.level_m))
+                    .bind(p.map(|p| p.sigma_m))
+                    .bind(p.map(|p| p.range_m))
+                    .bind(p.map(|p| p.hypotheses as i64))
+                    .bind(p.and_then(|p| p.source.clone()))
+                    .bind(p.and_then(|p| p.separation_chi2))
+                    .bind(p.and_then(|p| p.separation_limit));
                 let estimate_id: i64 = insert.fetch_one(&mut *tx).await?;
                 // One statement for each child table: a run stays one short transaction.
                 if !s.parameters.is_empty() {
@@ -1430,6 +1443,19 @@ fn estimate_from_row(r: &impl Cells) -> Result<StoredEstimate, StorageError> {
                 .opt_text(45)?
                 .map(|x| x.parse().map_err(StorageError::Corrupt))
                 .transpose()?;
+            let protection = match r.opt_text(48)? {
+                Some(state) => Some(ProtectionLevel {
+                    state: state.parse().map_err(StorageError::Corrupt)?,
+                    level_m: r.opt_real(49)?,
+                    sigma_m: r.opt_real(50)?.unwrap_or(f64::NAN),
+                    range_m: r.opt_real(51)?.unwrap_or(f64::NAN),
+                    hypotheses: r.opt_int(52)?.unwrap_or(0) as usize,
+                    source: r.opt_text(53)?,
+                    separation_chi2: r.opt_real(54)?,
+                    separation_limit: r.opt_real(55)?,
+                }),
+                None => None,
+            };
             let t = RadarIntegrity {
                 clock_drift_s_per_h: r.opt_real(42)?,
                 clock_drift_sigma_s_per_h: r.opt_real(43)?,
@@ -1437,6 +1463,7 @@ fn estimate_from_row(r: &impl Cells) -> Result<StoredEstimate, StorageError> {
                 tested_targets: r.opt_int(46)?.map(|n| n as usize),
                 disputed_targets: r.opt_int(47)?.map(|n| n as usize),
                 excluded,
+                protection,
             };
             (t != RadarIntegrity::default()).then_some(t)
         },
@@ -1500,6 +1527,16 @@ mod tests {
                 tested_targets: Some(12),
                 disputed_targets: Some(0),
                 excluded: None,
+                protection: Some(ProtectionLevel {
+                    state: crate::registration::integrity::ProtectionState::Protected,
+                    level_m: Some(41.5),
+                    sigma_m: 6.25,
+                    range_m: 180e3,
+                    hypotheses: 14,
+                    source: Some("aircraft 4ca123".into()),
+                    separation_chi2: Some(7.5),
+                    separation_limit: Some(24.1),
+                }),
             }),
             parameters: vec![Param::RangeOffset.name(), Param::AzimuthOffset.name()],
             correlation: Vec::new(),

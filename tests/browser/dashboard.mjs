@@ -62,8 +62,12 @@ const sameAsApi = async () => page.evaluate(async () => {
   for (const e of b.biases) {
     const row = rows.find(r => r[0] === e.radar);
     if (!row) { problems.push(`no row for ${e.radar}`); continue; }
-    const want = [fmt(e.params.range_offset_m, e.sigma.range_offset_m, 1), fmt(e.params.azimuth_offset_deg, e.sigma.azimuth_offset_deg, 4), String(e.run_id)];
-    const got = [row[4], row[5], row[11]];
+    const shown = e.latest || e;
+    const p = shown.integrity && shown.integrity.protection;
+    const level = !p ? "–" : p.state === "protected" ? `${p.level_m.toFixed(1)} (σ ${p.sigma_m.toFixed(1)})` : (p.source ? `${p.state}: ${p.source}` : p.state);
+    const want = [fmt(e.params.range_offset_m, e.sigma.range_offset_m, 1), fmt(e.params.azimuth_offset_deg, e.sigma.azimuth_offset_deg, 4), String(e.run_id), level];
+    const got = [row[4], row[5], row[11], row[12]];
+    if (shown.status === "accepted" && !p) problems.push(`${e.radar}: accepted without a protection level`);
     if (JSON.stringify(want) !== JSON.stringify(got)) problems.push(`${e.radar}: page ${got} api ${want}`);
   }
   const split = runs.runs.filter(r => r.split && r.split.corrected_median_m !== null).length;

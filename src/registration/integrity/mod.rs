@@ -5,13 +5,20 @@
 //! - [`radars`]: every radar's clock against the GPS/ADS-B time, its plots against the
 //!   other radars' target by target, and the share of its pairs the outlier gate
 //!   removed; a radar that fails is no one's reference.
+//! - [`protection`]: what a fault in one source an accepted estimate rests on could
+//!   still do, as a bound on its corrected plots' error (solution separation).
 //!
 //! Each test that fails is followed by a new solve without what failed; the radars'
 //! screening wraps the references' (a radar is judged on references already tested).
 
+mod protection;
 mod radars;
 mod references;
 
+pub use protection::{
+    PROTECTION_FAULT_FREE, PROTECTION_MISSED, PROTECTION_SPEED_M_S, ProtectionLevel,
+    ProtectionState, SEPARATION_FALSE_ALARM, SEPARATION_FLOOR, edge_error_m,
+};
 pub use radars::{
     DISPUTED_SHARE, DRIFT_MIN_S_PER_H, DRIFT_Z, MAX_GATED_SHARE, MIN_DISPUTED, RadarExclusion,
     RadarIntegrity, TARGET_LIMIT,

@@ -29,12 +29,13 @@ use std::collections::BTreeMap;
 use nalgebra::{DMatrix, DVector, Matrix2};
 use serde::Serialize;
 
-use super::references::reference_fits;
+use super::protection::{self, ProtectionLevel, ProtectionState};
+use super::references::{name_of, reference_fits};
 use crate::alignment::{Observations, Series};
-use crate::config::Config;
+use crate::config::{Config, Mode};
 use crate::domain::params::Param;
-use crate::registration::lsrm::{CrossFit, Link, Problem, Source, TargetFit};
-use crate::registration::{NetworkSolution, RadarEstimate, Status};
+use crate::registration::lsrm::{CrossFit, Link, LinkNormals, Problem, Source, TargetFit};
+use crate::registration::{NetworkSolution, REFERENCE, RadarEstimate, Status};
 
 /// A clock drift this many sigmas from zero fails (a false alarm probability of
 /// 6·10⁻⁵ a radar and run: 0.6 % of runs of a 100-radar network). A drift moves a
@@ -97,9 +98,7 @@ impl std::str::FromStr for RadarExclusion {
 }
 
 /// The tests one radar's estimate went through, with their figures.
-#[derive(
-    Debug, Clone, Copy, Default, PartialEq, Serialize, serde::Deserialize, utoipa::ToSchema,
-)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, serde::Deserialize, utoipa::ToSchema)]
 pub struct RadarIntegrity {
     /// Its clock's drift against the GPS/ADS-B time, seconds an hour (positive: its
     /// clock gains), with its sigma; `null` without enough reference pairs to test it.
@@ -114,6 +113,9 @@ pub struct RadarIntegrity {
     /// The test that failed: the radar's plots were taken out of the run and its
     /// estimate is `inconsistent`. `null` when every test passed.
     pub excluded: Option<RadarExclusion>,
+    /// What a fault in one of the sources the estimate rests on could still do to it;
+    /// `null` for an estimate that is not accepted.
+    pub protection: Option<ProtectionLevel>,
 }
 
 impl RadarIntegrity {
@@ -153,6 +155,18 @@ impl RadarIntegrity {
 
     /// What an operator must be told about `radar`, or `None` when it passed.
     pub fn note(&self, radar: &str) -> Option<String> {
+        if let Some(p) = self
+            .protection
+            .as_ref()
+            .filter(|p| p.state == ProtectionState::Alarm)
+        {
+            return Some(format!(
+                "radar {radar} not accepted: {} disagrees with the other sources its estimate rests on (separation χ² {:.1} > {:.1})",
+                p.source.as_deref().unwrap_or("a source"),
+                p.separation_chi2.unwrap_or(f64::NAN),
+                p.separation_limit.unwrap_or(f64::NAN)
+            ));
+        }
         let what = match self.excluded? {
             RadarExclusion::ClockDrift => format!(
                 "its clock drifts {:+.2} s/h (± {:.2}) against GPS time",
@@ -191,12 +205,7 @@ pub(super) fn screened(
         // Tested on the references as their screening left them (a late feed's times
         // corrected, faulty aircraft out).
         let (mut solution, screened) = solve(&obs);
-        let tests = test(
-            config,
-            &screened,
-            &solution.estimates,
-            !base.reference.is_empty(),
-        );
+        let tests = test(config, &screened, &solution, !base.reference.is_empty());
         drop(screened);
         let failing = failing(&solution.estimates, &tests);
         if failing.is_empty() || round == RADAR_ROUNDS {
@@ -209,8 +218,9 @@ pub(super) fn screened(
             if let Some(anonymous) = obs.anonymous.get_mut(r) {
                 anonymous.clear();
             }
-            let mut figures = tests[r].unwrap_or_default();
+            let mut figures = tests[r].clone().unwrap_or_default();
             figures.excluded = Some(reason);
+            figures.protection = None;
             excluded.push((r, figures));
         }
         round += 1;
@@ -226,7 +236,7 @@ fn failing(
     estimates: &[RadarEstimate],
     tests: &[Option<RadarIntegrity>],
 ) -> Vec<(usize, RadarExclusion)> {
-    let fails = |r: usize| tests[r].and_then(|t| t.failure());
+    let fails = |r: usize| tests[r].as_ref().and_then(|t| t.failure());
     // Its reference and the anchored neighbours it was calibrated with.
     let reference_fails = |r: usize| {
         let e = &estimates[r];
@@ -250,7 +260,7 @@ fn failing(
         out.extend(all.iter().filter(|(_, x)| *x == RadarExclusion::Disputed));
     }
     let share = |r: usize| {
-        tests[r].map_or(0.0, |t| {
+        tests[r].as_ref().map_or(0.0, |t| {
             t.disputed_targets.unwrap_or(0) as f64 / t.tested_targets.unwrap_or(1).max(1) as f64
         })
     };
@@ -282,19 +292,29 @@ fn publish(
     excluded: &[(usize, RadarIntegrity)],
 ) {
     for (est, figures) in solution.estimates.iter_mut().zip(tests) {
-        est.integrity = *figures;
+        est.integrity = figures.clone();
+        // A source it rests on disagrees with the others: the estimate is not
+        // believed (its values stay, marked, as a fit refused).
+        let alarm = figures
+            .as_ref()
+            .and_then(|t| t.protection.as_ref())
+            .is_some_and(|p| p.state == ProtectionState::Alarm);
+        if alarm && est.status == Status::Accepted {
+            est.status = Status::Inconsistent;
+        }
     }
     for &(r, reason) in failing {
         let est = &mut solution.estimates[r];
         est.status = Status::Inconsistent;
         if let Some(figures) = est.integrity.as_mut() {
             figures.excluded = Some(reason);
+            figures.protection = None;
         }
     }
     for (r, figures) in excluded {
         let est = &mut solution.estimates[*r];
         est.status = Status::Inconsistent;
-        est.integrity = Some(*figures);
+        est.integrity = Some(figures.clone());
     }
 }
 
@@ -302,9 +322,10 @@ fn publish(
 fn test(
     config: &Config,
     obs: &Observations,
-    estimates: &[RadarEstimate],
+    solution: &NetworkSolution,
     had_references: bool,
 ) -> Vec<Option<RadarIntegrity>> {
+    let estimates = &solution.estimates;
     // An estimate the fit already refused still pulls the others in joint mode: it is
     // tested too.
     let accepted = |e: &RadarEstimate| {
@@ -327,6 +348,18 @@ fn test(
                 .then(|| clock_drift(config, r, &mine, scale))
                 .flatten();
             let total = e.pairs + e.rejected_pairs;
+            let protection = (e.status == Status::Accepted)
+                .then(|| {
+                    let sources = sources_of(config, obs, solution, r, &mine, &cross.links);
+                    let range_m = obs.radars[r]
+                        .samples
+                        .iter()
+                        .map(|p| p.range_m)
+                        .fold(0.0, f64::max);
+                    let estimated: Vec<Param> = config.radars[r].estimate.params().collect();
+                    protection::protection(&estimated, &e.bias_covariance, scale, &sources, range_m)
+                })
+                .flatten();
             Some(RadarIntegrity {
                 clock_drift_s_per_h: drift.map(|d| d.0),
                 clock_drift_sigma_s_per_h: drift.map(|d| d.1),
@@ -334,6 +367,7 @@ fn test(
                 disputed_targets: Some(cross.disputed[r]),
                 gated_share: (total > 0).then(|| e.rejected_pairs as f64 / total as f64),
                 excluded: None,
+                protection,
             })
         })
         .collect()
@@ -382,11 +416,63 @@ fn clock_drift(config: &Config, r: usize, fits: &[&TargetFit], scale: f64) -> Op
         .then(|| (-x[rate], variance.sqrt()))
 }
 
+/// The sources radar `r`'s estimate rests on, each a single-fault hypothesis of its
+/// protection level: every aircraft of its reference pairs and every radar it was
+/// solved with (in sequential mode its reference, or as an anchor its anchored
+/// neighbours; in joint mode every radar it shares targets with).
+fn sources_of(
+    config: &Config,
+    obs: &Observations,
+    solution: &NetworkSolution,
+    r: usize,
+    fits: &[&TargetFit],
+    links: &[LinkNormals],
+) -> Vec<protection::Source> {
+    let e = &solution.estimates[r];
+    let (aircraft, radars): (bool, Vec<&str>) = match (solution.mode, e.reference.as_deref()) {
+        (Mode::Joint, _) => (true, Vec::new()),
+        (Mode::Sequential, Some(REFERENCE)) => (
+            true,
+            e.anchor_neighbours.iter().map(String::as_str).collect(),
+        ),
+        (Mode::Sequential, Some(name)) => (false, vec![name]),
+        (Mode::Sequential, None) => return Vec::new(),
+    };
+    let wanted =
+        |q: usize| solution.mode == Mode::Joint || radars.contains(&config.radars[q].id.as_str());
+    let mut sources: Vec<protection::Source> = Vec::new();
+    if aircraft {
+        sources.extend(fits.iter().map(|f| protection::Source {
+            name: format!("aircraft {}", name_of(obs, f.target)),
+            normal: f.normal,
+            residual: f.normal_residual,
+        }));
+    }
+    for l in links {
+        let (other, normal, residual) = if l.subject == r {
+            (l.reference, l.subject_normal, l.subject_residual)
+        } else if l.reference == r {
+            (l.subject, l.reference_normal, l.reference_residual)
+        } else {
+            continue;
+        };
+        if wanted(other) {
+            sources.push(protection::Source {
+                name: config.radars[other].id.clone(),
+                normal,
+                residual,
+            });
+        }
+    }
+    sources
+}
+
 /// Per radar, the targets of the links its estimate rests on, and those on which the
-/// link's mean residual fails its test.
+/// link's mean residual fails its test; and every link's normal equations.
 struct CrossCheck {
     tested: Vec<usize>,
     disputed: Vec<usize>,
+    links: Vec<LinkNormals>,
 }
 
 /// The partners a radar is tested against: in sequential mode its reference and
@@ -428,6 +514,7 @@ fn cross_check(
     let mut check = CrossCheck {
         tested: vec![0; n],
         disputed: vec![0; n],
+        links: Vec::new(),
     };
     // In a network that never had references the master's own bias is uncorrected: its
     // partners' residuals are not the noise model's target by target, so they are not
@@ -470,7 +557,9 @@ fn cross_check(
     }
     let params: Vec<_> = estimates.iter().map(|e| e.bias).collect();
     let problem = Problem::new(config, obs, links, &[], config.registration.weighting);
-    for fit in problem.cross_fits(&params) {
+    let fits = problem.cross_fits(&params);
+    check.links = fits.links;
+    for fit in fits.targets {
         if fit.pairs < MIN_TARGET_PAIRS {
             continue;
         }
@@ -541,6 +630,7 @@ mod tests {
             disputed_targets: Some(disputed.0),
             gated_share: Some(gated),
             excluded: None,
+            protection: None,
         }
     }
 

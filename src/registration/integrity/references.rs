@@ -301,7 +301,7 @@ fn judge(
     }
 }
 
-fn name_of(obs: &Observations, target: u32) -> String {
+pub(super) fn name_of(obs: &Observations, target: u32) -> String {
     obs.names
         .get(target as usize)
         .filter(|n| !n.is_empty())

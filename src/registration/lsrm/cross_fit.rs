@@ -2,7 +2,7 @@
 //! of a radar against its neighbours needs, in information form (they combine over pairs
 //! by addition).
 
-use nalgebra::{Matrix2, Matrix2x6, Vector2};
+use nalgebra::{Matrix2, Matrix2x6, Matrix6, Vector2, Vector6};
 use rayon::prelude::*;
 
 use super::{Problem, Source, Wanted};
@@ -28,13 +28,54 @@ pub struct CrossFit {
     pub reference_sensitivity: Matrix2x6<f64>,
 }
 
+/// One radar link's pairs over all its targets: each radar's normal equations on them,
+/// Σ Jᵀ S⁻¹ J and Σ Jᵀ S⁻¹ r in its six bias slots (the subject's and the reference
+/// radar's Jacobians), what a solution separation takes the link out of an estimate with.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinkNormals {
+    pub subject: usize,
+    pub reference: usize,
+    pub subject_normal: Matrix6<f64>,
+    pub subject_residual: Vector6<f64>,
+    pub reference_normal: Matrix6<f64>,
+    pub reference_residual: Vector6<f64>,
+}
+
+impl LinkNormals {
+    fn new(subject: usize, reference: usize) -> LinkNormals {
+        LinkNormals {
+            subject,
+            reference,
+            subject_normal: Matrix6::zeros(),
+            subject_residual: Vector6::zeros(),
+            reference_normal: Matrix6::zeros(),
+            reference_residual: Vector6::zeros(),
+        }
+    }
+
+    fn add(mut self, other: &LinkNormals) -> LinkNormals {
+        self.subject_normal += other.subject_normal;
+        self.subject_residual += other.subject_residual;
+        self.reference_normal += other.reference_normal;
+        self.reference_residual += other.reference_residual;
+        self
+    }
+}
+
+/// [`Problem::cross_fits`]' answer: target by target, and link by link.
+pub struct CrossFits {
+    pub targets: Vec<CrossFit>,
+    pub links: Vec<LinkNormals>,
+}
+
 impl Problem<'_> {
     /// Every radar link's pairs at `params`, summed by target, in link order and
-    /// ascending target within a link. Every pair counts, the gate's outliers too: a
-    /// station's lie is what the gate would partly hide.
-    pub fn cross_fits(&self, params: &[BiasVector]) -> Vec<CrossFit> {
+    /// ascending target within a link, and summed by link. Every pair counts, the gate's
+    /// outliers too: a station's lie is what the gate would partly hide.
+    pub fn cross_fits(&self, params: &[BiasVector]) -> CrossFits {
         let located = self.locate(params, None, &self.touched(false), Wanted::Every);
         let mut fits = Vec::new();
+        let mut normals = Vec::new();
         for (li, link) in self.links.iter().enumerate() {
             let Source::Radar(reference) = link.reference else {
                 continue;
@@ -53,9 +94,10 @@ impl Problem<'_> {
                 })
                 .collect();
             // Targets on every core, joined in target order: the same whatever the threads.
-            let mine: Vec<CrossFit> = runs
+            let mine: Vec<(CrossFit, LinkNormals)> = runs
                 .par_iter()
                 .map(|(target, range)| {
+                    let mut normal = LinkNormals::new(link.subject, reference);
                     let mut fit = CrossFit {
                         subject: link.subject,
                         reference,
@@ -80,15 +122,34 @@ impl Problem<'_> {
                         fit.pairs += 1;
                         fit.information += pe.s_inv;
                         fit.weighted_residual += pe.s_inv * pe.r;
-                        fit.subject_sensitivity += pe.s_inv * pe.j.fixed_view::<2, 6>(0, 0);
-                        fit.reference_sensitivity += pe.s_inv * pe.j.fixed_view::<2, 6>(0, 6);
+                        let js = pe.j.fixed_view::<2, 6>(0, 0);
+                        let jr = pe.j.fixed_view::<2, 6>(0, 6);
+                        let (sjs, sjr) = (pe.s_inv * js, pe.s_inv * jr);
+                        fit.subject_sensitivity += sjs;
+                        fit.reference_sensitivity += sjr;
+                        normal.subject_normal += js.transpose() * sjs;
+                        normal.subject_residual += sjs.transpose() * pe.r;
+                        normal.reference_normal += jr.transpose() * sjr;
+                        normal.reference_residual += sjr.transpose() * pe.r;
                     }
-                    fit
+                    (fit, normal)
                 })
-                .filter(|fit| fit.pairs > 0)
+                .filter(|(fit, _)| fit.pairs > 0)
                 .collect();
-            fits.extend(mine);
+            // Summed in target order: the same whatever the threads.
+            if !mine.is_empty() {
+                let sum = mine
+                    .iter()
+                    .fold(LinkNormals::new(link.subject, reference), |a, (_, n)| {
+                        a.add(n)
+                    });
+                normals.push(sum);
+            }
+            fits.extend(mine.into_iter().map(|(fit, _)| fit));
         }
-        fits
+        CrossFits {
+            targets: fits,
+            links: normals,
+        }
     }
 }

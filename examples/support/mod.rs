@@ -1,0 +1,81 @@
+//! What the Monte Carlo examples share: their flags and their measures of an estimate
+//! against the simulation's truth.
+
+use gridlock::domain::Datum;
+use gridlock::domain::params::BiasVector;
+use gridlock::registration::integrity::{ProtectionState, edge_error_m};
+use gridlock::registration::{NetworkSolution, Status};
+use gridlock::simulate::SimOutput;
+
+pub fn flag(name: &str) -> Option<String> {
+    std::env::args().skip_while(|a| a != name).nth(1)
+}
+
+/// Accepted absolute parameters beyond 4.5 sigma, and the largest |z|.
+pub fn beyond(out: &SimOutput, solution: &NetworkSolution) -> (usize, f64) {
+    let z: Vec<f64> = solution
+        .estimates
+        .iter()
+        .filter(|e| e.status == Status::Accepted && e.datum == Some(Datum::Absolute))
+        .flat_map(|e| out.truth.compare(e))
+        .map(|e| e.normalized().abs())
+        .collect();
+    (
+        z.iter().filter(|z| **z > 4.5).count(),
+        z.iter().copied().fold(0.0, f64::max),
+    )
+}
+
+/// The protection levels of one run against the truth.
+#[derive(Default)]
+pub struct Protection {
+    /// Accepted absolute estimates with a level, and those whose corrected plots' error
+    /// at the edge exceeded it.
+    pub protected: usize,
+    pub exceeded: usize,
+    /// Accepted absolute estimates without a level: alarm, unmonitored.
+    pub alarms: usize,
+    pub unmonitored: usize,
+    /// Each protected estimate's level over its fault-free three sigmas at the edge.
+    pub ratios: Vec<f64>,
+}
+
+impl Protection {
+    pub fn add(&mut self, out: &SimOutput, solution: &NetworkSolution) {
+        for e in solution
+            .estimates
+            .iter()
+            .filter(|e| e.status == Status::Accepted && e.datum == Some(Datum::Absolute))
+        {
+            let Some(p) = e.integrity.as_ref().and_then(|t| t.protection.as_ref()) else {
+                continue;
+            };
+            match (p.state, p.level_m) {
+                (ProtectionState::Protected, Some(level)) => {
+                    let mut error = BiasVector::zeros();
+                    for d in out.truth.compare(e) {
+                        error[d.param.slot()] = (d.estimate - d.truth) / d.param.to_edge();
+                    }
+                    self.protected += 1;
+                    self.exceeded += usize::from(edge_error_m(p.range_m, &error) > level);
+                    self.ratios.push(level / (3.0 * p.sigma_m));
+                }
+                (ProtectionState::Alarm, _) => self.alarms += 1,
+                _ => self.unmonitored += 1,
+            }
+        }
+    }
+
+    /// `exceeded/protected (alarms, unmonitored) median ratio`.
+    pub fn cell(&mut self) -> String {
+        self.ratios.sort_by(f64::total_cmp);
+        let median = self
+            .ratios
+            .get(self.ratios.len() / 2)
+            .map_or("–".into(), |m| format!("{m:.1}"));
+        format!(
+            "{}/{} ({}, {}) | {median}",
+            self.exceeded, self.protected, self.alarms, self.unmonitored
+        )
+    }
+}

@@ -1,0 +1,431 @@
+//! A bound on what is left: each accepted estimate's protection level, by solution
+//! separation as ARAIM bounds a GNSS position.
+//!
+//! The sources an estimate rests on (each GPS/ADS-B aircraft of its reference pairs,
+//! each radar it was registered against) are the single-fault hypotheses. For each, the
+//! estimate without that source is computed in one linear step from the estimate's
+//! normal equations (Σ Jᵀ S⁻¹ J and Σ Jᵀ S⁻¹ r at the run's biases, every pair counted),
+//! and the separation between the two is tested against its covariance (the information
+//! the source brought). A fault the test does not see moves the estimate by at most the
+//! test's threshold in the separation's sigma, and the estimate without it is
+//! fault-free: the protection level is the worst of the fault-free bound and those
+//! sums, as the horizontal error of a corrected plot at the radar's farthest range in
+//! the run, over every azimuth.
+//!
+//! Not covered: a fault in the radar's own plots (the radar tests' business), two
+//! faulty sources at once, and the errors a radar's reference inherits from further up
+//! its chain beyond their covariance.
+
+use nalgebra::{DMatrix, Matrix2, Matrix2x6, Matrix6, Vector2, Vector6};
+use serde::Serialize;
+use statrs::distribution::{ChiSquared, ContinuousCDF};
+
+use crate::domain::params::{BiasVector, Param};
+
+/// Probability that a fault-free estimate's error at the edge exceeds its bound.
+pub const PROTECTION_FAULT_FREE: f64 = 1e-7;
+/// Probability that, one source being faulty and its separation test passing, the
+/// estimate without that source misses its bound.
+pub const PROTECTION_MISSED: f64 = 1e-3;
+/// False alarm probability of the separation tests, over all of an estimate's
+/// hypotheses together.
+pub const SEPARATION_FALSE_ALARM: f64 = 1e-3;
+/// The separation is computed from sums over every pair (the gate's outliers too), in
+/// one linear step: it is known to within a fraction of the estimate's own sigma, which
+/// its covariance carries as this share of the estimate's covariance (a tenth of a
+/// sigma). Without it a source that brings almost nothing in some direction would fail
+/// on the rounding there.
+pub const SEPARATION_FLOOR: f64 = 0.01;
+/// The speed a time offset's error is turned into a position error with: faster than
+/// civil traffic's ground speed but for the strongest jet streams.
+pub const PROTECTION_SPEED_M_S: f64 = 300.0;
+/// Azimuths the edge of coverage is sampled at.
+const AZIMUTHS: usize = 36;
+
+/// What a protection level could be given for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum ProtectionState {
+    /// Every single-fault hypothesis was tested and passed: `level_m` bounds the error.
+    Protected,
+    /// A source's separation test failed: it disagrees with the others beyond its
+    /// noise, and no bound is given (`source` names it).
+    Alarm,
+    /// Without one source (`source`) the estimate has no solution: a fault there cannot
+    /// be seen, and no bound is given (a radar chained on one neighbour).
+    Unmonitored,
+}
+
+impl ProtectionState {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ProtectionState::Protected => "protected",
+            ProtectionState::Alarm => "alarm",
+            ProtectionState::Unmonitored => "unmonitored",
+        }
+    }
+}
+
+impl std::str::FromStr for ProtectionState {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        [
+            ProtectionState::Protected,
+            ProtectionState::Alarm,
+            ProtectionState::Unmonitored,
+        ]
+        .into_iter()
+        .find(|e| e.as_str() == s)
+        .ok_or_else(|| format!("unknown protection state {s:?}"))
+    }
+}
+
+/// An accepted estimate's protection level and the separation tests behind it.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize, utoipa::ToSchema)]
+pub struct ProtectionLevel {
+    pub state: ProtectionState,
+    /// Bound on the horizontal error of the radar's corrected plots at `range_m`, any
+    /// azimuth, metres; `null` unless `protected`.
+    pub level_m: Option<f64>,
+    /// The fault-free one-sigma horizontal error there (the largest axis of its
+    /// ellipse, at the worst azimuth): what the bound is to be read beside.
+    pub sigma_m: f64,
+    /// The radar's farthest plot range in the run: where the bound holds.
+    pub range_m: f64,
+    /// Single-fault hypotheses tested: aircraft and radars the estimate rests on.
+    pub hypotheses: usize,
+    /// The source that sets the level (`null` when the fault-free bound does), or that
+    /// raised the alarm, or without which nothing is left: a radar's id, or `aircraft`
+    /// and its identity.
+    pub source: Option<String>,
+    /// The separation test closest to failing (or failed): χ² of the separation and
+    /// its limit.
+    pub separation_chi2: Option<f64>,
+    pub separation_limit: Option<f64>,
+}
+
+/// One source an estimate rests on, as its share of the estimate's normal equations in
+/// the six bias slots.
+pub(super) struct Source {
+    pub name: String,
+    pub normal: Matrix6<f64>,
+    pub residual: Vector6<f64>,
+}
+
+/// The edge: each azimuth's map from a bias error to the corrected plot's east/north
+/// error at `range_m` (measured = true + bias, so a range offset estimated too large
+/// pulls the plot in), with a time offset's error along the radial or the cross axis,
+/// either way.
+fn edge_maps(range_m: f64, time: bool) -> Vec<Matrix2x6<f64>> {
+    let headings: &[(f64, f64)] = if time {
+        &[(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)]
+    } else {
+        &[(0.0, 0.0)]
+    };
+    let mut maps = Vec::with_capacity(AZIMUTHS * headings.len());
+    for k in 0..AZIMUTHS {
+        let (s, c) = (std::f64::consts::TAU * k as f64 / AZIMUTHS as f64).sin_cos();
+        let radial = Vector2::new(s, c);
+        let cross = Vector2::new(c, -s);
+        for &(along, across) in headings {
+            let mut e = Matrix2x6::zeros();
+            e.set_column(Param::RangeOffset.slot(), &-radial);
+            e.set_column(Param::AzimuthOffset.slot(), &(-cross * range_m));
+            e.set_column(Param::SiteEast.slot(), &Vector2::new(1.0, 0.0));
+            e.set_column(Param::SiteNorth.slot(), &Vector2::new(0.0, 1.0));
+            e.set_column(Param::RangeGain.slot(), &(-radial * range_m));
+            let v = (radial * along + cross * across) * PROTECTION_SPEED_M_S;
+            e.set_column(Param::TimeOffset.slot(), &v);
+            maps.push(e);
+        }
+    }
+    maps
+}
+
+/// The largest horizontal error, at `range_m` and any azimuth, of a radar's corrected
+/// plots under the bias error `error` (estimate minus truth, internal units): what a
+/// protection level bounds.
+pub fn edge_error_m(range_m: f64, error: &BiasVector) -> f64 {
+    edge_maps(range_m, error[Param::TimeOffset.slot()] != 0.0)
+        .iter()
+        .map(|e| (e * error).norm())
+        .fold(0.0, f64::max)
+}
+
+/// Largest eigenvalue of a 2×2 symmetric matrix.
+fn largest(m: &Matrix2<f64>) -> f64 {
+    let (a, b, d) = (m[(0, 0)], 0.5 * (m[(0, 1)] + m[(1, 0)]), m[(1, 1)]);
+    let half = 0.5 * (a + d);
+    (half + (0.25 * (a - d).powi(2) + b * b).sqrt()).max(0.0)
+}
+
+/// Worst over the edge of the largest axis of `cov` mapped there, metres.
+fn worst_sigma(maps: &[Matrix2x6<f64>], cov: &Matrix6<f64>) -> f64 {
+    maps.iter()
+        .map(|e| largest(&(e * cov * e.transpose())).sqrt())
+        .fold(0.0, f64::max)
+}
+
+/// The normal equations' scale: √ of their diagonal on the estimated slots (1
+/// elsewhere), what makes conditioning and rank tests independent of units (an
+/// azimuth's information is a range's times R²).
+fn scales(normal: &Matrix6<f64>, slots: &[usize]) -> Vector6<f64> {
+    Vector6::from_fn(|i, _| {
+        let d = normal[(i, i)];
+        if slots.contains(&i) && d > 0.0 {
+            d.sqrt()
+        } else {
+            1.0
+        }
+    })
+}
+
+/// `m` restricted to `slots`, inverted and put back in the six slots (zero elsewhere);
+/// `None` when it is singular there. `scale` is the full normal equations'.
+fn inverse_on(m: &Matrix6<f64>, slots: &[usize], scale: &Vector6<f64>) -> Option<Matrix6<f64>> {
+    let k = slots.len();
+    let sub = DMatrix::from_fn(k, k, |i, j| {
+        m[(slots[i], slots[j])] / (scale[slots[i]] * scale[slots[j]])
+    });
+    // Singular in all but rounding, against the whole estimate's information (whose
+    // scaled diagonal is 1): a source whose removal leaves a direction without
+    // information cannot be separated from the others.
+    let lo = sub
+        .clone()
+        .symmetric_eigen()
+        .eigenvalues
+        .iter()
+        .copied()
+        .fold(f64::INFINITY, f64::min);
+    if lo.is_nan() || lo <= 1e-9 {
+        return None;
+    }
+    let inv = sub.cholesky()?.inverse();
+    let mut out = Matrix6::zeros();
+    for (i, &si) in slots.iter().enumerate() {
+        for (j, &sj) in slots.iter().enumerate() {
+            out[(si, sj)] = inv[(i, j)] / (scale[si] * scale[sj]);
+        }
+    }
+    Some(out)
+}
+
+/// χ² of `sep` against `cov` on the directions `cov` has (pseudo-inverse, in the
+/// normal equations' `scale`), with their count.
+fn separation_chi2(cov: &Matrix6<f64>, sep: &Vector6<f64>, scale: &Vector6<f64>) -> (f64, usize) {
+    let scaled = Matrix6::from_fn(|i, j| 0.5 * (cov[(i, j)] + cov[(j, i)]) * scale[i] * scale[j]);
+    let sep = sep.component_mul(scale);
+    let eig = scaled.symmetric_eigen();
+    let hi = eig.eigenvalues.iter().copied().fold(0.0, f64::max);
+    let mut chi2 = 0.0;
+    let mut dof = 0;
+    for (i, &l) in eig.eigenvalues.iter().enumerate() {
+        if hi > 0.0 && l > 1e-9 * hi {
+            let p = eig.eigenvectors.column(i).dot(&sep);
+            chi2 += p * p / l;
+            dof += 1;
+        }
+    }
+    (chi2, dof)
+}
+
+/// The χ² limit of a test with `dof` degrees of freedom at false alarm `p`.
+fn chi2_limit(dof: usize, p: f64) -> f64 {
+    ChiSquared::new(dof as f64).map_or(f64::INFINITY, |d| d.inverse_cdf(1.0 - p))
+}
+
+/// One hypothesis' outcome.
+struct Hypothesis {
+    level_m: f64,
+    chi2: f64,
+    limit: f64,
+}
+
+/// The protection level of an estimate with covariance `covariance` (internal units),
+/// fit `scale` (its χ²/dof, at least 1) and `estimated` parameters, resting on
+/// `sources`, for plots out to `range_m`.
+pub(super) fn protection(
+    estimated: &[Param],
+    covariance: &Matrix6<f64>,
+    scale: f64,
+    sources: &[Source],
+    range_m: f64,
+) -> Option<ProtectionLevel> {
+    let slots: Vec<usize> = estimated.iter().map(|p| p.slot()).collect();
+    if slots.is_empty() || sources.is_empty() || range_m.is_nan() || range_m <= 0.0 {
+        return None;
+    }
+    let maps = edge_maps(range_m, estimated.contains(&Param::TimeOffset));
+    let normal: Matrix6<f64> = sources.iter().map(|s| s.normal).sum();
+    let residual: Vector6<f64> = sources.iter().map(|s| s.residual).sum();
+    let scale_n = scales(&normal, &slots);
+    let normal_inv = inverse_on(&normal, &slots, &scale_n)?;
+    let sigma_m = worst_sigma(&maps, covariance);
+    // The published estimate against the one-step solution on every pair (the gate's
+    // outliers too): a known shift, added to every bound.
+    let all_step = normal_inv * residual;
+    let gate_m = maps
+        .iter()
+        .map(|e| (e * all_step).norm())
+        .fold(0.0, f64::max);
+    let fault_free_m = (-2.0 * PROTECTION_FAULT_FREE.ln()).sqrt() * sigma_m;
+    let k_missed = (-2.0 * PROTECTION_MISSED.ln()).sqrt();
+    let p_alarm = SEPARATION_FALSE_ALARM / sources.len() as f64;
+    let mut level = ProtectionLevel {
+        state: ProtectionState::Protected,
+        level_m: None,
+        sigma_m,
+        range_m,
+        hypotheses: sources.len(),
+        source: None,
+        separation_chi2: None,
+        separation_limit: None,
+    };
+    // The test closest to failing, and the hypothesis that sets the level.
+    let mut closest: Option<(f64, &Source, Hypothesis)> = None;
+    let mut worst: Option<(f64, &Source)> = None;
+    for source in sources {
+        let Some(without_inv) = inverse_on(&(normal - source.normal), &slots, &scale_n) else {
+            level.state = ProtectionState::Unmonitored;
+            level.source = Some(source.name.clone());
+            return Some(level);
+        };
+        let separation_cov = (without_inv - normal_inv) * scale + covariance * SEPARATION_FLOOR;
+        let separation = without_inv * (residual - source.residual) - all_step;
+        let (chi2, dof) = separation_chi2(&separation_cov, &separation, &scale_n);
+        let h = Hypothesis {
+            level_m: bound(&maps, covariance, &separation_cov, dof, p_alarm, k_missed),
+            chi2,
+            limit: chi2_limit(dof.max(1), p_alarm),
+        };
+        if worst.is_none_or(|(l, _)| h.level_m > l) {
+            worst = Some((h.level_m, source));
+        }
+        let ratio = h.chi2 / h.limit;
+        if closest.as_ref().is_none_or(|(r, _, _)| ratio > *r) {
+            closest = Some((ratio, source, h));
+        }
+    }
+    if let Some((ratio, source, h)) = closest {
+        level.separation_chi2 = Some(h.chi2);
+        level.separation_limit = Some(h.limit);
+        if ratio > 1.0 {
+            level.state = ProtectionState::Alarm;
+            level.source = Some(source.name.clone());
+            return Some(level);
+        }
+    }
+    let (level_m, source) = match worst {
+        Some((l, s)) if l > fault_free_m => (l, Some(s.name.clone())),
+        _ => (fault_free_m, None),
+    };
+    level.level_m = Some(level_m + gate_m);
+    level.source = source;
+    Some(level)
+}
+
+/// One hypothesis' bound at the edge: the separation its test lets through, plus the
+/// fault-free bound of the estimate without the source.
+fn bound(
+    maps: &[Matrix2x6<f64>],
+    covariance: &Matrix6<f64>,
+    separation_cov: &Matrix6<f64>,
+    dof: usize,
+    p_alarm: f64,
+    k_missed: f64,
+) -> f64 {
+    if dof == 0 {
+        return 0.0;
+    }
+    let t = chi2_limit(dof, p_alarm).sqrt();
+    let without = covariance + separation_cov;
+    maps.iter()
+        .map(|e| {
+            let et = e.transpose();
+            t * largest(&(e * separation_cov * et)).sqrt()
+                + k_missed * largest(&(e * without * et)).sqrt()
+        })
+        .fold(0.0, f64::max)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A site-only estimate from `n` equal sources (each an isotropic σ² = 1 m²
+    /// measurement of the site): the bound grows as sources are fewer, one source is
+    /// unmonitored, and a source that disagrees raises the alarm and is named.
+    fn sources(n: usize, offset_of_last: f64) -> Vec<Source> {
+        (0..n)
+            .map(|i| {
+                let mut normal = Matrix6::zeros();
+                normal[(2, 2)] = 1.0;
+                normal[(3, 3)] = 1.0;
+                // At the estimate (the mean), each source's residual is its offset
+                // from it.
+                let mut residual = Vector6::zeros();
+                let mean = offset_of_last / n as f64;
+                residual[2] = if i + 1 == n {
+                    offset_of_last - mean
+                } else {
+                    -mean
+                };
+                Source {
+                    name: format!("S{i}"),
+                    normal,
+                    residual,
+                }
+            })
+            .collect()
+    }
+
+    fn site_covariance(n: usize) -> Matrix6<f64> {
+        let mut c = Matrix6::zeros();
+        c[(2, 2)] = 1.0 / n as f64;
+        c[(3, 3)] = 1.0 / n as f64;
+        c
+    }
+
+    #[test]
+    fn the_bound_covers_the_fault_free_sigma_and_names_what_fails() {
+        let site = [Param::SiteEast, Param::SiteNorth];
+        let p = protection(&site, &site_covariance(4), 1.0, &sources(4, 0.0), 100e3).unwrap();
+        assert_eq!(p.state, ProtectionState::Protected);
+        assert!((p.sigma_m - 0.5).abs() < 1e-9, "{p:?}");
+        let level = p.level_m.unwrap();
+        // Above the fault-free bound (5.7 σ), below what one bad source could do
+        // unseen plus a missed detection (a few σ of each).
+        assert!(level > 5.6 * 0.5 && level < 10.0, "{p:?}");
+        let more = protection(&site, &site_covariance(16), 1.0, &sources(16, 0.0), 100e3).unwrap();
+        assert!(more.level_m.unwrap() < level);
+        // One source: without it nothing is left.
+        let one = protection(&site, &site_covariance(1), 1.0, &sources(1, 0.0), 100e3).unwrap();
+        assert_eq!(one.state, ProtectionState::Unmonitored);
+        assert_eq!(one.level_m, None);
+        // A source 10 m off (10 σ of one source) is seen.
+        let bad = protection(&site, &site_covariance(4), 1.0, &sources(4, 10.0), 100e3).unwrap();
+        assert_eq!(bad.state, ProtectionState::Alarm);
+        assert_eq!(bad.source.as_deref(), Some("S3"));
+        assert!(bad.separation_chi2.unwrap() > bad.separation_limit.unwrap());
+        // 1 m off (1 σ): passes, and the level still holds.
+        let fine = protection(&site, &site_covariance(4), 1.0, &sources(4, 1.0), 100e3).unwrap();
+        assert_eq!(fine.state, ProtectionState::Protected);
+        for s in ["protected", "alarm", "unmonitored"] {
+            assert_eq!(s.parse::<ProtectionState>().unwrap().as_str(), s);
+        }
+    }
+
+    /// The edge map turns an azimuth error into R·δα across the beam and a site error
+    /// into itself.
+    #[test]
+    fn the_edge_maps_are_the_corrected_plot_errors() {
+        let maps = edge_maps(100e3, false);
+        let mut c = Matrix6::zeros();
+        c[(1, 1)] = 1e-8; // 0.1 mrad
+        assert!((worst_sigma(&maps, &c) - 10.0).abs() < 1e-6);
+        let mut site = Matrix6::zeros();
+        site[(2, 2)] = 4.0;
+        assert!((worst_sigma(&maps, &site) - 2.0).abs() < 1e-9);
+        assert_eq!(edge_maps(1.0, true).len(), 4 * AZIMUTHS);
+    }
+}

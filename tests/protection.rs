@@ -1,0 +1,185 @@
+//! Protection levels (registration::integrity::protection) against the simulation's
+//! truth: on fault-free networks every accepted estimate has one and its corrected
+//! plots' error at the edge stays within it; a station's lie too small for the radar
+//! tests either stays within the level of the estimates resting on it or raises their
+//! alarm, which takes them out of `accepted`; a radar chained on one neighbour is
+//! `unmonitored`.
+
+use std::path::Path;
+
+use gridlock::config::{Anchors, Mode};
+use gridlock::domain::Datum;
+use gridlock::domain::params::BiasVector;
+use gridlock::registration::integrity::{
+    PROTECTION_FAULT_FREE, ProtectionLevel, ProtectionState, edge_error_m,
+};
+use gridlock::registration::{
+    NetworkSolution, RadarEstimate, Status, initial_priors, register_network,
+};
+use gridlock::simulate::{Scenario, SimOutput};
+
+fn five_radar(anchors: Anchors) -> Scenario {
+    let mut s = Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap();
+    s.config.registration.anchors = anchors;
+    s.simulation.reference.as_mut().unwrap().count = Some(12);
+    s
+}
+
+fn solve(s: &Scenario, out: &SimOutput, mode: Mode) -> NetworkSolution {
+    let obs = out.observations(&s.config);
+    register_network(&s.config, &obs, mode, None, &initial_priors(&s.config))
+}
+
+fn protection(e: &RadarEstimate) -> Option<&ProtectionLevel> {
+    e.integrity.as_ref()?.protection.as_ref()
+}
+
+/// The estimate's corrected plots' largest error at its level's range.
+fn edge_error(out: &SimOutput, e: &RadarEstimate, range_m: f64) -> f64 {
+    let mut error = BiasVector::zeros();
+    for d in out.truth.compare(e) {
+        error[d.param.slot()] = (d.estimate - d.truth) / d.param.to_edge();
+    }
+    edge_error_m(range_m, &error)
+}
+
+/// Checks every protected estimate against the truth; the number of them.
+fn assert_bounded(out: &SimOutput, solution: &NetworkSolution, what: &str) -> usize {
+    let k_fault_free = (-2.0 * PROTECTION_FAULT_FREE.ln()).sqrt();
+    let mut protected = 0;
+    for e in &solution.estimates {
+        let Some(p) = protection(e) else {
+            assert_ne!(
+                e.status,
+                Status::Accepted,
+                "{what} {}: accepted unbounded",
+                e.radar
+            );
+            continue;
+        };
+        match p.state {
+            ProtectionState::Protected => {
+                assert_eq!(e.status, Status::Accepted, "{what} {}", e.radar);
+                assert_eq!(e.datum, Some(Datum::Absolute), "{what} {}", e.radar);
+                let level = p.level_m.unwrap();
+                assert!(
+                    level >= k_fault_free * p.sigma_m,
+                    "{what} {}: {p:?}",
+                    e.radar
+                );
+                let error = edge_error(out, e, p.range_m);
+                assert!(
+                    error <= level,
+                    "{what} {}: {error:.1} m beyond {p:?}",
+                    e.radar
+                );
+                protected += 1;
+            }
+            ProtectionState::Alarm => {
+                assert_ne!(
+                    e.status,
+                    Status::Accepted,
+                    "{what} {}: alarm accepted",
+                    e.radar
+                );
+                assert!(p.separation_chi2 > p.separation_limit, "{what} {p:?}");
+                assert!(p.level_m.is_none() && p.source.is_some(), "{what} {p:?}");
+            }
+            ProtectionState::Unmonitored => {
+                assert!(p.level_m.is_none() && p.source.is_some(), "{what} {p:?}");
+            }
+        }
+    }
+    protected
+}
+
+/// Fault-free, in both modes and both anchors settings: every accepted estimate has a
+/// level, none raises an alarm, the errors are within their levels; with anchors on
+/// every radar every estimate is protected.
+#[test]
+fn every_accepted_estimate_is_bounded_by_its_protection_level() {
+    for (anchors, mode) in [
+        (Anchors::Master, Mode::Sequential),
+        (Anchors::Master, Mode::Joint),
+        (Anchors::Every, Mode::Sequential),
+        (Anchors::Every, Mode::Joint),
+    ] {
+        let s = five_radar(anchors);
+        for seed in 9000..9003 {
+            let out = s.run_seeded(seed);
+            let solution = solve(&s, &out, mode);
+            let what = format!("{anchors:?} {mode:?} seed {seed}");
+            let protected = assert_bounded(&out, &solution, &what);
+            for e in &solution.estimates {
+                let p = protection(e);
+                assert_eq!(e.status, Status::Accepted, "{what} {}", e.radar);
+                assert_ne!(p.map(|p| p.state), Some(ProtectionState::Alarm), "{what}");
+                assert!(p.unwrap().hypotheses >= 1, "{what} {p:?}");
+            }
+            if (anchors, mode) == (Anchors::Every, Mode::Sequential) || mode == Mode::Joint {
+                assert_eq!(protected, solution.estimates.len(), "{what}");
+            } else {
+                assert!(protected >= 1, "{what}");
+            }
+        }
+    }
+}
+
+/// With anchors on the master only, a radar chained on one neighbour rests on that
+/// neighbour alone: no other source can check it.
+#[test]
+fn a_radar_chained_on_one_neighbour_is_unmonitored() {
+    let s = five_radar(Anchors::Master);
+    let out = s.run_seeded(9000);
+    let solution = solve(&s, &out, Mode::Sequential);
+    let mut chained = 0;
+    for e in &solution.estimates {
+        let p = protection(e).unwrap();
+        if e.reference.as_deref() != Some(gridlock::registration::REFERENCE) {
+            assert_eq!(p.state, ProtectionState::Unmonitored, "{}: {p:?}", e.radar);
+            assert_eq!(p.source, e.reference, "{}", e.radar);
+            chained += 1;
+        }
+    }
+    assert_eq!(chained, 4);
+}
+
+/// Station B adds 50 m to its plots of the aircraft without references: too little for
+/// its radar test in most runs, enough to move estimates resting on it beyond 4.5 of
+/// their sigmas. Those estimates stay within their protection levels (or raise the
+/// alarm, and are then not accepted): the level is what holds when the sigma does not.
+#[test]
+fn a_lie_too_small_for_the_radar_tests_stays_within_the_protection_level() {
+    // The shipped scenario's few ADS-B aircraft: the lie's targets are most of them.
+    let mut s = Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap();
+    s.config.registration.anchors = Anchors::Every;
+    s.simulation
+        .radar
+        .iter_mut()
+        .find(|r| r.id == "B")
+        .unwrap()
+        .lie_range_m = 50.0;
+    let mut beyond_sigma = 0;
+    for seed in 9000..9004 {
+        let out = s.run_seeded(seed);
+        let solution = solve(&s, &out, Mode::Sequential);
+        let what = format!("seed {seed}");
+        assert_bounded(&out, &solution, &what);
+        beyond_sigma += solution
+            .estimates
+            .iter()
+            .filter(|e| {
+                protection(e).is_some_and(|p| p.state == ProtectionState::Protected)
+                    && out
+                        .truth
+                        .compare(e)
+                        .iter()
+                        .any(|d| d.normalized().abs() > 4.5)
+            })
+            .count();
+    }
+    assert!(
+        beyond_sigma >= 1,
+        "the lie moved no protected estimate beyond 4.5 sigma"
+    );
+}
