@@ -466,6 +466,32 @@ async fn the_service_names_a_drifting_clock() {
         "{metrics}"
     );
     assert!(metrics.contains("gridlock_radar_clock_drift_seconds_per_hour{radar=\"C\"}"));
+    // The others, accepted, each with its protection level, stored and served, beside
+    // its sigma at the edge; C taken out has none.
+    for b in biases["biases"].as_array().unwrap() {
+        let p = &b["integrity"]["protection"];
+        if b["radar"] == "C" {
+            assert!(latest["integrity"]["protection"].is_null(), "{c}");
+            continue;
+        }
+        assert_eq!(b["status"], "accepted", "{b}");
+        assert_eq!(p["state"], "protected", "{b}");
+        let (level, sigma) = (
+            p["level_m"].as_f64().unwrap(),
+            p["sigma_m"].as_f64().unwrap(),
+        );
+        assert!(level > 5.0 * sigma && sigma > 0.0, "{p}");
+        assert!(p["hypotheses"].as_u64().unwrap() >= 1, "{p}");
+        let line = format!(
+            "gridlock_radar_protection_level_meters{{radar=\"{}\"}}",
+            b["radar"].as_str().unwrap()
+        );
+        assert!(metrics.contains(&line), "{line} in {metrics}");
+    }
+    assert!(
+        metrics.contains("gridlock_registration_last_protection_alarms 0"),
+        "{metrics}"
+    );
     r.stop().await;
 }
 

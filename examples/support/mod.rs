@@ -33,7 +33,8 @@ pub struct Protection {
     /// at the edge exceeded it.
     pub protected: usize,
     pub exceeded: usize,
-    /// Accepted absolute estimates without a level: alarm, unmonitored.
+    /// Estimates whose separation test raised the alarm (taken out of `accepted` by
+    /// it), and accepted absolute ones without a level: unmonitored.
     pub alarms: usize,
     pub unmonitored: usize,
     /// Each protected estimate's level over its fault-free three sigmas at the edge.
@@ -42,14 +43,17 @@ pub struct Protection {
 
 impl Protection {
     pub fn add(&mut self, out: &SimOutput, solution: &NetworkSolution) {
-        for e in solution
-            .estimates
-            .iter()
-            .filter(|e| e.status == Status::Accepted && e.datum == Some(Datum::Absolute))
-        {
+        for e in &solution.estimates {
             let Some(p) = e.integrity.as_ref().and_then(|t| t.protection.as_ref()) else {
                 continue;
             };
+            if p.state == ProtectionState::Alarm {
+                self.alarms += 1;
+                continue;
+            }
+            if e.status != Status::Accepted || e.datum != Some(Datum::Absolute) {
+                continue;
+            }
             match (p.state, p.level_m) {
                 (ProtectionState::Protected, Some(level)) => {
                     let mut error = BiasVector::zeros();
@@ -60,7 +64,6 @@ impl Protection {
                     self.exceeded += usize::from(edge_error_m(p.range_m, &error) > level);
                     self.ratios.push(level / (3.0 * p.sigma_m));
                 }
-                (ProtectionState::Alarm, _) => self.alarms += 1,
                 _ => self.unmonitored += 1,
             }
         }

@@ -91,6 +91,11 @@ pub struct Telemetry {
     pub last_run_radars_excluded: Family<ReasonLabel, Gauge>,
     /// Each tested radar's clock drift against GPS time in the last run, s/h.
     pub radar_clock_drift: Family<RadarLabel, FloatGauge>,
+    /// Each accepted estimate's protection level in the last run that tested it, m
+    /// (NaN in alarm or unmonitored).
+    pub radar_protection_level: Family<RadarLabel, FloatGauge>,
+    /// Estimates whose separation test raised the alarm in the last run.
+    pub last_run_protection_alarms: Gauge,
     /// 1 while this instance leads (runs registrations and stores them), else 0.
     pub cluster_leader: Gauge,
     /// The leader's epoch as this instance knows it.
@@ -163,6 +168,8 @@ impl Telemetry {
             last_run_references_withdrawn: Gauge::default(),
             last_run_radars_excluded: Family::default(),
             radar_clock_drift: Family::default(),
+            radar_protection_level: Family::default(),
+            last_run_protection_alarms: Gauge::default(),
             cluster_leader: Gauge::default(),
             cluster_epoch: Gauge::default(),
             cluster_last_run: Gauge::default(),
@@ -277,6 +284,16 @@ impl Telemetry {
             "radar_clock_drift_seconds_per_hour",
             "A radar's clock drift against GPS time in the last run that tested it (positive: it gains)",
             t.radar_clock_drift.clone(),
+        );
+        r.register(
+            "radar_protection_level_meters",
+            "Bound on a radar's corrected plots' horizontal error at its farthest range, from its last accepted estimate (NaN: alarm or unmonitored)",
+            t.radar_protection_level.clone(),
+        );
+        r.register(
+            "registration_last_protection_alarms",
+            "Estimates of the last run whose solution separation test failed (not accepted)",
+            t.last_run_protection_alarms.clone(),
         );
         r.register(
             "cluster_leader",

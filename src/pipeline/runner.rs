@@ -23,7 +23,9 @@ use crate::infra::telemetry::{OutcomeLabel, Telemetry};
 use crate::infra::telemetry::{RadarLabel, ReasonLabel};
 use crate::ingest::Live;
 use crate::registration::changes::{ChangeDetector, Observed};
-use crate::registration::integrity::{Exclusion, RadarExclusion, ReferenceIntegrity};
+use crate::registration::integrity::{
+    Exclusion, ProtectionState, RadarExclusion, ReferenceIntegrity,
+};
 use crate::registration::{self, Status, initial_priors, prior_of, register_network};
 use crate::storage::{
     RunInput, RunRecord, SplitFigures, StorageError, Store, StoredEstimate, StoredRun, Term,
@@ -656,10 +658,24 @@ impl Runner {
                 })
                 .set(n as i64);
         }
+        let protection = |e: &StoredEstimate| e.integrity.as_ref()?.protection.clone();
+        let alarms = stored
+            .iter()
+            .filter_map(protection)
+            .filter(|p| p.state == ProtectionState::Alarm)
+            .count();
+        t.last_run_protection_alarms.set(alarms as i64);
         for e in stored {
             let Some(figures) = &e.integrity else {
                 continue;
             };
+            if let Some(p) = &figures.protection {
+                t.radar_protection_level
+                    .get_or_create(&RadarLabel {
+                        radar: e.radar.clone(),
+                    })
+                    .set(p.level_m.unwrap_or(f64::NAN));
+            }
             if let Some(rate) = figures.clock_drift_s_per_h {
                 t.radar_clock_drift
                     .get_or_create(&RadarLabel {
