@@ -8,7 +8,8 @@
 //! Per fault: runs; runs whose screening took a radar out; of the runs where the drift
 //! harmed the unscreened estimate (moved some accepted parameter by more than 3 of its
 //! sigmas from the same run's estimate without the drift), those where the drifting
-//! radar was named (taken out for `clock_drift`); runs that
+//! radar was named (taken out for `clock_drift`; for a lie, `disputed` or
+//! `separation`); runs that
 //! also took out an honest radar; accepted absolute parameters beyond 4.5 sigma over
 //! all runs, screened and unscreened (`register` without the screening), and the
 //! largest |z| of each; the drift measured on the drifting radar (median over runs).
@@ -116,12 +117,12 @@ fn main() {
     }
     for case in &CASES {
         let mut s = base.clone();
-        let (victim, reason, label) = if case.lie_m > 0.0 {
+        let (victim, reasons, label): (usize, &[RadarExclusion], String) = if case.lie_m > 0.0 {
             let v = 1;
             s.simulation.radar[v].lie_range_m = case.lie_m;
             (
                 v,
-                RadarExclusion::Disputed,
+                &[RadarExclusion::Disputed, RadarExclusion::Separation],
                 format!("{} lies {} m", s.simulation.radar[v].id, case.lie_m),
             )
         } else {
@@ -129,7 +130,7 @@ fn main() {
             s.simulation.radar[v].clock_drift_s_per_h = case.drift_s_per_h;
             (
                 v,
-                RadarExclusion::ClockDrift,
+                &[RadarExclusion::ClockDrift],
                 format!(
                     "{} drifts {} s/h",
                     s.simulation.radar[v].id, case.drift_s_per_h
@@ -175,7 +176,7 @@ fn main() {
             plain_max = plain_max.max(max);
             if faulty && effect(&clean, &plain) > 3.0 {
                 harmed += 1;
-                named += usize::from(taken.contains(&(id.as_str(), reason)));
+                named += usize::from(reasons.iter().any(|x| taken.contains(&(id.as_str(), *x))));
             }
             protection.add(&out, &solution);
             let (n, max) = beyond(&out, &solution);

@@ -11,7 +11,7 @@ use gridlock::config::{Anchors, Mode};
 use gridlock::domain::Datum;
 use gridlock::domain::params::BiasVector;
 use gridlock::registration::integrity::{
-    PROTECTION_FAULT_FREE, ProtectionLevel, ProtectionState, edge_error_m,
+    PROTECTION_FAULT_FREE, ProtectionLevel, ProtectionState, RadarExclusion, edge_error_m,
 };
 use gridlock::registration::{
     NetworkSolution, RadarEstimate, Status, initial_priors, register_network,
@@ -182,4 +182,46 @@ fn a_lie_too_small_for_the_radar_tests_stays_within_the_protection_level() {
         beyond_sigma >= 1,
         "the lie moved no protected estimate beyond 4.5 sigma"
     );
+}
+
+/// In joint mode with anchors on every radar, B's 100 m lie about the aircraft without
+/// references mostly passes its disputed-target test, but the other radars' separation
+/// tests name B: it is taken out and the others are right.
+#[test]
+fn a_lie_the_disputed_test_misses_is_named_by_the_separation_tests() {
+    let mut s = Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap();
+    s.config.registration.anchors = Anchors::Every;
+    s.simulation
+        .radar
+        .iter_mut()
+        .find(|r| r.id == "B")
+        .unwrap()
+        .lie_range_m = 100.0;
+    let mut by_separation = 0;
+    for seed in 9000..9004 {
+        let out = s.run_seeded(seed);
+        let solution = solve(&s, &out, Mode::Joint);
+        let what = format!("seed {seed}");
+        let b = solution.estimates.iter().find(|e| e.radar == "B").unwrap();
+        let excluded = b.integrity.as_ref().and_then(|t| t.excluded);
+        assert!(
+            matches!(
+                excluded,
+                Some(RadarExclusion::Disputed | RadarExclusion::Separation)
+            ),
+            "{what}: {excluded:?}"
+        );
+        by_separation += usize::from(excluded == Some(RadarExclusion::Separation));
+        assert_bounded(&out, &solution, &what);
+        for e in solution
+            .estimates
+            .iter()
+            .filter(|e| e.status == Status::Accepted)
+        {
+            for d in out.truth.compare(e) {
+                assert!(d.normalized().abs() <= 4.5, "{what} {}: {d:?}", e.radar);
+            }
+        }
+    }
+    assert!(by_separation >= 1, "no run named B by the separation tests");
 }

@@ -647,6 +647,7 @@ impl Runner {
             RadarExclusion::ClockDrift,
             RadarExclusion::Disputed,
             RadarExclusion::Gated,
+            RadarExclusion::Separation,
         ] {
             let n = stored
                 .iter()

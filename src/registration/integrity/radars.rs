@@ -58,6 +58,9 @@ pub const DISPUTED_SHARE: f64 = 0.05;
 pub const TARGET_LIMIT: f64 = 18.4;
 /// Pairs two radars need on a target to be tested on it.
 const MIN_TARGET_PAIRS: usize = 10;
+/// A radar named by the separation tests of this many other radars' estimates (their
+/// alarms) fails: one neighbour's alarm may be its own doing, two agreeing are not.
+pub const MIN_NAMED_BY: usize = 2;
 /// Solves the radars' screening may ask for beyond the first.
 const RADAR_ROUNDS: usize = 3;
 
@@ -71,6 +74,9 @@ pub enum RadarExclusion {
     Disputed,
     /// The outlier gate removed more than [`MAX_GATED_SHARE`] of its pairs.
     Gated,
+    /// The solution separation tests of at least [`MIN_NAMED_BY`] other radars'
+    /// estimates found it disagreeing with their other sources.
+    Separation,
 }
 
 impl RadarExclusion {
@@ -79,6 +85,7 @@ impl RadarExclusion {
             RadarExclusion::ClockDrift => "clock_drift",
             RadarExclusion::Disputed => "disputed",
             RadarExclusion::Gated => "gated",
+            RadarExclusion::Separation => "separation",
         }
     }
 }
@@ -90,6 +97,7 @@ impl std::str::FromStr for RadarExclusion {
             RadarExclusion::ClockDrift,
             RadarExclusion::Disputed,
             RadarExclusion::Gated,
+            RadarExclusion::Separation,
         ]
         .into_iter()
         .find(|e| e.as_str() == s)
@@ -183,6 +191,9 @@ impl RadarIntegrity {
                 100.0 * self.gated_share.unwrap_or(f64::NAN),
                 100.0 * MAX_GATED_SHARE
             ),
+            RadarExclusion::Separation => {
+                "the solution separation tests of other radars' estimates found it disagreeing with their other sources".to_string()
+            }
         };
         Some(format!(
             "radar {radar} not accepted: {what}; it is no one's reference in this run"
@@ -236,7 +247,13 @@ fn failing(
     estimates: &[RadarEstimate],
     tests: &[Option<RadarIntegrity>],
 ) -> Vec<(usize, RadarExclusion)> {
-    let fails = |r: usize| tests[r].as_ref().and_then(|t| t.failure());
+    let named = named_by(estimates, tests);
+    let fails = |r: usize| {
+        tests[r].as_ref().and_then(|t| t.failure()).or_else(|| {
+            (named[r] >= MIN_NAMED_BY && named[r] == *named.iter().max().unwrap_or(&0))
+                .then_some(RadarExclusion::Separation)
+        })
+    };
     // Its reference and the anchored neighbours it was calibrated with.
     let reference_fails = |r: usize| {
         let e = &estimates[r];
@@ -252,7 +269,10 @@ fn failing(
     let mut out: Vec<(usize, RadarExclusion)> = all
         .iter()
         .copied()
-        .filter(|&(r, x)| x == RadarExclusion::ClockDrift || !reference_fails(r))
+        .filter(|&(r, x)| {
+            matches!(x, RadarExclusion::ClockDrift | RadarExclusion::Separation)
+                || !reference_fails(r)
+        })
         .collect();
     // Radars registered against each other (joint mode names the strongest link) all
     // wait: when nothing else goes, the worst of them does.
@@ -275,12 +295,34 @@ fn failing(
     let first = [
         RadarExclusion::ClockDrift,
         RadarExclusion::Disputed,
+        RadarExclusion::Separation,
         RadarExclusion::Gated,
     ]
     .into_iter()
     .find(|kind| out.iter().any(|(_, x)| x == kind));
     out.retain(|(_, x)| Some(*x) == first);
     out
+}
+
+/// How many other radars' estimates raised their protection alarm naming each radar.
+fn named_by(estimates: &[RadarEstimate], tests: &[Option<RadarIntegrity>]) -> Vec<usize> {
+    let mut named = vec![0; estimates.len()];
+    for (r, t) in tests.iter().enumerate() {
+        let Some(p) = t.as_ref().and_then(|t| t.protection.as_ref()) else {
+            continue;
+        };
+        if p.state != ProtectionState::Alarm {
+            continue;
+        }
+        if let Some(q) = estimates
+            .iter()
+            .position(|e| Some(&e.radar) == p.source.as_ref())
+            .filter(|&q| q != r)
+        {
+            named[q] += 1;
+        }
+    }
+    named
 }
 
 /// Puts each radar's figures on its estimate: those taken out (and any still failing
@@ -665,6 +707,7 @@ mod tests {
             RadarExclusion::ClockDrift,
             RadarExclusion::Disputed,
             RadarExclusion::Gated,
+            RadarExclusion::Separation,
         ] {
             assert_eq!(x.as_str().parse::<RadarExclusion>(), Ok(x));
         }
@@ -717,5 +760,39 @@ mod tests {
             Some(figures(None, (6, 10), 0.0)),
         ];
         assert_eq!(failing(&mutual, &tests), [(1, RadarExclusion::Disputed)]);
+    }
+
+    fn alarm(source: &str) -> Option<RadarIntegrity> {
+        Some(RadarIntegrity {
+            protection: Some(ProtectionLevel {
+                state: ProtectionState::Alarm,
+                level_m: None,
+                sigma_m: 5.0,
+                range_m: 150e3,
+                hypotheses: 10,
+                source: Some(source.into()),
+                separation_chi2: Some(40.0),
+                separation_limit: Some(24.0),
+            }),
+            ..figures(None, (0, 10), 0.0)
+        })
+    }
+
+    /// A radar two others' separation tests name is taken out; one naming it is not
+    /// enough, and of two named the one named most goes.
+    #[test]
+    fn a_radar_named_by_two_separation_alarms_is_taken_out() {
+        let estimates: Vec<_> = ["A", "B", "C", "D"]
+            .iter()
+            .map(|r| estimate(r, Some("reference")))
+            .collect();
+        let pass = Some(figures(None, (0, 10), 0.0));
+        let tests = vec![alarm("B"), pass.clone(), alarm("B"), alarm("C")];
+        assert_eq!(
+            failing(&estimates, &tests),
+            [(1, RadarExclusion::Separation)]
+        );
+        let one = vec![alarm("B"), pass.clone(), pass.clone(), pass.clone()];
+        assert_eq!(failing(&estimates, &one), []);
     }
 }
