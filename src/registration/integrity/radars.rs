@@ -375,7 +375,7 @@ fn test(
             || e.status == Status::Inconsistent && e.params.range_offset_m.is_some()
     };
     let fits = reference_fits(config, obs, estimates, accepted);
-    let cross = cross_check(config, obs, estimates, &fits, had_references, accepted);
+    let cross = cross_check(config, obs, solution, &fits, had_references, accepted);
     estimates
         .iter()
         .enumerate()
@@ -547,11 +547,12 @@ fn partners(estimates: &[RadarEstimate], r: usize, n: usize) -> Option<Vec<usize
 fn cross_check(
     config: &Config,
     obs: &Observations,
-    estimates: &[RadarEstimate],
+    solution: &NetworkSolution,
     references: &[TargetFit],
     had_references: bool,
     tested: impl Fn(&RadarEstimate) -> bool,
 ) -> CrossCheck {
+    let estimates = &solution.estimates;
     let n = config.radars.len();
     let mut check = CrossCheck {
         tested: vec![0; n],
@@ -568,14 +569,24 @@ fn cross_check(
             tested(&estimates[r]) && (had_references || absolute(r)) && !obs.radars[r].is_empty()
         })
         .collect();
+    // The pairs a test or a protection level reads: in joint mode every pair (an
+    // estimate rests on all its links), in sequential mode each radar with its partners
+    // (the other pairs of a national network would cost more than its registration).
+    let partner_lists: Vec<Option<Vec<usize>>> =
+        (0..n).map(|r| partners(estimates, r, n)).collect();
+    let wanted = |a: usize, b: usize| {
+        let has = |x: usize, y: usize| partner_lists[x].as_ref().is_none_or(|p| p.contains(&y));
+        solution.mode == Mode::Joint || has(a, b) || has(b, a)
+    };
     let mut links = Vec::new();
     for (i, &a) in radars.iter().enumerate() {
         for &b in &radars[i + 1..] {
-            if obs.radars[a]
-                .by_target
-                .common(&obs.radars[b].by_target)
-                .next()
-                .is_some()
+            if wanted(a, b)
+                && obs.radars[a]
+                    .by_target
+                    .common(&obs.radars[b].by_target)
+                    .next()
+                    .is_some()
             {
                 links.push(Link {
                     subject: a,
@@ -613,7 +624,7 @@ fn cross_check(
         }
     }
     for &r in &radars {
-        let chosen = partners(estimates, r, n);
+        let chosen = &partner_lists[r];
         for (&(a, b), v) in &verdicts {
             let other = match (a == r, b == r) {
                 (true, _) => b,
