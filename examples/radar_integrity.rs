@@ -8,8 +8,8 @@
 //! Per fault: runs; runs whose screening took a radar out; of the runs where the drift
 //! harmed the unscreened estimate (moved some accepted parameter by more than 3 of its
 //! sigmas from the same run's estimate without the drift), those where the drifting
-//! radar was named (taken out for `clock_drift`; for a lie, `disputed` or
-//! `separation`); runs that
+//! radar was named (taken out for `clock_drift`; for a lie, `disputed`, `separation`
+//! or `protection_alarm`); runs that
 //! also took out an honest radar; accepted absolute parameters beyond 4.5 sigma over
 //! all runs, screened and unscreened (`register` without the screening), and the
 //! largest |z| of each; the drift measured on the drifting radar (median over runs).
@@ -115,6 +115,7 @@ fn main() {
         );
         println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     }
+    let only = flag("--only");
     for case in &CASES {
         let mut s = base.clone();
         let (victim, reasons, label): (usize, &[RadarExclusion], String) = if case.lie_m > 0.0 {
@@ -122,7 +123,11 @@ fn main() {
             s.simulation.radar[v].lie_range_m = case.lie_m;
             (
                 v,
-                &[RadarExclusion::Disputed, RadarExclusion::Separation],
+                &[
+                    RadarExclusion::Disputed,
+                    RadarExclusion::Separation,
+                    RadarExclusion::ProtectionAlarm,
+                ],
                 format!("{} lies {} m", s.simulation.radar[v].id, case.lie_m),
             )
         } else {
@@ -137,6 +142,9 @@ fn main() {
                 ),
             )
         };
+        if only.as_ref().is_some_and(|o| !label.contains(o.as_str())) {
+            continue;
+        }
         let faulty = case.lie_m > 0.0 || case.drift_s_per_h > 0.0;
         let id = s.simulation.radar[victim].id.clone();
         let (mut acted, mut harmed, mut named, mut collateral) = (0, 0, 0, 0);
@@ -187,6 +195,27 @@ fn main() {
                 eprintln!(
                     "{label}: run {run}: taken {taken:?} screened max |z| {max:.1} victim {t:?}"
                 );
+                for e in &solution.estimates {
+                    for d in out.truth.compare(e) {
+                        if e.status == Status::Accepted && d.normalized().abs() > 4.5 {
+                            eprintln!(
+                                "  beyond: {} {:?} z {:+.1} {:?}",
+                                e.radar,
+                                d.param,
+                                d.normalized(),
+                                e.integrity
+                                    .as_ref()
+                                    .and_then(|t| t.protection.as_ref())
+                                    .map(|p| (
+                                        p.state,
+                                        p.source.clone(),
+                                        p.separation_chi2,
+                                        p.separation_limit
+                                    ))
+                            );
+                        }
+                    }
+                }
             }
         }
         measured.sort_by(f64::total_cmp);

@@ -1,9 +1,9 @@
 //! Protection levels (registration::integrity::protection) against the simulation's
 //! truth: on fault-free networks every accepted estimate has one and its corrected
-//! plots' error at the edge stays within it; a station's lie too small for the radar
-//! tests either stays within the level of the estimates resting on it or raises their
-//! alarm, which takes them out of `accepted`; a radar chained on one neighbour is
-//! `unmonitored`.
+//! plots' error at the edge stays within it; a station's lie too small for the
+//! disputed-target test is seen by its estimate's own separation tests and taken out;
+//! a radar chained on one neighbour is checked by its own references, and
+//! `unmonitored` without any.
 
 use std::path::Path;
 
@@ -126,62 +126,92 @@ fn every_accepted_estimate_is_bounded_by_its_protection_level() {
 }
 
 /// With anchors on the master only, a radar chained on one neighbour rests on that
-/// neighbour alone: no other source can check it.
+/// neighbour alone: its own GPS/ADS-B references, which it was not solved with, are
+/// what checks it. With them the level holds; a radar without any is `unmonitored`.
 #[test]
-fn a_radar_chained_on_one_neighbour_is_unmonitored() {
-    let s = five_radar(Anchors::Master);
+fn a_radar_chained_on_one_neighbour_is_checked_by_its_own_references() {
+    let mut s = five_radar(Anchors::Master);
     let out = s.run_seeded(9000);
     let solution = solve(&s, &out, Mode::Sequential);
-    let mut chained = 0;
+    assert_bounded(&out, &solution, "with references");
+    let chained: Vec<&RadarEstimate> = solution
+        .estimates
+        .iter()
+        .filter(|e| e.reference.as_deref() != Some(gridlock::registration::REFERENCE))
+        .collect();
+    assert_eq!(chained.len(), 4);
+    let protected = chained
+        .iter()
+        .filter(|e| protection(e).unwrap().state == ProtectionState::Protected)
+        .count();
+    assert!(protected >= 3, "{protected} of 4 chained radars protected");
+    // Without any references but the master's, nothing checks a chain.
+    s.simulation.reference.as_mut().unwrap().count = Some(1);
+    let out = s.run_seeded(9000);
+    let solution = solve(&s, &out, Mode::Sequential);
     for e in &solution.estimates {
         let p = protection(e).unwrap();
-        if e.reference.as_deref() != Some(gridlock::registration::REFERENCE) {
-            assert_eq!(p.state, ProtectionState::Unmonitored, "{}: {p:?}", e.radar);
+        if e.reference.as_deref() != Some(gridlock::registration::REFERENCE)
+            && p.state == ProtectionState::Unmonitored
+        {
             assert_eq!(p.source, e.reference, "{}", e.radar);
-            chained += 1;
         }
     }
-    assert_eq!(chained, 4);
+    assert!(
+        solution
+            .estimates
+            .iter()
+            .any(|e| protection(e).unwrap().state == ProtectionState::Unmonitored),
+        "a chain without references was monitored"
+    );
 }
 
 /// Station B adds 50 m to its plots of the aircraft without references: too little for
-/// its radar test in most runs, enough to move estimates resting on it beyond 4.5 of
-/// their sigmas. Those estimates stay within their protection levels (or raise the
-/// alarm, and are then not accepted): the level is what holds when the sigma does not.
+/// its disputed-target test in most runs, enough to move its own estimate, and those
+/// resting on it, beyond 4.5 of their sigmas. Its estimate's own tests see it (its
+/// links together against its references with anchors on every radar, its references
+/// against the neighbour it is chained on with anchors on the master): B is taken out
+/// and no accepted parameter is beyond 4.5 sigma; every level holds.
 #[test]
-fn a_lie_too_small_for_the_radar_tests_stays_within_the_protection_level() {
-    // The shipped scenario's few ADS-B aircraft: the lie's targets are most of them.
-    let mut s = Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap();
-    s.config.registration.anchors = Anchors::Every;
-    s.simulation
-        .radar
-        .iter_mut()
-        .find(|r| r.id == "B")
-        .unwrap()
-        .lie_range_m = 50.0;
-    let mut beyond_sigma = 0;
-    for seed in 9000..9004 {
-        let out = s.run_seeded(seed);
-        let solution = solve(&s, &out, Mode::Sequential);
-        let what = format!("seed {seed}");
-        assert_bounded(&out, &solution, &what);
-        beyond_sigma += solution
-            .estimates
-            .iter()
-            .filter(|e| {
-                protection(e).is_some_and(|p| p.state == ProtectionState::Protected)
-                    && out
-                        .truth
-                        .compare(e)
-                        .iter()
-                        .any(|d| d.normalized().abs() > 4.5)
-            })
-            .count();
+fn a_lie_too_small_for_the_disputed_test_is_seen_by_the_estimates_own_tests() {
+    let mut by_alarm = 0;
+    for anchors in [Anchors::Every, Anchors::Master] {
+        // The shipped scenario's few ADS-B aircraft: the lie's targets are most of them.
+        let mut s = Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap();
+        s.config.registration.anchors = anchors;
+        s.simulation
+            .radar
+            .iter_mut()
+            .find(|r| r.id == "B")
+            .unwrap()
+            .lie_range_m = 50.0;
+        for seed in 9000..9004 {
+            let out = s.run_seeded(seed);
+            let solution = solve(&s, &out, Mode::Sequential);
+            let what = format!("{anchors:?} seed {seed}");
+            assert_bounded(&out, &solution, &what);
+            let b = solution.estimates.iter().find(|e| e.radar == "B").unwrap();
+            let excluded = b.integrity.as_ref().and_then(|t| t.excluded);
+            assert!(
+                matches!(
+                    excluded,
+                    Some(RadarExclusion::Disputed | RadarExclusion::ProtectionAlarm)
+                ),
+                "{what}: {excluded:?}"
+            );
+            by_alarm += usize::from(excluded == Some(RadarExclusion::ProtectionAlarm));
+            for e in solution
+                .estimates
+                .iter()
+                .filter(|e| e.status == Status::Accepted)
+            {
+                for d in out.truth.compare(e) {
+                    assert!(d.normalized().abs() <= 4.5, "{what} {}: {d:?}", e.radar);
+                }
+            }
+        }
     }
-    assert!(
-        beyond_sigma >= 1,
-        "the lie moved no protected estimate beyond 4.5 sigma"
-    );
+    assert!(by_alarm >= 1, "no run took B out by its own alarm");
 }
 
 /// In joint mode with anchors on every radar, B's 100 m lie about the aircraft without

@@ -643,12 +643,7 @@ impl Runner {
     /// What the run's tests of the radars found, in the metrics and the log.
     fn report_radar_tests(&self, stored: &[StoredEstimate]) {
         let t = &self.telemetry;
-        for reason in [
-            RadarExclusion::ClockDrift,
-            RadarExclusion::Disputed,
-            RadarExclusion::Gated,
-            RadarExclusion::Separation,
-        ] {
+        for reason in RadarExclusion::ALL {
             let n = stored
                 .iter()
                 .filter(|e| e.integrity.as_ref().and_then(|i| i.excluded) == Some(reason))

@@ -20,7 +20,12 @@ use nalgebra::{DMatrix, Matrix2, Matrix2x6, Matrix6, Vector2, Vector6};
 use serde::Serialize;
 use statrs::distribution::{ChiSquared, ContinuousCDF};
 
+use super::references::name_of;
+use crate::alignment::Observations;
+use crate::config::{Config, Mode};
 use crate::domain::params::{BiasVector, Param};
+use crate::registration::lsrm::{LinkNormals, TargetFit};
+use crate::registration::{NetworkSolution, REFERENCE};
 
 /// Probability that a fault-free estimate's error at the edge exceeds its bound.
 pub const PROTECTION_FAULT_FREE: f64 = 1e-7;
@@ -104,12 +109,121 @@ pub struct ProtectionLevel {
     pub separation_limit: Option<f64>,
 }
 
+impl ProtectionLevel {
+    /// A protected level not yet computed, over `hypotheses`.
+    fn empty(sigma_m: f64, range_m: f64, hypotheses: usize) -> ProtectionLevel {
+        ProtectionLevel {
+            state: ProtectionState::Protected,
+            level_m: None,
+            sigma_m,
+            range_m,
+            hypotheses,
+            source: None,
+            separation_chi2: None,
+            separation_limit: None,
+        }
+    }
+}
+
 /// One source an estimate rests on, as its share of the estimate's normal equations in
 /// the six bias slots.
 pub(super) struct Source {
     pub name: String,
     pub normal: Matrix6<f64>,
     pub residual: Vector6<f64>,
+}
+
+/// What an estimate's hypotheses are made of.
+#[derive(Default)]
+pub(super) struct Sources {
+    /// Each source it was solved with: their sums are its normal equations.
+    pub each: Vec<Source>,
+    /// Unions of some of them that may fail together, tested as one hypothesis each
+    /// where the others still determine the estimate: a radar's links to every other
+    /// radar (its plots of the targets no reference checks).
+    pub groups: Vec<Source>,
+    /// Independent evidence it was not solved with (a chained radar's own GPS/ADS-B
+    /// references): where without a source nothing is left, the estimate is tested
+    /// against it instead.
+    pub monitor: Option<Source>,
+}
+
+/// The sources radar `r`'s estimate rests on, each a single-fault hypothesis of its
+/// protection level: every aircraft of its reference pairs and every radar it was
+/// solved with (in sequential mode its reference, or as an anchor its anchored
+/// neighbours; in joint mode every radar it shares targets with). An estimate solved
+/// with references and at least two radars has those radars as one more hypothesis
+/// (a station lying about the targets no reference checks shifts all its links
+/// alike); one solved without references is monitored by its own.
+pub(super) fn sources_of(
+    config: &Config,
+    obs: &Observations,
+    solution: &NetworkSolution,
+    r: usize,
+    fits: &[&TargetFit],
+    links: &[LinkNormals],
+) -> Sources {
+    let e = &solution.estimates[r];
+    // In joint mode the radars with their own reference pairs in the adjustment say so.
+    let (aircraft, radars): (bool, Vec<&str>) = match (solution.mode, e.reference.as_deref()) {
+        (Mode::Joint, reference) => (reference == Some(REFERENCE), Vec::new()),
+        (Mode::Sequential, Some(REFERENCE)) => (
+            true,
+            e.anchor_neighbours.iter().map(String::as_str).collect(),
+        ),
+        (Mode::Sequential, Some(name)) => (false, vec![name]),
+        (Mode::Sequential, None) => return Sources::default(),
+    };
+    let wanted =
+        |q: usize| solution.mode == Mode::Joint || radars.contains(&config.radars[q].id.as_str());
+    let references = || {
+        fits.iter().map(|f| Source {
+            name: format!("aircraft {}", name_of(obs, f.target)),
+            normal: f.normal,
+            residual: f.normal_residual,
+        })
+    };
+    let mut each: Vec<Source> = Vec::new();
+    if aircraft {
+        each.extend(references());
+    }
+    let mut linked = Vec::new();
+    for l in links {
+        let (other, normal, residual) = if l.subject == r {
+            (l.reference, l.subject_normal, l.subject_residual)
+        } else if l.reference == r {
+            (l.subject, l.reference_normal, l.reference_residual)
+        } else {
+            continue;
+        };
+        if wanted(other) {
+            linked.push(Source {
+                name: config.radars[other].id.clone(),
+                normal,
+                residual,
+            });
+        }
+    }
+    let groups = if aircraft && linked.len() >= 2 && !fits.is_empty() {
+        vec![Source {
+            name: "its links to other radars".to_string(),
+            normal: linked.iter().map(|s| s.normal).sum(),
+            residual: linked.iter().map(|s| s.residual).sum(),
+        }]
+    } else {
+        Vec::new()
+    };
+    let monitor = (!aircraft && !fits.is_empty()).then(|| Source {
+        name: "its GPS/ADS-B references".to_string(),
+        normal: references().map(|s| s.normal).sum(),
+        residual: references().map(|s| s.residual).sum(),
+    });
+    each.extend(linked);
+    Sources {
+        each,
+        groups,
+        monitor,
+    }
 }
 
 /// The edge: each azimuth's map from a bias error to the corrected plot's east/north
@@ -234,11 +348,17 @@ fn chi2_limit(dof: usize, p: f64) -> f64 {
     ChiSquared::new(dof as f64).map_or(f64::INFINITY, |d| d.inverse_cdf(1.0 - p))
 }
 
-/// One hypothesis' outcome.
-struct Hypothesis {
-    level_m: f64,
-    chi2: f64,
-    limit: f64,
+/// One hypothesis' test.
+struct Test<'a> {
+    source: &'a Source,
+    /// The estimate without the source, less the estimate, and its covariance.
+    separation: Vector6<f64>,
+    separation_cov: Matrix6<f64>,
+    /// The covariance of the estimate without it.
+    subset_cov: Matrix6<f64>,
+    /// Whether it bounds the level: a union's or the monitor's test detects a radar's
+    /// own fault, which the level does not cover.
+    bounds: bool,
 }
 
 /// The protection level of an estimate with covariance `covariance` (internal units),
@@ -248,10 +368,11 @@ pub(super) fn protection(
     estimated: &[Param],
     covariance: &Matrix6<f64>,
     scale: f64,
-    sources: &[Source],
+    all: &Sources,
     range_m: f64,
 ) -> Option<ProtectionLevel> {
     let slots: Vec<usize> = estimated.iter().map(|p| p.slot()).collect();
+    let (sources, monitor) = (&all.each, all.monitor.as_ref());
     if slots.is_empty() || sources.is_empty() || range_m.is_nan() || range_m <= 0.0 {
         return None;
     }
@@ -270,45 +391,92 @@ pub(super) fn protection(
         .fold(0.0, f64::max);
     let fault_free_m = (-2.0 * PROTECTION_FAULT_FREE.ln()).sqrt() * sigma_m;
     let k_missed = (-2.0 * PROTECTION_MISSED.ln()).sqrt();
-    let p_alarm = SEPARATION_FALSE_ALARM / sources.len() as f64;
-    let mut level = ProtectionLevel {
-        state: ProtectionState::Protected,
-        level_m: None,
-        sigma_m,
-        range_m,
-        hypotheses: sources.len(),
-        source: None,
-        separation_chi2: None,
-        separation_limit: None,
-    };
-    // The test closest to failing, and the hypothesis that sets the level.
-    let mut closest: Option<(f64, &Source, Hypothesis)> = None;
-    let mut worst: Option<(f64, &Source)> = None;
-    for source in sources {
-        let Some(without_inv) = inverse_on(&(normal - source.normal), &slots, &scale_n) else {
-            level.state = ProtectionState::Unmonitored;
-            level.source = Some(source.name.clone());
-            return Some(level);
-        };
-        let separation_cov = (without_inv - normal_inv) * scale + covariance * SEPARATION_FLOOR;
-        let separation = without_inv * (residual - source.residual) - all_step;
-        let (chi2, dof) = separation_chi2(&separation_cov, &separation, &scale_n);
-        let h = Hypothesis {
-            level_m: bound(&maps, covariance, &separation_cov, dof, p_alarm, k_missed),
-            chi2,
-            limit: chi2_limit(dof.max(1), p_alarm),
-        };
-        if worst.is_none_or(|(l, _)| h.level_m > l) {
-            worst = Some((h.level_m, source));
-        }
-        let ratio = h.chi2 / h.limit;
-        if closest.as_ref().is_none_or(|(r, _, _)| ratio > *r) {
-            closest = Some((ratio, source, h));
+    let mut tests: Vec<Test> = Vec::new();
+    let monitored = monitor.and_then(|m| {
+        let (step, monitor_cov) = monitored(m, &slots, &scale_n, scale)?;
+        let cov = monitor_cov + covariance * (1.0 + SEPARATION_FLOOR);
+        Some((m, step, cov, monitor_cov))
+    });
+    let mut monitor_used = false;
+    let groups = all.groups.iter().map(|g| (g, true));
+    for (source, grouped) in sources.iter().map(|s| (s, false)).chain(groups) {
+        match inverse_on(&(normal - source.normal), &slots, &scale_n) {
+            Some(without_inv) => {
+                let cov = (without_inv - normal_inv) * scale + covariance * SEPARATION_FLOOR;
+                let separation = without_inv * (residual - source.residual) - all_step;
+                tests.push(Test {
+                    source,
+                    separation,
+                    separation_cov: cov,
+                    subset_cov: covariance + cov,
+                    bounds: !grouped,
+                });
+            }
+            // A union the others cannot do without is not a hypothesis the estimate
+            // can be tested on (a radar's own plots: its tests' business).
+            None if grouped => {}
+            // Nothing left without it: the monitor's own solution is the subset,
+            // independent of the estimate (their covariances add).
+            None => match monitored {
+                Some((_, step, cov, monitor_cov)) => {
+                    monitor_used = true;
+                    tests.push(Test {
+                        source,
+                        separation: step,
+                        separation_cov: cov,
+                        subset_cov: monitor_cov,
+                        bounds: true,
+                    });
+                }
+                None => {
+                    let mut level = ProtectionLevel::empty(sigma_m, range_m, sources.len());
+                    level.state = ProtectionState::Unmonitored;
+                    level.source = Some(source.name.clone());
+                    return Some(level);
+                }
+            },
         }
     }
-    if let Some((ratio, source, h)) = closest {
-        level.separation_chi2 = Some(h.chi2);
-        level.separation_limit = Some(h.limit);
+    // Otherwise the monitor is one more test of the estimate as a whole.
+    if let Some((m, step, cov, monitor_cov)) = monitored.filter(|_| !monitor_used) {
+        tests.push(Test {
+            source: m,
+            separation: step,
+            separation_cov: cov,
+            subset_cov: monitor_cov,
+            bounds: false,
+        });
+    }
+    let p_alarm = SEPARATION_FALSE_ALARM / tests.len().max(1) as f64;
+    let mut level = ProtectionLevel::empty(sigma_m, range_m, tests.len());
+    // The test closest to failing, and the hypothesis that sets the level.
+    let mut closest: Option<(f64, &Source, f64, f64)> = None;
+    let mut worst: Option<(f64, &Source)> = None;
+    for t in &tests {
+        let (chi2, dof) = separation_chi2(&t.separation_cov, &t.separation, &scale_n);
+        let limit = chi2_limit(dof.max(1), p_alarm);
+        if t.bounds {
+            let level_m = bound(
+                &maps,
+                &t.separation_cov,
+                &t.subset_cov,
+                dof,
+                p_alarm,
+                k_missed,
+            );
+            if worst.is_none_or(|(l, _)| level_m > l) {
+                worst = Some((level_m, t.source));
+            }
+        }
+        let source = t.source;
+        let ratio = chi2 / limit;
+        if closest.is_none_or(|(r, ..)| ratio > r) {
+            closest = Some((ratio, source, chi2, limit));
+        }
+    }
+    if let Some((ratio, source, chi2, limit)) = closest {
+        level.separation_chi2 = Some(chi2);
+        level.separation_limit = Some(limit);
         if ratio > 1.0 {
             level.state = ProtectionState::Alarm;
             level.source = Some(source.name.clone());
@@ -324,12 +492,25 @@ pub(super) fn protection(
     Some(level)
 }
 
+/// The monitor's own solution, one step from the estimate, and its covariance (scaled
+/// by the estimate's fit), on the estimate's slots; `None` where it does not determine
+/// them all.
+fn monitored(
+    monitor: &Source,
+    slots: &[usize],
+    scale_n: &Vector6<f64>,
+    scale: f64,
+) -> Option<(Vector6<f64>, Matrix6<f64>)> {
+    let inv = inverse_on(&monitor.normal, slots, scale_n)?;
+    Some((inv * monitor.residual, inv * scale))
+}
+
 /// One hypothesis' bound at the edge: the separation its test lets through, plus the
-/// fault-free bound of the estimate without the source.
+/// fault-free bound of the estimate without the source (`subset_cov`).
 fn bound(
     maps: &[Matrix2x6<f64>],
-    covariance: &Matrix6<f64>,
     separation_cov: &Matrix6<f64>,
+    subset_cov: &Matrix6<f64>,
     dof: usize,
     p_alarm: f64,
     k_missed: f64,
@@ -338,12 +519,11 @@ fn bound(
         return 0.0;
     }
     let t = chi2_limit(dof, p_alarm).sqrt();
-    let without = covariance + separation_cov;
     maps.iter()
         .map(|e| {
             let et = e.transpose();
             t * largest(&(e * separation_cov * et)).sqrt()
-                + k_missed * largest(&(e * without * et)).sqrt()
+                + k_missed * largest(&(e * subset_cov * et)).sqrt()
         })
         .fold(0.0, f64::max)
 }
@@ -379,6 +559,13 @@ mod tests {
             .collect()
     }
 
+    fn each(each: Vec<Source>) -> Sources {
+        Sources {
+            each,
+            ..Sources::default()
+        }
+    }
+
     fn site_covariance(n: usize) -> Matrix6<f64> {
         let mut c = Matrix6::zeros();
         c[(2, 2)] = 1.0 / n as f64;
@@ -389,30 +576,120 @@ mod tests {
     #[test]
     fn the_bound_covers_the_fault_free_sigma_and_names_what_fails() {
         let site = [Param::SiteEast, Param::SiteNorth];
-        let p = protection(&site, &site_covariance(4), 1.0, &sources(4, 0.0), 100e3).unwrap();
+        let p = protection(
+            &site,
+            &site_covariance(4),
+            1.0,
+            &each(sources(4, 0.0)),
+            100e3,
+        )
+        .unwrap();
         assert_eq!(p.state, ProtectionState::Protected);
         assert!((p.sigma_m - 0.5).abs() < 1e-9, "{p:?}");
         let level = p.level_m.unwrap();
         // Above the fault-free bound (5.7 σ), below what one bad source could do
         // unseen plus a missed detection (a few σ of each).
         assert!(level > 5.6 * 0.5 && level < 10.0, "{p:?}");
-        let more = protection(&site, &site_covariance(16), 1.0, &sources(16, 0.0), 100e3).unwrap();
+        let more = protection(
+            &site,
+            &site_covariance(16),
+            1.0,
+            &each(sources(16, 0.0)),
+            100e3,
+        )
+        .unwrap();
         assert!(more.level_m.unwrap() < level);
         // One source: without it nothing is left.
-        let one = protection(&site, &site_covariance(1), 1.0, &sources(1, 0.0), 100e3).unwrap();
+        let one = protection(
+            &site,
+            &site_covariance(1),
+            1.0,
+            &each(sources(1, 0.0)),
+            100e3,
+        )
+        .unwrap();
         assert_eq!(one.state, ProtectionState::Unmonitored);
         assert_eq!(one.level_m, None);
         // A source 10 m off (10 σ of one source) is seen.
-        let bad = protection(&site, &site_covariance(4), 1.0, &sources(4, 10.0), 100e3).unwrap();
+        let bad = protection(
+            &site,
+            &site_covariance(4),
+            1.0,
+            &each(sources(4, 10.0)),
+            100e3,
+        )
+        .unwrap();
         assert_eq!(bad.state, ProtectionState::Alarm);
         assert_eq!(bad.source.as_deref(), Some("S3"));
         assert!(bad.separation_chi2.unwrap() > bad.separation_limit.unwrap());
         // 1 m off (1 σ): passes, and the level still holds.
-        let fine = protection(&site, &site_covariance(4), 1.0, &sources(4, 1.0), 100e3).unwrap();
+        let fine = protection(
+            &site,
+            &site_covariance(4),
+            1.0,
+            &each(sources(4, 1.0)),
+            100e3,
+        )
+        .unwrap();
         assert_eq!(fine.state, ProtectionState::Protected);
         for s in ["protected", "alarm", "unmonitored"] {
             assert_eq!(s.parse::<ProtectionState>().unwrap().as_str(), s);
         }
+    }
+
+    /// A site measurement with σ² = 1 m² on each axis, `offset` m east of the estimate.
+    fn measurement(name: &str, offset: f64) -> Source {
+        let mut normal = Matrix6::zeros();
+        normal[(2, 2)] = 1.0;
+        normal[(3, 3)] = 1.0;
+        let mut residual = Vector6::zeros();
+        residual[2] = offset;
+        Source {
+            name: name.into(),
+            normal,
+            residual,
+        }
+    }
+
+    /// A single source is checked by the monitor it was not solved with: agreeing, the
+    /// level holds over the monitor's own solution; 10 σ off, the alarm names the
+    /// source. Two sources off together pass one by one and fail as their union.
+    #[test]
+    fn a_monitor_checks_a_lone_source_and_a_union_fails_together() {
+        let site = [Param::SiteEast, Param::SiteNorth];
+        let alone = |offset: f64| Sources {
+            each: vec![measurement("C", 0.0)],
+            groups: Vec::new(),
+            monitor: Some(measurement("references", offset)),
+        };
+        let p = protection(&site, &site_covariance(1), 1.0, &alone(0.5), 100e3).unwrap();
+        assert_eq!(p.state, ProtectionState::Protected, "{p:?}");
+        assert!(p.level_m.unwrap() > 5.6, "{p:?}");
+        let bad = protection(&site, &site_covariance(1), 1.0, &alone(10.0), 100e3).unwrap();
+        assert_eq!(bad.state, ProtectionState::Alarm);
+        assert_eq!(bad.source.as_deref(), Some("C"));
+        // Values −3, −3, +3, +3 about their mean: each alone passes, the last two
+        // together do not.
+        let each: Vec<Source> = [-3.0, -3.0, 3.0, 3.0]
+            .iter()
+            .enumerate()
+            .map(|(i, v)| measurement(&format!("S{i}"), *v))
+            .collect();
+        let union = measurement("S2 and S3", 6.0);
+        let without_union = Sources {
+            each,
+            ..Sources::default()
+        };
+        let p = protection(&site, &site_covariance(4), 1.0, &without_union, 100e3).unwrap();
+        assert_eq!(p.state, ProtectionState::Protected, "{p:?}");
+        let with_union = Sources {
+            groups: vec![union],
+            ..without_union
+        };
+        let p = protection(&site, &site_covariance(4), 1.0, &with_union, 100e3).unwrap();
+        assert_eq!(p.state, ProtectionState::Alarm, "{p:?}");
+        assert_eq!(p.source.as_deref(), Some("S2 and S3"));
+        assert_eq!(p.hypotheses, 5);
     }
 
     /// The edge map turns an azimuth error into R·δα across the beam and a site error

@@ -30,12 +30,12 @@ use nalgebra::{DMatrix, DVector, Matrix2};
 use serde::Serialize;
 
 use super::protection::{self, ProtectionLevel, ProtectionState};
-use super::references::{name_of, reference_fits};
+use super::references::reference_fits;
 use crate::alignment::{Observations, Series};
 use crate::config::{Config, Mode};
 use crate::domain::params::Param;
 use crate::registration::lsrm::{CrossFit, Link, LinkNormals, Problem, Source, TargetFit};
-use crate::registration::{NetworkSolution, REFERENCE, RadarEstimate, Status};
+use crate::registration::{NetworkSolution, RadarEstimate, Status};
 
 /// A clock drift this many sigmas from zero fails (a false alarm probability of
 /// 6·10⁻⁵ a radar and run: 0.6 % of runs of a 100-radar network). A drift moves a
@@ -77,15 +77,28 @@ pub enum RadarExclusion {
     /// The solution separation tests of at least [`MIN_NAMED_BY`] other radars'
     /// estimates found it disagreeing with their other sources.
     Separation,
+    /// Its own estimate's separation test raised the alarm and the source it named
+    /// passed every test of its own: what its sources disagree on is its own data.
+    ProtectionAlarm,
 }
 
 impl RadarExclusion {
+    /// Every reason, in the order a run's screening takes them.
+    pub const ALL: [RadarExclusion; 5] = [
+        RadarExclusion::ClockDrift,
+        RadarExclusion::Disputed,
+        RadarExclusion::Separation,
+        RadarExclusion::ProtectionAlarm,
+        RadarExclusion::Gated,
+    ];
+
     pub fn as_str(self) -> &'static str {
         match self {
             RadarExclusion::ClockDrift => "clock_drift",
             RadarExclusion::Disputed => "disputed",
             RadarExclusion::Gated => "gated",
             RadarExclusion::Separation => "separation",
+            RadarExclusion::ProtectionAlarm => "protection_alarm",
         }
     }
 }
@@ -93,15 +106,10 @@ impl RadarExclusion {
 impl std::str::FromStr for RadarExclusion {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        [
-            RadarExclusion::ClockDrift,
-            RadarExclusion::Disputed,
-            RadarExclusion::Gated,
-            RadarExclusion::Separation,
-        ]
-        .into_iter()
-        .find(|e| e.as_str() == s)
-        .ok_or_else(|| format!("unknown radar exclusion {s:?}"))
+        RadarExclusion::ALL
+            .into_iter()
+            .find(|e| e.as_str() == s)
+            .ok_or_else(|| format!("unknown radar exclusion {s:?}"))
     }
 }
 
@@ -161,19 +169,25 @@ impl RadarIntegrity {
         }
     }
 
-    /// What an operator must be told about `radar`, or `None` when it passed.
-    pub fn note(&self, radar: &str) -> Option<String> {
-        if let Some(p) = self
-            .protection
+    /// Its estimate's protection alarm, if it raised one.
+    fn alarm(&self) -> Option<&ProtectionLevel> {
+        self.protection
             .as_ref()
             .filter(|p| p.state == ProtectionState::Alarm)
-        {
-            return Some(format!(
-                "radar {radar} not accepted: {} disagrees with the other sources its estimate rests on (separation χ² {:.1} > {:.1})",
+    }
+
+    /// What an operator must be told about `radar`, or `None` when it passed.
+    pub fn note(&self, radar: &str) -> Option<String> {
+        let alarm = self.alarm().map(|p| {
+            format!(
+                "{} disagrees with the other sources its estimate rests on (separation χ² {:.1} > {:.1})",
                 p.source.as_deref().unwrap_or("a source"),
                 p.separation_chi2.unwrap_or(f64::NAN),
                 p.separation_limit.unwrap_or(f64::NAN)
-            ));
+            )
+        });
+        if let (Some(alarm), None) = (&alarm, self.excluded) {
+            return Some(format!("radar {radar} not accepted: {alarm}"));
         }
         let what = match self.excluded? {
             RadarExclusion::ClockDrift => format!(
@@ -194,6 +208,10 @@ impl RadarIntegrity {
             RadarExclusion::Separation => {
                 "the solution separation tests of other radars' estimates found it disagreeing with their other sources".to_string()
             }
+            RadarExclusion::ProtectionAlarm => format!(
+                "{} while each passed its own tests: its own data is the common factor",
+                alarm.as_deref().unwrap_or("the sources of its estimate disagree")
+            ),
         };
         Some(format!(
             "radar {radar} not accepted: {what}; it is no one's reference in this run"
@@ -231,7 +249,9 @@ pub(super) fn screened(
             }
             let mut figures = tests[r].clone().unwrap_or_default();
             figures.excluded = Some(reason);
-            figures.protection = None;
+            if reason != RadarExclusion::ProtectionAlarm {
+                figures.protection = None;
+            }
             excluded.push((r, figures));
         }
         round += 1;
@@ -248,11 +268,24 @@ fn failing(
     tests: &[Option<RadarIntegrity>],
 ) -> Vec<(usize, RadarExclusion)> {
     let named = named_by(estimates, tests);
+    let alarm = |r: usize| tests[r].as_ref().and_then(|t| t.alarm());
     let fails = |r: usize| {
-        tests[r].as_ref().and_then(|t| t.failure()).or_else(|| {
-            (named[r] >= MIN_NAMED_BY && named[r] == *named.iter().max().unwrap_or(&0))
-                .then_some(RadarExclusion::Separation)
-        })
+        tests[r]
+            .as_ref()
+            .and_then(|t| t.failure())
+            .or_else(|| {
+                (named[r] >= MIN_NAMED_BY && named[r] == *named.iter().max().unwrap_or(&0))
+                    .then_some(RadarExclusion::Separation)
+            })
+            .or_else(|| alarm(r).map(|_| RadarExclusion::ProtectionAlarm))
+    };
+    // The radar its alarm names, when that one fails too: its alarm may be that
+    // radar's doing.
+    let named_fails = |r: usize| {
+        alarm(r)
+            .and_then(|p| p.source.as_ref())
+            .and_then(|name| estimates.iter().position(|x| &x.radar == name))
+            .is_some_and(|q| q != r && fails(q).is_some())
     };
     // Its reference and the anchored neighbours it was calibrated with.
     let reference_fails = |r: usize| {
@@ -269,37 +302,51 @@ fn failing(
     let mut out: Vec<(usize, RadarExclusion)> = all
         .iter()
         .copied()
-        .filter(|&(r, x)| {
-            matches!(x, RadarExclusion::ClockDrift | RadarExclusion::Separation)
-                || !reference_fails(r)
+        .filter(|&(r, x)| match x {
+            RadarExclusion::ClockDrift | RadarExclusion::Separation => true,
+            RadarExclusion::ProtectionAlarm => !reference_fails(r) && !named_fails(r),
+            RadarExclusion::Disputed | RadarExclusion::Gated => !reference_fails(r),
         })
         .collect();
-    // Radars registered against each other (joint mode names the strongest link) all
-    // wait: when nothing else goes, the worst of them does.
+    // Radars registered against each other (joint mode names the strongest link), or
+    // naming each other in their alarms, all wait: when nothing else goes, the worst
+    // of them does.
     if out.is_empty() {
-        out.extend(all.iter().filter(|(_, x)| *x == RadarExclusion::Disputed));
+        out.extend(all.iter().filter(|(_, x)| {
+            matches!(
+                x,
+                RadarExclusion::Disputed | RadarExclusion::ProtectionAlarm
+            )
+        }));
     }
     let share = |r: usize| {
         tests[r].as_ref().map_or(0.0, |t| {
             t.disputed_targets.unwrap_or(0) as f64 / t.tested_targets.unwrap_or(1).max(1) as f64
         })
     };
-    let worst = out
-        .iter()
-        .filter(|(_, x)| *x == RadarExclusion::Disputed)
-        .map(|&(r, _)| r)
-        .max_by(|&a, &b| share(a).total_cmp(&share(b)).then(b.cmp(&a)));
-    out.retain(|&(r, x)| x != RadarExclusion::Disputed || Some(r) == worst);
+    let ratio = |r: usize| {
+        alarm(r).map_or(0.0, |p| {
+            p.separation_chi2.unwrap_or(0.0) / p.separation_limit.unwrap_or(f64::INFINITY)
+        })
+    };
+    // Of the radars with disputed targets, and of those in alarm, only the worst goes
+    // in a round: its partners fail with it.
+    for (kind, badness) in [
+        (RadarExclusion::Disputed, &share as &dyn Fn(usize) -> f64),
+        (RadarExclusion::ProtectionAlarm, &ratio),
+    ] {
+        let worst = out
+            .iter()
+            .filter(|(_, x)| *x == kind)
+            .map(|&(r, _)| r)
+            .max_by(|&a, &b| badness(a).total_cmp(&badness(b)).then(b.cmp(&a)));
+        out.retain(|&(r, x)| x != kind || Some(r) == worst);
+    }
     // One kind a round, the radar's own fault first: a drifting clock disputes its
     // partners' targets and fills their gates, a lying station fills its partners' gates.
-    let first = [
-        RadarExclusion::ClockDrift,
-        RadarExclusion::Disputed,
-        RadarExclusion::Separation,
-        RadarExclusion::Gated,
-    ]
-    .into_iter()
-    .find(|kind| out.iter().any(|(_, x)| x == kind));
+    let first = RadarExclusion::ALL
+        .into_iter()
+        .find(|kind| out.iter().any(|(_, x)| x == kind));
     out.retain(|(_, x)| Some(*x) == first);
     out
 }
@@ -350,7 +397,9 @@ fn publish(
         est.status = Status::Inconsistent;
         if let Some(figures) = est.integrity.as_mut() {
             figures.excluded = Some(reason);
-            figures.protection = None;
+            if reason != RadarExclusion::ProtectionAlarm {
+                figures.protection = None;
+            }
         }
     }
     for (r, figures) in excluded {
@@ -392,7 +441,8 @@ fn test(
             let total = e.pairs + e.rejected_pairs;
             let protection = (e.status == Status::Accepted)
                 .then(|| {
-                    let sources = sources_of(config, obs, solution, r, &mine, &cross.links);
+                    let sources =
+                        protection::sources_of(config, obs, solution, r, &mine, &cross.links);
                     let range_m = obs.radars[r]
                         .samples
                         .iter()
@@ -456,57 +506,6 @@ fn clock_drift(config: &Config, r: usize, fits: &[&TargetFit], scale: f64) -> Op
     let variance = chol.inverse()[(rate, rate)] * scale;
     (variance > 0.0 && variance.is_finite() && x[rate].is_finite())
         .then(|| (-x[rate], variance.sqrt()))
-}
-
-/// The sources radar `r`'s estimate rests on, each a single-fault hypothesis of its
-/// protection level: every aircraft of its reference pairs and every radar it was
-/// solved with (in sequential mode its reference, or as an anchor its anchored
-/// neighbours; in joint mode every radar it shares targets with).
-fn sources_of(
-    config: &Config,
-    obs: &Observations,
-    solution: &NetworkSolution,
-    r: usize,
-    fits: &[&TargetFit],
-    links: &[LinkNormals],
-) -> Vec<protection::Source> {
-    let e = &solution.estimates[r];
-    let (aircraft, radars): (bool, Vec<&str>) = match (solution.mode, e.reference.as_deref()) {
-        (Mode::Joint, _) => (true, Vec::new()),
-        (Mode::Sequential, Some(REFERENCE)) => (
-            true,
-            e.anchor_neighbours.iter().map(String::as_str).collect(),
-        ),
-        (Mode::Sequential, Some(name)) => (false, vec![name]),
-        (Mode::Sequential, None) => return Vec::new(),
-    };
-    let wanted =
-        |q: usize| solution.mode == Mode::Joint || radars.contains(&config.radars[q].id.as_str());
-    let mut sources: Vec<protection::Source> = Vec::new();
-    if aircraft {
-        sources.extend(fits.iter().map(|f| protection::Source {
-            name: format!("aircraft {}", name_of(obs, f.target)),
-            normal: f.normal,
-            residual: f.normal_residual,
-        }));
-    }
-    for l in links {
-        let (other, normal, residual) = if l.subject == r {
-            (l.reference, l.subject_normal, l.subject_residual)
-        } else if l.reference == r {
-            (l.subject, l.reference_normal, l.reference_residual)
-        } else {
-            continue;
-        };
-        if wanted(other) {
-            sources.push(protection::Source {
-                name: config.radars[other].id.clone(),
-                normal,
-                residual,
-            });
-        }
-    }
-    sources
 }
 
 /// Per radar, the targets of the links its estimate rests on, and those on which the
@@ -714,12 +713,7 @@ mod tests {
             figures(Some((1.0, 0.1)), (5, 10), 0.5).failure(),
             Some(RadarExclusion::ClockDrift)
         );
-        for x in [
-            RadarExclusion::ClockDrift,
-            RadarExclusion::Disputed,
-            RadarExclusion::Gated,
-            RadarExclusion::Separation,
-        ] {
+        for x in RadarExclusion::ALL {
             assert_eq!(x.as_str().parse::<RadarExclusion>(), Ok(x));
         }
         assert!("late".parse::<RadarExclusion>().is_err());
@@ -774,6 +768,10 @@ mod tests {
     }
 
     fn alarm(source: &str) -> Option<RadarIntegrity> {
+        alarm_at(source, 40.0)
+    }
+
+    fn alarm_at(source: &str, chi2: f64) -> Option<RadarIntegrity> {
         Some(RadarIntegrity {
             protection: Some(ProtectionLevel {
                 state: ProtectionState::Alarm,
@@ -782,15 +780,56 @@ mod tests {
                 range_m: 150e3,
                 hypotheses: 10,
                 source: Some(source.into()),
-                separation_chi2: Some(40.0),
+                separation_chi2: Some(chi2),
                 separation_limit: Some(24.0),
             }),
             ..figures(None, (0, 10), 0.0)
         })
     }
 
+    /// A radar whose own alarm names a source that passes everything is taken out for
+    /// it; one whose alarm names a radar that fails waits for that one; two naming each
+    /// other: the worse goes.
+    #[test]
+    fn a_radar_in_alarm_goes_unless_what_it_names_fails() {
+        let estimates = vec![
+            estimate("A", Some("reference")),
+            estimate("B", Some("A")),
+            estimate("C", Some("reference")),
+        ];
+        let pass = Some(figures(None, (0, 10), 0.0));
+        let tests = vec![pass.clone(), alarm("A"), pass.clone()];
+        assert_eq!(
+            failing(&estimates, &tests),
+            [(1, RadarExclusion::ProtectionAlarm)]
+        );
+        let drifting = Some(figures(Some((3.0, 0.1)), (0, 10), 0.0));
+        let tests = vec![pass.clone(), alarm("C"), drifting];
+        assert_eq!(
+            failing(&estimates, &tests),
+            [(2, RadarExclusion::ClockDrift)]
+        );
+        let tests = vec![pass.clone(), alarm_at("C", 30.0), alarm_at("B", 50.0)];
+        assert_eq!(
+            failing(&estimates, &tests),
+            [(2, RadarExclusion::ProtectionAlarm)]
+        );
+        let figures = alarm("A").unwrap();
+        let note = RadarIntegrity {
+            excluded: Some(RadarExclusion::ProtectionAlarm),
+            ..figures
+        }
+        .note("B")
+        .unwrap();
+        assert!(
+            note.contains("A disagrees") && note.contains("common factor"),
+            "{note}"
+        );
+    }
+
     /// A radar two others' separation tests name is taken out; one naming it is not
-    /// enough, and of two named the one named most goes.
+    /// enough (that one goes for its own alarm), and of two named the one named most
+    /// goes.
     #[test]
     fn a_radar_named_by_two_separation_alarms_is_taken_out() {
         let estimates: Vec<_> = ["A", "B", "C", "D"]
@@ -803,7 +842,11 @@ mod tests {
             failing(&estimates, &tests),
             [(1, RadarExclusion::Separation)]
         );
+        // One alarm naming B does not take B out: the radar in alarm goes itself.
         let one = vec![alarm("B"), pass.clone(), pass.clone(), pass.clone()];
-        assert_eq!(failing(&estimates, &one), []);
+        assert_eq!(
+            failing(&estimates, &one),
+            [(0, RadarExclusion::ProtectionAlarm)]
+        );
     }
 }
