@@ -153,6 +153,11 @@ fn references_most_of_which_fail_are_withdrawn_and_the_master_is_not_accepted_on
     let i = &solution.integrity;
     assert!(i.withdrawn, "{i:?}");
     assert!(i.excluded.len() > 6, "{i:?}");
+    // The clocks are tested on the feed as it came: aircraft offsets are no drift.
+    for e in &solution.estimates {
+        let excluded = e.integrity.as_ref().and_then(|t| t.excluded);
+        assert_eq!(excluded, None, "{}", e.radar);
+    }
     // No reference left: the master is uncalibrated, every other estimate relative to it.
     let master = &solution.estimates[s.config.master];
     assert_eq!(master.status, Status::Uncalibrated);
@@ -423,6 +428,28 @@ fn a_drifting_clock_is_measured_and_its_radar_taken_out() {
             "{notes:?}"
         );
         assert_right(&out, &solution, &what);
+    }
+}
+
+/// A clock drifting 5 s/h fails most of the few ADS-B aircraft of the shipped scenario
+/// and the feed is withdrawn: the clocks are then tested on the feed as it came, so the
+/// drift is still named, and no honest radar is taken out.
+#[test]
+fn a_clock_drifting_fast_enough_to_fail_the_feed_is_still_named() {
+    let mut s = Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap();
+    s = drifting(s, 5.0);
+    for mode in [Mode::Sequential, Mode::Joint] {
+        for seed in [9000, 9001] {
+            let out = s.run_seeded(seed);
+            let solution = solve(&s, &out, mode);
+            let what = format!("{mode:?} seed {seed}");
+            for e in &solution.estimates {
+                let excluded = e.integrity.as_ref().and_then(|t| t.excluded);
+                let expected = (e.radar == "C").then_some(RadarExclusion::ClockDrift);
+                assert_eq!(excluded, expected, "{what} {}", e.radar);
+            }
+            assert_right(&out, &solution, &what);
+        }
     }
 }
 

@@ -230,16 +230,48 @@ pub(super) fn screened(
     let mut obs = Cow::Borrowed(base);
     let mut excluded: Vec<(usize, RadarIntegrity)> = Vec::new();
     let mut round = 0;
+    // A feed withdrawn whole may be one radar's doing (a clock drifting fast enough
+    // fails most of the aircraft it sees): the clocks are then tested on the feed as it
+    // came. A radar taken out for that is on trial: unless the feed then passes, the
+    // exclusion is undone and the clocks are tested on the screened feed only.
+    let mut raw_clocks = true;
+    let mut trial: Option<(Cow<Observations>, usize)> = None;
     loop {
         // Tested on the references as their screening left them (a late feed's times
         // corrected, faulty aircraft out).
         let (mut solution, screened) = solve(&obs);
-        let tests = test(config, &screened, &solution, !base.reference.is_empty());
+        let withdrawn = screened.reference.is_empty() && !obs.reference.is_empty();
+        if let Some((before, kept)) = trial.take() {
+            let i = &solution.integrity;
+            if withdrawn || i.tested_aircraft == 0 || 2 * i.excluded.len() > i.tested_aircraft {
+                drop(screened);
+                obs = before;
+                excluded.truncate(kept);
+                raw_clocks = false;
+                continue;
+            }
+        }
+        let raw = withdrawn && raw_clocks;
+        let clocks = if raw { &*obs } else { &*screened };
+        let tests = test(
+            config,
+            &screened,
+            clocks,
+            &solution,
+            !base.reference.is_empty(),
+        );
         drop(screened);
         let failing = failing(&solution.estimates, &tests);
         if failing.is_empty() || round == RADAR_ROUNDS {
             publish(&mut solution, &tests, &failing, &excluded);
             return solution;
+        }
+        if raw
+            && failing
+                .iter()
+                .any(|(_, x)| *x == RadarExclusion::ClockDrift)
+        {
+            trial = Some((obs.clone(), excluded.len()));
         }
         let obs = obs.to_mut();
         for (r, reason) in failing {
@@ -413,6 +445,7 @@ fn publish(
 fn test(
     config: &Config,
     obs: &Observations,
+    clocks: &Observations,
     solution: &NetworkSolution,
     had_references: bool,
 ) -> Vec<Option<RadarIntegrity>> {
@@ -424,6 +457,16 @@ fn test(
             || e.status == Status::Inconsistent && e.params.range_offset_m.is_some()
     };
     let fits = reference_fits(config, obs, estimates, accepted);
+    let clock_fits = if std::ptr::eq(obs, clocks) {
+        Vec::new()
+    } else {
+        reference_fits(config, clocks, estimates, accepted)
+    };
+    let clock_fits = if clock_fits.is_empty() {
+        &fits
+    } else {
+        &clock_fits
+    };
     let cross = cross_check(config, obs, solution, &fits, had_references, accepted);
     estimates
         .iter()
@@ -433,10 +476,11 @@ fn test(
                 return None;
             }
             let mine: Vec<&TargetFit> = fits.iter().filter(|f| f.subject == r).collect();
-            let pairs: usize = mine.iter().map(|f| f.pairs).sum();
+            let timed: Vec<&TargetFit> = clock_fits.iter().filter(|f| f.subject == r).collect();
+            let pairs: usize = timed.iter().map(|f| f.pairs).sum();
             let scale = e.chi2_per_dof.unwrap_or(1.0).max(1.0);
             let drift = (pairs >= config.registration.min_pairs.max(1))
-                .then(|| clock_drift(config, r, &mine, scale))
+                .then(|| clock_drift(config, r, &timed, scale))
                 .flatten();
             let total = e.pairs + e.rejected_pairs;
             let protection = (e.status == Status::Accepted)
