@@ -17,7 +17,7 @@
 use std::path::Path;
 
 use gridlock::config::{Anchors, Mode};
-use gridlock::registration::integrity::RadarExclusion;
+use gridlock::registration::integrity::{ProtectionState, RadarExclusion};
 use gridlock::registration::{NetworkSolution, Status, initial_priors, register, register_network};
 use gridlock::simulate::Scenario;
 
@@ -196,6 +196,14 @@ fn main() {
                     "{label}: run {run}: taken {taken:?} screened max |z| {max:.1} victim {t:?}"
                 );
                 for e in &solution.estimates {
+                    if let Some(p) = e
+                        .integrity
+                        .as_ref()
+                        .and_then(|t| t.protection.as_ref())
+                        .filter(|p| p.state == ProtectionState::Alarm)
+                    {
+                        eprintln!("  alarm: {} {p:?}", e.radar);
+                    }
                     for d in out.truth.compare(e) {
                         if e.status == Status::Accepted && d.normalized().abs() > 4.5 {
                             eprintln!(

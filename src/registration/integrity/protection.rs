@@ -33,8 +33,10 @@ pub const PROTECTION_FAULT_FREE: f64 = 1e-7;
 /// estimate without that source misses its bound.
 pub const PROTECTION_MISSED: f64 = 1e-3;
 /// False alarm probability of the separation tests, over all of an estimate's
-/// hypotheses together.
-pub const SEPARATION_FALSE_ALARM: f64 = 1e-3;
+/// hypotheses together. An alarm takes its radar out of the run, and a run of a
+/// 100-radar network may take something out of a fault-free run at most once in a
+/// hundred: 10⁻⁴ an estimate.
+pub const SEPARATION_FALSE_ALARM: f64 = 1e-4;
 /// The separation is computed from sums over every pair (the gate's outliers too), in
 /// one linear step: it is known to within a fraction of the estimate's own sigma, which
 /// its covariance carries as this share of the estimate's covariance (a tenth of a
