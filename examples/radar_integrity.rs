@@ -48,48 +48,70 @@ fn effect(clean: &NetworkSolution, faulty: &NetworkSolution) -> f64 {
 struct Case {
     drift_s_per_h: f64,
     lie_m: f64,
+    /// The share of the aircraft without references the lie is on.
+    lie_share: f64,
 }
 
-const CASES: [Case; 10] = [
+const CASES: [Case; 12] = [
     Case {
         drift_s_per_h: 0.0,
         lie_m: 0.0,
+        lie_share: 1.0,
     },
     Case {
         drift_s_per_h: 0.5,
         lie_m: 0.0,
+        lie_share: 1.0,
     },
     Case {
         drift_s_per_h: 1.0,
         lie_m: 0.0,
+        lie_share: 1.0,
     },
     Case {
         drift_s_per_h: 2.0,
         lie_m: 0.0,
+        lie_share: 1.0,
     },
     Case {
         drift_s_per_h: 3.0,
         lie_m: 0.0,
+        lie_share: 1.0,
     },
     Case {
         drift_s_per_h: 5.0,
         lie_m: 0.0,
+        lie_share: 1.0,
     },
     Case {
         drift_s_per_h: 0.0,
         lie_m: 50.0,
+        lie_share: 1.0,
     },
     Case {
         drift_s_per_h: 0.0,
         lie_m: 100.0,
+        lie_share: 1.0,
     },
     Case {
         drift_s_per_h: 0.0,
         lie_m: 300.0,
+        lie_share: 1.0,
     },
     Case {
         drift_s_per_h: 0.0,
         lie_m: 500.0,
+        lie_share: 1.0,
+    },
+    Case {
+        drift_s_per_h: 0.0,
+        lie_m: 100.0,
+        lie_share: 0.5,
+    },
+    Case {
+        drift_s_per_h: 0.0,
+        lie_m: 300.0,
+        lie_share: 0.25,
     },
 ];
 
@@ -121,6 +143,12 @@ fn main() {
         let (victim, reasons, label): (usize, &[RadarExclusion], String) = if case.lie_m > 0.0 {
             let v = 1;
             s.simulation.radar[v].lie_range_m = case.lie_m;
+            s.simulation.radar[v].lie_share = case.lie_share;
+            let part = if case.lie_share < 1.0 {
+                format!(" on {:.0} % of them", 100.0 * case.lie_share)
+            } else {
+                String::new()
+            };
             (
                 v,
                 &[
@@ -128,7 +156,7 @@ fn main() {
                     RadarExclusion::Separation,
                     RadarExclusion::ProtectionAlarm,
                 ],
-                format!("{} lies {} m", s.simulation.radar[v].id, case.lie_m),
+                format!("{} lies {} m{part}", s.simulation.radar[v].id, case.lie_m),
             )
         } else {
             let v = s.simulation.radar.len() / 2;

@@ -255,3 +255,37 @@ fn a_lie_the_disputed_test_misses_is_named_by_the_separation_tests() {
     }
     assert!(by_separation >= 1, "no run named B by the separation tests");
 }
+
+/// B lies 300 m about a quarter of the aircraft without references only: its plots are
+/// not one sensor's, and it is taken out (by its disputed targets or its estimate's own
+/// tests) with nothing accepted beyond 4.5 sigma, in both modes.
+#[test]
+fn a_lie_on_part_of_the_targets_is_taken_out() {
+    let mut s = Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap();
+    let b = s.simulation.radar.iter_mut().find(|r| r.id == "B").unwrap();
+    b.lie_range_m = 300.0;
+    b.lie_share = 0.25;
+    for mode in [Mode::Sequential, Mode::Joint] {
+        for seed in [9000, 9001] {
+            let out = s.run_seeded(seed);
+            let solution = solve(&s, &out, mode);
+            let what = format!("{mode:?} seed {seed}");
+            assert_bounded(&out, &solution, &what);
+            let b = solution.estimates.iter().find(|e| e.radar == "B").unwrap();
+            assert!(
+                b.integrity.as_ref().and_then(|t| t.excluded).is_some(),
+                "{what}: {:?}",
+                b.integrity
+            );
+            for e in solution
+                .estimates
+                .iter()
+                .filter(|e| e.status == Status::Accepted)
+            {
+                for d in out.truth.compare(e) {
+                    assert!(d.normalized().abs() <= 4.5, "{what} {}: {d:?}", e.radar);
+                }
+            }
+        }
+    }
+}

@@ -172,9 +172,12 @@ pub struct SimRadar {
     #[serde(default)]
     pub clock_drift_s_per_h: f64,
     /// A station that lies: metres added to the range of its plots of the aircraft
-    /// without GPS/ADS-B references (those no reference can check).
+    /// without GPS/ADS-B references (those no reference can check)…
     #[serde(default)]
     pub lie_range_m: f64,
+    /// …of this share of them (every n-th of them, n = 1 / share).
+    #[serde(default = "one")]
+    pub lie_share: f64,
     #[serde(flatten)]
     pub truth: NamedParams,
 }
@@ -801,7 +804,10 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
                 {
                     continue;
                 }
-                let lie_m = if referenced[ti] { 0.0 } else { sr.lie_range_m };
+                let lied = !referenced[ti]
+                    && ((ti + 1) as f64 * sr.lie_share).floor()
+                        > (ti as f64 * sr.lie_share).floor();
+                let lie_m = if lied { sr.lie_range_m } else { 0.0 };
                 let range_m = (1.0 + b[Param::RangeGain.slot()]) * range
                     + b[Param::RangeOffset.slot()]
                     + lie_m
