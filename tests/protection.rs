@@ -43,6 +43,31 @@ fn edge_error(out: &SimOutput, e: &RadarEstimate, range_m: f64) -> f64 {
     edge_error_m(range_m, &error)
 }
 
+/// The shipped five-radar scenario (its few ADS-B aircraft: the lie's targets are most
+/// of them) with `anchors`, B adding `lie_m` to its range on `share` of the aircraft
+/// without references.
+fn b_lies(anchors: Anchors, lie_m: f64, share: f64) -> Scenario {
+    let mut s = Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap();
+    s.config.registration.anchors = anchors;
+    let b = s.simulation.radar.iter_mut().find(|r| r.id == "B").unwrap();
+    b.lie_range_m = lie_m;
+    b.lie_share = share;
+    s
+}
+
+/// Every accepted parameter within 4.5 sigma of the truth.
+fn assert_within_sigma(out: &SimOutput, solution: &NetworkSolution, what: &str) {
+    for e in solution
+        .estimates
+        .iter()
+        .filter(|e| e.status == Status::Accepted)
+    {
+        for d in out.truth.compare(e) {
+            assert!(d.normalized().abs() <= 4.5, "{what} {}: {d:?}", e.radar);
+        }
+    }
+}
+
 /// Checks every protected estimate against the truth; the number of them.
 fn assert_bounded(out: &SimOutput, solution: &NetworkSolution, what: &str) -> usize {
     let k_fault_free = (-2.0 * PROTECTION_FAULT_FREE.ln()).sqrt();
@@ -176,15 +201,7 @@ fn a_radar_chained_on_one_neighbour_is_checked_by_its_own_references() {
 fn a_lie_too_small_for_the_disputed_test_is_seen_by_the_estimates_own_tests() {
     let mut by_alarm = 0;
     for anchors in [Anchors::Every, Anchors::Master] {
-        // The shipped scenario's few ADS-B aircraft: the lie's targets are most of them.
-        let mut s = Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap();
-        s.config.registration.anchors = anchors;
-        s.simulation
-            .radar
-            .iter_mut()
-            .find(|r| r.id == "B")
-            .unwrap()
-            .lie_range_m = 50.0;
+        let s = b_lies(anchors, 50.0, 1.0);
         for seed in 9000..9004 {
             let out = s.run_seeded(seed);
             let solution = solve(&s, &out, Mode::Sequential);
@@ -200,15 +217,7 @@ fn a_lie_too_small_for_the_disputed_test_is_seen_by_the_estimates_own_tests() {
                 "{what}: {excluded:?}"
             );
             by_alarm += usize::from(excluded == Some(RadarExclusion::ProtectionAlarm));
-            for e in solution
-                .estimates
-                .iter()
-                .filter(|e| e.status == Status::Accepted)
-            {
-                for d in out.truth.compare(e) {
-                    assert!(d.normalized().abs() <= 4.5, "{what} {}: {d:?}", e.radar);
-                }
-            }
+            assert_within_sigma(&out, &solution, &what);
         }
     }
     assert!(by_alarm >= 1, "no run took B out by its own alarm");
@@ -219,14 +228,7 @@ fn a_lie_too_small_for_the_disputed_test_is_seen_by_the_estimates_own_tests() {
 /// tests name B: it is taken out and the others are right.
 #[test]
 fn a_lie_the_disputed_test_misses_is_named_by_the_separation_tests() {
-    let mut s = Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap();
-    s.config.registration.anchors = Anchors::Every;
-    s.simulation
-        .radar
-        .iter_mut()
-        .find(|r| r.id == "B")
-        .unwrap()
-        .lie_range_m = 100.0;
+    let s = b_lies(Anchors::Every, 100.0, 1.0);
     let mut by_separation = 0;
     for seed in 9000..9004 {
         let out = s.run_seeded(seed);
@@ -243,15 +245,7 @@ fn a_lie_the_disputed_test_misses_is_named_by_the_separation_tests() {
         );
         by_separation += usize::from(excluded == Some(RadarExclusion::Separation));
         assert_bounded(&out, &solution, &what);
-        for e in solution
-            .estimates
-            .iter()
-            .filter(|e| e.status == Status::Accepted)
-        {
-            for d in out.truth.compare(e) {
-                assert!(d.normalized().abs() <= 4.5, "{what} {}: {d:?}", e.radar);
-            }
-        }
+        assert_within_sigma(&out, &solution, &what);
     }
     assert!(by_separation >= 1, "no run named B by the separation tests");
 }
@@ -261,10 +255,7 @@ fn a_lie_the_disputed_test_misses_is_named_by_the_separation_tests() {
 /// tests) with nothing accepted beyond 4.5 sigma, in both modes.
 #[test]
 fn a_lie_on_part_of_the_targets_is_taken_out() {
-    let mut s = Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap();
-    let b = s.simulation.radar.iter_mut().find(|r| r.id == "B").unwrap();
-    b.lie_range_m = 300.0;
-    b.lie_share = 0.25;
+    let s = b_lies(Anchors::Master, 300.0, 0.25);
     for mode in [Mode::Sequential, Mode::Joint] {
         for seed in [9000, 9001] {
             let out = s.run_seeded(seed);
@@ -277,15 +268,7 @@ fn a_lie_on_part_of_the_targets_is_taken_out() {
                 "{what}: {:?}",
                 b.integrity
             );
-            for e in solution
-                .estimates
-                .iter()
-                .filter(|e| e.status == Status::Accepted)
-            {
-                for d in out.truth.compare(e) {
-                    assert!(d.normalized().abs() <= 4.5, "{what} {}: {d:?}", e.radar);
-                }
-            }
+            assert_within_sigma(&out, &solution, &what);
         }
     }
 }

@@ -575,64 +575,42 @@ mod tests {
         c
     }
 
-    #[test]
-    fn the_bound_covers_the_fault_free_sigma_and_names_what_fails() {
+    /// The protection level of the site estimate from `n` equal sources, the last one
+    /// `offset` m off.
+    fn site_level(n: usize, offset: f64) -> ProtectionLevel {
         let site = [Param::SiteEast, Param::SiteNorth];
-        let p = protection(
+        protection(
             &site,
-            &site_covariance(4),
+            &site_covariance(n),
             1.0,
-            &each(sources(4, 0.0)),
+            &each(sources(n, offset)),
             100e3,
         )
-        .unwrap();
+        .unwrap()
+    }
+
+    #[test]
+    fn the_bound_covers_the_fault_free_sigma_and_names_what_fails() {
+        let p = site_level(4, 0.0);
         assert_eq!(p.state, ProtectionState::Protected);
         assert!((p.sigma_m - 0.5).abs() < 1e-9, "{p:?}");
         let level = p.level_m.unwrap();
         // Above the fault-free bound (5.7 σ), below what one bad source could do
         // unseen plus a missed detection (a few σ of each).
         assert!(level > 5.6 * 0.5 && level < 10.0, "{p:?}");
-        let more = protection(
-            &site,
-            &site_covariance(16),
-            1.0,
-            &each(sources(16, 0.0)),
-            100e3,
-        )
-        .unwrap();
+        let more = site_level(16, 0.0);
         assert!(more.level_m.unwrap() < level);
         // One source: without it nothing is left.
-        let one = protection(
-            &site,
-            &site_covariance(1),
-            1.0,
-            &each(sources(1, 0.0)),
-            100e3,
-        )
-        .unwrap();
+        let one = site_level(1, 0.0);
         assert_eq!(one.state, ProtectionState::Unmonitored);
         assert_eq!(one.level_m, None);
         // A source 10 m off (10 σ of one source) is seen.
-        let bad = protection(
-            &site,
-            &site_covariance(4),
-            1.0,
-            &each(sources(4, 10.0)),
-            100e3,
-        )
-        .unwrap();
+        let bad = site_level(4, 10.0);
         assert_eq!(bad.state, ProtectionState::Alarm);
         assert_eq!(bad.source.as_deref(), Some("S3"));
         assert!(bad.separation_chi2.unwrap() > bad.separation_limit.unwrap());
         // 1 m off (1 σ): passes, and the level still holds.
-        let fine = protection(
-            &site,
-            &site_covariance(4),
-            1.0,
-            &each(sources(4, 1.0)),
-            100e3,
-        )
-        .unwrap();
+        let fine = site_level(4, 1.0);
         assert_eq!(fine.state, ProtectionState::Protected);
         for s in ["protected", "alarm", "unmonitored"] {
             assert_eq!(s.parse::<ProtectionState>().unwrap().as_str(), s);
