@@ -14,7 +14,9 @@ service's worst steady state.
 usage: python3 scripts/soak.py [--minutes 10] [--rate 300000] [--sample-s 10]
                                [--window-s 1e9] [--buffer-max-plots N] [--check]
 --check exits non-zero unless every plot sent was accepted, none was refused, the
-service answered throughout, and at least one registration run completed."""
+service answered throughout, at least one registration run completed, resident memory
+stayed within 64 MB + 1 KB a buffered plot and grew by at most 25 % once the buffer was
+at its cap with a run done, and the plot-to-track p99 was at most 100 ms."""
 
 import argparse
 import json
@@ -148,6 +150,24 @@ def main():
                 problems.append("plots were refused")
             if not durations:
                 problems.append("no registration run completed")
+            # Memory: within the budget of a full buffer (measured about 0.8 KB a plot
+            # with a run's working copy, docs/SERVICE.md), and level once the buffer is
+            # at its cap and a run has been through it.
+            budget = 64 + a.buffer_max_plots * 1024 / 1e6
+            peak = max(r["rss"] for r in samples)
+            if peak > budget:
+                problems.append(f"resident memory {peak:.0f} MB beyond {budget:.0f} MB")
+            full = [r for r in samples if r["buffer"] >= a.buffer_max_plots and r["runs"] >= 1]
+            if not full:
+                problems.append("the buffer never reached its cap with a run done")
+            elif samples[-1]["rss"] > 1.25 * full[0]["rss"]:
+                problems.append(f"resident memory grew from {full[0]['rss']:.0f} MB at its "
+                                f"cap to {samples[-1]['rss']:.0f} MB")
+            # Latency: the documented objective (p99 8-67 ms over ten minutes at
+            # 400 000 plots/s) with room for a busy machine.
+            p99 = final["latency_ms"]["p99"]
+            if p99 is None or p99 > 100.0:
+                problems.append(f"plot-to-track p99 {p99} ms (over 100 ms, or none)")
             if problems:
                 raise SystemExit("soak check failed: " + "; ".join(problems))
             print("soak check: ok")

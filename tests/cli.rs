@@ -67,9 +67,7 @@ fn check_against_truth(result: &serde_json::Value, dir: &Path, k: f64) {
         for name in e["parameters"].as_array().unwrap() {
             let name = name.as_str().unwrap();
             let sigma = e["sigma"][name].as_f64().unwrap();
-            if sigma == 0.0 {
-                continue;
-            }
+            assert!(sigma > 0.0, "{radar} {name}: sigma {sigma}");
             let err = e["params"][name].as_f64().unwrap()
                 - truth["radars"][radar][name].as_f64().unwrap();
             assert!(
@@ -332,13 +330,17 @@ fn bad_input_files_are_refused_with_file_line_and_reason() {
 
 #[test]
 fn every_shipped_config_loads() {
-    for path in [
-        "config/default.toml",
-        "deploy/gridlock.toml",
-        "config/scenarios/two-radar.toml",
-        "config/scenarios/five-radar.toml",
-        "config/scenarios/wgs84-paris.toml",
-    ] {
+    // Every TOML file shipped, found on disk: a new one cannot be forgotten here.
+    let mut paths: Vec<std::path::PathBuf> = ["config", "config/scenarios", "deploy"]
+        .iter()
+        .flat_map(|dir| std::fs::read_dir(dir).unwrap())
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    paths.sort();
+    assert!(paths.len() >= 9, "{paths:?}");
+    for path in &paths {
+        let name = path.display().to_string();
         // The production sample takes its tokens from the environment.
         let env = [
             ("GRIDLOCK_TOKEN_FEED", "feed-token-for-the-test"),
@@ -346,9 +348,17 @@ fn every_shipped_config_loads() {
         ]
         .map(|(k, v)| (k.to_string(), v.to_string()));
         let text = std::fs::read_to_string(path).unwrap();
-        let c = gridlock::config::Config::from_toml_with_env(&text, path, env.into_iter())
-            .unwrap_or_else(|e| panic!("{path}: {e}"));
-        if path.starts_with("deploy") {
+        // A scenario loads as one (its network may be a generated grid).
+        let c = if text.contains("[simulation") {
+            gridlock::simulate::Scenario::load(path)
+                .unwrap_or_else(|e| panic!("{name}: {e}"))
+                .config
+        } else {
+            gridlock::config::Config::from_toml_with_env(&text, &name, env.into_iter())
+                .unwrap_or_else(|e| panic!("{name}: {e}"))
+        };
+        assert!(!c.radars.is_empty(), "{name}");
+        if name.starts_with("deploy") {
             assert!(c.auth.enabled() && c.radars.iter().all(|r| !r.sources.is_empty()));
         }
     }

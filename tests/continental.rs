@@ -171,7 +171,13 @@ fn without_any_reference_the_uncalibrated_master_is_the_datum() {
     for mode in [Mode::Sequential, Mode::Joint] {
         let estimates = solve(&s, &out, mode);
         assert_eq!(estimates[s.config.master].status, Status::Uncalibrated);
-        for e in estimates.iter().filter(|e| e.status == Status::Accepted) {
+        // Every other radar is registered, against the master's unknown bias.
+        let accepted: Vec<&RadarEstimate> = estimates
+            .iter()
+            .filter(|e| e.status == Status::Accepted)
+            .collect();
+        assert_eq!(accepted.len(), estimates.len() - 1, "{mode:?}");
+        for e in accepted {
             assert_eq!(e.datum, Some(Datum::Relative), "{}", e.radar);
             assert_eq!((e.anchor.as_deref(), e.anchors), (None, 0));
         }

@@ -121,16 +121,17 @@ async fn sigkill_during_ingest_and_registration_leaves_a_consistent_database() {
         .send()
         .await
         .unwrap();
-    let url = format!("http://{}/api/v1/registration/run", s.http);
-    let pending = tokio::spawn(async move { reqwest::Client::new().post(url).send().await });
-    tokio::time::sleep(std::time::Duration::from_millis(5)).await;
-    s.child.kill().unwrap();
-    s.child.wait().unwrap();
-    let _ = pending.await;
+    let finished = s.sigkill_during_a_run().await;
+    assert!(
+        finished.iter().all(|(status, _)| *status == 200),
+        "{finished:?}"
+    );
 
     let mut s = start(&db);
+    // The run killed in flight may or may not have committed; every one before did.
     let runs = assert_runs_whole(&s).await;
-    assert!((1..=2).contains(&runs), "{runs} runs");
+    let before = 1 + finished.len();
+    assert!((before..=before + 1).contains(&runs), "{runs} runs");
     let biases = get(&s, "/api/v1/biases").await;
     for b in biases["biases"].as_array().unwrap() {
         assert_eq!(b["in_force"], true);

@@ -1,7 +1,7 @@
 //! A PostgreSQL that refuses writes (a full tablespace): runs answered 503 with the
-//! reason, readiness 503, the last stored run in force, recovery by itself. Skipped,
-//! saying so, without `GRIDLOCK_TEST_POSTGRES` (as tests/cluster.rs, which has the frozen
-//! and the black-holed leader).
+//! reason, readiness 503, the last stored run in force, recovery by itself.
+//! `#[ignore]`d: it needs `GRIDLOCK_TEST_POSTGRES` (as tests/cluster.rs, which has the
+//! frozen and the black-holed leader); `.ci/run` runs it.
 
 use std::time::Duration;
 
@@ -27,10 +27,9 @@ async fn refuse_writes(db: &TestDb, refuse: bool) {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs PostgreSQL: GRIDLOCK_TEST_POSTGRES=URL cargo test --release --test durability_postgres -- --ignored"]
 async fn a_database_that_refuses_writes_is_not_ready_and_recovers() {
-    let Some(db) = TestDb::create("diskfull").await else {
-        return;
-    };
+    let db = TestDb::create("diskfull").await;
     let feed = Feed::new();
     let a = instance("a", &db.url, 100_000.0);
     until_role(&a, "leader").await;

@@ -91,26 +91,58 @@ async fn media_types_are_case_insensitive() {
     r.stop().await;
 }
 
+/// HEAD answers as GET does, body aside: with reads open, and with `operator_reads`
+/// (every read but the page, health and the API document needs an operator's token:
+/// 401 without it, 200 with it, for HEAD as for GET).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn head_works_where_get_does() {
-    let dir = tempfile::tempdir().unwrap();
-    let r = spawn(base(
-        &dir,
-        "[[auth.operator]]\nname = \"ops\"\ntoken = \"operator-0123456789\"\n",
-    ))
-    .await;
-    let client = reqwest::Client::new();
-    for path in ["/healthz", "/api/v1/biases", "/api/v1/radars", "/metrics"] {
-        let get = client.get(url(&r, path)).send().await.unwrap();
-        let head = client.head(url(&r, path)).send().await.unwrap();
-        assert_eq!(get.status(), 200, "GET {path}");
-        assert_eq!(head.status(), 200, "HEAD {path}");
-        assert!(
-            head.bytes().await.unwrap().is_empty(),
-            "HEAD {path} has no body"
-        );
+    const TOKEN: &str = "operator-0123456789";
+    let open = ["/", "/healthz", "/readyz", "/api/v1/openapi.json"];
+    let reads = [
+        "/api/v1/biases",
+        "/api/v1/radars",
+        "/api/v1/stats",
+        "/metrics",
+    ];
+    for operator_reads in [false, true] {
+        let dir = tempfile::tempdir().unwrap();
+        let r = spawn(base(
+            &dir,
+            &format!(
+                "[auth]\noperator_reads = {operator_reads}\n\
+                 [[auth.operator]]\nname = \"ops\"\ntoken = \"{TOKEN}\"\n"
+            ),
+        ))
+        .await;
+        let client = reqwest::Client::new();
+        for path in open.iter().chain(&reads) {
+            for token in [None, Some(TOKEN)] {
+                let with = |req: reqwest::RequestBuilder| match token {
+                    Some(t) => req.bearer_auth(t),
+                    None => req,
+                };
+                let get = with(client.get(url(&r, path))).send().await.unwrap();
+                let head = with(client.head(url(&r, path))).send().await.unwrap();
+                let expected = if operator_reads && token.is_none() && reads.contains(path) {
+                    StatusCode::UNAUTHORIZED
+                } else {
+                    StatusCode::OK
+                };
+                let what = format!("{path} operator_reads={operator_reads} token={token:?}");
+                assert_eq!(get.status(), expected, "GET {what}");
+                assert_eq!(head.status(), expected, "HEAD {what}");
+                assert!(
+                    !get.bytes().await.unwrap().is_empty(),
+                    "GET {what} has a body"
+                );
+                assert!(
+                    head.bytes().await.unwrap().is_empty(),
+                    "HEAD {what} has no body"
+                );
+            }
+        }
+        r.stop().await;
     }
-    r.stop().await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -184,14 +216,35 @@ async fn new_references_alone_start_a_periodic_run() {
     r.stop().await;
 }
 
+/// No `gridlock_bias` series before a run has an estimate in force, and one per
+/// estimated parameter once it has (the negative control: the same check would pass on
+/// a service that never exported biases).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn no_bias_is_published_before_an_estimate() {
     let dir = tempfile::tempdir().unwrap();
-    let r = spawn(base(&dir, "")).await;
+    let s =
+        gridlock::simulate::Scenario::load(std::path::Path::new("config/scenarios/two-radar.toml"))
+            .unwrap();
+    let r = spawn(config(&dir.path().join("gridlock.db"), &s.config)).await;
+    let biases = |text: &str| {
+        text.lines()
+            .filter(|l| l.starts_with("gridlock_bias{"))
+            .count()
+    };
     let text = common::metrics(&r).await;
-    assert!(
-        !text.lines().any(|l| l.starts_with("gridlock_bias")),
+    assert_eq!(
+        biases(&text),
+        0,
         "a bias without an estimate in force:\n{text}"
     );
+    let out = s.run();
+    common::feed(&r, &out, &s.config).await;
+    let run = common::run_now(&r).await;
+    // The master has no references: uncalibrated, no values; B is registered against it.
+    assert_eq!(run["run"]["accepted"], 1, "{run}");
+    let text = common::metrics(&r).await;
+    // B's four parameters, and nothing for the master.
+    assert_eq!(biases(&text), 4, "{text}");
+    assert!(!text.contains(r#"gridlock_bias{radar="A""#), "{text}");
     r.stop().await;
 }

@@ -154,7 +154,20 @@ fn five_radar_chain_reaches_e_through_a_neighbour() {
     assert_within(&out, &s, Mode::Joint, 4.0);
     // Absolute sigmas grow down the chain: E is no better known than its reference.
     let r = by_id(e.reference.as_deref().unwrap());
-    assert!(e.sigma.range_offset_m.unwrap() >= r.sigma.range_offset_m.unwrap() * 0.5);
+    // Every parameter (measured 1.4-1.9 times its reference's).
+    let estimated: Vec<Param> = Param::ALL
+        .into_iter()
+        .filter(|p| e.parameters.contains(&p.name()))
+        .collect();
+    assert_eq!(estimated.len(), 4);
+    for p in estimated {
+        let (chained, reference) = (e.sigma.get(p).unwrap(), r.sigma.get(p).unwrap());
+        assert!(
+            chained > reference,
+            "{}: {chained} <= {reference}",
+            p.name()
+        );
+    }
 }
 
 #[test]
@@ -575,4 +588,39 @@ fn whitened_residuals_are_standard_normal_on_simulated_data() {
             r.outside
         );
     }
+}
+
+/// A value with a zero or missing sigma claims certainty: every truth check fails it.
+#[test]
+fn a_value_without_a_sigma_fails_every_truth_check() {
+    use gridlock::simulate::ParamError;
+    let at = |sigma: f64| ParamError {
+        param: Param::RangeOffset,
+        truth: 10.0,
+        estimate: 10.0,
+        sigma,
+    };
+    assert_eq!(at(2.0).normalized(), 0.0);
+    for sigma in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        assert_eq!(at(sigma).normalized(), f64::INFINITY, "sigma {sigma}");
+    }
+    // Compared against the truth, an estimate with a value and no sigma is kept (never
+    // skipped) with sigma 0.
+    let s = scenario("two-radar");
+    let out = s.run();
+    let mut est = register(
+        &s.config,
+        &out.observations(&s.config),
+        Mode::Sequential,
+        None,
+    )
+    .estimates
+    .remove(1);
+    est.sigma.range_offset_m = None;
+    let errors = out.truth.compare(&est);
+    let range = errors
+        .iter()
+        .find(|e| e.param == Param::RangeOffset)
+        .unwrap();
+    assert_eq!(range.normalized(), f64::INFINITY);
 }

@@ -6,11 +6,12 @@
 use std::time::Duration;
 
 use gridlock::config::Config;
+use gridlock::infra::telemetry::RefusalLabels;
 use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
 use tokio::net::{TcpStream, UdpSocket};
 
 mod common;
-use common::{config, get_json, metrics, spawn, spawn_with};
+use common::{config, get_json, metrics, spawn, spawn_with, until};
 
 fn base(dir: &tempfile::TempDir) -> Config {
     let mut c =
@@ -133,45 +134,59 @@ async fn udp_plots_are_accepted_or_counted_as_dropped() {
     .await;
     let sample = include_bytes!("data/asterix/cat048.raw");
     let sender = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    // Read in process: /metrics asks the consumer, which is held below.
+    let dropped = || {
+        r.sink
+            .telemetry()
+            .rejected
+            .get_or_create(&RefusalLabels {
+                radar: "A".into(),
+                reason: "udp_queue_full".into(),
+            })
+            .get()
+    };
+    // The consumer held: the queue of one fills, and what the reader cannot queue it
+    // must count as dropped.
+    let hold = r.pipeline.hold().await.unwrap();
     for _ in 0..3000 {
         sender
             .send_to(sample, r.asterix_udp_addrs[0])
             .await
             .unwrap();
     }
-    // Wait until what was read has settled, then account for every record read.
-    let mut last = u64::MAX;
-    loop {
-        tokio::time::sleep(Duration::from_millis(300)).await;
-        let n = get_json(&r, "/api/v1/stats").await["asterix"]["cat048_records"]
+    until("a full queue counted as dropped", async || dropped() > 0).await;
+    drop(hold);
+    // Every record read is accepted, a copy (the same datagram again: used once and
+    // counted) or dropped: the books balance once the reader and the queue are idle.
+    let records = async || {
+        let s = get_json(&r, "/api/v1/stats").await;
+        let copies: u64 = s["duplicates"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|d| d["count"].as_u64().unwrap())
+            .sum();
+        (
+            s["asterix"]["cat048_records"].as_u64().unwrap(),
+            s["ingest_queue_depth"].as_u64().unwrap(),
+            copies,
+        )
+    };
+    let mut last = None;
+    until("every record read accounted for", async || {
+        let (before, _, _) = records().await;
+        let accepted = get_json(&r, "/api/v1/radars").await["radars"][0]["plots_received"]
             .as_u64()
             .unwrap();
-        if n == last {
-            break;
-        }
-        last = n;
-    }
-    let accepted = get_json(&r, "/api/v1/radars").await["radars"][0]["plots_received"]
-        .as_u64()
-        .unwrap();
-    let prom = metrics(&r).await;
-    let dropped: u64 = prom
-        .lines()
-        .find(|l| l.contains(r#"reason="udp_queue_full""#))
-        .map_or(0, |l| l.rsplit(' ').next().unwrap().parse().unwrap());
-    // The same datagram again and again: what reached the consumer past the first is a
-    // copy, used once and counted.
-    let copies: u64 = get_json(&r, "/api/v1/stats").await["duplicates"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|d| d["count"].as_u64().unwrap())
-        .sum();
-    assert_eq!(
-        accepted + dropped + copies,
-        last,
-        "accepted {accepted} dropped {dropped} copies {copies}"
-    );
+        let dropped = dropped();
+        let (read, depth, copies) = records().await;
+        last = Some((read, accepted, dropped, copies));
+        before == read && depth == 0 && accepted + dropped + copies == read
+    })
+    .await;
+    let (read, accepted, dropped, copies) = last.unwrap();
+    assert!(dropped > 0 && accepted > 0 && read > dropped, "{last:?}");
+    eprintln!("read {read}: accepted {accepted}, copies {copies}, dropped {dropped}");
     r.stop().await;
 }
 
@@ -308,5 +323,88 @@ async fn identities_and_tracks_are_bounded() {
         let line = format!("gridlock_tracks_refused_total{{radar=\"{radar}\"}} {refused}");
         assert!(text.lines().any(|l| l == line), "{line} in\n{text}");
     }
+    r.stop().await;
+}
+
+/// An HTTP request on a new connection from `from`: the status line, or "" when the
+/// server closed the connection without an answer.
+async fn healthz_from(r: &gridlock::runtime::Running, from: &str) -> (TcpStream, String) {
+    let socket = tokio::net::TcpSocket::new_v4().unwrap();
+    socket.bind(format!("{from}:0").parse().unwrap()).unwrap();
+    let mut s = socket.connect(r.http_addr).await.unwrap();
+    let _ = s
+        .write_all(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+        .await;
+    let mut buf = [0u8; 256];
+    let n = tokio::time::timeout(Duration::from_secs(20), s.read(&mut buf))
+        .await
+        .expect("an answer or a close")
+        .unwrap_or(0);
+    let status = String::from_utf8_lossy(&buf[..n])
+        .lines()
+        .next()
+        .unwrap_or("")
+        .to_string();
+    (s, status)
+}
+
+/// `server.http_max_connections` counts every address: past it a connection is closed
+/// at once (another address than the ones holding the slots, so the per-address cap is
+/// not what closes it), and a slot freed is taken again.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn http_connections_beyond_the_total_cap_are_closed() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = base(&dir);
+    cfg.server.header_timeout_s = 30.0;
+    cfg.server.http_max_connections = 2;
+    let r = spawn(cfg).await;
+    let (first, status) = healthz_from(&r, "127.0.0.1").await;
+    assert_eq!(status, "HTTP/1.1 200 OK");
+    let (_second, status) = healthz_from(&r, "127.0.0.1").await;
+    assert_eq!(status, "HTTP/1.1 200 OK");
+    let (_, status) = healthz_from(&r, "127.0.0.2").await;
+    assert_eq!(status, "", "no answer beyond the total cap");
+    drop(first);
+    until("a freed slot is taken again", async || {
+        healthz_from(&r, "127.0.0.2").await.1 == "HTTP/1.1 200 OK"
+    })
+    .await;
+    r.stop().await;
+}
+
+/// `server.max_target_bytes` holds over TCP as over HTTP: the line is refused with an
+/// error naming `target`, the stream goes on, and a plot within it is kept.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_long_identity_over_tcp_is_refused_naming_target() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = base(&dir);
+    cfg.server.tcp_max_line_bytes = 4096;
+    let limit = cfg.server.max_target_bytes;
+    let r = spawn(cfg).await;
+    let (read, mut write) = TcpStream::connect(r.tcp_addr).await.unwrap().into_split();
+    let plot = |target: &str| {
+        format!(
+            "{{\"radar\":\"A\",\"time\":1700000000.0,\"range_m\":50000.0,\"azimuth_deg\":10.0,\"target\":\"{target}\"}}\n"
+        )
+    };
+    write
+        .write_all(plot(&"x".repeat(limit + 1)).as_bytes())
+        .await
+        .unwrap();
+    let mut reader = BufReader::new(read);
+    let mut line = String::new();
+    reader.read_line(&mut line).await.unwrap();
+    let reply: serde_json::Value = serde_json::from_str(&line).unwrap();
+    assert_eq!(reply["field"], "target", "{reply}");
+    assert_eq!(reply["line"], 1, "{reply}");
+    write
+        .write_all(plot(&"y".repeat(limit)).as_bytes())
+        .await
+        .unwrap();
+    common::wait_for_plots(&r, 1).await;
+    assert_eq!(
+        get_json(&r, "/api/v1/radars").await["radars"][0]["plots_received"],
+        1
+    );
     r.stop().await;
 }

@@ -41,9 +41,10 @@ async fn a_body_at_the_limit_costs_about_its_size() {
     assert_eq!(v["index"], 0, "{v}");
     let grown = peak_rss().saturating_sub(before);
     eprintln!("peak resident size grew by {} MiB", grown >> 20);
-    // The body itself, once in the client and once in the server, and no more.
+    // The client's copy is counted before; the server's copy of the body, and little
+    // more (measured +17 MiB for 16 MiB, docs/API.md): at most 1.5 times its size.
     assert!(
-        grown < 3 * limit as u64,
+        grown < limit as u64 * 3 / 2,
         "peak grew by {} MB for a {} MB body",
         grown >> 20,
         limit >> 20

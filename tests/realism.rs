@@ -263,8 +263,9 @@ async fn cat048_without_addresses_and_with_flight_levels_over_udp() {
     r.stop().await;
 }
 
-/// A radar's range offset steps by 80 m (about 11 combined sigmas of 600 s windows) mid-scenario: the first run whose window lies
-/// after it reports one bias change, over SSE, in the API and in the metrics.
+/// A radar's range offset steps by 80 m (about 11 combined sigmas of 600 s windows)
+/// mid-scenario: the first run whose window lies after it reports one bias change, over
+/// SSE, in the API and in the metrics, and a third run after it reports none.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_bias_step_is_reported_once() {
     let dir = tempfile::tempdir().unwrap();
@@ -336,6 +337,12 @@ async fn a_bias_step_is_reported_once() {
     .await
     .expect("a bias_change event");
     assert_eq!(event["radar"], "B", "{event}");
+
+    // Once: a third run on the same data, after the step, reports nothing more.
+    let third = run_now(&r).await;
+    assert_eq!(third["run"]["accepted"], 5, "{third}");
+    let again = get_json(&r, "/api/v1/bias_changes").await;
+    assert_eq!(again["changes"], all["changes"], "{again}");
 
     let m = metrics(&r).await;
     assert!(

@@ -12,7 +12,7 @@ use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::{TcpListener, TcpStream, UdpSocket};
 
 mod common;
-use common::{config, get_json, metrics, spawn, spawn_with, taken, url, wait_for_plots};
+use common::{config, get_json, metrics, spawn, spawn_with, taken, until, url, wait_for_plots};
 
 const STATION_B: &str = "station-b-0123456789";
 const OPERATOR: &str = "operator-0123456789";
@@ -112,6 +112,13 @@ async fn station_and_operator_tokens_over_http() {
     let (s, _, _) = post(&r, "/api/v1/reference", Some(STATION_B), String::new()).await;
     assert_eq!(s, 403, "B may not send references");
     wait_for_plots(&r, 1).await;
+    // Nothing of a refused batch was kept: B's one plot is the accepted one (not a copy
+    // of the refused batch's first line), A has none.
+    let radars = get_json(&r, "/api/v1/radars").await;
+    assert_eq!(radars["radars"][0]["plots_received"], 0, "{radars}");
+    assert_eq!(radars["radars"][1]["plots_received"], 1, "{radars}");
+    let stats = get_json(&r, "/api/v1/stats").await;
+    assert_eq!(stats["duplicates"], serde_json::json!([]), "{stats}");
 
     let (s, _, _) = post(&r, "/api/v1/registration/run", None, String::new()).await;
     assert_eq!(s, 401);
@@ -261,12 +268,10 @@ async fn asterix_only_from_the_radars_sources() {
         .await
         .unwrap();
     wait_for_plots(&r, 1).await;
-    for _ in 0..1000 {
-        if get_json(&r, "/api/v1/stats").await["asterix"]["datagrams"] == 2 {
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(5)).await;
-    }
+    until("both datagrams read", async || {
+        get_json(&r, "/api/v1/stats").await["asterix"]["datagrams"] == 2
+    })
+    .await;
     let prom = metrics(&r).await;
     assert!(
         prom.contains(r#"radar="B",reason="asterix_source_not_allowed"} 1"#),
@@ -353,4 +358,58 @@ async fn unauthenticated_connections_never_take_a_stations_slot() {
     assert_eq!(taken(&r, 1).await, 4);
     drop(stations);
     r.stop().await;
+}
+
+/// Tokens never reach the log, at the most verbose level: not the configured ones (in
+/// the file or from the environment), not a wrong one a client sent, over HTTP or the
+/// TCP handshake, refused or accepted.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tokens_are_never_logged() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("secured.toml");
+    std::fs::write(&path, secured(false)).unwrap();
+    const WRONG: &str = "wrong-token-0123456789";
+    let mut s = common::start_binary_with(
+        &path,
+        &[
+            (
+                "GRIDLOCK_SERVER__DATABASE",
+                format!("sqlite://{}", dir.path().join("gridlock.db").display()),
+            ),
+            ("GRIDLOCK_REGISTRATION__INTERVAL_S", "100000".into()),
+            ("TEST_GRIDLOCK_OPERATOR", OPERATOR.into()),
+            ("RUST_LOG", "trace".into()),
+        ],
+    );
+    let client = reqwest::Client::new();
+    for token in [STATION_B, WRONG, OPERATOR] {
+        let _ = client
+            .post(s.url("/api/v1/plots"))
+            .bearer_auth(token)
+            .header("content-type", "application/x-ndjson")
+            .body(plot("B"))
+            .send()
+            .await
+            .unwrap();
+        let mut tcp = TcpStream::connect(&s.tcp).await.unwrap();
+        let text = format!("{{\"token\":\"{token}\"}}\n{}\n", plot("A"));
+        tcp.write_all(text.as_bytes()).await.unwrap();
+        let mut answer = String::new();
+        let _ = BufReader::new(tcp).read_line(&mut answer).await;
+    }
+    let run = client
+        .post(s.url("/api/v1/registration/run"))
+        .bearer_auth(OPERATOR)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(run.status(), 200);
+    s.terminate();
+    let log = s.log.lock().unwrap().join("\n");
+    // The negative control: the log was read, refusals and the run are in it.
+    assert!(log.contains("TRACE") || log.contains("DEBUG"), "{log}");
+    assert!(log.contains("registration run"), "{log}");
+    for token in [STATION_B, WRONG, OPERATOR] {
+        assert!(!log.contains(token), "{token} in the log:\n{log}");
+    }
 }

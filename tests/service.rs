@@ -3,6 +3,8 @@
 //! restart on the same database, bad input answers, quality.
 
 use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 use gridlock::config::Config;
@@ -13,7 +15,7 @@ use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::TcpStream;
 
 mod common;
-use common::{check_biases, config, get_json, run_now, spawn, taken, url, wait_for_plots};
+use common::{check_biases, config, get_json, run_now, spawn, taken, until, url, wait_for_plots};
 
 fn scenario() -> Scenario {
     Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap()
@@ -373,13 +375,37 @@ async fn a_stalled_service_stops_reading_tcp_and_loses_nothing() {
     let n = 300_000u64;
     let line = r#"{"radar":"A","time":1700000000.0,"range_m":50000.0,"azimuth_deg":10.0,"target":"x","altitude_m":10000.0,"track":12345}"#;
     let text: String = (0..n).map(|_| format!("{line}\n")).collect();
+    let total = text.len() as u64;
     let mut tcp = TcpStream::connect(r.tcp_addr).await.unwrap();
-    let writer = tokio::spawn(async move {
-        tcp.write_all(text.as_bytes()).await.unwrap();
-        tcp.shutdown().await.unwrap();
-    });
-    tokio::time::sleep(Duration::from_millis(500)).await;
-    assert!(!writer.is_finished(), "the stalled service kept reading");
+    let written = Arc::new(AtomicU64::new(0));
+    let writer = {
+        let written = written.clone();
+        tokio::spawn(async move {
+            for chunk in text.as_bytes().chunks(64 * 1024) {
+                tcp.write_all(chunk).await.unwrap();
+                written.fetch_add(chunk.len() as u64, Ordering::Relaxed);
+            }
+            tcp.shutdown().await.unwrap();
+        })
+    };
+    // The event: the writer's progress stops (50 polls without a byte more) and the
+    // service holds what it read; without backpressure the writer would run to the end.
+    let mut seen = (u64::MAX, 0);
+    until("the writer blocked", async || {
+        let now = written.load(Ordering::Relaxed);
+        seen = if now == seen.0 {
+            (now, seen.1 + 1)
+        } else {
+            (now, 0)
+        };
+        seen.1 >= 50 || writer.is_finished()
+    })
+    .await;
+    let blocked_at = written.load(Ordering::Relaxed);
+    assert!(
+        !writer.is_finished() && blocked_at < total / 2,
+        "the stalled service kept reading: {blocked_at} of {total} bytes written"
+    );
     stall.release();
     writer.await.unwrap();
     wait_for_plots(&r, n).await;
@@ -470,19 +496,10 @@ async fn silent_and_surplus_tcp_clients_are_closed() {
     cfg.server.tcp_max_connections = 1;
     let r = spawn(cfg).await;
     let first = TcpStream::connect(r.tcp_addr).await.unwrap();
-    // Wait until the service counts the first station.
-    for _ in 0..500 {
-        let st: Value = reqwest::get(url(&r, "/api/v1/stats"))
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
-        if st["tcp_connections"] == 1 {
-            break;
-        }
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
+    until("the service counts the first station", async || {
+        get_json(&r, "/api/v1/stats").await["tcp_connections"] == 1
+    })
+    .await;
     // A second station is told and closed.
     let second = TcpStream::connect(r.tcp_addr).await.unwrap();
     let mut lines = BufReader::new(second).lines();

@@ -1117,11 +1117,18 @@ async fn demo_table(
             s += &format!("  {:<6} (no run yet)\n", r.id);
             continue;
         };
+        // A value without a positive sigma shows as inf, never as a good fit.
         let worst = Param::ALL
             .into_iter()
-            .filter_map(|p| e.params.get(p).zip(e.sigma.get(p)).map(|v| (p, v)))
-            .filter(|(_, (_, sigma))| *sigma > 0.0)
-            .map(|(p, (v, sigma))| ((v - t.get(p)) / sigma).abs())
+            .filter_map(|p| {
+                e.params.get(p).map(|estimate| ParamError {
+                    param: p,
+                    truth: t.get(p),
+                    estimate,
+                    sigma: e.sigma.get(p).unwrap_or(0.0),
+                })
+            })
+            .map(|d| d.normalized().abs())
             .fold(0.0, f64::max);
         let cell =
             |v: Option<f64>, prec: usize| v.map_or_else(|| "-".into(), |v| format!("{v:.prec$}"));

@@ -79,6 +79,8 @@ pub struct Telemetry {
     pub tracks_refused: Family<RadarLabel, Counter>,
     pub plot_to_track_latency_s: Histogram,
     pub registration_runs: Family<OutcomeLabel, Counter>,
+    /// 1 while a registration run is in flight on this instance, else 0.
+    pub registration_in_progress: Gauge,
     pub last_run_duration_s: FloatGauge,
     pub last_run_accepted_radars: Gauge,
     /// Reference aircraft the last run excluded, per reason (`offset`, `time`).
@@ -161,6 +163,7 @@ impl Telemetry {
             // 100 µs .. ~6.5 s.
             plot_to_track_latency_s: Histogram::new(exponential_buckets(1e-4, 2.0, 17)),
             registration_runs: Family::default(),
+            registration_in_progress: Gauge::default(),
             last_run_duration_s: FloatGauge::default(),
             last_run_accepted_radars: Gauge::default(),
             last_run_references_excluded: Family::default(),
@@ -249,6 +252,11 @@ impl Telemetry {
             "registration_runs",
             "Registration runs, per outcome",
             t.registration_runs.clone(),
+        );
+        r.register(
+            "registration_in_progress",
+            "1 while a registration run is in flight",
+            t.registration_in_progress.clone(),
         );
         r.register(
             "registration_last_duration_seconds",

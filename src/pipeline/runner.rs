@@ -145,6 +145,23 @@ impl Runs {
 }
 
 /// The runner's state, owned by its task.
+/// Holds `gridlock_registration_in_progress` at 1 for as long as it lives: a run
+/// finished, failed or abandoned sets it back to 0.
+struct InProgress(prometheus_client::metrics::gauge::Gauge);
+
+impl InProgress {
+    fn start(gauge: &prometheus_client::metrics::gauge::Gauge) -> InProgress {
+        gauge.set(1);
+        InProgress(gauge.clone())
+    }
+}
+
+impl Drop for InProgress {
+    fn drop(&mut self) {
+        self.0.set(0);
+    }
+}
+
 struct Runner {
     store: Store,
     reader: Reader,
@@ -344,6 +361,7 @@ impl Runner {
                 }
                 continue;
             };
+            let _in_progress = InProgress::start(&self.telemetry.registration_in_progress);
             let outcome = tokio::select! {
                 _ = shutdown.cancelled() => break,
                 // Leadership lost: the run is abandoned (its transaction, if open, rolls

@@ -377,16 +377,22 @@ impl ParamError {
         self.estimate - self.truth
     }
 
-    /// Error in units of the reported sigma.
+    /// Error in units of the reported sigma; infinite when the sigma is missing or zero,
+    /// so an estimated value with no stated uncertainty fails every truth check.
     pub fn normalized(&self) -> f64 {
-        self.error() / self.sigma
+        if self.sigma > 0.0 && self.sigma.is_finite() {
+            self.error() / self.sigma
+        } else {
+            f64::INFINITY
+        }
     }
 }
 
 impl Truth {
     /// The estimated parameters of one radar (those with values) against the absolute
     /// truth. A `relative` estimate is against the uncalibrated master's bias instead,
-    /// so it agrees only where the master's truth is zero.
+    /// so it agrees only where the master's truth is zero. A value without a sigma is
+    /// compared with sigma 0 (never skipped): its normalised error is infinite.
     pub fn compare(&self, estimate: &RadarEstimate) -> Vec<ParamError> {
         let Some(truth) = self.radars.get(&estimate.radar) else {
             return Vec::new();
@@ -394,12 +400,12 @@ impl Truth {
         Param::ALL
             .into_iter()
             .filter_map(|p| {
-                let (estimate, sigma) = estimate.params.get(p).zip(estimate.sigma.get(p))?;
-                (sigma > 0.0).then(|| ParamError {
+                let value = estimate.params.get(p)?;
+                Some(ParamError {
                     param: p,
                     truth: truth.get(p),
-                    estimate,
-                    sigma,
+                    estimate: value,
+                    sigma: estimate.sigma.get(p).unwrap_or(0.0),
                 })
             })
             .collect()

@@ -128,6 +128,33 @@ pub async fn wait_for_plots(r: &Running, n: u64) {
     .await;
 }
 
+/// POSTs an NDJSON body; the status.
+pub async fn post_ndjson(r: &Running, path: &str, body: String) -> u16 {
+    reqwest::Client::new()
+        .post(url(r, path))
+        .header("content-type", "application/x-ndjson")
+        .body(body)
+        .send()
+        .await
+        .unwrap()
+        .status()
+        .as_u16()
+}
+
+/// Posts a simulation's plots and references over HTTP (each accepted whole) and waits
+/// until the service has taken every plot.
+pub async fn feed(r: &Running, out: &SimOutput, config: &Config) {
+    let plots: String = out.plots.iter().map(|p| p.to_json(config) + "\n").collect();
+    assert_eq!(post_ndjson(r, "/api/v1/plots", plots).await, 202);
+    let refs: String = out
+        .references
+        .iter()
+        .map(|x| x.to_json(config.frame) + "\n")
+        .collect();
+    assert_eq!(post_ndjson(r, "/api/v1/reference", refs).await, 202);
+    wait_for_plots(r, out.plots.len() as u64).await;
+}
+
 pub fn check_biases(biases: &Value, out: &SimOutput) {
     for b in biases["biases"].as_array().unwrap() {
         assert_eq!(b["in_force"], true, "{b}");
@@ -145,14 +172,14 @@ pub fn check_biases(biases: &Value, out: &SimOutput) {
                 continue;
             };
             assert_eq!(b["datum"], "absolute", "{b}");
-            if sigma > 0.0 {
-                let err = b["params"][p.name()].as_f64().unwrap() - truth.get(p);
-                assert!(
-                    err.abs() <= 3.0 * sigma,
-                    "{radar} {}: {err} vs {sigma}",
-                    p.name()
-                );
-            }
+            // A value with sigma 0 is a claim of certainty: it fails, never skipped.
+            assert!(sigma > 0.0, "{radar} {}: sigma {sigma}", p.name());
+            let err = b["params"][p.name()].as_f64().unwrap() - truth.get(p);
+            assert!(
+                err.abs() <= 3.0 * sigma,
+                "{radar} {}: {err} vs {sigma}",
+                p.name()
+            );
         }
     }
 }
@@ -162,6 +189,8 @@ pub struct Service {
     pub child: Child,
     pub http: String,
     pub tcp: String,
+    /// Every line the service logged, as it logged it.
+    pub log: std::sync::Arc<std::sync::Mutex<Vec<String>>>,
 }
 
 impl Drop for Service {
@@ -194,9 +223,9 @@ pub fn start_binary_with(config: &Path, env: &[(&str, String)]) -> Service {
         .arg(config)
         .env("GRIDLOCK_SERVER__HTTP", "127.0.0.1:0")
         .env("GRIDLOCK_SERVER__TCP", "127.0.0.1:0")
-        .envs(env.iter().map(|(k, v)| (k, v)))
         .env("RUST_LOG", "info")
         .env("NO_COLOR", "1")
+        .envs(env.iter().map(|(k, v)| (k, v)))
         .stderr(Stdio::piped())
         .stdout(Stdio::null())
         .spawn()
@@ -205,6 +234,7 @@ pub fn start_binary_with(config: &Path, env: &[(&str, String)]) -> Service {
         child,
         http: String::new(),
         tcp: String::new(),
+        log: Default::default(),
     };
     let mut lines = BufReader::new(service.child.stderr.take().unwrap()).lines();
     let field = |line: &str, key: &str| {
@@ -214,12 +244,14 @@ pub fn start_binary_with(config: &Path, env: &[(&str, String)]) -> Service {
     };
     loop {
         let line = lines.next().expect("service log").unwrap();
+        service.log.lock().unwrap().push(line.clone());
         if let (Some(http), Some(tcp)) = (field(&line, "http_addr="), field(&line, "tcp_addr=")) {
             // Keep draining the log so the service never blocks on a full pipe; kept in
             // GRIDLOCK_TEST_LOGS/PID.log when that names a folder.
             let keep = std::env::var_os("GRIDLOCK_TEST_LOGS").map(|dir| {
                 std::path::PathBuf::from(dir).join(format!("{}.log", service.child.id()))
             });
+            let log = service.log.clone();
             std::thread::spawn(move || {
                 let mut file = keep.and_then(|p| std::fs::File::create(p).ok());
                 for line in lines.map_while(Result::ok) {
@@ -227,6 +259,7 @@ pub fn start_binary_with(config: &Path, env: &[(&str, String)]) -> Service {
                         use std::io::Write;
                         let _ = writeln!(f, "{line}");
                     }
+                    log.lock().unwrap().push(line);
                 }
             });
             service.http = http;
@@ -273,6 +306,38 @@ impl Service {
 
     pub fn url(&self, path: &str) -> String {
         format!("http://{}{path}", self.http)
+    }
+
+    /// SIGKILL while a registration run is in flight: runs are asked for until one is
+    /// seen in progress (`gridlock_registration_in_progress 1`), and the process is
+    /// killed then. The answers (status, body) of the runs that finished before.
+    pub async fn sigkill_during_a_run(&mut self) -> Vec<(u16, Value)> {
+        let client = reqwest::Client::new();
+        let mut finished = Vec::new();
+        for _ in 0..50 {
+            let ask = client.post(self.url("/api/v1/registration/run")).send();
+            let pending = tokio::spawn(async move {
+                let r = ask.await?;
+                let status = r.status().as_u16();
+                Ok::<_, reqwest::Error>((status, r.json::<Value>().await.unwrap_or(Value::Null)))
+            });
+            while !pending.is_finished() {
+                let in_flight = self
+                    .metrics()
+                    .await
+                    .lines()
+                    .any(|l| l == "gridlock_registration_in_progress 1");
+                if in_flight {
+                    self.sigkill();
+                    let _ = pending.await;
+                    return finished;
+                }
+            }
+            if let Ok(Ok(answer)) = pending.await {
+                finished.push(answer);
+            }
+        }
+        panic!("no run seen in flight in 50 tries");
     }
 
     /// The Prometheus text.

@@ -28,19 +28,14 @@ pub struct TestDb {
 }
 
 impl TestDb {
-    /// `None` (after saying so) when `GRIDLOCK_TEST_POSTGRES` is not set.
-    pub async fn create(test: &str) -> Option<TestDb> {
-        let Ok(admin) = std::env::var("GRIDLOCK_TEST_POSTGRES") else {
-            // Past the harness's capture (which would hide it for a passing test): the
-            // skip must be seen.
-            use std::io::Write;
-            let _ = writeln!(
-                std::io::stderr(),
-                "skipped cluster::{test}: the PostgreSQL tests need GRIDLOCK_TEST_POSTGRES=postgres://USER@HOST:PORT/DATABASE \
-                 (a server where USER may create databases; .ci/run sets it)"
-            );
-            return None;
-        };
+    /// A database of its own on `GRIDLOCK_TEST_POSTGRES`'s server. The tests that call
+    /// it are `#[ignore]`d (`.ci/run` runs them): asked to run, they fail without a
+    /// server, never pass silently.
+    pub async fn create(test: &str) -> TestDb {
+        let admin = std::env::var("GRIDLOCK_TEST_POSTGRES").expect(
+            "the PostgreSQL tests need GRIDLOCK_TEST_POSTGRES=postgres://USER@HOST:PORT/DATABASE \
+             (a server where USER may create databases; .ci/run sets it)",
+        );
         let server = PgPool::connect(&admin).await.unwrap_or_else(|e| {
             panic!("GRIDLOCK_TEST_POSTGRES is set but the server cannot be reached: {e}")
         });
@@ -59,12 +54,12 @@ impl TestDb {
         server.close().await;
         let url = with_database(&admin, &name);
         let pool = PgPool::connect(&url).await.unwrap();
-        Some(TestDb {
+        TestDb {
             admin,
             name,
             url,
             pool,
-        })
+        }
     }
 
     /// The URL through `port` instead of the server's own (a proxy in front of it).

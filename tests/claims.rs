@@ -1,0 +1,283 @@
+//! The statistical claims of README.md and docs/ESTIMATOR.md, asserted over Monte Carlo
+//! runs with a fixed set of seeds, each band narrow enough to fail on a covariance
+//! 1.5 times too large or too small (checked in the test itself: the same z values with
+//! their sigmas scaled by √1.5 either way must fail it).
+//!
+//! Slow (a few minutes in release): `#[ignore]`d so that `cargo test --release` stays
+//! quick; `.ci/run` runs them with
+//! `cargo test --release --test claims -- --ignored`.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use gridlock::config::{Mode, Weighting};
+use gridlock::domain::params::Datum;
+use gridlock::domain::params::{BiasVector, Param};
+use gridlock::registration::lsrm::{Link, Problem, Source};
+use gridlock::registration::{Status, initial_priors, register, register_network};
+use gridlock::simulate::{ParamError, Scenario};
+
+fn scenario(name: &str) -> Scenario {
+    Scenario::load(Path::new(&format!("config/scenarios/{name}.toml"))).unwrap()
+}
+
+/// Mean z² of a group is honest within [1/√1.5, √1.5]: the geometric midpoints between
+/// an honest covariance (1) and one 1.5 times off (1.5 or 1/1.5).
+const BAND: (f64, f64) = (0.816_496_580_927_726, 1.224_744_871_391_589);
+
+/// Pooled z² of named groups.
+#[derive(Default)]
+struct Groups(BTreeMap<String, (f64, usize)>);
+
+impl Groups {
+    fn add(&mut self, group: String, z: f64) {
+        let g = self.0.entry(group).or_default();
+        g.0 += z * z;
+        g.1 += 1;
+    }
+
+    /// Every group's mean z² in the band, and out of it with the sigmas 1.5 times off
+    /// in covariance either way (the band can tell an honest covariance from those).
+    fn assert_honest(&self, what: &str, at_least: usize) {
+        assert!(!self.0.is_empty(), "{what}: no groups");
+        for (name, (sum, n)) in &self.0 {
+            let mean = sum / *n as f64;
+            eprintln!(
+                "{what} {name}: mean z² {mean:.3} over {n} (RMS z {:.3})",
+                mean.sqrt()
+            );
+            assert!(*n >= at_least, "{what} {name}: {n} values");
+            let inside = |m: f64| (BAND.0..=BAND.1).contains(&m);
+            assert!(
+                inside(mean),
+                "{what} {name}: mean z² {mean:.3} outside {BAND:?}"
+            );
+            assert!(
+                !inside(mean / 1.5) && !inside(mean * 1.5),
+                "{what} {name}: the band cannot tell a 1.5x covariance error ({mean:.3})"
+            );
+        }
+    }
+}
+
+fn class(e: &ParamError) -> String {
+    e.param.name().to_string()
+}
+
+/// README: "RMS normalised error 0.93–1.08 for every parameter, 0.03 % beyond 3.5 σ"
+/// (docs/ESTIMATOR.md "Consistency on the five-radar network"): here per parameter
+/// class over the five radars and per radar over its parameters (the chained radar E
+/// on its own, so a covariance wrong only down the chain fails too), in both modes.
+#[test]
+#[ignore = "slow Monte Carlo: cargo test --release --test claims -- --ignored"]
+fn five_radar_sigmas_are_honest_per_parameter_and_per_radar() {
+    // The seeds of `evidence consistency --runs 300`: the figures are the documented ones.
+    const RUNS: u64 = 300;
+    let s = scenario("five-radar");
+    for mode in [Mode::Sequential, Mode::Joint] {
+        let (mut by_class, mut by_radar) = (Groups::default(), Groups::default());
+        let (mut total, mut beyond) = (0usize, 0usize);
+        for run in 0..RUNS {
+            let out = s.run_seeded(5000 + run);
+            let solution = register(&s.config, &out.observations(&s.config), mode, None);
+            for est in &solution.estimates {
+                assert_eq!(est.status, Status::Accepted, "{mode:?} run {run}: {est:?}");
+                let errors = out.truth.compare(est);
+                assert_eq!(errors.len(), 4, "{}: {errors:?}", est.radar);
+                for e in errors {
+                    let z = e.normalized();
+                    by_class.add(class(&e), z);
+                    by_radar.add(est.radar.clone(), z);
+                    total += 1;
+                    beyond += usize::from(z.abs() > 3.5);
+                }
+            }
+        }
+        by_class.assert_honest(&format!("{mode:?}"), 5 * RUNS as usize);
+        by_radar.assert_honest(&format!("{mode:?}"), 4 * RUNS as usize);
+        // A normal z is beyond 3.5 in 0.047 % of draws: about 2.8 of 6 000.
+        eprintln!("{mode:?}: {beyond} of {total} beyond 3.5 sigma");
+        assert!(
+            beyond <= 10,
+            "{mode:?}: {beyond} of {total} beyond 3.5 sigma"
+        );
+    }
+}
+
+/// README: "the estimator reaches the Cramér–Rao bound" (docs/ESTIMATOR.md "Efficiency
+/// against the Cramér-Rao bound", the seed's two radars sampled at common instants):
+/// the RMSE of each parameter of B within 7 % of the bound over the documented 1000
+/// runs (their seeds: standard error of the ratio 2.2 %), the reported sigma within 5 %
+/// of it (a covariance 1.5 times off moves it by 22 %), and the seed's unweighted sum of
+/// squares farther from it.
+#[test]
+#[ignore = "slow Monte Carlo: cargo test --release --test claims -- --ignored"]
+fn two_radar_estimates_reach_the_cramer_rao_bound() {
+    const RUNS: u64 = 1000;
+    let mut s = scenario("two-radar");
+    s.simulation.synchronous_period_s = Some(4.0);
+    let b = s.config.radar_index("B").unwrap();
+    let crb = {
+        let mut exact = s.clone();
+        exact.simulation.noise = false;
+        let out = exact.run();
+        let obs = out.observations(&s.config);
+        let problem = Problem::new(
+            &s.config,
+            &obs,
+            vec![Link {
+                subject: b,
+                reference: Source::Radar(0),
+            }],
+            &[b],
+            Weighting::Covariance,
+        );
+        let mut params = vec![BiasVector::zeros(); 2];
+        params[b] = out.truth.radars["B"].to_internal();
+        problem
+            .information(&params)
+            .try_inverse()
+            .expect("invertible")
+    };
+    let mut unweighted = s.config.clone();
+    unweighted.registration.weighting = Weighting::Unweighted;
+    let params: Vec<Param> = s.config.radars[b].estimate.params().collect();
+    let (mut sq, mut sq_unweighted, mut sigma) = (
+        vec![0.0; params.len()],
+        vec![0.0; params.len()],
+        vec![0.0; params.len()],
+    );
+    for run in 0..RUNS {
+        let out = s.run_seeded(1000 + run);
+        let obs = out.observations(&s.config);
+        let est = &register(&s.config, &obs, Mode::Sequential, None).estimates[b];
+        assert_eq!(est.status, Status::Accepted, "run {run}");
+        for (i, e) in out.truth.compare(est).iter().enumerate() {
+            assert_eq!(e.param, params[i]);
+            sq[i] += e.error().powi(2);
+            sigma[i] += e.sigma;
+        }
+        let plain = &register(&unweighted, &obs, Mode::Sequential, None).estimates[b];
+        for (i, e) in out.truth.compare(plain).iter().enumerate() {
+            sq_unweighted[i] += e.error().powi(2);
+        }
+    }
+    let n = RUNS as f64;
+    let mut worse = 0.0;
+    for (i, p) in params.iter().enumerate() {
+        let bound = crb[(i, i)].sqrt() * p.to_edge();
+        let rmse = (sq[i] / n).sqrt() / bound;
+        let reported = sigma[i] / n / bound;
+        let plain = (sq_unweighted[i] / n).sqrt() / bound;
+        eprintln!(
+            "{}: RMSE/CRB {rmse:.3}, reported σ/CRB {reported:.3}, unweighted {plain:.3}",
+            p.name()
+        );
+        assert!(
+            (0.93..=1.07).contains(&rmse),
+            "{}: RMSE/CRB {rmse}",
+            p.name()
+        );
+        assert!(
+            (0.95..=1.05).contains(&reported),
+            "{}: reported σ/CRB {reported}",
+            p.name()
+        );
+        worse += plain / params.len() as f64;
+    }
+    // The plain LSRM is 12-53 % worse per parameter (1000 runs); here on average.
+    assert!(worse > 1.1, "unweighted RMSE/CRB {worse} on average");
+}
+
+/// The continental grid of 25 radars (`continental-25.toml`, seed 1000 + run as
+/// `evidence continental` runs it), 40 networks in each mode.
+fn continental(run: u64, anchors: &str) -> Scenario {
+    let path = "config/scenarios/continental-25.toml";
+    let mut t: toml::Table = std::fs::read_to_string(path).unwrap().parse().unwrap();
+    let sim = t["simulation"].as_table_mut().unwrap();
+    sim.insert("seed".into(), (1000 + run as i64).into());
+    t["registration"]
+        .as_table_mut()
+        .unwrap()
+        .insert("anchors".into(), anchors.into());
+    Scenario::parse(&toml::to_string(&t).unwrap(), path, None).unwrap()
+}
+
+/// RMS site error (m) by ring (the grid distance from the master G0) over `runs`
+/// networks, and the z of every accepted absolute estimate by class and by ring.
+fn continental_figures(
+    runs: u64,
+    anchors: &str,
+    mode: Mode,
+    not_accepted: &mut usize,
+) -> (BTreeMap<usize, f64>, Groups, Groups) {
+    let (mut by_class, mut by_ring) = (Groups::default(), Groups::default());
+    let mut site: BTreeMap<usize, (f64, usize)> = BTreeMap::new();
+    for run in 0..runs {
+        let s = continental(run, anchors);
+        let cols = 5;
+        let out = s.run();
+        let obs = out.observations(&s.config);
+        let solution = register_network(&s.config, &obs, mode, None, &initial_priors(&s.config));
+        for (i, e) in solution.estimates.iter().enumerate() {
+            // An integrity test's false alarm marks an estimate (never a wrong value):
+            // counted, and bounded below.
+            if e.status != Status::Accepted {
+                eprintln!("{mode:?} run {run}: {} {:?}", e.radar, e.status);
+                *not_accepted += 1;
+                continue;
+            }
+            assert_eq!(e.datum, Some(Datum::Absolute), "{}", e.radar);
+            let ring = (i / cols).max(i % cols);
+            let errors = out.truth.compare(e);
+            assert_eq!(errors.len(), 4, "{}: {errors:?}", e.radar);
+            for x in &errors {
+                by_class.add(class(x), x.normalized());
+                // The master's ring alone holds one radar: counted with the first.
+                by_ring.add(format!("ring {}", ring.max(1)), x.normalized());
+            }
+            let of = |p: Param| errors.iter().find(|x| x.param == p).unwrap().error();
+            let g = site.entry(ring).or_default();
+            g.0 += of(Param::SiteEast).powi(2) + of(Param::SiteNorth).powi(2);
+            g.1 += 1;
+        }
+    }
+    let site = site
+        .into_iter()
+        .map(|(ring, (sum, n))| (ring, (sum / n as f64).sqrt()))
+        .collect();
+    (site, by_class, by_ring)
+}
+
+/// README: "continental grids ... keep RMS error/σ at 0.98–1.06 in both modes with every
+/// radar anchored where it sees ADS-B ... no growth with the distance from the master"
+/// (docs/ESTIMATOR.md "Continental networks"): on 25 radars, mean z² per parameter class
+/// and per ring in the band, and the outer ring's site error within 1.5 times the
+/// first ring's; at most 1 % of the estimates taken out by an integrity test's false
+/// alarm (marked, not accepted). The negative control: the seed's chains from the master alone grow it
+/// past that on the same networks.
+#[test]
+#[ignore = "slow Monte Carlo: cargo test --release --test claims -- --ignored"]
+fn continental_sigmas_are_honest_and_site_errors_do_not_grow_with_distance() {
+    const RUNS: u64 = 40;
+    for mode in [Mode::Sequential, Mode::Joint] {
+        let mut not_accepted = 0;
+        let (site, by_class, by_ring) = continental_figures(RUNS, "every", mode, &mut not_accepted);
+        // Fault-free: at most 1 % of the estimates taken out by a false alarm.
+        assert!(
+            not_accepted * 100 <= 25 * RUNS as usize,
+            "{mode:?}: {not_accepted}"
+        );
+        by_class.assert_honest(&format!("continental {mode:?}"), 24 * RUNS as usize);
+        by_ring.assert_honest(&format!("continental {mode:?}"), 15 * RUNS as usize);
+        eprintln!("continental {mode:?}: site RMS error by ring {site:?}");
+        let (first, outer) = (site[&1], *site.values().last().unwrap());
+        assert!(outer <= 1.5 * first, "{mode:?}: {site:?}");
+    }
+    let (chained, _, _) = continental_figures(10, "master", Mode::Sequential, &mut 0);
+    eprintln!("continental, anchors = master: site RMS error by ring {chained:?}");
+    assert!(
+        *chained.values().last().unwrap() > 1.5 * chained[&1],
+        "the ring test cannot tell a chain's growth: {chained:?}"
+    );
+}
