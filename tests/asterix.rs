@@ -275,3 +275,59 @@ async fn a_late_cat021_feed_with_faulty_aircraft_is_corrected_and_they_are_named
     check_biases(&get_json(&r, "/api/v1/biases").await, &out);
     r.stop().await;
 }
+
+/// `asterix.reference_sources` set: CAT021 from any other address is refused and
+/// counted (`asterix_source_not_allowed`), never a reference; from the ground station
+/// named there, every record is taken.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cat021_is_taken_only_from_the_reference_sources() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = scenario();
+    let out = s.run();
+    let mut cfg = config(&dir.path().join("gridlock.db"), &s.config);
+    cfg.asterix.reference_sources = vec!["127.0.0.2".parse().unwrap()];
+    let r = spawn_with(
+        cfg.clone(),
+        vec![UdpSocket::bind("127.0.0.1:0").await.unwrap()],
+        None,
+    )
+    .await;
+    let to = r.asterix_udp_addrs[0];
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64();
+    let datagrams = render(&cfg, &[], &out.references, now - s.span().1, 1400);
+    let send_from = async |from: &str, sent_before: usize| {
+        let sender = UdpSocket::bind(format!("{from}:0")).await.unwrap();
+        for (i, chunk) in datagrams.chunks(16).enumerate() {
+            for d in chunk {
+                sender.send_to(&d.datagram, to).await.unwrap();
+            }
+            wait_for_datagrams(&r, (sent_before + i * 16 + chunk.len()) as u64).await;
+        }
+    };
+    send_from("127.0.0.1", 0).await;
+    let st = stats(&r).await;
+    assert_eq!(st["buffer_reference_points"], 0, "{st}");
+    let refused = |prom: &str| -> u64 {
+        prom.lines()
+            .filter(|l| {
+                l.starts_with("gridlock_ingest_rejected_total")
+                    && l.contains(r#"reason="asterix_source_not_allowed""#)
+            })
+            .map(|l| l.rsplit(' ').next().unwrap().parse::<u64>().unwrap())
+            .sum()
+    };
+    assert_eq!(refused(&metrics(&r).await), out.references.len() as u64);
+    send_from("127.0.0.2", datagrams.len()).await;
+    until(
+        "the ground station's references in the buffer",
+        async || {
+            stats(&r).await["buffer_reference_points"].as_u64() == Some(out.references.len() as u64)
+        },
+    )
+    .await;
+    assert_eq!(refused(&metrics(&r).await), out.references.len() as u64);
+    r.stop().await;
+}

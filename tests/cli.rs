@@ -575,3 +575,41 @@ async fn simulate_streams_each_station_on_its_own_connection() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+/// The README's realistic walk-through, as it says: every radar accepted within 2
+/// sigma of the truth, 23-41 % of each slave's pairs by association (none mistaken),
+/// and the estimated noise the true 50 m / 0.08° (within 3 of its stated sigmas, each
+/// under a tenth of it), not the configured 100 m / 0.16°.
+#[test]
+fn the_realistic_scenario_does_what_the_readme_says() {
+    let dir = tempfile::tempdir().unwrap();
+    simulate("five-radar-realistic", dir.path());
+    let result = estimate("five-radar-realistic", dir.path(), &[]);
+    check_against_truth(&result, dir.path(), 2.0);
+    let estimates = result["estimates"].as_array().unwrap();
+    assert_eq!(estimates.len(), 5);
+    for e in estimates {
+        let a = &e["association"];
+        let (identity, gated) = (
+            a["identity_pairs"].as_f64().unwrap(),
+            a["gated_pairs"].as_f64().unwrap(),
+        );
+        if e["radar"] != "A" {
+            let share = gated / (identity + gated);
+            assert!((0.23..=0.41).contains(&share), "{}: {share}", e["radar"]);
+            assert_eq!(a["misassociation_rate"], 0.0, "{e}");
+        }
+        // Within 3 of its own stated sigmas (`noise_sigma`), and far from the configured.
+        for (key, truth) in [("range_sigma_m", 50.0), ("azimuth_sigma_deg", 0.08)] {
+            let (v, sigma) = (
+                e["noise"][key].as_f64().unwrap(),
+                e["noise_sigma"][key].as_f64().unwrap(),
+            );
+            assert!(
+                (v - truth).abs() <= 3.0 * sigma && sigma < 0.1 * truth,
+                "{} {key}: {v} ± {sigma}",
+                e["radar"]
+            );
+        }
+    }
+}

@@ -238,6 +238,27 @@ async fn refuses_to_listen_off_loopback_without_tokens() {
         asterix_udp: vec![UdpSocket::bind("0.0.0.0:0").await.unwrap()],
         asterix_tcp: None,
     };
+    let err = start(cfg.clone(), listeners, None)
+        .await
+        .err()
+        .expect("refused");
+    assert!(
+        err.to_string().contains("radar A has no `sources`"),
+        "{err}"
+    );
+    // A multicast group, joined on loopback: its socket listens on every address, so
+    // the same holds.
+    let group = gridlock::config::Multicast {
+        group: "239.255.77.2".parse().unwrap(),
+        port: 0,
+        interface: "127.0.0.1".parse().unwrap(),
+    };
+    let listeners = Listeners {
+        http: TcpListener::bind("127.0.0.1:0").await.unwrap(),
+        tcp: TcpListener::bind("127.0.0.1:0").await.unwrap(),
+        asterix_udp: vec![gridlock::ingest::asterix::listen::bind_multicast(&group).unwrap()],
+        asterix_tcp: None,
+    };
     let err = start(cfg, listeners, None).await.err().expect("refused");
     assert!(
         err.to_string().contains("radar A has no `sources`"),
@@ -412,4 +433,83 @@ async fn tokens_are_never_logged() {
     for token in [STATION_B, WRONG, OPERATOR] {
         assert!(!log.contains(token), "{token} in the log:\n{log}");
     }
+}
+
+/// The token rules of docs/SECURITY.md, at load: at least 16 characters (given or from
+/// the environment), exactly one way to give it, an environment variable that is set
+/// (and, starting with GRIDLOCK_, without `__`), no token shared by two principals, and
+/// `radars` only for stations; each refusal names the key. The configuration the variations start from loads.
+#[test]
+fn token_rules_are_enforced_at_load() {
+    let radars = fixture::network_toml(&fixture::plain(&["A"]), "", "");
+    let load = |auth: &str, env: &[(&str, &str)]| {
+        let env = env.iter().map(|(k, v)| (k.to_string(), v.to_string()));
+        Config::from_toml_with_env(&format!("{radars}\n{auth}"), "test", env)
+            .map(drop)
+            .map_err(|e| e.to_string())
+    };
+    let station =
+        |token: &str| format!("[[auth.station]]\nname = \"a\"\n{token}\nradars = [\"A\"]\n");
+    let operator = |token: &str| format!("[[auth.operator]]\nname = \"ops\"\n{token}\n");
+    let good = format!(
+        "{}{}",
+        station(r#"token = "station-a-0123456789""#),
+        operator(r#"token_env = "OPS_TOKEN""#)
+    );
+    assert_eq!(load(&good, &[("OPS_TOKEN", OPERATOR)]), Ok(()));
+    let refused = |auth: String, env: &[(&str, &str)], key: &str, why: &str| {
+        let e = load(&auth, env).expect_err(&auth);
+        assert!(e.contains(key) && e.contains(why), "{e}");
+    };
+    refused(
+        station(r#"token = "short""#),
+        &[],
+        "auth.station[0]",
+        "16 characters",
+    );
+    refused(
+        operator(r#"token_env = "OPS_TOKEN""#),
+        &[("OPS_TOKEN", "short")],
+        "auth.operator[0]",
+        "$OPS_TOKEN needs at least 16",
+    );
+    refused(
+        operator(r#"token_env = "OPS_TOKEN""#),
+        &[],
+        "auth.operator[0]",
+        "OPS_TOKEN is not set",
+    );
+    refused(
+        station("token = \"station-a-0123456789\"\ntoken_env = \"X\""),
+        &[("X", OPERATOR)],
+        "auth.station[0]",
+        "exactly one of",
+    );
+    refused(
+        format!(
+            "{}{}",
+            station(r#"token = "station-a-0123456789""#),
+            operator(r#"token = "station-a-0123456789""#)
+        ),
+        &[],
+        "auth",
+        "two principals share a token",
+    );
+    // An environment name starting with GRIDLOCK_ holds no `__` (which marks overrides).
+    let ops = operator(r#"token_env = "GRIDLOCK_OPS_TOKEN""#);
+    assert_eq!(load(&ops, &[("GRIDLOCK_OPS_TOKEN", OPERATOR)]), Ok(()));
+    let e = load(
+        &operator(r#"token_env = "GRIDLOCK_OPS__TOKEN""#),
+        &[("GRIDLOCK_OPS__TOKEN", OPERATOR)],
+    )
+    .expect_err("an override name");
+    // Read as an override of a section `ops`, which does not exist; the value unsaid.
+    assert!(e.contains("unknown field `ops`"), "{e}");
+    assert!(!e.contains(OPERATOR), "the token in the error: {e}");
+    refused(
+        operator("token = \"operator-0123456789\"\nradars = [\"A\"]"),
+        &[],
+        "auth.operator[0]",
+        "radars and references are for stations",
+    );
 }

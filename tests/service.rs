@@ -492,10 +492,19 @@ async fn silent_and_surplus_tcp_clients_are_closed() {
     let dir = tempfile::tempdir().unwrap();
     let s = scenario();
     let mut cfg = config(&dir.path().join("t.db"), &s.config);
-    cfg.server.tcp_idle_timeout_s = 0.2;
+    // Long enough that the first is still open when the second comes, whatever the
+    // machine's load; the idle close is then waited for.
+    cfg.server.tcp_idle_timeout_s = 3.0;
     cfg.server.tcp_max_connections = 1;
     let r = spawn(cfg).await;
-    let first = TcpStream::connect(r.tcp_addr).await.unwrap();
+    // The first sends one plot and then nothing.
+    let mut first = TcpStream::connect(r.tcp_addr).await.unwrap();
+    first
+        .write_all(
+            b"{\"radar\":\"A\",\"time\":1700000000.0,\"range_m\":50000.0,\"azimuth_deg\":10.0,\"target\":\"idle\"}\n",
+        )
+        .await
+        .unwrap();
     until("the service counts the first station", async || {
         get_json(&r, "/api/v1/stats").await["tcp_connections"] == 1
     })
@@ -512,6 +521,9 @@ async fn silent_and_surplus_tcp_clients_are_closed() {
         .await
         .unwrap();
     assert!(end.map(|l| l.is_none()).unwrap_or(true));
+    // What it sent before falling silent is kept.
+    wait_for_plots(&r, 1).await;
+    assert_eq!(taken(&r, 0).await, 1);
     r.stop().await;
 }
 

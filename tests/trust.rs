@@ -300,3 +300,111 @@ async fn the_master_calibration_is_held_when_the_references_stop() {
     }
     check_biases(&biases, &later);
 }
+
+/// A station's clock jumping back (a plot five minutes older than its newest, inside
+/// the window): counted per radar (`gridlock_radar_time_jumps_total`, `jumps_back`),
+/// its clock `jumping`, and the network's data time does not go back.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_station_clock_jumping_back_is_counted_and_the_data_time_never_goes_back() {
+    let (_dir, _, out, _, r, _) = calibrated().await;
+    let data_time = async || {
+        get_json(&r, "/api/v1/stats").await["data_time"]
+            .as_f64()
+            .unwrap()
+    };
+    let before = data_time().await;
+    let newest_b = out
+        .plots
+        .iter()
+        .filter(|p| p.radar.index() == 1)
+        .map(|p| p.time_s)
+        .fold(f64::MIN, f64::max);
+    let (status, body) = post(&r, "/api/v1/plots", plot_line("B", newest_b - 300.0)).await;
+    assert_eq!(status, 202, "{body}");
+    wait_for_plots(&r, out.plots.len() as u64 + 1).await;
+    let b = &get_json(&r, "/api/v1/radars").await["radars"][1];
+    assert_eq!(b["id"], "B");
+    assert_eq!(b["clock"]["state"], "jumping", "{b}");
+    assert_eq!(b["clock"]["jumps_back"], 1, "{b}");
+    assert!(
+        metrics(&r)
+            .await
+            .contains(r#"gridlock_radar_time_jumps_total{radar="B"} 1"#)
+    );
+    assert!(data_time().await >= before);
+    // Nobody else's clock says so.
+    for other in get_json(&r, "/api/v1/radars").await["radars"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|x| x["id"] != "B")
+    {
+        assert_eq!(other["clock"]["jumps_back"], 0, "{other}");
+    }
+    r.stop().await;
+}
+
+/// A radar that falls silent: the run whose window holds none of its plots says
+/// `insufficient_data` for it, and its estimate in force stays the last accepted one
+/// (only an accepted estimate replaces it), marked by its run and age.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_silent_radars_estimate_stays_in_force_and_its_runs_say_insufficient_data() {
+    let (_dir, _, out, cfg, r, first) = calibrated().await;
+    // The same traffic again, a window and a bit later, without E.
+    let shift = cfg.registration.window_s + 100.0;
+    let e = cfg.radar_index("E").unwrap();
+    let later: String = out
+        .plots
+        .iter()
+        .filter(|p| p.radar.index() != e)
+        .map(|p| {
+            let mut p = p.clone();
+            p.time_s += shift;
+            p.to_json(&cfg) + "\n"
+        })
+        .collect();
+    let n = later.lines().count() as u64;
+    assert_eq!(post(&r, "/api/v1/plots", later).await.0, 202);
+    let refs: String = out
+        .references
+        .iter()
+        .map(|x| {
+            let mut x = x.clone();
+            x.time_s += shift;
+            x.to_json(cfg.frame) + "\n"
+        })
+        .collect();
+    assert_eq!(post(&r, "/api/v1/reference", refs).await.0, 202);
+    wait_for_plots(&r, out.plots.len() as u64 + n).await;
+    let second = run_now(&r).await;
+    assert_eq!(second["run"]["accepted"], 4, "{second}");
+    let of = |v: &Value, key: &str| {
+        v[key]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|x| x["radar"] == "E")
+            .unwrap()
+            .clone()
+    };
+    assert_eq!(
+        of(&second, "results")["status"],
+        "insufficient_data",
+        "{second}"
+    );
+    let biases = get_json(&r, "/api/v1/biases").await;
+    let in_force = of(&biases, "biases");
+    assert_eq!(in_force["in_force"], true, "{in_force}");
+    assert_eq!(in_force["status"], "accepted", "{in_force}");
+    assert_eq!(in_force["run_id"], first["run"]["run_id"], "{in_force}");
+    // The others are the new run's.
+    for b in biases["biases"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|b| b["radar"] != "E")
+    {
+        assert_eq!(b["run_id"], second["run"]["run_id"], "{b}");
+    }
+    r.stop().await;
+}

@@ -20,14 +20,21 @@ page.on("console", (m) => { if (m.type() === "error") errors.push("console: " + 
 page.on("requestfailed", (r) => errors.push("request failed: " + r.url()));
 await page.goto(pathToFileURL(resolve(file)).href);
 const count = (s) => page.evaluate((s) => document.querySelectorAll(s).length, s);
-const checks = [
-  ["#map svg", 1], ["#estimates tbody tr", 2], ["#links tbody tr", 1],
-  ["figure.history svg", 2], ["#map svg text", 3], ["#residuals tbody tr", 1], ["figure.residuals svg", 1],
-  ["#radar-integrity tbody tr", 5],
+// The five-radar report CI writes: one row per radar where the report has one per
+// radar (exactly), and per radar at least one link, residual chart and history chart.
+const radars = 5;
+const exactly = [["#map svg", 1], ["#estimates tbody tr", radars], ["#radar-integrity tbody tr", radars]];
+const atLeast = [
+  ["#links tbody tr", radars - 1], ["figure.history svg", radars], ["#map svg text", radars],
+  ["#residuals tbody tr", radars - 1], ["figure.residuals svg", radars - 1],
 ];
-for (const [selector, atLeast] of checks) {
+for (const [selector, want] of exactly) {
   const n = await count(selector);
-  if (n < atLeast) fail(`${selector}: ${n}, expected at least ${atLeast}`);
+  if (n !== want) fail(`${selector}: ${n}, expected ${want}`);
+}
+for (const [selector, want] of atLeast) {
+  const n = await count(selector);
+  if (n < want) fail(`${selector}: ${n}, expected at least ${want}`);
 }
 await page.screenshot({ path: shot, fullPage: true });
 console.log("screenshot", shot);
