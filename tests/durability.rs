@@ -181,3 +181,44 @@ async fn a_full_disk_loses_no_acknowledged_run_and_storage_recovers_by_itself() 
         );
     }
 }
+
+/// Two instances started on one SQLite file (a mistake the file cannot prevent): the
+/// later takes the next epoch, and the earlier one, no longer holding it, refuses runs
+/// (409, saying it is not the one that stores them) and counts them as failed; nothing
+/// of them is stored. A run already in flight when the epoch moved is refused whole at
+/// its commit (`storage::tests::a_later_term_fences_the_earlier_one`).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_earlier_of_two_instances_on_one_file_is_fenced() {
+    let dir = tempfile::tempdir().unwrap();
+    let s =
+        gridlock::simulate::Scenario::load(Path::new("config/scenarios/two-radar.toml")).unwrap();
+    let cfg = common::config(&dir.path().join("shared.db"), &s.config);
+    let earlier = common::spawn(cfg.clone()).await;
+    let later = common::spawn(cfg.clone()).await;
+    let out = s.run();
+    common::feed(&earlier, &out, &cfg).await;
+    let resp = reqwest::Client::new()
+        .post(common::url(&earlier, "/api/v1/registration/run"))
+        .send()
+        .await
+        .unwrap();
+    let status = resp.status().as_u16();
+    let body: serde_json::Value = resp.json().await.unwrap();
+    assert_eq!(status, 409, "{body}");
+    assert!(
+        body["error"].as_str().unwrap().contains("follower"),
+        "{body}"
+    );
+    assert!(
+        common::metrics(&earlier)
+            .await
+            .contains(r#"gridlock_registration_runs_total{outcome="failed"} 1"#)
+    );
+    let runs = common::get_json(&later, "/api/v1/runs").await;
+    assert_eq!(runs["runs"], serde_json::json!([]), "{runs}");
+    // The later one stores its runs.
+    common::feed(&later, &out, &cfg).await;
+    assert_eq!(common::run_now(&later).await["run"]["run_id"], 1);
+    earlier.stop().await;
+    later.stop().await;
+}

@@ -247,3 +247,101 @@ async fn a_reload_that_moves_a_radar_makes_its_estimate_stale_and_runs() {
     }
     r.stop().await;
 }
+
+/// Token rotation by reload: new HTTP requests and new TCP connections use the new set
+/// at once; an open TCP connection keeps the principal it authenticated as.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_reload_rotates_tokens_and_open_streams_keep_their_principal() {
+    use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+    const OPS: &str = "operator-0123456789";
+    let with = |station: &str| {
+        format!(
+            "{}\n[[auth.station]]\nname = \"b\"\ntoken = \"{station}\"\nradars = [\"B\"]\n\
+             [[auth.operator]]\nname = \"ops\"\ntoken = \"{OPS}\"\n",
+            two()
+        )
+    };
+    let (old, new) = ("station-old-0123456789", "station-new-0123456789");
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("gridlock.toml");
+    std::fs::write(&file, with(old)).unwrap();
+    let r = spawn(config(
+        &dir.path().join("gridlock.db"),
+        &Config::load(&file).unwrap(),
+    ))
+    .await;
+    r.reloader.set_source(file.clone()).unwrap();
+    let received = async || {
+        get_json(&r, "/api/v1/radars").await["radars"][1]["plots_received"]
+            .as_u64()
+            .unwrap()
+    };
+    let plot = |i: usize| plots("B", i + 1).lines().last().unwrap().to_string() + "\n";
+    // A stream authenticated with the old token.
+    let (read, mut open) = tokio::net::TcpStream::connect(r.tcp_addr)
+        .await
+        .unwrap()
+        .into_split();
+    let mut open_replies = BufReader::new(read);
+    open.write_all(format!("{{\"token\":\"{old}\"}}\n{}", plot(0)).as_bytes())
+        .await
+        .unwrap();
+    until("the old stream's first plot", async || {
+        received().await == 1
+    })
+    .await;
+
+    std::fs::write(&file, with(new)).unwrap();
+    let reload = reqwest::Client::new()
+        .post(url(&r, "/api/v1/config/reload"))
+        .bearer_auth(OPS)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(reload.status(), 200);
+    // The open stream goes on as station b.
+    open.write_all(plot(1).as_bytes()).await.unwrap();
+    until("the old stream's second plot", async || {
+        received().await == 2
+    })
+    .await;
+    // A new stream with the old token is refused; with the new one it is taken.
+    for (token, taken) in [(old, false), (new, true)] {
+        let (read, mut write) = tokio::net::TcpStream::connect(r.tcp_addr)
+            .await
+            .unwrap()
+            .into_split();
+        write
+            .write_all(format!("{{\"token\":\"{token}\"}}\n{}", plot(2)).as_bytes())
+            .await
+            .unwrap();
+        let mut line = String::new();
+        let mut replies = BufReader::new(read);
+        if taken {
+            write.shutdown().await.unwrap();
+            until("the new token's plot", async || received().await == 3).await;
+        } else {
+            replies.read_line(&mut line).await.unwrap();
+            assert!(line.contains("token"), "{line}");
+        }
+    }
+    // HTTP likewise.
+    for (token, status) in [(old, 401), (new, 202)] {
+        let resp = reqwest::Client::new()
+            .post(url(&r, "/api/v1/plots"))
+            .bearer_auth(token)
+            .header("content-type", "application/x-ndjson")
+            .body(plot(3))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(resp.status().as_u16(), status, "{token}");
+    }
+    until("the HTTP plot", async || received().await == 4).await;
+    // Nothing was ever said to the open stream: every line of it was taken.
+    drop(open);
+    let mut rest = String::new();
+    let _ = tokio::io::AsyncReadExt::read_to_string(&mut open_replies, &mut rest).await;
+    assert_eq!(rest, "", "{rest}");
+    r.stop().await;
+}

@@ -533,10 +533,16 @@ async fn silent_and_surplus_tcp_clients_are_closed() {
 async fn a_deleted_database_is_not_ready_and_its_runs_fail() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("gone.db");
-    let r = spawn(config(&db, &scenario().config)).await;
+    let s = scenario();
+    let r = spawn(config(&db, &s.config)).await;
     let client = reqwest::Client::new();
     let ready = client.get(url(&r, "/readyz")).send().await.unwrap();
     assert_eq!(ready.status(), 200);
+    // A stored run first: its corrections are what must stay in force.
+    let out = s.run();
+    common::feed(&r, &out, &s.config).await;
+    assert_eq!(run_now(&r).await["run"]["accepted"], 5);
+    let stored = get_json(&r, "/api/v1/biases").await;
     for suffix in ["", "-wal", "-shm"] {
         let _ = std::fs::remove_file(format!("{}{suffix}", db.display()));
     }
@@ -568,6 +574,11 @@ async fn a_deleted_database_is_not_ready_and_its_runs_fail() {
             .lines()
             .any(|l| l == "gridlock_registration_runs_total{outcome=\"failed\"} 1"),
         "{metrics}"
+    );
+    assert_eq!(
+        get_json(&r, "/api/v1/biases").await,
+        stored,
+        "the stored run's corrections stay in force"
     );
     r.stop().await;
 }
