@@ -147,6 +147,16 @@ async fn the_real_capture_over_tcp_and_a_broken_stream() {
     assert_eq!(st["asterix"]["cat048_records"], 128, "{st}");
     assert_eq!(st["asterix"]["cat034_records"], 34, "{st}");
     assert_eq!(st["asterix"]["decode_errors"], 0, "{st}");
+    // A capture recorded long ago, replayed now: its times of day resolve into the last
+    // day, never ahead of the clock, and the data clock follows the replay (its plots are
+    // buffered, not stale).
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64();
+    let data_time = st["data_time"].as_f64().unwrap();
+    assert!(data_time <= now && data_time > now - 86_400.0, "{st}");
+    assert_eq!(st["buffer_plots"], 14 + 19, "{st}");
     let radars = get_json(&r, "/api/v1/radars").await;
     let b = &radars["radars"][1];
     assert_eq!((b["sac"].as_u64(), b["sic"].as_u64()), (Some(25), Some(12)));
