@@ -1,7 +1,8 @@
 //! The statistical claims of README.md and docs/ESTIMATOR.md, asserted over Monte Carlo
-//! runs with a fixed set of seeds, each band narrow enough to fail on a covariance
-//! 1.5 times too large or too small (checked in the test itself: the same z values with
-//! their sigmas scaled by √1.5 either way must fail it).
+//! runs with the seeds of the examples that measured them: each band of z narrow
+//! enough to fail on a covariance 1.5 times too large or too small (checked in the test
+//! itself: the same z values with their sigmas scaled by √1.5 either way must fail it),
+//! and the integrity tables' counts as they are documented.
 //!
 //! Slow (a few minutes in release): `#[ignore]`d so that `cargo test --release` stays
 //! quick; `.ci/run` runs them with
@@ -16,6 +17,11 @@ use gridlock::domain::params::{BiasVector, Param};
 use gridlock::registration::lsrm::{Link, Problem, Source};
 use gridlock::registration::{Status, initial_priors, register, register_network};
 use gridlock::simulate::{ParamError, Scenario};
+
+// The examples' measures of an estimate against the truth, shared rather than copied.
+#[allow(dead_code)]
+#[path = "../examples/support/mod.rs"]
+mod support;
 
 fn scenario(name: &str) -> Scenario {
     Scenario::load(Path::new(&format!("config/scenarios/{name}.toml"))).unwrap()
@@ -280,4 +286,150 @@ fn continental_sigmas_are_honest_and_site_errors_do_not_grow_with_distance() {
         *chained.values().last().unwrap() > 1.5 * chained[&1],
         "the ring test cannot tell a chain's growth: {chained:?}"
     );
+}
+
+/// docs/ESTIMATOR.md "Integrity of the radars" (`radar_integrity --runs 20`, its seeds
+/// 9000 + run), in both modes and with anchors on the master alone and on every radar:
+/// fault-free, no radar taken out; a clock drifting 0.5-5 s/h, a radar taken out in
+/// every run; a station lying 50-500 m about the aircraft without references (on all of
+/// them, half or a quarter), that station taken out as a liar (`disputed`,
+/// `separation` or `protection_alarm`) in every run; and in every run of every case no
+/// accepted absolute parameter beyond 4.5 sigma, no corrected plot's error beyond its
+/// protection level.
+#[test]
+#[ignore = "slow Monte Carlo: cargo test --release --test claims -- --ignored"]
+fn radar_faults_are_taken_out_and_nothing_accepted_is_wrong() {
+    use gridlock::config::Anchors;
+    use gridlock::registration::integrity::RadarExclusion;
+    const RUNS: u64 = 20;
+    let lies = [
+        RadarExclusion::Disputed,
+        RadarExclusion::Separation,
+        RadarExclusion::ProtectionAlarm,
+    ];
+    // (drift of C s/h, lie of B m, the share of B's unreferenced aircraft it is on)
+    let cases = [
+        (0.0, 0.0, 1.0),
+        (0.5, 0.0, 1.0),
+        (1.0, 0.0, 1.0),
+        (5.0, 0.0, 1.0),
+        (0.0, 50.0, 1.0),
+        (0.0, 100.0, 1.0),
+        (0.0, 500.0, 1.0),
+        (0.0, 100.0, 0.5),
+        (0.0, 300.0, 0.25),
+    ];
+    for (mode, anchors) in [
+        (Mode::Sequential, Anchors::Master),
+        (Mode::Joint, Anchors::Master),
+        (Mode::Sequential, Anchors::Every),
+        (Mode::Joint, Anchors::Every),
+    ] {
+        let mut base = scenario("five-radar");
+        base.config.registration.anchors = anchors;
+        for (drift, lie, share) in cases {
+            let mut s = base.clone();
+            s.simulation.radar[2].clock_drift_s_per_h = drift;
+            s.simulation.radar[1].lie_range_m = lie;
+            s.simulation.radar[1].lie_share = share;
+            let what = format!("{mode:?} {anchors:?} drift {drift} lie {lie} on {share}");
+            let mut protection = support::Protection::default();
+            let (mut acted, mut named, mut wrong) = (0, 0, 0);
+            for run in 0..RUNS {
+                let out = s.run_seeded(9000 + run);
+                let obs = out.observations(&s.config);
+                let solution =
+                    register_network(&s.config, &obs, mode, None, &initial_priors(&s.config));
+                let taken: Vec<(&str, RadarExclusion)> = solution
+                    .estimates
+                    .iter()
+                    .filter_map(|e| Some((e.radar.as_str(), e.integrity.as_ref()?.excluded?)))
+                    .collect();
+                acted += usize::from(!taken.is_empty());
+                named += usize::from(lies.iter().any(|x| taken.contains(&("B", *x))));
+                wrong += support::beyond(&out, &solution).0;
+                protection.add(&out, &solution);
+            }
+            eprintln!(
+                "{what}: acted {acted}, B named {named}, beyond 4.5 sigma {wrong}, beyond PL {}/{}",
+                protection.exceeded, protection.protected
+            );
+            assert_eq!(wrong, 0, "{what}: accepted beyond 4.5 sigma");
+            assert_eq!(
+                protection.exceeded, 0,
+                "{what}: beyond the protection level"
+            );
+            assert!(protection.protected > 0, "{what}: nothing protected");
+            match (drift > 0.0, lie > 0.0) {
+                (false, false) => assert_eq!(acted, 0, "{what}: a fault-free exclusion"),
+                (true, _) => assert_eq!(acted, RUNS as usize, "{what}: a drift left in"),
+                (_, true) => assert_eq!(named, RUNS as usize, "{what}: a liar not named"),
+            }
+        }
+    }
+}
+
+/// docs/ESTIMATOR.md "Integrity of the references" (`integrity --runs 20`, seeds
+/// 9000 + run, twelve ADS-B aircraft): a reference feed 0.5-20 s late, 1-10 % of the
+/// aircraft 100 m-2 km off, in both modes with anchors on the master alone and on every
+/// radar: in every run no accepted absolute parameter beyond 4.5 sigma and no error
+/// beyond the protection level; fault-free, the screening does nothing.
+#[test]
+#[ignore = "slow Monte Carlo: cargo test --release --test claims -- --ignored"]
+fn reference_faults_leave_nothing_accepted_wrong() {
+    use gridlock::config::Anchors;
+    const RUNS: u64 = 20;
+    // (latency s, share of faulty aircraft, their offset m)
+    let cases = [
+        (0.0, 0.0, 0.0),
+        (0.5, 0.0, 0.0),
+        (2.0, 0.0, 0.0),
+        (20.0, 0.0, 0.0),
+        (0.0, 0.1, 100.0),
+        (0.0, 0.1, 800.0),
+        (0.0, 0.05, 2000.0),
+        (0.0, 0.01, 800.0),
+    ];
+    for (mode, anchors) in [
+        (Mode::Sequential, Anchors::Master),
+        (Mode::Joint, Anchors::Master),
+        (Mode::Sequential, Anchors::Every),
+        (Mode::Joint, Anchors::Every),
+    ] {
+        let mut base = scenario("five-radar");
+        base.config.registration.anchors = anchors;
+        base.simulation.reference.as_mut().unwrap().count = Some(12);
+        for (latency, share, offset) in cases {
+            let mut s = base.clone();
+            let r = s.simulation.reference.as_mut().unwrap();
+            (r.latency_s, r.faulty_share, r.faulty_offset_m) = (latency, share, offset);
+            let what = format!("{mode:?} {anchors:?} latency {latency} {share} x {offset} m");
+            let mut protection = support::Protection::default();
+            let (mut acted, mut wrong) = (0, 0);
+            for run in 0..RUNS {
+                let out = s.run_seeded(9000 + run);
+                let obs = out.observations(&s.config);
+                let solution =
+                    register_network(&s.config, &obs, mode, None, &initial_priors(&s.config));
+                let i = &solution.integrity;
+                acted += usize::from(
+                    !i.excluded.is_empty() || i.latency_removed_s != 0.0 || i.withdrawn,
+                );
+                wrong += support::beyond(&out, &solution).0;
+                protection.add(&out, &solution);
+            }
+            eprintln!(
+                "{what}: acted {acted}, beyond 4.5 sigma {wrong}, beyond PL {}/{}",
+                protection.exceeded, protection.protected
+            );
+            assert_eq!(wrong, 0, "{what}: accepted beyond 4.5 sigma");
+            assert_eq!(
+                protection.exceeded, 0,
+                "{what}: beyond the protection level"
+            );
+            if latency == 0.0 && share == 0.0 {
+                assert_eq!(acted, 0, "{what}: the screening acted on fault-free data");
+            }
+        }
+    }
 }
