@@ -183,10 +183,9 @@ async fn a_full_disk_loses_no_acknowledged_run_and_storage_recovers_by_itself() 
 }
 
 /// Two instances started on one SQLite file (a mistake the file cannot prevent): the
-/// later takes the next epoch, and the earlier one, no longer holding it, refuses runs
-/// (409, saying it is not the one that stores them) and counts them as failed; nothing
-/// of them is stored. A run already in flight when the epoch moved is refused whole at
-/// its commit (`storage::tests::a_later_term_fences_the_earlier_one`).
+/// later takes the next epoch, and the earlier one's runs are fenced at their commit:
+/// refused whole, answered 409 (it is not the one that stores runs) and counted as
+/// failed; nothing of them is stored.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_earlier_of_two_instances_on_one_file_is_fenced() {
     let dir = tempfile::tempdir().unwrap();
