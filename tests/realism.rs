@@ -12,7 +12,10 @@ use serde_json::Value;
 use tokio::net::UdpSocket;
 
 mod common;
-use common::{check_biases, config, get_json, metrics, run_now, spawn, spawn_with, until, url};
+use common::post_ndjson as post;
+use common::{
+    check_biases, config, get_json, metrics, plots_ndjson, run_now, spawn, spawn_with, until, url,
+};
 
 fn load(name: &str, edit: impl Fn(String) -> String) -> Scenario {
     let text = edit(std::fs::read_to_string(format!("config/scenarios/{name}.toml")).unwrap());
@@ -33,27 +36,12 @@ fn now_s() -> f64 {
         .as_secs_f64()
 }
 
-async fn post(r: &Running, path: &str, body: String) -> u16 {
-    reqwest::Client::new()
-        .post(url(r, path))
-        .header("content-type", "application/x-ndjson")
-        .body(body)
-        .send()
-        .await
-        .unwrap()
-        .status()
-        .as_u16()
-}
-
 async fn post_all(r: &Running, out: &SimOutput, cfg: &Config, plots: &[gridlock::domain::Plot]) {
-    let body: String = plots.iter().map(|p| p.to_json(cfg) + "\n").collect();
-    assert_eq!(post(r, "/api/v1/plots", body).await, 202);
-    let refs: String = out
-        .references
-        .iter()
-        .map(|x| x.to_json(cfg.frame) + "\n")
-        .collect();
-    assert_eq!(post(r, "/api/v1/reference", refs).await, 202);
+    assert_eq!(
+        post(r, "/api/v1/plots", plots_ndjson(plots, cfg)).await,
+        202
+    );
+    common::post_references(r, out, cfg).await;
 }
 
 async fn plots_received(r: &Running) -> u64 {

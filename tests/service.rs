@@ -15,7 +15,10 @@ use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::TcpStream;
 
 mod common;
-use common::{check_biases, config, get_json, run_now, spawn, taken, until, url, wait_for_plots};
+use common::{
+    check_biases, config, get_json, post_references, run_now, spawn, taken, until, url,
+    wait_for_plots,
+};
 
 fn scenario() -> Scenario {
     Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap()
@@ -26,22 +29,6 @@ fn lines(out: &SimOutput, config: &Config, from: usize, to: usize) -> String {
         .iter()
         .map(|p| p.to_json(config) + "\n")
         .collect()
-}
-
-async fn post_references(r: &Running, out: &SimOutput, config: &Config) {
-    let body: String = out
-        .references
-        .iter()
-        .map(|x| x.to_json(config.frame) + "\n")
-        .collect();
-    let resp = reqwest::Client::new()
-        .post(url(r, "/api/v1/reference"))
-        .header("content-type", "application/x-ndjson")
-        .body(body)
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(resp.status(), 202);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

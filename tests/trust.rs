@@ -13,7 +13,10 @@ use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::net::TcpStream;
 
 mod common;
-use common::{check_biases, config, get_json, metrics, run_now, spawn, url, wait_for_plots};
+use common::{
+    check_biases, config, get_json, metrics, plots_ndjson, post_references, run_now, spawn, url,
+    wait_for_plots,
+};
 
 fn scenario() -> Scenario {
     Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap()
@@ -32,17 +35,12 @@ async fn post(r: &Running, path: &str, body: String) -> (u16, Value) {
 }
 
 async fn post_plots(r: &Running, out: &SimOutput, cfg: &Config) {
-    let body: String = out.plots.iter().map(|p| p.to_json(cfg) + "\n").collect();
-    assert_eq!(post(r, "/api/v1/plots", body).await.0, 202);
-}
-
-async fn post_references(r: &Running, out: &SimOutput, cfg: &Config) {
-    let body: String = out
-        .references
-        .iter()
-        .map(|x| x.to_json(cfg.frame) + "\n")
-        .collect();
-    assert_eq!(post(r, "/api/v1/reference", body).await.0, 202);
+    assert_eq!(
+        post(r, "/api/v1/plots", plots_ndjson(&out.plots, cfg))
+            .await
+            .0,
+        202
+    );
 }
 
 /// The five-radar scenario's plots and references in a fresh service, and its first run

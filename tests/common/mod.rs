@@ -141,17 +141,32 @@ pub async fn post_ndjson(r: &Running, path: &str, body: String) -> u16 {
         .as_u16()
 }
 
-/// Posts a simulation's plots and references over HTTP (each accepted whole) and waits
-/// until the service has taken every plot.
-pub async fn feed(r: &Running, out: &SimOutput, config: &Config) {
-    let plots: String = out.plots.iter().map(|p| p.to_json(config) + "\n").collect();
-    assert_eq!(post_ndjson(r, "/api/v1/plots", plots).await, 202);
+/// A shipped scenario, `config/scenarios/NAME.toml`.
+pub fn scenario(name: &str) -> gridlock::simulate::Scenario {
+    gridlock::simulate::Scenario::load(Path::new(&format!("config/scenarios/{name}.toml"))).unwrap()
+}
+
+/// Plots as NDJSON, as a station sends them.
+pub fn plots_ndjson(plots: &[gridlock::domain::Plot], config: &Config) -> String {
+    plots.iter().map(|p| p.to_json(config) + "\n").collect()
+}
+
+/// Posts a simulation's references over HTTP (accepted whole).
+pub async fn post_references(r: &Running, out: &SimOutput, config: &Config) {
     let refs: String = out
         .references
         .iter()
         .map(|x| x.to_json(config.frame) + "\n")
         .collect();
     assert_eq!(post_ndjson(r, "/api/v1/reference", refs).await, 202);
+}
+
+/// Posts a simulation's plots and references over HTTP (each accepted whole) and waits
+/// until the service has taken every plot.
+pub async fn feed(r: &Running, out: &SimOutput, config: &Config) {
+    let plots = plots_ndjson(&out.plots, config);
+    assert_eq!(post_ndjson(r, "/api/v1/plots", plots).await, 202);
+    post_references(r, out, config).await;
     wait_for_plots(r, out.plots.len() as u64).await;
 }
 
