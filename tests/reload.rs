@@ -228,9 +228,17 @@ async fn a_reload_that_moves_a_radar_makes_its_estimate_stale_and_runs() {
             .unwrap()
             .clone()
     };
-    let b = b_entry(&get(&base, "/api/v1/biases").await);
+    // The runner takes the reload as its next event (the answer does not wait for it):
+    // B's old estimate is stale from then on, or already replaced by the run the reload
+    // started; never the old one in force.
+    let mut b = Value::Null;
+    until("B's old estimate stale or replaced", async || {
+        b = b_entry(&get(&base, "/api/v1/biases").await);
+        b["stale"].as_str().is_some_and(|s| s.contains("reload"))
+            || b["run_id"].as_i64() > Some(first_id)
+    })
+    .await;
     if b["in_force"] == true {
-        // The run the reload started may already be done: then it is a new one.
         assert!(b["run_id"].as_i64() > Some(first_id), "{b}");
     } else {
         assert!(b["stale"].as_str().unwrap().contains("reload"), "{b}");
