@@ -288,6 +288,32 @@ fn continental_sigmas_are_honest_and_site_errors_do_not_grow_with_distance() {
     );
 }
 
+/// The mode and anchoring combinations the integrity tables are measured in.
+const INTEGRITY_SETTINGS: [(Mode, gridlock::config::Anchors); 4] = {
+    use gridlock::config::Anchors;
+    [
+        (Mode::Sequential, Anchors::Master),
+        (Mode::Joint, Anchors::Master),
+        (Mode::Sequential, Anchors::Every),
+        (Mode::Joint, Anchors::Every),
+    ]
+};
+
+/// One integrity run as the examples make it: seed 9000 + run, with the screening.
+fn integrity_run(
+    s: &Scenario,
+    mode: Mode,
+    run: u64,
+) -> (
+    gridlock::simulate::SimOutput,
+    gridlock::registration::NetworkSolution,
+) {
+    let out = s.run_seeded(9000 + run);
+    let obs = out.observations(&s.config);
+    let solution = register_network(&s.config, &obs, mode, None, &initial_priors(&s.config));
+    (out, solution)
+}
+
 /// docs/ESTIMATOR.md "Integrity of the radars" (`radar_integrity --runs 20`, its seeds
 /// 9000 + run), in both modes and with anchors on the master alone and on every radar:
 /// fault-free, no radar taken out; a clock drifting 0.5-5 s/h, a radar taken out in
@@ -299,7 +325,6 @@ fn continental_sigmas_are_honest_and_site_errors_do_not_grow_with_distance() {
 #[test]
 #[ignore = "slow Monte Carlo: cargo test --release --test claims -- --ignored"]
 fn radar_faults_are_taken_out_and_nothing_accepted_is_wrong() {
-    use gridlock::config::Anchors;
     use gridlock::registration::integrity::RadarExclusion;
     const RUNS: u64 = 20;
     let lies = [
@@ -319,12 +344,7 @@ fn radar_faults_are_taken_out_and_nothing_accepted_is_wrong() {
         (0.0, 100.0, 0.5),
         (0.0, 300.0, 0.25),
     ];
-    for (mode, anchors) in [
-        (Mode::Sequential, Anchors::Master),
-        (Mode::Joint, Anchors::Master),
-        (Mode::Sequential, Anchors::Every),
-        (Mode::Joint, Anchors::Every),
-    ] {
+    for (mode, anchors) in INTEGRITY_SETTINGS {
         let mut base = scenario("five-radar");
         base.config.registration.anchors = anchors;
         for (drift, lie, share) in cases {
@@ -336,10 +356,7 @@ fn radar_faults_are_taken_out_and_nothing_accepted_is_wrong() {
             let mut protection = support::Protection::default();
             let (mut acted, mut named, mut wrong) = (0, 0, 0);
             for run in 0..RUNS {
-                let out = s.run_seeded(9000 + run);
-                let obs = out.observations(&s.config);
-                let solution =
-                    register_network(&s.config, &obs, mode, None, &initial_priors(&s.config));
+                let (out, solution) = integrity_run(&s, mode, run);
                 let taken: Vec<(&str, RadarExclusion)> = solution
                     .estimates
                     .iter()
@@ -377,7 +394,6 @@ fn radar_faults_are_taken_out_and_nothing_accepted_is_wrong() {
 #[test]
 #[ignore = "slow Monte Carlo: cargo test --release --test claims -- --ignored"]
 fn reference_faults_leave_nothing_accepted_wrong() {
-    use gridlock::config::Anchors;
     const RUNS: u64 = 20;
     // (latency s, share of faulty aircraft, their offset m)
     let cases = [
@@ -390,12 +406,7 @@ fn reference_faults_leave_nothing_accepted_wrong() {
         (0.0, 0.05, 2000.0),
         (0.0, 0.01, 800.0),
     ];
-    for (mode, anchors) in [
-        (Mode::Sequential, Anchors::Master),
-        (Mode::Joint, Anchors::Master),
-        (Mode::Sequential, Anchors::Every),
-        (Mode::Joint, Anchors::Every),
-    ] {
+    for (mode, anchors) in INTEGRITY_SETTINGS {
         let mut base = scenario("five-radar");
         base.config.registration.anchors = anchors;
         base.simulation.reference.as_mut().unwrap().count = Some(12);
@@ -407,10 +418,7 @@ fn reference_faults_leave_nothing_accepted_wrong() {
             let mut protection = support::Protection::default();
             let (mut acted, mut wrong) = (0, 0);
             for run in 0..RUNS {
-                let out = s.run_seeded(9000 + run);
-                let obs = out.observations(&s.config);
-                let solution =
-                    register_network(&s.config, &obs, mode, None, &initial_priors(&s.config));
+                let (out, solution) = integrity_run(&s, mode, run);
                 let i = &solution.integrity;
                 acted += usize::from(
                     !i.excluded.is_empty() || i.latency_removed_s != 0.0 || i.withdrawn,
