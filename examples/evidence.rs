@@ -11,14 +11,8 @@ use gridlock::registration::lsrm::{Link, Problem, Source};
 use gridlock::registration::{Status, register};
 use gridlock::simulate::Scenario;
 
-fn scenario(name: &str) -> Scenario {
-    Scenario::load(Path::new(&format!("config/scenarios/{name}.toml"))).expect("scenario")
-}
-
-/// The value after `name` on the command line.
-fn flag(name: &str) -> Option<String> {
-    std::env::args().skip_while(|a| a != name).nth(1)
-}
+mod support;
+use support::{flag, scenario};
 
 /// `name`'s value, which the subcommand needs.
 fn required(name: &str) -> String {
@@ -256,280 +250,38 @@ fn frames() {
     }
 }
 
-/// A bias step (or ramp) on radar B of the five-radar network, replayed as the service
-/// runs: a registration every `every_s` of data time over the trailing window, each
-/// accepted estimate compared with its baseline. Reports the delay from the change to
-/// its first event, and the events outside a change (false alarms).
+/// A bias step (or ramp) on radar B, replayed as the service runs: the delay from the
+/// change to its first event, and the events outside a change (false alarms).
 fn changes(name: &str, runs: u64, ramp_s: f64, step_m: f64) {
-    use gridlock::alignment::Observations;
-    use gridlock::registration::changes::{ChangeDetector, Observed};
-    let mut s = scenario(name);
-    let (window_s, at_s, every_s) = if name == "five-radar" {
-        s.simulation.duration_s = 5400.0;
-        // Circling (radius 55-90 km) instead of flying straight out of coverage: the
-        // network sees its aircraft for the whole 90 minutes.
-        for (k, t) in s.simulation.target.iter_mut().enumerate() {
-            t.kind = "turning".into();
-            t.turn_rate_deg_s = if k % 2 == 0 { 0.15 } else { -0.25 } + 0.005 * k as f64;
-        }
-        (900.0, 2700.0, 60.0)
-    } else {
-        // The real flights last 20 minutes: a shorter window, the step halfway.
-        (300.0, s.simulation.duration_s / 2.0, 30.0)
-    };
-    s.config.registration.window_s = window_s;
-    let mut text = String::from("radar = \"B\"\n");
-    text += &format!("at_s = {at_s}\nramp_s = {ramp_s}\nrange_offset_m = {step_m}\n");
-    s.simulation.change = vec![toml::from_str(&text).expect("change")];
-    let threshold = s.config.registration.bias_change_sigmas;
-    let (mut delays, mut false_alarms, mut compared, mut missed) = (Vec::new(), 0usize, 0usize, 0);
-    let (mut knock_on, mut clean_total, mut clean_beyond) = (0usize, 0usize, 0usize);
-    for run in 0..runs {
-        let out = s.run_seeded(9000 + run);
-        let start = s.span().0;
-        let mut detector = ChangeDetector::new(threshold, s.config.registration.window_s);
-        let mut detected = None;
-        let mut t = start + s.config.registration.window_s;
-        let mut run_id = 0;
-        while t <= start + s.simulation.duration_s {
-            run_id += 1;
-            let upto = out.plots.partition_point(|p| p.time_s <= t);
-            let refs = out.references.partition_point(|r| r.time_s <= t);
-            let obs = Observations::collect(
-                &s.config,
-                &out.plots[..upto],
-                &out.references[..refs],
-                s.config.registration.window_s,
-            );
-            let solution = register(&s.config, &obs, Mode::Sequential, None);
-            // Windows wholly before or after the step: the truth is one bias.
-            let window_start = t - start - s.config.registration.window_s;
-            let clean = t - start < at_s || window_start >= at_s + ramp_s;
-            let mut truth = out.truth.clone();
-            if t - start >= at_s {
-                let b = truth.radars.get_mut("B").expect("B");
-                b.range_offset_m += step_m;
-            }
-            for (i, e) in solution.estimates.iter().enumerate() {
-                if e.status != Status::Accepted {
-                    continue;
-                }
-                if clean && e.datum == Some(gridlock::domain::Datum::Absolute) {
-                    for err in truth.compare(e) {
-                        clean_total += 1;
-                        clean_beyond += usize::from(err.normalized().abs() > 3.5);
-                    }
-                }
-                let c = detector.observe(i, Observed::of(e, run_id, Some(t)));
-                compared += c.sigmas.len();
-                for ch in c.changes {
-                    let real = ch.radar == "B" && ch.param == "range_offset_m" && t >= start + at_s;
-                    if real && detected.is_none() {
-                        detected = Some(t - start - at_s);
-                    } else if t < start + at_s {
-                        false_alarms += 1;
-                    } else if !real {
-                        // B's change moving a correlated parameter, or a radar
-                        // registered against B while B's estimate is a mixture.
-                        knock_on += 1;
-                    }
-                }
-            }
-            t += every_s;
-        }
-        match detected {
-            Some(d) => delays.push(d),
-            None => missed += 1,
-        }
-    }
-    delays.sort_by(f64::total_cmp);
-    let q = |f: f64| gridlock::domain::percentile(&delays, f).unwrap_or(f64::NAN);
+    let (s, replay) = support::changes::scenario(name, ramp_s, step_m);
+    let f = support::changes::measure(&s, &replay, runs, ramp_s, step_m);
+    let q = |at: f64| gridlock::domain::percentile(&f.delays_s, at).unwrap_or(f64::NAN);
     println!(
-        "{name}, B range offset +{step_m} m at {at_s} s (ramp {ramp_s} s), window {window_s} s, a run every {every_s} s, threshold {threshold} sigmas, {runs} runs\n"
+        "{name}, B range offset +{step_m} m at {} s (ramp {ramp_s} s), window {} s, a run every {} s, threshold {} sigmas, {runs} runs\n",
+        replay.at_s, replay.window_s, replay.every_s, s.config.registration.bias_change_sigmas
     );
     println!(
         "| detected | delay min / median / max | false alarms before the step | other events after it | comparisons | beyond 3.5σ, windows not straddling the change |"
     );
     println!("|---|---|---|---|---|---|");
     println!(
-        "| {}/{runs} | {:.0} / {:.0} / {:.0} s | {false_alarms} | {knock_on} | {compared} | {clean_beyond}/{clean_total} |",
-        runs as usize - missed,
+        "| {}/{runs} | {:.0} / {:.0} / {:.0} s | {} | {} | {} | {}/{} |",
+        runs as usize - f.missed,
         q(0.0),
         q(0.5),
-        q(1.0)
+        q(1.0),
+        f.false_alarms,
+        f.knock_on,
+        f.compared,
+        f.clean_beyond,
+        f.clean_total
     );
-}
-
-/// A realism case: what the plots lack or get wrong, and how gridlock is configured.
-fn realism_case(s: &mut Scenario, case: &str) {
-    let scale_noise = |s: &mut Scenario, factor: f64, estimated: bool| {
-        for (rc, sr) in s.config.radars.iter_mut().zip(&mut s.simulation.radar) {
-            sr.range_sigma_m = Some(rc.range_sigma_m);
-            sr.azimuth_sigma_deg = Some(rc.azimuth_sigma_rad.to_degrees());
-            rc.range_sigma_m *= factor;
-            rc.azimuth_sigma_rad *= factor;
-            if estimated {
-                rc.noise = gridlock::config::NoiseWeighting::Estimated;
-            }
-        }
-    };
-    let warm_day = |s: &mut Scenario, adsb_baro: bool| {
-        let text = format!("temperature_deviation_c = 15.0\nadsb_baro = {adsb_baro}\n");
-        s.simulation.atmosphere = Some(toml::from_str(&text).expect("atmosphere"));
-    };
-    let id = &mut s.simulation.identity;
-    match case {
-        "plain" => {}
-        // (a) half the aircraft without Mode S, two aircraft on each Mode 3/A code.
-        "identity" => {
-            id.without_mode_s = 0.5;
-            id.aircraft_per_code = 2;
-        }
-        // (a) as above, and no station track numbers: plots chained into tracklets.
-        "identity-untracked" => {
-            id.without_mode_s = 0.5;
-            id.aircraft_per_code = 2;
-            id.track_numbers = false;
-        }
-        // (b) 10 % of plots primary only.
-        "primary" => id.primary_only = 0.1,
-        "primary-untracked" => {
-            id.primary_only = 0.1;
-            id.track_numbers = false;
-        }
-        // (c) flight levels on an ISA+15 day: uncorrected, corrected by the configured
-        // temperature, corrected by ADS-B where the aircraft reports it.
-        "heights-uncorrected" => warm_day(s, false),
-        "heights-configured" => {
-            warm_day(s, false);
-            s.config.atmosphere.temperature_deviation_c = 15.0;
-        }
-        "heights-adsb" => warm_day(s, true),
-        // (d) configured noise twice or half the truth.
-        "noise-x2" => scale_noise(s, 2.0, false),
-        "noise-x0.5" => scale_noise(s, 0.5, false),
-        "noise-x2-estimated" => scale_noise(s, 2.0, true),
-        "noise-x0.5-estimated" => scale_noise(s, 0.5, true),
-        other => panic!("unknown case {other}"),
-    }
 }
 
 /// Accuracy and consistency of one realism case over Monte Carlo runs, with the
 /// association's figures: estimated and measured mis-association rates.
 fn realism(name: &str, case: &str, runs: u64, mode: Mode) {
-    use gridlock::alignment::associate::associate;
-    use gridlock::registration::{initial_priors, prior_of, register_network};
-    let base = scenario(name);
-    let mut s = base.clone();
-    realism_case(&mut s, case);
-    let (mut sum_sq, mut total, mut beyond, mut accepted, mut estimates) = (0.0, 0, 0, 0, 0);
-    let mut relative = 0;
-    let (mut identity, mut gated, mut ambiguous, mut expected) = (0usize, 0usize, 0usize, 0.0);
-    let (mut assigned, mut wrong) = (0usize, 0usize);
-    let mut noise_err: Vec<f64> = Vec::new();
-    let (mut noise_z2, mut noise_n) = (0.0, 0usize);
-    // Per parameter: Σ |error|, Σ z², count.
-    let mut per_param = [(0.0, 0.0, 0usize); 6];
-    for run in 0..runs {
-        let seed = 7000 + run;
-        let out = s.run_seeded(seed);
-        let obs = out.observations(&s.config);
-        let solution = register_network(&s.config, &obs, mode, None, &initial_priors(&s.config));
-        for (est, sr) in solution.estimates.iter().zip(&s.simulation.radar) {
-            estimates += 1;
-            if let Some(a) = est.association {
-                identity += a.identity_pairs;
-                gated += a.gated_pairs;
-                ambiguous += a.ambiguous_rejected;
-                expected += a.misassociation_rate.unwrap_or(0.0) * a.gated_pairs as f64;
-            }
-            if let (Some(n), Some(se)) = (est.noise, est.noise_sigma) {
-                let rc = &base.config.radars[s.config.radar_index(&est.radar).unwrap()];
-                let truth = sr.range_sigma_m.unwrap_or(rc.range_sigma_m);
-                noise_err.push((n.range_sigma_m / truth - 1.0).abs());
-                let truth_az = sr
-                    .azimuth_sigma_deg
-                    .unwrap_or(rc.azimuth_sigma_rad.to_degrees());
-                noise_z2 += ((n.range_sigma_m - truth) / se.range_sigma_m).powi(2)
-                    + ((n.azimuth_sigma_deg - truth_az) / se.azimuth_sigma_deg).powi(2);
-                noise_n += 2;
-            }
-            if est.status != Status::Accepted {
-                continue;
-            }
-            accepted += 1;
-            // A relative estimate is against the uncalibrated master, not the truth.
-            if est.datum != Some(gridlock::domain::Datum::Absolute) {
-                relative += 1;
-                continue;
-            }
-            for e in out.truth.compare(est) {
-                let z = e.normalized();
-                sum_sq += z * z;
-                total += 1;
-                beyond += usize::from(z.abs() > 3.5);
-                let slot = &mut per_param[e.param.slot()];
-                slot.0 += e.error().abs();
-                slot.1 += z * z;
-                slot.2 += 1;
-            }
-        }
-        if obs.has_anonymous() {
-            // The association that converged, against who each plot really was: the
-            // same seed with every identity gives the same measurements.
-            let mut priors = initial_priors(&s.config);
-            for (p, e) in priors.iter_mut().zip(&solution.estimates) {
-                if e.status == Status::Accepted {
-                    *p = prior_of(e.bias, &e.sigma);
-                }
-            }
-            let (_, report) = associate(&obs, &s.config, &priors);
-            let mut twin = s.clone();
-            twin.simulation.identity = Default::default();
-            let truth_of: std::collections::HashMap<(usize, u64, u64), String> = twin
-                .run_seeded(seed)
-                .plots
-                .iter()
-                .map(|p| {
-                    (
-                        (p.radar.index(), p.time_s.to_bits(), p.range_m.to_bits()),
-                        p.target.as_deref().unwrap_or("").to_string(),
-                    )
-                })
-                .collect();
-            let mut members: std::collections::BTreeMap<u32, Vec<String>> = Default::default();
-            for (r, list) in report.assignment.iter().enumerate() {
-                for (i, a) in list.iter().enumerate() {
-                    if let Some(id) = a {
-                        let p = &obs.anonymous[r][i].sample;
-                        let key = (r, p.time_s.to_bits(), p.range_m.to_bits());
-                        members.entry(*id).or_default().push(truth_of[&key].clone());
-                    }
-                }
-            }
-            for (id, truths) in members {
-                let name = obs.names.get(id as usize).map(|t| t.to_string());
-                let own = match name.filter(|n| !n.starts_with('~')) {
-                    Some(address) => address,
-                    None => {
-                        let mut counts = std::collections::BTreeMap::<&str, usize>::new();
-                        truths
-                            .iter()
-                            .for_each(|t| *counts.entry(t).or_default() += 1);
-                        counts
-                            .into_iter()
-                            .max_by_key(|(_, c)| *c)
-                            .map(|(t, _)| t.to_string())
-                            .unwrap_or_default()
-                    }
-                };
-                assigned += truths.len();
-                wrong += truths.iter().filter(|t| **t != own).count();
-            }
-        }
-    }
-    noise_err.sort_by(f64::total_cmp);
-    let rms = (sum_sq / total.max(1) as f64).sqrt();
+    let f = support::realism::measure(&scenario(name), case, runs, mode);
     let rate = |x: f64, of: usize| {
         if of == 0 {
             "-".to_string()
@@ -537,33 +289,38 @@ fn realism(name: &str, case: &str, runs: u64, mode: Mode) {
             format!("{:.2} %", 100.0 * x / of as f64)
         }
     };
+    let q = |at: f64| gridlock::domain::percentile(&f.noise_errors, at);
     println!(
-        "| {name} | {case} | {mode:?} | {runs} | {accepted}/{estimates} ({relative} relative) | {rms:.3} | {beyond}/{total} | {} | {ambiguous} | {} | {} | {} |",
-        rate(gated as f64, identity + gated),
-        rate(expected, gated),
-        rate(wrong as f64, assigned),
-        match (
-            gridlock::domain::percentile(&noise_err, 0.5),
-            gridlock::domain::percentile(&noise_err, 1.0)
-        ) {
+        "| {name} | {case} | {mode:?} | {runs} | {}/{} ({} relative) | {:.3} | {}/{} | {} | {} | {} | {} | {} |",
+        f.accepted,
+        f.estimates,
+        f.relative,
+        f.rms_z(),
+        f.beyond,
+        f.total,
+        rate(f.gated_pairs as f64, f.identity_pairs + f.gated_pairs),
+        f.ambiguous,
+        rate(f.expected_wrong, f.gated_pairs),
+        rate(f.wrong as f64, f.assigned),
+        match (q(0.5), q(1.0)) {
             (Some(m), Some(x)) => format!(
                 "{:.1} / {:.1} % (RMS z {:.2})",
                 100.0 * m,
                 100.0 * x,
-                (noise_z2 / noise_n.max(1) as f64).sqrt()
+                (f.noise_z2 / f.noise_n.max(1) as f64).sqrt()
             ),
             _ => "-".into(),
         },
     );
     if has("--per-param") {
-        for p in gridlock::domain::params::Param::ALL {
-            let (abs, z2, n) = per_param[p.slot()];
-            if n > 0 {
+        for p in Param::ALL {
+            let x = f.per_param[p.slot()];
+            if x.n > 0 {
                 println!(
                     "|   | {} | mean abs(error) {:.4} | RMS z {:.3} |",
                     p.name(),
-                    abs / n as f64,
-                    (z2 / n as f64).sqrt()
+                    x.abs_error / x.n as f64,
+                    (x.z2 / x.n as f64).sqrt()
                 );
             }
         }

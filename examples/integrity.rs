@@ -11,14 +11,11 @@
 //! over all runs, screened and unscreened (`register` without the screening), and the
 //! largest |z| of each.
 
-use std::path::Path;
-
 use gridlock::config::{Anchors, Mode};
 use gridlock::registration::{initial_priors, register, register_network};
-use gridlock::simulate::Scenario;
 
 mod support;
-use support::{Protection, beyond, flag};
+use support::{Protection, beyond, flag, scenario};
 
 struct Case {
     label: &'static str,
@@ -90,8 +87,7 @@ fn main() {
         Some("master") => Anchors::Master,
         _ => Anchors::Every,
     };
-    let mut base =
-        Scenario::load(Path::new(&format!("config/scenarios/{name}.toml"))).expect("scenario");
+    let mut base = scenario(&name);
     base.config.registration.anchors = anchors;
     let reference = base
         .simulation

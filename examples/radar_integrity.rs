@@ -14,15 +14,12 @@
 //! all runs, screened and unscreened (`register` without the screening), and the
 //! largest |z| of each; the drift measured on the drifting radar (median over runs).
 
-use std::path::Path;
-
 use gridlock::config::{Anchors, Mode};
 use gridlock::registration::integrity::{ProtectionState, RadarExclusion};
 use gridlock::registration::{NetworkSolution, Status, initial_priors, register, register_network};
-use gridlock::simulate::Scenario;
 
 mod support;
-use support::{Protection, beyond, flag};
+use support::{Protection, beyond, flag, scenario};
 
 /// The largest move, in sigmas, of an accepted parameter of `clean` in `faulty`.
 fn effect(clean: &NetworkSolution, faulty: &NetworkSolution) -> f64 {
@@ -123,8 +120,7 @@ fn main() {
     } else {
         Mode::Sequential
     };
-    let mut base =
-        Scenario::load(Path::new(&format!("config/scenarios/{name}.toml"))).expect("scenario");
+    let mut base = scenario(&name);
     match flag("--anchors").as_deref() {
         Some("master") => base.config.registration.anchors = Anchors::Master,
         Some("every") => base.config.registration.anchors = Anchors::Every,

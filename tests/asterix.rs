@@ -1,7 +1,8 @@
 //! ASTERIX end to end against the real service on loopback: the five-radar scenario as
 //! CAT048 plots and CAT021 references over UDP registers within 3 sigma of the truth, as
 //! with JSON; the real capture over TCP is read completely with its CAT034 status; a
-//! broken block is counted and ends only its own stream.
+//! broken block is counted and ends only its own stream; a station whose clock runs
+//! ahead lands a day behind, stale and counted.
 
 use std::path::Path;
 use std::time::Duration;
@@ -46,9 +47,11 @@ async fn stats(r: &Running) -> Value {
 
 /// Waits until the service has read `n` datagrams.
 async fn wait_for_datagrams(r: &Running, n: u64) {
-    until("datagrams", async || {
-        stats(r).await["asterix"]["datagrams"].as_u64().unwrap() >= n
-    })
+    until(
+        "datagrams",
+        async || stats(r).await["asterix"]["datagrams"].as_u64(),
+        |d| d.is_some_and(|d| d >= n),
+    )
     .await;
 }
 
@@ -97,6 +100,77 @@ async fn five_radars_over_udp_register_within_three_sigma() {
     r.stop().await;
 }
 
+/// docs/FAILURE-MODES.md "ASTERIX from a station whose clock runs ahead": B's CAT048
+/// stamped ahead of the service's clock (its times of day carry no date) resolves
+/// almost a day behind, so every one of its plots is dropped as stale and
+/// counted for B; the other radars' plots, stamped to end now, are all kept, and the
+/// data time never passes the wall clock.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cat048_from_a_station_clock_ahead_lands_a_day_behind_and_is_counted() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = scenario();
+    let out = s.run();
+    let cfg = config(&dir.path().join("gridlock.db"), &s.config);
+    let udp = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let r = spawn_with(cfg.clone(), vec![udp], None).await;
+    let b = cfg.radar_index("B").unwrap();
+    let (of_b, others): (Vec<_>, Vec<_>) = out
+        .plots
+        .iter()
+        .cloned()
+        .partition(|p| p.radar.index() == b);
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64();
+    let shift_s = now - s.span().1;
+    let mut datagrams = render(&cfg, &others, &[], shift_s, 1400);
+    // B's clock ahead by the scenario's span and two minutes: its whole stream claims
+    // the future.
+    let ahead_s = s.span().1 - s.span().0 + 120.0;
+    datagrams.extend(render(&cfg, &of_b, &[], shift_s + ahead_s, 1400));
+    let sender = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    for (i, chunk) in datagrams.chunks(16).enumerate() {
+        for d in chunk {
+            sender
+                .send_to(&d.datagram, r.asterix_udp_addrs[0])
+                .await
+                .unwrap();
+        }
+        wait_for_datagrams(&r, (i * 16 + chunk.len()) as u64).await;
+    }
+    let stale = serde_json::json!({"radar": "B", "reason": "stale", "count": of_b.len()});
+    until(
+        "B's plots are refused as stale",
+        async || stats(&r).await["refused"].clone(),
+        |refused| refused.as_array().unwrap().contains(&stale),
+    )
+    .await;
+    wait_for_plots(&r, out.plots.len() as u64).await;
+    let st = stats(&r).await;
+    // Read, then dropped from the window at once: only the others' plots are held.
+    assert_eq!(
+        st["buffer_plots"].as_u64(),
+        Some(others.len() as u64),
+        "{st}"
+    );
+    assert_eq!(
+        st["evicted_window"].as_u64(),
+        Some(of_b.len() as u64),
+        "{st}"
+    );
+    assert_eq!(st["refused"], serde_json::json!([stale]), "only B's: {st}");
+    assert!(st["data_time"].as_f64().unwrap() <= now + 1.0, "{st}");
+    let radars = get_json(&r, "/api/v1/radars").await;
+    let clock = &radars["radars"][b]["clock"];
+    assert_eq!(clock["stale"].as_u64(), Some(of_b.len() as u64), "{clock}");
+    assert_eq!(clock["state"], "behind", "{clock}");
+    let prom = metrics(&r).await;
+    let line = format!("gridlock_plots_stale_total{{radar=\"B\"}} {}", of_b.len());
+    assert!(prom.contains(&line), "{prom}");
+    r.stop().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_real_capture_over_tcp_and_a_broken_stream() {
     let dir = tempfile::tempdir().unwrap();
@@ -138,10 +212,11 @@ async fn the_real_capture_over_tcp_and_a_broken_stream() {
     // (a recording of both LANs of a dual network), so 14 and 19 plots, each once, and
     // their copies counted.
     wait_for_plots(&r, 14 + 19).await;
-    until("the copies are counted", async || {
-        stats(&r).await["duplicates"]
-            == serde_json::json!([{"radar": "A", "count": 14}, {"radar": "B", "count": 19}])
-    })
+    until(
+        "the copies are counted",
+        async || stats(&r).await["duplicates"].clone(),
+        |d| *d == serde_json::json!([{"radar": "A", "count": 14}, {"radar": "B", "count": 19}]),
+    )
     .await;
     let st = stats(&r).await;
     assert_eq!(st["asterix"]["cat048_records"], 128, "{st}");
@@ -333,9 +408,8 @@ async fn cat021_is_taken_only_from_the_reference_sources() {
     send_from("127.0.0.2", datagrams.len()).await;
     until(
         "the ground station's references in the buffer",
-        async || {
-            stats(&r).await["buffer_reference_points"].as_u64() == Some(out.references.len() as u64)
-        },
+        async || stats(&r).await["buffer_reference_points"].as_u64(),
+        |n| *n == Some(out.references.len() as u64),
     )
     .await;
     assert_eq!(refused(&metrics(&r).await), out.references.len() as u64);

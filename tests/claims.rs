@@ -9,7 +9,6 @@
 //! `cargo test --release --test claims -- --ignored`.
 
 use std::collections::BTreeMap;
-use std::path::Path;
 
 use gridlock::config::{Mode, Weighting};
 use gridlock::domain::params::Datum;
@@ -19,13 +18,9 @@ use gridlock::registration::{Status, initial_priors, register, register_network}
 use gridlock::simulate::{ParamError, Scenario};
 
 // The examples' measures of an estimate against the truth, shared rather than copied.
-#[allow(dead_code)]
 #[path = "../examples/support/mod.rs"]
 mod support;
-
-fn scenario(name: &str) -> Scenario {
-    Scenario::load(Path::new(&format!("config/scenarios/{name}.toml"))).unwrap()
-}
+use support::scenario;
 
 /// Mean z² of a group is honest within [1/√1.5, √1.5]: the geometric midpoints between
 /// an honest covariance (1) and one 1.5 times off (1.5 or 1/1.5).
@@ -71,8 +66,9 @@ fn class(e: &ParamError) -> String {
 }
 
 /// README: "RMS normalised error 0.93–1.08 for every parameter, 0.03 % beyond 3.5 σ"
-/// (docs/ESTIMATOR.md "Consistency on the five-radar network"): here per parameter
-/// class over the five radars and per radar over its parameters (the chained radar E
+/// (docs/ESTIMATOR.md "Consistency on the five-radar network"): per parameter of every
+/// radar (300 values), per parameter class over the five radars and per radar over its
+/// parameters (the chained radar E
 /// on its own, so a covariance wrong only down the chain fails too), in both modes.
 #[test]
 #[ignore = "slow Monte Carlo: cargo test --release --test claims -- --ignored"]
@@ -82,6 +78,7 @@ fn five_radar_sigmas_are_honest_per_parameter_and_per_radar() {
     let s = scenario("five-radar");
     for mode in [Mode::Sequential, Mode::Joint] {
         let (mut by_class, mut by_radar) = (Groups::default(), Groups::default());
+        let mut by_param = Groups::default();
         let (mut total, mut beyond) = (0usize, 0usize);
         for run in 0..RUNS {
             let out = s.run_seeded(5000 + run);
@@ -94,6 +91,7 @@ fn five_radar_sigmas_are_honest_per_parameter_and_per_radar() {
                     let z = e.normalized();
                     by_class.add(class(&e), z);
                     by_radar.add(est.radar.clone(), z);
+                    by_param.add(format!("{} {}", est.radar, class(&e)), z);
                     total += 1;
                     beyond += usize::from(z.abs() > 3.5);
                 }
@@ -101,6 +99,7 @@ fn five_radar_sigmas_are_honest_per_parameter_and_per_radar() {
         }
         by_class.assert_honest(&format!("{mode:?}"), 5 * RUNS as usize);
         by_radar.assert_honest(&format!("{mode:?}"), 4 * RUNS as usize);
+        by_param.assert_honest(&format!("{mode:?}"), RUNS as usize);
         // A normal z is beyond 3.5 in 0.047 % of draws: about 2.8 of 6 000.
         eprintln!("{mode:?}: {beyond} of {total} beyond 3.5 sigma");
         assert!(
@@ -440,4 +439,174 @@ fn reference_faults_leave_nothing_accepted_wrong() {
             }
         }
     }
+}
+
+/// One pooled group: its mean z² in the band, and out of it 1.5 times off.
+fn assert_pooled_honest(what: &str, z2: f64, n: usize) {
+    let mut g = Groups::default();
+    g.0.insert(what.to_string(), (z2, n));
+    g.assert_honest("realism", n);
+}
+
+/// docs/ESTIMATOR.md "Data as a real network sends it" (`evidence realism --runs 30`,
+/// the seeds 7000 + run): the five-radar network without unique identities, without
+/// station track numbers, with 10 % primary-only plots and with its noise configured
+/// twice or half the truth but estimated: every estimate accepted, the pooled z of each
+/// case honest (600 values), none of the associated plots another aircraft's, the range
+/// noise estimated within 3 % in the median. The negative control: the wrong noise
+/// configured and believed fails the band either way.
+#[test]
+#[ignore = "slow Monte Carlo: cargo test --release --test claims -- --ignored"]
+fn realistic_data_keeps_the_sigmas_honest() {
+    use support::realism::measure;
+    const RUNS: u64 = 30;
+    let five = scenario("five-radar");
+    for (case, mode) in [
+        ("identity", Mode::Sequential),
+        ("identity-untracked", Mode::Sequential),
+        ("primary-untracked", Mode::Sequential),
+        ("noise-x2-estimated", Mode::Sequential),
+        ("noise-x0.5-estimated", Mode::Sequential),
+        ("identity", Mode::Joint),
+    ] {
+        let what = format!("five-radar {case} {mode:?}");
+        let f = measure(&five, case, RUNS, mode);
+        eprintln!(
+            "{what}: RMS z {:.3}, {} beyond 3.5 sigma, {} of {} associated plots wrong, {} gated of {} pairs",
+            f.rms_z(),
+            f.beyond,
+            f.wrong,
+            f.assigned,
+            f.gated_pairs,
+            f.gated_pairs + f.identity_pairs
+        );
+        assert_eq!((f.accepted, f.relative), (5 * RUNS as usize, 0), "{what}");
+        assert_eq!(f.total, 20 * RUNS as usize, "{what}");
+        assert_pooled_honest(&what, f.z2, f.total);
+        // A normal z is beyond 3.5 in 0.047 % of draws: 0.3 of 600.
+        assert!(f.beyond <= 4, "{what}: {} beyond 3.5 sigma", f.beyond);
+        if case.starts_with("identity") {
+            // A quarter of the pairs or more come through the association, none wrong.
+            assert!(
+                f.gated_pairs * 4 >= f.gated_pairs + f.identity_pairs,
+                "{what}: {} gated",
+                f.gated_pairs
+            );
+            assert!(f.assigned > 0, "{what}: nothing associated");
+            assert_eq!(f.wrong, 0, "{what}: mis-associated plots");
+        }
+        if case.ends_with("-estimated") {
+            let median = gridlock::domain::percentile(&f.noise_errors, 0.5).unwrap();
+            assert!(
+                median <= 0.03,
+                "{what}: range noise off by {median} in the median"
+            );
+        }
+    }
+    for (case, wrong_way) in [("noise-x2", -1.0), ("noise-x0.5", 1.0)] {
+        let f = measure(&five, case, RUNS, Mode::Sequential);
+        let mean = f.z2 / f.total as f64;
+        eprintln!("five-radar {case}: mean z² {mean:.3} (the negative control)");
+        let outside = if wrong_way < 0.0 {
+            mean < BAND.0
+        } else {
+            mean > BAND.1
+        };
+        assert!(
+            outside,
+            "{case}: believed wrong noise passes the band ({mean})"
+        );
+    }
+}
+
+/// docs/ESTIMATOR.md "Heights" and the wgs84 rows of "Data as a real network sends it"
+/// (`evidence realism --scenario wgs84-paris --runs 10`): flight levels on a day 15 °C
+/// warmer than standard put the pooled z of the 80 real flights outside the band and
+/// the range offsets' errors up; the configured temperature or the aircraft's own ADS-B
+/// heights bring both back. And "Over 40 Monte Carlo runs" of the plain scenario: the
+/// pooled z (480 values) in the band, each parameter class's (120) in [0.82, 1.5).
+#[test]
+#[ignore = "slow Monte Carlo: cargo test --release --test claims -- --ignored"]
+fn real_flights_on_a_warm_day_need_their_heights_corrected() {
+    use support::realism::measure;
+    let paris = scenario("wgs84-paris");
+    let range_error = |f: &support::realism::Figures| {
+        let p = f.per_param[Param::RangeOffset.slot()];
+        p.abs_error / p.n as f64
+    };
+    let uncorrected = measure(&paris, "heights-uncorrected", 10, Mode::Sequential);
+    let mean = uncorrected.z2 / uncorrected.total as f64;
+    eprintln!(
+        "wgs84-paris heights-uncorrected: mean z² {mean:.3}, range error {:.1} m",
+        range_error(&uncorrected)
+    );
+    assert!(mean > BAND.1, "uncorrected heights pass the band ({mean})");
+    for case in ["heights-configured", "heights-adsb"] {
+        let f = measure(&paris, case, 10, Mode::Sequential);
+        eprintln!(
+            "wgs84-paris {case}: RMS z {:.3}, range error {:.1} m",
+            f.rms_z(),
+            range_error(&f)
+        );
+        assert_eq!(f.accepted, 30, "{case}");
+        assert_pooled_honest(case, f.z2, f.total);
+        assert!(
+            2.0 * range_error(&f) < range_error(&uncorrected),
+            "{case}: range error {} against {}",
+            range_error(&f),
+            range_error(&uncorrected)
+        );
+    }
+    // Real flights turn: linear time alignment leaves a model error the sigmas do not
+    // carry, most in site north. Pooled honest; per class at most 1.5 times optimistic
+    // in variance.
+    let plain = measure(&paris, "plain", 40, Mode::Sequential);
+    assert_eq!(plain.total, 480, "40 runs of 3 radars");
+    assert_pooled_honest("wgs84-paris 40 runs", plain.z2, plain.total);
+    for p in Param::ALL {
+        let x = plain.per_param[p.slot()];
+        if x.n > 0 {
+            let mean = x.z2 / x.n as f64;
+            eprintln!("wgs84-paris 40 runs {}: RMS z {:.3}", p.name(), mean.sqrt());
+            assert!(
+                (BAND.0..1.5).contains(&mean),
+                "{}: mean z² {mean}",
+                p.name()
+            );
+        }
+    }
+}
+
+/// docs/ESTIMATOR.md "Bias changes" (`evidence changes --runs 10 --step 80`, seeds
+/// 9000 + run): an 80 m step of B's range offset, replayed as the service runs, is
+/// reported in every run within two windows (a median under 15 minutes); no event in
+/// the 30 minutes before it; estimates of windows that do not straddle it within 3.5
+/// sigma at about a normal rate.
+#[test]
+#[ignore = "slow Monte Carlo: cargo test --release --test claims -- --ignored"]
+fn a_bias_step_is_reported_and_nothing_before_it() {
+    const RUNS: u64 = 10;
+    let (s, replay) = support::changes::scenario("five-radar", 0.0, 80.0);
+    let f = support::changes::measure(&s, &replay, RUNS, 0.0, 80.0);
+    let median = gridlock::domain::percentile(&f.delays_s, 0.5);
+    eprintln!(
+        "+80 m step: missed {}, delays {:?}, false alarms {}, knock-on {}, {} of {} beyond 3.5 sigma",
+        f.missed, f.delays_s, f.false_alarms, f.knock_on, f.clean_beyond, f.clean_total
+    );
+    assert_eq!(f.missed, 0, "a step not reported");
+    assert!(
+        f.delays_s.iter().all(|d| *d <= 2.0 * replay.window_s),
+        "{:?}",
+        f.delays_s
+    );
+    assert!(median.is_some_and(|m| m < 900.0), "median delay {median:?}");
+    assert_eq!(f.false_alarms, 0, "events before the step");
+    // 0.047 % of a normal z is beyond 3.5: about 5.5 of the 11 800.
+    assert!(f.clean_total > 10_000, "{} compared", f.clean_total);
+    assert!(
+        f.clean_beyond * 1000 <= f.clean_total,
+        "{} of {}",
+        f.clean_beyond,
+        f.clean_total
+    );
 }

@@ -499,10 +499,11 @@ async fn simulate_into_service(
     assert!(said.contains("0 refused"), "{said}");
     let plots = count_after(&said, "sent ");
     let stats = service.url("/api/v1/stats");
-    common::until("every plot sent is in", async || {
-        let st: serde_json::Value = reqwest::get(&stats).await.unwrap().json().await.unwrap();
-        st["ingest_queue_depth"] == 0 && st["plots_accepted"].as_u64() == Some(plots)
-    })
+    common::until(
+        "every plot sent is in",
+        async || -> serde_json::Value { reqwest::get(&stats).await.unwrap().json().await.unwrap() },
+        |st| st["ingest_queue_depth"] == 0 && st["plots_accepted"].as_u64() == Some(plots),
+    )
     .await;
     (service, said, plots)
 }
@@ -525,10 +526,11 @@ async fn simulate_streams_plots_and_references_into_the_service() {
     assert!(said.contains("references to"), "{said}");
     assert!(count_after(&said, "plots/s; 0 refused; ") > 0, "{said}");
     let stats = service.url("/api/v1/stats");
-    common::until("the references are in", async || {
-        let st: serde_json::Value = reqwest::get(&stats).await.unwrap().json().await.unwrap();
-        st["buffer_reference_points"].as_u64().unwrap_or(0) > 0
-    })
+    common::until(
+        "the references are in",
+        async || -> serde_json::Value { reqwest::get(&stats).await.unwrap().json().await.unwrap() },
+        |st| st["buffer_reference_points"].as_u64().unwrap_or(0) > 0,
+    )
     .await;
     let run: serde_json::Value = reqwest::Client::new()
         .post(service.url("/api/v1/registration/run"))

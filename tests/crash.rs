@@ -77,11 +77,14 @@ async fn sigkill_during_ingest_and_registration_leaves_a_consistent_database() {
         .await
         .unwrap();
     assert_eq!(resp.status(), 202);
-    until("every plot consumed", async || {
-        let st = get(&s, "/api/v1/stats").await;
-        st["plots_accepted"].as_u64() == Some(out.plots.len() as u64)
-            && st["ingest_queue_depth"] == 0
-    })
+    until(
+        "every plot consumed",
+        async || get(&s, "/api/v1/stats").await,
+        |st| {
+            st["plots_accepted"].as_u64() == Some(out.plots.len() as u64)
+                && st["ingest_queue_depth"] == 0
+        },
+    )
     .await;
     let run: Value = client
         .post(format!("http://{}/api/v1/registration/run", s.http))

@@ -145,13 +145,17 @@ async fn a_full_disk_loses_no_acknowledged_run_and_storage_recovers_by_itself() 
     // Space returns: the store recovers by itself (a probe every 2 s, then a run), with
     // no restart, and answers runs again.
     std::fs::remove_file(&filler).unwrap();
-    until("ready again after space returned", async || {
-        get(&s, "/readyz").await.0 == 200
-    })
+    until(
+        "ready again after space returned",
+        async || get(&s, "/readyz").await,
+        |r| r.0 == 200,
+    )
     .await;
-    until("the recovery run is in force", async || {
-        in_force(&s).await.iter().all(|r| r.as_i64() > Some(last))
-    })
+    until(
+        "the recovery run is in force",
+        async || in_force(&s).await,
+        |runs| runs.iter().all(|r| r.as_i64() > Some(last)),
+    )
     .await;
     let (status, body) = run(&s).await;
     assert_eq!(status, 200, "{body}");

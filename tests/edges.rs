@@ -199,7 +199,12 @@ async fn new_references_alone_start_a_periodic_run() {
             .unwrap()
             .len()
     };
-    until("a periodic run on the plots", async || runs().await == 1).await;
+    until(
+        "a periodic run on the plots",
+        async || runs().await,
+        |n| *n == 1,
+    )
+    .await;
     let refs: String = (0..10)
         .map(|i| {
             format!(
@@ -209,9 +214,11 @@ async fn new_references_alone_start_a_periodic_run() {
         })
         .collect();
     assert_eq!(post("/api/v1/reference", refs).await.unwrap().status(), 202);
-    until("a periodic run on the references", async || {
-        runs().await == 2
-    })
+    until(
+        "a periodic run on the references",
+        async || runs().await,
+        |n| *n == 2,
+    )
     .await;
     r.stop().await;
 }

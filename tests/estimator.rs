@@ -279,11 +279,13 @@ fn one_short_straight_route_is_not_accepted() {
     assert_eq!(solution.estimates[1].status, Status::InsufficientData);
 }
 
+/// README: "radars 240–300 km apart register within 2.5 σ in the wgs84 frame where the
+/// flat plane is off by 150–290 σ" (`evidence frames`, the scenario's own seed).
 #[test]
 fn wgs84_long_baselines_need_the_wgs84_frame() {
     let s = scenario("wgs84-paris");
     let out = s.run();
-    assert_within(&out, &s, Mode::Sequential, 3.0);
+    assert_within(&out, &s, Mode::Sequential, 2.5);
     let (flat, flat_out) = flat_equivalent(&s.config, &out);
     let solution = register(&flat, &flat_out.observations(&flat), Mode::Sequential, None);
     let worst = solution
@@ -292,7 +294,7 @@ fn wgs84_long_baselines_need_the_wgs84_frame() {
         .flat_map(|e| flat_out.truth.compare(e))
         .map(|e| e.normalized().abs())
         .fold(0.0, f64::max);
-    assert!(worst > 10.0, "flat frame worst error only {worst} sigma");
+    assert!(worst > 100.0, "flat frame worst error only {worst} sigma");
 }
 
 /// Real trajectories turn, so linear time alignment leaves a small model error even

@@ -301,10 +301,11 @@ async fn a_feed_arriving_three_times_is_used_once_and_counted() {
     let mut tcp = tokio::net::TcpStream::connect(r.tcp_addr).await.unwrap();
     tcp.write_all(copies.as_bytes()).await.unwrap();
     tcp.flush().await.unwrap();
-    common::until("the copies are consumed", async || {
-        let stats = common::get_json(&r, "/api/v1/stats").await;
-        stats["duplicates"] == serde_json::json!([{"radar": "B", "count": 2 * n_b}])
-    })
+    common::until(
+        "the copies are consumed",
+        async || common::get_json(&r, "/api/v1/stats").await["duplicates"].clone(),
+        |d| *d == serde_json::json!([{"radar": "B", "count": 2 * n_b}]),
+    )
     .await;
     let metrics = common::metrics(&r).await;
     assert!(
@@ -383,6 +384,38 @@ fn honest_clocks_are_tested_and_pass() {
                 assert!(t.gated_share.unwrap() < 0.01, "{what}: {t:?}");
             }
         }
+    }
+}
+
+/// Radars whose noise is configured at half the truth but `noise = "estimated"`: the
+/// tests weigh residuals as the solve did, by the estimated noise, so honest clocks and
+/// references pass. Weighed by the configured noise they failed: the master taken out
+/// (a protection alarm or a clock drift) in these two seeds of `evidence realism`'s
+/// thirty, found by tests/claims.rs, and the network with it.
+#[test]
+fn radars_weighted_by_their_estimated_noise_are_tested_with_it() {
+    use gridlock::config::NoiseWeighting;
+    let mut s = Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap();
+    for (rc, sr) in s.config.radars.iter_mut().zip(&mut s.simulation.radar) {
+        sr.range_sigma_m = Some(rc.range_sigma_m);
+        sr.azimuth_sigma_deg = Some(rc.azimuth_sigma_rad.to_degrees());
+        rc.range_sigma_m *= 0.5;
+        rc.azimuth_sigma_rad *= 0.5;
+        rc.noise = NoiseWeighting::Estimated;
+    }
+    for seed in [7002, 7005] {
+        let out = s.run_seeded(seed);
+        let solution = solve(&s, &out, Mode::Sequential);
+        for e in &solution.estimates {
+            let t = e.integrity.as_ref().and_then(|t| t.excluded);
+            assert_eq!(
+                (e.status, t),
+                (Status::Accepted, None),
+                "seed {seed} {}",
+                e.radar
+            );
+        }
+        assert_right(&out, &solution, &format!("seed {seed}"));
     }
 }
 

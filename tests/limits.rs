@@ -154,7 +154,12 @@ async fn udp_plots_are_accepted_or_counted_as_dropped() {
             .await
             .unwrap();
     }
-    until("a full queue counted as dropped", async || dropped() > 0).await;
+    until(
+        "a full queue counted as dropped",
+        async || dropped(),
+        |d| *d > 0,
+    )
+    .await;
     drop(hold);
     // Every record read is accepted, a copy (the same datagram again: used once and
     // counted) or dropped: the books balance once the reader and the queue are idle.
@@ -172,20 +177,25 @@ async fn udp_plots_are_accepted_or_counted_as_dropped() {
             copies,
         )
     };
-    let mut last = None;
-    until("every record read accounted for", async || {
-        let (before, _, _) = records().await;
-        let accepted = get_json(&r, "/api/v1/radars").await["radars"][0]["plots_received"]
-            .as_u64()
-            .unwrap();
-        let dropped = dropped();
-        let (read, depth, copies) = records().await;
-        last = Some((read, accepted, dropped, copies));
-        before == read && depth == 0 && accepted + dropped + copies == read
-    })
+    // (read before, read after, queue depth, accepted, dropped, copies)
+    let books = until(
+        "every record read accounted for",
+        async || {
+            let (before, _, _) = records().await;
+            let accepted = get_json(&r, "/api/v1/radars").await["radars"][0]["plots_received"]
+                .as_u64()
+                .unwrap();
+            let dropped = dropped();
+            let (read, depth, copies) = records().await;
+            (before, read, depth, accepted, dropped, copies)
+        },
+        |&(before, read, depth, accepted, dropped, copies)| {
+            before == read && depth == 0 && accepted + dropped + copies == read
+        },
+    )
     .await;
-    let (read, accepted, dropped, copies) = last.unwrap();
-    assert!(dropped > 0 && accepted > 0 && read > dropped, "{last:?}");
+    let (_, read, _, accepted, dropped, copies) = books;
+    assert!(dropped > 0 && accepted > 0 && read > dropped, "{books:?}");
     eprintln!("read {read}: accepted {accepted}, copies {copies}, dropped {dropped}");
     r.stop().await;
 }
@@ -219,9 +229,11 @@ async fn a_client_that_never_reads_its_errors_is_dropped() {
         "the flood went through without the connection being dropped"
     );
     let client = reqwest::Client::new();
-    common::until("the slot is free", async || {
-        common::get_json_on(&client, &r, "/api/v1/stats").await["tcp_connections"] == 0
-    })
+    common::until(
+        "the slot is free",
+        async || common::get_json_on(&client, &r, "/api/v1/stats").await["tcp_connections"].clone(),
+        |n| *n == 0,
+    )
     .await;
     let mut station = TcpStream::connect(r.tcp_addr).await.unwrap();
     station
@@ -365,9 +377,11 @@ async fn http_connections_beyond_the_total_cap_are_closed() {
     let (_, status) = healthz_from(&r, "127.0.0.2").await;
     assert_eq!(status, "", "no answer beyond the total cap");
     drop(first);
-    until("a freed slot is taken again", async || {
-        healthz_from(&r, "127.0.0.2").await.1 == "HTTP/1.1 200 OK"
-    })
+    until(
+        "a freed slot is taken again",
+        async || healthz_from(&r, "127.0.0.2").await,
+        |h| h.1 == "HTTP/1.1 200 OK",
+    )
     .await;
     r.stop().await;
 }

@@ -62,9 +62,11 @@ async fn register_all(
     plots: &[gridlock::domain::Plot],
 ) -> Value {
     post_all(r, out, cfg, plots).await;
-    until("plots", async || {
-        plots_received(r).await >= plots.len() as u64
-    })
+    until(
+        "plots",
+        async || plots_received(r).await,
+        |n| *n >= plots.len() as u64,
+    )
     .await;
     run_now(r).await
 }
@@ -231,17 +233,18 @@ async fn cat048_without_addresses_and_with_flight_levels_over_udp() {
             sender.send_to(&d.datagram, to).await.unwrap();
         }
         let n = (i * 16 + chunk.len()) as u64;
-        until("datagrams", async || {
-            get_json(&r, "/api/v1/stats").await["asterix"]["datagrams"]
-                .as_u64()
-                .unwrap()
-                >= n
-        })
+        until(
+            "datagrams",
+            async || get_json(&r, "/api/v1/stats").await["asterix"]["datagrams"].as_u64(),
+            |d| d.is_some_and(|d| d >= n),
+        )
         .await;
     }
-    until("plots", async || {
-        plots_received(&r).await >= out.plots.len() as u64
-    })
+    until(
+        "plots",
+        async || plots_received(&r).await,
+        |n| *n >= out.plots.len() as u64,
+    )
     .await;
     let run = run_now(&r).await;
     assert_eq!(run["run"]["accepted"], 3, "{run}");
@@ -283,9 +286,11 @@ async fn a_bias_step_is_reported_once() {
 
     let body: String = after.iter().map(|p| p.to_json(&cfg) + "\n").collect();
     assert_eq!(post(&r, "/api/v1/plots", body).await, 202);
-    until("plots", async || {
-        plots_received(&r).await >= out.plots.len() as u64
-    })
+    until(
+        "plots",
+        async || plots_received(&r).await,
+        |n| *n >= out.plots.len() as u64,
+    )
     .await;
     let second = run_now(&r).await;
     assert_eq!(second["run"]["accepted"], 5, "{second}");

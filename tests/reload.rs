@@ -76,9 +76,11 @@ async fn reload_over_the_api_keeps_the_buffer() {
         422,
         "C is not known yet"
     );
-    until("50 plots buffered", async || {
-        get_json(&r, "/api/v1/stats").await["buffer_plots"] == 50
-    })
+    until(
+        "50 plots buffered",
+        async || get_json(&r, "/api/v1/stats").await["buffer_plots"].clone(),
+        |n| *n == 50,
+    )
     .await;
 
     std::fs::write(&file, three()).unwrap();
@@ -104,9 +106,11 @@ async fn reload_over_the_api_keeps_the_buffer() {
         "the buffer survives"
     );
     assert_eq!(post(&base, "/api/v1/plots", plots("C", 5)).await.0, 202);
-    until("C's plots", async || {
-        get_json(&r, "/api/v1/radars").await["radars"][2]["plots_received"] == 5
-    })
+    until(
+        "C's plots",
+        async || get_json(&r, "/api/v1/radars").await["radars"][2]["plots_received"].clone(),
+        |n| *n == 5,
+    )
     .await;
     assert_eq!(
         get_json(&r, "/api/v1/biases").await["biases"]
@@ -148,9 +152,11 @@ async fn sighup_reloads_the_running_binary() {
     let s = start_binary(&file, &dir.path().join("gridlock.db"));
     let base = format!("http://{}", s.http);
     assert_eq!(post(&base, "/api/v1/plots", plots("B", 12)).await.0, 202);
-    until("12 plots", async || {
-        get(&base, "/api/v1/stats").await["buffer_plots"] == 12
-    })
+    until(
+        "12 plots",
+        async || get(&base, "/api/v1/stats").await["buffer_plots"].clone(),
+        |n| *n == 12,
+    )
     .await;
     std::fs::write(&file, three()).unwrap();
     let pid = s.child.id().to_string();
@@ -161,13 +167,11 @@ async fn sighup_reloads_the_running_binary() {
             .unwrap()
             .success()
     );
-    until("radar C", async || {
-        get(&base, "/api/v1/radars").await["radars"]
-            .as_array()
-            .unwrap()
-            .len()
-            == 3
-    })
+    until(
+        "radar C",
+        async || get(&base, "/api/v1/radars").await["radars"].clone(),
+        |radars| radars.as_array().is_some_and(|r| r.len() == 3),
+    )
     .await;
     assert_eq!(
         get(&base, "/api/v1/radars").await["radars"][1]["range_sigma_m"],
@@ -175,9 +179,11 @@ async fn sighup_reloads_the_running_binary() {
     );
     assert_eq!(get(&base, "/api/v1/stats").await["buffer_plots"], 12);
     assert_eq!(post(&base, "/api/v1/plots", plots("C", 3)).await.0, 202);
-    until("15 plots", async || {
-        get(&base, "/api/v1/stats").await["buffer_plots"] == 15
-    })
+    until(
+        "15 plots",
+        async || get(&base, "/api/v1/stats").await["buffer_plots"].clone(),
+        |n| *n == 15,
+    )
     .await;
 }
 
@@ -231,12 +237,14 @@ async fn a_reload_that_moves_a_radar_makes_its_estimate_stale_and_runs() {
     // The runner takes the reload as its next event (the answer does not wait for it):
     // B's old estimate is stale from then on, or already replaced by the run the reload
     // started; never the old one in force.
-    let mut b = Value::Null;
-    until("B's old estimate stale or replaced", async || {
-        b = b_entry(&get(&base, "/api/v1/biases").await);
-        b["stale"].as_str().is_some_and(|s| s.contains("reload"))
-            || b["run_id"].as_i64() > Some(first_id)
-    })
+    let b = until(
+        "B's old estimate stale or replaced",
+        async || b_entry(&get(&base, "/api/v1/biases").await),
+        |b| {
+            b["stale"].as_str().is_some_and(|s| s.contains("reload"))
+                || b["run_id"].as_i64() > Some(first_id)
+        },
+    )
     .await;
     if b["in_force"] == true {
         assert!(b["run_id"].as_i64() > Some(first_id), "{b}");
@@ -244,9 +252,11 @@ async fn a_reload_that_moves_a_radar_makes_its_estimate_stale_and_runs() {
         assert!(b["stale"].as_str().unwrap().contains("reload"), "{b}");
     }
     // The others stay in force; a run under the new configuration follows by itself.
-    until("a run after the reload", async || {
-        get(&base, "/api/v1/runs?limit=1").await["runs"][0]["run_id"].as_i64() > Some(first_id)
-    })
+    until(
+        "a run after the reload",
+        async || get(&base, "/api/v1/runs?limit=1").await["runs"][0]["run_id"].as_i64(),
+        |id| *id > Some(first_id),
+    )
     .await;
     let b = b_entry(&get(&base, "/api/v1/biases").await);
     assert!(b.get("stale").is_none(), "no longer stale after a run: {b}");
@@ -294,9 +304,11 @@ async fn a_reload_rotates_tokens_and_open_streams_keep_their_principal() {
     open.write_all(format!("{{\"token\":\"{old}\"}}\n{}", plot(0)).as_bytes())
         .await
         .unwrap();
-    until("the old stream's first plot", async || {
-        received().await == 1
-    })
+    until(
+        "the old stream's first plot",
+        async || received().await,
+        |n| *n == 1,
+    )
     .await;
 
     std::fs::write(&file, with(new)).unwrap();
@@ -309,9 +321,11 @@ async fn a_reload_rotates_tokens_and_open_streams_keep_their_principal() {
     assert_eq!(reload.status(), 200);
     // The open stream goes on as station b.
     open.write_all(plot(1).as_bytes()).await.unwrap();
-    until("the old stream's second plot", async || {
-        received().await == 2
-    })
+    until(
+        "the old stream's second plot",
+        async || received().await,
+        |n| *n == 2,
+    )
     .await;
     // A new stream with the old token is refused; with the new one it is taken.
     for (token, taken) in [(old, false), (new, true)] {
@@ -327,7 +341,12 @@ async fn a_reload_rotates_tokens_and_open_streams_keep_their_principal() {
         let mut replies = BufReader::new(read);
         if taken {
             write.shutdown().await.unwrap();
-            until("the new token's plot", async || received().await == 3).await;
+            until(
+                "the new token's plot",
+                async || received().await,
+                |n| *n == 3,
+            )
+            .await;
         } else {
             replies.read_line(&mut line).await.unwrap();
             assert!(line.contains("token"), "{line}");
@@ -345,7 +364,7 @@ async fn a_reload_rotates_tokens_and_open_streams_keep_their_principal() {
             .unwrap();
         assert_eq!(resp.status().as_u16(), status, "{token}");
     }
-    until("the HTTP plot", async || received().await == 4).await;
+    until("the HTTP plot", async || received().await, |n| *n == 4).await;
     // Nothing was ever said to the open stream: every line of it was taken.
     drop(open);
     let mut rest = String::new();

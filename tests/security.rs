@@ -289,9 +289,11 @@ async fn asterix_only_from_the_radars_sources() {
         .await
         .unwrap();
     wait_for_plots(&r, 1).await;
-    until("both datagrams read", async || {
-        get_json(&r, "/api/v1/stats").await["asterix"]["datagrams"] == 2
-    })
+    until(
+        "both datagrams read",
+        async || get_json(&r, "/api/v1/stats").await["asterix"]["datagrams"].clone(),
+        |n| *n == 2,
+    )
     .await;
     let prom = metrics(&r).await;
     assert!(

@@ -377,16 +377,21 @@ async fn a_stalled_service_stops_reading_tcp_and_loses_nothing() {
     };
     // The event: the writer's progress stops (50 polls without a byte more) and the
     // service holds what it read; without backpressure the writer would run to the end.
+    // (bytes written, polls since the last byte, the writer done)
     let mut seen = (u64::MAX, 0);
-    until("the writer blocked", async || {
-        let now = written.load(Ordering::Relaxed);
-        seen = if now == seen.0 {
-            (now, seen.1 + 1)
-        } else {
-            (now, 0)
-        };
-        seen.1 >= 50 || writer.is_finished()
-    })
+    until(
+        "the writer blocked",
+        async || {
+            let now = written.load(Ordering::Relaxed);
+            seen = if now == seen.0 {
+                (now, seen.1 + 1)
+            } else {
+                (now, 0)
+            };
+            (seen.0, seen.1, writer.is_finished())
+        },
+        |&(_, still, finished)| still >= 50 || finished,
+    )
     .await;
     let blocked_at = written.load(Ordering::Relaxed);
     assert!(
@@ -492,9 +497,11 @@ async fn silent_and_surplus_tcp_clients_are_closed() {
         )
         .await
         .unwrap();
-    until("the service counts the first station", async || {
-        get_json(&r, "/api/v1/stats").await["tcp_connections"] == 1
-    })
+    until(
+        "the service counts the first station",
+        async || get_json(&r, "/api/v1/stats").await["tcp_connections"].clone(),
+        |n| *n == 1,
+    )
     .await;
     // A second station is told and closed.
     let second = TcpStream::connect(r.tcp_addr).await.unwrap();

@@ -125,10 +125,11 @@ async fn a_station_clock_ahead_moves_nothing_of_anyone_else() {
     let body = plot_line("B", data_time + 7200.0) + "\n" + &plot_line("C", behind);
     let (status, _) = post(&r, "/api/v1/plots", body).await;
     assert_eq!(status, 202);
-    common::until("the plots are consumed", async || {
-        get_json(&r, "/api/v1/stats").await["plots_accepted"].as_u64()
-            == Some(out.plots.len() as u64 + 2)
-    })
+    common::until(
+        "the plots are consumed",
+        async || get_json(&r, "/api/v1/stats").await["plots_accepted"].as_u64(),
+        |n| *n == Some(out.plots.len() as u64 + 2),
+    )
     .await;
     let after = get_json(&r, "/api/v1/stats").await;
     assert!(

@@ -1,11 +1,25 @@
 //! What the Monte Carlo examples share: their flags and their measures of an estimate
 //! against the simulation's truth.
 
+// Each example and tests/claims.rs use a part of what is shared here.
+#![allow(dead_code)]
+
+pub mod changes;
+pub mod realism;
+
 use gridlock::domain::Datum;
 use gridlock::domain::params::BiasVector;
 use gridlock::registration::integrity::{ProtectionState, edge_error_m};
 use gridlock::registration::{NetworkSolution, Status};
-use gridlock::simulate::SimOutput;
+use gridlock::simulate::{Scenario, SimOutput};
+
+/// A shipped scenario by name (`config/scenarios/NAME.toml`).
+pub fn scenario(name: &str) -> Scenario {
+    Scenario::load(std::path::Path::new(&format!(
+        "config/scenarios/{name}.toml"
+    )))
+    .expect("scenario")
+}
 
 pub fn flag(name: &str) -> Option<String> {
     std::env::args().skip_while(|a| a != name).nth(1)

@@ -22,6 +22,8 @@ pub mod noise;
 mod rows;
 mod sparse;
 
+use std::borrow::Cow;
+
 use serde::Serialize;
 
 use crate::alignment::Observations;
@@ -320,7 +322,7 @@ pub fn register(
     held: Option<&HeldCalibration>,
 ) -> NetworkSolution {
     let estimated = |r: &crate::config::RadarConfig| r.noise == NoiseWeighting::Estimated;
-    let mut weights = std::borrow::Cow::Borrowed(config);
+    let mut weights = Cow::Borrowed(config);
     // Pair counts do not depend on the weights: one graph for every round.
     let g = graph(config, obs);
     let mut rounds = 0;
@@ -340,22 +342,11 @@ pub fn register(
             break estimates;
         }
         // Re-weight the radars that ask for it by their estimated noise.
-        let mut next = weights.clone().into_owned();
-        let mut moved = false;
-        for ((r, rc), n) in next.radars.iter_mut().enumerate().zip(&noise) {
-            let Some(n) = n.filter(|_| estimated(&config.radars[r])) else {
-                continue;
-            };
-            let azimuth_rad = n.noise.azimuth_sigma_deg.to_radians();
-            moved |= (n.noise.range_sigma_m / rc.range_sigma_m - 1.0).abs() > NOISE_SETTLED
-                || (azimuth_rad / rc.azimuth_sigma_rad - 1.0).abs() > NOISE_SETTLED;
-            rc.range_sigma_m = n.noise.range_sigma_m;
-            rc.azimuth_sigma_rad = azimuth_rad;
-        }
+        let (next, moved) = reweighted(config, &weights, noise.iter().map(|n| n.map(|n| n.noise)));
         if !moved {
             break estimates;
         }
-        weights = std::borrow::Cow::Owned(next);
+        weights = Cow::Owned(next);
     };
     let master = &config.radars[config.master].id;
     for e in &mut estimates {
@@ -375,6 +366,44 @@ pub fn register(
         warnings,
         integrity: integrity::ReferenceIntegrity::default(),
     }
+}
+
+/// `weights` with each radar that asks for it (`noise = "estimated"` in `config`)
+/// weighted by its estimated noise, and whether a weight moved by more than
+/// [`NOISE_SETTLED`].
+fn reweighted(
+    config: &Config,
+    weights: &Config,
+    noise: impl Iterator<Item = Option<NoiseFigures>>,
+) -> (Config, bool) {
+    let mut next = weights.clone();
+    let mut moved = false;
+    for ((r, rc), n) in next.radars.iter_mut().enumerate().zip(noise) {
+        let Some(n) = n.filter(|_| config.radars[r].noise == NoiseWeighting::Estimated) else {
+            continue;
+        };
+        let azimuth_rad = n.azimuth_sigma_deg.to_radians();
+        moved |= (n.range_sigma_m / rc.range_sigma_m - 1.0).abs() > NOISE_SETTLED
+            || (azimuth_rad / rc.azimuth_sigma_rad - 1.0).abs() > NOISE_SETTLED;
+        rc.range_sigma_m = n.range_sigma_m;
+        rc.azimuth_sigma_rad = azimuth_rad;
+    }
+    (next, moved)
+}
+
+/// The weights a solution's last solve used: `config` with the radars that ask for it
+/// weighted by the noise their estimates measured (within [`NOISE_SETTLED`] of them).
+/// The integrity tests weigh residuals with these, not with a configured noise that may
+/// be far off.
+pub(crate) fn weights_of<'c>(config: &'c Config, estimates: &[RadarEstimate]) -> Cow<'c, Config> {
+    if !config
+        .radars
+        .iter()
+        .any(|r| r.noise == NoiseWeighting::Estimated)
+    {
+        return Cow::Borrowed(config);
+    }
+    Cow::Owned(reweighted(config, config, estimates.iter().map(|e| e.noise)).0)
 }
 
 /// Links from an anchor beyond which a sequential estimate is flagged.

@@ -84,15 +84,22 @@ pub async fn get_json_on(client: &reqwest::Client, r: &Running, path: &str) -> V
         .unwrap()
 }
 
-/// Polls `ok` until it holds (10 ms apart, 20 s at most).
-pub async fn until(what: &str, mut ok: impl AsyncFnMut() -> bool) {
+/// Polls `probe` until `ok` holds of what it reads (10 ms apart, 20 s at most), and
+/// gives that; fails with the last state read.
+pub async fn until<T: std::fmt::Debug>(
+    what: &str,
+    mut probe: impl AsyncFnMut() -> T,
+    ok: impl Fn(&T) -> bool,
+) -> T {
+    let mut last = probe().await;
     for _ in 0..2000 {
-        if ok().await {
-            return;
+        if ok(&last) {
+            return last;
         }
         tokio::time::sleep(Duration::from_millis(10)).await;
+        last = probe().await;
     }
-    panic!("never: {what}");
+    panic!("never: {what}; last {last:?}");
 }
 
 /// Plots the service took from the radar with index `i`: kept, or counted as copies of
@@ -115,16 +122,19 @@ pub async fn taken(r: &Running, i: usize) -> u64 {
 /// kept, or counted as a copy of one it already had (a plot sent again is used once).
 pub async fn wait_for_plots(r: &Running, n: u64) {
     let client = reqwest::Client::new();
-    until("the plots arrive", async || {
-        let v = get_json_on(&client, r, "/api/v1/stats").await;
-        let copies: u64 = v["duplicates"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|d| d["count"].as_u64().unwrap())
-            .sum();
-        v["plots_accepted"].as_u64().unwrap() + copies >= n
-    })
+    until(
+        "the plots arrive",
+        async || get_json_on(&client, r, "/api/v1/stats").await,
+        |v| {
+            let copies: u64 = v["duplicates"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|d| d["count"].as_u64().unwrap())
+                .sum();
+            v["plots_accepted"].as_u64().unwrap() + copies >= n
+        },
+    )
     .await;
 }
 
@@ -392,13 +402,16 @@ pub async fn feed_binary(s: &Service, scenario: &Path) -> SimOutput {
         .unwrap();
     assert_eq!(resp.status(), 202);
     let total = out.plots.len() as u64;
-    until("every plot consumed", async || {
-        let st: Value = match client.get(s.url("/api/v1/stats")).send().await {
-            Ok(r) => r.json().await.unwrap_or(Value::Null),
-            Err(_) => Value::Null,
-        };
-        st["plots_accepted"].as_u64() == Some(total) && st["ingest_queue_depth"] == 0
-    })
+    until(
+        "every plot consumed",
+        async || -> Value {
+            match client.get(s.url("/api/v1/stats")).send().await {
+                Ok(r) => r.json().await.unwrap_or(Value::Null),
+                Err(_) => Value::Null,
+            }
+        },
+        |st| st["plots_accepted"].as_u64() == Some(total) && st["ingest_queue_depth"] == 0,
+    )
     .await;
     out
 }

@@ -35,7 +35,7 @@ use crate::alignment::{Observations, Series};
 use crate::config::{Config, Mode};
 use crate::domain::params::Param;
 use crate::registration::lsrm::{CrossFit, Link, LinkNormals, Problem, Source, TargetFit};
-use crate::registration::{NetworkSolution, RadarEstimate, Status};
+use crate::registration::{NetworkSolution, RadarEstimate, Status, weights_of};
 
 /// A clock drift this many sigmas from zero fails (a false alarm probability of
 /// 6·10⁻⁵ a radar and run: 0.6 % of runs of a 100-radar network). A drift moves a
@@ -254,7 +254,7 @@ pub(super) fn screened(
         let raw = withdrawn && raw_clocks;
         let clocks = if raw { &*obs } else { &*screened };
         let tests = test(
-            config,
+            &weights_of(config, &solution.estimates),
             &screened,
             clocks,
             &solution,

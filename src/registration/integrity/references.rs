@@ -27,7 +27,7 @@ use crate::alignment::Observations;
 use crate::config::Config;
 use crate::domain::params::{BiasVector, Datum, Param};
 use crate::registration::lsrm::{Link, Problem, Source, TargetFit};
-use crate::registration::{NetworkSolution, RadarEstimate, Status};
+use crate::registration::{NetworkSolution, RadarEstimate, Status, weights_of};
 
 /// Solves of a run that screening may ask for beyond the first.
 pub const SCREEN_ROUNDS: usize = 6;
@@ -201,7 +201,9 @@ pub(super) fn screened<'o>(
     let mut first_tested = None;
     for round in 0..=SCREEN_ROUNDS {
         let mut solution = solve(&obs);
-        let (tests, latency) = test(config, &obs, &solution.estimates);
+        // Weighed as the solve weighed (the noise it estimated where a radar asks for it).
+        let weights = weights_of(config, &solution.estimates);
+        let (tests, latency) = test(&weights, &obs, &solution.estimates);
         let first_tested = *first_tested.get_or_insert(tests.len());
         integrity.tested_aircraft = tests.len();
         integrity.latency_s = latency.map(|l| l.shift_s + integrity.latency_removed_s);
