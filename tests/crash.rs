@@ -16,21 +16,15 @@ fn start(db: &Path) -> Service {
     start_binary(Path::new("config/scenarios/five-radar.toml"), db)
 }
 
-async fn get(s: &Service, path: &str) -> Value {
-    reqwest::get(format!("http://{}{path}", s.http))
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap()
-}
-
 /// Every stored run has exactly one result per radar.
 async fn assert_runs_whole(s: &Service) -> usize {
-    let runs = get(s, "/api/v1/runs?limit=1000").await;
+    let runs = s.get("/api/v1/runs?limit=1000").await.1;
     let runs = runs["runs"].as_array().unwrap().clone();
     for radar in ["A", "B", "C", "D", "E"] {
-        let h = get(s, &format!("/api/v1/biases/{radar}/history?limit=1000")).await;
+        let h = s
+            .get(&format!("/api/v1/biases/{radar}/history?limit=1000"))
+            .await
+            .1;
         let ids: Vec<i64> = h["history"]
             .as_array()
             .unwrap()
@@ -79,7 +73,7 @@ async fn sigkill_during_ingest_and_registration_leaves_a_consistent_database() {
     assert_eq!(resp.status(), 202);
     until(
         "every plot consumed",
-        async || get(&s, "/api/v1/stats").await,
+        async || s.get("/api/v1/stats").await.1,
         |st| {
             st["plots_accepted"].as_u64() == Some(out.plots.len() as u64)
                 && st["ingest_queue_depth"] == 0
@@ -95,7 +89,7 @@ async fn sigkill_during_ingest_and_registration_leaves_a_consistent_database() {
         .await
         .unwrap();
     assert_eq!(run["run"]["accepted"], 5);
-    let committed = get(&s, "/api/v1/biases").await;
+    let committed = s.get("/api/v1/biases").await.1;
 
     // Kill during ingest: plots are streaming in when SIGKILL lands.
     let mut tcp = tokio::net::TcpStream::connect(&s.tcp).await.unwrap();
@@ -106,7 +100,7 @@ async fn sigkill_during_ingest_and_registration_leaves_a_consistent_database() {
 
     let mut s = start(&db);
     assert_eq!(
-        get(&s, "/api/v1/biases").await["biases"],
+        s.get("/api/v1/biases").await.1["biases"],
         committed["biases"],
         "served at once after restart"
     );
@@ -135,7 +129,7 @@ async fn sigkill_during_ingest_and_registration_leaves_a_consistent_database() {
     let runs = assert_runs_whole(&s).await;
     let before = 1 + finished.len();
     assert!((before..=before + 1).contains(&runs), "{runs} runs");
-    let biases = get(&s, "/api/v1/biases").await;
+    let biases = s.get("/api/v1/biases").await.1;
     for b in biases["biases"].as_array().unwrap() {
         assert_eq!(b["in_force"], true);
         assert_eq!(b["status"], "accepted");

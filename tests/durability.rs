@@ -65,15 +65,9 @@ async fn run(s: &Service) -> (u16, Value) {
     (status, r.json().await.unwrap())
 }
 
-async fn get(s: &Service, path: &str) -> (u16, Value) {
-    let r = reqwest::get(s.url(path)).await.unwrap();
-    let status = r.status().as_u16();
-    (status, r.json().await.unwrap_or(Value::Null))
-}
-
 /// Each radar's run id in force.
 async fn in_force(s: &Service) -> Vec<Value> {
-    get(s, "/api/v1/biases").await.1["biases"]
+    s.get("/api/v1/biases").await.1["biases"]
         .as_array()
         .unwrap()
         .iter()
@@ -95,7 +89,7 @@ async fn a_full_disk_loses_no_acknowledged_run_and_storage_recovers_by_itself() 
     let (status, first) = run(&s).await;
     assert_eq!(status, 200, "{first}");
     let mut acknowledged = vec![first["run"]["run_id"].as_i64().unwrap()];
-    assert_eq!(get(&s, "/readyz").await.0, 200);
+    assert_eq!(s.get("/readyz").await.0, 200);
 
     // The disk fills: runs go on until one cannot be stored (a WAL with room left may
     // take a few first). Every run answered 200 must be in the file.
@@ -121,7 +115,7 @@ async fn a_full_disk_loses_no_acknowledged_run_and_storage_recovers_by_itself() 
     let last = *acknowledged.last().unwrap();
     // Readiness says so, with the reason, and the corrections in force are the last
     // stored run's.
-    let (ready, body) = get(&s, "/readyz").await;
+    let (ready, body) = s.get("/readyz").await;
     assert_eq!(ready, 503, "{body}");
     assert!(
         body["error"].as_str().unwrap().contains("last write"),
@@ -147,7 +141,7 @@ async fn a_full_disk_loses_no_acknowledged_run_and_storage_recovers_by_itself() 
     std::fs::remove_file(&filler).unwrap();
     until(
         "ready again after space returned",
-        async || get(&s, "/readyz").await,
+        async || s.get("/readyz").await,
         |r| r.0 == 200,
     )
     .await;
@@ -171,7 +165,7 @@ async fn a_full_disk_loses_no_acknowledged_run_and_storage_recovers_by_itself() 
             "a restart serves the newest acknowledged run"
         );
     }
-    let (_, runs) = get(&s, "/api/v1/runs?limit=1000").await;
+    let (_, runs) = s.get("/api/v1/runs?limit=1000").await;
     let stored: Vec<i64> = runs["runs"]
         .as_array()
         .unwrap()

@@ -12,7 +12,7 @@ use serde_json::Value;
 use tokio::net::UdpSocket;
 
 mod common;
-use common::post_ndjson as post;
+use common::post;
 use common::{
     check_biases, config, get_json, metrics, plots_ndjson, run_now, spawn, spawn_with, until, url,
 };
@@ -38,7 +38,7 @@ fn now_s() -> f64 {
 
 async fn post_all(r: &Running, out: &SimOutput, cfg: &Config, plots: &[gridlock::domain::Plot]) {
     assert_eq!(
-        post(r, "/api/v1/plots", plots_ndjson(plots, cfg)).await,
+        post(r, "/api/v1/plots", plots_ndjson(plots, cfg)).await.0,
         202
     );
     common::post_references(r, out, cfg).await;
@@ -285,7 +285,7 @@ async fn a_bias_step_is_reported_once() {
         .unwrap();
 
     let body: String = after.iter().map(|p| p.to_json(&cfg) + "\n").collect();
-    assert_eq!(post(&r, "/api/v1/plots", body).await, 202);
+    assert_eq!(post(&r, "/api/v1/plots", body).await.0, 202);
     until(
         "plots",
         async || plots_received(&r).await,

@@ -6,7 +6,7 @@ use gridlock::config::Config;
 use serde_json::Value;
 
 mod common;
-use common::{config, get_json, spawn, start_binary, until, url};
+use common::{config, get_json, get_url, post_url, spawn, start_binary, until, url};
 
 fn two() -> String {
     gridlock::config::fixture::network_toml(&gridlock::config::fixture::plain(&["A", "B"]), "", "")
@@ -30,29 +30,6 @@ fn plots(radar: &str, n: usize) -> String {
         .collect()
 }
 
-async fn post(base: &str, path: &str, body: String) -> (u16, Value) {
-    let resp = reqwest::Client::new()
-        .post(format!("{base}{path}"))
-        .header("content-type", "application/x-ndjson")
-        .body(body)
-        .send()
-        .await
-        .unwrap();
-    (
-        resp.status().as_u16(),
-        resp.json().await.unwrap_or(Value::Null),
-    )
-}
-
-async fn get(base: &str, path: &str) -> Value {
-    reqwest::get(format!("{base}{path}"))
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap()
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn reload_over_the_api_keeps_the_buffer() {
     let dir = tempfile::tempdir().unwrap();
@@ -66,13 +43,18 @@ async fn reload_over_the_api_keeps_the_buffer() {
     r.reloader.set_source(file.clone()).unwrap();
     let base = url(&r, "");
     assert_eq!(
-        post(&base, "/api/v1/plots", plots("A", 30) + &plots("B", 20))
-            .await
-            .0,
+        post_url(
+            &format!("{base}/api/v1/plots"),
+            plots("A", 30) + &plots("B", 20)
+        )
+        .await
+        .0,
         202
     );
     assert_eq!(
-        post(&base, "/api/v1/plots", plots("C", 1)).await.0,
+        post_url(&format!("{base}/api/v1/plots"), plots("C", 1))
+            .await
+            .0,
         422,
         "C is not known yet"
     );
@@ -84,7 +66,7 @@ async fn reload_over_the_api_keeps_the_buffer() {
     .await;
 
     std::fs::write(&file, three()).unwrap();
-    let (status, body) = post(&base, "/api/v1/config/reload", String::new()).await;
+    let (status, body) = post_url(&format!("{base}/api/v1/config/reload"), String::new()).await;
     assert_eq!(status, 200, "{body}");
     assert_eq!(
         (
@@ -105,7 +87,12 @@ async fn reload_over_the_api_keeps_the_buffer() {
         50,
         "the buffer survives"
     );
-    assert_eq!(post(&base, "/api/v1/plots", plots("C", 5)).await.0, 202);
+    assert_eq!(
+        post_url(&format!("{base}/api/v1/plots"), plots("C", 5))
+            .await
+            .0,
+        202
+    );
     until(
         "C's plots",
         async || get_json(&r, "/api/v1/radars").await["radars"][2]["plots_received"].clone(),
@@ -122,7 +109,7 @@ async fn reload_over_the_api_keeps_the_buffer() {
 
     // Removing a radar, or a broken file: refused, nothing changes.
     std::fs::write(&file, two()).unwrap();
-    let (status, body) = post(&base, "/api/v1/config/reload", String::new()).await;
+    let (status, body) = post_url(&format!("{base}/api/v1/config/reload"), String::new()).await;
     assert_eq!(status, 400, "{body}");
     assert!(
         body["error"].as_str().unwrap().contains("restart"),
@@ -130,7 +117,9 @@ async fn reload_over_the_api_keeps_the_buffer() {
     );
     std::fs::write(&file, "[network]\nmaster = ").unwrap();
     assert_eq!(
-        post(&base, "/api/v1/config/reload", String::new()).await.0,
+        post_url(&format!("{base}/api/v1/config/reload"), String::new())
+            .await
+            .0,
         400
     );
     assert_eq!(
@@ -151,10 +140,15 @@ async fn sighup_reloads_the_running_binary() {
     std::fs::write(&file, two()).unwrap();
     let s = start_binary(&file, &dir.path().join("gridlock.db"));
     let base = format!("http://{}", s.http);
-    assert_eq!(post(&base, "/api/v1/plots", plots("B", 12)).await.0, 202);
+    assert_eq!(
+        post_url(&format!("{base}/api/v1/plots"), plots("B", 12))
+            .await
+            .0,
+        202
+    );
     until(
         "12 plots",
-        async || get(&base, "/api/v1/stats").await["buffer_plots"].clone(),
+        async || get_url(&format!("{base}/api/v1/stats")).await.1["buffer_plots"].clone(),
         |n| *n == 12,
     )
     .await;
@@ -169,19 +163,27 @@ async fn sighup_reloads_the_running_binary() {
     );
     until(
         "radar C",
-        async || get(&base, "/api/v1/radars").await["radars"].clone(),
+        async || get_url(&format!("{base}/api/v1/radars")).await.1["radars"].clone(),
         |radars| radars.as_array().is_some_and(|r| r.len() == 3),
     )
     .await;
     assert_eq!(
-        get(&base, "/api/v1/radars").await["radars"][1]["range_sigma_m"],
+        get_url(&format!("{base}/api/v1/radars")).await.1["radars"][1]["range_sigma_m"],
         75.0
     );
-    assert_eq!(get(&base, "/api/v1/stats").await["buffer_plots"], 12);
-    assert_eq!(post(&base, "/api/v1/plots", plots("C", 3)).await.0, 202);
+    assert_eq!(
+        get_url(&format!("{base}/api/v1/stats")).await.1["buffer_plots"],
+        12
+    );
+    assert_eq!(
+        post_url(&format!("{base}/api/v1/plots"), plots("C", 3))
+            .await
+            .0,
+        202
+    );
     until(
         "15 plots",
-        async || get(&base, "/api/v1/stats").await["buffer_plots"].clone(),
+        async || get_url(&format!("{base}/api/v1/stats")).await.1["buffer_plots"].clone(),
         |n| *n == 15,
     )
     .await;
@@ -207,13 +209,16 @@ async fn a_reload_that_moves_a_radar_makes_its_estimate_stale_and_runs() {
     let out = scenario.run();
     let c = &scenario.config;
     let body: String = out.plots.iter().map(|p| p.to_json(c) + "\n").collect();
-    assert_eq!(post(&base, "/api/v1/plots", body).await.0, 202);
+    assert_eq!(post_url(&format!("{base}/api/v1/plots"), body).await.0, 202);
     let refs: String = out
         .references
         .iter()
         .map(|p| p.to_json(c.frame) + "\n")
         .collect();
-    assert_eq!(post(&base, "/api/v1/reference", refs).await.0, 202);
+    assert_eq!(
+        post_url(&format!("{base}/api/v1/reference"), refs).await.0,
+        202
+    );
     common::wait_for_plots(&r, out.plots.len() as u64).await;
     let first = common::run_now(&r).await;
     let first_id = first["run"]["run_id"].as_i64().unwrap();
@@ -223,7 +228,7 @@ async fn a_reload_that_moves_a_radar_makes_its_estimate_stale_and_runs() {
     let moved = text.replacen("x_m = 120000.0", "x_m = 125000.0", 1);
     assert_ne!(moved, text);
     std::fs::write(&file, moved).unwrap();
-    let (status, body) = post(&base, "/api/v1/config/reload", String::new()).await;
+    let (status, body) = post_url(&format!("{base}/api/v1/config/reload"), String::new()).await;
     assert_eq!(status, 200, "{body}");
     let b_entry = |v: &Value| {
         v["biases"]
@@ -239,7 +244,7 @@ async fn a_reload_that_moves_a_radar_makes_its_estimate_stale_and_runs() {
     // started; never the old one in force.
     let b = until(
         "B's old estimate stale or replaced",
-        async || b_entry(&get(&base, "/api/v1/biases").await),
+        async || b_entry(&get_url(&format!("{base}/api/v1/biases")).await.1),
         |b| {
             b["stale"].as_str().is_some_and(|s| s.contains("reload"))
                 || b["run_id"].as_i64() > Some(first_id)
@@ -254,11 +259,13 @@ async fn a_reload_that_moves_a_radar_makes_its_estimate_stale_and_runs() {
     // The others stay in force; a run under the new configuration follows by itself.
     until(
         "a run after the reload",
-        async || get(&base, "/api/v1/runs?limit=1").await["runs"][0]["run_id"].as_i64(),
+        async || {
+            get_url(&format!("{base}/api/v1/runs?limit=1")).await.1["runs"][0]["run_id"].as_i64()
+        },
         |id| *id > Some(first_id),
     )
     .await;
-    let b = b_entry(&get(&base, "/api/v1/biases").await);
+    let b = b_entry(&get_url(&format!("{base}/api/v1/biases")).await.1);
     assert!(b.get("stale").is_none(), "no longer stale after a run: {b}");
     if b["in_force"] == true {
         assert!(b["run_id"].as_i64() > Some(first_id), "{b}");

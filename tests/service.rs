@@ -2,7 +2,6 @@
 //! streamed scenario over TCP and HTTP, biases against truth, history and runs,
 //! restart on the same database, bad input answers, quality.
 
-use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
@@ -21,7 +20,7 @@ use common::{
 };
 
 fn scenario() -> Scenario {
-    Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap()
+    common::scenario("five-radar")
 }
 
 fn lines(out: &SimOutput, config: &Config, from: usize, to: usize) -> String {

@@ -3,8 +3,6 @@
 //! measured zero, its calibration is held when the references stop, and every estimate
 //! says what it is relative to.
 
-use std::path::Path;
-
 use gridlock::config::Config;
 use gridlock::runtime::Running;
 use gridlock::simulate::{Scenario, SimOutput};
@@ -14,24 +12,12 @@ use tokio::net::TcpStream;
 
 mod common;
 use common::{
-    check_biases, config, get_json, metrics, plots_ndjson, post_references, run_now, spawn, url,
+    check_biases, config, get_json, metrics, plots_ndjson, post, post_references, run_now, spawn,
     wait_for_plots,
 };
 
 fn scenario() -> Scenario {
-    Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap()
-}
-
-async fn post(r: &Running, path: &str, body: String) -> (u16, Value) {
-    let resp = reqwest::Client::new()
-        .post(url(r, path))
-        .header("content-type", "application/x-ndjson")
-        .body(body)
-        .send()
-        .await
-        .unwrap();
-    let status = resp.status().as_u16();
-    (status, resp.json().await.unwrap())
+    common::scenario("five-radar")
 }
 
 async fn post_plots(r: &Running, out: &SimOutput, cfg: &Config) {

@@ -138,17 +138,29 @@ pub async fn wait_for_plots(r: &Running, n: u64) {
     .await;
 }
 
-/// POSTs an NDJSON body; the status.
-pub async fn post_ndjson(r: &Running, path: &str, body: String) -> u16 {
-    reqwest::Client::new()
-        .post(url(r, path))
+/// GETs a URL: the status and the JSON answer (`null` when it is none).
+pub async fn get_url(url: &str) -> (u16, Value) {
+    let resp = reqwest::get(url).await.unwrap();
+    let status = resp.status().as_u16();
+    (status, resp.json().await.unwrap_or(Value::Null))
+}
+
+/// POSTs an NDJSON body to a URL: the status and the JSON answer (`null` when none).
+pub async fn post_url(url: &str, body: String) -> (u16, Value) {
+    let resp = reqwest::Client::new()
+        .post(url)
         .header("content-type", "application/x-ndjson")
         .body(body)
         .send()
         .await
-        .unwrap()
-        .status()
-        .as_u16()
+        .unwrap();
+    let status = resp.status().as_u16();
+    (status, resp.json().await.unwrap_or(Value::Null))
+}
+
+/// POSTs an NDJSON body to the service.
+pub async fn post(r: &Running, path: &str, body: String) -> (u16, Value) {
+    post_url(&url(r, path), body).await
 }
 
 /// A shipped scenario, `config/scenarios/NAME.toml`.
@@ -168,14 +180,14 @@ pub async fn post_references(r: &Running, out: &SimOutput, config: &Config) {
         .iter()
         .map(|x| x.to_json(config.frame) + "\n")
         .collect();
-    assert_eq!(post_ndjson(r, "/api/v1/reference", refs).await, 202);
+    assert_eq!(post(r, "/api/v1/reference", refs).await.0, 202);
 }
 
 /// Posts a simulation's plots and references over HTTP (each accepted whole) and waits
 /// until the service has taken every plot.
 pub async fn feed(r: &Running, out: &SimOutput, config: &Config) {
     let plots = plots_ndjson(&out.plots, config);
-    assert_eq!(post_ndjson(r, "/api/v1/plots", plots).await, 202);
+    assert_eq!(post(r, "/api/v1/plots", plots).await.0, 202);
     post_references(r, out, config).await;
     wait_for_plots(r, out.plots.len() as u64).await;
 }
@@ -331,6 +343,10 @@ impl Service {
 
     pub fn url(&self, path: &str) -> String {
         format!("http://{}{path}", self.http)
+    }
+
+    pub async fn get(&self, path: &str) -> (u16, Value) {
+        get_url(&self.url(path)).await
     }
 
     /// SIGKILL while a registration run is in flight: runs are asked for until one is
