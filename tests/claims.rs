@@ -209,12 +209,13 @@ fn continental(run: u64, anchors: &str) -> Scenario {
 }
 
 /// RMS site error (m) by ring (the grid distance from the master G0) over `runs`
-/// networks, and the z of every accepted absolute estimate by class and by ring.
+/// networks, and the z of every accepted absolute estimate by class and by ring;
+/// `acted` counts the runs whose integrity tests took anything out.
 fn continental_figures(
     runs: u64,
     anchors: &str,
     mode: Mode,
-    not_accepted: &mut usize,
+    acted: &mut usize,
 ) -> (BTreeMap<usize, f64>, Groups, Groups) {
     let (mut by_class, mut by_ring) = (Groups::default(), Groups::default());
     let mut site: BTreeMap<usize, (f64, usize)> = BTreeMap::new();
@@ -224,12 +225,14 @@ fn continental_figures(
         let out = s.run();
         let obs = out.observations(&s.config);
         let solution = register_network(&s.config, &obs, mode, None, &initial_priors(&s.config));
+        // An integrity test's false alarm marks an estimate or drops references (never
+        // a wrong value): counted by run, and bounded below.
+        let i = &solution.integrity;
+        let mut taken = !i.excluded.is_empty() || i.latency_removed_s != 0.0 || i.withdrawn;
         for (i, e) in solution.estimates.iter().enumerate() {
-            // An integrity test's false alarm marks an estimate (never a wrong value):
-            // counted, and bounded below.
             if e.status != Status::Accepted {
                 eprintln!("{mode:?} run {run}: {} {:?}", e.radar, e.status);
-                *not_accepted += 1;
+                taken = true;
                 continue;
             }
             assert_eq!(e.datum, Some(Datum::Absolute), "{}", e.radar);
@@ -246,6 +249,7 @@ fn continental_figures(
             g.0 += of(Param::SiteEast).powi(2) + of(Param::SiteNorth).powi(2);
             g.1 += 1;
         }
+        *acted += usize::from(taken);
     }
     let site = site
         .into_iter()
@@ -258,20 +262,20 @@ fn continental_figures(
 /// radar anchored where it sees ADS-B ... no growth with the distance from the master"
 /// (docs/ESTIMATOR.md "Continental networks"): on 25 radars, mean z² per parameter class
 /// and per ring in the band, and the outer ring's site error within 1.5 times the
-/// first ring's; at most 1 % of the estimates taken out by an integrity test's false
-/// alarm (marked, not accepted). The negative control: the seed's chains from the master alone grow it
+/// first ring's; at most 1 % of the fault-free runs take anything out by an integrity
+/// test's false alarm. The negative control: the seed's chains from the master alone grow it
 /// past that on the same networks.
 #[test]
 #[ignore = "slow Monte Carlo: cargo test --release --test claims -- --ignored"]
 fn continental_sigmas_are_honest_and_site_errors_do_not_grow_with_distance() {
     const RUNS: u64 = 40;
     for mode in [Mode::Sequential, Mode::Joint] {
-        let mut not_accepted = 0;
-        let (site, by_class, by_ring) = continental_figures(RUNS, "every", mode, &mut not_accepted);
-        // Fault-free: at most 1 % of the estimates taken out by a false alarm.
+        let mut acted = 0;
+        let (site, by_class, by_ring) = continental_figures(RUNS, "every", mode, &mut acted);
+        // Fault-free: at most 1 % of the runs take anything out (none of these 40).
         assert!(
-            not_accepted * 100 <= 25 * RUNS as usize,
-            "{mode:?}: {not_accepted}"
+            acted * 100 <= RUNS as usize,
+            "{mode:?}: {acted} of {RUNS} fault-free runs took something out"
         );
         by_class.assert_honest(&format!("continental {mode:?}"), 24 * RUNS as usize);
         by_ring.assert_honest(&format!("continental {mode:?}"), 15 * RUNS as usize);

@@ -133,6 +133,10 @@ pub(super) struct Source {
     pub name: String,
     pub normal: Matrix6<f64>,
     pub residual: Vector6<f64>,
+    /// Radars whose estimates the estimate was registered against, held fixed in its
+    /// solve (sequential mode): their errors enter it through these pairs, carried in
+    /// its covariance, and leave it with them.
+    pub carried: bool,
 }
 
 /// What an estimate's hypotheses are made of.
@@ -183,6 +187,7 @@ pub(super) fn sources_of(
             name: format!("aircraft {}", name_of(obs, f.target)),
             normal: f.normal,
             residual: f.normal_residual,
+            carried: false,
         })
     };
     let mut each: Vec<Source> = Vec::new();
@@ -203,6 +208,7 @@ pub(super) fn sources_of(
                 name: config.radars[other].id.clone(),
                 normal,
                 residual,
+                carried: solution.mode == Mode::Sequential,
             });
         }
     }
@@ -211,6 +217,7 @@ pub(super) fn sources_of(
             name: "its links to other radars".to_string(),
             normal: linked.iter().map(|s| s.normal).sum(),
             residual: linked.iter().map(|s| s.residual).sum(),
+            carried: solution.mode == Mode::Sequential,
         }]
     } else {
         Vec::new()
@@ -219,6 +226,7 @@ pub(super) fn sources_of(
         name: "its GPS/ADS-B references".to_string(),
         normal: references().map(|s| s.normal).sum(),
         residual: references().map(|s| s.residual).sum(),
+        carried: false,
     });
     each.extend(linked);
     Sources {
@@ -384,6 +392,13 @@ pub(super) fn protection(
     let scale_n = scales(&normal, &slots);
     let normal_inv = inverse_on(&normal, &slots, &scale_n)?;
     let sigma_m = worst_sigma(&maps, covariance);
+    // What the estimate's covariance holds beyond its own pairs' information: the
+    // errors of the radars it was registered against, carried in (sequential mode). The
+    // estimate without such a radar is free of that radar's share: their separation
+    // carries it (all of it, to be safe, where several radars share it). Without it,
+    // fault-free anchors calibrated with neighbours as precise as themselves alarmed in
+    // 4 of 40 continental runs.
+    let carried = carried(covariance, &normal_inv, scale, &scale_n);
     // The published estimate against the one-step solution on every pair (the gate's
     // outliers too): a known shift, added to every bound.
     let all_step = normal_inv * residual;
@@ -404,7 +419,10 @@ pub(super) fn protection(
     for (source, grouped) in sources.iter().map(|s| (s, false)).chain(groups) {
         match inverse_on(&(normal - source.normal), &slots, &scale_n) {
             Some(without_inv) => {
-                let cov = (without_inv - normal_inv) * scale + covariance * SEPARATION_FLOOR;
+                let mut cov = (without_inv - normal_inv) * scale + covariance * SEPARATION_FLOOR;
+                if source.carried {
+                    cov += carried;
+                }
                 let separation = without_inv * (residual - source.residual) - all_step;
                 tests.push(Test {
                     source,
@@ -494,6 +512,24 @@ pub(super) fn protection(
     Some(level)
 }
 
+/// The positive part of `covariance` less the information-only `normal_inv · scale`
+/// (eigenvalues clamped at zero in the normal equations' `scale_n`, so that units do not
+/// decide what is negative).
+fn carried(
+    covariance: &Matrix6<f64>,
+    normal_inv: &Matrix6<f64>,
+    scale: f64,
+    scale_n: &Vector6<f64>,
+) -> Matrix6<f64> {
+    let s = Matrix6::from_diagonal(scale_n);
+    let scaled = s * (covariance - normal_inv * scale) * s;
+    let eigen = (0.5 * (scaled + scaled.transpose())).symmetric_eigen();
+    let clamped = eigen.eigenvalues.map(|v| v.max(0.0));
+    let positive = eigen.eigenvectors * Matrix6::from_diagonal(&clamped) * eigen.eigenvectors.transpose();
+    let unscale = Matrix6::from_diagonal(&scale_n.map(|v| 1.0 / v));
+    unscale * positive * unscale
+}
+
 /// The monitor's own solution, one step from the estimate, and its covariance (scaled
 /// by the estimate's fit), on the estimate's slots; `None` where it does not determine
 /// them all.
@@ -556,6 +592,7 @@ mod tests {
                     name: format!("S{i}"),
                     normal,
                     residual,
+                    carried: false,
                 }
             })
             .collect()
@@ -628,6 +665,7 @@ mod tests {
             name: name.into(),
             normal,
             residual,
+            carried: false,
         }
     }
 
