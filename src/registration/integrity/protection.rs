@@ -525,7 +525,8 @@ fn carried(
     let scaled = s * (covariance - normal_inv * scale) * s;
     let eigen = (0.5 * (scaled + scaled.transpose())).symmetric_eigen();
     let clamped = eigen.eigenvalues.map(|v| v.max(0.0));
-    let positive = eigen.eigenvectors * Matrix6::from_diagonal(&clamped) * eigen.eigenvectors.transpose();
+    let positive =
+        eigen.eigenvectors * Matrix6::from_diagonal(&clamped) * eigen.eigenvectors.transpose();
     let unscale = Matrix6::from_diagonal(&scale_n.map(|v| 1.0 / v));
     unscale * positive * unscale
 }
