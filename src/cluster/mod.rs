@@ -232,6 +232,7 @@ impl Leadership {
         let from = tokio::time::Instant::now() + hold_off;
         loop {
             let asked = tokio::time::Instant::now();
+            let ttl = self.ttl;
             let attempt = async {
                 self.refresh().await?;
                 if asked < from {
@@ -239,7 +240,13 @@ impl Leadership {
                 }
                 self.store.try_lease(&self.instance, self.ttl).await
             };
-            match attempt.await {
+            // Bounded like the leader's renewal: a query on a session whose peer vanished
+            // would otherwise hold the follower, and its takeover, until TCP gives up.
+            let answer = match tokio::time::timeout(ttl, attempt).await {
+                Ok(answer) => answer.map_err(|e| e.to_string()),
+                Err(_) => Err(format!("no answer within {ttl:?}")),
+            };
+            match answer {
                 Ok(Some(lease)) => {
                     *unreachable = false;
                     return (lease, asked);
