@@ -55,33 +55,58 @@ async fn wait_for_datagrams(r: &Running, n: u64) {
     .await;
 }
 
+/// The wall clock, UNIX seconds.
+fn now_s() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64()
+}
+
+/// The service on a fresh database in `dir` with one ASTERIX UDP listener.
+async fn over_udp(
+    dir: &tempfile::TempDir,
+    base: &gridlock::config::Config,
+) -> (gridlock::config::Config, Running) {
+    let cfg = config(&dir.path().join("gridlock.db"), base);
+    let udp = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let r = spawn_with(cfg.clone(), vec![udp], None).await;
+    (cfg, r)
+}
+
+/// Sends the datagrams to the service's UDP listener. UDP has no flow control: a few
+/// datagrams in flight at a time, so none is lost.
+async fn send_paced(r: &Running, datagrams: &[gridlock::ingest::asterix::render::Rendered]) {
+    let sender = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    for (i, chunk) in datagrams.chunks(16).enumerate() {
+        for d in chunk {
+            sender
+                .send_to(&d.datagram, r.asterix_udp_addrs[0])
+                .await
+                .unwrap();
+        }
+        wait_for_datagrams(r, (i * 16 + chunk.len()) as u64).await;
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn five_radars_over_udp_register_within_three_sigma() {
     let dir = tempfile::tempdir().unwrap();
     let s = scenario();
     let out = s.run();
-    let cfg = config(&dir.path().join("gridlock.db"), &s.config);
-    let udp = UdpSocket::bind("127.0.0.1:0").await.unwrap();
-    let r = spawn_with(cfg.clone(), vec![udp], None).await;
-    let to = r.asterix_udp_addrs[0];
-
+    let (cfg, r) = over_udp(&dir, &s.config).await;
     // Stamped as if it ended now: the service resolves times of day on its clock, and
     // none may lie ahead of it.
-    let now = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .as_secs_f64();
-    let datagrams = render(&cfg, &out.plots, &out.references, now - s.span().1, 1400);
+    let datagrams = render(
+        &cfg,
+        &out.plots,
+        &out.references,
+        now_s() - s.span().1,
+        1400,
+    );
     let plots: usize = datagrams.iter().map(|d| d.plots).sum();
     assert_eq!(plots, out.plots.len());
-    let sender = UdpSocket::bind("127.0.0.1:0").await.unwrap();
-    // UDP has no flow control: a few datagrams in flight at a time, so none is lost.
-    for (i, chunk) in datagrams.chunks(16).enumerate() {
-        for d in chunk {
-            sender.send_to(&d.datagram, to).await.unwrap();
-        }
-        wait_for_datagrams(&r, (i * 16 + chunk.len()) as u64).await;
-    }
+    send_paced(&r, &datagrams).await;
     wait_for_plots(&r, out.plots.len() as u64).await;
     let st = stats(&r).await;
     assert_eq!(st["asterix"]["decode_errors"], 0, "{st}");
@@ -110,35 +135,21 @@ async fn cat048_from_a_station_clock_ahead_lands_a_day_behind_and_is_counted() {
     let dir = tempfile::tempdir().unwrap();
     let s = scenario();
     let out = s.run();
-    let cfg = config(&dir.path().join("gridlock.db"), &s.config);
-    let udp = UdpSocket::bind("127.0.0.1:0").await.unwrap();
-    let r = spawn_with(cfg.clone(), vec![udp], None).await;
+    let (cfg, r) = over_udp(&dir, &s.config).await;
     let b = cfg.radar_index("B").unwrap();
     let (of_b, others): (Vec<_>, Vec<_>) = out
         .plots
         .iter()
         .cloned()
         .partition(|p| p.radar.index() == b);
-    let now = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .as_secs_f64();
+    let now = now_s();
     let shift_s = now - s.span().1;
     let mut datagrams = render(&cfg, &others, &[], shift_s, 1400);
     // B's clock ahead by the scenario's span and two minutes: its whole stream claims
     // the future.
     let ahead_s = s.span().1 - s.span().0 + 120.0;
     datagrams.extend(render(&cfg, &of_b, &[], shift_s + ahead_s, 1400));
-    let sender = UdpSocket::bind("127.0.0.1:0").await.unwrap();
-    for (i, chunk) in datagrams.chunks(16).enumerate() {
-        for d in chunk {
-            sender
-                .send_to(&d.datagram, r.asterix_udp_addrs[0])
-                .await
-                .unwrap();
-        }
-        wait_for_datagrams(&r, (i * 16 + chunk.len()) as u64).await;
-    }
+    send_paced(&r, &datagrams).await;
     let stale = serde_json::json!({"radar": "B", "reason": "stale", "count": of_b.len()});
     until(
         "B's plots are refused as stale",
@@ -225,10 +236,7 @@ async fn the_real_capture_over_tcp_and_a_broken_stream() {
     // A capture recorded long ago, replayed now: its times of day resolve into the last
     // day, never ahead of the clock, and the data clock follows the replay (its plots are
     // buffered, not stale).
-    let now = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .as_secs_f64();
+    let now = now_s();
     let data_time = st["data_time"].as_f64().unwrap();
     assert!(data_time <= now && data_time > now - 86_400.0, "{st}");
     assert_eq!(st["buffer_plots"], 14 + 19, "{st}");
@@ -324,10 +332,7 @@ async fn a_late_cat021_feed_with_faulty_aircraft_is_corrected_and_they_are_named
     let udp = UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let r = spawn_with(cfg.clone(), vec![udp], None).await;
     let to = r.asterix_udp_addrs[0];
-    let now = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .as_secs_f64();
+    let now = now_s();
     // Ending early enough that the late references are not ahead of the clock either.
     let datagrams = render(
         &cfg,
@@ -378,10 +383,7 @@ async fn cat021_is_taken_only_from_the_reference_sources() {
     )
     .await;
     let to = r.asterix_udp_addrs[0];
-    let now = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .as_secs_f64();
+    let now = now_s();
     let datagrams = render(&cfg, &[], &out.references, now - s.span().1, 1400);
     let send_from = async |from: &str, sent_before: usize| {
         let sender = UdpSocket::bind(format!("{from}:0")).await.unwrap();
