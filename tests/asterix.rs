@@ -182,6 +182,89 @@ async fn cat048_from_a_station_clock_ahead_lands_a_day_behind_and_is_counted() {
     r.stop().await;
 }
 
+/// docs/FAILURE-MODES.md "a feed arriving twice": a minute of the five radars' CAT048
+/// reaching two UDP listeners is re-emitted as corrected CAT048 once, record for record,
+/// and the copies not forwarded are counted.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_feed_reaching_two_listeners_is_forwarded_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = scenario();
+    let out = s.run();
+    let end_s = s.span().1;
+    // The last minute only: forwarding remembers a minute of the wall clock.
+    let plots: Vec<_> = out
+        .plots
+        .iter()
+        .filter(|p| p.time_s > end_s - 40.0)
+        .cloned()
+        .collect();
+    let destination = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let mut base = s.config.clone();
+    base.asterix.cat048_destinations = vec![destination.local_addr().unwrap()];
+    let cfg = config(&dir.path().join("gridlock.db"), &base);
+    let listeners = vec![
+        UdpSocket::bind("127.0.0.1:0").await.unwrap(),
+        UdpSocket::bind("127.0.0.1:0").await.unwrap(),
+    ];
+    let r = spawn_with(cfg.clone(), listeners, None).await;
+    let forwarded = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let reader = tokio::spawn({
+        let forwarded = forwarded.clone();
+        async move {
+            let mut buf = vec![0u8; 65_536];
+            loop {
+                let n = destination.recv(&mut buf).await.unwrap();
+                gridlock::asterix::decode(&buf[..n], |e| {
+                    if let gridlock::asterix::Event::Record { .. } = e {
+                        forwarded.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    }
+                });
+            }
+        }
+    });
+    let datagrams = render(&cfg, &plots, &[], now_s() - end_s, 1400);
+    let sender = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    for (i, chunk) in datagrams.chunks(8).enumerate() {
+        for d in chunk {
+            for to in &r.asterix_udp_addrs {
+                sender.send_to(&d.datagram, to).await.unwrap();
+            }
+        }
+        wait_for_datagrams(&r, 2 * (i * 8 + chunk.len()) as u64).await;
+    }
+    let st = until(
+        "every copy counted",
+        async || stats(&r).await,
+        |st| st["asterix"]["cat048_copies_not_forwarded"].as_u64() == Some(plots.len() as u64),
+    )
+    .await;
+    assert_eq!(st["asterix"]["decode_errors"], 0, "{st}");
+    // Then one more datagram, to one listener: the service forwards in order, so once
+    // it has arrived every copy that was forwarded has too.
+    let last: Vec<_> = out
+        .plots
+        .iter()
+        .filter(|p| p.time_s > end_s - 45.0 && p.time_s <= end_s - 40.0)
+        .cloned()
+        .collect();
+    let marker = render(&cfg, &last, &[], now_s() - end_s, 65_000);
+    assert_eq!(marker.len(), 1);
+    sender
+        .send_to(&marker[0].datagram, r.asterix_udp_addrs[0])
+        .await
+        .unwrap();
+    let expected = plots.len() + last.len();
+    let got = until(
+        "every plot forwarded",
+        async || forwarded.load(std::sync::atomic::Ordering::Relaxed),
+        |n| *n >= expected,
+    )
+    .await;
+    assert_eq!(got, expected, "each plot forwarded once");
+    reader.abort();
+    r.stop().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_real_capture_over_tcp_and_a_broken_stream() {
     let dir = tempfile::tempdir().unwrap();
@@ -369,6 +452,73 @@ async fn a_late_cat021_feed_with_faulty_aircraft_is_corrected_and_they_are_named
 /// `asterix.reference_sources` set: CAT021 from any other address is refused and
 /// counted (`asterix_source_not_allowed`), never a reference; from the ground station
 /// named there, every record is taken.
+/// docs/FAILURE-MODES.md "ADS-B positions of poor quality": three of twelve aircraft
+/// report positions 800 m off whose CAT021 quality says so (NACp 5 against a minimum of
+/// 8): none of them is used, each is named `quality` with its indicator and count in
+/// the run, the metrics count them, and the estimates are as right as without them.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cat021_below_the_quality_minimum_is_named_and_never_used() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = scenario();
+    let reference = s.simulation.reference.as_mut().unwrap();
+    reference.count = Some(12);
+    reference.faulty_share = 0.25;
+    reference.faulty_offset_m = 800.0;
+    let mut out = s.run_seeded(11);
+    let faulty = out.truth.faulty_references.clone();
+    assert_eq!(faulty.len(), 3);
+    // Their receivers know: a 95 % bound of 612 m is NACp 5.
+    let mut poor = 0;
+    for r in out.references.iter_mut() {
+        if faulty.iter().any(|f| **f == *r.target) {
+            r.sigma_m = 250.0;
+            poor += 1;
+        }
+    }
+    let (cfg, r) = over_udp(&dir, &s.config).await;
+    let datagrams = render(
+        &cfg,
+        &out.plots,
+        &out.references,
+        now_s() - s.span().1,
+        1400,
+    );
+    send_paced(&r, &datagrams).await;
+    wait_for_plots(&r, out.plots.len() as u64).await;
+    let run = run_now(&r).await;
+    assert_eq!(run["run"]["accepted"], 5, "{run}");
+    let screen = &run["run"]["references"];
+    let excluded = screen["excluded"].as_array().unwrap();
+    let mut named: Vec<&str> = excluded
+        .iter()
+        .map(|e| e["target"].as_str().unwrap())
+        .collect();
+    named.sort();
+    let mut expected: Vec<String> = faulty
+        .iter()
+        .map(|f| format!("{:06X}", gridlock::ingest::asterix::render::address_of(f)))
+        .collect();
+    expected.sort();
+    assert_eq!(named, expected, "{screen}");
+    let mut reports = 0;
+    for e in excluded {
+        assert_eq!(e["reason"], "quality", "{e}");
+        assert_eq!(e["indicator"], "nacp", "{e}");
+        assert_eq!(e["statistic"], 5.0, "{e}");
+        assert_eq!(e["threshold"], 8.0, "{e}");
+        reports += e["pairs"].as_u64().unwrap();
+    }
+    assert_eq!(reports, poor, "every poor position counted");
+    assert_eq!(screen["withdrawn"], false, "{screen}");
+    check_biases(&get_json(&r, "/api/v1/biases").await, &out);
+    let prom = metrics(&r).await;
+    assert!(
+        prom.contains("gridlock_registration_last_references_excluded{reason=\"quality\"} 3"),
+        "{prom}"
+    );
+    r.stop().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn cat021_is_taken_only_from_the_reference_sources() {
     let dir = tempfile::tempdir().unwrap();

@@ -415,9 +415,31 @@ async fn both_backends_store_and_read_the_same() {
     let out = scenario.run();
     let config = &scenario.config;
     let obs = out.observations(config);
-    let solution = register_network(config, &obs, config.mode, None, &initial_priors(config));
+    let mut solution = register_network(config, &obs, config.mode, None, &initial_priors(config));
     let residuals = gridlock::registration::residuals(config, &obs, &solution);
     assert!(residuals.iter().flatten().count() >= 4, "{residuals:?}");
+    // An aircraft named for its quality and one for its test, as a run stores them.
+    use gridlock::registration::integrity::{ExcludedReference, Exclusion};
+    solution.integrity.excluded = vec![
+        ExcludedReference {
+            target: "3C65AC".into(),
+            reason: Exclusion::Quality,
+            statistic: 5.0,
+            threshold: 8.0,
+            radars: 0,
+            pairs: 212,
+            indicator: Some(gridlock::domain::Indicator::Nacp),
+        },
+        ExcludedReference {
+            target: "4CA123".into(),
+            reason: Exclusion::Offset,
+            statistic: 81.5,
+            threshold: 32.2,
+            radars: 3,
+            pairs: 640,
+            indicator: None,
+        },
+    ];
     let dir = tempfile::tempdir().unwrap();
     let sqlite = format!("sqlite://{}", dir.path().join("same.db").display());
     let mut read = Vec::new();
@@ -501,6 +523,7 @@ async fn both_backends_store_and_read_the_same() {
     }
     assert_eq!(read[0], read[1]);
     assert!(read[0].0.contains("Accepted"));
+    assert!(read[0].1.contains("indicator: Some(Nacp)"), "{}", read[0].1);
 }
 
 /// The default lease's time to live.

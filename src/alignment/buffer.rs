@@ -16,7 +16,7 @@ use nalgebra::Vector3;
 
 use super::{Observations, ObservationsBuilder};
 use crate::config::Config;
-use crate::domain::{Height, Mode3A, Plot, RadarIdx, ReferencePoint};
+use crate::domain::{Height, Mode3A, Plot, RadarIdx, ReferencePoint, Shortfall};
 
 /// Plots (or references) per sealed chunk: 192 KiB of plots.
 const CHUNK: usize = 4096;
@@ -108,6 +108,7 @@ pub struct StoredReference {
     pub sigma_m: f64,
     pub baro_offset_m: Option<f64>,
     pub target: u32,
+    pub shortfall: Option<Shortfall>,
 }
 
 /// Target names to ids and back, each id counted by the plots and references that
@@ -368,6 +369,7 @@ impl Buffer {
                 sigma_m: r.sigma_m,
                 baro_offset_m: r.baro_offset_m,
                 target,
+                shortfall: r.shortfall,
             });
         }
         self.evict();

@@ -8,7 +8,6 @@
 pub mod associate;
 pub mod buffer;
 pub mod clock;
-pub mod duplicates;
 
 use rustc_hash::{FxHashMap as HashMap, FxHashSet as HashSet};
 use std::ops::Range;
@@ -17,7 +16,7 @@ use nalgebra::Vector3;
 
 use crate::config::Config;
 use crate::domain::atmosphere::{Atmosphere, MeasuredAtmosphere};
-use crate::domain::{Height, Mode3A, Plot, ReferencePoint};
+use crate::domain::{Height, Mode3A, Plot, ReferencePoint, Shortfall};
 
 /// A flight level takes the baro-geometric difference of the same aircraft's ADS-B
 /// report at most this far away in time.
@@ -184,6 +183,19 @@ pub struct Observations {
     pub codes: HashMap<(usize, u32), Vec<Mode3A>>,
     /// (radar, target) whose plots were paired by association, not by identity.
     pub gated: HashSet<(usize, u32)>,
+    /// Aircraft with reference positions below the configured quality in the window,
+    /// by target id: not in `reference`, named by the run.
+    pub below_quality: Vec<BelowQuality>,
+}
+
+/// One aircraft's reference positions that fell short of the configured quality.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BelowQuality {
+    pub target: u32,
+    /// How many of its positions in the window fell short.
+    pub reports: usize,
+    /// The first indicator found short, at its lowest value.
+    pub shortfall: Shortfall,
 }
 
 impl Observations {
@@ -240,6 +252,8 @@ pub struct ObservationsBuilder {
     wgs84: bool,
     /// Each radar's newest plot time.
     newest_s: Vec<f64>,
+    /// Reference positions below quality: (target, time, what fell short).
+    below_quality: Vec<(u32, f64, Shortfall)>,
 }
 
 impl ObservationsBuilder {
@@ -380,6 +394,7 @@ impl ObservationsBuilder {
                 sigma_m: r.sigma_m,
             },
             r.baro_offset_m,
+            r.shortfall,
         );
     }
 
@@ -393,10 +408,22 @@ impl ObservationsBuilder {
                 sigma_m: r.sigma_m,
             },
             r.baro_offset_m,
+            r.shortfall,
         );
     }
 
-    fn add_reference(&mut self, id: u32, sample: ReferenceSample, baro_offset_m: Option<f64>) {
+    fn add_reference(
+        &mut self,
+        id: u32,
+        sample: ReferenceSample,
+        baro_offset_m: Option<f64>,
+        shortfall: Option<Shortfall>,
+    ) {
+        // Not believed, in position or height: only counted, to be named.
+        if let Some(s) = shortfall {
+            self.below_quality.push((id, sample.time_s, s));
+            return;
+        }
         if let Some(offset) = baro_offset_m {
             self.baro
                 .entry(id)
@@ -488,8 +515,26 @@ impl ObservationsBuilder {
             anonymous,
             codes: self.codes,
             gated: HashSet::default(),
+            below_quality: below_quality(&self.below_quality, oldest),
         }
     }
+}
+
+/// The positions below quality from `oldest` on, by aircraft (in id order).
+fn below_quality(list: &[(u32, f64, Shortfall)], oldest: f64) -> Vec<BelowQuality> {
+    let mut by_target: std::collections::BTreeMap<u32, BelowQuality> = Default::default();
+    for &(target, _, s) in list.iter().filter(|(_, t, _)| *t >= oldest) {
+        let b = by_target.entry(target).or_insert(BelowQuality {
+            target,
+            reports: 0,
+            shortfall: s,
+        });
+        b.reports += 1;
+        if s.indicator == b.shortfall.indicator && s.value < b.shortfall.value {
+            b.shortfall.value = s.value;
+        }
+    }
+    by_target.into_values().collect()
 }
 
 /// The value of the sample nearest to `t` within `max_gap_s`, of (time, value) sorted

@@ -268,6 +268,9 @@ pub struct AsterixCounters {
     /// from /proc every second.
     pub udp_kernel_drops: u64,
     pub cat048_forwarded_octets: u64,
+    /// Plots not re-emitted as corrected CAT048: copies of plots forwarded in the last
+    /// minute (a feed reaching the service twice is forwarded once).
+    pub cat048_copies_not_forwarded: u64,
     pub cat062_records_sent: u64,
     /// Output datagrams the socket could not take at once.
     pub output_dropped_datagrams: u64,

@@ -984,6 +984,7 @@ async fn stats(
             decode_errors: counter("decode_errors"),
             udp_kernel_drops: counter("udp_kernel_drops"),
             cat048_forwarded_octets: counter("cat048_forwarded_octets"),
+            cat048_copies_not_forwarded: counter("cat048_copies_not_forwarded"),
             cat062_records_sent: counter("cat062_records_sent"),
             output_dropped_datagrams: counter("output_dropped_datagrams"),
         },

@@ -3,6 +3,7 @@
 //! address, /090 quality, /210 MOPS version, /140 or /145 height; every other item is
 //! sized and skipped. Encoded: the same items, for the simulator.
 
+use crate::domain::{Indicator, Shortfall};
 use serde_json::{Value, json};
 
 use super::{DecodeError, Format, Record, Uap, be_int, be_uint, put_int, write_fspec};
@@ -101,6 +102,8 @@ pub struct AdsbReport {
     /// extension.
     pub nucp_or_nic: Option<u8>,
     pub nacp: Option<u8>,
+    /// I090 first extension: the source integrity level (0-3).
+    pub sil: Option<u8>,
     /// I210 VN: 0 DO-260, 1 DO-260A, 2 DO-260B, 3 DO-260C.
     pub mops_version: Option<u8>,
     /// I140: geometric height, feet.
@@ -139,6 +142,7 @@ pub fn decode(rec: &Record) -> Result<AdsbReport, DecodeError> {
     if let Some(b) = rec.item(FRN_090) {
         r.nucp_or_nic = Some((b[0] >> 1) & 0x0F);
         r.nacp = b.get(1).map(|x| (x >> 1) & 0x0F);
+        r.sil = b.get(1).map(|x| (x >> 5) & 0x03);
     }
     r.mops_version = rec.item(FRN_210).map(|b| (b[0] >> 3) & 0x07);
     r.geometric_height_ft = rec
@@ -180,7 +184,10 @@ pub fn encode(r: &AdsbReport, out: &mut Vec<u8>) {
         frns.push(FRN_090);
         let first = (r.nucp_or_nic.unwrap_or(0) & 0x0F) << 1;
         match r.nacp {
-            Some(n) => body.extend_from_slice(&[first | 1, (n & 0x0F) << 1]),
+            Some(n) => body.extend_from_slice(&[
+                first | 1,
+                (r.sil.unwrap_or(0) & 0x03) << 5 | (n & 0x0F) << 1,
+            ]),
             None => body.push(first),
         }
     }
@@ -232,14 +239,33 @@ pub fn position_bound_m(report: &AdsbReport) -> Option<f64> {
     v.is_finite().then_some(v)
 }
 
-/// Whether the report meets the configured position quality: NACp ≥ `min_nacp` from
-/// MOPS version 1 on, NUCp ≥ `min_nucp` for version 0 or an unknown version.
-pub fn meets_quality(report: &AdsbReport, min_nacp: u8, min_nucp: u8) -> bool {
-    match (report.mops_version, report.nacp, report.nucp_or_nic) {
-        (Some(1..), Some(n), _) => n >= min_nacp,
-        (Some(1..), None, _) => false,
-        (_, _, Some(n)) => n >= min_nucp,
-        _ => false,
+/// The minimum quality a report must show to be a reference (`asterix.min_*`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MinQuality {
+    pub nacp: u8,
+    pub nucp: u8,
+    pub nic: u8,
+    pub sil: u8,
+}
+
+/// The first indicator below its minimum, `None` when the report meets them all: from
+/// MOPS version 1 on NACp, NIC and SIL, for version 0 or an unknown version NUCp. An
+/// indicator the report does not carry counts as 0 (the standard's "unknown"), and one
+/// that promises no position bound at all (NACp or NUCp 0) never passes.
+pub fn shortfall(report: &AdsbReport, min: &MinQuality) -> Option<Shortfall> {
+    let below = |indicator, value: Option<u8>, minimum: u8| {
+        let value = value.unwrap_or(0);
+        (value < minimum).then_some(Shortfall {
+            indicator,
+            value,
+            minimum,
+        })
+    };
+    match report.mops_version {
+        Some(1..) => below(Indicator::Nacp, report.nacp, min.nacp.max(1))
+            .or_else(|| below(Indicator::Nic, report.nucp_or_nic, min.nic))
+            .or_else(|| below(Indicator::Sil, report.sil, min.sil)),
+        _ => below(Indicator::Nucp, report.nucp_or_nic, min.nucp.max(1)),
     }
 }
 
@@ -266,6 +292,9 @@ impl AdsbReport {
             let mut q = json!({"NUCp_or_NIC": n});
             if let Some(a) = self.nacp {
                 q["NACp"] = json!(a);
+            }
+            if let Some(l) = self.sil {
+                q["SIL"] = json!(l);
             }
             m.insert("I090".into(), q);
         }
@@ -298,6 +327,7 @@ mod tests {
             address: Some(0x3C660C),
             nucp_or_nic: Some(8),
             nacp: Some(10),
+            sil: Some(3),
             mops_version: Some(2),
             geometric_height_ft: Some(35_000.0),
             flight_level: Some(340.25),
@@ -326,18 +356,55 @@ mod tests {
 
     #[test]
     fn quality_follows_the_mops_version() {
+        let min = MinQuality {
+            nacp: 8,
+            nucp: 5,
+            nic: 5,
+            sil: 1,
+        };
+        let fails = |r: &AdsbReport| shortfall(r, &min).map(|s| (s.indicator, s.value));
         let mut r = sample();
-        assert!(meets_quality(&r, 8, 5));
+        assert_eq!(fails(&r), None);
         assert_eq!(position_bound_m(&r), Some(10.0));
+        r.sil = Some(0);
+        assert_eq!(fails(&r), Some((Indicator::Sil, 0)));
+        r.sil = Some(2);
+        r.nucp_or_nic = Some(4);
+        assert_eq!(fails(&r), Some((Indicator::Nic, 4)));
+        r.nucp_or_nic = Some(8);
         r.nacp = Some(7);
-        assert!(!meets_quality(&r, 8, 5));
+        assert_eq!(fails(&r), Some((Indicator::Nacp, 7)));
         r.mops_version = Some(0);
-        assert!(meets_quality(&r, 8, 5));
+        assert_eq!(fails(&r), None);
         assert_eq!(position_bound_m(&r), Some(10.0));
         r.nucp_or_nic = Some(0);
         assert_eq!(position_bound_m(&r), None);
         r.mops_version = None;
         r.nucp_or_nic = None;
-        assert!(!meets_quality(&r, 0, 0));
+        let none = MinQuality {
+            nacp: 0,
+            nucp: 0,
+            nic: 0,
+            sil: 0,
+        };
+        assert_eq!(
+            shortfall(&r, &none).map(|s| (s.indicator, s.value, s.minimum)),
+            Some((Indicator::Nucp, 0, 1)),
+            "no bound at all is never a reference"
+        );
+    }
+
+    #[test]
+    fn sil_is_read_from_the_first_extension() {
+        for sil in 0..=3 {
+            let r = AdsbReport {
+                sil: Some(sil),
+                ..sample()
+            };
+            let mut out = Vec::new();
+            encode(&r, &mut out);
+            let d = decode(&Record::parse(UAP, &out).unwrap()).unwrap();
+            assert_eq!((d.sil, d.nacp), (Some(sil), Some(10)));
+        }
     }
 }

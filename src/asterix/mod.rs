@@ -621,7 +621,7 @@ mod tests {
                 lat in -(1i32 << 29)..(1 << 29),
                 lon: i32,
                 address in 0u32..(1 << 24),
-                nic in 0u8..16, nacp in 0u8..16, version in 0u8..8,
+                nic in 0u8..16, nacp in 0u8..16, sil in 0u8..4, version in 0u8..8,
                 height in -1000i32..10_000,
             ) {
                 let r = cat021::AdsbReport {
@@ -632,6 +632,7 @@ mod tests {
                     address: Some(address),
                     nucp_or_nic: Some(nic),
                     nacp: Some(nacp),
+                    sil: Some(sil),
                     mops_version: Some(version),
                     geometric_height_ft: Some(height as f64 * 6.25),
                     ..Default::default()

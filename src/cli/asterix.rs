@@ -192,11 +192,21 @@ pub struct CaptureInput {
 impl CaptureInput {
     /// One line per cause, for stderr.
     pub fn report(&self) -> String {
+        let short = self
+            .references
+            .iter()
+            .filter(|r| r.shortfall.is_some())
+            .count();
         let mut s = format!(
             "asterix: {} plots and {} references used",
             self.plots.len(),
-            self.references.len()
+            self.references.len() - short
         );
+        if short > 0 {
+            s += &format!(
+                " ({short} more below the quality minimum: their aircraft are named in the run)"
+            );
+        }
         if self.unused.is_empty() {
             s += "; every record used";
         }

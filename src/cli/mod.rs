@@ -13,11 +13,11 @@ use std::time::Instant;
 use clap::{Args, ValueEnum};
 
 use crate::alignment::Observations;
-use crate::alignment::duplicates::Duplicates;
 use crate::config::{Config, Mode};
 use crate::domain::params::{Datum, Param};
 use crate::domain::{Plot, ReferencePoint};
 use crate::ingest::Parser;
+use crate::ingest::duplicates::Duplicates;
 use crate::ingest::parse::{FileError, read_ndjson};
 use crate::registration::{NetworkSolution, RadarEstimate, initial_priors, register_network};
 use crate::simulate::{ParamError, Scenario, SimOutput, Truth};

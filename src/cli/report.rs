@@ -157,16 +157,25 @@ fn reference_integrity(screen: Option<&ReferenceIntegrity>) -> String {
         return h;
     }
     h += "<table id=\"excluded-references\"><thead><tr><th>aircraft</th><th>reason</th>\
-          <th>χ²</th><th>limit</th><th>radars</th><th>pairs</th></tr></thead><tbody>";
+          <th>statistic</th><th>limit</th><th>radars</th><th>pairs</th></tr></thead><tbody>";
     for e in &screen.excluded {
+        // A quality shortfall is an indicator against its minimum, a test's a χ².
+        let (statistic, limit) = match e.indicator {
+            Some(i) => (
+                format!("{} {}", i.label(), e.statistic),
+                format!("{}", e.threshold),
+            ),
+            None => (
+                format!("χ² {:.1}", e.statistic),
+                format!("{:.1}", e.threshold),
+            ),
+        };
         let _ = write!(
             h,
-            "<tr><td>{}</td><td>{}</td><td class=\"num\">{:.1}</td><td class=\"num\">{:.1}</td>\
+            "<tr><td>{}</td><td>{}</td><td class=\"num\">{statistic}</td><td class=\"num\">{limit}</td>\
              <td class=\"num\">{}</td><td class=\"num\">{}</td></tr>",
             esc(&e.target),
             e.reason.as_str(),
-            e.statistic,
-            e.threshold,
             e.radars,
             e.pairs
         );

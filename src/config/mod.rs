@@ -437,6 +437,11 @@ pub struct AsterixConfig {
     pub min_nacp: u8,
     /// The same for NUCp (MOPS version 0).
     pub min_nucp: u8,
+    /// …for NIC, the containment radius (version 1 and later; 5: under 1 NM).
+    pub min_nic: u8,
+    /// …for SIL, the source integrity level (version 1 and later; 1: a probability of
+    /// exceeding the containment radius known to be at most 10⁻³).
+    pub min_sil: u8,
     /// Where corrected CAT048 plots are re-emitted.
     pub cat048_destinations: Vec<SocketAddr>,
     /// Where fused tracks are sent as CAT062, every `cat062_period_s`.
@@ -462,6 +467,8 @@ impl Default for AsterixConfig {
             tcp: None,
             min_nacp: 8,
             min_nucp: 5,
+            min_nic: 5,
+            min_sil: 1,
             cat048_destinations: Vec::new(),
             cat062_destinations: Vec::new(),
             cat062_period_s: 1.0,
@@ -906,6 +913,12 @@ fn validate_asterix(a: &AsterixConfig) -> Result<(), ConfigError> {
     }
     if a.min_nucp > 9 {
         return Err(invalid("asterix.min_nucp", "NUCp runs from 0 to 9"));
+    }
+    if a.min_nic > 11 {
+        return Err(invalid("asterix.min_nic", "NIC runs from 0 to 11"));
+    }
+    if a.min_sil > 3 {
+        return Err(invalid("asterix.min_sil", "SIL runs from 0 to 3"));
     }
     positive("asterix.cat062_period_s", a.cat062_period_s)
 }

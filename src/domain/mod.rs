@@ -130,6 +130,83 @@ pub struct ReferencePoint {
     /// Geometric height minus pressure altitude, where the report carries both (CAT021
     /// I021/140 and I021/145): what turns the same aircraft's flight levels into heights.
     pub baro_offset_m: Option<f64>,
+    /// The quality indicator that fell short of the configured minimum (CAT021): such a
+    /// position is kept only to name its aircraft in the run (`quality`), never used.
+    pub shortfall: Option<Shortfall>,
+}
+
+/// A CAT021 quality indicator a reference position is judged by.
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    PartialOrd,
+    Ord,
+    Hash,
+    serde::Serialize,
+    serde::Deserialize,
+    utoipa::ToSchema,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum Indicator {
+    /// Navigation accuracy category for position (MOPS version 1 on).
+    Nacp,
+    /// Navigation uncertainty category for position (MOPS version 0).
+    Nucp,
+    /// Navigation integrity category: the containment radius (version 1 on).
+    Nic,
+    /// Source integrity level (version 1 on).
+    Sil,
+}
+
+impl Indicator {
+    pub const ALL: [Indicator; 4] = [
+        Indicator::Nacp,
+        Indicator::Nucp,
+        Indicator::Nic,
+        Indicator::Sil,
+    ];
+
+    /// As the configuration's `asterix.min_*` keys and the JSON name it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Indicator::Nacp => "nacp",
+            Indicator::Nucp => "nucp",
+            Indicator::Nic => "nic",
+            Indicator::Sil => "sil",
+        }
+    }
+
+    /// As the standard writes it.
+    pub fn label(self) -> &'static str {
+        match self {
+            Indicator::Nacp => "NACp",
+            Indicator::Nucp => "NUCp",
+            Indicator::Nic => "NIC",
+            Indicator::Sil => "SIL",
+        }
+    }
+}
+
+impl std::str::FromStr for Indicator {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Indicator::ALL
+            .into_iter()
+            .find(|i| i.as_str() == s)
+            .ok_or_else(|| format!("unknown quality indicator {s:?}"))
+    }
+}
+
+/// A quality indicator below its minimum; `value` 0 where the report carries none (the
+/// standard's "unknown").
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shortfall {
+    pub indicator: Indicator,
+    pub value: u8,
+    pub minimum: u8,
 }
 
 /// The correction applied to each radar's plots, in config order: the bias of its

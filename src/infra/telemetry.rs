@@ -448,7 +448,6 @@ impl Telemetry {
         self.asterix.get_or_create(&AsterixLabel { what }).clone()
     }
 
-    /// Plots accepted for one radar so far.
     /// Copies of a radar's plots used once.
     pub fn duplicates_of(&self, radar: &str) -> u64 {
         self.plots_duplicate
@@ -458,6 +457,7 @@ impl Telemetry {
             .get()
     }
 
+    /// Plots accepted for one radar so far.
     pub fn plots_of(&self, radar: &str) -> u64 {
         self.plots_accepted
             .get_or_create(&RadarLabel {

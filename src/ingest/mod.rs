@@ -5,6 +5,7 @@
 //! the corrections in force.
 
 pub mod asterix;
+pub mod duplicates;
 pub mod parse;
 pub mod sink;
 pub mod tcp;

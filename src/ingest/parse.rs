@@ -304,6 +304,8 @@ impl Parser {
                 (Some(h), Some(p)) if self.frame == Frame::Wgs84 => Some(h - p),
                 _ => None,
             },
+            // The sender states its sigma; JSON carries no quality indicators.
+            shortfall: None,
         })
     }
 }

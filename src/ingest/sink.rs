@@ -9,6 +9,7 @@ use tokio::sync::{mpsc, watch};
 
 use super::Parser;
 use super::asterix::{StationStatus, Translator};
+use super::duplicates::Duplicates;
 use crate::config::Config;
 use crate::domain::{Corrections, Plot, RadarIdx, ReferencePoint};
 use crate::infra::telemetry::Telemetry;
@@ -77,7 +78,16 @@ pub struct Sink {
     telemetry: Arc<Telemetry>,
     stations: Arc<StationBoard>,
     output: Option<Arc<Publisher>>,
+    /// The plots re-emitted as corrected CAT048 over the last [`FORWARD_HORIZON_S`]:
+    /// every listener's, so a feed reaching two of them is forwarded once.
+    forwarded: Arc<Mutex<Duplicates>>,
 }
+
+/// How long a forwarded plot is remembered, seconds (copies over two paths arrive
+/// within a second or two of each other).
+const FORWARD_HORIZON_S: f64 = 60.0;
+/// …and how many at most: a minute of a large network's plots.
+const FORWARD_MAX_PLOTS: usize = 500_000;
 
 impl Sink {
     pub fn new(
@@ -94,7 +104,21 @@ impl Sink {
             telemetry,
             stations: Arc::default(),
             output,
+            forwarded: Arc::new(Mutex::new(Duplicates::new(
+                FORWARD_HORIZON_S,
+                FORWARD_MAX_PLOTS,
+            ))),
         }
+    }
+
+    /// The plots forwarded so far, their index moved to the wall clock's `now_s` (not a
+    /// station's: a clock ahead would make it forget the others').
+    pub fn forwarded(&self, now_s: f64) -> &Mutex<Duplicates> {
+        self.forwarded
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .advance(Some(now_s));
+        &self.forwarded
     }
 
     /// The configuration and parsers in force.

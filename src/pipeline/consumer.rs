@@ -14,10 +14,10 @@ use tokio_util::sync::CancellationToken;
 use super::{PipelineError, StreamEvent};
 use crate::alignment::buffer::{Buffer, Snapshot};
 use crate::alignment::clock::DataClock;
-use crate::alignment::duplicates::Duplicates;
 use crate::config::Config;
 use crate::domain::{Corrections, Plot, RadarIdx, percentile};
 use crate::infra::telemetry::{CauseLabel, RadarLabel, Telemetry};
+use crate::ingest::duplicates::Duplicates;
 use crate::ingest::{Batch, Live, Queued};
 use crate::tracks::{Fed, QUALITY_SPAN_S, Quality, TrackTable, TrackView, quality};
 

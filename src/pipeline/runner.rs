@@ -706,7 +706,7 @@ impl Runner {
     /// What the run's reference screening found, in the metrics and the log.
     fn report_screening(&self, screen: &ReferenceIntegrity) {
         let t = &self.telemetry;
-        for reason in [Exclusion::Offset, Exclusion::Time] {
+        for reason in Exclusion::ALL {
             let n = screen
                 .excluded
                 .iter()

@@ -892,6 +892,7 @@ fn simulate(s: &Scenario, seed: u64) -> SimOutput {
                         position,
                         sigma_m: spec.sigma_m,
                         baro_offset_m,
+                        shortfall: None,
                     });
                 }
                 t += spec.period_s;

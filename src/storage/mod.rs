@@ -31,8 +31,8 @@ pub use lease::{Lease, Notice, Renewal, RunNotices};
 
 pub use crate::config::Backend;
 use crate::config::Mode;
-use crate::domain::NoiseFigures;
 use crate::domain::params::{BiasCovariance, BiasVector, Datum, Param, ParamValues, correlation};
+use crate::domain::{Indicator, NoiseFigures};
 use crate::registration::changes::BiasChange;
 use crate::registration::integrity::{
     ExcludedReference, ProtectionLevel, RadarExclusion, RadarIntegrity, ReferenceIntegrity,
@@ -945,7 +945,7 @@ impl Store {
             if !integrity.excluded.is_empty() {
                 sqlx::QueryBuilder::new(
                     "INSERT INTO run_excluded_references (run_id, position, target, reason,
-                        statistic, threshold, radars, pairs) ",
+                        statistic, threshold, radars, pairs, indicator) ",
                 )
                 .push_values(integrity.excluded.iter().enumerate(), |mut b, (position, e)| {
                     b.push_bind(run_id)
@@ -955,7 +955,8 @@ impl Store {
                         .push_bind(e.statistic)
                         .push_bind(e.threshold)
                         .push_bind(e.radars as i64)
-                        .push_bind(e.pairs as i64);
+                        .push_bind(e.pairs as i64)
+                        .push_bind(e.indicator.map(Indicator::as_str));
                 })
                 .build()
                 .execute(&mut *tx)
@@ -1268,8 +1269,7 @@ impl Reader {
             return Ok(by_run);
         };
         type Row = (i64, i64, Option<f64>, Option<f64>, f64, bool);
-        type Excluded = (i64, String, String, f64, f64, i64, i64);
-        let (rows, excluded): (Vec<Row>, Vec<Excluded>) = on_pool!(&self.pool, p => {
+        let (rows, excluded): (Vec<Row>, Vec<ExcludedRow>) = on_pool!(&self.pool, p => {
             let rows = sqlx::query_as(
                 "SELECT run_id, tested_aircraft, latency_s, latency_sigma_s, latency_removed_s,
                     withdrawn FROM run_reference_integrity WHERE run_id BETWEEN $1 AND $2",
@@ -1279,7 +1279,7 @@ impl Reader {
             .fetch_all(p)
             .await?;
             let excluded = sqlx::query_as(
-                "SELECT run_id, target, reason, statistic, threshold, radars, pairs
+                "SELECT run_id, target, reason, statistic, threshold, radars, pairs, indicator
                  FROM run_excluded_references WHERE run_id BETWEEN $1 AND $2
                  ORDER BY run_id, position",
             )
@@ -1300,23 +1300,42 @@ impl Reader {
             };
             by_run.insert(run_id, integrity);
         }
-        for (run_id, target, reason, statistic, threshold, radars, pairs) in excluded {
-            let Some(integrity) = by_run.get_mut(&run_id) else {
+        for e in excluded {
+            let Some(integrity) = by_run.get_mut(&e.run_id) else {
                 return Err(StorageError::Corrupt(format!(
-                    "excluded reference {target:?} of run {run_id} without its screening"
+                    "excluded reference {:?} of run {} without its screening",
+                    e.target, e.run_id
                 )));
             };
             integrity.excluded.push(ExcludedReference {
-                target,
-                reason: reason.parse().map_err(StorageError::Corrupt)?,
-                statistic,
-                threshold,
-                radars: radars as usize,
-                pairs: pairs as usize,
+                reason: e.reason.parse().map_err(StorageError::Corrupt)?,
+                indicator: e
+                    .indicator
+                    .map(|i| i.parse())
+                    .transpose()
+                    .map_err(StorageError::Corrupt)?,
+                target: e.target,
+                statistic: e.statistic,
+                threshold: e.threshold,
+                radars: e.radars as usize,
+                pairs: e.pairs as usize,
             });
         }
         Ok(by_run)
     }
+}
+
+/// A row of `run_excluded_references`.
+#[derive(sqlx::FromRow)]
+struct ExcludedRow {
+    run_id: i64,
+    target: String,
+    reason: String,
+    statistic: f64,
+    threshold: f64,
+    radars: i64,
+    pairs: i64,
+    indicator: Option<String>,
 }
 
 /// A run row, in [`RUN_COLUMNS`] order.

@@ -9,7 +9,7 @@ use tokio::io::AsyncReadExt;
 use tokio::net::{TcpListener, TcpStream, UdpSocket};
 use tokio_util::sync::CancellationToken;
 
-use super::Decoded;
+use super::{Decoded, Reemit};
 use crate::asterix::DecodeError;
 use crate::domain::RadarIdx;
 use crate::infra::limits::{ConnectionLimit, accept_loop};
@@ -27,12 +27,16 @@ fn decode(sink: &Sink, data: &[u8], peer: SocketAddr) -> Decoded {
         .output()
         .filter(|p| p.forwards_cat048())
         .map(|_| sink.corrections());
+    let forwarded = sink.forwarded(now);
     let live = sink.live();
     live.asterix.decode_from(
         &live.config,
         data,
         now,
-        corrections.as_ref().map(|c| c.biases.as_slice()),
+        corrections.as_ref().map(|c| Reemit {
+            biases: &c.biases,
+            forwarded: Some(forwarded),
+        }),
         Some(peer.ip()),
     )
 }
@@ -46,6 +50,8 @@ async fn accept(sink: &Sink, d: Decoded, peer: SocketAddr, wait: bool) {
     t.asterix("cat034_records").inc_by(d.records.cat034);
     t.asterix("cat021_records").inc_by(d.records.cat021);
     t.asterix("other_blocks").inc_by(d.other_blocks);
+    t.asterix("cat048_copies_not_forwarded")
+        .inc_by(d.copies_not_forwarded);
     let errors = t.asterix("decode_errors");
     for e in &d.errors {
         let n = errors.inc() + 1;

@@ -18,8 +18,9 @@ pub mod render;
 
 use std::collections::HashMap;
 use std::net::IpAddr;
+use std::sync::{Mutex, PoisonError};
 
-use crate::asterix::cat021::{self, AdsbReport};
+use crate::asterix::cat021::{self, AdsbReport, MinQuality};
 use crate::asterix::cat034::{MessageType, ServiceMessage};
 use crate::asterix::cat048::{self, TargetReport};
 use crate::asterix::{self, DecodeError, Event, Message, address_id};
@@ -27,6 +28,7 @@ use crate::config::Config;
 use crate::domain::params::BiasVector;
 use crate::domain::{Height, Mode3A, Plot, RadarIdx, ReferencePoint};
 use crate::geometry::{Frame, Geodetic, geodetic_to_ecef};
+use crate::ingest::duplicates::Duplicates;
 
 /// A decoded record that was not used: for which radar (when known) and why.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -86,6 +88,38 @@ impl StationStatus {
     }
 }
 
+/// What re-emitting corrected CAT048 needs: the corrections in force and, on a live
+/// feed, the plots forwarded before (a feed arriving twice is forwarded once).
+#[derive(Clone, Copy)]
+pub struct Reemit<'a> {
+    pub biases: &'a [BiasVector],
+    pub forwarded: Option<&'a Mutex<Duplicates>>,
+}
+
+impl<'a> Reemit<'a> {
+    /// Every plot re-emitted, copies or not (a file, read once).
+    pub fn all(biases: &'a [BiasVector]) -> Self {
+        Reemit {
+            biases,
+            forwarded: None,
+        }
+    }
+
+    /// Whether `plot` is to be forwarded: not a copy of one forwarded before (counted
+    /// in `copies` when it is).
+    fn first_time(&self, plot: &Plot, copies: &mut u64) -> bool {
+        let Some(forwarded) = self.forwarded else {
+            return true;
+        };
+        let copy = forwarded
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .plot(plot);
+        *copies += u64::from(copy);
+        !copy
+    }
+}
+
 /// What one datagram (or TCP chunk) gave.
 #[derive(Debug, Default)]
 pub struct Decoded {
@@ -94,6 +128,8 @@ pub struct Decoded {
     pub service: Vec<ServiceReport>,
     /// The CAT048 blocks to re-emit: records of known radars, position corrected.
     pub corrected: Vec<u8>,
+    /// Plots not re-emitted: copies of plots forwarded before.
+    pub copies_not_forwarded: u64,
     pub unused: Vec<Unused>,
     pub errors: Vec<DecodeError>,
     pub records: RecordCounts,
@@ -122,8 +158,7 @@ pub struct Translator {
     by_source: HashMap<(u8, u8), RadarIdx>,
     frame: Frame,
     origin: Option<crate::geometry::SiteGeometry>,
-    min_nacp: u8,
-    min_nucp: u8,
+    min_quality: MinQuality,
     /// Per radar, the addresses its ASTERIX may come from (empty: any).
     sources: Vec<Vec<IpAddr>>,
     reference_sources: Vec<IpAddr>,
@@ -148,8 +183,12 @@ impl Translator {
                 .collect(),
             frame: config.frame,
             origin: config.origin.clone(),
-            min_nacp: config.asterix.min_nacp,
-            min_nucp: config.asterix.min_nucp,
+            min_quality: MinQuality {
+                nacp: config.asterix.min_nacp,
+                nucp: config.asterix.min_nucp,
+                nic: config.asterix.min_nic,
+                sil: config.asterix.min_sil,
+            },
             sources: config.radars.iter().map(|r| r.sources.clone()).collect(),
             reference_sources: config.asterix.reference_sources.clone(),
             max_time_ahead_s: None,
@@ -219,7 +258,7 @@ impl Translator {
         })
     }
 
-    /// A CAT021 report as a reference position, when its quality allows.
+    /// A CAT021 report as a reference position, marked where its quality falls short.
     pub fn reference(&self, r: &AdsbReport, reference_s: f64) -> Result<ReferencePoint, Unused> {
         if r.simulated || r.test_target {
             return Err(unused(None, "asterix_test_target"));
@@ -231,9 +270,9 @@ impl Translator {
             .lat_deg
             .zip(r.lon_deg)
             .ok_or(unused(None, "asterix_no_position"))?;
-        let bound_m = cat021::position_bound_m(r)
-            .filter(|_| cat021::meets_quality(r, self.min_nacp, self.min_nucp))
-            .ok_or(unused(None, "asterix_low_quality"))?;
+        // A report below the configured quality is kept to name its aircraft, not used.
+        let shortfall = cat021::shortfall(r, &self.min_quality);
+        let bound_m = cat021::position_bound_m(r).unwrap_or(f64::INFINITY);
         let height_m = r
             .geometric_height_ft
             .or(r.flight_level.map(|fl| fl * 100.0))
@@ -265,19 +304,20 @@ impl Translator {
                 .geometric_height_ft
                 .zip(r.flight_level)
                 .map(|(geo_ft, fl)| (geo_ft - fl * 100.0) * asterix::FT_M),
+            shortfall,
         })
     }
 
-    /// Decodes a datagram from a trusted source (a file); with `corrections`, also builds
-    /// the corrected CAT048 blocks.
+    /// Decodes a datagram from a trusted source (a file); with `reemit`, also builds the
+    /// corrected CAT048 blocks.
     pub fn decode(
         &self,
         config: &Config,
         data: &[u8],
         reference_s: f64,
-        corrections: Option<&[BiasVector]>,
+        reemit: Option<Reemit<'_>>,
     ) -> Decoded {
-        self.decode_from(config, data, reference_s, corrections, None)
+        self.decode_from(config, data, reference_s, reemit, None)
     }
 
     /// The same for a datagram from `source`: records for a radar (or references) whose
@@ -287,7 +327,7 @@ impl Translator {
         config: &Config,
         data: &[u8],
         reference_s: f64,
-        corrections: Option<&[BiasVector]>,
+        reemit: Option<Reemit<'_>>,
         source: Option<IpAddr>,
     ) -> Decoded {
         let mut out = Decoded::default();
@@ -316,7 +356,10 @@ impl Translator {
                     });
                     match plot {
                         Ok(plot) => {
-                            if let Some(biases) = corrections {
+                            if let Some(r) = &reemit
+                                && r.first_time(&plot, &mut out.copies_not_forwarded)
+                            {
+                                let biases = r.biases;
                                 if pending.as_ref().is_some_and(|(b, _)| *b != block) {
                                     flush(&mut pending, &mut out.corrected);
                                 }
@@ -407,6 +450,7 @@ fn corrected_record(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::domain::{Indicator, Shortfall};
 
     fn config_toml() -> String {
         crate::config::fixture::network_toml(
@@ -473,7 +517,7 @@ mod tests {
         let t = Translator::new(&config);
         let mut bias = BiasVector::zeros();
         bias[crate::domain::params::Param::RangeOffset.slot()] = 926.0;
-        let d = t.decode(&config, &sample_block(), 0.0, Some(&[bias]));
+        let d = t.decode(&config, &sample_block(), 0.0, Some(Reemit::all(&[bias])));
         let again = t.decode(&config, &d.corrected, 0.0, None);
         assert_eq!(again.plots.len(), 1);
         let (raw, fixed) = (&d.plots[0], &again.plots[0]);
@@ -485,10 +529,15 @@ mod tests {
         near[12..14].copy_from_slice(&[0, 1]);
         let mut to_zero = BiasVector::zeros();
         to_zero[crate::domain::params::Param::RangeOffset.slot()] = 7.0;
-        let d = t.decode(&config, &near, 0.0, Some(&[to_zero]));
+        let d = t.decode(&config, &near, 0.0, Some(Reemit::all(&[to_zero])));
         assert_eq!(d.plots.len(), 1);
         assert_eq!(t.decode(&config, &d.corrected, 0.0, None).plots.len(), 1);
-        let zero = t.decode(&config, &sample_block(), 0.0, Some(&[BiasVector::zeros()]));
+        let zero = t.decode(
+            &config,
+            &sample_block(),
+            0.0,
+            Some(Reemit::all(&[BiasVector::zeros()])),
+        );
         assert_eq!(zero.corrected, sample_block());
     }
 
@@ -505,6 +554,7 @@ mod tests {
             address: Some(0xABCDEF),
             nucp_or_nic: Some(8),
             nacp: Some(9),
+            sil: Some(3),
             mops_version: Some(2),
             geometric_height_ft: Some(30_000.0),
             ..AdsbReport::default()
@@ -515,13 +565,19 @@ mod tests {
         assert!(r.position.x.abs() < 1.0, "{}", r.position);
         assert!((r.position.y - 11_120.0).abs() < 20.0, "{}", r.position);
         assert!((r.sigma_m - 30.0 / 2.4477).abs() < 1e-9);
+        assert_eq!(r.shortfall, None);
         let poor = AdsbReport {
             nacp: Some(6),
             ..good.clone()
         };
         assert_eq!(
-            t.reference(&poor, 0.0).unwrap_err().reason,
-            "asterix_low_quality"
+            t.reference(&poor, 0.0).unwrap().shortfall,
+            Some(Shortfall {
+                indicator: Indicator::Nacp,
+                value: 6,
+                minimum: 8
+            }),
+            "kept, to be named"
         );
     }
 
@@ -581,7 +637,7 @@ mod tests {
             }
             let mut bias = BiasVector::zeros();
             bias[crate::domain::params::Param::AzimuthOffset.slot()] = 0.01;
-            let out = t.decode(&config, &d, 1.7e9, Some(&[bias]));
+            let out = t.decode(&config, &d, 1.7e9, Some(Reemit::all(&[bias])));
             let again = t.decode(&config, &out.corrected, 1.7e9, None);
             proptest::prop_assert_eq!(again.plots.len(), out.plots.len());
             proptest::prop_assert!(again.errors.is_empty());

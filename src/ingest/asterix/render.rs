@@ -102,6 +102,7 @@ pub fn reference_report(config: &Config, r: &ReferencePoint, shift_s: f64) -> Op
         address: Some(address_of(&r.target)),
         nucp_or_nic: Some(8),
         nacp: Some(nacp_for(r.sigma_m)),
+        sil: Some(3),
         mops_version: Some(2),
         geometric_height_ft: Some(g.height_m / asterix::FT_M),
         flight_level: r

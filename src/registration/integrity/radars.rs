@@ -243,7 +243,7 @@ pub(super) fn screened(
         let withdrawn = screened.reference.is_empty() && !obs.reference.is_empty();
         if let Some((before, kept)) = trial.take() {
             let i = &solution.integrity;
-            if withdrawn || i.tested_aircraft == 0 || 2 * i.excluded.len() > i.tested_aircraft {
+            if withdrawn || i.tested_aircraft == 0 || 2 * i.failed() > i.tested_aircraft {
                 drop(screened);
                 obs = before;
                 excluded.truncate(kept);

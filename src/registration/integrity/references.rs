@@ -23,8 +23,9 @@ use std::collections::BTreeMap;
 use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
 use serde::Serialize;
 
-use crate::alignment::Observations;
+use crate::alignment::{BelowQuality, Observations};
 use crate::config::Config;
+use crate::domain::Indicator;
 use crate::domain::params::{BiasVector, Datum, Param};
 use crate::registration::lsrm::{Link, Problem, Source, TargetFit};
 use crate::registration::{NetworkSolution, RadarEstimate, Status, weights_of};
@@ -57,6 +58,9 @@ pub enum Exclusion {
     /// Its positions lie along its track from where the radars see it: its time stamps
     /// are not those of the positions.
     Time,
+    /// Its reports' quality indicators (CAT021 NACp, NUCp, NIC or SIL) fell below the
+    /// configured minimum: those positions were never used.
+    Quality,
 }
 
 impl Exclusion {
@@ -64,14 +68,17 @@ impl Exclusion {
         match self {
             Exclusion::Offset => "offset",
             Exclusion::Time => "time",
+            Exclusion::Quality => "quality",
         }
     }
+
+    pub const ALL: [Exclusion; 3] = [Exclusion::Offset, Exclusion::Time, Exclusion::Quality];
 }
 
 impl std::str::FromStr for Exclusion {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        [Exclusion::Offset, Exclusion::Time]
+        Exclusion::ALL
             .into_iter()
             .find(|e| e.as_str() == s)
             .ok_or_else(|| format!("unknown exclusion reason {s:?}"))
@@ -85,12 +92,31 @@ pub struct ExcludedReference {
     pub target: String,
     pub reason: Exclusion,
     /// The test's statistic (χ², 2 degrees of freedom for `offset`, 1 for `time`) and
-    /// the limit it exceeded.
+    /// the limit it exceeded; for `quality`, the indicator's lowest value and the
+    /// configured minimum.
     pub statistic: f64,
     pub threshold: f64,
-    /// Radars it was tested against, and its pairs with them.
+    /// Radars it was tested against, and its pairs with them; for `quality`, 0 and the
+    /// positions that fell short.
     pub radars: usize,
     pub pairs: usize,
+    /// For `quality`, the indicator that fell short (`null` otherwise).
+    pub indicator: Option<Indicator>,
+}
+
+impl ExcludedReference {
+    /// The aircraft whose positions fell short of the configured quality.
+    fn below_quality(obs: &Observations, b: &BelowQuality) -> ExcludedReference {
+        ExcludedReference {
+            target: name_of(obs, b.target),
+            reason: Exclusion::Quality,
+            statistic: f64::from(b.shortfall.value),
+            threshold: f64::from(b.shortfall.minimum),
+            radars: 0,
+            pairs: b.reports,
+            indicator: Some(b.shortfall.indicator),
+        }
+    }
 }
 
 /// What a run's screening of its references found.
@@ -115,6 +141,14 @@ pub struct ReferenceIntegrity {
 }
 
 impl ReferenceIntegrity {
+    /// Aircraft excluded because their references failed a test (not for quality).
+    pub fn failed(&self) -> usize {
+        self.excluded
+            .iter()
+            .filter(|e| e.reason != Exclusion::Quality)
+            .count()
+    }
+
     /// What an operator must be told, one sentence each: a latency taken off, each
     /// excluded aircraft, references withdrawn. Empty when nothing was found.
     pub fn notes(&self) -> Vec<String> {
@@ -130,6 +164,17 @@ impl ReferenceIntegrity {
             let what = match e.reason {
                 Exclusion::Offset => "positions offset from where the radars see it",
                 Exclusion::Time => "positions along its track from where the radars see it",
+                Exclusion::Quality => {
+                    notes.push(format!(
+                        "reference aircraft {} excluded: {} of its positions below the quality minimum ({} {} < {})",
+                        e.target,
+                        e.pairs,
+                        e.indicator.map_or("quality", Indicator::label),
+                        e.statistic,
+                        e.threshold
+                    ));
+                    continue;
+                }
             };
             notes.push(format!(
                 "reference aircraft {} excluded: {what} (χ² {:.1} > {:.1}, {} radars, {} pairs)",
@@ -197,7 +242,16 @@ pub(super) fn screened<'o>(
     solve: impl Fn(&Observations) -> NetworkSolution,
 ) -> (NetworkSolution, Cow<'o, Observations>) {
     let mut obs = Cow::Borrowed(base);
-    let mut integrity = ReferenceIntegrity::default();
+    // Positions below quality were never used: named first, in every outcome.
+    let quality: Vec<ExcludedReference> = base
+        .below_quality
+        .iter()
+        .map(|b| ExcludedReference::below_quality(base, b))
+        .collect();
+    let mut integrity = ReferenceIntegrity {
+        excluded: quality.clone(),
+        ..ReferenceIntegrity::default()
+    };
     let mut first_tested = None;
     for round in 0..=SCREEN_ROUNDS {
         let mut solution = solve(&obs);
@@ -227,7 +281,7 @@ pub(super) fn screened<'o>(
                 integrity.excluded.extend(list.into_iter().map(|(_, e)| e));
                 // Most aircraft failing is the feed failing: what is left of it is not
                 // trusted either.
-                if 2 * integrity.excluded.len() > first_tested {
+                if 2 * integrity.failed() > first_tested {
                     break;
                 }
             }
@@ -292,6 +346,7 @@ fn judge(
                 threshold,
                 radars: t.radars,
                 pairs: t.pairs,
+                indicator: None,
             };
             Some((t.target, excluded))
         })

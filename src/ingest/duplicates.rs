@@ -239,6 +239,7 @@ mod tests {
             position: nalgebra::Vector3::zeros(),
             sigma_m: 10.0,
             baro_offset_m: None,
+            shortfall: None,
         };
         let mut d = Duplicates::new(600.0, 1000);
         assert!(!d.reference(&r("a", 10.0)));
