@@ -562,6 +562,16 @@ fn continental_run(mode: Mode, cols: usize, dir: &Path) -> RunFigures {
     for (i, e) in solution.estimates.iter().enumerate() {
         figures.radars += 1;
         if e.status != Status::Accepted {
+            if std::env::args().any(|a| a == "--verbose") {
+                let p = e.integrity.as_ref().and_then(|t| t.protection.as_ref());
+                eprintln!(
+                    "not accepted: {} {:?} excluded {:?} alarm {:?}",
+                    e.radar,
+                    e.status,
+                    e.integrity.as_ref().and_then(|t| t.excluded),
+                    p.map(|p| (&p.source, p.separation_chi2, p.separation_limit))
+                );
+            }
             continue;
         }
         figures.accepted += 1;
@@ -607,6 +617,7 @@ fn continental(args: &ContinentalArgs, runs: u64) {
             .args(["--dir", dir.to_str().expect("a UTF-8 temporary directory")])
             .args(["--cols", &cols.to_string()])
             .args(matches!(args.mode, Mode::Joint).then_some("--joint"))
+            .args(std::env::args().find(|a| a == "--verbose"))
             .stderr(std::process::Stdio::inherit())
             .output()
             .expect("continental-run");

@@ -422,6 +422,17 @@ pub(super) fn protection(
                 let mut cov = (without_inv - normal_inv) * scale + covariance * SEPARATION_FLOOR;
                 if source.carried {
                     cov += carried;
+                    // The estimate without one radar rests more on the others: their
+                    // errors move it by (N − N_k)⁻¹ N_k times what they move the
+                    // estimate by. Without this, an anchor whose neighbour brought most
+                    // of its information alarmed on fault-free data (the 100-radar
+                    // grid). A union of every radar leaves none carried. The aircraft
+                    // hypotheses are left without it: with it they missed a 0.3 s/h
+                    // drift that moved the drifting radar's neighbours 6-8 sigma.
+                    if !grouped {
+                        let lever = without_inv * source.normal;
+                        cov += lever * carried * lever.transpose();
+                    }
                 }
                 let separation = without_inv * (residual - source.residual) - all_step;
                 tests.push(Test {

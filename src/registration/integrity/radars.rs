@@ -45,6 +45,12 @@ pub const DRIFT_Z: f64 = 4.0;
 /// …when it is at least this large, in seconds an hour: over a half-hour window a
 /// smaller drift moves a plot by a few metres along its track.
 pub const DRIFT_MIN_S_PER_H: f64 = 0.2;
+/// A radar taken out by another test is named for its clock when its drift is this
+/// many sigmas from zero (and at least [`DRIFT_MIN_S_PER_H`]): a drift too small to fail
+/// on its own shows as disputed targets or a protection alarm first. Who is taken out
+/// does not change; an honest radar taken out beside a faulty one is misnamed in 0.3 %
+/// of cases.
+pub const DRIFT_SUSPECT_Z: f64 = 3.0;
 /// An estimate whose links' outlier gate removed more than this share of the pairs is
 /// not accepted.
 pub const MAX_GATED_SHARE: f64 = 0.2;
@@ -136,11 +142,23 @@ pub struct RadarIntegrity {
 
 impl RadarIntegrity {
     fn drifting(&self) -> bool {
+        self.drift_beyond(DRIFT_Z)
+    }
+
+    fn drift_beyond(&self, z: f64) -> bool {
         match (self.clock_drift_s_per_h, self.clock_drift_sigma_s_per_h) {
-            (Some(rate), Some(sigma)) => {
-                rate.abs() > DRIFT_Z * sigma && rate.abs() >= DRIFT_MIN_S_PER_H
-            }
+            (Some(rate), Some(sigma)) => rate.abs() > z * sigma && rate.abs() >= DRIFT_MIN_S_PER_H,
             _ => false,
+        }
+    }
+
+    /// The reason a radar taken out for `reason` is named by: its clock where its drift
+    /// is significant beside the other failure.
+    fn named_reason(&self, reason: RadarExclusion) -> RadarExclusion {
+        if self.drift_beyond(DRIFT_SUSPECT_Z) {
+            RadarExclusion::ClockDrift
+        } else {
+            reason
         }
     }
 
@@ -280,7 +298,7 @@ pub(super) fn screened(
                 anonymous.clear();
             }
             let mut figures = tests[r].clone().unwrap_or_default();
-            figures.excluded = Some(reason);
+            figures.excluded = Some(figures.named_reason(reason));
             if reason != RadarExclusion::ProtectionAlarm {
                 figures.protection = None;
             }
@@ -428,7 +446,7 @@ fn publish(
         let est = &mut solution.estimates[r];
         est.status = Status::Inconsistent;
         if let Some(figures) = est.integrity.as_mut() {
-            figures.excluded = Some(reason);
+            figures.excluded = Some(figures.named_reason(reason));
             if reason != RadarExclusion::ProtectionAlarm {
                 figures.protection = None;
             }
@@ -480,7 +498,7 @@ fn test(
             let pairs: usize = timed.iter().map(|f| f.pairs).sum();
             let scale = e.chi2_per_dof.unwrap_or(1.0).max(1.0);
             let drift = (pairs >= config.registration.min_pairs.max(1))
-                .then(|| clock_drift(config, r, &timed, scale))
+                .then(|| clock_drift(config, r, &timed))
                 .flatten();
             let total = e.pairs + e.rejected_pairs;
             let protection = (e.status == Status::Accepted)
@@ -512,9 +530,9 @@ fn test(
 /// A radar's clock drift (s/h) and its sigma from its reference pairs: the residuals
 /// regressed on its estimated biases (its time offset aside), a constant along-track
 /// shift and a shift growing with time, the last read off. A clock that gains stamps a
-/// plot late by d, whose residual against the reference is then −v·d. `scale` is its
-/// fit's χ²/dof (at least 1).
-fn clock_drift(config: &Config, r: usize, fits: &[&TargetFit], scale: f64) -> Option<(f64, f64)> {
+/// plot late by d, whose residual against the reference is then −v·d. The sigma is
+/// scaled by the regression's own χ²/dof (at least 1).
+fn clock_drift(config: &Config, r: usize, fits: &[&TargetFit]) -> Option<(f64, f64)> {
     let slots: Vec<usize> = config.radars[r]
         .estimate
         .params()
@@ -547,6 +565,13 @@ fn clock_drift(config: &Config, r: usize, fits: &[&TargetFit], scale: f64) -> Op
     }
     let chol = h.cholesky()?;
     let x = chol.solve(&g);
+    // Scaled by what the regression leaves unexplained, not by the estimate's fit: a
+    // drift spoils that fit, and scaled by it would hide itself (a 3 s/h drift's sigma
+    // came out 0.7 s/h).
+    let pairs: usize = fits.iter().map(|f| f.pairs).sum();
+    let left = fits.iter().map(|f| f.chi2).sum::<f64>() - g.dot(&x);
+    let dof = (2 * pairs).saturating_sub(n).max(1) as f64;
+    let scale = (left / dof).max(1.0);
     let variance = chol.inverse()[(rate, rate)] * scale;
     (variance > 0.0 && variance.is_finite() && x[rate].is_finite())
         .then(|| (-x[rate], variance.sqrt()))

@@ -21,6 +21,8 @@ pub struct TargetFit {
     pub information: Matrix2<f64>,
     /// Σ S⁻¹ r.
     pub weighted_residual: Vector2<f64>,
+    /// Σ rᵀ S⁻¹ r: what is left of it after a regression is the regression's χ².
+    pub chi2: f64,
     /// Σ S⁻¹ J: how the subject's bias error moves the weighted mean residual.
     pub bias_sensitivity: Matrix2x6<f64>,
     /// Σ vᵀ S⁻¹ v: the information on a time shift of the reference track.
@@ -50,6 +52,7 @@ impl TargetFit {
             pairs: 0,
             information: Matrix2::zeros(),
             weighted_residual: Vector2::zeros(),
+            chi2: 0.0,
             bias_sensitivity: Matrix2x6::zeros(),
             time_information: 0.0,
             time_weighted_residual: 0.0,
@@ -136,6 +139,7 @@ impl Problem<'_> {
                     fit.pairs += 1;
                     fit.information += pe.s_inv;
                     fit.weighted_residual += pe.s_inv * pe.r;
+                    fit.chi2 += pe.r.dot(&(pe.s_inv * pe.r));
                     fit.bias_sensitivity += pe.s_inv * j;
                     fit.time_information += v.dot(&sv);
                     fit.time_weighted_residual += sv.dot(&pe.r);
