@@ -27,7 +27,6 @@ fn decode(sink: &Sink, data: &[u8], peer: SocketAddr) -> Decoded {
         .output()
         .filter(|p| p.forwards_cat048())
         .map(|_| sink.corrections());
-    let forwarded = sink.forwarded(now);
     let live = sink.live();
     live.asterix.decode_from(
         &live.config,
@@ -35,7 +34,8 @@ fn decode(sink: &Sink, data: &[u8], peer: SocketAddr) -> Decoded {
         now,
         corrections.as_ref().map(|c| Reemit {
             biases: &c.biases,
-            forwarded: Some(forwarded),
+            // Only where CAT048 is forwarded: no lock on the ingest path otherwise.
+            forwarded: Some(sink.forwarded(now)),
         }),
         Some(peer.ip()),
     )
