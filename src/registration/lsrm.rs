@@ -29,8 +29,10 @@ use crate::registration::sparse::{Factor, Layout, LinkBlocks, Matrix12, Vector12
 
 mod cross_fit;
 mod reference_fit;
-pub use cross_fit::{CrossFit, CrossFits, LinkNormals};
+mod subject_sums;
+pub use cross_fit::{CrossFit, CrossFits};
 pub use reference_fit::TargetFit;
+pub use subject_sums::{LinkSide, SubjectSums};
 
 type Matrix2x12 = SMatrix<f64, 2, 12>;
 /// The sandwich covariance's meat by pair of free radars (a ≤ b), in their six slots.

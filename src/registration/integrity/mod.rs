@@ -2,7 +2,8 @@
 //!
 //! - [`references`]: every GPS/ADS-B aircraft, and the reference feed's time, against
 //!   the radars that see them; a faulty aircraft is excluded, a late feed corrected.
-//! - [`radars`]: every radar's clock against the GPS/ADS-B time, its plots against the
+//! - [`clocks`]: every radar's clock against the GPS/ADS-B time and its partners'.
+//! - [`radars`]: every radar's clock drift, its plots against the
 //!   other radars' target by target, and the share of its pairs the outlier gate
 //!   removed; a radar that fails is no one's reference.
 //! - [`protection`]: what a fault in one source an accepted estimate rests on could
@@ -11,17 +12,18 @@
 //! Each test that fails is followed by a new solve without what failed; the radars'
 //! screening wraps the references' (a radar is judged on references already tested).
 
+mod clocks;
 mod protection;
 mod radars;
 mod references;
 
+pub use clocks::{DRIFT_AGREE_Z, DRIFT_MIN_S_PER_H, DRIFT_SUSPECT_Z, DRIFT_Z, MIN_SPREAD_RADARS};
 pub use protection::{
     PROTECTION_FAULT_FREE, PROTECTION_MISSED, PROTECTION_SPEED_M_S, ProtectionLevel,
     ProtectionState, SEPARATION_FALSE_ALARM, SEPARATION_FLOOR, edge_error_m,
 };
 pub use radars::{
-    DISPUTED_SHARE, DRIFT_MIN_S_PER_H, DRIFT_Z, MAX_GATED_SHARE, MIN_DISPUTED, RadarExclusion,
-    RadarIntegrity, TARGET_LIMIT,
+    DISPUTED_SHARE, MAX_GATED_SHARE, MIN_DISPUTED, RadarExclusion, RadarIntegrity, TARGET_LIMIT,
 };
 pub use references::{
     ExcludedReference, Exclusion, LATENCY_MIN_S, LATENCY_Z, OFFSET_LIMIT, ReferenceIntegrity,

@@ -24,7 +24,7 @@ use super::references::name_of;
 use crate::alignment::Observations;
 use crate::config::{Config, Mode};
 use crate::domain::params::{BiasVector, Param};
-use crate::registration::lsrm::{LinkNormals, TargetFit};
+use crate::registration::lsrm::{LinkSide, TargetFit};
 use crate::registration::{NetworkSolution, REFERENCE};
 
 /// Probability that a fault-free estimate's error at the edge exceeds its bound.
@@ -167,7 +167,7 @@ pub(super) fn sources_of(
     solution: &NetworkSolution,
     r: usize,
     fits: &[&TargetFit],
-    links: &[LinkNormals],
+    sides: &[LinkSide],
 ) -> Sources {
     let e = &solution.estimates[r];
     // In joint mode the radars with their own reference pairs in the adjustment say so.
@@ -185,8 +185,8 @@ pub(super) fn sources_of(
     let references = || {
         fits.iter().map(|f| Source {
             name: format!("aircraft {}", name_of(obs, f.target)),
-            normal: f.normal,
-            residual: f.normal_residual,
+            normal: f.own.normal,
+            residual: f.own.normal_residual,
             carried: false,
         })
     };
@@ -195,19 +195,12 @@ pub(super) fn sources_of(
         each.extend(references());
     }
     let mut linked = Vec::new();
-    for l in links {
-        let (other, normal, residual) = if l.subject == r {
-            (l.reference, l.subject_normal, l.subject_residual)
-        } else if l.reference == r {
-            (l.subject, l.reference_normal, l.reference_residual)
-        } else {
-            continue;
-        };
-        if wanted(other) {
+    for side in sides.iter().filter(|s| s.radar == r) {
+        if wanted(side.partner) {
             linked.push(Source {
-                name: config.radars[other].id.clone(),
-                normal,
-                residual,
+                name: config.radars[side.partner].id.clone(),
+                normal: side.own.normal,
+                residual: side.own.normal_residual,
                 carried: solution.mode == Mode::Sequential,
             });
         }

@@ -1,13 +1,7 @@
 //! The radars: each radar's own data tested once its references were, as a GNSS
 //! receiver's fault detection tests a satellite's clock.
 //!
-//! - Its clock against the GPS/ADS-B time. A clock that drifts stamps its plots later
-//!   and later (or earlier) than the positions' true time, so its residuals against the
-//!   references lie along each aircraft's track, in proportion to the aircraft's speed
-//!   and growing with time. The radar's own biases and a constant shift are profiled out
-//!   of its reference pairs (a constant clock offset is the time offset's business, and
-//!   with site and azimuth it cannot mimic a shift that grows); the rate that is left is
-//!   tested against its sigma.
+//! - Its clock against the GPS/ADS-B time and its partners' ([`clocks`]).
 //! - Its plots against every other radar's, target by target (as a station that lies
 //!   about some targets would fail): each pair of radars' mean residual on a target they
 //!   both see is tested against its covariance (noise and both radars' bias
@@ -26,31 +20,18 @@
 use std::borrow::Cow;
 use std::collections::BTreeMap;
 
-use nalgebra::{DMatrix, DVector, Matrix2};
+use nalgebra::Matrix2;
 use serde::Serialize;
 
+use super::clocks::{self, DRIFT_MIN_S_PER_H, DRIFT_SUSPECT_Z, DRIFT_Z};
 use super::protection::{self, ProtectionLevel, ProtectionState};
-use super::references::reference_fits;
+use super::references::{epoch_of, reference_fits};
 use crate::alignment::{Observations, Series};
 use crate::config::{Config, Mode};
 use crate::domain::params::Param;
-use crate::registration::lsrm::{CrossFit, Link, LinkNormals, Problem, Source, TargetFit};
+use crate::registration::lsrm::{CrossFit, Link, LinkSide, Problem, Source, TargetFit};
 use crate::registration::{NetworkSolution, RadarEstimate, Status, weights_of};
 
-/// A clock drift this many sigmas from zero fails (a false alarm probability of
-/// 6·10⁻⁵ a radar and run: 0.6 % of runs of a 100-radar network). A drift moves a
-/// radar's estimate by about as many of its sigmas as it is sigmas from zero, so the
-/// limit is no higher.
-pub const DRIFT_Z: f64 = 4.0;
-/// …when it is at least this large, in seconds an hour: over a half-hour window a
-/// smaller drift moves a plot by a few metres along its track.
-pub const DRIFT_MIN_S_PER_H: f64 = 0.2;
-/// A radar taken out by another test is named for its clock when its drift is this
-/// many sigmas from zero (and at least [`DRIFT_MIN_S_PER_H`]): a drift too small to fail
-/// on its own shows as disputed targets or a protection alarm first. Who is taken out
-/// does not change; an honest radar taken out beside a faulty one is misnamed in 0.3 %
-/// of cases.
-pub const DRIFT_SUSPECT_Z: f64 = 3.0;
 /// An estimate whose links' outlier gate removed more than this share of the pairs is
 /// not accepted.
 pub const MAX_GATED_SHARE: f64 = 0.2;
@@ -164,7 +145,7 @@ impl RadarIntegrity {
 
     fn disputed(&self) -> bool {
         match (self.disputed_targets, self.tested_targets) {
-            (Some(d), Some(t)) => d >= MIN_DISPUTED && d as f64 > DISPUTED_SHARE * t as f64,
+            (Some(d), Some(t)) => disputes(d, t),
             _ => false,
         }
     }
@@ -235,6 +216,11 @@ impl RadarIntegrity {
             "radar {radar} not accepted: {what}; it is no one's reference in this run"
         ))
     }
+}
+
+/// Whether `disputed` of `tested` targets fail a radar.
+fn disputes(disputed: usize, tested: usize) -> bool {
+    disputed >= MIN_DISPUTED && disputed as f64 > DISPUTED_SHARE * tested as f64
 }
 
 /// Registers with every radar tested on the solution `solve` gives (with the
@@ -379,10 +365,23 @@ fn failing(
             p.separation_chi2.unwrap_or(0.0) / p.separation_limit.unwrap_or(f64::INFINITY)
         })
     };
-    // Of the radars with disputed targets, and of those in alarm, only the worst goes
-    // in a round: its partners fail with it.
+    let drift_z = |r: usize| {
+        tests[r].as_ref().map_or(0.0, |t| {
+            match (t.clock_drift_s_per_h, t.clock_drift_sigma_s_per_h) {
+                (Some(rate), Some(sigma)) => rate.abs() / sigma,
+                _ => 0.0,
+            }
+        })
+    };
+    // Of the drifting radars, of those with disputed targets, and of those in alarm,
+    // only the worst goes in a round: its partners fail with it (a drifting clock
+    // shifts the tracks its partners' clocks are tested against).
     for (kind, badness) in [
-        (RadarExclusion::Disputed, &share as &dyn Fn(usize) -> f64),
+        (
+            RadarExclusion::ClockDrift,
+            &drift_z as &dyn Fn(usize) -> f64,
+        ),
+        (RadarExclusion::Disputed, &share),
         (RadarExclusion::ProtectionAlarm, &ratio),
     ] {
         let worst = out
@@ -474,18 +473,48 @@ fn test(
         e.status == Status::Accepted
             || e.status == Status::Inconsistent && e.params.range_offset_m.is_some()
     };
-    let fits = reference_fits(config, obs, estimates, accepted);
+    let epoch_s = epoch_of(obs);
+    let fits = reference_fits(config, obs, estimates, accepted, epoch_s);
     let clock_fits = if std::ptr::eq(obs, clocks) {
         Vec::new()
     } else {
-        reference_fits(config, clocks, estimates, accepted)
+        reference_fits(config, clocks, estimates, accepted, epoch_s)
     };
     let clock_fits = if clock_fits.is_empty() {
         &fits
     } else {
         &clock_fits
     };
-    let cross = cross_check(config, obs, solution, &fits, had_references, accepted);
+    let cross = cross_check(
+        config,
+        obs,
+        solution,
+        &fits,
+        had_references,
+        accepted,
+        epoch_s,
+    );
+    // A radar that fails on its targets has its links' residuals shaped by that: its
+    // clock is tested on its references alone. So it is in joint mode, where every
+    // radar's estimate was fitted to every link (a liar's and a drifting clock's too):
+    // there the links named honest radars drifting (five-radar, a 100 m lie, anchors on
+    // the master; realistic data).
+    let disputed: Vec<bool> = (0..estimates.len())
+        .map(|r| solution.mode == Mode::Joint || disputes(cross.disputed[r], cross.tested[r]))
+        .collect();
+    let evidence: Vec<Option<clocks::Evidence>> = (0..estimates.len())
+        .map(|r| {
+            accepted(&estimates[r]).then(|| clocks::Evidence {
+                references: clock_fits.iter().filter(|f| f.subject == r).collect(),
+                sides: cross
+                    .sides
+                    .iter()
+                    .filter(|s| s.radar == r && !disputed[r])
+                    .collect(),
+            })
+        })
+        .collect();
+    let drifts = clocks::drifts(config, estimates, &evidence);
     estimates
         .iter()
         .enumerate()
@@ -494,17 +523,13 @@ fn test(
                 return None;
             }
             let mine: Vec<&TargetFit> = fits.iter().filter(|f| f.subject == r).collect();
-            let timed: Vec<&TargetFit> = clock_fits.iter().filter(|f| f.subject == r).collect();
-            let pairs: usize = timed.iter().map(|f| f.pairs).sum();
             let scale = e.chi2_per_dof.unwrap_or(1.0).max(1.0);
-            let drift = (pairs >= config.registration.min_pairs.max(1))
-                .then(|| clock_drift(config, r, &timed))
-                .flatten();
+            let drift = drifts[r];
             let total = e.pairs + e.rejected_pairs;
             let protection = (e.status == Status::Accepted)
                 .then(|| {
                     let sources =
-                        protection::sources_of(config, obs, solution, r, &mine, &cross.links);
+                        protection::sources_of(config, obs, solution, r, &mine, &cross.sides);
                     let range_m = obs.radars[r]
                         .samples
                         .iter()
@@ -527,62 +552,12 @@ fn test(
         .collect()
 }
 
-/// A radar's clock drift (s/h) and its sigma from its reference pairs: the residuals
-/// regressed on its estimated biases (its time offset aside), a constant along-track
-/// shift and a shift growing with time, the last read off. A clock that gains stamps a
-/// plot late by d, whose residual against the reference is then −v·d. The sigma is
-/// scaled by the regression's own χ²/dof (at least 1).
-fn clock_drift(config: &Config, r: usize, fits: &[&TargetFit]) -> Option<(f64, f64)> {
-    let slots: Vec<usize> = config.radars[r]
-        .estimate
-        .params()
-        .filter(|p| *p != Param::TimeOffset)
-        .map(Param::slot)
-        .collect();
-    let (shift, rate) = (slots.len(), slots.len() + 1);
-    let n = slots.len() + 2;
-    let mut h = DMatrix::<f64>::zeros(n, n);
-    let mut g = DVector::<f64>::zeros(n);
-    for f in fits {
-        for (i, &si) in slots.iter().enumerate() {
-            g[i] += f.normal_residual[si];
-            for (j, &sj) in slots.iter().enumerate() {
-                h[(i, j)] += f.normal[(si, sj)];
-            }
-            h[(i, shift)] += f.time_bias_sensitivity[si];
-            h[(i, rate)] += f.drift_bias_sensitivity[si];
-        }
-        h[(shift, shift)] += f.time_information;
-        h[(shift, rate)] += f.drift_cross;
-        h[(rate, rate)] += f.drift_information;
-        g[shift] += f.time_weighted_residual;
-        g[rate] += f.drift_weighted_residual;
-    }
-    for i in 0..n {
-        for j in 0..i {
-            h[(i, j)] = h[(j, i)];
-        }
-    }
-    let chol = h.cholesky()?;
-    let x = chol.solve(&g);
-    // Scaled by what the regression leaves unexplained, not by the estimate's fit: a
-    // drift spoils that fit, and scaled by it would hide itself (a 3 s/h drift's sigma
-    // came out 0.7 s/h).
-    let pairs: usize = fits.iter().map(|f| f.pairs).sum();
-    let left = fits.iter().map(|f| f.chi2).sum::<f64>() - g.dot(&x);
-    let dof = (2 * pairs).saturating_sub(n).max(1) as f64;
-    let scale = (left / dof).max(1.0);
-    let variance = chol.inverse()[(rate, rate)] * scale;
-    (variance > 0.0 && variance.is_finite() && x[rate].is_finite())
-        .then(|| (-x[rate], variance.sqrt()))
-}
-
 /// Per radar, the targets of the links its estimate rests on, and those on which the
 /// link's mean residual fails its test; and every link's normal equations.
 struct CrossCheck {
     tested: Vec<usize>,
     disputed: Vec<usize>,
-    links: Vec<LinkNormals>,
+    sides: Vec<LinkSide>,
 }
 
 /// The partners a radar is tested against: in sequential mode its reference and
@@ -619,13 +594,14 @@ fn cross_check(
     references: &[TargetFit],
     had_references: bool,
     tested: impl Fn(&RadarEstimate) -> bool,
+    epoch_s: f64,
 ) -> CrossCheck {
     let estimates = &solution.estimates;
     let n = config.radars.len();
     let mut check = CrossCheck {
         tested: vec![0; n],
         disputed: vec![0; n],
-        links: Vec::new(),
+        sides: Vec::new(),
     };
     // In a network that never had references the master's own bias is uncorrected: its
     // partners' residuals are not the noise model's target by target, so they are not
@@ -667,7 +643,7 @@ fn cross_check(
     let mut verdicts: BTreeMap<(usize, usize), Vec<bool>> = BTreeMap::new();
     for fit in references
         .iter()
-        .filter(|f| f.pairs >= MIN_TARGET_PAIRS && absolute(f.subject))
+        .filter(|f| f.own.pairs >= MIN_TARGET_PAIRS && absolute(f.subject))
     {
         if let Some(chi2) = reference_disagreement(&estimates[fit.subject], fit) {
             verdicts
@@ -678,8 +654,8 @@ fn cross_check(
     }
     let params: Vec<_> = estimates.iter().map(|e| e.bias).collect();
     let problem = Problem::new(config, obs, links, &[], config.registration.weighting);
-    let fits = problem.cross_fits(&params);
-    check.links = fits.links;
+    let fits = problem.cross_fits(&params, epoch_s);
+    check.sides = fits.sides;
     for fit in fits.targets {
         if fit.pairs < MIN_TARGET_PAIRS {
             continue;

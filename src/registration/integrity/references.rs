@@ -378,12 +378,12 @@ fn test(
     obs: &Observations,
     estimates: &[RadarEstimate],
 ) -> (Vec<AircraftTest>, Option<Latency>) {
-    let fits = reference_fits(config, obs, estimates, testable);
+    let fits = reference_fits(config, obs, estimates, testable, epoch_of(obs));
     if fits.is_empty() {
         return (Vec::new(), None);
     }
     let mut by_target: BTreeMap<u32, Vec<TargetFit>> = BTreeMap::new();
-    for fit in fits.iter().filter(|f| f.pairs >= MIN_PAIRS) {
+    for fit in fits.iter().filter(|f| f.own.pairs >= MIN_PAIRS) {
         by_target.entry(fit.target).or_default().push(*fit);
     }
     let tests: Vec<AircraftTest> = by_target
@@ -418,13 +418,14 @@ fn test(
 }
 
 /// The reference pairs of every radar whose estimate passes `tested`, at the run's
-/// estimates, by aircraft (see [`Problem::reference_fits`]); plot times in hours from the
-/// first reference.
+/// estimates, by aircraft (see [`Problem::reference_fits`]); plot times in hours from
+/// `epoch_s`.
 pub(super) fn reference_fits(
     config: &Config,
     obs: &Observations,
     estimates: &[RadarEstimate],
     tested: impl Fn(&RadarEstimate) -> bool,
+    epoch_s: f64,
 ) -> Vec<TargetFit> {
     let links: Vec<Link> = (0..config.radars.len())
         .filter(|&r| tested(&estimates[r]) && !obs.radars[r].is_empty())
@@ -436,15 +437,22 @@ pub(super) fn reference_fits(
     if links.is_empty() || obs.reference.is_empty() {
         return Vec::new();
     }
-    let epoch_s = obs
-        .reference
-        .times
-        .iter()
-        .copied()
-        .fold(f64::INFINITY, f64::min);
     let params: Vec<BiasVector> = estimates.iter().map(|e| e.bias).collect();
     let problem = Problem::new(config, obs, links, &[], config.registration.weighting);
     problem.reference_fits(&params, epoch_s)
+}
+
+/// The time a run's clock sums count from: its first reference or plot. Any will do
+/// within one sum, whose constant shift absorbs it; one for every sum a test adds up.
+pub(super) fn epoch_of(obs: &Observations) -> f64 {
+    let earliest = obs
+        .reference
+        .times
+        .iter()
+        .chain(obs.radars.iter().flat_map(|s| s.times.iter()))
+        .copied()
+        .fold(f64::INFINITY, f64::min);
+    if earliest.is_finite() { earliest } else { 0.0 }
 }
 
 /// One aircraft's mean residual and along-track shift over its radars: the pairs'
@@ -471,15 +479,17 @@ fn aircraft_test(
     // A radar whose clock offset is estimated has absorbed any shift: not a witness.
     let witnesses: Vec<&TargetFit> = fits
         .iter()
-        .filter(|f| f.time_information > 0.0 && !config.radars[f.subject].estimate.estimates_time())
+        .filter(|f| {
+            f.own.time_information > 0.0 && !config.radars[f.subject].estimate.estimates_time()
+        })
         .collect();
-    let at: f64 = witnesses.iter().map(|f| f.time_information).sum();
+    let at: f64 = witnesses.iter().map(|f| f.own.time_information).sum();
     let shift = (at > 0.0).then(|| {
-        let bt: f64 = witnesses.iter().map(|f| f.time_weighted_residual).sum();
+        let bt: f64 = witnesses.iter().map(|f| f.own.time_weighted_residual).sum();
         let bias_var: f64 = witnesses
             .iter()
             .map(|f| {
-                let k = f.time_bias_sensitivity / at;
+                let k = f.own.time_bias_sensitivity / at;
                 (k * estimates[f.subject].bias_covariance * k.transpose())[(0, 0)]
             })
             .sum();
@@ -489,7 +499,7 @@ fn aircraft_test(
     Some(AircraftTest {
         target,
         radars: fits.len(),
-        pairs: fits.iter().map(|f| f.pairs).sum(),
+        pairs: fits.iter().map(|f| f.own.pairs).sum(),
         offset_chi2,
         shift,
     })
@@ -515,14 +525,14 @@ fn common_shift(config: &Config, fits: &[TargetFit]) -> Option<(f64, f64)> {
         let (mut at, mut bt) = (0.0_f64, 0.0_f64);
         for f in &mine {
             for (i, &si) in slots.iter().enumerate() {
-                c[i] += f.normal_residual[si];
-                g[i] += f.time_bias_sensitivity[si];
+                c[i] += f.own.normal_residual[si];
+                g[i] += f.own.time_bias_sensitivity[si];
                 for (j, &sj) in slots.iter().enumerate() {
-                    h[(i, j)] += f.normal[(si, sj)];
+                    h[(i, j)] += f.own.normal[(si, sj)];
                 }
             }
-            at += f.time_information;
-            bt += f.time_weighted_residual;
+            at += f.own.time_information;
+            bt += f.own.time_weighted_residual;
         }
         let Some(chol) = h.cholesky() else { continue };
         let hg = chol.solve(&g);

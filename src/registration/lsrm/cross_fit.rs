@@ -2,11 +2,12 @@
 //! of a radar against its neighbours needs, in information form (they combine over pairs
 //! by addition).
 
-use nalgebra::{Matrix2, Matrix2x6, Matrix6, Vector2, Vector6};
+use nalgebra::{Matrix2, Matrix2x6, Vector2};
 use rayon::prelude::*;
 
-use super::{Problem, Source, Wanted};
+use super::{LinkSide, Problem, Source, Wanted};
 use crate::domain::params::BiasVector;
+use crate::domain::params::Param;
 
 /// One radar link's pairs on one target, at fixed biases. With S the pair's noise
 /// covariance (both radars'), r its residual (the subject's corrected plot minus the
@@ -28,54 +29,23 @@ pub struct CrossFit {
     pub reference_sensitivity: Matrix2x6<f64>,
 }
 
-/// One radar link's pairs over all its targets: each radar's normal equations on them,
-/// Σ Jᵀ S⁻¹ J and Σ Jᵀ S⁻¹ r in its six bias slots (the subject's and the reference
-/// radar's Jacobians), what a solution separation takes the link out of an estimate with.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct LinkNormals {
-    pub subject: usize,
-    pub reference: usize,
-    pub subject_normal: Matrix6<f64>,
-    pub subject_residual: Vector6<f64>,
-    pub reference_normal: Matrix6<f64>,
-    pub reference_residual: Vector6<f64>,
-}
-
-impl LinkNormals {
-    fn new(subject: usize, reference: usize) -> LinkNormals {
-        LinkNormals {
-            subject,
-            reference,
-            subject_normal: Matrix6::zeros(),
-            subject_residual: Vector6::zeros(),
-            reference_normal: Matrix6::zeros(),
-            reference_residual: Vector6::zeros(),
-        }
-    }
-
-    fn add(mut self, other: &LinkNormals) -> LinkNormals {
-        self.subject_normal += other.subject_normal;
-        self.subject_residual += other.subject_residual;
-        self.reference_normal += other.reference_normal;
-        self.reference_residual += other.reference_residual;
-        self
-    }
-}
-
-/// [`Problem::cross_fits`]' answer: target by target, and link by link.
+/// [`Problem::cross_fits`]' answer: target by target, and each side of each link over
+/// all its targets (the subject's side first).
 pub struct CrossFits {
     pub targets: Vec<CrossFit>,
-    pub links: Vec<LinkNormals>,
+    pub sides: Vec<LinkSide>,
 }
 
 impl Problem<'_> {
     /// Every radar link's pairs at `params`, summed by target, in link order and
-    /// ascending target within a link, and summed by link. Every pair counts, the gate's
-    /// outliers too: a station's lie is what the gate would partly hide.
-    pub fn cross_fits(&self, params: &[BiasVector]) -> CrossFits {
+    /// ascending target within a link, and summed by link side, with plot times counted
+    /// from `epoch_s`. Every pair counts, the gate's outliers too: a station's lie is
+    /// what the gate would partly hide.
+    pub fn cross_fits(&self, params: &[BiasVector], epoch_s: f64) -> CrossFits {
         let located = self.locate(params, None, &self.touched(false), Wanted::Every);
         let mut fits = Vec::new();
-        let mut normals = Vec::new();
+        let mut sides = Vec::new();
+        let time = Param::TimeOffset.slot();
         for (li, link) in self.links.iter().enumerate() {
             let Source::Radar(reference) = link.reference else {
                 continue;
@@ -94,10 +64,13 @@ impl Problem<'_> {
                 })
                 .collect();
             // Targets on every core, joined in target order: the same whatever the threads.
-            let mine: Vec<(CrossFit, LinkNormals)> = runs
+            let mine: Vec<(CrossFit, [LinkSide; 2])> = runs
                 .par_iter()
                 .map(|(target, range)| {
-                    let mut normal = LinkNormals::new(link.subject, reference);
+                    let mut side = [
+                        LinkSide::new(link.subject, reference),
+                        LinkSide::new(reference, link.subject),
+                    ];
                     let mut fit = CrossFit {
                         subject: link.subject,
                         reference,
@@ -122,34 +95,40 @@ impl Problem<'_> {
                         fit.pairs += 1;
                         fit.information += pe.s_inv;
                         fit.weighted_residual += pe.s_inv * pe.r;
-                        let js = pe.j.fixed_view::<2, 6>(0, 0);
-                        let jr = pe.j.fixed_view::<2, 6>(0, 6);
-                        let (sjs, sjr) = (pe.s_inv * js, pe.s_inv * jr);
-                        fit.subject_sensitivity += sjs;
-                        fit.reference_sensitivity += sjr;
-                        normal.subject_normal += js.transpose() * sjs;
-                        normal.subject_residual += sjs.transpose() * pe.r;
-                        normal.reference_normal += jr.transpose() * sjr;
-                        normal.reference_residual += sjr.transpose() * pe.r;
+                        let js = pe.j.fixed_view::<2, 6>(0, 0).into_owned();
+                        let jr = pe.j.fixed_view::<2, 6>(0, 6).into_owned();
+                        fit.subject_sensitivity += pe.s_inv * js;
+                        fit.reference_sensitivity += pe.s_inv * jr;
+                        // Each side's time column is the along-track direction its own
+                        // late clock moves the residual by (the track's velocity, of
+                        // opposite signs).
+                        let plot = &self.obs.radars[link.subject].samples[pair.s()];
+                        let tau_h = (plot.time_s - epoch_s) / 3600.0;
+                        let (vs, vr) = (js.column(time).into_owned(), jr.column(time).into_owned());
+                        side[0].add(&js, &jr, &pe.s_inv, &pe.r, &vs, tau_h);
+                        side[1].add(&jr, &js, &pe.s_inv, &pe.r, &vr, tau_h);
                     }
-                    (fit, normal)
+                    (fit, side)
                 })
                 .filter(|(fit, _)| fit.pairs > 0)
                 .collect();
             // Summed in target order: the same whatever the threads.
             if !mine.is_empty() {
-                let sum = mine
-                    .iter()
-                    .fold(LinkNormals::new(link.subject, reference), |a, (_, n)| {
-                        a.add(n)
-                    });
-                normals.push(sum);
+                let mut sum = [
+                    LinkSide::new(link.subject, reference),
+                    LinkSide::new(reference, link.subject),
+                ];
+                for (_, s) in &mine {
+                    sum[0] += &s[0];
+                    sum[1] += &s[1];
+                }
+                sides.extend(sum);
             }
             fits.extend(mine.into_iter().map(|(fit, _)| fit));
         }
         CrossFits {
             targets: fits,
-            links: normals,
+            sides,
         }
     }
 }
