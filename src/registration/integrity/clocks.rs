@@ -83,31 +83,36 @@ pub(super) fn drifts(
         })
         .collect();
     let spread = spread(parts.iter().flatten().filter_map(|p| p.1.first().copied()));
-    let z = |d: &(f64, f64)| d.0.abs() / d.1;
     parts
         .into_iter()
         .map(|p| {
             let (alone, links) = p?;
-            let alone = alone?;
-            let combined = |&(drift, sigma): &(f64, f64)| {
-                let sigma = sigma * spread;
-                if (alone.0 - drift).abs() > DRIFT_AGREE_Z * alone.1.hypot(sigma) {
-                    return alone;
-                }
-                // Different pairs: the two combine by their weights.
-                let (wa, wl) = (alone.1.powi(-2), sigma.powi(-2));
-                (
-                    (alone.0 * wa + drift * wl) / (wa + wl),
-                    (wa + wl).powf(-0.5),
-                )
-            };
-            links
-                .iter()
-                .map(combined)
-                .min_by(|a, b| z(a).total_cmp(&z(b)))
-                .or(Some(alone))
+            Some(combined(alone?, &links, spread))
         })
         .collect()
+}
+
+/// The references' drift `alone` with each of the links' drifts (all links, then all
+/// but one partner's), their sigmas scaled by `spread`: where the two agree, combined by
+/// their weights (different pairs), otherwise `alone`; of those, the one fewest sigmas
+/// from zero.
+fn combined(alone: (f64, f64), links: &[(f64, f64)], spread: f64) -> (f64, f64) {
+    let z = |d: &(f64, f64)| d.0.abs() / d.1;
+    links
+        .iter()
+        .map(|&(drift, sigma)| {
+            let sigma = sigma * spread;
+            if (alone.0 - drift).abs() > DRIFT_AGREE_Z * alone.1.hypot(sigma) {
+                return alone;
+            }
+            let (wa, wl) = (alone.1.powi(-2), sigma.powi(-2));
+            (
+                (alone.0 * wa + drift * wl) / (wa + wl),
+                (wa + wl).powf(-0.5),
+            )
+        })
+        .min_by(|a, b| z(a).total_cmp(&z(b)))
+        .unwrap_or(alone)
 }
 
 /// The scale of the links' drift sigmas: their drifts' spread in sigmas, robustly.
@@ -214,4 +219,46 @@ fn add_clock_sums(
     h[(rate, rate)] += f.drift_information;
     g[shift] += f.time_weighted_residual;
     g[rate] += f.drift_weighted_residual;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Links that agree with the references strengthen the test; links that disagree
+    /// leave the references alone; one partner's link alone cannot make a drift.
+    #[test]
+    fn links_join_the_references_only_where_they_agree_and_not_through_one_partner() {
+        let alone = (0.5, 0.2);
+        // Agreeing: the weights combine, the sigma shrinks below both.
+        let (d, s) = combined(alone, &[(0.45, 0.1)], 1.0);
+        assert!((d - 0.46).abs() < 1e-9 && s < 0.1, "{d} {s}");
+        assert!(d / s > DRIFT_Z && alone.0 / alone.1 < DRIFT_Z);
+        // Disagreeing by more than 3 sigmas of the difference: the references alone.
+        assert_eq!(combined((0.0, 0.15), &[(0.9, 0.1)], 1.0), (0.0, 0.15));
+        // All links say 0.6 ± 0.08, but without partner 2 they say 0.1 ± 0.1: the
+        // weakest is published.
+        let (d, s) = combined((0.2, 0.15), &[(0.6, 0.08), (0.1, 0.1)], 1.0);
+        assert!(d / s < 2.0, "{d} {s}");
+        // The spread scales the links' sigma before they are weighed.
+        let (_, scaled) = combined(alone, &[(0.45, 0.1)], 2.0);
+        assert!(scaled > s);
+        // No links: the references' drift.
+        assert_eq!(combined(alone, &[], 1.0), alone);
+    }
+
+    /// The links' spread is 1 below the minimum number of radars, and the robust
+    /// spread of their z above it, never below 1.
+    #[test]
+    fn the_spread_is_robust_and_at_least_one() {
+        let few = (0..MIN_SPREAD_RADARS - 1).map(|_| (10.0, 1.0));
+        assert_eq!(spread(few), 1.0);
+        // |z| of 0.6745 · 2 for every radar: a spread of 2, one wild radar aside.
+        let many = (0..40)
+            .map(|i| (if i == 0 { 50.0 } else { 2.0 * MEDIAN_ABS_Z }, 1.0))
+            .collect::<Vec<_>>();
+        assert!((spread(many.into_iter()) - 2.0).abs() < 1e-9);
+        let tight = (0..40).map(|_| (0.1, 1.0));
+        assert_eq!(spread(tight), 1.0);
+    }
 }
