@@ -499,7 +499,7 @@ fn test(
     // radar's estimate was fitted to every link (a liar's and a drifting clock's too):
     // there the links named honest radars drifting (five-radar, a 100 m lie, anchors on
     // the master; realistic data).
-    let disputed: Vec<bool> = (0..estimates.len())
+    let references_only: Vec<bool> = (0..estimates.len())
         .map(|r| solution.mode == Mode::Joint || disputes(cross.disputed[r], cross.tested[r]))
         .collect();
     let evidence: Vec<Option<clocks::Evidence>> = (0..estimates.len())
@@ -509,7 +509,7 @@ fn test(
                 sides: cross
                     .sides
                     .iter()
-                    .filter(|s| s.radar == r && !disputed[r])
+                    .filter(|s| s.radar == r && !references_only[r])
                     .collect(),
             })
         })
