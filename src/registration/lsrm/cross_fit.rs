@@ -5,7 +5,8 @@
 use nalgebra::{Matrix2, Matrix2x6, Vector2};
 use rayon::prelude::*;
 
-use super::{LinkSide, Problem, RadarLocated, Source, Wanted};
+use super::locate::{RadarLocated, Wanted};
+use super::{LinkSide, Problem, Source};
 use crate::domain::params::BiasVector;
 use crate::domain::params::Param;
 

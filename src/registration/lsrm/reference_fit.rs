@@ -5,7 +5,9 @@
 use nalgebra::{Matrix2, Matrix2x6, Vector2};
 use rayon::prelude::*;
 
-use super::{Link, Plane, Problem, RadarLocated, Source, SubjectSums};
+use super::evaluate::Plane;
+use super::locate::RadarLocated;
+use super::{Link, Problem, Source, SubjectSums};
 use crate::domain::params::BiasVector;
 
 /// One radar's pairs with one reference aircraft, at fixed biases. With S the pair's
