@@ -1,0 +1,416 @@
+//! Sequential registration: the anchors on their references (and their anchored
+//! neighbours), then each other radar against the registered neighbour that gives it
+//! the smallest expected variance, covariances carried down the chain.
+
+use super::PRIOR_RANGE_M;
+use super::estimate::{ChainAnchor, HeldCalibration, REFERENCE, RadarEstimate, Status};
+use super::graph::{Graph, chain_may_use};
+use super::lsrm::{Downstream, Link, PlotSensitivity, Problem, Source, Upstream};
+use super::outcome::{fill_figures, judge};
+use crate::alignment::Observations;
+use crate::config::{Anchors, Config};
+use crate::domain::params::{BiasCovariance, BiasVector, Datum, Param};
+use rayon::prelude::*;
+
+/// A registered radar as a reference for the next: bias, absolute covariance, and the
+/// sensitivity of its estimate to its own plots.
+#[derive(Clone)]
+pub(super) struct Registered {
+    pub(super) bias: BiasVector,
+    pub(super) covariance: BiasCovariance,
+    pub(super) sensitivity: Option<PlotSensitivity>,
+    pub(super) datum: Datum,
+    /// What its chain starts from; `None` in the relative datum.
+    pub(super) anchor: Option<ChainAnchor>,
+}
+
+impl Registered {
+    /// A radar calibrated on GPS/ADS-B (with `neighbours`, anchored radars calibrated
+    /// together with it): an absolute chain start.
+    pub(super) fn anchor(
+        bias: BiasVector,
+        covariance: BiasCovariance,
+        sensitivity: Option<PlotSensitivity>,
+        anchor: ChainAnchor,
+    ) -> Registered {
+        Registered {
+            bias,
+            covariance,
+            sensitivity,
+            datum: Datum::Absolute,
+            anchor: Some(anchor),
+        }
+    }
+}
+
+/// One link's adjustment: the estimate with its absolute covariance and its plot
+/// sensitivity.
+pub(super) struct LinkResult {
+    pub(super) est: RadarEstimate,
+    pub(super) sensitivity: Option<PlotSensitivity>,
+}
+
+/// One subject radar adjusted against fixed sources (one, or its references with its
+/// registered neighbours), every other radar fixed; named after the first source. Its
+/// plot sensitivity only where a radar may still be chained to it (`downstream`).
+pub(super) fn register_against(
+    config: &Config,
+    obs: &Observations,
+    subject: usize,
+    sources: &[Source],
+    fixed: &[Registered],
+    downstream: Downstream,
+) -> LinkResult {
+    let (reference_name, datum) = match sources[0] {
+        Source::Radar(r) => (config.radars[r].id.clone(), fixed[r].datum),
+        Source::Reference => (REFERENCE.to_string(), Datum::Absolute),
+    };
+    let links = sources
+        .iter()
+        .map(|&reference| Link { subject, reference })
+        .collect();
+    let problem = Problem::new(
+        config,
+        obs,
+        links,
+        &[subject],
+        config.registration.weighting,
+    );
+    let initial: Vec<BiasVector> = fixed.iter().map(|f| f.bias).collect();
+    let upstream: Vec<Upstream> = sources
+        .iter()
+        .filter_map(|&source| match source {
+            Source::Radar(r) => Some(Upstream {
+                radar: r,
+                covariance: &fixed[r].covariance,
+                sensitivity: fixed[r].sensitivity.as_ref(),
+            }),
+            Source::Reference => None,
+        })
+        .collect();
+    let mut outcome = problem.solve(&initial, &upstream, downstream);
+    let mut est = RadarEstimate::new(config, subject, Some(reference_name), Status::Accepted);
+    let chain = outcome.chain.take();
+    let cov = chain
+        .as_ref()
+        .map_or_else(|| outcome.covariance[subject], |c| c.covariance);
+    let estimated: Vec<Param> = config.radars[subject].estimate.params().collect();
+    est.set_estimate(&estimated, outcome.params[subject], cov, datum);
+    let condition = outcome.condition[subject];
+    let link_ids: Vec<usize> = (0..sources.len()).collect();
+    fill_figures(&mut est, &outcome, &link_ids, condition);
+    est.status = judge(config, &outcome, condition, est.pairs);
+    // Every link must fit on its own: a neighbour whose pairs do not is not allowed to
+    // hide behind the others' χ².
+    let misfit = outcome.links.iter().any(|l| {
+        let dof = (2 * l.pairs).saturating_sub(estimated.len()).max(1);
+        l.chi2 / dof as f64 > config.registration.max_chi2_per_dof
+    });
+    if est.status == Status::Accepted && misfit {
+        est.status = Status::Inconsistent;
+    }
+    LinkResult {
+        est,
+        sensitivity: chain.and_then(|c| c.sensitivity),
+    }
+}
+
+pub(super) fn sequential(
+    config: &Config,
+    obs: &Observations,
+    g: &Graph,
+    held: Option<&HeldCalibration>,
+) -> Vec<RadarEstimate> {
+    let n = config.radars.len();
+    let min = config.registration.min_pairs;
+    let mut fixed = vec![
+        Registered {
+            bias: BiasVector::zeros(),
+            covariance: BiasCovariance::zeros(),
+            sensitivity: None,
+            datum: Datum::Relative,
+            anchor: None,
+        };
+        n
+    ];
+    let mut registered = vec![false; n];
+    let mut estimates: Vec<Option<RadarEstimate>> = vec![None; n];
+    let master = config.master;
+
+    let workers = std::thread::available_parallelism().map_or(1, |w| w.get());
+    // Every radar with enough reference pairs is calibrated on GPS/ADS-B (the seed's
+    // step 2, for the master only with `anchors = "master"`): each is independent of the
+    // others, so they run side by side.
+    let anchors: Vec<usize> = (0..n).filter(|&s| g.anchored(s, min)).collect();
+    let results: Vec<LinkResult> = anchors
+        .par_iter()
+        // Kept: the together-solves below and any chain may start from an anchor.
+        .map(|&s| {
+            let sources = [Source::Reference];
+            register_against(config, obs, s, &sources, &fixed, Downstream::MayChain)
+        })
+        .collect();
+    for (
+        &s,
+        LinkResult {
+            mut est,
+            sensitivity,
+        },
+    ) in anchors.iter().zip(results)
+    {
+        if est.status == Status::Accepted {
+            let anchor = ChainAnchor::at(s, Vec::new());
+            est.anchored_on(config, &anchor);
+            fixed[s] = Registered::anchor(est.bias, est.bias_covariance, sensitivity, anchor);
+            registered[s] = true;
+        }
+        estimates[s] = Some(est);
+    }
+    together(config, obs, g, &registered, &mut fixed, &mut estimates);
+    // A master without its own calibration: its last one held; without that, it is the
+    // datum when no radar is anchored, else it is chained like any other radar.
+    if !registered[master] {
+        match held {
+            Some(h) => {
+                let anchor = ChainAnchor::at(master, Vec::new());
+                fixed[master] = Registered::anchor(h.bias, h.covariance, None, anchor);
+                estimates[master].get_or_insert_with(|| RadarEstimate::held(config, master, h));
+                registered[master] = true;
+            }
+            None if !registered.iter().any(|&r| r) => {
+                estimates[master].get_or_insert_with(|| {
+                    RadarEstimate::new(config, master, None, Status::Uncalibrated)
+                });
+                registered[master] = true;
+            }
+            None => {}
+        }
+    }
+
+    // Each remaining radar against a registered neighbour, the one whose result is
+    // expected to be the most precise first: the neighbour's own position variance plus
+    // what the link's pairs add (Dijkstra's order on the information), so a radar far
+    // from every anchor is reached along the shortest chain, not the best-covered one
+    // (`anchors = "master"` keeps the seed's order, most pairs first).
+    let position_var = |c: &BiasCovariance| {
+        c[(Param::RangeOffset.slot(), Param::RangeOffset.slot())]
+            + c[(Param::SiteEast.slot(), Param::SiteEast.slot())]
+            + c[(Param::SiteNorth.slot(), Param::SiteNorth.slot())]
+            + c[(Param::AzimuthOffset.slot(), Param::AzimuthOffset.slot())] * PRIOR_RANGE_M.powi(2)
+    };
+    let plot_var = |r: usize| {
+        let rc = &config.radars[r];
+        rc.range_sigma_m.powi(2) + (rc.azimuth_sigma_rad * PRIOR_RANGE_M).powi(2)
+    };
+    let seed_order = config.registration.anchors == Anchors::Master;
+    let expected_var = |fixed: &[Registered], s: usize, r: usize| {
+        if seed_order {
+            // The seed's rule, with its method: the most pairs first.
+            return -(g.counts[s][r] as f64);
+        }
+        let k = config.radars[s].estimate.params().count().max(1) as f64;
+        position_var(&fixed[r].covariance)
+            + k * (plot_var(s) + plot_var(r)) / g.counts[s][r].max(1) as f64
+    };
+    let mut tried = vec![vec![false; n]; n];
+    let mut ahead: std::collections::BTreeMap<(usize, usize), LinkResult> = Default::default();
+    loop {
+        let mut ranked: Vec<(f64, usize, usize)> = (0..n)
+            .filter(|&s| !registered[s])
+            .flat_map(|s| (0..n).filter(|&r| registered[r]).map(move |r| (s, r)))
+            .filter(|&(s, r)| !tried[s][r] && g.counts[s][r] >= min)
+            .map(|(s, r)| (expected_var(&fixed, s, r), s, r))
+            .collect();
+        ranked.sort_by(|a, b| a.0.total_cmp(&b.0).then((a.1, a.2).cmp(&(b.1, b.2))));
+        let ranked: Vec<(usize, usize)> = ranked.into_iter().map(|(_, s, r)| (s, r)).collect();
+        let Some(&(s, r)) = ranked.first() else { break };
+        tried[s][r] = true;
+        let LinkResult {
+            mut est,
+            sensitivity,
+        } = match ahead.remove(&(s, r)) {
+            Some(done) => done,
+            None => {
+                // The pick and, on the other cores, the next subjects' best links: a link
+                // depends only on its registered reference, so a result computed ahead is
+                // the one the serial order computes when it reaches that link (and is
+                // dropped if the order picks another reference first).
+                let mut batch = vec![(s, r)];
+                for &(s2, r2) in &ranked[1..] {
+                    if batch.len() == workers {
+                        break;
+                    }
+                    if batch.iter().all(|&(b, _)| b != s2) && !ahead.contains_key(&(s2, r2)) {
+                        batch.push((s2, r2));
+                    }
+                }
+                let fixed = &fixed;
+                let mut results = std::thread::scope(|scope| {
+                    let handles: Vec<_> = batch
+                        .iter()
+                        .map(|&(bs, br)| {
+                            // Radars only get registered: if none left can be chained
+                            // to `bs` now, none can when its result is taken.
+                            let downstream =
+                                Downstream::when(chain_may_use(g, &registered, bs, min));
+                            let sources = [Source::Radar(br)];
+                            scope.spawn(move || {
+                                register_against(config, obs, bs, &sources, fixed, downstream)
+                            })
+                        })
+                        .collect();
+                    handles
+                        .into_iter()
+                        .map(|h| h.join().expect("a registration thread panicked"))
+                        .collect::<Vec<_>>()
+                })
+                .into_iter();
+                let first = results.next().expect("the pick is in the batch");
+                ahead.extend(batch[1..].iter().copied().zip(results));
+                first
+            }
+        };
+        if est.status == Status::Accepted {
+            let anchor = fixed[r].anchor.as_ref().map(|a| ChainAnchor {
+                links: a.links + 1,
+                ..a.clone()
+            });
+            if let Some(a) = &anchor {
+                est.anchored_on(config, a);
+            }
+            fixed[s] = Registered {
+                bias: est.bias,
+                covariance: est.bias_covariance,
+                sensitivity,
+                datum: fixed[r].datum,
+                anchor,
+            };
+            registered[s] = true;
+            estimates[s] = Some(est);
+            // Sensitivities no chain can use any more are let go.
+            for q in (0..n).filter(|&q| q == s || (registered[q] && g.counts[s][q] >= min)) {
+                if !chain_may_use(g, &registered, q, min) {
+                    fixed[q].sensitivity = None;
+                }
+            }
+        } else if estimates[s].is_none() {
+            estimates[s] = Some(est);
+        }
+    }
+
+    estimates
+        .into_iter()
+        .enumerate()
+        .map(|(s, e)| {
+            e.unwrap_or_else(|| {
+                let neighbour = (0..n)
+                    .filter(|&r| r != s && g.counts[s][r] > 0)
+                    .max_by_key(|&r| g.counts[s][r])
+                    .map(|r| config.radars[r].id.clone());
+                let mut est = RadarEstimate::new(config, s, neighbour, Status::InsufficientData);
+                est.pairs = (0..n).map(|r| g.counts[s][r]).max().unwrap_or(0);
+                est
+            })
+        })
+        .collect()
+}
+
+/// Every anchor again on its reference pairs and its best-covered anchored neighbours
+/// together (the neighbours at their reference-only estimates, so their errors are
+/// independent of each other and the result does not depend on the order): a radar with
+/// few reference pairs gains its neighbours' information, and the chains that start
+/// from it inherit the gain. A together-solve that is not accepted, or one of whose
+/// links does not fit on its own, leaves the reference-only estimate in place (its
+/// `anchors` stays 1).
+pub(super) fn together(
+    config: &Config,
+    obs: &Observations,
+    g: &Graph,
+    registered: &[bool],
+    fixed: &mut [Registered],
+    estimates: &mut [Option<RadarEstimate>],
+) {
+    let min = config.registration.min_pairs;
+    let anchored: Vec<usize> = (0..fixed.len())
+        .filter(|&s| fixed[s].anchor.as_ref().is_some_and(|a| a.radar == s))
+        .collect();
+    let plan: Vec<(usize, Vec<Source>)> = anchored
+        .iter()
+        .filter_map(|&s| {
+            let mut neighbours: Vec<usize> = anchored
+                .iter()
+                .copied()
+                .filter(|&r| r != s && g.counts[s][r] >= min)
+                .collect();
+            neighbours.sort_by_key(|&r| (std::cmp::Reverse(g.counts[s][r]), r));
+            neighbours.truncate(config.registration.anchor_neighbours);
+            (!neighbours.is_empty()).then(|| {
+                let sources = std::iter::once(Source::Reference)
+                    .chain(neighbours.into_iter().map(Source::Radar))
+                    .collect();
+                (s, sources)
+            })
+        })
+        .collect();
+    // Reference-only sensitivities are let go as soon as no remaining together-solve
+    // and no chain can use them: the plan runs in radar order and a radar's neighbours
+    // are near it, so only a band of the network's is held at a time.
+    let may_chain: Vec<bool> = (0..fixed.len())
+        .map(|r| chain_may_use(g, registered, r, min))
+        .collect();
+    let mut last_use: Vec<Option<usize>> = vec![None; fixed.len()];
+    let mut plan_of: Vec<Option<usize>> = vec![None; fixed.len()];
+    for (i, (s, sources)) in plan.iter().enumerate() {
+        plan_of[*s] = Some(i);
+        for source in sources {
+            if let Source::Radar(r) = *source {
+                last_use[r] = Some(i);
+            }
+        }
+    }
+    let mut results: Vec<LinkResult> = Vec::with_capacity(plan.len());
+    for chunk in plan.chunks(TOGETHER_CHUNK) {
+        let fixed_now = &*fixed;
+        let done: Vec<LinkResult> = chunk
+            .par_iter()
+            .map(|(s, sources)| {
+                let downstream = Downstream::when(may_chain[*s]);
+                register_against(config, obs, *s, sources, fixed_now, downstream)
+            })
+            .collect();
+        results.extend(done);
+        for r in 0..fixed.len() {
+            let used_up = last_use[r].is_none_or(|i| i < results.len());
+            let replaced = plan_of[r]
+                .and_then(|i| results.get(i))
+                .is_some_and(|x| x.est.status == Status::Accepted);
+            if used_up && (replaced || !may_chain[r]) {
+                fixed[r].sensitivity = None;
+            }
+        }
+    }
+    for ((s, sources), result) in plan.iter().zip(results) {
+        let LinkResult {
+            mut est,
+            sensitivity,
+        } = result;
+        if est.status != Status::Accepted {
+            continue;
+        }
+        let neighbours = sources
+            .iter()
+            .filter_map(|source| match *source {
+                Source::Radar(r) => Some(r),
+                Source::Reference => None,
+            })
+            .collect();
+        let anchor = ChainAnchor::at(*s, neighbours);
+        est.anchored_on(config, &anchor);
+        fixed[*s] = Registered::anchor(est.bias, est.bias_covariance, sensitivity, anchor);
+        estimates[*s] = Some(est);
+    }
+}
+
+/// Together-solves run side by side between two releases of the sensitivities no longer
+/// needed.
+pub(super) const TOGETHER_CHUNK: usize = 32;
