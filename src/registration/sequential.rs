@@ -10,6 +10,8 @@ use super::outcome::{fill_figures, judge};
 use crate::alignment::Observations;
 use crate::config::{Anchors, Config};
 use crate::domain::params::{BiasCovariance, BiasVector, Datum, Param};
+use std::collections::BTreeMap;
+
 use rayon::prelude::*;
 
 /// A registered radar as a reference for the next: bias, absolute covariance, and the
@@ -115,204 +117,308 @@ pub(super) fn register_against(
     }
 }
 
+/// Sequential registration: the anchors on their references, again together with their
+/// anchored neighbours, the master held or made the datum where it has no calibration of
+/// its own, then the chains.
 pub(super) fn sequential(
     config: &Config,
     obs: &Observations,
     g: &Graph,
     held: Option<&HeldCalibration>,
 ) -> Vec<RadarEstimate> {
-    let n = config.radars.len();
-    let min = config.registration.min_pairs;
-    let mut fixed = vec![
-        Registered {
+    let mut run = Chains::new(config, obs, g);
+    run.calibrate_anchors();
+    together(
+        config,
+        obs,
+        g,
+        &run.registered,
+        &mut run.fixed,
+        &mut run.estimates,
+    );
+    run.hold_master(held);
+    run.chain();
+    run.finish()
+}
+
+/// A link the chains may try: an unregistered subject against a registered reference
+/// (ordered by subject, then reference: a map keyed by it iterates the same every run).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+struct Candidate {
+    subject: usize,
+    reference: usize,
+}
+
+/// A sequential run's state: who is registered, as what, and each radar's estimate.
+struct Chains<'a> {
+    config: &'a Config,
+    obs: &'a Observations,
+    g: &'a Graph,
+    fixed: Vec<Registered>,
+    registered: Vec<bool>,
+    estimates: Vec<Option<RadarEstimate>>,
+}
+
+impl<'a> Chains<'a> {
+    fn new(config: &'a Config, obs: &'a Observations, g: &'a Graph) -> Chains<'a> {
+        let n = config.radars.len();
+        let unregistered = Registered {
             bias: BiasVector::zeros(),
             covariance: BiasCovariance::zeros(),
             sensitivity: None,
             datum: Datum::Relative,
             anchor: None,
         };
-        n
-    ];
-    let mut registered = vec![false; n];
-    let mut estimates: Vec<Option<RadarEstimate>> = vec![None; n];
-    let master = config.master;
-
-    let workers = std::thread::available_parallelism().map_or(1, |w| w.get());
-    // Every radar with enough reference pairs is calibrated on GPS/ADS-B (the seed's
-    // step 2, for the master only with `anchors = "master"`): each is independent of the
-    // others, so they run side by side.
-    let anchors: Vec<usize> = (0..n).filter(|&s| g.anchored(s, min)).collect();
-    let results: Vec<LinkResult> = anchors
-        .par_iter()
-        // Kept: the together-solves below and any chain may start from an anchor.
-        .map(|&s| {
-            let sources = [Source::Reference];
-            register_against(config, obs, s, &sources, &fixed, Downstream::MayChain)
-        })
-        .collect();
-    for (
-        &s,
-        LinkResult {
-            mut est,
-            sensitivity,
-        },
-    ) in anchors.iter().zip(results)
-    {
-        if est.status == Status::Accepted {
-            let anchor = ChainAnchor::at(s, Vec::new());
-            est.anchored_on(config, &anchor);
-            fixed[s] = Registered::anchor(est.bias, est.bias_covariance, sensitivity, anchor);
-            registered[s] = true;
+        Chains {
+            config,
+            obs,
+            g,
+            fixed: vec![unregistered; n],
+            registered: vec![false; n],
+            estimates: vec![None; n],
         }
-        estimates[s] = Some(est);
     }
-    together(config, obs, g, &registered, &mut fixed, &mut estimates);
-    // A master without its own calibration: its last one held; without that, it is the
-    // datum when no radar is anchored, else it is chained like any other radar.
-    if !registered[master] {
+
+    /// Every radar with enough reference pairs calibrated on GPS/ADS-B (the seed's step
+    /// 2, for the master only with `anchors = "master"`): each is independent of the
+    /// others, so they run side by side.
+    fn calibrate_anchors(&mut self) {
+        let (config, obs) = (self.config, self.obs);
+        let min = config.registration.min_pairs;
+        let anchors: Vec<usize> = (0..config.radars.len())
+            .filter(|&s| self.g.anchored(s, min))
+            .collect();
+        let fixed = &self.fixed;
+        let results: Vec<LinkResult> = anchors
+            .par_iter()
+            // Kept: the together-solves and any chain may start from an anchor.
+            .map(|&s| {
+                let sources = [Source::Reference];
+                register_against(config, obs, s, &sources, fixed, Downstream::MayChain)
+            })
+            .collect();
+        for (
+            &s,
+            LinkResult {
+                mut est,
+                sensitivity,
+            },
+        ) in anchors.iter().zip(results)
+        {
+            if est.status == Status::Accepted {
+                let anchor = ChainAnchor::at(s, Vec::new());
+                est.anchored_on(config, &anchor);
+                self.fixed[s] =
+                    Registered::anchor(est.bias, est.bias_covariance, sensitivity, anchor);
+                self.registered[s] = true;
+            }
+            self.estimates[s] = Some(est);
+        }
+    }
+
+    /// A master without its own calibration: its last one held; without that, it is the
+    /// datum when no radar is anchored, else it is chained like any other radar.
+    fn hold_master(&mut self, held: Option<&HeldCalibration>) {
+        let (config, master) = (self.config, self.config.master);
+        if self.registered[master] {
+            return;
+        }
         match held {
             Some(h) => {
                 let anchor = ChainAnchor::at(master, Vec::new());
-                fixed[master] = Registered::anchor(h.bias, h.covariance, None, anchor);
-                estimates[master].get_or_insert_with(|| RadarEstimate::held(config, master, h));
-                registered[master] = true;
+                self.fixed[master] = Registered::anchor(h.bias, h.covariance, None, anchor);
+                self.estimates[master]
+                    .get_or_insert_with(|| RadarEstimate::held(config, master, h));
+                self.registered[master] = true;
             }
-            None if !registered.iter().any(|&r| r) => {
-                estimates[master].get_or_insert_with(|| {
+            None if !self.registered.iter().any(|&r| r) => {
+                self.estimates[master].get_or_insert_with(|| {
                     RadarEstimate::new(config, master, None, Status::Uncalibrated)
                 });
-                registered[master] = true;
+                self.registered[master] = true;
             }
             None => {}
         }
     }
 
-    // Each remaining radar against a registered neighbour, the one whose result is
-    // expected to be the most precise first: the neighbour's own position variance plus
-    // what the link's pairs add (Dijkstra's order on the information), so a radar far
-    // from every anchor is reached along the shortest chain, not the best-covered one
-    // (`anchors = "master"` keeps the seed's order, most pairs first).
-    let position_var = |c: &BiasCovariance| {
-        c[(Param::RangeOffset.slot(), Param::RangeOffset.slot())]
-            + c[(Param::SiteEast.slot(), Param::SiteEast.slot())]
-            + c[(Param::SiteNorth.slot(), Param::SiteNorth.slot())]
-            + c[(Param::AzimuthOffset.slot(), Param::AzimuthOffset.slot())] * PRIOR_RANGE_M.powi(2)
-    };
-    let plot_var = |r: usize| {
-        let rc = &config.radars[r];
-        rc.range_sigma_m.powi(2) + (rc.azimuth_sigma_rad * PRIOR_RANGE_M).powi(2)
-    };
-    let seed_order = config.registration.anchors == Anchors::Master;
-    let expected_var = |fixed: &[Registered], s: usize, r: usize| {
-        if seed_order {
-            // The seed's rule, with its method: the most pairs first.
-            return -(g.counts[s][r] as f64);
-        }
-        let k = config.radars[s].estimate.params().count().max(1) as f64;
-        position_var(&fixed[r].covariance)
-            + k * (plot_var(s) + plot_var(r)) / g.counts[s][r].max(1) as f64
-    };
-    let mut tried = vec![vec![false; n]; n];
-    let mut ahead: std::collections::BTreeMap<(usize, usize), LinkResult> = Default::default();
-    loop {
-        let mut ranked: Vec<(f64, usize, usize)> = (0..n)
-            .filter(|&s| !registered[s])
-            .flat_map(|s| (0..n).filter(|&r| registered[r]).map(move |r| (s, r)))
-            .filter(|&(s, r)| !tried[s][r] && g.counts[s][r] >= min)
-            .map(|(s, r)| (expected_var(&fixed, s, r), s, r))
-            .collect();
-        ranked.sort_by(|a, b| a.0.total_cmp(&b.0).then((a.1, a.2).cmp(&(b.1, b.2))));
-        let ranked: Vec<(usize, usize)> = ranked.into_iter().map(|(_, s, r)| (s, r)).collect();
-        let Some(&(s, r)) = ranked.first() else { break };
-        tried[s][r] = true;
-        let LinkResult {
-            mut est,
-            sensitivity,
-        } = match ahead.remove(&(s, r)) {
-            Some(done) => done,
-            None => {
-                // The pick and, on the other cores, the next subjects' best links: a link
-                // depends only on its registered reference, so a result computed ahead is
-                // the one the serial order computes when it reaches that link (and is
-                // dropped if the order picks another reference first).
-                let mut batch = vec![(s, r)];
-                for &(s2, r2) in &ranked[1..] {
-                    if batch.len() == workers {
-                        break;
-                    }
-                    if batch.iter().all(|&(b, _)| b != s2) && !ahead.contains_key(&(s2, r2)) {
-                        batch.push((s2, r2));
-                    }
+    /// Each remaining radar against a registered neighbour, the one whose result is
+    /// expected to be the most precise first: the neighbour's own position variance plus
+    /// what the link's pairs add (Dijkstra's order on the information), so a radar far
+    /// from every anchor is reached along the shortest chain, not the best-covered one
+    /// (`anchors = "master"` keeps the seed's order, most pairs first).
+    fn chain(&mut self) {
+        let n = self.config.radars.len();
+        let workers = std::thread::available_parallelism().map_or(1, |w| w.get());
+        let mut tried = vec![vec![false; n]; n];
+        let mut ahead: BTreeMap<Candidate, LinkResult> = BTreeMap::new();
+        loop {
+            let ranked = self.ranked(&tried);
+            let Some(&pick) = ranked.first() else { break };
+            tried[pick.subject][pick.reference] = true;
+            let result = match ahead.remove(&pick) {
+                Some(done) => done,
+                None => {
+                    let (first, rest) = self.solve_ahead(&ranked, &ahead, workers);
+                    ahead.extend(rest);
+                    first
                 }
-                let fixed = &fixed;
-                let mut results = std::thread::scope(|scope| {
-                    let handles: Vec<_> = batch
-                        .iter()
-                        .map(|&(bs, br)| {
-                            // Radars only get registered: if none left can be chained
-                            // to `bs` now, none can when its result is taken.
-                            let downstream =
-                                Downstream::when(chain_may_use(g, &registered, bs, min));
-                            let sources = [Source::Radar(br)];
-                            scope.spawn(move || {
-                                register_against(config, obs, bs, &sources, fixed, downstream)
-                            })
-                        })
-                        .collect();
-                    handles
-                        .into_iter()
-                        .map(|h| h.join().expect("a registration thread panicked"))
-                        .collect::<Vec<_>>()
-                })
-                .into_iter();
-                let first = results.next().expect("the pick is in the batch");
-                ahead.extend(batch[1..].iter().copied().zip(results));
-                first
-            }
-        };
-        if est.status == Status::Accepted {
-            let anchor = fixed[r].anchor.as_ref().map(|a| ChainAnchor {
-                links: a.links + 1,
-                ..a.clone()
-            });
-            if let Some(a) = &anchor {
-                est.anchored_on(config, a);
-            }
-            fixed[s] = Registered {
-                bias: est.bias,
-                covariance: est.bias_covariance,
-                sensitivity,
-                datum: fixed[r].datum,
-                anchor,
             };
-            registered[s] = true;
-            estimates[s] = Some(est);
-            // Sensitivities no chain can use any more are let go.
-            for q in (0..n).filter(|&q| q == s || (registered[q] && g.counts[s][q] >= min)) {
-                if !chain_may_use(g, &registered, q, min) {
-                    fixed[q].sensitivity = None;
-                }
-            }
-        } else if estimates[s].is_none() {
-            estimates[s] = Some(est);
+            self.take(pick, result);
         }
     }
 
-    estimates
-        .into_iter()
-        .enumerate()
-        .map(|(s, e)| {
-            e.unwrap_or_else(|| {
-                let neighbour = (0..n)
-                    .filter(|&r| r != s && g.counts[s][r] > 0)
-                    .max_by_key(|&r| g.counts[s][r])
-                    .map(|r| config.radars[r].id.clone());
-                let mut est = RadarEstimate::new(config, s, neighbour, Status::InsufficientData);
-                est.pairs = (0..n).map(|r| g.counts[s][r]).max().unwrap_or(0);
-                est
-            })
+    /// The links still to try, from unregistered subjects to registered references,
+    /// the most promising first (ties by radar index: the same order every run).
+    fn ranked(&self, tried: &[Vec<bool>]) -> Vec<Candidate> {
+        let n = self.config.radars.len();
+        let min = self.config.registration.min_pairs;
+        let registered = &self.registered;
+        let mut ranked: Vec<(f64, usize, usize)> = (0..n)
+            .filter(|&s| !registered[s])
+            .flat_map(|s| (0..n).filter(|&r| registered[r]).map(move |r| (s, r)))
+            .filter(|&(s, r)| !tried[s][r] && self.g.counts[s][r] >= min)
+            .map(|(s, r)| (self.expected_var(s, r), s, r))
+            .collect();
+        ranked.sort_by(|a, b| a.0.total_cmp(&b.0).then((a.1, a.2).cmp(&(b.1, b.2))));
+        ranked
+            .into_iter()
+            .map(|(_, subject, reference)| Candidate { subject, reference })
+            .collect()
+    }
+
+    /// What registering `s` against `r` is expected to leave of `s`'s position variance:
+    /// `r`'s own plus what the link's pairs add (with `anchors = "master"`, the seed's
+    /// rule: minus the pairs, most first).
+    fn expected_var(&self, s: usize, r: usize) -> f64 {
+        let pairs = self.g.counts[s][r];
+        if self.config.registration.anchors == Anchors::Master {
+            return -(pairs as f64);
+        }
+        let k = self.config.radars[s].estimate.params().count().max(1) as f64;
+        position_var(&self.fixed[r].covariance)
+            + k * (plot_var(self.config, s) + plot_var(self.config, r)) / pairs.max(1) as f64
+    }
+
+    /// The pick (`ranked`'s first) and, on the other cores, the next subjects' best
+    /// links: a link depends only on its registered reference, so a result computed
+    /// ahead is the one the serial order computes when it reaches that link (and is
+    /// dropped if the order picks another reference first).
+    fn solve_ahead(
+        &self,
+        ranked: &[Candidate],
+        ahead: &BTreeMap<Candidate, LinkResult>,
+        workers: usize,
+    ) -> (LinkResult, Vec<(Candidate, LinkResult)>) {
+        let (config, obs, g) = (self.config, self.obs, self.g);
+        let min = config.registration.min_pairs;
+        let mut batch = vec![ranked[0]];
+        for &next in &ranked[1..] {
+            if batch.len() == workers {
+                break;
+            }
+            if batch.iter().all(|b| b.subject != next.subject) && !ahead.contains_key(&next) {
+                batch.push(next);
+            }
+        }
+        let (fixed, registered) = (&self.fixed, &self.registered);
+        let mut results = std::thread::scope(|scope| {
+            let handles: Vec<_> = batch
+                .iter()
+                .map(|&Candidate { subject, reference }| {
+                    // Radars only get registered: if none left can be chained to the
+                    // subject now, none can when its result is taken.
+                    let downstream = Downstream::when(chain_may_use(g, registered, subject, min));
+                    let sources = [Source::Radar(reference)];
+                    scope.spawn(move || {
+                        register_against(config, obs, subject, &sources, fixed, downstream)
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().expect("a registration thread panicked"))
+                .collect::<Vec<_>>()
         })
-        .collect()
+        .into_iter();
+        let first = results.next().expect("the pick is in the batch");
+        (first, batch[1..].iter().copied().zip(results).collect())
+    }
+
+    /// The subject's result against the reference: registered when accepted (its chain
+    /// one link longer than the reference's), kept as its estimate otherwise unless it
+    /// has one.
+    fn take(&mut self, link: Candidate, result: LinkResult) {
+        let (s, r) = (link.subject, link.reference);
+        let LinkResult {
+            mut est,
+            sensitivity,
+        } = result;
+        if est.status != Status::Accepted {
+            self.estimates[s].get_or_insert(est);
+            return;
+        }
+        let anchor = self.fixed[r].anchor.as_ref().map(|a| ChainAnchor {
+            links: a.links + 1,
+            ..a.clone()
+        });
+        if let Some(a) = &anchor {
+            est.anchored_on(self.config, a);
+        }
+        self.fixed[s] = Registered {
+            bias: est.bias,
+            covariance: est.bias_covariance,
+            sensitivity,
+            datum: self.fixed[r].datum,
+            anchor,
+        };
+        self.registered[s] = true;
+        self.estimates[s] = Some(est);
+        // Sensitivities no chain can use any more are let go.
+        let (g, min) = (self.g, self.config.registration.min_pairs);
+        let n = self.config.radars.len();
+        for q in (0..n).filter(|&q| q == s || (self.registered[q] && g.counts[s][q] >= min)) {
+            if !chain_may_use(g, &self.registered, q, min) {
+                self.fixed[q].sensitivity = None;
+            }
+        }
+    }
+
+    /// Every radar's estimate; one never tried has `insufficient_data`, named after the
+    /// neighbour it shares most targets with.
+    fn finish(self) -> Vec<RadarEstimate> {
+        let (config, g) = (self.config, self.g);
+        let n = config.radars.len();
+        self.estimates
+            .into_iter()
+            .enumerate()
+            .map(|(s, e)| {
+                e.unwrap_or_else(|| {
+                    let neighbour = (0..n)
+                        .filter(|&r| r != s && g.counts[s][r] > 0)
+                        .max_by_key(|&r| g.counts[s][r])
+                        .map(|r| config.radars[r].id.clone());
+                    let mut est =
+                        RadarEstimate::new(config, s, neighbour, Status::InsufficientData);
+                    est.pairs = (0..n).map(|r| g.counts[s][r]).max().unwrap_or(0);
+                    est
+                })
+            })
+            .collect()
+    }
+}
+
+/// A registered radar's position variance at [`PRIOR_RANGE_M`] (m²).
+fn position_var(c: &BiasCovariance) -> f64 {
+    c[(Param::RangeOffset.slot(), Param::RangeOffset.slot())]
+        + c[(Param::SiteEast.slot(), Param::SiteEast.slot())]
+        + c[(Param::SiteNorth.slot(), Param::SiteNorth.slot())]
+        + c[(Param::AzimuthOffset.slot(), Param::AzimuthOffset.slot())] * PRIOR_RANGE_M.powi(2)
+}
+
+/// One plot's position variance of radar `r` at [`PRIOR_RANGE_M`] (m²).
+fn plot_var(config: &Config, r: usize) -> f64 {
+    let rc = &config.radars[r];
+    rc.range_sigma_m.powi(2) + (rc.azimuth_sigma_rad * PRIOR_RANGE_M).powi(2)
 }
 
 /// Every anchor again on its reference pairs and its best-covered anchored neighbours
