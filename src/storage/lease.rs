@@ -15,7 +15,8 @@ use std::time::Duration;
 use sqlx::postgres::{PgConnectOptions, PgListener, PgPool};
 use sqlx::{Connection, PgConnection};
 
-use super::{RECORD_EPOCH, RUNS_CHANNEL, StorageError, Term, rfc3339};
+use super::terms::RECORD_EPOCH;
+use super::{Pool, RUNS_CHANNEL, StorageError, Store, Term, rfc3339};
 
 /// Takes the next epoch and a fresh lease, only where the current lease has expired.
 const TAKE_LEASE: &str = "INSERT INTO cluster_leader (id, epoch, instance, lease_expires_at)
@@ -63,6 +64,31 @@ pub struct Lease {
     conn: Option<PgConnection>,
     term: Term,
     ttl: Duration,
+}
+
+impl Store {
+    /// PostgreSQL: takes the leadership lease (for `ttl`, by the database's clock) with
+    /// the next epoch, if the current one expired.
+    pub async fn try_lease(
+        &self,
+        instance: &str,
+        ttl: Duration,
+    ) -> Result<Option<Lease>, StorageError> {
+        let Some(options) = &self.connect else {
+            return Err(StorageError::Unsupported(
+                "a leadership lease needs a postgres:// database",
+            ));
+        };
+        Lease::try_take(options, instance, ttl).await
+    }
+
+    /// PostgreSQL: the stream of stored runs' ids.
+    pub async fn listen(&self) -> Result<Option<RunNotices>, StorageError> {
+        match &self.pool {
+            Pool::Sqlite(_) => Ok(None),
+            Pool::Postgres(p) => Ok(Some(RunNotices::listen(p).await?)),
+        }
+    }
 }
 
 impl Lease {
