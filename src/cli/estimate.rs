@@ -1,0 +1,220 @@
+//! `gridlock estimate`: recorded plots and references (NDJSON or ASTERIX) registered
+//! offline, the result as a table or JSON.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use clap::{Args, ValueEnum};
+
+use crate::alignment::Observations;
+use crate::config::{Config, Mode};
+use crate::domain::{Plot, ReferencePoint};
+use crate::ingest::Parser;
+use crate::ingest::duplicates::Duplicates;
+use crate::ingest::parse::read_ndjson;
+use crate::registration::{NetworkSolution, initial_priors, register_network};
+
+use super::progress::Progress;
+use super::summary::{against_truth_json, read_truth, table};
+use super::{CliError, asterix};
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum Format {
+    Json,
+    Table,
+}
+
+#[derive(Debug, Args)]
+pub struct EstimateArgs {
+    /// Network config (TOML); a scenario file works too.
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Plots, NDJSON.
+    #[arg(long, required_unless_present = "asterix")]
+    pub plots: Option<PathBuf>,
+    /// A pcap/pcapng capture or raw file of ASTERIX (CAT048 plots, CAT021 references),
+    /// radars found by their `sac`/`sic`.
+    #[arg(long)]
+    pub asterix: Option<PathBuf>,
+    /// UTC date (YYYY-MM-DD) of a raw ASTERIX file's first record; captures carry their own.
+    #[arg(long)]
+    pub date: Option<String>,
+    /// GPS/ADS-B reference positions, NDJSON.
+    #[arg(long)]
+    pub reference: Option<PathBuf>,
+    /// Overrides network.mode.
+    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(["sequential", "joint"]))]
+    pub mode: Option<String>,
+    #[arg(long, value_enum, default_value = "json")]
+    pub format: Format,
+    /// The simulator's truth.json: adds each parameter's error and error/σ (table) or
+    /// `against_truth` (JSON).
+    #[arg(long)]
+    pub truth: Option<PathBuf>,
+}
+
+/// What an offline estimate found in its input files.
+pub struct Solved {
+    pub solution: NetworkSolution,
+    /// The engine's input, for what else is drawn from it (a report's residuals).
+    pub observations: Observations,
+    pub plots: usize,
+    pub references: usize,
+    /// Newest plot time of the input.
+    pub data_time: Option<f64>,
+}
+
+/// Removes copies of plots and references already read (the same feed twice, or by two
+/// paths), as the service does, and says how many: in time order, so that a copy is
+/// found however far apart the files hold it.
+pub(super) fn drop_copies(
+    config: &Config,
+    plots: &mut Vec<Plot>,
+    references: &mut Vec<ReferencePoint>,
+) {
+    plots.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
+    references.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
+    // In time order a copy is next to what it copies: a second of index is enough.
+    let mut seen = Duplicates::new(1.0, usize::MAX);
+    let mut copies = vec![0usize; config.radars.len()];
+    plots.retain(|p| {
+        seen.advance(Some(p.time_s));
+        let copy = seen.plot(p);
+        if copy && let Some(n) = copies.get_mut(p.radar.index()) {
+            *n += 1;
+        }
+        !copy
+    });
+    let before = references.len();
+    let mut seen = Duplicates::new(1.0, usize::MAX);
+    references.retain(|r| {
+        seen.advance(Some(r.time_s));
+        !seen.reference(r)
+    });
+    let per_radar: Vec<String> = config
+        .radars
+        .iter()
+        .zip(&copies)
+        .filter(|(_, n)| **n > 0)
+        .map(|(r, n)| format!("{} {n}", r.id))
+        .collect();
+    if !per_radar.is_empty() {
+        eprintln!(
+            "duplicates: copies of plots already read, used once: {}",
+            per_radar.join(", ")
+        );
+    }
+    if references.len() < before {
+        eprintln!(
+            "duplicates: {} copies of reference positions already read, used once",
+            before - references.len()
+        );
+    }
+}
+
+/// Reads the input files of an estimate and registers them.
+pub fn solve(args: &EstimateArgs) -> Result<Solved, CliError> {
+    let progress = Progress::new();
+    let config = Config::load(&args.config)?;
+    let mode: Mode = match &args.mode {
+        Some(m) => m.parse().map_err(CliError::Io)?,
+        None => config.mode,
+    };
+    let parser = Parser::new(&config);
+    let mut plots = Vec::new();
+    let mut references = Vec::new();
+    if let Some(path) = &args.plots {
+        plots = read_ndjson(path, |l| parser.plot(l), progress.reading(path))?;
+    }
+    if let Some(path) = &args.asterix {
+        progress.spin(&format!("decoding {}", path.display()));
+        let capture = asterix::read_capture(path)?;
+        let start = match &args.date {
+            Some(d) => parse_date(d)?,
+            None => 0.0,
+        };
+        let input = asterix::plots_from_capture(&config, &capture, start);
+        // What was not used is always said, not only on a terminal.
+        eprintln!("{}", input.report());
+        plots.extend(input.plots);
+        references.extend(input.references);
+    }
+    if let Some(path) = &args.reference {
+        references.extend(read_ndjson(
+            path,
+            |l| parser.reference(l),
+            progress.reading(path),
+        )?);
+    }
+    if plots.is_empty() {
+        return Err(CliError::Io(
+            "nothing to register: no plot of a configured radar in the input (see above for what was not used)".into(),
+        ));
+    }
+    drop_copies(&config, &mut plots, &mut references);
+    let obs = Observations::collect(&config, &plots, &references, config.registration.window_s);
+    progress.spin(&format!(
+        "registering {} plots, {} reference positions ({mode:?})",
+        plots.len(),
+        references.len()
+    ));
+    let solution = register_network(&config, &obs, mode, None, &initial_priors(&config));
+    progress.done();
+    Ok(Solved {
+        observations: obs,
+        data_time: plots.iter().map(|p| p.time_s).reduce(f64::max),
+        plots: plots.len(),
+        references: references.len(),
+        solution,
+    })
+}
+
+pub fn estimate(args: &EstimateArgs, out: &mut impl Write) -> Result<(), CliError> {
+    let truth = match &args.truth {
+        Some(path) => Some(read_truth(path)?),
+        None => None,
+    };
+    let Solved { solution, .. } = solve(args)?;
+    // The table prints them itself.
+    if matches!(args.format, Format::Json) {
+        for w in &solution.warnings {
+            eprintln!("warning: {w}");
+        }
+        for n in solution.integrity_notes() {
+            eprintln!("integrity: {n}");
+        }
+    }
+    let text = match args.format {
+        Format::Json => {
+            let mut json =
+                serde_json::to_value(&solution).map_err(|e| CliError::Io(e.to_string()))?;
+            if let (Some(truth), Some(object)) = (&truth, json.as_object_mut()) {
+                object.insert("against_truth".into(), against_truth_json(&solution, truth));
+            }
+            serde_json::to_string_pretty(&json).map_err(|e| CliError::Io(e.to_string()))?
+        }
+        Format::Table => table(&solution, truth.as_ref()),
+    };
+    writeln!(out, "{text}").map_err(|e| CliError::Io(e.to_string()))
+}
+
+/// UNIX seconds of a UTC midnight given as YYYY-MM-DD.
+pub(super) fn parse_date(text: &str) -> Result<f64, CliError> {
+    let bad = || CliError::Io(format!("--date {text:?}: expected YYYY-MM-DD"));
+    let mut parts = text.split('-').map(|p| p.parse::<i64>().map_err(|_| bad()));
+    let (y, m, d) = match (parts.next(), parts.next(), parts.next(), parts.next()) {
+        (Some(y), Some(m), Some(d), None) => (y?, m?, d?),
+        _ => return Err(bad()),
+    };
+    if !(1..=12).contains(&m) || !(1..=31).contains(&d) {
+        return Err(bad());
+    }
+    // Days from the civil date (Howard Hinnant's algorithm).
+    let y = if m <= 2 { y - 1 } else { y };
+    let era = y.div_euclid(400);
+    let yoe = y - era * 400;
+    let mp = (m + 9) % 12;
+    let doy = (153 * mp + 2) / 5 + d - 1;
+    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+    Ok((era * 146_097 + doe - 719_468) as f64 * 86_400.0)
+}
