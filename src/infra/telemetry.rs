@@ -197,208 +197,233 @@ impl Telemetry {
             registry: Registry::default(),
         };
         let r = &mut registry;
+        t.register_ingest(r);
+        t.register_runs(r);
+        t.register_cluster(r);
+        t.register_time(r);
+        t.register_estimates(r);
+        Telemetry { registry, ..t }
+    }
+
+    /// Ingest, buffer and tracks.
+    fn register_ingest(&self, r: &mut Registry) {
         r.register(
             "plots_accepted",
             "Plots accepted, per radar",
-            t.plots_accepted.clone(),
+            self.plots_accepted.clone(),
         );
         r.register(
             "references_accepted",
             "GPS/ADS-B reference positions accepted",
-            t.references_accepted.clone(),
+            self.references_accepted.clone(),
         );
         r.register(
             "last_plot_time_seconds",
             "Time stamp of the newest plot accepted, per radar (UNIX seconds)",
-            t.last_plot_time.clone(),
+            self.last_plot_time.clone(),
         );
         r.register(
             "ingest_rejected",
             "Refused plots, lines or batches, per radar (unknown when unreadable) and reason",
-            t.rejected.clone(),
+            self.rejected.clone(),
         );
         r.register(
             "ingest_queue_depth",
             "Batches waiting for the consumer",
-            t.ingest_queue_depth.clone(),
+            self.ingest_queue_depth.clone(),
         );
         r.register(
             "tcp_connections",
             "Connected TCP stations",
-            t.tcp_connections.clone(),
+            self.tcp_connections.clone(),
         );
         r.register(
             "buffer_plots",
             "Plots in the time-alignment buffer",
-            t.buffer_plots.clone(),
+            self.buffer_plots.clone(),
         );
         r.register(
             "buffer_evicted",
             "Plots evicted from the buffer, per cause",
-            t.buffer_evicted.clone(),
+            self.buffer_evicted.clone(),
         );
-        r.register("tracks", "Live tracks", t.tracks.clone());
+        r.register("tracks", "Live tracks", self.tracks.clone());
         r.register(
             "tracks_refused",
             "Plots that would have started a track past server.max_tracks or max_tracks_per_radar, per radar",
-            t.tracks_refused.clone(),
+            self.tracks_refused.clone(),
         );
         r.register(
             "plot_to_track_latency_seconds",
             "Accepted-to-track-updated latency of plot batches",
-            t.plot_to_track_latency_s.clone(),
+            self.plot_to_track_latency_s.clone(),
         );
+    }
+
+    /// Registration runs and what their tests found.
+    fn register_runs(&self, r: &mut Registry) {
         r.register(
             "registration_runs",
             "Registration runs, per outcome",
-            t.registration_runs.clone(),
+            self.registration_runs.clone(),
         );
         r.register(
             "registration_in_progress",
             "1 while a registration run is in flight",
-            t.registration_in_progress.clone(),
+            self.registration_in_progress.clone(),
         );
         r.register(
             "registration_last_duration_seconds",
             "Duration of the last run",
-            t.last_run_duration_s.clone(),
+            self.last_run_duration_s.clone(),
         );
         r.register(
             "registration_last_accepted_radars",
             "Radars accepted by the last run",
-            t.last_run_accepted_radars.clone(),
+            self.last_run_accepted_radars.clone(),
         );
         r.register(
             "registration_last_references_excluded",
             "GPS/ADS-B aircraft whose references the last run excluded, per reason",
-            t.last_run_references_excluded.clone(),
+            self.last_run_references_excluded.clone(),
         );
         r.register(
             "registration_last_reference_latency_seconds",
             "The reference feed's latency the last run estimated (positive: stamped late)",
-            t.last_run_reference_latency_s.clone(),
+            self.last_run_reference_latency_s.clone(),
         );
         r.register(
             "registration_last_references_withdrawn",
             "1 when the last run withdrew every reference because most failed their test",
-            t.last_run_references_withdrawn.clone(),
+            self.last_run_references_withdrawn.clone(),
         );
         r.register(
             "registration_last_radars_excluded",
             "Radars the last run took out as no one's reference, per failed test",
-            t.last_run_radars_excluded.clone(),
+            self.last_run_radars_excluded.clone(),
         );
         r.register(
             "radar_clock_drift_seconds_per_hour",
             "A radar's clock drift against GPS time in the last run that tested it (positive: it gains)",
-            t.radar_clock_drift.clone(),
+            self.radar_clock_drift.clone(),
         );
         r.register(
             "radar_protection_level_meters",
             "Bound on a radar's corrected plots' horizontal error at its farthest range, from its last accepted estimate (NaN: alarm or unmonitored)",
-            t.radar_protection_level.clone(),
+            self.radar_protection_level.clone(),
         );
         r.register(
             "registration_last_protection_alarms",
             "Estimates of the last run whose solution separation test failed (not accepted)",
-            t.last_run_protection_alarms.clone(),
+            self.last_run_protection_alarms.clone(),
         );
+    }
+
+    /// The cluster and the database.
+    fn register_cluster(&self, r: &mut Registry) {
         r.register(
             "cluster_leader",
             "1 while this instance leads the cluster (runs and stores registrations)",
-            t.cluster_leader.clone(),
+            self.cluster_leader.clone(),
         );
         r.register(
             "cluster_epoch",
             "The leader's epoch as this instance knows it",
-            t.cluster_epoch.clone(),
+            self.cluster_epoch.clone(),
         );
         r.register(
             "cluster_last_run",
             "The newest registration run whose estimates this instance serves",
-            t.cluster_last_run.clone(),
+            self.cluster_last_run.clone(),
         );
         r.register(
             "storage_write_failures",
             "Writes (runs, epochs, probes) that did not reach the database",
-            t.storage_write_failures.clone(),
+            self.storage_write_failures.clone(),
         );
         r.register(
             "storage_write_failing",
             "1 while the last write to the database failed: nothing is stored, readiness is 503",
-            t.storage_write_failing.clone(),
+            self.storage_write_failing.clone(),
         );
+    }
+
+    /// Biases in force, and the network's time and copies.
+    fn register_time(&self, r: &mut Registry) {
         r.register(
             "bias",
             "Bias in force, per radar and parameter (edge units)",
-            t.bias.clone(),
+            self.bias.clone(),
         );
         r.register(
             "bias_sigma",
             "Standard deviation of the bias in force",
-            t.bias_sigma.clone(),
+            self.bias_sigma.clone(),
         );
         r.register(
             "data_time_seconds",
             "The network's data time: the lower median of the radars' newest plot times",
-            t.data_time_s.clone(),
+            self.data_time_s.clone(),
         );
         r.register(
             "radar_clock_offset_seconds",
             "A radar's newest plot time minus the network's data time",
-            t.clock_offset_s.clone(),
+            self.clock_offset_s.clone(),
         );
         r.register(
             "radar_time_jumps",
             "Plots more than a minute older than their radar's newest",
-            t.time_jumps.clone(),
+            self.time_jumps.clone(),
         );
         r.register(
             "plots_stale",
             "Plots that arrived already outside the window, dropped at once",
-            t.plots_stale.clone(),
+            self.plots_stale.clone(),
         );
         r.register(
             "plots_duplicate",
             "Plots that were copies of plots already taken (a feed arriving twice), used once",
-            t.plots_duplicate.clone(),
+            self.plots_duplicate.clone(),
         );
         r.register(
             "references_duplicate",
             "GPS/ADS-B reference positions that were copies of ones already taken, used once",
-            t.references_duplicate.clone(),
+            self.references_duplicate.clone(),
         );
+    }
+
+    /// The estimates in force: age, datum, split, changes; and ASTERIX.
+    fn register_estimates(&self, r: &mut Registry) {
         r.register(
             "bias_age_seconds",
             "Seconds since the estimate in force was made",
-            t.bias_age_s.clone(),
+            self.bias_age_s.clone(),
         );
         r.register(
             "bias_absolute",
             "1 when the estimate in force is anchored on GPS/ADS-B, 0 when relative to an uncalibrated master",
-            t.bias_absolute.clone(),
+            self.bias_absolute.clone(),
         );
         r.register(
             "split_distance_meters",
             "Distance between radars' time-aligned positions of the same target, recent data",
-            t.split_distance_m.clone(),
+            self.split_distance_m.clone(),
         );
         r.register(
             "bias_changes",
             "Bias changes detected: an accepted estimate beyond registration.bias_change_sigmas from its baseline",
-            t.bias_changes.clone(),
+            self.bias_changes.clone(),
         );
         r.register(
             "bias_change_sigmas",
             "The latest accepted estimate's distance from its baseline, in combined sigmas",
-            t.bias_change_sigmas.clone(),
+            self.bias_change_sigmas.clone(),
         );
         r.register(
             "asterix",
             "ASTERIX datagrams, records, decode errors and output, by what was counted",
-            t.asterix.clone(),
+            self.asterix.clone(),
         );
-        Telemetry { registry, ..t }
     }
 
     /// Counts one refusal.

@@ -15,18 +15,25 @@ use tokio_util::sync::CancellationToken;
 
 use super::consumer::Reader;
 use super::{PipelineError, StreamEvent};
+use crate::alignment::associate::Prior;
+use crate::alignment::buffer::Snapshot;
 use crate::cluster::{Cluster, Role};
 use crate::config::Config;
+use crate::domain::params::Param;
 use crate::domain::{BiasVector, Corrections, RadarIdx};
 use crate::infra::telemetry::ParameterLabels;
 use crate::infra::telemetry::{OutcomeLabel, Telemetry};
 use crate::infra::telemetry::{RadarLabel, ReasonLabel};
 use crate::ingest::Live;
+use crate::registration::changes::BiasChange;
 use crate::registration::changes::{ChangeDetector, Observed};
 use crate::registration::integrity::{
     Exclusion, ProtectionState, RadarExclusion, ReferenceIntegrity,
 };
-use crate::registration::{self, Status, initial_priors, prior_of, register_network};
+use crate::registration::{
+    self, HeldCalibration, NetworkSolution, ResidualSummary, Status, initial_priors, prior_of,
+    register_network,
+};
 use crate::storage::{
     RunInput, RunRecord, SplitFigures, StorageError, Store, StoredEstimate, StoredRun, Term,
     Trigger,
@@ -467,65 +474,21 @@ impl Runner {
         let started = SystemTime::now();
         let snapshot = self.reader.snapshot().await?;
         let config = self.live.borrow().config.clone();
-        let config_now = config.clone();
-        // The master's last GPS/ADS-B calibration, held should this run lack references.
-        let held = self
-            .estimates
-            .borrow()
-            .in_force
-            .get(config.master)
-            .and_then(Option::as_ref)
-            .and_then(StoredEstimate::held_calibration);
-        // Association starts from the corrections in force.
-        let mut priors = initial_priors(&config);
-        for (r, e) in self.estimates.borrow().in_force.iter().enumerate() {
-            if let (Some(e), Some(p)) = (e, priors.get_mut(r)) {
-                *p = prior_of(e.bias(), &e.sigma);
-            }
-        }
-        // The split distance over the last minutes, raw and with this run's corrections.
         let recent = self.reader.recent(QUALITY_SPAN_S).await?;
-        let in_force = self.estimates.borrow().corrections();
-        let (solution, residuals, plots, reference_points, data_time, split) =
-            tokio::task::spawn_blocking(move || {
-                let obs = snapshot.observations(&config);
-                let plots = obs.radars.iter().map(|r| r.len()).sum::<usize>() + obs.untargeted;
-                let reference_points = obs.reference.len();
-                let solution = register_network(&config, &obs, config.mode, held.as_ref(), &priors);
-                // Kept with the estimates: what a report draws without the plots.
-                let residuals = registration::residuals(&config, &obs, &solution);
-                let mut biases = in_force.padded(config.radars.len());
-                for (b, e) in biases.iter_mut().zip(&solution.estimates) {
-                    if e.status == Status::Accepted {
-                        *b = e.bias;
-                    }
-                }
-                let q = quality(&config, &recent.observations(&config), &biases);
-                let split = (q.pairs > 0).then_some(SplitFigures {
-                    pairs: q.pairs as i64,
-                    raw_median_m: q.raw_median_m,
-                    raw_p95_m: q.raw_p95_m,
-                    corrected_median_m: q.corrected_median_m,
-                    corrected_p95_m: q.corrected_p95_m,
-                });
-                (
-                    solution,
-                    residuals,
-                    plots,
-                    reference_points,
-                    snapshot.newest_time(),
-                    split,
-                )
-            })
-            .await
-            .map_err(|e| PipelineError::Task(e.to_string()))?;
+        let start = self.starting_point(&config);
+        let config_then = config.clone();
+        let computed =
+            tokio::task::spawn_blocking(move || compute(&config, &snapshot, &recent, start))
+                .await
+                .map_err(|e| PipelineError::Task(e.to_string()))?;
         // Bias changes against a copy of the baselines, kept only if the run is stored.
         let mut detector = self.detector.clone();
         detector.retune(
-            config_now.registration.bias_change_sigmas,
-            config_now.registration.window_s,
+            config_then.registration.bias_change_sigmas,
+            config_then.registration.window_s,
         );
         let mut compared = Vec::new();
+        let (solution, data_time) = (&computed.solution, computed.data_time);
         let mut detect = |run_id: i64| {
             let mut changes = Vec::new();
             for (i, e) in solution.estimates.iter().enumerate() {
@@ -546,12 +509,12 @@ impl Runner {
                     started,
                     finished: SystemTime::now(),
                     trigger,
-                    plots,
-                    reference_points,
+                    plots: computed.plots,
+                    reference_points: computed.reference_points,
                     data_time,
-                    split,
-                    solution: &solution,
-                    residuals: &residuals,
+                    split: computed.split,
+                    solution,
+                    residuals: &computed.residuals,
                     changes: &mut detect,
                 },
             )
@@ -574,6 +537,41 @@ impl Runner {
             }
         };
         self.detector = detector;
+        self.report_changes(compared, &changes);
+        self.put_in_force(&config_then, &record, &stored);
+        let _ = self.events.send(StreamEvent::Run(record.clone()));
+        self.report_run(&record, &stored, trigger, by);
+        Ok(RunOutcome {
+            run: record,
+            results: stored,
+        })
+    }
+
+    /// What a run starts from: the corrections in force (association's priors) and the
+    /// master's last GPS/ADS-B calibration, held should this run lack references.
+    fn starting_point(&self, config: &Config) -> Start {
+        let estimates = self.estimates.borrow();
+        let held = estimates
+            .in_force
+            .get(config.master)
+            .and_then(Option::as_ref)
+            .and_then(StoredEstimate::held_calibration);
+        let mut priors = initial_priors(config);
+        for (r, e) in estimates.in_force.iter().enumerate() {
+            if let (Some(e), Some(p)) = (e, priors.get_mut(r)) {
+                *p = prior_of(e.bias(), &e.sigma);
+            }
+        }
+        Start {
+            held,
+            priors,
+            in_force: estimates.corrections(),
+        }
+    }
+
+    /// The detected changes and each accepted estimate's distance from its baseline, in
+    /// the metrics, the log and the event stream.
+    fn report_changes(&self, compared: Vec<(String, Vec<(Param, f64)>)>, changes: &[BiasChange]) {
         for (radar, sigmas) in compared {
             for (p, z) in sigmas {
                 self.telemetry
@@ -585,7 +583,7 @@ impl Runner {
                     .set(z);
             }
         }
-        for c in &changes {
+        for c in changes {
             self.telemetry
                 .bias_changes
                 .get_or_create(&ParameterLabels {
@@ -605,16 +603,20 @@ impl Runner {
             );
             let _ = self.events.send(StreamEvent::BiasChange(c.clone()));
         }
-        // A correction changes only when a new estimate is accepted.
+    }
+
+    /// Publishes a stored run's estimates: each accepted one goes in force (a correction
+    /// changes only then), unless a reload moved its radar during the run (`config_then`
+    /// is the configuration the run was made under).
+    fn put_in_force(&self, config_then: &Config, record: &RunRecord, stored: &[StoredEstimate]) {
         let mut next = (**self.estimates.borrow()).clone();
         next.in_force.resize(stored.len(), None);
         next.stale.resize(stored.len(), None);
         next.latest = stored.iter().cloned().map(Some).collect();
         next.last_run = Some(record.run_id);
-        // A radar moved by a reload during this run keeps its estimates out of force.
         let current = self.live.borrow().config.clone();
         for (i, st) in stored.iter().enumerate() {
-            let made_under_current = match (config_now.radars.get(i), current.radars.get(i)) {
+            let made_under_current = match (config_then.radars.get(i), current.radars.get(i)) {
                 (Some(then), Some(now)) => now.same_geometry(then),
                 _ => false,
             };
@@ -627,7 +629,16 @@ impl Runner {
             }
         }
         self.publish(next);
-        let _ = self.events.send(StreamEvent::Run(record.clone()));
+    }
+
+    /// A completed run in the metrics and the log.
+    fn report_run(
+        &self,
+        record: &RunRecord,
+        stored: &[StoredEstimate],
+        trigger: Trigger,
+        by: Option<&str>,
+    ) {
         self.telemetry
             .registration_runs
             .get_or_create(&OutcomeLabel {
@@ -641,7 +652,7 @@ impl Runner {
         if let Some(screen) = &record.references {
             self.report_screening(screen);
         }
-        self.report_radar_tests(&stored);
+        self.report_radar_tests(stored);
         tracing::info!(
             run_id = record.run_id,
             trigger = ?trigger,
@@ -652,10 +663,6 @@ impl Runner {
             duration_ms = record.duration_ms,
             "registration run"
         );
-        Ok(RunOutcome {
-            run: record,
-            results: stored,
-        })
     }
 
     /// What the run's tests of the radars found, in the metrics and the log.
@@ -742,5 +749,60 @@ impl Runner {
                 "every reference withdrawn from the run: most aircraft failed their test"
             );
         }
+    }
+}
+
+/// What a run starts from (see [`Runner::starting_point`]).
+struct Start {
+    held: Option<HeldCalibration>,
+    priors: Vec<Prior>,
+    /// The corrections in force, for the split distance of radars this run leaves out.
+    in_force: Corrections,
+}
+
+/// What a run computes off the async runtime, before anything is stored.
+struct Computed {
+    solution: NetworkSolution,
+    residuals: Vec<Option<ResidualSummary>>,
+    plots: usize,
+    reference_points: usize,
+    data_time: Option<f64>,
+    split: Option<SplitFigures>,
+}
+
+/// The registration of a buffer snapshot, its residuals, and the split distance over the
+/// `recent` data with this run's corrections (where accepted) and those in force.
+fn compute(config: &Config, snapshot: &Snapshot, recent: &Snapshot, start: Start) -> Computed {
+    let obs = snapshot.observations(config);
+    let plots = obs.radars.iter().map(|r| r.len()).sum::<usize>() + obs.untargeted;
+    let solution = register_network(
+        config,
+        &obs,
+        config.mode,
+        start.held.as_ref(),
+        &start.priors,
+    );
+    // Kept with the estimates: what a report draws without the plots.
+    let residuals = registration::residuals(config, &obs, &solution);
+    let mut biases = start.in_force.padded(config.radars.len());
+    for (b, e) in biases.iter_mut().zip(&solution.estimates) {
+        if e.status == Status::Accepted {
+            *b = e.bias;
+        }
+    }
+    let q = quality(config, &recent.observations(config), &biases);
+    Computed {
+        reference_points: obs.reference.len(),
+        solution,
+        residuals,
+        plots,
+        data_time: snapshot.newest_time(),
+        split: (q.pairs > 0).then_some(SplitFigures {
+            pairs: q.pairs as i64,
+            raw_median_m: q.raw_median_m,
+            raw_p95_m: q.raw_p95_m,
+            corrected_median_m: q.corrected_median_m,
+            corrected_p95_m: q.corrected_p95_m,
+        }),
     }
 }
