@@ -169,6 +169,102 @@ fn check_exposure(config: &Config, listeners: &Listeners) -> Result<(), RuntimeE
     Ok(())
 }
 
+/// The addresses the listeners are bound to (port 0 resolved).
+struct Addresses {
+    http_addr: SocketAddr,
+    tcp_addr: SocketAddr,
+    asterix_udp_addrs: Vec<SocketAddr>,
+    asterix_tcp_addr: Option<SocketAddr>,
+}
+
+impl Listeners {
+    fn addresses(&self) -> std::io::Result<Addresses> {
+        Ok(Addresses {
+            http_addr: self.http.local_addr()?,
+            tcp_addr: self.tcp.local_addr()?,
+            asterix_udp_addrs: self
+                .asterix_udp
+                .iter()
+                .map(UdpSocket::local_addr)
+                .collect::<std::io::Result<Vec<_>>>()?,
+            asterix_tcp_addr: self
+                .asterix_tcp
+                .as_ref()
+                .map(TcpListener::local_addr)
+                .transpose()?,
+        })
+    }
+}
+
+/// What the listeners' tasks share: where plots go, the connection limits and TLS, and
+/// the tasks' watch and stop.
+struct Serving<'a> {
+    sink: &'a Sink,
+    tcp_limit: ConnectionLimit,
+    tls: Option<tokio_rustls::TlsAcceptor>,
+    watched: &'a Tasks,
+    shutdown: &'a CancellationToken,
+}
+
+impl Serving<'_> {
+    /// One task per listener: HTTP (the API), NDJSON over TCP, ASTERIX over UDP and TCP.
+    fn serve(self, listeners: Listeners, app: axum::Router) -> Vec<JoinHandle<()>> {
+        let server = self.sink.config().server.clone();
+        let shutdown = self.shutdown;
+        let mut tasks = vec![
+            self.watched.watch(
+                "http",
+                tokio::spawn(crate::api::serve::serve(
+                    listeners.http,
+                    app,
+                    ConnectionLimit::new(
+                        server.http_max_connections,
+                        server.max_connections_per_address,
+                    ),
+                    Duration::from_secs_f64(server.header_timeout_s),
+                    self.tls.clone(),
+                    shutdown.clone(),
+                )),
+            ),
+            self.watched.watch(
+                "tcp",
+                tokio::spawn(crate::ingest::tcp::serve(
+                    listeners.tcp,
+                    self.sink.clone(),
+                    self.tcp_limit,
+                    self.tls,
+                    shutdown.clone(),
+                )),
+            ),
+        ];
+        let udp_buffer_bytes = self.sink.config().asterix.udp_receive_buffer_bytes;
+        for socket in listeners.asterix_udp {
+            let task = tokio::spawn(crate::ingest::asterix::listen::serve_udp(
+                socket,
+                self.sink.clone(),
+                udp_buffer_bytes,
+                shutdown.clone(),
+            ));
+            tasks.push(self.watched.watch("asterix_udp", task));
+        }
+        if let Some(listener) = listeners.asterix_tcp {
+            tasks.push(self.watched.watch(
+                "asterix_tcp",
+                tokio::spawn(crate::ingest::asterix::listen::serve_tcp(
+                    listener,
+                    self.sink.clone(),
+                    ConnectionLimit::new(
+                        server.tcp_max_connections,
+                        server.max_connections_per_address,
+                    ),
+                    shutdown.clone(),
+                )),
+            ));
+        }
+        tasks
+    }
+}
+
 /// Starts the service on bound listeners: database, restored corrections, ingest
 /// consumer, registration runner, HTTP, TCP and ASTERIX listeners, ASTERIX output.
 /// `config_source` is the file a reload reads, when the service was started from one.
@@ -243,19 +339,7 @@ pub async fn start(
         server.tcp_max_unauthenticated_per_address,
     );
 
-    let http_addr = listeners.http.local_addr()?;
-    let tcp_addr = listeners.tcp.local_addr()?;
-    let asterix_udp_addrs = listeners
-        .asterix_udp
-        .iter()
-        .map(UdpSocket::local_addr)
-        .collect::<std::io::Result<Vec<_>>>()?;
-    let asterix_tcp_addr = listeners
-        .asterix_tcp
-        .as_ref()
-        .map(TcpListener::local_addr)
-        .transpose()?;
-
+    let addresses = listeners.addresses()?;
     let app = crate::api::router(ApiState {
         sink: sink.clone(),
         pipeline: reader.clone(),
@@ -272,57 +356,15 @@ pub async fn start(
         .into_iter()
         .map(|t| watched.watch("cluster", t))
         .collect();
-    tasks.extend([
-        watched.watch("runner", runner),
-        watched.watch(
-            "http",
-            tokio::spawn(crate::api::serve::serve(
-                listeners.http,
-                app,
-                ConnectionLimit::new(
-                    server.http_max_connections,
-                    server.max_connections_per_address,
-                ),
-                Duration::from_secs_f64(server.header_timeout_s),
-                tls.clone(),
-                shutdown.clone(),
-            )),
-        ),
-        watched.watch(
-            "tcp",
-            tokio::spawn(crate::ingest::tcp::serve(
-                listeners.tcp,
-                sink.clone(),
-                tcp_limit,
-                tls,
-                shutdown.clone(),
-            )),
-        ),
-    ]);
-    let udp_buffer_bytes = sink.config().asterix.udp_receive_buffer_bytes;
-    for socket in listeners.asterix_udp {
-        let task = tokio::spawn(crate::ingest::asterix::listen::serve_udp(
-            socket,
-            sink.clone(),
-            udp_buffer_bytes,
-            shutdown.clone(),
-        ));
-        tasks.push(watched.watch("asterix_udp", task));
-    }
-    if let Some(listener) = listeners.asterix_tcp {
-        tasks.push(watched.watch(
-            "asterix_tcp",
-            tokio::spawn(crate::ingest::asterix::listen::serve_tcp(
-                listener,
-                sink.clone(),
-                ConnectionLimit::new(
-                    server.tcp_max_connections,
-                    server.max_connections_per_address,
-                ),
-                shutdown.clone(),
-            )),
-        ));
-    }
+    tasks.push(watched.watch("runner", runner));
+    let serving = Serving {
+        sink: &sink,
+        tcp_limit,
+        tls,
+        watched: &watched,
+        shutdown: &shutdown,
+    };
+    tasks.extend(serving.serve(listeners, app));
     if let Some(publisher) = publisher {
         let task = tokio::spawn(cat062::run(
             publisher,
@@ -333,6 +375,12 @@ pub async fn start(
         tasks.push(watched.watch("cat062", task));
     }
 
+    let Addresses {
+        http_addr,
+        tcp_addr,
+        asterix_udp_addrs,
+        asterix_tcp_addr,
+    } = addresses;
     tracing::info!(%http_addr, %tcp_addr, asterix_udp = ?asterix_udp_addrs, asterix_tcp = ?asterix_tcp_addr, "gridlock listening");
     Ok(Running {
         http_addr,
