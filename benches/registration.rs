@@ -39,10 +39,10 @@ fn network(radars: &[(f64, f64)], targets: usize, extent_m: f64, duration_s: f64
 fn prepare(text: &str) -> (Config, Observations) {
     let scenario = Scenario::parse(text, "bench", None).expect("scenario");
     let out = scenario.run();
-    let obs = out.observations(&scenario.config);
+    let obs = out.observations(&scenario.config.network);
     eprintln!(
         "{} radars, {} plots",
-        scenario.config.radars.len(),
+        scenario.config.network.radars.len(),
         out.plots.len()
     );
     (scenario.config, obs)
@@ -59,10 +59,10 @@ fn bench(c: &mut Criterion) {
         std::fs::write(path, &pairwise).unwrap();
     }
     let (config, obs) = prepare(&pairwise);
-    let pairs = register(&config, &obs, Mode::Sequential, None).estimates[1].pairs;
+    let pairs = register(&config.network, &obs, Mode::Sequential, None).estimates[1].pairs;
     eprintln!("pairwise: {pairs} pairs");
     group.bench_function(format!("pairwise_{pairs}_pairs"), |b| {
-        b.iter(|| register(&config, &obs, Mode::Sequential, None))
+        b.iter(|| register(&config.network, &obs, Mode::Sequential, None))
     });
 
     // 50 radars on a 100 km grid.
@@ -72,7 +72,7 @@ fn bench(c: &mut Criterion) {
     let (config, obs) = prepare(&network(&sites, 900, 1_000_000.0, 1500.0));
     let plots: usize = obs.radars.iter().map(|r| r.len()).sum();
     group.bench_function(format!("network_50_radars_{plots}_plots"), |b| {
-        b.iter(|| register(&config, &obs, Mode::Sequential, None))
+        b.iter(|| register(&config.network, &obs, Mode::Sequential, None))
     });
 
     // The continental scenario: 25 radars on a 150 km grid, every one anchored where it
@@ -83,7 +83,7 @@ fn bench(c: &mut Criterion) {
     for mode in [Mode::Sequential, Mode::Joint] {
         group.bench_function(
             format!("continental_25_radars_{plots}_plots_{mode:?}"),
-            |b| b.iter(|| register(&config, &obs, mode, None)),
+            |b| b.iter(|| register(&config.network, &obs, mode, None)),
         );
     }
     group.finish();

@@ -44,7 +44,7 @@ fn runs_arg(default: u64) -> u64 {
 fn efficiency(runs: u64) {
     let mut s = scenario("two-radar");
     s.simulation.synchronous_period_s = Some(4.0);
-    let b = s.config.radar_index("B").unwrap();
+    let b = s.config.network.radar_index("B").unwrap();
     let truth = s.run().truth;
     let true_bias = truth.radars["B"].to_internal();
     // The bound: information at the truth from noise-free plots.
@@ -52,9 +52,9 @@ fn efficiency(runs: u64) {
         let mut exact = s.clone();
         exact.simulation.noise = false;
         let out = exact.run();
-        let obs = out.observations(&s.config);
+        let obs = out.observations(&s.config.network);
         let problem = Problem::new(
-            &s.config,
+            &s.config.network,
             &obs,
             vec![Link {
                 subject: b,
@@ -71,16 +71,16 @@ fn efficiency(runs: u64) {
             .expect("invertible")
     };
     let mut unweighted_cfg = s.config.clone();
-    unweighted_cfg.registration.weighting = Weighting::Unweighted;
-    let params: Vec<Param> = s.config.radars[b].estimate.params().collect();
+    unweighted_cfg.network.registration.weighting = Weighting::Unweighted;
+    let params: Vec<Param> = s.config.network.radars[b].estimate.params().collect();
     let mut sq = [vec![0.0; params.len()], vec![0.0; params.len()]];
     let mut sigma_sum = vec![0.0; params.len()];
     let mut accepted = 0;
     for run in 0..runs {
         let out = s.run_seeded(1000 + run);
-        let obs = out.observations(&s.config);
+        let obs = out.observations(&s.config.network);
         for (k, cfg) in [&s.config, &unweighted_cfg].into_iter().enumerate() {
-            let est = &register(cfg, &obs, Mode::Sequential, None).estimates[b];
+            let est = &register(&cfg.network, &obs, Mode::Sequential, None).estimates[b];
             if k == 0 && est.status == Status::Accepted {
                 accepted += 1;
             }
@@ -120,8 +120,8 @@ fn table1() {
     let mut s = scenario("two-radar");
     s.simulation.synchronous_period_s = Some(10.0);
     s.simulation.target.retain(|t| t.id == "r1");
-    s.config.registration.min_pairs = 5;
-    let b = s.config.radar_index("B").unwrap();
+    s.config.network.registration.min_pairs = 5;
+    let b = s.config.network.radar_index("B").unwrap();
     let out = s.run();
     println!("one straight route (r1), B against A, plots sampled every 10 s\n");
     println!(
@@ -135,8 +135,8 @@ fn table1() {
             seen[p.radar.index()] += 1;
             seen[p.radar.index()] <= n
         });
-        let obs = cut.observations(&s.config);
-        let e = &register(&s.config, &obs, Mode::Sequential, None).estimates[b];
+        let obs = cut.observations(&s.config.network);
+        let e = &register(&s.config.network, &obs, Mode::Sequential, None).estimates[b];
         let cell = |p: Param| match e.params.get(p).zip(e.sigma.get(p)) {
             Some((v, s)) => format!("{v:.3} ± {s:.3}"),
             None => "-".into(),
@@ -159,14 +159,14 @@ fn table1() {
 /// Normalised errors (error / reported σ) on the five-radar scenario.
 fn consistency(runs: u64, mode: Mode) {
     let s = scenario("five-radar");
-    let n = s.config.radars.len();
+    let n = s.config.network.radars.len();
     let mut sum_sq = vec![[0.0; 6]; n];
     let mut count = vec![[0usize; 6]; n];
     let (mut total, mut beyond, mut accepted_runs) = (0usize, 0usize, vec![0usize; n]);
     for run in 0..runs {
         let out = s.run_seeded(5000 + run);
-        let obs = out.observations(&s.config);
-        for (r, est) in register(&s.config, &obs, mode, None)
+        let obs = out.observations(&s.config.network);
+        for (r, est) in register(&s.config.network, &obs, mode, None)
             .estimates
             .iter()
             .enumerate()
@@ -200,7 +200,7 @@ fn consistency(runs: u64, mode: Mode) {
         };
         println!(
             "| {} | {}/{runs} | {} | {} | {} | {} |",
-            s.config.radars[r].id,
+            s.config.network.radars[r].id,
             accepted_runs[r],
             z(Param::RangeOffset),
             z(Param::AzimuthOffset),
@@ -218,15 +218,18 @@ fn consistency(runs: u64, mode: Mode) {
 fn frames() {
     let s = scenario("wgs84-paris");
     let out = s.run();
-    let (flat, flat_out) = gridlock::simulate::flat_equivalent(&s.config, &out);
+    let (flat, flat_out) = gridlock::simulate::flat_equivalent(&s.config.network, &out);
     println!("wgs84-paris: the same plots, estimated in the wgs84 frame and in the flat plane\n");
     println!(
         "| frame | radar | status | chi2/dof | max abs(error)/σ | range_offset error m | azimuth_offset error deg |"
     );
     println!("|---|---|---|---|---|---|---|");
-    for (name, cfg, out) in [("wgs84", &s.config, &out), ("flat", &flat, &flat_out)] {
-        let obs = out.observations(cfg);
-        for est in register(cfg, &obs, Mode::Sequential, None).estimates {
+    for (name, network, out) in [
+        ("wgs84", &s.config.network, &out),
+        ("flat", &flat, &flat_out),
+    ] {
+        let obs = out.observations(network);
+        for est in register(network, &obs, Mode::Sequential, None).estimates {
             let errs = out.truth.compare(&est);
             let worst = errs
                 .iter()
@@ -258,7 +261,10 @@ fn changes(name: &str, runs: u64, ramp_s: f64, step_m: f64) {
     let q = |at: f64| gridlock::domain::percentile(&f.delays_s, at).unwrap_or(f64::NAN);
     println!(
         "{name}, B range offset +{step_m} m at {} s (ramp {ramp_s} s), window {} s, a run every {} s, threshold {} sigmas, {runs} runs\n",
-        replay.at_s, replay.window_s, replay.every_s, s.config.registration.bias_change_sigmas
+        replay.at_s,
+        replay.window_s,
+        replay.every_s,
+        s.config.network.registration.bias_change_sigmas
     );
     println!(
         "| detected | delay min / median / max | false alarms before the step | other events after it | comparisons | beyond 3.5σ, windows not straddling the change |"
@@ -358,7 +364,7 @@ fn speed(config_path: &str, dir: &str, mode: Mode, runs: u64) {
     let config = gridlock::config::Config::load(Path::new(config_path)).expect("config");
     let parser = Parser::new(&config);
     let (rss_empty, _) = memory();
-    let mut buffer = Buffer::new(&config);
+    let mut buffer = Buffer::new(&config.network);
     let lines = |name: &str| {
         let file = std::fs::File::open(Path::new(dir).join(name)).expect("input");
         std::io::BufReader::new(file).lines().map(Result::unwrap)
@@ -389,14 +395,14 @@ fn speed(config_path: &str, dir: &str, mode: Mode, runs: u64) {
         let _ = std::fs::write("/proc/self/clear_refs", "5");
         let started = std::time::Instant::now();
         let snapshot = buffer.snapshot();
-        let obs = snapshot.observations(&config);
+        let obs = snapshot.observations(&config.network);
         let collected = started.elapsed();
         let solution = gridlock::registration::register_network(
-            &config,
+            &config.network,
             &obs,
             mode,
             None,
-            &gridlock::registration::initial_priors(&config),
+            &gridlock::registration::initial_priors(&config.network),
         );
         let total = started.elapsed();
         drop(obs);
@@ -531,8 +537,8 @@ fn continental_run(mode: Mode, cols: usize, dir: &Path) -> RunFigures {
         let file = std::fs::File::open(dir.join(name)).expect("input");
         std::io::BufReader::new(file).lines().map(Result::unwrap)
     };
-    let mut builder =
-        gridlock::alignment::ObservationsBuilder::new(config.radars.len()).heights(&config);
+    let mut builder = gridlock::alignment::ObservationsBuilder::new(config.network.radars.len())
+        .heights(&config.network);
     let mut plots = 0;
     for line in lines("plots.ndjson") {
         builder.plot(&parser.plot(&line).expect("plot"));
@@ -541,11 +547,17 @@ fn continental_run(mode: Mode, cols: usize, dir: &Path) -> RunFigures {
     for line in lines("reference.ndjson") {
         builder.reference(&parser.reference(&line).expect("reference"));
     }
-    let obs = builder.finish(config.registration.window_s);
+    let obs = builder.finish(config.network.registration.window_s);
     let held_bytes = memory().0;
     reset_peak();
     let started = std::time::Instant::now();
-    let solution = register_network(&config, &obs, mode, None, &initial_priors(&config));
+    let solution = register_network(
+        &config.network,
+        &obs,
+        mode,
+        None,
+        &initial_priors(&config.network),
+    );
     let seconds = started.elapsed().as_secs_f64();
     let peak_bytes = memory().1;
     let mut figures = RunFigures {

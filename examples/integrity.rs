@@ -88,7 +88,7 @@ fn main() {
         _ => Anchors::Every,
     };
     let mut base = scenario(&name);
-    base.config.registration.anchors = anchors;
+    base.config.network.registration.anchors = anchors;
     let reference = base
         .simulation
         .reference
@@ -115,9 +115,14 @@ fn main() {
         let mut protection = Protection::default();
         for run in 0..runs {
             let out = s.run_seeded(9000 + run);
-            let obs = out.observations(&s.config);
-            let solution =
-                register_network(&s.config, &obs, mode, None, &initial_priors(&s.config));
+            let obs = out.observations(&s.config.network);
+            let solution = register_network(
+                &s.config.network,
+                &obs,
+                mode,
+                None,
+                &initial_priors(&s.config.network),
+            );
             let i = &solution.integrity;
             acted +=
                 usize::from(!i.excluded.is_empty() || i.latency_removed_s != 0.0 || i.withdrawn);
@@ -169,7 +174,7 @@ fn main() {
             let (n, max) = beyond(&out, &solution);
             screened_beyond += n;
             screened_max = screened_max.max(max);
-            let (n, max) = beyond(&out, &register(&s.config, &obs, mode, None));
+            let (n, max) = beyond(&out, &register(&s.config.network, &obs, mode, None));
             plain_beyond += n;
             plain_max = plain_max.max(max);
         }

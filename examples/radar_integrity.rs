@@ -122,11 +122,11 @@ fn main() {
     };
     let mut base = scenario(&name);
     match flag("--anchors").as_deref() {
-        Some("master") => base.config.registration.anchors = Anchors::Master,
-        Some("every") => base.config.registration.anchors = Anchors::Every,
+        Some("master") => base.config.network.registration.anchors = Anchors::Master,
+        Some("every") => base.config.network.registration.anchors = Anchors::Every,
         _ => {}
     }
-    let anchors = base.config.registration.anchors;
+    let anchors = base.config.network.registration.anchors;
     if std::env::args().any(|a| a == "--header") {
         println!(
             "| scenario | mode | anchors | fault | runs | acted | harmed (>3σ unscreened) | named | honest excluded | beyond 4.5σ screened (max \\|z\\|) | beyond 4.5σ unscreened (max \\|z\\|) | measured drift s/h (median) | error beyond PL / protected (alarm, unmonitored) | median PL / 3σ |"
@@ -180,14 +180,19 @@ fn main() {
             let out = s.run_seeded(9000 + run);
             let clean_out = base.run_seeded(9000 + run);
             let clean = register(
-                &base.config,
-                &clean_out.observations(&base.config),
+                &base.config.network,
+                &clean_out.observations(&base.config.network),
                 mode,
                 None,
             );
-            let obs = out.observations(&s.config);
-            let solution =
-                register_network(&s.config, &obs, mode, None, &initial_priors(&s.config));
+            let obs = out.observations(&s.config.network);
+            let solution = register_network(
+                &s.config.network,
+                &obs,
+                mode,
+                None,
+                &initial_priors(&s.config.network),
+            );
             let taken: Vec<(&str, RadarExclusion)> = solution
                 .estimates
                 .iter()
@@ -202,7 +207,7 @@ fn main() {
             {
                 measured.push(rate);
             }
-            let plain = register(&s.config, &obs, mode, None);
+            let plain = register(&s.config.network, &obs, mode, None);
             let (n, max) = beyond(&out, &plain);
             plain_beyond += n;
             plain_max = plain_max.max(max);

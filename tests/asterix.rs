@@ -136,7 +136,7 @@ async fn cat048_from_a_station_clock_ahead_lands_a_day_behind_and_is_counted() {
     let s = scenario();
     let out = s.run();
     let (cfg, r) = over_udp(&dir, &s.config).await;
-    let b = cfg.radar_index("B").unwrap();
+    let b = cfg.network.radar_index("B").unwrap();
     let (of_b, others): (Vec<_>, Vec<_>) = out
         .plots
         .iter()

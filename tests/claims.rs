@@ -82,7 +82,12 @@ fn five_radar_sigmas_are_honest_per_parameter_and_per_radar() {
         let (mut total, mut beyond) = (0usize, 0usize);
         for run in 0..RUNS {
             let out = s.run_seeded(5000 + run);
-            let solution = register(&s.config, &out.observations(&s.config), mode, None);
+            let solution = register(
+                &s.config.network,
+                &out.observations(&s.config.network),
+                mode,
+                None,
+            );
             for est in &solution.estimates {
                 assert_eq!(est.status, Status::Accepted, "{mode:?} run {run}: {est:?}");
                 let errors = out.truth.compare(est);
@@ -121,14 +126,14 @@ fn two_radar_estimates_reach_the_cramer_rao_bound() {
     const RUNS: u64 = 1000;
     let mut s = scenario("two-radar");
     s.simulation.synchronous_period_s = Some(4.0);
-    let b = s.config.radar_index("B").unwrap();
+    let b = s.config.network.radar_index("B").unwrap();
     let crb = {
         let mut exact = s.clone();
         exact.simulation.noise = false;
         let out = exact.run();
-        let obs = out.observations(&s.config);
+        let obs = out.observations(&s.config.network);
         let problem = Problem::new(
-            &s.config,
+            &s.config.network,
             &obs,
             vec![Link {
                 subject: b,
@@ -145,8 +150,8 @@ fn two_radar_estimates_reach_the_cramer_rao_bound() {
             .expect("invertible")
     };
     let mut unweighted = s.config.clone();
-    unweighted.registration.weighting = Weighting::Unweighted;
-    let params: Vec<Param> = s.config.radars[b].estimate.params().collect();
+    unweighted.network.registration.weighting = Weighting::Unweighted;
+    let params: Vec<Param> = s.config.network.radars[b].estimate.params().collect();
     let (mut sq, mut sq_unweighted, mut sigma) = (
         vec![0.0; params.len()],
         vec![0.0; params.len()],
@@ -154,15 +159,15 @@ fn two_radar_estimates_reach_the_cramer_rao_bound() {
     );
     for run in 0..RUNS {
         let out = s.run_seeded(1000 + run);
-        let obs = out.observations(&s.config);
-        let est = &register(&s.config, &obs, Mode::Sequential, None).estimates[b];
+        let obs = out.observations(&s.config.network);
+        let est = &register(&s.config.network, &obs, Mode::Sequential, None).estimates[b];
         assert_eq!(est.status, Status::Accepted, "run {run}");
         for (i, e) in out.truth.compare(est).iter().enumerate() {
             assert_eq!(e.param, params[i]);
             sq[i] += e.error().powi(2);
             sigma[i] += e.sigma;
         }
-        let plain = &register(&unweighted, &obs, Mode::Sequential, None).estimates[b];
+        let plain = &register(&unweighted.network, &obs, Mode::Sequential, None).estimates[b];
         for (i, e) in out.truth.compare(plain).iter().enumerate() {
             sq_unweighted[i] += e.error().powi(2);
         }
@@ -223,8 +228,14 @@ fn continental_figures(
         let s = continental(run, anchors);
         let cols = 5;
         let out = s.run();
-        let obs = out.observations(&s.config);
-        let solution = register_network(&s.config, &obs, mode, None, &initial_priors(&s.config));
+        let obs = out.observations(&s.config.network);
+        let solution = register_network(
+            &s.config.network,
+            &obs,
+            mode,
+            None,
+            &initial_priors(&s.config.network),
+        );
         // An integrity test's false alarm marks an estimate or drops references (never
         // a wrong value): counted by run, and bounded below.
         let i = &solution.integrity;
@@ -312,8 +323,14 @@ fn integrity_run(
     gridlock::registration::NetworkSolution,
 ) {
     let out = s.run_seeded(9000 + run);
-    let obs = out.observations(&s.config);
-    let solution = register_network(&s.config, &obs, mode, None, &initial_priors(&s.config));
+    let obs = out.observations(&s.config.network);
+    let solution = register_network(
+        &s.config.network,
+        &obs,
+        mode,
+        None,
+        &initial_priors(&s.config.network),
+    );
     (out, solution)
 }
 
@@ -349,7 +366,7 @@ fn radar_faults_are_taken_out_and_nothing_accepted_is_wrong() {
     ];
     for (mode, anchors) in INTEGRITY_SETTINGS {
         let mut base = scenario("five-radar");
-        base.config.registration.anchors = anchors;
+        base.config.network.registration.anchors = anchors;
         for (drift, lie, share) in cases {
             let mut s = base.clone();
             s.simulation.radar[2].clock_drift_s_per_h = drift;
@@ -411,7 +428,7 @@ fn reference_faults_leave_nothing_accepted_wrong() {
     ];
     for (mode, anchors) in INTEGRITY_SETTINGS {
         let mut base = scenario("five-radar");
-        base.config.registration.anchors = anchors;
+        base.config.network.registration.anchors = anchors;
         base.simulation.reference.as_mut().unwrap().count = Some(12);
         for (latency, share, offset) in cases {
             let mut s = base.clone();

@@ -357,9 +357,9 @@ fn every_shipped_config_loads() {
             gridlock::config::Config::from_toml_with_env(&text, &name, env.into_iter())
                 .unwrap_or_else(|e| panic!("{name}: {e}"))
         };
-        assert!(!c.radars.is_empty(), "{name}");
+        assert!(!c.network.radars.is_empty(), "{name}");
         if name.starts_with("deploy") {
-            assert!(c.auth.enabled() && c.radars.iter().all(|r| !r.sources.is_empty()));
+            assert!(c.auth.enabled() && c.network.radars.iter().all(|r| !r.sources.is_empty()));
         }
     }
 }

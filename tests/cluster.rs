@@ -414,9 +414,15 @@ async fn both_backends_store_and_read_the_same() {
     let scenario = Scenario::load(Path::new(SCENARIO)).unwrap();
     let out = scenario.run();
     let config = &scenario.config;
-    let obs = out.observations(config);
-    let mut solution = register_network(config, &obs, config.mode, None, &initial_priors(config));
-    let residuals = gridlock::registration::residuals(config, &obs, &solution);
+    let obs = out.observations(&config.network);
+    let mut solution = register_network(
+        &config.network,
+        &obs,
+        config.network.mode,
+        None,
+        &initial_priors(&config.network),
+    );
+    let residuals = gridlock::registration::residuals(&config.network, &obs, &solution);
     assert!(residuals.iter().flatten().count() >= 4, "{residuals:?}");
     // An aircraft named for its quality and one for its test, as a run stores them.
     use gridlock::registration::integrity::{ExcludedReference, Exclusion};
@@ -501,7 +507,7 @@ async fn both_backends_store_and_read_the_same() {
         }
         let r = store.reader();
         let mut history = Vec::new();
-        for radar in &config.radars {
+        for radar in &config.network.radars {
             history.push(r.history(&radar.id, 10).await.unwrap());
             history.push(
                 r.latest_accepted(&radar.id)

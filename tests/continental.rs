@@ -28,8 +28,15 @@ fn grid(rows: i64, cols: i64, adsb_share: f64, anchors: &str) -> Scenario {
 }
 
 fn solve(s: &Scenario, out: &SimOutput, mode: Mode) -> Vec<RadarEstimate> {
-    let obs = out.observations(&s.config);
-    register_network(&s.config, &obs, mode, None, &initial_priors(&s.config)).estimates
+    let obs = out.observations(&s.config.network);
+    register_network(
+        &s.config.network,
+        &obs,
+        mode,
+        None,
+        &initial_priors(&s.config.network),
+    )
+    .estimates
 }
 
 /// Every accepted, absolute estimate within 4.5 sigmas of the truth (each parameter: a
@@ -98,7 +105,7 @@ fn neighbours_add_their_information_to_an_anchor() {
     let mut s = grid(3, 4, 0.1, "every");
     let out = s.run();
     let together = solve(&s, &out, Mode::Sequential);
-    s.config.registration.anchor_neighbours = 0;
+    s.config.network.registration.anchor_neighbours = 0;
     let alone = solve(&s, &out, Mode::Sequential);
     assert_honest(&out, &together);
     assert_honest(&out, &alone);
@@ -139,13 +146,13 @@ fn a_master_without_reference_pairs_is_chained_from_an_anchored_radar() {
     let s = grid(3, 4, 0.3, "every");
     let mut out = s.run();
     // No ADS-B inside the master's coverage (and a margin for its site error).
-    let master = s.config.radars[s.config.master].site.origin;
+    let master = s.config.network.radars[s.config.network.master].site.origin;
     out.references
         .retain(|r| (r.position - master).xy().norm() > 210_000.0);
     for mode in [Mode::Sequential, Mode::Joint] {
         let estimates = solve(&s, &out, mode);
         assert_honest(&out, &estimates);
-        let m = &estimates[s.config.master];
+        let m = &estimates[s.config.network.master];
         assert_ne!(m.reference.as_deref(), Some("reference"), "{mode:?}");
         assert_ne!(m.anchor.as_deref(), Some(m.radar.as_str()), "{mode:?}");
         if mode == Mode::Sequential {
@@ -170,7 +177,10 @@ fn without_any_reference_the_uncalibrated_master_is_the_datum() {
     assert!(out.references.is_empty());
     for mode in [Mode::Sequential, Mode::Joint] {
         let estimates = solve(&s, &out, mode);
-        assert_eq!(estimates[s.config.master].status, Status::Uncalibrated);
+        assert_eq!(
+            estimates[s.config.network.master].status,
+            Status::Uncalibrated
+        );
         // Every other radar is registered, against the master's unknown bias.
         let accepted: Vec<&RadarEstimate> = estimates
             .iter()
@@ -203,13 +213,13 @@ fn long_sequential_chains_are_said_in_the_output() {
     let run = |anchors: &str| {
         let s = grid(1, 7, 0.3, anchors);
         let out = s.run();
-        let obs = out.observations(&s.config);
+        let obs = out.observations(&s.config.network);
         register_network(
-            &s.config,
+            &s.config.network,
             &obs,
             Mode::Sequential,
             None,
-            &initial_priors(&s.config),
+            &initial_priors(&s.config.network),
         )
     };
     // A line of seven: G6 is six links from the master.

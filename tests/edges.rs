@@ -173,7 +173,7 @@ async fn event_streams_end_at_shutdown() {
 async fn new_references_alone_start_a_periodic_run() {
     let dir = tempfile::tempdir().unwrap();
     let mut cfg = base(&dir, "");
-    cfg.registration.interval_s = 0.1;
+    cfg.network.registration.interval_s = 0.1;
     let r = spawn(cfg).await;
     let client = reqwest::Client::new();
     let plots: String = (0..50)

@@ -35,7 +35,12 @@ fn all_six() -> ParamMask {
 
 /// Every estimated parameter within `k` reported sigmas of the truth.
 fn assert_within(out: &SimOutput, s: &Scenario, mode: Mode, k: f64) {
-    let solution = register(&s.config, &out.observations(&s.config), mode, None);
+    let solution = register(
+        &s.config.network,
+        &out.observations(&s.config.network),
+        mode,
+        None,
+    );
     for est in &solution.estimates {
         if est.status == Status::Uncalibrated {
             // A master without reference data: no values, nothing to compare.
@@ -78,7 +83,7 @@ proptest! {
     ) {
         let mut s = scenario("two-radar");
         s.simulation.noise = false;
-        s.config.radars[1].estimate = all_six();
+        s.config.network.radars[1].estimate = all_six();
         let truth = NamedParams {
             range_offset_m: range,
             azimuth_offset_deg: azimuth,
@@ -89,7 +94,7 @@ proptest! {
         };
         set_truth(&mut s, "B", truth);
         let out = s.run();
-        let solution = register(&s.config, &out.observations(&s.config), Mode::Sequential, None);
+        let solution = register(&s.config.network, &out.observations(&s.config.network), Mode::Sequential, None);
         let b = &solution.estimates[1];
         prop_assert_eq!(b.status, Status::Accepted);
         for p in Param::ALL {
@@ -110,9 +115,14 @@ fn registration_is_bit_identical_from_run_to_run() {
         let out = s.run();
         for mode in [Mode::Sequential, Mode::Joint] {
             let run = || {
-                let obs = out.observations(&s.config);
-                let solution =
-                    register_network(&s.config, &obs, mode, None, &initial_priors(&s.config));
+                let obs = out.observations(&s.config.network);
+                let solution = register_network(
+                    &s.config.network,
+                    &obs,
+                    mode,
+                    None,
+                    &initial_priors(&s.config.network),
+                );
                 serde_json::to_string(&solution).unwrap()
             };
             let first = run();
@@ -136,8 +146,8 @@ fn five_radar_chain_reaches_e_through_a_neighbour() {
     let s = scenario("five-radar");
     let out = s.run();
     let solution = register(
-        &s.config,
-        &out.observations(&s.config),
+        &s.config.network,
+        &out.observations(&s.config.network),
         Mode::Sequential,
         None,
     );
@@ -177,8 +187,8 @@ fn reported_sigmas_are_consistent_over_monte_carlo_runs() {
     for seed in 0..12 {
         let out = s.run_seeded(100 + seed);
         let solution = register(
-            &s.config,
-            &out.observations(&s.config),
+            &s.config.network,
+            &out.observations(&s.config.network),
             Mode::Sequential,
             None,
         );
@@ -199,7 +209,7 @@ fn reported_sigmas_are_consistent_over_monte_carlo_runs() {
 #[test]
 fn range_gain_and_time_offset_are_estimated_with_noise() {
     let mut s = scenario("two-radar");
-    s.config.radars[1].estimate = all_six();
+    s.config.network.radars[1].estimate = all_six();
     set_truth(
         &mut s,
         "B",
@@ -240,8 +250,8 @@ fn mis_associations_are_gated_out() {
         }
     }
     let solution = register(
-        &s.config,
-        &out.observations(&s.config),
+        &s.config.network,
+        &out.observations(&s.config.network),
         Mode::Sequential,
         None,
     );
@@ -255,7 +265,7 @@ fn one_short_straight_route_is_not_accepted() {
     let mut s = scenario("two-radar");
     s.simulation.synchronous_period_s = Some(10.0);
     s.simulation.target.retain(|t| t.id == "r1");
-    s.config.registration.min_pairs = 5;
+    s.config.network.registration.min_pairs = 5;
     let mut out = s.run();
     let mut seen = [0usize; 2];
     out.plots.retain(|p| {
@@ -263,16 +273,16 @@ fn one_short_straight_route_is_not_accepted() {
         seen[p.radar.index()] <= 11
     });
     let solution = register(
-        &s.config,
-        &out.observations(&s.config),
+        &s.config.network,
+        &out.observations(&s.config.network),
         Mode::Sequential,
         None,
     );
     assert_eq!(solution.estimates[1].status, Status::IllConditioned);
-    s.config.registration.min_pairs = 20;
+    s.config.network.registration.min_pairs = 20;
     let solution = register(
-        &s.config,
-        &out.observations(&s.config),
+        &s.config.network,
+        &out.observations(&s.config.network),
         Mode::Sequential,
         None,
     );
@@ -286,7 +296,7 @@ fn wgs84_long_baselines_need_the_wgs84_frame() {
     let s = scenario("wgs84-paris");
     let out = s.run();
     assert_within(&out, &s, Mode::Sequential, 2.5);
-    let (flat, flat_out) = flat_equivalent(&s.config, &out);
+    let (flat, flat_out) = flat_equivalent(&s.config.network, &out);
     let solution = register(&flat, &flat_out.observations(&flat), Mode::Sequential, None);
     let worst = solution
         .estimates
@@ -305,8 +315,8 @@ fn wgs84_noise_free_error_is_small_against_sigma() {
     s.simulation.noise = false;
     let out = s.run();
     let solution = register(
-        &s.config,
-        &out.observations(&s.config),
+        &s.config.network,
+        &out.observations(&s.config.network),
         Mode::Sequential,
         None,
     );
@@ -337,7 +347,12 @@ fn a_master_without_references_is_uncalibrated_and_the_network_relative_to_it() 
     let s = scenario("five-radar");
     let out = without_references(&s, 7);
     for mode in [Mode::Sequential, Mode::Joint] {
-        let solution = register(&s.config, &out.observations(&s.config), mode, None);
+        let solution = register(
+            &s.config.network,
+            &out.observations(&s.config.network),
+            mode,
+            None,
+        );
         for est in &solution.estimates {
             assert!(est.status != Status::Accepted || est.pairs > 0, "{est:?}");
             if est.radar == "A" {
@@ -369,8 +384,8 @@ fn a_master_without_references_is_uncalibrated_and_the_network_relative_to_it() 
 fn a_held_master_calibration_keeps_the_network_absolute() {
     let s = scenario("five-radar");
     let calibrated = register(
-        &s.config,
-        &s.run_seeded(11).observations(&s.config),
+        &s.config.network,
+        &s.run_seeded(11).observations(&s.config.network),
         Mode::Sequential,
         None,
     );
@@ -381,13 +396,18 @@ fn a_held_master_calibration_keeps_the_network_absolute() {
     );
     let held = HeldCalibration {
         run_id: 1,
-        parameters: s.config.radars[0].estimate.params().collect(),
+        parameters: s.config.network.radars[0].estimate.params().collect(),
         bias: a.bias,
         covariance: a.bias_covariance,
     };
     let out = without_references(&s, 12);
     for mode in [Mode::Sequential, Mode::Joint] {
-        let solution = register(&s.config, &out.observations(&s.config), mode, Some(&held));
+        let solution = register(
+            &s.config.network,
+            &out.observations(&s.config.network),
+            mode,
+            Some(&held),
+        );
         let master = &solution.estimates[0];
         assert_eq!(master.status, Status::Held);
         assert_eq!(master.held_from_run, Some(1));
@@ -411,7 +431,13 @@ fn a_held_master_calibration_keeps_the_network_absolute() {
 
 /// The scenario with every radar's configured noise `factor` times its true noise.
 fn with_configured_noise(mut s: Scenario, factor: f64) -> Scenario {
-    for (rc, sr) in s.config.radars.iter_mut().zip(&mut s.simulation.radar) {
+    for (rc, sr) in s
+        .config
+        .network
+        .radars
+        .iter_mut()
+        .zip(&mut s.simulation.radar)
+    {
         sr.range_sigma_m = Some(rc.range_sigma_m);
         sr.azimuth_sigma_deg = Some(rc.azimuth_sigma_rad.to_degrees());
         rc.range_sigma_m *= factor;
@@ -422,7 +448,7 @@ fn with_configured_noise(mut s: Scenario, factor: f64) -> Scenario {
 
 /// Weighting every radar by its estimated noise.
 fn weighted_by_estimated_noise(mut s: Scenario) -> Scenario {
-    for rc in &mut s.config.radars {
+    for rc in &mut s.config.network.radars {
         rc.noise = NoiseWeighting::Estimated;
     }
     s
@@ -438,8 +464,8 @@ fn noise_is_estimated_within_ten_percent_whatever_was_configured() {
         // The scenario as shipped (its own seed).
         let out = s.run();
         let solution = register(
-            &s.config,
-            &out.observations(&s.config),
+            &s.config.network,
+            &out.observations(&s.config.network),
             Mode::Sequential,
             None,
         );
@@ -482,8 +508,8 @@ fn estimated_noise_keeps_sigmas_honest_when_the_configured_noise_is_twice_off() 
         for seed in 0..15 {
             let out = s.run_seeded(300 + seed);
             let solution = register(
-                &s.config,
-                &out.observations(&s.config),
+                &s.config.network,
+                &out.observations(&s.config.network),
                 Mode::Sequential,
                 None,
             );
@@ -529,13 +555,13 @@ fn plots_without_an_address_are_associated_and_the_estimates_stay_honest() {
             "{anonymous} of {}",
             out.plots.len()
         );
-        let obs = out.observations(&s.config);
+        let obs = out.observations(&s.config.network);
         let solution = register_network(
-            &s.config,
+            &s.config.network,
             &obs,
             Mode::Sequential,
             None,
-            &initial_priors(&s.config),
+            &initial_priors(&s.config.network),
         );
         for est in &solution.estimates {
             let a = est.association.expect("pairs");
@@ -564,17 +590,17 @@ fn plots_without_an_address_are_associated_and_the_estimates_stay_honest() {
 fn whitened_residuals_are_standard_normal_on_simulated_data() {
     let s = scenario("five-radar");
     let out = s.run();
-    let obs = out.observations(&s.config);
+    let obs = out.observations(&s.config.network);
     let solution = register_network(
-        &s.config,
+        &s.config.network,
         &obs,
-        s.config.mode,
+        s.config.network.mode,
         None,
-        &initial_priors(&s.config),
+        &initial_priors(&s.config.network),
     );
-    let all = gridlock::registration::residuals(&s.config, &obs, &solution);
+    let all = gridlock::registration::residuals(&s.config.network, &obs, &solution);
     assert_eq!(all.len(), 5);
-    for (radar, r) in s.config.radars.iter().zip(&all) {
+    for (radar, r) in s.config.network.radars.iter().zip(&all) {
         let r = r.as_ref().expect("every radar's own link");
         assert!(r.pairs > 500, "{}: {} pairs", radar.id, r.pairs);
         // Standard errors here are about 0.02 (mean) and 0.015 (sd).
@@ -611,8 +637,8 @@ fn a_value_without_a_sigma_fails_every_truth_check() {
     let s = scenario("two-radar");
     let out = s.run();
     let mut est = register(
-        &s.config,
-        &out.observations(&s.config),
+        &s.config.network,
+        &out.observations(&s.config.network),
         Mode::Sequential,
         None,
     )

@@ -14,7 +14,7 @@ use gridlock::simulate::{Scenario, SimOutput};
 /// The five-radar scenario with twelve ADS-B aircraft and the given reference faults.
 fn five_radar(anchors: Anchors, latency_s: f64, faulty_share: f64, offset_m: f64) -> Scenario {
     let mut s = Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap();
-    s.config.registration.anchors = anchors;
+    s.config.network.registration.anchors = anchors;
     let r = s.simulation.reference.as_mut().unwrap();
     r.count = Some(12);
     r.latency_s = latency_s;
@@ -24,8 +24,14 @@ fn five_radar(anchors: Anchors, latency_s: f64, faulty_share: f64, offset_m: f64
 }
 
 fn solve(s: &Scenario, out: &SimOutput, mode: Mode) -> NetworkSolution {
-    let obs = out.observations(&s.config);
-    register_network(&s.config, &obs, mode, None, &initial_priors(&s.config))
+    let obs = out.observations(&s.config.network);
+    register_network(
+        &s.config.network,
+        &obs,
+        mode,
+        None,
+        &initial_priors(&s.config.network),
+    )
 }
 
 /// Every accepted absolute parameter within 4.5 sigmas of the truth.
@@ -159,7 +165,7 @@ fn references_most_of_which_fail_are_withdrawn_and_the_master_is_not_accepted_on
         assert_eq!(excluded, None, "{}", e.radar);
     }
     // No reference left: the master is uncalibrated, every other estimate relative to it.
-    let master = &solution.estimates[s.config.master];
+    let master = &solution.estimates[s.config.network.master];
     assert_eq!(master.status, Status::Uncalibrated);
     assert!(
         solution
@@ -189,14 +195,14 @@ async fn served(
             "/api/v1/plots",
             out.plots
                 .iter()
-                .map(|p| p.to_json(&cfg) + "\n")
+                .map(|p| p.to_json(&cfg.network) + "\n")
                 .collect::<String>(),
         ),
         (
             "/api/v1/reference",
             out.references
                 .iter()
-                .map(|x| x.to_json(cfg.frame) + "\n")
+                .map(|x| x.to_json(cfg.network.frame) + "\n")
                 .collect(),
         ),
     ] {
@@ -282,12 +288,12 @@ async fn a_feed_arriving_three_times_is_used_once_and_counted() {
     let out = s.run_seeded(11);
     let (_dir, r, first) = served(&s, &out).await;
     let cfg = &s.config;
-    let b = cfg.radar_index("B").unwrap();
+    let b = cfg.network.radar_index("B").unwrap();
     let copies: String = out
         .plots
         .iter()
         .filter(|p| p.radar.index() == b)
-        .map(|p| p.to_json(cfg) + "\n")
+        .map(|p| p.to_json(&cfg.network) + "\n")
         .collect();
     let n_b = copies.lines().count() as u64;
     let resp = reqwest::Client::new()
@@ -396,7 +402,13 @@ fn honest_clocks_are_tested_and_pass() {
 fn radars_weighted_by_their_estimated_noise_are_tested_with_it() {
     use gridlock::config::NoiseWeighting;
     let mut s = Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap();
-    for (rc, sr) in s.config.radars.iter_mut().zip(&mut s.simulation.radar) {
+    for (rc, sr) in s
+        .config
+        .network
+        .radars
+        .iter_mut()
+        .zip(&mut s.simulation.radar)
+    {
         sr.range_sigma_m = Some(rc.range_sigma_m);
         sr.azimuth_sigma_deg = Some(rc.azimuth_sigma_rad.to_degrees());
         rc.range_sigma_m *= 0.5;
@@ -596,13 +608,17 @@ async fn the_service_takes_out_a_station_that_lies_over_tcp() {
     let cfg = common::config(&dir.path().join("gridlock.db"), &s.config);
     let r = common::spawn(cfg.clone()).await;
     let mut tcp = tokio::net::TcpStream::connect(r.tcp_addr).await.unwrap();
-    let plots: String = out.plots.iter().map(|p| p.to_json(&cfg) + "\n").collect();
+    let plots: String = out
+        .plots
+        .iter()
+        .map(|p| p.to_json(&cfg.network) + "\n")
+        .collect();
     tcp.write_all(plots.as_bytes()).await.unwrap();
     tcp.flush().await.unwrap();
     let references: String = out
         .references
         .iter()
-        .map(|x| x.to_json(cfg.frame) + "\n")
+        .map(|x| x.to_json(cfg.network.frame) + "\n")
         .collect();
     let resp = reqwest::Client::new()
         .post(common::url(&r, "/api/v1/reference"))

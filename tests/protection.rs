@@ -20,14 +20,20 @@ use gridlock::simulate::{Scenario, SimOutput};
 
 fn five_radar(anchors: Anchors) -> Scenario {
     let mut s = Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap();
-    s.config.registration.anchors = anchors;
+    s.config.network.registration.anchors = anchors;
     s.simulation.reference.as_mut().unwrap().count = Some(12);
     s
 }
 
 fn solve(s: &Scenario, out: &SimOutput, mode: Mode) -> NetworkSolution {
-    let obs = out.observations(&s.config);
-    register_network(&s.config, &obs, mode, None, &initial_priors(&s.config))
+    let obs = out.observations(&s.config.network);
+    register_network(
+        &s.config.network,
+        &obs,
+        mode,
+        None,
+        &initial_priors(&s.config.network),
+    )
 }
 
 fn protection(e: &RadarEstimate) -> Option<&ProtectionLevel> {
@@ -48,7 +54,7 @@ fn edge_error(out: &SimOutput, e: &RadarEstimate, range_m: f64) -> f64 {
 /// without references.
 fn b_lies(anchors: Anchors, lie_m: f64, share: f64) -> Scenario {
     let mut s = Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap();
-    s.config.registration.anchors = anchors;
+    s.config.network.registration.anchors = anchors;
     let b = s.simulation.radar.iter_mut().find(|r| r.id == "B").unwrap();
     b.lie_range_m = lie_m;
     b.lie_share = share;

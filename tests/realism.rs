@@ -101,7 +101,7 @@ async fn json_plots_without_an_address_are_associated() {
     assert!(
         out.plots
             .iter()
-            .any(|p| p.to_json(&s.config).contains("\"mode3a\""))
+            .any(|p| p.to_json(&s.config.network).contains("\"mode3a\""))
     );
     let cfg = config(&dir.path().join("gridlock.db"), &s.config);
     let r = spawn(cfg.clone()).await;
@@ -163,22 +163,28 @@ fn warm_paris(extra_config: &str) -> Scenario {
 async fn json_flight_levels_and_estimated_noise() {
     let dir = tempfile::tempdir().unwrap();
     let mut s = warm_paris("");
-    for (rc, sr) in s.config.radars.iter_mut().zip(&mut s.simulation.radar) {
+    for (rc, sr) in s
+        .config
+        .network
+        .radars
+        .iter_mut()
+        .zip(&mut s.simulation.radar)
+    {
         sr.range_sigma_m = Some(rc.range_sigma_m);
         sr.azimuth_sigma_deg = Some(rc.azimuth_sigma_rad.to_degrees());
         rc.range_sigma_m *= 2.0;
         rc.azimuth_sigma_rad *= 2.0;
     }
-    s.config.registration.noise = gridlock::config::NoiseWeighting::Estimated;
-    for rc in &mut s.config.radars {
+    s.config.network.registration.noise = gridlock::config::NoiseWeighting::Estimated;
+    for rc in &mut s.config.network.radars {
         rc.noise = gridlock::config::NoiseWeighting::Estimated;
     }
     let out = s.run();
-    let line = out.plots[0].to_json(&s.config);
+    let line = out.plots[0].to_json(&s.config.network);
     assert!(line.contains("pressure_altitude_m") && !line.contains("\"altitude_m\""));
     assert!(
         out.references[0]
-            .to_json(s.config.frame)
+            .to_json(s.config.network.frame)
             .contains("pressure_altitude_m")
     );
     let cfg = config(&dir.path().join("gridlock.db"), &s.config);
@@ -284,7 +290,10 @@ async fn a_bias_step_is_reported_once() {
         .await
         .unwrap();
 
-    let body: String = after.iter().map(|p| p.to_json(&cfg) + "\n").collect();
+    let body: String = after
+        .iter()
+        .map(|p| p.to_json(&cfg.network) + "\n")
+        .collect();
     assert_eq!(post(&r, "/api/v1/plots", body).await.0, 202);
     until(
         "plots",

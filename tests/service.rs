@@ -26,7 +26,7 @@ fn scenario() -> Scenario {
 fn lines(out: &SimOutput, config: &Config, from: usize, to: usize) -> String {
     out.plots[from..to]
         .iter()
-        .map(|p| p.to_json(config) + "\n")
+        .map(|p| p.to_json(&config.network) + "\n")
         .collect()
 }
 
@@ -49,7 +49,7 @@ async fn streams_registers_stores_restarts_and_corrects() {
     tcp.shutdown().await.unwrap();
     let array: Vec<Value> = out.plots[half..]
         .iter()
-        .map(|p| serde_json::from_str(&p.to_json(&cfg)).unwrap())
+        .map(|p| serde_json::from_str(&p.to_json(&cfg.network)).unwrap())
         .collect();
     let resp = client
         .post(url(&r, "/api/v1/plots"))
@@ -139,7 +139,7 @@ async fn streams_registers_stores_restarts_and_corrects() {
     let resp = client
         .post(url(&r, "/api/v1/plots"))
         .header("content-type", "application/x-ndjson")
-        .body(plot.to_json(&cfg))
+        .body(plot.to_json(&cfg.network))
         .send()
         .await
         .unwrap();
@@ -157,7 +157,7 @@ async fn streams_registers_stores_restarts_and_corrects() {
         time_offset_s: 0.0,
     }
     .to_internal();
-    let expected = cfg.radars[1]
+    let expected = cfg.network.radars[1]
         .site
         .locate(&bias, plot.range_m, plot.azimuth_rad, 0.0)
         .unwrap()

@@ -107,7 +107,7 @@ async fn a_station_clock_ahead_moves_nothing_of_anyone_else() {
     // but the network's data time stays where the other radars are; C an hour behind
     // the window is dropped at once, counted.
     let data_time = before["data_time"].as_f64().unwrap();
-    let behind = data_time - cfg.registration.window_s - 3600.0;
+    let behind = data_time - cfg.network.registration.window_s - 3600.0;
     let body = plot_line("B", data_time + 7200.0) + "\n" + &plot_line("C", behind);
     let (status, _) = post(&r, "/api/v1/plots", body).await;
     assert_eq!(status, 202);
@@ -263,7 +263,7 @@ async fn the_master_calibration_is_held_when_the_references_stop() {
 
     // Later traffic, with every earlier plot and reference out of the window.
     let mut later = s.run_seeded(99);
-    let shift = cfg.registration.window_s + 1600.0;
+    let shift = cfg.network.registration.window_s + 1600.0;
     for p in &mut later.plots {
         p.time_s += shift;
     }
@@ -336,8 +336,8 @@ async fn a_station_clock_jumping_back_is_counted_and_the_data_time_never_goes_ba
 async fn a_silent_radars_estimate_stays_in_force_and_its_runs_say_insufficient_data() {
     let (_dir, _, out, cfg, r, first) = calibrated().await;
     // The same traffic again, a window and a bit later, without E.
-    let shift = cfg.registration.window_s + 100.0;
-    let e = cfg.radar_index("E").unwrap();
+    let shift = cfg.network.registration.window_s + 100.0;
+    let e = cfg.network.radar_index("E").unwrap();
     let later: String = out
         .plots
         .iter()
@@ -345,7 +345,7 @@ async fn a_silent_radars_estimate_stays_in_force_and_its_runs_say_insufficient_d
         .map(|p| {
             let mut p = p.clone();
             p.time_s += shift;
-            p.to_json(&cfg) + "\n"
+            p.to_json(&cfg.network) + "\n"
         })
         .collect();
     let n = later.lines().count() as u64;
@@ -356,7 +356,7 @@ async fn a_silent_radars_estimate_stays_in_force_and_its_runs_say_insufficient_d
         .map(|x| {
             let mut x = x.clone();
             x.time_s += shift;
-            x.to_json(cfg.frame) + "\n"
+            x.to_json(cfg.network.frame) + "\n"
         })
         .collect();
     assert_eq!(post(&r, "/api/v1/reference", refs).await.0, 202);

@@ -59,7 +59,7 @@ pub fn scenario(name: &str, ramp_s: f64, step_m: f64) -> (Scenario, Replay) {
             every_s: 30.0,
         }
     };
-    s.config.registration.window_s = replay.window_s;
+    s.config.network.registration.window_s = replay.window_s;
     let text = format!(
         "radar = \"B\"\nat_s = {}\nramp_s = {ramp_s}\nrange_offset_m = {step_m}\n",
         replay.at_s
@@ -71,7 +71,7 @@ pub fn scenario(name: &str, ramp_s: f64, step_m: f64) -> (Scenario, Replay) {
 /// `runs` replays (seeds `9000 + run`) of a scenario made by [`scenario`].
 pub fn measure(s: &Scenario, replay: &Replay, runs: u64, ramp_s: f64, step_m: f64) -> Figures {
     let mut f = Figures::default();
-    let threshold = s.config.registration.bias_change_sigmas;
+    let threshold = s.config.network.registration.bias_change_sigmas;
     for run in 0..runs {
         let out = s.run_seeded(9000 + run);
         let start = s.span().0;
@@ -84,12 +84,12 @@ pub fn measure(s: &Scenario, replay: &Replay, runs: u64, ramp_s: f64, step_m: f6
             let upto = out.plots.partition_point(|p| p.time_s <= t);
             let refs = out.references.partition_point(|r| r.time_s <= t);
             let obs = Observations::collect(
-                &s.config,
+                &s.config.network,
                 &out.plots[..upto],
                 &out.references[..refs],
                 replay.window_s,
             );
-            let solution = register(&s.config, &obs, Mode::Sequential, None);
+            let solution = register(&s.config.network, &obs, Mode::Sequential, None);
             let since_s = t - start;
             // Windows wholly before or after the change: the truth is one bias.
             let clean = since_s < replay.at_s || since_s - replay.window_s >= replay.at_s + ramp_s;

@@ -16,7 +16,13 @@ use gridlock::simulate::Scenario;
 /// configured.
 pub fn apply(s: &mut Scenario, case: &str) {
     let scale_noise = |s: &mut Scenario, factor: f64, estimated: bool| {
-        for (rc, sr) in s.config.radars.iter_mut().zip(&mut s.simulation.radar) {
+        for (rc, sr) in s
+            .config
+            .network
+            .radars
+            .iter_mut()
+            .zip(&mut s.simulation.radar)
+        {
             sr.range_sigma_m = Some(rc.range_sigma_m);
             sr.azimuth_sigma_deg = Some(rc.azimuth_sigma_rad.to_degrees());
             rc.range_sigma_m *= factor;
@@ -55,7 +61,7 @@ pub fn apply(s: &mut Scenario, case: &str) {
         "heights-uncorrected" => warm_day(s, false),
         "heights-configured" => {
             warm_day(s, false);
-            s.config.atmosphere.temperature_deviation_c = 15.0;
+            s.config.network.atmosphere.temperature_deviation_c = 15.0;
         }
         "heights-adsb" => warm_day(s, true),
         // (d) configured noise twice or half the truth.
@@ -118,8 +124,14 @@ pub fn measure(base: &Scenario, case: &str, runs: u64, mode: Mode) -> Figures {
     for run in 0..runs {
         let seed = 7000 + run;
         let out = s.run_seeded(seed);
-        let obs = out.observations(&s.config);
-        let solution = register_network(&s.config, &obs, mode, None, &initial_priors(&s.config));
+        let obs = out.observations(&s.config.network);
+        let solution = register_network(
+            &s.config.network,
+            &obs,
+            mode,
+            None,
+            &initial_priors(&s.config.network),
+        );
         for (est, sr) in solution.estimates.iter().zip(&s.simulation.radar) {
             f.estimates += 1;
             if let Some(a) = est.association {
@@ -129,7 +141,8 @@ pub fn measure(base: &Scenario, case: &str, runs: u64, mode: Mode) -> Figures {
                 f.expected_wrong += a.misassociation_rate.unwrap_or(0.0) * a.gated_pairs as f64;
             }
             if let (Some(n), Some(se)) = (est.noise, est.noise_sigma) {
-                let rc = &base.config.radars[s.config.radar_index(&est.radar).expect("radar")];
+                let rc = &base.config.network.radars
+                    [s.config.network.radar_index(&est.radar).expect("radar")];
                 let truth = sr.range_sigma_m.unwrap_or(rc.range_sigma_m);
                 f.noise_errors.push((n.range_sigma_m / truth - 1.0).abs());
                 let truth_az = sr
@@ -177,13 +190,13 @@ fn misassociated(
     obs: &Observations,
     solution: &NetworkSolution,
 ) -> (usize, usize) {
-    let mut priors = initial_priors(&s.config);
+    let mut priors = initial_priors(&s.config.network);
     for (p, e) in priors.iter_mut().zip(&solution.estimates) {
         if e.status == Status::Accepted {
             *p = prior_of(e.bias, &e.sigma);
         }
     }
-    let (_, report) = associate(obs, &s.config, &priors);
+    let (_, report) = associate(obs, &s.config.network, &priors);
     let mut twin = s.clone();
     twin.simulation.identity = Default::default();
     let truth_of: HashMap<(usize, u64, u64), String> = twin

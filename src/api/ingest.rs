@@ -138,7 +138,7 @@ pub(super) async fn post_plots(
             Some(index) => Err(AppError::Forbidden {
                 message: format!(
                     "this token may not send for radar {}",
-                    live.config.radar(plots[index].radar).id
+                    live.config.network.radar(plots[index].radar).id
                 ),
                 index: Some(index),
                 radar: Some(plots[index].radar),

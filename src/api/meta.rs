@@ -92,7 +92,12 @@ pub(super) async fn stats(
     let counter = |what| t.asterix(what).get();
     Ok(Json(StatsResponse {
         data_time: f.data_time,
-        plots_accepted: config.radars.iter().map(|r| t.plots_of(&r.id)).sum(),
+        plots_accepted: config
+            .network
+            .radars
+            .iter()
+            .map(|r| t.plots_of(&r.id))
+            .sum(),
         refused: t
             .refusals()
             .into_iter()
@@ -103,6 +108,7 @@ pub(super) async fn stats(
             })
             .collect(),
         duplicates: config
+            .network
             .radars
             .iter()
             .map(|r| RadarCount {

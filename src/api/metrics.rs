@@ -40,7 +40,7 @@ pub async fn metrics(
     }
 
     let estimates = runs.estimates();
-    for (i, r) in config.indexed_radars() {
+    for (i, r) in config.network.indexed_radars() {
         let in_force = estimates.in_force(i);
         for p in Param::ALL {
             let labels = ParameterLabels {

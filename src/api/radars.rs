@@ -33,6 +33,7 @@ pub(super) async fn radars(
     let config = sink.config();
     let telemetry = sink.telemetry();
     let radars = config
+        .network
         .indexed_radars()
         .map(|(i, r)| {
             let site = match r.site.geodetic {
@@ -43,7 +44,7 @@ pub(super) async fn radars(
             };
             RadarInfo {
                 id: r.id.clone(),
-                role: if i.index() == config.master {
+                role: if i.index() == config.network.master {
                     "master"
                 } else {
                     "slave"
@@ -119,6 +120,7 @@ pub(super) async fn biases(
     let estimates = runs.estimates();
     let config = sink.config();
     let biases = config
+        .network
         .indexed_radars()
         .map(|(i, r)| {
             let in_force = estimates.in_force(i);
@@ -170,7 +172,7 @@ pub(super) async fn history(
     ApiPath(radar): ApiPath<String>,
     ApiQuery(q): ApiQuery<Limit>,
 ) -> Result<Json<HistoryResponse>, AppError> {
-    if sink.config().radar_index(&radar).is_none() {
+    if sink.config().network.radar_index(&radar).is_none() {
         return Err(AppError::NotFound(format!("unknown radar {radar:?}")));
     }
     let history = store.history(&radar, limit(&q)?).await?;
@@ -195,7 +197,7 @@ pub(super) async fn bias_changes(
     ApiQuery(q): ApiQuery<ChangesQuery>,
 ) -> Result<Json<BiasChangesResponse>, AppError> {
     if let Some(radar) = &q.radar
-        && sink.config().radar_index(radar).is_none()
+        && sink.config().network.radar_index(radar).is_none()
     {
         return Err(AppError::NotFound(format!("unknown radar {radar:?}")));
     }

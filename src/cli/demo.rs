@@ -47,7 +47,7 @@ pub async fn demo(args: &DemoArgs) -> Result<(), CliError> {
     config.server.http = args.http.clone();
     config.server.tcp = "127.0.0.1:0".into();
     config.server.database = format!("sqlite://{}", db.display());
-    config.registration.interval_s = 2.0;
+    config.network.registration.interval_s = 2.0;
     scenario.config = config.clone();
     let output = scenario.run();
     let listeners = crate::runtime::Listeners::bind(&config)
@@ -101,7 +101,7 @@ pub async fn demo(args: &DemoArgs) -> Result<(), CliError> {
         }
         let mut text = String::new();
         for p in chunk {
-            text += &p.to_json(&config);
+            text += &p.to_json(&config.network);
             text.push('\n');
         }
         stream
@@ -189,7 +189,7 @@ pub(super) async fn demo_table(
         "truth",
         "worst err/σ"
     );
-    for (i, r) in config.indexed_radars() {
+    for (i, r) in config.network.indexed_radars() {
         let t = truth.radars.get(&r.id).copied().unwrap_or_default();
         let Some(e) = estimates.latest(i) else {
             s += &format!("  {:<6} (no run yet)\n", r.id);

@@ -76,7 +76,7 @@ pub(super) fn drop_copies(
     references.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
     // In time order a copy is next to what it copies: a second of index is enough.
     let mut seen = Duplicates::new(1.0, usize::MAX);
-    let mut copies = vec![0usize; config.radars.len()];
+    let mut copies = vec![0usize; config.network.radars.len()];
     plots.retain(|p| {
         seen.advance(Some(p.time_s));
         let copy = seen.plot(p);
@@ -92,6 +92,7 @@ pub(super) fn drop_copies(
         !seen.reference(r)
     });
     let per_radar: Vec<String> = config
+        .network
         .radars
         .iter()
         .zip(&copies)
@@ -118,7 +119,7 @@ pub fn solve(args: &EstimateArgs) -> Result<Solved, CliError> {
     let config = Config::load(&args.config)?;
     let mode: Mode = match &args.mode {
         Some(m) => m.parse().map_err(CliError::Io)?,
-        None => config.mode,
+        None => config.network.mode,
     };
     let parser = Parser::new(&config);
     let mut plots = Vec::new();
@@ -152,13 +153,24 @@ pub fn solve(args: &EstimateArgs) -> Result<Solved, CliError> {
         ));
     }
     drop_copies(&config, &mut plots, &mut references);
-    let obs = Observations::collect(&config, &plots, &references, config.registration.window_s);
+    let obs = Observations::collect(
+        &config.network,
+        &plots,
+        &references,
+        config.network.registration.window_s,
+    );
     progress.spin(&format!(
         "registering {} plots, {} reference positions ({mode:?})",
         plots.len(),
         references.len()
     ));
-    let solution = register_network(&config, &obs, mode, None, &initial_priors(&config));
+    let solution = register_network(
+        &config.network,
+        &obs,
+        mode,
+        None,
+        &initial_priors(&config.network),
+    );
     progress.done();
     Ok(Solved {
         observations: obs,

@@ -86,7 +86,8 @@ pub async fn report(args: &ReportArgs) -> Result<(), CliError> {
                 data_time,
                 ..
             } = solve(&estimate)?;
-            let residuals = crate::registration::residuals(&config, &observations, &solution);
+            let residuals =
+                crate::registration::residuals(&config.network, &observations, &solution);
             let file = temp_path("db");
             let store = Store::open(&format!("sqlite://{}", file.display()), "report").await?;
             let term = store.begin_term("report").await?;
@@ -190,7 +191,7 @@ fn radar_integrity(config: &Config, latest: &[Option<&StoredEstimate>]) -> Strin
         "<table id=\"radar-integrity\"><thead><tr><th>radar</th><th>clock drift s/h</th>\
          <th>gated %</th><th>σ at edge m</th><th>protection level m</th><th>result</th></tr></thead><tbody>",
     );
-    for (r, e) in config.radars.iter().zip(latest) {
+    for (r, e) in config.network.radars.iter().zip(latest) {
         let tested = e.and_then(|e| e.integrity.as_ref());
         let drift =
             match tested.and_then(|t| t.clock_drift_s_per_h.zip(t.clock_drift_sigma_s_per_h)) {
@@ -301,7 +302,7 @@ async fn read(
     let runs = reader.runs(runs.clamp(1, 10_000)).await?;
     let oldest = runs.last().map_or(i64::MAX, |r| r.run_id);
     let mut history = Vec::new();
-    for r in &config.radars {
+    for r in &config.network.radars {
         let mut h = reader.history(&r.id, runs.len() as i64).await?;
         h.retain(|e| e.run_id >= oldest);
         history.push(h);
@@ -384,7 +385,7 @@ fn render(config: &Config, c: &Contents) -> Result<String, CliError> {
         let _ = write!(h, "<th>{}</th>", p.name());
     }
     h += "<th>run</th></tr></thead><tbody>";
-    for (r, e) in config.radars.iter().zip(&latest) {
+    for (r, e) in config.network.radars.iter().zip(&latest) {
         let _ = write!(
             h,
             "<tr data-radar=\"{}\"><td>{}</td>",
@@ -431,7 +432,7 @@ fn render(config: &Config, c: &Contents) -> Result<String, CliError> {
     h += "<h2>Links: pairs, rejections, conditioning</h2><table id=\"links\"><thead><tr>\
           <th>radar</th><th>against</th><th>pairs</th><th>rejected</th><th>rejected %</th>\
           <th>χ²/dof</th><th>condition</th><th>residual RMS m</th><th>by association</th></tr></thead><tbody>";
-    for (r, e) in config.radars.iter().zip(&latest) {
+    for (r, e) in config.network.radars.iter().zip(&latest) {
         let Some(e) = e else { continue };
         let total = (e.pairs + e.rejected_pairs).max(1) as f64;
         let association = e.association.map_or("–".into(), |a| {
@@ -459,6 +460,7 @@ fn render(config: &Config, c: &Contents) -> Result<String, CliError> {
 
     h += "<h2>Residuals against the expected distribution</h2>";
     let with_residuals: Vec<(&str, &StoredEstimate, &ResidualSummary)> = config
+        .network
         .radars
         .iter()
         .zip(&latest)
@@ -501,7 +503,7 @@ fn render(config: &Config, c: &Contents) -> Result<String, CliError> {
     }
 
     h += "<h2>History of each radar's estimates (accepted runs, ±σ)</h2>";
-    for (r, hist) in config.radars.iter().zip(&c.history) {
+    for (r, hist) in config.network.radars.iter().zip(&c.history) {
         let accepted: Vec<&StoredEstimate> = hist
             .iter()
             .rev()
@@ -539,10 +541,11 @@ const STYLE: &str = "body{font:14px/1.45 system-ui,sans-serif;margin:24px;color:
 
 /// The sites in one plane: east/north of the first radar, metres.
 fn plane(config: &Config) -> Vec<(f64, f64)> {
-    let Some(first) = config.radars.first() else {
+    let Some(first) = config.network.radars.first() else {
         return Vec::new();
     };
     config
+        .network
         .radars
         .iter()
         .map(|r| {
@@ -558,6 +561,7 @@ fn plane(config: &Config) -> Vec<(f64, f64)> {
 fn network_map(config: &Config, latest: &[Option<&StoredEstimate>]) -> Result<String, String> {
     let sites = plane(config);
     let reach: Vec<f64> = config
+        .network
         .radars
         .iter()
         .map(|r| r.coverage_m.unwrap_or(150_000.0))
@@ -607,7 +611,7 @@ fn network_map(config: &Config, latest: &[Option<&StoredEstimate>]) -> Result<St
             let Some(against) = e.and_then(|e| e.reference.as_deref()) else {
                 continue;
             };
-            if let Some(j) = config.radar_index(against) {
+            if let Some(j) = config.network.radar_index(against) {
                 chart
                     .draw_series(LineSeries::new(
                         [
@@ -619,7 +623,7 @@ fn network_map(config: &Config, latest: &[Option<&StoredEstimate>]) -> Result<St
                     .map_err(|e| e.to_string())?;
             }
         }
-        for (i, (r, (x, y))) in config.radars.iter().zip(&sites).enumerate() {
+        for (i, (r, (x, y))) in config.network.radars.iter().zip(&sites).enumerate() {
             let label = match latest[i] {
                 Some(e) => format!("{} ({})", r.id, e.status.as_str()),
                 None => r.id.clone(),

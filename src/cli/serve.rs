@@ -40,7 +40,7 @@ pub async fn shutdown_signal() {
 
 pub async fn serve(args: &ServeArgs) -> Result<(), CliError> {
     let config = Config::load(&args.config)?;
-    if let Some(e) = config.flat_frame_error() {
+    if let Some(e) = config.network.flat_frame_error() {
         tracing::warn!("{e}");
     }
     // SIGHUP is caught before anything listens: a reload sent as soon as the service

@@ -181,7 +181,8 @@ pub(super) fn stream_plots(
     let (t_start, t_end) = scenario.span();
     let mut streams: Vec<Vec<(String, f64)>> = vec![Vec::new(); connections];
     for p in &output.plots {
-        streams[p.radar.index() % connections].push((p.to_json(&scenario.config), p.time_s));
+        streams[p.radar.index() % connections]
+            .push((p.to_json(&scenario.config.network), p.time_s));
     }
     let mut references = match &args.references_to {
         Some(url) => {
@@ -189,7 +190,7 @@ pub(super) fn stream_plots(
             refs.sort_by(|a, b| a.time_s.total_cmp(&b.time_s));
             let lines = TimedLines::new(
                 refs.into_iter()
-                    .map(|r| (r.to_json(scenario.config.frame), r.time_s)),
+                    .map(|r| (r.to_json(scenario.config.network.frame), r.time_s)),
             );
             Some(ReferenceFeed::new(url, args.token.clone(), lines)?)
         }
@@ -362,13 +363,13 @@ pub fn write_output(scenario: &Scenario, output: &SimOutput, dir: &Path) -> Resu
     let mut plots =
         std::io::BufWriter::new(std::fs::File::create(dir.join("plots.ndjson")).map_err(io)?);
     for p in &output.plots {
-        writeln!(plots, "{}", p.to_json(&scenario.config)).map_err(io)?;
+        writeln!(plots, "{}", p.to_json(&scenario.config.network)).map_err(io)?;
     }
     plots.flush().map_err(io)?;
     let mut refs =
         std::io::BufWriter::new(std::fs::File::create(dir.join("reference.ndjson")).map_err(io)?);
     for r in &output.references {
-        writeln!(refs, "{}", r.to_json(scenario.config.frame)).map_err(io)?;
+        writeln!(refs, "{}", r.to_json(scenario.config.network.frame)).map_err(io)?;
     }
     refs.flush().map_err(io)?;
     let truth =

@@ -42,7 +42,7 @@ mod tests {
     fn the_fixture_is_a_valid_network() {
         let c =
             crate::config::Config::from_toml(&network_toml(&plain(&["A", "B"]), "", "")).unwrap();
-        assert_eq!(c.radars.len(), 2);
-        assert_eq!(c.radars[1].site.origin.x, 90_000.0);
+        assert_eq!(c.network.radars.len(), 2);
+        assert_eq!(c.network.radars[1].site.origin.x, 90_000.0);
     }
 }

@@ -87,7 +87,7 @@ mod validate;
 
 pub use model::{
     Anchors, AsterixConfig, Backend, ClusterConfig, Config, FlatFrameError, Mode, Multicast,
-    NoiseWeighting, RadarConfig, RegistrationConfig, ServerConfig, Weighting,
+    Network, NoiseWeighting, RadarConfig, RegistrationConfig, ServerConfig, Weighting,
 };
 use raw::{RawFile, apply_override};
 
@@ -118,9 +118,9 @@ estimate = ["range_offset", "azimuth_offset", "site", "range_gain"]
     #[test]
     fn the_flat_frame_warns_over_long_baselines() {
         let c = Config::from_toml(GOOD).unwrap();
-        assert_eq!(c.flat_frame_error(), None);
+        assert_eq!(c.network.flat_frame_error(), None);
         let far = Config::from_toml(&GOOD.replace("x_m = 100000.0", "x_m = 400000.0")).unwrap();
-        let e = far.flat_frame_error().unwrap();
+        let e = far.network.flat_frame_error().unwrap();
         assert_eq!(e.radar, "B");
         assert!((e.error_m - 492.8).abs() < 1.0, "{e:?}");
         assert!(e.to_string().contains("wgs84"));
@@ -129,11 +129,11 @@ estimate = ["range_offset", "azimuth_offset", "site", "range_gain"]
     #[test]
     fn parses_a_good_file() {
         let c = Config::from_toml(GOOD).unwrap();
-        assert_eq!(c.radars.len(), 2);
-        assert_eq!(c.master, 0);
-        assert_eq!(c.mode, Mode::Sequential);
-        assert_eq!(c.registration.min_pairs, 20);
-        assert_eq!(c.radars[1].estimate.count(), 5);
+        assert_eq!(c.network.radars.len(), 2);
+        assert_eq!(c.network.master, 0);
+        assert_eq!(c.network.mode, Mode::Sequential);
+        assert_eq!(c.network.registration.min_pairs, 20);
+        assert_eq!(c.network.radars[1].estimate.count(), 5);
     }
 
     fn err(text: &str) -> String {
@@ -173,6 +173,6 @@ estimate = ["range_offset", "azimuth_offset", "site", "range_gain"]
         ];
         let c = Config::from_toml_with_env(GOOD, "t", env.into_iter()).unwrap();
         assert_eq!(c.server.http, "127.0.0.1:0");
-        assert_eq!(c.registration.min_pairs, 7);
+        assert_eq!(c.network.registration.min_pairs, 7);
     }
 }

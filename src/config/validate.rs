@@ -8,8 +8,8 @@ use crate::geometry::{Frame, SiteGeometry};
 
 use super::raw::{RawAuth, RawFile, RawNetwork, RawRadar, RawToken};
 use super::{
-    AsterixConfig, Backend, ClusterConfig, Config, ConfigError, NoiseWeighting, RadarConfig,
-    RegistrationConfig, ServerConfig, invalid,
+    AsterixConfig, Backend, ClusterConfig, Config, ConfigError, Network, NoiseWeighting,
+    RadarConfig, RegistrationConfig, ServerConfig, invalid,
 };
 
 pub(super) fn database_url(url: &str) -> Result<(), ConfigError> {
@@ -167,15 +167,17 @@ pub(super) fn validate(
     atmosphere(&raw.atmosphere)?;
     let auth = validate_auth(raw.auth, &radars, env)?;
     Ok(Config {
-        atmosphere: raw.atmosphere,
+        network: Network {
+            frame,
+            master,
+            mode: raw.network.mode,
+            radars,
+            registration: raw.registration,
+            atmosphere: raw.atmosphere,
+        },
         auth,
         asterix: raw.asterix,
         origin,
-        frame,
-        master,
-        mode: raw.network.mode,
-        radars,
-        registration: raw.registration,
         server: raw.server,
         cluster: raw.cluster,
     })

@@ -178,10 +178,10 @@ impl Sink {
     /// most once per radar every few seconds).
     pub fn refuse(&self, radar: Option<RadarIdx>, reason: &str) {
         let config = self.config();
-        let known = radar.filter(|r| r.index() < config.radars.len());
-        let name = known.map_or("unknown", |r| config.radar(r).id.as_str());
+        let known = radar.filter(|r| r.index() < config.network.radars.len());
+        let name = known.map_or("unknown", |r| config.network.radar(r).id.as_str());
         self.telemetry.refuse(name, reason);
-        let key = known.map_or(config.radars.len(), RadarIdx::index);
+        let key = known.map_or(config.network.radars.len(), RadarIdx::index);
         if self.telemetry.warnings.allow(key) {
             tracing::warn!(
                 radar = name,

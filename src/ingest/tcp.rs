@@ -176,7 +176,7 @@ where
                         Some((
                             format!(
                                 "this token may not send for radar {}",
-                                live.config.radar(p.radar).id
+                                live.config.network.radar(p.radar).id
                             ),
                             None,
                         ))

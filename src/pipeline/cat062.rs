@@ -56,7 +56,7 @@ impl TrackNumbers {
 /// standard atmosphere, address when the identity is one.
 pub fn system_track(config: &Config, t: &TrackView, number: u16) -> SystemTrack {
     let p = &t.position;
-    let (lat_lon_deg, xy_m, height_m) = match config.frame {
+    let (lat_lon_deg, xy_m, height_m) = match config.network.frame {
         Frame::Wgs84 => (p.lat_deg.zip(p.lon_deg), None, p.alt_m),
         Frame::Flat => {
             let xy = p.x_m.zip(p.y_m);

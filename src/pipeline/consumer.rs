@@ -143,8 +143,8 @@ impl Reader {
     ) -> Result<Quality, PipelineError> {
         let snapshot = self.recent(QUALITY_SPAN_S).await?;
         tokio::task::spawn_blocking(move || {
-            let biases = corrections.padded(config.radars.len());
-            quality(&config, &snapshot.observations(&config), &biases)
+            let biases = corrections.padded(config.network.radars.len());
+            quality(&config, &snapshot.observations(&config.network), &biases)
         })
         .await
         .map_err(|e| PipelineError::Task(e.to_string()))
@@ -192,10 +192,10 @@ pub fn spawn(
     let mut c = Consumer {
         clock: DataClock::default(),
         duplicates: Duplicates::new(
-            config.registration.window_s,
-            2 * config.registration.buffer_max_plots,
+            config.network.registration.window_s,
+            2 * config.network.registration.buffer_max_plots,
         ),
-        buffer: Buffer::new(&config),
+        buffer: Buffer::new(&config.network),
         tracks: TrackTable::new(&config),
         latency_s: VecDeque::with_capacity(LATENCY_SAMPLES),
         config,
@@ -273,7 +273,7 @@ impl Consumer {
         let data_time = self.buffer.data_time();
         Figures {
             data_time,
-            clocks: RadarIdx::all(self.config.radars.len())
+            clocks: RadarIdx::all(self.config.network.radars.len())
                 .map(|r| {
                     self.clock.radar(r).map(|c| ClockFigures {
                         newest_time: c.newest_s,
@@ -299,8 +299,8 @@ impl Consumer {
     fn follow_config(&mut self) {
         if self.live.has_changed().unwrap_or(false) {
             self.config = self.live.borrow_and_update().config.clone();
-            self.buffer.retune(&self.config);
-            let reg = &self.config.registration;
+            self.buffer.retune(&self.config.network);
+            let reg = &self.config.network.registration;
             self.duplicates
                 .retune(reg.window_s, 2 * reg.buffer_max_plots);
         }
@@ -347,7 +347,7 @@ impl Consumer {
 
     /// Removes the plots that are copies of plots already taken, counted per radar.
     fn drop_copies(&mut self, plots: &mut Vec<Plot>) {
-        let mut copies = vec![0u64; self.config.radars.len()];
+        let mut copies = vec![0u64; self.config.network.radars.len()];
         plots.retain(|p| {
             let copy = self.duplicates.plot(p);
             if copy && let Some(n) = copies.get_mut(p.radar.index()) {
@@ -355,7 +355,7 @@ impl Consumer {
             }
             !copy
         });
-        for (r, n) in self.config.radars.iter().zip(copies) {
+        for (r, n) in self.config.network.radars.iter().zip(copies) {
             if n > 0 {
                 self.telemetry
                     .plots_duplicate
@@ -379,7 +379,7 @@ impl Consumer {
             {
                 Fed::Tracked if streaming => touched.extend(TrackTable::key(&self.config, p)),
                 Fed::TableFull => {
-                    let radar = self.config.radar(p.radar).id.clone();
+                    let radar = self.config.network.radar(p.radar).id.clone();
                     self.telemetry
                         .tracks_refused
                         .get_or_create(&RadarLabel { radar })
@@ -403,7 +403,7 @@ impl Consumer {
     fn observe_time(&mut self, plots: &[Plot], at: std::time::Instant) {
         for p in plots {
             if self.clock.observe(p.radar, p.time_s, at) {
-                let radar = &self.config.radar(p.radar).id;
+                let radar = &self.config.network.radar(p.radar).id;
                 self.telemetry
                     .time_jumps
                     .get_or_create(&RadarLabel {
@@ -420,7 +420,7 @@ impl Consumer {
         for p in plots {
             if self.buffer.is_stale(p.time_s) {
                 self.clock.stale(p.radar, at);
-                let radar = &self.config.radar(p.radar).id;
+                let radar = &self.config.network.radar(p.radar).id;
                 self.telemetry
                     .plots_stale
                     .get_or_create(&RadarLabel {
@@ -444,14 +444,14 @@ impl Consumer {
     /// Per-radar counters: plots accepted and the newest plot time, once per radar and
     /// batch.
     fn count(&self, plots: &[Plot]) {
-        let mut per_radar = vec![(0u64, f64::NEG_INFINITY); self.config.radars.len()];
+        let mut per_radar = vec![(0u64, f64::NEG_INFINITY); self.config.network.radars.len()];
         for p in plots {
             if let Some((n, newest)) = per_radar.get_mut(p.radar.index()) {
                 *n += 1;
                 *newest = newest.max(p.time_s);
             }
         }
-        for (r, (n, newest)) in self.config.radars.iter().zip(per_radar) {
+        for (r, (n, newest)) in self.config.network.radars.iter().zip(per_radar) {
             if n == 0 {
                 continue;
             }

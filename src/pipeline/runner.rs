@@ -75,8 +75,14 @@ impl Estimates {
     /// out of force (kept as the latest attempt): true when any was.
     fn mark_stale(&mut self, before: &Config, now: &Config, at: &str) -> bool {
         let mut any = false;
-        self.stale.resize(now.radars.len(), None);
-        for (i, (b, n)) in before.radars.iter().zip(&now.radars).enumerate() {
+        self.stale.resize(now.network.radars.len(), None);
+        for (i, (b, n)) in before
+            .network
+            .radars
+            .iter()
+            .zip(&now.network.radars)
+            .enumerate()
+        {
             if n.same_geometry(b) {
                 continue;
             }
@@ -84,7 +90,7 @@ impl Estimates {
             if let Some(e) = taken
                 && self.latest.get(i).is_none_or(Option::is_none)
             {
-                self.latest.resize(now.radars.len(), None);
+                self.latest.resize(now.network.radars.len(), None);
                 self.latest[i] = Some(e);
             }
             self.stale[i] = Some(format!(
@@ -194,15 +200,15 @@ async fn restore(
         last_run: reader.latest_run_id().await?,
         ..Estimates::default()
     };
-    for r in &config.radars {
+    for r in &config.network.radars {
         restored.in_force.push(reader.latest_accepted(&r.id).await?);
         restored
             .latest
             .push(reader.history(&r.id, 1).await?.into_iter().next());
     }
     let mut detector = ChangeDetector::new(
-        config.registration.bias_change_sigmas,
-        config.registration.window_s,
+        config.network.registration.bias_change_sigmas,
+        config.network.registration.window_s,
     );
     for (i, e) in restored.in_force.iter().enumerate() {
         if let Some(e) = e {
@@ -272,7 +278,8 @@ impl Runner {
         mut requests: mpsc::Receiver<Request>,
         shutdown: CancellationToken,
     ) {
-        let period = Duration::from_secs_f64(self.live.borrow().config.registration.interval_s);
+        let period =
+            Duration::from_secs_f64(self.live.borrow().config.network.registration.interval_s);
         let mut ticker = tokio::time::interval_at(tokio::time::Instant::now() + period, period);
         ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         let mut live = self.live.clone();
@@ -458,6 +465,7 @@ impl Runner {
     fn inputs_received(&self) -> u64 {
         let config = self.live.borrow().config.clone();
         let plots: u64 = config
+            .network
             .radars
             .iter()
             .map(|r| self.telemetry.plots_of(&r.id))
@@ -484,8 +492,8 @@ impl Runner {
         // Bias changes against a copy of the baselines, kept only if the run is stored.
         let mut detector = self.detector.clone();
         detector.retune(
-            config_then.registration.bias_change_sigmas,
-            config_then.registration.window_s,
+            config_then.network.registration.bias_change_sigmas,
+            config_then.network.registration.window_s,
         );
         let mut compared = Vec::new();
         let (solution, data_time) = (&computed.solution, computed.data_time);
@@ -553,10 +561,10 @@ impl Runner {
         let estimates = self.estimates.borrow();
         let held = estimates
             .in_force
-            .get(config.master)
+            .get(config.network.master)
             .and_then(Option::as_ref)
             .and_then(StoredEstimate::held_calibration);
-        let mut priors = initial_priors(config);
+        let mut priors = initial_priors(&config.network);
         for (r, e) in estimates.in_force.iter().enumerate() {
             if let (Some(e), Some(p)) = (e, priors.get_mut(r)) {
                 *p = prior_of(e.bias(), &e.sigma);
@@ -616,7 +624,10 @@ impl Runner {
         next.last_run = Some(record.run_id);
         let current = self.live.borrow().config.clone();
         for (i, st) in stored.iter().enumerate() {
-            let made_under_current = match (config_then.radars.get(i), current.radars.get(i)) {
+            let made_under_current = match (
+                config_then.network.radars.get(i),
+                current.network.radars.get(i),
+            ) {
                 (Some(then), Some(now)) => now.same_geometry(then),
                 _ => false,
             };
@@ -773,24 +784,24 @@ struct Computed {
 /// The registration of a buffer snapshot, its residuals, and the split distance over the
 /// `recent` data with this run's corrections (where accepted) and those in force.
 fn compute(config: &Config, snapshot: &Snapshot, recent: &Snapshot, start: Start) -> Computed {
-    let obs = snapshot.observations(config);
+    let obs = snapshot.observations(&config.network);
     let plots = obs.radars.iter().map(|r| r.len()).sum::<usize>() + obs.untargeted;
     let solution = register_network(
-        config,
+        &config.network,
         &obs,
-        config.mode,
+        config.network.mode,
         start.held.as_ref(),
         &start.priors,
     );
     // Kept with the estimates: what a report draws without the plots.
-    let residuals = registration::residuals(config, &obs, &solution);
-    let mut biases = start.in_force.padded(config.radars.len());
+    let residuals = registration::residuals(&config.network, &obs, &solution);
+    let mut biases = start.in_force.padded(config.network.radars.len());
     for (b, e) in biases.iter_mut().zip(&solution.estimates) {
         if e.status == Status::Accepted {
             *b = e.bias;
         }
     }
-    let q = quality(config, &recent.observations(config), &biases);
+    let q = quality(config, &recent.observations(&config.network), &biases);
     Computed {
         reference_points: obs.reference.len(),
         solution,

@@ -118,6 +118,7 @@ impl Running {
     pub fn plots_accepted(&self) -> u64 {
         let config = self.sink.config();
         config
+            .network
             .radars
             .iter()
             .map(|r| self.sink.telemetry().plots_of(&r.id))
@@ -151,6 +152,7 @@ fn check_exposure(config: &Config, listeners: &Listeners) -> Result<(), RuntimeE
         asterix.push(t.local_addr()?);
     }
     let open = config
+        .network
         .radars
         .iter()
         .find(|r| r.sac_sic.is_some() && r.sources.is_empty());
@@ -293,7 +295,7 @@ pub async fn start(
     let publisher = Publisher::bind(&config, telemetry.clone())
         .await?
         .map(Arc::new);
-    let n = config.radars.len();
+    let n = config.network.radars.len();
     let (live_tx, live) = watch::channel(Arc::new(Live::new(config)));
     let (corrections_tx, corrections) = watch::channel(Arc::new(Corrections::zeros(n)));
     let (queue_tx, queue) = mpsc::channel(server.ingest_queue);

@@ -39,13 +39,14 @@ impl Reloader {
     /// and so do listener addresses and the database (kept as they are, with a warning).
     pub fn reload(&self, mut next: Config, by: Option<&str>) -> Result<ReloadSummary, ReloadError> {
         let current = self.live.borrow().config.clone();
-        let keeps_radars = next.radars.len() >= current.radars.len()
+        let keeps_radars = next.network.radars.len() >= current.network.radars.len()
             && current
+                .network
                 .radars
                 .iter()
-                .zip(&next.radars)
+                .zip(&next.network.radars)
                 .all(|(a, b)| a.id == b.id);
-        if !keeps_radars || next.frame != current.frame {
+        if !keeps_radars || next.network.frame != current.network.frame {
             return Err(ReloadError::Refused(
                 "a reload may add radars at the end and change settings; removing, renaming \
                  or reordering radars, or changing the frame, needs a restart"
@@ -73,8 +74,8 @@ impl Reloader {
         next.asterix.tcp = current.asterix.tcp.clone();
         next.asterix.cat048_destinations = current.asterix.cat048_destinations.clone();
         next.asterix.cat062_destinations = current.asterix.cat062_destinations.clone();
-        let radars = next.radars.len();
-        let added = radars - current.radars.len();
+        let radars = next.network.radars.len();
+        let added = radars - current.network.radars.len();
         self.live.send_replace(Arc::new(Live::new(next)));
         tracing::info!(
             radars,

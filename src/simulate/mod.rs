@@ -1,34 +1,16 @@
-//! Simulator: turns a scenario (a network config plus a `[simulation]` table with each
-//! radar's true biases, scan period and coverage, and the targets) into the plots a real
-//! network would report, the GPS/ADS-B reference positions, and the truth.
-//!
-//! Plot times come from a rotating antenna: each scan, the beam passes the target's
-//! true azimuth once. "measured = true + bias" everywhere, with Gaussian noise of the
-//! radar's configured sigmas. Targets fly straight, turn at a constant rate, or replay
-//! real ADS-B trajectories (see [`trajectory`]).
+//! Scenario files for the simulator: a network config plus a `[simulation]` table,
+//! read and checked here, a `[simulation.grid]` expanded into a generated network
+//! ([`grid`]). The simulation itself is the engine's (`gridlock_core::simulation`,
+//! re-exported here).
 
-mod engine;
 pub mod grid;
-mod spec;
-pub mod trajectory;
 
-pub use engine::flat_equivalent;
-use spec::default_seed;
-pub use spec::{
-    BiasChangeSpec, IdentitySpec, ReferenceSpec, SimAtmosphere, SimRadar, Simulation, TargetSpec,
-    TrafficSpec, TrajectorySpec,
-};
+pub use gridlock_core::simulation::*;
 
 use std::path::Path;
 
-use serde::{Deserialize, Serialize};
-
 use crate::config::{Config, ConfigError};
-use crate::domain::params::{NamedParams, Param};
-use crate::domain::{Plot, ReferencePoint};
-use crate::geometry::Frame;
-use crate::registration::RadarEstimate;
-use trajectory::Trajectory;
+use gridlock_core::simulation::trajectory::Trajectory;
 
 /// A scenario: the network config and how to simulate it.
 #[derive(Debug, Clone)]
@@ -40,90 +22,6 @@ pub struct Scenario {
     /// A generated network's configuration (`[simulation.grid]`) as TOML, without the
     /// simulation: what a service or `gridlock estimate` of its plots is given.
     pub generated_config: Option<String>,
-}
-
-/// What the simulator produced.
-#[derive(Debug, Clone)]
-pub struct SimOutput {
-    /// Sorted by reported time, as a live network would deliver them.
-    pub plots: Vec<Plot>,
-    pub references: Vec<ReferencePoint>,
-    pub truth: Truth,
-}
-
-impl SimOutput {
-    /// The engine's input for these plots and references.
-    pub fn observations(&self, config: &Config) -> crate::alignment::Observations {
-        crate::alignment::Observations::collect(
-            config,
-            &self.plots,
-            &self.references,
-            config.registration.window_s,
-        )
-    }
-}
-
-/// The true biases, keyed by radar id.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Truth {
-    pub frame: Frame,
-    pub master: String,
-    pub radars: std::collections::BTreeMap<String, NamedParams>,
-    pub targets: usize,
-    pub plots: usize,
-    pub references: usize,
-    /// The reference aircraft made to report wrong positions (`faulty_share`).
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub faulty_references: Vec<String>,
-}
-
-/// One estimated parameter against the truth, edge units.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ParamError {
-    pub param: Param,
-    pub truth: f64,
-    pub estimate: f64,
-    pub sigma: f64,
-}
-
-impl ParamError {
-    pub fn error(&self) -> f64 {
-        self.estimate - self.truth
-    }
-
-    /// Error in units of the reported sigma; infinite when the sigma is missing or zero,
-    /// so an estimated value with no stated uncertainty fails every truth check.
-    pub fn normalized(&self) -> f64 {
-        if self.sigma > 0.0 && self.sigma.is_finite() {
-            self.error() / self.sigma
-        } else {
-            f64::INFINITY
-        }
-    }
-}
-
-impl Truth {
-    /// The estimated parameters of one radar (those with values) against the absolute
-    /// truth. A `relative` estimate is against the uncalibrated master's bias instead,
-    /// so it agrees only where the master's truth is zero. A value without a sigma is
-    /// compared with sigma 0 (never skipped): its normalised error is infinite.
-    pub fn compare(&self, estimate: &RadarEstimate) -> Vec<ParamError> {
-        let Some(truth) = self.radars.get(&estimate.radar) else {
-            return Vec::new();
-        };
-        Param::ALL
-            .into_iter()
-            .filter_map(|p| {
-                let value = estimate.params.get(p)?;
-                Some(ParamError {
-                    param: p,
-                    truth: truth.get(p),
-                    estimate: value,
-                    sigma: estimate.sigma.get(p).unwrap_or(0.0),
-                })
-            })
-            .collect()
-    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -209,7 +107,7 @@ impl Scenario {
             simulation.target.extend(generated);
         }
         for c in &simulation.change {
-            if config.radar_index(&c.radar).is_none() {
+            if config.network.radar_index(&c.radar).is_none() {
                 return Err(bad(format!(
                     "simulation.change radar {:?} is not a configured radar",
                     c.radar
@@ -223,7 +121,7 @@ impl Scenario {
             }
         }
         for r in &simulation.radar {
-            if config.radar_index(&r.id).is_none() {
+            if config.network.radar_index(&r.id).is_none() {
                 return Err(bad(format!(
                     "simulation.radar {:?} is not a configured radar",
                     r.id
@@ -236,7 +134,7 @@ impl Scenario {
                 )));
             }
         }
-        for c in &config.radars {
+        for c in &config.network.radars {
             if !simulation.radar.iter().any(|r| r.id == c.id) {
                 return Err(bad(format!(
                     "radar {:?} has no [[simulation.radar]] entry",
@@ -272,19 +170,18 @@ impl Scenario {
         })
     }
 
+    /// What the engine runs on.
+    pub fn setup(&self) -> Setup<'_> {
+        Setup {
+            network: &self.config.network,
+            simulation: &self.simulation,
+            trajectories: &self.trajectories,
+        }
+    }
+
     /// Simulation time span.
     pub fn span(&self) -> (f64, f64) {
-        let start = match (&self.simulation.trajectories, self.trajectories.first()) {
-            (Some(spec), Some(_)) => {
-                self.trajectories
-                    .iter()
-                    .map(|t| t.start_s())
-                    .fold(f64::INFINITY, f64::min)
-                    + spec.skip_s
-            }
-            _ => self.simulation.start_time,
-        };
-        (start, start + self.simulation.duration_s)
+        self.setup().span()
     }
 
     /// Simulates with the scenario's seed.
@@ -294,6 +191,6 @@ impl Scenario {
 
     /// Simulates with another seed (Monte Carlo).
     pub fn run_seeded(&self, seed: u64) -> SimOutput {
-        engine::simulate(self, seed)
+        self.setup().run(seed)
     }
 }

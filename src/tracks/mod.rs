@@ -213,7 +213,7 @@ pub struct TrackTable {
 impl TrackTable {
     pub fn new(config: &Config) -> TrackTable {
         TrackTable {
-            frame: config.frame,
+            frame: config.network.frame,
             timeout_s: config.server.track_timeout_s,
             max_tracks: config.server.max_tracks,
             max_per_radar: config.server.max_tracks_per_radar,
@@ -234,7 +234,7 @@ impl TrackTable {
     pub fn key<'p>(config: &Config, plot: &'p Plot) -> Option<std::borrow::Cow<'p, str>> {
         match (&plot.target, plot.track) {
             (Some(t), _) => Some(std::borrow::Cow::Borrowed(t)),
-            (None, Some(n)) => Some(format!("{}/{n}", config.radar(plot.radar).id).into()),
+            (None, Some(n)) => Some(format!("{}/{n}", config.network.radar(plot.radar).id).into()),
             (None, None) => None,
         }
     }
@@ -247,8 +247,8 @@ impl TrackTable {
         bias: &BiasVector,
         received: Instant,
     ) -> Fed {
-        let radar = config.radar(plot.radar);
-        let reported = plot.height.map(|h| h.resolve_m(&config.atmosphere));
+        let radar = config.network.radar(plot.radar);
+        let reported = plot.height.map(|h| h.resolve_m(&config.network.atmosphere));
         let alt = reported.unwrap_or(0.0);
         let Some(corrected) = radar.site.locate(bias, plot.range_m, plot.azimuth_rad, alt) else {
             return Fed::Untracked;
@@ -369,7 +369,7 @@ impl TrackTable {
                 .views
                 .iter()
                 .filter(|(_, v)| t.time - v.time_s <= VIEW_SPAN_S)
-                .map(|(r, _)| config.radar(*r).id.clone())
+                .map(|(r, _)| config.network.radar(*r).id.clone())
                 .collect(),
             updates: t.updates,
             detail: detail.then(|| {
@@ -377,13 +377,13 @@ impl TrackTable {
                     .iter()
                     .filter(|(_, v)| t.time - v.time_s <= VIEW_SPAN_S)
                     .filter_map(|(r, v)| {
-                        let site = &config.radar(*r).site;
+                        let site = &config.network.radar(*r).site;
                         let at = |b: &BiasVector| {
                             site.locate(b, v.range_m, v.azimuth_rad, v.altitude_m)
                                 .map(|l| Position::from_common(self.frame, &l.position))
                         };
                         Some(RadarView {
-                            radar: config.radar(*r).id.clone(),
+                            radar: config.network.radar(*r).id.clone(),
                             time: v.time_s,
                             raw: at(&BiasVector::zeros())?,
                             corrected: at(&v.bias)?,
@@ -420,12 +420,12 @@ pub struct Quality {
 
 /// Quality over the observations (typically the last minutes of the buffer).
 pub fn quality(config: &Config, obs: &Observations, biases: &[BiasVector]) -> Quality {
-    let zero = vec![BiasVector::zeros(); config.radars.len()];
+    let zero = vec![BiasVector::zeros(); config.network.radars.len()];
     let mut raw = Vec::new();
     let mut corrected = Vec::new();
     let mut targets = std::collections::HashSet::new();
-    let max_gap = config.registration.max_gap_s;
-    for s in 0..config.radars.len() {
+    let max_gap = config.network.registration.max_gap_s;
+    for s in 0..config.network.radars.len() {
         for r in 0..s {
             let (subject, reference) = (&obs.radars[s], &obs.radars[r]);
             for (target, srange, rrange) in subject.by_target.common(&reference.by_target) {
@@ -438,7 +438,7 @@ pub fn quality(config: &Config, obs: &Observations, biases: &[BiasVector]) -> Qu
                     targets.insert(target);
                     for (biases, out) in [(&zero[..], &mut raw), (biases, &mut corrected)] {
                         let loc = |radar: usize, q: &crate::alignment::PlotSample| {
-                            config.radars[radar]
+                            config.network.radars[radar]
                                 .site
                                 .locate(&biases[radar], q.range_m, q.azimuth_rad, q.altitude_m)
                                 .map(|l| l.position)
@@ -451,7 +451,7 @@ pub fn quality(config: &Config, obs: &Observations, biases: &[BiasVector]) -> Qu
                             continue;
                         };
                         let pr = p0 * (1.0 - seg.alpha) + p1 * seg.alpha;
-                        let e = east_north_projection(config.frame, &pr);
+                        let e = east_north_projection(config.network.frame, &pr);
                         out.push((e * (ps - pr)).norm());
                     }
                 }

@@ -19,7 +19,7 @@ pub fn config(db: &Path, base: &Config) -> Config {
     let mut c = base.clone();
     c.server.database = format!("sqlite://{}", db.display());
     // Runs are triggered by the tests.
-    c.registration.interval_s = 3600.0;
+    c.network.registration.interval_s = 3600.0;
     c
 }
 
@@ -170,7 +170,10 @@ pub fn scenario(name: &str) -> gridlock::simulate::Scenario {
 
 /// Plots as NDJSON, as a station sends them.
 pub fn plots_ndjson(plots: &[gridlock::domain::Plot], config: &Config) -> String {
-    plots.iter().map(|p| p.to_json(config) + "\n").collect()
+    plots
+        .iter()
+        .map(|p| p.to_json(&config.network) + "\n")
+        .collect()
 }
 
 /// Posts a simulation's references over HTTP (accepted whole).
@@ -178,7 +181,7 @@ pub async fn post_references(r: &Running, out: &SimOutput, config: &Config) {
     let refs: String = out
         .references
         .iter()
-        .map(|x| x.to_json(config.frame) + "\n")
+        .map(|x| x.to_json(config.network.frame) + "\n")
         .collect();
     assert_eq!(post(r, "/api/v1/reference", refs).await.0, 202);
 }
@@ -399,11 +402,15 @@ pub async fn feed_binary(s: &Service, scenario: &Path) -> SimOutput {
     let scenario = gridlock::simulate::Scenario::load(scenario).unwrap();
     let out = scenario.run();
     let config = &scenario.config;
-    let text: String = out.plots.iter().map(|p| p.to_json(config) + "\n").collect();
+    let text: String = out
+        .plots
+        .iter()
+        .map(|p| p.to_json(&config.network) + "\n")
+        .collect();
     let refs: String = out
         .references
         .iter()
-        .map(|r| r.to_json(config.frame) + "\n")
+        .map(|r| r.to_json(config.network.frame) + "\n")
         .collect();
     let mut tcp = tokio::net::TcpStream::connect(&s.tcp).await.unwrap();
     tcp.write_all(text.as_bytes()).await.unwrap();

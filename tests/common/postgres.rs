@@ -175,11 +175,15 @@ impl Feed {
         let out = scenario.run();
         let config = &scenario.config;
         Feed {
-            plots: out.plots.iter().map(|p| p.to_json(config) + "\n").collect(),
+            plots: out
+                .plots
+                .iter()
+                .map(|p| p.to_json(&config.network) + "\n")
+                .collect(),
             references: out
                 .references
                 .iter()
-                .map(|r| r.to_json(config.frame) + "\n")
+                .map(|r| r.to_json(config.network.frame) + "\n")
                 .collect(),
             count: out.plots.len() as u64,
         }

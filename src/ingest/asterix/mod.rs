@@ -176,12 +176,13 @@ impl Translator {
     pub fn new(config: &Config) -> Translator {
         Translator {
             by_source: config
+                .network
                 .radars
                 .iter()
                 .enumerate()
                 .filter_map(|(i, r)| r.sac_sic.map(|s| (s, RadarIdx(i))))
                 .collect(),
-            frame: config.frame,
+            frame: config.network.frame,
             origin: config.origin.clone(),
             min_quality: MinQuality {
                 nacp: config.asterix.min_nacp,
@@ -189,7 +190,12 @@ impl Translator {
                 nic: config.asterix.min_nic,
                 sil: config.asterix.min_sil,
             },
-            sources: config.radars.iter().map(|r| r.sources.clone()).collect(),
+            sources: config
+                .network
+                .radars
+                .iter()
+                .map(|r| r.sources.clone())
+                .collect(),
             reference_sources: config.asterix.reference_sources.clone(),
             max_time_ahead_s: None,
         }
@@ -431,12 +437,13 @@ fn corrected_record(
     if bias.iter().all(|b| *b == 0.0) {
         return;
     }
-    let site = &config.radar(plot.radar).site;
+    let site = &config.network.radar(plot.radar).site;
     if let Some((range_m, azimuth_rad)) = site.correct(
         bias,
         plot.range_m,
         plot.azimuth_rad,
-        plot.height.map_or(0.0, |h| h.resolve_m(&config.atmosphere)),
+        plot.height
+            .map_or(0.0, |h| h.resolve_m(&config.network.atmosphere)),
     ) {
         cat048::rewrite_position(
             &mut out[start..],

@@ -1,0 +1,626 @@
+//! Association without a unique identity: plots without a Mode S address paired across
+//! radars by position and time.
+//!
+//! 1. Each radar's plots without an address form tracklets: by the station's track
+//!    number where there is one (split at long gaps, when the number is reused), else by
+//!    chaining plot to plot (one candidate within a speed gate, never two).
+//! 2. Each tracklet of radar a is compared with every tracklet of radar b (identified
+//!    tracks and other tracklets) over their common time: b's track, corrected by the
+//!    corrections in force, is interpolated at a's plot times, and the horizontal
+//!    differences fitted by an offset and a drift. A systematic error shows as a
+//!    constant offset with a slow drift; another aircraft does not. The offset and drift
+//!    are gated by the noise of both radars and the uncertainty the corrections leave
+//!    (a few kilometres before the first run), the scatter about the fit by the noise
+//!    alone. Mode 3/A codes, where both sides have one, must agree; they never suffice.
+//! 3. A match is accepted only where it is unambiguous: one candidate (and, between two
+//!    tracklets, each the other's only one), and joining it must not put one aircraft
+//!    twice on one radar or two addresses on one aircraft. Accepted matches join into
+//!    aircraft; an aircraft with an address keeps it, others get a name of their own.
+//!
+//! The rate of mis-association is estimated from the density of foreign tracklets near
+//! each accepted match: the candidates inside a gate ten times wider than the real one
+//! (in the test's squared distance), scaled by the ratio of the two gates' volumes, are
+//! the expected number of foreign tracklets inside the gate itself. It bounds the
+//! chance that a match was another aircraft while its own one was missing.
+
+use std::collections::BTreeMap;
+
+use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
+
+use super::{Observations, PlotSample, Series, align};
+use crate::domain::{BiasVector, Mode3A};
+use crate::geometry::east_north_projection;
+use crate::network::Network;
+
+/// The test's gate: χ² with 4 degrees of freedom (offset and drift), 99.9 %.
+const GATE_CHI2: f64 = 18.47;
+/// The wider gate whose crowding estimates the mis-association rate.
+const WIDE_FACTOR: f64 = 10.0;
+/// Fewest common plots for a comparison.
+const MIN_COMMON: usize = 4;
+/// A systematic error of σ metres drifts by about σ·v/ρ: 250 m/s at 100 km.
+const DRIFT_PER_S: f64 = 0.0025;
+/// Fastest aircraft, for chaining plots without a track number.
+const MAX_SPEED_MPS: f64 = 350.0;
+/// Largest acceleration between two scans of a chained tracklet.
+const MAX_ACCELERATION_MPS2: f64 = 10.0;
+/// The scatter gate's normal quantile (99.9 %).
+const SCATTER_Z: f64 = 3.09;
+
+/// What association knows of a radar's corrections: the bias in force and the 1σ
+/// uncertainty it leaves on a corrected position.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Prior {
+    pub bias: BiasVector,
+    pub sigma_m: f64,
+}
+
+/// What association did between two radars.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PairReport {
+    /// Tracklet matches accepted.
+    pub matches: usize,
+    /// Tracklets with more than one candidate, or whose match would have contradicted
+    /// another: left unpaired.
+    pub ambiguous: usize,
+    /// The expected number of foreign tracklets inside the gate, summed over matches.
+    pub expected_foreign: f64,
+}
+
+impl PairReport {
+    /// Estimated share of accepted matches that are another aircraft.
+    pub fn misassociation_rate(&self) -> Option<f64> {
+        (self.matches > 0).then(|| (self.expected_foreign / self.matches as f64).min(1.0))
+    }
+
+    fn add(&mut self, other: &PairReport) {
+        self.matches += other.matches;
+        self.ambiguous += other.ambiguous;
+        self.expected_foreign += other.expected_foreign;
+    }
+}
+
+/// Association's result.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct AssociationReport {
+    /// By radar pair (lower index first).
+    pub pairs: BTreeMap<(usize, usize), PairReport>,
+    /// Per radar, per plot without an address: the target it was given (or `None`).
+    pub assignment: Vec<Vec<Option<u32>>>,
+}
+
+impl AssociationReport {
+    pub fn between(&self, a: usize, b: usize) -> PairReport {
+        self.pairs
+            .get(&(a.min(b), a.max(b)))
+            .copied()
+            .unwrap_or_default()
+    }
+
+    /// Every pair a radar is part of, summed.
+    pub fn of(&self, radar: usize) -> PairReport {
+        let mut sum = PairReport::default();
+        for ((a, b), p) in &self.pairs {
+            if *a == radar || *b == radar {
+                sum.add(p);
+            }
+        }
+        sum
+    }
+}
+
+/// One radar's track of one aircraft, corrected.
+#[derive(Debug, Clone)]
+struct Tracklet {
+    radar: usize,
+    /// The address of an identified track.
+    identity: Option<u32>,
+    /// For a tracklet without address: indices into the radar's anonymous plots.
+    members: Vec<usize>,
+    times: Vec<f64>,
+    positions: Vec<Vector3<f64>>,
+    covariances: Vec<Matrix3<f64>>,
+    codes: Vec<Mode3A>,
+}
+
+impl Tracklet {
+    fn span(&self) -> (f64, f64) {
+        (self.times[0], self.times[self.times.len() - 1])
+    }
+
+    fn codes_agree(&self, other: &Tracklet) -> bool {
+        self.codes.is_empty()
+            || other.codes.is_empty()
+            || self.codes.iter().any(|c| other.codes.contains(c))
+    }
+}
+
+fn overlaps(a: (f64, f64), b: (f64, f64)) -> bool {
+    a.0 <= b.1 && b.0 <= a.1
+}
+
+/// Wilson-Hilferty: the χ² quantile of `k` degrees of freedom at normal quantile `z`.
+fn chi2_quantile(k: f64, z: f64) -> f64 {
+    let c = 2.0 / (9.0 * k);
+    k * (1.0 - c + z * c.sqrt()).powi(3)
+}
+
+struct Locator<'a> {
+    network: &'a Network,
+    priors: &'a [Prior],
+}
+
+impl Locator<'_> {
+    fn locate(&self, radar: usize, p: &PlotSample) -> Option<(Vector3<f64>, Matrix3<f64>)> {
+        let rc = &self.network.radars[radar];
+        let l = rc.site.locate(
+            &self.priors[radar].bias,
+            p.range_m,
+            p.azimuth_rad,
+            p.altitude_m,
+        )?;
+        Some((
+            l.position,
+            l.covariance(rc.range_sigma_m, rc.azimuth_sigma_rad),
+        ))
+    }
+
+    fn tracklet(
+        &self,
+        radar: usize,
+        identity: Option<u32>,
+        members: Vec<usize>,
+        samples: &[PlotSample],
+        codes: Vec<Mode3A>,
+    ) -> Option<Tracklet> {
+        let mut t = Tracklet {
+            radar,
+            identity,
+            members: Vec::new(),
+            times: Vec::new(),
+            positions: Vec::new(),
+            covariances: Vec::new(),
+            codes,
+        };
+        for (k, s) in samples.iter().enumerate() {
+            if let Some((p, c)) = self.locate(radar, s) {
+                if identity.is_none() {
+                    t.members.push(members[k]);
+                }
+                t.times.push(s.time_s);
+                t.positions.push(p);
+                t.covariances.push(c);
+            }
+        }
+        (t.times.len() >= MIN_COMMON).then_some(t)
+    }
+}
+
+/// A radar's plots without an address as tracklets.
+fn anonymous_tracklets(
+    obs: &Observations,
+    radar: usize,
+    locator: &Locator,
+    max_gap_s: f64,
+) -> Vec<Tracklet> {
+    let plots = &obs.anonymous[radar];
+    let mut groups: Vec<Vec<usize>> = Vec::new();
+    // By station track number; a number reused after a long silence is a new track.
+    let split_gap = (4.0 * max_gap_s).max(60.0);
+    let mut by_track: BTreeMap<u32, Vec<usize>> = BTreeMap::new();
+    let mut untracked = Vec::new();
+    for (i, p) in plots.iter().enumerate() {
+        match p.track {
+            Some(t) => by_track.entry(t).or_default().push(i),
+            None => untracked.push(i),
+        }
+    }
+    for members in by_track.into_values() {
+        let mut current: Vec<usize> = Vec::new();
+        for i in members {
+            if let Some(&last) = current.last()
+                && plots[i].sample.time_s - plots[last].sample.time_s > split_gap
+            {
+                groups.push(std::mem::take(&mut current));
+            }
+            current.push(i);
+        }
+        groups.push(current);
+    }
+    groups.extend(chain(obs, radar, &untracked, locator, max_gap_s));
+    groups
+        .into_iter()
+        .filter_map(|members| {
+            let samples: Vec<PlotSample> = members.iter().map(|&i| plots[i].sample).collect();
+            let mut codes: Vec<Mode3A> = members.iter().filter_map(|&i| plots[i].mode3a).collect();
+            codes.sort();
+            codes.dedup();
+            locator.tracklet(radar, None, members, &samples, codes)
+        })
+        .collect()
+}
+
+/// Chains plots without a track number: each joins the one open chain whose prediction
+/// it falls near, or starts its own when there is none or more than one.
+fn chain(
+    obs: &Observations,
+    radar: usize,
+    untracked: &[usize],
+    locator: &Locator,
+    max_gap_s: f64,
+) -> Vec<Vec<usize>> {
+    let plots = &obs.anonymous[radar];
+    let mut chains: Vec<Chain> = Vec::new();
+    for &i in untracked {
+        let s = &plots[i].sample;
+        let Some((p, cov)) = locator.locate(radar, s) else {
+            continue;
+        };
+        // One plot's position sigma (both axes), for the prediction's gate.
+        let sigma = cov.trace().sqrt();
+        let e = east_north_projection(locator.network.frame, &p);
+        let mut inside = chains
+            .iter()
+            .enumerate()
+            .filter_map(|(k, Chain { track, .. })| {
+                let &(t1, p1) = track.last()?;
+                let dt = s.time_s - t1;
+                // Two plots of one aircraft come a scan apart, not within one sweep.
+                if !(0.5..=max_gap_s).contains(&dt) {
+                    return None;
+                }
+                let (predicted, reach) = match track.len() {
+                    1 => (p1, MAX_SPEED_MPS * dt + 3.0 * sigma * 2f64.sqrt()),
+                    n => {
+                        let (t0, p0) = track[n - 2];
+                        let v = (p1 - p0) / (t1 - t0);
+                        // p₁ + (p₁ − p₀)·r extrapolates both plots' noise, r = dt / (t₁ − t₀).
+                        let r = dt / (t1 - t0);
+                        let spread = (1.0 + (1.0 + r).powi(2) + r * r).sqrt();
+                        (
+                            p1 + v * dt,
+                            0.5 * MAX_ACCELERATION_MPS2 * dt * dt + 3.0 * sigma * spread,
+                        )
+                    }
+                };
+                let d = (e * (p - predicted)).norm();
+                (d <= reach).then_some(k)
+            });
+        match (inside.next(), inside.next()) {
+            (Some(k), None) => {
+                chains[k].members.push(i);
+                chains[k].track.push((s.time_s, p));
+            }
+            _ => chains.push(Chain {
+                members: vec![i],
+                track: vec![(s.time_s, p)],
+            }),
+        }
+    }
+    chains.into_iter().map(|c| c.members).collect()
+}
+
+/// Every identified track of a radar as a tracklet.
+fn identified_tracklets(obs: &Observations, radar: usize, locator: &Locator) -> Vec<Tracklet> {
+    let series = &obs.radars[radar];
+    series
+        .by_target
+        .iter()
+        .filter_map(|(id, range)| {
+            let codes = obs.codes.get(&(radar, id)).cloned().unwrap_or_default();
+            locator.tracklet(radar, Some(id), Vec::new(), &series.samples[range], codes)
+        })
+        .collect()
+}
+
+/// The comparison of tracklet `a` with tracklet `b`: the squared distance of the fitted
+/// offset and drift, when the scatter about the fit is that of noise.
+fn compare(a: &Tracklet, b: &Tracklet, network: &Network, prior_sigma_m: f64) -> Option<f64> {
+    if !overlaps(a.span(), b.span()) || !a.codes_agree(b) {
+        return None;
+    }
+    let max_gap = network.registration.max_gap_s;
+    let mut diffs: Vec<(f64, Vector2<f64>, Matrix2<f64>)> = Vec::new();
+    for (k, &t) in a.times.iter().enumerate() {
+        let Some(seg) = align(&b.times, t, max_gap) else {
+            continue;
+        };
+        let alpha = seg.alpha;
+        let pb = b.positions[seg.k0] * (1.0 - alpha) + b.positions[seg.k1] * alpha;
+        let cb =
+            b.covariances[seg.k0] * (1.0 - alpha).powi(2) + b.covariances[seg.k1] * alpha.powi(2);
+        let e = east_north_projection(network.frame, &pb);
+        let s = e * (a.covariances[k] + cb) * e.transpose();
+        diffs.push((t, e * (a.positions[k] - pb), s));
+    }
+    let n = diffs.len();
+    if n < MIN_COMMON {
+        return None;
+    }
+    let nf = n as f64;
+    let t_mean = diffs.iter().map(|d| d.0).sum::<f64>() / nf;
+    let d_mean = diffs.iter().map(|d| d.1).sum::<Vector2<f64>>() / nf;
+    let s_mean = diffs.iter().map(|d| d.2).sum::<Matrix2<f64>>() / nf;
+    let stt: f64 = diffs.iter().map(|d| (d.0 - t_mean).powi(2)).sum();
+    let drift = if stt > 0.0 {
+        diffs
+            .iter()
+            .map(|d| d.1 * (d.0 - t_mean))
+            .sum::<Vector2<f64>>()
+            / stt
+    } else {
+        Vector2::zeros()
+    };
+    let mut scatter = 0.0;
+    for (t, d, s) in &diffs {
+        let r = d - d_mean - drift * (t - t_mean);
+        scatter += r.dot(&(s.try_inverse()? * r));
+    }
+    let dof = (2 * n - 4) as f64;
+    if scatter > chi2_quantile(dof, SCATTER_Z) {
+        return None;
+    }
+    let prior = Matrix2::identity() * prior_sigma_m.powi(2);
+    let c_offset = s_mean / nf + prior;
+    let drift_prior = Matrix2::identity() * (prior_sigma_m * DRIFT_PER_S).powi(2);
+    let c_drift = if stt > 0.0 {
+        s_mean / stt + drift_prior
+    } else {
+        drift_prior + Matrix2::identity()
+    };
+    Some(
+        d_mean.dot(&(c_offset.try_inverse()? * d_mean))
+            + drift.dot(&(c_drift.try_inverse()? * drift)),
+    )
+}
+
+/// A tracklet's candidates on one other radar: those inside the gate with their squared
+/// distance, and how many lie inside the wide gate.
+struct Candidates {
+    inside: Vec<(usize, f64)>,
+    near: usize,
+}
+
+/// A chain being built: its plots, and their times and positions.
+struct Chain {
+    members: Vec<usize>,
+    track: Vec<(f64, Vector3<f64>)>,
+}
+
+/// An aircraft being assembled from matched tracklets.
+#[derive(Debug, Clone, Default)]
+struct Aircraft {
+    identity: Option<u32>,
+    members: Vec<usize>,
+}
+
+struct UnionFind {
+    parent: Vec<usize>,
+}
+
+impl UnionFind {
+    fn find(&mut self, mut x: usize) -> usize {
+        while self.parent[x] != x {
+            self.parent[x] = self.parent[self.parent[x]];
+            x = self.parent[x];
+        }
+        x
+    }
+}
+
+/// Pairs the plots without an address of `base`, with the corrections `priors` (one per
+/// radar), into a copy of it whose identified tracks include them.
+pub fn associate(
+    base: &Observations,
+    network: &Network,
+    priors: &[Prior],
+) -> (Observations, AssociationReport) {
+    let n = network.radars.len();
+    let locator = Locator { network, priors };
+    let max_gap = network.registration.max_gap_s;
+    let mut tracklets: Vec<Tracklet> = Vec::new();
+    let mut anonymous_of: Vec<Vec<usize>> = vec![Vec::new(); n];
+    let mut identified_of: Vec<Vec<usize>> = vec![Vec::new(); n];
+    for (r, mine) in anonymous_of.iter_mut().enumerate() {
+        if base.anonymous.get(r).is_none_or(Vec::is_empty) {
+            continue;
+        }
+        for t in anonymous_tracklets(base, r, &locator, max_gap) {
+            mine.push(tracklets.len());
+            tracklets.push(t);
+        }
+    }
+    let mut report = AssociationReport {
+        assignment: base.anonymous.iter().map(|a| vec![None; a.len()]).collect(),
+        ..AssociationReport::default()
+    };
+    if tracklets.is_empty() {
+        return (base.clone(), report);
+    }
+    for (r, mine) in identified_of.iter_mut().enumerate() {
+        for t in identified_tracklets(base, r, &locator) {
+            mine.push(tracklets.len());
+            tracklets.push(t);
+        }
+    }
+
+    // Candidates of every tracklet without address, per other radar.
+    let wide = GATE_CHI2 * WIDE_FACTOR;
+    let mut candidates: BTreeMap<(usize, usize), Candidates> = BTreeMap::new();
+    for a_radar in 0..n {
+        for &ai in &anonymous_of[a_radar] {
+            for b_radar in (0..n).filter(|&b| b != a_radar) {
+                let sigma = priors[a_radar].sigma_m.hypot(priors[b_radar].sigma_m);
+                let mut inside = Vec::new();
+                let mut near = 0;
+                for &bi in anonymous_of[b_radar].iter().chain(&identified_of[b_radar]) {
+                    let Some(d2) = compare(&tracklets[ai], &tracklets[bi], network, sigma) else {
+                        continue;
+                    };
+                    if d2 <= wide {
+                        near += 1;
+                    }
+                    if d2 <= GATE_CHI2 {
+                        inside.push((bi, d2));
+                    }
+                }
+                if near > 0 {
+                    candidates.insert((ai, b_radar), Candidates { inside, near });
+                }
+            }
+        }
+    }
+
+    // Unambiguous matches, best first.
+    let mut matches: Vec<(f64, usize, usize)> = Vec::new();
+    for (&(ai, b_radar), Candidates { inside, near }) in &candidates {
+        let a_radar = tracklets[ai].radar;
+        let key = (a_radar.min(b_radar), a_radar.max(b_radar));
+        let &[(bi, d2)] = inside.as_slice() else {
+            if inside.len() > 1 {
+                report.pairs.entry(key).or_default().ambiguous += 1;
+            }
+            continue;
+        };
+        if tracklets[bi].identity.is_none() {
+            // Between two tracklets: each must be the other's only candidate, and the
+            // pair is counted once.
+            let back = candidates.get(&(bi, a_radar)).map(|c| c.inside.as_slice());
+            match back {
+                Some([(back, _)]) if *back == ai => {
+                    if bi < ai {
+                        continue;
+                    }
+                }
+                _ => {
+                    report.pairs.entry(key).or_default().ambiguous += 1;
+                    continue;
+                }
+            }
+        }
+        let expected = (near - 1) as f64 / (WIDE_FACTOR * WIDE_FACTOR);
+        report.pairs.entry(key).or_default().expected_foreign += expected;
+        matches.push((d2, ai, bi));
+    }
+    matches.sort_by(|x, y| x.0.total_cmp(&y.0).then((x.1, x.2).cmp(&(y.1, y.2))));
+
+    // Join into aircraft, refusing what would contradict.
+    let mut uf = UnionFind {
+        parent: (0..tracklets.len()).collect(),
+    };
+    let mut aircraft: Vec<Aircraft> = tracklets
+        .iter()
+        .enumerate()
+        .map(|(i, t)| Aircraft {
+            identity: t.identity,
+            members: vec![i],
+        })
+        .collect();
+    for (_, ai, bi) in matches {
+        let key = {
+            let (a, b) = (tracklets[ai].radar, tracklets[bi].radar);
+            (a.min(b), a.max(b))
+        };
+        let (ra, rb) = (uf.find(ai), uf.find(bi));
+        if ra == rb {
+            report.pairs.entry(key).or_default().matches += 1;
+            continue;
+        }
+        let (x, y) = (&aircraft[ra], &aircraft[rb]);
+        let identity = match (x.identity, y.identity) {
+            (Some(p), Some(q)) if p != q => None,
+            (p, q) => Some(p.or(q)),
+        };
+        let consistent = identity.is_some_and(|id| {
+            let members: Vec<usize> = x.members.iter().chain(&y.members).copied().collect();
+            joinable(base, &tracklets, &members, id)
+        });
+        if !consistent {
+            report.pairs.entry(key).or_default().ambiguous += 1;
+            continue;
+        }
+        let mut joined = std::mem::take(&mut aircraft[rb].members);
+        aircraft[ra].members.append(&mut joined);
+        aircraft[ra].identity = identity.flatten();
+        uf.parent[rb] = ra;
+        report.pairs.entry(key).or_default().matches += 1;
+    }
+
+    // The plots of every aircraft seen by more than one tracklet join the observations.
+    let mut obs = base.clone();
+    let mut added: Vec<Vec<(u32, PlotSample)>> = vec![Vec::new(); n];
+    for (root, plane) in aircraft.iter().enumerate() {
+        if uf.find(root) != root || plane.members.len() < 2 {
+            continue;
+        }
+        let id = plane.identity.unwrap_or_else(|| {
+            let id = obs.next_target;
+            obs.next_target += 1;
+            id
+        });
+        for &m in &plane.members {
+            let t = &tracklets[m];
+            if t.identity.is_some() {
+                continue;
+            }
+            obs.gated.insert((t.radar, id));
+            for &i in &t.members {
+                added[t.radar].push((id, base.anonymous[t.radar][i].sample));
+                report.assignment[t.radar][i] = Some(id);
+            }
+        }
+    }
+    let mut paired = 0;
+    for (r, extra) in added.into_iter().enumerate() {
+        if extra.is_empty() {
+            continue;
+        }
+        paired += extra.len();
+        obs.radars[r] = merged(&obs.radars[r], extra);
+    }
+    obs.untargeted = base.untargeted - paired;
+    (obs, report)
+}
+
+/// Whether tracklets can be one aircraft `identity` (`None`: without address): no radar
+/// sees it twice at once.
+fn joinable(
+    base: &Observations,
+    tracklets: &[Tracklet],
+    members: &[usize],
+    identity: Option<u32>,
+) -> bool {
+    for (k, &m) in members.iter().enumerate() {
+        let t = &tracklets[m];
+        if t.identity.is_some() {
+            continue;
+        }
+        // Against the aircraft's own identified plots on the same radar.
+        if let Some(id) = identity
+            && let Some(range) = base.radars[t.radar].by_target.get(id)
+        {
+            let times = &base.radars[t.radar].times[range];
+            if overlaps(t.span(), (times[0], times[times.len() - 1])) {
+                return false;
+            }
+        }
+        // Against its other tracklets on the same radar.
+        for &o in &members[k + 1..] {
+            let u = &tracklets[o];
+            if u.identity.is_none() && u.radar == t.radar && overlaps(t.span(), u.span()) {
+                return false;
+            }
+        }
+    }
+    true
+}
+
+/// A series with more (target, sample) pairs.
+fn merged(series: &Series<PlotSample>, extra: Vec<(u32, PlotSample)>) -> Series<PlotSample> {
+    let mut tagged: Vec<(u32, PlotSample)> = Vec::with_capacity(series.len() + extra.len());
+    for (target, range) in series.by_target.iter() {
+        tagged.extend(series.samples[range].iter().map(|s| (target, *s)));
+    }
+    tagged.extend(extra);
+    Series::build(tagged, f64::NEG_INFINITY)
+}
