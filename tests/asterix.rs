@@ -55,14 +55,6 @@ async fn wait_for_datagrams(r: &Running, n: u64) {
     .await;
 }
 
-/// The wall clock, UNIX seconds.
-fn now_s() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .as_secs_f64()
-}
-
 /// The service on a fresh database in `dir` with one ASTERIX UDP listener.
 async fn over_udp(
     dir: &tempfile::TempDir,
@@ -101,7 +93,7 @@ async fn five_radars_over_udp_register_within_three_sigma() {
         &cfg,
         &out.plots,
         &out.references,
-        now_s() - s.span().1,
+        common::now_s() - s.span().1,
         1400,
     );
     let plots: usize = datagrams.iter().map(|d| d.plots).sum();
@@ -142,7 +134,7 @@ async fn cat048_from_a_station_clock_ahead_lands_a_day_behind_and_is_counted() {
         .iter()
         .cloned()
         .partition(|p| p.radar.index() == b);
-    let now = now_s();
+    let now = common::now_s();
     let shift_s = now - s.span().1;
     let mut datagrams = render(&cfg, &others, &[], shift_s, 1400);
     // B's clock ahead by the scenario's span and two minutes: its whole stream claims
@@ -222,7 +214,7 @@ async fn a_feed_reaching_two_listeners_is_forwarded_once() {
             }
         }
     });
-    let datagrams = render(&cfg, &plots, &[], now_s() - end_s, 1400);
+    let datagrams = render(&cfg, &plots, &[], common::now_s() - end_s, 1400);
     let sender = UdpSocket::bind("127.0.0.1:0").await.unwrap();
     for (i, chunk) in datagrams.chunks(8).enumerate() {
         for d in chunk {
@@ -247,7 +239,7 @@ async fn a_feed_reaching_two_listeners_is_forwarded_once() {
         .filter(|p| p.time_s > end_s - 45.0 && p.time_s <= end_s - 40.0)
         .cloned()
         .collect();
-    let marker = render(&cfg, &last, &[], now_s() - end_s, 65_000);
+    let marker = render(&cfg, &last, &[], common::now_s() - end_s, 65_000);
     assert_eq!(marker.len(), 1);
     sender
         .send_to(&marker[0].datagram, r.asterix_udp_addrs[0])
@@ -319,7 +311,7 @@ async fn the_real_capture_over_tcp_and_a_broken_stream() {
     // A capture recorded long ago, replayed now: its times of day resolve into the last
     // day, never ahead of the clock, and the data clock follows the replay (its plots are
     // buffered, not stale).
-    let now = now_s();
+    let now = common::now_s();
     let data_time = st["data_time"].as_f64().unwrap();
     assert!(data_time <= now && data_time > now - 86_400.0, "{st}");
     assert_eq!(st["buffer_plots"], 14 + 19, "{st}");
@@ -415,7 +407,7 @@ async fn a_late_cat021_feed_with_faulty_aircraft_is_corrected_and_they_are_named
     let udp = UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let r = spawn_with(cfg.clone(), vec![udp], None).await;
     let to = r.asterix_udp_addrs[0];
-    let now = now_s();
+    let now = common::now_s();
     // Ending early enough that the late references are not ahead of the clock either.
     let datagrams = render(
         &cfg,
@@ -480,7 +472,7 @@ async fn cat021_below_the_quality_minimum_is_named_and_never_used() {
         &cfg,
         &out.plots,
         &out.references,
-        now_s() - s.span().1,
+        common::now_s() - s.span().1,
         1400,
     );
     send_paced(&r, &datagrams).await;
@@ -533,7 +525,7 @@ async fn cat021_is_taken_only_from_the_reference_sources() {
     )
     .await;
     let to = r.asterix_udp_addrs[0];
-    let now = now_s();
+    let now = common::now_s();
     let datagrams = render(&cfg, &[], &out.references, now - s.span().1, 1400);
     let send_from = async |from: &str, sent_before: usize| {
         let sender = UdpSocket::bind(format!("{from}:0")).await.unwrap();

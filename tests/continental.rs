@@ -2,6 +2,8 @@
 //! enough reference pairs, chains only fill the gaps, and every estimate says what its
 //! datum rests on. A 3 x 4 grid of the continental scenario keeps each test short.
 
+mod common;
+
 use gridlock::config::Mode;
 use gridlock::domain::params::Datum;
 use gridlock::registration::{RadarEstimate, Status, initial_priors, register_network};
@@ -27,18 +29,6 @@ fn grid(rows: i64, cols: i64, adsb_share: f64, anchors: &str) -> Scenario {
     Scenario::parse(&toml::to_string(&t).unwrap(), path, None).unwrap()
 }
 
-fn solve(s: &Scenario, out: &SimOutput, mode: Mode) -> Vec<RadarEstimate> {
-    let obs = out.observations(&s.config.network);
-    register_network(
-        &s.config.network,
-        &obs,
-        mode,
-        None,
-        &initial_priors(&s.config.network),
-    )
-    .estimates
-}
-
 /// Every accepted, absolute estimate within 4.5 sigmas of the truth (each parameter: a
 /// false failure about once in 10⁵ tests).
 fn assert_honest(out: &SimOutput, estimates: &[RadarEstimate]) {
@@ -62,7 +52,7 @@ fn assert_honest(out: &SimOutput, estimates: &[RadarEstimate]) {
 fn every_radar_with_reference_pairs_is_anchored_on_them_in_both_modes() {
     let s = grid(3, 4, 0.3, "every");
     let out = s.run();
-    let sequential = solve(&s, &out, Mode::Sequential);
+    let sequential = common::solve(&s, &out, Mode::Sequential).estimates;
     assert_honest(&out, &sequential);
     let anchored: Vec<&RadarEstimate> = sequential
         .iter()
@@ -86,7 +76,7 @@ fn every_radar_with_reference_pairs_is_anchored_on_them_in_both_modes() {
         assert_eq!(distinct.len(), e.anchor_neighbours.len());
         assert_eq!(e.chain_links, Some(0));
     }
-    let joint = solve(&s, &out, Mode::Joint);
+    let joint = common::solve(&s, &out, Mode::Joint).estimates;
     assert_honest(&out, &joint);
     for e in &joint {
         // One connected network, every radar's reference pairs in the one adjustment.
@@ -104,9 +94,9 @@ fn every_radar_with_reference_pairs_is_anchored_on_them_in_both_modes() {
 fn neighbours_add_their_information_to_an_anchor() {
     let mut s = grid(3, 4, 0.1, "every");
     let out = s.run();
-    let together = solve(&s, &out, Mode::Sequential);
+    let together = common::solve(&s, &out, Mode::Sequential).estimates;
     s.config.network.registration.anchor_neighbours = 0;
-    let alone = solve(&s, &out, Mode::Sequential);
+    let alone = common::solve(&s, &out, Mode::Sequential).estimates;
     assert_honest(&out, &together);
     assert_honest(&out, &alone);
     let mut ratios = Vec::new();
@@ -150,7 +140,7 @@ fn a_master_without_reference_pairs_is_chained_from_an_anchored_radar() {
     out.references
         .retain(|r| (r.position - master).xy().norm() > 210_000.0);
     for mode in [Mode::Sequential, Mode::Joint] {
-        let estimates = solve(&s, &out, mode);
+        let estimates = common::solve(&s, &out, mode).estimates;
         assert_honest(&out, &estimates);
         let m = &estimates[s.config.network.master];
         assert_ne!(m.reference.as_deref(), Some("reference"), "{mode:?}");
@@ -176,7 +166,7 @@ fn without_any_reference_the_uncalibrated_master_is_the_datum() {
     let out = s.run();
     assert!(out.references.is_empty());
     for mode in [Mode::Sequential, Mode::Joint] {
-        let estimates = solve(&s, &out, mode);
+        let estimates = common::solve(&s, &out, mode).estimates;
         assert_eq!(
             estimates[s.config.network.master].status,
             Status::Uncalibrated
@@ -198,7 +188,7 @@ fn without_any_reference_the_uncalibrated_master_is_the_datum() {
 fn the_seed_method_chains_every_radar_from_the_master() {
     let s = grid(3, 4, 0.3, "master");
     let out = s.run();
-    let estimates = solve(&s, &out, Mode::Sequential);
+    let estimates = common::solve(&s, &out, Mode::Sequential).estimates;
     assert_honest(&out, &estimates);
     for e in &estimates {
         assert_eq!(e.anchor.as_deref(), Some("G0"), "{}", e.radar);
@@ -255,7 +245,7 @@ fn estimates_do_not_depend_on_the_thread_count() {
                 .num_threads(threads)
                 .build()
                 .unwrap()
-                .install(|| solve(&s, &out, mode))
+                .install(|| common::solve(&s, &out, mode).estimates)
         };
         let (one, two) = (on(1), on(2));
         assert_eq!(one.len(), two.len());

@@ -50,16 +50,8 @@ async fn sigkill_during_ingest_and_registration_leaves_a_consistent_database() {
     let scenario = Scenario::load(Path::new("config/scenarios/five-radar.toml")).unwrap();
     let out = scenario.run();
     let config = &scenario.config;
-    let text: String = out
-        .plots
-        .iter()
-        .map(|p| p.to_json(&config.network) + "\n")
-        .collect();
-    let refs: String = out
-        .references
-        .iter()
-        .map(|r| r.to_json(config.network.frame) + "\n")
-        .collect();
+    let text: String = common::plots_ndjson(&out.plots, config);
+    let refs: String = common::references_ndjson(&out.references, config);
     let client = reqwest::Client::new();
 
     // A first committed run.

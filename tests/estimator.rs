@@ -1,17 +1,13 @@
 //! The estimator on simulated networks: exact recovery from noise-free data, honest
 //! uncertainty, the outlier gate, chains, joint mode, and the wgs84 frame.
 
-use std::path::Path;
+mod common;
 
 use gridlock::config::{Mode, NoiseWeighting};
 use gridlock::domain::params::{Datum, NamedParams, Param, ParamMask, ParamValues};
 use gridlock::registration::{HeldCalibration, Status, initial_priors, register, register_network};
 use gridlock::simulate::{Scenario, SimOutput, flat_equivalent};
 use proptest::prelude::*;
-
-fn scenario(name: &str) -> Scenario {
-    Scenario::load(Path::new(&format!("config/scenarios/{name}.toml"))).unwrap()
-}
 
 fn set_truth(s: &mut Scenario, id: &str, truth: NamedParams) {
     s.simulation
@@ -81,7 +77,7 @@ proptest! {
         gain in magnitude(1e-5, 2e-3),
         time in magnitude(0.05, 3.0),
     ) {
-        let mut s = scenario("two-radar");
+        let mut s = common::scenario("two-radar");
         s.simulation.noise = false;
         s.config.network.radars[1].estimate = all_six();
         let truth = NamedParams {
@@ -111,7 +107,7 @@ proptest! {
 #[test]
 fn registration_is_bit_identical_from_run_to_run() {
     for name in ["five-radar", "five-radar-realistic", "wgs84-paris"] {
-        let s = scenario(name);
+        let s = common::scenario(name);
         let out = s.run();
         for mode in [Mode::Sequential, Mode::Joint] {
             let run = || {
@@ -135,7 +131,7 @@ fn registration_is_bit_identical_from_run_to_run() {
 
 #[test]
 fn two_radar_estimate_is_within_three_sigma_in_both_modes() {
-    let s = scenario("two-radar");
+    let s = common::scenario("two-radar");
     let out = s.run();
     assert_within(&out, &s, Mode::Sequential, 3.0);
     assert_within(&out, &s, Mode::Joint, 3.0);
@@ -143,7 +139,7 @@ fn two_radar_estimate_is_within_three_sigma_in_both_modes() {
 
 #[test]
 fn five_radar_chain_reaches_e_through_a_neighbour() {
-    let s = scenario("five-radar");
+    let s = common::scenario("five-radar");
     let out = s.run();
     let solution = register(
         &s.config.network,
@@ -182,7 +178,7 @@ fn five_radar_chain_reaches_e_through_a_neighbour() {
 
 #[test]
 fn reported_sigmas_are_consistent_over_monte_carlo_runs() {
-    let s = scenario("five-radar");
+    let s = common::scenario("five-radar");
     let (mut sum_sq, mut n, mut beyond) = (0.0, 0usize, 0usize);
     for seed in 0..12 {
         let out = s.run_seeded(100 + seed);
@@ -208,7 +204,7 @@ fn reported_sigmas_are_consistent_over_monte_carlo_runs() {
 
 #[test]
 fn range_gain_and_time_offset_are_estimated_with_noise() {
-    let mut s = scenario("two-radar");
+    let mut s = common::scenario("two-radar");
     s.config.network.radars[1].estimate = all_six();
     set_truth(
         &mut s,
@@ -228,7 +224,7 @@ fn range_gain_and_time_offset_are_estimated_with_noise() {
 
 #[test]
 fn mis_associations_are_gated_out() {
-    let s = scenario("two-radar");
+    let s = common::scenario("two-radar");
     let mut out = s.run();
     // One B plot in 25 carries another target's identity.
     let mut k = 0;
@@ -262,7 +258,7 @@ fn mis_associations_are_gated_out() {
 
 #[test]
 fn one_short_straight_route_is_not_accepted() {
-    let mut s = scenario("two-radar");
+    let mut s = common::scenario("two-radar");
     s.simulation.synchronous_period_s = Some(10.0);
     s.simulation.target.retain(|t| t.id == "r1");
     s.config.network.registration.min_pairs = 5;
@@ -293,7 +289,7 @@ fn one_short_straight_route_is_not_accepted() {
 /// flat plane is off by 150–290 σ" (`evidence frames`, the scenario's own seed).
 #[test]
 fn wgs84_long_baselines_need_the_wgs84_frame() {
-    let s = scenario("wgs84-paris");
+    let s = common::scenario("wgs84-paris");
     let out = s.run();
     assert_within(&out, &s, Mode::Sequential, 2.5);
     let (flat, flat_out) = flat_equivalent(&s.config.network, &out);
@@ -311,7 +307,7 @@ fn wgs84_long_baselines_need_the_wgs84_frame() {
 /// without noise; it stays well inside the reported uncertainty.
 #[test]
 fn wgs84_noise_free_error_is_small_against_sigma() {
-    let mut s = scenario("wgs84-paris");
+    let mut s = common::scenario("wgs84-paris");
     s.simulation.noise = false;
     let out = s.run();
     let solution = register(
@@ -344,7 +340,7 @@ fn without_references(s: &Scenario, seed: u64) -> SimOutput {
 /// labelled relative to it; once in either mode.
 #[test]
 fn a_master_without_references_is_uncalibrated_and_the_network_relative_to_it() {
-    let s = scenario("five-radar");
+    let s = common::scenario("five-radar");
     let out = without_references(&s, 7);
     for mode in [Mode::Sequential, Mode::Joint] {
         let solution = register(
@@ -382,7 +378,7 @@ fn a_master_without_references_is_uncalibrated_and_the_network_relative_to_it() 
 /// are registered against the corrected master: absolute, within their sigmas.
 #[test]
 fn a_held_master_calibration_keeps_the_network_absolute() {
-    let s = scenario("five-radar");
+    let s = common::scenario("five-radar");
     let calibrated = register(
         &s.config.network,
         &s.run_seeded(11).observations(&s.config.network),
@@ -457,7 +453,7 @@ fn weighted_by_estimated_noise(mut s: Scenario) -> Scenario {
 #[test]
 fn noise_is_estimated_within_ten_percent_whatever_was_configured() {
     for factor in [0.5, 1.0, 2.0] {
-        let mut s = with_configured_noise(scenario("five-radar"), factor);
+        let mut s = with_configured_noise(common::scenario("five-radar"), factor);
         if factor != 1.0 {
             s = weighted_by_estimated_noise(s);
         }
@@ -503,7 +499,10 @@ fn noise_is_estimated_within_ten_percent_whatever_was_configured() {
 #[test]
 fn estimated_noise_keeps_sigmas_honest_when_the_configured_noise_is_twice_off() {
     for factor in [0.5, 2.0] {
-        let s = weighted_by_estimated_noise(with_configured_noise(scenario("five-radar"), factor));
+        let s = weighted_by_estimated_noise(with_configured_noise(
+            common::scenario("five-radar"),
+            factor,
+        ));
         let (mut sum_sq, mut n, mut beyond) = (0.0, 0usize, 0usize);
         for seed in 0..15 {
             let out = s.run_seeded(300 + seed);
@@ -535,7 +534,7 @@ fn estimated_noise_keeps_sigmas_honest_when_the_configured_noise_is_twice_off() 
 /// The five-radar scenario with half the aircraft without Mode S, two aircraft on each
 /// Mode 3/A code and a share of primary-only plots.
 fn without_identities(primary_only: f64) -> Scenario {
-    let mut s = scenario("five-radar");
+    let mut s = common::scenario("five-radar");
     s.simulation.identity.without_mode_s = 0.5;
     s.simulation.identity.aircraft_per_code = 2;
     s.simulation.identity.primary_only = primary_only;
@@ -588,7 +587,7 @@ fn plots_without_an_address_are_associated_and_the_estimates_stay_honest() {
 /// model holds (simulated data): what the report draws against the curve.
 #[test]
 fn whitened_residuals_are_standard_normal_on_simulated_data() {
-    let s = scenario("five-radar");
+    let s = common::scenario("five-radar");
     let out = s.run();
     let obs = out.observations(&s.config.network);
     let solution = register_network(
@@ -634,7 +633,7 @@ fn a_value_without_a_sigma_fails_every_truth_check() {
     }
     // Compared against the truth, an estimate with a value and no sigma is kept (never
     // skipped) with sigma 0.
-    let s = scenario("two-radar");
+    let s = common::scenario("two-radar");
     let out = s.run();
     let mut est = register(
         &s.config.network,

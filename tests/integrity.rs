@@ -8,7 +8,7 @@ use std::path::Path;
 use gridlock::config::{Anchors, Mode};
 use gridlock::domain::Datum;
 use gridlock::registration::integrity::{Exclusion, RadarExclusion};
-use gridlock::registration::{NetworkSolution, Status, initial_priors, register_network};
+use gridlock::registration::{NetworkSolution, Status};
 use gridlock::simulate::{Scenario, SimOutput};
 
 /// The five-radar scenario with twelve ADS-B aircraft and the given reference faults.
@@ -21,17 +21,6 @@ fn five_radar(anchors: Anchors, latency_s: f64, faulty_share: f64, offset_m: f64
     r.faulty_share = faulty_share;
     r.faulty_offset_m = offset_m;
     s
-}
-
-fn solve(s: &Scenario, out: &SimOutput, mode: Mode) -> NetworkSolution {
-    let obs = out.observations(&s.config.network);
-    register_network(
-        &s.config.network,
-        &obs,
-        mode,
-        None,
-        &initial_priors(&s.config.network),
-    )
 }
 
 /// Every accepted absolute parameter within 4.5 sigmas of the truth.
@@ -65,7 +54,7 @@ fn fault_free_references_are_all_kept_and_no_latency_is_taken_off() {
         for (anchors, mode) in SETTINGS {
             let s = five_radar(anchors, 0.0, 0.0, 0.0);
             let out = s.run_seeded(seed);
-            let solution = solve(&s, &out, mode);
+            let solution = common::solve(&s, &out, mode);
             let i = &solution.integrity;
             let what = format!("seed {seed} {anchors:?} {mode:?}");
             assert!(i.excluded.is_empty() && !i.withdrawn, "{what}: {i:?}");
@@ -90,7 +79,7 @@ fn a_late_reference_feed_is_measured_taken_off_and_shown() {
         for (anchors, mode) in SETTINGS {
             let s = five_radar(anchors, latency_s, 0.0, 0.0);
             let out = s.run_seeded(11);
-            let solution = solve(&s, &out, mode);
+            let solution = common::solve(&s, &out, mode);
             let i = &solution.integrity;
             let what = format!("{latency_s} s late, {anchors:?} {mode:?}");
             let (estimated, sigma) = (i.latency_s.unwrap(), i.latency_sigma_s.unwrap());
@@ -121,7 +110,7 @@ fn aircraft_reporting_wrong_positions_are_named_and_excluded() {
         for (anchors, mode) in SETTINGS {
             let s = five_radar(anchors, 0.0, 0.25, offset_m);
             let out = s.run_seeded(11);
-            let solution = solve(&s, &out, mode);
+            let solution = common::solve(&s, &out, mode);
             let i = &solution.integrity;
             let what = format!("{offset_m} m off, {anchors:?} {mode:?}");
             // Every fourth reference aircraft: the third, seventh and eleventh. An offset
@@ -155,7 +144,7 @@ fn aircraft_reporting_wrong_positions_are_named_and_excluded() {
 fn references_most_of_which_fail_are_withdrawn_and_the_master_is_not_accepted_on_them() {
     let s = five_radar(Anchors::Every, 0.0, 1.0, 800.0);
     let out = s.run_seeded(11);
-    let solution = solve(&s, &out, Mode::Sequential);
+    let solution = common::solve(&s, &out, Mode::Sequential);
     let i = &solution.integrity;
     assert!(i.withdrawn, "{i:?}");
     assert!(i.excluded.len() > 6, "{i:?}");
@@ -191,19 +180,10 @@ async fn served(
     let r = common::spawn(cfg.clone()).await;
     let client = reqwest::Client::new();
     for (path, body) in [
-        (
-            "/api/v1/plots",
-            out.plots
-                .iter()
-                .map(|p| p.to_json(&cfg.network) + "\n")
-                .collect::<String>(),
-        ),
+        ("/api/v1/plots", common::plots_ndjson(&out.plots, &cfg)),
         (
             "/api/v1/reference",
-            out.references
-                .iter()
-                .map(|x| x.to_json(cfg.network.frame) + "\n")
-                .collect(),
+            common::references_ndjson(&out.references, &cfg),
         ),
     ] {
         let resp = client
@@ -340,7 +320,7 @@ fn a_late_feed_with_faulty_aircraft_has_both_found() {
     for (anchors, mode) in SETTINGS {
         let s = five_radar(anchors, 2.0, 0.25, 800.0);
         let out = s.run_seeded(11);
-        let solution = solve(&s, &out, mode);
+        let solution = common::solve(&s, &out, mode);
         let i = &solution.integrity;
         let what = format!("{anchors:?} {mode:?}");
         assert!((i.latency_removed_s - 2.0).abs() < 0.05, "{what}: {i:?}");
@@ -373,7 +353,7 @@ fn honest_clocks_are_tested_and_pass() {
         for mode in [Mode::Sequential, Mode::Joint] {
             let s = five_radar(Anchors::Every, 0.0, 0.0, 0.0);
             let out = s.run_seeded(seed);
-            let solution = solve(&s, &out, mode);
+            let solution = common::solve(&s, &out, mode);
             for e in &solution.estimates {
                 let what = format!("seed {seed} {mode:?} {}", e.radar);
                 assert_eq!(e.status, Status::Accepted, "{what}");
@@ -417,7 +397,7 @@ fn radars_weighted_by_their_estimated_noise_are_tested_with_it() {
     }
     for seed in [7002, 7005] {
         let out = s.run_seeded(seed);
-        let solution = solve(&s, &out, Mode::Sequential);
+        let solution = common::solve(&s, &out, Mode::Sequential);
         for e in &solution.estimates {
             let t = e.integrity.as_ref().and_then(|t| t.excluded);
             assert_eq!(
@@ -439,7 +419,7 @@ fn a_drifting_clock_is_measured_and_its_radar_taken_out() {
     for mode in [Mode::Sequential, Mode::Joint] {
         let s = drifting(five_radar(Anchors::Every, 0.0, 0.0, 0.0), 3.0);
         let out = s.run_seeded(11);
-        let solution = solve(&s, &out, mode);
+        let solution = common::solve(&s, &out, mode);
         let what = format!("{mode:?}");
         for e in &solution.estimates {
             if e.radar == "C" {
@@ -486,7 +466,7 @@ fn a_clock_drifting_fast_enough_to_fail_the_feed_is_still_named() {
     for mode in [Mode::Sequential, Mode::Joint] {
         for seed in [9000, 9001] {
             let out = s.run_seeded(seed);
-            let solution = solve(&s, &out, mode);
+            let solution = common::solve(&s, &out, mode);
             let what = format!("{mode:?} seed {seed}");
             for e in &solution.estimates {
                 let excluded = e.integrity.as_ref().and_then(|t| t.excluded);
@@ -582,7 +562,7 @@ fn a_station_that_lies_about_some_targets_is_taken_out() {
     for mode in [Mode::Sequential, Mode::Joint] {
         let s = b_lies();
         let out = s.run_seeded(9000);
-        let solution = solve(&s, &out, mode);
+        let solution = common::solve(&s, &out, mode);
         let what = format!("{mode:?}");
         let b = solution.estimates.iter().find(|e| e.radar == "B").unwrap();
         assert_eq!(b.status, Status::Inconsistent, "{what}");
@@ -608,18 +588,10 @@ async fn the_service_takes_out_a_station_that_lies_over_tcp() {
     let cfg = common::config(&dir.path().join("gridlock.db"), &s.config);
     let r = common::spawn(cfg.clone()).await;
     let mut tcp = tokio::net::TcpStream::connect(r.tcp_addr).await.unwrap();
-    let plots: String = out
-        .plots
-        .iter()
-        .map(|p| p.to_json(&cfg.network) + "\n")
-        .collect();
+    let plots: String = common::plots_ndjson(&out.plots, &cfg);
     tcp.write_all(plots.as_bytes()).await.unwrap();
     tcp.flush().await.unwrap();
-    let references: String = out
-        .references
-        .iter()
-        .map(|x| x.to_json(cfg.network.frame) + "\n")
-        .collect();
+    let references: String = common::references_ndjson(&out.references, &cfg);
     let resp = reqwest::Client::new()
         .post(common::url(&r, "/api/v1/reference"))
         .header("content-type", "application/x-ndjson")

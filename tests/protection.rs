@@ -5,6 +5,8 @@
 //! a radar chained on one neighbour is checked by its own references, and
 //! `unmonitored` without any.
 
+mod common;
+
 use std::path::Path;
 
 use gridlock::config::{Anchors, Mode};
@@ -13,9 +15,7 @@ use gridlock::domain::params::BiasVector;
 use gridlock::registration::integrity::{
     PROTECTION_FAULT_FREE, ProtectionLevel, ProtectionState, RadarExclusion, edge_error_m,
 };
-use gridlock::registration::{
-    NetworkSolution, RadarEstimate, Status, initial_priors, register_network,
-};
+use gridlock::registration::{NetworkSolution, RadarEstimate, Status};
 use gridlock::simulate::{Scenario, SimOutput};
 
 fn five_radar(anchors: Anchors) -> Scenario {
@@ -23,17 +23,6 @@ fn five_radar(anchors: Anchors) -> Scenario {
     s.config.network.registration.anchors = anchors;
     s.simulation.reference.as_mut().unwrap().count = Some(12);
     s
-}
-
-fn solve(s: &Scenario, out: &SimOutput, mode: Mode) -> NetworkSolution {
-    let obs = out.observations(&s.config.network);
-    register_network(
-        &s.config.network,
-        &obs,
-        mode,
-        None,
-        &initial_priors(&s.config.network),
-    )
 }
 
 fn protection(e: &RadarEstimate) -> Option<&ProtectionLevel> {
@@ -138,7 +127,7 @@ fn every_accepted_estimate_is_bounded_by_its_protection_level() {
         let s = five_radar(anchors);
         for seed in 9000..9003 {
             let out = s.run_seeded(seed);
-            let solution = solve(&s, &out, mode);
+            let solution = common::solve(&s, &out, mode);
             let what = format!("{anchors:?} {mode:?} seed {seed}");
             let protected = assert_bounded(&out, &solution, &what);
             for e in &solution.estimates {
@@ -163,7 +152,7 @@ fn every_accepted_estimate_is_bounded_by_its_protection_level() {
 fn a_radar_chained_on_one_neighbour_is_checked_by_its_own_references() {
     let mut s = five_radar(Anchors::Master);
     let out = s.run_seeded(9000);
-    let solution = solve(&s, &out, Mode::Sequential);
+    let solution = common::solve(&s, &out, Mode::Sequential);
     assert_bounded(&out, &solution, "with references");
     let chained: Vec<&RadarEstimate> = solution
         .estimates
@@ -179,7 +168,7 @@ fn a_radar_chained_on_one_neighbour_is_checked_by_its_own_references() {
     // Without any references but the master's, nothing checks a chain.
     s.simulation.reference.as_mut().unwrap().count = Some(1);
     let out = s.run_seeded(9000);
-    let solution = solve(&s, &out, Mode::Sequential);
+    let solution = common::solve(&s, &out, Mode::Sequential);
     for e in &solution.estimates {
         let p = protection(e).unwrap();
         if e.reference.as_deref() != Some(gridlock::registration::REFERENCE)
@@ -210,7 +199,7 @@ fn a_lie_too_small_for_the_disputed_test_is_seen_by_the_estimates_own_tests() {
         let s = b_lies(anchors, 50.0, 1.0);
         for seed in 9000..9004 {
             let out = s.run_seeded(seed);
-            let solution = solve(&s, &out, Mode::Sequential);
+            let solution = common::solve(&s, &out, Mode::Sequential);
             let what = format!("{anchors:?} seed {seed}");
             assert_bounded(&out, &solution, &what);
             let b = solution.estimates.iter().find(|e| e.radar == "B").unwrap();
@@ -238,7 +227,7 @@ fn a_lie_the_disputed_test_misses_is_named_by_the_separation_tests() {
     let mut by_separation = 0;
     for seed in 9000..9004 {
         let out = s.run_seeded(seed);
-        let solution = solve(&s, &out, Mode::Joint);
+        let solution = common::solve(&s, &out, Mode::Joint);
         let what = format!("seed {seed}");
         let b = solution.estimates.iter().find(|e| e.radar == "B").unwrap();
         let excluded = b.integrity.as_ref().and_then(|t| t.excluded);
@@ -265,7 +254,7 @@ fn a_lie_on_part_of_the_targets_is_taken_out() {
     for mode in [Mode::Sequential, Mode::Joint] {
         for seed in [9000, 9001] {
             let out = s.run_seeded(seed);
-            let solution = solve(&s, &out, mode);
+            let solution = common::solve(&s, &out, mode);
             let what = format!("{mode:?} seed {seed}");
             assert_bounded(&out, &solution, &what);
             let b = solution.estimates.iter().find(|e| e.radar == "B").unwrap();

@@ -29,13 +29,6 @@ fn without_addresses(mut s: Scenario) -> Scenario {
     s
 }
 
-fn now_s() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap()
-        .as_secs_f64()
-}
-
 async fn post_all(r: &Running, out: &SimOutput, cfg: &Config, plots: &[gridlock::domain::Plot]) {
     assert_eq!(
         post(r, "/api/v1/plots", plots_ndjson(plots, cfg)).await.0,
@@ -230,7 +223,7 @@ async fn cat048_without_addresses_and_with_flight_levels_over_udp() {
         &cfg,
         &out.plots,
         &out.references,
-        now_s() - s.span().1,
+        common::now_s() - s.span().1,
         1400,
     );
     let sender = UdpSocket::bind("127.0.0.1:0").await.unwrap();
@@ -290,10 +283,7 @@ async fn a_bias_step_is_reported_once() {
         .await
         .unwrap();
 
-    let body: String = after
-        .iter()
-        .map(|p| p.to_json(&cfg.network) + "\n")
-        .collect();
+    let body: String = common::plots_ndjson(after, &cfg);
     assert_eq!(post(&r, "/api/v1/plots", body).await.0, 202);
     until(
         "plots",

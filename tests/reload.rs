@@ -208,17 +208,9 @@ async fn a_reload_that_moves_a_radar_makes_its_estimate_stale_and_runs() {
     let scenario = gridlock::simulate::Scenario::load(&file).unwrap();
     let out = scenario.run();
     let c = &scenario.config;
-    let body: String = out
-        .plots
-        .iter()
-        .map(|p| p.to_json(&c.network) + "\n")
-        .collect();
+    let body: String = common::plots_ndjson(&out.plots, c);
     assert_eq!(post_url(&format!("{base}/api/v1/plots"), body).await.0, 202);
-    let refs: String = out
-        .references
-        .iter()
-        .map(|p| p.to_json(c.network.frame) + "\n")
-        .collect();
+    let refs: String = common::references_ndjson(&out.references, c);
     assert_eq!(
         post_url(&format!("{base}/api/v1/reference"), refs).await.0,
         202

@@ -17,19 +17,11 @@ async fn the_report_of_a_service_database_shows_the_apis_figures() {
     let out = scenario.run();
     let r = common::spawn(common::config(&db, &scenario.config)).await;
     let config = &scenario.config;
-    let plots: String = out
-        .plots
-        .iter()
-        .map(|p| p.to_json(&config.network) + "\n")
-        .collect();
+    let plots: String = common::plots_ndjson(&out.plots, config);
     let mut tcp = tokio::net::TcpStream::connect(r.tcp_addr).await.unwrap();
     tcp.write_all(plots.as_bytes()).await.unwrap();
     tcp.shutdown().await.unwrap();
-    let refs: String = out
-        .references
-        .iter()
-        .map(|x| x.to_json(config.network.frame) + "\n")
-        .collect();
+    let refs: String = common::references_ndjson(&out.references, config);
     reqwest::Client::new()
         .post(common::url(&r, "/api/v1/reference"))
         .header("content-type", "application/x-ndjson")

@@ -24,10 +24,7 @@ fn scenario() -> Scenario {
 }
 
 fn lines(out: &SimOutput, config: &Config, from: usize, to: usize) -> String {
-    out.plots[from..to]
-        .iter()
-        .map(|p| p.to_json(&config.network) + "\n")
-        .collect()
+    common::plots_ndjson(&out.plots[from..to], config)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -169,20 +169,55 @@ pub fn scenario(name: &str) -> gridlock::simulate::Scenario {
 }
 
 /// Plots as NDJSON, as a station sends them.
-pub fn plots_ndjson(plots: &[gridlock::domain::Plot], config: &Config) -> String {
+pub fn plots_ndjson<'a>(
+    plots: impl IntoIterator<Item = &'a gridlock::domain::Plot>,
+    config: &Config,
+) -> String {
     plots
-        .iter()
+        .into_iter()
         .map(|p| p.to_json(&config.network) + "\n")
         .collect()
 }
 
-/// Posts a simulation's references over HTTP (accepted whole).
-pub async fn post_references(r: &Running, out: &SimOutput, config: &Config) {
-    let refs: String = out
-        .references
+/// References as NDJSON, in the network's frame.
+pub fn references_ndjson(
+    references: &[gridlock::domain::ReferencePoint],
+    config: &Config,
+) -> String {
+    references
         .iter()
         .map(|x| x.to_json(config.network.frame) + "\n")
-        .collect();
+        .collect()
+}
+
+/// The engine on a simulation's output: every radar registered from the initial priors,
+/// no held calibration.
+pub fn solve(
+    s: &gridlock::simulate::Scenario,
+    out: &SimOutput,
+    mode: gridlock::config::Mode,
+) -> gridlock::registration::NetworkSolution {
+    let network = &s.config.network;
+    gridlock::registration::register_network(
+        network,
+        &out.observations(network),
+        mode,
+        None,
+        &gridlock::registration::initial_priors(network),
+    )
+}
+
+/// The wall clock as Unix seconds: what live plots are stamped with.
+pub fn now_s() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64()
+}
+
+/// Posts a simulation's references over HTTP (accepted whole).
+pub async fn post_references(r: &Running, out: &SimOutput, config: &Config) {
+    let refs = references_ndjson(&out.references, config);
     assert_eq!(post(r, "/api/v1/reference", refs).await.0, 202);
 }
 
