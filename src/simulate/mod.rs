@@ -94,57 +94,7 @@ impl Scenario {
         let mut simulation: Simulation = sim
             .try_into()
             .map_err(|e: toml::de::Error| bad(format!("simulation: {e}")))?;
-        if let Some(traffic) = &simulation.traffic {
-            let ok = traffic.x_min_m <= traffic.x_max_m
-                && traffic.y_min_m <= traffic.y_max_m
-                && traffic.speed_mps > 0.0;
-            if !ok {
-                return Err(bad(
-                    "simulation.traffic: the box needs min <= max and a positive speed".into(),
-                ));
-            }
-            let generated = traffic.targets(simulation.seed);
-            simulation.target.extend(generated);
-        }
-        for c in &simulation.change {
-            if config.network.radar_index(&c.radar).is_none() {
-                return Err(bad(format!(
-                    "simulation.change radar {:?} is not a configured radar",
-                    c.radar
-                )));
-            }
-            if !(c.at_s.is_finite() && c.ramp_s.is_finite() && c.ramp_s >= 0.0) {
-                return Err(bad(format!(
-                    "simulation.change of {:?}: at_s and ramp_s (>= 0) must be numbers",
-                    c.radar
-                )));
-            }
-        }
-        for r in &simulation.radar {
-            if config.network.radar_index(&r.id).is_none() {
-                return Err(bad(format!(
-                    "simulation.radar {:?} is not a configured radar",
-                    r.id
-                )));
-            }
-            if !(r.scan_period_s > 0.0 && r.coverage_m > 0.0) {
-                return Err(bad(format!(
-                    "simulation.radar {:?}: scan_period_s and coverage_m must be positive",
-                    r.id
-                )));
-            }
-        }
-        for c in &config.network.radars {
-            if !simulation.radar.iter().any(|r| r.id == c.id) {
-                return Err(bad(format!(
-                    "radar {:?} has no [[simulation.radar]] entry",
-                    c.id
-                )));
-            }
-        }
-        if simulation.duration_s.is_nan() || simulation.duration_s <= 0.0 {
-            return Err(bad("simulation.duration_s must be positive".into()));
-        }
+        check(&config, &mut simulation).map_err(bad)?;
         let trajectories = match &simulation.trajectories {
             None => Vec::new(),
             Some(spec) => {
@@ -193,4 +143,60 @@ impl Scenario {
     pub fn run_seeded(&self, seed: u64) -> SimOutput {
         self.setup().run(seed)
     }
+}
+
+/// The `[simulation]` table against its network: the traffic box, each change and
+/// simulated radar naming a configured radar, every radar simulated, a duration. The
+/// traffic box's generated targets are added to the table's own.
+fn check(config: &Config, simulation: &mut Simulation) -> Result<(), String> {
+    if let Some(traffic) = &simulation.traffic {
+        let ok = traffic.x_min_m <= traffic.x_max_m
+            && traffic.y_min_m <= traffic.y_max_m
+            && traffic.speed_mps > 0.0;
+        if !ok {
+            return Err("simulation.traffic: the box needs min <= max and a positive speed".into());
+        }
+        let generated = traffic.targets(simulation.seed);
+        simulation.target.extend(generated);
+    }
+    for c in &simulation.change {
+        if config.network.radar_index(&c.radar).is_none() {
+            return Err(format!(
+                "simulation.change radar {:?} is not a configured radar",
+                c.radar
+            ));
+        }
+        if !(c.at_s.is_finite() && c.ramp_s.is_finite() && c.ramp_s >= 0.0) {
+            return Err(format!(
+                "simulation.change of {:?}: at_s and ramp_s (>= 0) must be numbers",
+                c.radar
+            ));
+        }
+    }
+    for r in &simulation.radar {
+        if config.network.radar_index(&r.id).is_none() {
+            return Err(format!(
+                "simulation.radar {:?} is not a configured radar",
+                r.id
+            ));
+        }
+        if !(r.scan_period_s > 0.0 && r.coverage_m > 0.0) {
+            return Err(format!(
+                "simulation.radar {:?}: scan_period_s and coverage_m must be positive",
+                r.id
+            ));
+        }
+    }
+    for c in &config.network.radars {
+        if !simulation.radar.iter().any(|r| r.id == c.id) {
+            return Err(format!(
+                "radar {:?} has no [[simulation.radar]] entry",
+                c.id
+            ));
+        }
+    }
+    if simulation.duration_s.is_nan() || simulation.duration_s <= 0.0 {
+        return Err("simulation.duration_s must be positive".into());
+    }
+    Ok(())
 }

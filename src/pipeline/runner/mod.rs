@@ -7,16 +7,18 @@
 //! them the same way; a run asked of it is refused, naming the leader. A run in progress
 //! at shutdown or when leadership is lost is abandoned: its transaction never commits.
 
+mod compute;
+
 use std::sync::Arc;
 use std::time::{Duration, SystemTime};
 
 use tokio::sync::{broadcast, mpsc, oneshot, watch};
 use tokio_util::sync::CancellationToken;
 
+use compute::{Start, compute};
+
 use super::consumer::Reader;
 use super::{PipelineError, StreamEvent};
-use crate::alignment::associate::Prior;
-use crate::alignment::buffer::Snapshot;
 use crate::cluster::{Cluster, Role};
 use crate::config::Config;
 use crate::domain::params::Param;
@@ -30,15 +32,11 @@ use crate::registration::changes::{ChangeDetector, Observed};
 use crate::registration::integrity::{
     Exclusion, ProtectionState, RadarExclusion, ReferenceIntegrity,
 };
-use crate::registration::{
-    self, HeldCalibration, NetworkSolution, ResidualSummary, Status, initial_priors, prior_of,
-    register_network,
-};
+use crate::registration::{Status, initial_priors, prior_of};
 use crate::storage::{
-    RunInput, RunRecord, SplitFigures, StorageError, Store, StoredEstimate, StoredRun, Term,
-    Trigger,
+    RunInput, RunRecord, StorageError, Store, StoredEstimate, StoredRun, Term, Trigger,
 };
-use crate::tracks::{QUALITY_SPAN_S, quality};
+use crate::tracks::QUALITY_SPAN_S;
 
 /// How often a failed write is retried (a one-row probe, then a run).
 const STORE_RETRY: Duration = Duration::from_secs(2);
@@ -760,60 +758,5 @@ impl Runner {
                 "every reference withdrawn from the run: most aircraft failed their test"
             );
         }
-    }
-}
-
-/// What a run starts from (see [`Runner::starting_point`]).
-struct Start {
-    held: Option<HeldCalibration>,
-    priors: Vec<Prior>,
-    /// The corrections in force, for the split distance of radars this run leaves out.
-    in_force: Corrections,
-}
-
-/// What a run computes off the async runtime, before anything is stored.
-struct Computed {
-    solution: NetworkSolution,
-    residuals: Vec<Option<ResidualSummary>>,
-    plots: usize,
-    reference_points: usize,
-    data_time: Option<f64>,
-    split: Option<SplitFigures>,
-}
-
-/// The registration of a buffer snapshot, its residuals, and the split distance over the
-/// `recent` data with this run's corrections (where accepted) and those in force.
-fn compute(config: &Config, snapshot: &Snapshot, recent: &Snapshot, start: Start) -> Computed {
-    let obs = snapshot.observations(&config.network);
-    let plots = obs.radars.iter().map(|r| r.len()).sum::<usize>() + obs.untargeted;
-    let solution = register_network(
-        &config.network,
-        &obs,
-        config.network.mode,
-        start.held.as_ref(),
-        &start.priors,
-    );
-    // Kept with the estimates: what a report draws without the plots.
-    let residuals = registration::residuals(&config.network, &obs, &solution);
-    let mut biases = start.in_force.padded(config.network.radars.len());
-    for (b, e) in biases.iter_mut().zip(&solution.estimates) {
-        if e.status == Status::Accepted {
-            *b = e.bias;
-        }
-    }
-    let q = quality(config, &recent.observations(&config.network), &biases);
-    Computed {
-        reference_points: obs.reference.len(),
-        solution,
-        residuals,
-        plots,
-        data_time: snapshot.newest_time(),
-        split: (q.pairs > 0).then_some(SplitFigures {
-            pairs: q.pairs as i64,
-            raw_median_m: q.raw_median_m,
-            raw_p95_m: q.raw_p95_m,
-            corrected_median_m: q.corrected_median_m,
-            corrected_p95_m: q.corrected_p95_m,
-        }),
     }
 }
