@@ -210,23 +210,34 @@ pub fn estimate(args: &EstimateArgs, out: &mut impl Write) -> Result<(), CliErro
     writeln!(out, "{text}").map_err(|e| CliError::Io(e.to_string()))
 }
 
-/// UNIX seconds of a UTC midnight given as YYYY-MM-DD.
+/// UNIX seconds of a UTC midnight given as YYYY-MM-DD (a real calendar day: humantime's
+/// RFC 3339 parser checks the month's length and leap years).
 pub(super) fn parse_date(text: &str) -> Result<f64, CliError> {
-    let bad = || CliError::Io(format!("--date {text:?}: expected YYYY-MM-DD"));
-    let mut parts = text.split('-').map(|p| p.parse::<i64>().map_err(|_| bad()));
-    let (y, m, d) = match (parts.next(), parts.next(), parts.next(), parts.next()) {
-        (Some(y), Some(m), Some(d), None) => (y?, m?, d?),
-        _ => return Err(bad()),
-    };
-    if !(1..=12).contains(&m) || !(1..=31).contains(&d) {
-        return Err(bad());
+    let bad = || CliError::Io(format!("--date {text:?}: expected YYYY-MM-DD, a real day"));
+    let midnight = humantime::parse_rfc3339(&format!("{text}T00:00:00Z")).map_err(|_| bad())?;
+    let since = midnight
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_err(|_| bad())?;
+    Ok(since.as_secs_f64())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_date;
+
+    #[test]
+    fn dates_are_real_calendar_days() {
+        assert_eq!(parse_date("2026-12-24").unwrap(), 1_798_070_400.0);
+        assert_eq!(parse_date("2024-02-29").unwrap(), 1_709_164_800.0);
+        for bad in [
+            "2023-02-29",
+            "2026-02-31",
+            "2026-13-01",
+            "2026-12-24x",
+            "24-12-2026",
+            "",
+        ] {
+            assert!(parse_date(bad).is_err(), "{bad} accepted");
+        }
     }
-    // Days from the civil date (Howard Hinnant's algorithm).
-    let y = if m <= 2 { y - 1 } else { y };
-    let era = y.div_euclid(400);
-    let yoe = y - era * 400;
-    let mp = (m + 9) % 12;
-    let doy = (153 * mp + 2) / 5 + d - 1;
-    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
-    Ok((era * 146_097 + doe - 719_468) as f64 * 86_400.0)
 }
