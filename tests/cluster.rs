@@ -406,7 +406,8 @@ async fn a_rolling_restart_under_load_keeps_the_network_registered() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 #[ignore = "needs PostgreSQL: GRIDLOCK_TEST_POSTGRES=URL cargo test --release --test cluster -- --ignored"]
 async fn both_backends_store_and_read_the_same() {
-    use gridlock::registration::changes::BiasChange;
+    use gridlock::domain::params::{Datum, ParamValues};
+    use gridlock::registration::changes::{ChangeDetector, Comparison, Observed};
     use gridlock::registration::{initial_priors, register_network};
     use gridlock::storage::{RunInput, Store, Trigger};
 
@@ -422,8 +423,9 @@ async fn both_backends_store_and_read_the_same() {
         None,
         &initial_priors(&config.network),
     );
-    let residuals = gridlock::registration::residuals(&config.network, &obs, &solution);
-    assert!(residuals.iter().flatten().count() >= 4, "{residuals:?}");
+    gridlock::registration::attach_residuals(&config.network, &obs, &mut solution);
+    let with_residuals = solution.estimates.iter().filter(|e| e.residuals.is_some());
+    assert!(with_residuals.count() >= 4, "{:?}", solution.estimates);
     // An aircraft named for its quality and one for its test, as a run stores them.
     use gridlock::registration::integrity::{ExcludedReference, Exclusion};
     solution.integrity.excluded = vec![
@@ -463,23 +465,28 @@ async fn both_backends_store_and_read_the_same() {
         };
         let at = std::time::UNIX_EPOCH + Duration::from_secs(1_700_000_000);
         for n in 0..3 {
-            let mut changes = |run_id: i64| {
-                (n == 2)
-                    .then(|| BiasChange {
-                        run_id,
-                        from_run: 1,
-                        radar: "B".into(),
-                        param: "range_offset_m",
-                        from: 1.5,
-                        to: 40.25,
-                        from_sigma: 2.0,
-                        to_sigma: 2.5,
-                        sigmas: 12.1,
-                        data_time: Some(1.7e9),
-                    })
-                    .into_iter()
-                    .collect()
-            };
+            // Run 3 shows B's range offset 12 combined sigmas off its run-1 baseline.
+            let changes: Vec<Comparison> = (n == 2)
+                .then(|| {
+                    let only = |range_offset_m| ParamValues {
+                        range_offset_m: Some(range_offset_m),
+                        ..ParamValues::default()
+                    };
+                    let seen = |params, sigma, data_time| Observed {
+                        radar: "B",
+                        datum: Some(Datum::Absolute),
+                        params,
+                        sigma,
+                        data_time,
+                    };
+                    let (base, base_sigma) = (only(1.5), only(2.0));
+                    let (now, now_sigma) = (only(40.25), only(2.5));
+                    let mut detector = ChangeDetector::new(5.0, 900.0);
+                    detector.restore(1, 1, seen(&base, &base_sigma, None));
+                    detector.observe(1, seen(&now, &now_sigma, Some(1.7e9)))
+                })
+                .into_iter()
+                .collect();
             store
                 .insert_run(
                     &term,
@@ -498,8 +505,7 @@ async fn both_backends_store_and_read_the_same() {
                             corrected_p95_m: Some(99.0),
                         }),
                         solution: &solution,
-                        residuals: &residuals,
-                        changes: &mut changes,
+                        changes: &changes,
                     },
                 )
                 .await

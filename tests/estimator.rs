@@ -590,17 +590,17 @@ fn whitened_residuals_are_standard_normal_on_simulated_data() {
     let s = common::scenario("five-radar");
     let out = s.run();
     let obs = out.observations(&s.config.network);
-    let solution = register_network(
+    let mut solution = register_network(
         &s.config.network,
         &obs,
         s.config.network.mode,
         None,
         &initial_priors(&s.config.network),
     );
-    let all = gridlock::registration::residuals(&s.config.network, &obs, &solution);
-    assert_eq!(all.len(), 5);
-    for (radar, r) in s.config.network.radars.iter().zip(&all) {
-        let r = r.as_ref().expect("every radar's own link");
+    gridlock::registration::attach_residuals(&s.config.network, &obs, &mut solution);
+    assert_eq!(solution.estimates.len(), 5);
+    for (radar, e) in s.config.network.radars.iter().zip(&solution.estimates) {
+        let r = e.residuals.as_ref().expect("every radar's own link");
         assert!(r.pairs > 500, "{}: {} pairs", radar.id, r.pairs);
         // Standard errors here are about 0.02 (mean) and 0.015 (sd).
         assert!(r.mean.abs() < 0.1, "{}: mean {}", radar.id, r.mean);

@@ -107,9 +107,9 @@ pub fn measure(s: &Scenario, replay: &Replay, runs: u64, ramp_s: f64, step_m: f6
                         f.clean_beyond += usize::from(err.normalized().abs() > 3.5);
                     }
                 }
-                let c = detector.observe(i, Observed::of(e, run_id, Some(t)));
+                let c = detector.observe(i, Observed::of(e, Some(t)));
                 f.compared += c.sigmas.len();
-                for ch in c.changes {
+                for ch in c.changes(run_id) {
                     let real =
                         ch.radar == "B" && ch.param == "range_offset_m" && since_s >= replay.at_s;
                     if real && detected.is_none() {

@@ -48,7 +48,8 @@ pub async fn metrics(
                 parameter: p.name(),
             };
             // No value in force: no sample, rather than a zero nobody measured.
-            let value = in_force.and_then(|e| e.params.get(p).zip(e.sigma.get(p)));
+            let value =
+                in_force.and_then(|e| e.estimate.params.get(p).zip(e.estimate.sigma.get(p)));
             match value {
                 Some((v, s)) => {
                     t.bias.get_or_create(&labels).set(v);
@@ -63,7 +64,7 @@ pub async fn metrics(
         let labels = RadarLabel {
             radar: r.id.clone(),
         };
-        match in_force.and_then(|e| e.datum) {
+        match in_force.and_then(|e| e.estimate.datum) {
             Some(d) => {
                 t.bias_absolute
                     .get_or_create(&labels)

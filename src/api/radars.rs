@@ -49,7 +49,9 @@ pub(super) async fn radars(
                 } else {
                     "slave"
                 },
-                registered_against: estimates.in_force(i).and_then(|e| e.reference.clone()),
+                registered_against: estimates
+                    .in_force(i)
+                    .and_then(|e| e.estimate.reference.clone()),
                 site,
                 range_sigma_m: r.range_sigma_m,
                 coverage_m: r.coverage_m,
@@ -82,7 +84,9 @@ pub(super) async fn radars(
                     let ahead = recent(refused.map(|r| r.last))
                         || c.offset_s > config.server.max_time_ahead_s;
                     // What the newest run measured of its clock against GPS time.
-                    let tested = estimates.latest(i).and_then(|e| e.integrity.as_ref());
+                    let tested = estimates
+                        .latest(i)
+                        .and_then(|e| e.estimate.integrity.as_ref());
                     let drifting =
                         tested.is_some_and(|t| t.excluded == Some(RadarExclusion::ClockDrift));
                     RadarClock {

@@ -191,7 +191,7 @@ pub(super) async fn demo_table(
     );
     for (i, r) in config.network.indexed_radars() {
         let t = truth.radars.get(&r.id).copied().unwrap_or_default();
-        let Some(e) = estimates.latest(i) else {
+        let Some(e) = estimates.latest(i).map(|s| &s.estimate) else {
             s += &format!("  {:<6} (no run yet)\n", r.id);
             continue;
         };

@@ -1,6 +1,6 @@
 //! Storage: the database of registration runs and per-radar estimates (sqlx), embedded
 //! SQLite (WAL journal, migrations from `migrations/sqlite`) or a shared PostgreSQL
-//! (`migrations/postgres`, the same tables), as typed rows: a status is a [`Status`],
+//! (`migrations/postgres`, the same tables), as typed rows: a status is a [`crate::registration::Status`],
 //! every parameter and sigma a number, the covariance rows of its own. A run and all its
 //! results are written in one transaction, so a crash leaves either the whole run or none
 //! of it, and under the epoch of the leader that stores it (fencing: a stale leader's
@@ -59,15 +59,11 @@ pub use terms::Term;
 
 pub use crate::config::Backend;
 use crate::config::Mode;
-use crate::domain::NoiseFigures;
-use crate::domain::params::{BiasCovariance, BiasVector, Datum, Param, ParamValues};
-use crate::registration::changes::BiasChange;
-use crate::registration::integrity::{RadarIntegrity, ReferenceIntegrity};
-use crate::registration::{
-    AssociationFigures, HeldCalibration, NetworkSolution, REFERENCE, RadarEstimate,
-    ResidualSummary, Status,
-};
+use crate::registration::changes::{BiasChange, Comparison};
+use crate::registration::integrity::ReferenceIntegrity;
+use crate::registration::{HeldCalibration, NetworkSolution, RadarEstimate};
 use pool::{FileIdentity, Pool, WriteHealth};
+use rows::RunRow;
 
 #[derive(Debug, thiserror::Error)]
 pub enum StorageError {
@@ -198,127 +194,33 @@ pub struct SplitFigures {
     pub corrected_p95_m: Option<f64>,
 }
 
-/// One stored estimate of one radar, as served.
+/// One stored estimate of one radar, as served: the run it came from and the engine's
+/// estimate, as read back (its internal bias rebuilt from the stored edge units).
 #[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct StoredEstimate {
     pub run_id: i64,
     /// RFC 3339.
     pub estimated_at: String,
-    pub radar: String,
-    /// The radar (or `"reference"`) it was registered against; null for a fixed master.
-    pub reference: Option<String>,
-    pub status: Status,
-    /// `null` for a parameter without data (not estimated, or no solve).
-    pub params: ParamValues,
-    /// Standard deviations in the estimate's datum.
-    pub sigma: ParamValues,
-    /// `absolute` (anchored on GPS/ADS-B) or `relative` (to the uncalibrated master
-    /// `relative_to`); `null` without values.
-    pub datum: Option<Datum>,
-    pub relative_to: Option<String>,
-    /// For a held master calibration: the run it was accepted in.
-    pub held_from_run: Option<i64>,
-    /// Names of the estimated parameters: the order of `correlation` and `covariance`
-    /// (empty when nothing was estimated).
-    pub parameters: Vec<String>,
-    pub correlation: Vec<Vec<f64>>,
-    /// Absolute covariance of the estimated parameters, edge units (degrees).
-    pub covariance: Vec<Vec<f64>>,
-    pub pairs: i64,
-    pub rejected_pairs: i64,
-    pub residual_rms_m: Option<f64>,
-    pub chi2_per_dof: Option<f64>,
-    pub condition: Option<f64>,
-    /// The radar's noise estimated from the run's residuals; `null` without enough pairs.
-    pub noise: Option<NoiseFigures>,
-    /// The standard errors of `noise`.
-    pub noise_sigma: Option<NoiseFigures>,
-    /// How the pairs were found; `null` without pairs.
-    pub association: Option<AssociationFigures>,
-    /// The radar's whitened residuals against its link at this estimate; `null` without
-    /// a solved link (a fixed master, no pairs) and for runs stored before they were kept.
-    pub residuals: Option<ResidualSummary>,
-    /// What the absolute datum rests on (see the engine's `RadarEstimate::anchor`).
-    pub anchor: Option<String>,
-    pub anchors: i64,
-    /// The anchored neighbours `anchor` was calibrated with (sequential mode).
-    pub anchor_neighbours: Vec<String>,
-    pub chain_links: Option<i64>,
-    /// The radar's own tests and what they excluded (see the engine's
-    /// `RadarEstimate::integrity`).
-    pub integrity: Option<RadarIntegrity>,
+    #[serde(flatten)]
+    pub estimate: RadarEstimate,
 }
 
 impl StoredEstimate {
-    /// The bias in internal units.
-    pub fn bias(&self) -> BiasVector {
-        self.params.to_internal()
+    /// An estimate of run `run_id` as storage keeps it (see
+    /// [`RadarEstimate::internal_from_edge`]).
+    fn new(run_id: i64, estimated_at: String, mut estimate: RadarEstimate) -> StoredEstimate {
+        estimate.internal_from_edge();
+        StoredEstimate {
+            run_id,
+            estimated_at,
+            estimate,
+        }
     }
 
     /// This estimate as the master's calibration to hold while its references are
     /// missing: only an accepted, absolute calibration against reference data.
     pub fn held_calibration(&self) -> Option<HeldCalibration> {
-        let calibrated = self.status == Status::Accepted
-            && self.datum == Some(Datum::Absolute)
-            && self.reference.as_deref() == Some(REFERENCE);
-        if !calibrated {
-            return None;
-        }
-        let parameters: Vec<Param> = self
-            .parameters
-            .iter()
-            .map(|n| Param::ALL.into_iter().find(|p| p.name() == n))
-            .collect::<Option<_>>()?;
-        let mut covariance = BiasCovariance::zeros();
-        for (a, pa) in parameters.iter().enumerate() {
-            for (b, pb) in parameters.iter().enumerate() {
-                let v = self.covariance.get(a)?.get(b)?;
-                covariance[(pa.slot(), pb.slot())] = v / (pa.to_edge() * pb.to_edge());
-            }
-        }
-        Some(HeldCalibration {
-            run_id: self.run_id,
-            parameters,
-            bias: self.bias(),
-            covariance,
-        })
-    }
-
-    fn from_engine(
-        e: &RadarEstimate,
-        residuals: Option<ResidualSummary>,
-        run_id: i64,
-        estimated_at: &str,
-    ) -> StoredEstimate {
-        StoredEstimate {
-            run_id,
-            estimated_at: estimated_at.to_string(),
-            radar: e.radar.clone(),
-            reference: e.reference.clone(),
-            status: e.status,
-            params: e.params,
-            sigma: e.sigma,
-            datum: e.datum,
-            relative_to: e.relative_to.clone(),
-            held_from_run: e.held_from_run,
-            parameters: e.parameters.iter().map(|p| p.to_string()).collect(),
-            correlation: e.correlation.clone(),
-            covariance: e.covariance.clone(),
-            pairs: e.pairs as i64,
-            rejected_pairs: e.rejected_pairs as i64,
-            residual_rms_m: e.residual_rms_m,
-            chi2_per_dof: e.chi2_per_dof,
-            condition: e.condition,
-            noise: e.noise,
-            noise_sigma: e.noise_sigma,
-            association: e.association,
-            residuals,
-            anchor: e.anchor.clone(),
-            anchors: e.anchors as i64,
-            anchor_neighbours: e.anchor_neighbours.clone(),
-            chain_links: e.chain_links.map(|l| l as i64),
-            integrity: e.integrity.clone(),
-        }
+        self.estimate.held_calibration(self.run_id)
     }
 }
 
@@ -331,13 +233,11 @@ pub struct RunInput<'a> {
     pub reference_points: usize,
     pub data_time: Option<f64>,
     pub split: Option<SplitFigures>,
+    /// The estimates, with their residuals where computed.
     pub solution: &'a NetworkSolution,
-    /// Each estimate's residuals (as [`crate::registration::residuals`] gives them, in
-    /// the solution's order); empty when they were not computed.
-    pub residuals: &'a [Option<ResidualSummary>],
-    /// Called with the new run's id inside its transaction: the bias changes it detected,
-    /// stored with the run or not at all.
-    pub changes: &'a mut (dyn FnMut(i64) -> Vec<BiasChange> + Send),
+    /// The bias changes its estimates show against the baselines: stored with the run,
+    /// under its id, or not at all.
+    pub changes: &'a [Comparison],
 }
 
 /// A stored run: its record, each radar's estimate, the bias changes it detected.
@@ -346,6 +246,27 @@ pub struct StoredRun {
     pub record: RunRecord,
     pub estimates: Vec<StoredEstimate>,
     pub changes: Vec<BiasChange>,
+}
+
+impl StoredRun {
+    /// What storing `run` as run `run_id` gives, without a database: an offline estimate
+    /// read as a stored run is read (the report of recorded plots).
+    pub fn unstored(run: &RunInput<'_>, run_id: i64) -> Result<StoredRun, StorageError> {
+        let (started_at, finished_at) = (rfc3339(run.started), rfc3339(run.finished));
+        let mut record = RunRow::of(run, None, &started_at, &finished_at).into_record(run_id)?;
+        record.references = Some(run.solution.integrity.clone());
+        let estimates = run
+            .solution
+            .estimates
+            .iter()
+            .map(|e| StoredEstimate::new(run_id, finished_at.clone(), e.clone()))
+            .collect();
+        Ok(StoredRun {
+            record,
+            estimates,
+            changes: Vec::new(),
+        })
+    }
 }
 
 #[cfg(test)]

@@ -10,7 +10,7 @@ use super::rows::{
     ReferenceIntegrityRow, ResidualBinRow, RunRow,
 };
 use super::{Pool, Reader, RunRecord, StorageError, StoredEstimate, StoredRun};
-use crate::domain::params::correlation;
+use crate::domain::params::{Param, correlation};
 use crate::registration::changes::BiasChange;
 use crate::registration::integrity::ReferenceIntegrity;
 
@@ -74,7 +74,8 @@ struct Children {
 
 impl Children {
     /// Completes `e` (read from estimate `id`'s row) with what its child rows hold.
-    fn fill(self, id: i64, e: &mut StoredEstimate) -> Result<(), StorageError> {
+    fn fill(self, id: i64, stored: &mut StoredEstimate) -> Result<(), StorageError> {
+        let e = &mut stored.estimate;
         if let Some(w) = &mut e.residuals {
             for b in self.bins {
                 let Some(slot) = w.histogram.get_mut(b.bin as usize) else {
@@ -86,12 +87,21 @@ impl Children {
                 *slot = b.components as usize;
             }
         }
-        e.parameters = self.names.into_iter().map(|p| p.name).collect();
+        e.parameters = self
+            .names
+            .into_iter()
+            .map(|p| {
+                Param::named(&p.name).map(Param::name).ok_or_else(|| {
+                    StorageError::Corrupt(format!("parameter {:?} of estimate {id}", p.name))
+                })
+            })
+            .collect::<Result<_, _>>()?;
         e.anchor_neighbours = self.neighbours.into_iter().map(|n| n.radar).collect();
         e.params = e.params.only(&e.parameters);
         e.sigma = e.sigma.only(&e.parameters);
         // An estimate that estimated nothing has no covariance cells.
         if self.cells.is_empty() {
+            e.internal_from_edge();
             return Ok(());
         }
         let n = e.parameters.len();
@@ -107,6 +117,7 @@ impl Children {
         }
         e.correlation = correlation(&covariance);
         e.covariance = covariance;
+        e.internal_from_edge();
         Ok(())
     }
 }

@@ -6,12 +6,19 @@
 use super::{RunInput, RunRecord, SplitFigures, StorageError, StoredEstimate, Term, Trigger};
 use crate::domain::Indicator;
 use crate::domain::NoiseFigures;
-use crate::domain::params::{Datum, Param, ParamValues};
+use crate::domain::params::{BiasCovariance, BiasVector, Datum, Param, ParamValues};
 use crate::registration::changes::BiasChange;
 use crate::registration::integrity::{
     ExcludedReference, ProtectionLevel, RadarExclusion, RadarIntegrity, ReferenceIntegrity,
 };
-use crate::registration::{AssociationFigures, RESIDUAL_HISTOGRAM_BINS, ResidualSummary, Status};
+use crate::registration::{
+    AssociationFigures, RESIDUAL_HISTOGRAM_BINS, RadarEstimate, ResidualSummary, Status,
+};
+
+/// A stored count as a count: a negative one is corrupt.
+fn count(n: i64, column: &str) -> Result<usize, StorageError> {
+    usize::try_from(n).map_err(|_| StorageError::Corrupt(format!("{column} {n}")))
+}
 
 /// Declares a table's row: a struct of its columns (those the service writes; `id`s are
 /// the database's), its one column list, and the insert of a batch of rows.
@@ -227,10 +234,10 @@ table! {
 }
 
 impl RunRow {
-    /// The row of a run about to be stored under `term`.
+    /// The row of a run about to be stored under `term` (none for a run not stored).
     pub(super) fn of(
         run: &RunInput<'_>,
-        term: &Term,
+        term: Option<&Term>,
         started_at: &str,
         finished_at: &str,
     ) -> RunRow {
@@ -255,8 +262,8 @@ impl RunRow {
                 .iter()
                 .filter(|e| e.status == Status::Accepted)
                 .count() as i64,
-            epoch: Some(term.epoch),
-            instance: Some(term.instance.clone()),
+            epoch: term.map(|t| t.epoch),
+            instance: term.map(|t| t.instance.clone()),
             split_pairs: split.map(|q| q.pairs),
             split_raw_median_m: split.and_then(|q| q.raw_median_m),
             split_raw_p95_m: split.and_then(|q| q.raw_p95_m),
@@ -302,40 +309,41 @@ impl EstimateRow {
     pub(super) fn of(s: &StoredEstimate) -> EstimateRow {
         // A value exists only for a listed parameter, so 0 stands for none.
         let value = |v: &ParamValues, p: Param| v.get(p).unwrap_or(0.0);
-        let a = s.association;
-        let w = s.residuals.as_ref();
-        let t = s.integrity.as_ref();
+        let e = &s.estimate;
+        let a = e.association;
+        let w = e.residuals.as_ref();
+        let t = e.integrity.as_ref();
         let p = t.and_then(|t| t.protection.as_ref());
         EstimateRow {
             run_id: s.run_id,
-            radar: s.radar.clone(),
-            reference_radar: s.reference.clone(),
-            status: s.status.as_str().to_string(),
-            pairs: s.pairs,
-            rejected_pairs: s.rejected_pairs,
-            residual_rms_m: s.residual_rms_m,
-            chi2_per_dof: s.chi2_per_dof,
-            condition_number: s.condition,
+            radar: e.radar.clone(),
+            reference_radar: e.reference.clone(),
+            status: e.status.as_str().to_string(),
+            pairs: e.pairs as i64,
+            rejected_pairs: e.rejected_pairs as i64,
+            residual_rms_m: e.residual_rms_m,
+            chi2_per_dof: e.chi2_per_dof,
+            condition_number: e.condition,
             estimated_at: s.estimated_at.clone(),
-            range_offset_m: value(&s.params, Param::RangeOffset),
-            azimuth_offset_deg: value(&s.params, Param::AzimuthOffset),
-            site_east_m: value(&s.params, Param::SiteEast),
-            site_north_m: value(&s.params, Param::SiteNorth),
-            range_gain: value(&s.params, Param::RangeGain),
-            time_offset_s: value(&s.params, Param::TimeOffset),
-            range_offset_sigma_m: value(&s.sigma, Param::RangeOffset),
-            azimuth_offset_sigma_deg: value(&s.sigma, Param::AzimuthOffset),
-            site_east_sigma_m: value(&s.sigma, Param::SiteEast),
-            site_north_sigma_m: value(&s.sigma, Param::SiteNorth),
-            range_gain_sigma: value(&s.sigma, Param::RangeGain),
-            time_offset_sigma_s: value(&s.sigma, Param::TimeOffset),
-            datum: s.datum.map(|d| d.as_str().to_string()),
-            relative_to: s.relative_to.clone(),
-            held_from_run: s.held_from_run,
-            noise_range_sigma_m: s.noise.map(|n| n.range_sigma_m),
-            noise_azimuth_sigma_deg: s.noise.map(|n| n.azimuth_sigma_deg),
-            noise_range_sigma_se_m: s.noise_sigma.map(|n| n.range_sigma_m),
-            noise_azimuth_sigma_se_deg: s.noise_sigma.map(|n| n.azimuth_sigma_deg),
+            range_offset_m: value(&e.params, Param::RangeOffset),
+            azimuth_offset_deg: value(&e.params, Param::AzimuthOffset),
+            site_east_m: value(&e.params, Param::SiteEast),
+            site_north_m: value(&e.params, Param::SiteNorth),
+            range_gain: value(&e.params, Param::RangeGain),
+            time_offset_s: value(&e.params, Param::TimeOffset),
+            range_offset_sigma_m: value(&e.sigma, Param::RangeOffset),
+            azimuth_offset_sigma_deg: value(&e.sigma, Param::AzimuthOffset),
+            site_east_sigma_m: value(&e.sigma, Param::SiteEast),
+            site_north_sigma_m: value(&e.sigma, Param::SiteNorth),
+            range_gain_sigma: value(&e.sigma, Param::RangeGain),
+            time_offset_sigma_s: value(&e.sigma, Param::TimeOffset),
+            datum: e.datum.map(|d| d.as_str().to_string()),
+            relative_to: e.relative_to.clone(),
+            held_from_run: e.held_from_run,
+            noise_range_sigma_m: e.noise.map(|n| n.range_sigma_m),
+            noise_azimuth_sigma_deg: e.noise.map(|n| n.azimuth_sigma_deg),
+            noise_range_sigma_se_m: e.noise_sigma.map(|n| n.range_sigma_m),
+            noise_azimuth_sigma_se_deg: e.noise_sigma.map(|n| n.azimuth_sigma_deg),
             identity_pairs: a.map(|a| a.identity_pairs as i64),
             gated_pairs: a.map(|a| a.gated_pairs as i64),
             ambiguous_rejected: a.map(|a| a.ambiguous_rejected as i64),
@@ -345,9 +353,9 @@ impl EstimateRow {
             residual_mean: w.map(|w| w.mean),
             residual_sd: w.map(|w| w.sd),
             residual_outside: w.map(|w| w.outside as i64),
-            anchor: s.anchor.clone(),
-            anchors: s.anchors,
-            chain_links: s.chain_links,
+            anchor: e.anchor.clone(),
+            anchors: e.anchors as i64,
+            chain_links: e.chain_links.map(|l| l as i64),
             clock_drift_s_per_h: t.and_then(|t| t.clock_drift_s_per_h),
             clock_drift_sigma_s_per_h: t.and_then(|t| t.clock_drift_sigma_s_per_h),
             gated_share: t.and_then(|t| t.gated_share),
@@ -369,15 +377,17 @@ impl EstimateRow {
 
     /// The rows of `s`'s child tables, under `estimate_id`.
     pub(super) fn children(s: &StoredEstimate, estimate_id: i64) -> EstimateChildren {
-        let listed = |names: &[String]| -> Vec<(i64, String)> {
+        let e = &s.estimate;
+        let listed = |names: &[&str]| -> Vec<(i64, String)> {
             names
                 .iter()
                 .enumerate()
-                .map(|(position, name)| (position as i64, name.clone()))
+                .map(|(position, name)| (position as i64, name.to_string()))
                 .collect()
         };
+        let neighbours: Vec<&str> = e.anchor_neighbours.iter().map(String::as_str).collect();
         EstimateChildren {
-            parameters: listed(&s.parameters)
+            parameters: listed(&e.parameters)
                 .into_iter()
                 .map(|(position, name)| ParameterRow {
                     estimate_id,
@@ -385,7 +395,7 @@ impl EstimateRow {
                     name,
                 })
                 .collect(),
-            covariance: s
+            covariance: e
                 .covariance
                 .iter()
                 .enumerate()
@@ -401,7 +411,7 @@ impl EstimateRow {
                         })
                 })
                 .collect(),
-            neighbours: listed(&s.anchor_neighbours)
+            neighbours: listed(&neighbours)
                 .into_iter()
                 .map(|(position, radar)| NeighbourRow {
                     estimate_id,
@@ -409,7 +419,7 @@ impl EstimateRow {
                     radar,
                 })
                 .collect(),
-            bins: s
+            bins: e
                 .residuals
                 .iter()
                 .flat_map(|w| w.histogram.iter().enumerate())
@@ -489,9 +499,7 @@ impl EstimateRow {
             _ => None,
         };
         let integrity = self.integrity()?;
-        Ok(StoredEstimate {
-            run_id: self.run_id,
-            estimated_at: self.estimated_at,
+        let estimate = RadarEstimate {
             radar: self.radar,
             reference: self.reference_radar,
             status: self.status.parse().map_err(StorageError::Corrupt)?,
@@ -506,8 +514,8 @@ impl EstimateRow {
             parameters: Vec::new(),
             correlation: Vec::new(),
             covariance: Vec::new(),
-            pairs: self.pairs,
-            rejected_pairs: self.rejected_pairs,
+            pairs: count(self.pairs, "pairs")?,
+            rejected_pairs: count(self.rejected_pairs, "rejected_pairs")?,
             residual_rms_m: self.residual_rms_m,
             chi2_per_dof: self.chi2_per_dof,
             condition: self.condition_number,
@@ -516,10 +524,20 @@ impl EstimateRow {
             association,
             residuals,
             anchor: self.anchor,
-            anchors: self.anchors,
+            anchors: count(self.anchors, "anchors")?,
             anchor_neighbours: Vec::new(),
-            chain_links: self.chain_links,
+            chain_links: self
+                .chain_links
+                .map(|l| count(l, "chain_links"))
+                .transpose()?,
             integrity,
+            bias: BiasVector::zeros(),
+            bias_covariance: BiasCovariance::zeros(),
+        };
+        Ok(StoredEstimate {
+            run_id: self.run_id,
+            estimated_at: self.estimated_at,
+            estimate,
         })
     }
 
@@ -573,9 +591,7 @@ impl ChangeRow {
     }
 
     pub(super) fn into_change(self) -> Result<BiasChange, StorageError> {
-        let param = Param::ALL
-            .into_iter()
-            .find(|p| p.name() == self.param)
+        let param = Param::named(&self.param)
             .ok_or_else(|| StorageError::Corrupt(format!("unknown parameter {:?}", self.param)))?;
         Ok(BiasChange {
             run_id: self.run_id,

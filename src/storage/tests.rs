@@ -6,9 +6,10 @@ use sqlx::Row;
 use sqlx::sqlite::{SqliteConnectOptions, SqlitePool};
 
 use super::*;
-use crate::domain::params::correlation;
-use crate::registration::RESIDUAL_HISTOGRAM_BINS;
-use crate::registration::integrity::ProtectionLevel;
+use crate::domain::NoiseFigures;
+use crate::domain::params::{BiasVector, Datum, Param, ParamValues, correlation};
+use crate::registration::integrity::{ProtectionLevel, RadarIntegrity};
+use crate::registration::{AssociationFigures, RESIDUAL_HISTOGRAM_BINS, ResidualSummary, Status};
 
 /// An estimate written and read back is the same, typed, with its covariance.
 #[tokio::test]
@@ -82,6 +83,14 @@ async fn estimates_round_trip_as_typed_rows() {
         residual_rms_m: Some(50.0),
         chi2_per_dof: Some(1.02),
         condition: Some(12.0),
+        residuals: Some(ResidualSummary {
+            pairs: 3,
+            beyond_gate: 1,
+            mean: 0.125,
+            sd: 0.875,
+            histogram: (0..RESIDUAL_HISTOGRAM_BINS).collect(),
+            outside: 2,
+        }),
         bias: BiasVector::zeros(),
         bias_covariance: Default::default(),
     };
@@ -123,15 +132,7 @@ async fn estimates_round_trip_as_typed_rows() {
                         corrected_p95_m: None,
                     }),
                     solution: &solution,
-                    residuals: &[Some(ResidualSummary {
-                        pairs: 3,
-                        beyond_gate: 1,
-                        mean: 0.125,
-                        sd: 0.875,
-                        histogram: (0..RESIDUAL_HISTOGRAM_BINS).collect(),
-                        outside: 2,
-                    })],
-                    changes: &mut |_| Vec::new(),
+                    changes: &[],
                 },
             )
             .await
@@ -140,8 +141,8 @@ async fn estimates_round_trip_as_typed_rows() {
         assert_eq!(read, stored, "{record:?}");
     }
     let accepted = store.reader().latest_accepted("B").await.unwrap().unwrap();
-    assert_eq!(accepted.status, Status::Accepted);
-    assert!((accepted.correlation[0][1] - 0.5).abs() < 1e-12);
+    assert_eq!(accepted.estimate.status, Status::Accepted);
+    assert!((accepted.estimate.correlation[0][1] - 0.5).abs() < 1e-12);
     let runs = store.reader().runs(10).await.unwrap();
     assert_eq!(runs.len(), 2);
     assert_eq!(runs[0].trigger, Trigger::Manual);
@@ -165,7 +166,6 @@ async fn a_later_term_fences_the_earlier_one() {
         warnings: Vec::new(),
         integrity: Default::default(),
     };
-    let mut none = |_: i64| Vec::new();
     macro_rules! input {
         () => {
             RunInput {
@@ -177,8 +177,7 @@ async fn a_later_term_fences_the_earlier_one() {
                 data_time: None,
                 split: None,
                 solution: &solution,
-                residuals: &[],
-                changes: &mut none,
+                changes: &[],
             }
         };
     }
@@ -256,16 +255,22 @@ async fn migration_0003_relabels_what_older_versions_stored() {
     let store = Store::open(&url, "test").await.unwrap();
     let reader = store.reader();
     let a = reader.history("A", 1).await.unwrap().remove(0);
-    assert_eq!(a.status, Status::Uncalibrated);
-    assert_eq!((a.datum, a.params), (None, ParamValues::default()));
-    assert!(a.parameters.is_empty());
+    assert_eq!(a.estimate.status, Status::Uncalibrated);
+    assert_eq!(
+        (a.estimate.datum, a.estimate.params),
+        (None, ParamValues::default())
+    );
+    assert!(a.estimate.parameters.is_empty());
     let b = reader.history("B", 1).await.unwrap().remove(0);
-    assert_eq!(b.status, Status::Accepted);
-    assert_eq!(b.datum, Some(Datum::Relative));
-    assert_eq!(b.relative_to.as_deref(), Some("A"));
-    assert_eq!(b.params.range_offset_m, Some(12.5));
+    assert_eq!(b.estimate.status, Status::Accepted);
+    assert_eq!(b.estimate.datum, Some(Datum::Relative));
+    assert_eq!(b.estimate.relative_to.as_deref(), Some("A"));
+    assert_eq!(b.estimate.params.range_offset_m, Some(12.5));
     let c = reader.history("C", 1).await.unwrap().remove(0);
-    assert_eq!((c.datum, c.params.range_offset_m), (None, None));
+    assert_eq!(
+        (c.estimate.datum, c.estimate.params.range_offset_m),
+        (None, None)
+    );
     assert_eq!(reader.runs(1).await.unwrap()[0].accepted, 1);
     assert!(store.reader().latest_accepted("A").await.unwrap().is_none());
 }

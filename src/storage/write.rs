@@ -71,7 +71,7 @@ impl Store {
         FileIdentity::check(&self.file)?;
         let started_at = rfc3339(run.started);
         let finished_at = rfc3339(run.finished);
-        let run_row = RunRow::of(&run, term, &started_at, &finished_at);
+        let run_row = RunRow::of(&run, Some(term), &started_at, &finished_at);
         let integrity = &run.solution.integrity;
         let (run_id, stored, changes) = on_pool!(&self.pool, p => discarding!(p, conn => {
             let mut tx = conn.begin().await?;
@@ -81,9 +81,8 @@ impl Store {
             insert.push(" RETURNING id");
             let run_id: i64 = insert.build_query_scalar().fetch_one(&mut *tx).await?;
             let mut stored = Vec::with_capacity(run.solution.estimates.len());
-            for (i, e) in run.solution.estimates.iter().enumerate() {
-                let residuals = run.residuals.get(i).cloned().flatten();
-                let s = StoredEstimate::from_engine(e, residuals, run_id, &finished_at);
+            for e in &run.solution.estimates {
+                let s = StoredEstimate::new(run_id, finished_at.clone(), e.clone());
                 let mut insert = EstimateRow::insert([EstimateRow::of(&s)]);
                 insert.push(" RETURNING id");
                 let estimate_id: i64 = insert.build_query_scalar().fetch_one(&mut *tx).await?;
@@ -98,7 +97,7 @@ impl Store {
                 );
                 stored.push(s);
             }
-            let changes = (run.changes)(run_id);
+            let changes: Vec<_> = run.changes.iter().flat_map(|c| c.changes(run_id)).collect();
             insert_each!(
                 tx,
                 ChangeRow => changes.iter().map(ChangeRow::of).collect(),

@@ -82,7 +82,7 @@ pub(super) fn network_map(
                 .map_err(|e| e.to_string())?;
         }
         for (i, e) in latest.iter().enumerate() {
-            let Some(against) = e.and_then(|e| e.reference.as_deref()) else {
+            let Some(against) = e.and_then(|e| e.estimate.reference.as_deref()) else {
                 continue;
             };
             if let Some(j) = config.network.radar_index(against) {
@@ -99,7 +99,7 @@ pub(super) fn network_map(
         }
         for (i, (r, (x, y))) in config.network.radars.iter().zip(&sites).enumerate() {
             let label = match latest[i] {
-                Some(e) => format!("{} ({})", r.id, e.status.as_str()),
+                Some(e) => format!("{} ({})", r.id, e.estimate.status.as_str()),
                 None => r.id.clone(),
             };
             chart

@@ -17,12 +17,14 @@ use charts::{history_chart, network_map, residual_histogram, split_chart};
 use super::{CliError, EstimateArgs, Format, Solved, solve};
 use crate::config::Config;
 use crate::domain::params::{Datum, Param};
-use crate::registration::ResidualSummary;
 use crate::registration::integrity::{
     DRIFT_MIN_S_PER_H, DRIFT_Z, MAX_GATED_SHARE, PROTECTION_FAULT_FREE, PROTECTION_MISSED,
     ProtectionState, ReferenceIntegrity,
 };
-use crate::storage::{Reader, RunInput, RunRecord, Store, StoredEstimate, Trigger, redact};
+use crate::registration::{RadarEstimate, ResidualSummary};
+use crate::storage::{
+    Reader, RunInput, RunRecord, Store, StoredEstimate, StoredRun, Trigger, redact,
+};
 
 #[derive(Debug, Args)]
 pub struct ReportArgs {
@@ -82,43 +84,34 @@ pub async fn report(args: &ReportArgs) -> Result<(), CliError> {
                 truth: None,
             };
             let Solved {
-                solution,
+                mut solution,
                 observations,
                 plots: n_plots,
                 references,
                 data_time,
                 ..
             } = solve(&estimate)?;
-            let residuals =
-                crate::registration::residuals(&config.network, &observations, &solution);
-            let file = temp_path("db");
-            let store = Store::open(&format!("sqlite://{}", file.display()), "report").await?;
-            let term = store.begin_term("report").await?;
+            crate::registration::attach_residuals(&config.network, &observations, &mut solution);
             let now = std::time::SystemTime::now();
-            store
-                .insert_run(
-                    &term,
-                    RunInput {
-                        started: now,
-                        finished: now,
-                        trigger: Trigger::Manual,
-                        plots: n_plots,
-                        reference_points: references,
-                        data_time,
-                        split: None,
-                        solution: &solution,
-                        residuals: &residuals,
-                        changes: &mut |_| Vec::new(),
-                    },
-                )
-                .await?;
-            let source = format!("offline estimate of {}", plots.display());
-            let c = read(&store.reader(), &config, 1, source).await;
-            store.close().await;
-            for suffix in ["", "-wal", "-shm"] {
-                let _ = std::fs::remove_file(format!("{}{suffix}", file.display()));
+            let run = StoredRun::unstored(
+                &RunInput {
+                    started: now,
+                    finished: now,
+                    trigger: Trigger::Manual,
+                    plots: n_plots,
+                    reference_points: references,
+                    data_time,
+                    split: None,
+                    solution: &solution,
+                    changes: &[],
+                },
+                1,
+            )?;
+            Contents {
+                source: format!("offline estimate of {}", plots.display()),
+                runs: vec![run.record],
+                history: run.estimates.into_iter().map(|e| vec![e]).collect(),
             }
-            c?
         }
         (None, None) => return Err(CliError::Io("--database or --plots is needed".into())),
     };
@@ -195,7 +188,7 @@ fn radar_integrity(config: &Config, latest: &[Option<&StoredEstimate>]) -> Strin
          <th>gated %</th><th>σ at edge m</th><th>protection level m</th><th>result</th></tr></thead><tbody>",
     );
     for (r, e) in config.network.radars.iter().zip(latest) {
-        let tested = e.and_then(|e| e.integrity.as_ref());
+        let tested = e.and_then(|e| e.estimate.integrity.as_ref());
         let drift =
             match tested.and_then(|t| t.clock_drift_s_per_h.zip(t.clock_drift_sigma_s_per_h)) {
                 Some((rate, sigma)) => format!("{rate:+.2} ± {sigma:.2}"),
@@ -325,7 +318,7 @@ pub(super) fn esc(s: &str) -> String {
         .replace('"', "&quot;")
 }
 
-fn value(e: &StoredEstimate, p: Param) -> String {
+fn value(e: &RadarEstimate, p: Param) -> String {
     match e.params.get(p).zip(e.sigma.get(p)) {
         Some((v, s)) => {
             let prec = p.precision();
@@ -336,7 +329,7 @@ fn value(e: &StoredEstimate, p: Param) -> String {
 }
 
 /// What an absolute estimate rests on, as the datum cell's suffix.
-fn rests_on(e: &StoredEstimate) -> String {
+fn rests_on(e: &RadarEstimate) -> String {
     if let Some(run) = e.held_from_run {
         return format!(" (held from run #{run})");
     }
@@ -396,7 +389,8 @@ fn render(config: &Config, c: &Contents) -> Result<String, CliError> {
             esc(&r.id)
         );
         match e {
-            Some(e) => {
+            Some(stored) => {
+                let e = &stored.estimate;
                 let datum = match (e.datum, &e.relative_to) {
                     (Some(Datum::Relative), Some(m)) => format!("relative to {m}"),
                     (Some(d), _) => format!("{}{}", d.as_str(), rests_on(e)),
@@ -418,7 +412,7 @@ fn render(config: &Config, c: &Contents) -> Result<String, CliError> {
                         value(e, p)
                     );
                 }
-                let _ = write!(h, "<td class=\"num\">{}</td>", e.run_id);
+                let _ = write!(h, "<td class=\"num\">{}</td>", stored.run_id);
             }
             None => h += "<td colspan=\"10\">no estimate stored</td>",
         }
@@ -436,7 +430,9 @@ fn render(config: &Config, c: &Contents) -> Result<String, CliError> {
           <th>radar</th><th>against</th><th>pairs</th><th>rejected</th><th>rejected %</th>\
           <th>χ²/dof</th><th>condition</th><th>residual RMS m</th><th>by association</th></tr></thead><tbody>";
     for (r, e) in config.network.radars.iter().zip(&latest) {
-        let Some(e) = e else { continue };
+        let Some(e) = e.map(|s| &s.estimate) else {
+            continue;
+        };
         let total = (e.pairs + e.rejected_pairs).max(1) as f64;
         let association = e.association.map_or("–".into(), |a| {
             format!("{} of {}", a.gated_pairs, a.identity_pairs + a.gated_pairs)
@@ -469,7 +465,7 @@ fn render(config: &Config, c: &Contents) -> Result<String, CliError> {
         .zip(&latest)
         .filter_map(|(r, e)| {
             let e = (*e)?;
-            Some((r.id.as_str(), e, e.residuals.as_ref()?))
+            Some((r.id.as_str(), e, e.estimate.residuals.as_ref()?))
         })
         .collect();
     if with_residuals.is_empty() {
@@ -489,7 +485,7 @@ fn render(config: &Config, c: &Contents) -> Result<String, CliError> {
                  <td class=\"num\">{}</td><td class=\"num\">{:.3}</td><td class=\"num\">{:.3}</td></tr>",
                 esc(radar),
                 esc(radar),
-                esc(e.reference.as_deref().unwrap_or("–")),
+                esc(e.estimate.reference.as_deref().unwrap_or("–")),
                 e.run_id,
                 r.pairs,
                 r.beyond_gate,
@@ -499,7 +495,7 @@ fn render(config: &Config, c: &Contents) -> Result<String, CliError> {
         }
         h += "</tbody></table><div class=\"charts\">";
         for (radar, e, r) in &with_residuals {
-            let against = e.reference.as_deref().unwrap_or("–");
+            let against = e.estimate.reference.as_deref().unwrap_or("–");
             h += &residual_histogram(radar, against, r).map_err(draw)?;
         }
         h += "</div>";
@@ -510,7 +506,7 @@ fn render(config: &Config, c: &Contents) -> Result<String, CliError> {
         let accepted: Vec<&StoredEstimate> = hist
             .iter()
             .rev()
-            .filter(|e| e.status == crate::registration::Status::Accepted)
+            .filter(|e| e.estimate.status == crate::registration::Status::Accepted)
             .collect();
         let _ = write!(h, "<h3>{}</h3><div class=\"charts\">", esc(&r.id));
         if accepted.is_empty() {
@@ -520,7 +516,7 @@ fn render(config: &Config, c: &Contents) -> Result<String, CliError> {
             let points: Vec<(f64, f64, f64)> = accepted
                 .iter()
                 .filter_map(|e| {
-                    let (v, s) = e.params.get(p).zip(e.sigma.get(p))?;
+                    let (v, s) = e.estimate.params.get(p).zip(e.estimate.sigma.get(p))?;
                     Some((e.run_id as f64, v, s))
                 })
                 .collect();

@@ -5,9 +5,7 @@ use crate::alignment::associate::Prior;
 use crate::alignment::buffer::Snapshot;
 use crate::config::Config;
 use crate::domain::Corrections;
-use crate::registration::{
-    self, HeldCalibration, NetworkSolution, ResidualSummary, Status, register_network,
-};
+use crate::registration::{self, HeldCalibration, NetworkSolution, Status, register_network};
 use crate::storage::SplitFigures;
 use crate::tracks::quality;
 
@@ -21,8 +19,8 @@ pub(super) struct Start {
 
 /// What a run computes off the async runtime, before anything is stored.
 pub(super) struct Computed {
+    /// With each estimate's residuals attached.
     pub(super) solution: NetworkSolution,
-    pub(super) residuals: Vec<Option<ResidualSummary>>,
     pub(super) plots: usize,
     pub(super) reference_points: usize,
     pub(super) data_time: Option<f64>,
@@ -39,7 +37,7 @@ pub(super) fn compute(
 ) -> Computed {
     let obs = snapshot.observations(&config.network);
     let plots = obs.radars.iter().map(|r| r.len()).sum::<usize>() + obs.untargeted;
-    let solution = register_network(
+    let mut solution = register_network(
         &config.network,
         &obs,
         config.network.mode,
@@ -47,7 +45,7 @@ pub(super) fn compute(
         &start.priors,
     );
     // Kept with the estimates: what a report draws without the plots.
-    let residuals = registration::residuals(&config.network, &obs, &solution);
+    registration::attach_residuals(&config.network, &obs, &mut solution);
     let mut biases = start.in_force.padded(config.network.radars.len());
     for (b, e) in biases.iter_mut().zip(&solution.estimates) {
         if e.status == Status::Accepted {
@@ -58,7 +56,6 @@ pub(super) fn compute(
     Computed {
         reference_points: obs.reference.len(),
         solution,
-        residuals,
         plots,
         data_time: snapshot.newest_time(),
         split: (q.pairs > 0).then_some(SplitFigures {

@@ -21,14 +21,13 @@ use super::consumer::Reader;
 use super::{PipelineError, StreamEvent};
 use crate::cluster::{Cluster, Role};
 use crate::config::Config;
-use crate::domain::params::Param;
 use crate::domain::{BiasVector, Corrections, RadarIdx};
 use crate::infra::telemetry::ParameterLabels;
 use crate::infra::telemetry::{OutcomeLabel, Telemetry};
 use crate::infra::telemetry::{RadarLabel, ReasonLabel};
 use crate::ingest::Live;
 use crate::registration::changes::BiasChange;
-use crate::registration::changes::{ChangeDetector, Observed};
+use crate::registration::changes::{ChangeDetector, Comparison, Observed};
 use crate::registration::integrity::{
     Exclusion, ProtectionState, RadarExclusion, ReferenceIntegrity,
 };
@@ -106,7 +105,7 @@ impl Estimates {
                 .iter()
                 .map(|e| {
                     e.as_ref()
-                        .map_or_else(BiasVector::zeros, StoredEstimate::bias)
+                        .map_or_else(BiasVector::zeros, |e| e.estimate.bias)
                 })
                 .collect(),
         }
@@ -210,17 +209,7 @@ async fn restore(
     );
     for (i, e) in restored.in_force.iter().enumerate() {
         if let Some(e) = e {
-            detector.restore(
-                i,
-                Observed {
-                    radar: &e.radar,
-                    run_id: e.run_id,
-                    datum: e.datum,
-                    params: &e.params,
-                    sigma: &e.sigma,
-                    data_time: None,
-                },
-            );
+            detector.restore(i, e.run_id, Observed::of(&e.estimate, None));
         }
     }
     Ok((restored, detector))
@@ -493,20 +482,20 @@ impl Runner {
             config_then.network.registration.bias_change_sigmas,
             config_then.network.registration.window_s,
         );
-        let mut compared = Vec::new();
         let (solution, data_time) = (&computed.solution, computed.data_time);
-        let mut detect = |run_id: i64| {
-            let mut changes = Vec::new();
-            for (i, e) in solution.estimates.iter().enumerate() {
-                if e.status != Status::Accepted {
-                    continue;
-                }
-                let c = detector.observe(i, Observed::of(e, run_id, data_time));
-                changes.extend(c.changes);
-                compared.push((e.radar.clone(), c.sigmas));
-            }
-            changes
-        };
+        let compared: Vec<(&str, Comparison)> = solution
+            .estimates
+            .iter()
+            .enumerate()
+            .filter(|(_, e)| e.status == Status::Accepted)
+            .map(|(i, e)| {
+                (
+                    e.radar.as_str(),
+                    detector.observe(i, Observed::of(e, data_time)),
+                )
+            })
+            .collect();
+        let detected: Vec<Comparison> = compared.iter().map(|(_, c)| c.clone()).collect();
         let stored = self
             .store
             .insert_run(
@@ -520,8 +509,7 @@ impl Runner {
                     data_time,
                     split: computed.split,
                     solution,
-                    residuals: &computed.residuals,
-                    changes: &mut detect,
+                    changes: &detected,
                 },
             )
             .await;
@@ -542,8 +530,9 @@ impl Runner {
                 return Err(PipelineError::NotStored(e.to_string()));
             }
         };
+        detector.stored_as(record.run_id);
         self.detector = detector;
-        self.report_changes(compared, &changes);
+        self.report_changes(&compared, &changes);
         self.put_in_force(&config_then, &record, &stored);
         let _ = self.events.send(StreamEvent::Run(record.clone()));
         self.report_run(&record, &stored, trigger, by);
@@ -565,7 +554,7 @@ impl Runner {
         let mut priors = initial_priors(&config.network);
         for (r, e) in estimates.in_force.iter().enumerate() {
             if let (Some(e), Some(p)) = (e, priors.get_mut(r)) {
-                *p = prior_of(e.bias(), &e.sigma);
+                *p = prior_of(e.estimate.bias, &e.estimate.sigma);
             }
         }
         Start {
@@ -577,13 +566,13 @@ impl Runner {
 
     /// The detected changes and each accepted estimate's distance from its baseline, in
     /// the metrics, the log and the event stream.
-    fn report_changes(&self, compared: Vec<(String, Vec<(Param, f64)>)>, changes: &[BiasChange]) {
-        for (radar, sigmas) in compared {
-            for (p, z) in sigmas {
+    fn report_changes(&self, compared: &[(&str, Comparison)], changes: &[BiasChange]) {
+        for (radar, c) in compared {
+            for &(p, z) in &c.sigmas {
                 self.telemetry
                     .bias_change_sigmas
                     .get_or_create(&ParameterLabels {
-                        radar: radar.clone(),
+                        radar: radar.to_string(),
                         parameter: p.name(),
                     })
                     .set(z);
@@ -633,7 +622,7 @@ impl Runner {
                 continue;
             }
             next.stale[i] = None;
-            if st.status == Status::Accepted {
+            if st.estimate.status == Status::Accepted {
                 next.in_force[i] = Some(st.clone());
             }
         }
@@ -680,7 +669,7 @@ impl Runner {
         for reason in RadarExclusion::ALL {
             let n = stored
                 .iter()
-                .filter(|e| e.integrity.as_ref().and_then(|i| i.excluded) == Some(reason))
+                .filter(|e| e.estimate.integrity.as_ref().and_then(|i| i.excluded) == Some(reason))
                 .count();
             t.last_run_radars_excluded
                 .get_or_create(&ReasonLabel {
@@ -688,14 +677,14 @@ impl Runner {
                 })
                 .set(n as i64);
         }
-        let protection = |e: &StoredEstimate| e.integrity.as_ref()?.protection.clone();
+        let protection = |e: &StoredEstimate| e.estimate.integrity.as_ref()?.protection.clone();
         let alarms = stored
             .iter()
             .filter_map(protection)
             .filter(|p| p.state == ProtectionState::Alarm)
             .count();
         t.last_run_protection_alarms.set(alarms as i64);
-        for e in stored {
+        for e in stored.iter().map(|s| &s.estimate) {
             let Some(figures) = &e.integrity else {
                 continue;
             };

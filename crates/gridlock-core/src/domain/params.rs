@@ -51,6 +51,11 @@ impl Param {
         }
     }
 
+    /// The parameter of a contract name.
+    pub fn named(name: &str) -> Option<Param> {
+        Param::ALL.into_iter().find(|p| p.name() == name)
+    }
+
     /// Factor from internal units to edge units.
     pub fn to_edge(self) -> f64 {
         match self {

@@ -3,6 +3,7 @@
 
 use serde::Serialize;
 
+use super::ResidualSummary;
 use super::integrity;
 use crate::domain::NoiseFigures;
 use crate::domain::params::{BiasCovariance, BiasVector, Datum, Param, ParamValues, correlation};
@@ -62,8 +63,9 @@ impl Status {
 /// The name used for GPS/ADS-B reference data as a registration reference.
 pub const REFERENCE: &str = "reference";
 
-/// One radar's result, as served in JSON.
-#[derive(Debug, Clone, Serialize)]
+/// One radar's result: the one estimate model the runner holds, storage maps to rows
+/// and the API serves (its JSON is this struct's).
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct RadarEstimate {
     pub radar: String,
     /// The radar (or `"reference"`) it was registered against; `null` for a fixed master.
@@ -81,6 +83,7 @@ pub struct RadarEstimate {
     pub held_from_run: Option<i64>,
     /// Names of the estimated parameters: the order of `correlation` and `covariance`
     /// (empty when nothing was estimated).
+    #[schema(value_type = Vec<String>)]
     pub parameters: Vec<&'static str>,
     pub correlation: Vec<Vec<f64>>,
     /// Absolute covariance of the estimated parameters, edge units (degrees).
@@ -97,6 +100,11 @@ pub struct RadarEstimate {
     pub noise_sigma: Option<NoiseFigures>,
     /// How the pairs were found; `null` without pairs.
     pub association: Option<AssociationFigures>,
+    /// The radar's whitened residuals against its link at this estimate
+    /// ([`super::attach_residuals`]); `null` without a solved link (a fixed master, no
+    /// pairs), where they were not computed (the offline estimate's JSON) and for runs
+    /// stored before they were kept.
+    pub residuals: Option<ResidualSummary>,
     /// What the absolute datum rests on: the radar whose GPS/ADS-B calibration the
     /// estimate is tied to (itself when calibrated on its own reference pairs, the master
     /// when its calibration is held); in joint mode only a radar with reference pairs
@@ -119,9 +127,14 @@ pub struct RadarEstimate {
     /// The radar's own tests (clock drift, gated share) and what they excluded; `null`
     /// for an estimate that was not accepted before them.
     pub integrity: Option<integrity::RadarIntegrity>,
+    /// The values in internal units (radians), zero where not estimated: what
+    /// corrections are made of.
     #[serde(skip)]
+    #[schema(ignore)]
     pub bias: BiasVector,
+    /// Their covariance, internal units.
     #[serde(skip)]
+    #[schema(ignore)]
     pub bias_covariance: BiasCovariance,
 }
 
@@ -202,6 +215,7 @@ impl RadarEstimate {
             noise: None,
             noise_sigma: None,
             association: None,
+            residuals: None,
             anchor: None,
             anchors: 0,
             anchor_neighbours: Vec::new(),
@@ -265,6 +279,44 @@ impl RadarEstimate {
             })
             .collect();
         self.correlation = correlation(&self.covariance);
+    }
+}
+
+impl RadarEstimate {
+    /// The estimated parameters, in the order of `covariance`.
+    pub fn estimated(&self) -> impl Iterator<Item = Param> + '_ {
+        self.parameters.iter().filter_map(|n| Param::named(n))
+    }
+
+    /// Sets `bias` and `bias_covariance` from the edge-unit values and covariance: the
+    /// estimate as storage keeps it (edge units), so that an estimate just stored and the
+    /// same one read back correct plots alike, to the last bit.
+    pub fn internal_from_edge(&mut self) {
+        self.bias = self.params.to_internal();
+        let mut covariance = BiasCovariance::zeros();
+        let estimated: Vec<Param> = self.estimated().collect();
+        for (a, pa) in estimated.iter().enumerate() {
+            for (b, pb) in estimated.iter().enumerate() {
+                if let Some(v) = self.covariance.get(a).and_then(|row| row.get(b)) {
+                    covariance[(pa.slot(), pb.slot())] = v / (pa.to_edge() * pb.to_edge());
+                }
+            }
+        }
+        self.bias_covariance = covariance;
+    }
+
+    /// This estimate as the master's calibration to hold while its references are
+    /// missing: only an accepted, absolute calibration against reference data.
+    pub fn held_calibration(&self, run_id: i64) -> Option<HeldCalibration> {
+        let calibrated = self.status == Status::Accepted
+            && self.datum == Some(Datum::Absolute)
+            && self.reference.as_deref() == Some(REFERENCE);
+        calibrated.then(|| HeldCalibration {
+            run_id,
+            parameters: self.estimated().collect(),
+            bias: self.bias,
+            covariance: self.bias_covariance,
+        })
     }
 }
 

@@ -50,7 +50,9 @@ use graph::{Graph, graph};
 use joint::joint;
 use lsrm::{Link, Problem, Source};
 use noise::VarianceSums;
-pub use residuals::{RESIDUAL_HISTOGRAM_BINS, RESIDUAL_HISTOGRAM_HALF, ResidualSummary, residuals};
+pub use residuals::{
+    RESIDUAL_HISTOGRAM_BINS, RESIDUAL_HISTOGRAM_HALF, ResidualSummary, attach_residuals,
+};
 use sequential::sequential;
 
 /// Most association rounds of a run (each with the corrections of the one before).

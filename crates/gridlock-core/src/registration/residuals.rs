@@ -65,13 +65,9 @@ impl ResidualSummary {
     }
 }
 
-/// Each radar's residuals against its own link at the solution's estimates, in config
-/// order; `None` for a radar without a solved link (a fixed master, no pairs).
-pub fn residuals(
-    network: &Network,
-    obs: &Observations,
-    solution: &NetworkSolution,
-) -> Vec<Option<ResidualSummary>> {
+/// Sets each estimate's `residuals`: the radar's against its own link at the solution's
+/// estimates; `None` for a radar without a solved link (a fixed master, no pairs).
+pub fn attach_residuals(network: &Network, obs: &Observations, solution: &mut NetworkSolution) {
     let links: Vec<Link> = solution
         .estimates
         .iter()
@@ -91,11 +87,12 @@ pub fn residuals(
         })
         .collect();
     let params: Vec<BiasVector> = solution.estimates.iter().map(|e| e.bias).collect();
-    let mut out = vec![None; solution.estimates.len()];
+    for e in &mut solution.estimates {
+        e.residuals = None;
+    }
     for l in
         Problem::new(network, obs, links, &[], network.registration.weighting).residuals(&params)
     {
-        out[l.link.subject] = ResidualSummary::of(&l.whitened, l.outliers);
+        solution.estimates[l.link.subject].residuals = ResidualSummary::of(&l.whitened, l.outliers);
     }
-    out
 }
