@@ -38,7 +38,6 @@ macro_rules! say {
 pub(super) const DEMO_SCENARIO: &str = include_str!("../../config/scenarios/five-radar.toml");
 
 pub async fn demo(args: &DemoArgs) -> Result<(), CliError> {
-    use tokio::io::AsyncWriteExt;
     let mut scenario = Scenario::parse(DEMO_SCENARIO, "five-radar (embedded)", None)?;
     let dir = std::env::temp_dir().join(format!("gridlock-demo-{}", std::process::id()));
     std::fs::create_dir_all(&dir).map_err(|e| CliError::Io(e.to_string()))?;
@@ -73,58 +72,10 @@ pub async fn demo(args: &DemoArgs) -> Result<(), CliError> {
         args.speed
     );
 
-    let mut stream = tokio::net::TcpStream::connect(running.tcp_addr)
-        .await
-        .map_err(|e| CliError::Io(e.to_string()))?;
-    let t0 = output.plots.first().map_or(0.0, |p| p.time_s);
-    let wall0 = tokio::time::Instant::now();
-    let mut refs = output.references.iter().peekable();
-    let mut next_table = 10.0;
     let stop = shutdown_signal();
     tokio::pin!(stop);
-    let mut interrupted = false;
-    for chunk in output
-        .plots
-        .iter()
-        .take_while(|p| p.time_s - t0 <= args.duration)
-        .collect::<Vec<_>>()
-        .chunks(64)
-    {
-        let data_t = chunk[0].time_s - t0;
-        let due = wall0 + std::time::Duration::from_secs_f64(data_t / args.speed.max(0.01));
-        tokio::select! {
-            _ = tokio::time::sleep_until(due) => {},
-            _ = &mut stop => {
-                interrupted = true;
-                break;
-            }
-        }
-        let mut text = String::new();
-        for p in chunk {
-            text += &p.to_json(&config.network);
-            text.push('\n');
-        }
-        stream
-            .write_all(text.as_bytes())
-            .await
-            .map_err(|e| CliError::Io(e.to_string()))?;
-        // GPS/ADS-B references go straight to the ingest queue (in-process).
-        let mut batch = Vec::new();
-        while let Some(r) = refs.next_if(|r| r.time_s <= chunk[chunk.len() - 1].time_s) {
-            batch.push(r.clone());
-        }
-        if !batch.is_empty() {
-            running
-                .sink
-                .submit(crate::ingest::Batch::References(batch))
-                .await;
-        }
-        if wall0.elapsed().as_secs_f64() >= next_table {
-            next_table += 10.0;
-            say!("{}", demo_table(&running, &output.truth, data_t).await);
-        }
-    }
-    drop(stream);
+    let interrupted = stream(&running, &output, &config.network, args, &mut stop).await?;
+    let t0 = output.plots.first().map_or(0.0, |p| p.time_s);
     // The final run sees everything that was streamed (bounded wait: the consumer is fast).
     let streamed = output
         .plots
@@ -168,6 +119,68 @@ pub async fn demo(args: &DemoArgs) -> Result<(), CliError> {
     running.stop().await;
     say!("done; the database stays at {}", db.display());
     Ok(())
+}
+
+/// Streams the scenario's plots over TCP at the demo's speed (its references straight to
+/// the ingest queue), printing the table every 10 s: true when interrupted.
+async fn stream(
+    running: &crate::runtime::Running,
+    output: &crate::simulate::SimOutput,
+    network: &crate::network::Network,
+    args: &DemoArgs,
+    stop: &mut std::pin::Pin<&mut impl std::future::Future<Output = ()>>,
+) -> Result<bool, CliError> {
+    use tokio::io::AsyncWriteExt;
+    let mut stream = tokio::net::TcpStream::connect(running.tcp_addr)
+        .await
+        .map_err(|e| CliError::Io(e.to_string()))?;
+    let t0 = output.plots.first().map_or(0.0, |p| p.time_s);
+    let wall0 = tokio::time::Instant::now();
+    let mut refs = output.references.iter().peekable();
+    let mut next_table = 10.0;
+    let mut interrupted = false;
+    for chunk in output
+        .plots
+        .iter()
+        .take_while(|p| p.time_s - t0 <= args.duration)
+        .collect::<Vec<_>>()
+        .chunks(64)
+    {
+        let data_t = chunk[0].time_s - t0;
+        let due = wall0 + std::time::Duration::from_secs_f64(data_t / args.speed.max(0.01));
+        tokio::select! {
+            _ = tokio::time::sleep_until(due) => {},
+            _ = stop.as_mut() => {
+                interrupted = true;
+                break;
+            }
+        }
+        let mut text = String::new();
+        for p in chunk {
+            text += &p.to_json(network);
+            text.push('\n');
+        }
+        stream
+            .write_all(text.as_bytes())
+            .await
+            .map_err(|e| CliError::Io(e.to_string()))?;
+        // GPS/ADS-B references go straight to the ingest queue (in-process).
+        let mut batch = Vec::new();
+        while let Some(r) = refs.next_if(|r| r.time_s <= chunk[chunk.len() - 1].time_s) {
+            batch.push(r.clone());
+        }
+        if !batch.is_empty() {
+            running
+                .sink
+                .submit(crate::ingest::Batch::References(batch))
+                .await;
+        }
+        if wall0.elapsed().as_secs_f64() >= next_table {
+            next_table += 10.0;
+            say!("{}", demo_table(&running, &output.truth, data_t).await);
+        }
+    }
+    Ok(interrupted)
 }
 
 pub(super) async fn demo_table(

@@ -16,7 +16,8 @@ use tokio_rustls::TlsAcceptor;
 use tokio_util::sync::CancellationToken;
 
 use super::parse::wall_now_s;
-use super::sink::{Batch, Sink};
+use super::sink::{Batch, Live, Sink};
+use crate::domain::{Plot, RadarIdx};
 use crate::infra::limits::{CapReached, ConnectionLimit, Slot, accept_loop};
 
 /// Largest batch handed over at once.
@@ -135,66 +136,25 @@ where
             wall_s = wall_now_s();
         }
         if auth && principal.is_none() {
-            // Before the handshake only blank lines are waited through: any other line
-            // that is not a valid handshake (junk, not UTF-8, too long) is answered and
-            // the connection closed at once.
-            let text = std::str::from_utf8(&line).ok().filter(|_| !too_long);
-            if text.is_some_and(|t| t.trim().is_empty()) {
-                continue;
-            }
-            let refusal = match text.and_then(|t| handshake(sink, t)) {
-                Some(p) => match slot.authenticate() {
-                    Ok(()) => {
-                        principal = Some(p);
-                        continue;
-                    }
-                    Err(cap) => {
-                        sink.refuse(None, "connection_cap");
-                        cap.reason().to_string()
-                    }
-                },
-                None => {
-                    sink.refuse(None, "unauthenticated");
-                    "authentication required: the first line must be {\"token\": \"...\"} with a station token".to_string()
+            match before_handshake(sink, slot, &line, too_long) {
+                Handshake::Blank => continue,
+                Handshake::Accepted(p) => {
+                    principal = Some(p);
+                    continue;
                 }
-            };
-            let reply = serde_json::json!({ "error": refusal, "line": line_no });
-            let _ = reply_line(&mut write, &reply, write_timeout).await;
-            break;
+                Handshake::Refused(refusal) => {
+                    let reply = serde_json::json!({ "error": refusal, "line": line_no });
+                    let _ = reply_line(&mut write, &reply, write_timeout).await;
+                    break;
+                }
+            }
         }
+        let may_send = |radar| !auth || principal.as_ref().is_some_and(|a| a.may_send_for(radar));
         let error = if too_long {
             sink.refuse(None, "line_too_long");
             Some((format!("line longer than {max_line} bytes"), None))
         } else {
-            match std::str::from_utf8(&line) {
-                Ok(text) if text.trim().is_empty() => None,
-                Ok(text) => match live.parser.plot_live(text, wall_s) {
-                    Ok(p)
-                        if auth && !principal.as_ref().is_some_and(|a| a.may_send_for(p.radar)) =>
-                    {
-                        sink.refuse(Some(p.radar), "forbidden");
-                        Some((
-                            format!(
-                                "this token may not send for radar {}",
-                                live.config.network.radar(p.radar).id
-                            ),
-                            None,
-                        ))
-                    }
-                    Ok(p) => {
-                        batch.push(p);
-                        None
-                    }
-                    Err(e) => {
-                        sink.refuse(e.radar, e.reason());
-                        Some((e.message, e.field))
-                    }
-                },
-                Err(_) => {
-                    sink.refuse(None, "not_utf8");
-                    Some(("line is not UTF-8".to_string(), None))
-                }
-            }
+            take_plot(sink, &live, &line, wall_s, may_send, &mut batch)
         };
         if let Some((message, field)) = error {
             let mut reply = serde_json::json!({ "error": message, "line": line_no });
@@ -224,6 +184,78 @@ where
         sink.submit(Batch::Plots(batch)).await;
     }
     ended
+}
+
+/// What a line before the handshake does.
+enum Handshake {
+    /// A blank line, waited through.
+    Blank,
+    Accepted(crate::infra::auth::Principal),
+    /// Answered with this and the connection closed.
+    Refused(String),
+}
+
+/// Before the handshake only blank lines are waited through: any other line that is not
+/// a valid handshake (junk, not UTF-8, too long) is refused, and so is a valid one when
+/// the authenticated connections are at their cap.
+fn before_handshake(sink: &Sink, slot: &mut Slot, line: &[u8], too_long: bool) -> Handshake {
+    let text = std::str::from_utf8(line).ok().filter(|_| !too_long);
+    if text.is_some_and(|t| t.trim().is_empty()) {
+        return Handshake::Blank;
+    }
+    match text.and_then(|t| handshake(sink, t)) {
+        Some(p) => match slot.authenticate() {
+            Ok(()) => Handshake::Accepted(p),
+            Err(cap) => {
+                sink.refuse(None, "connection_cap");
+                Handshake::Refused(cap.reason().to_string())
+            }
+        },
+        None => {
+            sink.refuse(None, "unauthenticated");
+            Handshake::Refused(
+                "authentication required: the first line must be {\"token\": \"...\"} with a station token".to_string(),
+            )
+        }
+    }
+}
+
+/// A line's plot into `batch`; or why it was refused (message, field), counted.
+fn take_plot(
+    sink: &Sink,
+    live: &Live,
+    line: &[u8],
+    wall_s: f64,
+    may_send: impl Fn(RadarIdx) -> bool,
+    batch: &mut Vec<Plot>,
+) -> Option<(String, Option<String>)> {
+    match std::str::from_utf8(line) {
+        Ok(text) if text.trim().is_empty() => None,
+        Ok(text) => match live.parser.plot_live(text, wall_s) {
+            Ok(p) if !may_send(p.radar) => {
+                sink.refuse(Some(p.radar), "forbidden");
+                Some((
+                    format!(
+                        "this token may not send for radar {}",
+                        live.config.network.radar(p.radar).id
+                    ),
+                    None,
+                ))
+            }
+            Ok(p) => {
+                batch.push(p);
+                None
+            }
+            Err(e) => {
+                sink.refuse(e.radar, e.reason());
+                Some((e.message, e.field))
+            }
+        },
+        Err(_) => {
+            sink.refuse(None, "not_utf8");
+            Some(("line is not UTF-8".to_string(), None))
+        }
+    }
 }
 
 /// Writes one error line; a client that does not read its replies within `deadline` is

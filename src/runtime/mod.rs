@@ -267,6 +267,28 @@ impl Serving<'_> {
     }
 }
 
+async fn open_store(config: &Config) -> Result<Store, RuntimeError> {
+    let store = Store::open(&config.server.database, &config.cluster.instance).await?;
+    tracing::info!(
+        instance = %config.cluster.instance,
+        database = %crate::storage::redact(&config.server.database),
+        "database open"
+    );
+    Ok(store)
+}
+
+/// The TCP stream's connection caps: in all, per address, and before the handshake.
+fn tcp_limit(server: &crate::config::ServerConfig) -> ConnectionLimit {
+    ConnectionLimit::new(
+        server.tcp_max_connections,
+        server.max_connections_per_address,
+    )
+    .with_unauthenticated(
+        server.tcp_max_unauthenticated,
+        server.tcp_max_unauthenticated_per_address,
+    )
+}
+
 /// Starts the service on bound listeners: database, restored corrections, ingest
 /// consumer, registration runner, HTTP, TCP and ASTERIX listeners, ASTERIX output.
 /// `config_source` is the file a reload reads, when the service was started from one.
@@ -276,12 +298,7 @@ pub async fn start(
     config_source: Option<std::path::PathBuf>,
 ) -> Result<Running, RuntimeError> {
     check_exposure(&config, &listeners)?;
-    let store = Store::open(&config.server.database, &config.cluster.instance).await?;
-    tracing::info!(
-        instance = %config.cluster.instance,
-        database = %crate::storage::redact(&config.server.database),
-        "database open"
-    );
+    let store = open_store(&config).await?;
     let telemetry = Arc::new(Telemetry::new());
     let shutdown = CancellationToken::new();
     let watched = Tasks::new(shutdown.clone());
@@ -332,14 +349,7 @@ pub async fn start(
         let _ = source.set(path);
     }
     let reloader = Arc::new(Reloader::new(live_tx, source));
-    let tcp_limit = ConnectionLimit::new(
-        server.tcp_max_connections,
-        server.max_connections_per_address,
-    )
-    .with_unauthenticated(
-        server.tcp_max_unauthenticated,
-        server.tcp_max_unauthenticated_per_address,
-    );
+    let tcp_limit = tcp_limit(&server);
 
     let addresses = listeners.addresses()?;
     let app = crate::api::router(ApiState {

@@ -284,17 +284,10 @@ impl Runner {
                 // the database takes writes again (the estimates in force are from the
                 // last stored run meanwhile).
                 _ = retry.tick(), if self.store.write_failure().is_some() => {
-                    match self.store.probe_write().await {
-                        Ok(()) => {
-                            tracing::info!("the database takes writes again: running a registration");
-                            self.store_logged = None;
-                            (Trigger::Periodic, None, None)
-                        }
-                        Err(e) => {
-                            self.not_stored(&e);
-                            continue;
-                        }
+                    if !self.probe_store().await {
+                        continue;
                     }
+                    (Trigger::Periodic, None, None)
                 }
                 r = requests.recv() => match r {
                     Some(r) => (r.trigger, r.by, Some(r.reply)),
@@ -316,15 +309,11 @@ impl Runner {
                         break;
                     }
                     let now = live.borrow_and_update().config.clone();
-                    let mut next = (**self.estimates.borrow()).clone();
-                    let at = crate::storage::rfc3339(SystemTime::now());
-                    let moved = next.mark_stale(&seen_config, &now, &at);
-                    seen_config = now;
-                    if !moved {
+                    if !self.reload_moved_a_radar(&seen_config, &now) {
+                        seen_config = now;
                         continue;
                     }
-                    tracing::warn!("a reload moved a radar's site, sigmas or SAC/SIC: its estimates are not applied; running a registration");
-                    self.publish(next);
+                    seen_config = now;
                     (Trigger::Periodic, None, None)
                 }
                 // Closed for good on SQLite: one instance, always leading.
@@ -352,42 +341,87 @@ impl Runner {
                     continue;
                 }
             };
-            let m = self.cluster.membership();
-            let Some(term) = m.term.clone() else {
-                if let Some(reply) = reply {
-                    let _ = reply.send(Err(PipelineError::NotLeader {
-                        instance: m.instance.clone(),
-                        leader: m.leader.clone(),
-                    }));
-                }
-                continue;
+            let run = self.run_if_leading(trigger, by, &mut membership, &shutdown);
+            let Some(outcome) = run.await else {
+                break;
             };
-            let _in_progress = InProgress::start(&self.telemetry.registration_in_progress);
-            let outcome = tokio::select! {
-                _ = shutdown.cancelled() => break,
-                // Leadership lost: the run is abandoned (its transaction, if open, rolls
-                // back); a follower's estimates come from the new leader.
-                Ok(_) = membership.wait_for(|m| m.term.as_ref() != Some(&term)) => {
-                    tracing::warn!(epoch = term.epoch, "leadership lost during a run: abandoned");
-                    Err(PipelineError::NotLeader {
-                        instance: m.instance.clone(),
-                        leader: None,
-                    })
-                }
-                r = self.run_once(&term, trigger, by.as_deref()) => r,
-            };
-            if let Err(e) = &outcome {
-                self.telemetry
-                    .registration_runs
-                    .get_or_create(&OutcomeLabel { outcome: "failed" })
-                    .inc();
-                tracing::error!(error = %e, "registration run failed");
-            }
             if let Some(reply) = reply {
                 // A caller that gave up waiting is no error.
                 let _ = reply.send(outcome);
             }
         }
+    }
+
+    /// After a failed write: whether a one-row probe finds the database taking writes
+    /// again (then a run is made at once; the estimates in force are from the last
+    /// stored run meanwhile).
+    async fn probe_store(&mut self) -> bool {
+        match self.store.probe_write().await {
+            Ok(()) => {
+                tracing::info!("the database takes writes again: running a registration");
+                self.store_logged = None;
+                true
+            }
+            Err(e) => {
+                self.not_stored(&e);
+                false
+            }
+        }
+    }
+
+    /// A reload from `before` to `now`: the estimates of a radar it moved stop applying
+    /// (published at once); true when any was, for a run under the new configuration.
+    fn reload_moved_a_radar(&self, before: &Config, now: &Config) -> bool {
+        let mut next = (**self.estimates.borrow()).clone();
+        let at = crate::storage::rfc3339(SystemTime::now());
+        if !next.mark_stale(before, now, &at) {
+            return false;
+        }
+        tracing::warn!(
+            "a reload moved a radar's site, sigmas or SAC/SIC: its estimates are not applied; running a registration"
+        );
+        self.publish(next);
+        true
+    }
+
+    /// A run, if this instance leads: `None` at shutdown; `Some(Err)` when it does not
+    /// lead (the leader named) or lost the lead during the run (abandoned, its
+    /// transaction rolled back).
+    async fn run_if_leading(
+        &mut self,
+        trigger: Trigger,
+        by: Option<String>,
+        membership: &mut watch::Receiver<Arc<crate::cluster::Membership>>,
+        shutdown: &CancellationToken,
+    ) -> Option<Result<RunOutcome, PipelineError>> {
+        let m = self.cluster.membership();
+        let Some(term) = m.term.clone() else {
+            return Some(Err(PipelineError::NotLeader {
+                instance: m.instance.clone(),
+                leader: m.leader.clone(),
+            }));
+        };
+        let _in_progress = InProgress::start(&self.telemetry.registration_in_progress);
+        let outcome = tokio::select! {
+            _ = shutdown.cancelled() => return None,
+            // A follower's estimates come from the new leader.
+            Ok(_) = membership.wait_for(|m| m.term.as_ref() != Some(&term)) => {
+                tracing::warn!(epoch = term.epoch, "leadership lost during a run: abandoned");
+                Err(PipelineError::NotLeader {
+                    instance: m.instance.clone(),
+                    leader: None,
+                })
+            }
+            r = self.run_once(&term, trigger, by.as_deref()) => r,
+        };
+        if let Err(e) = &outcome {
+            self.telemetry
+                .registration_runs
+                .get_or_create(&OutcomeLabel { outcome: "failed" })
+                .inc();
+            tracing::error!(error = %e, "registration run failed");
+        }
+        Some(outcome)
     }
 
     /// Says that a write failed: a metric always, the log at most every
