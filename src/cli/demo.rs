@@ -177,7 +177,7 @@ async fn stream(
         }
         if wall0.elapsed().as_secs_f64() >= next_table {
             next_table += 10.0;
-            say!("{}", demo_table(&running, &output.truth, data_t).await);
+            say!("{}", demo_table(running, &output.truth, data_t).await);
         }
     }
     Ok(interrupted)
