@@ -352,6 +352,46 @@ impl Problem<'_> {
         )
     }
 
+    /// One link's sums, its pairs split into tasks of whole targets (no reference plot
+    /// is shared across targets) summed on every core and returned in task order: the
+    /// result does not depend on the thread count.
+    fn link_parts(
+        &self,
+        li: usize,
+        at: &ChainInputs,
+        carried: Option<&Upstream>,
+        fold: Option<&Matrix2<f64>>,
+        slots: &[usize],
+    ) -> Vec<CovariancePart> {
+        let lp = &at.pairs[li];
+        let mut chunks: Vec<Range<usize>> = Vec::new();
+        let mut begin = 0;
+        for run in &lp.runs {
+            let end = run.end as usize;
+            if end - begin >= PAIRS_A_TASK {
+                chunks.push(begin..end);
+                begin = end;
+            }
+        }
+        if begin < lp.pairs.len() {
+            chunks.push(begin..lp.pairs.len());
+        }
+        chunks
+            .into_par_iter()
+            .map(|range| {
+                let up = carried;
+                match (slots.len(), up.is_some()) {
+                    (4, true) => self.covariance_part::<4, true>(li, at, up, fold, slots, range),
+                    (4, false) => self.covariance_part::<4, false>(li, at, up, fold, slots, range),
+                    (5, true) => self.covariance_part::<5, true>(li, at, up, fold, slots, range),
+                    (5, false) => self.covariance_part::<5, false>(li, at, up, fold, slots, range),
+                    (_, true) => self.covariance_part::<6, true>(li, at, up, fold, slots, range),
+                    (_, false) => self.covariance_part::<6, false>(li, at, up, fold, slots, range),
+                }
+            })
+            .collect()
+    }
+
     /// Pairs `range` of link `li` (whole targets) at the solution, for
     /// [`Self::single_covariance`]: the subject's normal equations, the cross terms to the
     /// reference's slots, each reference plot's noise influence folded in as soon as no
@@ -539,47 +579,7 @@ impl Problem<'_> {
                 link.reference == Source::Radar(u.radar)
                     && (u.sensitivity.is_some() || *u.covariance != BiasCovariance::zeros())
             });
-            let lp = &at.pairs[li];
-            // Whole targets a task (no reference plot is shared across targets), summed
-            // task by task in order: the result does not depend on the thread count.
-            let mut chunks: Vec<Range<usize>> = Vec::new();
-            let mut begin = 0;
-            for run in &lp.runs {
-                let end = run.end as usize;
-                if end - begin >= PAIRS_A_TASK {
-                    chunks.push(begin..end);
-                    begin = end;
-                }
-            }
-            if begin < lp.pairs.len() {
-                chunks.push(begin..lp.pairs.len());
-            }
-            let parts: Vec<CovariancePart> = chunks
-                .into_par_iter()
-                .map(|range| {
-                    let (up, fold) = (carried, fold_subject);
-                    match (slots.len(), up.is_some()) {
-                        (4, true) => {
-                            self.covariance_part::<4, true>(li, at, up, fold, &slots, range)
-                        }
-                        (4, false) => {
-                            self.covariance_part::<4, false>(li, at, up, fold, &slots, range)
-                        }
-                        (5, true) => {
-                            self.covariance_part::<5, true>(li, at, up, fold, &slots, range)
-                        }
-                        (5, false) => {
-                            self.covariance_part::<5, false>(li, at, up, fold, &slots, range)
-                        }
-                        (_, true) => {
-                            self.covariance_part::<6, true>(li, at, up, fold, &slots, range)
-                        }
-                        (_, false) => {
-                            self.covariance_part::<6, false>(li, at, up, fold, &slots, range)
-                        }
-                    }
-                })
-                .collect();
+            let parts = self.link_parts(li, at, carried, fold_subject, &slots);
             let mut link_stats = LinkStats::default();
             let mut terms = carried.map(|u| ReferenceTerms {
                 radar: u.radar,
@@ -607,12 +607,7 @@ impl Problem<'_> {
             .filter_map(|slot| map[slot].map(|u| (slot, u)))
             .collect();
         let n = self.n_unknowns;
-        let mut info = DMatrix::zeros(n, n);
-        for &(si, ui) in &unknowns {
-            for &(sj, uj) in &unknowns {
-                info[(ui, uj)] = a[(si, sj)];
-            }
-        }
+        let info = in_unknowns(&a, &unknowns, n);
         let (info_inv, condition) = scaled_inverse(&info);
         let n_inv = self.radar_covariance(subject, &info_inv);
         // One pass over the subject plots' summed terms, in fixed chunks on every core
@@ -620,29 +615,14 @@ impl Problem<'_> {
         // into the meat, and its term turned into the estimate's sensitivity to it where
         // a chain may use it.
         let chained = downstream == Downstream::MayChain;
-        let shares: Vec<Matrix6<f64>> = sensitivity
-            .rows
-            .par_chunks_mut(PAIRS_A_TASK)
-            .map(|rows| {
-                let mut share = Matrix6::zeros();
-                for g in rows {
-                    share += *g * subject_noise * g.transpose();
-                    if chained {
-                        *g = -(n_inv * *g);
-                    }
-                }
-                share
-            })
-            .collect();
-        for share in shares {
-            meat += share;
-        }
-        let mut meat_u = DMatrix::zeros(n, n);
-        for &(si, ui) in &unknowns {
-            for &(sj, uj) in &unknowns {
-                meat_u[(ui, uj)] = meat[(si, sj)];
-            }
-        }
+        add_plot_noise(
+            &mut meat,
+            &mut sensitivity.rows,
+            &subject_noise,
+            &n_inv,
+            chained,
+        );
+        let meat_u = in_unknowns(&meat, &unknowns, n);
         let n_pairs: usize = stats.iter().map(|l| l.pairs).sum();
         let chi2: f64 = stats.iter().map(|l| l.chi2).sum();
         let dof = (2 * n_pairs).saturating_sub(n).max(1);
@@ -760,6 +740,47 @@ pub(super) fn scaled_inverse(n: &DMatrix<f64>) -> (DMatrix<f64>, f64) {
         .map(|i| DMatrix::from_fn(k, k, |a, b| i[(a, b)] * d[a] * d[b]))
         .unwrap_or_else(|| DMatrix::from_element(k, k, f64::NAN));
     (inv, condition)
+}
+
+/// Adds to `meat` Σ over the subject's plots of g Σ gᵀ (g a plot's summed term, Σ its
+/// noise), in fixed chunks on every core added in chunk order (the same whatever the
+/// thread count); with `chained`, each g turned into the estimate's sensitivity to its
+/// plot, −N⁻¹ g.
+fn add_plot_noise(
+    meat: &mut Matrix6<f64>,
+    rows: &mut [Matrix6x2<f64>],
+    noise: &Matrix2<f64>,
+    n_inv: &Matrix6<f64>,
+    chained: bool,
+) {
+    let shares: Vec<Matrix6<f64>> = rows
+        .par_chunks_mut(PAIRS_A_TASK)
+        .map(|rows| {
+            let mut share = Matrix6::zeros();
+            for g in rows {
+                share += *g * noise * g.transpose();
+                if chained {
+                    *g = -(n_inv * *g);
+                }
+            }
+            share
+        })
+        .collect();
+    for share in shares {
+        *meat += share;
+    }
+}
+
+/// A six-slot matrix in the unknowns' order: `unknowns` pairs each estimated slot with
+/// its unknown.
+fn in_unknowns(m: &Matrix6<f64>, unknowns: &[(usize, usize)], n: usize) -> DMatrix<f64> {
+    let mut out = DMatrix::zeros(n, n);
+    for &(si, ui) in unknowns {
+        for &(sj, uj) in unknowns {
+            out[(ui, uj)] = m[(si, sj)];
+        }
+    }
+    out
 }
 
 #[cfg(test)]
