@@ -444,7 +444,23 @@ pub fn associate(
         }
     }
 
-    // Candidates of every tracklet without address, per other radar.
+    let candidates = candidates(&tracklets, &anonymous_of, &identified_of, network, priors);
+    let matches = unambiguous_matches(&tracklets, &candidates, &mut report);
+    let (mut uf, aircraft) = join_aircraft(base, &tracklets, matches, &mut report);
+    let obs = with_aircraft(base, &tracklets, &mut uf, &aircraft, &mut report);
+    (obs, report)
+}
+
+/// Candidates of every tracklet without address, per other radar: those inside the gate,
+/// and how many are near (inside the wide gate).
+fn candidates(
+    tracklets: &[Tracklet],
+    anonymous_of: &[Vec<usize>],
+    identified_of: &[Vec<usize>],
+    network: &Network,
+    priors: &[Prior],
+) -> BTreeMap<(usize, usize), Candidates> {
+    let n = network.radars.len();
     let wide = GATE_CHI2 * WIDE_FACTOR;
     let mut candidates: BTreeMap<(usize, usize), Candidates> = BTreeMap::new();
     for a_radar in 0..n {
@@ -471,9 +487,17 @@ pub fn associate(
         }
     }
 
-    // Unambiguous matches, best first.
+    candidates
+}
+
+/// The unambiguous matches (tracklet pairs), best first; the ambiguous counted by link.
+fn unambiguous_matches(
+    tracklets: &[Tracklet],
+    candidates: &BTreeMap<(usize, usize), Candidates>,
+    report: &mut AssociationReport,
+) -> Vec<(f64, usize, usize)> {
     let mut matches: Vec<(f64, usize, usize)> = Vec::new();
-    for (&(ai, b_radar), Candidates { inside, near }) in &candidates {
+    for (&(ai, b_radar), Candidates { inside, near }) in candidates {
         let a_radar = tracklets[ai].radar;
         let key = (a_radar.min(b_radar), a_radar.max(b_radar));
         let &[(bi, d2)] = inside.as_slice() else {
@@ -504,7 +528,17 @@ pub fn associate(
     }
     matches.sort_by(|x, y| x.0.total_cmp(&y.0).then((x.1, x.2).cmp(&(y.1, y.2))));
 
-    // Join into aircraft, refusing what would contradict.
+    matches
+}
+
+/// Joins matched tracklets into aircraft, best match first, refusing what would
+/// contradict (two addresses, a radar seeing one aircraft twice at once).
+fn join_aircraft(
+    base: &Observations,
+    tracklets: &[Tracklet],
+    matches: Vec<(f64, usize, usize)>,
+    report: &mut AssociationReport,
+) -> (UnionFind, Vec<Aircraft>) {
     let mut uf = UnionFind {
         parent: (0..tracklets.len()).collect(),
     };
@@ -533,7 +567,7 @@ pub fn associate(
         };
         let consistent = identity.is_some_and(|id| {
             let members: Vec<usize> = x.members.iter().chain(&y.members).copied().collect();
-            joinable(base, &tracklets, &members, id)
+            joinable(base, tracklets, &members, id)
         });
         if !consistent {
             report.pairs.entry(key).or_default().ambiguous += 1;
@@ -546,7 +580,18 @@ pub fn associate(
         report.pairs.entry(key).or_default().matches += 1;
     }
 
-    // The plots of every aircraft seen by more than one tracklet join the observations.
+    (uf, aircraft)
+}
+
+/// The observations with the plots of every aircraft seen by more than one tracklet.
+fn with_aircraft(
+    base: &Observations,
+    tracklets: &[Tracklet],
+    uf: &mut UnionFind,
+    aircraft: &[Aircraft],
+    report: &mut AssociationReport,
+) -> Observations {
+    let n = base.radars.len();
     let mut obs = base.clone();
     let mut added: Vec<Vec<(u32, PlotSample)>> = vec![Vec::new(); n];
     for (root, plane) in aircraft.iter().enumerate() {
@@ -579,7 +624,7 @@ pub fn associate(
         obs.radars[r] = merged(&obs.radars[r], extra);
     }
     obs.untargeted = base.untargeted - paired;
-    (obs, report)
+    obs
 }
 
 /// Whether tracklets can be one aircraft `identity` (`None`: without address): no radar

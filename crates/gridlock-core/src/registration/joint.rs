@@ -10,19 +10,13 @@ use crate::alignment::Observations;
 use crate::domain::params::{BiasVector, Datum, Param};
 use crate::network::Network;
 
-pub(super) fn joint(
-    network: &Network,
-    obs: &Observations,
-    g: &Graph,
-    held: Option<&HeldCalibration>,
-) -> Vec<RadarEstimate> {
-    let n = network.radars.len();
-    let min = network.registration.min_pairs;
-    let master = network.master;
+/// One link per pair of radars with enough common pairs, in one direction: the radar
+/// with more plots is the subject.
+fn radar_links(obs: &Observations, g: &Graph, min: usize) -> Vec<Link> {
+    let n = obs.radars.len();
     let mut links = Vec::new();
     for s in 0..n {
         for r in 0..s {
-            // One direction per pair: the radar with more plots is the subject.
             let (a, b) = if obs.radars[s].len() >= obs.radars[r].len() {
                 (s, r)
             } else {
@@ -36,6 +30,70 @@ pub(super) fn joint(
             }
         }
     }
+    links
+}
+
+/// The connected parts of the network through the radar links, and what anchors each.
+struct Parts {
+    /// Per radar: its part's root (the part's smallest index).
+    parts: Vec<usize>,
+    /// Anchored radars per part (by its root).
+    anchors_of_part: Vec<usize>,
+    /// Per radar: its part has reference pairs (the absolute datum).
+    absolute_part: Vec<bool>,
+    /// Per radar: solved (an absolute part, or the master's).
+    connected: Vec<bool>,
+}
+
+impl Parts {
+    /// A part with reference pairs is solved in the absolute datum, every radar free; the
+    /// master's, without any, keeps the master fixed (its held calibration, or the
+    /// relative datum); any other part has nothing to fix its datum and is not solved.
+    fn of(links: &[Link], referenced: &[bool], master: usize) -> Parts {
+        let n = referenced.len();
+        let mut part: Vec<usize> = (0..n).collect();
+        fn root(part: &mut [usize], mut r: usize) -> usize {
+            while part[r] != r {
+                part[r] = part[part[r]];
+                r = part[r];
+            }
+            r
+        }
+        for l in links {
+            if let Source::Radar(r) = l.reference {
+                let (a, b) = (root(&mut part, l.subject), root(&mut part, r));
+                // The smaller index as the root: the same parts whatever the link order.
+                part[a.max(b)] = a.min(b);
+            }
+        }
+        let parts: Vec<usize> = (0..n).map(|r| root(&mut part, r)).collect();
+        let mut anchors_of_part = vec![0usize; n];
+        for s in (0..n).filter(|&s| referenced[s]) {
+            anchors_of_part[parts[s]] += 1;
+        }
+        let absolute_part: Vec<bool> = (0..n).map(|r| anchors_of_part[parts[r]] > 0).collect();
+        let connected = (0..n)
+            .map(|r| absolute_part[r] || parts[r] == parts[master])
+            .collect();
+        Parts {
+            parts,
+            anchors_of_part,
+            absolute_part,
+            connected,
+        }
+    }
+}
+
+pub(super) fn joint(
+    network: &Network,
+    obs: &Observations,
+    g: &Graph,
+    held: Option<&HeldCalibration>,
+) -> Vec<RadarEstimate> {
+    let n = network.radars.len();
+    let min = network.registration.min_pairs;
+    let master = network.master;
+    let mut links = radar_links(obs, g, min);
     // Every anchored radar's reference pairs enter the one adjustment.
     let referenced: Vec<bool> = (0..n).map(|s| g.anchored(s, min)).collect();
     for s in (0..n).filter(|&s| referenced[s]) {
@@ -44,36 +102,13 @@ pub(super) fn joint(
             reference: Source::Reference,
         });
     }
-    // Connected parts of the network (through links with enough pairs): one with
-    // reference pairs is solved in the absolute datum, every radar free; the master's,
-    // without any, keeps the master fixed (its held calibration, or the relative datum);
-    // any other part has nothing to fix its datum and is not solved.
-    let mut part: Vec<usize> = (0..n).collect();
-    pub(super) fn root(part: &mut [usize], mut r: usize) -> usize {
-        while part[r] != r {
-            part[r] = part[part[r]];
-            r = part[r];
-        }
-        r
-    }
-    for l in &links {
-        if let Source::Radar(r) = l.reference {
-            let (a, b) = (root(&mut part, l.subject), root(&mut part, r));
-            // The smaller index as the root: the same parts whatever the link order.
-            part[a.max(b)] = a.min(b);
-        }
-    }
-    let parts: Vec<usize> = (0..n).map(|r| root(&mut part, r)).collect();
-    // Anchored radars per part (by its root).
-    let mut anchors_of_part = vec![0usize; n];
-    for s in (0..n).filter(|&s| referenced[s]) {
-        anchors_of_part[parts[s]] += 1;
-    }
-    let absolute_part: Vec<bool> = (0..n).map(|r| anchors_of_part[parts[r]] > 0).collect();
+    let Parts {
+        parts,
+        anchors_of_part,
+        absolute_part,
+        connected,
+    } = Parts::of(&links, &referenced, master);
     let calibrated = absolute_part[master];
-    let connected: Vec<bool> = (0..n)
-        .map(|r| absolute_part[r] || parts[r] == parts[master])
-        .collect();
     links.retain(|l| connected[l.subject]);
     let free: Vec<usize> = (0..n)
         .filter(|&r| connected[r] && (r != master || calibrated))

@@ -40,6 +40,7 @@ mod pairs;
 mod passes;
 mod reference_fit;
 mod residuals;
+mod single;
 mod solve;
 mod subject_sums;
 pub use cross_fit::{CrossFit, CrossFits};

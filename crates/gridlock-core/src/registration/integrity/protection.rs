@@ -399,8 +399,6 @@ pub(super) fn protection(
         .iter()
         .map(|e| (e * all_step).norm())
         .fold(0.0, f64::max);
-    let fault_free_m = (-2.0 * PROTECTION_FAULT_FREE.ln()).sqrt() * sigma_m;
-    let k_missed = (-2.0 * PROTECTION_MISSED.ln()).sqrt();
     let mut tests: Vec<Test> = Vec::new();
     let monitored = monitor.and_then(|m| {
         let (step, monitor_cov) = monitored(m, &slots, &scale_n, scale)?;
@@ -471,17 +469,33 @@ pub(super) fn protection(
             bounds: false,
         });
     }
+    Some(level_of(&tests, &maps, &scale_n, sigma_m, range_m, gate_m))
+}
+
+/// The level the tests give: an alarm naming the source whose test fails (the one
+/// closest to failing), or the largest bound over the hypotheses (at least the
+/// fault-free bound), plus the gate's known shift `gate_m`.
+fn level_of(
+    tests: &[Test],
+    maps: &[Matrix2x6<f64>],
+    scale_n: &Vector6<f64>,
+    sigma_m: f64,
+    range_m: f64,
+    gate_m: f64,
+) -> ProtectionLevel {
+    let fault_free_m = (-2.0 * PROTECTION_FAULT_FREE.ln()).sqrt() * sigma_m;
+    let k_missed = (-2.0 * PROTECTION_MISSED.ln()).sqrt();
     let p_alarm = SEPARATION_FALSE_ALARM / tests.len().max(1) as f64;
     let mut level = ProtectionLevel::empty(sigma_m, range_m, tests.len());
     // The test closest to failing, and the hypothesis that sets the level.
     let mut closest: Option<(f64, &Source, f64, f64)> = None;
     let mut worst: Option<(f64, &Source)> = None;
-    for t in &tests {
-        let (chi2, dof) = separation_chi2(&t.separation_cov, &t.separation, &scale_n);
+    for t in tests {
+        let (chi2, dof) = separation_chi2(&t.separation_cov, &t.separation, scale_n);
         let limit = chi2_limit(dof.max(1), p_alarm);
         if t.bounds {
             let level_m = bound(
-                &maps,
+                maps,
                 &t.separation_cov,
                 &t.subset_cov,
                 dof,
@@ -504,7 +518,7 @@ pub(super) fn protection(
         if ratio > 1.0 {
             level.state = ProtectionState::Alarm;
             level.source = Some(source.name.clone());
-            return Some(level);
+            return level;
         }
     }
     let (level_m, source) = match worst {
@@ -513,7 +527,7 @@ pub(super) fn protection(
     };
     level.level_m = Some(level_m + gate_m);
     level.source = source;
-    Some(level)
+    level
 }
 
 /// The positive part of `covariance` less the information-only `normal_inv · scale`

@@ -299,32 +299,60 @@ impl Problem<'_> {
         drop(located);
         let located = self.locate(&params, Some(&start), &ahead, Wanted::Every);
         passes += 1;
-        if let Some(subject) = self.single_subject() {
-            let at = ChainInputs {
-                params: &params,
-                pairs: &pairs,
-                located: &located,
-                flags: &flags,
-            };
-            let (figures, chain) = self.single_covariance(subject, &at, upstream, downstream);
-            let n_radars = self.network.radars.len();
-            let mut covariance = vec![BiasCovariance::zeros(); n_radars];
-            covariance[subject] = self.radar_covariance(subject, &figures.covariance);
-            let mut condition = vec![1.0; n_radars];
-            condition[subject] = figures.condition;
-            return Outcome {
-                params,
-                covariance,
-                sensitivity: figures.sensitivity,
-                condition,
-                links: figures.stats,
-                chi2_per_dof: figures.chi2_per_dof,
-                converged,
-                chain: Some(chain),
-                passes,
-            };
+        let solution = Solution {
+            params,
+            pairs,
+            located,
+            flags,
+            converged,
+            passes,
+        };
+        match self.single_subject() {
+            Some(subject) => self.single_outcome(subject, solution, upstream, downstream),
+            None => self.joint_outcome(solution),
         }
-        let normal = self.accumulate(&params, &pairs, &located, Stage::Plain, Some(&flags), true);
+    }
+
+    /// One subject's outcome at the solution: its covariance through its own sums, and
+    /// what a chain from it needs.
+    fn single_outcome(
+        &self,
+        subject: usize,
+        solution: Solution,
+        upstream: &[Upstream],
+        downstream: Downstream,
+    ) -> Outcome {
+        let at = solution.inputs();
+        let (figures, chain) = self.single_covariance(subject, &at, upstream, downstream);
+        let n_radars = self.network.radars.len();
+        let mut covariance = vec![BiasCovariance::zeros(); n_radars];
+        covariance[subject] = self.radar_covariance(subject, &figures.covariance);
+        let mut condition = vec![1.0; n_radars];
+        condition[subject] = figures.condition;
+        Outcome {
+            params: solution.params,
+            covariance,
+            sensitivity: figures.sensitivity,
+            condition,
+            links: figures.stats,
+            chi2_per_dof: figures.chi2_per_dof,
+            converged: solution.converged,
+            chain: Some(chain),
+            passes: solution.passes,
+        }
+    }
+
+    /// Every free radar's outcome at the solution, from the factored normal equations.
+    fn joint_outcome(&self, solution: Solution) -> Outcome {
+        let at = &solution.inputs();
+        let normal = self.accumulate(
+            at.params,
+            at.pairs,
+            at.located,
+            Stage::Plain,
+            Some(at.flags),
+            true,
+        );
         let n_pairs: usize = normal.links.iter().map(|l| l.pairs).sum();
         let chi2: f64 = normal.links.iter().map(|l| l.chi2).sum();
         let dof = (2 * n_pairs).saturating_sub(self.n_unknowns).max(1);
@@ -341,27 +369,44 @@ impl Problem<'_> {
                 (r, s)
             })
             .collect();
-        let at = ChainInputs {
-            params: &params,
-            pairs: &pairs,
-            located: &located,
-            flags: &flags,
-        };
-        let meat = self.noise_meat(&at);
+        let meat = self.noise_meat(at);
         let covariance = self.marginals(factor.as_ref(), &meat, chi2_per_dof.max(1.0));
         let condition = (0..covariance.len())
             .map(|r| self.radar_condition(r, &covariance[r]))
             .collect();
         Outcome {
-            params,
+            params: solution.params,
             covariance,
             sensitivity,
             condition,
             links: normal.links,
             chi2_per_dof,
-            converged,
+            converged: solution.converged,
             chain: None,
-            passes,
+            passes: solution.passes,
+        }
+    }
+}
+
+/// Where the adjustment ended: the biases, the pairs with their gate, every radar
+/// located at the solution, and how it got there.
+struct Solution {
+    params: Vec<BiasVector>,
+    pairs: Vec<LinkPairs>,
+    located: Vec<RadarLocated>,
+    /// Inliers per link, by pair.
+    flags: Vec<Vec<bool>>,
+    converged: bool,
+    passes: usize,
+}
+
+impl Solution {
+    fn inputs(&self) -> ChainInputs<'_> {
+        ChainInputs {
+            params: &self.params,
+            pairs: &self.pairs,
+            located: &self.located,
+            flags: &self.flags,
         }
     }
 }
