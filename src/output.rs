@@ -11,7 +11,7 @@ use crate::config::Config;
 use crate::infra::telemetry::Telemetry;
 
 /// Records are packed into datagrams of at most this size (one Ethernet frame).
-pub const MAX_DATAGRAM: usize = 1400;
+pub(crate) const MAX_DATAGRAM: usize = 1400;
 
 pub struct Publisher {
     socket: UdpSocket,
@@ -22,7 +22,7 @@ pub struct Publisher {
 
 impl Publisher {
     /// A sender for the configured destinations; `None` when there are none.
-    pub async fn bind(
+    pub(crate) async fn bind(
         config: &Config,
         telemetry: Arc<Telemetry>,
     ) -> std::io::Result<Option<Publisher>> {
@@ -44,15 +44,15 @@ impl Publisher {
         }))
     }
 
-    pub fn forwards_cat048(&self) -> bool {
+    pub(crate) fn forwards_cat048(&self) -> bool {
         !self.cat048.is_empty()
     }
 
-    pub fn sends_cat062(&self) -> bool {
+    pub(crate) fn sends_cat062(&self) -> bool {
         !self.cat062.is_empty()
     }
 
-    pub fn send_cat048(&self, datagram: &[u8]) {
+    pub(crate) fn send_cat048(&self, datagram: &[u8]) {
         self.telemetry
             .asterix("cat048_forwarded_octets")
             .inc_by(datagram.len() as u64);
@@ -62,7 +62,7 @@ impl Publisher {
     }
 
     /// Sends CAT062 datagrams holding `records` track records in all.
-    pub fn send_cat062(&self, datagrams: &[Vec<u8>], records: usize) {
+    pub(crate) fn send_cat062(&self, datagrams: &[Vec<u8>], records: usize) {
         self.telemetry
             .asterix("cat062_records_sent")
             .inc_by(records as u64);

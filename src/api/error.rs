@@ -15,7 +15,7 @@ use super::body::*;
 
 /// Everything a handler can answer with besides success.
 #[derive(Debug, thiserror::Error)]
-pub enum AppError {
+pub(crate) enum AppError {
     #[error("{message}")]
     Invalid {
         message: String,

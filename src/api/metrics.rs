@@ -19,7 +19,7 @@ use crate::pipeline::runner::Runs;
 
 #[utoipa::path(get, path = "/metrics", tag = "meta",
     responses((status = 200, description = "OpenMetrics text exposition", content_type = "application/openmetrics-text")))]
-pub async fn metrics(
+pub(crate) async fn metrics(
     State(sink): State<Sink>,
     State(pipeline): State<Reader>,
     State(runs): State<Runs>,

@@ -44,7 +44,7 @@ mod tracks;
 use error::{ApiPath, ApiQuery, AppError};
 
 /// A configuration reload, as the wiring layer carries it out.
-pub trait Reload: Send + Sync {
+pub(crate) trait Reload: Send + Sync {
     /// Re-reads the file the service was started from; `by` names who asked.
     fn reload_from_source(&self, by: Option<&str>) -> Result<ReloadSummary, ReloadError>;
 }
@@ -57,26 +57,26 @@ pub enum ReloadError {
 
 /// What the API is given: narrow handles, each handler takes only the ones it needs.
 #[derive(Clone, FromRef)]
-pub struct ApiState {
+pub(crate) struct ApiState {
     /// Ingest: the queue, refusal counters, configuration and corrections in force.
-    pub sink: Sink,
+    pub(crate) sink: Sink,
     /// Buffer snapshots and track views.
-    pub pipeline: Reader,
+    pub(crate) pipeline: Reader,
     /// Registration runs and the estimates.
-    pub runs: Runs,
+    pub(crate) runs: Runs,
     /// Stored runs and history, read-only.
-    pub store: storage::Reader,
+    pub(crate) store: storage::Reader,
     /// This instance's role, epoch and leader.
-    pub cluster: Cluster,
+    pub(crate) cluster: Cluster,
     /// Live events for `/api/v1/tracks/stream`.
-    pub events: broadcast::Sender<StreamEvent>,
-    pub reload: Arc<dyn Reload>,
+    pub(crate) events: broadcast::Sender<StreamEvent>,
+    pub(crate) reload: Arc<dyn Reload>,
     /// The NDJSON TCP listener's connections.
-    pub tcp_limit: ConnectionLimit,
+    pub(crate) tcp_limit: ConnectionLimit,
     /// Cancelled at shutdown: event streams end then.
-    pub shutdown: CancellationToken,
+    pub(crate) shutdown: CancellationToken,
     /// The service's tasks: readiness fails while one has stopped.
-    pub tasks: Tasks,
+    pub(crate) tasks: Tasks,
 }
 
 /// The routes and their documentation, collected together.
@@ -105,12 +105,12 @@ fn documented_routes() -> OpenApiRouter<ApiState> {
 }
 
 /// The OpenAPI document of every route the router serves.
-pub fn openapi() -> &'static utoipa::openapi::OpenApi {
+pub(crate) fn openapi() -> &'static utoipa::openapi::OpenApi {
     static DOC: std::sync::OnceLock<utoipa::openapi::OpenApi> = std::sync::OnceLock::new();
     DOC.get_or_init(|| documented_routes().split_for_parts().1)
 }
 
-pub fn router(state: ApiState) -> Router {
+pub(crate) fn router(state: ApiState) -> Router {
     let server = state.sink.config().server.clone();
     let limit = server.body_limit_bytes;
     let timeout = Duration::from_secs_f64(server.request_timeout_s);

@@ -59,7 +59,7 @@ use crate::tracks::{Position, Quality, RadarView, TrackView};
         crate::cluster::Role
     ))
 )]
-pub struct ApiDoc;
+pub(crate) struct ApiDoc;
 
 /// The answers of both ingest routes.
 #[derive(utoipa::IntoResponses)]

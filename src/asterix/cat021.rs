@@ -8,11 +8,11 @@ use serde_json::{Value, json};
 
 use super::{DecodeError, Format, Record, Uap, be_int, be_uint, put_int, write_fspec};
 
-pub const CATEGORY: u8 = 21;
+pub(crate) const CATEGORY: u8 = 21;
 
 const F1: Format = Format::Fixed(1);
 const F2: Format = Format::Fixed(2);
-pub const UAP: Uap = &[
+pub(crate) const UAP: Uap = &[
     Some(("I021/010", Format::Fixed(2))),
     Some(("I021/040", Format::Extended(1))),
     Some(("I021/161", F2)),
@@ -87,29 +87,29 @@ const HEIGHT_LSB_FT: f64 = 6.25;
 /// One decoded ADS-B report.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct AdsbReport {
-    pub sac: u8,
-    pub sic: u8,
+    pub(crate) sac: u8,
+    pub(crate) sic: u8,
     /// I040: simulated or test target (first extension), which never calibrates anything.
-    pub simulated: bool,
-    pub test_target: bool,
+    pub(crate) simulated: bool,
+    pub(crate) test_target: bool,
     /// I071 (time of applicability for position), else I073 (time of reception).
-    pub time_of_day_s: Option<f64>,
+    pub(crate) time_of_day_s: Option<f64>,
     /// I131 (high resolution), else I130.
-    pub lat_deg: Option<f64>,
-    pub lon_deg: Option<f64>,
-    pub address: Option<u32>,
+    pub(crate) lat_deg: Option<f64>,
+    pub(crate) lon_deg: Option<f64>,
+    pub(crate) address: Option<u32>,
     /// I090: NUCp (MOPS version 0) or NIC (later) in the first octet, NACp in the first
     /// extension.
-    pub nucp_or_nic: Option<u8>,
-    pub nacp: Option<u8>,
+    pub(crate) nucp_or_nic: Option<u8>,
+    pub(crate) nacp: Option<u8>,
     /// I090 first extension: the source integrity level (0-3).
-    pub sil: Option<u8>,
+    pub(crate) sil: Option<u8>,
     /// I210 VN: 0 DO-260, 1 DO-260A, 2 DO-260B, 3 DO-260C.
-    pub mops_version: Option<u8>,
+    pub(crate) mops_version: Option<u8>,
     /// I140: geometric height, feet.
-    pub geometric_height_ft: Option<f64>,
+    pub(crate) geometric_height_ft: Option<f64>,
     /// I145: flight level.
-    pub flight_level: Option<f64>,
+    pub(crate) flight_level: Option<f64>,
 }
 
 pub fn decode(rec: &Record) -> Result<AdsbReport, DecodeError> {
@@ -153,7 +153,7 @@ pub fn decode(rec: &Record) -> Result<AdsbReport, DecodeError> {
 }
 
 /// Encodes the report's present items as one record (I131 for the position).
-pub fn encode(r: &AdsbReport, out: &mut Vec<u8>) {
+pub(crate) fn encode(r: &AdsbReport, out: &mut Vec<u8>) {
     let mut frns = vec![FRN_010, FRN_040];
     let mut body = vec![r.sac, r.sic];
     // ATP 0 (24-bit address), ARC 1 (25 ft), first extension with SIM/TST.
@@ -205,7 +205,7 @@ pub fn encode(r: &AdsbReport, out: &mut Vec<u8>) {
 
 /// The 95% horizontal position bound a quality figure promises, metres: NACp's EPU
 /// (DO-260A/B) or NUCp's HFOM/R_C (DO-260). `None` when it promises nothing useful.
-pub fn position_bound_m(report: &AdsbReport) -> Option<f64> {
+pub(crate) fn position_bound_m(report: &AdsbReport) -> Option<f64> {
     const NACP_EPU_M: [f64; 12] = [
         f64::NAN,
         18_520.0,
@@ -241,18 +241,18 @@ pub fn position_bound_m(report: &AdsbReport) -> Option<f64> {
 
 /// The minimum quality a report must show to be a reference (`asterix.min_*`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct MinQuality {
-    pub nacp: u8,
-    pub nucp: u8,
-    pub nic: u8,
-    pub sil: u8,
+pub(crate) struct MinQuality {
+    pub(crate) nacp: u8,
+    pub(crate) nucp: u8,
+    pub(crate) nic: u8,
+    pub(crate) sil: u8,
 }
 
 /// The first indicator below its minimum, `None` when the report meets them all: from
 /// MOPS version 1 on NACp, NIC and SIL, for version 0 or an unknown version NUCp. An
 /// indicator the report does not carry counts as 0 (the standard's "unknown"), and one
 /// that promises no position bound at all (NACp or NUCp 0) never passes.
-pub fn shortfall(report: &AdsbReport, min: &MinQuality) -> Option<Shortfall> {
+pub(crate) fn shortfall(report: &AdsbReport, min: &MinQuality) -> Option<Shortfall> {
     let below = |indicator, value: Option<u8>, minimum: u8| {
         let value = value.unwrap_or(0);
         (value < minimum).then_some(Shortfall {

@@ -8,11 +8,11 @@ use serde_json::{Value, json};
 
 use super::{DecodeError, Format, Record, Uap, be_int, be_uint};
 
-pub const CATEGORY: u8 = 34;
+pub(crate) const CATEGORY: u8 = 34;
 
 const F1: Format = Format::Fixed(1);
 const SPARE: Format = Format::Spare;
-pub const UAP: Uap = &[
+pub(crate) const UAP: Uap = &[
     Some(("I034/010", Format::Fixed(2))),
     Some(("I034/000", Format::Fixed(1))),
     Some(("I034/030", Format::Fixed(3))),
@@ -37,7 +37,7 @@ pub const UAP: Uap = &[
 
 /// I034/000.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum MessageType {
+pub(crate) enum MessageType {
     NorthMarker,
     SectorCrossing,
     GeographicalFiltering,
@@ -69,29 +69,29 @@ impl MessageType {
 
 /// I034/120: the radar's site as it reports it.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SitePosition {
-    pub height_m: f64,
-    pub lat_deg: f64,
-    pub lon_deg: f64,
+pub(crate) struct SitePosition {
+    pub(crate) height_m: f64,
+    pub(crate) lat_deg: f64,
+    pub(crate) lon_deg: f64,
 }
 
 /// I034/090: the radar's own estimate of its systematic errors.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Collimation {
-    pub range_error_nm: f64,
-    pub azimuth_error_deg: f64,
+pub(crate) struct Collimation {
+    pub(crate) range_error_nm: f64,
+    pub(crate) azimuth_error_deg: f64,
 }
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct ServiceMessage {
-    pub sac: u8,
-    pub sic: u8,
-    pub message_type: MessageType,
-    pub time_of_day_s: Option<f64>,
-    pub sector_azimuth_deg: Option<f64>,
-    pub rotation_period_s: Option<f64>,
-    pub site: Option<SitePosition>,
-    pub collimation: Option<Collimation>,
+    pub(crate) sac: u8,
+    pub(crate) sic: u8,
+    pub(crate) message_type: MessageType,
+    pub(crate) time_of_day_s: Option<f64>,
+    pub(crate) sector_azimuth_deg: Option<f64>,
+    pub(crate) rotation_period_s: Option<f64>,
+    pub(crate) site: Option<SitePosition>,
+    pub(crate) collimation: Option<Collimation>,
 }
 
 const WGS84_LSB_23_DEG: f64 = 180.0 / 8_388_608.0;

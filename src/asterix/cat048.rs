@@ -7,10 +7,10 @@ use serde_json::{Value, json};
 
 use super::{DecodeError, Format, Record, Uap, be_int, be_uint, put_int, write_fspec};
 
-pub const CATEGORY: u8 = 48;
+pub(crate) const CATEGORY: u8 = 48;
 
 const F1: Format = Format::Fixed(1);
-pub const UAP: Uap = &[
+pub(crate) const UAP: Uap = &[
     Some(("I048/010", Format::Fixed(2))),
     Some(("I048/140", Format::Fixed(3))),
     Some(("I048/020", Format::Extended(1))),
@@ -61,7 +61,7 @@ const RHO_LSB_NM: f64 = 1.0 / 256.0;
 /// THETA and headings: 360/2^16 degrees.
 const ANGLE16_LSB_DEG: f64 = 360.0 / 65_536.0;
 /// Time of day: 1/128 s.
-pub const TOD_LSB_S: f64 = 1.0 / 128.0;
+pub(crate) const TOD_LSB_S: f64 = 1.0 / 128.0;
 /// Cartesian position: 1/128 NM.
 const XY_LSB_NM: f64 = 1.0 / 128.0;
 /// Ground speed: 2^-14 NM/s.
@@ -69,58 +69,58 @@ const SPEED_LSB_KT: f64 = 3600.0 / 16_384.0;
 
 /// I048/020, first extent and (when present) the first extension's TST bit.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct Descriptor {
+pub(crate) struct Descriptor {
     /// 0 no detection, 1 PSR, 2 SSR, 3 SSR+PSR, 4 Mode S all-call, 5 Mode S roll-call,
     /// 6 all-call + PSR, 7 roll-call + PSR.
-    pub typ: u8,
-    pub simulated: bool,
-    pub rdp_chain_2: bool,
-    pub spi: bool,
-    pub fixed_transponder: bool,
-    pub test_target: bool,
+    pub(crate) typ: u8,
+    pub(crate) simulated: bool,
+    pub(crate) rdp_chain_2: bool,
+    pub(crate) spi: bool,
+    pub(crate) fixed_transponder: bool,
+    pub(crate) test_target: bool,
 }
 
 /// I048/070.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Mode3A {
+pub(crate) struct Mode3A {
     /// The 12-bit code; print it in octal.
-    pub code: u16,
-    pub not_validated: bool,
-    pub garbled: bool,
-    pub smoothed: bool,
+    pub(crate) code: u16,
+    pub(crate) not_validated: bool,
+    pub(crate) garbled: bool,
+    pub(crate) smoothed: bool,
 }
 
 /// I048/090: flight level in units of 1/4 FL.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FlightLevel {
-    pub fl: f64,
-    pub not_validated: bool,
-    pub garbled: bool,
+pub(crate) struct FlightLevel {
+    pub(crate) fl: f64,
+    pub(crate) not_validated: bool,
+    pub(crate) garbled: bool,
 }
 
 /// One decoded target report.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct TargetReport {
-    pub sac: u8,
-    pub sic: u8,
-    pub time_of_day_s: Option<f64>,
-    pub descriptor: Option<Descriptor>,
+    pub(crate) sac: u8,
+    pub(crate) sic: u8,
+    pub(crate) time_of_day_s: Option<f64>,
+    pub(crate) descriptor: Option<Descriptor>,
     /// I048/040: slant range and azimuth.
-    pub rho_nm: Option<f64>,
-    pub theta_deg: Option<f64>,
-    pub mode3a: Option<Mode3A>,
-    pub flight_level: Option<FlightLevel>,
-    pub address: Option<u32>,
-    pub track_number: Option<u16>,
+    pub(crate) rho_nm: Option<f64>,
+    pub(crate) theta_deg: Option<f64>,
+    pub(crate) mode3a: Option<Mode3A>,
+    pub(crate) flight_level: Option<FlightLevel>,
+    pub(crate) address: Option<u32>,
+    pub(crate) track_number: Option<u16>,
     /// I048/042: x east, y north of the radar.
-    pub x_nm: Option<f64>,
-    pub y_nm: Option<f64>,
+    pub(crate) x_nm: Option<f64>,
+    pub(crate) y_nm: Option<f64>,
     /// I048/200.
-    pub ground_speed_kt: Option<f64>,
-    pub heading_deg: Option<f64>,
+    pub(crate) ground_speed_kt: Option<f64>,
+    pub(crate) heading_deg: Option<f64>,
     /// I048/170 first extent: CNF (tentative) and RAD.
-    pub track_tentative: Option<bool>,
-    pub track_sensor: Option<u8>,
+    pub(crate) track_tentative: Option<bool>,
+    pub(crate) track_sensor: Option<u8>,
 }
 
 pub fn decode(rec: &Record) -> Result<TargetReport, DecodeError> {
@@ -180,7 +180,7 @@ pub fn decode(rec: &Record) -> Result<TargetReport, DecodeError> {
 }
 
 /// Encodes the report's present items as one record.
-pub fn encode(r: &TargetReport, out: &mut Vec<u8>) {
+pub(crate) fn encode(r: &TargetReport, out: &mut Vec<u8>) {
     let mut frns = vec![FRN_010];
     let mut body = vec![r.sac, r.sic];
     if let Some(t) = r.time_of_day_s {
@@ -248,7 +248,7 @@ pub fn encode(r: &TargetReport, out: &mut Vec<u8>) {
 
 /// Rewrites I048/040 (and I048/042 when the record has it) of a received record in
 /// place; every other octet is left as received.
-pub fn rewrite_position(record: &mut [u8], parsed: &Record, rho_nm: f64, theta_deg: f64) {
+pub(crate) fn rewrite_position(record: &mut [u8], parsed: &Record, rho_nm: f64, theta_deg: f64) {
     if let Some(span) = parsed.span(FRN_040) {
         record[span].copy_from_slice(&polar_octets(rho_nm, theta_deg));
     }

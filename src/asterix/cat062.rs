@@ -4,31 +4,31 @@
 
 use super::{put_int, write_fspec};
 
-pub const CATEGORY: u8 = 62;
+pub(crate) const CATEGORY: u8 = 62;
 
 /// One fused, corrected track as sent.
 #[derive(Debug, Clone, PartialEq)]
-pub struct SystemTrack {
-    pub track_number: u16,
-    pub time_of_day_s: f64,
-    pub lat_lon_deg: Option<(f64, f64)>,
+pub(crate) struct SystemTrack {
+    pub(crate) track_number: u16,
+    pub(crate) time_of_day_s: f64,
+    pub(crate) lat_lon_deg: Option<(f64, f64)>,
     /// East, north of the system reference point (the flat frame's origin).
-    pub xy_m: Option<(f64, f64)>,
-    pub vx_mps: f64,
-    pub vy_mps: f64,
-    pub flight_level: Option<f64>,
-    pub address: Option<u32>,
+    pub(crate) xy_m: Option<(f64, f64)>,
+    pub(crate) vx_mps: f64,
+    pub(crate) vy_mps: f64,
+    pub(crate) flight_level: Option<f64>,
+    pub(crate) address: Option<u32>,
 }
 
 /// I062/105: 180/2^25 degrees.
-pub const LAT_LON_LSB_DEG: f64 = 180.0 / 33_554_432.0;
+pub(crate) const LAT_LON_LSB_DEG: f64 = 180.0 / 33_554_432.0;
 /// I062/100: 0.5 m.
-pub const XY_LSB_M: f64 = 0.5;
+pub(crate) const XY_LSB_M: f64 = 0.5;
 /// I062/185: 0.25 m/s.
-pub const V_LSB_MPS: f64 = 0.25;
+pub(crate) const V_LSB_MPS: f64 = 0.25;
 
 /// Encodes one track as a record: `sac`/`sic` and `service` identify the sender.
-pub fn encode(t: &SystemTrack, sac: u8, sic: u8, service: u8, out: &mut Vec<u8>) {
+pub(crate) fn encode(t: &SystemTrack, sac: u8, sic: u8, service: u8, out: &mut Vec<u8>) {
     let mut frns = vec![1, 3, 4];
     let mut body = vec![sac, sic, service];
     put_int(

@@ -23,9 +23,9 @@ pub mod cat062;
 pub mod pcap;
 
 /// One nautical mile in metres.
-pub const NM_M: f64 = 1852.0;
+pub(crate) const NM_M: f64 = 1852.0;
 /// One foot in metres.
-pub const FT_M: f64 = 0.3048;
+pub(crate) const FT_M: f64 = 0.3048;
 const DAY_S: f64 = 86_400.0;
 
 /// Why a block or record could not be read.
@@ -49,7 +49,7 @@ pub enum DecodeError {
 
 impl DecodeError {
     /// A short label for counting.
-    pub fn reason(&self) -> &'static str {
+    pub(crate) fn reason(&self) -> &'static str {
         match self {
             DecodeError::ShortHeader => "asterix_short_header",
             DecodeError::BadLength { .. } => "asterix_block_length",
@@ -102,7 +102,7 @@ impl<'a> Iterator for Blocks<'a> {
 }
 
 /// The length of the block starting at `data[0]`, checked against what is there.
-pub fn block_len(data: &[u8]) -> Result<usize, DecodeError> {
+pub(crate) fn block_len(data: &[u8]) -> Result<usize, DecodeError> {
     if data.len() < 3 {
         return Err(DecodeError::ShortHeader);
     }
@@ -196,7 +196,7 @@ pub fn decode(data: &[u8], mut on: impl FnMut(Event<'_>)) {
 
 /// How an item's length is found, as the category specifications define it.
 #[derive(Debug, Clone, Copy)]
-pub enum Format {
+pub(crate) enum Format {
     Fixed(usize),
     /// Extents of this many octets, chained by the low bit of each extent's last octet.
     Extended(usize),
@@ -212,7 +212,7 @@ pub enum Format {
 
 /// A category's user application profile: the item at each FRN (index FRN − 1),
 /// `None` for spare FRNs.
-pub type Uap = &'static [Option<(&'static str, Format)>];
+pub(crate) type Uap = &'static [Option<(&'static str, Format)>];
 
 /// The largest FRN any supported UAP uses.
 const MAX_FRN: usize = 56;
@@ -223,13 +223,13 @@ pub struct Record<'a> {
     data: &'a [u8],
     /// (start, end) per FRN − 1; start == end when absent.
     spans: [(u16, u16); MAX_FRN],
-    pub len: usize,
+    pub(crate) len: usize,
 }
 
 impl<'a> Record<'a> {
     /// Sizes every item of the record starting at `data[0]` (within a block, so it is at
     /// most 65 532 octets).
-    pub fn parse(uap: Uap, data: &'a [u8]) -> Result<Record<'a>, DecodeError> {
+    pub(crate) fn parse(uap: Uap, data: &'a [u8]) -> Result<Record<'a>, DecodeError> {
         let data = &data[..data.len().min(u16::MAX as usize)];
         let mut spans = [(0u16, 0u16); MAX_FRN];
         let mut pos = 0;
@@ -276,25 +276,25 @@ impl<'a> Record<'a> {
     }
 
     /// The octets of the item at `frn` (1-based), when present.
-    pub fn item(&self, frn: usize) -> Option<&'a [u8]> {
+    pub(crate) fn item(&self, frn: usize) -> Option<&'a [u8]> {
         let (s, e) = *self.spans.get(frn.checked_sub(1)?)?;
         (e > s).then(|| &self.data[s as usize..e as usize])
     }
 
     /// The byte range of the item at `frn` within the record.
-    pub fn span(&self, frn: usize) -> Option<std::ops::Range<usize>> {
+    pub(crate) fn span(&self, frn: usize) -> Option<std::ops::Range<usize>> {
         let (s, e) = *self.spans.get(frn.checked_sub(1)?)?;
         (e > s).then_some(s as usize..e as usize)
     }
 
     /// The record's own octets.
-    pub fn bytes(&self) -> &'a [u8] {
+    pub(crate) fn bytes(&self) -> &'a [u8] {
         &self.data[..self.len]
     }
 }
 
 /// The records of one block, sized with `uap`. After a broken record the iterator ends.
-pub fn records<'a>(
+pub(crate) fn records<'a>(
     uap: Uap,
     block: &'a [u8],
 ) -> impl Iterator<Item = Result<Record<'a>, DecodeError>> {
@@ -371,7 +371,7 @@ fn item_len(format: Format, data: &[u8], item: &'static str) -> Result<usize, De
 }
 
 /// Writes an FSPEC naming the 1-based `frns` (ascending).
-pub fn write_fspec(out: &mut Vec<u8>, frns: &[usize]) {
+pub(crate) fn write_fspec(out: &mut Vec<u8>, frns: &[usize]) {
     let last = frns.iter().copied().max().unwrap_or(1);
     let octets = last.div_ceil(7);
     let start = out.len();
@@ -386,7 +386,7 @@ pub fn write_fspec(out: &mut Vec<u8>, frns: &[usize]) {
 }
 
 /// Wraps records into one data block.
-pub fn write_block(category: u8, records: &[u8], out: &mut Vec<u8>) {
+pub(crate) fn write_block(category: u8, records: &[u8], out: &mut Vec<u8>) {
     let len = records.len() + 3;
     out.push(category);
     out.extend_from_slice(&(len as u16).to_be_bytes());
@@ -414,7 +414,7 @@ pub(crate) fn put_int(out: &mut Vec<u8>, v: i64, octets: usize) {
 /// that time of day nearest `reference_s` (the receive clock, or a capture's time
 /// stamp). A report stamped 23:59:59 and received at 00:00:01 lands on the day before;
 /// one stamped 00:00:01 and received at 23:59:59, on the day after.
-pub fn resolve_time_of_day(tod_s: f64, reference_s: f64) -> f64 {
+pub(crate) fn resolve_time_of_day(tod_s: f64, reference_s: f64) -> f64 {
     let midnight = (reference_s / DAY_S).floor() * DAY_S;
     let t = midnight + tod_s;
     let d = t - reference_s;
@@ -428,30 +428,30 @@ pub fn resolve_time_of_day(tod_s: f64, reference_s: f64) -> f64 {
 }
 
 /// The latest UNIX time with time of day `tod_s` not after `latest_s`.
-pub fn resolve_time_of_day_before(tod_s: f64, latest_s: f64) -> f64 {
+pub(crate) fn resolve_time_of_day_before(tod_s: f64, latest_s: f64) -> f64 {
     let t = (latest_s / DAY_S).floor() * DAY_S + tod_s;
     if t > latest_s { t - DAY_S } else { t }
 }
 
 /// Seconds since UTC midnight of a UNIX time.
-pub fn time_of_day(t_s: f64) -> f64 {
+pub(crate) fn time_of_day(t_s: f64) -> f64 {
     t_s.rem_euclid(DAY_S)
 }
 
 /// Pressure altitude of a flight level in the standard atmosphere: FL × 100 ft. It is
 /// not a geometric height (no QNH, no geoid); at the ranges of an en-route radar the
 /// difference moves the plot's ground position by metres at most.
-pub fn flight_level_to_m(fl: f64) -> f64 {
+pub(crate) fn flight_level_to_m(fl: f64) -> f64 {
     fl * 100.0 * FT_M
 }
 
-pub fn m_to_flight_level(m: f64) -> f64 {
+pub(crate) fn m_to_flight_level(m: f64) -> f64 {
     m / (100.0 * FT_M)
 }
 
 /// The Mode S address as it is written in plots and references: six upper-case hex
 /// digits.
-pub fn address_id(address: u32) -> String {
+pub(crate) fn address_id(address: u32) -> String {
     format!("{address:06X}")
 }
 

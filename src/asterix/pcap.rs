@@ -13,7 +13,7 @@ use pcap_parser::{Block, Linktype, PcapBlockOwned};
 #[derive(Debug, Clone, PartialEq)]
 pub struct Datagram {
     /// Capture time stamp, UNIX seconds (none in a raw file).
-    pub time_s: Option<f64>,
+    pub(crate) time_s: Option<f64>,
     pub payload: Vec<u8>,
 }
 
@@ -22,7 +22,7 @@ pub struct Datagram {
 pub struct Capture {
     pub datagrams: Vec<Datagram>,
     /// Packets that were not UDP over IP (TCP, ARP, fragments after the first, …).
-    pub skipped_packets: usize,
+    pub(crate) skipped_packets: usize,
 }
 
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]

@@ -20,23 +20,23 @@ use crate::ingest::asterix::Translator;
 #[derive(Debug, Args)]
 pub struct DecodeArgs {
     /// A pcap or pcapng capture of ASTERIX over UDP, or a raw ASTERIX file.
-    pub file: PathBuf,
+    pub(crate) file: PathBuf,
 }
 
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
     /// A pcap or pcapng capture of ASTERIX over UDP, or a raw ASTERIX file.
-    pub file: PathBuf,
+    pub(crate) file: PathBuf,
     /// Where to send: `udp://HOST:PORT` (one datagram per recorded datagram) or
     /// `tcp://HOST:PORT` (the blocks back to back).
     #[arg(long)]
-    pub to: String,
+    pub(crate) to: String,
     /// Recorded seconds per wall-clock second; 0 sends as fast as possible.
     #[arg(long, default_value_t = 1.0)]
-    pub speed: f64,
+    pub(crate) speed: f64,
 }
 
-pub fn read_capture(path: &Path) -> Result<Capture, CliError> {
+pub(crate) fn read_capture(path: &Path) -> Result<Capture, CliError> {
     let data = std::fs::read(path).map_err(|e| CliError::Io(format!("{}: {e}", path.display())))?;
     pcap::read(&data).map_err(|e| CliError::Io(format!("{}: {e}", path.display())))
 }
@@ -134,13 +134,13 @@ pub fn replay(args: &ReplayArgs) -> Result<(), CliError> {
 }
 
 /// A destination for ASTERIX datagrams.
-pub enum Destination {
+pub(crate) enum Destination {
     Udp(UdpSocket),
     Tcp(std::io::BufWriter<TcpStream>),
 }
 
 impl Destination {
-    pub fn connect(to: &str) -> Result<Destination, CliError> {
+    pub(crate) fn connect(to: &str) -> Result<Destination, CliError> {
         let io = |e: std::io::Error| CliError::Io(format!("{to}: {e}"));
         if let Some(addr) = to.strip_prefix("udp://") {
             let socket = UdpSocket::bind(if addr.starts_with('[') {
@@ -161,7 +161,7 @@ impl Destination {
         }
     }
 
-    pub fn send(&mut self, datagram: &[u8]) -> Result<(), CliError> {
+    pub(crate) fn send(&mut self, datagram: &[u8]) -> Result<(), CliError> {
         let r = match self {
             Destination::Udp(s) => s.send(datagram).map(|_| ()),
             Destination::Tcp(w) => w.write_all(datagram),
@@ -169,7 +169,7 @@ impl Destination {
         r.map_err(|e| CliError::Io(e.to_string()))
     }
 
-    pub fn finish(self) -> Result<(), CliError> {
+    pub(crate) fn finish(self) -> Result<(), CliError> {
         match self {
             Destination::Udp(_) => Ok(()),
             Destination::Tcp(mut w) => w.flush().map_err(|e| CliError::Io(e.to_string())),
@@ -179,19 +179,19 @@ impl Destination {
 
 /// What a capture gave: its plots and references, and every record not used, by cause.
 #[derive(Debug, Default)]
-pub struct CaptureInput {
-    pub plots: Vec<Plot>,
-    pub references: Vec<ReferencePoint>,
+pub(crate) struct CaptureInput {
+    pub(crate) plots: Vec<Plot>,
+    pub(crate) references: Vec<ReferencePoint>,
     /// Records not used, by reason (decode errors under theirs).
-    pub unused: BTreeMap<&'static str, u64>,
+    pub(crate) unused: BTreeMap<&'static str, u64>,
     /// Sources (SAC, SIC) no radar of the configuration is mapped to, with their
     /// record counts.
-    pub unmapped: BTreeMap<(u8, u8), u64>,
+    pub(crate) unmapped: BTreeMap<(u8, u8), u64>,
 }
 
 impl CaptureInput {
     /// One line per cause, for stderr.
-    pub fn report(&self) -> String {
+    pub(crate) fn report(&self) -> String {
         let short = self
             .references
             .iter()
@@ -231,7 +231,7 @@ impl CaptureInput {
 /// Plots and references from a capture; times of day resolve against the capture's
 /// time stamps, or for a raw file against the previous record's time, starting from
 /// `start_s`.
-pub fn plots_from_capture(config: &Config, capture: &Capture, start_s: f64) -> CaptureInput {
+pub(crate) fn plots_from_capture(config: &Config, capture: &Capture, start_s: f64) -> CaptureInput {
     let translator = Translator::new(config);
     let mut input = CaptureInput::default();
     let mut clock = start_s;

@@ -15,16 +15,16 @@ use super::serve::shutdown_signal;
 pub struct DemoArgs {
     /// Data seconds per wall-clock second.
     #[arg(long, default_value_t = 30.0)]
-    pub speed: f64,
+    pub(crate) speed: f64,
     /// Data seconds to stream (at most the scenario's length).
     #[arg(long, default_value_t = 1500.0)]
-    pub duration: f64,
+    pub(crate) duration: f64,
     /// HTTP address of the demo service (dashboard and API).
     #[arg(long, default_value = "127.0.0.1:0")]
-    pub http: String,
+    pub(crate) http: String,
     /// Keep serving after the stream ends, until Ctrl-C.
     #[arg(long)]
-    pub linger: bool,
+    pub(crate) linger: bool,
 }
 
 /// Prints a line, ignoring a closed stdout (a demo piped into `head` must not panic).

@@ -19,7 +19,7 @@ use super::summary::{against_truth_json, read_truth, table};
 use super::{CliError, asterix};
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
-pub enum Format {
+pub(crate) enum Format {
     Json,
     Table,
 }
@@ -28,34 +28,34 @@ pub enum Format {
 pub struct EstimateArgs {
     /// Network config (TOML); a scenario file works too.
     #[arg(long)]
-    pub config: PathBuf,
+    pub(crate) config: PathBuf,
     /// Plots, NDJSON.
     #[arg(long, required_unless_present = "asterix")]
-    pub plots: Option<PathBuf>,
+    pub(crate) plots: Option<PathBuf>,
     /// A pcap/pcapng capture or raw file of ASTERIX (CAT048 plots, CAT021 references),
     /// radars found by their `sac`/`sic`.
     #[arg(long)]
-    pub asterix: Option<PathBuf>,
+    pub(crate) asterix: Option<PathBuf>,
     /// UTC date (YYYY-MM-DD) of a raw ASTERIX file's first record; captures carry their own.
     #[arg(long)]
-    pub date: Option<String>,
+    pub(crate) date: Option<String>,
     /// GPS/ADS-B reference positions, NDJSON.
     #[arg(long)]
-    pub reference: Option<PathBuf>,
+    pub(crate) reference: Option<PathBuf>,
     /// Overrides network.mode.
     #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(["sequential", "joint"]))]
-    pub mode: Option<String>,
+    pub(crate) mode: Option<String>,
     #[arg(long, value_enum, default_value = "json")]
-    pub format: Format,
+    pub(crate) format: Format,
     /// The simulator's truth.json: adds each parameter's error and error/σ (table) or
     /// `against_truth` (JSON).
     #[arg(long)]
-    pub truth: Option<PathBuf>,
+    pub(crate) truth: Option<PathBuf>,
 }
 
 /// What an offline estimate found in its input files.
 pub struct Solved {
-    pub solution: NetworkSolution,
+    pub(crate) solution: NetworkSolution,
     /// The engine's input, for what else is drawn from it (a report's residuals).
     pub observations: Observations,
     pub plots: usize,
@@ -114,7 +114,7 @@ pub(super) fn drop_copies(
 }
 
 /// Reads the input files of an estimate and registers them.
-pub fn solve(args: &EstimateArgs) -> Result<Solved, CliError> {
+pub(crate) fn solve(args: &EstimateArgs) -> Result<Solved, CliError> {
     let progress = Progress::new();
     let config = Config::load(&args.config)?;
     let mode: Mode = match &args.mode {

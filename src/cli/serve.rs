@@ -13,11 +13,11 @@ use super::CliError;
 pub struct ServeArgs {
     /// Config file; every key can be overridden by GRIDLOCK_SECTION__KEY.
     #[arg(long, default_value = "config/default.toml")]
-    pub config: PathBuf,
+    pub(crate) config: PathBuf,
 }
 
 /// Waits for SIGINT or SIGTERM.
-pub async fn shutdown_signal() {
+pub(crate) async fn shutdown_signal() {
     let ctrl_c = async {
         let _ = tokio::signal::ctrl_c().await;
     };

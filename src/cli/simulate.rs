@@ -16,38 +16,38 @@ use super::{CliError, asterix};
 pub struct SimulateArgs {
     /// Scenario file (a config plus a `[simulation]` table).
     #[arg(long)]
-    pub scenario: PathBuf,
+    pub(crate) scenario: PathBuf,
     /// Folder for plots.ndjson, reference.ndjson and truth.json (and, for a generated
     /// `[simulation.grid]` network, config.toml: the network to estimate with).
     #[arg(long, required_unless_present = "to")]
-    pub out: Option<PathBuf>,
+    pub(crate) out: Option<PathBuf>,
     /// Overrides simulation.seed.
     #[arg(long)]
-    pub seed: Option<u64>,
+    pub(crate) seed: Option<u64>,
     /// Stream to a running service instead: `tcp://HOST:PORT` sends the plots as NDJSON,
     /// `udp://HOST:PORT` sends plots and references as ASTERIX CAT048 / CAT021 (radars
     /// need `sac`/`sic`; the flat frame needs `network.origin_*` for references).
     #[arg(long)]
-    pub to: Option<String>,
+    pub(crate) to: Option<String>,
     /// Plots per second when streaming (0: as fast as the service takes them).
     #[arg(long, default_value_t = 0.0)]
-    pub rate: f64,
+    pub(crate) rate: f64,
     /// Stream the scenario this many times, each copy shifted by its duration.
     #[arg(long, default_value_t = 1)]
-    pub repeat: u32,
+    pub(crate) repeat: u32,
     /// With `--to tcp://…`: one connection per station, this many (radar i on
     /// connection i mod N), as a network of stations sends.
     #[arg(long, default_value_t = 1)]
-    pub connections: usize,
+    pub(crate) connections: usize,
     /// Station token, sent as the TCP handshake `{"token": …}` when the service has tokens
     /// (and as the bearer token of `--references-to`).
     #[arg(long)]
-    pub token: Option<String>,
+    pub(crate) token: Option<String>,
     /// With `--to tcp://…`: also send the scenario's GPS/ADS-B references, to the
     /// service's HTTP API at this address (`http://HOST:PORT`, `POST /api/v1/reference`),
     /// interleaved with the plots in time order, so that the master is calibrated.
     #[arg(long)]
-    pub references_to: Option<String>,
+    pub(crate) references_to: Option<String>,
 }
 
 pub fn simulate(args: &SimulateArgs) -> Result<SimOutput, CliError> {

@@ -82,7 +82,7 @@ legend: value ± one standard deviation (edge units: m, degrees); pairs: inlier 
 ";
 
 /// A person's view of a solution, with the truth when it is known.
-pub fn table(solution: &NetworkSolution, truth: Option<&Truth>) -> String {
+pub(crate) fn table(solution: &NetworkSolution, truth: Option<&Truth>) -> String {
     let mut s = format!(
         "{:<6} {:<10} {:<17} {:<9} {:>6} {:>5}  {:>18} {:>20} {:>16} {:>16} {:>9} {:>8} {:>9}\n",
         "radar",

@@ -28,23 +28,23 @@ use crate::storage::{Backend, Lease, Notice, Reader, Renewal, StorageError, Stor
 /// Whether this instance stores runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
-pub enum Role {
+pub(crate) enum Role {
     Leader,
     Follower,
 }
 
 /// This instance's place in the cluster, as published.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Membership {
-    pub instance: String,
-    pub role: Role,
+pub(crate) struct Membership {
+    pub(crate) instance: String,
+    pub(crate) role: Role,
     /// The leader's epoch: this instance's own while it leads, otherwise the newest it
     /// read from the database (0 before any).
-    pub epoch: i64,
+    pub(crate) epoch: i64,
     /// The leader's name, as this instance last knew it.
-    pub leader: Option<String>,
+    pub(crate) leader: Option<String>,
     /// The term to store runs under: present exactly while this instance leads.
-    pub term: Option<Term>,
+    pub(crate) term: Option<Term>,
 }
 
 impl Membership {
@@ -72,20 +72,20 @@ impl Membership {
 /// The handles on the cluster: the membership, and a counter that moves whenever runs
 /// may have been stored by another instance.
 #[derive(Clone)]
-pub struct Cluster {
-    pub membership: watch::Receiver<Arc<Membership>>,
-    pub stored: watch::Receiver<u64>,
+pub(crate) struct Cluster {
+    pub(crate) membership: watch::Receiver<Arc<Membership>>,
+    pub(crate) stored: watch::Receiver<u64>,
 }
 
 impl Cluster {
-    pub fn membership(&self) -> Arc<Membership> {
+    pub(crate) fn membership(&self) -> Arc<Membership> {
         self.membership.borrow().clone()
     }
 }
 
 /// Starts leadership for `store`'s backend: on SQLite this instance takes the next epoch
 /// and leads; on PostgreSQL the lease and notification tasks start (as followers).
-pub async fn start(
+pub(crate) async fn start(
     store: &Store,
     config: &ClusterConfig,
     telemetry: Arc<Telemetry>,

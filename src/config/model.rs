@@ -16,14 +16,14 @@ pub use crate::network::{
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ServerConfig {
-    pub http: String,
-    pub tcp: String,
+    pub(crate) http: String,
+    pub(crate) tcp: String,
     pub database: String,
     pub body_limit_bytes: usize,
     /// Batches waiting for the buffer before ingest answers 503 / stops reading.
     pub ingest_queue: usize,
     /// A track with no plot for this long (data time) is dropped.
-    pub track_timeout_s: f64,
+    pub(crate) track_timeout_s: f64,
     /// Live tracks in all; past it a new target gets no track until others age out.
     pub max_tracks: usize,
     /// Live tracks any one radar may have started.
@@ -32,7 +32,7 @@ pub struct ServerConfig {
     pub max_target_bytes: usize,
     /// Plots and references stamped further ahead of the service's wall clock are
     /// refused (a station's clock, or milliseconds sent for seconds).
-    pub max_time_ahead_s: f64,
+    pub(crate) max_time_ahead_s: f64,
     /// Deadline for graceful shutdown.
     pub shutdown_timeout_s: f64,
     /// Concurrent TCP stations; one more is told so and closed.
@@ -50,7 +50,7 @@ pub struct ServerConfig {
     pub max_connections_per_address: usize,
     /// With tokens: NDJSON TCP connections that have not sent their handshake yet, in
     /// all and per address, beside the authenticated ones; when full the oldest is closed.
-    pub tcp_max_unauthenticated: usize,
+    pub(crate) tcp_max_unauthenticated: usize,
     pub tcp_max_unauthenticated_per_address: usize,
     /// A request not answered within this (a slow upload included) gets 408.
     pub request_timeout_s: f64,
@@ -64,7 +64,7 @@ pub struct ServerConfig {
 
 impl ServerConfig {
     /// The TLS files, when configured.
-    pub fn tls(&self) -> Option<TlsFiles> {
+    pub(crate) fn tls(&self) -> Option<TlsFiles> {
         self.tls_cert
             .clone()
             .zip(self.tls_key.clone())
@@ -108,17 +108,17 @@ impl Default for ServerConfig {
 #[serde(deny_unknown_fields, default)]
 pub struct ClusterConfig {
     /// This instance's name, unique in the cluster (default: the host name).
-    pub instance: String,
+    pub(crate) instance: String,
     /// How often the leader renews its lease, and how often a follower checks whether
     /// the lease expired.
-    pub heartbeat_s: f64,
+    pub(crate) heartbeat_s: f64,
     /// How long a leader that stepped down (its lease lost) leaves the lease to the
     /// others before it competes for it again.
-    pub takeover_s: f64,
+    pub(crate) takeover_s: f64,
     /// The lease's time to live, judged by the database's clock: a leader that has not
     /// renewed it for this long is no longer leader (it stops by its own clock first),
     /// and a follower takes over within `lease_ttl_s + heartbeat_s`.
-    pub lease_ttl_s: f64,
+    pub(crate) lease_ttl_s: f64,
 }
 
 impl Default for ClusterConfig {
@@ -162,33 +162,33 @@ pub(super) fn unspecified() -> std::net::Ipv4Addr {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct AsterixConfig {
-    pub udp: Vec<SocketAddr>,
-    pub multicast: Vec<Multicast>,
-    pub tcp: Option<String>,
+    pub(crate) udp: Vec<SocketAddr>,
+    pub(crate) multicast: Vec<Multicast>,
+    pub(crate) tcp: Option<String>,
     /// CAT021 reports below this NACp (MOPS version 1 and later) are not references.
-    pub min_nacp: u8,
+    pub(crate) min_nacp: u8,
     /// The same for NUCp (MOPS version 0).
-    pub min_nucp: u8,
+    pub(crate) min_nucp: u8,
     /// …for NIC, the containment radius (version 1 and later; 5: under 1 NM).
-    pub min_nic: u8,
+    pub(crate) min_nic: u8,
     /// …for SIL, the source integrity level (version 1 and later; 1: a probability of
     /// exceeding the containment radius known to be at most 10⁻³).
-    pub min_sil: u8,
+    pub(crate) min_sil: u8,
     /// Where corrected CAT048 plots are re-emitted.
     pub cat048_destinations: Vec<SocketAddr>,
     /// Where fused tracks are sent as CAT062, every `cat062_period_s`.
-    pub cat062_destinations: Vec<SocketAddr>,
-    pub cat062_period_s: f64,
+    pub(crate) cat062_destinations: Vec<SocketAddr>,
+    pub(crate) cat062_period_s: f64,
     /// This system's I062/010 and I062/015.
-    pub system_sac: u8,
-    pub system_sic: u8,
-    pub service_id: u8,
+    pub(crate) system_sac: u8,
+    pub(crate) system_sic: u8,
+    pub(crate) service_id: u8,
     /// Addresses CAT021 references may come from (empty: any).
     pub reference_sources: Vec<std::net::IpAddr>,
     /// The kernel receive buffer asked for each UDP listener (the kernel caps it at
     /// `net.core.rmem_max`; the size granted is logged). Datagrams the kernel drops
     /// when it is full are counted (`udp_kernel_drops`).
-    pub udp_receive_buffer_bytes: usize,
+    pub(crate) udp_receive_buffer_bytes: usize,
 }
 
 impl Default for AsterixConfig {
@@ -223,8 +223,8 @@ pub struct Config {
     pub auth: crate::infra::auth::AuthConfig,
     /// The flat frame's origin on the ellipsoid (its x/y are east/north of it in the
     /// tangent plane): needed for ADS-B references and CAT062 positions in that frame.
-    pub origin: Option<SiteGeometry>,
-    pub cluster: ClusterConfig,
+    pub(crate) origin: Option<SiteGeometry>,
+    pub(crate) cluster: ClusterConfig,
 }
 
 /// The engine a `server.database` URL names.
@@ -236,7 +236,7 @@ pub enum Backend {
 
 impl Backend {
     /// `sqlite://…` or `postgres://…` (`postgresql://…`); `None` for anything else.
-    pub fn of(url: &str) -> Option<Backend> {
+    pub(crate) fn of(url: &str) -> Option<Backend> {
         match url.split_once("://").map(|(scheme, _)| scheme) {
             Some("sqlite") => Some(Backend::Sqlite),
             Some("postgres" | "postgresql") => Some(Backend::Postgres),

@@ -12,7 +12,7 @@ use subtle::ConstantTimeEq;
 
 /// A token's SHA-256.
 #[derive(Clone, PartialEq, Eq)]
-pub struct TokenHash([u8; 32]);
+pub(crate) struct TokenHash([u8; 32]);
 
 impl std::fmt::Debug for TokenHash {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -21,12 +21,12 @@ impl std::fmt::Debug for TokenHash {
 }
 
 impl TokenHash {
-    pub fn of(token: &str) -> TokenHash {
+    pub(crate) fn of(token: &str) -> TokenHash {
         TokenHash(Sha256::digest(token.as_bytes()).into())
     }
 
     /// From 64 hex digits.
-    pub fn from_hex(hex_digits: &str) -> Option<TokenHash> {
+    pub(crate) fn from_hex(hex_digits: &str) -> Option<TokenHash> {
         let mut out = [0u8; 32];
         hex::decode_to_slice(hex_digits.trim(), &mut out).ok()?;
         Some(TokenHash(out))
@@ -35,47 +35,47 @@ impl TokenHash {
 
 /// A station: which radars it may send plots for.
 #[derive(Debug, Clone)]
-pub struct Station {
-    pub name: String,
-    pub hash: TokenHash,
+pub(crate) struct Station {
+    pub(crate) name: String,
+    pub(crate) hash: TokenHash,
     /// Radar indices.
-    pub radars: Vec<RadarIdx>,
-    pub references: bool,
+    pub(crate) radars: Vec<RadarIdx>,
+    pub(crate) references: bool,
 }
 
 #[derive(Debug, Clone)]
-pub struct Operator {
-    pub name: String,
-    pub hash: TokenHash,
+pub(crate) struct Operator {
+    pub(crate) name: String,
+    pub(crate) hash: TokenHash,
 }
 
 /// Who presented a token.
 #[derive(Debug, Clone)]
-pub enum Principal {
+pub(crate) enum Principal {
     Station(Station),
     Operator(Operator),
 }
 
 impl Principal {
-    pub fn name(&self) -> &str {
+    pub(crate) fn name(&self) -> &str {
         match self {
             Principal::Station(s) => &s.name,
             Principal::Operator(o) => &o.name,
         }
     }
 
-    pub fn may_send_for(&self, radar: RadarIdx) -> bool {
+    pub(crate) fn may_send_for(&self, radar: RadarIdx) -> bool {
         matches!(self, Principal::Station(s) if s.radars.contains(&radar))
     }
 
-    pub fn may_send_references(&self) -> bool {
+    pub(crate) fn may_send_references(&self) -> bool {
         match self {
             Principal::Station(s) => s.references,
             Principal::Operator(_) => true,
         }
     }
 
-    pub fn is_operator(&self) -> bool {
+    pub(crate) fn is_operator(&self) -> bool {
         matches!(self, Principal::Operator(_))
     }
 }
@@ -83,10 +83,10 @@ impl Principal {
 /// The configured tokens.
 #[derive(Debug, Clone, Default)]
 pub struct AuthConfig {
-    pub stations: Vec<Station>,
-    pub operators: Vec<Operator>,
+    pub(crate) stations: Vec<Station>,
+    pub(crate) operators: Vec<Operator>,
     /// Reads (GET) need an operator token too.
-    pub operator_reads: bool,
+    pub(crate) operator_reads: bool,
 }
 
 impl AuthConfig {
@@ -97,7 +97,7 @@ impl AuthConfig {
 
     /// The principal a token belongs to. Every hash is compared, in constant time, so the
     /// answer's timing does not depend on which one matched or how much of it.
-    pub fn identify(&self, token: &str) -> Option<Principal> {
+    pub(crate) fn identify(&self, token: &str) -> Option<Principal> {
         let presented = TokenHash::of(token);
         let mut found = None;
         for s in &self.stations {
@@ -115,7 +115,7 @@ impl AuthConfig {
 }
 
 /// The token of an `Authorization: Bearer …` header value.
-pub fn bearer(header: &str) -> Option<&str> {
+pub(crate) fn bearer(header: &str) -> Option<&str> {
     let (scheme, token) = header.trim().split_once(' ')?;
     scheme.eq_ignore_ascii_case("bearer").then(|| token.trim())
 }

@@ -43,7 +43,7 @@ struct Pending {
 
 /// Why a connection was not admitted.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum CapReached {
+pub(crate) enum CapReached {
     Total,
     PerAddress,
     /// Closed before it authenticated, to make room for a newer unauthenticated one.
@@ -51,7 +51,7 @@ pub enum CapReached {
 }
 
 impl CapReached {
-    pub fn reason(self) -> &'static str {
+    pub(crate) fn reason(self) -> &'static str {
         match self {
             CapReached::Total => "too many connections",
             CapReached::PerAddress => "too many connections from this address",
@@ -62,7 +62,7 @@ impl CapReached {
 
 /// An admitted connection; dropping it frees the slot.
 #[derive(Debug)]
-pub struct Slot {
+pub(crate) struct Slot {
     limit: ConnectionLimit,
     address: IpAddr,
     /// `Some` while the connection has not authenticated: its place in the allowance
@@ -84,7 +84,11 @@ impl ConnectionLimit {
     }
 
     /// The allowance for connections that have not authenticated yet.
-    pub fn with_unauthenticated(mut self, max: usize, max_per_address: usize) -> ConnectionLimit {
+    pub(crate) fn with_unauthenticated(
+        mut self,
+        max: usize,
+        max_per_address: usize,
+    ) -> ConnectionLimit {
         self.max_pending = max.max(1);
         self.max_pending_per_address = max_per_address.max(1);
         self
@@ -94,7 +98,7 @@ impl ConnectionLimit {
         self.inner.lock().unwrap_or_else(|p| p.into_inner())
     }
 
-    pub fn admit(&self, address: IpAddr) -> Result<Slot, CapReached> {
+    pub(crate) fn admit(&self, address: IpAddr) -> Result<Slot, CapReached> {
         let mut c = self.counts();
         self.take(&mut c, address)?;
         Ok(Slot {
@@ -120,7 +124,7 @@ impl ConnectionLimit {
     /// Admits a connection that must authenticate first, within the unauthenticated
     /// allowance: when that is full (in all or for this address), its oldest connection
     /// is evicted (told to close) to make room.
-    pub fn admit_unauthenticated(&self, address: IpAddr) -> Slot {
+    pub(crate) fn admit_unauthenticated(&self, address: IpAddr) -> Slot {
         let mut c = self.counts();
         let same: Vec<u64> = c
             .pending
@@ -156,7 +160,7 @@ impl ConnectionLimit {
     }
 
     /// Connections open: authenticated (or needing no token), and not yet authenticated.
-    pub fn open(&self) -> usize {
+    pub(crate) fn open(&self) -> usize {
         let c = self.counts();
         c.total + c.pending.len()
     }
@@ -165,7 +169,7 @@ impl ConnectionLimit {
 impl Slot {
     /// Resolves when this unauthenticated connection was evicted; never for one that
     /// needs no token or has authenticated.
-    pub async fn evicted(&self) {
+    pub(crate) async fn evicted(&self) {
         match &self.pending {
             Some((_, token)) => token.cancelled().await,
             None => std::future::pending().await,
@@ -174,7 +178,7 @@ impl Slot {
 
     /// The connection authenticated: it leaves the allowance and takes a slot under the
     /// caps in all and per address (which count authenticated connections only).
-    pub fn authenticate(&mut self) -> Result<(), CapReached> {
+    pub(crate) fn authenticate(&mut self) -> Result<(), CapReached> {
         let Some((seq, _)) = self.pending else {
             return Ok(());
         };
@@ -215,7 +219,7 @@ const ACCEPT_BACKOFF_MAX: std::time::Duration = std::time::Duration::from_secs(1
 /// connection is admitted within the unauthenticated allowance, and takes a slot under
 /// the caps only when its handler calls [`Slot::authenticate`]. On shutdown the loop
 /// waits for every connection task to end.
-pub async fn accept_loop<H, F>(
+pub(crate) async fn accept_loop<H, F>(
     listener: TcpListener,
     limit: ConnectionLimit,
     what: &'static str,

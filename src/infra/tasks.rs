@@ -9,7 +9,7 @@ use tokio_util::sync::CancellationToken;
 
 /// The stopped tasks, shared by the watchers (writing) and readiness (reading).
 #[derive(Clone)]
-pub struct Tasks {
+pub(crate) struct Tasks {
     stopped: Arc<Mutex<Vec<&'static str>>>,
     shutdown: CancellationToken,
 }
@@ -24,7 +24,7 @@ impl Tasks {
     }
 
     /// Watches `task` under `name`; the handle returned ends when it does.
-    pub fn watch(&self, name: &'static str, task: JoinHandle<()>) -> JoinHandle<()> {
+    pub(crate) fn watch(&self, name: &'static str, task: JoinHandle<()>) -> JoinHandle<()> {
         let this = self.clone();
         tokio::spawn(async move {
             let ended = task.await;
@@ -43,7 +43,7 @@ impl Tasks {
     }
 
     /// The tasks that ended before shutdown, in the order they did.
-    pub fn stopped(&self) -> Vec<&'static str> {
+    pub(crate) fn stopped(&self) -> Vec<&'static str> {
         self.stopped
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner)

@@ -14,11 +14,11 @@ use prometheus_client::metrics::histogram::{Histogram, exponential_buckets};
 use prometheus_client::registry::Registry;
 
 /// A gauge holding an `f64`.
-pub type FloatGauge = Gauge<f64, AtomicU64>;
+pub(crate) type FloatGauge = Gauge<f64, AtomicU64>;
 
 #[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
-pub struct RadarLabel {
-    pub radar: String,
+pub(crate) struct RadarLabel {
+    pub(crate) radar: String,
 }
 
 /// A refusal: the radar it was for (`unknown` when unreadable) and why.
@@ -29,113 +29,113 @@ pub struct RefusalLabels {
 }
 
 #[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
-pub struct CauseLabel {
-    pub cause: &'static str,
+pub(crate) struct CauseLabel {
+    pub(crate) cause: &'static str,
 }
 
 #[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
-pub struct OutcomeLabel {
-    pub outcome: &'static str,
+pub(crate) struct OutcomeLabel {
+    pub(crate) outcome: &'static str,
 }
 
 #[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
-pub struct ReasonLabel {
-    pub reason: &'static str,
+pub(crate) struct ReasonLabel {
+    pub(crate) reason: &'static str,
 }
 
 #[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
-pub struct ParameterLabels {
-    pub radar: String,
-    pub parameter: &'static str,
+pub(crate) struct ParameterLabels {
+    pub(crate) radar: String,
+    pub(crate) parameter: &'static str,
 }
 
 #[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
-pub struct SplitLabels {
-    pub kind: &'static str,
-    pub statistic: &'static str,
+pub(crate) struct SplitLabels {
+    pub(crate) kind: &'static str,
+    pub(crate) statistic: &'static str,
 }
 
 #[derive(Debug, Clone, Hash, PartialEq, Eq, EncodeLabelSet)]
-pub struct AsterixLabel {
-    pub what: &'static str,
+pub(crate) struct AsterixLabel {
+    pub(crate) what: &'static str,
 }
 
 /// Every metric of one service.
 #[derive(Debug)]
 pub struct Telemetry {
     registry: Registry,
-    pub plots_accepted: Family<RadarLabel, Counter>,
+    pub(crate) plots_accepted: Family<RadarLabel, Counter>,
     /// GPS/ADS-B reference positions accepted.
-    pub references_accepted: Counter,
+    pub(crate) references_accepted: Counter,
     /// Newest plot time per radar, UNIX seconds.
-    pub last_plot_time: Family<RadarLabel, FloatGauge>,
+    pub(crate) last_plot_time: Family<RadarLabel, FloatGauge>,
     pub rejected: Family<RefusalLabels, Counter>,
-    pub ingest_queue_depth: Gauge,
-    pub tcp_connections: Gauge,
-    pub buffer_plots: Gauge,
-    pub buffer_evicted: Family<CauseLabel, Counter>,
-    pub tracks: Gauge,
+    pub(crate) ingest_queue_depth: Gauge,
+    pub(crate) tcp_connections: Gauge,
+    pub(crate) buffer_plots: Gauge,
+    pub(crate) buffer_evicted: Family<CauseLabel, Counter>,
+    pub(crate) tracks: Gauge,
     /// Plots that would have started a track past a track cap, per radar.
-    pub tracks_refused: Family<RadarLabel, Counter>,
-    pub plot_to_track_latency_s: Histogram,
-    pub registration_runs: Family<OutcomeLabel, Counter>,
+    pub(crate) tracks_refused: Family<RadarLabel, Counter>,
+    pub(crate) plot_to_track_latency_s: Histogram,
+    pub(crate) registration_runs: Family<OutcomeLabel, Counter>,
     /// 1 while a registration run is in flight on this instance, else 0.
-    pub registration_in_progress: Gauge,
-    pub last_run_duration_s: FloatGauge,
-    pub last_run_accepted_radars: Gauge,
+    pub(crate) registration_in_progress: Gauge,
+    pub(crate) last_run_duration_s: FloatGauge,
+    pub(crate) last_run_accepted_radars: Gauge,
     /// Reference aircraft the last run excluded, per reason (`offset`, `time`).
-    pub last_run_references_excluded: Family<ReasonLabel, Gauge>,
+    pub(crate) last_run_references_excluded: Family<ReasonLabel, Gauge>,
     /// The reference feed's latency the last run estimated (NaN where none could be).
-    pub last_run_reference_latency_s: FloatGauge,
+    pub(crate) last_run_reference_latency_s: FloatGauge,
     /// 1 when the last run withdrew every reference (most aircraft failed their test).
-    pub last_run_references_withdrawn: Gauge,
+    pub(crate) last_run_references_withdrawn: Gauge,
     /// Radars the last run took out, per failed test (`clock_drift`, `gated`).
-    pub last_run_radars_excluded: Family<ReasonLabel, Gauge>,
+    pub(crate) last_run_radars_excluded: Family<ReasonLabel, Gauge>,
     /// Each tested radar's clock drift against GPS time in the last run, s/h.
-    pub radar_clock_drift: Family<RadarLabel, FloatGauge>,
+    pub(crate) radar_clock_drift: Family<RadarLabel, FloatGauge>,
     /// Each accepted estimate's protection level in the last run that tested it, m
     /// (NaN in alarm or unmonitored).
-    pub radar_protection_level: Family<RadarLabel, FloatGauge>,
+    pub(crate) radar_protection_level: Family<RadarLabel, FloatGauge>,
     /// Estimates whose separation test raised the alarm in the last run.
-    pub last_run_protection_alarms: Gauge,
+    pub(crate) last_run_protection_alarms: Gauge,
     /// 1 while this instance leads (runs registrations and stores them), else 0.
-    pub cluster_leader: Gauge,
+    pub(crate) cluster_leader: Gauge,
     /// The leader's epoch as this instance knows it.
-    pub cluster_epoch: Gauge,
+    pub(crate) cluster_epoch: Gauge,
     /// The newest run whose estimates this instance serves.
-    pub cluster_last_run: Gauge,
+    pub(crate) cluster_last_run: Gauge,
     /// Writes (runs, epochs, probes) that did not reach the database.
-    pub storage_write_failures: Counter,
+    pub(crate) storage_write_failures: Counter,
     /// 1 while the last write failed (nothing is stored; readiness is 503); set by
     /// `/metrics` from the store's own record.
-    pub storage_write_failing: Gauge,
-    pub bias: Family<ParameterLabels, FloatGauge>,
-    pub bias_sigma: Family<ParameterLabels, FloatGauge>,
+    pub(crate) storage_write_failing: Gauge,
+    pub(crate) bias: Family<ParameterLabels, FloatGauge>,
+    pub(crate) bias_sigma: Family<ParameterLabels, FloatGauge>,
     /// 1 when the estimate in force is absolute, 0 when relative to an uncalibrated master.
-    pub bias_absolute: Family<RadarLabel, Gauge>,
+    pub(crate) bias_absolute: Family<RadarLabel, Gauge>,
     /// Seconds since the estimate in force was made (a held master calibration ages).
-    pub bias_age_s: Family<RadarLabel, FloatGauge>,
-    pub split_distance_m: Family<SplitLabels, FloatGauge>,
+    pub(crate) bias_age_s: Family<RadarLabel, FloatGauge>,
+    pub(crate) split_distance_m: Family<SplitLabels, FloatGauge>,
     /// ASTERIX ingest and output, by what was counted.
-    pub asterix: Family<AsterixLabel, Counter>,
+    pub(crate) asterix: Family<AsterixLabel, Counter>,
     /// The network's data time (UNIX seconds), which no single station moves.
-    pub data_time_s: FloatGauge,
+    pub(crate) data_time_s: FloatGauge,
     /// Per radar: its newest plot time minus the network's data time.
-    pub clock_offset_s: Family<RadarLabel, FloatGauge>,
+    pub(crate) clock_offset_s: Family<RadarLabel, FloatGauge>,
     /// Per radar: plots more than a minute older than the radar's newest.
-    pub time_jumps: Family<RadarLabel, Counter>,
+    pub(crate) time_jumps: Family<RadarLabel, Counter>,
     /// Per radar: plots that arrived already outside the window, dropped at once.
-    pub plots_stale: Family<RadarLabel, Counter>,
+    pub(crate) plots_stale: Family<RadarLabel, Counter>,
     /// Plots that were copies of plots already taken (a feed arriving twice), used once.
-    pub plots_duplicate: Family<RadarLabel, Counter>,
+    pub(crate) plots_duplicate: Family<RadarLabel, Counter>,
     /// Reference positions that were copies of ones already taken.
-    pub references_duplicate: Counter,
+    pub(crate) references_duplicate: Counter,
     /// Bias changes detected, by radar and parameter.
-    pub bias_changes: Family<ParameterLabels, Counter>,
+    pub(crate) bias_changes: Family<ParameterLabels, Counter>,
     /// The latest run's distance from the baseline, in combined sigmas.
-    pub bias_change_sigmas: Family<ParameterLabels, FloatGauge>,
+    pub(crate) bias_change_sigmas: Family<ParameterLabels, FloatGauge>,
     /// Rate limit for per-radar warnings in the log.
-    pub warnings: LogLimiter,
+    pub(crate) warnings: LogLimiter,
     /// The refusals again, readable: by radar, then reason (for `/api/v1/stats`).
     refusals: std::sync::Mutex<std::collections::BTreeMap<(String, String), Refused>>,
 }
@@ -427,7 +427,7 @@ impl Telemetry {
     }
 
     /// Counts one refusal.
-    pub fn refuse(&self, radar: &str, reason: &str) {
+    pub(crate) fn refuse(&self, radar: &str, reason: &str) {
         self.rejected
             .get_or_create(&RefusalLabels {
                 radar: radar.to_string(),
@@ -450,7 +450,7 @@ impl Telemetry {
     }
 
     /// Refusals of one radar for one reason.
-    pub fn refused_of(&self, radar: &str, reason: &str) -> Option<Refused> {
+    pub(crate) fn refused_of(&self, radar: &str, reason: &str) -> Option<Refused> {
         self.refusals
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner)
@@ -459,7 +459,7 @@ impl Telemetry {
     }
 
     /// Every refusal so far: (radar, reason, count), in order.
-    pub fn refusals(&self) -> Vec<(String, String, u64)> {
+    pub(crate) fn refusals(&self) -> Vec<(String, String, u64)> {
         self.refusals
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner)
@@ -469,12 +469,12 @@ impl Telemetry {
     }
 
     /// One ASTERIX counter by name (`datagrams`, `cat048_records`, …).
-    pub fn asterix(&self, what: &'static str) -> Counter {
+    pub(crate) fn asterix(&self, what: &'static str) -> Counter {
         self.asterix.get_or_create(&AsterixLabel { what }).clone()
     }
 
     /// Copies of a radar's plots used once.
-    pub fn duplicates_of(&self, radar: &str) -> u64 {
+    pub(crate) fn duplicates_of(&self, radar: &str) -> u64 {
         self.plots_duplicate
             .get_or_create(&RadarLabel {
                 radar: radar.to_string(),
@@ -483,7 +483,7 @@ impl Telemetry {
     }
 
     /// Plots accepted for one radar so far.
-    pub fn plots_of(&self, radar: &str) -> u64 {
+    pub(crate) fn plots_of(&self, radar: &str) -> u64 {
         self.plots_accepted
             .get_or_create(&RadarLabel {
                 radar: radar.to_string(),
@@ -492,7 +492,7 @@ impl Telemetry {
     }
 
     /// The newest plot time of a radar, once it has sent any.
-    pub fn last_plot_time_of(&self, radar: &str) -> Option<f64> {
+    pub(crate) fn last_plot_time_of(&self, radar: &str) -> Option<f64> {
         let label = RadarLabel {
             radar: radar.to_string(),
         };
@@ -501,7 +501,7 @@ impl Telemetry {
     }
 
     /// The OpenMetrics text of every metric.
-    pub fn encode(&self) -> String {
+    pub(crate) fn encode(&self) -> String {
         let mut out = String::new();
         // Writing into a String cannot fail.
         let _ = prometheus_client::encoding::text::encode(&mut out, &self.registry);
@@ -535,15 +535,15 @@ mod tests {
 
 /// How often, and when last, one radar's input was refused for one reason.
 #[derive(Debug, Clone, Copy)]
-pub struct Refused {
-    pub count: u64,
-    pub last: std::time::Instant,
+pub(crate) struct Refused {
+    pub(crate) count: u64,
+    pub(crate) last: std::time::Instant,
 }
 
 /// Lets a warning through at most once per `every` per key (a radar index), so a station
 /// that keeps sending bad data is said, not flooded into the log.
 #[derive(Debug)]
-pub struct LogLimiter {
+pub(crate) struct LogLimiter {
     every: std::time::Duration,
     last: std::sync::Mutex<Vec<Option<std::time::Instant>>>,
 }
@@ -557,7 +557,7 @@ impl LogLimiter {
     }
 
     /// Whether a warning for `key` may be logged now.
-    pub fn allow(&self, key: usize) -> bool {
+    pub(crate) fn allow(&self, key: usize) -> bool {
         let now = std::time::Instant::now();
         let mut last = self
             .last

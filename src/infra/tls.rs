@@ -10,9 +10,9 @@ use tokio_rustls::TlsAcceptor;
 
 /// PEM certificate chain and private key files.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct TlsFiles {
-    pub cert: std::path::PathBuf,
-    pub key: std::path::PathBuf,
+pub(crate) struct TlsFiles {
+    pub(crate) cert: std::path::PathBuf,
+    pub(crate) key: std::path::PathBuf,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -23,7 +23,7 @@ pub enum TlsError {
     Config(#[from] rustls::Error),
 }
 
-pub fn acceptor(files: &TlsFiles) -> Result<TlsAcceptor, TlsError> {
+pub(crate) fn acceptor(files: &TlsFiles) -> Result<TlsAcceptor, TlsError> {
     let bad = |path: &std::path::Path, message: String| TlsError::File {
         path: path.display().to_string(),
         message,
@@ -48,7 +48,7 @@ pub fn acceptor(files: &TlsFiles) -> Result<TlsAcceptor, TlsError> {
 }
 
 /// The TLS handshake on an accepted stream, bounded by `within`.
-pub async fn accept(
+pub(crate) async fn accept(
     acceptor: &TlsAcceptor,
     stream: tokio::net::TcpStream,
     within: std::time::Duration,

@@ -17,11 +17,11 @@ use rustc_hash::FxHashMap as HashMap;
 use crate::domain::{Plot, ReferencePoint};
 
 /// Times closer than this are one instant (CAT048's time LSB is 1/128 s).
-pub const TIME_TOLERANCE_S: f64 = 0.05;
+pub(crate) const TIME_TOLERANCE_S: f64 = 0.05;
 /// Two of CAT048's range LSBs (1/256 NM).
-pub const RANGE_TOLERANCE_M: f64 = 14.5;
+pub(crate) const RANGE_TOLERANCE_M: f64 = 14.5;
 /// Two of CAT048's azimuth LSBs (2⁻¹⁶ of a turn).
-pub const AZIMUTH_TOLERANCE_RAD: f64 = 2.0 * std::f64::consts::TAU / 65_536.0;
+pub(crate) const AZIMUTH_TOLERANCE_RAD: f64 = 2.0 * std::f64::consts::TAU / 65_536.0;
 /// Width of a time bucket of the index (a busy radar puts some tens of plots in one).
 const BUCKET_S: f64 = 0.25;
 
@@ -41,7 +41,7 @@ struct Seen {
 /// What was taken over the last `horizon_s` of data time (at most `max_entries`), by
 /// source and time bucket.
 #[derive(Debug)]
-pub struct Duplicates {
+pub(crate) struct Duplicates {
     buckets: HashMap<(usize, i64), Vec<Seen>>,
     /// Buckets in the order they were first filled: the oldest are forgotten first.
     order: VecDeque<(usize, i64)>,
@@ -87,7 +87,7 @@ impl Duplicates {
     }
 
     /// Takes a reloaded window and cap.
-    pub fn retune(&mut self, horizon_s: f64, max_entries: usize) {
+    pub(crate) fn retune(&mut self, horizon_s: f64, max_entries: usize) {
         (self.horizon_s, self.max_entries) = (horizon_s, max_entries);
     }
 
@@ -148,7 +148,7 @@ impl Duplicates {
 
     /// Moves the index's time to the data time (the network's, which no single
     /// station's clock moves), forgetting what is older than the horizon.
-    pub fn advance(&mut self, data_time_s: Option<f64>) {
+    pub(crate) fn advance(&mut self, data_time_s: Option<f64>) {
         if let Some(t) = data_time_s {
             self.newest_s = self.newest_s.max(t);
             self.forget();

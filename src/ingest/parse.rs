@@ -18,17 +18,17 @@ use crate::geometry::{Frame, Geodetic, geodetic_to_ecef};
 #[error("{message}")]
 pub struct InputError {
     /// The field at fault, when one is.
-    pub field: Option<String>,
-    pub message: String,
+    pub(crate) field: Option<String>,
+    pub(crate) message: String,
     /// Malformed JSON (as opposed to a well-formed but invalid object).
-    pub syntax: bool,
+    pub(crate) syntax: bool,
     /// The plot's radar, when it was known.
-    pub radar: Option<RadarIdx>,
+    pub(crate) radar: Option<RadarIdx>,
 }
 
 impl InputError {
     /// A short label for counting refusals.
-    pub fn reason(&self) -> &str {
+    pub(crate) fn reason(&self) -> &str {
         match (&self.field, self.syntax) {
             (Some(f), _) => f,
             (None, true) => "syntax",
@@ -128,7 +128,11 @@ impl Parser {
     }
 
     /// A reference position arriving at the service (as [`Parser::plot_live`]).
-    pub fn reference_live(&self, text: &str, now_s: f64) -> Result<ReferencePoint, InputError> {
+    pub(crate) fn reference_live(
+        &self,
+        text: &str,
+        now_s: f64,
+    ) -> Result<ReferencePoint, InputError> {
         let r = self.reference(text)?;
         self.check_time(r.time_s, now_s)?;
         Ok(r)
@@ -449,7 +453,7 @@ pub enum FileError {
 
 /// Reads an NDJSON file (blank lines allowed), refusing it at the first bad line; `wrap`
 /// sees the file first (a progress bar counting its bytes).
-pub fn read_ndjson<T>(
+pub(crate) fn read_ndjson<T>(
     path: &Path,
     mut parse: impl FnMut(&str) -> Result<T, InputError>,
     wrap: impl FnOnce(std::fs::File) -> Box<dyn std::io::Read>,

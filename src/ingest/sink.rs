@@ -23,17 +23,17 @@ pub enum Batch {
 
 /// A batch in the ingest queue, stamped when it was accepted.
 pub struct Queued {
-    pub at: Instant,
-    pub batch: Batch,
+    pub(crate) at: Instant,
+    pub(crate) batch: Batch,
 }
 
 /// What a configuration reload replaces at once: the configuration and what parses
 /// against it.
 pub struct Live {
-    pub config: Arc<Config>,
-    pub parser: Parser,
+    pub(crate) config: Arc<Config>,
+    pub(crate) parser: Parser,
     /// ASTERIX SAC/SIC mapping, sources and reference quality filter.
-    pub asterix: Translator,
+    pub(crate) asterix: Translator,
 }
 
 impl Live {
@@ -49,10 +49,10 @@ impl Live {
 /// Each radar's latest CAT034 status, written by the ASTERIX listeners. The lock is
 /// private and held only to copy a value in or out.
 #[derive(Default)]
-pub struct StationBoard(Mutex<Vec<StationStatus>>);
+pub(crate) struct StationBoard(Mutex<Vec<StationStatus>>);
 
 impl StationBoard {
-    pub fn update(&self, radar: RadarIdx, apply: impl FnOnce(&mut StationStatus)) {
+    pub(crate) fn update(&self, radar: RadarIdx, apply: impl FnOnce(&mut StationStatus)) {
         let mut all = self.0.lock().unwrap_or_else(PoisonError::into_inner);
         if all.len() <= radar.index() {
             all.resize(radar.index() + 1, StationStatus::default());
@@ -61,7 +61,7 @@ impl StationBoard {
     }
 
     /// The status of every radar heard from so far, by radar index.
-    pub fn snapshot(&self) -> Vec<StationStatus> {
+    pub(crate) fn snapshot(&self) -> Vec<StationStatus> {
         self.0
             .lock()
             .unwrap_or_else(PoisonError::into_inner)
@@ -113,7 +113,7 @@ impl Sink {
 
     /// The plots forwarded so far, their index moved to the wall clock's `now_s` (not a
     /// station's: a clock ahead would make it forget the others').
-    pub fn forwarded(&self, now_s: f64) -> &Mutex<Duplicates> {
+    pub(crate) fn forwarded(&self, now_s: f64) -> &Mutex<Duplicates> {
         self.forwarded
             .lock()
             .unwrap_or_else(PoisonError::into_inner)
@@ -122,16 +122,16 @@ impl Sink {
     }
 
     /// The configuration and parsers in force.
-    pub fn live(&self) -> Arc<Live> {
+    pub(crate) fn live(&self) -> Arc<Live> {
         self.live.borrow().clone()
     }
 
-    pub fn config(&self) -> Arc<Config> {
+    pub(crate) fn config(&self) -> Arc<Config> {
         self.live.borrow().config.clone()
     }
 
     /// The corrections in force (for re-emitted CAT048).
-    pub fn corrections(&self) -> Arc<Corrections> {
+    pub(crate) fn corrections(&self) -> Arc<Corrections> {
         self.corrections.borrow().clone()
     }
 
@@ -139,17 +139,17 @@ impl Sink {
         &self.telemetry
     }
 
-    pub fn stations(&self) -> &StationBoard {
+    pub(crate) fn stations(&self) -> &StationBoard {
         &self.stations
     }
 
-    pub fn output(&self) -> Option<&Publisher> {
+    pub(crate) fn output(&self) -> Option<&Publisher> {
         self.output.as_deref()
     }
 
     /// Queues a batch, waiting while the queue is full (TCP backpressure); false once
     /// the consumer has stopped.
-    pub async fn submit(&self, batch: Batch) -> bool {
+    pub(crate) async fn submit(&self, batch: Batch) -> bool {
         self.queue
             .send(Queued {
                 at: Instant::now(),
@@ -160,7 +160,7 @@ impl Sink {
     }
 
     /// Queues a batch if there is room now.
-    pub fn try_submit(&self, batch: Batch) -> bool {
+    pub(crate) fn try_submit(&self, batch: Batch) -> bool {
         self.queue
             .try_send(Queued {
                 at: Instant::now(),
@@ -170,13 +170,13 @@ impl Sink {
     }
 
     /// Batches waiting for the consumer.
-    pub fn queue_depth(&self) -> usize {
+    pub(crate) fn queue_depth(&self) -> usize {
         self.queue.max_capacity() - self.queue.capacity()
     }
 
     /// Counts a refusal by radar (when known) and reason, and says so in the log (at
     /// most once per radar every few seconds).
-    pub fn refuse(&self, radar: Option<RadarIdx>, reason: &str) {
+    pub(crate) fn refuse(&self, radar: Option<RadarIdx>, reason: &str) {
         let config = self.config();
         let known = radar.filter(|r| r.index() < config.network.radars.len());
         let name = known.map_or("unknown", |r| config.network.radar(r).id.as_str());

@@ -54,7 +54,7 @@ impl TrackNumbers {
 /// One track as CAT062: position in the frame's terms (WGS84 and, in the flat frame,
 /// Cartesian from the origin), velocity east/north, flight level from the height by the
 /// standard atmosphere, address when the identity is one.
-pub fn system_track(config: &Config, t: &TrackView, number: u16) -> SystemTrack {
+pub(crate) fn system_track(config: &Config, t: &TrackView, number: u16) -> SystemTrack {
     let p = &t.position;
     let (lat_lon_deg, xy_m, height_m) = match config.network.frame {
         Frame::Wgs84 => (p.lat_deg.zip(p.lon_deg), None, p.alt_m),
@@ -83,7 +83,7 @@ pub fn system_track(config: &Config, t: &TrackView, number: u16) -> SystemTrack 
 }
 
 /// Packs records into CAT062 datagrams of at most [`MAX_DATAGRAM`] octets.
-pub fn cat062_datagrams(config: &Config, tracks: &[SystemTrack]) -> Vec<Vec<u8>> {
+pub(crate) fn cat062_datagrams(config: &Config, tracks: &[SystemTrack]) -> Vec<Vec<u8>> {
     let a = &config.asterix;
     let mut datagrams = Vec::new();
     let mut records = Vec::new();
@@ -108,7 +108,7 @@ pub fn cat062_datagrams(config: &Config, tracks: &[SystemTrack]) -> Vec<Vec<u8>>
 }
 
 /// Sends every live track as CAT062 each period until shutdown.
-pub async fn run(
+pub(crate) async fn run(
     publisher: Arc<Publisher>,
     reader: Reader,
     live: watch::Receiver<Arc<Live>>,

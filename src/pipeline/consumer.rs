@@ -26,31 +26,31 @@ const LATENCY_SAMPLES: usize = 4096;
 
 /// The consumer's figures at one moment.
 #[derive(Debug, Clone, PartialEq, Default)]
-pub struct Figures {
+pub(crate) struct Figures {
     /// The network's data time (UNIX seconds).
-    pub data_time: Option<f64>,
+    pub(crate) data_time: Option<f64>,
     /// Per radar (config order), what its clock looks like.
-    pub clocks: Vec<Option<ClockFigures>>,
-    pub buffer_plots: usize,
-    pub buffer_references: usize,
-    pub evicted_cap: u64,
-    pub evicted_window: u64,
-    pub tracks: usize,
+    pub(crate) clocks: Vec<Option<ClockFigures>>,
+    pub(crate) buffer_plots: usize,
+    pub(crate) buffer_references: usize,
+    pub(crate) evicted_cap: u64,
+    pub(crate) evicted_window: u64,
+    pub(crate) tracks: usize,
     /// Accepted-to-track-updated latency of recent batches.
-    pub latency_p50_ms: Option<f64>,
-    pub latency_p99_ms: Option<f64>,
+    pub(crate) latency_p50_ms: Option<f64>,
+    pub(crate) latency_p99_ms: Option<f64>,
 }
 
 /// One radar's clock against the network's.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ClockFigures {
-    pub newest_time: f64,
+pub(crate) struct ClockFigures {
+    pub(crate) newest_time: f64,
     /// Its newest plot time minus the network's data time.
-    pub offset_s: f64,
-    pub jumps_back: u64,
-    pub stale: u64,
-    pub last_jump: Option<std::time::Instant>,
-    pub last_stale: Option<std::time::Instant>,
+    pub(crate) offset_s: f64,
+    pub(crate) jumps_back: u64,
+    pub(crate) stale: u64,
+    pub(crate) last_jump: Option<std::time::Instant>,
+    pub(crate) last_stale: Option<std::time::Instant>,
 }
 
 /// What a reader may ask of the consumer.
@@ -104,7 +104,7 @@ impl Reader {
     }
 
     /// A copy of everything buffered.
-    pub async fn snapshot(&self) -> Result<Snapshot, PipelineError> {
+    pub(crate) async fn snapshot(&self) -> Result<Snapshot, PipelineError> {
         self.ask(|reply| Query::Snapshot {
             span_s: None,
             reply,
@@ -113,7 +113,7 @@ impl Reader {
     }
 
     /// A copy of the plots within `span_s` of the newest.
-    pub async fn recent(&self, span_s: f64) -> Result<Snapshot, PipelineError> {
+    pub(crate) async fn recent(&self, span_s: f64) -> Result<Snapshot, PipelineError> {
         self.ask(|reply| Query::Snapshot {
             span_s: Some(span_s),
             reply,
@@ -121,22 +121,22 @@ impl Reader {
         .await
     }
 
-    pub async fn tracks(&self, detail: bool) -> Result<Vec<TrackView>, PipelineError> {
+    pub(crate) async fn tracks(&self, detail: bool) -> Result<Vec<TrackView>, PipelineError> {
         self.ask(|reply| Query::Tracks { detail, reply }).await
     }
 
-    pub async fn track(&self, target: &str) -> Result<Option<TrackView>, PipelineError> {
+    pub(crate) async fn track(&self, target: &str) -> Result<Option<TrackView>, PipelineError> {
         let target = target.to_string();
         self.ask(|reply| Query::Track { target, reply }).await
     }
 
-    pub async fn figures(&self) -> Result<Figures, PipelineError> {
+    pub(crate) async fn figures(&self) -> Result<Figures, PipelineError> {
         self.ask(|reply| Query::Figures { reply }).await
     }
 
     /// The split-distance figure over the last [`QUALITY_SPAN_S`] of data, raw and with
     /// `corrections`.
-    pub async fn quality(
+    pub(crate) async fn quality(
         &self,
         config: Arc<Config>,
         corrections: Arc<Corrections>,
@@ -179,7 +179,7 @@ struct Consumer {
 
 /// Starts the consumer on `queue`; it drains what was accepted before `shutdown` and
 /// stops.
-pub fn spawn(
+pub(crate) fn spawn(
     mut queue: mpsc::Receiver<Queued>,
     live: watch::Receiver<Arc<Live>>,
     corrections: watch::Receiver<Arc<Corrections>>,

@@ -33,7 +33,7 @@ pub enum PipelineError {
 
 /// One server-sent event: a track update, a finished run, a detected bias change.
 #[derive(Debug, Clone)]
-pub enum StreamEvent {
+pub(crate) enum StreamEvent {
     Track(TrackView),
     Run(RunRecord),
     BiasChange(crate::registration::changes::BiasChange),

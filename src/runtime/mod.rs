@@ -52,7 +52,7 @@ pub struct Listeners {
 }
 
 impl Listeners {
-    pub async fn bind(config: &Config) -> std::io::Result<Listeners> {
+    pub(crate) async fn bind(config: &Config) -> std::io::Result<Listeners> {
         let mut asterix_udp = Vec::new();
         for addr in &config.asterix.udp {
             asterix_udp.push(UdpSocket::bind(addr).await?);
@@ -84,10 +84,10 @@ pub struct Running {
     /// Snapshots and views of the buffer and tracks.
     pub pipeline: Reader,
     /// Registration runs and the estimates.
-    pub runs: Runs,
+    pub(crate) runs: Runs,
     /// Configuration reloads (SIGHUP, the API).
     pub reloader: Arc<Reloader>,
-    pub shutdown: CancellationToken,
+    pub(crate) shutdown: CancellationToken,
     store: Store,
     shutdown_timeout: Duration,
     tasks: Vec<JoinHandle<()>>,
@@ -115,7 +115,7 @@ impl Running {
     }
 
     /// Plots accepted so far over all radars.
-    pub fn plots_accepted(&self) -> u64 {
+    pub(crate) fn plots_accepted(&self) -> u64 {
         let config = self.sink.config();
         config
             .network

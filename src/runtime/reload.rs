@@ -37,7 +37,11 @@ impl Reloader {
     /// changed, as may registration tuning, ASTERIX mapping and filters, and tokens;
     /// removing, renaming or reordering radars, or changing the frame, needs a restart,
     /// and so do listener addresses and the database (kept as they are, with a warning).
-    pub fn reload(&self, mut next: Config, by: Option<&str>) -> Result<ReloadSummary, ReloadError> {
+    pub(crate) fn reload(
+        &self,
+        mut next: Config,
+        by: Option<&str>,
+    ) -> Result<ReloadSummary, ReloadError> {
         let current = self.live.borrow().config.clone();
         let keeps_radars = next.network.radars.len() >= current.network.radars.len()
             && current
@@ -91,7 +95,7 @@ impl Reloader {
     }
 
     /// Reloads from the file the service was started with.
-    pub fn reload_file(&self, by: Option<&str>) -> Result<ReloadSummary, ReloadError> {
+    pub(crate) fn reload_file(&self, by: Option<&str>) -> Result<ReloadSummary, ReloadError> {
         let path = self.source.get().ok_or_else(|| {
             ReloadError::Refused("the service was not started from a file".into())
         })?;

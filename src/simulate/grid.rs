@@ -15,35 +15,35 @@ use crate::domain::params::{NamedParams, Param};
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct GridSpec {
-    pub rows: usize,
-    pub cols: usize,
+pub(crate) struct GridSpec {
+    pub(crate) rows: usize,
+    pub(crate) cols: usize,
     /// Distance between neighbouring grid points.
-    pub spacing_m: f64,
+    pub(crate) spacing_m: f64,
     /// Each radar's site is moved by up to this much east and north (uniform).
     #[serde(default)]
-    pub jitter_m: f64,
-    pub coverage_m: f64,
+    pub(crate) jitter_m: f64,
+    pub(crate) coverage_m: f64,
     #[serde(default = "default_scan")]
-    pub scan_period_s: f64,
+    pub(crate) scan_period_s: f64,
     #[serde(default = "default_range_sigma")]
-    pub range_sigma_m: f64,
+    pub(crate) range_sigma_m: f64,
     #[serde(default = "default_azimuth_sigma")]
-    pub azimuth_sigma_deg: f64,
+    pub(crate) azimuth_sigma_deg: f64,
     /// Standard deviation of every radar's true biases (edge units), the master's too.
     #[serde(default)]
-    pub bias_sigma: NamedParams,
+    pub(crate) bias_sigma: NamedParams,
     /// Aircraft inside one radar's coverage at a time, on average.
-    pub aircraft_per_radar: f64,
+    pub(crate) aircraft_per_radar: f64,
     /// Share of the aircraft reporting GPS/ADS-B positions (the references).
-    pub adsb_share: f64,
+    pub(crate) adsb_share: f64,
     /// Their reporting period and position error.
     #[serde(default = "one")]
-    pub adsb_period_s: f64,
+    pub(crate) adsb_period_s: f64,
     #[serde(default = "default_adsb_sigma")]
-    pub adsb_sigma_m: f64,
+    pub(crate) adsb_sigma_m: f64,
     #[serde(default = "default_speed")]
-    pub speed_mps: f64,
+    pub(crate) speed_mps: f64,
 }
 
 fn default_scan() -> f64 {
@@ -66,7 +66,7 @@ fn default_speed() -> f64 {
 }
 
 /// The id of the grid radar in `row`, `col`.
-pub fn radar_id(cols: usize, row: usize, col: usize) -> String {
+pub(crate) fn radar_id(cols: usize, row: usize, col: usize) -> String {
     format!("G{}", row * cols + col)
 }
 
@@ -102,7 +102,7 @@ impl GridSpec {
     /// Writes the grid into the scenario's TOML table: the radars (config and
     /// simulation), the traffic and the references. `duration_s` sizes the area the
     /// traffic starts in, so the density holds for the whole run.
-    pub fn expand(
+    pub(crate) fn expand(
         &self,
         table: &mut toml::Table,
         seed: u64,

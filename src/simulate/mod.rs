@@ -18,10 +18,10 @@ pub struct Scenario {
     pub config: Config,
     pub simulation: Simulation,
     /// Real trajectories, loaded when the scenario names a file.
-    pub trajectories: Vec<Trajectory>,
+    pub(crate) trajectories: Vec<Trajectory>,
     /// A generated network's configuration (`[simulation.grid]`) as TOML, without the
     /// simulation: what a service or `gridlock estimate` of its plots is given.
-    pub generated_config: Option<String>,
+    pub(crate) generated_config: Option<String>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -121,7 +121,7 @@ impl Scenario {
     }
 
     /// What the engine runs on.
-    pub fn setup(&self) -> Setup<'_> {
+    pub(crate) fn setup(&self) -> Setup<'_> {
         Setup {
             network: &self.config.network,
             simulation: &self.simulation,

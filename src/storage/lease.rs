@@ -83,7 +83,7 @@ impl Store {
     }
 
     /// PostgreSQL: the stream of stored runs' ids.
-    pub async fn listen(&self) -> Result<Option<RunNotices>, StorageError> {
+    pub(crate) async fn listen(&self) -> Result<Option<RunNotices>, StorageError> {
         match &self.pool {
             Pool::Sqlite(_) => Ok(None),
             Pool::Postgres(p) => Ok(Some(RunNotices::listen(p).await?)),
@@ -174,13 +174,13 @@ impl Lease {
     }
 
     /// The lease's time to live.
-    pub fn ttl(&self) -> Duration {
+    pub(crate) fn ttl(&self) -> Duration {
         self.ttl
     }
 
     /// Extends the lease, answered within `within` or [`Renewal::Unknown`] (the session
     /// is then dropped and opened anew next time: a black-holed one never answers).
-    pub async fn renew(&mut self, within: Duration) -> Renewal {
+    pub(crate) async fn renew(&mut self, within: Duration) -> Renewal {
         let attempt = tokio::time::timeout(within, async {
             if self.conn.is_none() {
                 self.conn = Some(PgConnection::connect_with(&self.options).await?);
@@ -209,7 +209,7 @@ impl Lease {
 
     /// Ends the lease (so a follower takes over at its next beat) and its session;
     /// within `within`, else the lease just expires.
-    pub async fn release(mut self, within: Duration) {
+    pub(crate) async fn release(mut self, within: Duration) {
         let Some(mut conn) = self.conn.take() else {
             return;
         };
@@ -248,7 +248,7 @@ impl RunNotices {
 
     /// The next notice; an error when the server cannot be reached (call again later:
     /// the listener reconnects by itself).
-    pub async fn next(&mut self) -> Result<Notice, StorageError> {
+    pub(crate) async fn next(&mut self) -> Result<Notice, StorageError> {
         loop {
             match self.listener.try_recv().await? {
                 None => return Ok(Notice::Reconnected),

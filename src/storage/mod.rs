@@ -96,7 +96,7 @@ pub enum StorageError {
 impl StorageError {
     /// The database cannot be reached (server down, network, pool exhausted): a state
     /// to wait out, not a fault of the request or of what is stored.
-    pub fn is_unreachable(&self) -> bool {
+    pub(crate) fn is_unreachable(&self) -> bool {
         matches!(
             self,
             StorageError::Sqlx(
@@ -128,9 +128,9 @@ pub struct Reader {
 }
 
 /// The channel on which a stored run's id is announced (PostgreSQL).
-pub const RUNS_CHANNEL: &str = "gridlock_runs";
+pub(crate) const RUNS_CHANNEL: &str = "gridlock_runs";
 
-pub fn rfc3339(t: SystemTime) -> String {
+pub(crate) fn rfc3339(t: SystemTime) -> String {
     humantime::format_rfc3339_millis(t).to_string()
 }
 
@@ -162,24 +162,24 @@ impl Trigger {
 /// A run's summary row.
 #[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct RunRecord {
-    pub run_id: i64,
-    pub started_at: String,
-    pub finished_at: String,
-    pub mode: Mode,
-    pub trigger: Trigger,
-    pub plots: i64,
-    pub reference_points: i64,
+    pub(crate) run_id: i64,
+    pub(crate) started_at: String,
+    pub(crate) finished_at: String,
+    pub(crate) mode: Mode,
+    pub(crate) trigger: Trigger,
+    pub(crate) plots: i64,
+    pub(crate) reference_points: i64,
     /// Newest plot time (data time) the run saw.
-    pub data_time: Option<f64>,
-    pub duration_ms: f64,
+    pub(crate) data_time: Option<f64>,
+    pub(crate) duration_ms: f64,
     /// Radars whose estimate was accepted.
-    pub accepted: i64,
+    pub(crate) accepted: i64,
     /// The split distance when the run was made; `null` for runs stored before it was
     /// recorded, or without a target seen by two radars.
-    pub split: Option<SplitFigures>,
+    pub(crate) split: Option<SplitFigures>,
     /// What testing the run's GPS/ADS-B references found: latency taken off, aircraft
     /// excluded; `null` for runs stored before it was recorded.
-    pub references: Option<ReferenceIntegrity>,
+    pub(crate) references: Option<ReferenceIntegrity>,
 }
 
 /// The split distance over the last two minutes of data at a run: the distance between
@@ -198,11 +198,11 @@ pub struct SplitFigures {
 /// estimate, as read back (its internal bias rebuilt from the stored edge units).
 #[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct StoredEstimate {
-    pub run_id: i64,
+    pub(crate) run_id: i64,
     /// RFC 3339.
-    pub estimated_at: String,
+    pub(crate) estimated_at: String,
     #[serde(flatten)]
-    pub estimate: RadarEstimate,
+    pub(crate) estimate: RadarEstimate,
 }
 
 impl StoredEstimate {
@@ -219,7 +219,7 @@ impl StoredEstimate {
 
     /// This estimate as the master's calibration to hold while its references are
     /// missing: only an accepted, absolute calibration against reference data.
-    pub fn held_calibration(&self) -> Option<HeldCalibration> {
+    pub(crate) fn held_calibration(&self) -> Option<HeldCalibration> {
         self.estimate.held_calibration(self.run_id)
     }
 }
@@ -245,7 +245,7 @@ pub struct RunInput<'a> {
 pub struct StoredRun {
     pub record: RunRecord,
     pub estimates: Vec<StoredEstimate>,
-    pub changes: Vec<BiasChange>,
+    pub(crate) changes: Vec<BiasChange>,
 }
 
 impl StoredRun {

@@ -53,8 +53,8 @@ pub(super) struct WriteHealth(Arc<watch::Sender<Option<WriteFailure>>>);
 /// A write that did not reach the database: why, and since when writes fail.
 #[derive(Debug, Clone, PartialEq)]
 pub struct WriteFailure {
-    pub reason: String,
-    pub since: SystemTime,
+    pub(crate) reason: String,
+    pub(crate) since: SystemTime,
 }
 
 impl WriteHealth {
@@ -154,7 +154,7 @@ impl Store {
         })
     }
 
-    pub fn backend(&self) -> Backend {
+    pub(crate) fn backend(&self) -> Backend {
         match self.pool {
             Pool::Sqlite(_) => Backend::Sqlite,
             Pool::Postgres(_) => Backend::Postgres,
@@ -174,7 +174,7 @@ impl Store {
     }
 
     /// Why writes fail, while the last one did.
-    pub fn write_failure(&self) -> Option<WriteFailure> {
+    pub(crate) fn write_failure(&self) -> Option<WriteFailure> {
         self.health.failing()
     }
 }
@@ -184,7 +184,7 @@ impl Reader {
     /// database takes a write lock (a read-only file or a full disk does not).
     /// PostgreSQL: the server answers.
     /// Either way, not while the last write failed.
-    pub async fn ping(&self) -> Result<(), StorageError> {
+    pub(crate) async fn ping(&self) -> Result<(), StorageError> {
         FileIdentity::check(&self.file)?;
         if let Some(f) = self.health.failing() {
             return Err(StorageError::WriteFailing(f.reason));
@@ -203,7 +203,7 @@ impl Reader {
     }
 
     /// Why writes fail, while the last one did.
-    pub fn write_failure(&self) -> Option<WriteFailure> {
+    pub(crate) fn write_failure(&self) -> Option<WriteFailure> {
         self.health.failing()
     }
 }

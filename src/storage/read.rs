@@ -124,7 +124,7 @@ impl Children {
 
 impl Reader {
     /// The newest stored run's id.
-    pub async fn latest_run_id(&self) -> Result<Option<i64>, StorageError> {
+    pub(crate) async fn latest_run_id(&self) -> Result<Option<i64>, StorageError> {
         Ok(on_pool!(&self.pool, p => {
             sqlx::query_scalar("SELECT MAX(id) FROM runs").fetch_one(p).await?
         }))

@@ -12,8 +12,8 @@ use super::{Backend, Pool, Reader, StorageError, Store, rfc3339};
 /// one, checked in the run's own transaction.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Term {
-    pub epoch: i64,
-    pub instance: String,
+    pub(crate) epoch: i64,
+    pub(crate) instance: String,
 }
 
 /// A new term: the epoch after the current one, taken by `$1`.
@@ -52,7 +52,7 @@ impl Store {
 
 impl Reader {
     /// The current leader's term, if any instance ever took one.
-    pub async fn leader(&self) -> Result<Option<Term>, StorageError> {
+    pub(crate) async fn leader(&self) -> Result<Option<Term>, StorageError> {
         let row: Option<(i64, String)> = on_pool!(&self.pool, p => {
             sqlx::query_as("SELECT epoch, instance FROM cluster_leader WHERE id = 1")
                 .fetch_optional(p)

@@ -125,7 +125,7 @@ impl Store {
     }
     /// Writes one small row and commits it: whether the database takes writes again
     /// after a failed one (space freed, the server back). Clears the failure on success.
-    pub async fn probe_write(&self) -> Result<(), StorageError> {
+    pub(crate) async fn probe_write(&self) -> Result<(), StorageError> {
         let probed = async {
             FileIdentity::check(&self.file)?;
             on_pool!(&self.pool, p => discarding!(p, conn => {

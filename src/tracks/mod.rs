@@ -23,30 +23,30 @@ const MAX_LATENESS_S: f64 = 2.0;
 
 /// One radar's latest view of a target.
 #[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
-pub struct RadarView {
-    pub radar: String,
-    pub time: f64,
-    pub raw: Position,
-    pub corrected: Position,
+pub(crate) struct RadarView {
+    pub(crate) radar: String,
+    pub(crate) time: f64,
+    pub(crate) raw: Position,
+    pub(crate) corrected: Position,
 }
 
 /// A position at the edge: x/y in the flat frame, lat/lon/alt in wgs84.
 #[derive(Debug, Clone, Copy, Serialize, utoipa::ToSchema)]
-pub struct Position {
+pub(crate) struct Position {
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub x_m: Option<f64>,
+    pub(crate) x_m: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub y_m: Option<f64>,
+    pub(crate) y_m: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub lat_deg: Option<f64>,
+    pub(crate) lat_deg: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub lon_deg: Option<f64>,
+    pub(crate) lon_deg: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub alt_m: Option<f64>,
+    pub(crate) alt_m: Option<f64>,
 }
 
 impl Position {
-    pub fn flat(x_m: f64, y_m: f64) -> Position {
+    pub(crate) fn flat(x_m: f64, y_m: f64) -> Position {
         Position {
             x_m: Some(x_m),
             y_m: Some(y_m),
@@ -56,7 +56,7 @@ impl Position {
         }
     }
 
-    pub fn geodetic(lat_deg: f64, lon_deg: f64, alt_m: f64) -> Position {
+    pub(crate) fn geodetic(lat_deg: f64, lon_deg: f64, alt_m: f64) -> Position {
         Position {
             x_m: None,
             y_m: None,
@@ -79,19 +79,19 @@ impl Position {
 
 /// A track as served.
 #[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
-pub struct TrackView {
-    pub target: String,
-    pub time: f64,
+pub(crate) struct TrackView {
+    pub(crate) target: String,
+    pub(crate) time: f64,
     #[serde(flatten)]
-    pub position: Position,
-    pub vx_mps: f64,
-    pub vy_mps: f64,
+    pub(crate) position: Position,
+    pub(crate) vx_mps: f64,
+    pub(crate) vy_mps: f64,
     /// √(trace of the position covariance)/√2: the RMS of one horizontal axis.
-    pub position_sigma_m: f64,
-    pub radars: Vec<String>,
-    pub updates: u64,
+    pub(crate) position_sigma_m: f64,
+    pub(crate) radars: Vec<String>,
+    pub(crate) updates: u64,
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub detail: Option<Vec<RadarView>>,
+    pub(crate) detail: Option<Vec<RadarView>>,
 }
 
 struct Track {
@@ -116,7 +116,7 @@ struct Track {
 
 /// A radar's view of a track counts (in `radars` and the detail) while its last plot is
 /// at most this much older than the track: a few scans.
-pub const VIEW_SPAN_S: f64 = 30.0;
+pub(crate) const VIEW_SPAN_S: f64 = 30.0;
 
 /// A radar's latest plot of a track and the correction it was given.
 #[derive(Debug, Clone, Copy)]
@@ -188,7 +188,7 @@ impl Track {
 
 /// What became of a plot fed to the tracks.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Fed {
+pub(crate) enum Fed {
     /// A track was started or updated.
     Tracked,
     /// No track could take it (no identity, no position, too late).
@@ -200,7 +200,7 @@ pub enum Fed {
 /// Every live track, keyed by target, within `server.max_tracks` in all and
 /// `server.max_tracks_per_radar` started by any one radar: past a cap a new target gets
 /// no track (counted) until tracks age out, so no station can crowd out the others.
-pub struct TrackTable {
+pub(crate) struct TrackTable {
     frame: Frame,
     timeout_s: f64,
     max_tracks: usize,
@@ -222,16 +222,12 @@ impl TrackTable {
         }
     }
 
-    pub fn len(&self) -> usize {
+    pub(crate) fn len(&self) -> usize {
         self.tracks.len()
     }
 
-    pub fn is_empty(&self) -> bool {
-        self.tracks.is_empty()
-    }
-
     /// The track a plot belongs to: its target, else the station's own track number.
-    pub fn key<'p>(config: &Config, plot: &'p Plot) -> Option<std::borrow::Cow<'p, str>> {
+    pub(crate) fn key<'p>(config: &Config, plot: &'p Plot) -> Option<std::borrow::Cow<'p, str>> {
         match (&plot.target, plot.track) {
             (Some(t), _) => Some(std::borrow::Cow::Borrowed(t)),
             (None, Some(n)) => Some(format!("{}/{n}", config.network.radar(plot.radar).id).into()),
@@ -240,7 +236,7 @@ impl TrackTable {
     }
 
     /// Feeds one plot corrected with `bias`.
-    pub fn feed(
+    pub(crate) fn feed(
         &mut self,
         config: &Config,
         plot: &Plot,
@@ -316,7 +312,7 @@ impl TrackTable {
     /// Drops tracks with no plot for the timeout: before the data time `now_s` (the
     /// network's clock, which no single station moves), or, should the data stop
     /// altogether, before the wall clock `wall`.
-    pub fn age_out(&mut self, now_s: Option<f64>, wall: Instant) -> usize {
+    pub(crate) fn age_out(&mut self, now_s: Option<f64>, wall: Instant) -> usize {
         let limit = now_s.map_or(f64::NEG_INFINITY, |t| t - self.timeout_s);
         let timeout = std::time::Duration::from_secs_f64(self.timeout_s);
         let before = self.tracks.len();
@@ -331,7 +327,7 @@ impl TrackTable {
         before - self.tracks.len()
     }
 
-    pub fn view(&self, config: &Config, key: &str, detail: bool) -> Option<TrackView> {
+    pub(crate) fn view(&self, config: &Config, key: &str, detail: bool) -> Option<TrackView> {
         let t = self.tracks.get(key)?;
         let p = t.origin + t.projection.transpose() * Vector2::new(t.x[0], t.x[1]);
         let position = match self.frame {
@@ -394,7 +390,7 @@ impl TrackTable {
         })
     }
 
-    pub fn views(&self, config: &Config, detail: bool) -> Vec<TrackView> {
+    pub(crate) fn views(&self, config: &Config, detail: bool) -> Vec<TrackView> {
         let mut keys: Vec<&Box<str>> = self.tracks.keys().collect();
         keys.sort();
         keys.into_iter()
@@ -404,22 +400,22 @@ impl TrackTable {
 }
 
 /// Time span of recent data the quality figure looks at.
-pub const QUALITY_SPAN_S: f64 = 120.0;
+pub(crate) const QUALITY_SPAN_S: f64 = 120.0;
 
 /// Distances between radars' time-aligned pictures of the same targets.
 #[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
-pub struct Quality {
+pub(crate) struct Quality {
     /// Aligned pairs measured.
-    pub pairs: usize,
-    pub targets: usize,
-    pub raw_median_m: Option<f64>,
-    pub raw_p95_m: Option<f64>,
-    pub corrected_median_m: Option<f64>,
-    pub corrected_p95_m: Option<f64>,
+    pub(crate) pairs: usize,
+    pub(crate) targets: usize,
+    pub(crate) raw_median_m: Option<f64>,
+    pub(crate) raw_p95_m: Option<f64>,
+    pub(crate) corrected_median_m: Option<f64>,
+    pub(crate) corrected_p95_m: Option<f64>,
 }
 
 /// Quality over the observations (typically the last minutes of the buffer).
-pub fn quality(config: &Config, obs: &Observations, biases: &[BiasVector]) -> Quality {
+pub(crate) fn quality(config: &Config, obs: &Observations, biases: &[BiasVector]) -> Quality {
     let zero = vec![BiasVector::zeros(); config.network.radars.len()];
     let mut raw = Vec::new();
     let mut corrected = Vec::new();

@@ -22,28 +22,28 @@ use crate::storage::{
 pub struct ReportArgs {
     /// The network config (sites, names): the service's own file.
     #[arg(long)]
-    pub config: PathBuf,
+    pub(crate) config: PathBuf,
     /// A service's database (`sqlite://PATH` or `postgres://…`): its runs and history.
     #[arg(long, required_unless_present = "plots", conflicts_with = "plots")]
-    pub database: Option<String>,
+    pub(crate) database: Option<String>,
     /// Or an offline estimate of recorded plots (NDJSON) ...
     #[arg(long)]
-    pub plots: Option<PathBuf>,
+    pub(crate) plots: Option<PathBuf>,
     /// ... with GPS/ADS-B references (NDJSON).
     #[arg(long, requires = "plots")]
-    pub reference: Option<PathBuf>,
+    pub(crate) reference: Option<PathBuf>,
     /// Newest runs to include.
     #[arg(long, default_value_t = 200)]
-    pub runs: i64,
+    pub(crate) runs: i64,
     /// The HTML file to write.
     #[arg(long)]
-    pub out: PathBuf,
+    pub(crate) out: PathBuf,
     /// Also print it to this PDF file, with headless Chromium (Debian's `chromium`).
     #[arg(long)]
-    pub pdf: Option<PathBuf>,
+    pub(crate) pdf: Option<PathBuf>,
     /// The Chromium binary for `--pdf`.
     #[arg(long, default_value = "chromium", requires = "pdf")]
-    pub chromium: PathBuf,
+    pub(crate) chromium: PathBuf,
 }
 
 /// What the report shows, read from a database.

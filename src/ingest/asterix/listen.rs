@@ -95,7 +95,7 @@ async fn accept(sink: &Sink, d: Decoded, peer: SocketAddr, wait: bool) {
 /// Reads datagrams until shutdown, with a kernel receive buffer of `buffer_bytes` asked
 /// for; the datagrams the kernel dropped on this socket (its buffer full) are read from
 /// `/proc` every second into the `udp_kernel_drops` counter.
-pub async fn serve_udp(
+pub(crate) async fn serve_udp(
     socket: UdpSocket,
     sink: Sink,
     buffer_bytes: usize,
@@ -206,7 +206,7 @@ pub fn bind_multicast(m: &crate::config::Multicast) -> std::io::Result<UdpSocket
 }
 
 /// Accepts ASTERIX TCP streams (back-to-back data blocks) until shutdown.
-pub async fn serve_tcp(
+pub(crate) async fn serve_tcp(
     listener: TcpListener,
     sink: Sink,
     limit: ConnectionLimit,

@@ -33,10 +33,10 @@ use crate::ingest::duplicates::Duplicates;
 /// A decoded record that was not used: for which radar (when known) and why.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Unused {
-    pub radar: Option<RadarIdx>,
-    pub reason: &'static str,
+    pub(crate) radar: Option<RadarIdx>,
+    pub(crate) reason: &'static str,
     /// The SAC/SIC of a source no radar is configured for.
-    pub unmapped: Option<(u8, u8)>,
+    pub(crate) unmapped: Option<(u8, u8)>,
 }
 
 fn unused(radar: Option<RadarIdx>, reason: &'static str) -> Unused {
@@ -56,19 +56,19 @@ fn unmapped(sac: u8, sic: u8) -> Unused {
 
 /// A radar's latest CAT034 status: what the station says about itself.
 #[derive(Debug, Clone, Default, PartialEq)]
-pub struct StationStatus {
+pub(crate) struct StationStatus {
     /// Time of the latest service message, UNIX seconds.
-    pub last_message_s: Option<f64>,
-    pub north_markers: u64,
-    pub rotation_period_s: Option<f64>,
-    pub site: Option<asterix::cat034::SitePosition>,
+    pub(crate) last_message_s: Option<f64>,
+    pub(crate) north_markers: u64,
+    pub(crate) rotation_period_s: Option<f64>,
+    pub(crate) site: Option<asterix::cat034::SitePosition>,
     /// I034/090: the station's own range and azimuth error estimate.
-    pub collimation_range_m: Option<f64>,
-    pub collimation_azimuth_deg: Option<f64>,
+    pub(crate) collimation_range_m: Option<f64>,
+    pub(crate) collimation_azimuth_deg: Option<f64>,
 }
 
 impl StationStatus {
-    pub fn apply(&mut self, m: &ServiceMessage, time_s: Option<f64>) {
+    pub(crate) fn apply(&mut self, m: &ServiceMessage, time_s: Option<f64>) {
         if time_s.is_some() {
             self.last_message_s = time_s;
         }
@@ -92,8 +92,8 @@ impl StationStatus {
 /// feed, the plots forwarded before (a feed arriving twice is forwarded once).
 #[derive(Clone, Copy)]
 pub struct Reemit<'a> {
-    pub biases: &'a [BiasVector],
-    pub forwarded: Option<&'a Mutex<Duplicates>>,
+    pub(crate) biases: &'a [BiasVector],
+    pub(crate) forwarded: Option<&'a Mutex<Duplicates>>,
 }
 
 impl<'a> Reemit<'a> {
@@ -124,32 +124,32 @@ impl<'a> Reemit<'a> {
 #[derive(Debug, Default)]
 pub struct Decoded {
     pub plots: Vec<Plot>,
-    pub references: Vec<ReferencePoint>,
-    pub service: Vec<ServiceReport>,
+    pub(crate) references: Vec<ReferencePoint>,
+    pub(crate) service: Vec<ServiceReport>,
     /// The CAT048 blocks to re-emit: records of known radars, position corrected.
     pub corrected: Vec<u8>,
     /// Plots not re-emitted: copies of plots forwarded before.
-    pub copies_not_forwarded: u64,
+    pub(crate) copies_not_forwarded: u64,
     pub unused: Vec<Unused>,
-    pub errors: Vec<DecodeError>,
-    pub records: RecordCounts,
-    pub other_blocks: u64,
+    pub(crate) errors: Vec<DecodeError>,
+    pub(crate) records: RecordCounts,
+    pub(crate) other_blocks: u64,
 }
 
 /// One CAT034 message of a known radar, with its resolved time.
 #[derive(Debug)]
-pub struct ServiceReport {
-    pub radar: RadarIdx,
-    pub message: ServiceMessage,
-    pub time_s: Option<f64>,
+pub(crate) struct ServiceReport {
+    pub(crate) radar: RadarIdx,
+    pub(crate) message: ServiceMessage,
+    pub(crate) time_s: Option<f64>,
 }
 
 /// Records read, by category.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
-pub struct RecordCounts {
-    pub cat048: u64,
-    pub cat034: u64,
-    pub cat021: u64,
+pub(crate) struct RecordCounts {
+    pub(crate) cat048: u64,
+    pub(crate) cat034: u64,
+    pub(crate) cat021: u64,
 }
 
 /// Turns decoded ASTERIX into plots and references for one configuration.
@@ -203,7 +203,7 @@ impl Translator {
 
     /// The service's translator: no time of day resolves ahead of the receive clock by
     /// more than `server.max_time_ahead_s`.
-    pub fn for_service(config: &Config) -> Translator {
+    pub(crate) fn for_service(config: &Config) -> Translator {
         Translator {
             max_time_ahead_s: Some(config.server.max_time_ahead_s),
             ..Translator::new(config)
@@ -222,7 +222,7 @@ impl Translator {
         }
     }
 
-    pub fn radar(&self, sac: u8, sic: u8) -> Option<RadarIdx> {
+    pub(crate) fn radar(&self, sac: u8, sic: u8) -> Option<RadarIdx> {
         self.by_source.get(&(sac, sic)).copied()
     }
 
@@ -328,7 +328,7 @@ impl Translator {
 
     /// The same for a datagram from `source`: records for a radar (or references) whose
     /// configured sources do not include it are refused (`asterix_source_not_allowed`).
-    pub fn decode_from(
+    pub(crate) fn decode_from(
         &self,
         config: &Config,
         data: &[u8],

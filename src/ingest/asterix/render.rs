@@ -31,7 +31,7 @@ pub fn address_of(target: &str) -> u32 {
 }
 
 /// A plot as the CAT048 report its radar would send, `shift_s` added to its time.
-pub fn plot_report(config: &Config, p: &Plot, shift_s: f64) -> Option<TargetReport> {
+pub(crate) fn plot_report(config: &Config, p: &Plot, shift_s: f64) -> Option<TargetReport> {
     let (sac, sic) = config.network.radar(p.radar).sac_sic?;
     Some(TargetReport {
         sac,
@@ -85,7 +85,11 @@ fn nacp_for(sigma_m: f64) -> u8 {
 
 /// A reference position as the CAT021 report of a DO-260B transponder; `None` in the
 /// flat frame without an origin.
-pub fn reference_report(config: &Config, r: &ReferencePoint, shift_s: f64) -> Option<AdsbReport> {
+pub(crate) fn reference_report(
+    config: &Config,
+    r: &ReferencePoint,
+    shift_s: f64,
+) -> Option<AdsbReport> {
     let g = match config.network.frame {
         Frame::Wgs84 => ecef_to_geodetic(&r.position),
         Frame::Flat => config

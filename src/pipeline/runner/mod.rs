@@ -44,27 +44,27 @@ const STORE_RETRY_LOG: Duration = Duration::from_secs(30);
 
 /// Per radar (config order), the estimate in force and the latest attempt.
 #[derive(Debug, Clone, Default)]
-pub struct Estimates {
-    pub in_force: Vec<Option<StoredEstimate>>,
-    pub latest: Vec<Option<StoredEstimate>>,
+pub(crate) struct Estimates {
+    pub(crate) in_force: Vec<Option<StoredEstimate>>,
+    pub(crate) latest: Vec<Option<StoredEstimate>>,
     /// The newest run these come from.
-    pub last_run: Option<i64>,
+    pub(crate) last_run: Option<i64>,
     /// Per radar: why its earlier estimates are not applied (a reload moved its site,
     /// sigmas or SAC/SIC), until a run under the new configuration.
-    pub stale: Vec<Option<String>>,
+    pub(crate) stale: Vec<Option<String>>,
 }
 
 impl Estimates {
-    pub fn in_force(&self, radar: RadarIdx) -> Option<&StoredEstimate> {
+    pub(crate) fn in_force(&self, radar: RadarIdx) -> Option<&StoredEstimate> {
         self.in_force.get(radar.index()).and_then(Option::as_ref)
     }
 
-    pub fn latest(&self, radar: RadarIdx) -> Option<&StoredEstimate> {
+    pub(crate) fn latest(&self, radar: RadarIdx) -> Option<&StoredEstimate> {
         self.latest.get(radar.index()).and_then(Option::as_ref)
     }
 
     /// Why the radar's earlier estimates are not applied, while they are stale.
-    pub fn stale(&self, radar: RadarIdx) -> Option<&str> {
+    pub(crate) fn stale(&self, radar: RadarIdx) -> Option<&str> {
         self.stale.get(radar.index()).and_then(Option::as_deref)
     }
 
@@ -114,9 +114,9 @@ impl Estimates {
 
 /// A finished run: its record and every radar's result.
 #[derive(Debug, Clone)]
-pub struct RunOutcome {
-    pub run: RunRecord,
-    pub results: Vec<StoredEstimate>,
+pub(crate) struct RunOutcome {
+    pub(crate) run: RunRecord,
+    pub(crate) results: Vec<StoredEstimate>,
 }
 
 struct Request {
@@ -128,14 +128,14 @@ struct Request {
 
 /// The handle on the runner: ask for a run, read the estimates.
 #[derive(Clone)]
-pub struct Runs {
+pub(crate) struct Runs {
     requests: mpsc::Sender<Request>,
     estimates: watch::Receiver<Arc<Estimates>>,
 }
 
 impl Runs {
     /// Runs a registration now (after any run in progress) and waits for it.
-    pub async fn run(
+    pub(crate) async fn run(
         &self,
         trigger: Trigger,
         by: Option<String>,
@@ -149,7 +149,7 @@ impl Runs {
     }
 
     /// The estimates as of the last run.
-    pub fn estimates(&self) -> Arc<Estimates> {
+    pub(crate) fn estimates(&self) -> Arc<Estimates> {
         self.estimates.borrow().clone()
     }
 }
@@ -219,7 +219,7 @@ async fn restore(
 /// restart) and starts the runner. Returns its handle, the corrections it publishes and
 /// its task.
 #[allow(clippy::too_many_arguments)]
-pub async fn spawn(
+pub(crate) async fn spawn(
     store: Store,
     cluster: Cluster,
     reader: Reader,
