@@ -10,7 +10,7 @@ use common::postgres::*;
 
 /// Every write to these tables refused as a full tablespace refuses it.
 async fn refuse_writes(db: &TestDb, refuse: bool) {
-    let statements: &[&str] = if refuse {
+    let statements: &[&'static str] = if refuse {
         &[
             "CREATE FUNCTION full_disk() RETURNS trigger LANGUAGE plpgsql AS $$
              BEGIN RAISE EXCEPTION 'could not extend file: No space left on device'
@@ -22,7 +22,7 @@ async fn refuse_writes(db: &TestDb, refuse: bool) {
         &["DROP FUNCTION full_disk() CASCADE"]
     };
     for s in statements {
-        sqlx::query(s).execute(&db.pool).await.unwrap();
+        sqlx::query(*s).execute(&db.pool).await.unwrap();
     }
 }
 

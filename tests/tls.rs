@@ -14,7 +14,7 @@ use tokio_rustls::TlsConnector;
 mod common;
 use common::{config, spawn};
 
-fn connector(cert: &rcgen::CertifiedKey) -> TlsConnector {
+fn connector(cert: &rcgen::CertifiedKey<rcgen::KeyPair>) -> TlsConnector {
     let mut roots = rustls::RootCertStore::empty();
     roots.add(cert.cert.der().clone()).unwrap();
     #[allow(deprecated)]
@@ -49,7 +49,7 @@ async fn http_and_tcp_over_tls() {
     let cert = rcgen::generate_simple_self_signed(vec!["localhost".to_string()]).unwrap();
     let (cert_path, key_path) = (dir.path().join("cert.pem"), dir.path().join("key.pem"));
     std::fs::write(&cert_path, cert.cert.pem()).unwrap();
-    std::fs::write(&key_path, cert.key_pair.serialize_pem()).unwrap();
+    std::fs::write(&key_path, cert.signing_key.serialize_pem()).unwrap();
     let mut c = Config::from_toml(&gridlock::config::fixture::network_toml(
         &gridlock::config::fixture::plain(&["A"]),
         "",

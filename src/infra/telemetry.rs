@@ -509,6 +509,38 @@ impl Telemetry {
     }
 }
 
+/// How often, and when last, one radar's input was refused for one reason.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Refused {
+    pub(crate) count: u64,
+    pub(crate) last: std::time::Instant,
+}
+
+/// Lets a warning through at most once per `every` per key (a radar index), so a station
+/// that keeps sending bad data is said, not flooded into the log: governor's keyed GCRA
+/// limiter with a burst of one.
+pub(crate) struct LogLimiter(governor::DefaultKeyedRateLimiter<usize>);
+
+impl std::fmt::Debug for LogLimiter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("LogLimiter")
+    }
+}
+
+impl LogLimiter {
+    pub(crate) fn new(every: std::time::Duration) -> LogLimiter {
+        // governor has no quota for a zero period; one a second stands in for it.
+        let quota = governor::Quota::with_period(every)
+            .unwrap_or_else(|| governor::Quota::per_second(std::num::NonZeroU32::MIN));
+        LogLimiter(governor::RateLimiter::keyed(quota))
+    }
+
+    /// Whether a warning for `key` may be logged now.
+    pub(crate) fn allow(&self, key: usize) -> bool {
+        self.0.check_key(&key).is_ok()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -531,47 +563,13 @@ mod tests {
         assert!(text.contains("gridlock_plot_to_track_latency_seconds_count 1"));
         assert_eq!(t.plots_of("A"), 5);
     }
-}
 
-/// How often, and when last, one radar's input was refused for one reason.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct Refused {
-    pub(crate) count: u64,
-    pub(crate) last: std::time::Instant,
-}
-
-/// Lets a warning through at most once per `every` per key (a radar index), so a station
-/// that keeps sending bad data is said, not flooded into the log.
-#[derive(Debug)]
-pub(crate) struct LogLimiter {
-    every: std::time::Duration,
-    last: std::sync::Mutex<Vec<Option<std::time::Instant>>>,
-}
-
-impl LogLimiter {
-    pub fn new(every: std::time::Duration) -> LogLimiter {
-        LogLimiter {
-            every,
-            last: std::sync::Mutex::default(),
-        }
-    }
-
-    /// Whether a warning for `key` may be logged now.
-    pub(crate) fn allow(&self, key: usize) -> bool {
-        let now = std::time::Instant::now();
-        let mut last = self
-            .last
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        if last.len() <= key {
-            last.resize(key + 1, None);
-        }
-        match last[key] {
-            Some(t) if now.duration_since(t) < self.every => false,
-            _ => {
-                last[key] = Some(now);
-                true
-            }
-        }
+    #[test]
+    fn the_log_limiter_lets_one_warning_a_period_through_per_radar() {
+        let limiter = LogLimiter::new(std::time::Duration::from_secs(3600));
+        assert!(limiter.allow(0));
+        assert!(!limiter.allow(0), "a second warning within the period");
+        assert!(limiter.allow(1), "another radar's first");
+        assert!(!limiter.allow(1));
     }
 }

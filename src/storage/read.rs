@@ -7,7 +7,7 @@ use sqlx::{FromRow, Row};
 
 use super::rows::{
     ChangeRow, CovarianceRow, EstimateRow, ExcludedReferenceRow, NeighbourRow, ParameterRow,
-    ReferenceIntegrityRow, ResidualBinRow, RunRow,
+    ReferenceIntegrityRow, ResidualBinRow, RunRow, statement,
 };
 use super::{Pool, Reader, RunRecord, StorageError, StoredEstimate, StoredRun};
 use crate::domain::params::{Param, correlation};
@@ -142,7 +142,7 @@ impl Reader {
             ChangeRow::TABLE
         );
         let rows: Vec<ChangeRow> = on_pool!(&self.pool, p => {
-            sqlx::query_as(&sql).bind(radar).bind(limit).fetch_all(p).await?
+            sqlx::query_as(statement(&sql)).bind(radar).bind(limit).fetch_all(p).await?
         });
         rows.into_iter().map(ChangeRow::into_change).collect()
     }
@@ -188,7 +188,7 @@ impl Reader {
             ChangeRow::TABLE
         );
         let rows: Vec<ChangeRow> = on_pool!(&self.pool, p => {
-            sqlx::query_as(&sql).bind(run_id).fetch_all(p).await?
+            sqlx::query_as(statement(&sql)).bind(run_id).fetch_all(p).await?
         });
         Ok(Some(StoredRun {
             record,
@@ -237,8 +237,8 @@ impl Reader {
         let mut children: BTreeMap<i64, Children> = BTreeMap::new();
         on_pool!(&self.pool, p => {
             let query = match which {
-                Selection::Radar { radar, limit, .. } => sqlx::query(&sql).bind(radar).bind(limit),
-                Selection::Run(run_id) => sqlx::query(&sql).bind(run_id),
+                Selection::Radar { radar, limit, .. } => sqlx::query(statement(&sql)).bind(radar).bind(limit),
+                Selection::Run(run_id) => sqlx::query(statement(&sql)).bind(run_id),
             };
             for r in query.fetch_all(p).await? {
                 rows.push((r.try_get("id")?, EstimateRow::from_row(&r)?));
@@ -249,19 +249,19 @@ impl Reader {
             ) else {
                 return Ok(Vec::new());
             };
-            let names: Vec<ParameterRow> = bind_selection!(sqlx::query_as(&names_sql), which).bind(lo).bind(hi).fetch_all(p).await?;
+            let names: Vec<ParameterRow> = bind_selection!(sqlx::query_as(statement(&names_sql)), which).bind(lo).bind(hi).fetch_all(p).await?;
             for r in names {
                 children.entry(r.estimate_id).or_default().names.push(r);
             }
-            let cells: Vec<CovarianceRow> = bind_selection!(sqlx::query_as(&cells_sql), which).bind(lo).bind(hi).fetch_all(p).await?;
+            let cells: Vec<CovarianceRow> = bind_selection!(sqlx::query_as(statement(&cells_sql)), which).bind(lo).bind(hi).fetch_all(p).await?;
             for r in cells {
                 children.entry(r.estimate_id).or_default().cells.push(r);
             }
-            let neighbours: Vec<NeighbourRow> = bind_selection!(sqlx::query_as(&neighbours_sql), which).bind(lo).bind(hi).fetch_all(p).await?;
+            let neighbours: Vec<NeighbourRow> = bind_selection!(sqlx::query_as(statement(&neighbours_sql)), which).bind(lo).bind(hi).fetch_all(p).await?;
             for r in neighbours {
                 children.entry(r.estimate_id).or_default().neighbours.push(r);
             }
-            let bins: Vec<ResidualBinRow> = bind_selection!(sqlx::query_as(&bins_sql), which).bind(lo).bind(hi).fetch_all(p).await?;
+            let bins: Vec<ResidualBinRow> = bind_selection!(sqlx::query_as(statement(&bins_sql)), which).bind(lo).bind(hi).fetch_all(p).await?;
             for r in bins {
                 children.entry(r.estimate_id).or_default().bins.push(r);
             }
@@ -288,7 +288,7 @@ impl Reader {
         );
         let mut runs = Vec::new();
         on_pool!(&self.pool, p => {
-            for r in sqlx::query(&sql).bind(value).fetch_all(p).await? {
+            for r in sqlx::query(statement(&sql)).bind(value).fetch_all(p).await? {
                 runs.push(RunRow::from_row(&r)?.into_record(r.try_get("id")?)?);
             }
         });
@@ -322,8 +322,8 @@ impl Reader {
             ExcludedReferenceRow::TABLE
         );
         let (rows, excluded): (Vec<ReferenceIntegrityRow>, Vec<ExcludedReferenceRow>) = on_pool!(&self.pool, p => {
-            let rows = sqlx::query_as(&screening_sql).bind(lo).bind(hi).fetch_all(p).await?;
-            let excluded = sqlx::query_as(&excluded_sql).bind(lo).bind(hi).fetch_all(p).await?;
+            let rows = sqlx::query_as(statement(&screening_sql)).bind(lo).bind(hi).fetch_all(p).await?;
+            let excluded = sqlx::query_as(statement(&excluded_sql)).bind(lo).bind(hi).fetch_all(p).await?;
             (rows, excluded)
         });
         for r in rows {

@@ -20,6 +20,12 @@ fn count(n: i64, column: &str) -> Result<usize, StorageError> {
     usize::try_from(n).map_err(|_| StorageError::Corrupt(format!("{column} {n}")))
 }
 
+/// A statement assembled from the `table!` declarations' names and this layer's fixed
+/// clauses, never from input: sqlx asks that such dynamic SQL be asserted safe.
+pub(super) fn statement(sql: &str) -> sqlx::AssertSqlSafe<&str> {
+    sqlx::AssertSqlSafe(sql)
+}
+
 /// Declares a table's row: a struct of its columns (those the service writes; `id`s are
 /// the database's), its one column list, and the insert of a batch of rows.
 macro_rules! table {
@@ -47,12 +53,12 @@ macro_rules! table {
             }
 
             /// One `INSERT` of all `rows`; there must be one at least.
-            pub(super) fn insert<'q, DB: sqlx::Database>(
+            pub(super) fn insert<DB: sqlx::Database>(
                 rows: impl IntoIterator<Item = Self>,
-            ) -> sqlx::QueryBuilder<'q, DB>
+            ) -> sqlx::QueryBuilder<DB>
             where
-                DB::Arguments<'q>: Default,
-                $($ty: 'q + sqlx::Encode<'q, DB> + sqlx::Type<DB>,)*
+                DB::Arguments: Default,
+                $($ty: sqlx::Encode<'static, DB> + sqlx::Type<DB>,)*
             {
                 let mut q = sqlx::QueryBuilder::new(format!(
                     "INSERT INTO {} ({}) ",

@@ -47,7 +47,8 @@ impl TestDb {
                 .unwrap()
                 .subsec_nanos()
         );
-        sqlx::query(&format!("CREATE DATABASE {name}"))
+        // The name is made here of digits and a test name, not taken from input.
+        sqlx::query(sqlx::AssertSqlSafe(format!("CREATE DATABASE {name}")))
             .execute(&server)
             .await
             .unwrap();
@@ -77,9 +78,11 @@ impl Drop for TestDb {
         std::thread::spawn(move || {
             tokio::runtime::Runtime::new().unwrap().block_on(async {
                 if let Ok(server) = PgPool::connect(&admin).await {
-                    let _ = sqlx::query(&format!("DROP DATABASE IF EXISTS {name} WITH (FORCE)"))
-                        .execute(&server)
-                        .await;
+                    let _ = sqlx::query(sqlx::AssertSqlSafe(format!(
+                        "DROP DATABASE IF EXISTS {name} WITH (FORCE)"
+                    )))
+                    .execute(&server)
+                    .await;
                 }
             })
         })
