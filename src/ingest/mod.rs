@@ -6,6 +6,7 @@
 
 pub mod asterix;
 pub mod duplicates;
+mod lines;
 pub mod parse;
 pub mod sink;
 pub mod tcp;

@@ -10,11 +10,12 @@
 //! Valid lines are handed to the ingest queue in batches; when the queue is full the
 //! connection simply stops being read (TCP backpressure), so nothing accepted is dropped.
 
-use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::io::AsyncWriteExt;
 use tokio::net::TcpListener;
 use tokio_rustls::TlsAcceptor;
 use tokio_util::sync::CancellationToken;
 
+use super::lines::{Line, Lines};
 use super::parse::wall_now_s;
 use super::sink::{Batch, Live, Sink};
 use crate::domain::{Plot, RadarIdx};
@@ -80,14 +81,13 @@ where
     S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin,
 {
     let (read, mut write) = tokio::io::split(stream);
-    let mut reader = BufReader::with_capacity(256 * 1024, read);
-    let mut line = Vec::new();
     let mut batch = Vec::new();
     let mut line_no = 0u64;
     let server = sink.config().server.clone();
     let idle = std::time::Duration::from_secs_f64(server.tcp_idle_timeout_s);
     let write_timeout = std::time::Duration::from_secs_f64(server.tcp_write_timeout_s);
     let max_line = server.tcp_max_line_bytes;
+    let mut lines = Lines::new(read, max_line);
     // An unauthenticated connection has the header timeout to present its token, however
     // many blank lines it sends meanwhile.
     let handshake_by =
@@ -99,7 +99,7 @@ where
     let mut live = sink.live();
     let mut wall_s = wall_now_s();
     loop {
-        let next = read_line(&mut reader, &mut line, max_line, &shutdown, idle);
+        let next = lines.next(&shutdown, idle);
         let next = if auth && principal.is_none() {
             tokio::select! {
                 r = tokio::time::timeout_at(handshake_by, next) => match r {
@@ -122,8 +122,8 @@ where
         } else {
             next.await
         };
-        let too_long = match next {
-            Ok(Some(too_long)) => too_long,
+        let line = match next {
+            Ok(Some(line)) => line,
             Ok(None) => break,
             Err(e) => {
                 ended = Err(e);
@@ -136,7 +136,7 @@ where
             wall_s = wall_now_s();
         }
         if auth && principal.is_none() {
-            match before_handshake(sink, slot, &line, too_long) {
+            match before_handshake(sink, slot, &line) {
                 Handshake::Blank => continue,
                 Handshake::Accepted(p) => {
                     principal = Some(p);
@@ -150,11 +150,16 @@ where
             }
         }
         let may_send = |radar| !auth || principal.as_ref().is_some_and(|a| a.may_send_for(radar));
-        let error = if too_long {
-            sink.refuse(None, "line_too_long");
-            Some((format!("line longer than {max_line} bytes"), None))
-        } else {
-            take_plot(sink, &live, &line, wall_s, may_send, &mut batch)
+        let error = match &line {
+            Line::Text(text) => take_plot(sink, &live, text, wall_s, may_send, &mut batch),
+            Line::TooLong => {
+                sink.refuse(None, "line_too_long");
+                Some((format!("line longer than {max_line} bytes"), None))
+            }
+            Line::NotUtf8 => {
+                sink.refuse(None, "not_utf8");
+                Some(("line is not UTF-8".to_string(), None))
+            }
         };
         if let Some((message, field)) = error {
             let mut reply = serde_json::json!({ "error": message, "line": line_no });
@@ -171,7 +176,7 @@ where
             }
         }
         // Hand over when no further complete line is already buffered, or when large.
-        let more_buffered = reader.buffer().contains(&b'\n');
+        let more_buffered = lines.more_buffered();
         if !batch.is_empty() && (!more_buffered || batch.len() >= MAX_BATCH) {
             if !sink.submit(Batch::Plots(std::mem::take(&mut batch))).await {
                 break;
@@ -198,8 +203,11 @@ enum Handshake {
 /// Before the handshake only blank lines are waited through: any other line that is not
 /// a valid handshake (junk, not UTF-8, too long) is refused, and so is a valid one when
 /// the authenticated connections are at their cap.
-fn before_handshake(sink: &Sink, slot: &mut Slot, line: &[u8], too_long: bool) -> Handshake {
-    let text = std::str::from_utf8(line).ok().filter(|_| !too_long);
+fn before_handshake(sink: &Sink, slot: &mut Slot, line: &Line) -> Handshake {
+    let text = match line {
+        Line::Text(text) => Some(text.as_str()),
+        Line::TooLong | Line::NotUtf8 => None,
+    };
     if text.is_some_and(|t| t.trim().is_empty()) {
         return Handshake::Blank;
     }
@@ -224,36 +232,32 @@ fn before_handshake(sink: &Sink, slot: &mut Slot, line: &[u8], too_long: bool) -
 fn take_plot(
     sink: &Sink,
     live: &Live,
-    line: &[u8],
+    text: &str,
     wall_s: f64,
     may_send: impl Fn(RadarIdx) -> bool,
     batch: &mut Vec<Plot>,
 ) -> Option<(String, Option<String>)> {
-    match std::str::from_utf8(line) {
-        Ok(text) if text.trim().is_empty() => None,
-        Ok(text) => match live.parser.plot_live(text, wall_s) {
-            Ok(p) if !may_send(p.radar) => {
-                sink.refuse(Some(p.radar), "forbidden");
-                Some((
-                    format!(
-                        "this token may not send for radar {}",
-                        live.config.network.radar(p.radar).id
-                    ),
-                    None,
-                ))
-            }
-            Ok(p) => {
-                batch.push(p);
-                None
-            }
-            Err(e) => {
-                sink.refuse(e.radar, e.reason());
-                Some((e.message, e.field))
-            }
-        },
-        Err(_) => {
-            sink.refuse(None, "not_utf8");
-            Some(("line is not UTF-8".to_string(), None))
+    if text.trim().is_empty() {
+        return None;
+    }
+    match live.parser.plot_live(text, wall_s) {
+        Ok(p) if !may_send(p.radar) => {
+            sink.refuse(Some(p.radar), "forbidden");
+            Some((
+                format!(
+                    "this token may not send for radar {}",
+                    live.config.network.radar(p.radar).id
+                ),
+                None,
+            ))
+        }
+        Ok(p) => {
+            batch.push(p);
+            None
+        }
+        Err(e) => {
+            sink.refuse(e.radar, e.reason());
+            Some((e.message, e.field))
         }
     }
 }
@@ -283,51 +287,4 @@ fn handshake(sink: &Sink, text: &str) -> Option<crate::infra::auth::Principal> {
     }
     let hello: Hello = serde_json::from_str(text).ok()?;
     sink.config().auth.identify(&hello.token)
-}
-
-/// Reads one line without its newline into `line`. `None` at end of stream; `Some(true)`
-/// when the line was longer than the limit (its bytes are skipped, not kept).
-/// Only a refill waits, and only a refill watches for shutdown: lines already buffered
-/// are taken without touching the cancellation token.
-async fn read_line<R: tokio::io::AsyncRead + Unpin>(
-    reader: &mut BufReader<R>,
-    line: &mut Vec<u8>,
-    max_line: usize,
-    shutdown: &CancellationToken,
-    idle: std::time::Duration,
-) -> std::io::Result<Option<bool>> {
-    line.clear();
-    let (mut too_long, mut any) = (false, false);
-    loop {
-        if reader.buffer().is_empty() {
-            tokio::select! {
-                _ = shutdown.cancelled() => return Ok(None),
-                _ = tokio::time::sleep(idle) => {
-                    return Err(std::io::Error::new(std::io::ErrorKind::TimedOut, "idle connection"));
-                }
-                filled = reader.fill_buf() => { filled?; }
-            }
-        }
-        let chunk = reader.buffer();
-        if chunk.is_empty() {
-            return Ok(any.then_some(too_long));
-        }
-        any = true;
-        let (take, done) = match chunk.iter().position(|b| *b == b'\n') {
-            Some(i) => (i, true),
-            None => (chunk.len(), false),
-        };
-        if !too_long {
-            if line.len() + take > max_line {
-                too_long = true;
-                line.clear();
-            } else {
-                line.extend_from_slice(&chunk[..take]);
-            }
-        }
-        reader.consume(take + usize::from(done));
-        if done {
-            return Ok(Some(too_long));
-        }
-    }
 }
