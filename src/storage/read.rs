@@ -7,7 +7,7 @@ use sqlx::{FromRow, Row};
 
 use super::rows::{
     ChangeRow, CovarianceRow, EstimateRow, ExcludedReferenceRow, NeighbourRow, ParameterRow,
-    ReferenceIntegrityRow, ResidualBinRow, RunRow, statement,
+    ReferenceIntegrityRow, ResidualBinRow, RunRow, count, statement,
 };
 use super::{Pool, Reader, RunRecord, StorageError, StoredEstimate, StoredRun};
 use crate::domain::params::{Param, correlation};
@@ -78,13 +78,16 @@ impl Children {
         let e = &mut stored.estimate;
         if let Some(w) = &mut e.residuals {
             for b in self.bins {
-                let Some(slot) = w.histogram.get_mut(b.bin as usize) else {
+                let Some(slot) = usize::try_from(b.bin)
+                    .ok()
+                    .and_then(|bin| w.histogram.get_mut(bin))
+                else {
                     return Err(StorageError::Corrupt(format!(
                         "residual bin {} of estimate {id}",
                         b.bin
                     )));
                 };
-                *slot = b.components as usize;
+                *slot = count(b.components, "components")?;
             }
         }
         e.parameters = self
@@ -104,16 +107,31 @@ impl Children {
             e.internal_from_edge();
             return Ok(());
         }
+        // Otherwise every cell of the n×n matrix, once: a missing one would read as a
+        // zero variance, a certainty the estimate never had.
         let n = e.parameters.len();
         let mut covariance = vec![vec![0.0; n]; n];
+        let mut filled = vec![false; n * n];
         for c in self.cells {
-            let (row, col) = (c.row_index as usize, c.col_index as usize);
-            if row >= n || col >= n {
+            let (row, col) = (c.row_index, c.col_index);
+            let Some(cell) = usize::try_from(row)
+                .ok()
+                .zip(usize::try_from(col).ok())
+                .filter(|&(r, c)| r < n && c < n && !filled[r * n + c])
+            else {
                 return Err(StorageError::Corrupt(format!(
-                    "covariance cell ({row}, {col}) of estimate {id} with {n} parameters"
+                    "covariance cell ({row}, {col}) of estimate {id} with {n} parameters: outside or twice"
                 )));
-            }
-            covariance[row][col] = c.value;
+            };
+            filled[cell.0 * n + cell.1] = true;
+            covariance[cell.0][cell.1] = c.value;
+        }
+        if let Some(missing) = filled.iter().position(|f| !f) {
+            return Err(StorageError::Corrupt(format!(
+                "covariance cell ({}, {}) of estimate {id} with {n} parameters is missing",
+                missing / n,
+                missing % n
+            )));
         }
         e.correlation = correlation(&covariance);
         e.covariance = covariance;
@@ -327,7 +345,7 @@ impl Reader {
             (rows, excluded)
         });
         for r in rows {
-            by_run.insert(r.run_id, r.into_integrity());
+            by_run.insert(r.run_id, r.into_integrity()?);
         }
         for e in excluded {
             let Some(integrity) = by_run.get_mut(&e.run_id) else {

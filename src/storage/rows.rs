@@ -16,7 +16,7 @@ use crate::registration::{
 };
 
 /// A stored count as a count: a negative one is corrupt.
-fn count(n: i64, column: &str) -> Result<usize, StorageError> {
+pub(super) fn count(n: i64, column: &str) -> Result<usize, StorageError> {
     usize::try_from(n).map_err(|_| StorageError::Corrupt(format!("{column} {n}")))
 }
 
@@ -478,9 +478,9 @@ impl EstimateRow {
             self.ambiguous_rejected,
         ) {
             (Some(identity), Some(gated), Some(ambiguous)) => Some(AssociationFigures {
-                identity_pairs: identity as usize,
-                gated_pairs: gated as usize,
-                ambiguous_rejected: ambiguous as usize,
+                identity_pairs: count(identity, "identity_pairs")?,
+                gated_pairs: count(gated, "gated_pairs")?,
+                ambiguous_rejected: count(ambiguous, "ambiguous_rejected")?,
                 misassociation_rate: self.misassociation_rate,
             }),
             _ => None,
@@ -494,12 +494,12 @@ impl EstimateRow {
         ) {
             (Some(pairs), Some(beyond_gate), Some(outside), Some(mean), Some(sd)) => {
                 Some(ResidualSummary {
-                    pairs: pairs as usize,
-                    beyond_gate: beyond_gate as usize,
+                    pairs: count(pairs, "residual_pairs")?,
+                    beyond_gate: count(beyond_gate, "residual_beyond_gate")?,
                     mean,
                     sd,
                     histogram: vec![0; RESIDUAL_HISTOGRAM_BINS],
-                    outside: outside as usize,
+                    outside: count(outside, "residual_outside")?,
                 })
             }
             _ => None,
@@ -560,7 +560,10 @@ impl EstimateRow {
                 level_m: self.protection_level_m,
                 sigma_m: self.protection_sigma_m.unwrap_or(f64::NAN),
                 range_m: self.protection_range_m.unwrap_or(f64::NAN),
-                hypotheses: self.protection_hypotheses.unwrap_or(0) as usize,
+                hypotheses: count(
+                    self.protection_hypotheses.unwrap_or(0),
+                    "protection_hypotheses",
+                )?,
                 source: self.protection_source.clone(),
                 separation_chi2: self.separation_chi2,
                 separation_limit: self.separation_limit,
@@ -571,8 +574,14 @@ impl EstimateRow {
             clock_drift_s_per_h: self.clock_drift_s_per_h,
             clock_drift_sigma_s_per_h: self.clock_drift_sigma_s_per_h,
             gated_share: self.gated_share,
-            tested_targets: self.tested_targets.map(|n| n as usize),
-            disputed_targets: self.disputed_targets.map(|n| n as usize),
+            tested_targets: self
+                .tested_targets
+                .map(|n| count(n, "tested_targets"))
+                .transpose()?,
+            disputed_targets: self
+                .disputed_targets
+                .map(|n| count(n, "disputed_targets"))
+                .transpose()?,
             excluded,
             protection,
         };
@@ -627,15 +636,15 @@ impl ReferenceIntegrityRow {
     }
 
     /// The screening, without its excluded aircraft (rows of their own).
-    pub(super) fn into_integrity(self) -> ReferenceIntegrity {
-        ReferenceIntegrity {
-            tested_aircraft: self.tested_aircraft as usize,
+    pub(super) fn into_integrity(self) -> Result<ReferenceIntegrity, StorageError> {
+        Ok(ReferenceIntegrity {
+            tested_aircraft: count(self.tested_aircraft, "tested_aircraft")?,
             latency_s: self.latency_s,
             latency_sigma_s: self.latency_sigma_s,
             latency_removed_s: self.latency_removed_s,
             excluded: Vec::new(),
             withdrawn: self.withdrawn,
-        }
+        })
     }
 }
 
@@ -669,8 +678,8 @@ impl ExcludedReferenceRow {
             target: self.target,
             statistic: self.statistic,
             threshold: self.threshold,
-            radars: self.radars as usize,
-            pairs: self.pairs as usize,
+            radars: count(self.radars, "radars")?,
+            pairs: count(self.pairs, "pairs")?,
         })
     }
 }

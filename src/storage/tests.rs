@@ -147,6 +147,17 @@ async fn estimates_round_trip_as_typed_rows() {
     assert_eq!(runs.len(), 2);
     assert_eq!(runs[0].trigger, Trigger::Manual);
     assert_eq!(runs[0].split.unwrap().corrected_median_m, Some(55.25));
+    // A covariance cell lost: the estimate is corrupt, not read with a zero variance.
+    let file = format!("sqlite://{}", dir.path().join("t.db").display());
+    let pool = SqlitePool::connect(&file).await.unwrap();
+    sqlx::query("DELETE FROM estimate_covariance WHERE row_index = 1 AND col_index = 1")
+        .execute(&pool)
+        .await
+        .unwrap();
+    match store.reader().history("B", 2).await {
+        Err(StorageError::Corrupt(m)) => assert!(m.contains("(1, 1)"), "{m}"),
+        other => panic!("a missing covariance cell read as {other:?}"),
+    }
 }
 
 /// A second instance taking the next epoch on the same database fences the first:

@@ -2,13 +2,12 @@
 //! registration graph, the split distance over the runs, a parameter's history with its
 //! ±σ band, a link's residual histogram.
 
+use maud::{Markup, PreEscaped, html};
 use plotters::prelude::*;
 
 use crate::config::Config;
 use crate::registration::{RESIDUAL_HISTOGRAM_HALF, ResidualSummary};
 use crate::storage::{RunRecord, StoredEstimate};
-
-use super::esc;
 
 /// The sites in one plane: east/north of the first radar, metres.
 fn plane(config: &Config) -> Vec<(f64, f64)> {
@@ -32,7 +31,7 @@ fn plane(config: &Config) -> Vec<(f64, f64)> {
 pub(super) fn network_map(
     config: &Config,
     latest: &[Option<&StoredEstimate>],
-) -> Result<String, String> {
+) -> Result<Markup, String> {
     let sites = plane(config);
     let reach: Vec<f64> = config
         .network
@@ -110,9 +109,12 @@ pub(super) fn network_map(
         }
         root.present().map_err(|e| e.to_string())?;
     }
-    Ok(format!(
-        "<figure id=\"map\">{svg}<figcaption>Sites (triangles), coverage (circles), and the registration graph: each line joins a radar to the one it was registered against in the newest run.</figcaption></figure>"
-    ))
+    Ok(html! {
+        figure #map {
+            (PreEscaped(svg))
+            figcaption { "Sites (triangles), coverage (circles), and the registration graph: each line joins a radar to the one it was registered against in the newest run." }
+        }
+    })
 }
 
 /// Seconds since the Unix epoch of an RFC 3339 instant.
@@ -127,7 +129,7 @@ fn utc_time_of_day(epoch_s: f64) -> String {
     format!("{:02}:{:02}:{:02}", s / 3600, s / 60 % 60, s % 60)
 }
 
-pub(super) fn split_chart(runs: &[RunRecord]) -> Result<String, String> {
+pub(super) fn split_chart(runs: &[RunRecord]) -> Result<Markup, String> {
     // Against the time each run finished (its figures are of the data just before).
     let points: Vec<(f64, f64, Option<f64>)> = runs
         .iter()
@@ -142,7 +144,9 @@ pub(super) fn split_chart(runs: &[RunRecord]) -> Result<String, String> {
         })
         .collect();
     if points.is_empty() {
-        return Ok("<p class=\"note\" id=\"split\">No run recorded a split distance (offline estimates and runs without a target seen by two radars have none).</p>".into());
+        return Ok(html! {
+            p.note #split { "No run recorded a split distance (offline estimates and runs without a target seen by two radars have none)." }
+        });
     }
     let x0 = points[0].0;
     let x1 = points[points.len() - 1].0.max(x0 + 1.0);
@@ -190,12 +194,15 @@ pub(super) fn split_chart(runs: &[RunRecord]) -> Result<String, String> {
             .map_err(|e| e.to_string())?;
         root.present().map_err(|e| e.to_string())?;
     }
-    Ok(format!(
-        "<figure id=\"split\">{svg}<figcaption>Median distance between radars' time-aligned positions of the same target over the last two minutes of data at each run, raw and with that run's corrections.</figcaption></figure>"
-    ))
+    Ok(html! {
+        figure #split {
+            (PreEscaped(svg))
+            figcaption { "Median distance between radars' time-aligned positions of the same target over the last two minutes of data at each run, raw and with that run's corrections." }
+        }
+    })
 }
 
-pub(super) fn history_chart(name: &str, points: &[(f64, f64, f64)]) -> Result<String, String> {
+pub(super) fn history_chart(name: &str, points: &[(f64, f64, f64)]) -> Result<Markup, String> {
     let (x0, x1) = (points[0].0 - 0.5, points[points.len() - 1].0 + 0.5);
     let lo = points.iter().map(|p| p.1 - p.2).fold(f64::MAX, f64::min);
     let hi = points.iter().map(|p| p.1 + p.2).fold(f64::MIN, f64::max);
@@ -244,9 +251,7 @@ pub(super) fn history_chart(name: &str, points: &[(f64, f64, f64)]) -> Result<St
             .map_err(|e| e.to_string())?;
         root.present().map_err(|e| e.to_string())?;
     }
-    Ok(format!(
-        "<figure class=\"history\" data-param=\"{name}\">{svg}</figure>"
-    ))
+    Ok(html! { figure.history data-param=(name) { (PreEscaped(svg)) } })
 }
 
 /// A radar's whitened residual components against the standard normal density.
@@ -254,7 +259,7 @@ pub(super) fn residual_histogram(
     radar: &str,
     against: &str,
     r: &ResidualSummary,
-) -> Result<String, String> {
+) -> Result<Markup, String> {
     const HALF: f64 = RESIDUAL_HISTOGRAM_HALF;
     let width = 2.0 * HALF / r.histogram.len().max(1) as f64;
     let counts = &r.histogram;
@@ -303,8 +308,5 @@ pub(super) fn residual_histogram(
             .map_err(|e| e.to_string())?;
         root.present().map_err(|e| e.to_string())?;
     }
-    Ok(format!(
-        "<figure class=\"residuals\" data-radar=\"{}\">{svg}</figure>",
-        esc(radar)
-    ))
+    Ok(html! { figure.residuals data-radar=(radar) { (PreEscaped(svg)) } })
 }

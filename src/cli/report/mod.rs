@@ -189,11 +189,3 @@ async fn read(
         history,
     })
 }
-
-/// HTML-escapes text.
-pub(super) fn esc(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
-}
