@@ -1,5 +1,5 @@
-//! ASTERIX output sockets: one UDP sender to the configured CAT048 and CAT062
-//! destinations. Sending never waits: a datagram the socket cannot take at once is
+//! ASTERIX output sockets: one UDP sender to the configured CAT048, CAT062 and CAT063
+//! destinations (unicast or multicast addresses). Sending never waits: a datagram the socket cannot take at once is
 //! counted as dropped.
 
 use std::net::SocketAddr;
@@ -17,6 +17,7 @@ pub struct Publisher {
     socket: UdpSocket,
     cat048: Vec<SocketAddr>,
     cat062: Vec<SocketAddr>,
+    cat063: Vec<SocketAddr>,
     telemetry: Arc<Telemetry>,
 }
 
@@ -27,19 +28,24 @@ impl Publisher {
         telemetry: Arc<Telemetry>,
     ) -> std::io::Result<Option<Publisher>> {
         let a = &config.asterix;
-        if a.cat048_destinations.is_empty() && a.cat062_destinations.is_empty() {
+        if a.cat048_destinations.is_empty()
+            && a.cat062_destinations.is_empty()
+            && a.cat063_destinations.is_empty()
+        {
             return Ok(None);
         }
         let any_v6 = a
             .cat048_destinations
             .iter()
             .chain(&a.cat062_destinations)
+            .chain(&a.cat063_destinations)
             .any(SocketAddr::is_ipv6);
         let socket = UdpSocket::bind(if any_v6 { "[::]:0" } else { "0.0.0.0:0" }).await?;
         Ok(Some(Publisher {
             socket,
             cat048: a.cat048_destinations.clone(),
             cat062: a.cat062_destinations.clone(),
+            cat063: a.cat063_destinations.clone(),
             telemetry,
         }))
     }
@@ -50,6 +56,10 @@ impl Publisher {
 
     pub(crate) fn sends_cat062(&self) -> bool {
         !self.cat062.is_empty()
+    }
+
+    pub(crate) fn sends_cat063(&self) -> bool {
+        !self.cat063.is_empty()
     }
 
     pub(crate) fn send_cat048(&self, datagram: &[u8]) {
@@ -68,6 +78,18 @@ impl Publisher {
             .inc_by(records as u64);
         for d in datagrams {
             for to in &self.cat062 {
+                self.send(d, *to);
+            }
+        }
+    }
+
+    /// Sends CAT063 datagrams holding `records` sensor status records in all.
+    pub(crate) fn send_cat063(&self, datagrams: &[Vec<u8>], records: usize) {
+        self.telemetry
+            .asterix("cat063_records_sent")
+            .inc_by(records as u64);
+        for d in datagrams {
+            for to in &self.cat063 {
                 self.send(d, *to);
             }
         }

@@ -86,7 +86,10 @@ async fn five_radars_over_udp_register_within_three_sigma() {
     let dir = tempfile::tempdir().unwrap();
     let s = scenario();
     let out = s.run();
-    let (cfg, r) = over_udp(&dir, &s.config).await;
+    let cat063 = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let mut base = s.config.clone();
+    base.asterix.cat063_destinations = vec![cat063.local_addr().unwrap()];
+    let (cfg, r) = over_udp(&dir, &base).await;
     // Stamped as if it ended now: the service resolves times of day on its clock, and
     // none may lie ahead of it.
     let datagrams = render(
@@ -113,8 +116,63 @@ async fn five_radars_over_udp_register_within_three_sigma() {
 
     let run = run_now(&r).await;
     assert_eq!(run["run"]["accepted"], 5, "{run}");
-    check_biases(&get_json(&r, "/api/v1/biases").await, &out);
+    let biases = get_json(&r, "/api/v1/biases").await;
+    check_biases(&biases, &out);
+    cat063_matches_the_biases(&cat063, &biases).await;
     r.stop().await;
+}
+
+/// Reads CAT063 until every radar is said operational (the run's publication sends
+/// them at once), then checks each bias item against `/api/v1/biases` within one LSB.
+async fn cat063_matches_the_biases(socket: &UdpSocket, biases: &Value) {
+    let mut latest: std::collections::BTreeMap<u64, Value> = Default::default();
+    let mut buf = vec![0u8; 65_536];
+    while latest.len() < 5
+        || latest
+            .values()
+            .any(|m| m["I060"]["status"] != "operational")
+    {
+        let n = tokio::time::timeout(Duration::from_secs(60), socket.recv(&mut buf))
+            .await
+            .expect("CAT063 every period and on every run")
+            .unwrap();
+        gridlock::asterix::decode(&buf[..n], |e| match e {
+            gridlock::asterix::Event::Record { message, .. } => {
+                let m = message.to_json();
+                assert_eq!(m["category"], 63, "{m}");
+                latest.insert(m["I050"]["SIC"].as_u64().unwrap(), m);
+            }
+            other => panic!("CAT063 out: {other:?}"),
+        });
+    }
+    let nm = 1852.0;
+    for (i, b) in biases["biases"].as_array().unwrap().iter().enumerate() {
+        let m = &latest[&(201 + i as u64)];
+        let p = &b["params"];
+        let within = |sent: &Value, value: f64, lsb: f64| {
+            let sent = sent.as_f64().unwrap_or_else(|| panic!("{m}"));
+            assert!((sent - value).abs() <= lsb, "{m} vs {b}");
+        };
+        within(
+            &m["I080"]["SRB"],
+            p["range_offset_m"].as_f64().unwrap() / nm,
+            1.0 / 128.0,
+        );
+        within(
+            &m["I080"]["SRG"],
+            p["range_gain"].as_f64().unwrap_or(0.0),
+            1e-5,
+        );
+        within(
+            &m["I081"]["SAB"],
+            p["azimuth_offset_deg"].as_f64().unwrap(),
+            360.0 / 65_536.0,
+        );
+        // What gridlock does not estimate is left out, never sent as zero.
+        assert_eq!(m["I070"].is_null(), p["time_offset_s"].is_null(), "{m}");
+        assert!(m["I090"].is_null() && m["I091"].is_null() && m["I092"].is_null());
+        assert_eq!(m["I010"]["SIC"], 1);
+    }
 }
 
 /// docs/FAILURE-MODES.md "ASTERIX from a station whose clock runs ahead": B's CAT048

@@ -260,6 +260,8 @@ pub(crate) struct AsterixCounters {
     pub(crate) cat048_records: u64,
     pub(crate) cat034_records: u64,
     pub(crate) cat021_records: u64,
+    /// Another system's CAT063 sensor status records: counted, not used.
+    pub(crate) cat063_records: u64,
     /// Blocks of other categories, skipped whole.
     pub(crate) other_blocks: u64,
     /// Broken blocks or records (reasons under `gridlock_ingest_rejected_total`).
@@ -272,6 +274,8 @@ pub(crate) struct AsterixCounters {
     /// minute (a feed reaching the service twice is forwarded once).
     pub(crate) cat048_copies_not_forwarded: u64,
     pub(crate) cat062_records_sent: u64,
+    /// CAT063 sensor status records sent (one per radar with a SAC/SIC each time).
+    pub(crate) cat063_records_sent: u64,
     /// Output datagrams the socket could not take at once.
     pub(crate) output_dropped_datagrams: u64,
 }

@@ -20,6 +20,7 @@ pub mod cat021;
 pub mod cat034;
 pub mod cat048;
 pub mod cat062;
+pub mod cat063;
 pub mod pcap;
 
 /// One nautical mile in metres.
@@ -122,6 +123,7 @@ pub enum Message {
     TargetReport(cat048::TargetReport),
     Service(cat034::ServiceMessage),
     Adsb(cat021::AdsbReport),
+    SensorStatus(cat063::SensorStatus),
 }
 
 impl Message {
@@ -130,6 +132,7 @@ impl Message {
             Message::TargetReport(r) => r.to_json(),
             Message::Service(m) => m.to_json(),
             Message::Adsb(r) => r.to_json(),
+            Message::SensorStatus(s) => s.to_json(),
         }
     }
 }
@@ -162,6 +165,7 @@ pub fn decode(data: &[u8], mut on: impl FnMut(Event<'_>)) {
             cat048::CATEGORY => cat048::UAP,
             cat034::CATEGORY => cat034::UAP,
             cat021::CATEGORY => cat021::UAP,
+            cat063::CATEGORY => cat063::UAP,
             other => {
                 on(Event::OtherCategory(other));
                 continue;
@@ -180,6 +184,7 @@ pub fn decode(data: &[u8], mut on: impl FnMut(Event<'_>)) {
             let message = match block.category {
                 cat048::CATEGORY => cat048::decode(&record).map(Message::TargetReport),
                 cat034::CATEGORY => cat034::decode(&record).map(Message::Service),
+                cat063::CATEGORY => cat063::decode(&record).map(Message::SensorStatus),
                 _ => cat021::decode(&record).map(Message::Adsb),
             };
             match message {

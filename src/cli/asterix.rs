@@ -90,6 +90,7 @@ fn datagram_time(d: &pcap::Datagram) -> Option<f64> {
                     Message::TargetReport(r) => r.time_of_day_s,
                     Message::Service(m) => m.time_of_day_s,
                     Message::Adsb(r) => r.time_of_day_s,
+                    Message::SensorStatus(s) => s.time_of_day_s,
                 };
             }
         });

@@ -179,7 +179,14 @@ pub struct AsterixConfig {
     /// Where fused tracks are sent as CAT062, every `cat062_period_s`.
     pub(crate) cat062_destinations: Vec<SocketAddr>,
     pub(crate) cat062_period_s: f64,
-    /// This system's I062/010 and I062/015.
+    /// Where each radar's estimate in force is sent as CAT063, every `cat063_period_s`
+    /// and on every new run.
+    pub cat063_destinations: Vec<SocketAddr>,
+    pub(crate) cat063_period_s: f64,
+    /// A radar whose newest plot is this far behind the network's data time is said
+    /// `not connected` in its CAT063 status.
+    pub(crate) cat063_silence_s: f64,
+    /// This system's I062/010 and I062/015 (and I063/010, /015).
     pub(crate) system_sac: u8,
     pub(crate) system_sic: u8,
     pub(crate) service_id: u8,
@@ -204,6 +211,9 @@ impl Default for AsterixConfig {
             cat048_destinations: Vec::new(),
             cat062_destinations: Vec::new(),
             cat062_period_s: 1.0,
+            cat063_destinations: Vec::new(),
+            cat063_period_s: 10.0,
+            cat063_silence_s: 60.0,
             system_sac: 0,
             system_sic: 1,
             service_id: 1,

@@ -42,7 +42,9 @@ pub(super) fn validate_asterix(a: &AsterixConfig) -> Result<(), ConfigError> {
     if a.min_sil > 3 {
         return Err(invalid("asterix.min_sil", "SIL runs from 0 to 3"));
     }
-    positive("asterix.cat062_period_s", a.cat062_period_s)
+    positive("asterix.cat062_period_s", a.cat062_period_s)?;
+    positive("asterix.cat063_period_s", a.cat063_period_s)?;
+    positive("asterix.cat063_silence_s", a.cat063_silence_s)
 }
 
 pub(super) fn ips(key: &str, list: Vec<String>) -> Result<Vec<std::net::IpAddr>, ConfigError> {

@@ -5,6 +5,7 @@
 //! runs and estimates.
 
 pub mod cat062;
+pub(crate) mod cat063;
 pub mod consumer;
 pub mod runner;
 

@@ -24,7 +24,7 @@ use crate::ingest::{Live, Sink};
 use crate::output::Publisher;
 use crate::pipeline::consumer::Reader;
 use crate::pipeline::runner::Runs;
-use crate::pipeline::{PipelineError, cat062, consumer, runner};
+use crate::pipeline::{PipelineError, cat062, cat063, consumer, runner};
 use crate::storage::{StorageError, Store};
 pub use reload::{ReloadError, Reloader};
 
@@ -378,13 +378,21 @@ pub async fn start(
     };
     tasks.extend(serving.serve(listeners, app));
     if let Some(publisher) = publisher {
-        let task = tokio::spawn(cat062::run(
+        let cat062 = cat062::run(
+            publisher.clone(),
+            reader.clone(),
+            live.clone(),
+            shutdown.clone(),
+        );
+        tasks.push(watched.watch("cat062", tokio::spawn(cat062)));
+        let cat063 = cat063::run(
             publisher,
             reader.clone(),
+            runs.watch(),
             live,
             shutdown.clone(),
-        ));
-        tasks.push(watched.watch("cat062", task));
+        );
+        tasks.push(watched.watch("cat063", tokio::spawn(cat063)));
     }
 
     let Addresses {

@@ -65,7 +65,8 @@ impl Reloader {
             || next.asterix.multicast != current.asterix.multicast
             || next.asterix.tcp != current.asterix.tcp
             || next.asterix.cat048_destinations != current.asterix.cat048_destinations
-            || next.asterix.cat062_destinations != current.asterix.cat062_destinations;
+            || next.asterix.cat062_destinations != current.asterix.cat062_destinations
+            || next.asterix.cat063_destinations != current.asterix.cat063_destinations;
         if restart_needed {
             tracing::warn!(
                 "listener, output, database and cluster changes take effect at the next start"
@@ -78,6 +79,7 @@ impl Reloader {
         next.asterix.tcp = current.asterix.tcp.clone();
         next.asterix.cat048_destinations = current.asterix.cat048_destinations.clone();
         next.asterix.cat062_destinations = current.asterix.cat062_destinations.clone();
+        next.asterix.cat063_destinations = current.asterix.cat063_destinations.clone();
         let radars = next.network.radars.len();
         let added = radars - current.network.radars.len();
         self.live.send_replace(Arc::new(Live::new(next)));

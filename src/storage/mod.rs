@@ -270,4 +270,4 @@ impl StoredRun {
 }
 
 #[cfg(test)]
-mod tests;
+pub(crate) mod tests;

@@ -11,17 +11,9 @@ use crate::domain::params::{BiasVector, Datum, Param, ParamValues, correlation};
 use crate::registration::integrity::{ProtectionLevel, RadarIntegrity};
 use crate::registration::{AssociationFigures, RESIDUAL_HISTOGRAM_BINS, ResidualSummary, Status};
 
-/// An estimate written and read back is the same, typed, with its covariance.
-#[tokio::test]
-async fn estimates_round_trip_as_typed_rows() {
-    let dir = tempfile::tempdir().unwrap();
-    let store = Store::open(
-        &format!("sqlite://{}", dir.path().join("t.db").display()),
-        "test",
-    )
-    .await
-    .unwrap();
-    let term = store.begin_term("test").await.unwrap();
+/// An accepted, absolute estimate of radar B against A with every figure filled, for
+/// the tests here and the outputs' (CAT063).
+pub(crate) fn example_estimate() -> RadarEstimate {
     let mut e = RadarEstimate {
         radar: "B".into(),
         reference: Some("A".into()),
@@ -95,6 +87,21 @@ async fn estimates_round_trip_as_typed_rows() {
         bias_covariance: Default::default(),
     };
     e.correlation = correlation(&e.covariance);
+    e
+}
+
+/// An estimate written and read back is the same, typed, with its covariance.
+#[tokio::test]
+async fn estimates_round_trip_as_typed_rows() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = Store::open(
+        &format!("sqlite://{}", dir.path().join("t.db").display()),
+        "test",
+    )
+    .await
+    .unwrap();
+    let term = store.begin_term("test").await.unwrap();
+    let e = example_estimate();
     let insufficient = RadarEstimate {
         radar: "B".into(),
         status: Status::InsufficientData,

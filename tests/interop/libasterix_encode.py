@@ -1,6 +1,6 @@
 """Traffic encoded by libasterix (Zoran Bošnjak's pure Python codec, PyPI `libasterix`)
 is decoded by gridlock with equal values. Random records of CAT048 (edition 1.31),
-CAT034 (1.29) and CAT021 (2.6), with random subsets of the items gridlock reads and
+CAT034 (1.29), CAT021 (2.6) and CAT063 (1.6, another system's sensor status), with random subsets of the items gridlock reads and
 items it must skip (compound, repetitive, explicit), several records per block and
 several blocks back to back. The expected values are libasterix's own reading of what
 it wrote.
@@ -16,7 +16,7 @@ import asterix.generated as gen
 
 from common import Checker, gridlock_decode
 
-C48, C34, C21 = gen.Cat_048_1_31, gen.Cat_034_1_29, gen.Cat_021_2_6
+C48, C34, C21, C63 = gen.Cat_048_1_31, gen.Cat_034_1_29, gen.Cat_021_2_6, gen.Cat_063_1_6
 
 
 def maybe(rng, p=0.7):
@@ -126,6 +126,30 @@ def cat021(rng):
     return C21.cv_record.create(items)
 
 
+def cat063(rng):
+    items = {
+        "010": (("SAC", rng.randrange(256)), ("SIC", rng.randrange(256))),
+        "050": (("SAC", rng.randrange(256)), ("SIC", rng.randrange(256))),
+    }
+    if maybe(rng):
+        items["015"] = rng.randrange(256)
+    if maybe(rng):
+        items["030"] = (rng.randrange(128 * 86400) / 128, "s")
+    if maybe(rng):
+        first = rng.randrange(128)
+        items["060"] = [first] if maybe(rng, 0.5) else [first, rng.randrange(128)]
+    if maybe(rng):
+        items["070"] = (rng.randrange(-32768, 32768), "ms")
+    for item, gain, bias in (("080", "SRG", "SRB"), ("090", "PRG", "PRB")):
+        if maybe(rng):
+            items[item] = ((gain, (rng.randrange(-32768, 32768) * 1e-5, "")),
+                           (bias, (rng.randrange(-32768, 32768) / 128, "NM")))
+    for item in ("081", "091", "092"):
+        if maybe(rng):
+            items[item] = (rng.randrange(-32768, 32768) * 360 / 65536, "°")
+    return C63.cv_record.create(items)
+
+
 def q(item, name, unit):
     return item.variation.get_item(name).variation.content.as_quantity(unit)
 
@@ -213,11 +237,34 @@ def expected_021(r):
     return e
 
 
+def expected_063(r):
+    def source(item):
+        i = r.get_item(item)
+        return {"SAC": i.variation.get_item("SAC").as_uint(), "SIC": i.variation.get_item("SIC").as_uint()}
+    e = {"category": 63, "I010": source("010"), "I050": source("050")}
+    if (i := r.get_item("015")) is not None:
+        e["I015"] = {"SID": i.as_uint()}
+    if (i := r.get_item("030")) is not None:
+        e["I030"] = {"TOD": i.variation.content.as_quantity("s")}
+    if (i := r.get_item("060")) is not None:
+        e["I060"] = {"CON": i.variation.get_item("CON").as_uint()}
+    if (i := r.get_item("070")) is not None:
+        e["I070"] = {"TSB": i.variation.content.as_quantity("ms")}
+    for item, gain, bias in (("080", "SRG", "SRB"), ("090", "PRG", "PRB")):
+        if (i := r.get_item(item)) is not None:
+            e["I" + item] = {gain: q(i, gain, ""), bias: q(i, bias, "NM")}
+    for item, name in (("081", "SAB"), ("091", "PAB"), ("092", "PEB")):
+        if (i := r.get_item(item)) is not None:
+            e["I" + item] = {name: i.variation.content.as_quantity("°")}
+    return e
+
+
 def main():
     gridlock, work = sys.argv[1], sys.argv[2]
     seed = int(sys.argv[3]) if len(sys.argv) > 3 else 1
     rng = random.Random(seed)
-    makers = [(C48, cat048, expected_048), (C34, cat034, expected_034), (C21, cat021, expected_021)]
+    makers = [(C48, cat048, expected_048), (C34, cat034, expected_034), (C21, cat021, expected_021),
+              (C63, cat063, expected_063)]
     data, expected = b"", []
     for _ in range(120):
         cat, make, expect = rng.choice(makers)

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Interoperability with ASTERIX codecs written by others, each from its registry into
 # its own virtual environment (both install a Python package named `asterix`):
-#   asterix-decoder (CroatiaControl, C++): reads the real capture and gridlock's output;
+#   asterix-decoder (CroatiaControl, C++): reads the real capture and gridlock's output
+#     (corrected CAT048, CAT062 tracks, CAT063 sensor status);
 #   libasterix (Zoran Bošnjak, pure Python): writes traffic gridlock must read;
 #   tshark (Wireshark's dissector, Debian package): reads gridlock's output too.
 # usage: tests/interop/run.sh GRIDLOCK_BINARY
@@ -32,3 +33,4 @@ for seed in 1 2 3; do
   "$libasterix" libasterix_encode.py "$gridlock" "$work" "$seed"
 done
 "$decoder" output.py "$gridlock" ../data/asterix/cat_034_048.pcap two-radar-asterix.toml "$work"
+"$decoder" cat063.py "$gridlock" ../../config/scenarios/five-radar.toml "$work"

@@ -49,6 +49,7 @@ async fn accept(sink: &Sink, d: Decoded, peer: SocketAddr, wait: bool) {
     t.asterix("cat048_records").inc_by(d.records.cat048);
     t.asterix("cat034_records").inc_by(d.records.cat034);
     t.asterix("cat021_records").inc_by(d.records.cat021);
+    t.asterix("cat063_records").inc_by(d.records.cat063);
     t.asterix("other_blocks").inc_by(d.other_blocks);
     t.asterix("cat048_copies_not_forwarded")
         .inc_by(d.copies_not_forwarded);

@@ -150,6 +150,8 @@ pub(crate) struct RecordCounts {
     pub(crate) cat048: u64,
     pub(crate) cat034: u64,
     pub(crate) cat021: u64,
+    /// Another system's sensor status messages: counted, not used.
+    pub(crate) cat063: u64,
 }
 
 /// Turns decoded ASTERIX into plots and references for one configuration.
@@ -402,6 +404,7 @@ impl Translator {
                         None => out.unused.push(unmapped(m.sac, m.sic)),
                     }
                 }
+                Message::SensorStatus(_) => out.records.cat063 += 1,
                 Message::Adsb(r) => {
                     out.records.cat021 += 1;
                     let reference = if admitted(&self.reference_sources, source) {
@@ -489,7 +492,8 @@ mod tests {
             RecordCounts {
                 cat048: 1,
                 cat034: 0,
-                cat021: 0
+                cat021: 0,
+                cat063: 0
             }
         );
         let p = &d.plots[0];

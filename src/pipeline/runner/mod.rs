@@ -152,6 +152,11 @@ impl Runs {
     pub(crate) fn estimates(&self) -> Arc<Estimates> {
         self.estimates.borrow().clone()
     }
+
+    /// The estimates, to be told when a run changes them.
+    pub(crate) fn watch(&self) -> watch::Receiver<Arc<Estimates>> {
+        self.estimates.clone()
+    }
 }
 
 /// The runner's state, owned by its task.
