@@ -289,6 +289,34 @@ fn tcp_limit(server: &crate::config::ServerConfig) -> ConnectionLimit {
     )
 }
 
+/// The ASTERIX output tasks on the publisher: CAT062 tracks, CAT063 sensor status.
+fn outputs(
+    publisher: Arc<Publisher>,
+    reader: &Reader,
+    runs: &Runs,
+    live: watch::Receiver<Arc<Live>>,
+    watched: &Tasks,
+    shutdown: &CancellationToken,
+) -> [JoinHandle<()>; 2] {
+    let cat062 = cat062::run(
+        publisher.clone(),
+        reader.clone(),
+        live.clone(),
+        shutdown.clone(),
+    );
+    let cat063 = cat063::run(
+        publisher,
+        reader.clone(),
+        runs.watch(),
+        live,
+        shutdown.clone(),
+    );
+    [
+        watched.watch("cat062", tokio::spawn(cat062)),
+        watched.watch("cat063", tokio::spawn(cat063)),
+    ]
+}
+
 /// Starts the service on bound listeners: database, restored corrections, ingest
 /// consumer, registration runner, HTTP, TCP and ASTERIX listeners, ASTERIX output.
 /// `config_source` is the file a reload reads, when the service was started from one.
@@ -378,21 +406,9 @@ pub async fn start(
     };
     tasks.extend(serving.serve(listeners, app));
     if let Some(publisher) = publisher {
-        let cat062 = cat062::run(
-            publisher.clone(),
-            reader.clone(),
-            live.clone(),
-            shutdown.clone(),
-        );
-        tasks.push(watched.watch("cat062", tokio::spawn(cat062)));
-        let cat063 = cat063::run(
-            publisher,
-            reader.clone(),
-            runs.watch(),
-            live,
-            shutdown.clone(),
-        );
-        tasks.push(watched.watch("cat063", tokio::spawn(cat063)));
+        tasks.extend(outputs(
+            publisher, &reader, &runs, live, &watched, &shutdown,
+        ));
     }
 
     let Addresses {
