@@ -118,14 +118,64 @@ async fn five_radars_over_udp_register_within_three_sigma() {
     assert_eq!(run["run"]["accepted"], 5, "{run}");
     let biases = get_json(&r, "/api/v1/biases").await;
     check_biases(&biases, &out);
-    cat063_matches_the_biases(&cat063, &biases).await;
+    let sent = cat063_matches_the_biases(&cat063, &biases).await;
+    cat063_read_back_is_beside_the_biases(&r, &sent).await;
     r.stop().await;
+}
+
+/// gridlock's own CAT063 sent back to it, as another system's would come: every radar
+/// shows it in `reported_by`, within one LSB of the estimate in force.
+async fn cat063_read_back_is_beside_the_biases(r: &Running, datagrams: &[Vec<u8>]) {
+    let sender = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    for d in datagrams {
+        sender.send_to(d, r.asterix_udp_addrs[0]).await.unwrap();
+    }
+    let biases = until(
+        "CAT063 read back",
+        async || get_json(r, "/api/v1/biases").await,
+        |b| {
+            b["biases"].as_array().unwrap().iter().all(|e| {
+                e["reported_by"]
+                    .as_array()
+                    .is_some_and(|x| x.len() == 1 && x[0]["status"] == "operational")
+            })
+        },
+    )
+    .await;
+    for b in biases["biases"].as_array().unwrap() {
+        let x = &b["reported_by"][0];
+        assert_eq!(
+            (x["system_sac"].as_u64(), x["system_sic"].as_u64()),
+            (Some(0), Some(1)),
+            "{x}"
+        );
+        let d = &x["difference"];
+        assert!(
+            d["range_bias_nm"].as_f64().unwrap().abs() <= 1.0 / 128.0,
+            "{x}"
+        );
+        assert!(
+            d["azimuth_bias_deg"].as_f64().unwrap().abs() <= 360.0 / 65_536.0,
+            "{x}"
+        );
+        assert!(
+            d["range_bias_sigmas"].is_f64() && d["azimuth_bias_sigmas"].is_f64(),
+            "{x}"
+        );
+        // gridlock's model holds the gain at zero: nothing to compare it with.
+        assert!(
+            d["range_gain"].is_null() && x["ssr_range_gain"] == 0.0,
+            "{x}"
+        );
+    }
 }
 
 /// Reads CAT063 until every radar is said operational (the run's publication sends
 /// them at once), then checks each bias item against `/api/v1/biases` within one LSB.
-async fn cat063_matches_the_biases(socket: &UdpSocket, biases: &Value) {
+/// Returns the datagram that said them all operational.
+async fn cat063_matches_the_biases(socket: &UdpSocket, biases: &Value) -> Vec<Vec<u8>> {
     let mut latest: std::collections::BTreeMap<u64, Value> = Default::default();
+    let mut datagrams = Vec::new();
     let mut buf = vec![0u8; 65_536];
     while latest.len() < 5
         || latest
@@ -144,6 +194,7 @@ async fn cat063_matches_the_biases(socket: &UdpSocket, biases: &Value) {
             }
             other => panic!("CAT063 out: {other:?}"),
         });
+        datagrams.push(buf[..n].to_vec());
     }
     let nm = 1852.0;
     for (i, b) in biases["biases"].as_array().unwrap().iter().enumerate() {
@@ -173,6 +224,8 @@ async fn cat063_matches_the_biases(socket: &UdpSocket, biases: &Value) {
         assert!(m["I090"].is_null() && m["I091"].is_null() && m["I092"].is_null());
         assert_eq!(m["I010"]["SIC"], 1);
     }
+    // The last one carries every radar's operational status (five records fit one).
+    datagrams.split_off(datagrams.len() - 1)
 }
 
 /// docs/FAILURE-MODES.md "ASTERIX from a station whose clock runs ahead": B's CAT048

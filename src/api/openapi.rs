@@ -26,6 +26,8 @@ use crate::tracks::{Position, Quality, RadarView, TrackView};
         ReferenceInput,
         StoredEstimate,
         BiasEntry,
+        ReportedBias,
+        ReportedDifference,
         Status,
         Mode,
         Trigger,

@@ -192,6 +192,9 @@ pub struct AsterixConfig {
     pub(crate) service_id: u8,
     /// Addresses CAT021 references may come from (empty: any).
     pub reference_sources: Vec<std::net::IpAddr>,
+    /// Addresses another system's CAT063 may come from (empty: any); its biases are
+    /// shown beside gridlock's, never used.
+    pub cat063_sources: Vec<std::net::IpAddr>,
     /// The kernel receive buffer asked for each UDP listener (the kernel caps it at
     /// `net.core.rmem_max`; the size granted is logged). Datagrams the kernel drops
     /// when it is full are counted (`udp_kernel_drops`).
@@ -218,6 +221,7 @@ impl Default for AsterixConfig {
             system_sic: 1,
             service_id: 1,
             reference_sources: Vec::new(),
+            cat063_sources: Vec::new(),
             udp_receive_buffer_bytes: 16 * 1024 * 1024,
         }
     }

@@ -69,6 +69,10 @@ async fn accept(sink: &Sink, d: Decoded, peer: SocketAddr, wait: bool) {
         sink.stations()
             .update(s.radar, |status| status.apply(&s.message, s.time_s));
     }
+    for s in &d.sensor_status {
+        sink.stations()
+            .update(s.radar, |status| status.report(&s.message, s.time_s));
+    }
     if !d.corrected.is_empty()
         && let Some(out) = sink.output()
     {

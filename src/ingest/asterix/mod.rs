@@ -23,6 +23,7 @@ use std::sync::{Mutex, PoisonError};
 use crate::asterix::cat021::{self, AdsbReport, MinQuality};
 use crate::asterix::cat034::{MessageType, ServiceMessage};
 use crate::asterix::cat048::{self, TargetReport};
+use crate::asterix::cat063::SensorStatus;
 use crate::asterix::{self, DecodeError, Event, Message, address_id};
 use crate::config::Config;
 use crate::domain::params::BiasVector;
@@ -65,6 +66,8 @@ pub(crate) struct StationStatus {
     /// I034/090: the station's own range and azimuth error estimate.
     pub(crate) collimation_range_m: Option<f64>,
     pub(crate) collimation_azimuth_deg: Option<f64>,
+    /// Other systems' CAT063 of this radar, the latest of each, by their SAC/SIC.
+    pub(crate) reported: Vec<Reported>,
 }
 
 impl StationStatus {
@@ -84,6 +87,35 @@ impl StationStatus {
         if let Some(c) = m.collimation {
             self.collimation_range_m = Some(c.range_error_nm * asterix::NM_M);
             self.collimation_azimuth_deg = Some(c.azimuth_error_deg);
+        }
+    }
+}
+
+/// What another system's latest CAT063 says of a radar.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Reported {
+    /// Time of the message, UNIX seconds (I063/030 resolved on the receiving clock).
+    pub(crate) time_s: Option<f64>,
+    pub(crate) message: SensorStatus,
+}
+
+impl StationStatus {
+    /// Keeps `message` as the latest from its sending system (I063/010).
+    pub(crate) fn report(&mut self, message: &SensorStatus, time_s: Option<f64>) {
+        let r = Reported {
+            time_s,
+            message: message.clone(),
+        };
+        match self
+            .reported
+            .iter_mut()
+            .find(|x| x.message.system == message.system)
+        {
+            Some(x) => *x = r,
+            None => {
+                self.reported.push(r);
+                self.reported.sort_by_key(|x| x.message.system);
+            }
         }
     }
 }
@@ -126,6 +158,8 @@ pub struct Decoded {
     pub plots: Vec<Plot>,
     pub(crate) references: Vec<ReferencePoint>,
     pub(crate) service: Vec<ServiceReport>,
+    /// Other systems' CAT063 of configured radars.
+    pub(crate) sensor_status: Vec<SensorReport>,
     /// The CAT048 blocks to re-emit: records of known radars, position corrected.
     pub corrected: Vec<u8>,
     /// Plots not re-emitted: copies of plots forwarded before.
@@ -134,6 +168,14 @@ pub struct Decoded {
     pub(crate) errors: Vec<DecodeError>,
     pub(crate) records: RecordCounts,
     pub(crate) other_blocks: u64,
+}
+
+/// One CAT063 record of a known radar, with its resolved time.
+#[derive(Debug)]
+pub(crate) struct SensorReport {
+    pub(crate) radar: RadarIdx,
+    pub(crate) message: SensorStatus,
+    pub(crate) time_s: Option<f64>,
 }
 
 /// One CAT034 message of a known radar, with its resolved time.
@@ -164,6 +206,7 @@ pub struct Translator {
     /// Per radar, the addresses its ASTERIX may come from (empty: any).
     sources: Vec<Vec<IpAddr>>,
     reference_sources: Vec<IpAddr>,
+    cat063_sources: Vec<IpAddr>,
     /// The service resolves a time of day to the latest instant at most this far ahead
     /// of the receive clock; offline tools (whose clock is the capture's) to the nearest.
     max_time_ahead_s: Option<f64>,
@@ -199,6 +242,7 @@ impl Translator {
                 .map(|r| r.sources.clone())
                 .collect(),
             reference_sources: config.asterix.reference_sources.clone(),
+            cat063_sources: config.asterix.cat063_sources.clone(),
             max_time_ahead_s: None,
         }
     }
@@ -404,7 +448,25 @@ impl Translator {
                         None => out.unused.push(unmapped(m.sac, m.sic)),
                     }
                 }
-                Message::SensorStatus(_) => out.records.cat063 += 1,
+                Message::SensorStatus(m) => {
+                    out.records.cat063 += 1;
+                    match self.radar(m.sensor.0, m.sensor.1) {
+                        _ if !admitted(&self.cat063_sources, source) => {
+                            out.unused.push(unused(None, "asterix_source_not_allowed"))
+                        }
+                        Some(radar) => {
+                            let t = m
+                                .time_of_day_s
+                                .map(|tod| asterix::resolve_time_of_day(tod, reference_s));
+                            out.sensor_status.push(SensorReport {
+                                radar,
+                                message: m,
+                                time_s: t,
+                            });
+                        }
+                        None => out.unused.push(unmapped(m.sensor.0, m.sensor.1)),
+                    }
+                }
                 Message::Adsb(r) => {
                     out.records.cat021 += 1;
                     let reference = if admitted(&self.reference_sources, source) {
@@ -617,6 +679,57 @@ mod tests {
             vec![unused(Some(RadarIdx(0)), "asterix_source_not_allowed")]
         );
         assert_eq!(t.decode(&config, &sample_block(), 0.0, None).plots.len(), 1);
+    }
+
+    #[test]
+    fn cat063_of_a_known_radar_is_kept_from_its_sources_only() {
+        let toml = config_toml() + "\n[asterix]\ncat063_sources = [\"10.0.0.9\"]\n";
+        let config = Config::from_toml(&toml).unwrap();
+        let t = Translator::new(&config);
+        let status = |sensor, sic| SensorStatus {
+            system: (7, sic),
+            service: None,
+            time_of_day_s: Some(100.0),
+            sensor,
+            connection: Some(asterix::cat063::Connection::Operational),
+            time_bias_s: None,
+            ssr_range: None,
+            ssr_azimuth_bias_deg: Some(0.25),
+            psr_range: None,
+            psr_azimuth_bias_deg: None,
+            psr_elevation_bias_deg: None,
+        };
+        let mut records = Vec::new();
+        asterix::cat063::encode(&status((25, 201), 1), &mut records);
+        asterix::cat063::encode(&status((25, 99), 1), &mut records);
+        let mut block = Vec::new();
+        asterix::write_block(asterix::cat063::CATEGORY, &records, &mut block);
+        let from = |ip: &str| t.decode_from(&config, &block, 0.0, None, Some(ip.parse().unwrap()));
+        let d = from("10.0.0.9");
+        assert_eq!(d.records.cat063, 2);
+        assert_eq!(d.sensor_status.len(), 1);
+        assert_eq!(d.sensor_status[0].radar, RadarIdx(0));
+        assert_eq!(d.unused, vec![unmapped(25, 99)]);
+        let refused = from("10.0.0.8");
+        assert!(refused.sensor_status.is_empty());
+        assert_eq!(refused.unused.len(), 2);
+        assert!(
+            refused
+                .unused
+                .iter()
+                .all(|u| u.reason == "asterix_source_not_allowed")
+        );
+        // The latest of each sending system is kept, by its SAC/SIC.
+        let mut station = StationStatus::default();
+        station.report(&status((25, 201), 2), Some(1.0));
+        station.report(&status((25, 201), 1), Some(2.0));
+        station.report(&status((25, 201), 2), Some(3.0));
+        let kept: Vec<_> = station
+            .reported
+            .iter()
+            .map(|r| (r.message.system, r.time_s))
+            .collect();
+        assert_eq!(kept, vec![((7, 1), Some(2.0)), ((7, 2), Some(3.0))]);
     }
 
     #[test]
