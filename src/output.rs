@@ -13,6 +13,36 @@ use crate::infra::telemetry::Telemetry;
 /// Records are packed into datagrams of at most this size (one Ethernet frame).
 pub(crate) const MAX_DATAGRAM: usize = 1400;
 
+/// `items` encoded as records of `category`, packed into blocks of one datagram each,
+/// at most [`MAX_DATAGRAM`] octets (a record larger than that goes alone).
+pub(crate) fn datagrams<T>(
+    category: u8,
+    items: &[T],
+    encode: impl Fn(&T, &mut Vec<u8>),
+) -> Vec<Vec<u8>> {
+    let mut datagrams = Vec::new();
+    let mut records = Vec::new();
+    let mut one = Vec::new();
+    let mut close = |records: &mut Vec<u8>| {
+        let mut d = Vec::new();
+        crate::asterix::write_block(category, records, &mut d);
+        datagrams.push(d);
+        records.clear();
+    };
+    for item in items {
+        one.clear();
+        encode(item, &mut one);
+        if !records.is_empty() && records.len() + one.len() + 3 > MAX_DATAGRAM {
+            close(&mut records);
+        }
+        records.extend_from_slice(&one);
+    }
+    if !records.is_empty() {
+        close(&mut records);
+    }
+    datagrams
+}
+
 pub struct Publisher {
     socket: UdpSocket,
     cat048: Vec<SocketAddr>,

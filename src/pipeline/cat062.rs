@@ -8,11 +8,11 @@ use tokio_util::sync::CancellationToken;
 
 use super::consumer::Reader;
 use crate::asterix::cat062::{self, SystemTrack};
-use crate::asterix::{m_to_flight_level, time_of_day, write_block};
+use crate::asterix::{m_to_flight_level, time_of_day};
 use crate::config::Config;
 use crate::geometry::Frame;
 use crate::ingest::Live;
-use crate::output::{MAX_DATAGRAM, Publisher};
+use crate::output::{self, Publisher};
 use crate::tracks::TrackView;
 use std::sync::Arc;
 use tokio::sync::watch;
@@ -82,29 +82,12 @@ pub(crate) fn system_track(config: &Config, t: &TrackView, number: u16) -> Syste
     }
 }
 
-/// Packs records into CAT062 datagrams of at most [`MAX_DATAGRAM`] octets.
+/// Packs records into CAT062 datagrams of at most [`output::MAX_DATAGRAM`] octets.
 pub(crate) fn cat062_datagrams(config: &Config, tracks: &[SystemTrack]) -> Vec<Vec<u8>> {
     let a = &config.asterix;
-    let mut datagrams = Vec::new();
-    let mut records = Vec::new();
-    let mut one = Vec::new();
-    for t in tracks {
-        one.clear();
-        cat062::encode(t, a.system_sac, a.system_sic, a.service_id, &mut one);
-        if !records.is_empty() && records.len() + one.len() + 3 > MAX_DATAGRAM {
-            let mut d = Vec::new();
-            write_block(cat062::CATEGORY, &records, &mut d);
-            datagrams.push(d);
-            records.clear();
-        }
-        records.extend_from_slice(&one);
-    }
-    if !records.is_empty() {
-        let mut d = Vec::new();
-        write_block(cat062::CATEGORY, &records, &mut d);
-        datagrams.push(d);
-    }
-    datagrams
+    output::datagrams(cat062::CATEGORY, tracks, |t, out| {
+        cat062::encode(t, a.system_sac, a.system_sic, a.service_id, out)
+    })
 }
 
 /// Sends every live track as CAT062 each period until shutdown.
@@ -197,7 +180,10 @@ mod tests {
         let tracks = vec![t; 100];
         let d = cat062_datagrams(&config, &tracks);
         assert!(d.len() > 1);
-        assert!(d.iter().all(|d| d.len() <= MAX_DATAGRAM && d[0] == 62));
+        assert!(
+            d.iter()
+                .all(|d| d.len() <= output::MAX_DATAGRAM && d[0] == 62)
+        );
         let records: usize = d
             .iter()
             .map(|d| u16::from_be_bytes([d[1], d[2]]) as usize - 3)

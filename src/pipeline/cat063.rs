@@ -12,12 +12,12 @@ use tokio_util::sync::CancellationToken;
 use super::consumer::{ClockFigures, Reader};
 use super::runner::Estimates;
 use crate::asterix::cat063::{self, Connection, RangeBias, SensorStatus};
-use crate::asterix::{time_of_day, write_block};
+use crate::asterix::time_of_day;
 use crate::config::Config;
 use crate::domain::RadarIdx;
 use crate::domain::params::Datum;
 use crate::ingest::Live;
-use crate::output::{MAX_DATAGRAM, Publisher};
+use crate::output::{self, Publisher};
 use crate::registration::Status;
 use crate::registration::integrity::RadarExclusion;
 use crate::storage::StoredEstimate;
@@ -106,28 +106,9 @@ pub(crate) fn sensor_status(
     Some(status)
 }
 
-/// Every radar's message, packed into CAT063 datagrams of at most [`MAX_DATAGRAM`].
+/// Every radar's message, packed into CAT063 datagrams of at most [`output::MAX_DATAGRAM`].
 pub(crate) fn cat063_datagrams(messages: &[SensorStatus]) -> Vec<Vec<u8>> {
-    let mut datagrams = Vec::new();
-    let mut records = Vec::new();
-    let mut one = Vec::new();
-    for m in messages {
-        one.clear();
-        cat063::encode(m, &mut one);
-        if !records.is_empty() && records.len() + one.len() + 3 > MAX_DATAGRAM {
-            let mut d = Vec::new();
-            write_block(cat063::CATEGORY, &records, &mut d);
-            datagrams.push(d);
-            records.clear();
-        }
-        records.extend_from_slice(&one);
-    }
-    if !records.is_empty() {
-        let mut d = Vec::new();
-        write_block(cat063::CATEGORY, &records, &mut d);
-        datagrams.push(d);
-    }
-    datagrams
+    output::datagrams(cat063::CATEGORY, messages, cat063::encode)
 }
 
 /// Sends every radar's status each period, and when the estimates change, until
