@@ -651,3 +651,110 @@ fn a_value_without_a_sigma_fails_every_truth_check() {
         .unwrap();
     assert_eq!(range.normalized(), f64::INFINITY);
 }
+
+/// `config/scenarios/psr.toml`: primaries with biases of their own, registered apart.
+fn psr_scenario() -> Scenario {
+    Scenario::load(std::path::Path::new("config/scenarios/psr.toml")).unwrap()
+}
+
+#[test]
+fn primary_channels_apart_are_each_within_four_and_a_half_sigma_in_both_modes() {
+    let s = psr_scenario();
+    let out = s.run_seeded(7100);
+    let network = &s.config.network;
+    for mode in [Mode::Sequential, Mode::Joint] {
+        let solution = register_network(
+            network,
+            &out.observations(network),
+            mode,
+            None,
+            &initial_priors(network),
+        );
+        let ids: Vec<&str> = solution
+            .estimates
+            .iter()
+            .map(|e| e.radar.as_str())
+            .collect();
+        assert_eq!(ids, ["A", "B", "C", "D", "E", "B/psr", "C/psr", "D/psr"]);
+        for est in &solution.estimates {
+            assert_eq!(est.status, Status::Accepted, "{mode:?} {est:?}");
+            let errors = out.truth.compare(est);
+            assert!(errors.len() >= 2, "{} has values", est.radar);
+            for e in errors {
+                assert!(
+                    e.normalized().abs() <= 4.5,
+                    "{mode:?} {} {}: error {} vs sigma {}",
+                    est.radar,
+                    e.param.name(),
+                    e.error(),
+                    e.sigma
+                );
+            }
+        }
+        // A channel shares its radar's site: it reports none, and corrects with its radar's.
+        let b = &solution.estimates[1];
+        let b_psr = &solution.estimates[5];
+        assert_eq!(b_psr.reference.as_deref(), Some("B"));
+        assert_eq!(b_psr.params.site_east_m, None);
+        assert_eq!(
+            b_psr.bias[Param::SiteEast.slot()],
+            b.bias[Param::SiteEast.slot()]
+        );
+    }
+}
+
+#[test]
+fn the_same_plots_as_one_sensor_do_not_fit_where_the_primaries_differ() {
+    let s = psr_scenario();
+    let mut out = s.run_seeded(7100);
+    let network = &s.config.network;
+    let apart = register(network, &out.observations(network), Mode::Sequential, None);
+    let one = gridlock::network::Network {
+        radars: network.radars[..network.radars_only()].to_vec(),
+        ..network.clone()
+    };
+    for p in &mut out.plots {
+        p.radar = network.pedestal(p.radar);
+    }
+    let together = register(&one, &out.observations(&one), Mode::Sequential, None);
+    let chi2 = |solution: &gridlock::registration::NetworkSolution, id: &str| {
+        let e = solution.estimates.iter().find(|e| e.radar == id).unwrap();
+        e.chi2_per_dof.unwrap()
+    };
+    // The primary's difference is in the one sensor's residuals; apart, both fit.
+    for id in ["B", "C", "D"] {
+        let (one, split) = (chi2(&together, id), chi2(&apart, id));
+        assert!(
+            one > 1.5 && split < 1.3,
+            "{id}: one sensor {one}, apart {split}"
+        );
+        let channel = chi2(&apart, &format!("{id}/psr"));
+        assert!(channel < 1.3, "{id}/psr: {channel}");
+    }
+}
+
+#[test]
+fn a_configured_channel_without_psr_plots_changes_nothing_and_has_insufficient_data() {
+    let mut with = psr_scenario();
+    for r in &mut with.simulation.radar {
+        r.psr = None;
+    }
+    let out = with.run_seeded(5);
+    let network = &with.config.network;
+    let without = gridlock::network::Network {
+        radars: network.radars[..network.radars_only()].to_vec(),
+        ..network.clone()
+    };
+    let apart = register(network, &out.observations(network), Mode::Sequential, None);
+    let one = register(
+        &without,
+        &out.observations(&without),
+        Mode::Sequential,
+        None,
+    );
+    assert_eq!(apart.estimates[..5], one.estimates[..]);
+    for e in &apart.estimates[5..] {
+        assert_eq!(e.status, Status::InsufficientData, "{e:?}");
+        assert!(e.parameters.is_empty(), "{e:?}");
+    }
+}

@@ -572,3 +572,39 @@ async fn a_deleted_database_is_not_ready_and_its_runs_fail() {
     );
     r.stop().await;
 }
+
+/// Radars with primary channels (`config/scenarios/psr.toml`): PSR-only plots sent with
+/// `detection`, each channel registered against its radar, stored, served by id, and
+/// in force again after a restart.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn primary_channels_are_registered_stored_and_served() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("gridlock.db");
+    let s = common::scenario("psr");
+    let out = s.run();
+    let cfg = config(&db, &s.config);
+    let r = spawn(cfg.clone()).await;
+    common::feed(&r, &out, &cfg).await;
+    run_now(&r).await;
+    // The bound for the split sets (docs/ESTIMATOR.md: 20 runs, largest |z| 3.2).
+    let biases = get_json(&r, "/api/v1/biases").await;
+    common::check_biases_within(&biases, &out, 4.5);
+    let ids: Vec<&str> = biases["biases"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|b| b["radar"].as_str().unwrap())
+        .collect();
+    assert_eq!(ids, ["A", "B", "C", "D", "E", "B/psr", "C/psr", "D/psr"]);
+    let history = get_json(&r, "/api/v1/biases/C%2Fpsr/history?limit=5").await;
+    let entry = &history["history"][0];
+    assert_eq!(
+        (entry["status"].as_str(), entry["reference"].as_str()),
+        (Some("accepted"), Some("C"))
+    );
+    assert!(entry["params"]["range_gain"].is_f64(), "{entry}");
+    r.stop().await;
+    let r = spawn(cfg).await;
+    assert_eq!(get_json(&r, "/api/v1/biases").await, biases);
+    r.stop().await;
+}

@@ -159,6 +159,50 @@ estimate = ["range_offset", "azimuth_offset", "site", "range_gain"]
     }
 
     #[test]
+    fn a_primary_channel_follows_the_radars_and_shares_its_radars_site_and_clock() {
+        use crate::domain::{Param, RadarIdx};
+        let psr = |keys: &str| {
+            GOOD.replace(
+                "estimate = [\"range_offset\", \"azimuth_offset\", \"site\", \"range_gain\"]",
+                &format!(
+                    "estimate = [\"range_offset\", \"azimuth_offset\", \"site\", \"range_gain\"]\n[radar.psr]\nrange_sigma_m = 70.0\nazimuth_sigma_deg = 0.12\n{keys}"
+                ),
+            )
+        };
+        let c = Config::from_toml(&psr("")).unwrap();
+        let ch = &c.network.radars[2];
+        assert_eq!((ch.id.as_str(), c.network.radars_only()), ("B/psr", 2));
+        assert_eq!(ch.site.origin, c.network.radars[1].site.origin);
+        assert_eq!(ch.sac_sic, None);
+        // The radar's own set without its site: range and azimuth offsets, the gain.
+        assert_eq!(ch.estimate.count(), 3);
+        assert!(!ch.estimate.contains(Param::SiteEast));
+        let psr_of = ch.psr_of.unwrap();
+        assert_eq!((psr_of.radar, psr_of.combined), (RadarIdx(1), false));
+        assert!(
+            Config::from_toml(&psr("combined = \"psr\""))
+                .unwrap()
+                .network
+                .radars[2]
+                .psr_of
+                .unwrap()
+                .combined
+        );
+        let e = err(&psr("estimate = [\"range_offset\", \"site\"]"));
+        assert!(
+            e.contains("radar[1].psr.estimate") && e.contains("site"),
+            "{e}"
+        );
+        let e = err(&psr("combined = \"both\""));
+        assert!(e.contains("radar[1].psr.combined"), "{e}");
+        let e = err(&GOOD.replace("id = \"B\"", "id = \"A/psr\"").replace(
+            "azimuth_sigma_deg = 0.1\n[[radar]]",
+            "azimuth_sigma_deg = 0.1\n[radar.psr]\nrange_sigma_m = 70.0\nazimuth_sigma_deg = 0.1\n[[radar]]",
+        ));
+        assert!(e.contains("primary channel"), "{e}");
+    }
+
+    #[test]
     fn environment_overrides_any_key() {
         let env = vec![
             (

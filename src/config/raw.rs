@@ -97,6 +97,18 @@ pub(super) struct RawRadar {
     pub(super) sic: Option<u8>,
     pub(super) sources: Option<Vec<String>>,
     pub(super) noise: Option<NoiseWeighting>,
+    pub(super) psr: Option<RawPsr>,
+}
+
+/// `[radar.psr]`: the radar's primary channel, registered apart from its secondary.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawPsr {
+    pub(super) range_sigma_m: f64,
+    pub(super) azimuth_sigma_deg: f64,
+    pub(super) estimate: Option<Vec<String>>,
+    /// `"ssr"` (the default) or `"psr"`: whose position a combined plot carries.
+    pub(super) combined: Option<String>,
 }
 
 /// `SERVER__HTTP=127.0.0.1:0` sets `server.http`. The value is read as TOML when it

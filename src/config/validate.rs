@@ -3,10 +3,12 @@
 
 use std::collections::HashSet;
 
+use crate::domain::RadarIdx;
 use crate::domain::params::ParamMask;
 use crate::geometry::{Frame, SiteGeometry};
+use crate::network::PsrChannel;
 
-use super::raw::{RawAuth, RawFile, RawNetwork, RawRadar, RawToken};
+use super::raw::{RawAuth, RawFile, RawNetwork, RawPsr, RawRadar, RawToken};
 use super::{
     AsterixConfig, Backend, ClusterConfig, Config, ConfigError, Network, NoiseWeighting,
     RadarConfig, RegistrationConfig, ServerConfig, invalid,
@@ -210,6 +212,13 @@ fn radars(
         return Err(invalid("radar", "at most 65 535 radars"));
     }
     let mut seen = HashSet::new();
+    let (raw, psr): (Vec<RawRadar>, Vec<Option<RawPsr>>) = raw
+        .into_iter()
+        .map(|mut r| {
+            let psr = r.psr.take();
+            (r, psr)
+        })
+        .unzip();
     let mut radars = Vec::with_capacity(raw.len());
     for (i, r) in raw.into_iter().enumerate() {
         let key = |k: &str| format!("radar[{i}].{k}");
@@ -230,7 +239,78 @@ fn radars(
         }
         radars.push(radar);
     }
+    // Primary channels follow every radar, so a radar's index is the same with or
+    // without them.
+    let channels = psr
+        .into_iter()
+        .enumerate()
+        .filter_map(|(i, raw)| Some((i, raw?)));
+    for (i, raw) in channels.collect::<Vec<_>>() {
+        let key = |k: &str| format!("radar[{i}].psr.{k}");
+        let channel = psr_channel(&key, &radars[i], i, raw)?;
+        if !seen.insert(channel.id.clone()) {
+            return Err(invalid(
+                key("range_sigma_m"),
+                format!("radar id {:?} is this radar's primary channel", channel.id),
+            ));
+        }
+        radars.push(channel);
+    }
     Ok(radars)
+}
+
+/// A radar's primary channel: its pedestal's site and clock, its own noise and range and
+/// azimuth biases (by default the radar's own set without the site and time offset).
+fn psr_channel(
+    key: &dyn Fn(&str) -> String,
+    radar: &RadarConfig,
+    index: usize,
+    raw: RawPsr,
+) -> Result<RadarConfig, ConfigError> {
+    positive(&key("range_sigma_m"), raw.range_sigma_m)?;
+    positive(&key("azimuth_sigma_deg"), raw.azimuth_sigma_deg)?;
+    let estimate = match &raw.estimate {
+        None => radar.estimate.without_pedestal(),
+        Some(names) => {
+            let mask = ParamMask::from_names(names).map_err(|r| invalid(key("estimate"), r))?;
+            if mask != mask.without_pedestal() {
+                return Err(invalid(
+                    key("estimate"),
+                    "site and time_offset are the radar's: its primary channel shares them",
+                ));
+            }
+            mask
+        }
+    };
+    if estimate == ParamMask::NONE {
+        return Err(invalid(key("estimate"), "estimates nothing"));
+    }
+    let combined = match raw.combined.as_deref() {
+        None | Some("ssr") => false,
+        Some("psr") => true,
+        Some(other) => {
+            return Err(invalid(
+                key("combined"),
+                format!("{other:?}: expected \"ssr\" or \"psr\""),
+            ));
+        }
+    };
+    Ok(RadarConfig {
+        id: format!("{}/psr", radar.id),
+        site: radar.site.clone(),
+        range_sigma_m: raw.range_sigma_m,
+        azimuth_sigma_rad: raw.azimuth_sigma_deg.to_radians(),
+        estimate,
+        coverage_m: radar.coverage_m,
+        // Its plots come in the radar's ASTERIX, from the radar's station.
+        sac_sic: None,
+        sources: radar.sources.clone(),
+        noise: radar.noise,
+        psr_of: Some(PsrChannel {
+            radar: RadarIdx(index),
+            combined,
+        }),
+    })
 }
 
 /// One radar, its keys named by `key`.
@@ -267,6 +347,7 @@ fn radar(
         azimuth_sigma_rad: r.azimuth_sigma_deg.to_radians(),
         estimate,
         noise: r.noise.unwrap_or(noise),
+        psr_of: None,
     })
 }
 

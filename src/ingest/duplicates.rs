@@ -192,6 +192,7 @@ mod tests {
             target: target.map(Into::into),
             mode3a: None,
             track: None,
+            detection: None,
         }
     }
 

@@ -10,8 +10,9 @@ use nalgebra::Vector3;
 use serde::Deserialize;
 
 use crate::config::Config;
-use crate::domain::{Height, Mode3A, Plot, RadarIdx, ReferencePoint};
+use crate::domain::{Detection, Height, Mode3A, Plot, RadarIdx, ReferencePoint};
 use crate::geometry::{Frame, Geodetic, geodetic_to_ecef};
+use crate::network::Routes;
 
 /// Why one input object was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -63,6 +64,8 @@ struct RawPlot<'a> {
     mode3a: Option<Cow<'a, str>>,
     #[serde(default)]
     track: Option<u32>,
+    #[serde(borrow, default)]
+    detection: Option<Cow<'a, str>>,
 }
 
 #[derive(Deserialize)]
@@ -84,7 +87,9 @@ struct RawReference<'a> {
 /// Parses plots and references against one configuration (radar ids, frame).
 #[derive(Debug, Clone)]
 pub struct Parser {
+    /// The radars a plot may name (a primary channel is reached by `detection`).
     radars: HashMap<String, RadarIdx>,
+    routes: Routes,
     frame: Frame,
     max_target_bytes: usize,
     /// How far ahead of the service's wall clock a time may be ([`Parser::plot_live`]).
@@ -107,8 +112,10 @@ impl Parser {
                 .radars
                 .iter()
                 .enumerate()
+                .filter(|(_, r)| r.psr_of.is_none())
                 .map(|(i, r)| (r.id.clone(), RadarIdx(i)))
                 .collect(),
+            routes: Routes::of(&config.network),
             frame: config.network.frame,
             max_target_bytes: config.server.max_target_bytes,
             max_time_ahead_s: config.server.max_time_ahead_s,
@@ -181,7 +188,24 @@ impl Parser {
                 ..e
             })?;
         }
-        Self::check_plot(radar, raw, self.frame).map_err(|e| InputError {
+        let detection = raw
+            .detection
+            .as_deref()
+            .map(|d| match d {
+                "psr" => Ok(Detection::Psr),
+                "ssr" => Ok(Detection::Ssr),
+                "combined" => Ok(Detection::Combined),
+                other => Err(InputError {
+                    radar: Some(radar),
+                    ..InputError::field(
+                        "detection",
+                        format!("unknown detection {other:?} (expected psr, ssr or combined)"),
+                    )
+                }),
+            })
+            .transpose()?;
+        let entry = self.routes.route(radar, detection);
+        Self::check_plot(entry, raw, detection, self.frame).map_err(|e| InputError {
             radar: Some(radar),
             ..e
         })
@@ -198,7 +222,12 @@ impl Parser {
         Ok(())
     }
 
-    fn check_plot(radar: RadarIdx, raw: RawPlot, frame: Frame) -> Result<Plot, InputError> {
+    fn check_plot(
+        radar: RadarIdx,
+        raw: RawPlot,
+        detection: Option<Detection>,
+        frame: Frame,
+    ) -> Result<Plot, InputError> {
         finite("time", raw.time)?;
         finite("range_m", raw.range_m)?;
         if raw.range_m <= 0.0 || raw.range_m > MAX_RANGE_M {
@@ -244,6 +273,7 @@ impl Parser {
             height: Height::from_fields(raw.altitude_m, raw.pressure_altitude_m),
             mode3a,
             track: raw.track,
+            detection,
         })
     }
 
@@ -325,6 +355,7 @@ const PLOT_FIELDS: &[(&str, FieldKind)] = &[
     ("pressure_altitude_m", FieldKind::OptNumber),
     ("mode3a", FieldKind::OptString),
     ("track", FieldKind::OptInteger),
+    ("detection", FieldKind::OptString),
 ];
 
 const REFERENCE_FIELDS: &[(&str, FieldKind)] = &[
@@ -491,6 +522,48 @@ mod tests {
         ))
         .unwrap();
         Parser::new(&c)
+    }
+
+    #[test]
+    fn a_psr_only_plot_goes_to_its_radars_primary_channel_where_one_is_configured() {
+        use crate::config::fixture::{TestRadar, network_toml};
+        let radars = [
+            TestRadar {
+                id: "A",
+                extra: "[radar.psr]\nrange_sigma_m = 60.0\nazimuth_sigma_deg = 0.1",
+            },
+            TestRadar { id: "B", extra: "" },
+        ];
+        let c = Config::from_toml(&network_toml(&radars, "", "")).unwrap();
+        assert_eq!(c.network.radars[2].id, "A/psr");
+        let p = Parser::new(&c);
+        let plot = |radar: &str, detection: &str| {
+            p.plot(&format!(
+                r#"{{"radar":"{radar}","time":1,"range_m":5,"azimuth_deg":3{detection}}}"#
+            ))
+        };
+        let entry = |radar: &str, detection: &str| plot(radar, detection).unwrap().radar;
+        assert_eq!(entry("A", r#","detection":"psr""#), RadarIdx(2));
+        for other in ["", r#","detection":"ssr""#, r#","detection":"combined""#] {
+            assert_eq!(entry("A", other), RadarIdx(0), "{other}");
+        }
+        // A radar without a channel keeps its PSR plots, marked.
+        let b = plot("B", r#","detection":"psr""#).unwrap();
+        assert_eq!((b.radar, b.detection), (RadarIdx(1), Some(Detection::Psr)));
+        // The channel is reached by detection only, and an unknown type names the field.
+        let e = plot("A/psr", "").unwrap_err();
+        assert_eq!(e.field.as_deref(), Some("radar"));
+        let e = plot("A", r#","detection":"mlat""#).unwrap_err();
+        assert_eq!(e.field.as_deref(), Some("detection"), "{e:?}");
+        // Written back, a channel's plot is its radar's with its detection.
+        let line = b.to_json(&c.network);
+        let back = p.plot(
+            &plot("A", r#","detection":"psr""#)
+                .unwrap()
+                .to_json(&c.network),
+        );
+        assert_eq!(back.unwrap().radar, RadarIdx(2));
+        assert!(line.contains(r#""detection":"psr""#), "{line}");
     }
 
     #[test]

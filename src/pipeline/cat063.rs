@@ -26,6 +26,8 @@ use crate::storage::StoredEstimate;
 pub(crate) struct RadarState<'a> {
     pub(crate) in_force: Option<&'a StoredEstimate>,
     pub(crate) latest: Option<&'a StoredEstimate>,
+    /// Its primary channel's estimate in force, where it has one (`[radar.psr]`).
+    pub(crate) psr: Option<&'a StoredEstimate>,
     /// Its newest plot against the network's data time; `None` before its first.
     pub(crate) clock: Option<ClockFigures>,
 }
@@ -88,15 +90,17 @@ pub(crate) fn sensor_status(
     };
     if let Some(e) = state.in_force.filter(|_| biases) {
         let p = &e.estimate.params;
-        // One item carries gain and offset: where the radar's model holds one of them at
-        // zero, zero is what gridlock corrects with, so zero is what is said.
-        status.ssr_range =
-            (p.range_offset_m.is_some() || p.range_gain.is_some()).then(|| RangeBias {
-                gain: p.range_gain.unwrap_or(0.0),
-                bias_m: p.range_offset_m.unwrap_or(0.0),
-            });
+        status.ssr_range = range_bias(p);
         status.ssr_azimuth_bias_deg = p.azimuth_offset_deg;
         status.time_bias_s = p.time_offset_s;
+        // The primary's own set where it is accepted in the absolute datum; otherwise
+        // its plots are corrected with the secondary's, and no PSR item is sent.
+        if let Some(psr) = state.psr.filter(|e| {
+            e.estimate.status == Status::Accepted && e.estimate.datum == Some(Datum::Absolute)
+        }) {
+            status.psr_range = range_bias(&psr.estimate.params);
+            status.psr_azimuth_bias_deg = psr.estimate.params.azimuth_offset_deg;
+        }
         if !status.fits() {
             // A bias beyond its item's range is left out by the encoder: say so.
             con = Connection::Degraded;
@@ -104,6 +108,16 @@ pub(crate) fn sensor_status(
     }
     status.connection = Some(con);
     Some(status)
+}
+
+/// I063/080 or /090 from an estimate's range terms. One item carries gain and offset:
+/// where the model holds one of them at zero, zero is what gridlock corrects with, so
+/// zero is what is said.
+fn range_bias(p: &crate::domain::ParamValues) -> Option<RangeBias> {
+    (p.range_offset_m.is_some() || p.range_gain.is_some()).then(|| RangeBias {
+        gain: p.range_gain.unwrap_or(0.0),
+        bias_m: p.range_offset_m.unwrap_or(0.0),
+    })
 }
 
 /// Every radar's message, packed into CAT063 datagrams of at most [`output::MAX_DATAGRAM`].
@@ -149,6 +163,10 @@ pub(crate) async fn run(
                 let state = RadarState {
                     in_force: in_force.in_force(i),
                     latest: in_force.latest(i),
+                    psr: config
+                        .network
+                        .psr_channel(i)
+                        .and_then(|c| in_force.in_force(c)),
                     clock: figures.clocks.get(i.index()).copied().flatten(),
                 };
                 sensor_status(&config, i, &state, now_s)
@@ -206,6 +224,7 @@ mod tests {
         let state = RadarState {
             in_force: e,
             latest: e,
+            psr: None,
             clock,
         };
         sensor_status(&config(), RadarIdx(1), &state, 1_766_620_800.5).unwrap()
@@ -236,6 +255,36 @@ mod tests {
     }
 
     #[test]
+    fn an_accepted_primary_channel_goes_out_as_the_psr_items_and_no_other_does() {
+        let e = stored(Status::Accepted, Some(Datum::Absolute));
+        let mut psr = stored(Status::Accepted, Some(Datum::Absolute));
+        psr.estimate.params.range_offset_m = Some(-312.5);
+        psr.estimate.params.azimuth_offset_deg = Some(0.2);
+        psr.estimate.params.range_gain = Some(3e-4);
+        let with = |psr: &StoredEstimate| {
+            let state = RadarState {
+                in_force: Some(&e),
+                latest: Some(&e),
+                psr: Some(psr),
+                clock: clock(0.0),
+            };
+            let s = sensor_status(&config(), RadarIdx(1), &state, 0.0).unwrap();
+            let d = cat063_datagrams(std::slice::from_ref(&s));
+            cat063::decode(&Record::parse(UAP, &d[0][3..]).unwrap()).unwrap()
+        };
+        let back = with(&psr);
+        let r = back.psr_range.unwrap();
+        assert!((r.bias_m + 312.5).abs() <= RANGE_BIAS_LSB_M / 2.0, "{r:?}");
+        assert!((r.gain - 3e-4).abs() <= GAIN_LSB / 2.0, "{r:?}");
+        assert!((back.psr_azimuth_bias_deg.unwrap() - 0.2).abs() <= ANGLE_LSB_DEG / 2.0);
+        assert!(back.ssr_range.is_some(), "the secondary's set beside it");
+        psr.estimate.status = Status::InsufficientData;
+        let back = with(&psr);
+        assert_eq!((back.psr_range, back.psr_azimuth_bias_deg), (None, None));
+        assert_eq!(back.connection, Some(Connection::Operational));
+    }
+
+    #[test]
     fn any_other_state_is_said_without_biases() {
         let no_biases = |s: &SensorStatus| {
             s.ssr_range.is_none() && s.ssr_azimuth_bias_deg.is_none() && s.time_bias_s.is_none()
@@ -258,6 +307,7 @@ mod tests {
         let state = RadarState {
             in_force: None,
             latest: Some(&failed),
+            psr: None,
             clock: clock(0.0),
         };
         let s = sensor_status(&config(), RadarIdx(1), &state, 0.0).unwrap();
@@ -265,6 +315,7 @@ mod tests {
         let unnamed = RadarState {
             in_force: Some(&absolute),
             latest: None,
+            psr: None,
             clock: clock(0.0),
         };
         assert!(sensor_status(&config(), RadarIdx(2), &unnamed, 0.0).is_none());

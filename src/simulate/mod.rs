@@ -174,7 +174,8 @@ fn check(config: &Config, simulation: &mut Simulation) -> Result<(), String> {
         }
     }
     for r in &simulation.radar {
-        if config.network.radar_index(&r.id).is_none() {
+        let configured = config.network.radar_index(&r.id);
+        if configured.is_none_or(|i| config.network.radars[i].psr_of.is_some()) {
             return Err(format!(
                 "simulation.radar {:?} is not a configured radar",
                 r.id
@@ -186,8 +187,17 @@ fn check(config: &Config, simulation: &mut Simulation) -> Result<(), String> {
                 r.id
             ));
         }
+        if let Some(p) = &r.psr
+            && !(0.0..=1.0).contains(&p.share)
+        {
+            return Err(format!(
+                "simulation.radar {:?}: psr.share must be within [0, 1]",
+                r.id
+            ));
+        }
     }
-    for c in &config.network.radars {
+    // A primary channel is simulated with its radar (`[simulation.radar.psr]`).
+    for c in config.network.radars.iter().filter(|c| c.psr_of.is_none()) {
         if !simulation.radar.iter().any(|r| r.id == c.id) {
             return Err(format!(
                 "radar {:?} has no [[simulation.radar]] entry",

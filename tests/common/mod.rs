@@ -230,7 +230,13 @@ pub async fn feed(r: &Running, out: &SimOutput, config: &Config) {
     wait_for_plots(r, out.plots.len() as u64).await;
 }
 
+/// Every bias in force, absolute, and within three sigmas of the truth.
 pub fn check_biases(biases: &Value, out: &SimOutput) {
+    check_biases_within(biases, out, 3.0);
+}
+
+/// Every bias in force, absolute, and within `k` sigmas of the truth.
+pub fn check_biases_within(biases: &Value, out: &SimOutput, k: f64) {
     for b in biases["biases"].as_array().unwrap() {
         assert_eq!(b["in_force"], true, "{b}");
         assert!(b["run_id"].is_i64() && b["estimated_at"].is_string());
@@ -251,7 +257,7 @@ pub fn check_biases(biases: &Value, out: &SimOutput) {
             assert!(sigma > 0.0, "{radar} {}: sigma {sigma}", p.name());
             let err = b["params"][p.name()].as_f64().unwrap() - truth.get(p);
             assert!(
-                err.abs() <= 3.0 * sigma,
+                err.abs() <= k * sigma,
                 "{radar} {}: {err} vs {sigma}",
                 p.name()
             );

@@ -93,6 +93,19 @@ pub struct RadarConfig {
     /// Weighting by configured or estimated noise (`[registration] noise` unless the
     /// radar overrides it).
     pub noise: NoiseWeighting,
+    /// For the primary (PSR) channel of a radar configured with `[radar.psr]`: the radar
+    /// whose pedestal it shares, and where its combined plots go. `None` for a radar.
+    pub psr_of: Option<PsrChannel>,
+}
+
+/// The primary channel of a radar: its own range and azimuth biases on the site (and
+/// clock) of the radar it belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PsrChannel {
+    pub radar: RadarIdx,
+    /// Whether the radar's combined (PSR + SSR) plots are the primary's position rather
+    /// than the secondary's (the default).
+    pub combined: bool,
 }
 
 impl RadarConfig {
@@ -197,6 +210,45 @@ pub struct Network {
     pub atmosphere: Atmosphere,
 }
 
+/// Where each radar's plots are registered by detection type: a table built once, for
+/// the ingest's hot path.
+#[derive(Debug, Clone, Default)]
+pub struct Routes {
+    /// Per radar: the entry of its PSR-only plots, and of its combined plots.
+    entries: Vec<(RadarIdx, RadarIdx)>,
+}
+
+impl Routes {
+    pub fn of(network: &Network) -> Routes {
+        let entries = network
+            .indexed_radars()
+            .map(|(r, _)| match network.psr_channel(r) {
+                None => (r, r),
+                Some(c) => {
+                    let combined = network.radar(c).psr_of.is_some_and(|p| p.combined);
+                    (c, if combined { c } else { r })
+                }
+            })
+            .collect();
+        Routes { entries }
+    }
+
+    /// The entry a plot of radar `r` detected as `detection` is registered under: the
+    /// radar's primary channel for its PSR-only plots (and its combined ones where the
+    /// channel says so), the radar itself otherwise.
+    pub fn route(&self, r: RadarIdx, detection: Option<crate::domain::Detection>) -> RadarIdx {
+        use crate::domain::Detection;
+        let Some(&(psr, combined)) = self.entries.get(r.index()) else {
+            return r;
+        };
+        match detection {
+            Some(Detection::Psr) => psr,
+            Some(Detection::Combined) => combined,
+            _ => r,
+        }
+    }
+}
+
 /// The reach assumed for a radar without `coverage_m`.
 const ASSUMED_COVERAGE_M: f64 = 250_000.0;
 
@@ -247,6 +299,28 @@ impl Network {
     pub fn radar_index(&self, id: &str) -> Option<usize> {
         self.radars.iter().position(|r| r.id == id)
     }
+
+    /// The primary channel of radar `r`, where it has one configured.
+    pub fn psr_channel(&self, r: RadarIdx) -> Option<RadarIdx> {
+        self.radars
+            .iter()
+            .position(|c| c.psr_of.is_some_and(|p| p.radar == r))
+            .map(RadarIdx)
+    }
+
+    /// The radar whose antenna an entry is: itself, or for a primary channel its radar.
+    pub fn pedestal(&self, r: RadarIdx) -> RadarIdx {
+        self.radar(r).psr_of.map_or(r, |p| p.radar)
+    }
+
+    /// The radars without their primary channels (which follow them, in config order):
+    /// the network the main solve adjusts.
+    pub fn radars_only(&self) -> usize {
+        self.radars
+            .iter()
+            .take_while(|r| r.psr_of.is_none())
+            .count()
+    }
 }
 
 /// The small flat network the engine's unit tests share (the service's `config::fixture`
@@ -267,6 +341,7 @@ pub(crate) fn test_network(ids: &[&str], registration: RegistrationConfig) -> Ne
             sac_sic: None,
             sources: Vec::new(),
             noise: registration.noise,
+            psr_of: None,
         })
         .collect();
     Network {

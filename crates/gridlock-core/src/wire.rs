@@ -10,7 +10,8 @@ impl Plot {
     /// The plot as one line of the input format.
     pub fn to_json(&self, network: &Network) -> String {
         let mut v = serde_json::json!({
-            "radar": network.radar(self.radar).id,
+            // A primary channel's plot is its radar's, marked by its detection.
+            "radar": network.radar(network.pedestal(self.radar)).id,
             "time": self.time_s,
             "range_m": self.range_m,
             "azimuth_deg": self.azimuth_rad.to_degrees().rem_euclid(360.0),
@@ -28,6 +29,9 @@ impl Plot {
         }
         if let Some(t) = self.track {
             v["track"] = serde_json::json!(t);
+        }
+        if let Some(d) = self.detection {
+            v["detection"] = serde_json::json!(d.as_str());
         }
         v.to_string()
     }

@@ -27,9 +27,10 @@ use crate::asterix::cat063::SensorStatus;
 use crate::asterix::{self, DecodeError, Event, Message, address_id};
 use crate::config::Config;
 use crate::domain::params::BiasVector;
-use crate::domain::{Height, Mode3A, Plot, RadarIdx, ReferencePoint};
+use crate::domain::{Detection, Height, Mode3A, Plot, RadarIdx, ReferencePoint};
 use crate::geometry::{Frame, Geodetic, geodetic_to_ecef};
 use crate::ingest::duplicates::Duplicates;
+use crate::network::Routes;
 
 /// A decoded record that was not used: for which radar (when known) and why.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -200,6 +201,7 @@ pub(crate) struct RecordCounts {
 #[derive(Debug, Clone)]
 pub struct Translator {
     by_source: HashMap<(u8, u8), RadarIdx>,
+    routes: Routes,
     frame: Frame,
     origin: Option<crate::geometry::SiteGeometry>,
     min_quality: MinQuality,
@@ -227,6 +229,7 @@ impl Translator {
                 .enumerate()
                 .filter_map(|(i, r)| r.sac_sic.map(|s| (s, RadarIdx(i))))
                 .collect(),
+            routes: Routes::of(&config.network),
             frame: config.network.frame,
             origin: config.origin.clone(),
             min_quality: MinQuality {
@@ -298,8 +301,9 @@ impl Translator {
             .mode3a
             .filter(|m| !m.garbled && !m.not_validated)
             .and_then(|m| Mode3A::new(m.code));
+        let detection = r.descriptor.and_then(|d| Detection::from_cat048_typ(d.typ));
         Ok(Plot {
-            radar,
+            radar: self.routes.route(radar, detection),
             time_s,
             range_m: rho * asterix::NM_M,
             azimuth_rad: theta.to_radians(),
@@ -307,6 +311,7 @@ impl Translator {
             height: pressure_altitude_m.map(Height::Pressure),
             mode3a,
             track: r.track_number.map(u32::from),
+            detection,
         })
     }
 
@@ -522,6 +527,7 @@ fn corrected_record(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::asterix::Record;
     use crate::domain::{Indicator, Shortfall};
 
     fn config_toml() -> String {
@@ -567,6 +573,28 @@ mod tests {
         assert_eq!(p.height, Some(Height::Pressure(330.0 * 30.48)));
         assert_eq!(p.mode3a.map(|m| m.to_string()).as_deref(), Some("1000"));
         assert_eq!(p.track, Some(3563));
+    }
+
+    #[test]
+    fn the_detection_type_routes_a_psr_only_report_to_the_primary_channel() {
+        let toml = config_toml().replace(
+            "sic = 201",
+            "sic = 201\n[radar.psr]\nrange_sigma_m = 60.0\nazimuth_sigma_deg = 0.1",
+        );
+        let config = Config::from_toml(&toml).unwrap();
+        let t = Translator::new(&config);
+        let block = sample_block();
+        let rec = Record::parse(cat048::UAP, &block[3..]).unwrap();
+        let mut report = cat048::decode(&rec).unwrap();
+        let mut entry = |typ: u8| {
+            report.descriptor.as_mut().unwrap().typ = typ;
+            let p = t.plot(&report, 1_700_006_400.0).unwrap();
+            (p.radar, p.detection)
+        };
+        assert_eq!(entry(5), (RadarIdx(0), Some(Detection::Ssr)));
+        assert_eq!(entry(7), (RadarIdx(0), Some(Detection::Combined)));
+        assert_eq!(entry(1), (RadarIdx(1), Some(Detection::Psr)));
+        assert_eq!(entry(0), (RadarIdx(0), None));
     }
 
     #[test]

@@ -98,17 +98,13 @@ impl Estimates {
         any
     }
 
-    fn corrections(&self) -> Corrections {
-        Corrections {
-            biases: self
-                .in_force
-                .iter()
-                .map(|e| {
-                    e.as_ref()
-                        .map_or_else(BiasVector::zeros, |e| e.estimate.bias)
-                })
-                .collect(),
-        }
+    fn corrections(&self, network: &crate::network::Network) -> Corrections {
+        let biases: Vec<Option<BiasVector>> = self
+            .in_force
+            .iter()
+            .map(|e| e.as_ref().map(|e| e.estimate.bias))
+            .collect();
+        Corrections::in_force(network, &biases)
     }
 }
 
@@ -236,7 +232,7 @@ pub(crate) async fn spawn(
 ) -> Result<(Runs, tokio::task::JoinHandle<()>), PipelineError> {
     let config = live.borrow().config.clone();
     let (restored, detector) = restore(&store, &config).await?;
-    corrections.send_replace(Arc::new(restored.corrections()));
+    corrections.send_replace(Arc::new(restored.corrections(&config.network)));
     telemetry
         .cluster_last_run
         .set(restored.last_run.unwrap_or(0));
@@ -483,7 +479,9 @@ impl Runner {
         self.telemetry
             .cluster_last_run
             .set(next.last_run.unwrap_or(0));
-        self.corrections.send_replace(Arc::new(next.corrections()));
+        self.corrections.send_replace(Arc::new(
+            next.corrections(&self.live.borrow().config.network),
+        ));
         self.estimates.send_replace(Arc::new(next));
     }
 
@@ -599,7 +597,7 @@ impl Runner {
         Start {
             held,
             priors,
-            in_force: estimates.corrections(),
+            in_force: estimates.corrections(&config.network),
         }
     }
 

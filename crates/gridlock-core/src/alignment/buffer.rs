@@ -471,6 +471,7 @@ mod tests {
             height: Some(Height::Pressure(3000.0)),
             mode3a: Mode3A::new(0o1234),
             track: Some(7),
+            detection: None,
         }
     }
 

@@ -212,6 +212,18 @@ impl Observations {
         b.finish(window_s)
     }
 
+    /// The observations of the first `n` radars only (the network without its primary
+    /// channels, which follow every radar).
+    pub fn first(&self, n: usize) -> Observations {
+        let mut obs = self.clone();
+        obs.radars.truncate(n);
+        obs.anonymous.truncate(n);
+        obs.codes.retain(|&(r, _), _| r < n);
+        obs.gated.retain(|&(r, _)| r < n);
+        obs.untargeted = obs.anonymous.iter().map(Vec::len).sum();
+        obs
+    }
+
     /// Whether association has anything to do.
     pub fn has_anonymous(&self) -> bool {
         self.anonymous.iter().any(|a| !a.is_empty())
@@ -696,6 +708,7 @@ mod tests {
                 height: None,
                 mode3a: None,
                 track: None,
+                detection: None,
             });
         }
         let o = b.finish(975.0);

@@ -117,6 +117,40 @@ pub struct Plot {
     pub mode3a: Option<Mode3A>,
     /// The station's own track number.
     pub track: Option<u32>,
+    /// Which channel detected it (I048/020 TYP, JSON `detection`); `None` where the
+    /// station does not say, which counts as secondary.
+    pub detection: Option<Detection>,
+}
+
+/// How a plot was detected: by the primary radar alone, by the secondary (SSR or Mode
+/// S) alone, or by both, the position then being the secondary's.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Detection {
+    Psr,
+    Ssr,
+    Combined,
+}
+
+impl Detection {
+    /// As the JSON input names it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Detection::Psr => "psr",
+            Detection::Ssr => "ssr",
+            Detection::Combined => "combined",
+        }
+    }
+
+    /// From I048/020 TYP: 1 single PSR; 2 single SSR, 4 and 5 Mode S all-call and
+    /// roll-call; 3, 6 and 7 those with a PSR detection. 0 (no detection) has none.
+    pub fn from_cat048_typ(typ: u8) -> Option<Detection> {
+        match typ {
+            1 => Some(Detection::Psr),
+            2 | 4 | 5 => Some(Detection::Ssr),
+            3 | 6 | 7 => Some(Detection::Combined),
+            _ => None,
+        }
+    }
 }
 
 /// A validated GPS / ADS-B reference position.
@@ -217,6 +251,26 @@ pub struct Corrections {
 }
 
 impl Corrections {
+    /// The corrections of a network's entries from the bias in force of each (`None`:
+    /// none): a primary channel without one of its own is corrected with its radar's,
+    /// the set estimated from its secondary plots.
+    pub fn in_force(
+        network: &crate::network::Network,
+        biases: &[Option<BiasVector>],
+    ) -> Corrections {
+        let bias = |r: usize| biases.get(r).copied().flatten();
+        Corrections {
+            biases: network
+                .indexed_radars()
+                .map(|(r, rc)| {
+                    bias(r.index())
+                        .or_else(|| rc.psr_of.and_then(|p| bias(p.radar.index())))
+                        .unwrap_or_else(BiasVector::zeros)
+                })
+                .collect(),
+        }
+    }
+
     /// No correction for `n` radars.
     pub fn zeros(n: usize) -> Corrections {
         Corrections {

@@ -117,6 +117,15 @@ impl ParamMask {
         Ok(ParamMask(m))
     }
 
+    /// The mask without the slots a radar's channels share: its site and its clock.
+    pub fn without_pedestal(self) -> ParamMask {
+        let mut m = self.0;
+        for p in [Param::SiteEast, Param::SiteNorth, Param::TimeOffset] {
+            m[p.slot()] = false;
+        }
+        ParamMask(m)
+    }
+
     pub fn contains(&self, p: Param) -> bool {
         self.0[p.slot()]
     }

@@ -395,6 +395,7 @@ mod tests {
                         height: None,
                         mode3a: None,
                         track: None,
+                        detection: None,
                     });
                 }
             }

@@ -14,6 +14,8 @@
 //!   through a chain; covariances are carried down the chain so the reported sigmas are
 //!   absolute. `joint`: one block-sparse adjustment of every connected radar, every
 //!   anchored radar's reference pairs in it.
+//! - `channels`: each radar's primary (PSR) channel, where configured, registered
+//!   against its own radar after the network.
 //! - `residuals`: the whitened residual summary a run publishes; [`noise`]: the noise
 //!   estimate's sums; [`changes`]: bias-change events; [`integrity`]: the tests of every
 //!   source and the protection levels.
@@ -23,6 +25,7 @@
 //! without any, the master is `uncalibrated` and every other estimate is relative to it.
 
 pub mod changes;
+mod channels;
 mod estimate;
 mod graph;
 pub mod integrity;
@@ -71,11 +74,24 @@ const NOISE_PARTNERS: usize = 3;
 /// Estimated-noise rounds stop once no weight changes by more than this fraction.
 const NOISE_SETTLED: f64 = 0.01;
 
-/// Runs registration over the network in the given mode.
+/// Runs registration over the network in the given mode (its radars, then their
+/// primary channels).
 ///
 /// `held`: the master's last accepted calibration against reference data, used when this
 /// run has too few reference pairs for it.
 pub fn register(
+    network: &Network,
+    obs: &Observations,
+    mode: Mode,
+    held: Option<&HeldCalibration>,
+) -> NetworkSolution {
+    channels::with_channels(network, obs, |network, obs| {
+        register_radars(network, obs, mode, held)
+    })
+}
+
+/// [`register`] of a network without primary channels.
+fn register_radars(
     network: &Network,
     obs: &Observations,
     mode: Mode,
@@ -234,8 +250,16 @@ pub fn register_network(
     held: Option<&HeldCalibration>,
     priors: &[Prior],
 ) -> NetworkSolution {
-    integrity::screened(network, base, |obs| {
-        associated(network, obs, mode, held, priors)
+    channels::with_channels(network, base, |network, base| {
+        integrity::screened(network, base, |obs| {
+            associated(
+                network,
+                obs,
+                mode,
+                held,
+                &priors[..network.radars.len().min(priors.len())],
+            )
+        })
     })
 }
 

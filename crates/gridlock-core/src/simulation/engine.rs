@@ -9,7 +9,7 @@ use rand::{Rng, SeedableRng};
 use rand_distr::{Distribution, Normal};
 
 use crate::domain::params::Param;
-use crate::domain::{Plot, RadarIdx, ReferencePoint};
+use crate::domain::{Detection, Plot, RadarIdx, ReferencePoint};
 use crate::geometry::{Frame, Geodetic, geodetic_to_ecef};
 use crate::network::Network;
 
@@ -132,7 +132,21 @@ struct World<'a> {
 struct Draws {
     rng: rand::rngs::StdRng,
     id_rng: rand::rngs::StdRng,
+    /// Which plots are PSR-only: its own stream, so a scenario without primary channels
+    /// draws what it always drew.
+    psr_rng: rand::rngs::StdRng,
     unit: Normal<f64>,
+}
+
+/// A radar's primary channel as simulated: the share of plots it alone detects, its
+/// bias, noise, and the entry its plots are registered under.
+struct PsrSensor {
+    share: f64,
+    /// The primary's range offset, azimuth offset and range gain (internal units).
+    bias: crate::domain::BiasVector,
+    entry: RadarIdx,
+    range_sigma_m: f64,
+    azimuth_sigma_rad: f64,
 }
 
 /// One radar as simulated: its truth, antenna and noise.
@@ -148,6 +162,7 @@ struct Sensor<'a> {
     azimuth_sigma_rad: f64,
     /// How far the site moves with the bias changes, at most.
     site_moves_m: f64,
+    psr: Option<PsrSensor>,
 }
 
 impl Sensor<'_> {
@@ -163,6 +178,7 @@ pub(super) fn simulate(s: &Setup, seed: u64) -> SimOutput {
     let mut draws = Draws {
         rng: rand::rngs::StdRng::seed_from_u64(seed),
         id_rng: rand::rngs::StdRng::seed_from_u64(seed ^ 0x1D_E471),
+        psr_rng: rand::rngs::StdRng::seed_from_u64(seed ^ 0x05_A2_0B),
         unit: Normal::new(0.0, 1.0).expect("unit normal"),
     };
     let world = world(s, &mut draws);
@@ -170,6 +186,12 @@ pub(super) fn simulate(s: &Setup, seed: u64) -> SimOutput {
     let mut truth = std::collections::BTreeMap::new();
     for sr in &s.simulation.radar {
         truth.insert(sr.id.clone(), sr.truth);
+        let channel = s.network.psr_channel(RadarIdx(
+            s.network.radar_index(&sr.id).expect("validated at load"),
+        ));
+        if let (Some(psr), Some(c)) = (&sr.psr, channel) {
+            truth.insert(s.network.radar(c).id.clone(), psr.bias_on(&sr.truth));
+        }
         let sensor = sensor(s, sr, &mut draws);
         for (ti, target) in world.targets.iter().enumerate() {
             target_plots(&world, &sensor, ti, target, &mut draws, &mut plots);
@@ -279,6 +301,29 @@ fn sensor<'a>(s: &'a Setup<'a>, sr: &'a super::spec::SimRadar, draws: &mut Draws
             .azimuth_sigma_deg
             .map_or(rc.azimuth_sigma_rad, f64::to_radians),
         site_moves_m,
+        psr: sr.psr.as_ref().map(|p| psr_sensor(s, RadarIdx(radar), p)),
+    }
+}
+
+/// The primary channel of `radar` as simulated: registered under the network's channel
+/// where it has one (under the radar itself otherwise, marked PSR).
+fn psr_sensor(s: &Setup, radar: RadarIdx, p: &super::spec::SimPsr) -> PsrSensor {
+    let entry = crate::network::Routes::of(s.network).route(radar, Some(Detection::Psr));
+    let rc = s.network.radar(entry);
+    let truth = crate::domain::NamedParams {
+        range_offset_m: p.range_offset_m,
+        azimuth_offset_deg: p.azimuth_offset_deg,
+        range_gain: p.range_gain,
+        ..Default::default()
+    };
+    PsrSensor {
+        share: p.share,
+        bias: truth.to_internal(),
+        entry,
+        range_sigma_m: p.range_sigma_m.unwrap_or(rc.range_sigma_m),
+        azimuth_sigma_rad: p
+            .azimuth_sigma_deg
+            .map_or(rc.azimuth_sigma_rad, f64::to_radians),
     }
 }
 
@@ -343,7 +388,7 @@ fn measure(
     draws: &mut Draws,
 ) -> Option<Plot> {
     let (s, sr, sim) = (w.s, sensor.spec, &w.s.simulation);
-    let b = sensor.bias_at(t, w.t_start);
+    let mut b = sensor.bias_at(t, w.t_start);
     let (east, north) = (b[Param::SiteEast.slot()], b[Param::SiteNorth.slot()]);
     let (range, az) = sensor.site.observe(east, north, &p);
     if range > sr.coverage_m || range < sr.min_range_m.max(1.0) {
@@ -355,16 +400,30 @@ fn measure(
     if sim.detection_probability < 1.0 && draws.rng.r#gen::<f64>() > sim.detection_probability {
         return None;
     }
+    // A plot the secondary missed: the primary's range and azimuth terms and noise.
+    let psr = sensor
+        .psr
+        .as_ref()
+        .filter(|p| draws.psr_rng.r#gen::<f64>() < p.share);
+    let (range_sigma_m, azimuth_sigma_rad) = match psr {
+        Some(p) => {
+            for param in [Param::RangeOffset, Param::AzimuthOffset, Param::RangeGain] {
+                b[param.slot()] = p.bias[param.slot()];
+            }
+            (p.range_sigma_m, p.azimuth_sigma_rad)
+        }
+        None => (sensor.range_sigma_m, sensor.azimuth_sigma_rad),
+    };
     let lied = !w.referenced[ti]
         && ((ti + 1) as f64 * sr.lie_share).floor() > (ti as f64 * sr.lie_share).floor();
     let lie_m = if lied { sr.lie_range_m } else { 0.0 };
     let range_m = (1.0 + b[Param::RangeGain.slot()]) * range
         + b[Param::RangeOffset.slot()]
         + lie_m
-        + w.noise * sensor.range_sigma_m * draws.unit.sample(&mut draws.rng);
+        + w.noise * range_sigma_m * draws.unit.sample(&mut draws.rng);
     let azimuth = (az
         + b[Param::AzimuthOffset.slot()]
-        + w.noise * sensor.azimuth_sigma_rad * draws.unit.sample(&mut draws.rng))
+        + w.noise * azimuth_sigma_rad * draws.unit.sample(&mut draws.rng))
     .rem_euclid(TAU);
     // Next to the site a negative range offset gives no plot, as no radar reports a
     // range at or below zero (the service refuses one).
@@ -380,13 +439,13 @@ fn measure(
     let per_code = ident.aircraft_per_code.max(1);
     let radar = sensor.radar;
     Some(Plot {
-        radar: RadarIdx(radar),
+        radar: psr.map_or(RadarIdx(radar), |p| p.entry),
         time_s: t + b[Param::TimeOffset.slot()] + sr.clock_drift_s_per_h * (t - w.t_start) / 3600.0,
         range_m,
         azimuth_rad: if azimuth >= TAU { 0.0 } else { azimuth },
         target: (w.mode_s[ti] && !primary).then(|| target.id.as_str().into()),
         height: Some(height),
-        mode3a: if primary {
+        mode3a: if primary || psr.is_some() {
             None
         } else {
             crate::domain::Mode3A::new(((ti / per_code) * 7 + 0o1000) as u16 % 0o10000)
@@ -395,6 +454,7 @@ fn measure(
         track: ident
             .track_numbers
             .then_some((radar as u32 * 1013 + ti as u32 * 17 + 1) % 65_536),
+        detection: psr.map(|_| Detection::Psr),
     })
 }
 

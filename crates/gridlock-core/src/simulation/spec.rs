@@ -150,8 +150,43 @@ pub struct SimRadar {
     /// …of this share of them (every n-th of them, n = 1 / share).
     #[serde(default = "one")]
     pub lie_share: f64,
+    /// `[simulation.radar.psr]`: its primary channel apart from its secondary.
+    pub psr: Option<SimPsr>,
     #[serde(flatten)]
     pub truth: NamedParams,
+}
+
+/// A radar's primary (PSR) channel as simulated: the share of the radar's plots its
+/// secondary misses (PSR-only), with the primary's own range and azimuth biases; its
+/// site and clock are the radar's. A PSR-only plot keeps the simulator's target id (the
+/// track it continues) and has no Mode 3/A code.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimPsr {
+    pub share: f64,
+    #[serde(default)]
+    pub range_offset_m: f64,
+    #[serde(default)]
+    pub azimuth_offset_deg: f64,
+    #[serde(default)]
+    pub range_gain: f64,
+    /// The primary's true noise; the channel's configured sigmas (or the radar's where
+    /// the network has no channel) otherwise.
+    pub range_sigma_m: Option<f64>,
+    pub azimuth_sigma_deg: Option<f64>,
+}
+
+impl SimPsr {
+    /// The primary's true bias on the radar's `bias`: its own range and azimuth terms,
+    /// the radar's site and clock.
+    pub fn bias_on(&self, radar: &NamedParams) -> NamedParams {
+        NamedParams {
+            range_offset_m: self.range_offset_m,
+            azimuth_offset_deg: self.azimuth_offset_deg,
+            range_gain: self.range_gain,
+            ..*radar
+        }
+    }
 }
 
 pub(super) fn default_scan() -> f64 {
