@@ -7,7 +7,7 @@
 use std::path::Path;
 use std::time::Duration;
 
-use gridlock::config::fixture;
+use gridlock::config::{Destination, fixture};
 use gridlock::ingest::asterix::render::render;
 use gridlock::runtime::Running;
 use gridlock::simulate::Scenario;
@@ -20,7 +20,12 @@ use common::{check_biases, config, get_json, metrics, run_now, spawn_with, until
 
 /// The five-radar scenario with SAC/SIC on every radar and the flat frame's origin.
 fn scenario() -> Scenario {
-    let mut text = std::fs::read_to_string("config/scenarios/five-radar.toml").unwrap();
+    scenario_with("")
+}
+
+/// [`scenario`] with `extra` TOML appended (an `[asterix]` table, say).
+fn scenario_with(extra: &str) -> Scenario {
+    let mut text = std::fs::read_to_string("config/scenarios/five-radar.toml").unwrap() + extra;
     text = text.replacen(
         "mode = \"sequential\"\n",
         "mode = \"sequential\"\norigin_lat_deg = 48.0\norigin_lon_deg = 2.0\n",
@@ -88,7 +93,7 @@ async fn five_radars_over_udp_register_within_three_sigma() {
     let out = s.run();
     let cat063 = UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let mut base = s.config.clone();
-    base.asterix.cat063_destinations = vec![cat063.local_addr().unwrap()];
+    base.asterix.cat063_destinations = vec![Destination::Udp(cat063.local_addr().unwrap())];
     let (cfg, r) = over_udp(&dir, &base).await;
     // Stamped as if it ended now: the service resolves times of day on its clock, and
     // none may lie ahead of it.
@@ -120,6 +125,58 @@ async fn five_radars_over_udp_register_within_three_sigma() {
     check_biases(&biases, &out);
     let sent = cat063_matches_the_biases(&cat063, &biases).await;
     cat063_read_back_is_beside_the_biases(&r, &sent).await;
+    r.stop().await;
+}
+
+/// CAT063 to a TCP receiver (`tcp://` in `cat063_destinations`): gridlock connects and
+/// streams every radar's record in ASTERIX blocks, and connects again after the receiver
+/// drops the connection.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cat063_streams_to_a_tcp_receiver_and_connects_again() {
+    use tokio::io::AsyncReadExt;
+    let dir = tempfile::tempdir().unwrap();
+    let s = scenario_with("\n[asterix]\ncat063_period_s = 0.2\n");
+    let receiver = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let mut base = s.config.clone();
+    base.asterix.cat063_destinations = vec![Destination::Tcp(receiver.local_addr().unwrap())];
+    let (_, r) = over_udp(&dir, &base).await;
+    for connection in 0..2 {
+        let (mut stream, _) = tokio::time::timeout(Duration::from_secs(60), receiver.accept())
+            .await
+            .expect("gridlock connects")
+            .unwrap();
+        let mut sics = std::collections::BTreeSet::new();
+        let mut pending = Vec::new();
+        let mut buf = vec![0u8; 4096];
+        while sics.len() < 5 {
+            let n = tokio::time::timeout(Duration::from_secs(60), stream.read(&mut buf))
+                .await
+                .expect("a record every period")
+                .unwrap();
+            assert!(n > 0, "connection {connection} closed by gridlock");
+            pending.extend_from_slice(&buf[..n]);
+            // Whole blocks only: ASTERIX's length field frames them on the stream.
+            while pending.len() >= 3 {
+                let len = usize::from(u16::from_be_bytes([pending[1], pending[2]]));
+                if pending.len() < len {
+                    break;
+                }
+                let block: Vec<u8> = pending.drain(..len).collect();
+                gridlock::asterix::decode(&block, |e| match e {
+                    gridlock::asterix::Event::Record { message, .. } => {
+                        let m = message.to_json();
+                        assert_eq!(m["category"], 63, "{m}");
+                        sics.insert(m["I050"]["SIC"].as_u64().unwrap());
+                    }
+                    other => panic!("CAT063 over TCP: {other:?}"),
+                });
+            }
+        }
+        assert_eq!(
+            sics.into_iter().collect::<Vec<_>>(),
+            [201, 202, 203, 204, 205]
+        );
+    }
     r.stop().await;
 }
 
@@ -303,7 +360,7 @@ async fn a_feed_reaching_two_listeners_is_forwarded_once() {
         .collect();
     let destination = UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let mut base = s.config.clone();
-    base.asterix.cat048_destinations = vec![destination.local_addr().unwrap()];
+    base.asterix.cat048_destinations = vec![Destination::Udp(destination.local_addr().unwrap())];
     let cfg = config(&dir.path().join("gridlock.db"), &base);
     let listeners = vec![
         UdpSocket::bind("127.0.0.1:0").await.unwrap(),

@@ -86,8 +86,8 @@ mod raw;
 mod validate;
 
 pub use model::{
-    Anchors, AsterixConfig, Backend, ClusterConfig, Config, FlatFrameError, Mode, Multicast,
-    Network, NoiseWeighting, RadarConfig, RegistrationConfig, ServerConfig, Weighting,
+    Anchors, AsterixConfig, Backend, ClusterConfig, Config, Destination, FlatFrameError, Mode,
+    Multicast, Network, NoiseWeighting, RadarConfig, RegistrationConfig, ServerConfig, Weighting,
 };
 use raw::{RawFile, apply_override};
 

@@ -157,6 +157,33 @@ pub(super) fn unspecified() -> std::net::Ipv4Addr {
     std::net::Ipv4Addr::UNSPECIFIED
 }
 
+/// Where an ASTERIX output goes: `HOST:PORT` (UDP, unicast or multicast) or
+/// `tcp://HOST:PORT` (a receiver gridlock connects to and streams the blocks to).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(try_from = "String")]
+pub enum Destination {
+    Udp(SocketAddr),
+    Tcp(SocketAddr),
+}
+
+impl TryFrom<String> for Destination {
+    type Error = String;
+    fn try_from(s: String) -> Result<Self, Self::Error> {
+        let (tcp, address) = match s.strip_prefix("tcp://") {
+            Some(rest) => (true, rest),
+            None => (false, s.strip_prefix("udp://").unwrap_or(&s)),
+        };
+        let address: SocketAddr = address
+            .parse()
+            .map_err(|_| format!("{s:?}: expected IP:PORT (UDP) or tcp://IP:PORT"))?;
+        Ok(if tcp {
+            Destination::Tcp(address)
+        } else {
+            Destination::Udp(address)
+        })
+    }
+}
+
 /// ASTERIX listeners, reference quality filter and outputs (`[asterix]`; a missing key
 /// takes its default).
 #[derive(Debug, Clone, Deserialize)]
@@ -175,13 +202,13 @@ pub struct AsterixConfig {
     /// exceeding the containment radius known to be at most 10⁻³).
     pub(crate) min_sil: u8,
     /// Where corrected CAT048 plots are re-emitted.
-    pub cat048_destinations: Vec<SocketAddr>,
+    pub cat048_destinations: Vec<Destination>,
     /// Where fused tracks are sent as CAT062, every `cat062_period_s`.
-    pub(crate) cat062_destinations: Vec<SocketAddr>,
+    pub(crate) cat062_destinations: Vec<Destination>,
     pub(crate) cat062_period_s: f64,
     /// Where each radar's estimate in force is sent as CAT063, every `cat063_period_s`
     /// and on every new run.
-    pub cat063_destinations: Vec<SocketAddr>,
+    pub cat063_destinations: Vec<Destination>,
     pub(crate) cat063_period_s: f64,
     /// A radar whose newest plot is this far behind the network's data time is said
     /// `not connected` in its CAT063 status.

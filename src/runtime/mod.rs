@@ -337,9 +337,11 @@ pub async fn start(
         Some(files) => Some(crate::infra::tls::acceptor(files)?),
         None => None,
     };
-    let publisher = Publisher::bind(&config, telemetry.clone())
-        .await?
-        .map(Arc::new);
+    let (publisher, output_tasks) =
+        match Publisher::bind(&config, telemetry.clone(), &shutdown).await? {
+            Some((p, tasks)) => (Some(Arc::new(p)), tasks),
+            None => (None, Vec::new()),
+        };
     let n = config.network.radars.len();
     let (live_tx, live) = watch::channel(Arc::new(Live::new(config)));
     let (corrections_tx, corrections) = watch::channel(Arc::new(Corrections::zeros(n)));
@@ -397,6 +399,11 @@ pub async fn start(
         .map(|t| watched.watch("cluster", t))
         .collect();
     tasks.push(watched.watch("runner", runner));
+    tasks.extend(
+        output_tasks
+            .into_iter()
+            .map(|t| watched.watch("asterix_tcp_out", t)),
+    );
     let serving = Serving {
         sink: &sink,
         tcp_limit,

@@ -7,7 +7,10 @@ installed): every bias item equal to what /api/v1/biases serves, within one LSB.
    every radar is said operational; asterix-decoder's reading of each record must give
    the radar's range offset (I063/080 SRB, NM), range gain (SRG, zero where the model
    holds it there), azimuth offset (I063/081) and time offset (I063/070, only where
-   estimated); no PSR item; this system's SAC/SIC in I063/010.
+   estimated); this system's SAC/SIC in I063/010. A radar with a primary channel
+   (`[radar.psr]`, config/scenarios/psr.toml) whose `ID/psr` estimate is accepted must
+   give the channel's range offset and gain in I063/090 (PRB, PRG) and its azimuth
+   offset in I063/091; any other radar no PSR item.
 3. gridlock decode reads the same records with the same values, and so does tshark.
 
 usage: python cat063.py GRIDLOCK_BINARY SCENARIO.toml WORK_DIR"""
@@ -90,10 +93,12 @@ def main():
         wait_for("simulated plots", lambda: http(base, "/api/v1/stats")["plots_accepted"] >= n_sim)
         http(base, "/api/v1/registration/run", b"")
         biases = {b["radar"]: b for b in http(base, "/api/v1/biases")["biases"]}
-        radars = {r["sic"]: r["id"] for r in http(base, "/api/v1/radars")["radars"]}
+        # A primary channel has no SAC/SIC of its own: it goes out in its radar's record.
+        radars = {r["sic"]: r["id"] for r in http(base, "/api/v1/radars")["radars"]
+                  if r.get("sic") is not None}
 
         # 2. The status of every radar, operational.
-        latest, datagrams = {}, []
+        latest, datagrams, with_psr = {}, [], []
         deadline = time.monotonic() + 60
         while (len(latest) < len(radars)
                or any(flatten(r["I060"])["CON"] != 0 for r in latest.values())):
@@ -118,9 +123,18 @@ def main():
                 check.true(f"{radar}: no I063/070 for a time offset not estimated", "I070" not in f)
             else:
                 check.eq(f"{radar} TSB (ms)", p["time_offset_s"] * 1e3, f["I070"]["TSB"], TSB_LSB)
-            check.true(f"{radar}: no PSR item", not {"I090", "I091", "I092"} & set(f))
+            psr = biases.get(radar + "/psr")
+            if psr is not None and psr["status"] == "accepted" and psr["datum"] == "absolute":
+                q = psr["params"]
+                check.eq(f"{radar} PRB (NM)", q["range_offset_m"] / NM, f["I090"]["PRB"], SRB_LSB)
+                check.eq(f"{radar} PRG", q.get("range_gain") or 0.0, f["I090"]["PRG"], SRG_LSB)
+                check.eq(f"{radar} PAB (deg)", q["azimuth_offset_deg"], f["I091"]["PAB"], ANGLE_LSB)
+                check.true(f"{radar}: no I063/092", "I092" not in f)
+                with_psr.append(radar)
+            else:
+                check.true(f"{radar}: no PSR item", not {"I090", "I091", "I092"} & set(f))
         print(f"  {len(latest)} radars' CAT063 equal to /api/v1/biases within one LSB "
-              f"({len(datagrams)} datagrams read)")
+              f"({len(with_psr)} with their primary's set; {len(datagrams)} datagrams read)")
 
         # 3. gridlock and tshark read the same records.
         pcap = os.path.join(work, "gridlock-cat063.pcap")
@@ -130,7 +144,8 @@ def main():
         check.eq("gridlock decode: records", len(theirs), len(ours))
         for n, (g, t) in enumerate(zip(ours, theirs)):
             t = {k: flatten(v) for k, v in t.items() if k.startswith("I")}
-            for item, name in (("I080", "SRB"), ("I080", "SRG"), ("I081", "SAB"), ("I070", "TSB")):
+            for item, name in (("I080", "SRB"), ("I080", "SRG"), ("I081", "SAB"), ("I070", "TSB"),
+                               ("I090", "PRB"), ("I090", "PRG"), ("I091", "PAB")):
                 if item in t:
                     check.eq(f"record {n} {item}/{name}", t[item][name], g[item][name], 1e-9)
             check.eq(f"record {n} CON", t["I060"]["CON"], g["I060"]["CON"])
@@ -139,7 +154,8 @@ def main():
             print("  tshark not installed: skipped")
         else:
             for field, item, name in [("063_080_SRB", "I080", "SRB"), ("063_080_SRG", "I080", "SRG"),
-                                      ("063_081_VALUE", "I081", "SAB")]:
+                                      ("063_081_VALUE", "I081", "SAB"), ("063_090_PRB", "I090", "PRB"),
+                                      ("063_090_PRG", "I090", "PRG"), ("063_091_VALUE", "I091", "PAB")]:
                 values = [float(v) for v in tshark_values(packets, field)]
                 expected = [g[item][name] for g in ours if item in g]
                 check.eq(f"tshark {field} count", len(expected), len(values))

@@ -34,3 +34,4 @@ for seed in 1 2 3; do
 done
 "$decoder" output.py "$gridlock" ../data/asterix/cat_034_048.pcap two-radar-asterix.toml "$work"
 "$decoder" cat063.py "$gridlock" ../../config/scenarios/five-radar.toml "$work"
+"$decoder" cat063.py "$gridlock" ../../config/scenarios/psr.toml "$work"
