@@ -4,6 +4,7 @@
 use serde::Serialize;
 use utoipa::ToSchema;
 
+use crate::ingest::asterix::compare::ReportedBias;
 use crate::storage::{RunRecord, StoredEstimate};
 use crate::tracks::{Position, Quality, TrackView};
 
@@ -170,47 +171,6 @@ pub(crate) enum BiasEntry {
         latest: Option<Box<StoredEstimate>>,
         reported_by: Vec<ReportedBias>,
     },
-}
-
-/// Another system's latest CAT063 of a radar (`asterix.cat063_sources`), in its own
-/// units, and how far it is from gridlock's estimate in force. Shown, never used.
-#[derive(Debug, Serialize, ToSchema)]
-pub(crate) struct ReportedBias {
-    /// The sending system (I063/010).
-    pub(crate) system_sac: u8,
-    pub(crate) system_sic: u8,
-    /// I063/030 as UNIX seconds; `null` when the record has none.
-    pub(crate) time: Option<f64>,
-    /// I063/060 CON: `operational`, `degraded`, `initialization` or `not_connected`.
-    pub(crate) status: Option<&'static str>,
-    /// I063/080, NM and the gain; `null` when not sent.
-    pub(crate) ssr_range_bias_nm: Option<f64>,
-    pub(crate) ssr_range_gain: Option<f64>,
-    /// I063/081, degrees.
-    pub(crate) ssr_azimuth_bias_deg: Option<f64>,
-    /// I063/070, milliseconds.
-    pub(crate) time_bias_ms: Option<f64>,
-    /// I063/090-092.
-    pub(crate) psr_range_bias_nm: Option<f64>,
-    pub(crate) psr_range_gain: Option<f64>,
-    pub(crate) psr_azimuth_bias_deg: Option<f64>,
-    pub(crate) psr_elevation_bias_deg: Option<f64>,
-    /// The reported SSR values minus gridlock's estimate in force.
-    pub(crate) difference: ReportedDifference,
-}
-
-/// Reported minus gridlock, in the other's units and in gridlock's sigmas; `null` where
-/// either side has no value (gridlock: not estimated, or no estimate in force).
-#[derive(Debug, Default, Serialize, ToSchema)]
-pub(crate) struct ReportedDifference {
-    pub(crate) range_bias_nm: Option<f64>,
-    pub(crate) range_bias_sigmas: Option<f64>,
-    pub(crate) range_gain: Option<f64>,
-    pub(crate) range_gain_sigmas: Option<f64>,
-    pub(crate) azimuth_bias_deg: Option<f64>,
-    pub(crate) azimuth_bias_sigmas: Option<f64>,
-    pub(crate) time_bias_ms: Option<f64>,
-    pub(crate) time_bias_sigmas: Option<f64>,
 }
 
 #[derive(Debug, Serialize, ToSchema)]

@@ -9,6 +9,7 @@ use utoipa::{OpenApi, ToSchema};
 use super::body::*;
 use crate::config::Mode;
 use crate::domain::params::NamedParams;
+use crate::ingest::asterix::compare::{ReportedBias, ReportedDifference};
 use crate::registration::Status;
 use crate::storage::{RunRecord, StoredEstimate, Trigger};
 use crate::tracks::{Position, Quality, RadarView, TrackView};

@@ -6,14 +6,13 @@ use axum::Json;
 use axum::extract::State;
 use serde::Deserialize;
 
-use crate::asterix::NM_M;
 use crate::domain::params::Param;
 use crate::ingest::Sink;
-use crate::ingest::asterix::Reported;
+use crate::ingest::asterix::compare::reported;
 use crate::pipeline::consumer::Reader;
 use crate::pipeline::runner::Runs;
 use crate::registration::integrity::RadarExclusion;
-use crate::storage::{self, StoredEstimate};
+use crate::storage;
 use crate::tracks::Position;
 
 use super::body::*;
@@ -135,9 +134,19 @@ pub(super) async fn biases(
                 .latest(i)
                 .filter(|l| in_force.is_none_or(|f| f.run_id != l.run_id))
                 .map(|l| Box::new(l.clone()));
+            let psr = config
+                .network
+                .psr_channel(i)
+                .and_then(|c| estimates.in_force(c))
+                .map(|e| &e.estimate);
             let reported_by = stations
                 .get(i.index())
-                .map(|s| s.reported.iter().map(|x| reported(x, in_force)).collect())
+                .map(|s| {
+                    s.reported
+                        .iter()
+                        .map(|x| reported(x, in_force.map(|e| &e.estimate), psr))
+                        .collect()
+                })
                 .unwrap_or_default();
             match in_force {
                 Some(e) => BiasEntry::InForce {
@@ -157,69 +166,6 @@ pub(super) async fn biases(
         })
         .collect();
     Json(BiasesResponse { biases })
-}
-
-/// Another system's CAT063 of a radar beside gridlock's estimate in force.
-fn reported(r: &Reported, in_force: Option<&StoredEstimate>) -> ReportedBias {
-    let m = &r.message;
-    let nm = |v: f64| v / NM_M;
-    let (params, sigma) = match in_force {
-        Some(e) => (e.estimate.params, e.estimate.sigma),
-        None => Default::default(),
-    };
-    // Reported minus gridlock's value, in `unit`s of the reported item, and in sigmas.
-    let apart = |theirs: Option<f64>, ours: Option<f64>, sigma: Option<f64>, unit: f64| {
-        let d = theirs.zip(ours).map(|(t, o)| t - o / unit);
-        (d, d.zip(sigma).map(|(d, s)| d * unit / s))
-    };
-    let (range_bias_nm, range_bias_sigmas) = apart(
-        m.ssr_range.map(|x| nm(x.bias_m)),
-        params.range_offset_m,
-        sigma.range_offset_m,
-        NM_M,
-    );
-    let (range_gain, range_gain_sigmas) = apart(
-        m.ssr_range.map(|x| x.gain),
-        params.range_gain,
-        sigma.range_gain,
-        1.0,
-    );
-    let (azimuth_bias_deg, azimuth_bias_sigmas) = apart(
-        m.ssr_azimuth_bias_deg,
-        params.azimuth_offset_deg,
-        sigma.azimuth_offset_deg,
-        1.0,
-    );
-    let (time_bias_ms, time_bias_sigmas) = apart(
-        m.time_bias_s.map(|t| t * 1e3),
-        params.time_offset_s,
-        sigma.time_offset_s,
-        1e-3,
-    );
-    ReportedBias {
-        system_sac: m.system.0,
-        system_sic: m.system.1,
-        time: r.time_s,
-        status: m.connection.map(|c| c.as_str()),
-        ssr_range_bias_nm: m.ssr_range.map(|x| nm(x.bias_m)),
-        ssr_range_gain: m.ssr_range.map(|x| x.gain),
-        ssr_azimuth_bias_deg: m.ssr_azimuth_bias_deg,
-        time_bias_ms: m.time_bias_s.map(|t| t * 1e3),
-        psr_range_bias_nm: m.psr_range.map(|x| nm(x.bias_m)),
-        psr_range_gain: m.psr_range.map(|x| x.gain),
-        psr_azimuth_bias_deg: m.psr_azimuth_bias_deg,
-        psr_elevation_bias_deg: m.psr_elevation_bias_deg,
-        difference: ReportedDifference {
-            range_bias_nm,
-            range_bias_sigmas,
-            range_gain,
-            range_gain_sigmas,
-            azimuth_bias_deg,
-            azimuth_bias_sigmas,
-            time_bias_ms,
-            time_bias_sigmas,
-        },
-    }
 }
 
 #[derive(Deserialize)]

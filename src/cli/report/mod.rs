@@ -7,13 +7,16 @@
 
 mod charts;
 mod page;
+mod reported;
 
 use std::path::PathBuf;
 
 use clap::Args;
 
 use super::{CliError, EstimateArgs, Format, Solved, solve};
+use crate::asterix::{Event, Message};
 use crate::config::Config;
+use crate::ingest::asterix::{Reported, StationStatus};
 use crate::storage::{
     Reader, RunInput, RunRecord, Store, StoredEstimate, StoredRun, Trigger, redact,
 };
@@ -32,6 +35,10 @@ pub struct ReportArgs {
     /// ... with GPS/ADS-B references (NDJSON).
     #[arg(long, requires = "plots")]
     pub(crate) reference: Option<PathBuf>,
+    /// Another system's recorded CAT063 (a pcap/pcapng capture or raw ASTERIX file, an
+    /// operational tracker's, say): its biases shown beside gridlock's.
+    #[arg(long)]
+    pub(crate) cat063: Option<PathBuf>,
     /// Newest runs to include.
     #[arg(long, default_value_t = 200)]
     pub(crate) runs: i64,
@@ -52,11 +59,13 @@ pub(super) struct Contents {
     pub(super) runs: Vec<RunRecord>,
     /// Per radar (config order): its estimates, newest first.
     pub(super) history: Vec<Vec<StoredEstimate>>,
+    /// Per radar (config order): other systems' latest CAT063 of it (`--cat063`).
+    pub(super) reported: Vec<Vec<Reported>>,
 }
 
 pub async fn report(args: &ReportArgs) -> Result<(), CliError> {
     let config = Config::load(&args.config)?;
-    let contents = match (&args.database, &args.plots) {
+    let mut contents = match (&args.database, &args.plots) {
         (Some(url), _) => {
             let store = Store::open(url, "report").await?;
             let c = read(&store.reader(), &config, args.runs, redact(url)).await;
@@ -103,10 +112,14 @@ pub async fn report(args: &ReportArgs) -> Result<(), CliError> {
                 source: format!("offline estimate of {}", plots.display()),
                 runs: vec![run.record],
                 history: run.estimates.into_iter().map(|e| vec![e]).collect(),
+                reported: Vec::new(),
             }
         }
         (None, None) => return Err(CliError::Io("--database or --plots is needed".into())),
     };
+    if let Some(path) = &args.cat063 {
+        contents.reported = reported(&config, path)?;
+    }
     let html = page::render(&config, &contents)?;
     std::fs::write(&args.out, html)
         .map_err(|e| CliError::Io(format!("{}: {e}", args.out.display())))?;
@@ -187,5 +200,125 @@ async fn read(
         source,
         runs,
         history,
+        reported: Vec::new(),
     })
+}
+
+/// Per radar, the latest CAT063 of each sending system in a recording, named by its
+/// I063/050 SAC/SIC (records of radars not configured are left out, counted on stderr).
+fn reported(config: &Config, path: &std::path::Path) -> Result<Vec<Vec<Reported>>, CliError> {
+    let capture = super::asterix::read_capture(path)?;
+    let mut stations = vec![StationStatus::default(); config.network.radars.len()];
+    let mut unknown = 0;
+    for d in &capture.datagrams {
+        crate::asterix::decode(&d.payload, |e| {
+            let Event::Record {
+                message: Message::SensorStatus(s),
+                ..
+            } = e
+            else {
+                return;
+            };
+            let radar = config
+                .network
+                .radars
+                .iter()
+                .position(|r| r.sac_sic == Some(s.sensor));
+            let Some(r) = radar else {
+                unknown += 1;
+                return;
+            };
+            let time_s = s
+                .time_of_day_s
+                .zip(d.time_s)
+                .map(|(tod, at)| crate::asterix::resolve_time_of_day(tod, at));
+            stations[r].report(&s, time_s);
+        });
+    }
+    if unknown > 0 {
+        eprintln!(
+            "{}: {unknown} CAT063 records of radars not configured, left out",
+            path.display()
+        );
+    }
+    Ok(stations.into_iter().map(|s| s.reported).collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::asterix::cat063::{self, Connection, RangeBias, SensorStatus};
+    use crate::config::fixture::{TestRadar, network_toml};
+
+    /// A recording of another system's CAT063: each record found by its radar, the
+    /// latest of each system kept, and the table made of it beside the estimate.
+    #[test]
+    fn a_recorded_cat063_is_read_by_radar_and_shown_beside_the_estimate() {
+        let radars = [
+            TestRadar {
+                id: "A",
+                extra: "sac = 25\nsic = 1",
+            },
+            TestRadar {
+                id: "B",
+                extra: "sac = 25\nsic = 2",
+            },
+        ];
+        let config = Config::from_toml(&network_toml(&radars, "", "")).unwrap();
+        let status = |sic: u8, bias_m: f64| SensorStatus {
+            system: (7, 9),
+            service: Some(1),
+            time_of_day_s: Some(3600.0),
+            sensor: (25, sic),
+            connection: Some(Connection::Operational),
+            time_bias_s: None,
+            ssr_range: Some(RangeBias { gain: 0.0, bias_m }),
+            ssr_azimuth_bias_deg: Some(0.1),
+            psr_range: None,
+            psr_azimuth_bias_deg: None,
+            psr_elevation_bias_deg: None,
+        };
+        let mut records = Vec::new();
+        // B twice (the later one kept), a radar not configured once.
+        for s in [status(2, 100.0), status(2, 185.2), status(3, 1.0)] {
+            cat063::encode(&s, &mut records);
+        }
+        let mut raw = Vec::new();
+        crate::asterix::write_block(cat063::CATEGORY, &records, &mut raw);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("tracker.ast");
+        std::fs::write(&path, &raw).unwrap();
+        let reported = reported(&config, &path).unwrap();
+        assert_eq!(reported.len(), 2);
+        assert!(reported[0].is_empty());
+        assert_eq!(reported[1].len(), 1);
+        let kept = reported[1][0].message.ssr_range.unwrap().bias_m;
+        assert!(
+            (kept - 185.2).abs() <= cat063::RANGE_BIAS_LSB_M / 2.0,
+            "{kept}"
+        );
+
+        let mut estimate = crate::storage::tests::example_estimate();
+        estimate.radar = "B".into();
+        estimate.status = crate::registration::Status::Accepted;
+        let stored = StoredEstimate {
+            run_id: 1,
+            estimated_at: "2026-12-25T00:00:00.000Z".into(),
+            estimate,
+        };
+        let latest = [None, Some(&stored)];
+        let html = reported::reported_section(&config, &latest, &reported).into_string();
+        assert!(
+            html.contains("Other systems' CAT063") && html.contains("7/9"),
+            "{html}"
+        );
+        let nm = stored.estimate.params.range_offset_m.unwrap() / 1852.0;
+        let expected = format!("(Δ {:+.4},", kept / 1852.0 - nm);
+        assert!(html.contains(&expected), "{expected} in {html}");
+        assert!(
+            reported::reported_section(&config, &latest, &[vec![], vec![]])
+                .into_string()
+                .is_empty()
+        );
+    }
 }

@@ -183,6 +183,7 @@ pub(super) fn render(config: &Config, c: &Contents) -> Result<String, CliError> 
                 h2 { "Network and registration graph" }
                 (network_map(config, &latest).map_err(draw)?)
                 (estimates_table(config, &latest))
+                (super::reported::reported_section(config, &latest, &c.reported))
                 h2 { "Integrity of the GPS/ADS-B references" }
                 (reference_integrity(c.runs.first().and_then(|r| r.references.as_ref())))
                 h2 { "Integrity of the radars" }

@@ -13,6 +13,7 @@
 //! are dropped and counted per radar (`udp_queue_full`). Over TCP the connection is
 //! simply not read while the queue is full, as for NDJSON.
 
+pub(crate) mod compare;
 pub mod listen;
 pub mod render;
 
