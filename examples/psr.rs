@@ -27,6 +27,9 @@ struct Tally {
     refused: BTreeMap<&'static str, usize>,
     beyond: usize,
     max_z: f64,
+    /// Σ z² and how many, for the RMS z (about 1 when the sigmas are honest).
+    sum_z2: f64,
+    values: usize,
     /// Each accepted run's sigma of the range offset and azimuth offset (edge units).
     sigmas: Vec<(f64, f64)>,
 }
@@ -48,6 +51,8 @@ impl Tally {
             let z = ((v - truth.get(p)) / s).abs();
             self.beyond += usize::from(z > 4.5);
             self.max_z = self.max_z.max(z);
+            self.sum_z2 += z * z;
+            self.values += 1;
         }
         let sigma = |p| e.sigma.get(p).unwrap_or(f64::NAN);
         self.sigmas.push((
@@ -68,15 +73,16 @@ impl Tally {
             format!("{}/{runs} ({})", self.accepted, refused.join(", "))
         };
         if self.sigmas.is_empty() {
-            return format!("{accepted} | – | –");
+            return format!("{accepted} | – | – | –");
         }
         let mean = |f: fn(&(f64, f64)) -> f64| {
             self.sigmas.iter().map(f).sum::<f64>() / self.sigmas.len() as f64
         };
         format!(
-            "{accepted} | {} ({:.1}) | {:.1} m, {:.4}°",
+            "{accepted} | {} ({:.1}) | {:.2} | {:.1} m, {:.4}°",
             self.beyond,
             self.max_z,
+            (self.sum_z2 / self.values.max(1) as f64).sqrt(),
             mean(|s| s.0),
             mean(|s| s.1)
         )
@@ -141,14 +147,14 @@ fn main() {
     }
     if std::env::args().any(|a| a == "--header") {
         println!(
-            "| mode | entry | apart: accepted | apart: beyond 4.5σ (max \\|z\\|) | apart: mean σ range, azimuth | one sensor: accepted | one sensor: beyond 4.5σ (max \\|z\\|) | one sensor: mean σ range, azimuth |"
+            "| mode | entry | apart: accepted | apart: beyond 4.5σ (max \\|z\\|) | apart: RMS z | apart: mean σ range, azimuth | one sensor: accepted | one sensor: beyond 4.5σ (max \\|z\\|) | one sensor: RMS z | one sensor: mean σ range, azimuth |"
         );
-        println!("|---|---|---|---|---|---|---|---|");
+        println!("|---|---|---|---|---|---|---|---|---|---|");
     }
     for (id, t) in &apart {
         let one = together
             .get(id)
-            .map_or("– | – | –".to_string(), |t| t.cell(runs));
+            .map_or("– | – | – | –".to_string(), |t| t.cell(runs));
         println!("| {mode:?} | {id} | {} | {one} |", t.cell(runs));
     }
 }

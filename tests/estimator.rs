@@ -757,4 +757,16 @@ fn a_configured_channel_without_psr_plots_changes_nothing_and_has_insufficient_d
         assert_eq!(e.status, Status::InsufficientData, "{e:?}");
         assert!(e.parameters.is_empty(), "{e:?}");
     }
+    // And it is said: its plots are corrected with the radar's set.
+    let said: Vec<&String> = apart
+        .warnings
+        .iter()
+        .filter(|w| w.contains("/psr"))
+        .collect();
+    assert_eq!(said.len(), 3, "{:?}", apart.warnings);
+    assert!(
+        said[0].starts_with("B/psr: 0 PSR-only pairs") && said[0].ends_with("corrected with B's"),
+        "{}",
+        said[0]
+    );
 }

@@ -36,9 +36,21 @@ pub(super) fn with_channels(
     let mut solution = solve(&radars, &obs.first(n));
     for c in n..network.radars.len() {
         let e = channel(network, obs, c, &solution.estimates);
+        if e.status == Status::InsufficientData {
+            solution.warnings.push(insufficient(network, c, &e));
+        }
         solution.estimates.push(e);
     }
     solution
+}
+
+/// What a channel without a set of its own means for its plots.
+fn insufficient(network: &Network, c: usize, e: &RadarEstimate) -> String {
+    let radar = e.reference.as_deref().unwrap_or("its radar");
+    format!(
+        "{}: {} PSR-only pairs with {radar}'s plots (at least {} needed, or {radar} has no accepted estimate): no PSR set of its own in this run; without one in force its PSR plots are corrected with {radar}'s",
+        network.radars[c].id, e.pairs, network.registration.min_pairs
+    )
 }
 
 /// Channel `c` registered against its radar's estimate; `insufficient_data` (its plots
