@@ -92,11 +92,7 @@ impl Tally {
 /// The network without its primary channels, and the plots with every channel's plots
 /// given back to its radar: the same data registered as one sensor per radar.
 fn one_sensor(network: &Network, out: &SimOutput) -> (Network, SimOutput) {
-    let n = network.radars_only();
-    let radars = Network {
-        radars: network.radars[..n].to_vec(),
-        ..network.clone()
-    };
+    let radars = network.without_channels();
     let mut merged = out.clone();
     for p in &mut merged.plots {
         p.radar = network.pedestal(p.radar);

@@ -709,10 +709,7 @@ fn the_same_plots_as_one_sensor_do_not_fit_where_the_primaries_differ() {
     let mut out = s.run_seeded(7100);
     let network = &s.config.network;
     let apart = register(network, &out.observations(network), Mode::Sequential, None);
-    let one = gridlock::network::Network {
-        radars: network.radars[..network.radars_only()].to_vec(),
-        ..network.clone()
-    };
+    let one = network.without_channels();
     for p in &mut out.plots {
         p.radar = network.pedestal(p.radar);
     }
@@ -741,10 +738,7 @@ fn a_configured_channel_without_psr_plots_changes_nothing_and_has_insufficient_d
     }
     let out = with.run_seeded(5);
     let network = &with.config.network;
-    let without = gridlock::network::Network {
-        radars: network.radars[..network.radars_only()].to_vec(),
-        ..network.clone()
-    };
+    let without = network.without_channels();
     let apart = register(network, &out.observations(network), Mode::Sequential, None);
     let one = register(
         &without,

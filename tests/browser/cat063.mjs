@@ -5,13 +5,12 @@
 // gridlock's estimate within one LSB, and the radars with a primary channel the PSR
 // difference too; the cells must equal what /api/v1/biases says.
 // Usage: node tests/browser/cat063.mjs
-import { spawn, spawnSync } from "node:child_process";
 import { createSocket } from "node:dgram";
 import { mkdtempSync, readFileSync, writeFileSync } from "node:fs";
 import { tmpdir } from "node:os";
 import { join } from "node:path";
-import { createInterface } from "node:readline";
 import { launch, waitCount as waitFor } from "./chromium.mjs";
+import { registered } from "./service.mjs";
 
 const dir = mkdtempSync(join(tmpdir(), "gridlock-cat063-"));
 const config = join(dir, "psr.toml");
@@ -24,27 +23,10 @@ const port = await new Promise((resolve) => {
   s.bind(0, "127.0.0.1", () => { const p = s.address().port; s.close(() => resolve(p)); });
 });
 
-let server;
-const fail = (msg) => { console.error("FAIL: " + msg); server?.kill("SIGKILL"); process.exit(1); };
-setTimeout(() => fail("timed out"), 180_000).unref();
-server = spawn("target/release/gridlock", ["serve", "--config", config], {
-  stdio: ["ignore", "ignore", "pipe"],
-  env: { ...process.env, NO_COLOR: "1", GRIDLOCK_SERVER__HTTP: "127.0.0.1:0", GRIDLOCK_SERVER__TCP: "127.0.0.1:0",
-    GRIDLOCK_SERVER__DATABASE: `sqlite://${join(dir, "gridlock.db")}`, GRIDLOCK_REGISTRATION__INTERVAL_S: "100000",
-    GRIDLOCK_ASTERIX__UDP: `["127.0.0.1:${port}"]`, GRIDLOCK_ASTERIX__CAT063_DESTINATIONS: `["127.0.0.1:${port}"]`,
-    GRIDLOCK_ASTERIX__CAT063_PERIOD_S: "0.5" },
+const { fail, http, server } = await registered(config, dir, {
+  GRIDLOCK_ASTERIX__UDP: `["127.0.0.1:${port}"]`, GRIDLOCK_ASTERIX__CAT063_DESTINATIONS: `["127.0.0.1:${port}"]`,
+  GRIDLOCK_ASTERIX__CAT063_PERIOD_S: "0.5",
 });
-server.on("exit", (code) => fail(`serve exited early (${code})`));
-const [http, tcp] = await new Promise((resolve) => {
-  createInterface({ input: server.stderr }).on("line", (line) => {
-    const h = line.match(/http_addr=(\S+)/), t = line.match(/tcp_addr=(\S+)/);
-    if (h && t) resolve([h[1], t[1]]);
-  });
-});
-const fed = spawnSync("target/release/gridlock", ["simulate", "--scenario", config, "--to", `tcp://${tcp}`, "--references-to", `http://${http}`], { stdio: "inherit" });
-if (fed.status !== 0) fail("simulate --to failed");
-const run = await fetch(`http://${http}/api/v1/registration/run`, { method: "POST" });
-if (run.status !== 200) fail(`run answered ${run.status}`);
 
 const browser = await launch(1500);
 const page = await browser.newPage();

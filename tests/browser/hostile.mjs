@@ -3,38 +3,18 @@
 // that name and registered; the page must render every name as text: no element from the
 // name appears, no script runs, no page error.
 // Usage: node tests/browser/hostile.mjs
-import { spawn, spawnSync } from "node:child_process";
 import { mkdtempSync, readFileSync, writeFileSync } from "node:fs";
 import { tmpdir } from "node:os";
 import { join } from "node:path";
-import { createInterface } from "node:readline";
 import { launch, waitCount as waitFor } from "./chromium.mjs";
+import { registered } from "./service.mjs";
 
 const HOSTILE = `<img src=x onerror="window.__pwned=1">B`;
 const dir = mkdtempSync(join(tmpdir(), "gridlock-hostile-"));
 const config = join(dir, "hostile.toml");
 writeFileSync(config, readFileSync("config/scenarios/five-radar.toml", "utf8").replaceAll(`id = "B"`, `id = '${HOSTILE}'`));
 
-let server;
-const fail = (msg) => { console.error("FAIL: " + msg); server?.kill("SIGKILL"); process.exit(1); };
-setTimeout(() => fail("timed out"), 180_000).unref();
-
-server = spawn("target/release/gridlock", ["serve", "--config", config], {
-  stdio: ["ignore", "ignore", "pipe"],
-  env: { ...process.env, NO_COLOR: "1", GRIDLOCK_SERVER__HTTP: "127.0.0.1:0", GRIDLOCK_SERVER__TCP: "127.0.0.1:0",
-    GRIDLOCK_SERVER__DATABASE: `sqlite://${join(dir, "gridlock.db")}`, GRIDLOCK_REGISTRATION__INTERVAL_S: "100000" },
-});
-server.on("exit", (code) => fail(`serve exited early (${code})`));
-const [http, tcp] = await new Promise((resolve) => {
-  createInterface({ input: server.stderr }).on("line", (line) => {
-    const h = line.match(/http_addr=(\S+)/), t = line.match(/tcp_addr=(\S+)/);
-    if (h && t) resolve([h[1], t[1]]);
-  });
-});
-const fed = spawnSync("target/release/gridlock", ["simulate", "--scenario", config, "--to", `tcp://${tcp}`, "--references-to", `http://${http}`], { stdio: "inherit" });
-if (fed.status !== 0) fail("simulate --to failed");
-const run = await fetch(`http://${http}/api/v1/registration/run`, { method: "POST" });
-if (run.status !== 200) fail(`run answered ${run.status}`);
+const { fail, http, server } = await registered(config, dir, {});
 
 const browser = await launch(1500);
 const page = await browser.newPage();

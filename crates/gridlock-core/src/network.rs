@@ -321,6 +321,15 @@ impl Network {
             .take_while(|r| r.psr_of.is_none())
             .count()
     }
+
+    /// This network without its primary channels: each radar one sensor, as a network
+    /// without `[radar.psr]` is.
+    pub fn without_channels(&self) -> Network {
+        Network {
+            radars: self.radars[..self.radars_only()].to_vec(),
+            ..self.clone()
+        }
+    }
 }
 
 /// The small flat network the engine's unit tests share (the service's `config::fixture`

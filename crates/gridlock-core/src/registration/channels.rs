@@ -15,7 +15,7 @@ use super::integrity::{MAX_GATED_SHARE, RadarExclusion, RadarIntegrity};
 use super::lsrm::{Downstream, Source};
 use super::sequential::{Registered, register_against};
 use crate::alignment::Observations;
-use crate::domain::params::{BiasCovariance, BiasVector, Datum, Param};
+use crate::domain::params::{BiasCovariance, Datum, Param};
 use crate::network::Network;
 
 /// The solution of `network` by `solve` on its radars alone, then each primary channel
@@ -29,11 +29,7 @@ pub(super) fn with_channels(
     if n == network.radars.len() {
         return solve(network, obs);
     }
-    let radars = Network {
-        radars: network.radars[..n].to_vec(),
-        ..network.clone()
-    };
-    let mut solution = solve(&radars, &obs.first(n));
+    let mut solution = solve(&network.without_channels(), &obs.first(n));
     for c in n..network.radars.len() {
         let e = channel(network, obs, c, &solution.estimates);
         if e.status == Status::InsufficientData {
@@ -73,14 +69,7 @@ fn channel(
     if !matches!(radar.status, Status::Accepted | Status::Held) || obs.radars[c].is_empty() {
         return insufficient();
     }
-    let unregistered = Registered {
-        bias: BiasVector::zeros(),
-        covariance: BiasCovariance::zeros(),
-        sensitivity: None,
-        datum: Datum::Relative,
-        anchor: None,
-    };
-    let mut fixed = vec![unregistered; network.radars.len()];
+    let mut fixed = vec![Registered::unregistered(); network.radars.len()];
     fixed[p] = Registered {
         bias: radar.bias,
         covariance: without_pedestal(&radar.bias_covariance),

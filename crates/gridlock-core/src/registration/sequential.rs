@@ -27,6 +27,17 @@ pub(super) struct Registered {
 }
 
 impl Registered {
+    /// A radar not (yet) registered: no bias, no uncertainty, no datum of its own.
+    pub(super) fn unregistered() -> Registered {
+        Registered {
+            bias: BiasVector::zeros(),
+            covariance: BiasCovariance::zeros(),
+            sensitivity: None,
+            datum: Datum::Relative,
+            anchor: None,
+        }
+    }
+
     /// A radar calibrated on GPS/ADS-B (with `neighbours`, anchored radars calibrated
     /// together with it): an absolute chain start.
     pub(super) fn anchor(
@@ -162,18 +173,11 @@ struct Chains<'a> {
 impl<'a> Chains<'a> {
     fn new(network: &'a Network, obs: &'a Observations, g: &'a Graph) -> Chains<'a> {
         let n = network.radars.len();
-        let unregistered = Registered {
-            bias: BiasVector::zeros(),
-            covariance: BiasCovariance::zeros(),
-            sensitivity: None,
-            datum: Datum::Relative,
-            anchor: None,
-        };
         Chains {
             network,
             obs,
             g,
-            fixed: vec![unregistered; n],
+            fixed: vec![Registered::unregistered(); n],
             registered: vec![false; n],
             estimates: vec![None; n],
         }
