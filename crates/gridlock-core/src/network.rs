@@ -4,9 +4,10 @@
 
 use serde::Deserialize;
 
-use crate::domain::RadarIdx;
 use crate::domain::atmosphere::Atmosphere;
+use crate::domain::params::BiasVector;
 use crate::domain::params::ParamMask;
+use crate::domain::{Corrections, RadarIdx};
 use crate::geometry::{Frame, SiteGeometry};
 
 /// How the network is adjusted.
@@ -320,6 +321,23 @@ impl Network {
             .iter()
             .take_while(|r| r.psr_of.is_none())
             .count()
+    }
+
+    /// The corrections of the network's entries from the bias in force of each (`None`:
+    /// none): a primary channel without one of its own is corrected with its radar's,
+    /// the set estimated from its secondary plots.
+    pub fn corrections(&self, in_force: &[Option<BiasVector>]) -> Corrections {
+        let bias = |r: usize| in_force.get(r).copied().flatten();
+        Corrections {
+            biases: self
+                .indexed_radars()
+                .map(|(r, rc)| {
+                    bias(r.index())
+                        .or_else(|| rc.psr_of.and_then(|p| bias(p.radar.index())))
+                        .unwrap_or_else(BiasVector::zeros)
+                })
+                .collect(),
+        }
     }
 
     /// This network without its primary channels: each radar one sensor, as a network

@@ -104,7 +104,7 @@ impl Estimates {
             .iter()
             .map(|e| e.as_ref().map(|e| e.estimate.bias))
             .collect();
-        Corrections::in_force(network, &biases)
+        network.corrections(&biases)
     }
 }
 

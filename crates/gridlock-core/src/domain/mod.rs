@@ -251,26 +251,6 @@ pub struct Corrections {
 }
 
 impl Corrections {
-    /// The corrections of a network's entries from the bias in force of each (`None`:
-    /// none): a primary channel without one of its own is corrected with its radar's,
-    /// the set estimated from its secondary plots.
-    pub fn in_force(
-        network: &crate::network::Network,
-        biases: &[Option<BiasVector>],
-    ) -> Corrections {
-        let bias = |r: usize| biases.get(r).copied().flatten();
-        Corrections {
-            biases: network
-                .indexed_radars()
-                .map(|(r, rc)| {
-                    bias(r.index())
-                        .or_else(|| rc.psr_of.and_then(|p| bias(p.radar.index())))
-                        .unwrap_or_else(BiasVector::zeros)
-                })
-                .collect(),
-        }
-    }
-
     /// No correction for `n` radars.
     pub fn zeros(n: usize) -> Corrections {
         Corrections {
