@@ -621,7 +621,12 @@ fn continental(args: &ContinentalArgs, runs: u64) {
     let (mut plots, mut seconds, mut radars, mut accepted, mut relative) = (0, 0.0, 0, 0, 0);
     let (mut held, mut peak) = (0u64, 0u64);
     let (_, cols, _) = args.scenario();
-    for run in 0..runs {
+    let verbose = std::env::args().any(|a| a == "--verbose");
+    let first: u64 = flag("--first").and_then(|v| v.parse().ok()).unwrap_or(0);
+    for run in first..first + runs {
+        if verbose {
+            eprintln!("run {run} (seed {})", 1000 + run);
+        }
         let dir = std::env::temp_dir().join(format!("gridlock-continental-{}", std::process::id()));
         continental_simulate(args, run, &dir);
         let output = std::process::Command::new(std::env::current_exe().expect("own path"))

@@ -2,6 +2,8 @@
 //! reference fault over Monte Carlo runs, with and without the screening. Run with
 //! `cargo run --release --example integrity -- --scenario five-radar --runs 20 [--joint]
 //! [--anchors master] [--header]`.
+//! A scenario that generates its network (`continental-25`) draws a new one each run
+//! (its seed 9000 + run); `--rows R --cols C` resize it (a 100-radar grid: 10 by 10).
 //!
 //! Per fault case: runs; runs whose screening acted (latency taken off, aircraft
 //! excluded or references withdrawn); of the runs with a fault (a share of few aircraft
@@ -15,7 +17,7 @@ use gridlock::config::{Anchors, Mode};
 use gridlock::registration::{initial_priors, register, register_network};
 
 mod support;
-use support::{Protection, beyond, flag, scenario};
+use support::{Protection, beyond, flag, scenario_of_run};
 
 struct Case {
     label: &'static str,
@@ -87,17 +89,20 @@ fn main() {
         Some("master") => Anchors::Master,
         _ => Anchors::Every,
     };
-    let mut base = scenario(&name);
-    base.config.network.registration.anchors = anchors;
-    let reference = base
-        .simulation
-        .reference
-        .as_mut()
-        .expect("a scenario with references");
-    // The five-radar scenario's four ADS-B aircraft are too few to tell one from the feed.
-    if name == "five-radar" {
-        reference.count = Some(12);
-    }
+    // Run `run`'s fault-free scenario (a grid drawn anew each run), anchored as asked.
+    let base_of = |run: u64| {
+        let mut base = scenario_of_run(&name, run);
+        base.config.network.registration.anchors = anchors;
+        let reference = base
+            .simulation
+            .reference
+            .as_mut()
+            .expect("a scenario with references");
+        if name == "five-radar" {
+            reference.count = Some(12);
+        }
+        base
+    };
     if std::env::args().any(|a| a == "--header") {
         println!(
             "| scenario | mode | anchors | fault | runs | acted | named | honest excluded | beyond 4.5σ screened (max \\|z\\|) | beyond 4.5σ unscreened (max \\|z\\|) | error beyond PL / protected (alarm, unmonitored) | median PL / 3σ |"
@@ -105,15 +110,15 @@ fn main() {
         println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     }
     for case in &CASES {
-        let mut s = base.clone();
-        let r = s.simulation.reference.as_mut().expect("references");
-        (r.latency_s, r.faulty_share, r.faulty_offset_m) =
-            (case.latency_s, case.share, case.offset_m);
         let (mut acted, mut named, mut faults, mut collateral) = (0, 0, 0, 0);
         let (mut screened_beyond, mut screened_max) = (0, 0.0_f64);
         let (mut plain_beyond, mut plain_max) = (0, 0.0_f64);
         let mut protection = Protection::default();
         for run in 0..runs {
+            let mut s = base_of(run);
+            let r = s.simulation.reference.as_mut().expect("references");
+            (r.latency_s, r.faulty_share, r.faulty_offset_m) =
+                (case.latency_s, case.share, case.offset_m);
             let out = s.run_seeded(9000 + run);
             let obs = out.observations(&s.config.network);
             let solution = register_network(

@@ -4,6 +4,8 @@
 //! `cargo run --release --example radar_integrity -- --scenario five-radar --runs 20
 //! [--joint] [--anchors every|master] [--header]` (anchors as the scenario says unless
 //! given).
+//! A scenario that generates its network (`continental-25`) draws a new one each run
+//! (its seed 9000 + run); `--rows R --cols C` resize it (a 100-radar grid: 10 by 10).
 //!
 //! Per fault: runs; runs whose screening took a radar out; of the runs where the drift
 //! harmed the unscreened estimate (moved some accepted parameter by more than 3 of its
@@ -19,7 +21,8 @@ use gridlock::registration::integrity::{ProtectionState, RadarExclusion};
 use gridlock::registration::{NetworkSolution, Status, initial_priors, register, register_network};
 
 mod support;
-use support::{Protection, beyond, flag, scenario};
+use gridlock::simulate::Scenario;
+use support::{Protection, beyond, flag, scenario_of_run};
 
 /// The largest move, in sigmas, of an accepted parameter of `clean` in `faulty`.
 fn effect(clean: &NetworkSolution, faulty: &NetworkSolution) -> f64 {
@@ -112,6 +115,41 @@ const CASES: [Case; 12] = [
     },
 ];
 
+/// Puts `case`'s fault into `s`: the radar at fault, the exclusions that name it, and
+/// the row's label.
+fn fault(case: &Case, s: &mut Scenario) -> (usize, &'static [RadarExclusion], String) {
+    if case.lie_m > 0.0 {
+        let v = 1;
+        s.simulation.radar[v].lie_range_m = case.lie_m;
+        s.simulation.radar[v].lie_share = case.lie_share;
+        let part = if case.lie_share < 1.0 {
+            format!(" on {:.0} % of them", 100.0 * case.lie_share)
+        } else {
+            String::new()
+        };
+        (
+            v,
+            &[
+                RadarExclusion::Disputed,
+                RadarExclusion::Separation,
+                RadarExclusion::ProtectionAlarm,
+            ],
+            format!("{} lies {} m{part}", s.simulation.radar[v].id, case.lie_m),
+        )
+    } else {
+        let v = s.simulation.radar.len() / 2;
+        s.simulation.radar[v].clock_drift_s_per_h = case.drift_s_per_h;
+        (
+            v,
+            &[RadarExclusion::ClockDrift],
+            format!(
+                "{} drifts {} s/h",
+                s.simulation.radar[v].id, case.drift_s_per_h
+            ),
+        )
+    }
+}
+
 fn main() {
     let name = flag("--scenario").unwrap_or_else(|| "five-radar".into());
     let runs: u64 = flag("--runs").and_then(|v| v.parse().ok()).unwrap_or(20);
@@ -120,13 +158,18 @@ fn main() {
     } else {
         Mode::Sequential
     };
-    let mut base = scenario(&name);
-    match flag("--anchors").as_deref() {
-        Some("master") => base.config.network.registration.anchors = Anchors::Master,
-        Some("every") => base.config.network.registration.anchors = Anchors::Every,
-        _ => {}
-    }
-    let anchors = base.config.network.registration.anchors;
+    let anchors_flag = flag("--anchors");
+    // Run `run`'s fault-free scenario (a grid drawn anew each run), anchored as asked.
+    let base_of = |run: u64| {
+        let mut base = scenario_of_run(&name, run);
+        match anchors_flag.as_deref() {
+            Some("master") => base.config.network.registration.anchors = Anchors::Master,
+            Some("every") => base.config.network.registration.anchors = Anchors::Every,
+            _ => {}
+        }
+        base
+    };
+    let anchors = base_of(0).config.network.registration.anchors;
     if std::env::args().any(|a| a == "--header") {
         println!(
             "| scenario | mode | anchors | fault | runs | acted | harmed (>3σ unscreened) | named | honest excluded | beyond 4.5σ screened (max \\|z\\|) | beyond 4.5σ unscreened (max \\|z\\|) | measured drift s/h (median) | error beyond PL / protected (alarm, unmonitored) | median PL / 3σ |"
@@ -135,48 +178,21 @@ fn main() {
     }
     let only = flag("--only");
     for case in &CASES {
-        let mut s = base.clone();
-        let (victim, reasons, label): (usize, &[RadarExclusion], String) = if case.lie_m > 0.0 {
-            let v = 1;
-            s.simulation.radar[v].lie_range_m = case.lie_m;
-            s.simulation.radar[v].lie_share = case.lie_share;
-            let part = if case.lie_share < 1.0 {
-                format!(" on {:.0} % of them", 100.0 * case.lie_share)
-            } else {
-                String::new()
-            };
-            (
-                v,
-                &[
-                    RadarExclusion::Disputed,
-                    RadarExclusion::Separation,
-                    RadarExclusion::ProtectionAlarm,
-                ],
-                format!("{} lies {} m{part}", s.simulation.radar[v].id, case.lie_m),
-            )
-        } else {
-            let v = s.simulation.radar.len() / 2;
-            s.simulation.radar[v].clock_drift_s_per_h = case.drift_s_per_h;
-            (
-                v,
-                &[RadarExclusion::ClockDrift],
-                format!(
-                    "{} drifts {} s/h",
-                    s.simulation.radar[v].id, case.drift_s_per_h
-                ),
-            )
-        };
+        let (victim, reasons, label) = fault(case, &mut base_of(0));
         if only.as_ref().is_some_and(|o| !label.contains(o.as_str())) {
             continue;
         }
         let faulty = case.lie_m > 0.0 || case.drift_s_per_h > 0.0;
-        let id = s.simulation.radar[victim].id.clone();
+        let id = base_of(0).simulation.radar[victim].id.clone();
         let (mut acted, mut harmed, mut named, mut collateral) = (0, 0, 0, 0);
         let (mut screened_beyond, mut screened_max) = (0, 0.0_f64);
         let (mut plain_beyond, mut plain_max) = (0, 0.0_f64);
         let mut measured = Vec::new();
         let mut protection = Protection::default();
         for run in 0..runs {
+            let base = base_of(run);
+            let mut s = base.clone();
+            fault(case, &mut s);
             let out = s.run_seeded(9000 + run);
             let clean_out = base.run_seeded(9000 + run);
             let clean = register(

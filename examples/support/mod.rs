@@ -21,6 +21,28 @@ pub fn scenario(name: &str) -> Scenario {
     .expect("scenario")
 }
 
+/// The scenario of Monte Carlo run `run`: the shipped file `name`, and where it
+/// generates its network (`[simulation.grid]`) a new network each run (its seed
+/// 9000 + run), resized by `--rows`/`--cols` where given. Other scenarios are the same
+/// every run; their seeds vary the noise (`run_seeded`).
+pub fn scenario_of_run(name: &str, run: u64) -> Scenario {
+    let path = format!("config/scenarios/{name}.toml");
+    let text = std::fs::read_to_string(&path).expect("scenario file");
+    let mut table: toml::Table = text.parse().expect("scenario TOML");
+    let sim = table["simulation"].as_table_mut().expect("[simulation]");
+    let Some(grid) = sim.get_mut("grid").and_then(|g| g.as_table_mut()) else {
+        return scenario(name);
+    };
+    for key in ["rows", "cols"] {
+        if let Some(n) = flag(&format!("--{key}")).and_then(|v| v.parse::<i64>().ok()) {
+            grid.insert(key.into(), toml::Value::Integer(n));
+        }
+    }
+    sim.insert("seed".into(), toml::Value::Integer(9000 + run as i64));
+    let text = toml::to_string(&table).expect("scenario TOML");
+    Scenario::parse(&text, &path, std::path::Path::new(&path).parent()).expect("scenario")
+}
+
 pub fn flag(name: &str) -> Option<String> {
     std::env::args().skip_while(|a| a != name).nth(1)
 }

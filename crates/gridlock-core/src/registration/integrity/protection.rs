@@ -152,6 +152,10 @@ pub(super) struct Sources {
     /// references): where without a source nothing is left, the estimate is tested
     /// against it instead.
     pub monitor: Option<Source>,
+    /// Whether it was solved with other radars' estimates held fixed (sequential
+    /// mode): what its covariance holds beyond its pairs' information is their errors,
+    /// which move the estimate without any one source further.
+    pub held: bool,
 }
 
 /// The sources radar `r`'s estimate rests on, each a single-fault hypothesis of its
@@ -226,6 +230,7 @@ pub(super) fn sources_of(
         each,
         groups,
         monitor,
+        held: solution.mode == Mode::Sequential,
     }
 }
 
@@ -413,17 +418,16 @@ pub(super) fn protection(
                 let mut cov = (without_inv - normal_inv) * scale + covariance * SEPARATION_FLOOR;
                 if source.carried {
                     cov += carried;
-                    // The estimate without one radar rests more on the others: their
-                    // errors move it by (N − N_k)⁻¹ N_k times what they move the
-                    // estimate by. Without this, an anchor whose neighbour brought most
-                    // of its information alarmed on fault-free data (the 100-radar
-                    // grid). A union of every radar leaves none carried. The aircraft
-                    // hypotheses are left without it: with it they missed a 0.3 s/h
-                    // drift that moved the drifting radar's neighbours 6-8 sigma.
-                    if !grouped {
-                        let lever = without_inv * source.normal;
-                        cov += lever * carried * lever.transpose();
-                    }
+                }
+                // The estimate without one source rests more on the others, the radars
+                // it was registered against too: their errors move it by (N − N_k)⁻¹ N_k
+                // times what they move the estimate by. Without this, an anchor whose
+                // neighbour (or one ADS-B aircraft) brought much of its information
+                // alarmed on fault-free data (the 100-radar grid). A union of every
+                // radar leaves none carried.
+                if all.held && !grouped {
+                    let lever = without_inv * source.normal;
+                    cov += lever * carried * lever.transpose();
                 }
                 let separation = without_inv * (residual - source.residual) - all_step;
                 tests.push(Test {
@@ -696,8 +700,8 @@ mod tests {
         let site = [Param::SiteEast, Param::SiteNorth];
         let alone = |offset: f64| Sources {
             each: vec![measurement("C", 0.0)],
-            groups: Vec::new(),
             monitor: Some(measurement("references", offset)),
+            ..Sources::default()
         };
         let p = protection(&site, &site_covariance(1), 1.0, &alone(0.5), 100e3).unwrap();
         assert_eq!(p.state, ProtectionState::Protected, "{p:?}");
