@@ -29,7 +29,7 @@ use crate::alignment::{Observations, Series};
 use crate::domain::params::Param;
 use crate::network::{Mode, Network};
 use crate::registration::lsrm::TargetFit;
-use crate::registration::{NetworkSolution, RadarEstimate, Status, weights_of};
+use crate::registration::{NetworkSolution, REFERENCE, RadarEstimate, Status, weights_of};
 
 /// An estimate whose links' outlier gate removed more than this share of the pairs is
 /// not accepted.
@@ -39,7 +39,9 @@ pub const MIN_DISPUTED: usize = 3;
 /// …making up more than this share of the targets it was tested on fails.
 pub const DISPUTED_SHARE: f64 = 0.05;
 /// A radar named by the separation tests of this many other radars' estimates (their
-/// alarms) fails: one neighbour's alarm may be its own doing, two agreeing are not.
+/// alarms) fails: one neighbour's alarm may be its own doing, two agreeing are not. An
+/// anchor calibrated on its references and on another radar besides the one it names
+/// counts for this many alone.
 pub const MIN_NAMED_BY: usize = 2;
 /// Solves the radars' screening may ask for beyond the first.
 const RADAR_ROUNDS: usize = 3;
@@ -408,7 +410,14 @@ fn named_by(estimates: &[RadarEstimate], tests: &[Option<RadarIntegrity>]) -> Ve
             .position(|e| Some(&e.radar) == p.source.as_ref())
             .filter(|&q| q != r)
         {
-            named[q] += 1;
+            // An anchor calibrated on its references and on another radar besides the
+            // one it names speaks for two: without that one its references and the
+            // other radar agree (a station of its own lying would set them all against
+            // its references, and the union of its links would be named).
+            let e = &estimates[r];
+            let independent =
+                e.reference.as_deref() == Some(REFERENCE) && e.anchor_neighbours.len() >= 2;
+            named[q] += if independent { MIN_NAMED_BY } else { 1 };
         }
     }
     named
@@ -699,8 +708,8 @@ mod tests {
     }
 
     /// A radar two others' separation tests name is taken out; one naming it is not
-    /// enough (that one goes for its own alarm), and of two named the one named most
-    /// goes.
+    /// enough (that one goes for its own alarm) unless it was calibrated on its
+    /// references and another radar too, and of two named the one named most goes.
     #[test]
     fn a_radar_named_by_two_separation_alarms_is_taken_out() {
         let estimates: Vec<_> = ["A", "B", "C", "D"]
@@ -719,5 +728,10 @@ mod tests {
             failing(&estimates, &one),
             [(0, RadarExclusion::ProtectionAlarm)]
         );
+        // Unless that one was calibrated on its references and another radar besides
+        // B: those agree without B, so B goes (a liar beside the master on the grid).
+        let mut anchored = estimates.clone();
+        anchored[0].anchor_neighbours = vec!["B".into(), "C".into()];
+        assert_eq!(failing(&anchored, &one), [(1, RadarExclusion::Separation)]);
     }
 }
