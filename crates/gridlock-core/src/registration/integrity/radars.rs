@@ -2,13 +2,13 @@
 //! receiver's fault detection tests a satellite's clock.
 //!
 //! - Its clock against the GPS/ADS-B time and its partners' ([`clocks`]).
-//! - Its plots against every other radar's, target by target (as a station that lies
-//!   about some targets would fail): each pair of radars' mean residual on a target they
-//!   both see is tested against its covariance (noise and both radars' bias
-//!   uncertainty). A target on which one radar disagrees with each of the others while
-//!   they agree among themselves is disputed to that radar; one that has disputed
-//!   targets beyond [`MIN_DISPUTED`] and [`DISPUTED_SHARE`] of those it was tested on
-//!   fails. A target on which everyone disagrees (its height wrong, say) blames no one.
+//! - Its plots against its partners', target by target (as a station that lies about
+//!   some targets would fail): each link's mean residual on a target both sides see is
+//!   tested against its covariance (noise and both radars' bias uncertainty). A target
+//!   that fails is disputed to both sides; a radar with disputed targets beyond
+//!   [`MIN_DISPUTED`] and [`DISPUTED_SHARE`] of those it was tested on fails, and of
+//!   several only the worst share goes in a round (its partners' links with it fail
+//!   too).
 //! - The share of its pairs the outlier gate removed: an estimate that had to throw away
 //!   much of its data fits what was left, not the radar.
 //!
