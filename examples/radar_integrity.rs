@@ -178,12 +178,13 @@ fn main() {
     }
     let only = flag("--only");
     for case in &CASES {
-        let (victim, reasons, label) = fault(case, &mut base_of(0));
+        let mut first = base_of(0);
+        let (victim, reasons, label) = fault(case, &mut first);
         if only.as_ref().is_some_and(|o| !label.contains(o.as_str())) {
             continue;
         }
         let faulty = case.lie_m > 0.0 || case.drift_s_per_h > 0.0;
-        let id = base_of(0).simulation.radar[victim].id.clone();
+        let id = first.simulation.radar[victim].id.clone();
         let (mut acted, mut harmed, mut named, mut collateral) = (0, 0, 0, 0);
         let (mut screened_beyond, mut screened_max) = (0, 0.0_f64);
         let (mut plain_beyond, mut plain_max) = (0, 0.0_f64);
