@@ -295,6 +295,29 @@ fn realism(name: &str, case: &str, runs: u64, mode: Mode) {
             format!("{:.2} %", 100.0 * x / of as f64)
         }
     };
+    if has("--kept") {
+        let mut kept = f.kept.clone();
+        kept.sort_by(f64::total_cmp);
+        let k = |at: f64| {
+            gridlock::domain::percentile(&kept, at)
+                .map_or("-".into(), |x| format!("{:.1} %", 100.0 * x))
+        };
+        println!(
+            "| {name} | {case} | {mode:?} | {runs} | {} | {} / {} / {} | {}/{} | {} | {:.3} | {}/{} ({} relative) |",
+            kept.len(),
+            k(0.0),
+            k(0.1),
+            k(0.5),
+            f.beyond_4_5,
+            f.total,
+            rate(f.wrong as f64, f.assigned),
+            f.rms_z(),
+            f.accepted,
+            f.estimates,
+            f.relative,
+        );
+        return;
+    }
     let q = |at: f64| gridlock::domain::percentile(&f.noise_errors, at);
     println!(
         "| {name} | {case} | {mode:?} | {runs} | {}/{} ({} relative) | {:.3} | {}/{} | {} | {} | {} | {} | {} |",
@@ -722,7 +745,12 @@ fn main() {
         Some("frames") => frames(),
         Some("realism") => {
             let value = |name: &str, default: &str| flag(name).unwrap_or_else(|| default.into());
-            if has("--header") {
+            if has("--header") && has("--kept") {
+                println!(
+                    "| scenario | case | mode | runs | links | pairs kept: min / 10th pct / median | beyond 4.5σ | mis-association measured | RMS z | accepted |"
+                );
+                println!("|---|---|---|---|---|---|---|---|---|---|");
+            } else if has("--header") {
                 println!(
                     "| scenario | case | mode | runs | accepted | RMS z | beyond 3.5σ | pairs by association | ambiguous rejected | mis-association estimated | mis-association measured | range-noise error median / max |"
                 );

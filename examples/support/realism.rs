@@ -50,6 +50,14 @@ pub fn apply(s: &mut Scenario, case: &str) {
             id.aircraft_per_code = 2;
             id.track_numbers = false;
         }
+        // The mix of a real network: 20 % of aircraft Mode S, 70 % Mode 3/A only (two
+        // on each code), 10 % without a transponder; with and without track numbers.
+        "mix" | "mix-untracked" => {
+            id.without_mode_s = 0.8;
+            id.primary_aircraft = 0.1;
+            id.aircraft_per_code = 2;
+            id.track_numbers = case == "mix";
+        }
         // (b) 10 % of plots primary only.
         "primary" => id.primary_only = 0.1,
         "primary-untracked" => {
@@ -108,6 +116,11 @@ pub struct Figures {
     /// Σ z² and count of the noise estimates (range and azimuth) against the truth.
     pub noise_z2: f64,
     pub noise_n: usize,
+    /// Per radar and run with pairs when every aircraft has its address: the share of
+    /// those pairs its link keeps here.
+    pub kept: Vec<f64>,
+    /// Accepted absolute parameters beyond 4.5 σ.
+    pub beyond_4_5: usize,
 }
 
 impl Figures {
@@ -165,6 +178,7 @@ pub fn measure(base: &Scenario, case: &str, runs: u64, mode: Mode) -> Figures {
                 f.z2 += z * z;
                 f.total += 1;
                 f.beyond += usize::from(z.abs() > 3.5);
+                f.beyond_4_5 += usize::from(z.abs() > 4.5);
                 let p = &mut f.per_param[e.param.slot()];
                 p.abs_error += e.error().abs();
                 p.z2 += z * z;
@@ -175,10 +189,49 @@ pub fn measure(base: &Scenario, case: &str, runs: u64, mode: Mode) -> Figures {
             let (assigned, wrong) = misassociated(&s, seed, &obs, &solution);
             f.assigned += assigned;
             f.wrong += wrong;
+            f.kept.extend(kept(&s, seed, mode, &out, &solution));
         }
     }
     f.noise_errors.sort_by(f64::total_cmp);
     f
+}
+
+/// Each radar's pairs against those of the same seed with every identity (and the same
+/// reference aircraft).
+fn kept(
+    s: &Scenario,
+    seed: u64,
+    mode: Mode,
+    out: &gridlock::simulate::SimOutput,
+    solution: &NetworkSolution,
+) -> Vec<f64> {
+    let mut twin = s.clone();
+    twin.simulation.identity = Default::default();
+    if let Some(spec) = &mut twin.simulation.reference {
+        let mut targets: Vec<String> = out
+            .references
+            .iter()
+            .map(|r| r.target.to_string())
+            .collect();
+        targets.sort();
+        targets.dedup();
+        spec.targets = targets;
+        spec.count = None;
+    }
+    let out = twin.run_seeded(seed);
+    let full = register_network(
+        &twin.config.network,
+        &out.observations(&twin.config.network),
+        mode,
+        None,
+        &initial_priors(&twin.config.network),
+    );
+    full.estimates
+        .iter()
+        .zip(&solution.estimates)
+        .filter(|(f, _)| f.pairs > 0)
+        .map(|(f, e)| e.pairs as f64 / f.pairs as f64)
+        .collect()
 }
 
 /// The association that converged, against who each plot really was: the same seed

@@ -120,6 +120,8 @@ struct World<'a> {
     targets: Vec<Target<'a>>,
     /// Whether each target has a Mode S transponder (its address in the plots).
     mode_s: Vec<bool>,
+    /// Whether each target replies with a Mode 3/A code (every transponder does).
+    coded: Vec<bool>,
     /// Whether each target is a GPS/ADS-B reference aircraft.
     referenced: Vec<bool>,
     /// 1 with noise, 0 for a noise-free scenario.
@@ -236,9 +238,24 @@ fn world<'a>(s: &'a Setup<'a>, draws: &mut Draws) -> World<'a> {
         mover: Mover::Replay(tr),
         span: (tr.start_s().max(t_start), tr.end_s().min(t_end)),
     }));
-    let mode_s: Vec<bool> = targets
+    // One draw per aircraft: Mode S above `without_mode_s`, no transponder at all below
+    // `primary_aircraft`, Mode 3/A only between.
+    let draw: Vec<f64> = targets
         .iter()
-        .map(|_| draws.id_rng.r#gen::<f64>() >= sim.identity.without_mode_s)
+        .map(|_| draws.id_rng.r#gen::<f64>())
+        .collect();
+    let mode_s: Vec<bool> = draw
+        .iter()
+        .map(|&u| u >= sim.identity.without_mode_s)
+        .collect();
+    let coded: Vec<bool> = draw
+        .iter()
+        .map(|&u| {
+            u >= sim
+                .identity
+                .primary_aircraft
+                .min(sim.identity.without_mode_s)
+        })
         .collect();
     // ADS-B needs a Mode S transponder, and `count` is of the aircraft that have one.
     let referenced: Vec<bool> = match &sim.reference {
@@ -265,6 +282,7 @@ fn world<'a>(s: &'a Setup<'a>, draws: &mut Draws) -> World<'a> {
         t_end,
         targets,
         mode_s,
+        coded,
         referenced,
         noise: if sim.noise { 1.0 } else { 0.0 },
     }
@@ -445,7 +463,7 @@ fn measure(
         azimuth_rad: if azimuth >= TAU { 0.0 } else { azimuth },
         target: (w.mode_s[ti] && !primary).then(|| target.id.as_str().into()),
         height: Some(height),
-        mode3a: if primary || psr.is_some() {
+        mode3a: if primary || psr.is_some() || !w.coded[ti] {
             None
         } else {
             crate::domain::Mode3A::new(((ti / per_code) * 7 + 0o1000) as u16 % 0o10000)

@@ -52,6 +52,9 @@ pub struct IdentitySpec {
     pub without_mode_s: f64,
     /// Share of plots that are primary only: no address, no code.
     pub primary_only: f64,
+    /// Share of aircraft without a transponder (at most `without_mode_s`): every plot of
+    /// theirs is primary only.
+    pub primary_aircraft: f64,
     /// Aircraft sharing each Mode 3/A code.
     pub aircraft_per_code: usize,
     /// Plots carry their radar's own track number (different numbers on each radar).
@@ -63,6 +66,7 @@ impl Default for IdentitySpec {
         IdentitySpec {
             without_mode_s: 0.0,
             primary_only: 0.0,
+            primary_aircraft: 0.0,
             aircraft_per_code: 1,
             track_numbers: true,
         }
