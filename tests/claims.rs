@@ -516,6 +516,12 @@ fn realistic_data_keeps_the_sigmas_honest() {
             assert!(f.assigned > 0, "{what}: nothing associated");
             assert_eq!(f.wrong, 0, "{what}: mis-associated plots");
         }
+        // Without station track numbers each link keeps 80 % of the pairs it has with
+        // every address (issue 38's target; with track numbers 95 % is not met yet).
+        if case.ends_with("-untracked") {
+            let least = f.kept.iter().copied().fold(f64::INFINITY, f64::min);
+            assert!(least >= 0.8, "{what}: a link keeps {least} of its pairs");
+        }
         if case.ends_with("-estimated") {
             let median = gridlock::domain::percentile(&f.noise_errors, 0.5).unwrap();
             assert!(

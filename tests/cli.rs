@@ -579,7 +579,7 @@ async fn simulate_streams_each_station_on_its_own_connection() {
 }
 
 /// The README's realistic walk-through, as it says: every radar accepted within 2
-/// sigma of the truth, 23-41 % of each slave's pairs by association (none mistaken),
+/// sigma of the truth, 44-52 % of each slave's pairs by association (none mistaken),
 /// and the estimated noise the true 50 m / 0.08° (within 3 of its stated sigmas, each
 /// under a tenth of it), not the configured 100 m / 0.16°.
 #[test]
@@ -598,7 +598,7 @@ fn the_realistic_scenario_does_what_the_readme_says() {
         );
         if e["radar"] != "A" {
             let share = gated / (identity + gated);
-            assert!((0.23..=0.41).contains(&share), "{}: {share}", e["radar"]);
+            assert!((0.44..=0.53).contains(&share), "{}: {share}", e["radar"]);
             assert_eq!(a["misassociation_rate"], 0.0, "{e}");
         }
         // Within 3 of its own stated sigmas (`noise_sigma`), and far from the configured.

@@ -3,6 +3,7 @@
 
 mod common;
 
+use gridlock::alignment::associate::associate;
 use gridlock::config::{Mode, NoiseWeighting};
 use gridlock::domain::params::{Datum, NamedParams, Param, ParamMask, ParamValues};
 use gridlock::registration::{HeldCalibration, Status, initial_priors, register, register_network};
@@ -581,6 +582,49 @@ fn plots_without_an_address_are_associated_and_the_estimates_stay_honest() {
             .sum();
         assert!(gated > 1000, "{gated} pairs by association");
     }
+}
+
+/// A primary plot of a Mode S aircraft without a station track number joins the track
+/// it continues, and never another aircraft's.
+#[test]
+fn primary_plots_continue_their_identified_track() {
+    let mut s = common::scenario("five-radar");
+    s.simulation.identity.primary_only = 0.1;
+    s.simulation.identity.track_numbers = false;
+    let out = s.run_seeded(11);
+    let obs = out.observations(&s.config.network);
+    let (_, report) = associate(&obs, &s.config.network, &initial_priors(&s.config.network));
+    // The same seed with every identity makes the same measurements.
+    let mut twin = s.clone();
+    twin.simulation.identity = Default::default();
+    let truth: std::collections::HashMap<(usize, u64, u64), String> = twin
+        .run_seeded(11)
+        .plots
+        .iter()
+        .map(|p| {
+            let key = (p.radar.index(), p.time_s.to_bits(), p.range_m.to_bits());
+            (key, p.target.as_deref().unwrap_or_default().to_string())
+        })
+        .collect();
+    let (mut total, mut joined) = (0, 0);
+    for (r, plots) in obs.anonymous.iter().enumerate() {
+        for (i, plot) in plots.iter().enumerate() {
+            total += 1;
+            let Some(id) = report.assignment[r][i] else {
+                continue;
+            };
+            joined += 1;
+            let key = (
+                r,
+                plot.sample.time_s.to_bits(),
+                plot.sample.range_m.to_bits(),
+            );
+            assert_eq!(*obs.names[id as usize], *truth[&key], "radar {r} plot {i}");
+        }
+    }
+    println!("{joined} of {total} primary plots joined their track");
+    assert!(total > 500, "{total} primary plots");
+    assert!(joined * 100 >= total * 95, "{joined} of {total} joined");
 }
 
 /// At the estimates, each link's whitened residuals are standard normal where the noise

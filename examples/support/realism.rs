@@ -197,7 +197,7 @@ pub fn measure(base: &Scenario, case: &str, runs: u64, mode: Mode) -> Figures {
 }
 
 /// Each radar's pairs against those of the same seed with every identity (and the same
-/// reference aircraft).
+/// reference aircraft), where that twin run accepts the radar.
 fn kept(
     s: &Scenario,
     seed: u64,
@@ -207,14 +207,16 @@ fn kept(
 ) -> Vec<f64> {
     let mut twin = s.clone();
     twin.simulation.identity = Default::default();
-    if let Some(spec) = &mut twin.simulation.reference {
-        let mut targets: Vec<String> = out
-            .references
-            .iter()
-            .map(|r| r.target.to_string())
-            .collect();
-        targets.sort();
-        targets.dedup();
+    let mut targets: Vec<String> = out
+        .references
+        .iter()
+        .map(|r| r.target.to_string())
+        .collect();
+    targets.sort();
+    targets.dedup();
+    if targets.is_empty() {
+        twin.simulation.reference = None;
+    } else if let Some(spec) = &mut twin.simulation.reference {
         spec.targets = targets;
         spec.count = None;
     }
@@ -229,7 +231,7 @@ fn kept(
     full.estimates
         .iter()
         .zip(&solution.estimates)
-        .filter(|(f, _)| f.pairs > 0)
+        .filter(|(f, _)| f.status == Status::Accepted && f.pairs > 0)
         .map(|(f, e)| e.pairs as f64 / f.pairs as f64)
         .collect()
 }

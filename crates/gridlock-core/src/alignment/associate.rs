@@ -3,7 +3,8 @@
 //!
 //! 1. Each radar's plots without an address form tracklets: by the station's track
 //!    number where there is one (split at long gaps, when the number is reused), else by
-//!    chaining plot to plot (one candidate within a speed gate, never two).
+//!    chaining plot to plot (one candidate within a speed gate and of the same code,
+//!    never two); a plot inside an identified track of its radar continues that track.
 //! 2. Each tracklet of radar a is compared with every tracklet of radar b (identified
 //!    tracks and other tracklets) over their common time: b's track, corrected by the
 //!    corrections in force, is interpolated at a's plot times, and the horizontal
@@ -12,8 +13,9 @@
 //!    are gated by the noise of both radars and the uncertainty the corrections leave
 //!    (a few kilometres before the first run), the scatter about the fit by the noise
 //!    alone. Mode 3/A codes, where both sides have one, must agree; they never suffice.
-//! 3. A match is accepted only where it is unambiguous: one candidate (and, between two
-//!    tracklets, each the other's only one), and joining it must not put one aircraft
+//! 3. A match is accepted only where it is unambiguous: one candidate, or the pieces of
+//!    one broken chain, with every rival present at the same time worse by a likelihood
+//!    ratio of 1000 (and, between two tracklets, each taking the other), and joining it must not put one aircraft
 //!    twice on one radar or two addresses on one aircraft. Accepted matches join into
 //!    aircraft; an aircraft with an address keeps it, others get a name of their own.
 //!
@@ -44,6 +46,12 @@ const DRIFT_PER_S: f64 = 0.0025;
 const MAX_SPEED_MPS: f64 = 350.0;
 /// Largest acceleration between two scans of a chained tracklet.
 const MAX_ACCELERATION_MPS2: f64 = 10.0;
+/// How much better, in the test's squared distance, a candidate must fit than a rival
+/// present at the same time: a likelihood 1000 times the rival's.
+const MARGIN_CHI2: f64 = 13.8;
+/// The gate of a plot continuing an identified track: χ² with 2 degrees of freedom,
+/// 99.9 %.
+const CONTINUE_CHI2: f64 = 13.82;
 /// The scatter gate's normal quantile (99.9 %).
 const SCATTER_Z: f64 = 3.09;
 
@@ -121,6 +129,8 @@ struct Tracklet {
     positions: Vec<Vector3<f64>>,
     covariances: Vec<Matrix3<f64>>,
     codes: Vec<Mode3A>,
+    /// Chained plot to plot (no track number): one aircraft's track may come in pieces.
+    chained: bool,
 }
 
 impl Tracklet {
@@ -181,6 +191,7 @@ impl Locator<'_> {
             positions: Vec::new(),
             covariances: Vec::new(),
             codes,
+            chained: false,
         };
         for (k, s) in samples.iter().enumerate() {
             if let Some((p, c)) = self.locate(radar, s) {
@@ -201,8 +212,9 @@ fn anonymous_tracklets(
     obs: &Observations,
     radar: usize,
     locator: &Locator,
+    identified: &[Tracklet],
     max_gap_s: f64,
-) -> Vec<Tracklet> {
+) -> (Vec<Tracklet>, Vec<Continued>) {
     let plots = &obs.anonymous[radar];
     let mut groups: Vec<Vec<usize>> = Vec::new();
     // By station track number; a number reused after a long silence is a new track.
@@ -227,17 +239,23 @@ fn anonymous_tracklets(
         }
         groups.push(current);
     }
-    groups.extend(chain(obs, radar, &untracked, locator, max_gap_s));
-    groups
+    let (chained, continued) = chain(obs, radar, &untracked, locator, identified, max_gap_s);
+    let by_number = groups.len();
+    groups.extend(chained);
+    let tracklets = groups
         .into_iter()
-        .filter_map(|members| {
+        .enumerate()
+        .filter_map(|(k, members)| {
             let samples: Vec<PlotSample> = members.iter().map(|&i| plots[i].sample).collect();
             let mut codes: Vec<Mode3A> = members.iter().filter_map(|&i| plots[i].mode3a).collect();
             codes.sort();
             codes.dedup();
-            locator.tracklet(radar, None, members, &samples, codes)
+            let mut t = locator.tracklet(radar, None, members, &samples, codes)?;
+            t.chained = k >= by_number;
+            Some(t)
         })
-        .collect()
+        .collect();
+    (tracklets, continued)
 }
 
 /// Chains plots without a track number: each joins the one open chain whose prediction
@@ -247,10 +265,12 @@ fn chain(
     radar: usize,
     untracked: &[usize],
     locator: &Locator,
+    identified: &[Tracklet],
     max_gap_s: f64,
-) -> Vec<Vec<usize>> {
+) -> (Vec<Vec<usize>>, Vec<Continued>) {
     let plots = &obs.anonymous[radar];
     let mut chains: Vec<Chain> = Vec::new();
+    let mut continued = Vec::new();
     for &i in untracked {
         let s = &plots[i].sample;
         let Some((p, cov)) = locator.locate(radar, s) else {
@@ -259,10 +279,16 @@ fn chain(
         // One plot's position sigma (both axes), for the prediction's gate.
         let sigma = cov.trace().sqrt();
         let e = east_north_projection(locator.network.frame, &p);
-        let mut inside = chains
+        let inside = chains
             .iter()
             .enumerate()
-            .filter_map(|(k, Chain { track, .. })| {
+            .filter(|(_, c)| c.open)
+            .filter_map(|(k, Chain { track, code, .. })| {
+                // Two codes on one chain are two aircraft; a plot without one (primary
+                // only) may continue any chain.
+                if matches!((code, plots[i].mode3a), (Some(c), Some(m)) if *c != m) {
+                    return None;
+                }
                 let &(t1, p1) = track.last()?;
                 let dt = s.time_s - t1;
                 // Two plots of one aircraft come a scan apart, not within one sweep.
@@ -284,20 +310,70 @@ fn chain(
                     }
                 };
                 let d = (e * (p - predicted)).norm();
-                (d <= reach).then_some(k)
+                (d <= reach).then_some(Near::Chain(k))
             });
-        match (inside.next(), inside.next()) {
-            (Some(k), None) => {
+        let tracks = identified.iter().filter_map(|t| {
+            // The plot is missing from its track: the gap around it is two scans.
+            let seg = align(&t.times, s.time_s, 2.0 * max_gap_s)?;
+            if plots[i]
+                .mode3a
+                .is_some_and(|m| !t.codes.is_empty() && !t.codes.contains(&m))
+            {
+                return None;
+            }
+            let a = seg.alpha;
+            let between = t.positions[seg.k0] * (1.0 - a) + t.positions[seg.k1] * a;
+            let c_between =
+                t.covariances[seg.k0] * (1.0 - a).powi(2) + t.covariances[seg.k1] * a.powi(2);
+            // Interpolation misses a manoeuvre by at most a·g²/8 over a gap g: taken as a
+            // 3σ bound in every direction.
+            let gap = t.times[seg.k1] - t.times[seg.k0];
+            let manoeuvre_m = MAX_ACCELERATION_MPS2 * gap * gap / 8.0 / 3.0;
+            let c =
+                e * (cov + c_between) * e.transpose() + Matrix2::identity() * manoeuvre_m.powi(2);
+            let d = e * (p - between);
+            (d.dot(&(c.try_inverse()? * d)) <= CONTINUE_CHI2).then_some(Near::Track(t.identity?))
+        });
+        let inside: Vec<Near> = inside.chain(tracks).collect();
+        match inside.as_slice() {
+            &[Near::Track(identity)] => continued.push(Continued { identity, plot: i }),
+            &[Near::Chain(k)] => {
                 chains[k].members.push(i);
                 chains[k].track.push((s.time_s, p));
+                chains[k].code = chains[k].code.or(plots[i].mode3a);
             }
-            _ => chains.push(Chain {
-                members: vec![i],
-                track: vec![(s.time_s, p)],
-            }),
+            ambiguous => {
+                // A single plot predicts nothing: left open, it would make every later
+                // plot of its aircraft ambiguous again, scan after scan.
+                for near in ambiguous {
+                    if let &Near::Chain(k) = near {
+                        chains[k].open &= chains[k].track.len() > 1;
+                    }
+                }
+                chains.push(Chain {
+                    members: vec![i],
+                    track: vec![(s.time_s, p)],
+                    code: plots[i].mode3a,
+                    open: true,
+                });
+            }
         }
     }
-    chains.into_iter().map(|c| c.members).collect()
+    (chains.into_iter().map(|c| c.members).collect(), continued)
+}
+
+/// What a plot without address falls near: an open chain, or an identified track.
+enum Near {
+    Chain(usize),
+    Track(u32),
+}
+
+/// A plot without address (its index on the radar) that continues an identified track:
+/// a primary plot of a Mode S aircraft.
+#[derive(Debug, Clone, Copy)]
+struct Continued {
+    identity: u32,
+    plot: usize,
 }
 
 /// Every identified track of a radar as a tracklet.
@@ -381,10 +457,13 @@ struct Candidates {
     near: usize,
 }
 
-/// A chain being built: its plots, and their times and positions.
+/// A chain being built: its plots, their times and positions, its Mode 3/A code.
 struct Chain {
     members: Vec<usize>,
     track: Vec<(f64, Vector3<f64>)>,
+    code: Option<Mode3A>,
+    /// Whether a plot may still join it.
+    open: bool,
 }
 
 /// An aircraft being assembled from matched tracklets.
@@ -418,28 +497,34 @@ pub fn associate(
     let n = network.radars.len();
     let locator = Locator { network, priors };
     let max_gap = network.registration.max_gap_s;
-    let mut tracklets: Vec<Tracklet> = Vec::new();
-    let mut anonymous_of: Vec<Vec<usize>> = vec![Vec::new(); n];
-    let mut identified_of: Vec<Vec<usize>> = vec![Vec::new(); n];
-    for (r, mine) in anonymous_of.iter_mut().enumerate() {
-        if base.anonymous.get(r).is_none_or(Vec::is_empty) {
-            continue;
-        }
-        for t in anonymous_tracklets(base, r, &locator, max_gap) {
-            mine.push(tracklets.len());
-            tracklets.push(t);
-        }
-    }
     let mut report = AssociationReport {
         assignment: base.anonymous.iter().map(|a| vec![None; a.len()]).collect(),
         ..AssociationReport::default()
     };
-    if tracklets.is_empty() {
+    if base.anonymous.iter().all(Vec::is_empty) {
         return (base.clone(), report);
     }
-    for (r, mine) in identified_of.iter_mut().enumerate() {
-        for t in identified_tracklets(base, r, &locator) {
-            mine.push(tracklets.len());
+    let identified: Vec<Vec<Tracklet>> = (0..n)
+        .map(|r| identified_tracklets(base, r, &locator))
+        .collect();
+    let mut tracklets: Vec<Tracklet> = Vec::new();
+    let mut anonymous_of: Vec<Vec<usize>> = vec![Vec::new(); n];
+    let mut continued: Vec<Vec<Continued>> = vec![Vec::new(); n];
+    for r in 0..n {
+        if base.anonymous.get(r).is_none_or(Vec::is_empty) {
+            continue;
+        }
+        let (mine, more) = anonymous_tracklets(base, r, &locator, &identified[r], max_gap);
+        for t in mine {
+            anonymous_of[r].push(tracklets.len());
+            tracklets.push(t);
+        }
+        continued[r] = more;
+    }
+    let mut identified_of: Vec<Vec<usize>> = vec![Vec::new(); n];
+    for (r, mine) in identified.into_iter().enumerate() {
+        for t in mine {
+            identified_of[r].push(tracklets.len());
             tracklets.push(t);
         }
     }
@@ -447,7 +532,14 @@ pub fn associate(
     let candidates = candidates(&tracklets, &anonymous_of, &identified_of, network, priors);
     let matches = unambiguous_matches(&tracklets, &candidates, &mut report);
     let (mut uf, aircraft) = join_aircraft(base, &tracklets, matches, &mut report);
-    let obs = with_aircraft(base, &tracklets, &mut uf, &aircraft, &mut report);
+    let obs = with_aircraft(
+        base,
+        &tracklets,
+        &mut uf,
+        &aircraft,
+        &continued,
+        &mut report,
+    );
     (obs, report)
 }
 
@@ -490,41 +582,72 @@ fn candidates(
     candidates
 }
 
-/// The unambiguous matches (tracklet pairs), best first; the ambiguous counted by link.
+/// The candidates a tracklet takes on one other radar (tracklet, squared distance).
+type Taken = Vec<(usize, f64)>;
+
+/// The candidates a tracklet takes on one other radar, best first: each that could be
+/// the same aircraft as those taken before it (no overlap in time: one aircraft's track
+/// broken in pieces); a rival overlapping one taken must be worse by the margin, else
+/// the tracklet is ambiguous there (`None`).
+fn taken(tracklets: &[Tracklet], inside: &[(usize, f64)]) -> Option<Taken> {
+    let mut sorted = inside.to_vec();
+    sorted.sort_by(|x, y| x.1.total_cmp(&y.1).then(x.0.cmp(&y.0)));
+    let mut taken: Vec<(usize, f64)> = Vec::new();
+    for (bi, d2) in sorted {
+        let span = tracklets[bi].span();
+        match taken
+            .iter()
+            .find(|(c, _)| overlaps(tracklets[*c].span(), span))
+        {
+            None if taken.is_empty() => taken.push((bi, d2)),
+            // Pieces only of chains: a station's track is whole but at long silences.
+            None if tracklets[bi].chained && taken.iter().all(|(c, _)| tracklets[*c].chained) => {
+                taken.push((bi, d2))
+            }
+            None => return None,
+            Some(&(_, best)) if d2 - best >= MARGIN_CHI2 => {}
+            Some(_) => return None,
+        }
+    }
+    Some(taken)
+}
+
+/// The matches (tracklet pairs), best first; the ambiguous counted by link. Between two
+/// tracklets without address each must take the other.
 fn unambiguous_matches(
     tracklets: &[Tracklet],
     candidates: &BTreeMap<(usize, usize), Candidates>,
     report: &mut AssociationReport,
 ) -> Vec<(f64, usize, usize)> {
+    let taken_by: BTreeMap<(usize, usize), Option<Taken>> = candidates
+        .iter()
+        .map(|(&key, c)| (key, taken(tracklets, &c.inside)))
+        .collect();
     let mut matches: Vec<(f64, usize, usize)> = Vec::new();
-    for (&(ai, b_radar), Candidates { inside, near }) in candidates {
+    for (&(ai, b_radar), Candidates { near, .. }) in candidates {
         let a_radar = tracklets[ai].radar;
         let key = (a_radar.min(b_radar), a_radar.max(b_radar));
-        let &[(bi, d2)] = inside.as_slice() else {
-            if inside.len() > 1 {
-                report.pairs.entry(key).or_default().ambiguous += 1;
-            }
+        let Some(Some(mine)) = taken_by.get(&(ai, b_radar)) else {
+            report.pairs.entry(key).or_default().ambiguous += 1;
             continue;
         };
-        if tracklets[bi].identity.is_none() {
-            // Between two tracklets: each must be the other's only candidate, and the
-            // pair is counted once.
-            let back = candidates.get(&(bi, a_radar)).map(|c| c.inside.as_slice());
-            match back {
-                Some([(back, _)]) if *back == ai => {
-                    if bi < ai {
-                        continue;
-                    }
-                }
-                _ => {
+        // The candidates in the wide gate other than those taken are foreign.
+        let expected = near.saturating_sub(mine.len()) as f64 / (WIDE_FACTOR * WIDE_FACTOR);
+        for &(bi, d2) in mine {
+            if tracklets[bi].identity.is_none() {
+                let back = taken_by.get(&(bi, a_radar)).and_then(Option::as_ref);
+                if !back.is_some_and(|b| b.iter().any(|&(x, _)| x == ai)) {
                     report.pairs.entry(key).or_default().ambiguous += 1;
                     continue;
                 }
+                // Counted once, from the lower index.
+                if bi < ai {
+                    continue;
+                }
             }
+            report.pairs.entry(key).or_default().expected_foreign += expected;
+            matches.push((d2, ai, bi));
         }
-        let expected = (near - 1) as f64 / (WIDE_FACTOR * WIDE_FACTOR);
-        report.pairs.entry(key).or_default().expected_foreign += expected;
-        matches.push((d2, ai, bi));
     }
     matches.sort_by(|x, y| x.0.total_cmp(&y.0).then((x.1, x.2).cmp(&(y.1, y.2))));
 
@@ -583,17 +706,26 @@ fn join_aircraft(
     (uf, aircraft)
 }
 
-/// The observations with the plots of every aircraft seen by more than one tracklet.
+/// The observations with the plots of every aircraft seen by more than one tracklet, and
+/// the plots that continue an identified track.
 fn with_aircraft(
     base: &Observations,
     tracklets: &[Tracklet],
     uf: &mut UnionFind,
     aircraft: &[Aircraft],
+    continued: &[Vec<Continued>],
     report: &mut AssociationReport,
 ) -> Observations {
     let n = base.radars.len();
     let mut obs = base.clone();
     let mut added: Vec<Vec<(u32, PlotSample)>> = vec![Vec::new(); n];
+    for (r, list) in continued.iter().enumerate() {
+        // Joined on its own radar, as a station track number would: identity pairs.
+        for &Continued { identity, plot } in list {
+            added[r].push((identity, base.anonymous[r][plot].sample));
+            report.assignment[r][plot] = Some(identity);
+        }
+    }
     for (root, plane) in aircraft.iter().enumerate() {
         if uf.find(root) != root || plane.members.len() < 2 {
             continue;
