@@ -58,6 +58,16 @@ pub fn apply(s: &mut Scenario, case: &str) {
             id.aircraft_per_code = 2;
             id.track_numbers = case == "mix";
         }
+        // Dense traffic amid the mix: parallel approaches 1 and 1.5 km apart, a pair in
+        // formation 600 m abreast, a holding stack (four aircraft a quarter turn apart
+        // and one 300 m straight above another), consecutive aircraft sharing a code.
+        "dense" | "dense-untracked" => {
+            id.without_mode_s = 0.8;
+            id.primary_aircraft = 0.1;
+            id.aircraft_per_code = 2;
+            id.track_numbers = case == "dense";
+            add_dense_traffic(s);
+        }
         // (b) 10 % of plots primary only.
         "primary" => id.primary_only = 0.1,
         "primary-untracked" => {
@@ -79,6 +89,56 @@ pub fn apply(s: &mut Scenario, case: &str) {
         "noise-x0.5-estimated" => scale_noise(s, 0.5, true),
         other => panic!("unknown case {other}"),
     }
+}
+
+/// The targets of the `dense` cases, in the five-radar plane, in pairs (each pair on one
+/// Mode 3/A code when two aircraft share each).
+fn add_dense_traffic(s: &mut Scenario) {
+    use gridlock::simulate::TargetSpec;
+    let target = |id: &str, x_m: f64, y_m: f64, heading_deg: f64, speed_mps: f64| TargetSpec {
+        id: id.into(),
+        kind: "straight".into(),
+        x_m,
+        y_m,
+        heading_deg,
+        speed_mps,
+        altitude_m: 1500.0,
+        turn_rate_deg_s: 0.0,
+        start_s: 0.0,
+        end_s: None,
+    };
+    let holding = |id: &str, altitude_m: f64, start_s: f64| TargetSpec {
+        kind: "turning".into(),
+        altitude_m,
+        turn_rate_deg_s: 1.5,
+        start_s,
+        ..target(id, 60_000.0, 50_000.0, 0.0, 110.0)
+    };
+    let list = &mut s.simulation.target;
+    if list.len() % 2 == 1 {
+        // A distant aircraft on the first pair's code.
+        list.push(target("far", 300_000.0, 100_000.0, 180.0, 230.0));
+    }
+    list.extend([
+        target("ils-l", 110_000.0, 40_000.0, 270.0, 75.0),
+        target("ils-r", 110_000.0, 41_500.0, 270.0, 75.0),
+        target("app-l", 100_000.0, 60_000.0, 270.0, 80.0),
+        target("app-r", 100_000.0, 61_000.0, 270.0, 80.0),
+        TargetSpec {
+            altitude_m: 9000.0,
+            ..target("lead", 20_000.0, 20_000.0, 45.0, 220.0)
+        },
+        TargetSpec {
+            altitude_m: 9000.0,
+            ..target("wing", 20_424.0, 19_576.0, 45.0, 220.0)
+        },
+        holding("hold-1", 4000.0, 0.0),
+        holding("hold-2", 4300.0, 60.0),
+        holding("hold-3", 4600.0, 120.0),
+        holding("hold-4", 4900.0, 180.0),
+        holding("stack-lo", 5500.0, 0.0),
+        holding("stack-hi", 5800.0, 0.0),
+    ]);
 }
 
 /// Σ |error|, Σ z² and the count of one parameter's accepted absolute estimates.

@@ -44,6 +44,10 @@ const MIN_COMMON: usize = 4;
 const DRIFT_PER_S: f64 = 0.0025;
 /// Fastest aircraft, for chaining plots without a track number.
 const MAX_SPEED_MPS: f64 = 350.0;
+/// The height two plots of one aircraft may differ by: the plots' own error, and the
+/// fastest climb or descent (6 000 ft/min).
+const MAX_CLIMB_M: f64 = 100.0;
+const MAX_CLIMB_MPS: f64 = 30.0;
 /// Largest acceleration between two scans of a chained tracklet.
 const MAX_ACCELERATION_MPS2: f64 = 10.0;
 /// How much better, in the test's squared distance, a candidate must fit than a rival
@@ -271,6 +275,15 @@ fn chain(
     let plots = &obs.anonymous[radar];
     let mut chains: Vec<Chain> = Vec::new();
     let mut continued = Vec::new();
+    // Each identified track's scan: the median time between its plots.
+    let scans_s: Vec<f64> = identified
+        .iter()
+        .map(|t| {
+            let mut dt: Vec<f64> = t.times.windows(2).map(|w| w[1] - w[0]).collect();
+            dt.sort_by(f64::total_cmp);
+            dt.get(dt.len() / 2).copied().unwrap_or(f64::INFINITY)
+        })
+        .collect();
     for &i in untracked {
         let s = &plots[i].sample;
         let Some((p, cov)) = locator.locate(radar, s) else {
@@ -283,38 +296,59 @@ fn chain(
             .iter()
             .enumerate()
             .filter(|(_, c)| c.open)
-            .filter_map(|(k, Chain { track, code, .. })| {
-                // Two codes on one chain are two aircraft; a plot without one (primary
-                // only) may continue any chain.
-                if matches!((code, plots[i].mode3a), (Some(c), Some(m)) if *c != m) {
-                    return None;
-                }
-                let &(t1, p1) = track.last()?;
-                let dt = s.time_s - t1;
-                // Two plots of one aircraft come a scan apart, not within one sweep.
-                if !(0.5..=max_gap_s).contains(&dt) {
-                    return None;
-                }
-                let (predicted, reach) = match track.len() {
-                    1 => (p1, MAX_SPEED_MPS * dt + 3.0 * sigma * 2f64.sqrt()),
-                    n => {
-                        let (t0, p0) = track[n - 2];
-                        let v = (p1 - p0) / (t1 - t0);
-                        // p₁ + (p₁ − p₀)·r extrapolates both plots' noise, r = dt / (t₁ − t₀).
-                        let r = dt / (t1 - t0);
-                        let spread = (1.0 + (1.0 + r).powi(2) + r * r).sqrt();
-                        (
-                            p1 + v * dt,
-                            0.5 * MAX_ACCELERATION_MPS2 * dt * dt + 3.0 * sigma * spread,
-                        )
+            .filter_map(
+                |(
+                    k,
+                    Chain {
+                        track,
+                        code,
+                        last_altitude_m,
+                        ..
+                    },
+                )| {
+                    // Two codes on one chain are two aircraft; a plot without one (primary
+                    // only) may continue any chain.
+                    if matches!((code, plots[i].mode3a), (Some(c), Some(m)) if *c != m) {
+                        return None;
                     }
-                };
-                let d = (e * (p - predicted)).norm();
-                (d <= reach).then_some(Near::Chain(k))
-            });
-        let tracks = identified.iter().filter_map(|t| {
-            // The plot is missing from its track: the gap around it is two scans.
+                    let &(t1, p1) = track.last()?;
+                    let dt = s.time_s - t1;
+                    // Two plots of one aircraft come a scan apart, not within one sweep.
+                    if !(0.5..=max_gap_s).contains(&dt) {
+                        return None;
+                    }
+                    // Nor 300 m apart in height a scan later (a holding stack).
+                    if last_altitude_m.is_some_and(|h0_m| {
+                        plots[i].height_known
+                            && (s.altitude_m - h0_m).abs() > MAX_CLIMB_M + MAX_CLIMB_MPS * dt
+                    }) {
+                        return None;
+                    }
+                    let (predicted, reach) = match track.len() {
+                        1 => (p1, MAX_SPEED_MPS * dt + 3.0 * sigma * 2f64.sqrt()),
+                        n => {
+                            let (t0, p0) = track[n - 2];
+                            let v = (p1 - p0) / (t1 - t0);
+                            // p₁ + (p₁ − p₀)·r extrapolates both plots' noise, r = dt / (t₁ − t₀).
+                            let r = dt / (t1 - t0);
+                            let spread = (1.0 + (1.0 + r).powi(2) + r * r).sqrt();
+                            (
+                                p1 + v * dt,
+                                0.5 * MAX_ACCELERATION_MPS2 * dt * dt + 3.0 * sigma * spread,
+                            )
+                        }
+                    };
+                    let d = (e * (p - predicted)).norm();
+                    (d <= reach).then_some(Near::Chain(k))
+                },
+            );
+        let tracks = identified.iter().zip(&scans_s).filter_map(|(t, &scan_s)| {
+            // The plot is missing from its track: the gap around it is two scans. A track
+            // with a plot in this scan is another aircraft (a stack, a formation).
             let seg = align(&t.times, s.time_s, 2.0 * max_gap_s)?;
+            if t.times[seg.k1] - t.times[seg.k0] < 1.5 * scan_s {
+                return None;
+            }
             if plots[i]
                 .mode3a
                 .is_some_and(|m| !t.codes.is_empty() && !t.codes.contains(&m))
@@ -341,6 +375,9 @@ fn chain(
                 chains[k].members.push(i);
                 chains[k].track.push((s.time_s, p));
                 chains[k].code = chains[k].code.or(plots[i].mode3a);
+                if plots[i].height_known {
+                    chains[k].last_altitude_m = Some(s.altitude_m);
+                }
             }
             ambiguous => {
                 // A single plot predicts nothing: left open, it would make every later
@@ -354,6 +391,7 @@ fn chain(
                     members: vec![i],
                     track: vec![(s.time_s, p)],
                     code: plots[i].mode3a,
+                    last_altitude_m: plots[i].height_known.then_some(s.altitude_m),
                     open: true,
                 });
             }
@@ -462,6 +500,8 @@ struct Chain {
     members: Vec<usize>,
     track: Vec<(f64, Vector3<f64>)>,
     code: Option<Mode3A>,
+    /// The height of its latest plot that had one.
+    last_altitude_m: Option<f64>,
     /// Whether a plot may still join it.
     open: bool,
 }

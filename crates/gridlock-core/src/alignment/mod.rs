@@ -162,6 +162,8 @@ pub struct AnonymousPlot {
     pub mode3a: Option<Mode3A>,
     /// The station's track number.
     pub track: Option<u32>,
+    /// Whether the plot carried a height (Mode C or 3-D); without one its altitude is 0.
+    pub height_known: bool,
 }
 
 /// The engine's input: every radar's plots and the reference positions inside the window.
@@ -381,6 +383,7 @@ impl ObservationsBuilder {
                     sample,
                     mode3a,
                     track,
+                    height_known: height.is_some(),
                 });
                 (self.anonymous[radar].len() - 1, true)
             }
