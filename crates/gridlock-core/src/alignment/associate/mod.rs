@@ -6,7 +6,8 @@
 //!    chaining plot to plot (one candidate within a speed gate and of the same code,
 //!    never two); a plot inside an identified track of its radar continues that track.
 //! 2. Each tracklet of radar a is compared with every tracklet of radar b (identified
-//!    tracks and other tracklets) over their common time: b's track, corrected by the
+//!    tracks and other tracklets) near enough to pass (their boxes, `nearby`) over
+//!    their common time: b's track, corrected by the
 //!    corrections in force, is interpolated at a's plot times, and the horizontal
 //!    differences fitted by an offset and a drift. A systematic error shows as a
 //!    constant offset with a slow drift; another aircraft does not. The offset and drift
@@ -27,12 +28,18 @@
 
 use std::collections::BTreeMap;
 
-use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
+use nalgebra::{Matrix2, Vector2};
+use rayon::prelude::*;
+
+mod nearby;
+mod tracklets;
 
 use super::{Observations, PlotSample, Series, align};
-use crate::domain::{BiasVector, Mode3A};
+use crate::domain::BiasVector;
 use crate::geometry::east_north_projection;
 use crate::network::Network;
+use nearby::Extent;
+use tracklets::{Continued, Locator, Tracklet, anonymous_tracklets, identified_tracklets};
 
 /// The test's gate: χ² with 4 degrees of freedom (offset and drift), 99.9 %.
 const GATE_CHI2: f64 = 18.47;
@@ -42,20 +49,9 @@ const WIDE_FACTOR: f64 = 10.0;
 const MIN_COMMON: usize = 4;
 /// A systematic error of σ metres drifts by about σ·v/ρ: 250 m/s at 100 km.
 const DRIFT_PER_S: f64 = 0.0025;
-/// Fastest aircraft, for chaining plots without a track number.
-const MAX_SPEED_MPS: f64 = 350.0;
-/// The height two plots of one aircraft may differ by: the plots' own error, and the
-/// fastest climb or descent (6 000 ft/min).
-const MAX_CLIMB_M: f64 = 100.0;
-const MAX_CLIMB_MPS: f64 = 30.0;
-/// Largest acceleration between two scans of a chained tracklet.
-const MAX_ACCELERATION_MPS2: f64 = 10.0;
 /// How much better, in the test's squared distance, a candidate must fit than a rival
 /// present at the same time: a likelihood 1000 times the rival's.
 const MARGIN_CHI2: f64 = 13.8;
-/// The gate of a plot continuing an identified track: χ² with 2 degrees of freedom,
-/// 99.9 %.
-const CONTINUE_CHI2: f64 = 13.82;
 /// The scatter gate's normal quantile (99.9 %).
 const SCATTER_Z: f64 = 3.09;
 
@@ -121,34 +117,6 @@ impl AssociationReport {
     }
 }
 
-/// One radar's track of one aircraft, corrected.
-#[derive(Debug, Clone)]
-struct Tracklet {
-    radar: usize,
-    /// The address of an identified track.
-    identity: Option<u32>,
-    /// For a tracklet without address: indices into the radar's anonymous plots.
-    members: Vec<usize>,
-    times: Vec<f64>,
-    positions: Vec<Vector3<f64>>,
-    covariances: Vec<Matrix3<f64>>,
-    codes: Vec<Mode3A>,
-    /// Chained plot to plot (no track number): one aircraft's track may come in pieces.
-    chained: bool,
-}
-
-impl Tracklet {
-    fn span(&self) -> (f64, f64) {
-        (self.times[0], self.times[self.times.len() - 1])
-    }
-
-    fn codes_agree(&self, other: &Tracklet) -> bool {
-        self.codes.is_empty()
-            || other.codes.is_empty()
-            || self.codes.iter().any(|c| other.codes.contains(c))
-    }
-}
-
 fn overlaps(a: (f64, f64), b: (f64, f64)) -> bool {
     a.0 <= b.1 && b.0 <= a.1
 }
@@ -157,274 +125,6 @@ fn overlaps(a: (f64, f64), b: (f64, f64)) -> bool {
 fn chi2_quantile(k: f64, z: f64) -> f64 {
     let c = 2.0 / (9.0 * k);
     k * (1.0 - c + z * c.sqrt()).powi(3)
-}
-
-struct Locator<'a> {
-    network: &'a Network,
-    priors: &'a [Prior],
-}
-
-impl Locator<'_> {
-    fn locate(&self, radar: usize, p: &PlotSample) -> Option<(Vector3<f64>, Matrix3<f64>)> {
-        let rc = &self.network.radars[radar];
-        let l = rc.site.locate(
-            &self.priors[radar].bias,
-            p.range_m,
-            p.azimuth_rad,
-            p.altitude_m,
-        )?;
-        Some((
-            l.position,
-            l.covariance(rc.range_sigma_m, rc.azimuth_sigma_rad),
-        ))
-    }
-
-    fn tracklet(
-        &self,
-        radar: usize,
-        identity: Option<u32>,
-        members: Vec<usize>,
-        samples: &[PlotSample],
-        codes: Vec<Mode3A>,
-    ) -> Option<Tracklet> {
-        let mut t = Tracklet {
-            radar,
-            identity,
-            members: Vec::new(),
-            times: Vec::new(),
-            positions: Vec::new(),
-            covariances: Vec::new(),
-            codes,
-            chained: false,
-        };
-        for (k, s) in samples.iter().enumerate() {
-            if let Some((p, c)) = self.locate(radar, s) {
-                if identity.is_none() {
-                    t.members.push(members[k]);
-                }
-                t.times.push(s.time_s);
-                t.positions.push(p);
-                t.covariances.push(c);
-            }
-        }
-        (t.times.len() >= MIN_COMMON).then_some(t)
-    }
-}
-
-/// A radar's plots without an address as tracklets.
-fn anonymous_tracklets(
-    obs: &Observations,
-    radar: usize,
-    locator: &Locator,
-    identified: &[Tracklet],
-    max_gap_s: f64,
-) -> (Vec<Tracklet>, Vec<Continued>) {
-    let plots = &obs.anonymous[radar];
-    let mut groups: Vec<Vec<usize>> = Vec::new();
-    // By station track number; a number reused after a long silence is a new track.
-    let split_gap = (4.0 * max_gap_s).max(60.0);
-    let mut by_track: BTreeMap<u32, Vec<usize>> = BTreeMap::new();
-    let mut untracked = Vec::new();
-    for (i, p) in plots.iter().enumerate() {
-        match p.track {
-            Some(t) => by_track.entry(t).or_default().push(i),
-            None => untracked.push(i),
-        }
-    }
-    for members in by_track.into_values() {
-        let mut current: Vec<usize> = Vec::new();
-        for i in members {
-            if let Some(&last) = current.last()
-                && plots[i].sample.time_s - plots[last].sample.time_s > split_gap
-            {
-                groups.push(std::mem::take(&mut current));
-            }
-            current.push(i);
-        }
-        groups.push(current);
-    }
-    let (chained, continued) = chain(obs, radar, &untracked, locator, identified, max_gap_s);
-    let by_number = groups.len();
-    groups.extend(chained);
-    let tracklets = groups
-        .into_iter()
-        .enumerate()
-        .filter_map(|(k, members)| {
-            let samples: Vec<PlotSample> = members.iter().map(|&i| plots[i].sample).collect();
-            let mut codes: Vec<Mode3A> = members.iter().filter_map(|&i| plots[i].mode3a).collect();
-            codes.sort();
-            codes.dedup();
-            let mut t = locator.tracklet(radar, None, members, &samples, codes)?;
-            t.chained = k >= by_number;
-            Some(t)
-        })
-        .collect();
-    (tracklets, continued)
-}
-
-/// Chains plots without a track number: each joins the one open chain whose prediction
-/// it falls near, or starts its own when there is none or more than one.
-fn chain(
-    obs: &Observations,
-    radar: usize,
-    untracked: &[usize],
-    locator: &Locator,
-    identified: &[Tracklet],
-    max_gap_s: f64,
-) -> (Vec<Vec<usize>>, Vec<Continued>) {
-    let plots = &obs.anonymous[radar];
-    let mut chains: Vec<Chain> = Vec::new();
-    let mut continued = Vec::new();
-    // Each identified track's scan: the median time between its plots.
-    let scans_s: Vec<f64> = identified
-        .iter()
-        .map(|t| {
-            let mut dt: Vec<f64> = t.times.windows(2).map(|w| w[1] - w[0]).collect();
-            dt.sort_by(f64::total_cmp);
-            dt.get(dt.len() / 2).copied().unwrap_or(f64::INFINITY)
-        })
-        .collect();
-    for &i in untracked {
-        let s = &plots[i].sample;
-        let Some((p, cov)) = locator.locate(radar, s) else {
-            continue;
-        };
-        // One plot's position sigma (both axes), for the prediction's gate.
-        let sigma = cov.trace().sqrt();
-        let e = east_north_projection(locator.network.frame, &p);
-        let inside = chains
-            .iter()
-            .enumerate()
-            .filter(|(_, c)| c.open)
-            .filter_map(
-                |(
-                    k,
-                    Chain {
-                        track,
-                        code,
-                        last_altitude_m,
-                        ..
-                    },
-                )| {
-                    // Two codes on one chain are two aircraft; a plot without one (primary
-                    // only) may continue any chain.
-                    if matches!((code, plots[i].mode3a), (Some(c), Some(m)) if *c != m) {
-                        return None;
-                    }
-                    let &(t1, p1) = track.last()?;
-                    let dt = s.time_s - t1;
-                    // Two plots of one aircraft come a scan apart, not within one sweep.
-                    if !(0.5..=max_gap_s).contains(&dt) {
-                        return None;
-                    }
-                    // Nor 300 m apart in height a scan later (a holding stack).
-                    if last_altitude_m.is_some_and(|h0_m| {
-                        plots[i].height_known
-                            && (s.altitude_m - h0_m).abs() > MAX_CLIMB_M + MAX_CLIMB_MPS * dt
-                    }) {
-                        return None;
-                    }
-                    let (predicted, reach) = match track.len() {
-                        1 => (p1, MAX_SPEED_MPS * dt + 3.0 * sigma * 2f64.sqrt()),
-                        n => {
-                            let (t0, p0) = track[n - 2];
-                            let v = (p1 - p0) / (t1 - t0);
-                            // p₁ + (p₁ − p₀)·r extrapolates both plots' noise, r = dt / (t₁ − t₀).
-                            let r = dt / (t1 - t0);
-                            let spread = (1.0 + (1.0 + r).powi(2) + r * r).sqrt();
-                            (
-                                p1 + v * dt,
-                                0.5 * MAX_ACCELERATION_MPS2 * dt * dt + 3.0 * sigma * spread,
-                            )
-                        }
-                    };
-                    let d = (e * (p - predicted)).norm();
-                    (d <= reach).then_some(Near::Chain(k))
-                },
-            );
-        let tracks = identified.iter().zip(&scans_s).filter_map(|(t, &scan_s)| {
-            // The plot is missing from its track: the gap around it is two scans. A track
-            // with a plot in this scan is another aircraft (a stack, a formation).
-            let seg = align(&t.times, s.time_s, 2.0 * max_gap_s)?;
-            if t.times[seg.k1] - t.times[seg.k0] < 1.5 * scan_s {
-                return None;
-            }
-            if plots[i]
-                .mode3a
-                .is_some_and(|m| !t.codes.is_empty() && !t.codes.contains(&m))
-            {
-                return None;
-            }
-            let a = seg.alpha;
-            let between = t.positions[seg.k0] * (1.0 - a) + t.positions[seg.k1] * a;
-            let c_between =
-                t.covariances[seg.k0] * (1.0 - a).powi(2) + t.covariances[seg.k1] * a.powi(2);
-            // Interpolation misses a manoeuvre by at most a·g²/8 over a gap g: taken as a
-            // 3σ bound in every direction.
-            let gap = t.times[seg.k1] - t.times[seg.k0];
-            let manoeuvre_m = MAX_ACCELERATION_MPS2 * gap * gap / 8.0 / 3.0;
-            let c =
-                e * (cov + c_between) * e.transpose() + Matrix2::identity() * manoeuvre_m.powi(2);
-            let d = e * (p - between);
-            (d.dot(&(c.try_inverse()? * d)) <= CONTINUE_CHI2).then_some(Near::Track(t.identity?))
-        });
-        let inside: Vec<Near> = inside.chain(tracks).collect();
-        match inside.as_slice() {
-            &[Near::Track(identity)] => continued.push(Continued { identity, plot: i }),
-            &[Near::Chain(k)] => {
-                chains[k].members.push(i);
-                chains[k].track.push((s.time_s, p));
-                chains[k].code = chains[k].code.or(plots[i].mode3a);
-                if plots[i].height_known {
-                    chains[k].last_altitude_m = Some(s.altitude_m);
-                }
-            }
-            ambiguous => {
-                // A single plot predicts nothing: left open, it would make every later
-                // plot of its aircraft ambiguous again, scan after scan.
-                for near in ambiguous {
-                    if let &Near::Chain(k) = near {
-                        chains[k].open &= chains[k].track.len() > 1;
-                    }
-                }
-                chains.push(Chain {
-                    members: vec![i],
-                    track: vec![(s.time_s, p)],
-                    code: plots[i].mode3a,
-                    last_altitude_m: plots[i].height_known.then_some(s.altitude_m),
-                    open: true,
-                });
-            }
-        }
-    }
-    (chains.into_iter().map(|c| c.members).collect(), continued)
-}
-
-/// What a plot without address falls near: an open chain, or an identified track.
-enum Near {
-    Chain(usize),
-    Track(u32),
-}
-
-/// A plot without address (its index on the radar) that continues an identified track:
-/// a primary plot of a Mode S aircraft.
-#[derive(Debug, Clone, Copy)]
-struct Continued {
-    identity: u32,
-    plot: usize,
-}
-
-/// Every identified track of a radar as a tracklet.
-fn identified_tracklets(obs: &Observations, radar: usize, locator: &Locator) -> Vec<Tracklet> {
-    let series = &obs.radars[radar];
-    series
-        .by_target
-        .iter()
-        .filter_map(|(id, range)| {
-            let codes = obs.codes.get(&(radar, id)).cloned().unwrap_or_default();
-            locator.tracklet(radar, Some(id), Vec::new(), &series.samples[range], codes)
-        })
-        .collect()
 }
 
 /// The comparison of tracklet `a` with tracklet `b`: the squared distance of the fitted
@@ -495,17 +195,6 @@ struct Candidates {
     near: usize,
 }
 
-/// A chain being built: its plots, their times and positions, its Mode 3/A code.
-struct Chain {
-    members: Vec<usize>,
-    track: Vec<(f64, Vector3<f64>)>,
-    code: Option<Mode3A>,
-    /// The height of its latest plot that had one.
-    last_altitude_m: Option<f64>,
-    /// Whether a plot may still join it.
-    open: bool,
-}
-
 /// An aircraft being assembled from matched tracklets.
 #[derive(Debug, Clone, Default)]
 struct Aircraft {
@@ -544,22 +233,29 @@ pub fn associate(
     if base.anonymous.iter().all(Vec::is_empty) {
         return (base.clone(), report);
     }
+    // Each radar's tracklets on its own, the radars on every core.
     let identified: Vec<Vec<Tracklet>> = (0..n)
+        .into_par_iter()
         .map(|r| identified_tracklets(base, r, &locator))
+        .collect();
+    let anonymous: Vec<(Vec<Tracklet>, Vec<Continued>)> = (0..n)
+        .into_par_iter()
+        .map(|r| match base.anonymous.get(r) {
+            Some(plots) if !plots.is_empty() => {
+                anonymous_tracklets(base, r, &locator, &identified[r], max_gap)
+            }
+            _ => (Vec::new(), Vec::new()),
+        })
         .collect();
     let mut tracklets: Vec<Tracklet> = Vec::new();
     let mut anonymous_of: Vec<Vec<usize>> = vec![Vec::new(); n];
-    let mut continued: Vec<Vec<Continued>> = vec![Vec::new(); n];
-    for r in 0..n {
-        if base.anonymous.get(r).is_none_or(Vec::is_empty) {
-            continue;
-        }
-        let (mine, more) = anonymous_tracklets(base, r, &locator, &identified[r], max_gap);
+    let mut continued: Vec<Vec<Continued>> = Vec::with_capacity(n);
+    for (r, (mine, more)) in anonymous.into_iter().enumerate() {
         for t in mine {
             anonymous_of[r].push(tracklets.len());
             tracklets.push(t);
         }
-        continued[r] = more;
+        continued.push(more);
     }
     let mut identified_of: Vec<Vec<usize>> = vec![Vec::new(); n];
     for (r, mine) in identified.into_iter().enumerate() {
@@ -594,14 +290,28 @@ fn candidates(
 ) -> BTreeMap<(usize, usize), Candidates> {
     let n = network.radars.len();
     let wide = GATE_CHI2 * WIDE_FACTOR;
-    let mut candidates: BTreeMap<(usize, usize), Candidates> = BTreeMap::new();
-    for a_radar in 0..n {
-        for &ai in &anonymous_of[a_radar] {
-            for b_radar in (0..n).filter(|&b| b != a_radar) {
+    let extents: Vec<Extent> = tracklets.iter().map(Extent::of).collect();
+    let of_radar = |r: usize| anonymous_of[r].iter().chain(&identified_of[r]).copied();
+    let radar_extents: Vec<Option<Extent>> = (0..n)
+        .map(|r| of_radar(r).map(|i| extents[i]).reduce(|a, b| a.union(&b)))
+        .collect();
+    let frame = network.frame;
+    // Each tracklet's candidates on every other radar, the tracklets on every core.
+    let extents = &extents;
+    let radar_extents = &radar_extents;
+    let of_tracklet = move |a_radar: usize, ai: usize| {
+        let a_extent = &extents[ai];
+        (0..n)
+            .filter(move |&b| b != a_radar)
+            .filter_map(move |b_radar| {
                 let sigma = priors[a_radar].sigma_m.hypot(priors[b_radar].sigma_m);
+                radar_extents[b_radar].filter(|e| a_extent.within_reach(e, sigma, frame))?;
                 let mut inside = Vec::new();
                 let mut near = 0;
-                for &bi in anonymous_of[b_radar].iter().chain(&identified_of[b_radar]) {
+                for bi in of_radar(b_radar) {
+                    if !a_extent.within_reach(&extents[bi], sigma, frame) {
+                        continue;
+                    }
                     let Some(d2) = compare(&tracklets[ai], &tracklets[bi], network, sigma) else {
                         continue;
                     };
@@ -612,14 +322,18 @@ fn candidates(
                         inside.push((bi, d2));
                     }
                 }
-                if near > 0 {
-                    candidates.insert((ai, b_radar), Candidates { inside, near });
-                }
-            }
-        }
-    }
-
-    candidates
+                (near > 0).then_some(((ai, b_radar), Candidates { inside, near }))
+            })
+    };
+    let anonymous: Vec<(usize, usize)> = (0..n)
+        .flat_map(|r| anonymous_of[r].iter().map(move |&ai| (r, ai)))
+        .collect();
+    anonymous
+        .into_par_iter()
+        .flat_map_iter(|(a_radar, ai)| of_tracklet(a_radar, ai))
+        .collect::<Vec<_>>()
+        .into_iter()
+        .collect()
 }
 
 /// The candidates a tracklet takes on one other radar (tracklet, squared distance).
