@@ -3,7 +3,6 @@
 
 use std::borrow::Cow;
 use std::collections::HashMap;
-use std::io::BufRead;
 use std::path::Path;
 
 use nalgebra::Vector3;
@@ -482,37 +481,108 @@ pub enum FileError {
     },
 }
 
+/// Bytes read at a time; the lines of each block are parsed on every core.
+const NDJSON_BLOCK_BYTES: usize = 8 << 20;
+
 /// Reads an NDJSON file (blank lines allowed), refusing it at the first bad line; `wrap`
-/// sees the file first (a progress bar counting its bytes).
-pub(crate) fn read_ndjson<T>(
+/// sees the file first (a progress bar counting its bytes). The file is read in blocks
+/// cut at a line's end, each block's lines parsed in parallel and kept in file order.
+pub(crate) fn read_ndjson<T: Send>(
     path: &Path,
-    mut parse: impl FnMut(&str) -> Result<T, InputError>,
+    parse: impl Fn(&str) -> Result<T, InputError> + Sync,
     wrap: impl FnOnce(std::fs::File) -> Box<dyn std::io::Read>,
 ) -> Result<Vec<T>, FileError> {
     let io = |source| FileError::Io {
         path: path.display().to_string(),
         source,
     };
-    let file = std::fs::File::open(path).map_err(io)?;
+    let reader = wrap(std::fs::File::open(path).map_err(io)?);
+    read_blocks(path, reader, NDJSON_BLOCK_BYTES, parse)
+}
+
+fn read_blocks<T: Send>(
+    path: &Path,
+    mut reader: impl std::io::Read,
+    block_bytes: usize,
+    parse: impl Fn(&str) -> Result<T, InputError> + Sync,
+) -> Result<Vec<T>, FileError> {
+    use rayon::prelude::*;
+    let name = || path.display().to_string();
+    let io = |source| FileError::Io {
+        path: name(),
+        source,
+    };
     let mut out = Vec::new();
-    for (i, line) in std::io::BufReader::new(wrap(file)).lines().enumerate() {
-        let line = line.map_err(io)?;
-        if line.trim().is_empty() {
-            continue;
+    let mut block: Vec<u8> = Vec::with_capacity(block_bytes);
+    let mut first_line = 1;
+    loop {
+        let start = block.len();
+        block.resize(start + block_bytes, 0);
+        let read = reader.read(&mut block[start..]).map_err(io)?;
+        block.truncate(start + read);
+        let done = read == 0;
+        // The block ends at its last full line; the rest starts the next one.
+        let cut = match (done, block.iter().rposition(|&b| b == b'\n')) {
+            (true, _) => block.len(),
+            (false, Some(newline)) => newline + 1,
+            (false, None) => continue,
+        };
+        let rest = block.split_off(cut);
+        let text = std::str::from_utf8(&block)
+            .map_err(|e| io(std::io::Error::new(std::io::ErrorKind::InvalidData, e)))?;
+        let lines: Vec<&str> = text.lines().collect();
+        let parsed: Vec<Option<Result<T, InputError>>> = lines
+            .par_iter()
+            .map(|line| (!line.trim().is_empty()).then(|| parse(line)))
+            .collect();
+        for (k, result) in parsed.into_iter().enumerate() {
+            if let Some(result) = result {
+                out.push(result.map_err(|error| FileError::Line {
+                    path: name(),
+                    line: first_line + k,
+                    error,
+                })?);
+            }
         }
-        out.push(parse(&line).map_err(|error| FileError::Line {
-            path: path.display().to_string(),
-            line: i + 1,
-            error,
-        })?);
+        first_line += lines.len();
+        block = rest;
+        if done {
+            return Ok(out);
+        }
     }
-    Ok(out)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn ndjson_blocks_cut_between_lines_keep_order_blanks_and_line_numbers() {
+        let parse = |l: &str| {
+            l.parse::<u32>()
+                .map_err(|_| InputError::field("line", "not a number"))
+        };
+        let text = "1\n22\n\n333\r\n4444\n  \n55555\n6";
+        for block_bytes in [1, 2, 3, 7, 64] {
+            let read = read_blocks(Path::new("t"), text.as_bytes(), block_bytes, parse);
+            assert_eq!(
+                read.unwrap(),
+                vec![1, 22, 333, 4444, 55555, 6],
+                "{block_bytes}"
+            );
+            let bad = "1\n\nx\n4\ny\n";
+            match read_blocks(Path::new("t"), bad.as_bytes(), block_bytes, parse) {
+                Err(FileError::Line { line, .. }) => assert_eq!(line, 3, "{block_bytes}"),
+                other => panic!("{other:?}"),
+            }
+        }
+        assert!(
+            read_blocks(Path::new("t"), &b""[..], 8, parse)
+                .unwrap()
+                .is_empty()
+        );
+    }
 
     fn parser() -> Parser {
         let c = Config::from_toml(&crate::config::fixture::network_toml(
