@@ -164,6 +164,10 @@ pub(crate) fn solve(args: &EstimateArgs) -> Result<Solved, CliError> {
         plots.len(),
         references.len()
     ));
+    // The observations hold what registration needs: the parsed input goes before it runs.
+    let data_time = plots.iter().map(|p| p.time_s).reduce(f64::max);
+    let (plot_count, reference_count) = (plots.len(), references.len());
+    drop((plots, references));
     let solution = register_network(
         &config.network,
         &obs,
@@ -174,9 +178,9 @@ pub(crate) fn solve(args: &EstimateArgs) -> Result<Solved, CliError> {
     progress.done();
     Ok(Solved {
         observations: obs,
-        data_time: plots.iter().map(|p| p.time_s).reduce(f64::max),
-        plots: plots.len(),
-        references: references.len(),
+        data_time,
+        plots: plot_count,
+        references: reference_count,
         solution,
     })
 }
