@@ -31,22 +31,18 @@ use std::collections::BTreeMap;
 use nalgebra::{Matrix2, Vector2};
 use rayon::prelude::*;
 
+mod gate;
 mod nearby;
 mod tracklets;
 
 use super::{Observations, PlotSample, Series, align};
-use crate::domain::BiasVector;
 use crate::geometry::east_north_projection;
 use crate::network::Network;
+use gate::{GATE_CHI2, MIN_COMMON, WIDE_FACTOR, overlaps};
 use nearby::Extent;
+pub use tracklets::Prior;
 use tracklets::{Continued, Locator, Tracklet, anonymous_tracklets, identified_tracklets};
 
-/// The test's gate: χ² with 4 degrees of freedom (offset and drift), 99.9 %.
-const GATE_CHI2: f64 = 18.47;
-/// The wider gate whose crowding estimates the mis-association rate.
-const WIDE_FACTOR: f64 = 10.0;
-/// Fewest common plots for a comparison.
-const MIN_COMMON: usize = 4;
 /// A systematic error of σ metres drifts by about σ·v/ρ: 250 m/s at 100 km.
 const DRIFT_PER_S: f64 = 0.0025;
 /// How much better, in the test's squared distance, a candidate must fit than a rival
@@ -54,14 +50,6 @@ const DRIFT_PER_S: f64 = 0.0025;
 const MARGIN_CHI2: f64 = 13.8;
 /// The scatter gate's normal quantile (99.9 %).
 const SCATTER_Z: f64 = 3.09;
-
-/// What association knows of a radar's corrections: the bias in force and the 1σ
-/// uncertainty it leaves on a corrected position.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Prior {
-    pub bias: BiasVector,
-    pub sigma_m: f64,
-}
 
 /// What association did between two radars.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -115,10 +103,6 @@ impl AssociationReport {
         }
         sum
     }
-}
-
-fn overlaps(a: (f64, f64), b: (f64, f64)) -> bool {
-    a.0 <= b.1 && b.0 <= a.1
 }
 
 /// Wilson-Hilferty: the χ² quantile of `k` degrees of freedom at normal quantile `z`.

@@ -5,8 +5,8 @@
 
 use nalgebra::Vector3;
 
+use super::gate::{GATE_CHI2, MIN_COMMON, WIDE_FACTOR, overlaps};
 use super::tracklets::Tracklet;
-use super::{GATE_CHI2, MIN_COMMON, WIDE_FACTOR, overlaps};
 use crate::geometry::Frame;
 
 /// What the boxes' distance allows, on the WGS-84 frame, beyond the horizontal offset

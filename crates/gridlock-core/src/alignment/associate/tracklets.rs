@@ -5,11 +5,19 @@ use std::collections::BTreeMap;
 
 use nalgebra::{Matrix2, Matrix3, Vector3};
 
-use super::super::{Observations, PlotSample, align};
-use super::{MIN_COMMON, Prior};
-use crate::domain::Mode3A;
+use super::gate::MIN_COMMON;
+use crate::alignment::{Observations, PlotSample, align};
+use crate::domain::{BiasVector, Mode3A};
 use crate::geometry::east_north_projection;
 use crate::network::Network;
+
+/// What association knows of a radar's corrections: the bias in force and the 1σ
+/// uncertainty it leaves on a corrected position.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Prior {
+    pub bias: BiasVector,
+    pub sigma_m: f64,
+}
 
 /// Fastest aircraft, for chaining plots without a track number.
 const MAX_SPEED_MPS: f64 = 350.0;
