@@ -313,6 +313,54 @@ const INTEGRITY_SETTINGS: [(Mode, gridlock::config::Anchors); 4] = {
     ]
 };
 
+/// docs/ESTIMATOR.md "A bound on what is left": a fault-free anchor's separation tests
+/// read its links with its anchored neighbours where its solve held them (their
+/// reference-only estimates). The 100-radar network of `evidence continental --rows 10
+/// --cols 10` run 5 (seed 1005) has G98 anchored on G88 and G99, both about 2σ off in
+/// the same direction at their final estimates, which lean on each other (and on G89):
+/// read there, its union of links came to χ² 44 against a limit of 28 and took G98 out.
+/// Nothing is taken out now, and G98's tests are well inside their limit.
+#[test]
+#[ignore = "slow Monte Carlo: cargo test --release --test claims -- --ignored"]
+fn an_anchor_is_tested_on_its_neighbours_as_it_was_solved_with() {
+    let path = "config/scenarios/continental-25.toml";
+    let mut t: toml::Table = std::fs::read_to_string(path).unwrap().parse().unwrap();
+    let sim = t["simulation"].as_table_mut().unwrap();
+    sim.insert("seed".into(), 1005.into());
+    let grid = sim["grid"].as_table_mut().unwrap();
+    grid.insert("rows".into(), 10.into());
+    grid.insert("cols".into(), 10.into());
+    let s = Scenario::parse(&toml::to_string(&t).unwrap(), path, None).unwrap();
+    let out = s.run();
+    let obs = out.observations(&s.config.network);
+    let solution = register_network(
+        &s.config.network,
+        &obs,
+        Mode::Sequential,
+        None,
+        &initial_priors(&s.config.network),
+    );
+    let taken: Vec<_> = solution
+        .estimates
+        .iter()
+        .filter(|e| e.status != Status::Accepted)
+        .map(|e| (&e.radar, e.status, e.integrity.clone()))
+        .collect();
+    assert!(taken.is_empty(), "{taken:?}");
+    let g98 = solution
+        .estimates
+        .iter()
+        .find(|e| e.radar == "G98")
+        .unwrap();
+    assert_eq!(g98.anchor_neighbours, ["G99", "G88"]);
+    let p = g98.integrity.as_ref().unwrap().protection.as_ref().unwrap();
+    let (chi2, limit) = (p.separation_chi2.unwrap(), p.separation_limit.unwrap());
+    assert!(
+        chi2 < 0.5 * limit,
+        "G98: separation χ² {chi2} against {limit}"
+    );
+}
+
 /// One integrity run as the examples make it: seed 9000 + run, with the screening.
 fn integrity_run(
     s: &Scenario,

@@ -539,6 +539,7 @@ impl EstimateRow {
             integrity,
             bias: BiasVector::zeros(),
             bias_covariance: BiasCovariance::zeros(),
+            solved_with: Vec::new(),
         };
         Ok(StoredEstimate {
             run_id: self.run_id,

@@ -85,6 +85,7 @@ pub(crate) fn example_estimate() -> RadarEstimate {
         }),
         bias: BiasVector::zeros(),
         bias_covariance: Default::default(),
+        solved_with: Vec::new(),
     };
     e.correlation = correlation(&e.covariance);
     e

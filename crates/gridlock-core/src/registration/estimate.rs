@@ -136,6 +136,21 @@ pub struct RadarEstimate {
     #[serde(skip)]
     #[schema(ignore)]
     pub bias_covariance: BiasCovariance,
+    /// Sequential mode: the other radars' biases as they were held in this estimate's
+    /// solve (an anchor's neighbours at their reference-only estimates, later replaced
+    /// by their own together-solves). Its integrity tests read its links there, where
+    /// its covariance holds their errors: at the neighbours' final estimates, which
+    /// lean on each other, the errors are no longer independent. Not stored.
+    #[serde(skip)]
+    #[schema(ignore)]
+    pub solved_with: Vec<HeldPartner>,
+}
+
+/// A radar's bias as it was held in another radar's solve (internal units).
+#[derive(Debug, Clone, PartialEq)]
+pub struct HeldPartner {
+    pub radar: usize,
+    pub bias: BiasVector,
 }
 
 /// How an estimate's pairs were found: by address, or by association (per link in
@@ -223,6 +238,7 @@ impl RadarEstimate {
             integrity: None,
             bias: BiasVector::zeros(),
             bias_covariance: BiasCovariance::zeros(),
+            solved_with: Vec::new(),
         }
     }
 

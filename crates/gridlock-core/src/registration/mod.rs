@@ -47,7 +47,8 @@ use crate::domain::params::{BiasVector, Datum, Param, ParamValues};
 use crate::network::NoiseWeighting;
 use crate::network::{Mode, Network};
 pub use estimate::{
-    AssociationFigures, HeldCalibration, NetworkSolution, REFERENCE, RadarEstimate, Status,
+    AssociationFigures, HeldCalibration, HeldPartner, NetworkSolution, REFERENCE, RadarEstimate,
+    Status,
 };
 use graph::{Graph, graph};
 use joint::joint;

@@ -3,7 +3,9 @@
 //! the smallest expected variance, covariances carried down the chain.
 
 use super::PRIOR_RANGE_M;
-use super::estimate::{ChainAnchor, HeldCalibration, REFERENCE, RadarEstimate, Status};
+use super::estimate::{
+    ChainAnchor, HeldCalibration, HeldPartner, REFERENCE, RadarEstimate, Status,
+};
 use super::graph::{Graph, chain_may_use};
 use super::lsrm::{Downstream, Link, PlotSensitivity, Problem, Source, Upstream};
 use super::outcome::{fill_figures, judge};
@@ -122,6 +124,16 @@ pub(super) fn register_against(
     if est.status == Status::Accepted && misfit {
         est.status = Status::Inconsistent;
     }
+    est.solved_with = sources
+        .iter()
+        .filter_map(|&source| match source {
+            Source::Radar(r) => Some(HeldPartner {
+                radar: r,
+                bias: fixed[r].bias,
+            }),
+            Source::Reference => None,
+        })
+        .collect();
     LinkResult {
         est,
         sensitivity: chain.and_then(|c| c.sensitivity),

@@ -204,7 +204,7 @@ pub(super) fn sources_of(
             linked.push(Source {
                 name: network.radars[side.partner].id.clone(),
                 normal: side.own.normal,
-                residual: side.own.normal_residual,
+                residual: held_residual(solution, r, side),
                 carried: solution.mode == Mode::Sequential,
             });
         }
@@ -231,6 +231,28 @@ pub(super) fn sources_of(
         groups,
         monitor,
         held: solution.mode == Mode::Sequential,
+    }
+}
+
+/// A link side's Σ Jᵀ S⁻¹ r with its partner at the bias radar `r`'s estimate held it
+/// at (its `solved_with`), not at the partner's own estimate: the covariance the
+/// estimate carries is of the errors it was solved with. An anchor's neighbours, held
+/// at their reference-only estimates, are independent; their final estimates lean on
+/// each other's (on the 100-radar grid two such neighbours, 2σ off together, set a
+/// fault-free anchor's union of links at χ² 44 against 28). A residual moves by −J δ
+/// when a bias moves by δ.
+fn held_residual(solution: &NetworkSolution, r: usize, side: &LinkSide) -> Vector6<f64> {
+    let held = solution.estimates[r]
+        .solved_with
+        .iter()
+        .find(|h| h.radar == side.partner);
+    match held {
+        Some(h) => {
+            let moved = h.bias - solution.estimates[side.partner].bias;
+            let sensitivity = side.partner_sensitivity.fixed_view::<6, 6>(0, 0);
+            side.own.normal_residual + sensitivity * moved
+        }
+        None => side.own.normal_residual,
     }
 }
 
