@@ -239,8 +239,9 @@ pub(super) fn sources_of(
 /// estimate carries is of the errors it was solved with. An anchor's neighbours, held
 /// at their reference-only estimates, are independent; their final estimates lean on
 /// each other's (on the 100-radar grid two such neighbours, 2σ off together, set a
-/// fault-free anchor's union of links at χ² 44 against 28). A residual moves by −J δ
-/// when a bias moves by δ.
+/// fault-free anchor's union of links at χ² 44 against 28). With the cross-check's
+/// Jacobian a residual moves by +J δ when the partner's bias moves by δ, so the sums
+/// move by the partner sensitivity times δ (the other sign set that anchor at χ² 121).
 fn held_residual(solution: &NetworkSolution, r: usize, side: &LinkSide) -> Vector6<f64> {
     let held = solution.estimates[r]
         .solved_with
